@@ -1,0 +1,38 @@
+# usv-cosim: `make demo` and `make test` work on a fresh clone with nothing done first.
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed
+FMU_DIR := build/fmus
+FMUS   := $(FMU_DIR)/USVPlant.fmu $(FMU_DIR)/USVController.fmu
+FMU_SOURCES := $(wildcard fmus/*.py controller/*.py) pyproject.toml
+
+.PHONY: all venv fmus demo test bench clean
+
+all: fmus
+
+venv: $(STAMP)
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[dev]'
+	touch $@
+
+fmus: $(FMUS)
+
+$(FMUS) &: $(STAMP) $(FMU_SOURCES)
+	$(PY) -m fmus.build --out $(FMU_DIR)
+
+demo: fmus
+	$(VENV)/bin/usv-cosim compare scenarios/case1_line.toml --out results/case1_line
+	$(VENV)/bin/usv-cosim compare scenarios/case2_sine.toml --out results/case2_sine
+
+test: fmus
+	$(PY) -m pytest -q -n 2
+
+bench: fmus
+	$(PY) -m benchmarks.run --out benchmarks/RESULTS.md
+
+clean:
+	rm -rf build results .pytest_cache
