@@ -1,0 +1,1 @@
+"""Measured performance of usv-cosim; `make bench` writes benchmarks/RESULTS.md."""
