@@ -1,0 +1,210 @@
+"""Link impairments on connections: transport delay, jitter, dropouts, sensor noise, quantisation.
+
+A scenario describes them in `[[links]]` tables, each naming the connections it acts on by
+their target input (an input has exactly one source, so the name is unique):
+
+    seed = 7                                  # every random draw comes from this seed
+    [[links]]
+    to = ["controller.x", "controller.y"]     # target inputs "instance.variable", a string or a list
+    delay = 0.2        # s, transport delay, rounded to whole communication steps (the notes say so)
+    jitter = 0.1       # s, largest random extra delay: uniform whole steps in [0, round(jitter / h)]
+    dropout = 0.05     # probability that a sample is lost; the receiver holds the last value
+    noise_std = 0.05   # standard deviation of additive Gaussian sensor noise (unit of the signal)
+    quantum = 0.01     # quantisation step (unit of the signal); 0 = none
+
+Signal path of the sample a source sends at communication step k (its output at t_k): add
+noise, quantise (round to the nearest multiple of `quantum`), lose it with probability
+`dropout`, else it arrives at step k + N + j_k (N = delay steps, j_k the jitter draw). At step
+k the receiver gets the newest sample (by send step) that has arrived: a sample overtaken by a
+newer one is discarded, as a real receiver discards stale packets. Until the first delayed
+sample arrives the receiver holds the first sample sent, as if it were the initial input.
+
+Random streams: each signal draws from its own `numpy.random.Generator`, a child of the
+scenario's `SeedSequence(seed)` keyed by the signal's name (spawn key = CRC-32 of
+"instance.variable"), spawned into three streams (noise, dropout, jitter) of one draw a step
+each. So the same seed gives the same run, adding or changing another link changes nothing
+here, and setting one impairment to zero leaves the draws of the others unchanged.
+"""
+from __future__ import annotations
+
+import difflib
+import math
+import zlib
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import numpy as np
+
+
+LINK_KEYS = ("to", "delay", "jitter", "dropout", "noise_std", "quantum")
+
+
+class LinkError(ValueError):
+    """A `[[links]]` entry of a scenario is invalid."""
+
+
+@dataclass(frozen=True)
+class LinkSpec:
+    """Impairments of the connection into `target` ("instance.variable"); seconds, SI units."""
+
+    target: str
+    delay: float = 0.0
+    jitter: float = 0.0
+    dropout: float = 0.0
+    noise_std: float = 0.0
+    quantum: float = 0.0
+
+    @property
+    def is_random(self) -> bool:
+        """True when the link draws random numbers (jitter, dropout or noise)."""
+        return self.jitter > 0 or self.dropout > 0 or self.noise_std > 0
+
+
+def target_name(connection: object) -> str:
+    """"instance.variable" of the input a connection feeds."""
+    return f"{connection.target_instance}.{connection.target_variable}"
+
+
+def nearest_names(name: str, names: Iterable[str]) -> str:
+    """"nearest: a, b" (or the known names) for an error message about `name`."""
+    close = difflib.get_close_matches(name, list(names), n=3, cutoff=0.5)
+    return f"nearest: {', '.join(close)}" if close else f"known: {', '.join(sorted(names)) or 'none'}"
+
+
+def parse_links(table: object, targets: Iterable[str]) -> list[LinkSpec]:
+    """LinkSpecs from the scenario's `links` value (a list of tables), one per target input.
+
+    targets: the connection targets "instance.variable" of the scenario. Raises LinkError
+    naming the entry and the problem.
+    """
+    known = set(targets)
+    if not isinstance(table, list):
+        raise LinkError("'links' must be a list of tables: write each entry as [[links]]")
+    specs: dict[str, LinkSpec] = {}
+    for i, entry in enumerate(table):
+        where = f"links[{i}]"
+        if not isinstance(entry, dict):
+            raise LinkError(f"{where}: must be a table ([[links]] with keys {', '.join(LINK_KEYS)})")
+        unknown = sorted(set(entry) - set(LINK_KEYS))
+        if unknown:
+            raise LinkError(f"{where}: unknown key(s) {', '.join(unknown)}; allowed: {', '.join(LINK_KEYS)}")
+        if "to" not in entry:
+            raise LinkError(f"{where}: missing 'to', the target input(s) \"instance.variable\"")
+        to = entry["to"]
+        names = [to] if isinstance(to, str) else to
+        if not isinstance(names, list) or not names or not all(isinstance(n, str) for n in names):
+            raise LinkError(f"{where}: 'to' must be a string or a non-empty list of strings \"instance.variable\"")
+        values = {}
+        for key in LINK_KEYS[1:]:
+            value = entry.get(key, 0.0)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise LinkError(f"{where}: '{key}' must be a finite number, got {value!r}")
+            if value < 0:
+                raise LinkError(f"{where}: '{key}' must be >= 0, got {value}")
+            values[key] = float(value)
+        if values["dropout"] > 1:
+            raise LinkError(f"{where}: 'dropout' is a probability in [0, 1], got {values['dropout']}")
+        for name in names:
+            if name not in known:
+                raise LinkError(f"{where}: '{name}' is not the target of any connection ({nearest_names(name, known)})")
+            if name in specs:
+                raise LinkError(f"{where}: '{name}' already has a link; give each input one [[links]] entry")
+            specs[name] = LinkSpec(target=name, **values)
+    return list(specs.values())
+
+
+def steps_of(seconds: float, step_size: float) -> int:
+    """Whole communication steps nearest to `seconds` (s) at step `step_size` (s)."""
+    return int(round(seconds / step_size))
+
+
+def signal_rngs(seed: int, name: str) -> tuple[np.random.Generator, ...]:
+    """The (noise, dropout, jitter) generators of signal `name` under the scenario `seed`."""
+    child = np.random.SeedSequence(seed, spawn_key=(zlib.crc32(name.encode()),))
+    return tuple(np.random.default_rng(s) for s in child.spawn(3))
+
+
+class _SignalLink:
+    """State of one impaired signal: the samples in flight and the one the receiver holds."""
+
+    def __init__(self, spec: LinkSpec, step_size: float, seed: int):
+        self.spec = spec
+        self.delay_steps = steps_of(spec.delay, step_size)
+        self.jitter_steps = steps_of(spec.jitter, step_size)
+        self.noise_rng, self.drop_rng, self.jitter_rng = signal_rngs(seed, spec.target)
+        self.in_flight: list[tuple[int, int, float]] = []  # (arrival step, send step, value)
+        self.held: tuple[int, float] | None = None  # (send step, value)
+        self.first_step: int | None = None
+        self.draw_step: int | None = None
+        self.draws = (0.0, False, 0)
+
+    def _draw(self, step: int) -> tuple[float, bool, int]:
+        # One draw from each stream per step (also when its impairment is zero), so the streams
+        # stay aligned; a repeated call at the same step re-uses the draws and replaces the sample.
+        if step != self.draw_step:
+            self.draw_step = step
+            self.draws = (
+                float(self.noise_rng.standard_normal()),
+                bool(self.drop_rng.random() < self.spec.dropout),
+                int(self.jitter_rng.integers(0, self.jitter_steps + 1)),
+            )
+        else:
+            self.in_flight = [p for p in self.in_flight if p[1] != step]
+        return self.draws
+
+    def receive(self, step: int, value: float) -> float:
+        """What the receiver gets at communication step `step` when the source sends `value`."""
+        noise, dropped, jitter = self._draw(step)
+        sample = float(value) + self.spec.noise_std * noise
+        if self.spec.quantum > 0:
+            sample = round(sample / self.spec.quantum) * self.spec.quantum
+        if self.first_step is None:
+            self.first_step = step
+        if step == self.first_step:
+            self.held = (step, sample)
+        if not dropped:
+            self.in_flight.append((step + self.delay_steps + jitter, step, sample))
+        arrived = [p for p in self.in_flight if p[0] <= step]
+        if arrived:
+            self.in_flight = [p for p in self.in_flight if p[0] > step]
+            _, sent, val = max(arrived, key=lambda p: p[1])
+            if sent >= self.held[0]:
+                self.held = (sent, val)
+        return self.held[1]
+
+
+class LinkImpairments:
+    """Manipulator applying LinkSpecs to the values passed over the connections they name.
+
+    step_size: communication step h in s; seed: the scenario's seed (int >= 0).
+    `notes` says, per link, the delay and jitter in whole steps actually applied.
+    """
+
+    def __init__(self, specs: Iterable[LinkSpec], step_size: float, seed: int | None):
+        specs = list(specs)
+        if step_size <= 0:
+            raise LinkError(f"step size must be > 0 s, got {step_size}")
+        if seed is None and any(s.is_random for s in specs):
+            raise LinkError("links with jitter, dropout or noise need a seed: add 'seed = <integer>' to the scenario")
+        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
+            raise LinkError(f"'seed' must be an integer >= 0, got {seed!r}")
+        self.signals = {s.target: _SignalLink(s, step_size, seed or 0) for s in specs}
+        self.notes = [self._describe(link, step_size) for link in self.signals.values()]
+
+    @staticmethod
+    def _describe(link: _SignalLink, h: float) -> str:
+        s = link.spec
+        parts = [f"delay {s.delay:g} s -> {link.delay_steps} step(s) = {link.delay_steps * h:g} s"]
+        if s.jitter > 0:
+            parts.append(f"jitter {s.jitter:g} s -> 0..{link.jitter_steps} extra step(s)")
+        if s.dropout > 0:
+            parts.append(f"dropout p = {s.dropout:g}")
+        if s.noise_std > 0:
+            parts.append(f"noise std {s.noise_std:g}")
+        if s.quantum > 0:
+            parts.append(f"quantum {s.quantum:g}")
+        return f"link into {s.target}: " + ", ".join(parts) + f" (h = {h:g} s)"
+
+    def transform(self, t: float, step_index: int, connection: object, value: object) -> object:
+        link = self.signals.get(target_name(connection))
+        return value if link is None else link.receive(step_index, value)
