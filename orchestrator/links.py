@@ -62,7 +62,7 @@ class LinkSpec:
 
 def target_name(connection: object) -> str:
     """"instance.variable" of the input a connection feeds."""
-    return f"{connection.target_instance}.{connection.target_variable}"
+    return f"{connection.target}.{connection.target_variable}"
 
 
 def nearest_names(name: str, names: Iterable[str]) -> str:

@@ -11,9 +11,9 @@ H = 0.1
 
 @dataclass(frozen=True)
 class Conn:
-    source_instance: str
+    source: str
     source_variable: str
-    target_instance: str
+    target: str
     target_variable: str
 
 

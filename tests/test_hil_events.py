@@ -1,0 +1,113 @@
+"""Scheduled events (orchestrator/events.py): validation at load time and their application."""
+from dataclasses import dataclass
+from types import SimpleNamespace
+
+import pytest
+
+from orchestrator.events import EventError, EventSchedule, parse_events
+
+
+def var(name, causality, variability="continuous", type="Real"):
+    return SimpleNamespace(name=name, causality=causality, variability=variability, type=type)
+
+
+VARIABLES = {
+    "plant": {v.name: v for v in [
+        var("tau_u", "input"), var("x", "output"), var("tau_u_max", "parameter", "tunable"),
+        var("dist_v_bias", "parameter", "tunable"), var("m11", "parameter", "fixed"),
+        var("thruster_ok", "input", "discrete", "Boolean")]},
+    "controller": {v.name: v for v in [var("x", "input"), var("psi", "input"), var("tau_u", "output")]},
+}
+TARGETS = ["controller.x", "controller.psi", "plant.tau_u"]
+
+
+def parse(entries, start=0.0, stop=10.0, h=0.1):
+    return parse_events(entries, start=start, stop=stop, step_size=h, variables=VARIABLES,
+                        connection_targets=TARGETS)
+
+
+def test_events_are_sorted_and_put_on_the_step_grid():
+    events, notes = parse([
+        {"time": 6.0, "set": "plant.tau_u_max", "value": 24.0},
+        {"time": 3.0, "set": "plant.dist_v_bias", "value": 2},
+        {"time": 4.04, "override": "controller.x"},
+        {"time": 5.0, "release": "controller.x"},
+    ])
+    assert [(e.time, e.step_index, e.kind, e.target) for e in events] == [
+        (3.0, 30, "set", "plant.dist_v_bias"), (4.0, 40, "override", "controller.x"),
+        (5.0, 50, "release", "controller.x"), (6.0, 60, "set", "plant.tau_u_max")]
+    assert events[0].value == 2.0 and isinstance(events[0].value, float)
+    assert notes == ["events[2]: time 4.04 s is not a communication point; rounded to 4 s (step 40)"]
+
+
+@pytest.mark.parametrize(
+    "entry, message",
+    [
+        ({"time": 1.0, "set": "plant.tau_u_mx", "value": 1.0}, "plant has no variable 'tau_u_mx' (nearest: tau_u_max"),
+        ({"time": 1.0, "set": "plnt.tau_u_max", "value": 1.0}, "no FMU instance 'plnt' (nearest: plant"),
+        ({"time": 1.0, "set": "tau_u_max", "value": 1.0}, "\"instance.variable\""),
+        ({"time": 10.0, "set": "plant.tau_u_max", "value": 1.0}, "outside the run [0.0, 10.0)"),
+        ({"time": -0.5, "set": "plant.tau_u_max", "value": 1.0}, "outside the run"),
+        ({"time": 1.0, "set": "plant.m11", "value": 1.0}, "fixed parameter"),
+        ({"time": 1.0, "set": "plant.x", "value": 1.0}, "causality 'output'"),
+        ({"time": 1.0, "set": "plant.tau_u", "value": 1.0}, "fed by a connection"),
+        ({"time": 1.0, "set": "plant.tau_u_max"}, "needs a 'value'"),
+        ({"time": 1.0, "set": "plant.tau_u_max", "value": "half"}, "is Real, got value 'half'"),
+        ({"time": 1.0, "set": "plant.thruster_ok", "value": 1}, "is Boolean"),
+        ({"time": 1.0, "override": "controller.tau_u"}, "controller.tau_u is not the target of any connection"),
+        ({"time": 1.0, "override": "controller.y"}, "controller has no variable 'y'"),
+        ({"time": 1.0, "release": "controller.x"}, "no override of it is active"),
+        ({"time": 1.0, "set": "plant.tau_u_max", "release": "controller.x", "value": 1.0}, "exactly one of"),
+        ({"time": 1.0, "when": 2.0, "set": "plant.tau_u_max", "value": 1.0}, "unknown key(s) when"),
+        ({"set": "plant.tau_u_max", "value": 1.0}, "'time' must be a number"),
+    ],
+)
+def test_invalid_events_fail_at_load_naming_the_problem(entry, message):
+    with pytest.raises(EventError) as err:
+        parse([entry])
+    assert message in str(err.value)
+
+
+def test_events_table_must_be_a_list():
+    with pytest.raises(EventError, match=r"\[\[events\]\]"):
+        parse({"time": 1.0})
+
+
+@dataclass(frozen=True)
+class Conn:
+    source: str
+    source_variable: str
+    target: str
+    target_variable: str
+
+
+class FakeSystem:
+    def __init__(self):
+        self.calls = []
+
+    def set(self, instance, variable, value):
+        self.calls.append((instance, variable, value))
+
+
+def test_set_events_act_before_the_step_at_exactly_their_time():
+    events, _ = parse([{"time": 0.3, "set": "plant.tau_u_max", "value": 24.0},
+                       {"time": 0.0, "set": "plant.dist_v_bias", "value": 1.0}])
+    schedule, system = EventSchedule(events), FakeSystem()
+    seen = []
+    for k in range(6):
+        schedule.before_step(k * 0.1, k, system)
+        seen.append(list(system.calls))
+    assert seen[0] == [("plant", "dist_v_bias", 1.0)]
+    assert seen[2] == seen[0]
+    assert seen[3] == seen[5] == [("plant", "dist_v_bias", 1.0), ("plant", "tau_u_max", 24.0)]
+    assert [(t, k) for t, k, _ in schedule.applied] == [(0.0, 0), (0.30000000000000004, 3)]
+
+
+def test_override_freezes_forces_and_releases_a_connection():
+    events, _ = parse([{"time": 0.2, "override": "controller.x"}, {"time": 0.5, "release": "controller.x"},
+                       {"time": 0.7, "override": "controller.x", "value": -1.0}])
+    schedule = EventSchedule(events)
+    x, psi = Conn("plant", "x", "controller", "x"), Conn("plant", "psi", "controller", "psi")
+    got = [schedule.transform(k * 0.1, k, x, float(k)) for k in range(10)]
+    assert got == [0.0, 1.0, 2.0, 2.0, 2.0, 5.0, 6.0, -1.0, -1.0, -1.0]
+    assert [schedule.transform(k * 0.1, k, psi, float(k)) for k in range(10)] == [float(k) for k in range(10)]
