@@ -1,0 +1,170 @@
+"""What both FMU classes share on top of pythonfmu 0.7's `Fmi2Slave`.
+
+- Variables with units: pythonfmu's `Real` has no unit attribute, so `UnitReal` adds one
+  and `FmuBase.to_xml` writes the matching `UnitDefinitions` (SI base-unit exponents).
+- `ModelStructure/InitialUnknowns`: pythonfmu lists only `Outputs`; FMI 2.0 (section
+  2.2.8) also wants every output with initial="calculated" in `InitialUnknowns`, which
+  `fmpy validate` checks. `FmuBase.to_xml` adds them.
+- Exception safety: in pythonfmu 0.7 any Python exception escaping a callback makes the
+  C wrapper release the instance and answer fmi2Fatal, and freeing that instance later
+  releases it a second time (host crash). `do_step` therefore never raises (it logs and
+  returns False, which the wrapper answers with fmi2Discard); initialisation errors are
+  raised on purpose, after `_pin_for_fatal` has taken the references that the double
+  release will consume.
+- FMU state: `_get_fmu_state` returns a deep copy of everything the subclass lists in
+  `_snapshot()`; serialisation is pickle (the controller state holds numpy arrays and
+  OSQP warm starts, which JSON, pythonfmu's default, cannot carry).
+"""
+from __future__ import annotations
+
+import copy
+import ctypes
+import math
+import pickle
+from xml.etree.ElementTree import Element, SubElement
+
+from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real, String
+from pythonfmu.enums import Fmi2Status
+
+# Exponents of the SI base units (kg, m, s, rad) of every unit the FMUs use.
+UNITS: dict[str, dict[str, int]] = {
+    "N": {"kg": 1, "m": 1, "s": -2},
+    "N.m": {"kg": 1, "m": 2, "s": -2},
+    "m": {"m": 1},
+    "rad": {"rad": 1},
+    "m/s": {"m": 1, "s": -1},
+    "rad/s": {"rad": 1, "s": -1},
+    "rad/m": {"rad": 1, "m": -1},
+    "kg": {"kg": 1},
+    "kg.m2": {"kg": 1, "m": 2},
+    "kg/s": {"kg": 1, "s": -1},
+    "kg.m2/s": {"kg": 1, "m": 2, "s": -1},
+    "s": {"s": 1},
+}
+
+
+class UnitReal(Real):
+    """A pythonfmu `Real` that also writes `unit="..."` into modelDescription.xml."""
+
+    def __init__(self, name: str, unit: str | None = None, **kwargs):
+        if unit is not None and unit not in UNITS:
+            raise ValueError(f"unit {unit!r} of {name!r} is not defined in fmus._fmi.UNITS; add it there")
+        super().__init__(name, **kwargs)
+        self.unit = unit
+
+    def to_xml(self) -> Element:
+        node = super().to_xml()
+        if self.unit is not None:
+            node.find("Real").set("unit", self.unit)
+        return node
+
+
+class FmuBase(Fmi2Slave):
+    """Variable registration, XML fixes, input checks and state handling for our FMUs."""
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.time = 0.0
+
+    # -- variables ------------------------------------------------------------------
+    def _real(self, name, value, causality, description, unit=None, variability=None):
+        """Register a Real attribute `name` with its start value (unit: a key of UNITS)."""
+        setattr(self, name, float(value))
+        if variability is None:
+            variability = Fmi2Variability.fixed if causality == Fmi2Causality.parameter else Fmi2Variability.continuous
+        initial = Fmi2Initial.calculated if causality == Fmi2Causality.output else None
+        self.register_variable(UnitReal(name, unit=unit, causality=causality, variability=variability,
+                                        initial=initial, description=description))
+
+    def _integer(self, name, value, causality, description):
+        setattr(self, name, int(value))
+        variability = Fmi2Variability.fixed if causality == Fmi2Causality.parameter else Fmi2Variability.discrete
+        initial = Fmi2Initial.calculated if causality == Fmi2Causality.output else None
+        self.register_variable(Integer(name, causality=causality, variability=variability,
+                                       initial=initial, description=description))
+
+    def _string(self, name, value, description):
+        setattr(self, name, str(value))
+        self.register_variable(String(name, causality=Fmi2Causality.parameter,
+                                      variability=Fmi2Variability.fixed, description=description))
+
+    def _parameter_values(self) -> dict:
+        """{name: value} of every parameter."""
+        return {v.name: v.getter() for v in self.vars.values() if v.causality == Fmi2Causality.parameter}
+
+    # -- modelDescription.xml -------------------------------------------------------
+    def to_xml(self, model_options=dict()) -> Element:
+        root = super().to_xml(model_options)
+        used = sorted({v.unit for v in self.vars.values() if isinstance(v, UnitReal) and v.unit})
+        if used:
+            definitions = Element("UnitDefinitions")
+            for name in used:
+                unit = SubElement(definitions, "Unit", name=name)
+                SubElement(unit, "BaseUnit", {k: str(e) for k, e in UNITS[name].items()})
+            # FMI 2.0 order: CoSimulation, UnitDefinitions, TypeDefinitions, LogCategories, ...
+            index = list(root).index(root.find("CoSimulation")) + 1
+            root.insert(index, definitions)
+        structure = root.find("ModelStructure")
+        unknowns = [i + 1 for i, v in enumerate(self.vars.values())
+                    if v.causality == Fmi2Causality.output and v.initial == Fmi2Initial.calculated]
+        if unknowns:
+            node = SubElement(structure, "InitialUnknowns")
+            for index in unknowns:
+                SubElement(node, "Unknown", index=str(index))
+        return root
+
+    # -- checks and logging ---------------------------------------------------------
+    def _error(self, message: str) -> None:
+        self.log(message, Fmi2Status.error)
+
+    def _nonfinite_inputs(self, time: float) -> str | None:
+        """A message naming the first input that is NaN or inf at `time`, or None."""
+        for v in self.vars.values():
+            if v.causality == Fmi2Causality.input:
+                value = v.getter()
+                if not math.isfinite(value):
+                    return (f"{self.instance_name}: input {v.name} = {value} at t = {time:.6g} s is not finite; "
+                            "check the connected output")
+        return None
+
+    def _pin_for_fatal(self) -> None:
+        """Take the extra references that pythonfmu 0.7 releases twice after a fatal error.
+
+        After an exception escapes, the C wrapper drops its references to this instance,
+        its class and its log queue, and drops them again in fmi2FreeInstance; without
+        these extra references the second release frees live memory.
+        """
+        for obj in (self, type(self), self.log_queue):
+            ctypes.pythonapi.Py_IncRef(ctypes.py_object(obj))
+
+    def _fail_initialisation(self, message: str) -> None:
+        """Log `message` as an error and raise so that the host gets a non-OK status."""
+        self._error(message)
+        self._pin_for_fatal()
+        raise ValueError(message)
+
+    # -- FMU state ------------------------------------------------------------------
+    def _snapshot(self) -> dict:
+        """Everything that determines the future outputs; subclasses extend it."""
+        return {"vars": {v.name: v.getter() for v in self.vars.values()}, "time": self.time}
+
+    def _restore(self, snapshot: dict) -> None:
+        for v in self.vars.values():
+            if v.setter is not None:
+                v.setter(snapshot["vars"][v.name])
+        self.time = snapshot["time"]
+
+    def _get_fmu_state(self) -> dict:
+        return copy.deepcopy(self._snapshot())
+
+    def _set_fmu_state(self, state: dict) -> None:
+        # the host may restore the same state again: never hand out the stored objects
+        self._restore(copy.deepcopy(state))
+
+    @staticmethod
+    def _fmu_state_to_bytes(state: dict) -> bytes:
+        return pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL)
+
+    @staticmethod
+    def _fmu_state_from_bytes(data: bytes) -> dict:
+        return pickle.loads(data)

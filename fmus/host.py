@@ -1,0 +1,89 @@
+"""A minimal fmpy host for one built FMU instance: used by the FMU tests and benchmarks.
+
+It is not the orchestrator (that lives in `orchestrator/`); it only instantiates, sets
+variables by name, steps, and keeps the FMU's log messages.
+"""
+from __future__ import annotations
+
+from ctypes import byref
+from pathlib import Path
+
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+from fmpy import calloc, free
+from fmpy.logging import addLoggerProxy
+
+STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
+
+
+class Instance:
+    """One FMU instance in this process.
+
+    fmu: path of the .fmu; name: instance name; unzip_dir: an extracted copy to share
+    between instances (extracted to a temporary folder if None). `messages` collects
+    (status label, text) of every log message.
+    """
+
+    def __init__(self, fmu: str | Path, name: str, unzip_dir: str | None = None):
+        self.md = read_model_description(str(fmu))
+        self.unzip_dir = unzip_dir or extract(str(fmu))
+        self.variables = {v.name: v for v in self.md.modelVariables}
+        self.messages: list[tuple[str, str]] = []
+        self._callbacks = fmi2CallbackFunctions()
+        self._callbacks.logger = fmi2CallbackLoggerTYPE(self._log)
+        self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        addLoggerProxy(byref(self._callbacks))  # formats printf-style messages natively
+        self.slave = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzip_dir,
+                               modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
+        self.slave.instantiate(callbacks=self._callbacks, loggingOn=True)
+
+    def _log(self, env, instance, status, category, message):
+        self.messages.append((STATUS[status], message.decode("utf-8", "replace")))
+
+    def vr(self, name: str) -> int:
+        if name not in self.variables:
+            raise KeyError(f"{self.md.modelName} has no variable {name!r}")
+        return self.variables[name].valueReference
+
+    def set(self, **values) -> None:
+        """Set variables by name: floats to Real, ints to Integer, str to String."""
+        for name, value in values.items():
+            kind = self.variables[name].type if name in self.variables else None
+            if kind == "String":
+                self.slave.setString([self.vr(name)], [str(value).encode()])
+            elif kind == "Integer":
+                self.slave.setInteger([self.vr(name)], [int(value)])
+            else:
+                self.slave.setReal([self.vr(name)], [float(value)])
+
+    def get(self, *names: str) -> list:
+        """Values of the named variables, in order."""
+        out = []
+        for name in names:
+            kind = self.variables[name].type if name in self.variables else None
+            if kind == "Integer":
+                out += self.slave.getInteger([self.vr(name)])
+            elif kind == "String":
+                out += [s.decode() for s in self.slave.getString([self.vr(name)])]
+            else:
+                out += self.slave.getReal([self.vr(name)])
+        return out
+
+    def initialize(self, start_time: float = 0.0, **parameters) -> None:
+        """setupExperiment, set `parameters`, enter and exit initialisation mode."""
+        self.slave.setupExperiment(startTime=start_time)
+        self.slave.enterInitializationMode()
+        self.set(**parameters)
+        self.slave.exitInitializationMode()
+
+    def step(self, t: float, h: float) -> None:
+        self.slave.doStep(currentCommunicationPoint=t, communicationStepSize=h)
+
+    def close(self) -> None:
+        """terminate (if possible) and free the instance."""
+        try:
+            self.slave.terminate()
+        finally:
+            self.slave.freeInstance()

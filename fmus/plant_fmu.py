@@ -1,0 +1,158 @@
+"""USVPlant: the 3-DOF underactuated USV of eq. 1 (Wang et al. 2022) as an FMI 2.0 CS slave.
+
+    eta_dot = J(psi) nu
+    M nu_dot + C(nu) nu + D nu = tau + tau_d,   tau = [sat(tau_u), 0, sat(tau_r)]
+
+with M = diag(m11, m22, m33), D = diag(d11, d22, d33), C(nu) as printed in the paper, and
+the disturbance of the interface contract tau_d,i(t) = bias_i + amp_i sin(omega_i t).
+Inputs are held over a communication step (zero-order hold) and saturated at
++-tau_u_max, +-tau_r_max. Each doStep integrates the step with scipy's DOP853 at
+rtol = 1e-10, atol = 1e-10 (RTOL, ATOL), so the result does not depend on the step size.
+State eta = [x, y, psi] (m, m, rad; psi not wrapped), nu = [u, v, r] (m/s, m/s, rad/s).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from pythonfmu import Fmi2Causality
+from pythonfmu.default_experiment import DefaultExperiment
+from scipy.integrate import solve_ivp
+
+from ._fmi import FmuBase
+
+RTOL = 1e-10
+ATOL = 1e-10
+
+# Table 1 of the paper (Do and Pan's model ship).
+MODEL_DEFAULTS = {"m11": 25.8, "m22": 33.8, "m33": 2.76, "d11": 12.0, "d22": 17.0, "d33": 0.5}
+MODEL_UNITS = {"m11": "kg", "m22": "kg", "m33": "kg.m2", "d11": "kg/s", "d22": "kg/s", "d33": "kg.m2/s"}
+STATE = ("x", "y", "psi", "u", "v", "r")
+STATE_UNITS = {"x": "m", "y": "m", "psi": "rad", "u": "m/s", "v": "m/s", "r": "rad/s"}
+STATE_MEANING = {"x": "position north in the earth frame", "y": "position east in the earth frame",
+                 "psi": "heading (not wrapped, continuous)", "u": "surge velocity (body frame)",
+                 "v": "sway velocity (body frame)", "r": "yaw rate"}
+AXES = {"u": ("N", "surge"), "v": ("N", "sway"), "r": ("N.m", "yaw")}
+
+
+def usv_rhs(t: float, chi: np.ndarray, p: tuple, tau_u: float, tau_r: float) -> np.ndarray:
+    """d chi / dt of eq. 1; chi = [x, y, psi, u, v, r], p = (m11..d33, bias(3), amp(3), omega(3))."""
+    m11, m22, m33, d11, d22, d33, bu, bv, br, au, av, ar, wu, wv, wr = p
+    _, _, psi, u, v, r = chi
+    c, s = math.cos(psi), math.sin(psi)
+    du = bu + au * math.sin(wu * t)
+    dv = bv + av * math.sin(wv * t)
+    dr = br + ar * math.sin(wr * t)
+    return np.array([
+        c * u - s * v,
+        s * u + c * v,
+        r,
+        (tau_u + du + m22 * v * r - d11 * u) / m11,
+        (dv - m11 * u * r - d22 * v) / m22,
+        (tau_r + dr + (m11 - m22) * u * v - d33 * r) / m33,
+    ])
+
+
+class USVPlant(FmuBase):
+    """Underactuated USV plant (eq. 1) with the contract's disturbance; see the module docstring."""
+
+    author = "usv-cosim"
+    description = "Underactuated USV, 3-DOF model of Wang et al. 2022 eq. 1, with sinusoidal disturbance"
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=100.0, step_size=0.1)
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        P, IN, OUT = Fmi2Causality.parameter, Fmi2Causality.input, Fmi2Causality.output
+        self._real("tau_u", 0.0, IN, "surge force command (saturated at tau_u_max)", "N")
+        self._real("tau_r", 0.0, IN, "yaw moment command (saturated at tau_r_max)", "N.m")
+        for name in STATE:
+            self._real(name, 0.0, OUT, STATE_MEANING[name], STATE_UNITS[name])
+        for axis, (unit, word) in AXES.items():
+            self._real(f"tau_d{axis}", 0.0, OUT, f"{word} disturbance acting now (ground truth)", unit)
+        for name, value in MODEL_DEFAULTS.items():
+            kind = "inertia incl. added mass" if name[0] == "m" else "linear hydrodynamic damping"
+            self._real(name, value, P, f"{kind} {name} (Table 1)", MODEL_UNITS[name])
+        for name in STATE:
+            self._real(f"{name}0", 0.0, P, f"initial {name}: {STATE_MEANING[name]}", STATE_UNITS[name])
+        for axis, (unit, word) in AXES.items():
+            self._real(f"dist_{axis}_bias", 0.0, P, f"{word} disturbance bias: tau_d{axis} = bias + amp*sin(omega*t)", unit)
+            self._real(f"dist_{axis}_amp", 0.0, P, f"{word} disturbance amplitude", unit)
+            self._real(f"dist_{axis}_omega", 0.0, P, f"{word} disturbance angular frequency", "rad/s")
+        self._real("tau_u_max", 48.0, P, "surge force saturation |tau_u| <= tau_u_max (Table 1)", "N")
+        self._real("tau_r_max", 48.0, P, "yaw moment saturation |tau_r| <= tau_r_max (Table 1)", "N.m")
+        self._coefficients = None
+
+    # -- FMI callbacks --------------------------------------------------------------
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        self.time = float(start_time)
+
+    def exit_initialization_mode(self):
+        problem = self._invalid_parameter()
+        if problem:
+            self._fail_initialisation(f"{self.instance_name}: {problem}")
+        values = self._parameter_values()
+        self._coefficients = tuple(values[k] for k in (
+            *MODEL_DEFAULTS,
+            "dist_u_bias", "dist_v_bias", "dist_r_bias",
+            "dist_u_amp", "dist_v_amp", "dist_r_amp",
+            "dist_u_omega", "dist_v_omega", "dist_r_omega"))
+        for name in STATE:
+            setattr(self, name, values[f"{name}0"])
+        self._update_disturbance(self.time)
+
+    def do_step(self, current_time, step_size):
+        try:
+            problem = self._nonfinite_inputs(current_time)
+            if problem:
+                self._error(problem)
+                return False
+            self._integrate(float(current_time), float(step_size))
+            return True
+        except Exception as exc:  # never let an exception reach pythonfmu's C wrapper
+            self._error(f"{self.instance_name}: doStep at t = {current_time:.6g} s failed: {exc!r}")
+            return False
+
+    # -- model ----------------------------------------------------------------------
+    def _invalid_parameter(self) -> str | None:
+        """Why the parameters are unusable, or None."""
+        values = self._parameter_values()
+        for name, value in values.items():
+            if not math.isfinite(value):
+                return f"parameter {name} = {value} is not finite"
+        for name in ("m11", "m22", "m33"):
+            if values[name] <= 0:
+                return f"parameter {name} = {values[name]} must be > 0 (an inertia)"
+        for name in ("d11", "d22", "d33"):
+            if values[name] < 0:
+                return f"parameter {name} = {values[name]} must be >= 0 (a damping coefficient)"
+        for name in ("tau_u_max", "tau_r_max"):
+            if values[name] <= 0:
+                return f"parameter {name} = {values[name]} must be > 0 (an actuator limit)"
+        return None
+
+    def _integrate(self, t0: float, h: float) -> None:
+        tau_u = min(max(self.tau_u, -self.tau_u_max), self.tau_u_max)
+        tau_r = min(max(self.tau_r, -self.tau_r_max), self.tau_r_max)
+        chi0 = np.array([getattr(self, name) for name in STATE])
+        if h > 0:
+            sol = solve_ivp(usv_rhs, (t0, t0 + h), chi0, method="DOP853", rtol=RTOL, atol=ATOL,
+                            args=(self._coefficients, tau_u, tau_r))
+            if not sol.success:
+                raise RuntimeError(f"integration failed: {sol.message}")
+            for name, value in zip(STATE, sol.y[:, -1]):
+                setattr(self, name, float(value))
+        self.time = t0 + h
+        self._update_disturbance(self.time)
+
+    def _update_disturbance(self, t: float) -> None:
+        p = self._coefficients
+        self.tau_du = p[6] + p[9] * math.sin(p[12] * t)
+        self.tau_dv = p[7] + p[10] * math.sin(p[13] * t)
+        self.tau_dr = p[8] + p[11] * math.sin(p[14] * t)
+
+    def _snapshot(self) -> dict:
+        return {**super()._snapshot(), "coefficients": self._coefficients}
+
+    def _restore(self, snapshot: dict) -> None:
+        super()._restore(snapshot)
+        self._coefficients = snapshot["coefficients"]

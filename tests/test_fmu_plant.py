@@ -1,0 +1,197 @@
+"""USVPlant.fmu under fmpy: contract, accuracy against solve_ivp, saturation, state, bad input."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fmpy import extract
+from fmpy.fmi1 import FMICallException
+from fmpy.validation import validate_fmu
+from scipy.integrate import solve_ivp
+
+from fmus.build import ensure_built
+from fmus.host import Instance
+
+BUILD = Path(__file__).resolve().parents[1] / "build" / "fmus"
+STATE = ["x", "y", "psi", "u", "v", "r"]
+CASE1_DISTURBANCE = dict(dist_u_bias=5.0, dist_u_amp=5.0, dist_u_omega=0.2, dist_v_bias=1.0, dist_v_amp=1.0,
+                         dist_v_omega=0.2, dist_r_bias=5.0, dist_r_amp=5.0, dist_r_omega=0.2)
+
+
+@pytest.fixture(scope="module")
+def plant_fmu():
+    return ensure_built(BUILD, ["USVPlant"])["USVPlant"]
+
+
+@pytest.fixture(scope="module")
+def unzipped(plant_fmu):
+    return extract(str(plant_fmu))
+
+
+def reference_rhs(t, chi, tau, m=(25.8, 33.8, 2.76), d=(12.0, 17.0, 0.5), dist=CASE1_DISTURBANCE):
+    """Eq. 1 in matrix form, written independently of the FMU's code."""
+    _, _, psi, u, v, r = chi
+    J = np.array([[np.cos(psi), -np.sin(psi), 0], [np.sin(psi), np.cos(psi), 0], [0, 0, 1]])
+    M = np.diag(m)
+    C = np.array([[0, 0, -m[1] * v], [0, 0, m[0] * u], [m[1] * v, -m[0] * u, 0]])
+    D = np.diag(d)
+    tau_d = np.array([dist[f"dist_{a}_bias"] + dist[f"dist_{a}_amp"] * np.sin(dist[f"dist_{a}_omega"] * t)
+                      for a in "uvr"])
+    nu = np.array([u, v, r])
+    nu_dot = np.linalg.solve(M, np.array([tau[0], 0.0, tau[1]]) + tau_d - C @ nu - D @ nu)
+    return np.concatenate([J @ nu, nu_dot])
+
+
+def run_plant(fmu, unzip_dir, h, T, tau=(10.0, 1.0), name="plant", **params):
+    p = Instance(fmu, name, unzip_dir)
+    try:
+        p.initialize(**params)
+        p.set(tau_u=tau[0], tau_r=tau[1])
+        for k in range(int(round(T / h))):
+            p.step(k * h, h)
+        return np.array(p.get(*STATE))
+    finally:
+        p.close()
+
+
+def test_fmpy_validate_reports_no_problem(plant_fmu):
+    assert validate_fmu(str(plant_fmu)) == []
+
+
+def test_every_contract_variable_has_causality_unit_and_description(plant_fmu, unzipped):
+    md = Instance(plant_fmu, "probe", unzipped)
+    try:
+        v = md.variables
+        expected_units = {"tau_u": "N", "tau_r": "N.m", "x": "m", "psi": "rad", "u": "m/s", "r": "rad/s",
+                          "tau_dv": "N", "tau_dr": "N.m", "m33": "kg.m2", "d11": "kg/s", "d33": "kg.m2/s",
+                          "dist_r_omega": "rad/s", "tau_r_max": "N.m"}
+        for name, unit in expected_units.items():
+            assert v[name].unit == unit, name
+        assert {u.name for u in md.md.unitDefinitions} >= set(expected_units.values())
+        for name in ["tau_u", "tau_r"]:
+            assert v[name].causality == "input" and v[name].start is not None
+        for name in STATE + ["tau_du", "tau_dv", "tau_dr"]:
+            assert v[name].causality == "output" and v[name].initial == "calculated"
+        params = ["m11", "m22", "m33", "d11", "d22", "d33", *(f"{s}0" for s in STATE), "tau_u_max", "tau_r_max",
+                  *(f"dist_{a}_{k}" for a in "uvr" for k in ("bias", "amp", "omega"))]
+        for name in params:
+            assert v[name].causality == "parameter" and v[name].start is not None, name
+        assert all(var.description for var in md.md.modelVariables)
+        assert float(v["m11"].start) == 25.8 and float(v["d22"].start) == 17.0
+    finally:
+        md.close()
+
+
+@pytest.mark.parametrize("h", [0.01, 0.1, 0.5])
+def test_state_after_10s_matches_solve_ivp_for_any_step(plant_fmu, unzipped, h):
+    x0 = [-1.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+    got = run_plant(plant_fmu, unzipped, h, 10.0, x0=-1.0, **CASE1_DISTURBANCE)
+    ref = solve_ivp(reference_rhs, (0.0, 10.0), x0, args=((10.0, 1.0),), method="DOP853", rtol=1e-10, atol=1e-12)
+    assert np.max(np.abs(got - ref.y[:, -1])) < 1e-6
+
+
+def test_inputs_saturate_at_tau_max(plant_fmu, unzipped):
+    limited = run_plant(plant_fmu, unzipped, 0.1, 3.0, tau=(48.0, -48.0))
+    commanded = run_plant(plant_fmu, unzipped, 0.1, 3.0, tau=(500.0, -90.0))
+    lower_limit = run_plant(plant_fmu, unzipped, 0.1, 3.0, tau=(20.0, -10.0), tau_u_max=20.0, tau_r_max=10.0)
+    over_lower = run_plant(plant_fmu, unzipped, 0.1, 3.0, tau=(48.0, -48.0), tau_u_max=20.0, tau_r_max=10.0)
+    np.testing.assert_array_equal(commanded, limited)
+    np.testing.assert_array_equal(over_lower, lower_limit)
+    assert not np.allclose(limited, lower_limit)
+
+
+def test_disturbance_output_is_ground_truth_now(plant_fmu, unzipped):
+    p = Instance(plant_fmu, "plant", unzipped)
+    try:
+        p.initialize(**CASE1_DISTURBANCE)
+        for k in range(7):
+            p.step(k * 0.5, 0.5)
+        t = 3.5
+        np.testing.assert_allclose(p.get("tau_du", "tau_dv", "tau_dr"),
+                                   [5 + 5 * np.sin(0.2 * t), 1 + np.sin(0.2 * t), 5 + 5 * np.sin(0.2 * t)], rtol=1e-12)
+    finally:
+        p.close()
+
+
+def test_two_instances_are_independent_and_instantiation_repeats(plant_fmu, unzipped):
+    solo_a = run_plant(plant_fmu, unzipped, 0.1, 2.0, tau=(10.0, 1.0))
+    solo_b = run_plant(plant_fmu, unzipped, 0.1, 2.0, tau=(-5.0, 2.0), m11=40.0)
+    a, b = Instance(plant_fmu, "vessel_a", unzipped), Instance(plant_fmu, "vessel_b", unzipped)
+    try:
+        a.initialize()
+        b.initialize(m11=40.0)
+        a.set(tau_u=10.0, tau_r=1.0)
+        b.set(tau_u=-5.0, tau_r=2.0)
+        for k in range(20):
+            a.step(k * 0.1, 0.1)
+            b.step(k * 0.1, 0.1)
+        np.testing.assert_array_equal(a.get(*STATE), solo_a)
+        np.testing.assert_array_equal(b.get(*STATE), solo_b)
+    finally:
+        a.close()
+        b.close()
+
+
+@pytest.mark.parametrize("serialize", [False, True])
+def test_state_saved_at_20s_restores_identically(plant_fmu, unzipped, serialize):
+    p = Instance(plant_fmu, "plant", unzipped)
+    try:
+        p.initialize(x0=-1.0, **CASE1_DISTURBANCE)
+        h = 0.5
+        for k in range(40):
+            p.set(tau_u=5.0 + np.sin(k * h), tau_r=np.cos(k * h))
+            p.step(k * h, h)
+        state = p.slave.getFMUstate()
+        if serialize:
+            blob = p.slave.serializeFMUstate(state)
+            p.slave.freeFMUstate(state)
+            state = p.slave.deSerializeFMUstate(blob)
+
+        def run_on():
+            out = []
+            for k in range(40, 60):
+                p.set(tau_u=5.0 + np.sin(k * h), tau_r=np.cos(k * h))
+                p.step(k * h, h)
+                out.append(p.get(*STATE, "tau_du", "tau_dr"))
+            return np.array(out)
+
+        first = run_on()
+        p.slave.setFMUstate(state)
+        second = run_on()
+        p.slave.freeFMUstate(state)
+        np.testing.assert_array_equal(first, second)
+        assert not np.allclose(first[0], first[-1])
+    finally:
+        p.close()
+
+
+@pytest.mark.parametrize("value", [float("nan"), float("inf")])
+def test_nonfinite_input_fails_the_step_naming_variable_and_time(plant_fmu, unzipped, value):
+    p = Instance(plant_fmu, "plant", unzipped)
+    try:
+        p.initialize()
+        p.step(0.0, 0.1)
+        p.set(tau_r=value)
+        with pytest.raises(FMICallException):
+            p.step(0.1, 0.1)
+        errors = [m for s, m in p.messages if s == "ERROR"]
+        assert any("tau_r" in m and "t = 0.1" in m for m in errors), p.messages
+    finally:
+        p.close()
+
+
+@pytest.mark.parametrize("param, value, why", [("m22", -3.0, "must be > 0"), ("d11", -1.0, "must be >= 0"),
+                                                ("tau_u_max", 0.0, "must be > 0"),
+                                                ("dist_v_amp", float("nan"), "not finite")])
+def test_invalid_parameter_fails_initialisation_and_host_survives(plant_fmu, unzipped, param, value, why):
+    p = Instance(plant_fmu, "bad", unzipped)
+    p.slave.setupExperiment(startTime=0.0)
+    p.slave.enterInitializationMode()
+    p.set(**{param: value})
+    with pytest.raises(FMICallException):
+        p.slave.exitInitializationMode()
+    p.close()
+    assert any(s == "ERROR" and param in m and why in m for s, m in p.messages), p.messages
+    # the process is intact: a fresh instance runs normally
+    assert np.all(np.isfinite(run_plant(plant_fmu, unzipped, 0.1, 1.0)))
