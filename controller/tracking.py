@@ -1,0 +1,239 @@
+"""The tracking controller of Fig. 2 / eq. 29, its configuration (Table 1) and presets.
+
+One `step(t, measured_state)` per controller sample:
+1. reference position: the trajectory, or the transition process (eq. 7-9) until latched;
+2. flatness (eq. 6) -> chi_R (6,), tau_R (2,);
+3. observer estimate tau_d_hat (eq. 11, corrected sign);
+4. MPC (eq. 15-28) on the error xi = [chi - chi_R (heading error wrapped), tau_err_prev];
+5. eq. 29 with the corrected sign: tau = tau_R + tau_err_prev + dtau - [tau_du_hat, tau_dr_hat]
+   (the compensation is subtracted: it cancels tau_d), clipped to [tau_min, tau_max];
+   tau_err is then re-derived from the applied tau so that the QP's input band stays exact;
+6. observer update with the applied tau held over the sample.
+"""
+from __future__ import annotations
+
+import copy
+import dataclasses
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .flatness import reference, wrap_angle
+from .mpc import MPC, TerminalCost, discretise
+from .observer import DisturbanceObserver
+from .transition import Switch, TrackingDifferentiator
+from .vessel import VesselParams, jacobians
+
+PI_2 = math.pi / 2.0
+
+
+@dataclass
+class ControllerConfig:
+    """Every tuning value of Table 1 (paper defaults as read in DESIGN.md) and the method switches.
+
+    Units: s, N, N.m, m, rad, m/s, rad/s; tuples are per axis ([tau_u, tau_r] or the 6 states).
+    kappa: eq. 21's factor, 1 < kappa < 1/rho(A+BK) (about 1.04 at h = 0.1 s).
+    speed_floor: reference speed used for the terminal design at low speed (m/s).
+    terminal_refresh_speed/_yaw_rate: move of (u_R, r_R) after which K is redesigned (DARE).
+    slack_weight: penalty w (s^T s + 1^T s) on the soft state-error bounds.
+    paper_printed_signs: use the printed (wrong) signs of eq. 11 and 29 (comparison only).
+    """
+
+    params: VesselParams = field(default_factory=VesselParams)
+    sample_time: float = 0.1
+    Np: int = 10
+    Nc: int = 10
+    Q: tuple = (100.0,) * 6
+    R: tuple = (1.0, 1.0)
+    kappa: float = 1.01
+    tau_min: tuple = (-48.0, -48.0)
+    tau_max: tuple = (48.0, 48.0)
+    dtau_min: tuple = (-10.0, -10.0)
+    dtau_max: tuple = (10.0, 10.0)
+    chi_err_min: tuple = (-10.0, -8.0, -PI_2, -2.0, -2.0, -2.0)
+    chi_err_max: tuple = (10.0, 8.0, PI_2, 2.0, 2.0, 2.0)
+    observer_gains: tuple = (3.0, 3.0, 3.0)
+    k_r: float = 0.5
+    switch_distance: float = 1.0
+    use_observer: bool = True
+    use_transition: bool = True
+    use_terminal_cost: bool = True
+    speed_floor: float = 0.1
+    terminal_refresh_speed: float = 0.05
+    terminal_refresh_yaw_rate: float = 0.02
+    slack_weight: float = 1e4
+    osqp_eps: float = 1e-6
+    osqp_max_iter: int = 4000
+    paper_printed_signs: bool = False
+
+    def __post_init__(self):
+        if not isinstance(self.params, VesselParams):
+            raise TypeError(f"params = {self.params!r}: must be a VesselParams")
+        for name, n in (("Q", 6), ("R", 2), ("tau_min", 2), ("tau_max", 2), ("dtau_min", 2),
+                        ("dtau_max", 2), ("chi_err_min", 6), ("chi_err_max", 6), ("observer_gains", 3)):
+            value = tuple(float(v) for v in np.ravel(getattr(self, name)))
+            if len(value) != n or not all(math.isfinite(v) for v in value):
+                raise ValueError(f"{name} = {getattr(self, name)!r}: must hold {n} finite numbers")
+            setattr(self, name, value)
+        for name in ("sample_time", "k_r", "speed_floor", "osqp_eps", "slack_weight",
+                     "terminal_refresh_speed", "terminal_refresh_yaw_rate"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} = {value!r}: must be a finite number > 0")
+        for name in ("Np", "Nc", "osqp_max_iter"):
+            value = getattr(self, name)
+            if int(value) != value or value < 1:
+                raise ValueError(f"{name} = {value!r}: must be an integer >= 1")
+            setattr(self, name, int(value))
+        if self.Nc > self.Np:
+            raise ValueError(f"Nc = {self.Nc} > Np = {self.Np}: the control horizon must not exceed the prediction horizon")
+        if not (math.isfinite(self.kappa) and self.kappa > 1):
+            raise ValueError(f"kappa = {self.kappa!r}: eq. 21 needs kappa > 1 (and below 1/rho(A+BK), about 1.04)")
+        if not (math.isfinite(self.switch_distance) and self.switch_distance >= 0):
+            raise ValueError(f"switch_distance = {self.switch_distance!r}: must be a finite distance >= 0 m")
+        if any(v <= 0 for v in self.Q) or any(v <= 0 for v in self.R) or any(v <= 0 for v in self.observer_gains):
+            raise ValueError(f"Q = {self.Q}, R = {self.R}, observer_gains = {self.observer_gains}: all entries must be > 0")
+        for lo, hi in (("tau_min", "tau_max"), ("dtau_min", "dtau_max"), ("chi_err_min", "chi_err_max")):
+            a, b = getattr(self, lo), getattr(self, hi)
+            if not all(x < 0 < y for x, y in zip(a, b)):
+                raise ValueError(f"{lo} = {a}, {hi} = {b}: need {lo} < 0 < {hi} in every entry")
+
+    def osqp_settings(self) -> dict:
+        """OSQP settings: fixed adaptive-rho interval (the default is time-based, not reproducible)."""
+        return dict(eps_abs=self.osqp_eps, eps_rel=self.osqp_eps, max_iter=self.osqp_max_iter,
+                    polishing=False, check_termination=10, adaptive_rho=True, adaptive_rho_interval=25,
+                    warm_starting=True, scaling=10, verbose=False)
+
+
+PRESETS = {
+    "proposed": {},
+    "method_I": {"use_observer": False},
+    "method_II": {"use_transition": False},
+    "method_III": {"use_terminal_cost": False},
+}
+
+
+def preset(name: str, **overrides) -> ControllerConfig:
+    """The configuration of a method of the paper, with any field overridden."""
+    if name not in PRESETS:
+        raise ValueError(f"unknown preset {name!r}; valid presets: {', '.join(PRESETS)}")
+    names = {f.name for f in dataclasses.fields(ControllerConfig)}
+    unknown = sorted(set(overrides) - names)
+    if unknown:
+        raise ValueError(f"unknown ControllerConfig field(s) {unknown}; valid fields: {', '.join(sorted(names))}")
+    return ControllerConfig(**{**PRESETS[name], **overrides})
+
+
+@dataclass
+class ControlOutput:
+    """One controller sample: tau (2,) [N, N.m], reference (6,), disturbance_estimate (3,), QP status."""
+
+    tau: np.ndarray
+    reference: np.ndarray
+    disturbance_estimate: np.ndarray
+    qp_status: int
+    qp_status_text: str
+    solve_time: float
+    timing: dict = field(default_factory=dict)
+
+
+def _finite_vector(value, n: int, name: str) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != (n,):
+        raise ValueError(f"{name} has shape {arr.shape}, expected ({n},)")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} = {arr.tolist()} holds NaN or inf; pass a finite [x, y, psi, u, v, r]")
+    return arr
+
+
+class TrackingController:
+    """The controller of eq. 29 tracking `trajectory` (an object with evaluate(t) -> (4, 2))."""
+
+    def __init__(self, trajectory, config: ControllerConfig, initial_state, t0: float = 0.0):
+        self.trajectory, self.config = trajectory, config
+        c = config
+        chi0 = _finite_vector(initial_state, 6, "initial_state")
+        h = c.sample_time
+        self.td = TrackingDifferentiator(chi0[:2], c.k_r, h) if c.use_transition else None
+        self.switch = Switch(c.switch_distance)
+        self.observer = DisturbanceObserver(c.params, c.observer_gains, h, chi0[3:], c.paper_printed_signs)
+        self.compensation_sign = 1.0 if c.paper_printed_signs else -1.0
+        self.terminal = (TerminalCost(c.params, h, c.Q, c.R, c.kappa, c.speed_floor,
+                                      c.terminal_refresh_speed, c.terminal_refresh_yaw_rate)
+                         if c.use_terminal_cost else None)
+        self.mpc = MPC(c.Np, c.Nc, c.Q, c.R, c.dtau_min, c.dtau_max, c.tau_min, c.tau_max,
+                       c.chi_err_min, c.chi_err_max, c.slack_weight, c.osqp_settings())
+        self.tau_min, self.tau_max = np.array(c.tau_min), np.array(c.tau_max)
+        self.heading = float(chi0[2])  # last reference heading (rad, continuous)
+        self.tau_err = np.zeros(2)  # tau_err(k-1) of eq. 18
+        self.samples = 0
+        self.t_last = float(t0)
+        if self.terminal is not None:  # a kappa outside eq. 21's window fails here, not mid-run
+            self.terminal.weight(max(c.speed_floor, np.hypot(*trajectory.evaluate(t0)[1])), 0.0, 0.0)
+
+    def _reference_derivatives(self, t: float, position: np.ndarray) -> np.ndarray:
+        derivs = np.asarray(self.trajectory.evaluate(t), dtype=float)
+        if self.td is None or self.switch.update(float(np.hypot(*(position - derivs[0])))):
+            return derivs
+        return np.vstack([self.td.step(derivs[0]), np.zeros((1, 2))])
+
+    def step(self, t: float, measured_state) -> ControlOutput:
+        """Command for the sample at time t (s) from the measured state (6,)."""
+        t_start = time.perf_counter()
+        chi = _finite_vector(measured_state, 6, "measured_state")
+        if not math.isfinite(t):
+            raise ValueError(f"t = {t!r} is not a finite time")
+        c = self.config
+        chi_R, tau_R = reference(self._reference_derivatives(t, chi[:2]), c.params, self.heading)
+        self.heading = float(chi_R[2])
+        nu = chi[3:]
+        tau_d_hat = self.observer.estimate(nu)
+        compensation = tau_d_hat[[0, 2]] if c.use_observer else np.zeros(2)
+        offset = tau_R + self.compensation_sign * compensation  # applied tau = offset + tau_err
+        err = chi - chi_R
+        err[2] = wrap_angle(err[2])
+        A, B = jacobians(chi_R, tau_R, c.params)
+        Ad, Bd = discretise(A, B, c.sample_time)
+        P = None if self.terminal is None else self.terminal.weight(chi_R[3], chi_R[5], chi_R[2])
+        t_lin = time.perf_counter()
+        qp = self.mpc.solve(err, self.tau_err, Ad, Bd, P, offset)
+        tau = np.clip(offset + self.tau_err + qp.du0, self.tau_min, self.tau_max)
+        self.tau_err = tau - offset
+        self.observer.update(nu, np.array([tau[0], 0.0, tau[1]]))
+        self.samples += 1
+        self.t_last = float(t)
+        timing = {"linearisation_terminal": t_lin - t_start, "qp_build": qp.build_time,
+                  "qp_solve": qp.solve_time, "total": time.perf_counter() - t_start}
+        return ControlOutput(tau, chi_R, tau_d_hat, qp.status, qp.status_text, qp.solve_time, timing)
+
+    def get_state(self) -> dict:
+        """The whole internal state as plain picklable data (numpy arrays, floats, bools)."""
+        state = {
+            "td_x1": None if self.td is None else self.td.x1.copy(),
+            "td_x2": None if self.td is None else self.td.x2.copy(),
+            "latched": self.switch.latched,
+            "observer_z": self.observer.z.copy(),
+            "tau_err": self.tau_err.copy(),
+            "heading": self.heading,
+            "samples": self.samples,
+            "t_last": self.t_last,
+            "mpc": self.mpc.get_state(),
+            "terminal": None if self.terminal is None else self.terminal.get_state(),
+        }
+        return copy.deepcopy(state)
+
+    def set_state(self, state: dict) -> None:
+        """Restore a state from get_state(); the following outputs are then bit-identical."""
+        state = copy.deepcopy(state)
+        if self.td is not None:
+            self.td.x1, self.td.x2 = state["td_x1"], state["td_x2"]
+        self.switch.latched = bool(state["latched"])
+        self.observer.z = state["observer_z"]
+        self.tau_err = state["tau_err"]
+        self.heading = float(state["heading"])
+        self.samples, self.t_last = int(state["samples"]), float(state["t_last"])
+        self.mpc.set_state(state["mpc"])
+        if self.terminal is not None:
+            self.terminal.set_state(state["terminal"])

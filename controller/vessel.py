@@ -1,0 +1,86 @@
+"""3-DOF surface-vessel model of eq. 1/5 (Wang et al. 2022) and its Jacobians (eq. 13-14).
+
+State chi (6,) = [x, y, psi, u, v, r] (m, m, rad, m/s, m/s, rad/s); actuated input
+tau (2,) = [tau_u, tau_r] (N, N.m), the sway force being zero (underactuated);
+disturbance tau_d (3,) = [tau_du, tau_dv, tau_dr] (N, N, N.m).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class VesselParams:
+    """Inertia (kg, kg, kg.m2) and linear damping (kg/s, kg/s, kg.m2/s); Table 1 defaults."""
+
+    m11: float = 25.8
+    m22: float = 33.8
+    m33: float = 2.76
+    d11: float = 12.0
+    d22: float = 17.0
+    d33: float = 0.5
+
+    def __post_init__(self):
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if not (np.isfinite(value) and value > 0):
+                raise ValueError(f"VesselParams.{f.name} = {value!r}: must be a finite number > 0")
+
+    @property
+    def M(self) -> np.ndarray:
+        """Inertia matrix (3, 3)."""
+        return np.diag([self.m11, self.m22, self.m33])
+
+    @property
+    def D(self) -> np.ndarray:
+        """Linear damping matrix D (3, 3)."""
+        return np.diag([self.d11, self.d22, self.d33])
+
+    def C(self, nu: np.ndarray) -> np.ndarray:
+        """Coriolis-centripetal matrix C(nu) (3, 3) of eq. 1."""
+        u, v, _ = nu
+        return np.array([
+            [0.0, 0.0, -self.m22 * v],
+            [0.0, 0.0, self.m11 * u],
+            [self.m22 * v, -self.m11 * u, 0.0],
+        ])
+
+
+def dynamics(chi, tau, params: VesselParams, tau_d=None) -> np.ndarray:
+    """chi_dot (6,) of eq. 1: eta_dot = J(psi) nu, M nu_dot = tau - C(nu) nu - D nu + tau_d."""
+    x, y, psi, u, v, r = chi
+    tau_u, tau_r = tau
+    du, dv, dr = (0.0, 0.0, 0.0) if tau_d is None else tau_d
+    p = params
+    c, s = np.cos(psi), np.sin(psi)
+    return np.array([
+        u * c - v * s,
+        u * s + v * c,
+        r,
+        (p.m22 * v * r - p.d11 * u + tau_u + du) / p.m11,
+        (-p.m11 * u * r - p.d22 * v + dv) / p.m22,
+        ((p.m11 - p.m22) * u * v - p.d33 * r + tau_r + dr) / p.m33,
+    ])
+
+
+def jacobians(chi, tau, params: VesselParams) -> tuple[np.ndarray, np.ndarray]:
+    """A = df/dchi (6, 6) and B = df/dtau (6, 2) of the nominal model at (chi, tau) (eq. 13-14).
+
+    B does not depend on the point; A does not depend on tau (the model is affine in tau).
+    """
+    _, _, psi, u, v, r = chi
+    p = params
+    c, s = np.cos(psi), np.sin(psi)
+    A = np.zeros((6, 6))
+    A[0, 2], A[0, 3], A[0, 4] = -u * s - v * c, c, -s
+    A[1, 2], A[1, 3], A[1, 4] = u * c - v * s, s, c
+    A[2, 5] = 1.0
+    A[3, 3], A[3, 4], A[3, 5] = -p.d11 / p.m11, p.m22 * r / p.m11, p.m22 * v / p.m11
+    A[4, 3], A[4, 4], A[4, 5] = -p.m11 * r / p.m22, -p.d22 / p.m22, -p.m11 * u / p.m22
+    A[5, 3], A[5, 4], A[5, 5] = (p.m11 - p.m22) * v / p.m33, (p.m11 - p.m22) * u / p.m33, -p.d33 / p.m33
+    B = np.zeros((6, 2))
+    B[3, 0] = 1.0 / p.m11
+    B[5, 1] = 1.0 / p.m33
+    return A, B
