@@ -1,0 +1,49 @@
+"""`usv-cosim`: the command line. Each command module exposes `add_parser(subparsers)`
+and sets `func(args) -> int` on its parser; COMMANDS lists the modules (add one line to
+add a command). Errors print as one message with exit code 2 (`--debug`: traceback).
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+import traceback
+
+COMMANDS = [
+    "orchestrator.cmd_run",   # run, compare
+    "orchestrator.cmd_plot",  # plot
+    "orchestrator.cmd_fmu",   # validate, info
+]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser with every command of COMMANDS."""
+    parser = argparse.ArgumentParser(
+        prog="usv-cosim", description="Co-simulate the USV plant and its MPC controller FMUs.",
+        epilog="example: usv-cosim run scenarios/case1_line.toml --variant method_I --out results/c1",
+    )
+    parser.add_argument("--debug", action="store_true", help="show the traceback of an error")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name in COMMANDS:
+        importlib.import_module(name).add_parser(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point; returns the exit code (0 ok, 1 a run failed or problems found, 2 error)."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except KeyboardInterrupt:
+        print("usv-cosim: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # one clear message, no traceback unless --debug
+        if args.debug:
+            traceback.print_exc()
+        print(f"usv-cosim {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

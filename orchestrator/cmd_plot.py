@@ -1,0 +1,50 @@
+"""`usv-cosim plot`: redraw the plots of a results folder (one run, or a compare folder)."""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from orchestrator import plots, results
+from orchestrator.errors import UsvCosimError
+
+
+def add_parser(subparsers) -> None:
+    """Register `plot`."""
+    p = subparsers.add_parser(
+        "plot", help="plot a results folder",
+        description="Draw trajectory, velocities, thrust, observer and error plots from RESULTS "
+                    "(a folder with results.csv, or a compare folder whose subfolders have one: "
+                    "overlaid).",
+        epilog="example: usv-cosim plot results/case2_sine --out figures/",
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("results", metavar="RESULTS", type=Path, help="results folder")
+    p.add_argument("--out", metavar="DIR", type=Path, help="where to write the PNGs (default: RESULTS)")
+    p.set_defaults(func=cmd_plot)
+
+
+def _signals(folder: Path, columns) -> dict[str, str]:
+    meta = folder / results.METRICS_JSON
+    if meta.is_file():
+        return json.loads(meta.read_text()).get("signals", {})
+    # without metrics.json, assume the contract's names on instances `plant` and `controller`
+    return {c: c for c in columns}
+
+
+def cmd_plot(args) -> int:
+    folder = args.results
+    if (folder / results.RESULTS_CSV).is_file():
+        runs_dirs = [folder]
+    else:
+        runs_dirs = sorted(p.parent for p in folder.glob(f"*/{results.RESULTS_CSV}"))
+    if not runs_dirs:
+        raise UsvCosimError(f"no {results.RESULTS_CSV} in {str(folder)!r} or its subfolders "
+                            "(write one with `usv-cosim run` or `usv-cosim compare`)")
+    runs, signals = {}, {}
+    for d in runs_dirs:
+        t, out = results.read_csv(d / results.RESULTS_CSV)
+        runs[d.name] = (t, out)
+        signals = signals or _signals(d, out)
+    for path in plots.plot_all(runs, signals, args.out or folder):
+        print(path)
+    return 0

@@ -1,0 +1,116 @@
+"""Run a scenario (one variant) and collect its results: `run_scenario`, `compare_scenario`.
+
+Usable from Dask workers: inputs and the RunResult are picklable, there is no global state
+beyond a per-process cache of extracted FMUs (orchestrator.fmu), and every run creates
+and frees its own FMU instances.
+"""
+from __future__ import annotations
+
+import time as _time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from orchestrator import plots, results
+from orchestrator.errors import FMUError
+from orchestrator.master import Manipulator, Master, Observer
+from orchestrator.metrics import compute_metrics, signal_columns
+from orchestrator.recorder import Progress, Recorder
+from orchestrator.scenario import Scenario, check_scenario, load_scenario
+
+
+@dataclass
+class RunResult:
+    """Outcome of one run.
+
+    status: "ok" or "failed" (an FMU returned Discard/Error/Fatal; `error` says which,
+    when and its log; outputs hold the points recorded until then). time: (n,) s;
+    outputs: {"<instance>.<variable>": (n,)}; metrics: see orchestrator.metrics.METRICS
+    plus wall_time (s) and realtime_factor (simulated s per wall s of the stepping loop).
+    """
+
+    scenario: str
+    variant: str | None
+    status: str
+    error: str | None
+    time: np.ndarray
+    outputs: dict[str, np.ndarray]
+    metrics: dict[str, float]
+    signals: dict[str, str] = field(default_factory=dict)
+    out_dir: Path | None = None
+
+
+def prepare(scenario: Scenario | str | Path, variant: str | None = None,
+            overrides: dict | None = None) -> Scenario:
+    """The scenario (loaded if a path) with the variant, then the overrides, applied."""
+    sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    return sc.with_variant(variant).with_overrides(overrides)
+
+
+def run_scenario(scenario: Scenario | str | Path, variant: str | None = None,
+                 overrides: dict | None = None, out_dir: str | Path | None = None,
+                 progress: bool = False, manipulators: list[Manipulator] = (),
+                 observers: list[Observer] = ()) -> RunResult:
+    """Run one variant of a scenario through its FMUs.
+
+    overrides: {"<instance>.<parameter>": value, "step_size"|"start_time"|"stop_time": s}.
+    out_dir: if given, results.csv, metrics.json and the plots are written there (also
+    for a failed run). Bad scenarios raise ScenarioError before any FMU is instantiated.
+    """
+    sc = prepare(scenario, variant, overrides)
+    resolved = check_scenario(sc)
+    recorder = Recorder(sc.experiment.n_steps)
+    obs = [recorder, *observers]
+    if progress:
+        obs.append(Progress(sc.experiment.n_steps, f"{sc.name}:{sc.variant or 'base'}"))
+    status, error = "ok", None
+    wall0 = _time.perf_counter()
+    try:
+        Master(sc, resolved, manipulators, obs).run()
+    except FMUError as exc:
+        status, error = "failed", str(exc)
+    wall = _time.perf_counter() - wall0
+    signals = signal_columns(sc)
+    metrics = compute_metrics(recorder.time, recorder.outputs, signals, sc.experiment.t_settle)
+    simulated = float(recorder.time[-1] - recorder.time[0]) if len(recorder.time) > 1 else 0.0
+    metrics["wall_time"] = wall
+    metrics["realtime_factor"] = simulated / wall if wall > 0 else float("nan")
+    result = RunResult(sc.name, sc.variant, status, error, recorder.time, recorder.outputs,
+                       metrics, signals, Path(out_dir) if out_dir is not None else None)
+    if out_dir is not None:
+        write_run(result)
+    return result
+
+
+def write_run(result: RunResult) -> None:
+    """results.csv, metrics.json and the PNG plots of one run into result.out_dir."""
+    out = result.out_dir
+    out.mkdir(parents=True, exist_ok=True)
+    results.write_csv(out / results.RESULTS_CSV, result.time, result.outputs)
+    results.write_metrics(out / results.METRICS_JSON, result.metrics, scenario=result.scenario,
+                          variant=result.variant, status=result.status, error=result.error,
+                          signals=result.signals)
+    if len(result.time) > 1:
+        plots.plot_all({result.variant or result.scenario: (result.time, result.outputs)},
+                       result.signals, out)
+
+
+def compare_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = None,
+                     overrides: dict | None = None, progress: bool = False,
+                     variants: list[str] | None = None) -> dict[str, RunResult]:
+    """Run every variant (or those listed); with out_dir, one folder per variant plus the
+    overlaid plots and `metrics.md` (the table of all variants) in out_dir itself."""
+    sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    names = variants or list(sc.variants) or [None]
+    out = Path(out_dir) if out_dir is not None else None
+    runs = {}
+    for name in names:
+        sub = out / (name or "base") if out is not None else None
+        runs[name or "base"] = run_scenario(sc, name, overrides, sub, progress)
+    if out is not None:
+        ok = {k: (r.time, r.outputs) for k, r in runs.items() if len(r.time) > 1}
+        if ok:
+            plots.plot_all(ok, next(iter(runs.values())).signals, out)
+        (out / "metrics.md").write_text(results.metrics_table({k: r.metrics for k, r in runs.items()}) + "\n")
+    return runs

@@ -1,0 +1,412 @@
+"""Scenario files: TOML (tomllib) describing FMUs, parameters, connections, experiment, variants.
+
+Format (see scenarios/case1_line.toml)::
+
+    name = "case1_line"
+    description = "..."
+    default_variant = "proposed"          # optional: applied when no variant is asked for
+
+    [experiment]                          # times in s
+    start_time = 0.0
+    stop_time = 100.0
+    step_size = 0.1                       # communication step h
+    t_settle = 20.0                       # metrics window starts here (default 20 s)
+
+    [[fmus]]                              # Gauss-Seidel order: the order of this list
+    name = "controller"                   # instance name (prefix of the recorded columns)
+    fmu = "USVController"                 # built-in name or path (relative to this file)
+    role = "controller"                   # optional; defaults to the name if it is
+                                          # "plant" or "controller"
+    [fmus.parameters]
+    method = "proposed"
+
+    [[fmus]]
+    name = "plant"
+    fmu = "USVPlant"
+    [fmus.parameters]
+    x0 = -1.0
+    [fmus.mapping]                        # optional: contract name = this FMU's name
+    x = "north"
+
+    [variants.method_I]                   # named overrides: instance.parameter = value
+    controller.method = "method_I"        # or experiment.stop_time = ...
+
+An optional top-level array `connections = [{from = "plant.x", to = "controller.x"}, ...]`
+(written before the first table) replaces the contract's default connections.
+
+Without `connections`, the contract of INTERFACE.md connects the `plant` role's x, y, psi,
+u, v, r to the `controller` role's inputs of the same names and tau_u, tau_r back, each
+name passed through the instance's `mapping`. The top-level `links`, `events`, `realtime`
+and `seed` are kept unvalidated in `Scenario.extras` (hardware-in-the-loop features).
+"""
+from __future__ import annotations
+
+import copy
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from orchestrator import fmu as fmu_files
+from orchestrator.errors import ScenarioError
+
+PLANT_TO_CONTROLLER = ("x", "y", "psi", "u", "v", "r")
+CONTROLLER_TO_PLANT = ("tau_u", "tau_r")
+ROLES = ("plant", "controller")
+RESERVED_KEYS = ("links", "events", "realtime", "seed")
+EXPERIMENT_KEYS = ("start_time", "stop_time", "step_size", "t_settle")
+_TOP_KEYS = ("name", "description", "default_variant", "experiment", "fmus", "connections",
+             "variants") + RESERVED_KEYS
+_FMU_KEYS = ("name", "fmu", "role", "parameters", "mapping")
+Value = float | int | bool | str
+
+
+@dataclass(frozen=True)
+class Connection:
+    """One value passed each step from source.source_variable to target.target_variable."""
+
+    source: str
+    source_variable: str
+    target: str
+    target_variable: str
+
+    def __str__(self) -> str:
+        return f"{self.source}.{self.source_variable} -> {self.target}.{self.target_variable}"
+
+
+@dataclass
+class FMUSpec:
+    """One FMU instance of a scenario: instance name, FMU reference, role, parameters, mapping."""
+
+    name: str
+    fmu: str
+    role: str | None = None
+    parameters: dict[str, Value] = field(default_factory=dict)
+    mapping: dict[str, str] = field(default_factory=dict)
+
+    def variable(self, contract_name: str) -> str:
+        """This FMU's name for a variable of the interface contract."""
+        return self.mapping.get(contract_name, contract_name)
+
+
+@dataclass
+class Experiment:
+    """Fixed-step experiment: start and stop time, step size h and metrics window start (s)."""
+
+    start_time: float = 0.0
+    stop_time: float = 100.0
+    step_size: float = 0.1
+    t_settle: float = 20.0
+
+    @property
+    def n_steps(self) -> int:
+        """Number of communication steps from start to stop (stop rounded to whole steps)."""
+        return int(round((self.stop_time - self.start_time) / self.step_size))
+
+
+@dataclass
+class Scenario:
+    """A loaded, structurally validated scenario. FMU-level checks: `check_scenario`."""
+
+    name: str
+    fmus: list[FMUSpec]
+    experiment: Experiment
+    description: str = ""
+    path: Path | None = None
+    explicit_connections: list[Connection] | None = None
+    variants: dict[str, dict[str, Value]] = field(default_factory=dict)
+    default_variant: str | None = None
+    variant: str | None = None
+    extras: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def base_dir(self) -> Path:
+        """Folder relative FMU paths are taken from (the scenario file's folder)."""
+        return self.path.parent if self.path is not None else Path.cwd()
+
+    def instance(self, name: str) -> FMUSpec:
+        """The FMU instance called `name`; ScenarioError naming the instances otherwise."""
+        for spec in self.fmus:
+            if spec.name == name:
+                return spec
+        raise ScenarioError(
+            f"scenario {self.name!r} has no FMU instance {name!r}; "
+            f"instances: {', '.join(s.name for s in self.fmus)}"
+        )
+
+    def role(self, role: str) -> FMUSpec | None:
+        """The instance playing `role` ("plant" or "controller"), or None."""
+        return next((s for s in self.fmus if s.role == role), None)
+
+    def signal(self, role: str, contract_name: str) -> str | None:
+        """Recorded column `<instance>.<variable>` of a contract variable, or None."""
+        spec = self.role(role)
+        return None if spec is None else f"{spec.name}.{spec.variable(contract_name)}"
+
+    @property
+    def connections(self) -> list[Connection]:
+        """The explicit connections, or the contract's defaults through the mappings."""
+        if self.explicit_connections is not None:
+            return list(self.explicit_connections)
+        plant, ctrl = self.role("plant"), self.role("controller")
+        if plant is None or ctrl is None:
+            raise ScenarioError(
+                f"scenario {self.name!r}: without a `connections` list it needs one FMU with "
+                "role 'plant' and one with role 'controller' (set `role` or name them so)"
+            )
+        out = [Connection(plant.name, plant.variable(n), ctrl.name, ctrl.variable(n))
+               for n in PLANT_TO_CONTROLLER]
+        out += [Connection(ctrl.name, ctrl.variable(n), plant.name, plant.variable(n))
+                for n in CONTROLLER_TO_PLANT]
+        return out
+
+    def with_overrides(self, overrides: dict[str, Value] | None) -> Scenario:
+        """A copy with `{"<instance>.<parameter>": value, "step_size": h, ...}` applied."""
+        new = copy.deepcopy(self)
+        for key, value in (overrides or {}).items():
+            if key in EXPERIMENT_KEYS:
+                setattr(new.experiment, key, _number(value, f"override {key!r}"))
+                continue
+            instance, dot, param = key.partition(".")
+            if not dot or not param:
+                raise ScenarioError(
+                    f"override {key!r}: use '<instance>.<parameter>' or one of "
+                    f"{', '.join(EXPERIMENT_KEYS)}"
+                )
+            new.instance(instance).parameters[param] = _value(value, f"override {key!r}")
+        _check_experiment(new.experiment, f"scenario {new.name!r}")
+        return new
+
+    def with_variant(self, variant: str | None) -> Scenario:
+        """A copy with the named variant applied (None: the default variant, if any)."""
+        name = variant if variant is not None else self.default_variant
+        if name is None:
+            return copy.deepcopy(self)
+        if name not in self.variants:
+            raise ScenarioError(
+                f"scenario {self.name!r} has no variant {name!r}; "
+                f"variants: {', '.join(self.variants) or '(none)'}"
+            )
+        new = self.with_overrides(self.variants[name])
+        new.variant = name
+        return new
+
+    def with_fmu(self, instance: str, ref: str) -> Scenario:
+        """A copy where instance `instance` uses the FMU `ref` (path or built-in name)."""
+        new = copy.deepcopy(self)
+        new.instance(instance).fmu = str(ref)
+        return new
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario TOML file; ScenarioError naming the problem otherwise."""
+    path = Path(path)
+    if not path.is_file():
+        raise ScenarioError(f"scenario file {str(path)!r} does not exist")
+    try:
+        with path.open("rb") as fh:
+            data = tomllib.load(fh)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"scenario {str(path)!r} is not valid TOML: {exc}") from exc
+    return parse_scenario(data, path=path.resolve())
+
+
+def parse_scenario(data: dict[str, Any], path: Path | None = None) -> Scenario:
+    """Build a Scenario from the TOML table `data` (what `load_scenario` reads)."""
+    where = f"scenario {str(path) if path else '<table>'!r}"
+    _no_unknown(data, _TOP_KEYS, where)
+    name = data.get("name", path.stem if path else "scenario")
+    experiment = _parse_experiment(data.get("experiment", {}), where)
+    fmus = _parse_fmus(data.get("fmus"), where)
+    connections = None
+    if "connections" in data:
+        connections = [_parse_connection(c, i, fmus, where) for i, c in enumerate(data["connections"])]
+    variants = {}
+    for vname, table in data.get("variants", {}).items():
+        if not isinstance(table, dict):
+            raise ScenarioError(f"{where}: [variants.{vname}] must be a table of overrides")
+        variants[vname] = _flatten_variant(table, vname, fmus, where)
+    default_variant = data.get("default_variant")
+    if default_variant is not None and default_variant not in variants:
+        raise ScenarioError(
+            f"{where}: default_variant {default_variant!r} is not one of the variants "
+            f"({', '.join(variants) or 'none defined'})"
+        )
+    scenario = Scenario(
+        name=str(name), fmus=fmus, experiment=experiment,
+        description=str(data.get("description", "")), path=path,
+        explicit_connections=connections, variants=variants, default_variant=default_variant,
+        extras={k: copy.deepcopy(data[k]) for k in RESERVED_KEYS if k in data},
+    )
+    scenario.connections  # noqa: B018 -- raises now if the default connections cannot be built
+    return scenario
+
+
+def _no_unknown(table: dict, allowed: tuple[str, ...], where: str) -> None:
+    unknown = [k for k in table if k not in allowed]
+    if unknown:
+        raise ScenarioError(
+            f"{where}: unknown key(s) {', '.join(map(repr, unknown))}; allowed: {', '.join(allowed)}"
+        )
+
+
+def _number(value: Any, where: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ScenarioError(f"{where}: expected a number, got {value!r}")
+    return float(value)
+
+
+def _value(value: Any, where: str) -> Value:
+    if not isinstance(value, (bool, int, float, str)):
+        raise ScenarioError(f"{where}: expected a number, boolean or string, got {value!r}")
+    return value
+
+
+def _check_experiment(exp: Experiment, where: str) -> None:
+    if not exp.step_size > 0:
+        raise ScenarioError(f"{where}: step_size must be positive, got {exp.step_size} s")
+    if not exp.stop_time > exp.start_time:
+        raise ScenarioError(
+            f"{where}: stop_time ({exp.stop_time} s) must be after start_time ({exp.start_time} s)"
+        )
+    if exp.step_size > exp.stop_time - exp.start_time:
+        raise ScenarioError(
+            f"{where}: step_size {exp.step_size} s is longer than the run "
+            f"({exp.stop_time - exp.start_time} s)"
+        )
+
+
+def _parse_experiment(table: Any, where: str) -> Experiment:
+    if not isinstance(table, dict):
+        raise ScenarioError(f"{where}: [experiment] must be a table")
+    _no_unknown(table, EXPERIMENT_KEYS, f"{where} [experiment]")
+    exp = Experiment(**{k: _number(v, f"{where} experiment.{k}") for k, v in table.items()})
+    _check_experiment(exp, where)
+    return exp
+
+
+def _parse_fmus(entries: Any, where: str) -> list[FMUSpec]:
+    if not isinstance(entries, list) or not entries:
+        raise ScenarioError(f"{where}: needs at least one [[fmus]] entry with `name` and `fmu`")
+    specs: list[FMUSpec] = []
+    for i, entry in enumerate(entries):
+        at = f"{where} fmus[{i}]"
+        if not isinstance(entry, dict):
+            raise ScenarioError(f"{at}: must be a table")
+        _no_unknown(entry, _FMU_KEYS, at)
+        for key in ("name", "fmu"):
+            if not isinstance(entry.get(key), str) or not entry[key]:
+                raise ScenarioError(f"{at}: `{key}` (a string) is required")
+        name = entry["name"]
+        if "." in name or any(s.name == name for s in specs):
+            raise ScenarioError(f"{at}: instance name {name!r} is duplicated or contains '.'")
+        role = entry.get("role", name if name in ROLES else None)
+        if role is not None and role not in ROLES:
+            raise ScenarioError(f"{at}: role {role!r} must be one of {', '.join(ROLES)}")
+        if role is not None and any(s.role == role for s in specs):
+            raise ScenarioError(f"{at}: a second FMU with role {role!r}")
+        params = entry.get("parameters", {})
+        mapping = entry.get("mapping", {})
+        if not isinstance(params, dict) or not isinstance(mapping, dict):
+            raise ScenarioError(f"{at}: `parameters` and `mapping` must be tables")
+        params = {k: _value(v, f"{at} parameters.{k}") for k, v in params.items()}
+        for k, v in mapping.items():
+            if not isinstance(v, str):
+                raise ScenarioError(f"{at} mapping.{k}: expected the FMU's variable name (string)")
+        specs.append(FMUSpec(name=name, fmu=entry["fmu"], role=role, parameters=params,
+                             mapping=dict(mapping)))
+    return specs
+
+
+def _split_ref(ref: Any, fmus: list[FMUSpec], at: str) -> tuple[str, str]:
+    if not isinstance(ref, str) or "." not in ref:
+        raise ScenarioError(f"{at}: expected '<instance>.<variable>', got {ref!r}")
+    instance, _, variable = ref.partition(".")
+    if instance not in {s.name for s in fmus}:
+        raise ScenarioError(
+            f"{at}: unknown instance {instance!r}; instances: {', '.join(s.name for s in fmus)}"
+        )
+    return instance, variable
+
+
+def _parse_connection(entry: Any, i: int, fmus: list[FMUSpec], where: str) -> Connection:
+    at = f"{where} connections[{i}]"
+    if not isinstance(entry, dict) or set(entry) != {"from", "to"}:
+        raise ScenarioError(f"{at}: expected {{from = \"inst.var\", to = \"inst.var\"}}")
+    return Connection(*_split_ref(entry["from"], fmus, at), *_split_ref(entry["to"], fmus, at))
+
+
+def _flatten_variant(table: dict, vname: str, fmus: list[FMUSpec], where: str) -> dict[str, Value]:
+    at = f"{where} [variants.{vname}]"
+    names = {s.name for s in fmus}
+    flat: dict[str, Value] = {}
+    for key, value in table.items():
+        if key == "description":
+            continue
+        if key == "experiment" and isinstance(value, dict):
+            for k, v in value.items():
+                if k not in EXPERIMENT_KEYS:
+                    raise ScenarioError(f"{at}: experiment.{k} is not one of {', '.join(EXPERIMENT_KEYS)}")
+                flat[k] = _number(v, f"{at} experiment.{k}")
+        elif key in names and isinstance(value, dict):
+            for k, v in value.items():
+                flat[f"{key}.{k}"] = _value(v, f"{at} {key}.{k}")
+        else:
+            raise ScenarioError(
+                f"{at}: {key!r} is neither an instance ({', '.join(sorted(names))}) nor `experiment`"
+            )
+    return flat
+
+
+# ---- checks against the FMUs' model descriptions ---------------------------------------
+
+@dataclass
+class ResolvedFMU:
+    """An instance's FMU file and its parsed model description."""
+
+    spec: FMUSpec
+    path: Path
+    description: Any  # fmpy.model_description.ModelDescription
+
+
+def check_scenario(scenario: Scenario) -> dict[str, ResolvedFMU]:
+    """Resolve every FMU and check parameters and connections against the FMUs.
+
+    Returns {instance: ResolvedFMU}. Raises ScenarioError for a missing FMU, a parameter
+    the FMU does not have, a connection to a variable that does not exist (with the
+    nearest names) and an input that is neither connected nor given a value.
+    """
+    resolved = {}
+    for spec in scenario.fmus:
+        path = fmu_files.resolve_fmu(spec.fmu, scenario.base_dir)
+        resolved[spec.name] = ResolvedFMU(spec, path, fmu_files.model_description(path))
+    for spec in scenario.fmus:
+        md = resolved[spec.name].description
+        for pname in spec.parameters:
+            var = fmu_files.lookup(md, pname, f"parameter {spec.name}.{pname}", spec.name,
+                                   ("parameter", "input"))
+            if var.variability == "constant":
+                raise ScenarioError(f"parameter {spec.name}.{pname} is a constant of the FMU")
+            fmu_files.check_value(var, spec.parameters[pname], f"{spec.name}.{pname}")
+    connected = set()
+    for con in scenario.connections:
+        fmu_files.lookup(resolved[con.source].description, con.source_variable,
+                         f"connection {con}", con.source, ("output",))
+        fmu_files.lookup(resolved[con.target].description, con.target_variable,
+                         f"connection {con}", con.target, ("input",))
+        if (con.target, con.target_variable) in connected:
+            raise ScenarioError(f"connection {con}: input {con.target}.{con.target_variable} "
+                                "is already connected")
+        connected.add((con.target, con.target_variable))
+    for spec in scenario.fmus:
+        for var in resolved[spec.name].description.modelVariables:
+            if (var.causality == "input" and (spec.name, var.name) not in connected
+                    and var.name not in spec.parameters):
+                hint = " (map it with [fmus.mapping] or list it in `connections`)" \
+                    if spec.role is not None else ""
+                raise ScenarioError(
+                    f"input {spec.name}.{var.name} is not connected{hint}; connect it or give "
+                    f"it a value in the instance's [fmus.parameters]"
+                )
+    return resolved
+

@@ -1,0 +1,150 @@
+"""Scenario loading and checking: every bad scenario fails with a message naming the problem."""
+from __future__ import annotations
+
+import textwrap
+from pathlib import Path
+
+import pytest
+from test_orchestrator_fmus import test_fmus  # noqa: F401 (fixture)
+
+from orchestrator.errors import ScenarioError
+from orchestrator.runner import run_scenario
+from orchestrator.scenario import check_scenario, load_scenario, parse_scenario
+
+REPO = Path(__file__).resolve().parents[1]
+
+TOY = """
+name = "toy"
+{top}
+[experiment]
+stop_time = {stop}
+step_size = {step}
+[[fmus]]
+name = "controller"
+fmu = "{controller}"
+[fmus.parameters]
+gain = 2.0
+{ctrl_params}
+[[fmus]]
+name = "plant"
+fmu = "{plant}"
+[fmus.parameters]
+x0 = -1.0
+{plant_extra}
+[variants.fast]
+controller.gain = 4.0
+"""
+
+
+def write(tmp_path: Path, fmus: dict, **fields) -> Path:
+    """A toy scenario file (ToyController + ToyPlant) with fields substituted."""
+    values = dict(top="", stop=1.0, step=0.1, controller=fmus["ToyController"].as_posix(),
+                  plant=fmus["ToyPlant"].as_posix(), ctrl_params="", plant_extra="")
+    values.update(fields)
+    path = tmp_path / "toy.toml"
+    path.write_text(textwrap.dedent(TOY.format(**values)))
+    return path
+
+
+def test_shipped_scenarios_load_with_the_paper_values():
+    c1 = load_scenario(REPO / "scenarios" / "case1_line.toml")
+    c2 = load_scenario(REPO / "scenarios" / "case2_sine.toml")
+    for sc in (c1, c2):
+        assert list(sc.variants) == ["proposed", "method_I", "method_II", "method_III"]
+        assert [s.name for s in sc.fmus] == ["controller", "plant"]
+        plant = sc.instance("plant").parameters
+        assert (plant["x0"], plant["dist_u_bias"], plant["dist_v_amp"], plant["dist_r_omega"]) == (-1.0, 5.0, 1.0, 0.2)
+        assert sc.experiment.step_size == 0.1 and sc.experiment.t_settle == 20.0
+    assert c1.experiment.stop_time == 100.0 and c2.experiment.stop_time == 150.0
+    assert c1.instance("controller").parameters["trajectory_slope"] == 0.3
+    assert c2.instance("controller").parameters["trajectory_amplitude"] == 10.0
+    assert c1.with_variant("method_II").instance("controller").parameters["method"] == "method_II"
+
+
+def test_default_connections_follow_the_contract_and_mapping():
+    sc = parse_scenario({
+        "fmus": [{"name": "controller", "fmu": "USVController"},
+                 {"name": "plant", "fmu": "other.fmu", "mapping": {"x": "north", "tau_u": "thrust"}}],
+    })
+    cons = {str(c) for c in sc.connections}
+    assert "plant.north -> controller.x" in cons
+    assert "controller.tau_u -> plant.thrust" in cons
+    assert "plant.y -> controller.y" in cons
+    assert len(cons) == 8
+
+
+def test_reserved_tables_are_kept_in_extras():
+    sc = parse_scenario({"fmus": [{"name": "controller", "fmu": "a.fmu"}, {"name": "plant", "fmu": "b.fmu"}],
+                         "links": [{"to": "controller.x", "delay": 0.2}], "seed": 7, "events": [], "realtime": {}})
+    assert sc.extras == {"links": [{"to": "controller.x", "delay": 0.2}], "seed": 7, "events": [], "realtime": {}}
+
+
+def test_overrides_and_variants_apply_without_changing_the_original(tmp_path, test_fmus):
+    sc = load_scenario(write(tmp_path, test_fmus))
+    new = sc.with_variant("fast").with_overrides({"plant.x0": -3.0, "stop_time": 2.0})
+    assert new.instance("controller").parameters["gain"] == 4.0
+    assert new.instance("plant").parameters["x0"] == -3.0 and new.experiment.stop_time == 2.0
+    assert sc.instance("plant").parameters["x0"] == -1.0 and sc.experiment.stop_time == 1.0
+
+
+@pytest.mark.parametrize("fields, message", [
+    (dict(step=0.0), "step_size must be positive"),
+    (dict(step=-0.1), "step_size must be positive"),
+    (dict(stop=0.0), "stop_time (0.0 s) must be after start_time"),
+    (dict(top='colour = "red"'), "unknown key(s) 'colour'"),
+    (dict(top='default_variant = "slow"'), "default_variant 'slow' is not one of the variants (fast)"),
+])
+def test_structural_errors_are_named(tmp_path, test_fmus, fields, message):
+    with pytest.raises(ScenarioError) as err:
+        load_scenario(write(tmp_path, test_fmus, **fields))
+    assert message in str(err.value)
+
+
+def test_missing_variant_lists_the_variants(tmp_path, test_fmus):
+    with pytest.raises(ScenarioError, match=r"no variant 'method_IV'; variants: fast"):
+        run_scenario(write(tmp_path, test_fmus), variant="method_IV")
+
+
+def test_missing_fmu_path_is_named(tmp_path, test_fmus):
+    path = write(tmp_path, test_fmus, plant="does/not/exist.fmu")
+    with pytest.raises(ScenarioError, match=r"FMU file '.*does/not/exist.fmu' does not exist"):
+        run_scenario(path)
+
+
+def test_missing_builtin_fmu_says_how_to_build_it(tmp_path, test_fmus, monkeypatch):
+    monkeypatch.setenv("USV_COSIM_FMU_DIR", str(tmp_path / "empty"))
+    with pytest.raises(ScenarioError, match=r"built-in FMU 'USVPlant' not found .*make fmus"):
+        check_scenario(load_scenario(write(tmp_path, test_fmus, plant="USVPlant")))
+
+
+def test_unknown_parameter_lists_nearest_names(tmp_path, test_fmus):
+    path = write(tmp_path, test_fmus, ctrl_params="gian = 3.0")
+    with pytest.raises(ScenarioError, match=r"parameter controller.gian: .*has no parameter/input 'gian'; "
+                                            r"nearest names: gain"):
+        run_scenario(path)
+
+
+def test_unknown_override_parameter_is_named(tmp_path, test_fmus):
+    with pytest.raises(ScenarioError, match=r"plant.mass.*has no parameter/input 'mass'"):
+        run_scenario(write(tmp_path, test_fmus), overrides={"plant.mass": 3.0})
+
+
+def test_connection_to_missing_variable_lists_nearest_names(tmp_path, test_fmus):
+    path = write(tmp_path, test_fmus, top='connections = [{from = "plant.xx", to = "controller.x"}]')
+    with pytest.raises(ScenarioError, match=r"connection plant.xx -> controller.x: .*has no output 'xx'; "
+                                            r"nearest names: x"):
+        check_scenario(load_scenario(path))
+
+
+def test_unconnected_controller_input_is_named(tmp_path, test_fmus):
+    cons = ", ".join(f'{{from = "plant.{n}", to = "controller.{n}"}}' for n in ("x", "y", "psi", "u", "v"))
+    cons += ', {from = "controller.tau_u", to = "plant.tau_u"}, {from = "controller.tau_r", to = "plant.tau_r"}'
+    path = write(tmp_path, test_fmus, top=f"connections = [{cons}]")
+    with pytest.raises(ScenarioError, match=r"input controller.r is not connected"):
+        check_scenario(load_scenario(path))
+
+
+def test_wrong_parameter_type_is_named(tmp_path, test_fmus):
+    path = write(tmp_path, test_fmus, ctrl_params='x_target = "far"')
+    with pytest.raises(ScenarioError, match=r"controller.x_target is Real: give a number, not 'far'"):
+        run_scenario(path)
