@@ -1,0 +1,93 @@
+"""The `usv-cosim` command line on a toy scenario (test FMUs)."""
+from __future__ import annotations
+
+import json
+
+import pytest
+from test_orchestrator_fmus import test_fmus  # noqa: F401 (fixture)
+from test_orchestrator_scenario import write
+
+from orchestrator import cli, results
+from orchestrator.plots import PLOTS
+
+
+def test_run_writes_results_and_prints_the_table(tmp_path, test_fmus, capsys):
+    scenario = write(tmp_path, test_fmus, top='default_variant = "fast"')
+    out = tmp_path / "run"
+    rc = cli.main(["run", str(scenario), "--out", str(out), "--set", "controller.x_target=2",
+                   "--set", "stop_time=0.5"])
+    printed = capsys.readouterr().out
+    assert rc == 0
+    assert "| metric | fast |" in printed and "| peak_tau_u |" in printed
+    t, outputs = results.read_csv(out / "results.csv")
+    assert t[-1] == pytest.approx(0.5)
+    assert outputs["controller.x_ref"][-1] == 2.0  # the --set reached the FMU
+    doc = json.loads((out / "metrics.json").read_text())
+    assert doc["status"] == "ok" and doc["variant"] == "fast"
+    assert doc["metrics"]["peak_tau_u"] == pytest.approx(4.0 * 3.0)  # gain 4 * (2 - (-1))
+    assert all((out / name).is_file() for name in PLOTS)
+
+
+def test_compare_runs_every_variant_and_plot_redraws(tmp_path, test_fmus, capsys):
+    scenario = write(tmp_path, test_fmus, plant_extra="", top="")
+    text = scenario.read_text() + '\n[variants.slow]\ncontroller.gain = 0.5\n'
+    scenario.write_text(text)
+    out = tmp_path / "cmp"
+    assert cli.main(["compare", str(scenario), "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "| metric | fast | slow |" in printed
+    assert (out / "fast" / "results.csv").is_file() and (out / "slow" / "results.csv").is_file()
+    assert "| metric | fast | slow |" in (out / "metrics.md").read_text()
+    for name in PLOTS:
+        (out / name).unlink()
+    assert cli.main(["plot", str(out)]) == 0
+    assert all((out / name).is_file() for name in PLOTS)
+
+
+def test_fmu_option_swaps_the_plant_file(tmp_path, test_fmus, capsys):
+    scenario = write(tmp_path, test_fmus, plant="missing.fmu")
+    rc = cli.main(["run", str(scenario), "--out", str(tmp_path / "o"), "--fmu", f"plant={test_fmus['ToyPlant']}"])
+    assert rc == 0
+
+
+@pytest.mark.parametrize("argv_tail, message", [
+    (["--variant", "nope"], "has no variant 'nope'; variants: fast"),
+    (["--set", "controller.gian=1"], "nearest names: gain"),
+    (["--set", "step_size=0"], "step_size must be positive"),
+    (["--set", "oops"], "--set 'oops': expected KEY=VALUE"),
+])
+def test_errors_are_one_message_with_exit_code_2(tmp_path, test_fmus, capsys, argv_tail, message):
+    scenario = write(tmp_path, test_fmus)
+    rc = cli.main(["run", str(scenario), "--out", str(tmp_path / "o"), *argv_tail])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert message in err and "Traceback" not in err
+    assert err.count("\n") == 1
+
+
+def test_failed_run_exits_1_and_names_the_fmu(tmp_path, test_fmus, capsys):
+    scenario = tmp_path / "faulty.toml"
+    scenario.write_text(
+        f'connections = []\n[experiment]\nstop_time = 1.0\nstep_size = 0.1\n'
+        f'[[fmus]]\nname = "bad"\nfmu = "{test_fmus["Faulty"].as_posix()}"\n'
+    )
+    rc = cli.main(["run", str(scenario), "--out", str(tmp_path / "o")])
+    assert rc == 1
+    assert "FMU instance 'bad' (Faulty.fmu) returned Fatal" in capsys.readouterr().err
+    assert (tmp_path / "o" / "results.csv").is_file()
+
+
+def test_info_and_validate(test_fmus, capsys):
+    assert cli.main(["info", str(test_fmus["OtherUSV"])]) == 0
+    assert "north" in capsys.readouterr().out
+    rc = cli.main(["validate", str(test_fmus["ToyPlant"]), "--contract", "USVPlant"])
+    printed = capsys.readouterr().out
+    assert rc == 1 and "problem" in printed  # pythonfmu omits InitialUnknowns: fmpy reports it
+
+
+def test_every_command_has_help_with_an_example(capsys):
+    for command in ("run", "compare", "plot", "validate", "info"):
+        with pytest.raises(SystemExit) as exit_:
+            cli.main([command, "--help"])
+        assert exit_.value.code == 0
+        assert "example: usv-cosim " + command in capsys.readouterr().out
