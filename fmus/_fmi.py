@@ -8,9 +8,9 @@
 - Exception safety: in pythonfmu 0.7 any Python exception escaping a callback makes the
   C wrapper release the instance and answer fmi2Fatal, and freeing that instance later
   releases it a second time (host crash). `do_step` therefore never raises (it logs and
-  returns False, which the wrapper answers with fmi2Discard); initialisation errors are
-  raised on purpose, after `_pin_for_fatal` has taken the references that the double
-  release will consume.
+  returns False, which the wrapper answers with fmi2Discard); initialisation errors and
+  mistyped get/set calls raise (fmi2Fatal) only after `_pin_for_fatal` has taken the
+  references that the double release consumes.
 - FMU state: `_get_fmu_state` returns a deep copy of everything the subclass lists in
   `_snapshot()`; serialisation is pickle (the controller state holds numpy arrays and
   OSQP warm starts, which JSON, pythonfmu's default, cannot carry).
@@ -40,11 +40,16 @@ UNITS: dict[str, dict[str, int]] = {
     "kg/s": {"kg": 1, "s": -1},
     "kg.m2/s": {"kg": 1, "m": 2, "s": -1},
     "s": {"s": 1},
+    "1/s": {"s": -1},
 }
 
 
 class UnitReal(Real):
-    """A pythonfmu `Real` that also writes `unit="..."` into modelDescription.xml."""
+    """A pythonfmu `Real` that writes `unit="..."` and a start value that round-trips.
+
+    pythonfmu writes start values with 16 significant digits, which does not round-trip
+    every double (pi/2 comes back one ulp off); repr() gives the shortest exact form.
+    """
 
     def __init__(self, name: str, unit: str | None = None, **kwargs):
         if unit is not None and unit not in UNITS:
@@ -54,8 +59,11 @@ class UnitReal(Real):
 
     def to_xml(self) -> Element:
         node = super().to_xml()
+        real = node.find("Real")
+        if self.start is not None:
+            real.set("start", repr(float(self.start)))
         if self.unit is not None:
-            node.find("Real").set("unit", self.unit)
+            real.set("unit", self.unit)
         return node
 
 
@@ -142,6 +150,39 @@ class FmuBase(Fmi2Slave):
         self._error(message)
         self._pin_for_fatal()
         raise ValueError(message)
+
+    # -- value access: a bad call (wrong type for a value reference) must not crash the host
+    def _guarded(self, method, *args):
+        try:
+            return method(*args)
+        except Exception as exc:
+            self._error(f"{self.instance_name}: {method.__name__} failed: {exc}")
+            self._pin_for_fatal()
+            raise
+
+    def get_real(self, vrs):
+        return self._guarded(super().get_real, vrs)
+
+    def get_integer(self, vrs):
+        return self._guarded(super().get_integer, vrs)
+
+    def get_boolean(self, vrs):
+        return self._guarded(super().get_boolean, vrs)
+
+    def get_string(self, vrs):
+        return self._guarded(super().get_string, vrs)
+
+    def set_real(self, vrs, values):
+        return self._guarded(super().set_real, vrs, values)
+
+    def set_integer(self, vrs, values):
+        return self._guarded(super().set_integer, vrs, values)
+
+    def set_boolean(self, vrs, values):
+        return self._guarded(super().set_boolean, vrs, values)
+
+    def set_string(self, vrs, values):
+        return self._guarded(super().set_string, vrs, values)
 
     # -- FMU state ------------------------------------------------------------------
     def _snapshot(self) -> dict:

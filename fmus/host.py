@@ -48,11 +48,13 @@ class Instance:
         return self.variables[name].valueReference
 
     def set(self, **values) -> None:
-        """Set variables by name: floats to Real, ints to Integer, str to String."""
+        """Set variables by name, each with the setter of its declared type."""
         for name, value in values.items():
             kind = self.variables[name].type if name in self.variables else None
-            if kind == "String":
-                self.slave.setString([self.vr(name)], [str(value).encode()])
+            if kind == "Boolean":
+                self.slave.setBoolean([self.vr(name)], [bool(value)])
+            elif kind == "String":
+                self.slave.setString([self.vr(name)], [str(value)])
             elif kind == "Integer":
                 self.slave.setInteger([self.vr(name)], [int(value)])
             else:
@@ -65,6 +67,8 @@ class Instance:
             kind = self.variables[name].type if name in self.variables else None
             if kind == "Integer":
                 out += self.slave.getInteger([self.vr(name)])
+            elif kind == "Boolean":
+                out += [bool(b) for b in self.slave.getBoolean([self.vr(name)])]
             elif kind == "String":
                 out += [s.decode() for s in self.slave.getString([self.vr(name)])]
             else:

@@ -1,0 +1,280 @@
+"""USVController: `TrackingController` (controller/tracking.py) as an FMI 2.0 CS slave.
+
+This module runs only inside the built FMU, where the controller library is the
+subpackage `.controller` of this package (fmus/build.py copies it there under a
+name carrying the FMU's source hash); it never imports the source tree.
+
+Parameters: the contract's (method, trajectory_*, sample_time) and every field of
+`ControllerConfig`, with the library's defaults: scalars keep the field name, the
+VesselParams give m11 .. d33, and per-axis tuples give one parameter an entry, named
+`<field>_<axis>` with axes x y psi u v r (6 entries), u v r (3) or u r (2, i.e. tau_u,
+tau_r). A tuning value left at its default does not override the `method` preset.
+
+Sampling: the controller samples at t0 + k sample_time (t0 = the first doStep) and holds
+its command between samples when the communication step is shorter; a communication
+step longer than sample_time is an error (the controller would skip samples).
+The TrackingController starts from the measured state at the first doStep.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+from pythonfmu import Fmi2Causality, Fmi2Variability, Boolean
+from pythonfmu.default_experiment import DefaultExperiment
+from pythonfmu.enums import Fmi2Status
+
+from ._fmi import FmuBase
+from .controller import trajectory as trajectories
+from .controller.tracking import PRESETS, ControllerConfig, TrackingController, preset
+from .controller.vessel import VesselParams
+
+MEASURED = ("x", "y", "psi", "u", "v", "r")
+MEASURED_UNITS = {"x": "m", "y": "m", "psi": "rad", "u": "m/s", "v": "m/s", "r": "rad/s"}
+AXES = {6: MEASURED, 3: ("u", "v", "r"), 2: ("u", "r")}
+TRAJECTORY_KINDS = ("line", "sine", "waypoints")
+QP_INACCURATE = 2  # OSQP "solved inaccurate": the library uses the solution
+TIME_EPS = 1e-9  # relative tolerance on sample instants (communication points carry round-off)
+
+# Description and unit of every ControllerConfig field (a field missing here fails the build).
+FIELDS = {
+    "sample_time": ("controller sample period; the command is held between samples", "s"),
+    "Np": ("prediction horizon N_p in samples (Table 1)", None),
+    "Nc": ("control horizon N_c in samples, <= Np (Table 1)", None),
+    "Q": ("state-error weight, diagonal of Q (eq. 24; Table 1: 100 I6)", None),
+    "R": ("input-increment weight, diagonal of R (eq. 24; Table 1: I)", None),
+    "kappa": ("eq. 21 factor, 1 < kappa < 1/rho(A+BK) (about 1.04 at 0.1 s)", None),
+    "tau_min": ("lower bound of the applied input (eq. 27; Table 1: -48)", "axis"),
+    "tau_max": ("upper bound of the applied input (eq. 27; Table 1: 48)", "axis"),
+    "dtau_min": ("lower bound of the input increment per sample (Table 1: -10)", "axis"),
+    "dtau_max": ("upper bound of the input increment per sample (Table 1: 10)", "axis"),
+    "chi_err_min": ("lower soft bound of the state error (Table 1)", "state"),
+    "chi_err_max": ("upper soft bound of the state error (Table 1)", "state"),
+    "observer_gains": ("disturbance-observer bandwidth l (eq. 11; Table 1: 3)", "1/s"),
+    "k_r": ("tracking-differentiator speed factor k_r of eq. 8 (Table 1: 0.5), > 0", None),
+    "switch_distance": ("distance below which eq. 9 switches to the true reference (latched)", "m"),
+    "use_observer": ("compensate the observed disturbance (false: Method I)", None),
+    "use_transition": ("arrange the transition process, eq. 7-9 (false: Method II)", None),
+    "use_terminal_cost": ("quasi-infinite terminal cost, eq. 21 (false: Method III)", None),
+    "speed_floor": ("lowest reference speed used for the terminal-cost design", "m/s"),
+    "terminal_refresh_speed": ("reference-speed move after which the LQR gain K is redesigned", "m/s"),
+    "terminal_refresh_yaw_rate": ("reference-yaw-rate move after which K is redesigned", "rad/s"),
+    "slack_weight": ("penalty on the slack of the soft state-error bounds", None),
+    "osqp_eps": ("OSQP absolute and relative tolerance", None),
+    "osqp_max_iter": ("OSQP iteration limit per sample", None),
+    "paper_printed_signs": ("use the printed (wrong) signs of eq. 11 and 29, for comparison only", None),
+}
+VESSEL_UNITS = {"m11": "kg", "m22": "kg", "m33": "kg.m2", "d11": "kg/s", "d22": "kg/s", "d33": "kg.m2/s"}
+
+
+def _axis_unit(axis: str, kind: str | None) -> str | None:
+    """Unit of one entry: "axis" = per input (N, N.m), "state" = per state, else kind itself."""
+    if kind == "axis":
+        return "N" if axis == "u" else "N.m"
+    if kind == "state":
+        return MEASURED_UNITS[axis]
+    return kind
+
+
+def tuning_parameters() -> list[tuple[str, str, int | None, object, str, str | None]]:
+    """(FMU name, config field, tuple index or None, default, description, unit) of every tuning value."""
+    defaults = ControllerConfig()
+    out = []
+    for f in dataclasses.fields(ControllerConfig):
+        value = getattr(defaults, f.name)
+        if isinstance(value, VesselParams):
+            for vf in dataclasses.fields(VesselParams):
+                kind = "inertia incl. added mass" if vf.name[0] == "m" else "linear damping"
+                out.append((vf.name, f.name, None, getattr(value, vf.name),
+                            f"controller model {kind} {vf.name} (Table 1)", VESSEL_UNITS[vf.name]))
+            continue
+        if f.name not in FIELDS:
+            raise KeyError(f"ControllerConfig.{f.name} has no FMU description: add it to FIELDS in "
+                           "fmus/controller_fmu.py")
+        text, kind = FIELDS[f.name]
+        if isinstance(value, tuple):
+            for i, axis in enumerate(AXES[len(value)]):
+                out.append((f"{f.name}_{axis}", f.name, i, value[i], f"{text}, {axis} entry",
+                            _axis_unit(axis, kind)))
+        else:
+            out.append((f.name, f.name, None, value, text, kind))
+    return out
+
+
+class USVController(FmuBase):
+    """Quasi-infinite-horizon MPC tracking controller (Wang et al. 2022); see the module docstring."""
+
+    author = "usv-cosim"
+    description = "USV trajectory-tracking controller: flatness, transition process, NDO, quasi-infinite-horizon MPC"
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=100.0, step_size=0.1)
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        IN, OUT = Fmi2Causality.input, Fmi2Causality.output
+        for name in MEASURED:
+            self._real(name, 0.0, IN, f"measured {name} (plant output {name})", MEASURED_UNITS[name])
+        self._real("tau_u", 0.0, OUT, "surge force command, held until the next sample", "N")
+        self._real("tau_r", 0.0, OUT, "yaw moment command, held until the next sample", "N.m")
+        for name in MEASURED:
+            self._real(f"{name}_ref", 0.0, OUT, f"reference {name} tracked at this sample (after the "
+                       "transition process)", MEASURED_UNITS[name])
+        for axis, unit in (("u", "N"), ("v", "N"), ("r", "N.m")):
+            self._real(f"tau_d{axis}_hat", 0.0, OUT, f"observer estimate of the {axis} disturbance", unit)
+        self._integer("solver_status", 0, OUT, "QP status of the last sample: 0 solved, 2 solved inaccurate "
+                      "(solution used), any other value the OSQP failure status (fallback increment applied)")
+        self._real("solve_time", 0.0, OUT, "wall time of the last QP solve", "s")
+
+        P = Fmi2Causality.parameter
+        self._string("method", "proposed", "proposed | method_I (no observer compensation) | method_II "
+                     "(no transition process) | method_III (no terminal cost)")
+        self._string("trajectory_kind", "line", "line: x_R = speed t, y_R = slope x_R + offset; sine: x_R = "
+                     "speed t, y_R = amplitude sin(wavenumber x_R) + offset; waypoints: trajectory_file")
+        self._real("trajectory_speed", 0.6, P, "reference speed along x (line, sine)", "m/s")
+        self._real("trajectory_slope", 0.3, P, "slope of the line", None)
+        self._real("trajectory_offset", 4.0, P, "y offset (line, sine)", "m")
+        self._real("trajectory_amplitude", 10.0, P, "sine amplitude", "m")
+        self._real("trajectory_wavenumber", 0.1, P, "sine wavenumber", "rad/m")
+        self._string("trajectory_file", "", "CSV with header t,x,y (s, m, m), one waypoint a row, >= 6 rows; "
+                     "absolute or relative to the host's working directory")
+        self._tuning = tuning_parameters()
+        for name, _, _, value, text, unit in self._tuning:
+            if isinstance(value, bool):
+                setattr(self, name, value)
+                self.register_variable(Boolean(name, causality=P, variability=Fmi2Variability.fixed,
+                                               description=text))
+            elif isinstance(value, int):
+                self._integer(name, value, P, text)
+            else:
+                self._real(name, value, P, text, unit)
+        self._config = None
+        self._trajectory = None
+        self._controller = None
+        self._init_args = None  # (initial state (6,), t0) the controller was created with
+        self._started = False  # True after the first doStep
+        self._t0 = None  # time of the first sample
+        self._next_sample = 0  # index of the next sample
+
+    # -- FMI callbacks --------------------------------------------------------------
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        self.time = float(start_time)
+
+    def exit_initialization_mode(self):
+        # A controller is built now so that every invalid tuning value (including a kappa
+        # outside eq. 21's window) fails here; the first doStep rebuilds it if the measured
+        # state or the time then differ from the inputs seen now.
+        measured = np.array([getattr(self, name) for name in MEASURED])
+        try:
+            self._config = self._make_config()
+            self._trajectory = self._make_trajectory()
+            self._create(np.where(np.isfinite(measured), measured, 0.0), self.time)
+        except (ValueError, TypeError, OSError) as exc:
+            self._fail_initialisation(f"{self.instance_name}: invalid parameter: {exc}")
+
+    def do_step(self, current_time, step_size):
+        try:
+            return self._step(float(current_time), float(step_size))
+        except Exception as exc:  # never let an exception reach pythonfmu's C wrapper
+            self._error(f"{self.instance_name}: doStep at t = {current_time:.6g} s failed: {exc!r}")
+            return False
+
+    # -- set-up ---------------------------------------------------------------------
+    def _make_config(self) -> ControllerConfig:
+        if self.method not in PRESETS:
+            raise ValueError(f"method = {self.method!r} is unknown; use one of {', '.join(PRESETS)}")
+        defaults = ControllerConfig()
+        values = {}
+        for name, field, index, default, _, _ in self._tuning:
+            values.setdefault(field, []).append((index, getattr(self, name)))
+        overrides = {}
+        for field, entries in values.items():
+            if field == "params":
+                value = VesselParams(**{n: getattr(self, n) for n in VESSEL_UNITS})
+            elif entries[0][0] is None:
+                value = entries[0][1]
+            else:
+                value = tuple(v for _, v in sorted(entries))
+            if value != getattr(defaults, field):
+                overrides[field] = value
+        return preset(self.method, **overrides)
+
+    def _make_trajectory(self):
+        kind = self.trajectory_kind
+        if kind not in TRAJECTORY_KINDS:
+            raise ValueError(f"trajectory_kind = {kind!r} is unknown; use one of {', '.join(TRAJECTORY_KINDS)}")
+        for name in ("trajectory_speed", "trajectory_slope", "trajectory_offset", "trajectory_amplitude",
+                     "trajectory_wavenumber"):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f"{name} = {getattr(self, name)} is not finite")
+        if kind == "line":
+            return trajectories.line(self.trajectory_speed, self.trajectory_slope, self.trajectory_offset)
+        if kind == "sine":
+            return trajectories.sine(self.trajectory_speed, self.trajectory_amplitude,
+                                     self.trajectory_wavenumber, self.trajectory_offset)
+        if not self.trajectory_file:
+            raise ValueError("trajectory_kind = 'waypoints' needs trajectory_file (a CSV of t,x,y rows)")
+        try:
+            return trajectories.waypoints_from_csv(self.trajectory_file)
+        except FileNotFoundError:
+            raise ValueError(f"trajectory_file = {self.trajectory_file!r} does not exist") from None
+
+    # -- stepping -------------------------------------------------------------------
+    def _step(self, t: float, h: float) -> bool:
+        problem = self._nonfinite_inputs(t)
+        if problem:
+            self._error(problem)
+            return False
+        ts = self._config.sample_time
+        if h > ts * (1 + TIME_EPS):
+            self._error(f"{self.instance_name}: communication step {h:.6g} s at t = {t:.6g} s is longer than "
+                        f"sample_time = {ts:.6g} s; set sample_time >= the communication step")
+            return False
+        measured = np.array([getattr(self, name) for name in MEASURED])
+        if not self._started:
+            if not (self._init_args[1] == t and np.array_equal(self._init_args[0], measured)):
+                self._create(measured, t)
+            self._started = True
+        if t >= self._t0 + (self._next_sample - TIME_EPS) * ts:
+            self._sample(t, measured)
+            self._next_sample = int(math.floor((t - self._t0) / ts + TIME_EPS)) + 1
+        self.time = t + h
+        return True
+
+    def _create(self, measured: np.ndarray, t0: float) -> None:
+        self._controller = TrackingController(self._trajectory, self._config, measured, t0)
+        self._init_args = (measured.copy(), t0)
+        self._t0, self._next_sample = t0, 0
+
+    def _sample(self, t: float, measured: np.ndarray) -> None:
+        out = self._controller.step(t, measured)
+        self.tau_u, self.tau_r = (float(v) for v in out.tau)
+        for name, value in zip(MEASURED, out.reference):
+            setattr(self, f"{name}_ref", float(value))
+        self.tau_du_hat, self.tau_dv_hat, self.tau_dr_hat = (float(v) for v in out.disturbance_estimate)
+        self.solver_status = int(out.qp_status)
+        self.solve_time = float(out.solve_time)
+        if out.qp_status != 0:
+            used = "used the inaccurate solution" if out.qp_status == QP_INACCURATE else "applied the fallback increment"
+            self.log(f"{self.instance_name}: QP at t = {t:.6g} s: {out.qp_status_text} (OSQP status "
+                     f"{out.qp_status}); {used}", Fmi2Status.warning)
+
+    # -- FMU state ------------------------------------------------------------------
+    def _snapshot(self) -> dict:
+        controller = None if self._controller is None else self._controller.get_state()
+        return {**super()._snapshot(), "controller": controller, "init_args": self._init_args,
+                "started": self._started, "t0": self._t0, "next_sample": self._next_sample}
+
+    def _restore(self, snapshot: dict) -> None:
+        before = (self._parameter_values(), self._init_args)
+        super()._restore(snapshot)
+        if snapshot["controller"] is None:  # saved before initialisation
+            self._controller = self._init_args = None
+        else:
+            measured, t0 = snapshot["init_args"]
+            same = (self._controller is not None and before[0] == self._parameter_values()
+                    and before[1][1] == t0 and np.array_equal(before[1][0], measured))
+            if not same:  # e.g. a state deserialised into an instance initialised differently
+                self._config, self._trajectory = self._make_config(), self._make_trajectory()
+                self._create(measured, t0)
+            self._controller.set_state(snapshot["controller"])
+        self._started, self._t0, self._next_sample = snapshot["started"], snapshot["t0"], snapshot["next_sample"]

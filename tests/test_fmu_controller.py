@@ -1,0 +1,344 @@
+"""USVController.fmu under fmpy, alone and with USVPlant.fmu: parameters, equivalence with
+the library, sampling, FMU state, bad input, QP failure, running without the source tree."""
+from __future__ import annotations
+
+import dataclasses
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fmpy import extract
+from fmpy.fmi1 import FMICallException
+from fmpy.validation import validate_fmu
+
+from controller import trajectory
+from controller.tracking import ControllerConfig, TrackingController, preset
+from fmus.build import ensure_built
+from fmus.host import Instance
+
+REPO = Path(__file__).resolve().parents[1]
+BUILD = REPO / "build" / "fmus"
+STATE = ["x", "y", "psi", "u", "v", "r"]
+OUTPUTS = ["tau_u", "tau_r", *(f"{s}_ref" for s in STATE), "tau_du_hat", "tau_dv_hat", "tau_dr_hat"]
+CASE1_DISTURBANCE = dict(dist_u_bias=5.0, dist_u_amp=5.0, dist_u_omega=0.2, dist_v_bias=1.0, dist_v_amp=1.0,
+                         dist_v_omega=0.2, dist_r_bias=5.0, dist_r_amp=5.0, dist_r_omega=0.2)
+
+
+@pytest.fixture(scope="module")
+def fmus():
+    built = ensure_built(BUILD)
+    return {name: (path, extract(str(path))) for name, path in built.items()}
+
+
+def controller(fmus, name="controller"):
+    path, unzipped = fmus["USVController"]
+    return Instance(path, name, unzipped)
+
+
+def plant(fmus, name="plant"):
+    path, unzipped = fmus["USVPlant"]
+    return Instance(path, name, unzipped)
+
+
+def closed_loop(p, c, t0, steps, h, record=None):
+    """Gauss-Seidel (controller, then plant) from t0; rows of controller outputs + plant state."""
+    rows = []
+    for k in range(steps):
+        t = t0 + k * h
+        c.set(**dict(zip(STATE, p.get(*STATE))))
+        c.step(t, h)
+        tau_u, tau_r = c.get("tau_u", "tau_r")
+        p.set(tau_u=tau_u, tau_r=tau_r)
+        p.step(t, h)
+        rows.append(c.get(*OUTPUTS, "solver_status") + p.get(*STATE))
+    return np.array(rows)
+
+
+def test_fmpy_validate_reports_no_problem(fmus):
+    assert validate_fmu(str(fmus["USVController"][0])) == []
+
+
+def test_contract_and_every_tuning_value_are_parameters_with_library_defaults(fmus):
+    c = controller(fmus)
+    try:
+        v = c.variables
+        for name in STATE:
+            assert v[name].causality == "input" and v[name].unit == {"psi": "rad", "r": "rad/s"}.get(
+                name, "m" if name in "xy" else "m/s")
+        for name in OUTPUTS + ["solver_status", "solve_time"]:
+            assert v[name].causality == "output" and v[name].description
+        assert v["solver_status"].type == "Integer" and v["tau_r"].unit == "N.m"
+        assert v["method"].start == "proposed" and v["trajectory_kind"].start == "line"
+        for name in ["trajectory_speed", "trajectory_slope", "trajectory_offset", "trajectory_amplitude",
+                     "trajectory_wavenumber", "trajectory_file", "sample_time"]:
+            assert v[name].causality == "parameter", name
+        defaults = ControllerConfig()
+        for f in dataclasses.fields(ControllerConfig):
+            value = getattr(defaults, f.name)
+            if f.name == "params":
+                expected = {n.name: getattr(value, n.name) for n in dataclasses.fields(value)}
+            elif isinstance(value, tuple):
+                axes = {6: STATE, 3: ["u", "v", "r"], 2: ["u", "r"]}[len(value)]
+                expected = {f"{f.name}_{a}": x for a, x in zip(axes, value)}
+            else:
+                expected = {f.name: value}
+            for name, x in expected.items():
+                var = v[name]
+                assert var.causality == "parameter" and var.description, name
+                start = var.start == "true" if var.type == "Boolean" else type(x)(var.start)
+                assert start == x, (name, var.start, x)
+    finally:
+        c.close()
+
+
+def test_fmu_commands_equal_the_library_called_directly(fmus):
+    """The controller FMU in closed loop with the plant FMU = TrackingController fed the same states."""
+    p, c = plant(fmus), controller(fmus)
+    try:
+        p.initialize(x0=-1.0, **CASE1_DISTURBANCE)
+        c.initialize()
+        x0 = np.array(p.get(*STATE))
+        rows = closed_loop(p, c, 0.0, 60, 0.1)
+    finally:
+        p.close()
+        c.close()
+    direct = TrackingController(trajectory.line(0.6, 0.3, 4.0), preset("proposed"), x0, 0.0)
+    states = np.vstack([x0, rows[:-1, -6:]])
+    for k, measured in enumerate(states):
+        out = direct.step(k * 0.1, measured)
+        np.testing.assert_array_equal(rows[k, :2], out.tau)
+        np.testing.assert_array_equal(rows[k, 2:8], out.reference)
+    assert np.hypot(rows[-1, -6] - rows[-1, 2], rows[-1, -5] - rows[-1, 3]) < np.hypot(-1.0, 4.0)
+
+
+def test_command_is_held_between_samples_when_the_step_is_shorter(fmus):
+    c = controller(fmus)
+    try:
+        c.initialize(sample_time=0.2, kappa=1.005)
+        taus = []
+        for k in range(8):
+            c.set(x=-1.0 + 0.01 * k, u=0.05 * k)
+            c.step(k * 0.05, 0.05)
+            taus.append(c.get("tau_u", "tau_r"))
+        taus = np.array(taus)
+        for k in range(8):  # samples at 0, 0.2, 0.4 s = steps 0, 4
+            np.testing.assert_array_equal(taus[k], taus[4 * (k // 4)])
+        assert not np.array_equal(taus[0], taus[4])
+    finally:
+        c.close()
+
+
+def test_step_longer_than_sample_time_is_an_error(fmus):
+    c = controller(fmus)
+    try:
+        c.initialize()
+        with pytest.raises(FMICallException):
+            c.step(0.0, 0.5)
+        assert any(s == "ERROR" and "sample_time" in m for s, m in c.messages)
+    finally:
+        c.close()
+
+
+@pytest.mark.parametrize("serialize", [False, True])
+def test_state_saved_at_20s_restores_identically(fmus, serialize):
+    p, c = plant(fmus), controller(fmus)
+    try:
+        p.initialize(x0=-1.0, **CASE1_DISTURBANCE)
+        c.initialize()
+        h = 0.1
+        closed_loop(p, c, 0.0, 200, h)
+        states = [p.slave.getFMUstate(), c.slave.getFMUstate()]
+        if serialize:
+            blobs = [s.slave.serializeFMUstate(x) for s, x in zip((p, c), states)]
+            for s, x in zip((p, c), states):
+                s.slave.freeFMUstate(x)
+            states = [s.slave.deSerializeFMUstate(b) for s, b in zip((p, c), blobs)]
+        first = closed_loop(p, c, 20.0, 50, h)
+        for s, x in zip((p, c), states):
+            s.slave.setFMUstate(x)
+        second = closed_loop(p, c, 20.0, 50, h)
+        for s, x in zip((p, c), states):
+            s.slave.freeFMUstate(x)
+        np.testing.assert_array_equal(first, second)
+        assert not np.allclose(first[0], first[-1])
+    finally:
+        p.close()
+        c.close()
+
+
+def test_two_vessels_in_one_process_run_independently(fmus):
+    def solo(kind_params, name):
+        p, c = plant(fmus, f"p_{name}"), controller(fmus, f"c_{name}")
+        try:
+            p.initialize(x0=-1.0)
+            c.initialize(**kind_params)
+            return closed_loop(p, c, 0.0, 30, 0.1)
+        finally:
+            p.close()
+            c.close()
+
+    line, sine = {}, {"trajectory_kind": "sine", "trajectory_speed": 0.5, "trajectory_offset": 2.0}
+    solo_line, solo_sine = solo(line, "a"), solo(sine, "b")
+    pa, ca, pb, cb = plant(fmus, "pa"), controller(fmus, "ca"), plant(fmus, "pb"), controller(fmus, "cb")
+    try:
+        for p, c, params in ((pa, ca, line), (pb, cb, sine)):
+            p.initialize(x0=-1.0)
+            c.initialize(**params)
+        rows_a, rows_b = [], []
+        for k in range(30):  # interleaved: one step of vessel a, one of vessel b
+            rows_a.append(closed_loop(pa, ca, k * 0.1, 1, 0.1)[0])
+            rows_b.append(closed_loop(pb, cb, k * 0.1, 1, 0.1)[0])
+        np.testing.assert_array_equal(np.array(rows_a), solo_line)
+        np.testing.assert_array_equal(np.array(rows_b), solo_sine)
+        assert not np.allclose(solo_line[-1], solo_sine[-1])
+    finally:
+        for s in (pa, ca, pb, cb):
+            s.close()
+
+
+@pytest.mark.parametrize("value", [float("nan"), float("-inf")])
+def test_nonfinite_input_fails_the_step_naming_variable_and_time(fmus, value):
+    c = controller(fmus)
+    try:
+        c.initialize()
+        c.step(0.0, 0.1)
+        c.set(v=value)
+        with pytest.raises(FMICallException):
+            c.step(0.1, 0.1)
+        assert any(s == "ERROR" and "input v" in m and "t = 0.1" in m for s, m in c.messages), c.messages
+    finally:
+        c.close()
+
+
+@pytest.mark.parametrize("params, words", [
+    ({"m11": -1.0}, ["m11", "> 0"]),
+    ({"Nc": 12}, ["Nc = 12 > Np = 10"]),
+    ({"k_r": -0.5}, ["k_r", "> 0"]),
+    ({"trajectory_kind": "spiral"}, ["trajectory_kind", "spiral", "line"]),
+    ({"trajectory_kind": "waypoints", "trajectory_file": "no/such/file.csv"}, ["no/such/file.csv", "does not exist"]),
+    ({"method": "method_IV"}, ["method_IV", "proposed"]),
+    ({"kappa": 1.5}, ["kappa = 1.5", "smaller kappa"]),
+])
+def test_invalid_parameter_fails_initialisation_saying_which_and_why(fmus, params, words):
+    c = controller(fmus, "bad")
+    c.slave.setupExperiment(startTime=0.0)
+    c.slave.enterInitializationMode()
+    c.set(**params)
+    with pytest.raises(FMICallException):
+        c.slave.exitInitializationMode()
+    c.close()
+    errors = [m for s, m in c.messages if s == "ERROR"]
+    assert any(all(w in m for w in words) for m in errors), c.messages
+    ok = controller(fmus, "good")  # the host carries on
+    try:
+        ok.initialize()
+        ok.step(0.0, 0.1)
+        assert np.all(np.isfinite(ok.get("tau_u", "tau_r")))
+    finally:
+        ok.close()
+
+
+def test_waypoint_file_drives_the_reference(fmus, tmp_path):
+    csv = tmp_path / "wp.csv"
+    t = np.arange(8) * 5.0
+    csv.write_text("t,x,y\n" + "".join(f"{a},{0.5 * a},{0.1 * a}\n" for a in t))
+    c = controller(fmus)
+    try:
+        c.initialize(trajectory_kind="waypoints", trajectory_file=str(csv), use_transition=False)
+        c.step(0.0, 0.1)
+        for k in range(1, 11):
+            c.step(k * 0.1, 0.1)
+        x_ref, y_ref = c.get("x_ref", "y_ref")
+        np.testing.assert_allclose([x_ref, y_ref], [0.5, 0.1], atol=1e-6)
+    finally:
+        c.close()
+
+
+def test_qp_failure_reports_status_logs_and_keeps_running(fmus):
+    p, c = plant(fmus), controller(fmus)
+    try:
+        p.initialize(x0=-1.0)
+        c.initialize(osqp_max_iter=1)
+        rows = closed_loop(p, c, 0.0, 10, 0.1)
+        status = rows[:, len(OUTPUTS)]
+        assert np.any(status != 0) and np.all(np.isfinite(rows))
+        assert any(s == "WARNING" and "QP at t = " in m and "fallback" in m for s, m in c.messages)
+    finally:
+        p.close()
+        c.close()
+
+
+def test_fmus_run_without_the_source_tree(fmus, tmp_path):
+    """In another working directory, with the repository and its editable install off the
+    import path, both FMUs run and load no module from the repository."""
+    script = textwrap.dedent(f"""
+        import importlib.util, sys
+        repo = {str(REPO)!r}
+
+        def in_source_tree(path):  # the virtual environment may live inside the repository
+            return path.startswith(repo) and not path.startswith(sys.prefix)
+
+        sys.path[:] = [p for p in sys.path if p and not in_source_tree(p)]
+        sys.meta_path[:] = [f for f in sys.meta_path if "editable" not in getattr(f, "__module__", "")]
+        sys.path_hooks[:] = [h for h in sys.path_hooks if "editable" not in getattr(h, "__module__", "")]
+        sys.path_importer_cache.clear()
+        assert importlib.util.find_spec("controller") is None and importlib.util.find_spec("fmus") is None
+        from fmpy.fmi2 import FMU2Slave
+        from fmpy import read_model_description, extract
+        paths = {{"plant": {str(fmus["USVPlant"][0])!r}, "controller": {str(fmus["USVController"][0])!r}}}
+        s = {{}}
+        vr = {{}}
+        for name, path in paths.items():
+            md = read_model_description(path)
+            vr[name] = {{v.name: v.valueReference for v in md.modelVariables}}
+            s[name] = FMU2Slave(guid=md.guid, unzipDirectory=extract(path),
+                                modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+            s[name].instantiate()
+            s[name].setupExperiment(startTime=0.0)
+            s[name].enterInitializationMode()
+            if name == "plant":
+                s[name].setReal([vr[name]["x0"]], [-1.0])
+            s[name].exitInitializationMode()
+        state = ["x", "y", "psi", "u", "v", "r"]
+        for k in range(20):
+            y = s["plant"].getReal([vr["plant"][n] for n in state])
+            s["controller"].setReal([vr["controller"][n] for n in state], y)
+            s["controller"].doStep(k * 0.1, 0.1)
+            tau = s["controller"].getReal([vr["controller"]["tau_u"], vr["controller"]["tau_r"]])
+            s["plant"].setReal([vr["plant"]["tau_u"], vr["plant"]["tau_r"]], tau)
+            s["plant"].doStep(k * 0.1, 0.1)
+        leaked = [m for m, mod in list(sys.modules.items())
+                  if in_source_tree(getattr(mod, "__file__", None) or "")]
+        assert not leaked, leaked
+        print("x", s["plant"].getReal([vr["plant"]["x"]])[0], "tau", tau[0])
+        for x in s.values():
+            x.terminate()
+            x.freeInstance()
+    """)
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    result = subprocess.run([sys.executable, "-c", script], cwd=tmp_path, env=env, capture_output=True,
+                            text=True, timeout=120)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert result.stdout.startswith("x ")
+    x = float(result.stdout.split()[1])
+    assert -1.0 < x < 2.0
+
+
+def test_mistyped_set_is_fatal_for_the_instance_only(fmus):
+    c = controller(fmus, "mistyped")
+    c.initialize()
+    with pytest.raises(FMICallException):
+        c.slave.setReal([c.vr("method")], [1.0])  # "method" is a String
+    c.slave.freeInstance()
+    assert any(s == "ERROR" and "set_real" in m for s, m in c.messages), c.messages
+    ok = controller(fmus, "after")
+    try:
+        ok.initialize()
+        ok.step(0.0, 0.1)
+        assert ok.get("solver_status") == [0]
+    finally:
+        ok.close()
