@@ -1,4 +1,4 @@
-"""Scheduled events: set an FMU variable, override a connection's value, release an override.
+"""Scheduled events: set an FMU variable, override or scale a connection's value, release it.
 
 A scenario lists them in `[[events]]` tables, each with a `time` (s) and one action:
 
@@ -12,15 +12,20 @@ A scenario lists them in `[[events]]` tables, each with a `time` (s) and one act
     [[events]]                     # at the value it receives at the event time
     time = 45.0
     release = "controller.psi"     # back to the connection's value
+    [[events]]
+    time = 60.0
+    scale = "plant.tau_u"          # the target receives value * (source's value): a thruster
+    value = 0.5                    # that delivers half the commanded force; `release` ends it
 
 Events are validated when the scenario loads (unknown instance or variable: the error lists
 the nearest names; a fixed parameter, an output or a connected input cannot be set; a time
-outside [start, stop); a release without an override) and sorted by time (ties keep file
+outside [start, stop); a release without an override or scale) and sorted by time (ties keep file
 order). A time off the communication grid is rounded to the nearest communication point and
 a note says so. An event acts at exactly its communication point t_k = start + k h: a `set`
-is applied before the step from t_k (so the FMU steps from t_k with the new value), an
-override replaces what the target receives from step k on, after any link impairment
-(it is what the receiver sees).
+is applied before the step from t_k (so the FMU steps from t_k with the new value); an
+override or scale changes what the target receives from step k on, after any link
+impairment (it is what the receiver sees). A new override or scale of a target replaces the
+active one.
 """
 from __future__ import annotations
 
@@ -29,8 +34,9 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 
 from orchestrator.links import nearest_names, target_name
+from orchestrator.master import Manipulator
 
-ACTIONS = ("set", "override", "release")
+ACTIONS = ("set", "override", "scale", "release")
 EVENT_KEYS = ("time", "value", *ACTIONS)
 _PY_TYPES = {"Real": (int, float), "Integer": (int,), "Boolean": (bool,), "String": (str,), "Enumeration": (int,)}
 
@@ -43,8 +49,9 @@ class EventError(ValueError):
 class Event:
     """One scheduled action at communication step `step_index` (time `time`, s).
 
-    kind: "set", "override" or "release"; instance, variable: what it acts on; value: the
-    value to set or force (None: freeze an override at the value received at `time`).
+    kind: "set", "override", "scale" or "release"; instance, variable: what it acts on;
+    value: the value to set or force, or the scale factor (None: freeze an override at the
+    value received at `time`).
     """
 
     time: float
@@ -141,32 +148,37 @@ def parse_events(
             raise EventError(f"{where}: {name} is not the target of any connection ({nearest_names(name, targets)})")
         elif kind == "override" and value is not None:
             value = _check_value(where, value, var)
+        elif kind == "scale":
+            if var.type != "Real" or value is None:
+                raise EventError(f"{where}: 'scale' needs a Real target and a numeric 'value' (the factor)")
+            value = _check_value(where, value, var)
         elif kind == "release" and value is not None:
             raise EventError(f"{where}: 'release' takes no 'value'")
         events.append(Event(float(on_grid), step, kind, instance, variable, value))
     events.sort(key=lambda e: e.step_index)
     active: set[str] = set()
     for e in events:
-        if e.kind == "override":
+        if e.kind in ("override", "scale"):
             active.add(e.target)
         elif e.kind == "release":
             if e.target not in active:
-                raise EventError(f"release of {e.target} at {e.time:g} s: no override of it is active then")
+                raise EventError(f"release of {e.target} at {e.time:g} s: no override or scale of it is active then")
             active.discard(e.target)
     return events, notes
 
 
 @dataclass
 class _Override:
-    """An override of one target over steps [start_step, end_step)."""
+    """An override (or a scale by `value`) of one target over steps [start_step, end_step)."""
 
     start_step: int
     end_step: float
     value: object
     freeze: bool
+    scale: bool = False
 
 
-class EventSchedule:
+class EventSchedule(Manipulator):
     """Manipulator applying Events: `set` in before_step, overrides in transform.
 
     Overrides are windows of steps fixed when the schedule is built, so they do not depend
@@ -181,11 +193,12 @@ class EventSchedule:
         for e in self.events:
             if e.kind == "set":
                 self.sets.setdefault(e.step_index, []).append(e)
-            elif e.kind == "override":
+            elif e.kind in ("override", "scale"):
                 windows = self.overrides.setdefault(e.target, [])
                 if windows and windows[-1].end_step == math.inf:
                     windows[-1].end_step = e.step_index  # a new override replaces the active one
-                windows.append(_Override(e.step_index, math.inf, e.value, e.value is None))
+                windows.append(_Override(e.step_index, math.inf, e.value,
+                                         e.kind == "override" and e.value is None, e.kind == "scale"))
             else:
                 self.overrides[e.target][-1].end_step = e.step_index
         self.applied: list[tuple[float, int, Event]] = []
@@ -198,7 +211,24 @@ class EventSchedule:
     def transform(self, t: float, step_index: int, connection: object, value: object) -> object:
         for window in self.overrides.get(target_name(connection), []):
             if window.start_step <= step_index < window.end_step:
+                if window.scale:
+                    return window.value * value
                 if window.freeze and step_index == window.start_step:
                     window.value = value  # the value received at the event step is held
                 return window.value
         return value
+
+
+def events_from_scenario(scenario: object, resolved: Mapping[str, object]) -> tuple[EventSchedule | None, list[str]]:
+    """The EventSchedule of a scenario's `events` (None without) and the notes on rounding.
+
+    resolved: instance -> object with the FMU's fmpy model `description` (check_scenario's result).
+    """
+    table = scenario.extras.get("events")
+    if table is None:
+        return None, []
+    exp = scenario.experiment
+    variables = {name: {v.name: v for v in r.description.modelVariables} for name, r in resolved.items()}
+    events, notes = parse_events(table, start=exp.start_time, stop=exp.stop_time, step_size=exp.step_size,
+                                 variables=variables, connection_targets=[target_name(c) for c in scenario.connections])
+    return EventSchedule(events), notes

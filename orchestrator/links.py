@@ -35,6 +35,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from orchestrator.master import Manipulator
+
 
 LINK_KEYS = ("to", "delay", "jitter", "dropout", "noise_std", "quantum")
 
@@ -173,7 +175,7 @@ class _SignalLink:
         return self.held[1]
 
 
-class LinkImpairments:
+class LinkImpairments(Manipulator):
     """Manipulator applying LinkSpecs to the values passed over the connections they name.
 
     step_size: communication step h in s; seed: the scenario's seed (int >= 0).
@@ -208,3 +210,12 @@ class LinkImpairments:
     def transform(self, t: float, step_index: int, connection: object, value: object) -> object:
         link = self.signals.get(target_name(connection))
         return value if link is None else link.receive(step_index, value)
+
+
+def links_from_scenario(scenario: object) -> LinkImpairments | None:
+    """The LinkImpairments of a scenario's `links` and `seed`, or None without `links`."""
+    table = scenario.extras.get("links")
+    if table is None:
+        return None
+    targets = [target_name(c) for c in scenario.connections]
+    return LinkImpairments(parse_links(table, targets), scenario.experiment.step_size, scenario.extras.get("seed"))

@@ -27,6 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
+from orchestrator.master import Observer
+
 PERCENTILES = (50, 95, 99)
 
 
@@ -40,7 +42,7 @@ def summary(values: np.ndarray) -> dict[str, float]:
 
 
 @dataclass
-class TimingMonitor:
+class TimingMonitor(Observer):
     """Observer measuring (and with `factor`, pacing) every communication point.
 
     step_size: communication step h (s); sample_period: the controller's sample period (s,
@@ -179,3 +181,33 @@ def format_report(report: Mapping) -> str:
         f"p50 {cf['p50']:.3g}, p95 {cf['p95']:.3g}, p99 {cf['p99']:.3g}, max {cf['max']:.3g}",
     ]
     return "\n".join(lines)
+
+
+REALTIME_KEYS = ("factor", "controller", "sample_period")
+
+
+def monitor_from_scenario(scenario: object, resolved: Mapping[str, object], factor: float | None = None) -> TimingMonitor:
+    """The TimingMonitor of a scenario: its `[realtime]` table, overridden by `factor`.
+
+    `[realtime]` keys: factor (pace every run of this scenario), controller (instance whose
+    compute time is reported; default the instance with role "controller"), sample_period (s;
+    default the controller's `sample_time` parameter or start value, else the step size).
+    factor: the CLI's `--realtime` value (None: the scenario's factor, if any).
+    """
+    table = scenario.extras.get("realtime", {})
+    if not isinstance(table, dict):
+        raise ValueError("'realtime' must be a table: write it as [realtime]")
+    unknown = sorted(set(table) - set(REALTIME_KEYS))
+    if unknown:
+        raise ValueError(f"[realtime]: unknown key(s) {', '.join(unknown)}; allowed: {', '.join(REALTIME_KEYS)}")
+    h = scenario.experiment.step_size
+    role = next((s.name for s in scenario.fmus if s.role == "controller"), "controller")
+    controller = table.get("controller", role)
+    period = table.get("sample_period")
+    if period is None and controller in resolved:
+        spec = next(s for s in scenario.fmus if s.name == controller)
+        start = {v.name: v.start for v in resolved[controller].description.modelVariables}
+        period = spec.parameters.get("sample_time", start.get("sample_time"))
+    period = max(float(period), h) if period is not None else h
+    return TimingMonitor(h, sample_period=period, factor=factor if factor is not None else table.get("factor"),
+                         controller=controller)

@@ -56,7 +56,7 @@ def test_events_are_sorted_and_put_on_the_step_grid():
         ({"time": 1.0, "set": "plant.thruster_ok", "value": 1}, "is Boolean"),
         ({"time": 1.0, "override": "controller.tau_u"}, "controller.tau_u is not the target of any connection"),
         ({"time": 1.0, "override": "controller.y"}, "controller has no variable 'y'"),
-        ({"time": 1.0, "release": "controller.x"}, "no override of it is active"),
+        ({"time": 1.0, "release": "controller.x"}, "no override or scale of it is active"),
         ({"time": 1.0, "set": "plant.tau_u_max", "release": "controller.x", "value": 1.0}, "exactly one of"),
         ({"time": 1.0, "when": 2.0, "set": "plant.tau_u_max", "value": 1.0}, "unknown key(s) when"),
         ({"set": "plant.tau_u_max", "value": 1.0}, "'time' must be a number"),
@@ -111,3 +111,16 @@ def test_override_freezes_forces_and_releases_a_connection():
     got = [schedule.transform(k * 0.1, k, x, float(k)) for k in range(10)]
     assert got == [0.0, 1.0, 2.0, 2.0, 2.0, 5.0, 6.0, -1.0, -1.0, -1.0]
     assert [schedule.transform(k * 0.1, k, psi, float(k)) for k in range(10)] == [float(k) for k in range(10)]
+
+
+def test_scale_multiplies_a_connection_until_released():
+    events, _ = parse([{"time": 0.3, "scale": "plant.tau_u", "value": 0.5}, {"time": 0.6, "release": "plant.tau_u"}])
+    schedule = EventSchedule(events)
+    tau = Conn("controller", "tau_u", "plant", "tau_u")
+    got = [schedule.transform(k * 0.1, k, tau, 8.0) for k in range(8)]
+    assert got == [8.0, 8.0, 8.0, 4.0, 4.0, 4.0, 8.0, 8.0]
+
+
+def test_scale_needs_a_factor():
+    with pytest.raises(EventError, match="numeric 'value'"):
+        parse([{"time": 0.3, "scale": "plant.tau_u"}])

@@ -1,0 +1,163 @@
+"""Link impairments, events and real-time pacing through the co-simulation master.
+
+Two small pythonfmu FMUs, built once into a temporary folder: `plant` outputs x = t + offset
+(offset tunable), `controller` copies its input x to its output x_seen at each doStep and
+sleeps `sleep` seconds there (the "deliberately slow controller").
+"""
+import sys
+import textwrap
+import time
+
+import numpy as np
+import pytest
+from pythonfmu import FmuBuilder
+
+from orchestrator.events import events_from_scenario
+from orchestrator.links import links_from_scenario
+from orchestrator.master import Master, Observer
+from orchestrator.realtime import monitor_from_scenario
+from orchestrator.scenario import check_scenario, parse_scenario
+
+HEADER = '''
+import ctypes
+import time
+ctypes.pythonapi.Py_IncRef(ctypes.py_object(globals()))  # pythonfmu 0.7 releases this once too often
+from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
+'''
+RAMP = HEADER + '''
+class HilRamp(Fmi2Slave):
+    """x = t + offset at every communication point."""
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.x = 0.0
+        self.offset = 0.0
+        self.register_variable(Real("x", causality=Fmi2Causality.output, variability=Fmi2Variability.continuous))
+        self.register_variable(Real("offset", causality=Fmi2Causality.parameter, variability=Fmi2Variability.tunable))
+
+    def exit_initialization_mode(self):
+        self.x = self.offset
+
+    def do_step(self, current_time, step_size):
+        self.x = current_time + step_size + self.offset
+        return True
+'''
+ECHO = HEADER + '''
+class HilEcho(Fmi2Slave):
+    """x_seen = the input x sampled at doStep; sleeps `sleep` s in every doStep."""
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.x = 0.0
+        self.x_seen = 0.0
+        self.sleep = 0.0
+        self.register_variable(Real("x", causality=Fmi2Causality.input, variability=Fmi2Variability.continuous))
+        self.register_variable(Real("x_seen", causality=Fmi2Causality.output, variability=Fmi2Variability.discrete))
+        self.register_variable(Real("sleep", causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed))
+
+    def do_step(self, current_time, step_size):
+        self.x_seen = self.x
+        if self.sleep > 0:
+            time.sleep(self.sleep)
+        return True
+'''
+
+
+@pytest.fixture(scope="module")
+def fmus(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("hil_fmus")
+    out = {}
+    sys.path.insert(0, str(folder))
+    try:
+        for name, source in (("hil_test_ramp", RAMP), ("hil_test_echo", ECHO)):
+            script = folder / f"{name}.py"
+            script.write_text(textwrap.dedent(source))
+            out[name] = FmuBuilder.build_FMU(script, dest=folder)
+    finally:
+        sys.path.remove(str(folder))
+    return out
+
+
+def scenario(fmus, stop=2.0, h=0.1, sleep=0.0, **extras):
+    data = {
+        "name": "hil_test",
+        "connections": [{"from": "plant.x", "to": "controller.x"}],
+        "experiment": {"start_time": 0.0, "stop_time": stop, "step_size": h},
+        "fmus": [{"name": "controller", "fmu": str(fmus["hil_test_echo"]), "parameters": {"sleep": sleep}},
+                 {"name": "plant", "fmu": str(fmus["hil_test_ramp"])}],
+        **extras,
+    }
+    return parse_scenario(data)
+
+
+class Values(Observer):
+    """Records plant.x and controller.x_seen at every point after the first."""
+
+    def __init__(self):
+        self.rows = []
+
+    def after_step(self, t, step_index, system, step_wall_times):
+        self.rows.append((t, system.get("plant", "x"), system.get("controller", "x_seen")))
+
+
+def run(sc, factor=None):
+    resolved = check_scenario(sc)
+    links = links_from_scenario(sc)
+    events, _ = events_from_scenario(sc, resolved)
+    monitor = monitor_from_scenario(sc, resolved, factor)
+    values = Values()
+    Master(sc, resolved, [m for m in (links, events) if m is not None], [values, monitor]).run()
+    return np.array(values.rows), monitor.report()
+
+
+def test_delay_shifts_what_the_controller_receives_by_exactly_n_steps(fmus):
+    plain, _ = run(scenario(fmus))
+    assert np.allclose(plain[:, 2], plain[:, 0] - 0.1)  # Gauss-Seidel: controller samples x(t_k)
+    for n in (1, 3):
+        delayed, _ = run(scenario(fmus, links=[{"to": "controller.x", "delay": n * 0.1}]))
+        assert np.array_equal(delayed[n:, 2], plain[:-n, 2])
+        assert np.all(delayed[:n, 2] == plain[0, 2])
+
+
+def test_zero_impairments_change_nothing_and_a_seeded_run_repeats(fmus):
+    plain, _ = run(scenario(fmus))
+    zeros = [{"to": "controller.x", "jitter": 0.0, "dropout": 0.0, "noise_std": 0.0}]
+    assert np.array_equal(run(scenario(fmus, links=zeros, seed=1))[0], plain)
+    noisy = [{"to": "controller.x", "delay": 0.1, "jitter": 0.2, "dropout": 0.3, "noise_std": 0.01}]
+    a, _ = run(scenario(fmus, links=noisy, seed=5))
+    b, _ = run(scenario(fmus, links=noisy, seed=5))
+    c, _ = run(scenario(fmus, links=noisy, seed=6))
+    assert np.array_equal(a, b)
+    assert not np.array_equal(a, c)
+
+
+def test_an_event_changes_the_plant_at_exactly_its_time(fmus):
+    rows, _ = run(scenario(fmus, events=[{"time": 0.5, "set": "plant.offset", "value": 10.0}]))
+    t, x = rows[:, 0], rows[:, 1]
+    assert np.allclose(x[t < 0.55], t[t < 0.55])  # up to and including the point t = 0.5
+    assert np.allclose(x[t > 0.55], t[t > 0.55] + 10.0)  # the step from 0.5 on has the new offset
+
+
+def test_override_freezes_a_measurement_until_released(fmus):
+    rows, _ = run(scenario(fmus, events=[{"time": 0.5, "override": "controller.x"},
+                                         {"time": 1.0, "release": "controller.x"}]))
+    seen = dict(zip(np.round(rows[:, 0], 6), rows[:, 2]))
+    assert [seen[round(t, 6)] for t in (0.5, 0.6, 1.0, 1.1)] == pytest.approx([0.4, 0.5, 0.5, 1.0])
+
+
+def test_real_time_at_factor_one_takes_the_simulated_time_without_misses(fmus):
+    start = time.perf_counter()
+    _, report = run(scenario(fmus, stop=5.0), factor=1.0)
+    wall = time.perf_counter() - start
+    assert report["deadline_misses"] == 0 and report["points"] == 50
+    assert abs(wall - 5.0) < 0.5 and abs(report["wall_time"] - 5.0) < 0.5
+
+
+def test_a_slow_controller_is_reported_missing_its_deadlines(fmus):
+    _, paced = run(scenario(fmus, stop=0.5, sleep=0.15), factor=1.0)
+    assert paced["deadline_misses"] == paced["points"] == 5
+    assert paced["controller_compute_fraction"]["p50"] > 1.4
+    _, unpaced = run(scenario(fmus, stop=0.5, sleep=0.15))
+    assert unpaced["deadline_misses"] == 5 and not unpaced["paced"]
+    _, fast = run(scenario(fmus, stop=1.0))
+    assert fast["deadline_misses"] == 0 and fast["controller_compute_fraction"]["max"] < 0.5
