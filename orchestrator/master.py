@@ -111,7 +111,13 @@ class Instance:
         self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=fmu_files.extracted_dir(self.path),
                              modelIdentifier=self.md.coSimulation.modelIdentifier,
                              instanceName=self.name)
-        self.fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
+        try:
+            self.fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
+        except Exception as exc:  # fmpy raises a bare Exception when fmi2Instantiate returns NULL
+            _logs.pop(self._key, None)
+            log = "\n  ".join(self.log) or "(the FMU logged nothing)"
+            raise FMUError(f"FMU instance {self.name!r} ({self.path.name}) failed to "
+                           f"instantiate ({exc}); FMU log:\n  {log}") from None
         self._alive = True
 
     def read_outputs(self) -> None:
@@ -236,7 +242,7 @@ class Master:
             for con in self.scenario.connections:
                 links[con.target].append(_Link(con, self.instances[con.source], self.instances[con.target]))
             plan = [(inst, self._batches(links[inst.name])) for inst in order]
-            self._initialize(plan, t0, exp.stop_time)
+            self._initialize(plan, t0, t0 + exp.n_steps * h)
             system.time = t0
             for obs in self.observers:
                 obs.start(t0, system)

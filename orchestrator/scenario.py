@@ -100,7 +100,7 @@ class Experiment:
 
     @property
     def n_steps(self) -> int:
-        """Number of communication steps from start to stop (stop rounded to whole steps)."""
+        """Number of communication steps from start to stop (a whole number: checked at load)."""
         return int(round((self.stop_time - self.start_time) / self.step_size))
 
 
@@ -269,10 +269,13 @@ def _check_experiment(exp: Experiment, where: str) -> None:
         raise ScenarioError(
             f"{where}: stop_time ({exp.stop_time} s) must be after start_time ({exp.start_time} s)"
         )
-    if exp.step_size > exp.stop_time - exp.start_time:
+    span = exp.stop_time - exp.start_time
+    if exp.step_size > span:
+        raise ScenarioError(f"{where}: step_size {exp.step_size} s is longer than the run ({span} s)")
+    if abs(exp.n_steps * exp.step_size - span) > 1e-9 * span:
         raise ScenarioError(
-            f"{where}: step_size {exp.step_size} s is longer than the run "
-            f"({exp.stop_time - exp.start_time} s)"
+            f"{where}: the run ({span} s) is not a whole number of steps of {exp.step_size} s; "
+            "change stop_time or step_size"
         )
 
 

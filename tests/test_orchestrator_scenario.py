@@ -91,6 +91,7 @@ def test_overrides_and_variants_apply_without_changing_the_original(tmp_path, te
     (dict(step=0.0), "step_size must be positive"),
     (dict(step=-0.1), "step_size must be positive"),
     (dict(stop=0.0), "stop_time (0.0 s) must be after start_time"),
+    (dict(stop=1.05), "is not a whole number of steps of 0.1 s"),
     (dict(top='colour = "red"'), "unknown key(s) 'colour'"),
     (dict(top='default_variant = "slow"'), "default_variant 'slow' is not one of the variants (fast)"),
 ])
