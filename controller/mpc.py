@@ -1,4 +1,4 @@
-"""Quasi-infinite-horizon MPC of eq. 15-28: terminal cost, condensed QP, OSQP.
+"""Quasi-infinite-horizon MPC of eq. 15-28: prediction model, condensed QP, OSQP.
 
 Prediction model. Euler discretisation (eq. 15) A_k = I + A h, B_k = B h of the error
 system at the reference point, augmented (eq. 18-19) to xi = [chi_err (6), tau_err_prev (2)]
@@ -7,28 +7,23 @@ horizon (eq. 20). Condensed (eq. 25): X = Omega xi + Gamma dU, built without Pyt
 over the horizon (matrix powers by doubling, Gamma by fancy indexing of A^n B).
 
 Cost (eq. 24/26): sum_{i=1}^{Np-1} |chi_err(k+i)|_Q^2 + |xi(k+Np)|_P^2 + sum |dtau|_R^2,
-H = 2 (Rbar + Gamma^T Qbar Gamma), q = 2 Gamma^T Qbar Omega xi. P is the terminal
-weight of the augmented state xi (8 x 8, DESIGN.md), or Qhat = diag(Q, 0) without the
-terminal cost (Method III).
+H = 2 (Rbar + Gamma^T Qbar Gamma), q = 2 Gamma^T Qbar Omega xi; P is the terminal weight of
+the augmented state (module `terminal`), or Qhat = diag(Q, 0) without it (Method III).
 
-Constraints (eq. 27/28, DESIGN.md reading): dtau box; the applied input
-tau_R + tau_err - compensation kept within [tau_min, tau_max] at every control step
-(widened to what the dtau box can reach, so that the QP stays feasible after a jump of
-tau_R); state-error bounds soft: chi_min - s <= chi_err(k+i) <= chi_max + s, s >= 0 (6),
+Constraints (eq. 27/28, DESIGN.md reading): the dtau box; the applied input
+tau_R + tau_err - compensation within [tau_min, tau_max] at every control step (widened to
+what the dtau box can reach, so that a jump of tau_R cannot make the QP infeasible); the
+state-error bounds soft: chi_min - s <= chi_err(k+i) <= chi_max + s for i = 1..Np, s >= 0 (6),
 penalised by w (s^T s + 1^T s).
 
-Terminal cost (steps 1-5). K = LQR gain of (A~, B~, Qhat, R) by scipy's DARE, P from
-eq. 21 kappa^2 A_K^T P A_K - P + Qhat + K^T R K = 0 by scipy's discrete Lyapunov solver.
-Cost per step: the linearisation is rotation-invariant, A~(psi) = T^T A~(0) T with T the
-rotation of the position block (orthogonal), B~ = T^T B~ and T^T Qhat T = Qhat when
-Q_x = Q_y, so the design at heading psi is P = T^T P0 T, K = K0 T exactly: it depends only
-on the operating point (u_R, r_R) (speed floored at `speed_floor`, where the lateral mode is
-uncontrollable). The DARE only supplies a stabilising K; eq. 21 is then solved EXACTLY for
-the current A~ at every new operating point (an 8 x 8 Lyapunov solve, ~tens of us) and
-reused while the point does not change (the line). The DARE is re-run only when (u_R, r_R)
-has moved more than (refresh_speed, refresh_yaw_rate) from where K was designed, or when
-eq. 21 with the old K has no positive-definite solution. So eq. 21 holds to round-off at
-every step; only the optimality of K lags within the tolerance.
+Solving. Two OSQP problems are set up once, each with a fixed sparsity pattern, and
+updated (values + explicit warm start) every step: the input-only QP (dtau box and input
+band, 2 Nc variables) and the full QP with the soft state bounds and slacks. The input-only
+QP is a relaxation of the full one; when its minimiser keeps every predicted state error
+within bounds it is, with s = 0, the full QP's minimiser too, so the full QP is solved only
+when the state bounds bind. OSQP settings: `ControllerConfig.osqp_settings`; the full QP is
+Ruiz-equilibrated (`equilibrate`, `scaling` iterations), the input-only QP, whose
+constraint matrix is the constant 0/1 matrix [I; cumulative sum], only cost-scaled.
 """
 from __future__ import annotations
 
@@ -37,19 +32,17 @@ from dataclasses import dataclass
 
 import numpy as np
 import osqp
-import scipy.linalg as sla
 import scipy.sparse as sp
-
-from .vessel import VesselParams, jacobians
 
 N_X, N_U, N_XI = 6, 2, 8
 
-OSQP_STATUS_SOLVED = 1
-OSQP_STATUS_SOLVED_INACCURATE = 2
+OSQP_SOLVED = 1
+OSQP_SOLVED_INACCURATE = 2
+BOUND_TOL = 1e-6  # predicted state error may exceed a bound by this before the full QP is solved
 
 
 def discretise(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
-    """Euler discretisation eq. 15: (I + A h (6, 6), B h (6, 2))."""
+    """Euler discretisation eq. 15: (I + A h (6, 6), B h (6, 2)) for the sample time h (s)."""
     return np.eye(N_X) + A * h, B * h
 
 
@@ -64,123 +57,16 @@ def augment(Ad: np.ndarray, Bd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return At, Bt
 
 
-def lqr_gain(At, Bt, Qhat, R) -> np.ndarray:
-    """Discrete LQR gain K (2, 8) with A~ + B~ K stable (step 1, scipy DARE)."""
-    X = sla.solve_discrete_are(At, Bt, Qhat, R)
-    return -np.linalg.solve(R + Bt.T @ X @ Bt, Bt.T @ X @ At)
-
-
-def lyapunov_terminal(At, Bt, K, Qhat, R, kappa) -> np.ndarray | None:
-    """P (8, 8) solving eq. 21, or None if it has no positive-definite solution."""
-    AK = At + Bt @ K
-    P = sla.solve_discrete_lyapunov(kappa * AK.T, Qhat + K.T @ R @ K)
-    P = 0.5 * (P + P.T)
-    try:
-        np.linalg.cholesky(P)
-    except np.linalg.LinAlgError:
-        return None
-    return P if np.all(np.isfinite(P)) else None
-
-
-def eq21_residual(At, Bt, K, P, Qhat, R, kappa) -> float:
-    """max |kappa^2 A_K^T P A_K - P + Qhat + K^T R K| relative to max |P|."""
-    AK = At + Bt @ K
-    res = kappa**2 * AK.T @ P @ AK - P + Qhat + K.T @ R @ K
-    return float(np.max(np.abs(res)) / np.max(np.abs(P)))
-
-
-def kappa_limit(At, Bt, K) -> float:
-    """1 / rho(A~ + B~ K): eq. 21 has a positive-definite solution only for kappa below it."""
-    return 1.0 / float(np.max(np.abs(np.linalg.eigvals(At + Bt @ K))))
-
-
-def rotation(psi: float) -> np.ndarray:
-    """T (8, 8): rotation by -psi of the position block of xi, identity elsewhere."""
-    T = np.eye(N_XI)
-    c, s = np.cos(psi), np.sin(psi)
-    T[:2, :2] = [[c, s], [-s, c]]
-    return T
-
-
-class TerminalCost:
-    """Terminal weight P (8, 8) of the augmented state at a reference point, cached as above."""
-
-    def __init__(self, params: VesselParams, h: float, Q, R, kappa: float, speed_floor: float,
-                 refresh_speed: float, refresh_yaw_rate: float):
-        self.params, self.h, self.kappa = params, h, kappa
-        self.Qhat = np.diag(np.concatenate([np.asarray(Q, float), np.zeros(N_U)]))
-        self.R = np.diag(np.asarray(R, float))
-        self.isotropic = Q[0] == Q[1]
-        self.speed_floor = speed_floor
-        self.refresh = (refresh_speed, refresh_yaw_rate)
-        self.K0: np.ndarray | None = None  # gain in the design frame
-        self.K_point = (np.nan, np.nan)  # (u, r) where K0 was designed
-        self.P_key = (np.nan, np.nan, np.nan)  # (u, r, frame heading) of the cached P0
-        self.P0: np.ndarray | None = None
-        self.dare_count = 0
-        self.lyapunov_count = 0
-
-    def design_point(self, u_R: float, r_R: float, psi_R: float) -> tuple[float, float, float]:
-        """(u, r, frame heading) of the design: speed floored, heading 0 when Q_x = Q_y."""
-        return max(u_R, self.speed_floor), r_R, 0.0 if self.isotropic else psi_R
-
-    def system(self, u: float, r: float, psi: float) -> tuple[np.ndarray, np.ndarray]:
-        """A~, B~ at the design point."""
-        A, B = jacobians(np.array([0.0, 0.0, psi, u, 0.0, r]), np.zeros(2), self.params)
-        return augment(*discretise(A, B, self.h))
-
-    def weight(self, u_R: float, r_R: float, psi_R: float) -> np.ndarray:
-        """P (8, 8) for the reference (u_R m/s, r_R rad/s, psi_R rad); raises if kappa is outside the window."""
-        key = self.design_point(u_R, r_R, psi_R)
-        if key != self.P_key:
-            self.P0 = self._solve(*key)
-            self.P_key = key
-        if self.isotropic:
-            T = rotation(psi_R)
-            return T.T @ self.P0 @ T
-        return self.P0
-
-    def _solve(self, u: float, r: float, psi: float) -> np.ndarray:
-        At, Bt = self.system(u, r, psi)
-        stale = (self.K0 is None or abs(u - self.K_point[0]) > self.refresh[0]
-                 or abs(r - self.K_point[1]) > self.refresh[1])
-        P = None if stale else lyapunov_terminal(At, Bt, self.K0, self.Qhat, self.R, self.kappa)
-        self.lyapunov_count += 0 if stale else 1
-        if P is None:
-            self.K0 = lqr_gain(At, Bt, self.Qhat, self.R)
-            self.K_point = (u, r)
-            self.dare_count += 1
-            P = lyapunov_terminal(At, Bt, self.K0, self.Qhat, self.R, self.kappa)
-            self.lyapunov_count += 1
-            if P is None:
-                raise ValueError(
-                    f"kappa = {self.kappa}: eq. 21 has no positive-definite solution at u_R = {u:.3g} m/s, "
-                    f"r_R = {r:.3g} rad/s; it needs 1 < kappa < 1/rho(A+BK) = "
-                    f"{kappa_limit(At, Bt, self.K0):.6g}: choose a smaller kappa"
-                )
-        return P
-
-    def get_state(self) -> dict:
-        return {"K0": self.K0, "K_point": self.K_point, "P_key": self.P_key, "P0": self.P0}
-
-    def set_state(self, state: dict) -> None:
-        self.K0, self.K_point, self.P_key, self.P0 = (
-            state["K0"], tuple(state["K_point"]), tuple(state["P_key"]), state["P0"])
-
-
-def _powers(At: np.ndarray, n: int) -> np.ndarray:
-    """A^0 .. A^n stacked (n+1, 8, 8), by doubling (log2 n batched products)."""
-    pw = np.empty((n + 1, N_XI, N_XI))
-    pw[0] = np.eye(N_XI)
-    have = 1  # pw[:have] filled
-    last = At
+def powers(At: np.ndarray, n: int) -> np.ndarray:
+    """A^0 .. A^n stacked (n+1, 8, 8), by doubling (ceil(log2 n) batched products)."""
+    pw = np.empty((n + 1,) + At.shape)
+    pw[0] = np.eye(At.shape[0])
     pw[1] = At
-    have = 2
+    have = 2  # pw[:have] filled
     while have <= n:
         take = min(have - 1, n + 1 - have)
-        pw[have:have + take] = pw[1:1 + take] @ last
+        pw[have:have + take] = pw[1:1 + take] @ pw[have - 1]
         have += take
-        last = pw[have - 1]
     return pw
 
 
@@ -188,166 +74,224 @@ def _csc_pattern(mask: np.ndarray) -> tuple[sp.csc_matrix, tuple[np.ndarray, np.
     """A CSC matrix with the sparsity `mask` (explicit zeros kept) and the dense indices in data order."""
     cols, rows = np.nonzero(mask.T)  # column-major order = CSC data order
     indptr = np.concatenate([[0], np.cumsum(np.bincount(cols, minlength=mask.shape[1]))])
-    mat = sp.csc_matrix((np.zeros(len(rows)), rows, indptr), shape=mask.shape)
-    return mat, (rows, cols)
+    return sp.csc_matrix((np.zeros(len(rows)), rows, indptr), shape=mask.shape), (rows, cols)
+
+
+def equilibrate(P: np.ndarray, A: np.ndarray, iterations: int) -> tuple[np.ndarray, np.ndarray, float]:
+    """Ruiz equilibration of the KKT matrix [[P, A^T], [A, 0]] and OSQP's cost scaling.
+
+    Returns D (n,), E (m,), c: the QP is solved in x = D x~ with P~ = c D P D, q~ = c D q,
+    A~ = E A D, l~ = E l, u~ = E u. This is OSQP's own scaling (norms limited to
+    [1e-4, 1e4]) done here because OSQP's, when matrices are updated, depends on the
+    previous data: with it a restored controller would differ in the last bits.
+    """
+    D, E = np.ones(P.shape[0]), np.ones(A.shape[0])
+    absP, absA = np.abs(P), np.abs(A)
+    for _ in range(iterations):
+        Ps = absP * D[:, None] * D[None, :]
+        As = absA * E[:, None] * D[None, :]
+        cols = np.maximum(Ps.max(axis=0), As.max(axis=0))
+        rows = As.max(axis=1)
+        D = D / np.sqrt(np.minimum(np.maximum(cols, 1e-4), 1e4))
+        E = E / np.sqrt(np.minimum(np.maximum(rows, 1e-4), 1e4))
+    return D, E
+
+
+class _Problem:
+    """One OSQP problem with a fixed sparsity pattern, updated and warm started explicitly.
+
+    OSQP's internal scaling is off (see `equilibrate`): the solver state before a solve is
+    a function of this step's data, the warm start (x, y) and rho only, which is what
+    get_state stores, so restores are bit-exact.
+    """
+
+    def __init__(self, p_mask: np.ndarray, a_mask: np.ndarray, settings: dict, scaling: int):
+        self.P_csc, self.P_idx = _csc_pattern(p_mask)
+        self.A_csc, self.A_idx = _csc_pattern(a_mask)
+        self.n, self.m = a_mask.shape[1], a_mask.shape[0]
+        self.settings = {**settings, "scaling": 0}
+        self.scaling = scaling
+        self.solver = osqp.OSQP()
+        self.ready = False
+        self.x, self.y = np.zeros(self.n), np.zeros(self.m)
+        self.pending_rho: float | None = None
+
+    def solve(self, P, q, A, l, u):
+        """Solve min 1/2 x^T P x + q^T x, l <= A x <= u (P symmetric dense, A dense) warm started from the last x, y."""
+        D, E = equilibrate(P, A, self.scaling)
+        Ps = P * D[:, None] * D[None, :]
+        qs = D * q
+        c = 1.0 / min(max(np.abs(Ps).max(axis=0).mean(), np.abs(qs).max(), 1e-4), 1e4)
+        Px = c * Ps[self.P_idx]
+        Ax = (A * E[:, None] * D[None, :])[self.A_idx]
+        ls, us = E * l, E * u
+        if not self.ready:
+            self.P_csc.data[:] = Px
+            self.A_csc.data[:] = Ax
+            self.solver.setup(self.P_csc, c * qs, self.A_csc, ls, us, **self.settings)
+            self.ready = True
+        else:
+            self.solver.update(q=c * qs, l=ls, u=us, Px=Px, Ax=Ax)
+        if self.pending_rho is not None:
+            self.solver.update_settings(rho=self.pending_rho)
+            self.pending_rho = None
+        self.solver.warm_start(x=self.x / D, y=c * self.y / E)
+        res = self.solver.solve(raise_error=False)
+        ok = res.info.status_val in (OSQP_SOLVED, OSQP_SOLVED_INACCURATE) and np.all(np.isfinite(res.x))
+        if ok:
+            self.x, self.y = D * res.x, E * res.y / c
+        return ok, res.info
+
+    def get_state(self) -> dict:
+        # OSQP keeps rho between solves (adaptive rho): it is part of the solver state
+        rho = self.solver._solver.get_settings().rho if self.ready else self.pending_rho
+        return {"x": self.x.copy(), "y": self.y.copy(), "rho": rho}
+
+    def set_state(self, state: dict) -> None:
+        self.x, self.y, self.pending_rho = state["x"].copy(), state["y"].copy(), state["rho"]
 
 
 @dataclass
 class QPResult:
-    """One MPC solve: first increment dU0 (2,), status (0 = solved), text, times (s)."""
+    """One MPC solve: first increment du0 (2,), status (0 = solved), text, slack (6,), times (s)."""
 
     du0: np.ndarray
     status: int
     status_text: str
     slack: np.ndarray
+    state_bounds_active: bool
     build_time: float
     solve_time: float
 
 
 class MPC:
-    """The condensed QP of eq. 28, set up once in OSQP and updated each step."""
+    """The condensed QP of eq. 28 over Np predictions and Nc increments (see module docstring)."""
 
     def __init__(self, Np: int, Nc: int, Q, R, dtau_min, dtau_max, tau_min, tau_max,
-                 chi_err_min, chi_err_max, slack_weight: float, osqp_settings: dict):
+                 chi_err_min, chi_err_max, slack_weight: float, osqp_settings: dict, scaling: int):
         self.Np, self.Nc = Np, Nc
         self.q_diag = np.concatenate([np.asarray(Q, float), np.zeros(N_U)])
-        self.r_diag = np.tile(np.asarray(R, float), Nc)
+        self.R_bar = np.diag(np.tile(np.asarray(R, float), Nc))
         self.dtau_min, self.dtau_max = np.asarray(dtau_min, float), np.asarray(dtau_max, float)
         self.tau_min, self.tau_max = np.asarray(tau_min, float), np.asarray(tau_max, float)
         self.chi_min = np.tile(np.asarray(chi_err_min, float), Np)
         self.chi_max = np.tile(np.asarray(chi_err_max, float), Np)
         self.slack_weight = slack_weight
-        nu, ns = N_U * Nc, N_X
-        self.n_du, self.n_var = nu, nu + ns
-        # Gamma's block pattern: block (i, j) = A^(i-j) B for i >= j (row block i = xi(k+i+1))
+        nu, ns, nb = N_U * Nc, N_X, N_X * Np
+        self.n_du = nu
         i, j = np.meshgrid(np.arange(Np), np.arange(Nc), indexing="ij")
-        self.g_idx, self.g_mask = np.maximum(i - j, 0), (i >= j)[:, :, None, None]
-        # constraint matrix, dense copy with constant rows set once
-        m = 2 * nu + 2 * N_X * Np + ns
-        self.rows_state = slice(2 * nu, 2 * nu + 2 * N_X * Np)
-        Ad = np.zeros((m, self.n_var))
-        Ad[:nu, :nu] = np.eye(nu)
-        self.cumsum = np.kron(np.tril(np.ones((Nc, Nc))), np.eye(N_U))
-        Ad[nu:2 * nu, :nu] = self.cumsum
+        self.g_idx, self.g_mask = np.maximum(i - j, 0), (i >= j)[:, :, None, None]  # Gamma block (i, j) = A^(i-j) B
+        self.reach = np.arange(1, Nc + 1)[:, None]  # steps to reach increment j
+        self.box_l, self.box_u = np.tile(self.dtau_min, Nc), np.tile(self.dtau_max, Nc)
+        cumsum = np.kron(np.tril(np.ones((Nc, Nc))), np.eye(N_U))
+        triu = np.triu(np.ones((nu, nu), bool))
+        # input-only QP: x = dU; rows: dtau box, applied-input band
+        self.A_in = np.vstack([np.eye(nu), cumsum])
+        self.P_in = np.zeros((nu, nu))
+        self.qp_in = _Problem(triu, self.A_in != 0, osqp_settings, 0)  # A_in is a constant 0/1 matrix: cost scaling only
+        self.l_in, self.u_in = np.zeros(2 * nu), np.zeros(2 * nu)
+        # full QP: x = [dU, s]; rows: box, band, lower state bounds, upper state bounds, s >= 0
         E = np.tile(np.eye(N_X), (Np, 1))
-        Ad[2 * nu:2 * nu + N_X * Np, nu:] = E
-        Ad[2 * nu + N_X * Np:2 * nu + 2 * N_X * Np, nu:] = -E
-        Ad[-ns:, nu:] = np.eye(ns)
-        a_mask = Ad != 0
-        g_rows = np.kron(np.tril(np.ones((Np, Nc), bool)), np.ones((N_X, N_U), bool))
-        a_mask[2 * nu:2 * nu + N_X * Np, :nu] = g_rows
-        a_mask[2 * nu + N_X * Np:2 * nu + 2 * N_X * Np, :nu] = g_rows
-        self.A_dense = Ad
-        self.A_csc, self.A_idx = _csc_pattern(a_mask)
-        p_mask = np.zeros((self.n_var, self.n_var), bool)
-        p_mask[:nu, :nu] = np.triu(np.ones((nu, nu), bool))
+        A = np.zeros((2 * nu + 2 * nb + ns, nu + ns))
+        A[:2 * nu, :nu] = self.A_in
+        A[2 * nu:2 * nu + nb, nu:] = E
+        A[2 * nu + nb:2 * nu + 2 * nb, nu:] = -E
+        A[-ns:, nu:] = np.eye(ns)
+        a_mask = A != 0
+        g_pattern = np.kron(np.tril(np.ones((Np, Nc), bool)), np.ones((N_X, N_U), bool))
+        a_mask[2 * nu:2 * nu + nb, :nu] = g_pattern
+        a_mask[2 * nu + nb:2 * nu + 2 * nb, :nu] = g_pattern
+        self.A_full = A
+        self.rows_lo, self.rows_hi = slice(2 * nu, 2 * nu + nb), slice(2 * nu + nb, 2 * nu + 2 * nb)
+        self.P_full = np.zeros((nu + ns, nu + ns))
+        self.P_full[nu:, nu:] = 2.0 * slack_weight * np.eye(ns)
+        p_mask = np.zeros((nu + ns, nu + ns), bool)
+        p_mask[:nu, :nu] = triu
         p_mask[nu:, nu:] = np.eye(ns, dtype=bool)
-        self.P_dense = np.zeros((self.n_var, self.n_var))
-        self.P_dense[nu:, nu:] = 2.0 * slack_weight * np.eye(ns)
-        self.P_csc, self.P_idx = _csc_pattern(p_mask)
-        self.q = np.zeros(self.n_var)
-        self.q[nu:] = slack_weight
-        self.l, self.u = np.zeros(m), np.zeros(m)
-        self.u[2 * nu:2 * nu + N_X * Np] = np.inf
-        self.l[2 * nu + N_X * Np:2 * nu + 2 * N_X * Np] = -np.inf
-        self.u[-ns:] = np.inf
-        self.settings = dict(osqp_settings)
-        self.solver = osqp.OSQP()
-        self._setup_done = False
-        self._pending_rho: float | None = None  # rho to restore before the next solve
-        self.x_ws, self.y_ws = np.zeros(self.n_var), np.zeros(m)
+        self.qp_full = _Problem(p_mask, a_mask, osqp_settings, scaling)
+        self.q_full = np.concatenate([np.zeros(nu), np.full(ns, slack_weight)])
+        m = A.shape[0]
+        self.l_full, self.u_full = np.full(m, -np.inf), np.full(m, np.inf)
+        self.l_full[-ns:] = 0.0
         self.plan = np.zeros(nu)  # last solved dU sequence
         self.failures = 0  # consecutive failed solves
-        self.last = {}  # H, q of the last build, for inspection
+        self.last: dict = {}  # H, q, Gamma, X0 of the last build
 
     def build(self, chi_err, tau_err_prev, Ad, Bd, P_terminal, tau_offset) -> None:
-        """Fill H, q, A, l, u for xi = [chi_err (6), tau_err_prev (2)].
+        """H, q, the state-bound rows and the input bounds for xi = [chi_err (6), tau_err_prev (2)].
 
         Ad (6, 6), Bd (6, 2): the discrete error model; P_terminal (8, 8) or None (Method III);
-        tau_offset (2,): applied input = tau_offset + tau_err (tau_R minus compensation).
+        tau_offset (2,): applied input = tau_offset + tau_err (tau_R minus the compensation).
         """
-        Np, Nc, nu = self.Np, self.Nc, self.n_du
+        Np, nu = self.Np, self.n_du
         At, Bt = augment(Ad, Bd)
-        pw = _powers(At, Np)
+        pw = powers(At, Np)
         xi = np.concatenate([chi_err, tau_err_prev])
-        X0 = (pw[1:] @ xi).reshape(-1)  # Omega xi, (8 Np,)
-        AB = pw[:Np] @ Bt  # A^n B, (Np, 8, 2)
-        G4 = AB[self.g_idx] * self.g_mask  # (Np, Nc, 8, 2)
-        Gamma = G4.transpose(0, 2, 1, 3).reshape(N_XI * Np, nu)
-        QG = self.q_diag[:, None] * Gamma.reshape(Np, N_XI, nu)  # Qbar Gamma, block rows
+        X0 = pw[1:] @ xi  # Omega xi, (Np, 8)
+        G4 = (pw[:Np] @ Bt)[self.g_idx] * self.g_mask  # (Np, Nc, 8, 2)
+        Gamma = G4.transpose(0, 2, 1, 3).reshape(Np, N_XI, nu)
+        QG = self.q_diag[:, None] * Gamma  # Qbar Gamma, block rows
         if P_terminal is not None:
-            QG[-1] = P_terminal @ Gamma[-N_XI:]
-        QG = QG.reshape(N_XI * Np, nu)
-        H = 2.0 * (np.diag(self.r_diag) + Gamma.T @ QG)
-        qd = 2.0 * (QG.T @ X0)  # Qbar symmetric: (Qbar Gamma)^T X0 = Gamma^T Qbar Omega xi
-        self.P_dense[:nu, :nu] = H
-        self.q[:nu] = qd
-        Gx = G4[:, :, :N_X, :].transpose(0, 2, 1, 3).reshape(N_X * Np, nu)
-        X0x = X0.reshape(Np, N_XI)[:, :N_X].reshape(-1)
-        ns = N_X * Np
-        self.A_dense[2 * nu:2 * nu + ns, :nu] = Gx
-        self.A_dense[2 * nu + ns:2 * nu + 2 * ns, :nu] = Gx
-        # bounds: dtau box; applied input band, widened to what the box can reach
-        steps = np.arange(1, Nc + 1)[:, None]
-        lo = (self.tau_min - tau_offset - tau_err_prev)[None, :]
-        hi = (self.tau_max - tau_offset - tau_err_prev)[None, :]
-        reach_lo, reach_hi = steps * self.dtau_min, steps * self.dtau_max
-        self.l[:nu], self.u[:nu] = np.tile(self.dtau_min, Nc), np.tile(self.dtau_max, Nc)
-        self.l[nu:2 * nu] = np.minimum(lo, reach_hi).reshape(-1)
-        self.u[nu:2 * nu] = np.maximum(hi, reach_lo).reshape(-1)
-        self.l[2 * nu:2 * nu + ns] = self.chi_min - X0x
-        self.u[2 * nu + ns:2 * nu + 2 * ns] = self.chi_max - X0x
-        self.last = {"H": H, "q": qd, "Gamma": Gamma, "X0": X0}
+            QG[-1] = P_terminal @ Gamma[-1]
+        Gamma, QG = Gamma.reshape(N_XI * Np, nu), QG.reshape(N_XI * Np, nu)
+        H = 2.0 * (self.R_bar + Gamma.T @ QG)
+        q = 2.0 * (QG.T @ X0.reshape(-1))  # Qbar symmetric: (Qbar Gamma)^T Omega xi
+        self.P_in[:] = H
+        self.P_full[:nu, :nu] = H
+        self.q_full[:nu] = q
+        self.Gx = G4[:, :, :N_X].transpose(0, 2, 1, 3).reshape(N_X * Np, nu)
+        self.X0x = X0[:, :N_X].reshape(-1)
+        lo = self.tau_min - tau_offset - tau_err_prev
+        hi = self.tau_max - tau_offset - tau_err_prev
+        self.l_in[:nu], self.u_in[:nu] = self.box_l, self.box_u
+        self.l_in[nu:] = np.minimum(lo, self.reach * self.dtau_max).reshape(-1)
+        self.u_in[nu:] = np.maximum(hi, self.reach * self.dtau_min).reshape(-1)
+        self.last = {"H": H, "q": q, "Gamma": Gamma, "X0": X0.reshape(-1)}
+
+    def _solve_full(self):
+        nu = self.n_du
+        self.A_full[self.rows_lo, :nu] = self.Gx
+        self.A_full[self.rows_hi, :nu] = self.Gx
+        self.l_full[:2 * nu], self.u_full[:2 * nu] = self.l_in, self.u_in
+        self.l_full[self.rows_lo] = self.chi_min - self.X0x
+        self.u_full[self.rows_hi] = self.chi_max - self.X0x
+        return self.qp_full.solve(self.P_full, self.q_full, self.A_full, self.l_full, self.u_full)
 
     def solve(self, chi_err, tau_err_prev, Ad, Bd, P_terminal, tau_offset) -> QPResult:
-        """Build and solve; on an OSQP failure fall back to the last plan's next increment."""
+        """Build and solve; after an OSQP failure apply the last plan's next increment (else zero)."""
         t0 = time.perf_counter()
         self.build(chi_err, tau_err_prev, Ad, Bd, P_terminal, tau_offset)
-        Px = self.P_dense[self.P_idx]
-        Ax = self.A_dense[self.A_idx]
         t1 = time.perf_counter()
-        # OSQP rescales its data when P, A change and the cost scaling depends on q: q is set
-        # to zero before every matrix update (and at setup), then q, l, u are set under the
-        # new scaling, so the solver state is a function of this step's data, the warm start
-        # and rho only (what get_state stores): a restored controller is bit-identical.
-        if not self._setup_done:
-            self.P_csc.data[:] = Px
-            self.A_csc.data[:] = Ax
-            self.solver.setup(self.P_csc, np.zeros(self.n_var), self.A_csc, self.l, self.u, **self.settings)
-            self._setup_done = True
-        else:
-            self.solver.update(q=np.zeros(self.n_var))
-            self.solver.update(Px=Px, Ax=Ax)
-        self.solver.update(q=self.q, l=self.l, u=self.u)
-        if self._pending_rho is not None:
-            self.solver.update_settings(rho=self._pending_rho)
-            self._pending_rho = None
-        self.solver.warm_start(x=self.x_ws, y=self.y_ws)
-        res = self.solver.solve(raise_error=False)
-        t2 = time.perf_counter()
-        ok = res.info.status_val in (OSQP_STATUS_SOLVED, OSQP_STATUS_SOLVED_INACCURATE) and np.all(np.isfinite(res.x))
+        nu = self.n_du
+        ok, info = self.qp_in.solve(self.P_in, self.q_full[:nu], self.A_in, self.l_in, self.u_in)
+        bounds_active = False
+        slack = np.zeros(N_X)
         if ok:
-            self.x_ws, self.y_ws = np.array(res.x), np.array(res.y)
-            self.plan = self.x_ws[:self.n_du].copy()
-            self.failures = 0
-            du0, slack = self.plan[:N_U].copy(), self.x_ws[self.n_du:].copy()
+            chi_pred = self.Gx @ self.qp_in.x + self.X0x
+            bounds_active = bool(np.any(chi_pred > self.chi_max + BOUND_TOL) or np.any(chi_pred < self.chi_min - BOUND_TOL))
+            plan = self.qp_in.x
+        if not ok or bounds_active:
+            ok, info = self._solve_full()
+            plan, slack = self.qp_full.x[:nu], self.qp_full.x[nu:]
+        t2 = time.perf_counter()
+        if ok:
+            self.plan, self.failures = plan.copy(), 0
+            du0 = plan[:N_U].copy()
         else:
             self.failures += 1
             k = self.failures
             du0 = self.plan[N_U * k:N_U * (k + 1)].copy() if k < self.Nc else np.zeros(N_U)
-            du0 = np.clip(du0, np.maximum(self.dtau_min, self.l[self.n_du:self.n_du + N_U]),
-                          np.minimum(self.dtau_max, self.u[self.n_du:self.n_du + N_U]))
+            du0 = np.clip(du0, np.maximum(self.dtau_min, self.l_in[nu:nu + N_U]),
+                          np.minimum(self.dtau_max, self.u_in[nu:nu + N_U]))
             slack = np.full(N_X, np.nan)
-        status = 0 if res.info.status_val == OSQP_STATUS_SOLVED else int(res.info.status_val)
-        return QPResult(du0, status, str(res.info.status), slack, t1 - t0, t2 - t1)
+        status = 0 if info.status_val == OSQP_SOLVED else int(info.status_val)
+        return QPResult(du0, status, str(info.status), slack, bounds_active, t1 - t0, t2 - t1)
 
     def get_state(self) -> dict:
-        # OSQP keeps rho between solves (adaptive rho); it is part of the solver state.
-        rho = self.solver._solver.get_settings().rho if self._setup_done else None
-        return {"x_ws": self.x_ws.copy(), "y_ws": self.y_ws.copy(), "plan": self.plan.copy(),
-                "failures": self.failures, "rho": rho}
+        return {"qp_in": self.qp_in.get_state(), "qp_full": self.qp_full.get_state(),
+                "plan": self.plan.copy(), "failures": self.failures}
 
     def set_state(self, state: dict) -> None:
-        self.x_ws, self.y_ws = state["x_ws"].copy(), state["y_ws"].copy()
+        self.qp_in.set_state(state["qp_in"])
+        self.qp_full.set_state(state["qp_full"])
         self.plan, self.failures = state["plan"].copy(), int(state["failures"])
-        self._pending_rho = state["rho"]

@@ -21,7 +21,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .flatness import reference, wrap_angle
-from .mpc import MPC, TerminalCost, discretise
+from .mpc import MPC, discretise
+from .terminal import TerminalCost
 from .observer import DisturbanceObserver
 from .transition import Switch, TrackingDifferentiator
 from .vessel import VesselParams, jacobians
@@ -38,6 +39,8 @@ class ControllerConfig:
     speed_floor: reference speed used for the terminal design at low speed (m/s).
     terminal_refresh_speed/_yaw_rate: move of (u_R, r_R) after which K is redesigned (DARE).
     slack_weight: penalty w (s^T s + 1^T s) on the soft state-error bounds.
+    osqp_eps (absolute and relative), osqp_max_iter: OSQP tolerances; osqp_scaling: Ruiz
+    equilibration iterations of the QP with state bounds (`mpc.equilibrate`).
     paper_printed_signs: use the printed (wrong) signs of eq. 11 and 29 (comparison only).
     """
 
@@ -65,6 +68,7 @@ class ControllerConfig:
     terminal_refresh_yaw_rate: float = 0.02
     slack_weight: float = 1e4
     osqp_eps: float = 1e-6
+    osqp_scaling: int = 10
     osqp_max_iter: int = 4000
     paper_printed_signs: bool = False
 
@@ -82,10 +86,10 @@ class ControllerConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} = {value!r}: must be a finite number > 0")
-        for name in ("Np", "Nc", "osqp_max_iter"):
+        for name, least in (("Np", 1), ("Nc", 1), ("osqp_max_iter", 1), ("osqp_scaling", 0)):
             value = getattr(self, name)
-            if int(value) != value or value < 1:
-                raise ValueError(f"{name} = {value!r}: must be an integer >= 1")
+            if int(value) != value or value < least:
+                raise ValueError(f"{name} = {value!r}: must be an integer >= {least}")
             setattr(self, name, int(value))
         if self.Nc > self.Np:
             raise ValueError(f"Nc = {self.Nc} > Np = {self.Np}: the control horizon must not exceed the prediction horizon")
@@ -101,10 +105,12 @@ class ControllerConfig:
                 raise ValueError(f"{lo} = {a}, {hi} = {b}: need {lo} < 0 < {hi} in every entry")
 
     def osqp_settings(self) -> dict:
-        """OSQP settings: fixed adaptive-rho interval (the default is time-based, not reproducible)."""
+        """OSQP settings. The adaptive-rho interval is fixed (OSQP's default 0 times it by the
+        setup time, which is not reproducible); OSQP's own scaling is replaced by `osqp_scaling`
+        Ruiz iterations done in `mpc.equilibrate` (OSQP's depends on past data)."""
         return dict(eps_abs=self.osqp_eps, eps_rel=self.osqp_eps, max_iter=self.osqp_max_iter,
                     polishing=False, check_termination=10, adaptive_rho=True, adaptive_rho_interval=25,
-                    warm_starting=True, scaling=10, verbose=False)
+                    warm_starting=True, verbose=False)
 
 
 PRESETS = {
@@ -164,7 +170,7 @@ class TrackingController:
                                       c.terminal_refresh_speed, c.terminal_refresh_yaw_rate)
                          if c.use_terminal_cost else None)
         self.mpc = MPC(c.Np, c.Nc, c.Q, c.R, c.dtau_min, c.dtau_max, c.tau_min, c.tau_max,
-                       c.chi_err_min, c.chi_err_max, c.slack_weight, c.osqp_settings())
+                       c.chi_err_min, c.chi_err_max, c.slack_weight, c.osqp_settings(), c.osqp_scaling)
         self.tau_min, self.tau_max = np.array(c.tau_min), np.array(c.tau_max)
         self.heading = float(chi0[2])  # last reference heading (rad, continuous)
         self.tau_err = np.zeros(2)  # tau_err(k-1) of eq. 18

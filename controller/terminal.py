@@ -1,0 +1,157 @@
+"""Terminal cost of the quasi-infinite-horizon MPC (steps 1-5 after eq. 20, eq. 21).
+
+K is the discrete LQR gain of the augmented system (A~, B~, Qhat = diag(Q, 0), R) from
+scipy's DARE, with A~ + B~ K stable; P solves eq. 21,
+kappa^2 A_K^T P A_K - P + Qhat + K^T R K = 0, which has a positive-definite solution only
+for 1 < kappa < 1/rho(A_K). P is the weight of the augmented state xi (8 x 8, DESIGN.md).
+
+Cost per step (the trap of a DARE plus a Lyapunov solve every sample, > 1 ms):
+- Rotation invariance: A~(psi) = T^T A~(0) T with T = rotation(psi) orthogonal on the
+  position block, B~ = T^T B~, and T^T Qhat T = Qhat when Q_x = Q_y. Hence K(psi) = K0 T and
+  P(psi) = T^T P0 T exactly: the design depends only on the operating point (u_R, r_R).
+- The speed is floored at `speed_floor` (at u_R = 0 the lateral mode is uncontrollable and
+  the DARE has no solution), so the design point is (max(u_R, floor), r_R).
+- The DARE only has to supply a stabilising K, and eq. 21 is there to give P the terminal
+  decrease property with the margin kappa > 1. P0 is kept while, at the current design
+  point, it still satisfies the inequality form of eq. 21 with half the margin,
+  kappa_c^2 A_K^T P A_K - P + Qhat + K^T R K <= 0 (negative semidefinite), kappa_c^2 =
+  (1 + kappa^2) / 2 > 1 (a Cholesky test, a few us); when it does not, eq. 21 is re-solved
+  exactly for the current point by the direct Kronecker method
+  (I - kron(a, a)) vec P = vec(Qhat + K^T R K), a = kappa A_K^T: one 64 x 64 LAPACK solve,
+  i.e. scipy's `solve_discrete_lyapunov(method="direct")` without its input checking,
+  which costs more than the solve at this size. A freshly solved P meets eq. 21 to round-off.
+- K is redesigned (DARE) only when (u_R, r_R) has moved by more than
+  (refresh_speed, refresh_yaw_rate) from where K was designed, or when eq. 21 with the old
+  K has no positive-definite solution.
+"""
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg as sla
+
+from .mpc import N_U, N_XI, augment, discretise
+from .vessel import VesselParams, jacobians
+
+
+def lqr_gain(At, Bt, Qhat, R) -> np.ndarray:
+    """Discrete LQR gain K (2, 8) with A~ + B~ K stable (step 1, scipy DARE)."""
+    X = sla.solve_discrete_are(At, Bt, Qhat, R)
+    return -np.linalg.solve(R + Bt.T @ X @ Bt, Bt.T @ X @ At)
+
+
+def lyapunov_terminal(At, Bt, K, Qhat, R, kappa) -> np.ndarray | None:
+    """P (8, 8) solving eq. 21 (direct Kronecker method), or None without a positive-definite solution."""
+    n = At.shape[0]
+    a = kappa * (At + Bt @ K).T
+    lhs = np.eye(n * n) - np.multiply.outer(a, a).transpose(0, 2, 1, 3).reshape(n * n, n * n)
+    try:
+        P = np.linalg.solve(lhs, (Qhat + K.T @ R @ K).ravel()).reshape(n, n)
+        P = 0.5 * (P + P.T)
+        np.linalg.cholesky(P)
+    except np.linalg.LinAlgError:
+        return None
+    return P
+
+
+def eq21_residual(At, Bt, K, P, Qhat, R, kappa) -> float:
+    """max |kappa^2 A_K^T P A_K - P + Qhat + K^T R K| relative to max |P|."""
+    AK = At + Bt @ K
+    res = kappa**2 * AK.T @ P @ AK - P + Qhat + K.T @ R @ K
+    return float(np.max(np.abs(res)) / np.max(np.abs(P)))
+
+
+def decreases(At, Bt, K, P, Qhat, R, kappa_c) -> bool:
+    """True if kappa_c^2 A_K^T P A_K - P + Qhat + K^T R K is negative definite (eq. 21 as an inequality)."""
+    AK = At + Bt @ K
+    try:
+        np.linalg.cholesky(P - kappa_c**2 * AK.T @ P @ AK - Qhat - K.T @ R @ K)
+    except np.linalg.LinAlgError:
+        return False
+    return True
+
+
+def kappa_limit(At, Bt, K) -> float:
+    """1 / rho(A~ + B~ K): eq. 21 has a positive-definite solution only for kappa below it."""
+    return 1.0 / float(np.max(np.abs(np.linalg.eigvals(At + Bt @ K))))
+
+
+def rotation(psi: float) -> np.ndarray:
+    """T (8, 8): rotation by -psi of the position block of xi, identity elsewhere."""
+    T = np.eye(N_XI)
+    c, s = np.cos(psi), np.sin(psi)
+    T[:2, :2] = [[c, s], [-s, c]]
+    return T
+
+
+class TerminalCost:
+    """Terminal weight P (8, 8) of the augmented state at a reference point, cached as described above."""
+
+    def __init__(self, params: VesselParams, h: float, Q, R, kappa: float, speed_floor: float,
+                 refresh_speed: float, refresh_yaw_rate: float):
+        self.params, self.h, self.kappa = params, h, kappa
+        self.Qhat = np.diag(np.concatenate([np.asarray(Q, float), np.zeros(N_U)]))
+        self.R = np.diag(np.asarray(R, float))
+        self.isotropic = Q[0] == Q[1]
+        self.speed_floor = speed_floor
+        self.refresh = (refresh_speed, refresh_yaw_rate)
+        self.K0: np.ndarray | None = None  # gain in the design frame
+        self.K_point = (np.nan, np.nan)  # (u, r) where K0 was designed
+        self.P_key = (np.nan, np.nan, np.nan)  # design point (u, r, frame heading) of P0
+        self.P0: np.ndarray | None = None
+        self.checked_key = self.P_key  # last design point where P0 was found valid
+        self.kappa_c = np.sqrt((1.0 + kappa**2) / 2.0)
+        self.dare_count = 0
+        self.lyapunov_count = 0
+
+    def design_point(self, u_R: float, r_R: float, psi_R: float) -> tuple[float, float, float]:
+        """(u, r, frame heading) of the design: speed floored, frame heading 0 when Q_x = Q_y."""
+        return max(float(u_R), self.speed_floor), float(r_R), 0.0 if self.isotropic else float(psi_R)
+
+    def system(self, u: float, r: float, psi: float) -> tuple[np.ndarray, np.ndarray]:
+        """A~ (8, 8), B~ (8, 2) at the design point."""
+        A, B = jacobians(np.array([0.0, 0.0, psi, u, 0.0, r]), np.zeros(2), self.params)
+        return augment(*discretise(A, B, self.h))
+
+    def weight(self, u_R: float, r_R: float, psi_R: float) -> np.ndarray:
+        """P (8, 8) for the reference (u_R m/s, r_R rad/s, psi_R rad); raises if kappa is outside the window."""
+        key = self.design_point(u_R, r_R, psi_R)
+        if key != self.checked_key:
+            At, Bt = self.system(*key)
+            if self.P0 is None or not decreases(At, Bt, self.K0, self.P0, self.Qhat, self.R, self.kappa_c):
+                self.P0 = self._solve(At, Bt, *key)
+                self.P_key = key
+            self.checked_key = key
+        if self.isotropic:
+            T = rotation(psi_R)
+            return T.T @ self.P0 @ T
+        return self.P0
+
+    def _solve(self, At, Bt, u: float, r: float, psi: float) -> np.ndarray:
+        stale = (self.K0 is None or abs(u - self.K_point[0]) > self.refresh[0]
+                 or abs(r - self.K_point[1]) > self.refresh[1])
+        P = None
+        if not stale:
+            P = lyapunov_terminal(At, Bt, self.K0, self.Qhat, self.R, self.kappa)
+            self.lyapunov_count += 1
+        if P is None:
+            self.K0 = lqr_gain(At, Bt, self.Qhat, self.R)
+            self.K_point = (u, r)
+            self.dare_count += 1
+            P = lyapunov_terminal(At, Bt, self.K0, self.Qhat, self.R, self.kappa)
+            self.lyapunov_count += 1
+            if P is None:
+                raise ValueError(
+                    f"kappa = {self.kappa}: eq. 21 has no positive-definite solution at u_R = {u:.3g} m/s, "
+                    f"r_R = {r:.3g} rad/s; it needs 1 < kappa < 1/rho(A+BK) = "
+                    f"{kappa_limit(At, Bt, self.K0):.6g}: choose a smaller kappa"
+                )
+        return P
+
+    def get_state(self) -> dict:
+        return {"K0": self.K0, "K_point": self.K_point, "P_key": self.P_key, "P0": self.P0,
+                "checked_key": self.checked_key}
+
+    def set_state(self, state: dict) -> None:
+        self.K0, self.P0 = state["K0"], state["P0"]
+        self.K_point, self.P_key = tuple(state["K_point"]), tuple(state["P_key"])
+        self.checked_key = tuple(state["checked_key"])
