@@ -13,6 +13,7 @@ COMMANDS = [
     "orchestrator.cmd_run",   # run, compare
     "orchestrator.cmd_plot",  # plot
     "orchestrator.cmd_fmu",   # validate, info
+    "orchestrator.sweep",     # sweep
 ]
 
 

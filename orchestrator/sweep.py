@@ -1,0 +1,152 @@
+"""Monte Carlo and parameter sweeps on Dask: `usv-cosim sweep SWEEP.toml`.
+
+    usv-cosim sweep scenarios/sweep_robustness.toml --workers 2 --out results/robustness
+    usv-cosim sweep SWEEP.toml --scheduler tcp://10.0.0.5:8786     # an existing cluster
+
+Each case is one co-simulation through the FMUs in a Dask worker process (a local
+cluster of worker processes by default). The output folder holds `cases.jsonl` (every
+finished case, appended as it ends), `results.csv` (one row a case: its parameters,
+status, error and metrics) and `summary.png`. Running the same command again resumes:
+cases already recorded are not run again. With `--scheduler`, the workers must see the
+sweep's scenario and FMU files at the same paths (a shared file system).
+The sweep file format is documented in `orchestrator.sweep_spec`.
+"""
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass
+from pathlib import Path
+
+from orchestrator.errors import ScenarioError
+from orchestrator.sweep_exec import (TABLE, CaseFn, check_manifest, dask_client, execute, run_cosim_case,
+                                     table_rows, write_table)
+from orchestrator.sweep_plots import write_summary
+from orchestrator.sweep_spec import Case, Sweep, SweepError, expand, load_sweep
+
+SUMMARY_PLOT = "summary.png"
+
+
+@dataclass
+class SweepResult:
+    """What a sweep did. rows: the result table (dicts, sweep order); ran: cases run now;
+    resumed: cases found already done; failed: rows with status "failed"."""
+
+    rows: list[dict]
+    ran: int
+    resumed: int
+    table: Path
+    plot: Path | None
+
+    @property
+    def failed(self) -> int:
+        return sum(r["status"] != "ok" for r in self.rows)
+
+
+def scenario_nominal(sweep: Sweep):
+    """nominal(parameter, variant): the base scenario's value of a parameter with the
+    variant applied, else the FMU's start value (what a factor axis multiplies)."""
+    from orchestrator.scenario import check_scenario, load_scenario
+
+    base = load_scenario(sweep.scenario)
+    variants: dict = {}
+    descriptions: dict = {}
+
+    def nominal(parameter: str, variant: str | None) -> float:
+        if variant not in variants:
+            variants[variant] = base.with_variant(variant)
+        scenario = variants[variant]
+        if "." not in parameter:
+            return float(getattr(scenario.experiment, parameter))
+        instance, _, name = parameter.partition(".")
+        spec = scenario.instance(instance)
+        if name in spec.parameters:
+            value = spec.parameters[name]
+        else:
+            if instance not in descriptions:
+                descriptions[instance] = check_scenario(scenario)[instance].description
+            var = next((v for v in descriptions[instance].modelVariables if v.name == name), None)
+            if var is None or var.start is None:
+                raise SweepError(f"{sweep.path}: a factor axis needs the nominal value of {parameter}, but neither "
+                                 "the scenario nor the FMU gives one: set it in the scenario or use absolute values")
+            value = var.start
+        try:
+            return float(value)
+        except ValueError:
+            raise SweepError(f"{sweep.path}: {parameter} = {value!r} is not a number: a factor cannot scale it") from None
+
+    return nominal
+
+
+def check_cases(sweep: Sweep, cases: list[Case]) -> None:
+    """Check the cases against the scenario and its FMUs before any is run: every
+    variant exists and every parameter is one the FMU has (ScenarioError otherwise)."""
+    from orchestrator.scenario import check_scenario, load_scenario
+
+    base = load_scenario(sweep.scenario)
+    first = {}
+    for case in cases:
+        first.setdefault(case.variant, case)
+    for variant, case in first.items():
+        check_scenario(base.with_variant(variant).with_overrides(case.overrides))
+
+
+def run_sweep(sweep: Sweep, out_dir: str | Path, *, workers: int | None = None, scheduler: str | None = None,
+              progress: bool | None = None, retry_failed: bool = False, case_fn: CaseFn | None = None,
+              nominal=None) -> SweepResult:
+    """Run a sweep into out_dir (created if needed), resuming what is already there.
+
+    workers: size of the local cluster (default: one a core); scheduler: address of an
+    existing Dask scheduler instead. case_fn: what runs a case (default: the
+    co-simulation through the FMUs, checked against the scenario first); with another
+    case_fn, `nominal(parameter, variant) -> float` is needed for factor axes.
+    """
+    out_dir = Path(out_dir)
+    if case_fn is None:
+        cases = expand(sweep, nominal or scenario_nominal(sweep))
+        check_cases(sweep, cases)
+        case_fn = run_cosim_case
+    else:
+        cases = expand(sweep, nominal or _no_nominal)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    check_manifest(out_dir, sweep)
+    with dask_client(workers, scheduler) as client:
+        records, ran = execute(cases, sweep.scenario, out_dir, client, case_fn, retry_failed, progress)
+    columns, rows = table_rows(sweep, cases, records)
+    table = out_dir / TABLE
+    write_table(table, columns, rows)
+    plot = write_summary(rows, sweep.summary, out_dir / SUMMARY_PLOT, title=sweep.path.stem) if rows else None
+    return SweepResult(rows, ran, len(rows) - ran, table, plot)
+
+
+def _no_nominal(parameter: str, variant: str | None) -> float:
+    raise SweepError(f"a factor axis on {parameter} needs nominal values: pass nominal= to run_sweep")
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    """Add the `sweep` subcommand to the CLI's subparsers."""
+    parser = subparsers.add_parser(
+        "sweep", help="run a Monte Carlo / parameter sweep on Dask",
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("sweep_file", metavar="SWEEP.toml", type=Path, help="sweep file (format: orchestrator/sweep_spec.py)")
+    parser.add_argument("--workers", type=int, default=None, help="worker processes of the local cluster (default: one a core)")
+    parser.add_argument("--scheduler", metavar="ADDRESS", default=None,
+                        help="address of an existing Dask scheduler, e.g. tcp://host:8786 (instead of a local cluster)")
+    parser.add_argument("--out", type=Path, default=None, help="output folder (default: results/sweeps/<sweep name>)")
+    parser.add_argument("--retry-failed", action="store_true", help="run the recorded failed cases again")
+    parser.set_defaults(func=main)
+    return parser
+
+
+def main(args: argparse.Namespace) -> int:
+    """Run the `sweep` subcommand; prints a one-line account and the output paths."""
+    sweep = load_sweep(args.sweep_file)
+    out = args.out or Path("results") / "sweeps" / sweep.path.stem
+    try:
+        result = run_sweep(sweep, out, workers=args.workers, scheduler=args.scheduler, retry_failed=args.retry_failed)
+    except ScenarioError as exc:
+        raise SweepError(f"{sweep.path}: {exc}") from exc
+    print(f"{len(result.rows)} cases: {result.ran} run, {result.resumed} resumed, {result.failed} failed")
+    print(f"table: {result.table}")
+    if result.plot:
+        print(f"summary plot: {result.plot}")
+    return 0

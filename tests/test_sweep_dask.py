@@ -1,0 +1,122 @@
+"""Sweep execution on a local Dask cluster with a small real case function (no FMUs):
+result table, resume, failure capture (an exception, a worker that dies), summary plot."""
+from __future__ import annotations
+
+import csv
+import functools
+import os
+import sys
+import uuid
+from pathlib import Path
+
+import cloudpickle
+import pytest
+
+from orchestrator.sweep import run_sweep
+from orchestrator.sweep_exec import RECORDS, local_cluster
+from orchestrator.sweep_spec import load_sweep
+
+# The workers cannot import this test module: ship its functions by value.
+cloudpickle.register_pickle_by_value(sys.modules[__name__])
+
+SWEEP = """
+scenario = "scenario.toml"
+[[axis]]
+variant = ["a", "b"]
+[[axis]]
+parameter = "plant.dist_v_amp"
+values = [AMPLITUDES]
+[summary]
+success_below = 0.5
+"""
+
+
+def toy_case(log_dir, scenario, variant, overrides):
+    """Metric 0.1 * amplitude (+1 for variant b); amplitude -1 raises, -2 kills the
+    worker in variant a.
+    Leaves one file in log_dir per call, so tests can count the calls."""
+    amplitude = overrides["plant.dist_v_amp"]
+    (Path(log_dir) / f"{uuid.uuid4().hex}.ran").write_text(f"{variant} {amplitude}")
+    if amplitude == -1.0:
+        raise RuntimeError("made to fail")
+    if amplitude == -2.0 and variant == "a":
+        os._exit(3)
+    return {"status": "ok", "error": "", "metrics": {"rms_position_error": 0.1 * amplitude + (variant == "b"),
+                                                    "pid": os.getpid()}}
+
+
+@pytest.fixture(scope="module")
+def scheduler():
+    """A 2-process local cluster shared by the tests of this module (its address)."""
+    with local_cluster(2) as cluster:
+        yield cluster.scheduler_address
+
+
+def make_sweep(tmp_path: Path, amplitudes: str):
+    (tmp_path / "scenario.toml").write_text("name = 'dummy'\n")
+    path = tmp_path / "sweep.toml"
+    path.write_text(SWEEP.replace("AMPLITUDES", amplitudes))
+    log = tmp_path / "log"
+    log.mkdir(exist_ok=True)
+    return load_sweep(path), functools.partial(toy_case, str(log)), log
+
+
+def read_csv(path: Path) -> list[dict]:
+    with path.open() as f:
+        return list(csv.DictReader(f))
+
+
+def test_table_has_a_row_per_case_with_parameters_status_and_metrics(tmp_path, scheduler):
+    sweep, case_fn, log = make_sweep(tmp_path, "0.0, 1.0, 2.0")
+    result = run_sweep(sweep, tmp_path / "out", scheduler=scheduler, case_fn=case_fn)
+    rows = read_csv(result.table)
+    assert len(rows) == 6 and result.ran == 6 and result.failed == 0
+    assert [(r["variant"], float(r["plant.dist_v_amp"])) for r in rows] == [
+        ("a", 0.0), ("a", 1.0), ("a", 2.0), ("b", 0.0), ("b", 1.0), ("b", 2.0)]
+    assert [float(r["rms_position_error"]) for r in rows] == pytest.approx([0.0, 0.1, 0.2, 1.0, 1.1, 1.2])
+    assert {r["status"] for r in rows} == {"ok"}
+    pids = {int(r["worker_pid"]) for r in rows}
+    assert os.getpid() not in pids and pids <= set(_worker_pids(scheduler))
+    assert result.plot.stat().st_size > 10_000
+
+
+def test_resumed_sweep_runs_nothing_twice(tmp_path, scheduler):
+    sweep, case_fn, log = make_sweep(tmp_path, "0.0, 1.0")
+    first = run_sweep(sweep, tmp_path / "out", scheduler=scheduler, case_fn=case_fn)
+    assert first.ran == 4 and len(list(log.iterdir())) == 4
+    again = run_sweep(sweep, tmp_path / "out", scheduler=scheduler, case_fn=case_fn)
+    assert again.ran == 0 and again.resumed == 4 and len(list(log.iterdir())) == 4
+    assert [r["key"] for r in again.rows] == [r["key"] for r in first.rows]
+    # an extended sweep runs only its new cases
+    sweep, case_fn, log = make_sweep(tmp_path, "0.0, 1.0, 3.0")
+    extended = run_sweep(sweep, tmp_path / "out", scheduler=scheduler, case_fn=case_fn)
+    assert extended.ran == 2 and extended.resumed == 4 and len(list(log.iterdir())) == 6
+    assert len((tmp_path / "out" / RECORDS).read_text().splitlines()) == 6
+
+
+def test_failed_cases_are_recorded_and_the_others_finish(tmp_path, scheduler):
+    sweep, case_fn, log = make_sweep(tmp_path, "0.0, -1.0, -2.0, 1.0")
+    result = run_sweep(sweep, tmp_path / "out", scheduler=scheduler, case_fn=case_fn)
+    rows = {(r["variant"], r["plant.dist_v_amp"]): r for r in read_csv(result.table)}
+    assert len(rows) == 8 and result.failed == 3
+    assert "KilledWorker" in rows["a", "-2.0"]["error"] and rows["a", "-2.0"]["status"] == "failed"
+    assert rows["b", "-2.0"]["status"] == "ok"
+    for variant in "ab":
+        assert "RuntimeError: made to fail" in rows[variant, "-1.0"]["error"]
+        assert rows[variant, "-1.0"]["status"] == "failed"
+        for ok in ("0.0", "1.0"):
+            assert rows[variant, ok]["status"] == "ok" and rows[variant, ok]["error"] == ""
+    # resume leaves failed cases alone unless asked to retry them
+    calls = len(list(log.iterdir()))
+    assert run_sweep(sweep, tmp_path / "out", scheduler=scheduler, case_fn=case_fn).ran == 0
+    assert len(list(log.iterdir())) == calls
+    retried = run_sweep(sweep, tmp_path / "out", scheduler=scheduler, case_fn=case_fn, retry_failed=True)
+    assert retried.ran == 3 and retried.failed == 3
+    assert [r["key"] for r in retried.rows] == [r["key"] for r in result.rows]
+
+
+def _worker_pids(address: str) -> list[int]:
+    from distributed import Client
+
+    with Client(address) as client:
+        return list(client.run(os.getpid).values())
