@@ -75,14 +75,17 @@ class FmuBase(Fmi2Slave):
         self.time = 0.0
 
     # -- variables ------------------------------------------------------------------
-    def _real(self, name, value, causality, description, unit=None, variability=None):
-        """Register a Real attribute `name` with its start value (unit: a key of UNITS)."""
+    def _real(self, name, value, causality, description, unit=None, variability=None, setter=None):
+        """Register a Real attribute `name` with its start value (unit: a key of UNITS).
+
+        setter: called with the new value instead of plain attribute assignment.
+        """
         setattr(self, name, float(value))
         if variability is None:
             variability = Fmi2Variability.fixed if causality == Fmi2Causality.parameter else Fmi2Variability.continuous
         initial = Fmi2Initial.calculated if causality == Fmi2Causality.output else None
         self.register_variable(UnitReal(name, unit=unit, causality=causality, variability=variability,
-                                        initial=initial, description=description))
+                                        initial=initial, description=description, setter=setter))
 
     def _integer(self, name, value, causality, description):
         setattr(self, name, int(value))

@@ -62,6 +62,7 @@ FIELDS = {
     "terminal_refresh_yaw_rate": ("reference-yaw-rate move after which K is redesigned", "rad/s"),
     "slack_weight": ("penalty on the slack of the soft state-error bounds", None),
     "osqp_eps": ("OSQP absolute and relative tolerance", None),
+    "osqp_scaling": ("Ruiz equilibration iterations on the QP data (0: none)", None),
     "osqp_max_iter": ("OSQP iteration limit per sample", None),
     "paper_printed_signs": ("use the printed (wrong) signs of eq. 11 and 29, for comparison only", None),
 }

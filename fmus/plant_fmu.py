@@ -33,6 +33,8 @@ STATE_MEANING = {"x": "position north in the earth frame", "y": "position east i
                  "psi": "heading (not wrapped, continuous)", "u": "surge velocity (body frame)",
                  "v": "sway velocity (body frame)", "r": "yaw rate"}
 AXES = {"u": ("N", "surge"), "v": ("N", "sway"), "r": ("N.m", "yaw")}
+COEFFICIENTS = (*MODEL_DEFAULTS, "dist_u_bias", "dist_v_bias", "dist_r_bias", "dist_u_amp", "dist_v_amp",
+                "dist_r_amp", "dist_u_omega", "dist_v_omega", "dist_r_omega")
 
 
 def usv_rhs(t: float, chi: np.ndarray, p: tuple, tau_u: float, tau_r: float) -> np.ndarray:
@@ -62,7 +64,12 @@ class USVPlant(FmuBase):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        P, IN, OUT = Fmi2Causality.parameter, Fmi2Causality.input, Fmi2Causality.output
+        IN, OUT = Fmi2Causality.input, Fmi2Causality.output
+
+        def P(name, value, description, unit):  # until initialised, outputs follow the parameters
+            self._real(name, value, Fmi2Causality.parameter, description, unit,
+                       setter=lambda v: self._set_parameter(name, v))
+
         self._real("tau_u", 0.0, IN, "surge force command (saturated at tau_u_max)", "N")
         self._real("tau_r", 0.0, IN, "yaw moment command (saturated at tau_r_max)", "N.m")
         for name in STATE:
@@ -71,34 +78,29 @@ class USVPlant(FmuBase):
             self._real(f"tau_d{axis}", 0.0, OUT, f"{word} disturbance acting now (ground truth)", unit)
         for name, value in MODEL_DEFAULTS.items():
             kind = "inertia incl. added mass" if name[0] == "m" else "linear hydrodynamic damping"
-            self._real(name, value, P, f"{kind} {name} (Table 1)", MODEL_UNITS[name])
+            P(name, value, f"{kind} {name} (Table 1)", MODEL_UNITS[name])
         for name in STATE:
-            self._real(f"{name}0", 0.0, P, f"initial {name}: {STATE_MEANING[name]}", STATE_UNITS[name])
+            P(f"{name}0", 0.0, f"initial {name}: {STATE_MEANING[name]}", STATE_UNITS[name])
         for axis, (unit, word) in AXES.items():
-            self._real(f"dist_{axis}_bias", 0.0, P, f"{word} disturbance bias: tau_d{axis} = bias + amp*sin(omega*t)", unit)
-            self._real(f"dist_{axis}_amp", 0.0, P, f"{word} disturbance amplitude", unit)
-            self._real(f"dist_{axis}_omega", 0.0, P, f"{word} disturbance angular frequency", "rad/s")
-        self._real("tau_u_max", 48.0, P, "surge force saturation |tau_u| <= tau_u_max (Table 1)", "N")
-        self._real("tau_r_max", 48.0, P, "yaw moment saturation |tau_r| <= tau_r_max (Table 1)", "N.m")
-        self._coefficients = None
+            P(f"dist_{axis}_bias", 0.0, f"{word} disturbance bias: tau_d{axis} = bias + amp*sin(omega*t)", unit)
+            P(f"dist_{axis}_amp", 0.0, f"{word} disturbance amplitude", unit)
+            P(f"dist_{axis}_omega", 0.0, f"{word} disturbance angular frequency", "rad/s")
+        P("tau_u_max", 48.0, "surge force saturation |tau_u| <= tau_u_max (Table 1)", "N")
+        P("tau_r_max", 48.0, "yaw moment saturation |tau_r| <= tau_r_max (Table 1)", "N.m")
+        self._initialised = False
+        self._initial_outputs()
 
     # -- FMI callbacks --------------------------------------------------------------
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
         self.time = float(start_time)
+        self._initial_outputs()
 
     def exit_initialization_mode(self):
         problem = self._invalid_parameter()
         if problem:
             self._fail_initialisation(f"{self.instance_name}: {problem}")
-        values = self._parameter_values()
-        self._coefficients = tuple(values[k] for k in (
-            *MODEL_DEFAULTS,
-            "dist_u_bias", "dist_v_bias", "dist_r_bias",
-            "dist_u_amp", "dist_v_amp", "dist_r_amp",
-            "dist_u_omega", "dist_v_omega", "dist_r_omega"))
-        for name in STATE:
-            setattr(self, name, values[f"{name}0"])
-        self._update_disturbance(self.time)
+        self._initial_outputs()
+        self._initialised = True
 
     def do_step(self, current_time, step_size):
         try:
@@ -130,6 +132,19 @@ class USVPlant(FmuBase):
                 return f"parameter {name} = {values[name]} must be > 0 (an actuator limit)"
         return None
 
+    def _set_parameter(self, name: str, value: float) -> None:
+        setattr(self, name, float(value))
+        if not self._initialised:
+            self._initial_outputs()
+
+    def _initial_outputs(self) -> None:
+        """Outputs at the start time from the parameters (valid in initialisation mode, FMI 2.0 sec. 4.2.4)."""
+        values = self._parameter_values()
+        self._coefficients = tuple(values[k] for k in COEFFICIENTS)
+        for name in STATE:
+            setattr(self, name, values[f"{name}0"])
+        self._update_disturbance(self.time)
+
     def _integrate(self, t0: float, h: float) -> None:
         tau_u = min(max(self.tau_u, -self.tau_u_max), self.tau_u_max)
         tau_r = min(max(self.tau_r, -self.tau_r_max), self.tau_r_max)
@@ -151,8 +166,9 @@ class USVPlant(FmuBase):
         self.tau_dr = p[8] + p[11] * math.sin(p[14] * t)
 
     def _snapshot(self) -> dict:
-        return {**super()._snapshot(), "coefficients": self._coefficients}
+        return {**super()._snapshot(), "coefficients": self._coefficients, "initialised": self._initialised}
 
     def _restore(self, snapshot: dict) -> None:
+        self._initialised = True  # restore the parameters without recomputing the outputs from them
         super()._restore(snapshot)
-        self._coefficients = snapshot["coefficients"]
+        self._coefficients, self._initialised = snapshot["coefficients"], snapshot["initialised"]

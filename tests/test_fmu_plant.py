@@ -195,3 +195,17 @@ def test_invalid_parameter_fails_initialisation_and_host_survives(plant_fmu, unz
     assert any(s == "ERROR" and param in m and why in m for s, m in p.messages), p.messages
     # the process is intact: a fresh instance runs normally
     assert np.all(np.isfinite(run_plant(plant_fmu, unzipped, 0.1, 1.0)))
+
+
+def test_outputs_follow_the_initial_state_parameters_during_initialisation(plant_fmu, unzipped):
+    p = Instance(plant_fmu, "plant", unzipped)
+    try:
+        p.slave.setupExperiment(startTime=2.0)
+        p.slave.enterInitializationMode()
+        p.set(x0=-1.0, psi0=0.3, r0=0.1, dist_u_bias=5.0, dist_u_amp=5.0, dist_u_omega=0.2)
+        assert p.get("x", "psi", "r", "tau_du") == [-1.0, 0.3, 0.1, 5.0 + 5.0 * np.sin(0.4)]
+        p.slave.exitInitializationMode()
+        p.set(x0=7.0)  # after initialisation a parameter no longer moves the state
+        assert p.get("x") == [-1.0]
+    finally:
+        p.close()
