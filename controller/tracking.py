@@ -8,7 +8,7 @@ One `step(t, measured_state)` per controller sample:
 5. eq. 29 with the corrected sign: tau = tau_R + tau_err_prev + dtau - [tau_du_hat, tau_dr_hat]
    (the compensation is subtracted: it cancels tau_d), clipped to [tau_min, tau_max];
    tau_err is then re-derived from the applied tau so that the QP's input band stays exact;
-6. observer update with the applied tau held over the sample.
+6. the observer records nu and the applied tau (held until the next sample).
 """
 from __future__ import annotations
 
@@ -207,7 +207,7 @@ class TrackingController:
         qp = self.mpc.solve(err, self.tau_err, Ad, Bd, P, offset)
         tau = np.clip(offset + self.tau_err + qp.du0, self.tau_min, self.tau_max)
         self.tau_err = tau - offset
-        self.observer.update(nu, np.array([tau[0], 0.0, tau[1]]))
+        self.observer.hold(nu, np.array([tau[0], 0.0, tau[1]]))
         self.samples += 1
         self.t_last = float(t)
         timing = {"linearisation_terminal": t_lin - t_start, "qp_build": qp.build_time,
@@ -220,7 +220,7 @@ class TrackingController:
             "td_x1": None if self.td is None else self.td.x1.copy(),
             "td_x2": None if self.td is None else self.td.x2.copy(),
             "latched": self.switch.latched,
-            "observer_z": self.observer.z.copy(),
+            "observer": self.observer.get_state(),
             "tau_err": self.tau_err.copy(),
             "heading": self.heading,
             "samples": self.samples,
@@ -236,7 +236,7 @@ class TrackingController:
         if self.td is not None:
             self.td.x1, self.td.x2 = state["td_x1"], state["td_x2"]
         self.switch.latched = bool(state["latched"])
-        self.observer.z = state["observer_z"]
+        self.observer.set_state(state["observer"])
         self.tau_err = state["tau_err"]
         self.heading = float(state["heading"])
         self.samples, self.t_last = int(state["samples"]), float(state["t_last"])
