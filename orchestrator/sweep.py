@@ -14,10 +14,12 @@ The sweep file format is documented in `orchestrator.sweep_spec`.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
 from orchestrator.errors import ScenarioError
+from orchestrator.scenario import check_scenario, load_scenario
 from orchestrator.sweep_exec import (TABLE, CaseFn, check_manifest, dask_client, execute, run_cosim_case,
                                      table_rows, write_table)
 from orchestrator.sweep_plots import write_summary
@@ -45,8 +47,6 @@ class SweepResult:
 def scenario_nominal(sweep: Sweep):
     """nominal(parameter, variant): the base scenario's value of a parameter with the
     variant applied, else the FMU's start value (what a factor axis multiplies)."""
-    from orchestrator.scenario import check_scenario, load_scenario
-
     base = load_scenario(sweep.scenario)
     variants: dict = {}
     descriptions: dict = {}
@@ -80,8 +80,6 @@ def scenario_nominal(sweep: Sweep):
 def check_cases(sweep: Sweep, cases: list[Case]) -> None:
     """Check the cases against the scenario and its FMUs before any is run: every
     variant exists and every parameter is one the FMU has (ScenarioError otherwise)."""
-    from orchestrator.scenario import check_scenario, load_scenario
-
     base = load_scenario(sweep.scenario)
     first = {}
     for case in cases:
@@ -102,6 +100,8 @@ def run_sweep(sweep: Sweep, out_dir: str | Path, *, workers: int | None = None, 
     """
     out_dir = Path(out_dir)
     if case_fn is None:
+        if sweep.variant is None:  # name the variant the scenario runs by default
+            sweep = dataclasses.replace(sweep, variant=load_scenario(sweep.scenario).default_variant)
         cases = expand(sweep, nominal or scenario_nominal(sweep))
         check_cases(sweep, cases)
         case_fn = run_cosim_case
