@@ -274,9 +274,9 @@ class MPC:
             ok, info = self._solve_full()
             plan, slack = self.qp_full.x[:nu], self.qp_full.x[nu:]
         t2 = time.perf_counter()
-        if ok:
-            self.plan, self.failures = plan.copy(), 0
-            du0 = plan[:N_U].copy()
+        if ok:  # ADMM meets bounds to its tolerance: the increments are clipped into the box exactly
+            self.plan, self.failures = np.clip(plan, self.box_l, self.box_u), 0
+            du0 = self.plan[:N_U].copy()
         else:
             self.failures += 1
             k = self.failures

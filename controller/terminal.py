@@ -102,6 +102,7 @@ class TerminalCost:
         self.kappa_c = np.sqrt((1.0 + kappa**2) / 2.0)
         self.dare_count = 0
         self.lyapunov_count = 0
+        self.kappa_reductions = 0  # design points where kappa was outside eq. 21's window
 
     def design_point(self, u_R: float, r_R: float, psi_R: float) -> tuple[float, float, float]:
         """(u, r, frame heading) of the design: speed floored, frame heading 0 when Q_x = Q_y."""
@@ -113,7 +114,11 @@ class TerminalCost:
         return augment(*discretise(A, B, self.h))
 
     def weight(self, u_R: float, r_R: float, psi_R: float) -> np.ndarray:
-        """P (8, 8) for the reference (u_R m/s, r_R rad/s, psi_R rad); raises if kappa is outside the window."""
+        """P (8, 8) for the reference (u_R m/s, r_R rad/s, psi_R rad).
+
+        Where kappa is outside eq. 21's window (checked at construction by `check`), P is
+        solved with kappa moved to the middle of the window and `kappa_reductions` counts it.
+        """
         key = self.design_point(u_R, r_R, psi_R)
         if key != self.checked_key:
             At, Bt = self.system(*key)
@@ -139,13 +144,23 @@ class TerminalCost:
             self.dare_count += 1
             P = lyapunov_terminal(At, Bt, self.K0, self.Qhat, self.R, self.kappa)
             self.lyapunov_count += 1
-            if P is None:
-                raise ValueError(
-                    f"kappa = {self.kappa}: eq. 21 has no positive-definite solution at u_R = {u:.3g} m/s, "
-                    f"r_R = {r:.3g} rad/s; it needs 1 < kappa < 1/rho(A+BK) = "
-                    f"{kappa_limit(At, Bt, self.K0):.6g}: choose a smaller kappa"
-                )
+        if P is None:  # kappa outside the window here: use the middle of the window, and count it
+            kappa = 0.5 * (1.0 + kappa_limit(At, Bt, self.K0))
+            P = lyapunov_terminal(At, Bt, self.K0, self.Qhat, self.R, kappa)
+            self.kappa_reductions += 1
         return P
+
+    def check(self, u_R: float, r_R: float) -> None:
+        """Raise ValueError if eq. 21 has no positive-definite solution at (u_R m/s, r_R rad/s)."""
+        u, r, psi = self.design_point(u_R, r_R, 0.0)
+        At, Bt = self.system(u, r, psi)
+        K = lqr_gain(At, Bt, self.Qhat, self.R)
+        if lyapunov_terminal(At, Bt, K, self.Qhat, self.R, self.kappa) is None:
+            raise ValueError(
+                f"kappa = {self.kappa}: eq. 21 has no positive-definite solution at u_R = {u:.3g} m/s, "
+                f"r_R = {r:.3g} rad/s; it needs 1 < kappa < 1/rho(A+BK) = {kappa_limit(At, Bt, K):.6g}: "
+                "choose a smaller kappa"
+            )
 
     def get_state(self) -> dict:
         return {"K0": self.K0, "K_point": self.K_point, "P_key": self.P_key, "P0": self.P0,

@@ -35,7 +35,9 @@ class ControllerConfig:
     """Every tuning value of Table 1 (paper defaults as read in DESIGN.md) and the method switches.
 
     Units: s, N, N.m, m, rad, m/s, rad/s; tuples are per axis ([tau_u, tau_r] or the 6 states).
-    kappa: eq. 21's factor, 1 < kappa < 1/rho(A+BK) (about 1.04 at h = 0.1 s).
+    kappa: eq. 21's factor, 1 < kappa < 1/rho(A+BK): checked at the speed floor and at the
+        trajectory's initial speed (at h = 0.1 s the window is kappa < 1.0103 at 0.1 m/s and
+        < 1.04 at 0.5 m/s).
     speed_floor: reference speed used for the terminal design at low speed (m/s).
     terminal_refresh_speed/_yaw_rate: move of (u_R, r_R) after which K is redesigned (DARE).
     slack_weight: penalty w (s^T s + 1^T s) on the soft state-error bounds.
@@ -177,7 +179,8 @@ class TrackingController:
         self.samples = 0
         self.t_last = float(t0)
         if self.terminal is not None:  # a kappa outside eq. 21's window fails here, not mid-run
-            self.terminal.weight(max(c.speed_floor, np.hypot(*trajectory.evaluate(t0)[1])), 0.0, 0.0)
+            self.terminal.check(c.speed_floor, 0.0)
+            self.terminal.check(np.hypot(*trajectory.evaluate(t0)[1]), 0.0)
 
     def _reference_derivatives(self, t: float, position: np.ndarray) -> np.ndarray:
         derivs = np.asarray(self.trajectory.evaluate(t), dtype=float)
