@@ -215,7 +215,7 @@ class MPC:
         self.l_full[-ns:] = 0.0
         self.plan = np.zeros(nu)  # last solved dU sequence
         self.failures = 0  # consecutive failed solves
-        self.last: dict = {}  # H, q, Gamma, X0 of the last build
+        self.last: dict = {}  # the last build: H, q, Gamma, X0, P_terminal and its inputs
 
     def build(self, chi_err, tau_err_prev, Ad, Bd, P_terminal, tau_offset) -> None:
         """H, q, the state-bound rows and the input bounds for xi = [chi_err (6), tau_err_prev (2)].
@@ -246,7 +246,8 @@ class MPC:
         self.l_in[:nu], self.u_in[:nu] = self.box_l, self.box_u
         self.l_in[nu:] = np.minimum(lo, self.reach * self.dtau_max).reshape(-1)
         self.u_in[nu:] = np.maximum(hi, self.reach * self.dtau_min).reshape(-1)
-        self.last = {"H": H, "q": q, "Gamma": Gamma, "X0": X0.reshape(-1)}
+        self.last = {"H": H, "q": q, "Gamma": Gamma, "X0": X0.reshape(-1), "P_terminal": P_terminal,
+                     "inputs": (chi_err, tau_err_prev, Ad, Bd, P_terminal, tau_offset)}
 
     def _solve_full(self):
         nu = self.n_du
