@@ -161,3 +161,25 @@ def test_a_slow_controller_is_reported_missing_its_deadlines(fmus):
     assert unpaced["deadline_misses"] == 5 and not unpaced["paced"]
     _, fast = run(scenario(fmus, stop=1.0))
     assert fast["deadline_misses"] == 0 and fast["controller_compute_fraction"]["max"] < 0.5
+
+
+def test_an_event_sets_an_input_of_the_usv_plant_at_exactly_its_time():
+    plant = {"name": "plant", "fmu": "USVPlant", "parameters": {"tau_u": 0.0, "tau_r": 0.0}}
+    sc = parse_scenario({"name": "plant_alone", "connections": [], "fmus": [plant],
+                         "experiment": {"stop_time": 2.0, "step_size": 0.1},
+                         "events": [{"time": 1.0, "set": "plant.tau_u", "value": 12.0}]})
+    resolved = check_scenario(sc)
+    events, _ = events_from_scenario(sc, resolved)
+
+    class Surge(Observer):
+        def __init__(self):
+            self.rows = []
+
+        def after_step(self, t, step_index, system, step_wall_times):
+            self.rows.append((t, system.get("plant", "u")))
+
+    surge = Surge()
+    Master(sc, resolved, [events], [surge]).run()
+    t, u = np.array(surge.rows).T
+    assert np.all(u[t < 1.05] == 0.0)  # at rest, no disturbance, until the event
+    assert u[np.isclose(t, 1.1)] == pytest.approx(12.0 / 25.8 * 0.1, rel=0.05)  # accelerates from t = 1.0
