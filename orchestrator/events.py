@@ -32,8 +32,10 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
+from types import SimpleNamespace
 
 from orchestrator.links import nearest_names, target_name
+from orchestrator.errors import ScenarioError
 from orchestrator.master import Manipulator
 
 ACTIONS = ("set", "override", "scale", "release")
@@ -41,7 +43,7 @@ EVENT_KEYS = ("time", "value", *ACTIONS)
 _PY_TYPES = {"Real": (int, float), "Integer": (int,), "Boolean": (bool,), "String": (str,), "Enumeration": (int,)}
 
 
-class EventError(ValueError):
+class EventError(ScenarioError):
     """An `[[events]]` entry of a scenario is invalid."""
 
 
@@ -68,6 +70,8 @@ class Event:
 
 
 def _check_value(where: str, value: object, var: object) -> object:
+    if var.type == "any":  # no model description at hand: checked later against the FMU
+        return value
     allowed = _PY_TYPES.get(var.type, ())
     if var.type != "Boolean" and isinstance(value, bool) or not isinstance(value, allowed):
         raise EventError(f"{where}: {var.name} is {var.type}, got value {value!r}")
@@ -78,10 +82,15 @@ def _check_value(where: str, value: object, var: object) -> object:
     return value
 
 
-def _lookup(where: str, name: object, variables: Mapping[str, Mapping[str, object]]) -> tuple[str, str, object]:
+def _split(where: str, name: object) -> tuple[str, str]:
     if not isinstance(name, str) or "." not in name:
         raise EventError(f"{where}: name the variable as \"instance.variable\", got {name!r}")
     instance, variable = name.split(".", 1)
+    return instance, variable
+
+
+def _lookup(where: str, name: object, variables: Mapping[str, Mapping[str, object]]) -> tuple[str, str, object]:
+    instance, variable = _split(where, name)
     if instance not in variables:
         raise EventError(f"{where}: no FMU instance '{instance}' ({nearest_names(instance, variables)})")
     if variable not in variables[instance]:
@@ -95,13 +104,14 @@ def parse_events(
     start: float,
     stop: float,
     step_size: float,
-    variables: Mapping[str, Mapping[str, object]],
+    variables: Mapping[str, Mapping[str, object]] | None,
     connection_targets: Iterable[str],
 ) -> tuple[list[Event], list[str]]:
     """Validated, time-sorted Events from the scenario's `events` value, and notes on rounding.
 
     variables: instance -> variable name -> fmpy ScalarVariable (name, type, causality,
-    variability); connection_targets: the inputs fed by connections, "instance.variable".
+    variability), or None to check only what needs no FMU (structure, times, targets, order);
+    connection_targets: the inputs fed by connections, "instance.variable".
     """
     targets = set(connection_targets)
     if not isinstance(table, list):
@@ -128,9 +138,13 @@ def parse_events(
         on_grid = start + step * step_size
         if abs(on_grid - time) > 1e-9 * max(1.0, abs(time)):
             notes.append(f"{where}: time {time:g} s is not a communication point; rounded to {on_grid:g} s (step {step})")
-        instance, variable, var = _lookup(where, entry[kind], variables)
-        name = f"{instance}.{variable}"
         value = entry.get("value")
+        if variables is None:
+            instance, variable = _split(where, entry[kind])
+            var = SimpleNamespace(name=variable, type="any", causality="parameter", variability="tunable")
+        else:
+            instance, variable, var = _lookup(where, entry[kind], variables)
+        name = f"{instance}.{variable}"
         if kind == "set":
             if value is None:
                 raise EventError(f"{where}: 'set' needs a 'value'")
@@ -149,7 +163,7 @@ def parse_events(
         elif kind == "override" and value is not None:
             value = _check_value(where, value, var)
         elif kind == "scale":
-            if var.type != "Real" or value is None:
+            if var.type not in ("Real", "any") or value is None:
                 raise EventError(f"{where}: 'scale' needs a Real target and a numeric 'value' (the factor)")
             value = _check_value(where, value, var)
         elif kind == "release" and value is not None:

@@ -35,13 +35,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from orchestrator.errors import ScenarioError
 from orchestrator.master import Manipulator
 
 
 LINK_KEYS = ("to", "delay", "jitter", "dropout", "noise_std", "quantum")
 
 
-class LinkError(ValueError):
+class LinkError(ScenarioError):
     """A `[[links]]` entry of a scenario is invalid."""
 
 

@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from orchestrator.errors import ScenarioError
 from orchestrator.master import Observer
 
 PERCENTILES = (50, 95, 99)
@@ -123,47 +124,53 @@ class TimingMonitor(Observer):
             "fmu_step_time": {name: summary(np.asarray(v)) for name, v in self.fmu_times.items()},
         }
 
-    def write(self, out_dir: Path) -> list[Path]:
-        """Write timing.json, timing.csv (one row a point) and timing.png into out_dir."""
-        out_dir = Path(out_dir)
-        out_dir.mkdir(parents=True, exist_ok=True)
-        paths = [out_dir / "timing.json", out_dir / "timing.csv", out_dir / "timing.png"]
-        paths[0].write_text(json.dumps(self.report(), indent=2) + "\n")
-        names = sorted(self.fmu_times)
-        with paths[1].open("w", newline="") as f:
-            writer = csv.writer(f)
-            writer.writerow(["time", "step_wall", "lateness", *(f"{n}.doStep" for n in names)])
-            for k, t in enumerate(self.times):
-                fmu = [self.fmu_times[n][k] if k < len(self.fmu_times[n]) else "" for n in names]
-                writer.writerow([repr(t), repr(self.step_wall[k]), repr(self.lateness[k]), *map(repr, fmu)])
-        self._plot(paths[2])
-        return paths
+    def points(self) -> dict[str, np.ndarray]:
+        """Per communication point (shape (n,), s): time, step_wall, lateness, <instance>.doStep."""
+        out = {"time": np.asarray(self.times), "step_wall": np.asarray(self.step_wall),
+               "lateness": np.asarray(self.lateness)}
+        out.update({f"{name}.doStep": np.asarray(v) for name, v in sorted(self.fmu_times.items())})
+        return out
 
-    def _plot(self, path: Path) -> None:
-        import matplotlib
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
+def write_timing(out_dir: Path, report: Mapping, points: Mapping[str, np.ndarray]) -> list[Path]:
+    """Write timing.json (the report), timing.csv (one row a point) and timing.png into out_dir."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = [out_dir / "timing.json", out_dir / "timing.csv", out_dir / "timing.png"]
+    paths[0].write_text(json.dumps(report, indent=2) + "\n")
+    with paths[1].open("w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(list(points))
+        writer.writerows(zip(*(map(repr, np.asarray(v).tolist()) for v in points.values())))
+    _plot(paths[2], report, points)
+    return paths
 
-        fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 3.8))
-        ctrl = np.asarray(self.fmu_times.get(self.controller, [])) / self.sample_period
-        if len(ctrl):
-            ax1.hist(ctrl, bins=50, color="tab:blue")
-            ax1.axvline(1.0, color="tab:red", label="sample period")
-            ax1.axvline(np.percentile(ctrl, 99), color="k", ls="--", label="p99")
-            ax1.legend()
-        ax1.set_xlabel(f"{self.controller} doStep time / sample period ({self.sample_period:g} s)")
-        ax1.set_ylabel("steps")
-        ax1.set_title("controller compute time")
-        ax2.hist(np.asarray(self.lateness) * 1e3, bins=50, color="tab:gray")
-        ax2.axvline(0.0, color="tab:red", label="deadline")
-        ax2.legend()
-        kind = "measured" if self.factor is not None else "projected at factor 1"
-        ax2.set_xlabel(f"lateness of each communication point, ms ({kind})")
-        ax2.set_title(f"{int(np.sum(np.asarray(self.lateness) > 0))} deadline misses")
-        fig.tight_layout()
-        fig.savefig(path, dpi=100)
-        plt.close(fig)
+
+def _plot(path: Path, report: Mapping, points: Mapping[str, np.ndarray]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 3.8))
+    name, period = report["controller"], report["sample_period"]
+    ctrl = np.asarray(points.get(f"{name}.doStep", [])) / period
+    if len(ctrl):
+        ax1.hist(ctrl, bins=50, color="tab:blue")
+        ax1.axvline(1.0, color="tab:red", label="sample period")
+        ax1.axvline(np.percentile(ctrl, 99), color="k", ls="--", label="p99")
+        ax1.legend()
+    ax1.set_xlabel(f"{name} doStep time / sample period ({period:g} s)")
+    ax1.set_ylabel("steps")
+    ax1.set_title("controller compute time")
+    ax2.hist(np.asarray(points["lateness"]) * 1e3, bins=50, color="tab:gray")
+    ax2.axvline(0.0, color="tab:red", label="deadline")
+    ax2.legend()
+    ax2.set_xlabel(f"lateness of each communication point, ms ({report['lateness_kind']})")
+    ax2.set_title(f"{report['deadline_misses']} deadline misses")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
 
 
 def format_report(report: Mapping) -> str:
@@ -196,14 +203,19 @@ def monitor_from_scenario(scenario: object, resolved: Mapping[str, object], fact
     """
     table = scenario.extras.get("realtime", {})
     if not isinstance(table, dict):
-        raise ValueError("'realtime' must be a table: write it as [realtime]")
+        raise ScenarioError("'realtime' must be a table: write it as [realtime]")
     unknown = sorted(set(table) - set(REALTIME_KEYS))
     if unknown:
-        raise ValueError(f"[realtime]: unknown key(s) {', '.join(unknown)}; allowed: {', '.join(REALTIME_KEYS)}")
+        raise ScenarioError(f"[realtime]: unknown key(s) {', '.join(unknown)}; allowed: {', '.join(REALTIME_KEYS)}")
     h = scenario.experiment.step_size
     role = next((s.name for s in scenario.fmus if s.role == "controller"), "controller")
     controller = table.get("controller", role)
+    names = [s.name for s in scenario.fmus]
+    if "controller" in table and controller not in names:
+        raise ScenarioError(f"[realtime]: controller {controller!r} is not an FMU instance (instances: {', '.join(names)})")
     period = table.get("sample_period")
+    if period is not None and (isinstance(period, bool) or not isinstance(period, (int, float)) or not period > 0):
+        raise ScenarioError(f"[realtime]: sample_period must be a number of seconds > 0, got {period!r}")
     if period is None and controller in resolved:
         spec = next(s for s in scenario.fmus if s.name == controller)
         start = {v.name: v.start for v in resolved[controller].description.modelVariables}

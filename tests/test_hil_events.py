@@ -124,3 +124,14 @@ def test_scale_multiplies_a_connection_until_released():
 def test_scale_needs_a_factor():
     with pytest.raises(EventError, match="numeric 'value'"):
         parse([{"time": 0.3, "scale": "plant.tau_u"}])
+
+
+def test_without_model_descriptions_only_fmu_free_checks_run():
+    events, _ = parse_events([{"time": 1.0, "set": "plant.anything", "value": 1.0}], start=0.0, stop=10.0,
+                             step_size=0.1, variables=None, connection_targets=TARGETS)
+    assert events[0].target == "plant.anything"
+    for entry, message in [({"time": 11.0, "set": "plant.a", "value": 1.0}, "outside the run"),
+                           ({"time": 1.0, "override": "controller.y"}, "not the target of any connection"),
+                           ({"time": 1.0, "set": "plant.tau_u", "value": 1.0}, "fed by a connection")]:
+        with pytest.raises(EventError, match=message):
+            parse_events([entry], start=0.0, stop=10.0, step_size=0.1, variables=None, connection_targets=TARGETS)

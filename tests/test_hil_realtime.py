@@ -4,7 +4,7 @@ import json
 import numpy as np
 import pytest
 
-from orchestrator.realtime import TimingMonitor, format_report
+from orchestrator.realtime import TimingMonitor, format_report, write_timing
 
 
 class FakeClock:
@@ -94,7 +94,7 @@ def test_report_files_and_screen_summary(tmp_path):
     clock = FakeClock()
     monitor = TimingMonitor(0.1, clock=clock, sleep=clock.sleep)
     rep = run(monitor, clock, list(np.linspace(0.001, 0.2, 30)))
-    paths = monitor.write(tmp_path)
+    paths = write_timing(tmp_path, rep, monitor.points())
     assert [p.name for p in paths] == ["timing.json", "timing.csv", "timing.png"]
     assert json.loads(paths[0].read_text())["deadline_misses"] == rep["deadline_misses"] > 0
     rows = paths[1].read_text().splitlines()

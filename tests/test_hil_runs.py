@@ -4,6 +4,7 @@ Two small pythonfmu FMUs, built once into a temporary folder: `plant` outputs x 
 (offset tunable), `controller` copies its input x to its output x_seen at each doStep and
 sleeps `sleep` seconds there (the "deliberately slow controller").
 """
+import re
 import sys
 import textwrap
 import time
@@ -12,6 +13,7 @@ import numpy as np
 import pytest
 from pythonfmu import FmuBuilder
 
+from orchestrator.errors import ScenarioError
 from orchestrator.events import events_from_scenario
 from orchestrator.links import links_from_scenario
 from orchestrator.master import Master, Observer
@@ -183,3 +185,18 @@ def test_an_event_sets_an_input_of_the_usv_plant_at_exactly_its_time():
     t, u = np.array(surge.rows).T
     assert np.all(u[t < 1.05] == 0.0)  # at rest, no disturbance, until the event
     assert u[np.isclose(t, 1.1)] == pytest.approx(12.0 / 25.8 * 0.1, rel=0.05)  # accelerates from t = 1.0
+
+
+@pytest.mark.parametrize("table, message", [({"factor": 1.0, "speed": 2}, "unknown key(s) speed"),
+                                            ({"controller": "ctrl"}, "'ctrl' is not an FMU instance"),
+                                            ({"sample_period": 0}, "sample_period must be")])
+def test_bad_realtime_tables(fmus, table, message):
+    sc = scenario(fmus, realtime=table)
+    with pytest.raises(ScenarioError, match=re.escape(message)):
+        monitor_from_scenario(sc, check_scenario(sc))
+
+
+def test_sample_period_comes_from_the_controller_parameter(fmus):
+    sc = scenario(fmus, realtime={"sample_period": 0.5})
+    assert monitor_from_scenario(sc, check_scenario(sc)).sample_period == 0.5
+    assert monitor_from_scenario(scenario(fmus), {}).sample_period == 0.1  # no sample_time: the step
