@@ -35,6 +35,7 @@ import osqp
 import scipy.sparse as sp
 
 N_X, N_U, N_XI = 6, 2, 8
+_EYE_X, _EYE_XI = np.eye(N_X), np.eye(N_XI)  # copied, not rebuilt, in the hot path
 
 OSQP_SOLVED = 1
 OSQP_SOLVED_INACCURATE = 2
@@ -43,24 +44,25 @@ BOUND_TOL = 1e-6  # predicted state error may exceed a bound by this before the 
 
 def discretise(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
     """Euler discretisation eq. 15: (I + A h (6, 6), B h (6, 2)) for the sample time h (s)."""
-    return np.eye(N_X) + A * h, B * h
+    return _EYE_X + A * h, B * h
 
 
 def augment(Ad: np.ndarray, Bd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Incremental system of eq. 18: A~ (8, 8), B~ (8, 2)."""
-    At = np.eye(N_XI)
+    At = _EYE_XI.copy()
     At[:N_X, :N_X] = Ad
     At[:N_X, N_X:] = Bd
     Bt = np.zeros((N_XI, N_U))
     Bt[:N_X] = Bd
-    Bt[N_X:] = np.eye(N_U)
+    Bt[N_X], Bt[N_X + 1] = (1.0, 0.0), (0.0, 1.0)
     return At, Bt
 
 
 def powers(At: np.ndarray, n: int) -> np.ndarray:
     """A^0 .. A^n stacked (n+1, 8, 8), by doubling (ceil(log2 n) batched products)."""
     pw = np.empty((n + 1,) + At.shape)
-    pw[0] = np.eye(At.shape[0])
+    pw[0] = 0.0
+    pw[0].flat[::At.shape[0] + 1] = 1.0
     pw[1] = At
     have = 2  # pw[:have] filled
     while have <= n:
@@ -106,6 +108,7 @@ class _Problem:
     """
 
     def __init__(self, p_mask: np.ndarray, a_mask: np.ndarray, settings: dict, scaling: int):
+        """scaling: Ruiz iterations; 0 = cost scaling only, and then A must stay constant."""
         self.P_csc, self.P_idx = _csc_pattern(p_mask)
         self.A_csc, self.A_idx = _csc_pattern(a_mask)
         self.n, self.m = a_mask.shape[1], a_mask.shape[0]
@@ -118,28 +121,32 @@ class _Problem:
 
     def solve(self, P, q, A, l, u):
         """Solve min 1/2 x^T P x + q^T x, l <= A x <= u (P symmetric dense, A dense) warm started from the last x, y."""
-        D, E = equilibrate(P, A, self.scaling)
-        Ps = P * D[:, None] * D[None, :]
-        qs = D * q
-        c = 1.0 / min(max(np.abs(Ps).max(axis=0).mean(), np.abs(qs).max(), 1e-4), 1e4)
-        Px = c * Ps[self.P_idx]
-        Ax = (A * E[:, None] * D[None, :])[self.A_idx]
-        ls, us = E * l, E * u
+        if self.scaling:
+            D, E = equilibrate(P, A, self.scaling)
+            P = P * D[:, None] * D[None, :]
+            q, l, u = D * q, E * l, E * u
+        c = 1.0 / min(max(np.abs(P).max(axis=0).mean(), np.abs(q).max(), 1e-4), 1e4)
+        Px, qs = c * P[self.P_idx], c * q
         if not self.ready:
             self.P_csc.data[:] = Px
-            self.A_csc.data[:] = Ax
-            self.solver.setup(self.P_csc, c * qs, self.A_csc, ls, us, **self.settings)
+            self.A_csc.data[:] = (A * E[:, None] * D[None, :] if self.scaling else A)[self.A_idx]
+            self.solver.setup(self.P_csc, qs, self.A_csc, l, u, **self.settings)
             self.ready = True
+        elif self.scaling:
+            self.solver.update(q=qs, l=l, u=u, Px=Px, Ax=(A * E[:, None] * D[None, :])[self.A_idx])
         else:
-            self.solver.update(q=c * qs, l=ls, u=us, Px=Px, Ax=Ax)
+            self.solver.update(q=qs, l=l, u=u, Px=Px)
         if self.pending_rho is not None:
             self.solver.update_settings(rho=self.pending_rho)
             self.pending_rho = None
-        self.solver.warm_start(x=self.x / D, y=c * self.y / E)
+        if self.scaling:
+            self.solver.warm_start(x=self.x / D, y=c * self.y / E)
+        else:
+            self.solver.warm_start(x=self.x, y=c * self.y)
         res = self.solver.solve(raise_error=False)
         ok = res.info.status_val in (OSQP_SOLVED, OSQP_SOLVED_INACCURATE) and np.all(np.isfinite(res.x))
         if ok:
-            self.x, self.y = D * res.x, E * res.y / c
+            self.x, self.y = (D * res.x, E * res.y / c) if self.scaling else (np.array(res.x), res.y / c)
         return ok, res.info
 
     def get_state(self) -> dict:
@@ -181,15 +188,16 @@ class MPC:
         self.n_du = nu
         i, j = np.meshgrid(np.arange(Np), np.arange(Nc), indexing="ij")
         self.g_idx, self.g_mask = np.maximum(i - j, 0), (i >= j)[:, :, None, None]  # Gamma block (i, j) = A^(i-j) B
-        self.reach = np.arange(1, Nc + 1)[:, None]  # steps to reach increment j
+        reach = np.arange(1, Nc + 1)[:, None]  # what the box reaches after j + 1 increments
+        self.reach_lo, self.reach_hi = reach * self.dtau_min, reach * self.dtau_max
         self.box_l, self.box_u = np.tile(self.dtau_min, Nc), np.tile(self.dtau_max, Nc)
         cumsum = np.kron(np.tril(np.ones((Nc, Nc))), np.eye(N_U))
         triu = np.triu(np.ones((nu, nu), bool))
         # input-only QP: x = dU; rows: dtau box, applied-input band
         self.A_in = np.vstack([np.eye(nu), cumsum])
-        self.P_in = np.zeros((nu, nu))
+        self.P_in, self.q_in = np.zeros((nu, nu)), np.zeros(nu)
         self.qp_in = _Problem(triu, self.A_in != 0, osqp_settings, 0)  # A_in is a constant 0/1 matrix: cost scaling only
-        self.l_in, self.u_in = np.zeros(2 * nu), np.zeros(2 * nu)
+        self.l_in, self.u_in = np.concatenate([self.box_l, np.zeros(nu)]), np.concatenate([self.box_u, np.zeros(nu)])
         # full QP: x = [dU, s]; rows: box, band, lower state bounds, upper state bounds, s >= 0
         E = np.tile(np.eye(N_X), (Np, 1))
         A = np.zeros((2 * nu + 2 * nb + ns, nu + ns))
@@ -236,21 +244,24 @@ class MPC:
         Gamma, QG = Gamma.reshape(N_XI * Np, nu), QG.reshape(N_XI * Np, nu)
         H = 2.0 * (self.R_bar + Gamma.T @ QG)
         q = 2.0 * (QG.T @ X0.reshape(-1))  # Qbar symmetric: (Qbar Gamma)^T Omega xi
-        self.P_in[:] = H
-        self.P_full[:nu, :nu] = H
-        self.q_full[:nu] = q
-        self.Gx = G4[:, :, :N_X].transpose(0, 2, 1, 3).reshape(N_X * Np, nu)
-        self.X0x = X0[:, :N_X].reshape(-1)
+        self.P_in, self.q_in, self.X0, self.G4 = H, q, X0, G4
         lo = self.tau_min - tau_offset - tau_err_prev
         hi = self.tau_max - tau_offset - tau_err_prev
-        self.l_in[:nu], self.u_in[:nu] = self.box_l, self.box_u
-        self.l_in[nu:] = np.minimum(lo, self.reach * self.dtau_max).reshape(-1)
-        self.u_in[nu:] = np.maximum(hi, self.reach * self.dtau_min).reshape(-1)
+        self.l_in[nu:] = np.minimum(lo, self.reach_hi).reshape(-1)
+        self.u_in[nu:] = np.maximum(hi, self.reach_lo).reshape(-1)
         self.last = {"H": H, "q": q, "Gamma": Gamma, "X0": X0.reshape(-1), "P_terminal": P_terminal,
                      "inputs": (chi_err, tau_err_prev, Ad, Bd, P_terminal, tau_offset)}
 
+    def _state_rows(self) -> tuple[np.ndarray, np.ndarray]:
+        """Predicted state errors as Gx dU + X0x: Gx (6 Np, 2 Nc), X0x (6 Np,)."""
+        return (self.G4[:, :, :N_X].transpose(0, 2, 1, 3).reshape(N_X * self.Np, self.n_du),
+                self.X0[:, :N_X].reshape(-1))
+
     def _solve_full(self):
         nu = self.n_du
+        self.Gx, self.X0x = self._state_rows()
+        self.P_full[:nu, :nu] = self.P_in
+        self.q_full[:nu] = self.q_in
         self.A_full[self.rows_lo, :nu] = self.Gx
         self.A_full[self.rows_hi, :nu] = self.Gx
         self.l_full[:2 * nu], self.u_full[:2 * nu] = self.l_in, self.u_in
@@ -264,11 +275,12 @@ class MPC:
         self.build(chi_err, tau_err_prev, Ad, Bd, P_terminal, tau_offset)
         t1 = time.perf_counter()
         nu = self.n_du
-        ok, info = self.qp_in.solve(self.P_in, self.q_full[:nu], self.A_in, self.l_in, self.u_in)
+        ok, info = self.qp_in.solve(self.P_in, self.q_in, self.A_in, self.l_in, self.u_in)
         bounds_active = False
         slack = np.zeros(N_X)
         if ok:
-            chi_pred = self.Gx @ self.qp_in.x + self.X0x
+            chi_pred = (self.last["Gamma"] @ self.qp_in.x
+                        + self.last["X0"]).reshape(self.Np, N_XI)[:, :N_X].reshape(-1)
             bounds_active = bool(np.any(chi_pred > self.chi_max + BOUND_TOL) or np.any(chi_pred < self.chi_min - BOUND_TOL))
             plan = self.qp_in.x
         if not ok or bounds_active:

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .vessel import VesselParams
+from .vessel import VesselParams, coriolis
 
 
 class DisturbanceObserver:
@@ -40,7 +40,7 @@ class DisturbanceObserver:
         self.tau_prev: np.ndarray | None = None
 
     def _w(self, nu: np.ndarray, tau3: np.ndarray) -> np.ndarray:
-        return self.LM * nu + self.coriolis_sign * (self.params.C(nu) @ nu) - self.d * nu + tau3
+        return self.LM * nu + self.coriolis_sign * coriolis(nu, self.params) - self.d * nu + tau3
 
     def estimate(self, nu: np.ndarray) -> np.ndarray:
         """Advance z to this sample with the measured nu (3,), then return tau_d_hat (3,)."""

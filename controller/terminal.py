@@ -29,7 +29,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.linalg as sla
 
-from .mpc import N_U, N_XI, augment, discretise
+from .mpc import _EYE_XI, N_U, augment, discretise
 from .vessel import VesselParams, jacobians
 
 
@@ -77,9 +77,9 @@ def kappa_limit(At, Bt, K) -> float:
 
 def rotation(psi: float) -> np.ndarray:
     """T (8, 8): rotation by -psi of the position block of xi, identity elsewhere."""
-    T = np.eye(N_XI)
+    T = _EYE_XI.copy()
     c, s = np.cos(psi), np.sin(psi)
-    T[:2, :2] = [[c, s], [-s, c]]
+    T[0, 0], T[0, 1], T[1, 0], T[1, 1] = c, s, -s, c
     return T
 
 

@@ -48,6 +48,12 @@ class VesselParams:
         ])
 
 
+def coriolis(nu, params: VesselParams) -> np.ndarray:
+    """C(nu) nu (3,) of eq. 1."""
+    u, v, r = nu
+    return np.array([-params.m22 * v * r, params.m11 * u * r, (params.m22 - params.m11) * u * v])
+
+
 def dynamics(chi, tau, params: VesselParams, tau_d=None) -> np.ndarray:
     """chi_dot (6,) of eq. 1: eta_dot = J(psi) nu, M nu_dot = tau - C(nu) nu - D nu + tau_d."""
     x, y, psi, u, v, r = chi

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from controller.vessel import VesselParams, dynamics, jacobians
+from controller.vessel import VesselParams, coriolis, dynamics, jacobians
 
 P = VesselParams()
 
@@ -53,3 +53,8 @@ def test_linearisation_is_rotation_invariant():
     T[:2, :2] = [[np.cos(psi), np.sin(psi)], [-np.sin(psi), np.cos(psi)]]
     np.testing.assert_allclose(A1, T.T @ A0 @ T, atol=1e-15)
     np.testing.assert_array_equal(B1, B0)
+
+
+def test_coriolis_vector_is_C_times_nu():
+    nu = np.array([0.7, -0.2, 0.3])
+    np.testing.assert_allclose(coriolis(nu, P), P.C(nu) @ nu, rtol=1e-15)
