@@ -23,7 +23,7 @@ import math
 import pickle
 from xml.etree.ElementTree import Element, SubElement
 
-from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real, String
+from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real, String
 from pythonfmu.enums import Fmi2Status
 
 # Exponents of the SI base units (kg, m, s, rad) of every unit the FMUs use.
@@ -130,12 +130,14 @@ class FmuBase(Fmi2Slave):
 
     def _nonfinite_inputs(self, time: float) -> str | None:
         """A message naming the first input that is NaN or inf at `time`, or None."""
-        for v in self.vars.values():
-            if v.causality == Fmi2Causality.input:
-                value = v.getter()
-                if not math.isfinite(value):
-                    return (f"{self.instance_name}: input {v.name} = {value} at t = {time:.6g} s is not finite; "
-                            "check the connected output")
+        inputs = self.__dict__.get("_input_names")
+        if inputs is None:
+            inputs = self._input_names = [v.name for v in self.vars.values() if v.causality == Fmi2Causality.input]
+        for name in inputs:
+            value = getattr(self, name)
+            if not math.isfinite(value):
+                return (f"{self.instance_name}: input {name} = {value} at t = {time:.6g} s is not finite; "
+                        "check the connected output")
         return None
 
     def _pin_for_fatal(self) -> None:
@@ -154,38 +156,84 @@ class FmuBase(Fmi2Slave):
         self._pin_for_fatal()
         raise ValueError(message)
 
-    # -- value access: a bad call (wrong type for a value reference) must not crash the host
-    def _guarded(self, method, *args):
-        try:
-            return method(*args)
-        except Exception as exc:
-            self._error(f"{self.instance_name}: {method.__name__} failed: {exc}")
-            self._pin_for_fatal()
-            raise
+    # -- value access ---------------------------------------------------------------
+    # pythonfmu's get_/set_real check every variable's type on every call; these look the
+    # accessors up in tables built once (the FMI overhead per step is a benchmark figure).
+    # A bad call (a value reference of another type) must not crash the host: it is logged
+    # and raised (fmi2Fatal) after _pin_for_fatal.
+    def _accessors(self, kind: type) -> tuple[dict, dict]:
+        tables = self.__dict__.setdefault("_accessor_tables", {})
+        if kind not in tables:
+            chosen = {vr: v for vr, v in self.vars.items() if isinstance(v, kind)}
+            tables[kind] = ({vr: v.getter for vr, v in chosen.items()},
+                            {vr: v.setter for vr, v in chosen.items() if v.setter is not None})
+        return tables[kind]
+
+    def _bad_access(self, what: str, vrs, exc: Exception):
+        self._error(f"{self.instance_name}: {what} of value references {list(vrs)} failed: {exc!r} "
+                    "(not variables of that type, or not settable)")
+        self._pin_for_fatal()
+        return exc
 
     def get_real(self, vrs):
-        return self._guarded(super().get_real, vrs)
-
-    def get_integer(self, vrs):
-        return self._guarded(super().get_integer, vrs)
-
-    def get_boolean(self, vrs):
-        return self._guarded(super().get_boolean, vrs)
-
-    def get_string(self, vrs):
-        return self._guarded(super().get_string, vrs)
+        getters = self._accessors(Real)[0]
+        try:
+            return [float(getters[vr]()) for vr in vrs]
+        except Exception as exc:
+            raise self._bad_access("get_real", vrs, exc)
 
     def set_real(self, vrs, values):
-        return self._guarded(super().set_real, vrs, values)
+        setters = self._accessors(Real)[1]
+        try:
+            for vr, value in zip(vrs, values):
+                setters[vr](value)
+        except Exception as exc:
+            raise self._bad_access("set_real", vrs, exc)
+
+    def get_integer(self, vrs):
+        getters = self._accessors(Integer)[0]
+        try:
+            return [int(getters[vr]()) for vr in vrs]
+        except Exception as exc:
+            raise self._bad_access("get_integer", vrs, exc)
 
     def set_integer(self, vrs, values):
-        return self._guarded(super().set_integer, vrs, values)
+        setters = self._accessors(Integer)[1]
+        try:
+            for vr, value in zip(vrs, values):
+                setters[vr](value)
+        except Exception as exc:
+            raise self._bad_access("set_integer", vrs, exc)
+
+    def get_boolean(self, vrs):
+        getters = self._accessors(Boolean)[0]
+        try:
+            return [bool(getters[vr]()) for vr in vrs]
+        except Exception as exc:
+            raise self._bad_access("get_boolean", vrs, exc)
 
     def set_boolean(self, vrs, values):
-        return self._guarded(super().set_boolean, vrs, values)
+        setters = self._accessors(Boolean)[1]
+        try:
+            for vr, value in zip(vrs, values):
+                setters[vr](bool(value))
+        except Exception as exc:
+            raise self._bad_access("set_boolean", vrs, exc)
+
+    def get_string(self, vrs):
+        getters = self._accessors(String)[0]
+        try:
+            return [str(getters[vr]()) for vr in vrs]
+        except Exception as exc:
+            raise self._bad_access("get_string", vrs, exc)
 
     def set_string(self, vrs, values):
-        return self._guarded(super().set_string, vrs, values)
+        setters = self._accessors(String)[1]
+        try:
+            for vr, value in zip(vrs, values):
+                setters[vr](value)
+        except Exception as exc:
+            raise self._bad_access("set_string", vrs, exc)
 
     # -- FMU state ------------------------------------------------------------------
     def _snapshot(self) -> dict:
