@@ -342,3 +342,19 @@ def test_mistyped_set_is_fatal_for_the_instance_only(fmus):
         assert ok.get("solver_status") == [0]
     finally:
         ok.close()
+
+
+def test_repeated_instantiation_in_one_process(fmus):
+    """pythonfmu 0.7 releases a reference to the entry module's namespace per instantiation
+    (fmus/build.py balances it); without the fix the second instantiation fails."""
+    outputs = []
+    for i in range(6):
+        c = controller(fmus, f"again_{i}")
+        try:
+            c.initialize()
+            c.set(x=-1.0)
+            c.step(0.0, 0.1)
+            outputs.append(c.get("tau_u", "tau_r"))
+        finally:
+            c.close()
+    assert all(o == outputs[0] for o in outputs) and np.all(np.isfinite(outputs))
