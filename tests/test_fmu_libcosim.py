@@ -35,8 +35,10 @@ def run_libcosim(fmus) -> np.ndarray:
     """Rows [plant state (6), controller command (2)] after each step."""
     log_output_level(CosimLogLevel.ERROR)
     execution = CosimExecution.from_step_size(STEP_NS)
-    plant = execution.add_local_slave(CosimLocalSlave(fmu_path=str(fmus["USVPlant"]), instance_name="plant"))
-    ctrl = execution.add_local_slave(CosimLocalSlave(fmu_path=str(fmus["USVController"]), instance_name="controller"))
+    # the slave handles stay referenced until the execution is gone
+    slaves = [CosimLocalSlave(fmu_path=str(fmus[name]), instance_name=instance)
+              for name, instance in (("USVPlant", "plant"), ("USVController", "controller"))]
+    plant, ctrl = (execution.add_local_slave(s) for s in slaves)
     vr = {i: {v.name.decode(): v.reference for v in execution.slave_variables(i)} for i in (plant, ctrl)}
     for name, value in CASE1_PLANT.items():
         assert execution.real_initial_value(plant, vr[plant][name], value)
@@ -56,6 +58,7 @@ def run_libcosim(fmus) -> np.ndarray:
         assert execution.step(), "libcosim step failed"
         rows.append(observer.last_real_values(plant, [vr[plant][n] for n in STATE])
                     + observer.last_real_values(ctrl, [vr[ctrl][n] for n in COMMAND]))
+    del execution, observer, slaves  # free the FMU instances now, in this order, not at interpreter exit
     return np.array(rows)
 
 
