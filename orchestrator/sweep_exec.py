@@ -71,7 +71,9 @@ def local_cluster(workers: int | None = None) -> LocalCluster:
     if n < 1:
         raise SweepError(f"--workers {n}: give at least one worker")
     with dask.config.set({"distributed.scheduler.allowed-failures": 1,
-                          "distributed.scheduler.worker-saturation": 1.0}):
+                          "distributed.scheduler.worker-saturation": 1.0}), warnings.catch_warnings():
+        # with the dashboard off the scheduler's HTTP server still tries port 8787 first
+        warnings.filterwarnings("ignore", "Port 8787 is already in use", UserWarning)
         return LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                             dashboard_address=None, silence_logs=logging.ERROR)
 

@@ -10,6 +10,9 @@ from matplotlib.figure import Figure
 
 from orchestrator.sweep_spec import Summary
 
+MARKERS = "osD^v<>"
+DASHES = ("-", "--", ":", "-.")
+
 
 def _metric(row: dict, metric: str) -> float:
     """The row's metric as a float; NaN when the case failed or lacks it."""
@@ -54,8 +57,8 @@ def summary_figure(rows: list[dict], summary: Summary, title: str = "") -> Figur
     positions = np.arange(1, len(data) + 1)
     ax.boxplot([d if len(d) else [np.nan] for d in data], positions=positions, widths=0.5, showfliers=False)
     rng = np.random.default_rng(0)  # fixed jitter, so the plot is reproducible
-    for pos, d in zip(positions, data):
-        ax.plot(pos + rng.uniform(-0.15, 0.15, len(d)), d, "o", ms=3, alpha=0.5)
+    for i, (pos, d) in enumerate(zip(positions, data)):
+        ax.plot(pos + rng.uniform(-0.15, 0.15, len(d)), d, "o", ms=3, alpha=0.6, color=f"C{i}")
     ax.set_xticks(positions, labels, fontsize=8)
     finite = np.concatenate([d for d in data if len(d)]) if any(len(d) for d in data) else np.array([])
     if len(finite) and finite.min() > 0 and finite.max() / finite.min() > 30:
@@ -66,7 +69,10 @@ def summary_figure(rows: list[dict], summary: Summary, title: str = "") -> Figur
     ax.legend(fontsize=8)
 
     if summary.amplitude:
-        for name, members in groups.items():
+        for i, (name, members) in enumerate(groups.items()):
+            # markers and dashes differ by group, so that coinciding curves stay visible
+            style = dict(color=f"C{i}", marker=MARKERS[i % len(MARKERS)], ls=DASHES[i % len(DASHES)],
+                         ms=8 - 1.5 * (i % 3), label=name)
             amplitudes = sorted({float(r[summary.amplitude]) for r in members})
             rate, median, low, high = [], [], [], []
             for a in amplitudes:
@@ -78,16 +84,16 @@ def summary_figure(rows: list[dict], summary: Summary, title: str = "") -> Figur
                 low.append(q[0])
                 median.append(q[1])
                 high.append(q[2])
-            axes[1].plot(amplitudes, rate, "o-", label=name)
-            line, = axes[2].plot(amplitudes, median, "o-", label=name)
-            axes[2].fill_between(amplitudes, low, high, color=line.get_color(), alpha=0.15)
+            axes[1].plot(amplitudes, rate, **style)
+            axes[2].plot(amplitudes, median, **style)
+            axes[2].fill_between(amplitudes, low, high, color=style["color"], alpha=0.15)
         axes[1].set_ylim(-0.05, 1.05)
         axes[1].set_xlabel(summary.amplitude)
         axes[1].set_ylabel(f"success rate ({summary.metric} < {summary.success_below:g})")
         axes[1].set_title("success rate")
         axes[2].set_xlabel(summary.amplitude)
-        axes[2].set_ylabel(f"{summary.metric}{unit}: median, quartiles")
-        axes[2].set_title(f"{summary.metric} against {summary.amplitude}")
+        axes[2].set_ylabel(f"{summary.metric}{unit}")
+        axes[2].set_title(f"{summary.metric}: median and quartiles")
         if axes[0].get_yscale() == "log":
             axes[2].set_yscale("log")
         for ax in axes[1:]:

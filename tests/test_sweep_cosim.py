@@ -108,6 +108,6 @@ def test_shipped_robustness_sweep_is_methods_by_amplitude_by_mass_mismatch():
     assert len(cases) >= 48
     assert {c.variant for c in cases} == {"proposed", "method_I", "method_II", "method_III"}
     assert {c.overrides["plant.dist_v_amp"] for c in cases} == {0.0, 1.0, 2.0, 3.0}
-    assert {round(c.overrides["plant.m11"], 9) for c in cases} == {round(f * 25.8, 9) for f in (0.8, 1.0, 1.25)}
+    assert {round(c.overrides["plant.m11"], 9) for c in cases} == {round(f * 25.8, 9) for f in (0.5, 1.0, 2.0)}
     # plant-model mismatch: the controller keeps its nominal model
     assert not any(k.startswith("controller.") for c in cases for k in c.overrides)
