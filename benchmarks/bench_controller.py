@@ -11,11 +11,12 @@ Figure 1: the step (value) against the straightforward terminal design, a scipy 
 `solve_discrete_lyapunov` at every step with the rest unchanged (baseline), and the split
 of our step into linearisation + terminal cost, QP build and OSQP (update + solve), each
 against our whole step (ratio = share of the step).
-Figure 2: the full QP of every step (soft state bounds and slacks; our controller usually
-solves the input-only relaxation, so this is the harder problem), written as a CVXPY user
-would, with Parameters (DPP) and the OSQP backend at the same tolerances, warm started;
-median time per step of parameter update + solve, against our same full QP (update +
-solve of `MPC._solve_full` with its build). Ratio = ours / CVXPY.
+Figure 2: the full QP of every step (eq. 28 with soft state bounds and slacks) written as a
+CVXPY user would, with Parameters (DPP) and the OSQP backend at the same tolerances, warm
+started (baseline: median per step of parameter update + solve), against ours: (a) the
+build and solve as the controller does it (the input-only relaxation, which has the same
+minimiser when the state bounds do not bind, else the full QP) and (b) the build and the
+full QP forced. Ratio = ours / CVXPY.
 """
 from __future__ import annotations
 
@@ -135,30 +136,37 @@ def _qbar_sqrt(mpc, P_terminal) -> np.ndarray:
     return W
 
 
-def cvxpy_figure(states) -> Figure:
+def cvxpy_figures(states) -> list[Figure]:
     traj, cfg = _case2()
     ctrl = TrackingController(traj, cfg, states[0])
-    qp = CvxpyQP(ctrl.mpc, cfg.osqp_eps)
-    ours, theirs, diffs = [], [], []
+    forced = TrackingController(traj, cfg, states[0])
+    qp = CvxpyQP(forced.mpc, cfg.osqp_eps)
+    as_controller, full, theirs, diffs = [], [], [], []
     for k, chi in enumerate(states[:CVXPY_STEPS]):
-        ctrl.step(k * H, chi)  # builds this step's QP
-        m = ctrl.mpc
-        inputs = m.last["inputs"]
+        out = ctrl.step(k * H, chi)  # as the controller does it: input-only QP, the full one if bounds bind
+        as_controller.append(out.timing["qp_build"] + out.timing["qp_solve"])
+        forced.step(k * H, chi)
+        m = forced.mpc
         start = time.perf_counter()
-        m.build(*inputs)
+        m.build(*m.last["inputs"])
         ok, _ = m._solve_full()
-        ours.append(time.perf_counter() - start)
+        full.append(time.perf_counter() - start)
         W = _qbar_sqrt(m, m.last["P_terminal"])
         start = time.perf_counter()
         dU = qp.solve(W)
         theirs.append(time.perf_counter() - start)
         if ok and dU is not None:
             diffs.append(np.abs(dU - m.qp_full.x[:m.n_du]).max())
-    ours_med, theirs_med = float(np.median(ours)) * 1e6, float(np.median(theirs)) * 1e6
-    return Figure("full QP per step (build + OSQP) vs CVXPY Parameters + OSQP", ours_med, "us",
-                  "CVXPY (DPP Parameters, OSQP backend, same eps, warm start)", theirs_med, "ratio <= 0.1",
-                  f"median over {CVXPY_STEPS} Case II steps; max |dU ours - dU cvxpy| = "
-                  f"{max(diffs):.2g} N; {NOTE}")
+    theirs_med = float(np.median(theirs)) * 1e6
+    baseline = "CVXPY (DPP Parameters, OSQP backend, same eps, warm start), full QP"
+    note = (f"median over {CVXPY_STEPS} Case II steps; max |dU ours - dU cvxpy| = {max(diffs):.2g} N; {NOTE}")
+    return [
+        Figure("QP per step as the controller solves it (build + OSQP) vs CVXPY", float(np.median(as_controller)) * 1e6,
+               "us", baseline, theirs_med, "ratio <= 0.1", "same minimiser (input-only relaxation when the state "
+               "bounds do not bind); " + note),
+        Figure("full QP per step, forced (build + OSQP) vs CVXPY", float(np.median(full)) * 1e6, "us", baseline,
+               theirs_med, "ratio <= 0.1", note),
+    ]
 
 
 def run() -> list[Figure]:
@@ -177,5 +185,5 @@ def run() -> list[Figure]:
     for i, part in enumerate(("linearisation + terminal cost", "QP build", "OSQP update + solve")):
         figures.append(Figure(f"step split: {part} (median)", float(np.median(ours[:, i])) * 1e6, "us",
                               "whole step (median)", total["median"], "", "ratio = share of the step; " + how))
-    figures.append(cvxpy_figure(states))
+    figures += cvxpy_figures(states)
     return figures

@@ -89,13 +89,14 @@ def equilibrate(P: np.ndarray, A: np.ndarray, iterations: int) -> tuple[np.ndarr
     """
     D, E = np.ones(P.shape[0]), np.ones(A.shape[0])
     absP, absA = np.abs(P), np.abs(A)
+    Ps, As = np.empty_like(absP), np.empty_like(absA)
     for _ in range(iterations):
-        Ps = absP * D[:, None] * D[None, :]
-        As = absA * E[:, None] * D[None, :]
-        cols = np.maximum(Ps.max(axis=0), As.max(axis=0))
-        rows = As.max(axis=1)
-        D = D / np.sqrt(np.minimum(np.maximum(cols, 1e-4), 1e4))
-        E = E / np.sqrt(np.minimum(np.maximum(rows, 1e-4), 1e4))
+        np.multiply(absP, D, out=Ps)
+        Ps *= D[:, None]
+        np.multiply(absA, D, out=As)
+        As *= E[:, None]
+        D /= np.sqrt(np.minimum(np.maximum(np.maximum(Ps.max(axis=0), As.max(axis=0)), 1e-4), 1e4))
+        E /= np.sqrt(np.minimum(np.maximum(As.max(axis=1), 1e-4), 1e4))
     return D, E
 
 
@@ -257,8 +258,13 @@ class MPC:
         return (self.G4[:, :, :N_X].transpose(0, 2, 1, 3).reshape(N_X * self.Np, self.n_du),
                 self.X0[:, :N_X].reshape(-1))
 
-    def _solve_full(self):
+    def _solve_full(self, warm_from_relaxation: bool = True):
+        """Solve the QP with the soft state bounds, warm started from the input-only QP's primal and dual."""
         nu = self.n_du
+        if warm_from_relaxation:
+            self.qp_full.x[:nu], self.qp_full.x[nu:] = self.qp_in.x, 0.0
+            self.qp_full.y[:2 * nu], self.qp_full.y[2 * nu:] = self.qp_in.y, 0.0
+            self.qp_full.y[-N_X:] = -self.slack_weight  # multiplier of s >= 0 at s = 0 (P s + q + y = 0)
         self.Gx, self.X0x = self._state_rows()
         self.P_full[:nu, :nu] = self.P_in
         self.q_full[:nu] = self.q_in
@@ -284,7 +290,7 @@ class MPC:
             bounds_active = bool(np.any(chi_pred > self.chi_max + BOUND_TOL) or np.any(chi_pred < self.chi_min - BOUND_TOL))
             plan = self.qp_in.x
         if not ok or bounds_active:
-            ok, info = self._solve_full()
+            ok, info = self._solve_full(warm_from_relaxation=ok)
             plan, slack = self.qp_full.x[:nu], self.qp_full.x[nu:]
         t2 = time.perf_counter()
         if ok:  # ADMM meets bounds to its tolerance: the increments are clipped into the box exactly

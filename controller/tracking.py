@@ -9,6 +9,7 @@ One `step(t, measured_state)` per controller sample:
    (the compensation is subtracted: it cancels tau_d), clipped to [tau_min, tau_max];
    tau_err is then re-derived from the applied tau so that the QP's input band stays exact;
 6. the observer records nu and the applied tau (held until the next sample).
+The error input tau_err starts at zero: the first command is tau_R + dtau - compensation.
 """
 from __future__ import annotations
 
@@ -22,8 +23,8 @@ import numpy as np
 
 from .flatness import reference, wrap_angle
 from .mpc import MPC, discretise
-from .terminal import TerminalCost
 from .observer import DisturbanceObserver
+from .terminal import TerminalCost
 from .transition import Switch, TrackingDifferentiator
 from .vessel import VesselParams, jacobians
 
@@ -70,7 +71,7 @@ class ControllerConfig:
     terminal_refresh_yaw_rate: float = 0.02
     slack_weight: float = 1e4
     osqp_eps: float = 1e-6
-    osqp_scaling: int = 10
+    osqp_scaling: int = 5
     osqp_max_iter: int = 4000
     paper_printed_signs: bool = False
 
@@ -136,7 +137,13 @@ def preset(name: str, **overrides) -> ControllerConfig:
 
 @dataclass
 class ControlOutput:
-    """One controller sample: tau (2,) [N, N.m], reference (6,), disturbance_estimate (3,), QP status."""
+    """One controller sample: tau (2,) [N, N.m], reference (6,), disturbance_estimate (3,), QP status.
+
+    qp_status: 0 = solved, else OSQP's status value (2 = solved inaccurate, solution used;
+    others: the fallback increment was applied); solve_time: OSQP wall time (s);
+    state_bounds_active: the soft state-error bounds bound (the full QP was solved);
+    timing: wall times (s) of the parts of the step.
+    """
 
     tau: np.ndarray
     reference: np.ndarray
@@ -144,6 +151,7 @@ class ControlOutput:
     qp_status: int
     qp_status_text: str
     solve_time: float
+    state_bounds_active: bool = False
     timing: dict = field(default_factory=dict)
 
 
@@ -215,7 +223,8 @@ class TrackingController:
         self.t_last = float(t)
         timing = {"linearisation_terminal": t_lin - t_start, "qp_build": qp.build_time,
                   "qp_solve": qp.solve_time, "total": time.perf_counter() - t_start}
-        return ControlOutput(tau, chi_R, tau_d_hat, qp.status, qp.status_text, qp.solve_time, timing)
+        return ControlOutput(tau, chi_R, tau_d_hat, qp.status, qp.status_text, qp.solve_time,
+                             qp.state_bounds_active, timing)
 
     def get_state(self) -> dict:
         """The whole internal state as plain picklable data (numpy arrays, floats, bools)."""
