@@ -248,10 +248,9 @@ class USVController(FmuBase):
 
     def _sample(self, t: float, measured: np.ndarray) -> None:
         out = self._controller.step(t, measured)
-        self.tau_u, self.tau_r = (float(v) for v in out.tau)
-        for name, value in zip(MEASURED, out.reference):
-            setattr(self, f"{name}_ref", float(value))
-        self.tau_du_hat, self.tau_dv_hat, self.tau_dr_hat = (float(v) for v in out.disturbance_estimate)
+        self.tau_u, self.tau_r = out.tau.tolist()
+        self.x_ref, self.y_ref, self.psi_ref, self.u_ref, self.v_ref, self.r_ref = out.reference.tolist()
+        self.tau_du_hat, self.tau_dv_hat, self.tau_dr_hat = out.disturbance_estimate.tolist()
         self.solver_status = int(out.qp_status)
         self.solve_time = float(out.solve_time)
         if out.qp_status != 0:
