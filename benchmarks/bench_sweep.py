@@ -1,7 +1,7 @@
 """Sweep throughput: cases per minute on a local Dask cluster of 2 worker processes,
 against the same cases on 1 worker (baseline), measured in the same run.
 
-Each case is a real co-simulation of Case I through the FMUs (proposed method, 10 s of
+Each case is a real co-simulation of Case I through the FMUs (proposed method, 20 s of
 simulated time, the disturbance amplitude swept). The clusters are started and every
 worker has run one warm-up case before the clock starts, so the figures are the
 steady rate of a long sweep (worker start-up and FMU extraction excluded).
@@ -18,12 +18,12 @@ from orchestrator.sweep_exec import dask_client, execute, local_cluster, run_cos
 from orchestrator.sweep_spec import expand, load_sweep
 
 CASE1 = Path(__file__).resolve().parents[1] / "scenarios" / "case1_line.toml"
-N_CASES = 12
-STOP_TIME = 10.0
+N_CASES = 24
+STOP_TIME = 20.0
 
 
 def _sweep_file(folder: Path) -> Path:
-    values = ", ".join(f"{0.25 * i:g}" for i in range(N_CASES))
+    values = ", ".join(f"{0.125 * i:g}" for i in range(N_CASES))
     path = folder / "bench_sweep.toml"
     path.write_text(f'scenario = "{CASE1.as_posix()}"\nvariant = "proposed"\n'
                     f"[set]\nstop_time = {STOP_TIME}\nt_settle = 5.0\n"
@@ -54,6 +54,7 @@ def cases_per_minute(workers: int, folder: Path) -> float:
 
 
 def run() -> list[Figure]:
+    load = os.getloadavg()[0]  # other processes on the machine lower the 2-worker rate
     with tempfile.TemporaryDirectory() as tmp:
         one = cases_per_minute(1, Path(tmp))
         two = cases_per_minute(2, Path(tmp))
@@ -61,5 +62,5 @@ def run() -> list[Figure]:
         name="sweep throughput, 2 workers", value=two, unit="cases/min",
         baseline="1 worker", baseline_value=one, target="ratio > 1.7",
         note=f"{N_CASES} Case I runs of {STOP_TIME:g} s (0.1 s step), warmed-up LocalCluster, "
-             f"1 thread a worker, {os.cpu_count()} cores",
+             f"1 thread a worker, {os.cpu_count()} cores, load average {load:.1f} at start",
     )]

@@ -113,3 +113,13 @@ def test_repeated_values_are_rejected_at_expansion(tmp_path):
 def test_missing_sweep_file_is_named(tmp_path):
     with pytest.raises(SweepError, match="absent.toml does not exist"):
         load_sweep(tmp_path / "absent.toml")
+
+
+def test_shipped_monte_carlo_sweep_draws_the_same_conditions_for_both_methods():
+    sweep = load_sweep(Path(__file__).resolve().parents[1] / "scenarios" / "sweep_montecarlo.toml")
+    cases = expand(sweep, nominal)
+    assert len(cases) == 32
+    proposed = [c.overrides for c in cases if c.variant == "proposed"]
+    method_i = [c.overrides for c in cases if c.variant == "method_I"]
+    assert proposed == method_i and len({o["plant.y0"] for o in proposed}) == 16
+    assert all(-4.0 <= o["plant.x0"] < 0.0 and 0.1 <= o["plant.dist_u_omega"] < 0.4 for o in proposed)
