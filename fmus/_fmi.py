@@ -33,6 +33,7 @@ UNITS: dict[str, dict[str, int]] = {
     "m": {"m": 1},
     "rad": {"rad": 1},
     "m/s": {"m": 1, "s": -1},
+    "m/s2": {"m": 1, "s": -2},
     "rad/s": {"rad": 1, "s": -1},
     "rad/m": {"rad": 1, "m": -1},
     "kg": {"kg": 1},

@@ -52,7 +52,7 @@ FIELDS = {
     "chi_err_min": ("lower soft bound of the state error (Table 1)", "state"),
     "chi_err_max": ("upper soft bound of the state error (Table 1)", "state"),
     "observer_gains": ("disturbance-observer bandwidth l (eq. 11; Table 1: 3)", "1/s"),
-    "k_r": ("tracking-differentiator speed factor k_r of eq. 8 (Table 1: 0.5), > 0", None),
+    "k_r": ("tracking-differentiator acceleration bound k_r of eq. 8 (Table 1: 0.5), > 0", "m/s2"),
     "switch_distance": ("distance below which eq. 9 switches to the true reference (latched)", "m"),
     "use_observer": ("compensate the observed disturbance (false: Method I)", None),
     "use_transition": ("arrange the transition process, eq. 7-9 (false: Method II)", None),
