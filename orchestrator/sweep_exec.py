@@ -103,7 +103,11 @@ class RecordStore:
         records: dict[str, dict] = {}
         if not self.path.exists():
             return records
-        for n, line in enumerate(self.path.read_text().splitlines(), 1):
+        text = self.path.read_text()
+        if text and not text.endswith("\n"):  # a record cut short: the next one starts a line
+            with self.path.open("a") as f:
+                f.write("\n")
+        for n, line in enumerate(text.splitlines(), 1):
             if not line.strip():
                 continue
             try:

@@ -354,9 +354,7 @@ def _is_number(value: object) -> bool:
 
 def _typed(table: dict, key: str, kind: type, where: str):
     value = table[key]
-    if kind is float:
-        ok = _is_number(value)
-    elif kind is int:
+    if kind is int:
         ok = isinstance(value, int) and not isinstance(value, bool)
     else:
         ok = isinstance(value, kind)

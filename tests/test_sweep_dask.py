@@ -14,7 +14,7 @@ import pytest
 
 from orchestrator.sweep import run_sweep
 from orchestrator.sweep_exec import RECORDS, local_cluster
-from orchestrator.sweep_spec import load_sweep
+from orchestrator.sweep_spec import SweepError, load_sweep
 
 # The workers cannot import this test module: ship its functions by value.
 cloudpickle.register_pickle_by_value(sys.modules[__name__])
@@ -92,6 +92,23 @@ def test_resumed_sweep_runs_nothing_twice(tmp_path, scheduler):
     extended = run_sweep(sweep, tmp_path / "out", scheduler=scheduler, case_fn=case_fn)
     assert extended.ran == 2 and extended.resumed == 4 and len(list(log.iterdir())) == 6
     assert len((tmp_path / "out" / RECORDS).read_text().splitlines()) == 6
+    # a record cut short by a killed sweep is skipped with a warning; its case is done again
+    with (tmp_path / "out" / RECORDS).open("a") as f:
+        f.write('{"key": "ebab')
+    sweep, case_fn, log = make_sweep(tmp_path, "0.0, 1.0, 3.0, 4.0")
+    with pytest.warns(UserWarning, match="unreadable record skipped"):
+        assert run_sweep(sweep, tmp_path / "out", scheduler=scheduler, case_fn=case_fn).ran == 2
+    with pytest.warns(UserWarning, match="unreadable record skipped"):  # the new records are readable
+        assert run_sweep(sweep, tmp_path / "out", scheduler=scheduler, case_fn=case_fn).ran == 0
+
+
+def test_output_folder_of_another_scenario_is_refused(tmp_path, scheduler):
+    sweep, case_fn, log = make_sweep(tmp_path, "0.0")
+    run_sweep(sweep, tmp_path / "out", scheduler=scheduler, case_fn=case_fn)
+    (tmp_path / "other.toml").write_text("name = 'other'\n")
+    sweep.scenario = tmp_path / "other.toml"
+    with pytest.raises(SweepError, match="holds a sweep of scenario 'scenario.toml', not 'other.toml'"):
+        run_sweep(sweep, tmp_path / "out", scheduler=scheduler, case_fn=case_fn)
 
 
 def test_failed_cases_are_recorded_and_the_others_finish(tmp_path, scheduler):
