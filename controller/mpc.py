@@ -39,6 +39,7 @@ _EYE_X, _EYE_XI = np.eye(N_X), np.eye(N_XI)  # copied, not rebuilt, in the hot p
 
 OSQP_SOLVED = 1
 OSQP_SOLVED_INACCURATE = 2
+OSQP_INFTY = osqp.constant("OSQP_INFTY")  # bounds beyond it are infinite
 BOUND_TOL = 1e-6  # predicted state error may exceed a bound by this before the full QP is solved
 
 
@@ -116,6 +117,7 @@ class _Problem:
         self.settings = {**settings, "scaling": 0}
         self.scaling = scaling
         self.solver = osqp.OSQP()
+        self.ext = None  # the compiled solver (osqp.OSQP()._solver) once set up
         self.ready = False
         self.x, self.y = np.zeros(self.n), np.zeros(self.m)
         self.pending_rho: float | None = None
@@ -128,31 +130,36 @@ class _Problem:
             q, l, u = D * q, E * l, E * u
         c = 1.0 / min(max(np.abs(P).max(axis=0).mean(), np.abs(q).max(), 1e-4), 1e4)
         Px, qs = c * P[self.P_idx], c * q
+        l, u = np.maximum(l, -OSQP_INFTY), np.minimum(u, OSQP_INFTY)
         if not self.ready:
             self.P_csc.data[:] = Px
             self.A_csc.data[:] = (A * E[:, None] * D[None, :] if self.scaling else A)[self.A_idx]
             self.solver.setup(self.P_csc, qs, self.A_csc, l, u, **self.settings)
+            self.ext = self.solver._solver
             self.ready = True
-        elif self.scaling:
-            self.solver.update(q=qs, l=l, u=u, Px=Px, Ax=(A * E[:, None] * D[None, :])[self.A_idx])
-        else:
-            self.solver.update(q=qs, l=l, u=u, Px=Px)
+        else:  # the extension's own update and solve: the Python wrapper adds ~2x their cost here
+            self.ext.update_data_vec(q=qs, l=l, u=u)
+            Ax = (A * E[:, None] * D[None, :])[self.A_idx] if self.scaling else None
+            self.ext.update_data_mat(P_x=Px, P_i=None, A_x=Ax, A_i=None)
         if self.pending_rho is not None:
-            self.solver.update_settings(rho=self.pending_rho)
+            self.ext.update_rho(self.pending_rho)
             self.pending_rho = None
         if self.scaling:
-            self.solver.warm_start(x=self.x / D, y=c * self.y / E)
+            self.ext.warm_start(self.x / D, c * self.y / E)
         else:
-            self.solver.warm_start(x=self.x, y=c * self.y)
-        res = self.solver.solve(raise_error=False)
-        ok = res.info.status_val in (OSQP_SOLVED, OSQP_SOLVED_INACCURATE) and np.all(np.isfinite(res.x))
+            self.ext.warm_start(self.x, c * self.y)
+        self.ext.solve()
+        info = self.ext.info
+        x = np.array(self.ext.solution.x)
+        ok = info.status_val in (OSQP_SOLVED, OSQP_SOLVED_INACCURATE) and np.all(np.isfinite(x))
         if ok:
-            self.x, self.y = (D * res.x, E * res.y / c) if self.scaling else (np.array(res.x), res.y / c)
-        return ok, res.info
+            y = np.array(self.ext.solution.y)
+            self.x, self.y = (D * x, E * y / c) if self.scaling else (x, y / c)
+        return ok, info
 
     def get_state(self) -> dict:
         # OSQP keeps rho between solves (adaptive rho): it is part of the solver state
-        rho = self.solver._solver.get_settings().rho if self.ready else self.pending_rho
+        rho = self.ext.get_settings().rho if self.ready else self.pending_rho
         return {"x": self.x.copy(), "y": self.y.copy(), "rho": rho}
 
     def set_state(self, state: dict) -> None:
