@@ -50,12 +50,15 @@ def _warm_run(scenario: str) -> dict:
 
         def __init__(self):
             self.total, self.steps, self.loop_start, self.loop_end = 0.0, 0, 0.0, 0.0
+            self.per_instance: dict[str, float] = {}
 
         def start(self, t, system):
             self.loop_start = time.perf_counter()
 
         def after_step(self, t, step_index, system, step_wall_times):
             self.total += sum(step_wall_times.values())
+            for name, wall in step_wall_times.items():
+                self.per_instance[name] = self.per_instance.get(name, 0.0) + wall
             self.steps += 1
             self.loop_end = time.perf_counter()
 
@@ -69,6 +72,7 @@ def _warm_run(scenario: str) -> dict:
     simulated = res.time[-1] - res.time[0]
     return {"rtf": simulated / wall, "wall": wall, "steps": fmu_time.steps, "dostep": fmu_time.total,
             "loop": fmu_time.loop_end - fmu_time.loop_start, "setup": fmu_time.loop_start - start,
+            "per_step_us": {k: 1e6 * v / fmu_time.steps for k, v in fmu_time.per_instance.items()},
             "x_end": float(res.outputs["plant.x"][-1])}
 
 
@@ -160,7 +164,8 @@ def run() -> list[Figure]:
         figures.append(Figure(
             name=f"{case} master overhead per step (loop minus doStep)", value=per_step, unit="us",
             baseline="FMUs' doStep per step (both)", baseline_value=1e6 * ours["dostep"] / ours["steps"],
-            note="fmi2Set/Get of connected inputs and all 25 outputs (pythonfmu getters), recording"))
+            note="fmi2Set/Get of connected inputs and all 25 outputs (pythonfmu getters), recording; "
+                 "doStep per step: " + ", ".join(f"{k} {v:.0f} us" for k, v in ours["per_step_us"].items())))
         whole = _whole_process(scenario)
         figures.append(Figure(
             name=f"{case} simulated s per wall s, whole process (usv-cosim run)", value=stop / whole,
