@@ -111,3 +111,15 @@ def test_shipped_robustness_sweep_is_methods_by_amplitude_by_mass_mismatch():
     assert {round(c.overrides["plant.m11"], 9) for c in cases} == {round(f * 25.8, 9) for f in (0.5, 1.0, 2.0)}
     # plant-model mismatch: the controller keeps its nominal model
     assert not any(k.startswith("controller.") for c in cases for k in c.overrides)
+
+
+@pytest.mark.parametrize("axis, message", [
+    ('variant = ["proposed", "method_IV"]', "has no variant 'method_IV'; variants: proposed, method_I"),
+    ('parameter = "plant.m12"\nvalues = [1.0]', "has no parameter/input 'm12'; nearest names: m22, m11"),
+])
+def test_unknown_variant_or_parameter_is_refused_before_any_case_runs(tmp_path, capsys, axis, message):
+    path = tmp_path / "sweep.toml"
+    path.write_text(f'scenario = "{CASE1.as_posix()}"\n[[axis]]\n{axis}\n')
+    assert cli_main(["sweep", str(path), "--out", str(tmp_path / "out")]) == 2
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
