@@ -194,8 +194,14 @@ class MPC:
         self.slack_weight = slack_weight
         nu, ns, nb = N_U * Nc, N_X, N_X * Np
         self.n_du = nu
-        i, j = np.meshgrid(np.arange(Np), np.arange(Nc), indexing="ij")
-        self.g_idx, self.g_mask = np.maximum(i - j, 0), (i >= j)[:, :, None, None]  # Gamma block (i, j) = A^(i-j) B
+        # Gamma[(i, a), (j, b)] = (A^(i-j) B)[a, b] for i >= j, else 0: one gather from the
+        # flattened stack A^n B (Np, 8, 2) with a zero appended (index Np * 16)
+        i, a, j, b = np.meshgrid(np.arange(Np), np.arange(N_XI), np.arange(Nc), np.arange(N_U), indexing="ij")
+        flat = ((i - j) * N_XI + a) * N_U + b
+        self.gamma_index = np.where(i >= j, flat, Np * N_XI * N_U).reshape(N_XI * Np, nu)
+        self.chi_rows = (np.arange(Np)[:, None] * N_XI + np.arange(N_X)).reshape(-1)  # rows of chi_err in X
+        self.q_col = np.tile(self.q_diag, Np)[:, None]
+        self.R2 = 2.0 * self.R_bar
         reach = np.arange(1, Nc + 1)[:, None]  # what the box reaches after j + 1 increments
         self.reach_lo, self.reach_hi = reach * self.dtau_min, reach * self.dtau_max
         self.box_l, self.box_u = np.tile(self.dtau_min, Nc), np.tile(self.dtau_max, Nc)
@@ -241,29 +247,30 @@ class MPC:
         """
         Np, nu = self.Np, self.n_du
         At, Bt = augment(Ad, Bd)
-        pw = powers(At, Np)
         xi = np.concatenate([chi_err, tau_err_prev])
-        X0 = pw[1:] @ xi  # Omega xi, (Np, 8)
-        G4 = (pw[:Np] @ Bt)[self.g_idx] * self.g_mask  # (Np, Nc, 8, 2)
-        Gamma = G4.transpose(0, 2, 1, 3).reshape(Np, N_XI, nu)
-        QG = self.q_diag[:, None] * Gamma  # Qbar Gamma, block rows
+        rhs = np.empty((N_XI, 1 + N_U))
+        rhs[:, 0], rhs[:, 1:] = At @ xi, Bt
+        prod = powers(At, Np - 1) @ rhs  # (Np, 8, 3): [A^(n+1) xi, A^n B]
+        X0 = prod[:, :, 0].reshape(-1)  # Omega xi (8 Np,)
+        Gamma = np.append(prod[:, :, 1:].reshape(-1), 0.0)[self.gamma_index]  # (8 Np, 2 Nc)
+        QG = self.q_col * Gamma  # Qbar Gamma
         if P_terminal is not None:
-            QG[-1] = P_terminal @ Gamma[-1]
-        Gamma, QG = Gamma.reshape(N_XI * Np, nu), QG.reshape(N_XI * Np, nu)
-        H = 2.0 * (self.R_bar + Gamma.T @ QG)
-        q = 2.0 * (QG.T @ X0.reshape(-1))  # Qbar symmetric: (Qbar Gamma)^T Omega xi
-        self.P_in, self.q_in, self.X0, self.G4 = H, q, X0, G4
+            QG[-N_XI:] = P_terminal @ Gamma[-N_XI:]
+        H = Gamma.T @ QG
+        H *= 2.0
+        H += self.R2
+        q = 2.0 * (QG.T @ X0)  # Qbar symmetric: (Qbar Gamma)^T Omega xi
+        self.P_in, self.q_in, self.X0, self.Gamma = H, q, X0, Gamma
         lo = self.tau_min - tau_offset - tau_err_prev
         hi = self.tau_max - tau_offset - tau_err_prev
         self.l_in[nu:] = np.minimum(lo, self.reach_hi).reshape(-1)
         self.u_in[nu:] = np.maximum(hi, self.reach_lo).reshape(-1)
-        self.last = {"H": H, "q": q, "Gamma": Gamma, "X0": X0.reshape(-1), "P_terminal": P_terminal,
+        self.last = {"H": H, "q": q, "Gamma": Gamma, "X0": X0, "P_terminal": P_terminal,
                      "inputs": (chi_err, tau_err_prev, Ad, Bd, P_terminal, tau_offset)}
 
     def _state_rows(self) -> tuple[np.ndarray, np.ndarray]:
         """Predicted state errors as Gx dU + X0x: Gx (6 Np, 2 Nc), X0x (6 Np,)."""
-        return (self.G4[:, :, :N_X].transpose(0, 2, 1, 3).reshape(N_X * self.Np, self.n_du),
-                self.X0[:, :N_X].reshape(-1))
+        return self.Gamma[self.chi_rows], self.X0[self.chi_rows]
 
     def _solve_full(self, warm_from_relaxation: bool = True):
         """Solve the QP with the soft state bounds, warm started from the input-only QP's primal and dual."""
@@ -292,8 +299,7 @@ class MPC:
         bounds_active = False
         slack = np.zeros(N_X)
         if ok:
-            chi_pred = (self.last["Gamma"] @ self.qp_in.x
-                        + self.last["X0"]).reshape(self.Np, N_XI)[:, :N_X].reshape(-1)
+            chi_pred = (self.Gamma @ self.qp_in.x + self.X0)[self.chi_rows]
             bounds_active = bool(np.any(chi_pred > self.chi_max + BOUND_TOL) or np.any(chi_pred < self.chi_min - BOUND_TOL))
             plan = self.qp_in.x
         if not ok or bounds_active:
