@@ -115,7 +115,7 @@ print(json.dumps({{"rtf": sc.experiment.stop_time / wall, "wall": wall,
 """
 
 MEMORY = """
-import json, resource
+import gc, json, resource
 from orchestrator.runner import run_scenario
 def rss_mb():
     with open("/proc/self/statm") as fh:
@@ -130,6 +130,7 @@ for i in range({runs}):
     r = run_scenario("scenarios/case2_sine.toml", variant="proposed", overrides={{"stop_time": {stop}}})
     assert r.status == "ok", r.error
     del r
+    gc.collect()  # cyclic garbage is not a leak: measure what survives a collection
     rss.append(rss_mb())
 print(json.dumps({{"after_imports": after_imports, "peak": peak, "rss": rss}}))
 """
@@ -181,5 +182,5 @@ def run() -> list[Figure]:
         name=f"RSS after {MEMORY_RUNS} Case II runs in one process", value=mem["rss"][-1], unit="MB",
         baseline="after the first of them", baseline_value=mem["rss"][0], target="no growth",
         note=f"{growth:+.1f} MB over {MEMORY_RUNS - 1} runs ({growth / (MEMORY_RUNS - 1):+.2f} MB/run), "
-             f"each run {MEMORY_STOP:.0f} s simulated"))
+             f"each run {MEMORY_STOP:.0f} s simulated, RSS read after gc.collect()"))
     return figures
