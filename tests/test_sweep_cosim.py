@@ -11,13 +11,15 @@ from pathlib import Path
 import cloudpickle
 import pytest
 from distributed import Client
+from fmpy import read_model_description
 
 from orchestrator.cli import main as cli_main
+from orchestrator.fmu import resolve_fmu
 from orchestrator.runner import run_scenario
 from orchestrator.scenario import load_scenario
 from orchestrator.sweep import check_cases, run_sweep, scenario_nominal
 from orchestrator.sweep_exec import RECORDS, local_cluster
-from orchestrator.sweep_spec import expand, load_sweep
+from orchestrator.sweep_spec import SweepError, expand, load_sweep
 
 # The workers cannot import this test module: ship its functions by value.
 cloudpickle.register_pickle_by_value(sys.modules[__name__])
@@ -123,3 +125,15 @@ def test_unknown_variant_or_parameter_is_refused_before_any_case_runs(tmp_path, 
     assert cli_main(["sweep", str(path), "--out", str(tmp_path / "out")]) == 2
     assert message in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
+
+
+def test_factor_nominal_comes_from_the_scenario_else_from_the_fmu(tmp_path):
+    sweep = load_sweep(write_sweep(tmp_path, '[[axis]]\nparameter = "controller.kappa"\nvalues = [1.0]\n'))
+    nominal = scenario_nominal(sweep)
+    starts = {v.name: v.start for v in read_model_description(str(resolve_fmu("USVController"))).modelVariables}
+    assert "kappa" not in load_scenario(CASE1).instance("controller").parameters
+    assert nominal("controller.kappa", "proposed") == float(starts["kappa"])
+    assert nominal("plant.x0", "proposed") == load_scenario(CASE1).instance("plant").parameters["x0"]
+    assert nominal("step_size", None) == load_scenario(CASE1).experiment.step_size
+    with pytest.raises(SweepError, match="is not a number: a factor cannot scale it"):
+        nominal("controller.method", "method_I")
