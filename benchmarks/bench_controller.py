@@ -97,7 +97,7 @@ def replay(states, naive: bool = False) -> np.ndarray:
 class CvxpyQP:
     """The full QP of `controller.mpc.MPC` in CVXPY with Parameters (DPP), solved by OSQP."""
 
-    def __init__(self, mpc, eps: float):
+    def __init__(self, mpc, eps: float, max_iter: int):
         nu, nb = mpc.n_du, 6 * mpc.Np
         self.mpc = mpc
         self.dU, self.s = cp.Variable(nu), cp.Variable(6, nonneg=True)
@@ -114,7 +114,7 @@ class CvxpyQP:
                 mpc.A_in[nu:] @ self.dU >= self.band_l, mpc.A_in[nu:] @ self.dU <= self.band_u,
                 chi >= mpc.chi_min - s_tiled, chi <= mpc.chi_max + s_tiled]
         self.problem = cp.Problem(cp.Minimize(cost), cons)
-        self.eps = eps
+        self.eps, self.max_iter = eps, max_iter
 
     def solve(self, weighting: np.ndarray) -> np.ndarray:
         """Set the parameters from the MPC's last build and solve; weighting (8 Np, 8 Np) = Qbar^(1/2)."""
@@ -124,7 +124,7 @@ class CvxpyQP:
         self.Gx.value, self.X0x.value = m.Gx, m.X0x
         self.band_l.value, self.band_u.value = m.l_in[m.n_du:], m.u_in[m.n_du:]
         self.problem.solve(solver=cp.OSQP, warm_start=True, eps_abs=self.eps, eps_rel=self.eps,
-                           polishing=False, max_iter=4000)
+                           polishing=False, max_iter=self.max_iter)
         return self.dU.value
 
 
@@ -140,7 +140,7 @@ def cvxpy_figures(states) -> list[Figure]:
     traj, cfg = _case2()
     ctrl = TrackingController(traj, cfg, states[0])
     forced = TrackingController(traj, cfg, states[0])
-    qp = CvxpyQP(forced.mpc, cfg.osqp_eps)
+    qp = CvxpyQP(forced.mpc, cfg.osqp_eps, cfg.osqp_max_iter)
     as_controller, full, theirs, diffs = [], [], [], []
     for k, chi in enumerate(states[:CVXPY_STEPS]):
         out = ctrl.step(k * H, chi)  # as the controller does it: input-only QP, the full one if bounds bind

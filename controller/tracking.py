@@ -72,7 +72,7 @@ class ControllerConfig:
     slack_weight: float = 1e4
     osqp_eps: float = 1e-6
     osqp_scaling: int = 5
-    osqp_max_iter: int = 4000
+    osqp_max_iter: int = 10000
     paper_printed_signs: bool = False
 
     def __post_init__(self):
