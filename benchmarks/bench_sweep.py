@@ -20,6 +20,7 @@ from orchestrator.sweep_spec import expand, load_sweep
 CASE1 = Path(__file__).resolve().parents[1] / "scenarios" / "case1_line.toml"
 N_CASES = 24
 STOP_TIME = 20.0
+REPEAT = 2
 
 
 def _sweep_file(folder: Path) -> Path:
@@ -38,6 +39,7 @@ def _warm_up(scenario: str) -> None:
 
 def cases_per_minute(workers: int, folder: Path) -> float:
     """Rate of N_CASES cases on a warmed-up local cluster of `workers` processes."""
+    folder.mkdir(parents=True, exist_ok=True)
     sweep = load_sweep(_sweep_file(folder))
     cases = expand(sweep, lambda p, v: 1.0)
     out = folder / f"out_{workers}"
@@ -55,12 +57,15 @@ def cases_per_minute(workers: int, folder: Path) -> float:
 
 def run() -> list[Figure]:
     load = os.getloadavg()[0]  # other processes on the machine lower the 2-worker rate
+    rates: dict[int, list[float]] = {1: [], 2: []}
     with tempfile.TemporaryDirectory() as tmp:
-        one = cases_per_minute(1, Path(tmp))
-        two = cases_per_minute(2, Path(tmp))
+        for attempt in range(REPEAT):  # interleaved, best of REPEAT: load spikes hit both
+            for workers in (1, 2):
+                rates[workers].append(cases_per_minute(workers, Path(tmp) / f"{attempt}"))
+    one, two = max(rates[1]), max(rates[2])
     return [Figure(
         name="sweep throughput, 2 workers", value=two, unit="cases/min",
         baseline="1 worker", baseline_value=one, target="ratio > 1.7",
-        note=f"{N_CASES} Case I runs of {STOP_TIME:g} s (0.1 s step), warmed-up LocalCluster, "
+        note=f"best of {REPEAT}, {N_CASES} Case I runs of {STOP_TIME:g} s (0.1 s step), warmed-up LocalCluster, "
              f"1 thread a worker, {os.cpu_count()} cores, load average {load:.1f} at start",
     )]
