@@ -109,13 +109,20 @@ class _Problem:
     get_state stores, so restores are bit-exact.
     """
 
-    def __init__(self, p_mask: np.ndarray, a_mask: np.ndarray, settings: dict, scaling: int):
-        """scaling: Ruiz iterations; 0 = cost scaling only, and then A must stay constant."""
+    def __init__(self, p_mask: np.ndarray, a_mask: np.ndarray, settings: dict, scaling: int,
+                 row_map: np.ndarray | None = None):
+        """scaling: Ruiz iterations; 0 = cost scaling only, and then A must stay constant.
+
+        row_map (m,): rows of A that are copies of one another share an index; equilibration
+        runs on one row of each (their scaling is the same) and is mapped back.
+        """
         self.P_csc, self.P_idx = _csc_pattern(p_mask)
         self.A_csc, self.A_idx = _csc_pattern(a_mask)
         self.n, self.m = a_mask.shape[1], a_mask.shape[0]
         self.settings = {**settings, "scaling": 0}
         self.scaling = scaling
+        rows = np.arange(a_mask.shape[0]) if row_map is None else np.asarray(row_map)
+        self.unique_rows, self.row_map = np.unique(rows, return_index=True)[1], np.unique(rows, return_inverse=True)[1]
         self.solver = osqp.OSQP()
         self.ext = None  # the compiled solver (osqp.OSQP()._solver) once set up
         self.ready = False
@@ -125,7 +132,8 @@ class _Problem:
     def solve(self, P, q, A, l, u):
         """Solve min 1/2 x^T P x + q^T x, l <= A x <= u (P symmetric dense, A dense) warm started from the last x, y."""
         if self.scaling:
-            D, E = equilibrate(P, A, self.scaling)
+            D, E = equilibrate(P, A[self.unique_rows], self.scaling)
+            E = E[self.row_map]
             P = P * D[:, None] * D[None, :]
             q, l, u = D * q, E * l, E * u
         c = 1.0 / min(max(np.abs(P).max(axis=0).mean(), np.abs(q).max(), 1e-4), 1e4)
@@ -230,7 +238,9 @@ class MPC:
         p_mask = np.zeros((nu + ns, nu + ns), bool)
         p_mask[:nu, :nu] = triu
         p_mask[nu:, nu:] = np.eye(ns, dtype=bool)
-        self.qp_full = _Problem(p_mask, a_mask, osqp_settings, scaling)
+        row_map = np.arange(A.shape[0])
+        row_map[self.rows_hi] = row_map[self.rows_lo]  # the upper state-bound rows repeat the lower ones (up to sign)
+        self.qp_full = _Problem(p_mask, a_mask, osqp_settings, scaling, row_map)
         self.q_full = np.concatenate([np.zeros(nu), np.full(ns, slack_weight)])
         m = A.shape[0]
         self.l_full, self.u_full = np.full(m, -np.inf), np.full(m, np.inf)
