@@ -136,15 +136,13 @@ def _qbar_sqrt(mpc, P_terminal) -> np.ndarray:
     return W
 
 
-def cvxpy_figures(states) -> list[Figure]:
+def cvxpy_figures(states, as_controller: np.ndarray) -> list[Figure]:
+    """as_controller: our build + OSQP time of each step (s), from `replay`."""
     traj, cfg = _case2()
-    ctrl = TrackingController(traj, cfg, states[0])
     forced = TrackingController(traj, cfg, states[0])
     qp = CvxpyQP(forced.mpc, cfg.osqp_eps, cfg.osqp_max_iter)
-    as_controller, full, theirs, diffs = [], [], [], []
+    full, theirs, diffs = [], [], []
     for k, chi in enumerate(states[:CVXPY_STEPS]):
-        out = ctrl.step(k * H, chi)  # as the controller does it: input-only QP, the full one if bounds bind
-        as_controller.append(out.timing["qp_build"] + out.timing["qp_solve"])
         forced.step(k * H, chi)
         m = forced.mpc
         start = time.perf_counter()
@@ -161,9 +159,10 @@ def cvxpy_figures(states) -> list[Figure]:
     baseline = "CVXPY (DPP Parameters, OSQP backend, same eps, warm start), full QP"
     note = (f"median over {CVXPY_STEPS} Case II steps; max |dU ours - dU cvxpy| = {max(diffs):.2g} N; {NOTE}")
     return [
-        Figure("QP per step as the controller solves it (build + OSQP) vs CVXPY", float(np.median(as_controller)) * 1e6,
+        Figure("QP per step as the controller solves it (build + OSQP) vs CVXPY",
+               float(np.median(as_controller[:CVXPY_STEPS])) * 1e6,
                "us", baseline, theirs_med, "ratio <= 0.1", "same minimiser (input-only relaxation when the state "
-               "bounds do not bind); " + note),
+               f"bounds do not bind), ours per-step min over {REPEAT} replays; " + note),
         Figure("full QP per step, forced (build + OSQP) vs CVXPY", float(np.median(full)) * 1e6, "us", baseline,
                theirs_med, "ratio <= 0.1", note),
     ]
@@ -185,5 +184,5 @@ def run() -> list[Figure]:
     for i, part in enumerate(("linearisation + terminal cost", "QP build", "OSQP update + solve")):
         figures.append(Figure(f"step split: {part} (median)", float(np.median(ours[:, i])) * 1e6, "us",
                               "whole step (median)", total["median"], "", "ratio = share of the step; " + how))
-    figures += cvxpy_figures(states)
+    figures += cvxpy_figures(states, ours[:, 1] + ours[:, 2])
     return figures

@@ -21,7 +21,9 @@ updated (values + explicit warm start) every step: the input-only QP (dtau box a
 band, 2 Nc variables) and the full QP with the soft state bounds and slacks. The input-only
 QP is a relaxation of the full one; when its minimiser keeps every predicted state error
 within bounds it is, with s = 0, the full QP's minimiser too, so the full QP is solved only
-when the state bounds bind. OSQP settings: `ControllerConfig.osqp_settings`; the full QP is
+when the state bounds bind, warm started from the relaxation's primal and dual (with the
+multipliers of s >= 0 at s = 0). The solution's increments are clipped into the box (ADMM
+meets bounds to its tolerance only); a failed solve applies the last plan's next increment. OSQP settings: `ControllerConfig.osqp_settings`; the full QP is
 Ruiz-equilibrated (`equilibrate`, `scaling` iterations), the input-only QP, whose
 constraint matrix is the constant 0/1 matrix [I; cumulative sum], only cost-scaled.
 """

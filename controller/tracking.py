@@ -71,7 +71,7 @@ class ControllerConfig:
     terminal_refresh_yaw_rate: float = 0.02
     slack_weight: float = 1e4
     osqp_eps: float = 1e-6
-    osqp_scaling: int = 5
+    osqp_scaling: int = 3
     osqp_max_iter: int = 10000
     paper_printed_signs: bool = False
 
