@@ -34,7 +34,7 @@ from controller.vessel import dynamics
 
 H = 0.1
 STEPS = 1500
-REPEAT = 3
+REPEAT = 5
 CVXPY_STEPS = 300
 CHI0 = np.array([-1.0, 0.0, 0.0, 0.0, 0.0, 0.0])
 NOTE = "provisional: measured while other engineers load the machine"

@@ -38,7 +38,8 @@ class ControllerConfig:
     Units: s, N, N.m, m, rad, m/s, rad/s; tuples are per axis ([tau_u, tau_r] or the 6 states).
     kappa: eq. 21's factor, 1 < kappa < 1/rho(A+BK): checked at the speed floor and at the
         trajectory's initial speed (at h = 0.1 s the window is kappa < 1.0103 at 0.1 m/s and
-        < 1.04 at 0.5 m/s).
+        < 1.04 at 0.5 m/s). Within the window a larger kappa tracks better (Case II RMS
+        error 0.148 m at 1.01, 0.108 m at 1.03 with speed_floor 0.4).
     speed_floor: reference speed used for the terminal design at low speed (m/s).
     terminal_refresh_speed/_yaw_rate: move of (u_R, r_R) after which K is redesigned (DARE).
     slack_weight: penalty w (s^T s + 1^T s) on the soft state-error bounds.
