@@ -178,3 +178,11 @@ def test_non_finite_measurement_is_a_clear_error(bad):
     state[4] = bad
     with pytest.raises(ValueError, match="measured_state"):
         ctrl.step(0.0, state)
+
+
+def test_waypoint_trajectory_is_tracked():
+    t = np.linspace(0.0, 40.0, 11)
+    traj = tr.waypoints(t, 0.5 * t, 3.0 + 2.0 * np.sin(0.1 * t))
+    log = simulate(traj, 30.0, preset("proposed"))
+    assert np.all(log["status"] == 0)
+    assert log["pos_err"][0] > 2.5 and log["pos_err"][log["t"] >= 20.0].max() < 0.5
