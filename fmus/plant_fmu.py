@@ -6,23 +6,43 @@
 with M = diag(m11, m22, m33), D = diag(d11, d22, d33), C(nu) as printed in the paper, and
 the disturbance of the interface contract tau_d,i(t) = bias_i + amp_i sin(omega_i t).
 Inputs are held over a communication step (zero-order hold) and saturated at
-+-tau_u_max, +-tau_r_max. Each doStep integrates the step with scipy's DOP853 at
-rtol = 1e-10, atol = 1e-10 (RTOL, ATOL), so the result does not depend on the step size.
-State eta = [x, y, psi] (m, m, rad; psi not wrapped), nu = [u, v, r] (m/s, m/s, rad/s).
++-tau_u_max, +-tau_r_max. State eta = [x, y, psi] (m, m, rad; psi not wrapped),
+nu = [u, v, r] (m/s, m/s, rad/s).
+
+Integration. Each doStep is cut into equal substeps of at most H_MAX = 0.1 s; each
+substep is one Gragg-Bulirsch-Stoer step (`gbs_step`: modified midpoint rule with
+n = 2, 4, ..., 12 substeps, Aitken-Neville extrapolation in h^2; Hairer, Norsett and
+Wanner, Solving ODEs I, sec. II.9). Rows are added until two successive extrapolants
+agree to RTOL = ATOL = 1e-9 (RMS of |a - b| / (ATOL + RTOL |a|)); a substep that does
+not converge with n = 12 is halved, at most MAX_HALVINGS times. The last two rows
+differ by the error of the lower-order one, so the accepted value is better than the
+tolerance: after 10 s of Case I (r up to 17 rad/s) the state is within ~1e-8 of
+scipy's DOP853 at rtol 1e-13 for steps of 0.01 to 1 s; the previous plant (solve_ivp
+DOP853, rtol 1e-10, restarted every step) was within 1e-9. The method has no memory
+from one doStep to the next (no step-size history), so FMU get/set state is exact.
+Why not scipy: at this size scipy's integrators cost their Python overhead, not
+arithmetic (measured per 0.1 s step, Case I: solve_ivp DOP853 ~500 us, odeint LSODA
+with the analytic Jacobian ~370 us and only 4e-8 accurate, ode('dop853') reused ~200
+us); this integrator, plain floats in one loop, takes ~70 us, and the plant imports
+neither scipy nor numpy (so not scipy.optimize/scipy.fft and their _uarray either).
 """
 from __future__ import annotations
 
 import math
 
-import numpy as np
 from pythonfmu import Fmi2Causality
 from pythonfmu.default_experiment import DefaultExperiment
-from scipy.integrate import solve_ivp
 
 from ._fmi import FmuBase
 
-RTOL = 1e-10
-ATOL = 1e-10
+RTOL = 1e-9
+ATOL = 1e-9
+H_MAX = 0.1  # s, longest GBS substep
+SEQUENCE = (2, 4, 6, 8, 10, 12)  # midpoint substeps per extrapolation row (harmonic sequence)
+MAX_HALVINGS = 10  # shortest substep H_MAX / 2**10 ~ 0.1 ms
+# Aitken-Neville weights: T[j][k+1] = T[j][k] + (T[j][k] - T[j-1][k]) / ((n_j / n_(j-k-1))^2 - 1),
+# the error of the midpoint rule being a series in even powers of the substep (HNW I, eq. II.9.19).
+_NEVILLE = [[1.0 / ((n / SEQUENCE[j - k - 1]) ** 2 - 1.0) for k in range(j)] for j, n in enumerate(SEQUENCE)]
 
 # Table 1 of the paper (Do and Pan's model ship).
 MODEL_DEFAULTS = {"m11": 25.8, "m22": 33.8, "m33": 2.76, "d11": 12.0, "d22": 17.0, "d33": 0.5}
@@ -37,22 +57,77 @@ COEFFICIENTS = (*MODEL_DEFAULTS, "dist_u_bias", "dist_v_bias", "dist_r_bias", "d
                 "dist_r_amp", "dist_u_omega", "dist_v_omega", "dist_r_omega")
 
 
-def usv_rhs(t: float, chi: np.ndarray, p: tuple, tau_u: float, tau_r: float) -> np.ndarray:
-    """d chi / dt of eq. 1; chi = [x, y, psi, u, v, r], p = (m11..d33, bias(3), amp(3), omega(3))."""
+def usv_rhs(t: float, chi, p: tuple, tau_u: float, tau_r: float) -> tuple:
+    """d chi / dt of eq. 1 (6 floats); chi = [x, y, psi, u, v, r], p = (m11..d33, bias(3), amp(3), omega(3))."""
     m11, m22, m33, d11, d22, d33, bu, bv, br, au, av, ar, wu, wv, wr = p
     _, _, psi, u, v, r = chi
     c, s = math.cos(psi), math.sin(psi)
-    du = bu + au * math.sin(wu * t)
-    dv = bv + av * math.sin(wv * t)
-    dr = br + ar * math.sin(wr * t)
-    return np.array([
-        c * u - s * v,
-        s * u + c * v,
-        r,
-        (tau_u + du + m22 * v * r - d11 * u) / m11,
-        (dv - m11 * u * r - d22 * v) / m22,
-        (tau_r + dr + (m11 - m22) * u * v - d33 * r) / m33,
-    ])
+    return (c * u - s * v,
+            s * u + c * v,
+            r,
+            (tau_u + bu + au * math.sin(wu * t) + m22 * v * r - d11 * u) / m11,
+            (bv + av * math.sin(wv * t) - m11 * u * r - d22 * v) / m22,
+            (tau_r + br + ar * math.sin(wr * t) + (m11 - m22) * u * v - d33 * r) / m33)
+
+
+def _midpoint(t: float, H: float, n: int, chi: tuple, f0: tuple, p: tuple, tau_u: float, tau_r: float) -> tuple:
+    """Gragg's modified midpoint rule over [t, t + H] with n substeps (HNW I, eq. II.9.13), no smoothing.
+
+    f0 = usv_rhs at (t, chi), shared by all rows. The right-hand side is eq. 1 written out
+    inline (the same formula as `usv_rhs`): 1.2 us an evaluation against 2.4 us calling
+    usv_rhs and building lists (measured), and the evaluations are the whole cost.
+    """
+    m11, m22, m33, d11, d22, d33, bu, bv, br, au, av, ar, wu, wv, wr = p
+    h = H / n
+    h2 = 2.0 * h
+    x0, y0, s0, u0, v0, r0 = chi
+    x1, y1, s1, u1, v1, r1 = (a + h * b for a, b in zip(chi, f0))
+    fu, fr, mdiff = tau_u + bu, tau_r + br, m11 - m22
+    for m in range(1, n):
+        tm = t + m * h
+        c, s = math.cos(s1), math.sin(s1)
+        x0, y0, s0, u0, v0, r0, x1, y1, s1, u1, v1, r1 = (
+            x1, y1, s1, u1, v1, r1,
+            x0 + h2 * (c * u1 - s * v1),
+            y0 + h2 * (s * u1 + c * v1),
+            s0 + h2 * r1,
+            u0 + h2 * (fu + au * math.sin(wu * tm) + m22 * v1 * r1 - d11 * u1) / m11,
+            v0 + h2 * (bv + av * math.sin(wv * tm) - m11 * u1 * r1 - d22 * v1) / m22,
+            r0 + h2 * (fr + ar * math.sin(wr * tm) + mdiff * u1 * v1 - d33 * r1) / m33)
+    return x1, y1, s1, u1, v1, r1
+
+
+def _extrapolate(t: float, H: float, chi: tuple, p: tuple, tau_u: float, tau_r: float) -> list | None:
+    """chi at t + H from the extrapolation table, or None if it does not converge (or overflows)."""
+    try:
+        f0 = usv_rhs(t, chi, p, tau_u, tau_r)
+        previous = []
+        for j, n in enumerate(SEQUENCE):
+            row = [_midpoint(t, H, n, chi, f0, p, tau_u, tau_r)]
+            for k, w in enumerate(_NEVILLE[j]):
+                row.append([a + (a - b) * w for a, b in zip(row[k], previous[k])])
+            if j:
+                err = sum([((a - b) / (ATOL + RTOL * abs(a))) ** 2 for a, b in zip(row[j], row[j - 1])])
+                if err <= 6.0:  # RMS of the scaled difference <= 1; False for NaN
+                    return row[j]
+            previous = row
+    except (ValueError, OverflowError):  # math.cos of an overflowed heading
+        pass
+    return None
+
+
+def gbs_step(t: float, H: float, chi: tuple, p: tuple, tau_u: float, tau_r: float, halvings: int = 0) -> tuple:
+    """chi (6 floats) at t + H (s) from chi at t, inputs held; halves H where the extrapolation fails."""
+    out = _extrapolate(t, H, chi, p, tau_u, tau_r)
+    if out is not None:
+        return out
+    if halvings == MAX_HALVINGS:
+        raise RuntimeError(f"the integration did not converge to rtol = atol = {RTOL:g} on a substep of {H:.3g} s "
+                           f"at t = {t:.6g} s (state {[float(a) for a in chi]}); the model is too stiff or diverges: "
+                           "check the inertias m11..m33 against the dampings d11..d33")
+    half = 0.5 * H
+    chi = gbs_step(t, half, chi, p, tau_u, tau_r, halvings + 1)
+    return gbs_step(t + half, half, chi, p, tau_u, tau_r, halvings + 1)
 
 
 class USVPlant(FmuBase):
@@ -148,14 +223,13 @@ class USVPlant(FmuBase):
     def _integrate(self, t0: float, h: float) -> None:
         tau_u = min(max(self.tau_u, -self.tau_u_max), self.tau_u_max)
         tau_r = min(max(self.tau_r, -self.tau_r_max), self.tau_r_max)
-        chi0 = np.array([getattr(self, name) for name in STATE])
         if h > 0:
-            sol = solve_ivp(usv_rhs, (t0, t0 + h), chi0, method="DOP853", rtol=RTOL, atol=ATOL,
-                            args=(self._coefficients, tau_u, tau_r))
-            if not sol.success:
-                raise RuntimeError(f"integration failed: {sol.message}")
-            for name, value in zip(STATE, sol.y[:, -1]):
-                setattr(self, name, float(value))
+            chi = tuple(getattr(self, name) for name in STATE)
+            n = math.ceil(h / H_MAX)
+            for i in range(n):
+                chi = gbs_step(t0 + i * h / n, h / n, chi, self._coefficients, tau_u, tau_r)
+            for name, value in zip(STATE, chi):
+                setattr(self, name, value)
         self.time = t0 + h
         self._update_disturbance(self.time)
 
