@@ -5,12 +5,13 @@
 - `ModelStructure/InitialUnknowns`: pythonfmu lists only `Outputs`; FMI 2.0 (section
   2.2.8) also wants every output with initial="calculated" in `InitialUnknowns`, which
   `fmpy validate` checks. `FmuBase.to_xml` adds them.
-- Exception safety: in pythonfmu 0.7 any Python exception escaping a callback makes the
-  C wrapper release the instance and answer fmi2Fatal, and freeing that instance later
-  releases it a second time (host crash). `do_step` therefore never raises (it logs and
-  returns False, which the wrapper answers with fmi2Discard); initialisation errors and
-  mistyped get/set calls raise (fmi2Fatal) only after `_pin_for_fatal` has taken the
-  references that the double release consumes.
+- Exception safety: in pythonfmu 0.7 a Python exception escaping a callback makes the C
+  wrapper answer fmi2Fatal and release the instance twice; the entry module that
+  fmus/build.py generates pins the instance first (see SAFE_PRELUDE there). `do_step`
+  never raises (it logs and returns False, which the wrapper answers with fmi2Discard);
+  initialisation errors and mistyped get/set calls raise (fmi2Fatal). The state
+  (de)serialisers, called on the class where nothing can be pinned, never raise: a
+  failure becomes a `_BadState` that `_set_fmu_state` refuses with its message.
 - FMU state: `_get_fmu_state` returns a deep copy of everything the subclass lists in
   `_snapshot()`; serialisation is pickle (the controller state holds numpy arrays and
   OSQP warm starts, which JSON, pythonfmu's default, cannot carry).
@@ -18,7 +19,6 @@
 from __future__ import annotations
 
 import copy
-import ctypes
 import math
 import pickle
 from xml.etree.ElementTree import Element, SubElement
@@ -141,27 +141,15 @@ class FmuBase(Fmi2Slave):
                         "check the connected output")
         return None
 
-    def _pin_for_fatal(self) -> None:
-        """Take the extra references that pythonfmu 0.7 releases twice after a fatal error.
-
-        After an exception escapes, the C wrapper drops its references to this instance,
-        its class and its log queue, and drops them again in fmi2FreeInstance; without
-        these extra references the second release frees live memory.
-        """
-        for obj in (self, type(self), self.log_queue):
-            ctypes.pythonapi.Py_IncRef(ctypes.py_object(obj))
-
     def _fail_initialisation(self, message: str) -> None:
         """Log `message` as an error and raise so that the host gets a non-OK status."""
         self._error(message)
-        self._pin_for_fatal()
         raise ValueError(message)
 
     # -- value access ---------------------------------------------------------------
     # pythonfmu's get_/set_real check every variable's type on every call; these look the
     # accessors up in tables built once (the FMI overhead per step is a benchmark figure).
-    # A bad call (a value reference of another type) must not crash the host: it is logged
-    # and raised (fmi2Fatal) after _pin_for_fatal.
+    # A bad call (a value reference of another type) is logged and raised (fmi2Fatal).
     def _accessors(self, kind: type) -> tuple[dict, dict]:
         tables = self.__dict__.setdefault("_accessor_tables", {})
         if kind not in tables:
@@ -173,7 +161,6 @@ class FmuBase(Fmi2Slave):
     def _bad_access(self, what: str, vrs, exc: Exception):
         self._error(f"{self.instance_name}: {what} of value references {list(vrs)} failed: {exc!r} "
                     "(not variables of that type, or not settable)")
-        self._pin_for_fatal()
         return exc
 
     def get_real(self, vrs):
@@ -251,13 +238,30 @@ class FmuBase(Fmi2Slave):
         return copy.deepcopy(self._snapshot())
 
     def _set_fmu_state(self, state: dict) -> None:
+        if isinstance(state, _BadState):
+            self._error(f"{self.instance_name}: {state.problem}")
+            raise ValueError(state.problem)
         # the host may restore the same state again: never hand out the stored objects
         self._restore(copy.deepcopy(state))
 
     @staticmethod
     def _fmu_state_to_bytes(state: dict) -> bytes:
-        return pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL)
+        try:
+            return pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL)
+        except Exception as exc:  # must not raise (module docstring)
+            return pickle.dumps(_BadState(f"the FMU state could not be serialised ({exc!r})"))
 
     @staticmethod
     def _fmu_state_from_bytes(data: bytes) -> dict:
-        return pickle.loads(data)
+        try:
+            return pickle.loads(data)
+        except Exception as exc:  # must not raise (module docstring)
+            return _BadState(f"the serialised FMU state ({len(data)} bytes) is not one of this FMU "
+                             f"({exc!r}); pass bytes from fmi2SerializeFMUstate of the same FMU")
+
+
+class _BadState:
+    """Stands for an FMU state that failed to (de)serialise; `problem` says why."""
+
+    def __init__(self, problem: str):
+        self.problem = problem

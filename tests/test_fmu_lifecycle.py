@@ -1,0 +1,178 @@
+"""Instantiate/fail/free cycles of pythonfmu FMUs in one process must not corrupt memory.
+
+pythonfmu 0.7 releases the instance, its class and its log queue twice after a Python
+exception escapes a callback (fmi2Fatal), and the module namespace once per instantiation;
+`fmus.build.entry_module_source` balances both. A refcount underflow crashes the process
+only later (typically in the garbage collector), so the cycles run in a subprocess and the
+test also checks that the reference counts of the slave classes and their module
+namespaces never fall below their value after the first cycle.
+"""
+from __future__ import annotations
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from fmus.build import entry_module_source, ensure_built
+
+REPO = Path(__file__).resolve().parents[1]
+BUILD = REPO / "build" / "fmus"
+CYCLES = 25
+
+RAISER = '''
+from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
+
+
+class Raiser(Fmi2Slave):
+    """Raises in doStep from t >= fail_at; in setupExperiment if fail_at < 0."""
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.fail_at, self.y = 0.2, 0.0
+        self.register_variable(Real("fail_at", causality=Fmi2Causality.parameter,
+                                    variability=Fmi2Variability.tunable))
+        self.register_variable(Real("y", causality=Fmi2Causality.output))
+
+    def do_step(self, current_time, step_size):
+        if current_time >= self.fail_at - 1e-9:
+            raise RuntimeError(f"raised at t = {current_time:.2f}")
+        self.y = current_time + step_size
+        return True
+'''
+# An exception that passes two wrapped methods (Nested.do_step calls _Base.do_step).
+NESTED = RAISER.replace("class Raiser(Fmi2Slave)", "class _Base(Fmi2Slave)") + '''
+
+class Nested(_Base):
+    """doStep through _Base.do_step."""
+
+    def do_step(self, current_time, step_size):
+        return super().do_step(current_time, step_size)
+'''
+
+# Run in a fresh interpreter: argv = fmu directory, number of cycles. Prints one line per
+# cycle: the refcounts of every slave class loaded so far and of their module namespaces.
+DRIVER = r'''
+import gc, sys
+import fmpy
+from fmus.host import Instance
+
+folder, cycles = sys.argv[1], int(sys.argv[2])
+fmus = {name: f"{folder}/{name}.fmu" for name in ("Raiser", "Nested", "USVPlant", "USVController")}
+dirs = {name: fmpy.extract(path) for name, path in fmus.items()}
+
+
+def fatal(call):
+    try:
+        call()
+    except Exception:
+        return True
+    return False
+
+
+def cycle(i):
+    for name in ("Raiser", "Nested"):
+        inst = Instance(fmus[name], f"{name}{i}", dirs[name])
+        inst.initialize()
+        t, failed = 0.0, False
+        while not failed:
+            failed = fatal(lambda: inst.step(t, 0.1))
+            t += 0.1
+        assert t > 0.2, "failed before fail_at"
+        if i % 2:
+            inst.close()  # terminate after fmi2Fatal, then free
+        else:
+            inst.slave.freeInstance()
+    plant = Instance(fmus["USVPlant"], f"plant{i}", dirs["USVPlant"])
+    plant.initialize(tau_u=1.0)
+    plant.step(0.0, 0.1)
+    state = plant.slave.getFMUstate()
+    plant.step(0.1, 0.1)
+    plant.slave.setFMUstate(state)
+    data = plant.slave.serializeFMUstate(state)
+    plant.slave.freeFMUstate(state)
+    restored = plant.slave.deSerializeFMUstate(data)
+    plant.slave.setFMUstate(restored)
+    plant.slave.freeFMUstate(restored)
+    garbage = plant.slave.deSerializeFMUstate(b"not a pickled state")
+    assert fatal(lambda: plant.slave.setFMUstate(garbage)), "garbage state was accepted"
+    plant.close()
+    ctrl = Instance(fmus["USVController"], f"ctrl{i}", dirs["USVController"])
+    method = ctrl.vr("method")
+    assert fatal(lambda: ctrl.slave.getReal([method])), "getReal of a String was accepted"
+    ctrl.close()
+    gc.collect()
+
+
+for i in range(cycles):
+    cycle(i)
+    counts = []
+    for module in list(sys.modules.values()):
+        for obj in list(vars(module).values()) if module else ():
+            if isinstance(obj, type) and obj.__name__ in ("Raiser", "Nested", "USVPlant", "USVController") \
+                    and obj.__module__ == module.__name__:
+                counts.append((obj.__name__, sys.getrefcount(obj), sys.getrefcount(vars(module))))
+    print(sorted(counts), flush=True)
+print("ok")
+'''
+
+
+@pytest.fixture(scope="module")
+def fmu_dir(tmp_path_factory) -> Path:
+    """A folder holding Raiser.fmu, Nested.fmu (built from entry_module_source) and the built-in FMUs."""
+    from pythonfmu import FmuBuilder
+
+    folder = tmp_path_factory.mktemp("lifecycle_fmus")
+    for name, path in ensure_built(BUILD).items():
+        (folder / f"{name}.fmu").write_bytes(path.read_bytes())
+    for name in ("Raiser", "Nested"):
+        script = folder / f"{name}.py"
+        script.write_text(entry_module_source(RAISER if name == "Raiser" else NESTED))
+        FmuBuilder.build_FMU(script, dest=folder)
+    return folder
+
+
+def test_fatal_cycles_neither_crash_nor_underflow_reference_counts(fmu_dir):
+    run = subprocess.run([sys.executable, "-X", "faulthandler", "-c", DRIVER, str(fmu_dir), str(CYCLES)],
+                         cwd=REPO, capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, f"exit {run.returncode}\n{run.stdout[-2000:]}\n{run.stderr[-4000:]}"
+    lines = run.stdout.splitlines()
+    assert lines[-1] == "ok" and len(lines) == CYCLES + 1
+    counts = [ast.literal_eval(line) for line in lines[:-1]]
+    assert {name for name, _, _ in counts[0]} == {"Raiser", "Nested", "USVPlant", "USVController"}
+    # pythonfmu 0.7 leaks a few references per instantiation (the class's __mro__ list), so
+    # counts may grow; a count that falls below its value after the first cycle is a release
+    # of a reference never taken: the underflow that frees live objects.
+    for later in counts[1:]:
+        for (name, cls, namespace), (_, cls0, namespace0) in zip(later, counts[0]):
+            assert cls >= cls0 and namespace >= namespace0, f"{name}: reference counts fell: {counts}"
+
+
+def _exec_entry(body: str) -> dict:
+    """Execute an entry module like pythonfmu does on first import (globals is locals)."""
+    namespace = {"__name__": "entry_under_test"}
+    exec(compile(entry_module_source(body), "entry_under_test.py", "exec"), namespace)
+    return namespace
+
+
+def test_entry_module_pins_once_per_escaping_exception():
+    namespace = _exec_entry(NESTED)
+    nested = namespace["Nested"](instance_name="n", resources=".")
+    nested.fail_at = 0.0
+    before = [sys.getrefcount(o) for o in (nested, type(nested), nested.log_queue)]
+    with pytest.raises(RuntimeError, match="raised at t = 0.00"):
+        nested.do_step(0.0, 0.1)
+    after = [sys.getrefcount(o) for o in (nested, type(nested), nested.log_queue)]
+    assert [a - b for a, b in zip(after, before)] == [1, 1, 1]
+    assert nested.do_step.__wrapped__ is not None  # the wrapper keeps the method findable
+    assert nested.setup_experiment(0.0, None, None) is None  # no exception: nothing pinned
+    assert [sys.getrefcount(o) for o in (nested, type(nested), nested.log_queue)] == after
+
+
+def test_entry_module_takes_one_namespace_reference_per_execution():
+    namespace = _exec_entry("x = 1\n")
+    count = sys.getrefcount(namespace)
+    exec(compile(entry_module_source("x = 1\n"), "entry_under_test.py", "exec"), namespace, {})
+    assert sys.getrefcount(namespace) == count + 1
