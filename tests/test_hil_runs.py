@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from pythonfmu import FmuBuilder
 
+from fmus.build import entry_module_source
 from orchestrator.errors import ScenarioError
 from orchestrator.events import events_from_scenario
 from orchestrator.links import links_from_scenario
@@ -21,9 +22,7 @@ from orchestrator.realtime import monitor_from_scenario
 from orchestrator.scenario import check_scenario, parse_scenario
 
 HEADER = '''
-import ctypes
 import time
-ctypes.pythonapi.Py_IncRef(ctypes.py_object(globals()))  # pythonfmu 0.7 releases this once too often
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
 '''
 RAMP = HEADER + '''
@@ -73,7 +72,7 @@ def fmus(tmp_path_factory):
     try:
         for name, source in (("hil_test_ramp", RAMP), ("hil_test_echo", ECHO)):
             script = folder / f"{name}.py"
-            script.write_text(textwrap.dedent(source))
+            script.write_text(entry_module_source(textwrap.dedent(source)))  # safe under pythonfmu 0.7
             out[name] = FmuBuilder.build_FMU(script, dest=folder)
     finally:
         sys.path.remove(str(folder))

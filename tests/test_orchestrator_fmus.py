@@ -15,10 +15,10 @@ import fmpy
 import pytest
 from pythonfmu.builder import FmuBuilder
 
+from fmus.build import entry_module_source
+
 HEADER = """
-import ctypes
 import math
-ctypes.pythonapi.Py_IncRef(ctypes.py_object(globals()))  # pythonfmu 0.7 releases this once too often
 from pythonfmu import Fmi2Slave, Fmi2Causality as C, Fmi2Variability as V, Real, Integer, String
 """
 
@@ -156,7 +156,7 @@ def build_fmu(name: str, folder: Path) -> Path:
     """Build the test FMU `name` of SOURCES into folder; returns the .fmu path."""
     folder.mkdir(parents=True, exist_ok=True)
     script = folder / f"{name}.py"
-    script.write_text(HEADER + textwrap.dedent(SOURCES[name]))
+    script.write_text(entry_module_source(HEADER + textwrap.dedent(SOURCES[name])))  # safe under pythonfmu 0.7
     return Path(FmuBuilder.build_FMU(script, dest=folder))
 
 
