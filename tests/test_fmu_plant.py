@@ -1,6 +1,8 @@
 """USVPlant.fmu under fmpy: contract, accuracy against solve_ivp, saturation, state, bad input."""
 from __future__ import annotations
 
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -83,12 +85,43 @@ def test_every_contract_variable_has_causality_unit_and_description(plant_fmu, u
         md.close()
 
 
-@pytest.mark.parametrize("h", [0.01, 0.1, 0.5])
+# 0.25 s is cut into 3 substeps of 1/12 s, 1 s into 10 (the integrator's longest substep is 0.1 s)
+@pytest.mark.parametrize("h", [0.01, 0.1, 0.25, 0.5, 1.0])
 def test_state_after_10s_matches_solve_ivp_for_any_step(plant_fmu, unzipped, h):
     x0 = [-1.0, 0.0, 0.0, 0.0, 0.0, 0.0]
     got = run_plant(plant_fmu, unzipped, h, 10.0, x0=-1.0, **CASE1_DISTURBANCE)
     ref = solve_ivp(reference_rhs, (0.0, 10.0), x0, args=((10.0, 1.0),), method="DOP853", rtol=1e-10, atol=1e-12)
     assert np.max(np.abs(got - ref.y[:, -1])) < 1e-6
+
+
+def test_fast_yaw_time_constant_halves_the_substep_and_keeps_the_accuracy(plant_fmu, unzipped):
+    # m33 / d33 = 2 ms: a 0.1 s extrapolation does not converge, the substep is halved until it does
+    x0 = [-1.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+    got = run_plant(plant_fmu, unzipped, 0.1, 2.0, x0=-1.0, m33=0.01, d33=5.0, **CASE1_DISTURBANCE)
+    ref = solve_ivp(reference_rhs, (0.0, 2.0), x0, args=((10.0, 1.0), (25.8, 33.8, 0.01), (12.0, 17.0, 5.0)),
+                    method="DOP853", rtol=1e-10, atol=1e-12)
+    assert np.max(np.abs(got - ref.y[:, -1])) < 1e-6
+
+
+def test_stiff_model_fails_the_step_with_a_clear_error(plant_fmu, unzipped):
+    p = Instance(plant_fmu, "stiff", unzipped)
+    try:
+        p.initialize(m33=1e-6)  # yaw time constant m33 / d33 = 2 us: beyond the explicit integrator
+        p.set(tau_u=10.0, tau_r=1.0)
+        with pytest.raises(FMICallException):
+            p.step(0.0, 0.1)
+        errors = [m for s, m in p.messages if s == "ERROR"]
+        assert any("did not converge" in m and "t = 0 s" in m and "m11..m33" in m for m in errors), p.messages
+    finally:
+        p.close()
+
+
+def test_plant_module_loads_neither_scipy_nor_numpy():
+    # scipy.integrate would load scipy.optimize and scipy.fft (and _uarray) into every native host
+    code = "import sys, fmus.plant_fmu; print(sorted({m.split('.')[0] for m in sys.modules} & {'scipy', 'numpy'}))"
+    out = subprocess.run([sys.executable, "-c", code], cwd=Path(__file__).resolve().parents[1],
+                         capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"
 
 
 def test_inputs_saturate_at_tau_max(plant_fmu, unzipped):
