@@ -8,9 +8,12 @@ values are pure overhead and measured as such. Whichever call of a pair runs sec
 ~10-25 us faster (warm caches), so the order alternates from sample to sample and the
 figure is the mean of the two orders' medians (`paired_overhead`). The same for the
 plant: fmpy against the `USVPlant` Python class stepped directly in-process.
-Figure 4. One plant doStep of 0.1 s through fmpy against scipy `solve_ivp` (DOP853,
-rtol 1e-10, the FMU's settings) on the same span, and the state error after 10 s at a
-0.1 s step against a tight reference, compared with solve_ivp's default settings.
+Figure 4. The plant's integrator (Gragg-Bulirsch-Stoer in plain floats, `fmus/plant_fmu.py`)
+against the one it replaced, scipy `solve_ivp` (DOP853, rtol = atol = 1e-10, restarted
+every step), on the same spans: one 0.1 s doStep through fmpy and called in-process, in
+open loop (Case I disturbance, sinusoidal input: the boat spins at up to ~17 rad/s, the
+hard case) and along a Case I closed loop (the load of a co-simulation); and the state
+error after 10 s at a 0.1 s step against a tight reference, for both integrators.
 """
 from __future__ import annotations
 
@@ -26,7 +29,7 @@ from controller import trajectory
 from controller.tracking import TrackingController, preset
 from fmus.build import ensure_built
 from fmus.host import Instance
-from fmus.plant_fmu import ATOL, RTOL, USVPlant, usv_rhs
+from fmus.plant_fmu import RTOL, USVPlant, usv_rhs
 
 BUILD = Path(__file__).resolve().parents[1] / "build" / "fmus"
 STATE = ["x", "y", "psi", "u", "v", "r"]
@@ -34,6 +37,8 @@ CASE1 = dict(x0=-1.0, dist_u_bias=5.0, dist_u_amp=5.0, dist_u_omega=0.2, dist_v_
              dist_v_omega=0.2, dist_r_bias=5.0, dist_r_amp=5.0, dist_r_omega=0.2)
 H = 0.1
 TARGET = "< 30 us (issue 3: < 50 us)"
+PREVIOUS = dict(method="DOP853", rtol=1e-10, atol=1e-10)  # solve_ivp settings of the plant before issue 5
+PREVIOUS_LABEL = "solve_ivp DOP853 rtol 1e-10 on the same span (previous plant)"
 
 
 def paired_overhead(fmu: np.ndarray, direct: np.ndarray) -> float:
@@ -42,27 +47,28 @@ def paired_overhead(fmu: np.ndarray, direct: np.ndarray) -> float:
     return 0.5 * (np.median(d[0::2]) + np.median(d[1::2])) * 1e6
 
 
-def _record_case1(fmus, steps: int) -> np.ndarray:
-    """Measured states (steps, 6) of a Case I closed loop, to replay into both controllers."""
+def _record_case1(fmus, steps: int) -> tuple[np.ndarray, np.ndarray]:
+    """Measured states (steps, 6) of a Case I closed loop and the commands (steps, 2) applied after them."""
     p = Instance(fmus["USVPlant"], "rec_plant", extract(str(fmus["USVPlant"])))
     c = Instance(fmus["USVController"], "rec_ctrl", extract(str(fmus["USVController"])))
     p.initialize(**CASE1)
     c.initialize()
-    states = []
+    states, commands = [], []
     for k in range(steps):
         y = p.get(*STATE)
         states.append(y)
         c.set(**dict(zip(STATE, y)))
         c.step(k * H, H)
-        p.set(**dict(zip(("tau_u", "tau_r"), c.get("tau_u", "tau_r"))))
+        commands.append(c.get("tau_u", "tau_r"))
+        p.set(**dict(zip(("tau_u", "tau_r"), commands[-1])))
         p.step(k * H, H)
     p.close()
     c.close()
-    return np.array(states)
+    return np.array(states), np.array(commands)
 
 
 def controller_figures(fmus, samples: int = 300) -> list[Figure]:
-    states = _record_case1(fmus, samples)
+    states = _record_case1(fmus, samples)[0]
     fmu = Instance(fmus["USVController"], "bench_ctrl", extract(str(fmus["USVController"])))
     fmu.initialize()
     direct = TrackingController(trajectory.line(0.6, 0.3, 4.0), preset("proposed"), states[0], 0.0)
@@ -121,14 +127,20 @@ def controller_figures(fmus, samples: int = 300) -> list[Figure]:
     ]
 
 
+def _direct_plant(name: str) -> USVPlant:
+    """The plant class in-process, initialised with the Case I parameters."""
+    plant = USVPlant(instance_name=name)
+    for key, value in CASE1.items():
+        setattr(plant, key, value)
+    plant.setup_experiment(0.0)
+    plant.exit_initialization_mode()
+    return plant
+
+
 def plant_figures(fmus, steps: int = 500) -> list[Figure]:
     fmu = Instance(fmus["USVPlant"], "bench_plant", extract(str(fmus["USVPlant"])))
     fmu.initialize(**CASE1)
-    direct = USVPlant(instance_name="direct_plant")
-    for name, value in CASE1.items():
-        setattr(direct, name, value)
-    direct.setup_experiment(0.0)
-    direct.exit_initialization_mode()
+    direct = _direct_plant("direct_plant")
     slave, vr_in, vr_out = fmu.slave, [fmu.vr("tau_u"), fmu.vr("tau_r")], [fmu.vr(n) for n in STATE]
     t_fmu, t_direct, t_io, t_ivp = (np.empty(steps) for _ in range(4))
     for k in range(steps):
@@ -160,10 +172,10 @@ def plant_figures(fmus, steps: int = 500) -> list[Figure]:
             raise RuntimeError(f"step {k}: FMU and direct plant disagree")
         chi0 = np.array(y_fmu)  # the same span again, scipy called directly
         start = time.perf_counter()
-        solve_ivp(usv_rhs, (k * H, (k + 1) * H), chi0, method="DOP853", rtol=RTOL, atol=ATOL,
-                  args=(direct._coefficients, *tau))
+        solve_ivp(usv_rhs, (k * H, (k + 1) * H), chi0, **PREVIOUS, args=(direct._coefficients, *tau))
         t_ivp[k] = time.perf_counter() - start
     fmu.close()
+    closed_loop, closed_loop_ivp, closed_loop_diff = _closed_loop_steps(fmus)
     return [
         Figure("plant doStep via fmpy minus direct USVPlant.do_step, per 0.1 s step",
                paired_overhead(t_fmu, t_direct), "us", "direct USVPlant.do_step, 0.1 s", np.median(t_direct) * 1e6,
@@ -171,20 +183,43 @@ def plant_figures(fmus, steps: int = 500) -> list[Figure]:
         Figure("plant setReal(tau_u, tau_r) + getReal(6 states) via fmpy, per step", np.median(t_io) * 1e6, "us",
                "direct USVPlant.do_step, 0.1 s", np.median(t_direct) * 1e6, "",
                "pure exchange cost a master pays per step on top of doStep"),
-        Figure("plant doStep 0.1 s via fmpy", np.median(t_fmu) * 1e6, "us",
-               "solve_ivp DOP853 rtol 1e-10 on the same span", np.median(t_ivp) * 1e6, "",
-               f"median of {steps} steps, Case I disturbance"),
+        Figure("plant doStep 0.1 s via fmpy, open loop (spinning)", np.median(t_fmu) * 1e6, "us",
+               PREVIOUS_LABEL, np.median(t_ivp) * 1e6, "",
+               f"median of {steps} steps, Case I disturbance, tau = [10 sin(0.05 k), 2 cos(0.05 k)]"),
+        Figure("plant USVPlant.do_step 0.1 s in-process, open loop (spinning)", np.median(t_direct) * 1e6, "us",
+               PREVIOUS_LABEL, np.median(t_ivp) * 1e6, "< 100 us (issue 5)",
+               f"GBS rtol {RTOL:g}; the same {steps} steps"),
+        Figure("plant USVPlant.do_step 0.1 s in-process, Case I closed loop", np.median(closed_loop) * 1e6, "us",
+               PREVIOUS_LABEL, np.median(closed_loop_ivp) * 1e6, "< 100 us (issue 5)",
+               f"{len(closed_loop)} recorded steps replayed; max state difference to the previous plant "
+               f"{closed_loop_diff:.1e}"),
     ]
+
+
+def _closed_loop_steps(fmus, steps: int = 300) -> tuple[np.ndarray, np.ndarray, float]:
+    """Wall times (s) of the plant and of solve_ivp on the spans of a recorded Case I closed loop.
+
+    Also the largest difference between the two results over all spans (m or rad)."""
+    states, commands = _record_case1(fmus, steps)
+    plant = _direct_plant("closed_loop_plant")
+    t_plant, t_ivp, diff = np.empty(steps), np.empty(steps), 0.0
+    for k, (chi0, tau) in enumerate(zip(states, commands)):
+        for name, value in zip(STATE, chi0):
+            setattr(plant, name, float(value))
+        plant.tau_u, plant.tau_r = tau
+        start = time.perf_counter()
+        plant.do_step(k * H, H)
+        t_plant[k] = time.perf_counter() - start
+        start = time.perf_counter()
+        ref = solve_ivp(usv_rhs, (k * H, (k + 1) * H), chi0, **PREVIOUS, args=(plant._coefficients, *tau))
+        t_ivp[k] = time.perf_counter() - start
+        diff = max(diff, float(np.max(np.abs(np.array([getattr(plant, n) for n in STATE]) - ref.y[:, -1]))))
+    return t_plant, t_ivp, diff
 
 
 def plant_accuracy_figure(fmus) -> Figure:
     x0, tau, T = np.array([-1.0, 0, 0, 0, 0, 0]), (10.0, 1.0), 10.0
-    p = USVPlant(instance_name="accuracy")
-    for name, value in CASE1.items():
-        setattr(p, name, value)
-    p.setup_experiment(0.0)
-    p.exit_initialization_mode()
-    coefficients = p._coefficients
+    coefficients = _direct_plant("accuracy")._coefficients
     fmu = Instance(fmus["USVPlant"], "acc_plant", extract(str(fmus["USVPlant"])))
     fmu.initialize(**CASE1)
     fmu.set(tau_u=tau[0], tau_r=tau[1])
@@ -193,10 +228,13 @@ def plant_accuracy_figure(fmus) -> Figure:
     y_fmu = np.array(fmu.get(*STATE))
     fmu.close()
     ref = solve_ivp(usv_rhs, (0, T), x0, method="DOP853", rtol=1e-13, atol=1e-13, args=(coefficients, *tau)).y[:, -1]
-    default = solve_ivp(usv_rhs, (0, T), x0, args=(coefficients, *tau)).y[:, -1]
+    previous = x0
+    for k in range(int(round(T / H))):  # the previous plant: solve_ivp restarted every step
+        previous = solve_ivp(usv_rhs, (k * H, (k + 1) * H), previous, **PREVIOUS, args=(coefficients, *tau)).y[:, -1]
     return Figure("plant state error after 10 s at h = 0.1 s (max over x..r)", np.max(np.abs(y_fmu - ref)), "m or rad",
-                  "solve_ivp defaults (RK45, rtol 1e-3) over 10 s", np.max(np.abs(default - ref)), "< 1e-6",
-                  "reference: DOP853 rtol = atol = 1e-13; fixed input, Case I disturbance")
+                  "solve_ivp DOP853 rtol 1e-10 restarted every 0.1 s (previous plant)",
+                  np.max(np.abs(previous - ref)), "< 1e-6",
+                  "reference: DOP853 rtol = atol = 1e-13; fixed input, Case I disturbance (r up to 17 rad/s)")
 
 
 def run() -> list[Figure]:

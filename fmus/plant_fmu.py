@@ -14,17 +14,21 @@ substep is one Gragg-Bulirsch-Stoer step (`gbs_step`: modified midpoint rule wit
 n = 2, 4, ..., 12 substeps, Aitken-Neville extrapolation in h^2; Hairer, Norsett and
 Wanner, Solving ODEs I, sec. II.9). Rows are added until two successive extrapolants
 agree to RTOL = ATOL = 1e-9 (RMS of |a - b| / (ATOL + RTOL |a|)); a substep that does
-not converge with n = 12 is halved, at most MAX_HALVINGS times. The last two rows
-differ by the error of the lower-order one, so the accepted value is better than the
-tolerance: after 10 s of Case I (r up to 17 rad/s) the state is within ~1e-8 of
-scipy's DOP853 at rtol 1e-13 for steps of 0.01 to 1 s; the previous plant (solve_ivp
-DOP853, rtol 1e-10, restarted every step) was within 1e-9. The method has no memory
-from one doStep to the next (no step-size history), so FMU get/set state is exact.
-Why not scipy: at this size scipy's integrators cost their Python overhead, not
-arithmetic (measured per 0.1 s step, Case I: solve_ivp DOP853 ~500 us, odeint LSODA
-with the analytic Jacobian ~370 us and only 4e-8 accurate, ode('dop853') reused ~200
-us); this integrator, plain floats in one loop, takes ~70 us, and the plant imports
-neither scipy nor numpy (so not scipy.optimize/scipy.fft and their _uarray either).
+not converge with n = 12 is halved, at most MAX_HALVINGS times, then doStep fails with
+an error. The difference of the last two rows is the error of the lower-order one, so
+the accepted value is better than the tolerance. There is no memory from one doStep to
+the next (no step-size history): FMU get/set state is exact.
+
+Why hand-written numerics (measured on Case I, 0.1 s steps, a shared loaded machine):
+scipy's integrators at this size cost their Python overhead, not arithmetic. Per step,
+solve_ivp DOP853 rtol 1e-10 (the previous plant) ~500 us; odeint (LSODA, analytic
+Jacobian) ~370 us and 2e-7 off at 0.01 s steps; ode('dop853') reused ~200 us. This
+integrator, plain floats in one loop, ~95 us while the boat spins at up to 17 rad/s
+and 40-80 us in a Case I closed loop (5-7x faster). Error after 10 s of Case I against
+DOP853 at rtol 1e-13: <= 8.4e-9 for steps of 0.01 to 1 s (previous plant 1.0e-9;
+the spec is 1e-6). Figures: `python -m benchmarks.run --only bench_fmus`. The plant
+imports neither scipy nor numpy, so it does not load scipy.optimize, scipy.fft or
+their _uarray into a host.
 """
 from __future__ import annotations
 
@@ -221,10 +225,11 @@ class USVPlant(FmuBase):
         self._update_disturbance(self.time)
 
     def _integrate(self, t0: float, h: float) -> None:
-        tau_u = min(max(self.tau_u, -self.tau_u_max), self.tau_u_max)
-        tau_r = min(max(self.tau_r, -self.tau_r_max), self.tau_r_max)
+        # float(): a numpy scalar set in-process would make every operation below ~3x slower
+        tau_u = float(min(max(self.tau_u, -self.tau_u_max), self.tau_u_max))
+        tau_r = float(min(max(self.tau_r, -self.tau_r_max), self.tau_r_max))
         if h > 0:
-            chi = tuple(getattr(self, name) for name in STATE)
+            chi = tuple(float(getattr(self, name)) for name in STATE)
             n = math.ceil(h / H_MAX)
             for i in range(n):
                 chi = gbs_step(t0 + i * h / n, h / n, chi, self._coefficients, tau_u, tau_r)
