@@ -2,17 +2,22 @@
 
 It is not the orchestrator (that lives in `orchestrator/`); it only instantiates, sets
 variables by name, steps, and keeps the FMU's log messages.
+
+Each instance has its own logger callback, which lives as long as the Instance, and no
+fmpy logger proxy: the proxy keeps one callback per process (the last registered), so an
+instance could log through the callback of another, already collected one, and it formats
+the message as a printf format, which pythonfmu messages are not (a "%s" in a message
+would read a missing argument). pythonfmu passes the finished message text.
 """
 from __future__ import annotations
 
-from ctypes import byref
 from pathlib import Path
 
-from fmpy import extract, read_model_description
-from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
-from fmpy import calloc, free
-from fmpy.logging import addLoggerProxy
+from fmpy import calloc, extract, free, read_model_description
+from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
+                       fmi2CallbackLoggerTYPE)
+
+from orchestrator.fmu import FMU2GuardedSlave
 
 STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
 
@@ -34,13 +39,13 @@ class Instance:
         self._callbacks.logger = fmi2CallbackLoggerTYPE(self._log)
         self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        addLoggerProxy(byref(self._callbacks))  # formats printf-style messages natively
-        self.slave = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzip_dir,
-                               modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
+        self.slave = FMU2GuardedSlave(guid=self.md.guid, unzipDirectory=self.unzip_dir,
+                                      modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
         self.slave.instantiate(callbacks=self._callbacks, loggingOn=True)
 
     def _log(self, env, instance, status, category, message):
-        self.messages.append((STATUS[status], message.decode("utf-8", "replace")))
+        label = STATUS[status] if 0 <= status < len(STATUS) else str(status)
+        self.messages.append((label, message.decode("utf-8", "replace")))
 
     def vr(self, name: str) -> int:
         if name not in self.variables:
@@ -86,7 +91,9 @@ class Instance:
         self.slave.doStep(currentCommunicationPoint=t, communicationStepSize=h)
 
     def close(self) -> None:
-        """terminate (if possible) and free the instance."""
+        """terminate (if possible) and free the instance; nothing after an fmi2Fatal (FMI 2.0 sec. 2.1.3)."""
+        if self.slave.fatal:
+            return
         try:
             self.slave.terminate()
         finally:

@@ -14,6 +14,8 @@ import tempfile
 from pathlib import Path
 
 import fmpy
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import FMU2Slave, fmi2Fatal
 from fmpy.model_description import ModelDescription, ScalarVariable
 
 from orchestrator.errors import ScenarioError
@@ -86,6 +88,27 @@ def extracted_dir(path: Path) -> str:
 def _cleanup() -> None:
     for folder in _extracted.values():
         shutil.rmtree(folder, ignore_errors=True)
+
+
+class FMU2GuardedSlave(FMU2Slave):
+    """fmpy's FMU2Slave that remembers in `fatal` whether any call answered fmi2Fatal.
+
+    FMI 2.0 (sec. 2.1.3) allows no call after fmi2Fatal, not even fmi2FreeInstance, and a
+    pythonfmu 0.7 FMU freed after a Python exception escaped it releases live objects (it
+    crashes the process later, unless it was built with `fmus.build.entry_module_source`).
+    Hosts skip terminate/freeInstance when `fatal` is set; the instance is leaked.
+    (fmpy picks the FMI version by the class name, which must start with "FMU2".)
+    """
+
+    fatal = False
+
+    def _call(self, fname: str, *args):
+        try:
+            return super()._call(fname, *args)
+        except FMICallException as exc:
+            if exc.status == fmi2Fatal:
+                self.fatal = True
+            raise
 
 
 def variables(md: ModelDescription) -> dict[str, ScalarVariable]:

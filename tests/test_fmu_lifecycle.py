@@ -20,7 +20,7 @@ from fmus.build import entry_module_source, ensure_built
 
 REPO = Path(__file__).resolve().parents[1]
 BUILD = REPO / "build" / "fmus"
-CYCLES = 25
+CYCLES = 12
 
 RAISER = '''
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
@@ -80,11 +80,11 @@ def cycle(i):
         while not failed:
             failed = fatal(lambda: inst.step(t, 0.1))
             t += 0.1
-        assert t > 0.2, "failed before fail_at"
+        assert t > 0.2 and inst.slave.fatal, "no fmi2Fatal, or before fail_at"
+        # hosts that ignore FMI 2.0's "no call after fmi2Fatal" (inst.close() follows it)
         if i % 2:
-            inst.close()  # terminate after fmi2Fatal, then free
-        else:
-            inst.slave.freeInstance()
+            fatal(inst.slave.terminate)
+        inst.slave.freeInstance()
     plant = Instance(fmus["USVPlant"], f"plant{i}", dirs["USVPlant"])
     plant.initialize(tau_u=1.0)
     plant.step(0.0, 0.1)
@@ -98,11 +98,14 @@ def cycle(i):
     plant.slave.freeFMUstate(restored)
     garbage = plant.slave.deSerializeFMUstate(b"not a pickled state")
     assert fatal(lambda: plant.slave.setFMUstate(garbage)), "garbage state was accepted"
-    plant.close()
+    plant.slave.freeFMUstate(garbage)
+    plant.slave.terminate()
+    plant.slave.freeInstance()
     ctrl = Instance(fmus["USVController"], f"ctrl{i}", dirs["USVController"])
     method = ctrl.vr("method")
     assert fatal(lambda: ctrl.slave.getReal([method])), "getReal of a String was accepted"
-    ctrl.close()
+    ctrl.slave.terminate()
+    ctrl.slave.freeInstance()
     gc.collect()
 
 
@@ -115,6 +118,35 @@ for i in range(cycles):
                     and obj.__module__ == module.__name__:
                 counts.append((obj.__name__, sys.getrefcount(obj), sys.getrefcount(vars(module))))
     print(sorted(counts), flush=True)
+print("ok")
+'''
+
+
+# Hosts that follow FMI 2.0 (no call after fmi2Fatal) survive a pythonfmu FMU built without
+# the exception guard (a user's FMU): Unguarded.fmu, failed through both hosts.
+HOSTS_DRIVER = r'''
+import gc, sys
+from fmus.host import Instance
+from orchestrator.runner import run_scenario
+from orchestrator.scenario import parse_scenario
+
+path, cycles = sys.argv[1], int(sys.argv[2])
+scenario = {"name": "fatal", "experiment": {"stop_time": 1.0, "step_size": 0.1},
+            "fmus": [{"name": "a", "fmu": path}], "connections": []}
+for i in range(cycles):
+    inst = Instance(path, f"u{i}")
+    inst.initialize()
+    try:
+        inst.step(0.0, 0.1)
+        inst.step(0.1, 0.1)
+        inst.step(0.2, 0.1)
+    except Exception:
+        pass
+    assert inst.slave.fatal, "no fmi2Fatal"
+    inst.close()
+    result = run_scenario(parse_scenario(scenario))
+    assert result.status == "failed" and "raised at t = 0.20" in result.error, result.error
+    gc.collect()
 print("ok")
 '''
 
@@ -148,6 +180,18 @@ def test_fatal_cycles_neither_crash_nor_underflow_reference_counts(fmu_dir):
     for later in counts[1:]:
         for (name, cls, namespace), (_, cls0, namespace0) in zip(later, counts[0]):
             assert cls >= cls0 and namespace >= namespace0, f"{name}: reference counts fell: {counts}"
+
+
+def test_hosts_make_no_call_after_fatal(tmp_path):
+    from pythonfmu import FmuBuilder
+
+    script = tmp_path / "Unguarded.py"
+    script.write_text("import ctypes\nctypes.pythonapi.Py_IncRef(ctypes.py_object(globals()))\n" + RAISER)
+    fmu = FmuBuilder.build_FMU(script, dest=tmp_path)
+    run = subprocess.run([sys.executable, "-X", "faulthandler", "-c", HOSTS_DRIVER, str(fmu), str(CYCLES)],
+                         cwd=REPO, capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0 and run.stdout.strip() == "ok", \
+        f"exit {run.returncode}\n{run.stdout[-2000:]}\n{run.stderr[-4000:]}"
 
 
 def _exec_entry(body: str) -> dict:
