@@ -18,8 +18,8 @@ from ctypes import byref
 from typing import Any
 
 from fmpy.fmi1 import FMICallException, calloc, free
-from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
+                       fmi2CallbackLoggerTYPE)
 from fmpy.logging import addLoggerProxy
 
 from orchestrator import fmu as fmu_files
@@ -108,9 +108,9 @@ class Instance:
         self._callbacks.componentEnvironment = self._key
         _logs[self._key] = self.log
         addLoggerProxy(byref(self._callbacks))
-        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=fmu_files.extracted_dir(self.path),
-                             modelIdentifier=self.md.coSimulation.modelIdentifier,
-                             instanceName=self.name)
+        self.fmu = fmu_files.FMU2GuardedSlave(guid=self.md.guid, unzipDirectory=fmu_files.extracted_dir(self.path),
+                                              modelIdentifier=self.md.coSimulation.modelIdentifier,
+                                              instanceName=self.name)
         try:
             self.fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
         except Exception as exc:  # fmpy raises a bare Exception when fmi2Instantiate returns NULL
@@ -164,6 +164,8 @@ class Instance:
             return
         self._alive = False
         _logs.pop(self._key, None)
+        if self.fmu.fatal:  # FMI 2.0 sec. 2.1.3: no call after fmi2Fatal, not even fmi2FreeInstance
+            return
         for call in (self.fmu.terminate, self.fmu.freeInstance):
             try:
                 call()
