@@ -230,7 +230,9 @@ class USVPlant(FmuBase):
         tau_r = float(min(max(self.tau_r, -self.tau_r_max), self.tau_r_max))
         if h > 0:
             chi = tuple(float(getattr(self, name)) for name in STATE)
-            n = math.ceil(h / H_MAX)
+            # hosts that derive h from a difference of times pass e.g. 0.4 - 0.3 = 0.10000000000000003:
+            # that is one substep, not two (which would change the result at the 1e-11 level)
+            n = max(1, math.ceil(h / H_MAX - 1e-9))
             for i in range(n):
                 chi = gbs_step(t0 + i * h / n, h / n, chi, self._coefficients, tau_u, tau_r)
             for name, value in zip(STATE, chi):

@@ -94,6 +94,23 @@ def test_state_after_10s_matches_solve_ivp_for_any_step(plant_fmu, unzipped, h):
     assert np.max(np.abs(got - ref.y[:, -1])) < 1e-6
 
 
+def test_a_step_one_rounding_error_longer_than_0_1_s_is_still_one_substep(plant_fmu, unzipped):
+    # a host deriving h from times in s passes 0.4 - 0.3 = 0.10000000000000003 (libcosim does)
+    times = [k / 10 for k in range(31)]
+    assert max(b - a for a, b in zip(times, times[1:])) > 0.1
+    p = Instance(plant_fmu, "plant", unzipped)
+    try:
+        p.initialize(x0=-1.0, **CASE1_DISTURBANCE)
+        p.set(tau_u=10.0, tau_r=1.0)
+        for a, b in zip(times, times[1:]):
+            p.step(a, b - a)
+        got = np.array(p.get(*STATE))
+    finally:
+        p.close()
+    exact_steps = run_plant(plant_fmu, unzipped, 0.1, 3.0, x0=-1.0, **CASE1_DISTURBANCE)
+    np.testing.assert_allclose(got, exact_steps, rtol=0, atol=1e-13)
+
+
 def test_fast_yaw_time_constant_halves_the_substep_and_keeps_the_accuracy(plant_fmu, unzipped):
     # m33 / d33 = 2 ms: a 0.1 s extrapolation does not converge, the substep is halved until it does
     x0 = [-1.0, 0.0, 0.0, 0.0, 0.0, 0.0]
