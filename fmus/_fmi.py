@@ -126,6 +126,12 @@ class FmuBase(Fmi2Slave):
         return root
 
     # -- checks and logging ---------------------------------------------------------
+    def log(self, msg: str, status: Fmi2Status = Fmi2Status.ok, category: str | None = None, debug=None) -> None:
+        """pythonfmu's `log` with every "%" doubled: FMI 2.0 (sec. 2.1.5) makes the message a
+        printf format, and a host that formats it (fmpy's logger proxy, libcosim) reads a
+        missing argument for every "%s" in it (a crash)."""
+        super().log(msg.replace("%", "%%"), status, category, debug)
+
     def _error(self, message: str) -> None:
         self.log(message, Fmi2Status.error)
 
@@ -144,7 +150,7 @@ class FmuBase(Fmi2Slave):
     def _fail_initialisation(self, message: str) -> None:
         """Log `message` as an error and raise so that the host gets a non-OK status."""
         self._error(message)
-        raise ValueError(message)
+        raise ValueError(message.replace("%", "%%"))  # its text goes into pythonfmu's fmi2Fatal message
 
     # -- value access ---------------------------------------------------------------
     # pythonfmu's get_/set_real check every variable's type on every call; these look the

@@ -6,8 +6,8 @@ variables by name, steps, and keeps the FMU's log messages.
 Each instance has its own logger callback, which lives as long as the Instance, and no
 fmpy logger proxy: the proxy keeps one callback per process (the last registered), so an
 instance could log through the callback of another, already collected one, and it formats
-the message as a printf format, which pythonfmu messages are not (a "%s" in a message
-would read a missing argument). pythonfmu passes the finished message text.
+the message as a printf format with arguments, which pythonfmu passes none of (a "%s" in
+a message reads a missing argument: fmus/_fmi.py doubles every "%" for such hosts).
 """
 from __future__ import annotations
 
@@ -45,7 +45,8 @@ class Instance:
 
     def _log(self, env, instance, status, category, message):
         label = STATUS[status] if 0 <= status < len(STATUS) else str(status)
-        self.messages.append((label, message.decode("utf-8", "replace")))
+        # the message is a printf format; our FMUs double every "%" and pass no arguments
+        self.messages.append((label, message.decode("utf-8", "replace").replace("%%", "%")))
 
     def vr(self, name: str) -> int:
         if name not in self.variables:

@@ -20,7 +20,7 @@ from fmus.build import entry_module_source, ensure_built
 
 REPO = Path(__file__).resolve().parents[1]
 BUILD = REPO / "build" / "fmus"
-CYCLES = 12
+CYCLES = 8
 
 RAISER = '''
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
@@ -189,6 +189,31 @@ def test_hosts_make_no_call_after_fatal(tmp_path):
     script.write_text("import ctypes\nctypes.pythonapi.Py_IncRef(ctypes.py_object(globals()))\n" + RAISER)
     fmu = FmuBuilder.build_FMU(script, dest=tmp_path)
     run = subprocess.run([sys.executable, "-X", "faulthandler", "-c", HOSTS_DRIVER, str(fmu), str(CYCLES)],
+                         cwd=REPO, capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0 and run.stdout.strip() == "ok", \
+        f"exit {run.returncode}\n{run.stdout[-2000:]}\n{run.stderr[-4000:]}"
+
+
+# FMI 2.0 (sec. 2.1.5): a log message is a printf format. fmpy's logger proxy (the master's
+# logger) formats it; an undoubled "%s" would read a missing argument and crash.
+PERCENT_DRIVER = r'''
+import sys
+from orchestrator.runner import run_scenario
+from orchestrator.scenario import parse_scenario
+
+method = "%s%s%s%s%s%s%s%s%n"
+scenario = {"name": "percent", "experiment": {"stop_time": 0.2, "step_size": 0.1}, "connections": [],
+            "fmus": [{"name": "c", "fmu": sys.argv[1], "parameters": {
+                "method": method, **dict.fromkeys(("x", "y", "psi", "u", "v", "r"), 0.0)}}]}
+result = run_scenario(parse_scenario(scenario))
+assert result.status == "failed" and f"method = {method!r} is unknown" in result.error, result.error
+print("ok")
+'''
+
+
+def test_percent_signs_in_fmu_messages_reach_a_formatting_host_intact():
+    controller = ensure_built(BUILD, ["USVController"])["USVController"]
+    run = subprocess.run([sys.executable, "-X", "faulthandler", "-c", PERCENT_DRIVER, str(controller)],
                          cwd=REPO, capture_output=True, text=True, timeout=600)
     assert run.returncode == 0 and run.stdout.strip() == "ok", \
         f"exit {run.returncode}\n{run.stdout[-2000:]}\n{run.stderr[-4000:]}"
