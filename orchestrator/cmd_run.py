@@ -54,6 +54,9 @@ def _common(p: argparse.ArgumentParser) -> None:
                    help="override a parameter (or step_size/start_time/stop_time=SECONDS); repeatable")
     p.add_argument("--fmu", action="append", metavar="NAME=PATH",
                    help="use the FMU file PATH for instance NAME; repeatable")
+    p.add_argument("--realtime", nargs="?", const=1.0, type=float, metavar="FACTOR",
+                   help="pace every communication point to the wall clock, FACTOR times faster than "
+                        "real time (default 1); the timing report is written for every run")
 
 
 def add_parser(subparsers) -> None:
@@ -62,7 +65,8 @@ def add_parser(subparsers) -> None:
         "run", help="run one variant of a scenario",
         description="Run a scenario through its FMUs and write results.csv, metrics.json and plots.",
         epilog="example: usv-cosim run scenarios/case2_sine.toml --variant method_II "
-               "--set plant.dist_v_bias=2 --out results/c2_m2",
+               "--set plant.dist_v_bias=2 --out results/c2_m2\n"
+               "example: usv-cosim run scenarios/case2_hil.toml --realtime 10   # paced, 10x real time",
         formatter_class=argparse.RawDescriptionHelpFormatter)
     _common(p)
     p.add_argument("--variant", metavar="V", help="variant to apply (default: the scenario's default_variant)")
@@ -77,14 +81,25 @@ def add_parser(subparsers) -> None:
     p.set_defaults(func=cmd_compare)
 
 
+def _print_timing(result) -> None:
+    """The run's notes (link delays, event times on the step grid) and its timing report."""
+    from orchestrator.realtime import format_report
+
+    for note in result.timing.get("notes", []):
+        print(f"note: {note}")
+    if result.timing:
+        print(format_report(result.timing))
+
+
 def cmd_run(args) -> int:
     from orchestrator.runner import run_scenario
 
     sc, overrides = _scenario(args)
     variant = args.variant if args.variant is not None else sc.default_variant
     out = args.out or Path("results") / sc.name / (variant or "base")
-    result = run_scenario(sc, args.variant, overrides, out_dir=out, progress=True)
+    result = run_scenario(sc, args.variant, overrides, out_dir=out, progress=True, realtime=args.realtime)
     print(metrics_table({variant or "base": result.metrics}, TABLE_METRICS))
+    _print_timing(result)
     print(f"results written to {out}")
     if result.status != "ok":
         print(f"usv-cosim run: run failed: {result.error}", file=sys.stderr)
@@ -97,9 +112,12 @@ def cmd_compare(args) -> int:
 
     sc, overrides = _scenario(args)
     out = args.out or Path("results") / sc.name
-    runs = compare_scenario(sc, out, overrides, progress=True)
+    runs = compare_scenario(sc, out, overrides, progress=True, realtime=args.realtime)
     print(f"## {sc.name}: {sc.description}".rstrip(": "))
     print(metrics_table({k: r.metrics for k, r in runs.items()}, TABLE_METRICS))
+    for name, result in runs.items():
+        print(f"{name}:")
+        _print_timing(result)
     print(f"results written to {out}")
     failed = [f"{k}: {r.error}" for k, r in runs.items() if r.status != "ok"]
     for line in failed:

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -137,13 +138,22 @@ def write_timing(out_dir: Path, report: Mapping, points: Mapping[str, np.ndarray
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = [out_dir / "timing.json", out_dir / "timing.csv", out_dir / "timing.png"]
-    paths[0].write_text(json.dumps(report, indent=2) + "\n")
+    paths[0].write_text(json.dumps(_nan_to_null(report), indent=2) + "\n")
     with paths[1].open("w", newline="") as f:
         writer = csv.writer(f)
         writer.writerow(list(points))
         writer.writerows(zip(*(map(repr, np.asarray(v).tolist()) for v in points.values())))
     _plot(paths[2], report, points)
     return paths
+
+
+def _nan_to_null(value: object) -> object:
+    """`value` with every NaN float replaced by None (JSON has no NaN)."""
+    if isinstance(value, dict):
+        return {k: _nan_to_null(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_nan_to_null(v) for v in value]
+    return None if isinstance(value, float) and math.isnan(value) else value
 
 
 def _plot(path: Path, report: Mapping, points: Mapping[str, np.ndarray]) -> None:

@@ -14,8 +14,11 @@ import numpy as np
 
 from orchestrator import plots, results
 from orchestrator.errors import FMUError
+from orchestrator.events import events_from_scenario
+from orchestrator.links import links_from_scenario
 from orchestrator.master import Manipulator, Master, Observer
 from orchestrator.metrics import compute_metrics, signal_columns
+from orchestrator.realtime import monitor_from_scenario, write_timing
 from orchestrator.recorder import Progress, Recorder
 from orchestrator.scenario import Scenario, check_scenario, load_scenario
 
@@ -28,6 +31,8 @@ class RunResult:
     when and its log; outputs hold the points recorded until then). time: (n,) s;
     outputs: {"<instance>.<variable>": (n,)}; metrics: see orchestrator.metrics.METRICS
     plus wall_time (s) and realtime_factor (simulated s per wall s of the stepping loop).
+    timing: the timing report (orchestrator.realtime; its "notes" say how link delays and
+    event times were put on the step grid); timing_points: its per-point arrays.
     """
 
     scenario: str
@@ -39,6 +44,8 @@ class RunResult:
     metrics: dict[str, float]
     signals: dict[str, str] = field(default_factory=dict)
     out_dir: Path | None = None
+    timing: dict = field(default_factory=dict)
+    timing_points: dict[str, np.ndarray] = field(default_factory=dict)
 
 
 def prepare(scenario: Scenario | str | Path, variant: str | None = None,
@@ -51,19 +58,28 @@ def prepare(scenario: Scenario | str | Path, variant: str | None = None,
 def run_scenario(scenario: Scenario | str | Path, variant: str | None = None,
                  overrides: dict | None = None, out_dir: str | Path | None = None,
                  progress: bool = False, manipulators: list[Manipulator] = (),
-                 observers: list[Observer] = ()) -> RunResult:
+                 observers: list[Observer] = (), realtime: float | None = None) -> RunResult:
     """Run one variant of a scenario through its FMUs.
 
     overrides: {"<instance>.<parameter>": value, "step_size"|"start_time"|"stop_time": s}.
-    out_dir: if given, results.csv, metrics.json and the plots are written there (also
-    for a failed run). Bad scenarios raise ScenarioError before any FMU is instantiated.
+    out_dir: if given, results.csv, metrics.json, the plots and the timing report are
+    written there (also for a failed run). Bad scenarios raise ScenarioError before any FMU
+    is instantiated. The scenario's links and events act after `manipulators` (links, then
+    events); realtime: pace to the wall clock at this factor (None: the scenario's
+    [realtime] factor, else as fast as possible).
     """
     sc = prepare(scenario, variant, overrides)
     resolved = check_scenario(sc)
+    links = links_from_scenario(sc)
+    events, notes = events_from_scenario(sc, resolved)
+    monitor = monitor_from_scenario(sc, resolved, realtime)
+    notes = [*(links.notes if links is not None else []), *notes]
+    manipulators = [*manipulators, *(m for m in (links, events) if m is not None)]
     recorder = Recorder(sc.experiment.n_steps)
     obs = [recorder, *observers]
     if progress:
         obs.append(Progress(sc.experiment.n_steps, f"{sc.name}:{sc.variant or 'base'}"))
+    obs.append(monitor)  # last: pacing waits after everything else has seen the point
     status, error = "ok", None
     wall0 = _time.perf_counter()
     try:
@@ -76,15 +92,17 @@ def run_scenario(scenario: Scenario | str | Path, variant: str | None = None,
     simulated = float(recorder.time[-1] - recorder.time[0]) if len(recorder.time) > 1 else 0.0
     metrics["wall_time"] = wall
     metrics["realtime_factor"] = simulated / wall if wall > 0 else float("nan")
+    timing = {**monitor.report(), "notes": notes}
     result = RunResult(sc.name, sc.variant, status, error, recorder.time, recorder.outputs,
-                       metrics, signals, Path(out_dir) if out_dir is not None else None)
+                       metrics, signals, Path(out_dir) if out_dir is not None else None,
+                       timing, monitor.points())
     if out_dir is not None:
         write_run(result)
     return result
 
 
 def write_run(result: RunResult) -> None:
-    """results.csv, metrics.json and the PNG plots of one run into result.out_dir."""
+    """results.csv, metrics.json, the PNG plots and timing.json/.csv/.png into result.out_dir."""
     out = result.out_dir
     out.mkdir(parents=True, exist_ok=True)
     results.write_csv(out / results.RESULTS_CSV, result.time, result.outputs)
@@ -94,20 +112,23 @@ def write_run(result: RunResult) -> None:
     if len(result.time) > 1:
         plots.plot_all({result.variant or result.scenario: (result.time, result.outputs)},
                        result.signals, out)
+    if result.timing:
+        write_timing(out, result.timing, result.timing_points)
 
 
 def compare_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = None,
                      overrides: dict | None = None, progress: bool = False,
-                     variants: list[str] | None = None) -> dict[str, RunResult]:
+                     variants: list[str] | None = None, realtime: float | None = None) -> dict[str, RunResult]:
     """Run every variant (or those listed); with out_dir, one folder per variant plus the
-    overlaid plots and `metrics.md` (the table of all variants) in out_dir itself."""
+    overlaid plots and `metrics.md` (the table of all variants) in out_dir itself.
+    realtime: as for run_scenario."""
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     names = variants or list(sc.variants) or [None]
     out = Path(out_dir) if out_dir is not None else None
     runs = {}
     for name in names:
         sub = out / (name or "base") if out is not None else None
-        runs[name or "base"] = run_scenario(sc, name, overrides, sub, progress)
+        runs[name or "base"] = run_scenario(sc, name, overrides, sub, progress, realtime=realtime)
     if out is not None:
         ok = {k: (r.time, r.outputs) for k, r in runs.items() if len(r.time) > 1}
         if ok:

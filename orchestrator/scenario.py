@@ -37,7 +37,9 @@ An optional top-level array `connections = [{from = "plant.x", to = "controller.
 Without `connections`, the contract of INTERFACE.md connects the `plant` role's x, y, psi,
 u, v, r to the `controller` role's inputs of the same names and tau_u, tau_r back, each
 name passed through the instance's `mapping`. The top-level `links`, `events`, `realtime`
-and `seed` are kept unvalidated in `Scenario.extras` (hardware-in-the-loop features).
+and `seed` (hardware-in-the-loop features, formats in orchestrator/links.py, events.py and
+realtime.py) are kept in `Scenario.extras` and checked by `check_hil`: on loading as far
+as no FMU is needed, against the FMUs' variables in `check_scenario`.
 """
 from __future__ import annotations
 
@@ -239,7 +241,36 @@ def parse_scenario(data: dict[str, Any], path: Path | None = None) -> Scenario:
         extras={k: copy.deepcopy(data[k]) for k in RESERVED_KEYS if k in data},
     )
     scenario.connections  # noqa: B018 -- raises now if the default connections cannot be built
+    try:
+        check_hil(scenario)
+    except ScenarioError as exc:
+        raise ScenarioError(f"{where}: {exc}") from None
     return scenario
+
+
+def check_hil(scenario: Scenario, resolved: dict[str, ResolvedFMU] | None = None) -> None:
+    """Check `seed`, `links`, `events` and `[realtime]` (orchestrator.links/events/realtime).
+
+    Without `resolved` only what needs no FMU (structure, times, connection targets); with
+    it, events are also checked against the FMUs' variables. ScenarioError otherwise.
+    """
+    # imported here: these modules build on orchestrator.master, which imports this module
+    from orchestrator.events import events_from_scenario, parse_events
+    from orchestrator.links import links_from_scenario, target_name
+    from orchestrator.realtime import monitor_from_scenario
+
+    seed = scenario.extras.get("seed")
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
+        raise ScenarioError(f"'seed' must be an integer >= 0, got {seed!r}")
+    links_from_scenario(scenario)
+    monitor_from_scenario(scenario, resolved or {})
+    if resolved is not None:
+        events_from_scenario(scenario, resolved)
+    elif "events" in scenario.extras:
+        exp = scenario.experiment
+        parse_events(scenario.extras["events"], start=exp.start_time, stop=exp.stop_time,
+                     step_size=exp.step_size, variables=None,
+                     connection_targets=[target_name(c) for c in scenario.connections])
 
 
 def _no_unknown(table: dict, allowed: tuple[str, ...], where: str) -> None:
@@ -411,5 +442,6 @@ def check_scenario(scenario: Scenario) -> dict[str, ResolvedFMU]:
                     f"input {spec.name}.{var.name} is not connected{hint}; connect it or give "
                     f"it a value in the instance's [fmus.parameters]"
                 )
+    check_hil(scenario, resolved)
     return resolved
 

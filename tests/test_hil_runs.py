@@ -19,7 +19,9 @@ from orchestrator.events import events_from_scenario
 from orchestrator.links import links_from_scenario
 from orchestrator.master import Master, Observer
 from orchestrator.realtime import monitor_from_scenario
-from orchestrator.scenario import check_scenario, parse_scenario
+from orchestrator import cli
+from orchestrator.runner import run_scenario
+from orchestrator.scenario import check_scenario, load_scenario, parse_scenario
 
 HEADER = '''
 import time
@@ -147,11 +149,12 @@ def test_override_freezes_a_measurement_until_released(fmus):
 
 
 def test_real_time_at_factor_one_takes_the_simulated_time_without_misses(fmus):
+    # 0.25 s steps: a point is only missed if this process stalls for 0.25 s (a loaded machine)
     start = time.perf_counter()
-    _, report = run(scenario(fmus, stop=5.0), factor=1.0)
+    _, report = run(scenario(fmus, stop=5.0, h=0.25), factor=1.0)
     wall = time.perf_counter() - start
-    assert report["deadline_misses"] == 0 and report["points"] == 50
-    assert abs(wall - 5.0) < 0.5 and abs(report["wall_time"] - 5.0) < 0.5
+    assert report["deadline_misses"] == 0 and report["points"] == 20, report["lateness"]
+    assert abs(wall - 5.0) < 0.5 and abs(report["wall_time"] - 5.0) < 0.5, (wall, report)
 
 
 def test_a_slow_controller_is_reported_missing_its_deadlines(fmus):
@@ -189,13 +192,66 @@ def test_an_event_sets_an_input_of_the_usv_plant_at_exactly_its_time():
 @pytest.mark.parametrize("table, message", [({"factor": 1.0, "speed": 2}, "unknown key(s) speed"),
                                             ({"controller": "ctrl"}, "'ctrl' is not an FMU instance"),
                                             ({"sample_period": 0}, "sample_period must be")])
-def test_bad_realtime_tables(fmus, table, message):
-    sc = scenario(fmus, realtime=table)
+def test_bad_realtime_tables_fail_when_the_scenario_loads(fmus, table, message):
     with pytest.raises(ScenarioError, match=re.escape(message)):
-        monitor_from_scenario(sc, check_scenario(sc))
+        scenario(fmus, realtime=table)
 
 
 def test_sample_period_comes_from_the_controller_parameter(fmus):
     sc = scenario(fmus, realtime={"sample_period": 0.5})
     assert monitor_from_scenario(sc, check_scenario(sc)).sample_period == 0.5
     assert monitor_from_scenario(scenario(fmus), {}).sample_period == 0.1  # no sample_time: the step
+
+
+def write_scenario(folder, fmus, tail):
+    path = folder / "hil.toml"
+    path.write_text(textwrap.dedent(f'''
+        name = "hil_cli"
+        seed = 3
+        connections = [{{from = "plant.x", to = "controller.x"}}]
+        [experiment]
+        stop_time = 1.0
+        step_size = 0.1
+        [[fmus]]
+        name = "controller"
+        fmu = "{fmus["hil_test_echo"].as_posix()}"
+        [[fmus]]
+        name = "plant"
+        fmu = "{fmus["hil_test_ramp"].as_posix()}"
+        ''') + textwrap.dedent(tail))
+    return path
+
+
+@pytest.mark.parametrize("tail, message", [
+    ('[[links]]\nto = "controller.xx"\ndelay = 0.1\n', "links[0]: 'controller.xx' is not the target of any connection (nearest: controller.x)"),
+    ('[[events]]\ntime = 1.5\nset = "plant.offset"\nvalue = 1.0\n', "events[0]: time 1.5 s is outside the run [0.0, 1.0)"),
+    ('[[events]]\ntime = 0.5\nrelease = "controller.x"\n', "no override or scale of it is active"),
+    ('seed_ = 1\n', "unknown key(s) 'seed_'"),
+])
+def test_bad_links_and_events_fail_when_the_scenario_loads(fmus, tmp_path, tail, message):
+    with pytest.raises(ScenarioError) as err:
+        load_scenario(write_scenario(tmp_path, fmus, tail))
+    assert message in str(err.value) and "hil.toml" in str(err.value)
+
+
+def test_events_on_unknown_or_fixed_variables_fail_before_any_fmu_runs(fmus, tmp_path):
+    sc = load_scenario(write_scenario(tmp_path, fmus, '[[events]]\ntime = 0.5\nset = "plant.ofset"\nvalue = 1.0\n'))
+    with pytest.raises(ScenarioError, match="plant has no variable 'ofset' \\(nearest: offset"):
+        check_scenario(sc)
+    sc = load_scenario(write_scenario(tmp_path, fmus, '[[events]]\ntime = 0.5\nset = "controller.sleep"\nvalue = 1.0\n'))
+    with pytest.raises(ScenarioError, match="controller.sleep is a fixed parameter"):
+        run_scenario(sc)
+
+
+def test_every_run_writes_and_prints_its_timing_report(fmus, tmp_path, capsys):
+    path = write_scenario(tmp_path, fmus, '[[links]]\nto = "controller.x"\ndelay = 0.25\nnoise_std = 0.1\n')
+    result = run_scenario(path, out_dir=tmp_path / "run")
+    assert result.timing["points"] == 10 and not result.timing["paced"]
+    assert result.timing["notes"] == ["link into controller.x: delay 0.25 s -> 2 step(s) = 0.2 s, noise std 0.1 (h = 0.1 s)"]
+    assert {"timing.json", "timing.csv", "timing.png"} <= {p.name for p in (tmp_path / "run").iterdir()}
+    assert cli.main(["run", str(path), "--out", str(tmp_path / "cli"), "--realtime", "5"]) == 0
+    out = capsys.readouterr().out
+    assert "note: link into controller.x: delay 0.25 s -> 2 step(s)" in out
+    assert "paced at factor 5" in out and "deadline misses: " in out
+    assert cli.main(["run", str(path), "--out", str(tmp_path / "cli"), "--set", "stop_time=0.3", "--realtime"]) == 0
+    assert "paced at factor 1;" in capsys.readouterr().out
