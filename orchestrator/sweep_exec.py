@@ -71,11 +71,10 @@ def local_cluster(workers: int | None = None) -> LocalCluster:
     if n < 1:
         raise SweepError(f"--workers {n}: give at least one worker")
     with dask.config.set({"distributed.scheduler.allowed-failures": 1,
-                          "distributed.scheduler.worker-saturation": 1.0}), warnings.catch_warnings():
-        # with the dashboard off the scheduler's HTTP server still tries port 8787 first
-        warnings.filterwarnings("ignore", "Port 8787 is already in use", UserWarning)
-        return LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                            dashboard_address=None, silence_logs=logging.ERROR)
+                          "distributed.scheduler.worker-saturation": 1.0}):
+        # dashboard off; the scheduler's HTTP server (health, metrics) on a free local port
+        return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+                            scheduler_kwargs={"dashboard_address": "127.0.0.1:0"}, silence_logs=logging.ERROR)
 
 
 @contextmanager
