@@ -41,8 +41,8 @@ LIBRARY = REPO / "controller"
 # - When a Python exception escapes a callback, the wrapper releases its references to the
 #   instance, its class and its log queue and answers fmi2Fatal; fmi2FreeInstance releases
 #   them again. Every callback of each Fmi2Slave subclass of the module is wrapped so that an
-#   escaping exception first takes the three references the second release consumes (one
-#   pin per exception, however many wrapped methods it passes through). A host that follows
+#   exception escaping to the wrapper first takes the three references the second release
+#   consumes (only the outermost callback pins, so once per exception). A host that follows
 #   FMI 2.0 (no call after fmi2Fatal) leaks the instance, which is harmless.
 # `_fmu_state_to_bytes`/`_fmu_state_from_bytes` are called on the class with no instance to
 # pin: they must not raise (fmus/_fmi.py keeps them total).
@@ -58,17 +58,23 @@ _CALLBACKS = ("setup_experiment", "enter_initialization_mode", "exit_initializat
 
 
 def _pin_on_raise(method):
-    """`method` that, when an exception escapes it, first takes the references pythonfmu 0.7 releases twice."""
+    """`method` that, when an exception escapes it to the C wrapper (the outermost callback
+    of this instance), first takes the references pythonfmu 0.7 releases twice."""
     @_functools.wraps(method)
     def callback(self, *args):
+        state = self.__dict__
+        outermost = not state.get("_pythonfmu_in_callback", False)
+        state["_pythonfmu_in_callback"] = True
         try:
             return method(self, *args)
-        except BaseException as exc:
-            if not getattr(exc, "_pythonfmu_pinned", False):
+        except BaseException:
+            if outermost:
                 for obj in (self, type(self), self.log_queue):
                     _ctypes.pythonapi.Py_IncRef(_ctypes.py_object(obj))
-                exc._pythonfmu_pinned = True
             raise
+        finally:
+            if outermost:
+                state["_pythonfmu_in_callback"] = False
     callback._pins_on_raise = True
     return callback
 

@@ -240,6 +240,23 @@ def test_entry_module_pins_once_per_escaping_exception():
     assert [sys.getrefcount(o) for o in (nested, type(nested), nested.log_queue)] == after
 
 
+def test_entry_module_pins_nothing_for_an_exception_caught_inside_a_callback():
+    namespace = _exec_entry(NESTED + '''
+
+class Catching(_Base):
+    def do_step(self, current_time, step_size):
+        try:
+            return super().do_step(current_time, step_size)
+        except RuntimeError:
+            return False
+''')
+    catching = namespace["Catching"](instance_name="c", resources=".")
+    catching.fail_at = 0.0
+    before = [sys.getrefcount(o) for o in (catching, type(catching), catching.log_queue)]
+    assert catching.do_step(0.0, 0.1) is False
+    assert [sys.getrefcount(o) for o in (catching, type(catching), catching.log_queue)] == before
+
+
 def test_entry_module_takes_one_namespace_reference_per_execution():
     namespace = _exec_entry("x = 1\n")
     count = sys.getrefcount(namespace)
