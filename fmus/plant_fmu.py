@@ -45,7 +45,7 @@ H_MAX = 0.1  # s, longest GBS substep
 SEQUENCE = (2, 4, 6, 8, 10, 12)  # midpoint substeps per extrapolation row (harmonic sequence)
 MAX_HALVINGS = 10  # shortest substep H_MAX / 2**10 ~ 0.1 ms
 # Aitken-Neville weights: T[j][k+1] = T[j][k] + (T[j][k] - T[j-1][k]) / ((n_j / n_(j-k-1))^2 - 1),
-# the error of the midpoint rule being a series in even powers of the substep (HNW I, eq. II.9.19).
+# the error of the midpoint rule being a series in even powers of the substep (Gragg; HNW I, sec. II.9).
 _NEVILLE = [[1.0 / ((n / SEQUENCE[j - k - 1]) ** 2 - 1.0) for k in range(j)] for j, n in enumerate(SEQUENCE)]
 
 # Table 1 of the paper (Do and Pan's model ship).
@@ -74,8 +74,8 @@ def usv_rhs(t: float, chi, p: tuple, tau_u: float, tau_r: float) -> tuple:
             (tau_r + br + ar * math.sin(wr * t) + (m11 - m22) * u * v - d33 * r) / m33)
 
 
-def _midpoint(t: float, H: float, n: int, chi: tuple, f0: tuple, p: tuple, tau_u: float, tau_r: float) -> tuple:
-    """Gragg's modified midpoint rule over [t, t + H] with n substeps (HNW I, eq. II.9.13), no smoothing.
+def _midpoint(t: float, H: float, n: int, chi, f0: tuple, p: tuple, tau_u: float, tau_r: float) -> tuple:
+    """Gragg's modified midpoint rule over [t, t + H] with n substeps (HNW I, sec. II.9), no smoothing.
 
     f0 = usv_rhs at (t, chi), shared by all rows. The right-hand side is eq. 1 written out
     inline (the same formula as `usv_rhs`): 1.2 us an evaluation against 2.4 us calling
@@ -101,7 +101,7 @@ def _midpoint(t: float, H: float, n: int, chi: tuple, f0: tuple, p: tuple, tau_u
     return x1, y1, s1, u1, v1, r1
 
 
-def _extrapolate(t: float, H: float, chi: tuple, p: tuple, tau_u: float, tau_r: float) -> list | None:
+def _extrapolate(t: float, H: float, chi, p: tuple, tau_u: float, tau_r: float) -> list | None:
     """chi at t + H from the extrapolation table, or None if it does not converge (or overflows)."""
     try:
         f0 = usv_rhs(t, chi, p, tau_u, tau_r)
@@ -120,7 +120,7 @@ def _extrapolate(t: float, H: float, chi: tuple, p: tuple, tau_u: float, tau_r: 
     return None
 
 
-def gbs_step(t: float, H: float, chi: tuple, p: tuple, tau_u: float, tau_r: float, halvings: int = 0) -> tuple:
+def gbs_step(t: float, H: float, chi, p: tuple, tau_u: float, tau_r: float, halvings: int = 0) -> list:
     """chi (6 floats) at t + H (s) from chi at t, inputs held; halves H where the extrapolation fails."""
     out = _extrapolate(t, H, chi, p, tau_u, tau_r)
     if out is not None:
@@ -128,7 +128,8 @@ def gbs_step(t: float, H: float, chi: tuple, p: tuple, tau_u: float, tau_r: floa
     if halvings == MAX_HALVINGS:
         raise RuntimeError(f"the integration did not converge to rtol = atol = {RTOL:g} on a substep of {H:.3g} s "
                            f"at t = {t:.6g} s (state {[float(a) for a in chi]}); the model is too stiff or diverges: "
-                           "check the inertias m11..m33 against the dampings d11..d33")
+                           "check the inertias m11..m33 against the dampings d11..d33 "
+                           "(time constants m_ii / d_ii below ~1 ms)")
     half = 0.5 * H
     chi = gbs_step(t, half, chi, p, tau_u, tau_r, halvings + 1)
     return gbs_step(t + half, half, chi, p, tau_u, tau_r, halvings + 1)
