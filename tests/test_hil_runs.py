@@ -8,6 +8,7 @@ import re
 import sys
 import textwrap
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -23,6 +24,7 @@ from orchestrator import cli
 from orchestrator.runner import run_scenario
 from orchestrator.scenario import check_scenario, load_scenario, parse_scenario
 
+SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 HEADER = '''
 import time
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
@@ -255,3 +257,17 @@ def test_every_run_writes_and_prints_its_timing_report(fmus, tmp_path, capsys):
     assert "paced at factor 5" in out and "deadline misses: " in out
     assert cli.main(["run", str(path), "--out", str(tmp_path / "cli"), "--set", "stop_time=0.3", "--realtime"]) == 0
     assert "paced at factor 1;" in capsys.readouterr().out
+
+
+def test_shipped_case2_hil_stays_within_its_bound_through_the_thrust_loss():
+    result = run_scenario(SCENARIOS / "case2_hil.toml", "proposed_slow_yaw", {"stop_time": 80.0})
+    assert result.status == "ok"
+    assert result.timing["notes"][0].startswith("link into controller.x: delay 0.2 s -> 2 step(s)")
+    assert result.metrics["max_position_error"] < 0.5  # README: 0.40 m over [20 s, 150 s]
+    # the observer's surge residual matches the missing half of the thrust from 60 s on, not before
+    t, out = result.time, result.outputs
+    residual = out["controller.tau_du_hat"] - out["plant.tau_du"]
+    lost = residual + 0.5 * out["controller.tau_u"]
+    before, after = (t >= 20.0) & (t < 60.0), t >= 62.0
+    assert np.abs(residual[before]).mean() < np.abs(lost[before]).mean()
+    assert np.abs(lost[after]).mean() < np.abs(residual[after]).mean()
