@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import math
 
-from pythonfmu import Fmi2Causality
+from pythonfmu import Fmi2Causality, Fmi2Variability
 from pythonfmu.default_experiment import DefaultExperiment
 
 from ._fmi import FmuBase
@@ -146,8 +146,9 @@ class USVPlant(FmuBase):
         super().__init__(**kwargs)
         IN, OUT = Fmi2Causality.input, Fmi2Causality.output
 
-        def P(name, value, description, unit):  # until initialised, outputs follow the parameters
-            self._real(name, value, Fmi2Causality.parameter, description, unit,
+        def P(name, value, description, unit, tunable=False):  # until initialised, outputs follow the parameters
+            variability = Fmi2Variability.tunable if tunable else Fmi2Variability.fixed
+            self._real(name, value, Fmi2Causality.parameter, description, unit, variability=variability,
                        setter=lambda v: self._set_parameter(name, v))
 
         self._real("tau_u", 0.0, IN, "surge force command (saturated at tau_u_max)", "N")
@@ -162,11 +163,12 @@ class USVPlant(FmuBase):
         for name in STATE:
             P(f"{name}0", 0.0, f"initial {name}: {STATE_MEANING[name]}", STATE_UNITS[name])
         for axis, (unit, word) in AXES.items():
-            P(f"dist_{axis}_bias", 0.0, f"{word} disturbance bias: tau_d{axis} = bias + amp*sin(omega*t)", unit)
-            P(f"dist_{axis}_amp", 0.0, f"{word} disturbance amplitude", unit)
-            P(f"dist_{axis}_omega", 0.0, f"{word} disturbance angular frequency", "rad/s")
-        P("tau_u_max", 48.0, "surge force saturation |tau_u| <= tau_u_max (Table 1)", "N")
-        P("tau_r_max", 48.0, "yaw moment saturation |tau_r| <= tau_r_max (Table 1)", "N.m")
+            P(f"dist_{axis}_bias", 0.0, f"{word} disturbance bias: tau_d{axis} = bias + amp*sin(omega*t) (tunable)",
+              unit, tunable=True)
+            P(f"dist_{axis}_amp", 0.0, f"{word} disturbance amplitude (tunable)", unit, tunable=True)
+            P(f"dist_{axis}_omega", 0.0, f"{word} disturbance angular frequency (tunable)", "rad/s", tunable=True)
+        P("tau_u_max", 48.0, "surge force saturation |tau_u| <= tau_u_max (Table 1; tunable, >= 0)", "N", tunable=True)
+        P("tau_r_max", 48.0, "yaw moment saturation |tau_r| <= tau_r_max (Table 1; tunable, >= 0)", "N.m", tunable=True)
         self._initialised = False
         self._initial_outputs()
 
@@ -213,9 +215,19 @@ class USVPlant(FmuBase):
         return None
 
     def _set_parameter(self, name: str, value: float) -> None:
-        setattr(self, name, float(value))
+        """Before initialisation any parameter; during the run the tunable ones (disturbance,
+        saturation), which act from the current time on."""
+        value = float(value)
+        if self._initialised and name in ("tau_u_max", "tau_r_max") and not value >= 0:
+            raise ValueError(f"{self.instance_name}: {name} = {value} at t = {self.time:.6g} s: "
+                             "an actuator limit must be >= 0 (0 = actuator lost)")
+        setattr(self, name, value)
         if not self._initialised:
             self._initial_outputs()
+        elif name.startswith("dist_"):
+            values = self._parameter_values()
+            self._coefficients = tuple(values[k] for k in COEFFICIENTS)
+            self._update_disturbance(self.time)
 
     def _initial_outputs(self) -> None:
         """Outputs at the start time from the parameters (valid in initialisation mode, FMI 2.0 sec. 4.2.4)."""

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from fmpy import extract
+from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
 from scipy.integrate import solve_ivp
@@ -259,3 +259,31 @@ def test_outputs_follow_the_initial_state_parameters_during_initialisation(plant
         assert p.get("x") == [-1.0]
     finally:
         p.close()
+
+
+def test_disturbance_and_saturation_are_tunable_during_the_run(plant_fmu, unzipped):
+    """A current that grows and a thruster that loses half its force, set mid-run (FMI tunable)."""
+    md = {v.name: v for v in read_model_description(str(plant_fmu)).modelVariables}
+    tunable = {n for n, v in md.items() if v.causality == "parameter" and v.variability == "tunable"}
+    assert tunable == {f"dist_{a}_{k}" for a in "uvr" for k in ("bias", "amp", "omega")} | {"tau_u_max", "tau_r_max"}
+
+    def run(change: dict):
+        p = Instance(plant_fmu, "plant", unzipped)
+        try:
+            p.initialize()
+            p.set(tau_u=40.0, tau_r=0.0)
+            for k in range(10):
+                p.step(k * 0.1, 0.1)
+            p.set(**change)
+            if "dist_v_bias" in change:
+                assert p.get("tau_dv") == [change["dist_v_bias"]]  # the disturbance acting now follows at once
+            for k in range(10, 60):
+                p.step(k * 0.1, 0.1)
+            return p.get("u", "v")
+        finally:
+            p.close()
+
+    u0, v0 = run({})
+    u1, v1 = run({"dist_v_bias": 3.0, "tau_u_max": 20.0})
+    assert v0 == 0.0 and v1 > 0.05  # pushed sideways by the new current
+    assert u1 < u0 - 0.5  # half the thrust from t = 1 s
