@@ -64,6 +64,8 @@ FIELDS = {
     "osqp_eps": ("OSQP absolute and relative tolerance", None),
     "osqp_scaling": ("Ruiz equilibration iterations on the QP data (0: none)", None),
     "osqp_max_iter": ("OSQP iteration limit per sample", None),
+    "measurement_delay": ("transport delay of the measurements that the controller compensates, "
+                          "rounded to whole samples (0: none)", "s"),
     "paper_printed_signs": ("use the printed (wrong) signs of eq. 11 and 29, for comparison only", None),
 }
 VESSEL_UNITS = {"m11": "kg", "m22": "kg", "m33": "kg.m2", "d11": "kg/s", "d22": "kg/s", "d33": "kg.m2/s"}
