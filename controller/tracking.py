@@ -10,6 +10,14 @@ One `step(t, measured_state)` per controller sample:
    tau_err is then re-derived from the applied tau so that the QP's input band stays exact;
 6. the observer records nu and the applied tau (held until the next sample).
 The error input tau_err starts at zero: the first command is tau_R + dtau - compensation.
+
+Measurement-delay compensation (`ControllerConfig.measurement_delay`, d samples > 0): the
+measured state is chi(t - d h). The observer then pairs that measurement with the command
+that acted from that time (the command applied d samples ago, kept in a buffer; zero before
+the start, the vessel at rest), so its estimate is the disturbance at t - d h; the state at t
+is predicted from the measurement over the d samples with the nominal model (eq. 5), the d
+commands applied over them and that estimate held (`predictor.predict`), and steps 1-5 run on
+the predicted state (a Smith-predictor-style compensation).
 """
 from __future__ import annotations
 
@@ -24,6 +32,7 @@ import numpy as np
 from .flatness import reference, wrap_angle
 from .mpc import MPC, discretise
 from .observer import DisturbanceObserver
+from .predictor import predict
 from .terminal import TerminalCost
 from .transition import Switch, TrackingDifferentiator
 from .vessel import VesselParams, jacobians
@@ -46,6 +55,9 @@ class ControllerConfig:
     osqp_eps (absolute and relative), osqp_max_iter: OSQP tolerances; osqp_scaling: Ruiz
     equilibration iterations of the QP with state bounds (`mpc.equilibrate`).
     paper_printed_signs: use the printed (wrong) signs of eq. 11 and 29 (comparison only).
+    measurement_delay: transport delay of the measurements (s) that the controller compensates
+        (module docstring), rounded to whole samples, d = round(measurement_delay / sample_time);
+        0 (the default) = no compensation.
     """
 
     params: VesselParams = field(default_factory=VesselParams)
@@ -75,6 +87,7 @@ class ControllerConfig:
     osqp_scaling: int = 3
     osqp_max_iter: int = 10000
     paper_printed_signs: bool = False
+    measurement_delay: float = 0.0
 
     def __post_init__(self):
         if not isinstance(self.params, VesselParams):
@@ -99,6 +112,9 @@ class ControllerConfig:
             raise ValueError(f"Nc = {self.Nc} > Np = {self.Np}: the control horizon must not exceed the prediction horizon")
         if not (math.isfinite(self.kappa) and self.kappa > 1):
             raise ValueError(f"kappa = {self.kappa!r}: eq. 21 needs kappa > 1 (and below 1/rho(A+BK), about 1.04)")
+        if not (math.isfinite(self.measurement_delay) and self.measurement_delay >= 0):
+            raise ValueError(f"measurement_delay = {self.measurement_delay!r}: must be a finite delay >= 0 s "
+                             "(0 = no compensation)")
         if not (math.isfinite(self.switch_distance) and self.switch_distance >= 0):
             raise ValueError(f"switch_distance = {self.switch_distance!r}: must be a finite distance >= 0 m")
         if any(v <= 0 for v in self.Q) or any(v <= 0 for v in self.R) or any(v <= 0 for v in self.observer_gains):
@@ -107,6 +123,11 @@ class ControllerConfig:
             a, b = getattr(self, lo), getattr(self, hi)
             if not all(x < 0 < y for x, y in zip(a, b)):
                 raise ValueError(f"{lo} = {a}, {hi} = {b}: need {lo} < 0 < {hi} in every entry")
+
+    @property
+    def delay_samples(self) -> int:
+        """d: the measurement delay in whole samples, round(measurement_delay / sample_time)."""
+        return int(round(self.measurement_delay / self.sample_time))
 
     def osqp_settings(self) -> dict:
         """OSQP settings. The adaptive-rho interval is fixed (OSQP's default 0 times it by the
@@ -185,6 +206,7 @@ class TrackingController:
         self.tau_min, self.tau_max = np.array(c.tau_min), np.array(c.tau_max)
         self.heading = float(chi0[2])  # last reference heading (rad, continuous)
         self.tau_err = np.zeros(2)  # tau_err(k-1) of eq. 18
+        self.applied = np.zeros((c.delay_samples, 2))  # commands of the last d samples, oldest first
         self.samples = 0
         self.t_last = float(t0)
         if self.terminal is not None:  # a kappa outside eq. 21's window fails here, not mid-run
@@ -204,10 +226,15 @@ class TrackingController:
         if not math.isfinite(t):
             raise ValueError(f"t = {t!r} is not a finite time")
         c = self.config
-        chi_R, tau_R = reference(self._reference_derivatives(t, chi[:2]), c.params, self.heading)
-        self.heading = float(chi_R[2])
         nu = chi[3:]
         tau_d_hat = self.observer.estimate(nu)
+        delayed = len(self.applied) > 0
+        if delayed:  # the measurement is d samples old: pair it with the command then, predict to now
+            self.observer.hold(nu, np.array([self.applied[0, 0], 0.0, self.applied[0, 1]]))
+            chi = predict(chi, self.applied, tau_d_hat if c.use_observer else np.zeros(3), c.params,
+                          c.sample_time)
+        chi_R, tau_R = reference(self._reference_derivatives(t, chi[:2]), c.params, self.heading)
+        self.heading = float(chi_R[2])
         compensation = tau_d_hat[[0, 2]] if c.use_observer else np.zeros(2)
         offset = tau_R + self.compensation_sign * compensation  # applied tau = offset + tau_err
         err = chi - chi_R
@@ -219,7 +246,10 @@ class TrackingController:
         qp = self.mpc.solve(err, self.tau_err, Ad, Bd, P, offset)
         tau = np.clip(offset + self.tau_err + qp.du0, self.tau_min, self.tau_max)
         self.tau_err = tau - offset
-        self.observer.hold(nu, np.array([tau[0], 0.0, tau[1]]))
+        if delayed:
+            self.applied = np.vstack([self.applied[1:], tau])
+        else:
+            self.observer.hold(nu, np.array([tau[0], 0.0, tau[1]]))
         self.samples += 1
         self.t_last = float(t)
         timing = {"linearisation_terminal": t_lin - t_start, "qp_build": qp.build_time,
@@ -235,6 +265,7 @@ class TrackingController:
             "latched": self.switch.latched,
             "observer": self.observer.get_state(),
             "tau_err": self.tau_err.copy(),
+            "applied": self.applied.copy(),
             "heading": self.heading,
             "samples": self.samples,
             "t_last": self.t_last,
@@ -251,6 +282,7 @@ class TrackingController:
         self.switch.latched = bool(state["latched"])
         self.observer.set_state(state["observer"])
         self.tau_err = state["tau_err"]
+        self.applied = state["applied"]
         self.heading = float(state["heading"])
         self.samples, self.t_last = int(state["samples"]), float(state["t_last"])
         self.mpc.set_state(state["mpc"])

@@ -1,0 +1,121 @@
+"""Measurement-delay compensation (ControllerConfig.measurement_delay) in closed loop with a delayed link.
+
+The stand-in plant is the controller's vessel model (eq. 1) with the paper's disturbances
+(scipy solve_ivp, command held over each sample); the controller sees the state d samples late.
+"""
+import collections
+import pickle
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from controller import trajectory as tr
+from controller.predictor import predict
+from controller.tracking import ControllerConfig, TrackingController, preset
+from controller.vessel import VesselParams, dynamics
+
+CHI0 = np.array([-1.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+SINE = tr.sine(0.5, 10.0, 0.1, 2.0)  # Case II
+
+
+def paper_disturbance(t):
+    """tau_d of Case I/II (N, N, N.m)."""
+    s = np.sin(0.2 * t)
+    return np.array([5 + 5 * s, 1 + s, 5 + 5 * s])
+
+
+def plant_step(chi, tau, params, t, h):
+    return solve_ivp(lambda s, x: dynamics(x, tau, params, paper_disturbance(s)),
+                     (t, t + h), chi, rtol=1e-8, atol=1e-9).y[:, -1]
+
+
+def simulate_delayed(config: ControllerConfig, delay_samples: int, T: float):
+    """Case II over [0, T] with the measurements delay_samples late; arrays t, pos_err, est, tau, outputs."""
+    ctrl = TrackingController(SINE, config, CHI0)
+    h = config.sample_time
+    chi = CHI0.copy()
+    link = collections.deque([CHI0.copy()] * (delay_samples + 1), maxlen=delay_samples + 1)
+    log = {"t": [], "pos_err": [], "est": [], "tau": []}
+    for k in range(int(round(T / h))):
+        t = k * h
+        out = ctrl.step(t, link[0])
+        for key, value in zip(log, (t, np.hypot(*(chi[:2] - SINE.evaluate(t)[0])), out.disturbance_estimate, out.tau)):
+            log[key].append(value)
+        chi = plant_step(chi, out.tau, config.params, t, h)
+        link.append(chi)
+    return {k: np.array(v) for k, v in log.items()}
+
+
+def _rms(x):
+    return float(np.sqrt(np.mean(x**2)))
+
+
+def test_compensation_recovers_case_II_under_a_0_2_s_delay():
+    on = simulate_delayed(preset("proposed", measurement_delay=0.2), 2, 150.0)
+    off = simulate_delayed(preset("proposed"), 2, 60.0)  # loses the track by then (RMS ~30 m over [20 s, 60 s])
+    late = on["t"] >= 20.0
+    assert _rms(on["pos_err"][late]) < 0.25
+    window = late & (on["t"] < 60.0)
+    assert _rms(on["pos_err"][window]) < 0.1 * _rms(off["pos_err"][off["t"] >= 20.0])
+    assert np.all(np.abs(on["tau"]) <= 48.0)
+    # the observer, paired with the commands of the measurement's time, estimates tau_d(t - 0.2 s)
+    truth = np.array([paper_disturbance(t - 0.2) for t in on["t"][late]])
+    err = np.abs(on["est"][late] - truth)
+    assert err[:, 0].max() < 1.0 and err[:, 2].max() < 1.0
+
+
+def test_zero_delay_is_the_default_controller_bit_for_bit():
+    # 0.04 s rounds to 0 samples: the compensation is off and every output equals the default's
+    ref = simulate_delayed(preset("proposed"), 0, 30.0)
+    rounded = simulate_delayed(preset("proposed", measurement_delay=0.04), 0, 30.0)
+    for key in ("tau", "est", "pos_err"):
+        np.testing.assert_array_equal(rounded[key], ref[key])
+    assert preset("proposed", measurement_delay=0.0) == ControllerConfig()
+
+
+@pytest.mark.parametrize("delay, samples", [(0.0, 0), (0.04, 0), (0.14, 1), (0.2, 2), (0.26, 3)])
+def test_delay_is_rounded_to_whole_samples(delay, samples):
+    cfg = preset("proposed", measurement_delay=delay)
+    assert cfg.delay_samples == samples
+    assert TrackingController(SINE, cfg, CHI0).applied.shape == (samples, 2)
+
+
+def test_restored_state_with_compensation_reproduces_outputs_bit_for_bit():
+    cfg = preset("proposed", measurement_delay=0.2)
+    ctrl = TrackingController(SINE, cfg, CHI0)
+    chi, link, fed, outs = CHI0.copy(), collections.deque([CHI0.copy()] * 3, maxlen=3), [], []
+    for k in range(80):
+        if k == 40:
+            saved = pickle.loads(pickle.dumps(ctrl.get_state()))
+        fed.append(link[0])
+        outs.append(ctrl.step(0.1 * k, link[0]))
+        chi = plant_step(chi, outs[-1].tau, cfg.params, 0.1 * k, 0.1)
+        link.append(chi)
+    for restored in (TrackingController(SINE, cfg, CHI0), ctrl):  # a fresh instance, and a rollback
+        restored.set_state(saved)
+        for k in range(40, 80):
+            out = restored.step(0.1 * k, fed[k])
+            np.testing.assert_array_equal(out.tau, outs[k].tau)
+            np.testing.assert_array_equal(out.reference, outs[k].reference)
+            np.testing.assert_array_equal(out.disturbance_estimate, outs[k].disturbance_estimate)
+
+
+def test_prediction_matches_the_model_integrated_by_scipy():
+    params = VesselParams()
+    chi = np.array([1.0, -2.0, 0.7, 0.8, 0.1, 0.15])
+    commands = np.array([[20.0, -3.0], [35.0, 6.0], [-10.0, 12.0]])
+    tau_d = np.array([4.0, 1.5, -2.0])
+    expected = chi.copy()
+    for tau in commands:
+        expected = solve_ivp(lambda s, x: dynamics(x, tau, params, tau_d), (0.0, 0.1), expected,
+                             rtol=1e-11, atol=1e-12).y[:, -1]
+    # RK4 at 0.05 s against a 1e-11 solve_ivp: 1e-6 is far below the sensor noise (cm, mrad)
+    np.testing.assert_allclose(predict(chi, commands, tau_d, params, 0.1), expected, rtol=0, atol=1e-6)
+    np.testing.assert_array_equal(predict(chi, np.zeros((0, 2)), tau_d, params, 0.1), chi)
+
+
+@pytest.mark.parametrize("bad", [-0.1, np.nan, np.inf])
+def test_bad_measurement_delay_is_a_clear_error(bad):
+    with pytest.raises(ValueError, match="measurement_delay"):
+        preset("proposed", measurement_delay=bad)
