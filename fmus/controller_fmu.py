@@ -44,7 +44,8 @@ FIELDS = {
     "Nc": ("control horizon N_c in samples, <= Np (Table 1)", None),
     "Q": ("state-error weight, diagonal of Q (eq. 24; Table 1: 100 I6)", None),
     "R": ("input-increment weight, diagonal of R (eq. 24; Table 1: I)", None),
-    "kappa": ("eq. 21 factor, 1 < kappa < 1/rho(A+BK) (about 1.04 at 0.1 s)", None),
+    "kappa": ("eq. 21 factor, 1 < kappa < 1/rho(A+BK): 1 < kappa < 1.0103 at 0.1 s with the design at "
+              "the 0.1 m/s speed floor", None),
     "tau_min": ("lower bound of the applied input (eq. 27; Table 1: -48)", "axis"),
     "tau_max": ("upper bound of the applied input (eq. 27; Table 1: 48)", "axis"),
     "dtau_min": ("lower bound of the input increment per sample (Table 1: -10)", "axis"),
@@ -62,7 +63,8 @@ FIELDS = {
     "terminal_refresh_yaw_rate": ("reference-yaw-rate move after which K is redesigned", "rad/s"),
     "slack_weight": ("penalty on the slack of the soft state-error bounds", None),
     "osqp_eps": ("OSQP absolute and relative tolerance", None),
-    "osqp_scaling": ("Ruiz equilibration iterations on the QP data (0: none)", None),
+    "osqp_scaling": ("Ruiz equilibration iterations of the full QP, the one with the soft state bounds "
+                     "(0: none; the input-only QP is only cost-scaled)", None),
     "osqp_max_iter": ("OSQP iteration limit per sample", None),
     "measurement_delay": ("transport delay of the measurements that the controller compensates, "
                           "rounded to whole samples (0: none)", "s"),
