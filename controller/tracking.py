@@ -111,7 +111,7 @@ class ControllerConfig:
         if self.Nc > self.Np:
             raise ValueError(f"Nc = {self.Nc} > Np = {self.Np}: the control horizon must not exceed the prediction horizon")
         if not (math.isfinite(self.kappa) and self.kappa > 1):
-            raise ValueError(f"kappa = {self.kappa!r}: eq. 21 needs kappa > 1 (and below 1/rho(A+BK), about 1.04)")
+            raise ValueError(f"kappa = {self.kappa!r}: eq. 21 needs kappa > 1 (and below 1/rho(A+BK): 1.0103 at h = 0.1 s and the 0.1 m/s speed floor)")
         if not (math.isfinite(self.measurement_delay) and self.measurement_delay >= 0):
             raise ValueError(f"measurement_delay = {self.measurement_delay!r}: must be a finite delay >= 0 s "
                              "(0 = no compensation)")
