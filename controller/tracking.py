@@ -16,8 +16,9 @@ measured state is chi(t - d h). The observer then pairs that measurement with th
 that acted from that time (the command applied d samples ago, kept in a buffer; zero before
 the start, the vessel at rest), so its estimate is the disturbance at t - d h; the state at t
 is predicted from the measurement over the d samples with the nominal model (eq. 5), the d
-commands applied over them and that estimate held (`predictor.predict`), and steps 1-5 run on
-the predicted state (a Smith-predictor-style compensation).
+commands applied over them and that estimate held (none without the compensation, Method I;
+`predictor.predict`), and steps 1-5 run on the predicted state (a Smith-predictor-style
+compensation). d = 0 is the controller above, bit for bit.
 """
 from __future__ import annotations
 
