@@ -2,7 +2,8 @@
 
 One `step(t, measured_state)` per controller sample:
 1. reference position: the trajectory, or the transition process (eq. 7-9) until latched;
-2. flatness (eq. 6) -> chi_R (6,), tau_R (2,);
+2. flatness (eq. 6) -> chi_R (6,), tau_R (2,) (or, with reference_model = "sway_consistent",
+   the sway-consistent reference of `sway_reference`, which needs step 3's tau_dv_hat);
 3. observer estimate tau_d_hat (eq. 11, corrected sign);
 4. MPC (eq. 15-28) on the error xi = [chi - chi_R (heading error wrapped), tau_err_prev];
 5. eq. 29 with the corrected sign: tau = tau_R + tau_err_prev + dtau - [tau_du_hat, tau_dr_hat]
@@ -34,6 +35,7 @@ from .flatness import reference, wrap_angle
 from .mpc import MPC, discretise
 from .observer import DisturbanceObserver
 from .predictor import predict
+from .sway_reference import REFERENCE_MODELS, SwayReference
 from .terminal import TerminalCost
 from .transition import Switch, TrackingDifferentiator
 from .vessel import VesselParams, jacobians
@@ -59,6 +61,9 @@ class ControllerConfig:
     measurement_delay: transport delay of the measurements (s) that the controller compensates
         (module docstring), rounded to whole samples, d = round(measurement_delay / sample_time);
         0 (the default) = no compensation.
+    reference_model: "paper" (eq. 6 with v_R = 0, Assumption 1) or "sway_consistent" (beyond the
+        paper: the heading from the sway equation of eq. 5 with the observer's tau_dv_hat,
+        `sway_reference`; it needs m22 > m11).
     """
 
     params: VesselParams = field(default_factory=VesselParams)
@@ -89,6 +94,7 @@ class ControllerConfig:
     osqp_max_iter: int = 10000
     paper_printed_signs: bool = False
     measurement_delay: float = 0.0
+    reference_model: str = "paper"
 
     def __post_init__(self):
         if not isinstance(self.params, VesselParams):
@@ -116,6 +122,9 @@ class ControllerConfig:
         if not (math.isfinite(self.measurement_delay) and self.measurement_delay >= 0):
             raise ValueError(f"measurement_delay = {self.measurement_delay!r}: must be a finite delay >= 0 s "
                              "(0 = no compensation)")
+        if self.reference_model not in REFERENCE_MODELS:
+            raise ValueError(f"reference_model = {self.reference_model!r} is unknown; use one of "
+                             f"{', '.join(REFERENCE_MODELS)}")
         if not (math.isfinite(self.switch_distance) and self.switch_distance >= 0):
             raise ValueError(f"switch_distance = {self.switch_distance!r}: must be a finite distance >= 0 m")
         if any(v <= 0 for v in self.Q) or any(v <= 0 for v in self.R) or any(v <= 0 for v in self.observer_gains):
@@ -205,6 +214,8 @@ class TrackingController:
         self.mpc = MPC(c.Np, c.Nc, c.Q, c.R, c.dtau_min, c.dtau_max, c.tau_min, c.tau_max,
                        c.chi_err_min, c.chi_err_max, c.slack_weight, c.osqp_settings(), c.osqp_scaling)
         self.tau_min, self.tau_max = np.array(c.tau_min), np.array(c.tau_max)
+        self.sway = (SwayReference(c.params, h, c.speed_floor)
+                     if c.reference_model == "sway_consistent" else None)
         self.heading = float(chi0[2])  # last reference heading (rad, continuous)
         self.tau_err = np.zeros(2)  # tau_err(k-1) of eq. 18
         self.applied = np.zeros((c.delay_samples, 2))  # commands of the last d samples, oldest first
@@ -234,7 +245,11 @@ class TrackingController:
             self.observer.hold(nu, np.array([self.applied[0, 0], 0.0, self.applied[0, 1]]))
             chi = predict(chi, self.applied, tau_d_hat if c.use_observer else np.zeros(3), c.params,
                           c.sample_time)
-        chi_R, tau_R = reference(self._reference_derivatives(t, chi[:2]), c.params, self.heading)
+        derivs = self._reference_derivatives(t, chi[:2])
+        if self.sway is None:
+            chi_R, tau_R = reference(derivs, c.params, self.heading)
+        else:
+            chi_R, tau_R = self.sway.reference(derivs, tau_d_hat[1] if c.use_observer else 0.0, self.heading)
         self.heading = float(chi_R[2])
         compensation = tau_d_hat[[0, 2]] if c.use_observer else np.zeros(2)
         offset = tau_R + self.compensation_sign * compensation  # applied tau = offset + tau_err
@@ -268,6 +283,7 @@ class TrackingController:
             "tau_err": self.tau_err.copy(),
             "applied": self.applied.copy(),
             "heading": self.heading,
+            "beta": None if self.sway is None else self.sway.beta,
             "samples": self.samples,
             "t_last": self.t_last,
             "mpc": self.mpc.get_state(),
@@ -285,6 +301,8 @@ class TrackingController:
         self.tau_err = state["tau_err"]
         self.applied = state["applied"]
         self.heading = float(state["heading"])
+        if self.sway is not None:
+            self.sway.beta = float(state["beta"])
         self.samples, self.t_last = int(state["samples"]), float(state["t_last"])
         self.mpc.set_state(state["mpc"])
         if self.terminal is not None:

@@ -1,0 +1,132 @@
+"""The sway-consistent reference (ControllerConfig.reference_model = "sway_consistent").
+
+Eq. 5 along the reference, the start below the speed floor, closed loop against the paper's
+reference (v_R = 0) with the scipy stand-in plant of test_controller_tracking, state restore,
+bad input.
+"""
+import pickle
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+from test_controller_tracking import CASE_I, CASE_II, CHI0, paper_disturbance, simulate
+
+from controller.flatness import reference as paper_reference
+from controller.sway_reference import SwayReference
+from controller.tracking import TrackingController, preset
+from controller.vessel import VesselParams, dynamics
+
+P = VesselParams()
+
+
+def _eq5_residuals(refs, taus, tau_dv, h):
+    """Residuals (n-2, 5) of eq. 5 along sampled references, by central differences over h:
+    x_dot, y_dot (m/s), surge (N), sway (N), yaw (N.m)."""
+    x, y, psi, u, v, r = refs.T
+    d = lambda a: (a[2:] - a[:-2]) / (2 * h)  # noqa: E731
+    c, s = np.cos(psi[1:-1]), np.sin(psi[1:-1])
+    u0, v0, r0 = u[1:-1], v[1:-1], r[1:-1]
+    return np.column_stack([
+        d(x) - (u0 * c - v0 * s),
+        d(y) - (u0 * s + v0 * c),
+        P.m11 * d(u) - P.m22 * v0 * r0 + P.d11 * u0 - taus[1:-1, 0],
+        P.m22 * d(v) + P.m11 * u0 * r0 + P.d22 * v0 - tau_dv,
+        P.m33 * d(r) - (P.m11 - P.m22) * u0 * v0 + P.d33 * r0 - taus[1:-1, 1],
+    ])
+
+
+def test_reference_satisfies_all_three_equations_of_eq_5_along_the_case_II_sine():
+    traj, h, tau_dv = CASE_II[0], 0.02, 1.5  # a constant lateral estimate: tau_dv of eq. 5 (N)
+    sway, heading = SwayReference(P, h, speed_floor=0.1), 0.0
+    refs, taus, paper_refs, paper_taus = [], [], [], []
+    for k in range(int(round(60.0 / h))):
+        derivs = traj.evaluate(k * h)
+        chi_R, tau_R = sway.reference(derivs, tau_dv, heading)
+        heading = chi_R[2]
+        refs.append(chi_R), taus.append(tau_R)
+        chi_P, tau_P = paper_reference(derivs, P, heading)
+        paper_refs.append(chi_P), paper_taus.append(tau_P)
+    refs, taus = np.array(refs)[250:], np.array(taus)[250:]  # after the 0.47 s crab-angle transient
+    res = np.abs(_eq5_residuals(refs, taus, tau_dv, h))
+    assert res[:, :2].max() < 1e-6  # m/s: the path point moves with the body velocity at psi_R
+    assert res[:, 2:].max() < 1e-4  # N, N, N.m (measured 2.4e-6: central differences over 0.02 s)
+    assert np.abs(refs[:, 4]).max() > 0.05  # v_R != 0: the vessel crabs
+    paper = np.abs(_eq5_residuals(np.array(paper_refs)[250:], np.array(paper_taus)[250:], tau_dv, h))
+    assert paper[:, 3].max() > 1.0  # the paper's v_R = 0 breaks the sway equation by more than 1 N
+
+
+def test_below_the_speed_floor_the_reference_is_the_papers_and_the_ode_starts_at_beta_zero():
+    sway = SwayReference(P, 0.1, speed_floor=0.1)
+    slow = np.array([[1.0, 2.0], [0.05, 0.02], [0.1, 0.0], [0.0, 0.0]])
+    chi_R, tau_R = sway.reference(slow, 2.0, 0.3)
+    chi_P, tau_P = paper_reference(slow, P, 0.3)
+    np.testing.assert_array_equal(chi_R, chi_P)
+    np.testing.assert_array_equal(tau_R, tau_P)
+    assert sway.beta == 0.0
+    fast = np.array([[1.0, 2.0], [0.5, 0.0], [0.0, 0.0], [0.0, 0.0]])
+    chi_R, _ = sway.reference(fast, 2.0, 0.0)
+    assert chi_R[2] == 0.0 and chi_R[4] == 0.0  # psi_R continuous: the ODE starts at beta = 0
+    for _ in range(100):  # straight path at 0.5 m/s, side force 2 N: beta -> the holding crab angle
+        chi_R, _ = sway.reference(fast, 2.0, chi_R[2])
+    # equilibrium of the sway equation on a straight line: d22 v_R = tau_dv
+    assert chi_R[4] == pytest.approx(2.0 / P.d22, rel=1e-6)
+
+
+def _cross_track(traj, T, positions):
+    path = np.array([traj.evaluate(t)[0] for t in np.arange(0.0, T + 20.0, 0.01)])
+    return np.array([np.hypot(*(path - p).T).min() for p in positions])
+
+
+@pytest.mark.parametrize("case", [CASE_I, CASE_II], ids=["case_I_line", "case_II_sine"])
+def test_closed_loop_beats_the_paper_reference(case):
+    traj, T = case
+    figures = {}
+    for model in ("paper", "sway_consistent"):
+        log = simulate(traj, T, preset("proposed", reference_model=model))
+        assert np.all(log["status"] == 0) and np.all(np.abs(log["tau"]) <= 48.0), model
+        late = log["t"] >= 20.0
+        figures[model] = (np.sqrt(np.mean(log["pos_err"][late] ** 2)),
+                          _cross_track(traj, T, log["chi"][late, :2]).mean())
+    # measured (m): Case I RMS 0.132 -> 0.032, cross-track 0.103 -> 0.027;
+    # Case II RMS 0.148 -> 0.032, cross-track 0.123 -> 0.027
+    (rms_paper, ct_paper), (rms_sway, ct_sway) = figures["paper"], figures["sway_consistent"]
+    assert rms_sway * 3.0 < rms_paper
+    assert ct_sway * 3.0 < ct_paper
+
+
+def test_restored_state_reproduces_outputs_bit_for_bit():
+    traj, _ = CASE_II
+    cfg = preset("proposed", reference_model="sway_consistent")
+    ctrl = TrackingController(traj, cfg, CHI0)
+    chi, states, outs = CHI0.copy(), [], []
+    for k in range(120):
+        if k == 60:
+            saved = pickle.loads(pickle.dumps(ctrl.get_state()))
+        states.append(chi)
+        out = ctrl.step(0.1 * k, chi)
+        outs.append(out)
+        chi = solve_ivp(lambda s, x: dynamics(x, out.tau, cfg.params, paper_disturbance(s)),
+                        (0.1 * k, 0.1 * k + 0.1), chi, rtol=1e-8).y[:, -1]
+    assert saved["beta"] != 0.0
+    for restored in (TrackingController(traj, cfg, CHI0), ctrl):  # a fresh instance, and a rollback
+        restored.set_state(saved)
+        for k in range(60, 120):
+            out = restored.step(0.1 * k, states[k])
+            np.testing.assert_array_equal(out.tau, outs[k].tau)
+            np.testing.assert_array_equal(out.reference, outs[k].reference)
+
+
+def test_default_is_the_paper_reference():
+    assert preset("proposed").reference_model == "paper"
+    ctrl = TrackingController(CASE_II[0], preset("proposed"), CHI0)
+    assert ctrl.sway is None and ctrl.get_state()["beta"] is None
+
+
+@pytest.mark.parametrize("make, message", [
+    (lambda: preset("proposed", reference_model="flat"), "reference_model = 'flat' is unknown; use one of paper"),
+    (lambda: TrackingController(CASE_I[0], preset("proposed", reference_model="sway_consistent",
+                                                  params=VesselParams(m11=40.0)), CHI0), "needs m22 > m11"),
+])
+def test_bad_reference_model_is_a_clear_error(make, message):
+    with pytest.raises(ValueError, match=message):
+        make()
