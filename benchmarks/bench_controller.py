@@ -37,7 +37,6 @@ STEPS = 1500
 REPEAT = 5
 CVXPY_STEPS = 300
 CHI0 = np.array([-1.0, 0.0, 0.0, 0.0, 0.0, 0.0])
-NOTE = "provisional: measured while other engineers load the machine"
 
 
 def _disturbance(t):
@@ -157,7 +156,7 @@ def cvxpy_figures(states, as_controller: np.ndarray) -> list[Figure]:
             diffs.append(np.abs(dU - m.qp_full.x[:m.n_du]).max())
     theirs_med = float(np.median(theirs)) * 1e6
     baseline = "CVXPY (DPP Parameters, OSQP backend, same eps, warm start), full QP"
-    note = (f"median over {CVXPY_STEPS} Case II steps; max |dU ours - dU cvxpy| = {max(diffs):.2g} N; {NOTE}")
+    note = (f"median over {CVXPY_STEPS} Case II steps; max |dU ours - dU cvxpy| = {max(diffs):.2g} N")
     return [
         Figure("QP per step as the controller solves it (build + OSQP) vs CVXPY",
                float(np.median(as_controller[:CVXPY_STEPS])) * 1e6,
@@ -174,7 +173,7 @@ def run() -> list[Figure]:
     naive = replay(states, naive=True)
     total = percentiles_us(ours[:, 3])
     naive_total = percentiles_us(naive[:, 3])
-    how = f"Case II, {STEPS} steps, per-step min over {REPEAT} replays; {NOTE}"
+    how = f"Case II, {STEPS} steps, per-step min over {REPEAT} replays"
     figures = [
         Figure(f"controller step {stat}", total[stat], "us",
                "same step with a DARE + scipy Lyapunov solve every step", naive_total[stat],
