@@ -27,10 +27,18 @@ chi_p_dot + chi_p_ddot s) and tau_dv_hat held. A fixed-step scheme keeps the cos
 fixed and the state bit-exact on restore (solve_ivp's adaptive start costs more than the
 whole step); |h df/dbeta| = 0.21 at h = 0.1 s, deep inside RK4's stability region.
 
-Start and low speed: below `speed_floor` (m/s) the heading of the path is ill-defined and
-the side force cannot be balanced (d22 V small), so the paper's reference (eq. 6, v_R = 0)
-is used and beta is reset to 0; the ODE starts from beta = 0 (psi_R continuous) once the path
-speed reaches the floor. beta is limited to +-BETA_MAX (the ODE is singular at |beta| = pi/2).
+Start and low speed: while the transition process (eq. 7-9) is active, and whenever the path
+speed is below `speed_floor` (m/s), the paper's reference (eq. 6, v_R = 0) is used and beta
+is held at 0. The transition's path starts at rest, where the heading is ill-defined and a
+side force cannot be balanced (d22 V small): started at the speed floor, the ODE drives beta
+towards asin(tau_dv / (d22 V)) ~ 0.6 rad within 0.5 s and tau_r to 39 N.m. The ODE starts
+from beta = 0 (psi_R continuous) once the switch of eq. 9 has latched and the speed is above
+the floor. beta is limited to +-BETA_MAX (the ODE is singular at |beta| = pi/2).
+
+The MPC linearises about chi_R with v_R != 0 (`vessel.jacobians` is general). The terminal
+cost (`terminal`) is designed at (max(u_R, speed_floor), r_R) with v = 0 and uses the rotation
+invariance in psi only, which v_R != 0 does not touch; u_R = V cos(beta) stays above the
+floor on the shipped paths (|beta| < 0.2 rad).
 """
 from __future__ import annotations
 
@@ -92,11 +100,14 @@ class SwayReference:
         k4 = f(b + h * k3, h)
         self.beta = min(max(b + h * (k1 + 2.0 * k2 + 2.0 * k3 + k4) / 6.0, -BETA_MAX), BETA_MAX)
 
-    def reference(self, derivs: np.ndarray, tau_dv: float, previous_heading: float
+    def reference(self, derivs: np.ndarray, tau_dv: float, previous_heading: float, hold: bool = False
                   ) -> tuple[np.ndarray, np.ndarray]:
-        """chi_R (6,), tau_R (2,) [N, N.m] at this sample from derivs (4, 2) and tau_dv (N); advances beta."""
+        """chi_R (6,), tau_R (2,) [N, N.m] at this sample from derivs (4, 2) and tau_dv (N); advances beta.
+
+        hold: use the paper's reference and keep beta at 0 (the transition process is active).
+        """
         derivs = np.asarray(derivs, dtype=float)
-        if math.hypot(*derivs[1]) < self.speed_floor:
+        if hold or math.hypot(*derivs[1]) < self.speed_floor:
             self.beta = 0.0
             return paper_reference(derivs, self.params, previous_heading)
         p = self.params

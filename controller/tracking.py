@@ -63,7 +63,7 @@ class ControllerConfig:
         0 (the default) = no compensation.
     reference_model: "paper" (eq. 6 with v_R = 0, Assumption 1) or "sway_consistent" (beyond the
         paper: the heading from the sway equation of eq. 5 with the observer's tau_dv_hat,
-        `sway_reference`; it needs m22 > m11).
+        `sway_reference`, started once the transition process is over; it needs m22 > m11).
     """
 
     params: VesselParams = field(default_factory=VesselParams)
@@ -249,7 +249,8 @@ class TrackingController:
         if self.sway is None:
             chi_R, tau_R = reference(derivs, c.params, self.heading)
         else:
-            chi_R, tau_R = self.sway.reference(derivs, tau_d_hat[1] if c.use_observer else 0.0, self.heading)
+            chi_R, tau_R = self.sway.reference(derivs, tau_d_hat[1] if c.use_observer else 0.0, self.heading,
+                                               hold=not (self.td is None or self.switch.latched))
         self.heading = float(chi_R[2])
         compensation = tau_d_hat[[0, 2]] if c.use_observer else np.zeros(2)
         offset = tau_R + self.compensation_sign * compensation  # applied tau = offset + tau_err

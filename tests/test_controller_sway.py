@@ -64,6 +64,9 @@ def test_below_the_speed_floor_the_reference_is_the_papers_and_the_ode_starts_at
     np.testing.assert_array_equal(tau_R, tau_P)
     assert sway.beta == 0.0
     fast = np.array([[1.0, 2.0], [0.5, 0.0], [0.0, 0.0], [0.0, 0.0]])
+    chi_R, _ = sway.reference(fast, 2.0, 0.0, hold=True)  # transition process active: the paper's
+    np.testing.assert_array_equal(chi_R, paper_reference(fast, P, 0.0)[0])
+    assert sway.beta == 0.0
     chi_R, _ = sway.reference(fast, 2.0, 0.0)
     assert chi_R[2] == 0.0 and chi_R[4] == 0.0  # psi_R continuous: the ODE starts at beta = 0
     for _ in range(100):  # straight path at 0.5 m/s, side force 2 N: beta -> the holding crab angle
@@ -86,12 +89,14 @@ def test_closed_loop_beats_the_paper_reference(case):
         assert np.all(log["status"] == 0) and np.all(np.abs(log["tau"]) <= 48.0), model
         late = log["t"] >= 20.0
         figures[model] = (np.sqrt(np.mean(log["pos_err"][late] ** 2)),
-                          _cross_track(traj, T, log["chi"][late, :2]).mean())
+                          _cross_track(traj, T, log["chi"][late, :2]).mean(), np.abs(log["tau"][:, 1]).max())
     # measured (m): Case I RMS 0.132 -> 0.032, cross-track 0.103 -> 0.027;
     # Case II RMS 0.148 -> 0.032, cross-track 0.123 -> 0.027
-    (rms_paper, ct_paper), (rms_sway, ct_sway) = figures["paper"], figures["sway_consistent"]
+    # peak |tau_r| (N.m): 15.3 -> 16.4 (Case I), 13.5 -> 13.5 (Case II): the ODE starts after the transition
+    (rms_paper, ct_paper, peak_paper), (rms_sway, ct_sway, peak_sway) = figures["paper"], figures["sway_consistent"]
     assert rms_sway * 3.0 < rms_paper
     assert ct_sway * 3.0 < ct_paper
+    assert peak_sway < 1.25 * peak_paper
 
 
 def test_restored_state_reproduces_outputs_bit_for_bit():
