@@ -69,6 +69,9 @@ FIELDS = {
     "measurement_delay": ("transport delay of the measurements that the controller compensates, "
                           "rounded to whole samples (0: none)", "s"),
     "paper_printed_signs": ("use the printed (wrong) signs of eq. 11 and 29, for comparison only", None),
+    "reference_model": ("paper: eq. 6 with v_R = 0 (Assumption 1) | sway_consistent (beyond the paper): "
+                        "heading from the sway equation of eq. 5 with the observer's tau_dv_hat, needs m22 > m11",
+                        None),
 }
 VESSEL_UNITS = {"m11": "kg", "m22": "kg", "m33": "kg.m2", "d11": "kg/s", "d22": "kg/s", "d33": "kg.m2/s"}
 
@@ -150,6 +153,8 @@ class USVController(FmuBase):
                                                description=text))
             elif isinstance(value, int):
                 self._integer(name, value, P, text)
+            elif isinstance(value, str):
+                self._string(name, value, text)
             else:
                 self._real(name, value, P, text, unit)
         self._config = None
