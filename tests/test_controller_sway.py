@@ -2,9 +2,10 @@
 
 Eq. 5 along the reference, the start below the speed floor, closed loop against the paper's
 reference (v_R = 0) with the scipy stand-in plant of test_controller_tracking, state restore,
-bad input.
+bad input, and the controller FMU's reference_model parameter.
 """
 import pickle
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,6 +16,8 @@ from controller.flatness import reference as paper_reference
 from controller.sway_reference import SwayReference
 from controller.tracking import TrackingController, preset
 from controller.vessel import VesselParams, dynamics
+from orchestrator.fmu import resolve_fmu
+from orchestrator.runner import run_scenario
 
 P = VesselParams()
 
@@ -135,3 +138,18 @@ def test_default_is_the_paper_reference():
 def test_bad_reference_model_is_a_clear_error(make, message):
     with pytest.raises(ValueError, match=message):
         make()
+
+
+def test_controller_fmu_takes_the_reference_model_parameter():
+    """The shipped Case II through the built FMUs (`make fmus`), over [0, 60 s]."""
+    for name in ("USVPlant", "USVController"):
+        resolve_fmu(name)  # fails with the fix when the FMUs have not been built
+    scenario = Path(__file__).resolve().parents[1] / "scenarios" / "case2_sine.toml"
+    metrics = {}
+    for model in ("paper", "sway_consistent"):
+        res = run_scenario(scenario, variant="proposed",
+                           overrides={"controller.reference_model": model, "stop_time": 60.0})
+        assert res.status == "ok", res.error
+        metrics[model] = res.metrics
+    assert metrics["sway_consistent"]["rms_position_error"] * 3.0 < metrics["paper"]["rms_position_error"]
+    assert metrics["sway_consistent"]["mean_cross_track_error"] * 3.0 < metrics["paper"]["mean_cross_track_error"]
