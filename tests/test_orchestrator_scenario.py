@@ -50,7 +50,7 @@ def test_shipped_scenarios_load_with_the_paper_values():
     c1 = load_scenario(REPO / "scenarios" / "case1_line.toml")
     c2 = load_scenario(REPO / "scenarios" / "case2_sine.toml")
     for sc in (c1, c2):
-        assert list(sc.variants) == ["proposed", "method_I", "method_II", "method_III"]
+        assert list(sc.variants) == ["proposed", "method_I", "method_II", "method_III", "proposed_sway"]
         assert [s.name for s in sc.fmus] == ["controller", "plant"]
         plant = sc.instance("plant").parameters
         assert (plant["x0"], plant["dist_u_bias"], plant["dist_v_amp"], plant["dist_r_omega"]) == (-1.0, 5.0, 1.0, 0.2)
