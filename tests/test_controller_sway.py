@@ -1,21 +1,19 @@
 """The sway-consistent reference (ControllerConfig.reference_model = "sway_consistent").
 
 Eq. 5 along the reference, the start below the speed floor, closed loop against the paper's
-reference (v_R = 0) with the scipy stand-in plant of test_controller_tracking, state restore,
-bad input, and the controller FMU's reference_model parameter.
+reference (v_R = 0) with the scipy stand-in plant of test_controller_tracking, bad input, and
+the controller FMU's reference_model parameter (state restore: test_controller_tracking).
 """
-import pickle
 from pathlib import Path
 
 import numpy as np
 import pytest
-from scipy.integrate import solve_ivp
-from test_controller_tracking import CASE_I, CASE_II, CHI0, paper_disturbance, simulate
+from test_controller_tracking import CASE_I, CASE_II, CHI0, simulate
 
 from controller.flatness import reference as paper_reference
 from controller.sway_reference import SwayReference
 from controller.tracking import TrackingController, preset
-from controller.vessel import VesselParams, dynamics
+from controller.vessel import VesselParams
 from orchestrator.fmu import resolve_fmu
 from orchestrator.runner import run_scenario
 
@@ -100,28 +98,6 @@ def test_closed_loop_beats_the_paper_reference(case):
     assert rms_sway * 3.0 < rms_paper
     assert ct_sway * 3.0 < ct_paper
     assert peak_sway < 1.25 * peak_paper
-
-
-def test_restored_state_reproduces_outputs_bit_for_bit():
-    traj, _ = CASE_II
-    cfg = preset("proposed", reference_model="sway_consistent")
-    ctrl = TrackingController(traj, cfg, CHI0)
-    chi, states, outs = CHI0.copy(), [], []
-    for k in range(120):
-        if k == 60:
-            saved = pickle.loads(pickle.dumps(ctrl.get_state()))
-        states.append(chi)
-        out = ctrl.step(0.1 * k, chi)
-        outs.append(out)
-        chi = solve_ivp(lambda s, x: dynamics(x, out.tau, cfg.params, paper_disturbance(s)),
-                        (0.1 * k, 0.1 * k + 0.1), chi, rtol=1e-8).y[:, -1]
-    assert saved["beta"] != 0.0
-    for restored in (TrackingController(traj, cfg, CHI0), ctrl):  # a fresh instance, and a rollback
-        restored.set_state(saved)
-        for k in range(60, 120):
-            out = restored.step(0.1 * k, states[k])
-            np.testing.assert_array_equal(out.tau, outs[k].tau)
-            np.testing.assert_array_equal(out.reference, outs[k].reference)
 
 
 def test_default_is_the_paper_reference():

@@ -107,9 +107,10 @@ def test_zero_error_without_disturbance_commands_tau_R():
         assert out.qp_status == 0
 
 
-def test_restored_state_reproduces_outputs_bit_for_bit():
+@pytest.mark.parametrize("reference_model", ["paper", "sway_consistent"])
+def test_restored_state_reproduces_outputs_bit_for_bit(reference_model):
     traj, _ = CASE_II
-    cfg = preset("proposed")
+    cfg = preset("proposed", reference_model=reference_model)
     ctrl = TrackingController(traj, cfg, CHI0)
     chi, states, outs = CHI0.copy(), [], []
     for k in range(120):
@@ -120,6 +121,8 @@ def test_restored_state_reproduces_outputs_bit_for_bit():
         outs.append(out)
         chi = solve_ivp(lambda s, x: dynamics(x, out.tau, cfg.params, paper_disturbance(s)),
                         (0.1 * k, 0.1 * k + 0.1), chi, rtol=1e-8).y[:, -1]
+    if reference_model == "sway_consistent":
+        assert saved["beta"] != 0.0  # the crab angle is part of the saved state
     for restored in (TrackingController(traj, cfg, CHI0), ctrl):  # a fresh instance, and a rollback
         restored.set_state(saved)
         for k in range(60, 120):
