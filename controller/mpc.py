@@ -4,7 +4,7 @@ Prediction model. Euler discretisation (eq. 15) A_k = I + A h, B_k = B h of the 
 system at the reference point, augmented (eq. 18-19) to xi = [chi_err (6), tau_err_prev (2)]
 with the input increment dtau as the decision variable; A_k, B_k are held over the
 horizon (eq. 20). Condensed (eq. 25): X = Omega xi + Gamma dU, built without Python loops
-over the horizon (matrix powers by doubling, Gamma by fancy indexing of A^n B).
+over the horizon (A~^n [A~ xi, B~] by Np - 1 products of 8 x 8 by 8 x 3, Gamma by fancy indexing of A^n B).
 
 Cost (eq. 24/26): sum_{i=1}^{Np-1} |chi_err(k+i)|_Q^2 + |xi(k+Np)|_P^2 + sum |dtau|_R^2,
 H = 2 (Rbar + Gamma^T Qbar Gamma), q = 2 Gamma^T Qbar Omega xi; P is the terminal weight of
@@ -209,6 +209,8 @@ class MPC:
         i, a, j, b = np.meshgrid(np.arange(Np), np.arange(N_XI), np.arange(Nc), np.arange(N_U), indexing="ij")
         flat = ((i - j) * N_XI + a) * N_U + b
         self.gamma_index = np.where(i >= j, flat, Np * N_XI * N_U).reshape(N_XI * Np, nu)
+        self.gamma_flat = np.zeros(Np * N_XI * N_U + 1)  # A^n B flattened, the zero appended
+        self.seq = np.empty((Np, N_XI, 1 + N_U))  # work array of `build`
         self.chi_rows = (np.arange(Np)[:, None] * N_XI + np.arange(N_X)).reshape(-1)  # rows of chi_err in X
         self.q_col = np.tile(self.q_diag, Np)[:, None]
         self.R2 = 2.0 * self.R_bar
@@ -259,24 +261,28 @@ class MPC:
         """
         Np, nu = self.Np, self.n_du
         At, Bt = augment(Ad, Bd)
-        xi = np.concatenate([chi_err, tau_err_prev])
-        rhs = np.empty((N_XI, 1 + N_U))
-        rhs[:, 0], rhs[:, 1:] = At @ xi, Bt
-        prod = powers(At, Np - 1) @ rhs  # (Np, 8, 3): [A^(n+1) xi, A^n B]
-        X0 = prod[:, :, 0].reshape(-1)  # Omega xi (8 Np,)
-        Gamma = np.append(prod[:, :, 1:].reshape(-1), 0.0)[self.gamma_index]  # (8 Np, 2 Nc)
+        seq = self.seq  # seq[n] = A~^n [A~ xi, B~] (Np, 8, 3): 8 x 8 products beat matrix powers here
+        seq[0, :N_X, 0], seq[0, N_X:, 0] = chi_err, tau_err_prev
+        seq[0, :, 0] = np.dot(At, seq[0, :, 0])
+        seq[0, :, 1:] = Bt
+        for n in range(1, Np):  # np.dot: half the call overhead of matmul at this size
+            np.dot(At, seq[n - 1], out=seq[n])
+        X0 = seq[:, :, 0].reshape(-1)  # Omega xi (8 Np,)
+        self.gamma_flat[:-1].reshape(Np, N_XI, N_U)[:] = seq[:, :, 1:]
+        Gamma = self.gamma_flat.take(self.gamma_index)  # (8 Np, 2 Nc)
         QG = self.q_col * Gamma  # Qbar Gamma
         if P_terminal is not None:
-            QG[-N_XI:] = P_terminal @ Gamma[-N_XI:]
-        H = Gamma.T @ QG
+            np.dot(P_terminal, Gamma[-N_XI:], out=QG[-N_XI:])
+        H = np.dot(Gamma.T, QG)
         H *= 2.0
         H += self.R2
-        q = 2.0 * (QG.T @ X0)  # Qbar symmetric: (Qbar Gamma)^T Omega xi
+        q = np.dot(QG.T, X0)  # Qbar symmetric: (Qbar Gamma)^T Omega xi
+        q *= 2.0
         self.P_in, self.q_in, self.X0, self.Gamma = H, q, X0, Gamma
         lo = self.tau_min - tau_offset - tau_err_prev
         hi = self.tau_max - tau_offset - tau_err_prev
-        self.l_in[nu:] = np.minimum(lo, self.reach_hi).reshape(-1)
-        self.u_in[nu:] = np.maximum(hi, self.reach_lo).reshape(-1)
+        np.minimum(lo, self.reach_hi, out=self.l_in[nu:].reshape(self.Nc, N_U))
+        np.maximum(hi, self.reach_lo, out=self.u_in[nu:].reshape(self.Nc, N_U))
         self.last = {"H": H, "q": q, "Gamma": Gamma, "X0": X0, "P_terminal": P_terminal,
                      "inputs": (chi_err, tau_err_prev, Ad, Bd, P_terminal, tau_offset)}
 
