@@ -32,6 +32,8 @@ import scipy.linalg as sla
 from .mpc import _EYE_XI, N_U, augment, discretise
 from .vessel import VesselParams, jacobians
 
+_potrf = sla.lapack.dpotrf  # Cholesky factorisation; info > 0: not positive definite
+
 
 def lqr_gain(At, Bt, Qhat, R) -> np.ndarray:
     """Discrete LQR gain K (2, 8) with A~ + B~ K stable (step 1, scipy DARE)."""
@@ -62,12 +64,12 @@ def eq21_residual(At, Bt, K, P, Qhat, R, kappa) -> float:
 
 def decreases(At, Bt, K, P, Qhat, R, kappa_c) -> bool:
     """True if kappa_c^2 A_K^T P A_K - P + Qhat + K^T R K is negative definite (eq. 21 as an inequality)."""
-    AK = At + Bt @ K
-    try:
-        np.linalg.cholesky(P - kappa_c**2 * AK.T @ P @ AK - Qhat - K.T @ R @ K)
-    except np.linalg.LinAlgError:
-        return False
-    return True
+    AK = At + np.dot(Bt, K)  # np.dot and LAPACK's potrf directly: a fraction of the call overhead here
+    M = P - Qhat
+    M -= np.dot(K.T, np.dot(R, K))
+    M -= kappa_c**2 * np.dot(AK.T, np.dot(P, AK))
+    info = _potrf(M, lower=1, clean=0, overwrite_a=1)[1]
+    return info == 0
 
 
 def kappa_limit(At, Bt, K) -> float:
