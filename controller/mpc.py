@@ -75,11 +75,11 @@ def powers(At: np.ndarray, n: int) -> np.ndarray:
     return pw
 
 
-def _csc_pattern(mask: np.ndarray) -> tuple[sp.csc_matrix, tuple[np.ndarray, np.ndarray]]:
-    """A CSC matrix with the sparsity `mask` (explicit zeros kept) and the dense indices in data order."""
+def _csc_pattern(mask: np.ndarray) -> tuple[sp.csc_matrix, np.ndarray]:
+    """A CSC matrix with the sparsity `mask` (explicit zeros kept) and the flat (C-order) dense indices in data order."""
     cols, rows = np.nonzero(mask.T)  # column-major order = CSC data order
     indptr = np.concatenate([[0], np.cumsum(np.bincount(cols, minlength=mask.shape[1]))])
-    return sp.csc_matrix((np.zeros(len(rows)), rows, indptr), shape=mask.shape), (rows, cols)
+    return sp.csc_matrix((np.zeros(len(rows)), rows, indptr), shape=mask.shape), rows * mask.shape[1] + cols
 
 
 def equilibrate(P: np.ndarray, A: np.ndarray, iterations: int) -> tuple[np.ndarray, np.ndarray, float]:
@@ -138,18 +138,19 @@ class _Problem:
             E = E[self.row_map]
             P = P * D[:, None] * D[None, :]
             q, l, u = D * q, E * l, E * u
-        c = 1.0 / min(max(np.abs(P).max(axis=0).mean(), np.abs(q).max(), 1e-4), 1e4)
-        Px, qs = c * P[self.P_idx], c * q
+        c = 1.0 / min(max(np.abs(P).max(axis=0).sum() / self.n, np.abs(q).max(), 1e-4), 1e4)  # sum / n: np.mean's value, less overhead
+        Px, qs = P.take(self.P_idx), c * q
+        Px *= c
         l, u = np.maximum(l, -OSQP_INFTY), np.minimum(u, OSQP_INFTY)
         if not self.ready:
             self.P_csc.data[:] = Px
-            self.A_csc.data[:] = (A * E[:, None] * D[None, :] if self.scaling else A)[self.A_idx]
+            self.A_csc.data[:] = (A * E[:, None] * D[None, :] if self.scaling else A).take(self.A_idx)
             self.solver.setup(self.P_csc, qs, self.A_csc, l, u, **self.settings)
             self.ext = self.solver._solver
             self.ready = True
         else:  # the extension's own update and solve: the Python wrapper adds ~2x their cost here
             self.ext.update_data_vec(q=qs, l=l, u=u)
-            Ax = (A * E[:, None] * D[None, :])[self.A_idx] if self.scaling else None
+            Ax = (A * E[:, None] * D[None, :]).take(self.A_idx) if self.scaling else None
             self.ext.update_data_mat(P_x=Px, P_i=None, A_x=Ax, A_i=None)
         if self.pending_rho is not None:
             self.ext.update_rho(self.pending_rho)
@@ -161,7 +162,7 @@ class _Problem:
         self.ext.solve()
         info = self.ext.info
         x = np.array(self.ext.solution.x)
-        ok = info.status_val in (OSQP_SOLVED, OSQP_SOLVED_INACCURATE) and np.all(np.isfinite(x))
+        ok = info.status_val in (OSQP_SOLVED, OSQP_SOLVED_INACCURATE) and bool(np.isfinite(x).all())
         if ok:
             y = np.array(self.ext.solution.y)
             self.x, self.y = (D * x, E * y / c) if self.scaling else (x, y / c)
@@ -201,6 +202,7 @@ class MPC:
         self.tau_min, self.tau_max = np.asarray(tau_min, float), np.asarray(tau_max, float)
         self.chi_min = np.tile(np.asarray(chi_err_min, float), Np)
         self.chi_max = np.tile(np.asarray(chi_err_max, float), Np)
+        self.chi_lo, self.chi_hi = self.chi_min - BOUND_TOL, self.chi_max + BOUND_TOL  # beyond them: full QP
         self.slack_weight = slack_weight
         nu, ns, nb = N_U * Nc, N_X, N_X * Np
         self.n_du = nu
@@ -317,8 +319,8 @@ class MPC:
         bounds_active = False
         slack = np.zeros(N_X)
         if ok:
-            chi_pred = (self.Gamma @ self.qp_in.x + self.X0)[self.chi_rows]
-            bounds_active = bool(np.any(chi_pred > self.chi_max + BOUND_TOL) or np.any(chi_pred < self.chi_min - BOUND_TOL))
+            chi_pred = (np.dot(self.Gamma, self.qp_in.x) + self.X0)[self.chi_rows]
+            bounds_active = bool(((chi_pred > self.chi_hi) | (chi_pred < self.chi_lo)).any())
             plan = self.qp_in.x
         if not ok or bounds_active:
             ok, info = self._solve_full(warm_from_relaxation=ok)
