@@ -20,7 +20,10 @@ CONTRACT = {
 
 
 def _path(ref: str):
-    return fmu_files.resolve_fmu(ref, None)
+    """The FMU file of a built-in name or path, checked to be a readable FMI 2.0 co-simulation FMU."""
+    path = fmu_files.resolve_fmu(ref, None)
+    fmu_files.model_description(path)
+    return path
 
 
 def contract_problems(md, contract: str) -> list[str]:
@@ -53,7 +56,7 @@ def add_parser(subparsers) -> None:
         description="Print the FMU's model information, default experiment and variables.",
         epilog="example: usv-cosim info USVController",
         formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("fmu", metavar="FMU", help="FMU file or built-in name")
+    p.add_argument("fmu", metavar="FMU", help="FMU file or built-in name (USVPlant, USVController)")
     p.set_defaults(func=cmd_info)
 
 

@@ -1,6 +1,8 @@
 """The exceptions the orchestrator raises for bad input and failed runs."""
 from __future__ import annotations
 
+from pathlib import Path
+
 
 class UsvCosimError(Exception):
     """Base class: an error the CLI prints as one message (exit code 2)."""
@@ -12,3 +14,14 @@ class ScenarioError(UsvCosimError, ValueError):
 
 class FMUError(UsvCosimError):
     """An FMU returned Discard, Error or Fatal; the message names it, the time and its log."""
+
+
+def require_file(path: Path, what: str, hint: str, error: type[UsvCosimError] = UsvCosimError) -> Path:
+    """`path` if it is a file; else `error`: "<what> does not exist: <hint>" (or "is a folder, not a file").
+
+    what: how the message names the file, e.g. "scenario file 'a.toml'".
+    """
+    if path.is_file():
+        return path
+    problem = "is a folder, not a file" if path.is_dir() else "does not exist"
+    raise error(f"{what} {problem}: {hint}")

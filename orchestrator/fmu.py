@@ -18,7 +18,7 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave, fmi2Fatal
 from fmpy.model_description import ModelDescription, ScalarVariable
 
-from orchestrator.errors import ScenarioError
+from orchestrator.errors import ScenarioError, require_file
 
 BUILTIN_FMUS = ("USVPlant", "USVController")
 FMU_DIR_ENV = "USV_COSIM_FMU_DIR"
@@ -49,11 +49,8 @@ def resolve_fmu(ref: str, base_dir: Path | None = None) -> Path:
     path = Path(ref).expanduser()
     if not path.is_absolute() and base_dir is not None:
         path = base_dir / path
-    if not path.is_file():
-        raise ScenarioError(
-            f"FMU file {str(path)!r} does not exist: give an existing .fmu path "
-            f"or a built-in name ({', '.join(BUILTIN_FMUS)})"
-        )
+    require_file(path, f"FMU file {str(path)!r}", f"give an existing .fmu path or a built-in name ({', '.join(BUILTIN_FMUS)})",
+                 ScenarioError)
     return path.resolve()
 
 
@@ -69,7 +66,8 @@ def model_description(path: Path) -> ModelDescription:
         try:
             _descriptions[key] = fmpy.read_model_description(str(path), validate=False)
         except Exception as exc:
-            raise ScenarioError(f"cannot read FMU {str(path)!r}: {exc}") from exc
+            raise ScenarioError(f"cannot read FMU {str(path)!r} ({exc}): give an FMU file, "
+                                "a zip archive holding modelDescription.xml") from exc
     md = _descriptions[key]
     if md.fmiVersion != "2.0" or md.coSimulation is None:
         raise ScenarioError(f"FMU {str(path)!r} is not an FMI 2.0 co-simulation FMU")

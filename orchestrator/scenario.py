@@ -50,7 +50,7 @@ from pathlib import Path
 from typing import Any
 
 from orchestrator import fmu as fmu_files
-from orchestrator.errors import ScenarioError
+from orchestrator.errors import ScenarioError, require_file
 
 PLANT_TO_CONTROLLER = ("x", "y", "psi", "u", "v", "r")
 CONTROLLER_TO_PLANT = ("tau_u", "tau_r")
@@ -203,8 +203,7 @@ class Scenario:
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario TOML file; ScenarioError naming the problem otherwise."""
     path = Path(path)
-    if not path.is_file():
-        raise ScenarioError(f"scenario file {str(path)!r} does not exist")
+    require_file(path, f"scenario file {str(path)!r}", "give the path of a .toml scenario file", ScenarioError)
     try:
         with path.open("rb") as fh:
             data = tomllib.load(fh)

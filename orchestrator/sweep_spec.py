@@ -57,7 +57,7 @@ from pathlib import Path
 
 import numpy as np
 
-from orchestrator.errors import UsvCosimError
+from orchestrator.errors import UsvCosimError, require_file
 
 SIMULATION_KEYS = ("step_size", "start_time", "stop_time", "t_settle")
 TOP_KEYS = {"scenario", "variant", "seed", "samples", "set", "axis", "summary"}
@@ -157,8 +157,7 @@ def case_key(variant: str | None, overrides: dict[str, Value]) -> str:
 def load_sweep(path: str | Path) -> Sweep:
     """Read and validate a sweep file; raise SweepError naming the problem and the fix."""
     path = Path(path)
-    if not path.is_file():
-        raise SweepError(f"sweep file {path} does not exist: give the path of a .toml sweep file")
+    require_file(path, f"sweep file {path}", "give the path of a .toml sweep file", SweepError)
     try:
         data = tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as exc:
@@ -173,8 +172,7 @@ def parse_sweep(data: dict, path: Path) -> Sweep:
     if "scenario" not in data:
         raise SweepError(f"{where}: missing 'scenario = \"<file>.toml\"' (the base scenario, relative to the sweep file)")
     scenario = (path.parent / _typed(data, "scenario", str, where)).resolve()
-    if not scenario.is_file():
-        raise SweepError(f"{where}: scenario {scenario} does not exist: give its path relative to the sweep file")
+    require_file(scenario, f"{where}: scenario {scenario}", "give its path relative to the sweep file", SweepError)
     variant = _typed(data, "variant", str, where) if "variant" in data else None
     seed = _typed(data, "seed", int, where) if "seed" in data else 0
     samples = _typed(data, "samples", int, where) if "samples" in data else 1
