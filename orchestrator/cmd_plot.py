@@ -33,6 +33,10 @@ def _signals(folder: Path, columns) -> dict[str, str]:
 
 def cmd_plot(args) -> int:
     folder = args.results
+    if not folder.is_dir():
+        problem = "is a file, not a folder" if folder.exists() else "does not exist"
+        raise UsvCosimError(f"results folder {str(folder)!r} {problem}: give the --out folder of "
+                            "`usv-cosim run` or `usv-cosim compare`")
     if (folder / results.RESULTS_CSV).is_file():
         runs_dirs = [folder]
     else:
@@ -45,6 +49,6 @@ def cmd_plot(args) -> int:
         t, out = results.read_csv(d / results.RESULTS_CSV)
         runs[d.name] = (t, out)
         signals = signals or _signals(d, out)
-    for path in plots.plot_all(runs, signals, args.out or folder):
+    for path in plots.plot_all(runs, signals, results.output_folder(args.out or folder)):
         print(path)
     return 0

@@ -7,10 +7,22 @@ from pathlib import Path
 
 import numpy as np
 
-from orchestrator.errors import UsvCosimError
+from orchestrator.errors import UsvCosimError, require_file
 
 RESULTS_CSV = "results.csv"
 METRICS_JSON = "metrics.json"
+
+
+def output_folder(path: str | Path) -> Path:
+    """Create the folder `path` (and its parents) if needed; UsvCosimError if a file is in the way."""
+    path = Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except (FileExistsError, NotADirectoryError) as exc:
+        blocker = next((p for p in (path, *path.parents) if p.exists() and not p.is_dir()), path)
+        raise UsvCosimError(f"output folder {str(path)!r}: {str(blocker)!r} is a file, not a folder: "
+                            "give another --out") from exc
+    return path
 
 
 def write_csv(path: Path, time: np.ndarray, outputs: dict[str, np.ndarray]) -> None:
@@ -24,13 +36,16 @@ def write_csv(path: Path, time: np.ndarray, outputs: dict[str, np.ndarray]) -> N
 def read_csv(path: Path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """(time (n,), {column: (n,)}) from a results.csv written by `write_csv`."""
     path = Path(path)
-    if not path.is_file():
-        raise UsvCosimError(f"results file {str(path)!r} does not exist (write one with `usv-cosim run`)")
+    require_file(path, f"results file {str(path)!r}", "write one with `usv-cosim run`")
     with path.open() as fh:
         header = fh.readline().strip().split(",")
     if not header or header[0] != "time":
         raise UsvCosimError(f"{str(path)!r} is not a usv-cosim results.csv: first column must be `time`")
-    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    try:
+        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    except ValueError as exc:
+        raise UsvCosimError(f"{str(path)!r} is not a usv-cosim results.csv ({exc}): "
+                            "write it again with `usv-cosim run`") from exc
     if data.size == 0:
         data = np.empty((0, len(header)))
     return data[:, 0], {name: data[:, j] for j, name in enumerate(header) if j > 0}

@@ -70,6 +70,8 @@ def run_scenario(scenario: Scenario | str | Path, variant: str | None = None,
     """
     sc = prepare(scenario, variant, overrides)
     resolved = check_scenario(sc)
+    if out_dir is not None:
+        results.output_folder(out_dir)
     links = links_from_scenario(sc)
     events, notes = events_from_scenario(sc, resolved)
     monitor = monitor_from_scenario(sc, resolved, realtime)
@@ -103,8 +105,7 @@ def run_scenario(scenario: Scenario | str | Path, variant: str | None = None,
 
 def write_run(result: RunResult) -> None:
     """results.csv, metrics.json, the PNG plots and timing.json/.csv/.png into result.out_dir."""
-    out = result.out_dir
-    out.mkdir(parents=True, exist_ok=True)
+    out = results.output_folder(result.out_dir)
     results.write_csv(out / results.RESULTS_CSV, result.time, result.outputs)
     results.write_metrics(out / results.METRICS_JSON, result.metrics, scenario=result.scenario,
                           variant=result.variant, status=result.status, error=result.error,
@@ -124,7 +125,7 @@ def compare_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None
     realtime: as for run_scenario."""
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     names = variants or list(sc.variants) or [None]
-    out = Path(out_dir) if out_dir is not None else None
+    out = results.output_folder(out_dir) if out_dir is not None else None
     runs = {}
     for name in names:
         sub = out / (name or "base") if out is not None else None

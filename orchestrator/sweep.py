@@ -19,6 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from orchestrator.errors import ScenarioError
+from orchestrator.results import output_folder
 from orchestrator.scenario import check_scenario, load_scenario
 from orchestrator.sweep_exec import (TABLE, CaseFn, check_manifest, dask_client, execute, run_cosim_case,
                                      table_rows, write_table)
@@ -107,7 +108,7 @@ def run_sweep(sweep: Sweep, out_dir: str | Path, *, workers: int | None = None, 
         case_fn = run_cosim_case
     else:
         cases = expand(sweep, nominal or _no_nominal)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    output_folder(out_dir)
     check_manifest(out_dir, sweep)
     with dask_client(workers, scheduler) as client:
         records, ran = execute(cases, sweep.scenario, out_dir, client, case_fn, retry_failed, progress)
@@ -131,7 +132,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     parser.add_argument("--workers", type=int, default=None, help="worker processes of the local cluster (default: one a core)")
     parser.add_argument("--scheduler", metavar="ADDRESS", default=None,
                         help="address of an existing Dask scheduler, e.g. tcp://host:8786 (instead of a local cluster)")
-    parser.add_argument("--out", type=Path, default=None, help="output folder (default: results/sweeps/<sweep name>)")
+    parser.add_argument("--out", metavar="DIR", type=Path, default=None, help="output folder (default: results/sweeps/<sweep name>)")
     parser.add_argument("--retry-failed", action="store_true", help="run the recorded failed cases again")
     parser.set_defaults(func=main)
     return parser

@@ -91,3 +91,32 @@ def test_every_command_has_help_with_an_example(capsys):
             cli.main([command, "--help"])
         assert exit_.value.code == 0
         assert "example: usv-cosim " + command in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["run", "{dir}"], "scenario file '{dir}' is a folder, not a file: give the path of a .toml scenario file"),
+    (["run", "{scenario}", "--fmu", "plant={dir}"], "is a folder, not a file: give an existing .fmu path"),
+    (["run", "{scenario}", "--out", "{file}"], "output folder '{file}': '{file}' is a file, not a folder"),
+    (["compare", "{scenario}", "--out", "{file}/sub"], "'{file}' is a file, not a folder: give another --out"),
+    (["info", "{file}"], "cannot read FMU '{file}' (File is not a zip file): give an FMU file"),
+    (["validate", "{file}"], "cannot read FMU '{file}'"),
+    (["plot", "{dir}/absent"], "results folder '{dir}/absent' does not exist"),
+    (["plot", "{dir}", "--out", "{file}"], "output folder '{file}'"),
+    (["plot", "{garbled}"], "is not a usv-cosim results.csv (could not convert"),
+    (["sweep", "{dir}"], "sweep file {dir} is a folder, not a file"),
+])
+def test_bad_paths_are_one_message_with_exit_code_2(tmp_path, test_fmus, capsys, argv, message):
+    folder = tmp_path / "folder"
+    folder.mkdir()
+    garbled = tmp_path / "garbled"
+    garbled.mkdir()
+    (garbled / results.RESULTS_CSV).write_text("time,plant.x\n0.0,oops\n")
+    (folder / results.RESULTS_CSV).write_text("time,plant.x\n0.0,1.0\n0.1,1.0\n")
+    names = {"dir": str(folder), "file": str(tmp_path / "a_file.txt"), "garbled": str(garbled),
+             "scenario": str(write(tmp_path, test_fmus))}
+    (tmp_path / "a_file.txt").write_text("not an FMU, not a folder\n")
+    rc = cli.main([a.format(**names) for a in argv])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert message.format(**names) in err and "Traceback" not in err
+    assert err.count("\n") == 1
