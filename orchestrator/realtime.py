@@ -184,7 +184,9 @@ def _plot(path: Path, report: Mapping, points: Mapping[str, np.ndarray]) -> None
 
 
 def format_report(report: Mapping) -> str:
-    """The timing report as a few lines for the screen."""
+    """The timing report as a few lines for the screen (one line if no point was recorded)."""
+    if not report["points"]:
+        return "timing: no communication point recorded (the run failed before its first step)"
     pace = f"paced at factor {report['factor']:g}" if report["paced"] else "not paced (as fast as possible)"
     lat = report["lateness"]
     cf = report["controller_compute_fraction"]

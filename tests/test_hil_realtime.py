@@ -102,3 +102,8 @@ def test_report_files_and_screen_summary(tmp_path):
     assert paths[2].stat().st_size > 1000
     text = format_report(rep)
     assert f"deadline misses: {rep['deadline_misses']} of 30" in text and "not paced" in text
+
+
+def test_screen_summary_of_a_run_without_points_has_no_nan():
+    text = format_report(TimingMonitor(0.1, clock=FakeClock()).report())
+    assert "no communication point recorded" in text and "nan" not in text
