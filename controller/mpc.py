@@ -212,7 +212,8 @@ class MPC:
         flat = ((i - j) * N_XI + a) * N_U + b
         self.gamma_index = np.where(i >= j, flat, Np * N_XI * N_U).reshape(N_XI * Np, nu)
         self.gamma_flat = np.zeros(Np * N_XI * N_U + 1)  # A^n B flattened, the zero appended
-        self.seq = np.empty((Np, N_XI, 1 + N_U))  # work array of `build`
+        self.At, self.seq = _EYE_XI.copy(), np.empty((Np, N_XI, 1 + N_U))  # work arrays of `build`
+        self.seq[0, N_X:, 1:] = np.eye(N_U)
         self.chi_rows = (np.arange(Np)[:, None] * N_XI + np.arange(N_X)).reshape(-1)  # rows of chi_err in X
         self.q_col = np.tile(self.q_diag, Np)[:, None]
         self.R2 = 2.0 * self.R_bar
@@ -262,11 +263,12 @@ class MPC:
         tau_offset (2,): applied input = tau_offset + tau_err (tau_R minus the compensation).
         """
         Np, nu = self.Np, self.n_du
-        At, Bt = augment(Ad, Bd)
+        At = self.At  # A~ of eq. 18 updated in place (`augment`); its last two rows stay [0 I]
+        At[:N_X, :N_X], At[:N_X, N_X:] = Ad, Bd
         seq = self.seq  # seq[n] = A~^n [A~ xi, B~] (Np, 8, 3): 8 x 8 products beat matrix powers here
         seq[0, :N_X, 0], seq[0, N_X:, 0] = chi_err, tau_err_prev
         seq[0, :, 0] = np.dot(At, seq[0, :, 0])
-        seq[0, :, 1:] = Bt
+        seq[0, :N_X, 1:] = Bd  # B~ = [Bd; I], the I set once
         for n in range(1, Np):  # np.dot: half the call overhead of matmul at this size
             np.dot(At, seq[n - 1], out=seq[n])
         X0 = seq[:, :, 0].reshape(-1)  # Omega xi (8 Np,)
@@ -327,7 +329,7 @@ class MPC:
             plan, slack = self.qp_full.x[:nu], self.qp_full.x[nu:]
         t2 = time.perf_counter()
         if ok:  # ADMM meets bounds to its tolerance: the increments are clipped into the box exactly
-            self.plan, self.failures = np.clip(plan, self.box_l, self.box_u), 0
+            self.plan, self.failures = np.minimum(np.maximum(plan, self.box_l), self.box_u), 0  # np.clip, less overhead
             du0 = self.plan[:N_U].copy()
         else:
             self.failures += 1
