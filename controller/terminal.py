@@ -130,7 +130,7 @@ class TerminalCost:
             self.checked_key = key
         if self.isotropic:
             T = rotation(psi_R)
-            return T.T @ self.P0 @ T
+            return np.dot(T.T, np.dot(self.P0, T))
         return self.P0
 
     def _solve(self, At, Bt, u: float, r: float, psi: float) -> np.ndarray:
