@@ -227,7 +227,7 @@ class TrackingController:
 
     def _reference_derivatives(self, t: float, position: np.ndarray) -> np.ndarray:
         derivs = np.asarray(self.trajectory.evaluate(t), dtype=float)
-        if self.td is None or self.switch.update(float(np.hypot(*(position - derivs[0])))):
+        if self.td is None or self.switch.update(math.hypot(position[0] - derivs[0, 0], position[1] - derivs[0, 1])):
             return derivs
         return np.vstack([self.td.step(derivs[0]), np.zeros((1, 2))])
 
@@ -261,7 +261,7 @@ class TrackingController:
         P = None if self.terminal is None else self.terminal.weight(chi_R[3], chi_R[5], chi_R[2])
         t_lin = time.perf_counter()
         qp = self.mpc.solve(err, self.tau_err, Ad, Bd, P, offset)
-        tau = np.clip(offset + self.tau_err + qp.du0, self.tau_min, self.tau_max)
+        tau = np.minimum(np.maximum(offset + self.tau_err + qp.du0, self.tau_min), self.tau_max)  # np.clip, less overhead
         self.tau_err = tau - offset
         if delayed:
             self.applied = np.vstack([self.applied[1:], tau])
