@@ -194,8 +194,13 @@ class System:
 
     def set(self, instance: str, variable: str, value: Any) -> None:
         """Set instance.variable (an output: overrides what its connections deliver until the
-        instance steps again, so in before_step it reaches the instances stepping before it)."""
-        self._instance(instance).set(variable, value)
+        instance steps again, so in before_step it reaches the instances stepping before it).
+        An FMU that refuses the value raises FMUError naming it, the time and its log."""
+        inst = self._instance(instance)
+        try:
+            inst.set(variable, value)
+        except FMICallException as exc:
+            raise inst.error(f"fmi2Set* ({variable})", exc, self.time) from None
 
 
 class _Link:
@@ -255,14 +260,17 @@ class Master:
                     m.before_step(t, k, system)
                 walls = {}
                 for inst, batches in plan:
-                    self._transfer(inst, batches, transform, t, k)
-                    w0 = time.perf_counter()
+                    call = "fmi2Set* (connected inputs)"
                     try:
+                        self._transfer(inst, batches, transform, t, k)
+                        call = "fmi2DoStep"
+                        w0 = time.perf_counter()
                         inst.fmu.doStep(t, h)
+                        walls[inst.name] = time.perf_counter() - w0
+                        call = "fmi2Get* (outputs)"
+                        inst.read_outputs()
                     except FMICallException as exc:
-                        raise inst.error("fmi2DoStep", exc, t) from None
-                    walls[inst.name] = time.perf_counter() - w0
-                    inst.read_outputs()
+                        raise inst.error(call, exc, t) from None
                 system.time = t0 + (k + 1) * h
                 for obs in self.observers:
                     obs.after_step(system.time, k, system, walls)

@@ -95,12 +95,24 @@ class Echo(Fmi2Slave):
 """,
     "Faulty": """
 class Faulty(Fmi2Slave):
-    '''Raises in doStep from t >= fail_at (pythonfmu then returns an error status).'''
+    '''Raises in doStep from t >= fail_at, in the getter of y once y >= fail_read_at, and in
+    the setter of limit for a negative value (pythonfmu then returns an error status).'''
     def __init__(self, **kw):
         super().__init__(**kw)
-        self.fail_at, self.y = 0.35, 0.0
+        self.fail_at, self.fail_read_at, self.y, self._limit = 0.35, 1e9, 0.0, 0.0
         self.register_variable(Real("fail_at", causality=C.parameter, variability=V.tunable))
-        self.register_variable(Real("y", causality=C.output))
+        self.register_variable(Real("fail_read_at", causality=C.parameter, variability=V.tunable))
+        self.register_variable(Real("limit", causality=C.parameter, variability=V.tunable,
+                                    getter=lambda: self._limit, setter=self._set_limit))
+        self.register_variable(Real("y", causality=C.output, getter=self._get_y))
+    def _get_y(self):
+        if self.y >= self.fail_read_at - 1e-9:
+            raise RuntimeError(f"y unreadable at y={self.y:.2f}")
+        return self.y
+    def _set_limit(self, value):
+        if value < 0:
+            raise ValueError(f"limit must be >= 0, got {value}")
+        self._limit = value
     def do_step(self, t, dt):
         if t >= self.fail_at - 1e-9:
             raise RuntimeError(f"thruster controller exploded at t={t:.2f}")

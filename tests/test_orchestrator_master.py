@@ -116,6 +116,26 @@ def test_failing_fmu_stops_the_run_with_its_name_time_and_log(tmp_path, test_fmu
     assert results.read_metrics(tmp_path / "failed" / "metrics.json")  # written too
 
 
+def test_failing_output_read_stops_the_run_like_a_failing_step(tmp_path, test_fmus):
+    sc = chain(test_fmus, first="Faulty").with_overrides({"a.fail_at": 1e9, "a.fail_read_at": 0.3})
+    res = run_scenario(sc, out_dir=tmp_path / "failed")
+    assert res.status == "failed"
+    assert "FMU instance 'a' (Faulty.fmu)" in res.error and "from fmi2Get" in res.error
+    assert "at t = 0.2 s" in res.error and "y unreadable at y=0.30" in res.error
+    assert len(results.read_csv(tmp_path / "failed" / "results.csv")[0]) == 3  # t = 0, 0.1, 0.2
+
+
+def test_failing_set_by_a_manipulator_stops_the_run_with_the_fmu_named(test_fmus):
+    class Reject(Manipulator):
+        def before_step(self, t, step_index, system):
+            if step_index == 2:
+                system.set("a", "limit", -1.0)
+    res = run_scenario(chain(test_fmus, first="Faulty", stop=0.3), manipulators=[Reject()])
+    assert res.status == "failed"
+    assert "FMU instance 'a' (Faulty.fmu)" in res.error and "fmi2Set* (limit)" in res.error
+    assert "at t = 0.2 s" in res.error and "limit must be >= 0" in res.error
+
+
 def test_master_frees_instances_when_an_observer_raises(test_fmus):
     class Boom(Observer):
         def after_step(self, t, step_index, system, step_wall_times):
