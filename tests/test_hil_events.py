@@ -1,10 +1,10 @@
 """Scheduled events (orchestrator/events.py): validation at load time and their application."""
-from dataclasses import dataclass
 from types import SimpleNamespace
 
 import pytest
 
 from orchestrator.events import EventError, EventSchedule, parse_events
+from orchestrator.scenario import Connection
 
 
 def var(name, causality, variability="continuous", type="Real"):
@@ -73,14 +73,6 @@ def test_events_table_must_be_a_list():
         parse({"time": 1.0})
 
 
-@dataclass(frozen=True)
-class Conn:
-    source: str
-    source_variable: str
-    target: str
-    target_variable: str
-
-
 class FakeSystem:
     def __init__(self):
         self.calls = []
@@ -107,7 +99,7 @@ def test_override_freezes_forces_and_releases_a_connection():
     events, _ = parse([{"time": 0.2, "override": "controller.x"}, {"time": 0.5, "release": "controller.x"},
                        {"time": 0.7, "override": "controller.x", "value": -1.0}])
     schedule = EventSchedule(events)
-    x, psi = Conn("plant", "x", "controller", "x"), Conn("plant", "psi", "controller", "psi")
+    x, psi = Connection("plant", "x", "controller", "x"), Connection("plant", "psi", "controller", "psi")
     got = [schedule.transform(k * 0.1, k, x, float(k)) for k in range(10)]
     assert got == [0.0, 1.0, 2.0, 2.0, 2.0, 5.0, 6.0, -1.0, -1.0, -1.0]
     assert [schedule.transform(k * 0.1, k, psi, float(k)) for k in range(10)] == [float(k) for k in range(10)]
@@ -116,7 +108,7 @@ def test_override_freezes_forces_and_releases_a_connection():
 def test_scale_multiplies_a_connection_until_released():
     events, _ = parse([{"time": 0.3, "scale": "plant.tau_u", "value": 0.5}, {"time": 0.6, "release": "plant.tau_u"}])
     schedule = EventSchedule(events)
-    tau = Conn("controller", "tau_u", "plant", "tau_u")
+    tau = Connection("controller", "tau_u", "plant", "tau_u")
     got = [schedule.transform(k * 0.1, k, tau, 8.0) for k in range(8)]
     assert got == [8.0, 8.0, 8.0, 4.0, 4.0, 4.0, 8.0, 8.0]
 

@@ -1,24 +1,14 @@
 """Link impairments (orchestrator/links.py) on a stream of samples, without FMUs."""
-from dataclasses import dataclass
-
 import numpy as np
 import pytest
 
 from orchestrator.links import LinkError, LinkImpairments, LinkSpec, parse_links
+from orchestrator.scenario import Connection
 
 H = 0.1
 
-
-@dataclass(frozen=True)
-class Conn:
-    source: str
-    source_variable: str
-    target: str
-    target_variable: str
-
-
-X = Conn("plant", "x", "controller", "x")
-Y = Conn("plant", "y", "controller", "y")
+X = Connection("plant", "x", "controller", "x")
+Y = Connection("plant", "y", "controller", "y")
 
 
 def received(links, conn=X, n=400, sent=None):
