@@ -34,7 +34,7 @@ def reference(derivs: np.ndarray, params: VesselParams, previous_heading: float,
     previous_heading (rad): the last reference heading, used for unwrapping and for the
     heading hold at low speed.
     """
-    (x, y), (xd, yd), (xdd, ydd), (xddd, yddd) = derivs
+    (x, y), (xd, yd), (xdd, ydd), (xddd, yddd) = np.asarray(derivs, dtype=float).tolist()  # Python floats: cheaper scalar math
     s2 = xd * xd + yd * yd
     speed = math.sqrt(s2)
     if speed < hold_speed:

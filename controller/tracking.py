@@ -191,7 +191,7 @@ def _finite_vector(value, n: int, name: str) -> np.ndarray:
     arr = np.asarray(value, dtype=float)
     if arr.shape != (n,):
         raise ValueError(f"{name} has shape {arr.shape}, expected ({n},)")
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():
         raise ValueError(f"{name} = {arr.tolist()} holds NaN or inf; pass a finite [x, y, psi, u, v, r]")
     return arr
 

@@ -6,6 +6,7 @@ disturbance tau_d (3,) = [tau_du, tau_dv, tau_dr] (N, N, N.m).
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -50,7 +51,7 @@ class VesselParams:
 
 def coriolis(nu, params: VesselParams) -> np.ndarray:
     """C(nu) nu (3,) of eq. 1."""
-    u, v, r = nu
+    u, v, r = np.asarray(nu, dtype=float).tolist()  # Python floats: cheaper scalar math
     return np.array([-params.m22 * v * r, params.m11 * u * r, (params.m22 - params.m11) * u * v])
 
 
@@ -76,16 +77,17 @@ def jacobians(chi, tau, params: VesselParams) -> tuple[np.ndarray, np.ndarray]:
 
     B does not depend on the point; A does not depend on tau (the model is affine in tau).
     """
-    _, _, psi, u, v, r = chi
+    _, _, psi, u, v, r = np.asarray(chi, dtype=float).tolist()  # Python floats: cheaper scalar math
     p = params
-    c, s = np.cos(psi), np.sin(psi)
-    A = np.zeros((6, 6))
-    A[0, 2], A[0, 3], A[0, 4] = -u * s - v * c, c, -s
-    A[1, 2], A[1, 3], A[1, 4] = u * c - v * s, s, c
-    A[2, 5] = 1.0
-    A[3, 3], A[3, 4], A[3, 5] = -p.d11 / p.m11, p.m22 * r / p.m11, p.m22 * v / p.m11
-    A[4, 3], A[4, 4], A[4, 5] = -p.m11 * r / p.m22, -p.d22 / p.m22, -p.m11 * u / p.m22
-    A[5, 3], A[5, 4], A[5, 5] = (p.m11 - p.m22) * v / p.m33, (p.m11 - p.m22) * u / p.m33, -p.d33 / p.m33
+    c, s = math.cos(psi), math.sin(psi)
+    A = np.array([
+        [0.0, 0.0, -u * s - v * c, c, -s, 0.0],
+        [0.0, 0.0, u * c - v * s, s, c, 0.0],
+        [0.0, 0.0, 0.0, 0.0, 0.0, 1.0],
+        [0.0, 0.0, 0.0, -p.d11 / p.m11, p.m22 * r / p.m11, p.m22 * v / p.m11],
+        [0.0, 0.0, 0.0, -p.m11 * r / p.m22, -p.d22 / p.m22, -p.m11 * u / p.m22],
+        [0.0, 0.0, 0.0, (p.m11 - p.m22) * v / p.m33, (p.m11 - p.m22) * u / p.m33, -p.d33 / p.m33],
+    ])
     B = np.zeros((6, 2))
     B[3, 0] = 1.0 / p.m11
     B[5, 1] = 1.0 / p.m33
