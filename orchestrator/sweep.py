@@ -1,7 +1,7 @@
 """Monte Carlo and parameter sweeps on Dask: `usv-cosim sweep SWEEP.toml`.
 
-    usv-cosim sweep scenarios/sweep_robustness.toml --workers 2 --out results/robustness
-    usv-cosim sweep SWEEP.toml --scheduler tcp://10.0.0.5:8786     # an existing cluster
+example: usv-cosim sweep scenarios/sweep_robustness.toml --workers 2 --out results/robustness
+example: usv-cosim sweep SWEEP.toml --scheduler tcp://10.0.0.5:8786     # an existing cluster
 
 Each case is one co-simulation through the FMUs in a Dask worker process (a local
 cluster of worker processes by default). The output folder holds `cases.jsonl` (every
@@ -129,7 +129,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "sweep", help="run a Monte Carlo / parameter sweep on Dask",
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("sweep_file", metavar="SWEEP.toml", type=Path, help="sweep file (format: orchestrator/sweep_spec.py)")
-    parser.add_argument("--workers", type=int, default=None, help="worker processes of the local cluster (default: one a core)")
+    parser.add_argument("--workers", metavar="N", type=int, default=None, help="worker processes of the local cluster (default: one a core)")
     parser.add_argument("--scheduler", metavar="ADDRESS", default=None,
                         help="address of an existing Dask scheduler, e.g. tcp://host:8786 (instead of a local cluster)")
     parser.add_argument("--out", metavar="DIR", type=Path, default=None, help="output folder (default: results/sweeps/<sweep name>)")

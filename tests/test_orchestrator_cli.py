@@ -86,7 +86,7 @@ def test_info_and_validate(test_fmus, capsys):
 
 
 def test_every_command_has_help_with_an_example(capsys):
-    for command in ("run", "compare", "plot", "validate", "info"):
+    for command in ("run", "compare", "plot", "validate", "info", "sweep"):
         with pytest.raises(SystemExit) as exit_:
             cli.main([command, "--help"])
         assert exit_.value.code == 0
