@@ -53,6 +53,12 @@ def signal_columns(scenario: Scenario) -> dict[str, str]:
     return out
 
 
+def signal(outputs: dict[str, np.ndarray], signals: dict[str, str], key: str) -> np.ndarray | None:
+    """The recorded column (n,) of the contract signal `key` ("plant.x"), None if not recorded."""
+    name = signals.get(key)
+    return outputs.get(name) if name is not None else None
+
+
 def _rms(a: np.ndarray) -> float:
     return float(np.sqrt(np.mean(a**2))) if a.size else np.nan
 
@@ -84,8 +90,7 @@ def compute_metrics(time: np.ndarray, outputs: dict[str, np.ndarray], signals: d
     time: (n,) s; outputs: recorded columns (n,); signals: `signal_columns(scenario)`.
     """
     def col(key):
-        name = signals.get(key)
-        return outputs.get(name) if name is not None else None
+        return signal(outputs, signals, key)
 
     m = {k: np.nan for k in METRICS}
     n = len(time)
@@ -109,8 +114,8 @@ def compute_metrics(time: np.ndarray, outputs: dict[str, np.ndarray], signals: d
             cte = path_distance(pts, ref)
             m["mean_cross_track_error"] = float(np.mean(cte))
             m["max_cross_track_error"] = float(np.max(cte))
-    for axis, unit_key in (("u", "tau_u"), ("r", "tau_r")):
-        tau = col(f"controller.{unit_key}")
+    for axis in ("u", "r"):
+        tau = col(f"controller.tau_{axis}")
         if tau is not None:
             m[f"peak_tau_{axis}"] = float(np.max(np.abs(tau[1:])))
             m[f"max_dtau_{axis}"] = float(np.max(np.abs(np.diff(tau))))

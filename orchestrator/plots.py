@@ -13,13 +13,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from orchestrator.metrics import signal  # noqa: E402
+
 Runs = dict[str, tuple[np.ndarray, dict[str, np.ndarray]]]
 PLOTS = ("trajectory.png", "velocities.png", "thrust.png", "observer.png", "error.png")
-
-
-def _get(outputs, signals, key):
-    name = signals.get(key)
-    return outputs.get(name) if name else None
 
 
 def _legend(ax, **kw) -> None:
@@ -34,12 +31,12 @@ def _save(fig, path: Path) -> Path:
 
 
 def plot_trajectory(runs: Runs, signals: dict[str, str], path: Path) -> Path:
-    """Fig. 3/7: the vessel's path in the (y east, x north) plane with the reference."""
+    """Fig. 3/7: the vessel's path (x horizontal, y vertical, m) with the reference."""
     fig, ax = plt.subplots(figsize=(7, 5))
     ref_drawn = False
     for label, (t, out) in runs.items():
-        x, y = _get(out, signals, "plant.x"), _get(out, signals, "plant.y")
-        xr, yr = _get(out, signals, "controller.x_ref"), _get(out, signals, "controller.y_ref")
+        x, y = signal(out, signals, "plant.x"), signal(out, signals, "plant.y")
+        xr, yr = signal(out, signals, "controller.x_ref"), signal(out, signals, "controller.y_ref")
         if xr is not None and yr is not None and not ref_drawn:
             ax.plot(xr[1:], yr[1:], "k--", lw=1.2, label="reference (after transition)")
             ref_drawn = True
@@ -58,10 +55,10 @@ def _time_panels(runs, signals, path, panels, title):
     fig, axes = plt.subplots(len(panels), 1, figsize=(8, 2.2 * len(panels)), sharex=True)
     for ax, (key, ref_key, ylabel) in zip(np.atleast_1d(axes), panels):
         for i, (label, (t, out)) in enumerate(runs.items()):
-            v = _get(out, signals, key)
+            v = signal(out, signals, key)
             if v is not None:
                 ax.plot(t, v, lw=1.0, label=label)
-            r = _get(out, signals, ref_key) if ref_key else None
+            r = signal(out, signals, ref_key) if ref_key else None
             if r is not None and i == 0:
                 ax.plot(t[:-1], r[1:], "k--", lw=0.9, label="reference" if "hat" not in key else "true")
         ax.set_ylabel(ylabel)
@@ -92,8 +89,8 @@ def plot_observer(runs: Runs, signals: dict[str, str], path: Path) -> Path:
     fig, axes = plt.subplots(3, 1, figsize=(8, 6.6), sharex=True)
     for ax, axis, unit in zip(axes, "uvr", ("N", "N", "N.m")):
         for i, (label, (t, out)) in enumerate(runs.items()):
-            true = _get(out, signals, f"plant.tau_d{axis}")
-            est = _get(out, signals, f"controller.tau_d{axis}_hat")
+            true = signal(out, signals, f"plant.tau_d{axis}")
+            est = signal(out, signals, f"controller.tau_d{axis}_hat")
             if true is not None and i == 0:
                 ax.plot(t, true, "k--", lw=1.0, label="true")
             if est is not None:
@@ -110,8 +107,8 @@ def plot_error(runs: Runs, signals: dict[str, str], path: Path) -> Path:
     """Position error |(x, y) - reference| at each sample (log scale)."""
     fig, ax = plt.subplots(figsize=(8, 3.2))
     for label, (t, out) in runs.items():
-        x, y = _get(out, signals, "plant.x"), _get(out, signals, "plant.y")
-        xr, yr = _get(out, signals, "controller.x_ref"), _get(out, signals, "controller.y_ref")
+        x, y = signal(out, signals, "plant.x"), signal(out, signals, "plant.y")
+        xr, yr = signal(out, signals, "controller.x_ref"), signal(out, signals, "controller.y_ref")
         if all(s is not None for s in (x, y, xr, yr)) and len(t) > 1:
             ax.semilogy(t[:-1], np.hypot(x[:-1] - xr[1:], y[:-1] - yr[1:]) + 1e-6, lw=1.0, label=label)
     ax.set_xlabel("t [s]")
