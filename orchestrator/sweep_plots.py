@@ -8,10 +8,17 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
+from orchestrator.metrics import METRICS
 from orchestrator.sweep_spec import Summary
 
 MARKERS = "osD^v<>"
 DASHES = ("-", "--", ":", "-.")
+
+
+def metric_unit(metric: str) -> str:
+    """" [unit]" of a metric of orchestrator.metrics.METRICS ("" for a count or another metric)."""
+    unit, comma, _ = METRICS.get(metric, "").partition(",")
+    return f" [{unit}]" if comma and " " not in unit else ""
 
 
 def _metric(row: dict, metric: str) -> float:
@@ -45,7 +52,7 @@ def summary_figure(rows: list[dict], summary: Summary, title: str = "") -> Figur
     panels = 3 if summary.amplitude else 1
     fig = Figure(figsize=(5.0 * panels, 4.2), layout="constrained")
     axes = fig.subplots(1, panels, squeeze=False)[0]
-    unit = " [m]" if "error" in summary.metric else ""
+    unit = metric_unit(summary.metric)
 
     ax = axes[0]
     data, labels = [], []

@@ -5,6 +5,7 @@ from pathlib import Path
 
 import pytest
 
+from orchestrator.sweep_plots import metric_unit
 from orchestrator.sweep_spec import SweepError, case_key, expand, load_sweep
 
 BASE = 'scenario = "scenario.toml"\n'
@@ -123,3 +124,9 @@ def test_shipped_monte_carlo_sweep_draws_the_same_conditions_for_both_methods():
     method_i = [c.overrides for c in cases if c.variant == "method_I"]
     assert proposed == method_i and len({o["plant.y0"] for o in proposed}) == 16
     assert all(-4.0 <= o["plant.x0"] < 0.0 and 0.1 <= o["plant.dist_u_omega"] < 0.4 for o in proposed)
+
+
+@pytest.mark.parametrize("metric, label", [("rms_position_error", " [m]"), ("observer_rms_error_u", " [N]"),
+                                           ("peak_tau_r", " [N.m]"), ("solver_failures", "")])
+def test_summary_axis_label_carries_the_metric_unit(metric, label):
+    assert metric_unit(metric) == label
