@@ -45,14 +45,14 @@ def lyapunov_terminal(At, Bt, K, Qhat, R, kappa) -> np.ndarray | None:
     """P (8, 8) solving eq. 21 (direct Kronecker method), or None without a positive-definite solution."""
     n = At.shape[0]
     a = kappa * (At + Bt @ K).T
-    lhs = np.eye(n * n) - np.multiply.outer(a, a).transpose(0, 2, 1, 3).reshape(n * n, n * n)
+    lhs = np.multiply.outer(-a, a).transpose(0, 2, 1, 3).reshape(n * n, n * n)  # a copy: updated in place
+    lhs.flat[::n * n + 1] += 1.0  # I - kron(a, a)
     try:
         P = np.linalg.solve(lhs, (Qhat + K.T @ R @ K).ravel()).reshape(n, n)
-        P = 0.5 * (P + P.T)
-        np.linalg.cholesky(P)
     except np.linalg.LinAlgError:
         return None
-    return P
+    P = 0.5 * (P + P.T)
+    return P if _potrf(P, lower=1, clean=0)[1] == 0 else None  # positive definite
 
 
 def eq21_residual(At, Bt, K, P, Qhat, R, kappa) -> float:
