@@ -205,6 +205,14 @@ def format_report(report: Mapping) -> str:
 REALTIME_KEYS = ("factor", "controller", "sample_period")
 
 
+def _positive(table: Mapping, key: str, expected: str) -> float | None:
+    """table[key] if it is a number > 0, None if absent; ScenarioError saying `expected` otherwise."""
+    value = table.get(key)
+    if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0):
+        raise ScenarioError(f"[realtime]: {key} must be {expected}, got {value!r}")
+    return value
+
+
 def monitor_from_scenario(scenario: object, resolved: Mapping[str, object], factor: float | None = None) -> TimingMonitor:
     """The TimingMonitor of a scenario: its `[realtime]` table, overridden by `factor`.
 
@@ -225,13 +233,12 @@ def monitor_from_scenario(scenario: object, resolved: Mapping[str, object], fact
     names = [s.name for s in scenario.fmus]
     if "controller" in table and controller not in names:
         raise ScenarioError(f"[realtime]: controller {controller!r} is not an FMU instance (instances: {', '.join(names)})")
-    period = table.get("sample_period")
-    if period is not None and (isinstance(period, bool) or not isinstance(period, (int, float)) or not period > 0):
-        raise ScenarioError(f"[realtime]: sample_period must be a number of seconds > 0, got {period!r}")
+    period = _positive(table, "sample_period", "a number of seconds > 0")
+    scenario_factor = _positive(table, "factor", "a number > 0 (1 = real time, 10 = ten times faster)")
     if period is None and controller in resolved:
         spec = next(s for s in scenario.fmus if s.name == controller)
         start = {v.name: v.start for v in resolved[controller].description.modelVariables}
         period = spec.parameters.get("sample_time", start.get("sample_time"))
     period = max(float(period), h) if period is not None else h
-    return TimingMonitor(h, sample_period=period, factor=factor if factor is not None else table.get("factor"),
+    return TimingMonitor(h, sample_period=period, factor=factor if factor is not None else scenario_factor,
                          controller=controller)

@@ -193,7 +193,9 @@ def test_an_event_sets_an_input_of_the_usv_plant_at_exactly_its_time():
 
 @pytest.mark.parametrize("table, message", [({"factor": 1.0, "speed": 2}, "unknown key(s) speed"),
                                             ({"controller": "ctrl"}, "'ctrl' is not an FMU instance"),
-                                            ({"sample_period": 0}, "sample_period must be")])
+                                            ({"sample_period": 0}, "sample_period must be"),
+                                            ({"factor": "fast"}, "factor must be a number > 0"),
+                                            ({"factor": 0}, "factor must be a number > 0")])
 def test_bad_realtime_tables_fail_when_the_scenario_loads(fmus, table, message):
     with pytest.raises(ScenarioError, match=re.escape(message)):
         scenario(fmus, realtime=table)
