@@ -26,7 +26,11 @@ def add_parser(subparsers) -> None:
 def _signals(folder: Path, columns) -> dict[str, str]:
     meta = folder / results.METRICS_JSON
     if meta.is_file():
-        return json.loads(meta.read_text()).get("signals", {})
+        try:
+            return json.loads(meta.read_text()).get("signals", {})
+        except json.JSONDecodeError as exc:
+            raise UsvCosimError(f"{str(meta)!r} is not valid JSON ({exc}): delete it (the plots then "
+                                "assume the contract's names) or write it again with `usv-cosim run`") from exc
     # without metrics.json, assume the contract's names on instances `plant` and `controller`
     return {c: c for c in columns}
 
@@ -44,11 +48,12 @@ def cmd_plot(args) -> int:
     if not runs_dirs:
         raise UsvCosimError(f"no {results.RESULTS_CSV} in {str(folder)!r} or its subfolders "
                             "(write one with `usv-cosim run` or `usv-cosim compare`)")
+    out_dir = results.output_folder(args.out or folder)
     runs, signals = {}, {}
     for d in runs_dirs:
-        t, out = results.read_csv(d / results.RESULTS_CSV)
-        runs[d.name] = (t, out)
-        signals = signals or _signals(d, out)
-    for path in plots.plot_all(runs, signals, results.output_folder(args.out or folder)):
+        t, outputs = results.read_csv(d / results.RESULTS_CSV)
+        runs[d.name] = (t, outputs)
+        signals = signals or _signals(d, outputs)
+    for path in plots.plot_all(runs, signals, out_dir):
         print(path)
     return 0

@@ -127,7 +127,11 @@ def check_manifest(out_dir: Path, sweep: Sweep) -> None:
     path = Path(out_dir) / MANIFEST
     manifest = {"sweep": sweep.path.name, "scenario": sweep.scenario.name}
     if path.exists():
-        old = json.loads(path.read_text())
+        try:
+            old = json.loads(path.read_text())
+        except json.JSONDecodeError as exc:
+            raise SweepError(f"{path} is not valid JSON ({exc}): give another --out, or delete it "
+                             "if the folder holds this sweep") from exc
         if old.get("scenario") != manifest["scenario"]:
             raise SweepError(f"{out_dir} holds a sweep of scenario {old.get('scenario')!r}, not {manifest['scenario']!r}: "
                              "give another --out")

@@ -103,6 +103,7 @@ def test_every_command_has_help_with_an_example(capsys):
     (["plot", "{dir}/absent"], "results folder '{dir}/absent' does not exist"),
     (["plot", "{dir}", "--out", "{file}"], "output folder '{file}'"),
     (["plot", "{garbled}"], "is not a usv-cosim results.csv (could not convert"),
+    (["plot", "{dir}"], "metrics.json' is not valid JSON"),
     (["sweep", "{dir}"], "sweep file {dir} is a folder, not a file"),
 ])
 def test_bad_paths_are_one_message_with_exit_code_2(tmp_path, test_fmus, capsys, argv, message):
@@ -112,6 +113,7 @@ def test_bad_paths_are_one_message_with_exit_code_2(tmp_path, test_fmus, capsys,
     garbled.mkdir()
     (garbled / results.RESULTS_CSV).write_text("time,plant.x\n0.0,oops\n")
     (folder / results.RESULTS_CSV).write_text("time,plant.x\n0.0,1.0\n0.1,1.0\n")
+    (folder / results.METRICS_JSON).write_text('{"signals": ')
     names = {"dir": str(folder), "file": str(tmp_path / "a_file.txt"), "garbled": str(garbled),
              "scenario": str(write(tmp_path, test_fmus))}
     (tmp_path / "a_file.txt").write_text("not an FMU, not a folder\n")
