@@ -5,6 +5,7 @@ from pathlib import Path
 
 import pytest
 
+from orchestrator.sweep_exec import MANIFEST, check_manifest
 from orchestrator.sweep_plots import metric_unit
 from orchestrator.sweep_spec import SweepError, case_key, expand, load_sweep
 
@@ -130,3 +131,11 @@ def test_shipped_monte_carlo_sweep_draws_the_same_conditions_for_both_methods():
                                            ("peak_tau_r", " [N.m]"), ("solver_failures", "")])
 def test_summary_axis_label_carries_the_metric_unit(metric, label):
     assert metric_unit(metric) == label
+
+
+def test_corrupt_manifest_is_named_with_the_fix(tmp_path):
+    sweep = load_sweep(write(tmp_path, GRID))
+    (tmp_path / "out").mkdir()
+    (tmp_path / "out" / MANIFEST).write_text("{")
+    with pytest.raises(SweepError, match=r"sweep.json is not valid JSON .*give another --out"):
+        check_manifest(tmp_path / "out", sweep)
