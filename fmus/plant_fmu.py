@@ -21,11 +21,11 @@ the next (no step-size history): FMU get/set state is exact.
 
 Why hand-written numerics (measured on Case I, 0.1 s steps, a shared loaded machine):
 scipy's integrators at this size cost their Python overhead, not arithmetic. Per step,
-solve_ivp DOP853 rtol 1e-10 (the previous plant) ~500 us; odeint (LSODA, analytic
-Jacobian) ~370 us and 2e-7 off at 0.01 s steps; ode('dop853') reused ~200 us. This
-integrator, plain floats in one loop, ~95 us while the boat spins at up to 17 rad/s
-and 40-80 us in a Case I closed loop (5-7x faster). Error after 10 s of Case I against
-DOP853 at rtol 1e-13: <= 8.4e-9 for steps of 0.01 to 1 s (previous plant 1.0e-9;
+solve_ivp DOP853 rtol 1e-10 ~500 us; odeint (LSODA, analytic Jacobian) ~370 us and
+2e-7 off at 0.01 s steps; ode('dop853') reused ~200 us. This integrator, plain floats
+in one loop, ~95 us while the boat spins at up to 17 rad/s and 40-80 us in a Case I
+closed loop (5-7x faster than solve_ivp). Error after 10 s of Case I against DOP853 at
+rtol 1e-13: <= 8.4e-9 for steps of 0.01 to 1 s (solve_ivp DOP853 rtol 1e-10: 1.0e-9;
 the spec is 1e-6). Figures: `python -m benchmarks.run --only bench_fmus`. The plant
 imports neither scipy nor numpy, so it does not load scipy.optimize, scipy.fft or
 their _uarray into a host.
