@@ -35,7 +35,7 @@ from dataclasses import dataclass
 from types import SimpleNamespace
 
 from orchestrator.links import nearest_names, target_name
-from orchestrator.errors import ScenarioError
+from orchestrator.errors import ScenarioError, reject_unknown_keys
 from orchestrator.master import Manipulator
 
 ACTIONS = ("set", "override", "scale", "release")
@@ -122,9 +122,7 @@ def parse_events(
         where = f"events[{i}]"
         if not isinstance(entry, dict):
             raise EventError(f"{where}: must be a table with 'time' and one of {', '.join(ACTIONS)}")
-        unknown = sorted(set(entry) - set(EVENT_KEYS))
-        if unknown:
-            raise EventError(f"{where}: unknown key(s) {', '.join(unknown)}; allowed: {', '.join(EVENT_KEYS)}")
+        reject_unknown_keys(entry, EVENT_KEYS, where, EventError)
         actions = [a for a in ACTIONS if a in entry]
         if len(actions) != 1:
             raise EventError(f"{where}: give exactly one of {', '.join(ACTIONS)} (got {', '.join(actions) or 'none'})")

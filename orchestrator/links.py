@@ -35,7 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from orchestrator.errors import ScenarioError
+from orchestrator.errors import ScenarioError, reject_unknown_keys
 from orchestrator.master import Manipulator
 
 
@@ -88,9 +88,7 @@ def parse_links(table: object, targets: Iterable[str]) -> list[LinkSpec]:
         where = f"links[{i}]"
         if not isinstance(entry, dict):
             raise LinkError(f"{where}: must be a table ([[links]] with keys {', '.join(LINK_KEYS)})")
-        unknown = sorted(set(entry) - set(LINK_KEYS))
-        if unknown:
-            raise LinkError(f"{where}: unknown key(s) {', '.join(unknown)}; allowed: {', '.join(LINK_KEYS)}")
+        reject_unknown_keys(entry, LINK_KEYS, where, LinkError)
         if "to" not in entry:
             raise LinkError(f"{where}: missing 'to', the target input(s) \"instance.variable\"")
         to = entry["to"]

@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from orchestrator.errors import ScenarioError
+from orchestrator.errors import ScenarioError, reject_unknown_keys
 from orchestrator.master import Observer
 
 PERCENTILES = (50, 95, 99)
@@ -224,9 +224,7 @@ def monitor_from_scenario(scenario: object, resolved: Mapping[str, object], fact
     table = scenario.extras.get("realtime", {})
     if not isinstance(table, dict):
         raise ScenarioError("'realtime' must be a table: write it as [realtime]")
-    unknown = sorted(set(table) - set(REALTIME_KEYS))
-    if unknown:
-        raise ScenarioError(f"[realtime]: unknown key(s) {', '.join(unknown)}; allowed: {', '.join(REALTIME_KEYS)}")
+    reject_unknown_keys(table, REALTIME_KEYS, "[realtime]")
     h = scenario.experiment.step_size
     role = next((s.name for s in scenario.fmus if s.role == "controller"), "controller")
     controller = table.get("controller", role)
