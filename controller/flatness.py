@@ -34,7 +34,8 @@ def reference(derivs: np.ndarray, params: VesselParams, previous_heading: float,
     previous_heading (rad): the last reference heading, used for unwrapping and for the
     heading hold at low speed.
     """
-    (x, y), (xd, yd), (xdd, ydd), (xddd, yddd) = np.asarray(derivs, dtype=float).tolist()  # Python floats: cheaper scalar math
+    # Python floats: scalar math on them is cheaper than on numpy scalars
+    (x, y), (xd, yd), (xdd, ydd), (xddd, yddd) = np.asarray(derivs, dtype=float).tolist()
     s2 = xd * xd + yd * yd
     speed = math.sqrt(s2)
     if speed < hold_speed:

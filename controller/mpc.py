@@ -76,7 +76,7 @@ def powers(At: np.ndarray, n: int) -> np.ndarray:
 
 
 def _csc_pattern(mask: np.ndarray) -> tuple[sp.csc_matrix, np.ndarray]:
-    """A CSC matrix with the sparsity `mask` (explicit zeros kept) and the flat (C-order) dense indices in data order."""
+    """A CSC matrix with the sparsity `mask` (explicit zeros kept) and the flat dense indices in data order."""
     cols, rows = np.nonzero(mask.T)  # column-major order = CSC data order
     indptr = np.concatenate([[0], np.cumsum(np.bincount(cols, minlength=mask.shape[1]))])
     return sp.csc_matrix((np.zeros(len(rows)), rows, indptr), shape=mask.shape), rows * mask.shape[1] + cols
@@ -138,7 +138,8 @@ class _Problem:
             E = E[self.row_map]
             P = P * D[:, None] * D[None, :]
             q, l, u = D * q, E * l, E * u
-        c = 1.0 / min(max(np.abs(P).max(axis=0).sum() / self.n, np.abs(q).max(), 1e-4), 1e4)  # sum / n: np.mean's value, less overhead
+        # OSQP's cost scaling; sum / n is np.mean's value at a fraction of its call overhead
+        c = 1.0 / min(max(np.abs(P).max(axis=0).sum() / self.n, np.abs(q).max(), 1e-4), 1e4)
         Px, qs = P.take(self.P_idx), c * q
         Px *= c
         l, u = np.maximum(l, -OSQP_INFTY), np.minimum(u, OSQP_INFTY)
@@ -329,7 +330,7 @@ class MPC:
             plan, slack = self.qp_full.x[:nu], self.qp_full.x[nu:]
         t2 = time.perf_counter()
         if ok:  # ADMM meets bounds to its tolerance: the increments are clipped into the box exactly
-            self.plan, self.failures = np.minimum(np.maximum(plan, self.box_l), self.box_u), 0  # np.clip, less overhead
+            self.plan, self.failures = np.minimum(np.maximum(plan, self.box_l), self.box_u), 0  # = np.clip, faster
             du0 = self.plan[:N_U].copy()
         else:
             self.failures += 1

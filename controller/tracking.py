@@ -261,7 +261,7 @@ class TrackingController:
         P = None if self.terminal is None else self.terminal.weight(chi_R[3], chi_R[5], chi_R[2])
         t_lin = time.perf_counter()
         qp = self.mpc.solve(err, self.tau_err, Ad, Bd, P, offset)
-        tau = np.minimum(np.maximum(offset + self.tau_err + qp.du0, self.tau_min), self.tau_max)  # np.clip, less overhead
+        tau = np.minimum(np.maximum(offset + self.tau_err + qp.du0, self.tau_min), self.tau_max)  # = np.clip, faster
         self.tau_err = tau - offset
         if delayed:
             self.applied = np.vstack([self.applied[1:], tau])
