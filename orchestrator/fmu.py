@@ -70,7 +70,9 @@ def model_description(path: Path) -> ModelDescription:
                                 "a zip archive holding modelDescription.xml") from exc
     md = _descriptions[key]
     if md.fmiVersion != "2.0" or md.coSimulation is None:
-        raise ScenarioError(f"FMU {str(path)!r} is not an FMI 2.0 co-simulation FMU")
+        kind = f"FMI {md.fmiVersion}" + (" co-simulation" if md.coSimulation is not None else " model exchange")
+        raise ScenarioError(f"FMU {str(path)!r} is an {kind} FMU: usv-cosim runs FMI 2.0 co-simulation "
+                            "FMUs only (export the model as one)")
     return md
 
 
