@@ -61,20 +61,6 @@ def augment(Ad: np.ndarray, Bd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return At, Bt
 
 
-def powers(At: np.ndarray, n: int) -> np.ndarray:
-    """A^0 .. A^n stacked (n+1, 8, 8), by doubling (ceil(log2 n) batched products)."""
-    pw = np.empty((n + 1,) + At.shape)
-    pw[0] = 0.0
-    pw[0].flat[::At.shape[0] + 1] = 1.0
-    pw[1] = At
-    have = 2  # pw[:have] filled
-    while have <= n:
-        take = min(have - 1, n + 1 - have)
-        pw[have:have + take] = pw[1:1 + take] @ pw[have - 1]
-        have += take
-    return pw
-
-
 def _csc_pattern(mask: np.ndarray) -> tuple[sp.csc_matrix, np.ndarray]:
     """A CSC matrix with the sparsity `mask` (explicit zeros kept) and the flat dense indices in data order."""
     cols, rows = np.nonzero(mask.T)  # column-major order = CSC data order

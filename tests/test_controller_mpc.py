@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from controller.mpc import MPC, augment, discretise, powers
+from controller.mpc import MPC, augment, discretise
 from controller.terminal import TerminalCost, decreases, eq21_residual, kappa_limit, lqr_gain, lyapunov_terminal, rotation
 from controller.tracking import preset
 from controller.vessel import VesselParams, jacobians
@@ -65,13 +65,6 @@ def test_reused_weight_keeps_the_decrease_property_along_a_moving_point():
 def test_kappa_outside_the_window_is_an_error_naming_it(kappa):
     with pytest.raises(ValueError, match=f"kappa = {kappa}"):
         _terminal(kappa).check(0.1, 0.0)
-
-
-def test_powers_by_doubling():
-    At, _ = augment(*_model())
-    pw = powers(At, 10)
-    for n in range(11):
-        np.testing.assert_allclose(pw[n], np.linalg.matrix_power(At, n), rtol=1e-12, atol=1e-12)
 
 
 def test_condensed_prediction_equals_forward_simulation():
