@@ -67,6 +67,19 @@ def _record_case1(fmus, steps: int) -> tuple[np.ndarray, np.ndarray]:
     return np.array(states), np.array(commands)
 
 
+def _timed_exchange(slave, vr_in, values, vr_out, k, t_fmu, t_io):
+    """setReal, doStep(k h, h), getReal through fmpy; stores the doStep time in t_fmu[k] and the
+    set + get time in t_io[k] (s); returns the outputs read."""
+    t0 = time.perf_counter()
+    slave.setReal(vr_in, values)
+    t1 = time.perf_counter()
+    slave.doStep(k * H, H)
+    t2 = time.perf_counter()
+    out = slave.getReal(vr_out)
+    t_fmu[k], t_io[k] = t2 - t1, (t1 - t0) + (time.perf_counter() - t2)
+    return out
+
+
 def controller_figures(fmus, samples: int = 300) -> list[Figure]:
     states = _record_case1(fmus, samples)[0]
     fmu = Instance(fmus["USVController"], "bench_ctrl", extract(str(fmus["USVController"])))
@@ -79,14 +92,7 @@ def controller_figures(fmus, samples: int = 300) -> list[Figure]:
         y_list = list(y)
 
         def through_fmu():
-            t0 = time.perf_counter()
-            slave.setReal(vr_in, y_list)
-            t1 = time.perf_counter()
-            slave.doStep(k * H, H)
-            t2 = time.perf_counter()
-            tau = slave.getReal(vr_out)
-            t_fmu[k], t_io[k] = t2 - t1, (t1 - t0) + (time.perf_counter() - t2)
-            return tau
+            return _timed_exchange(slave, vr_in, y_list, vr_out, k, t_fmu, t_io)
 
         def called_directly():
             start = time.perf_counter()
@@ -147,14 +153,7 @@ def plant_figures(fmus, steps: int = 500) -> list[Figure]:
         tau = [10.0 * np.sin(0.05 * k), 2.0 * np.cos(0.05 * k)]
 
         def through_fmu():
-            t0 = time.perf_counter()
-            slave.setReal(vr_in, tau)
-            t1 = time.perf_counter()
-            slave.doStep(k * H, H)
-            t2 = time.perf_counter()
-            y = slave.getReal(vr_out)
-            t_fmu[k], t_io[k] = t2 - t1, (t1 - t0) + (time.perf_counter() - t2)
-            return y
+            return _timed_exchange(slave, vr_in, tau, vr_out, k, t_fmu, t_io)
 
         def called_directly():
             start = time.perf_counter()
