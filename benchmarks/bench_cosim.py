@@ -42,7 +42,7 @@ def _python(code: str, timeout: float = 900.0) -> dict:
 
 def _warm_run(scenario: str) -> dict:
     """Ours, process start excluded: a warm-up run, then the timed run, in this process."""
-    from orchestrator.master import Observer
+    from orchestrator.sim.hooks import Observer
     from orchestrator.runner import run_scenario
 
     class DoStepTime(Observer):
@@ -82,8 +82,9 @@ from libcosimpy.CosimExecution import CosimExecution
 from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
 from libcosimpy.CosimObserver import CosimObserver
 from libcosimpy.CosimSlave import CosimLocalSlave
-from orchestrator import fmu as F
-from orchestrator.scenario import check_scenario, load_scenario
+from orchestrator import fmi as F
+from orchestrator.bind import check_scenario
+from orchestrator.spec.scenario import load_scenario
 
 log_output_level(CosimLogLevel.ERROR)
 sc = load_scenario({scenario!r}).with_variant("proposed")
@@ -120,7 +121,7 @@ from orchestrator.runner import run_scenario
 def rss_mb():
     with open("/proc/self/statm") as fh:
         return int(fh.read().split()[1]) * resource.getpagesize() / 2**20
-import orchestrator.master, orchestrator.plots, numpy, scipy, fmpy  # the imports a run needs
+import orchestrator.sim.master, orchestrator.report.plots, numpy, scipy, fmpy  # the imports a run needs
 after_imports = rss_mb()
 res = run_scenario("scenarios/case2_sine.toml", variant="proposed")
 assert res.status == "ok", res.error

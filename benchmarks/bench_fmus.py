@@ -28,7 +28,7 @@ from benchmarks.common import Figure
 from controller import trajectory
 from controller.tracking import TrackingController, preset
 from fmus.build import ensure_built
-from fmus.host import Instance
+from orchestrator.fmi import Instance
 from fmus.plant_fmu import RTOL, USVPlant, usv_rhs
 
 BUILD = Path(__file__).resolve().parents[1] / "build" / "fmus"

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from benchmarks.common import Figure
 from orchestrator.sweep_exec import dask_client, execute, local_cluster, run_cosim_case
-from orchestrator.sweep_spec import expand, load_sweep
+from orchestrator.spec.sweep import expand, load_sweep
 
 CASE1 = Path(__file__).resolve().parents[1] / "scenarios" / "case1_line.toml"
 N_CASES = 24

@@ -25,11 +25,3 @@ def require_file(path: Path, what: str, hint: str, error: type[UsvCosimError] = 
         return path
     problem = "is a folder, not a file" if path.is_dir() else "does not exist"
     raise error(f"{what} {problem}: {hint}")
-
-
-def reject_unknown_keys(table: dict, allowed: tuple[str, ...], where: str,
-                        error: type[UsvCosimError] = ScenarioError) -> None:
-    """`error` "<where>: unknown key(s) ...; allowed: ..." if `table` has a key not in `allowed`."""
-    unknown = sorted(set(table) - set(allowed))
-    if unknown:
-        raise error(f"{where}: unknown key(s) {', '.join(unknown)}; allowed: {', '.join(allowed)}")

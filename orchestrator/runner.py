@@ -1,7 +1,11 @@
 """Run a scenario (one variant) and collect its results: `run_scenario`, `compare_scenario`.
 
+The one place that wires the layers: spec (orchestrator.spec) -> FMUs (orchestrator.bind,
+orchestrator.fmi) -> the master with its manipulators and observers (orchestrator.sim)
+-> files, metrics, plots (orchestrator.report).
+
 Usable from Dask workers: inputs and the RunResult are picklable, there is no global state
-beyond a per-process cache of extracted FMUs (orchestrator.fmu), and every run creates
+beyond a per-process cache of extracted FMUs (orchestrator.fmi), and every run creates
 and frees its own FMU instances.
 """
 from __future__ import annotations
@@ -12,15 +16,18 @@ from pathlib import Path
 
 import numpy as np
 
-from orchestrator import plots, results
+from orchestrator.bind import ResolvedFMU, check_scenario, sample_period, scenario_events
 from orchestrator.errors import FMUError
-from orchestrator.events import events_from_scenario
-from orchestrator.links import links_from_scenario
-from orchestrator.master import Manipulator, Master, Observer
-from orchestrator.metrics import compute_metrics, signal_columns
-from orchestrator.realtime import monitor_from_scenario, write_timing
-from orchestrator.recorder import Progress, Recorder
-from orchestrator.scenario import Scenario, check_scenario, load_scenario
+from orchestrator.report import files, plots
+from orchestrator.report.metrics import compute_metrics, signal_columns
+from orchestrator.report.timing import write_timing
+from orchestrator.sim.events import EventSchedule
+from orchestrator.sim.hooks import Manipulator, Observer
+from orchestrator.sim.links import LinkImpairments
+from orchestrator.sim.master import Master
+from orchestrator.sim.pacing import TimingMonitor
+from orchestrator.sim.recorder import Progress, Recorder
+from orchestrator.spec.scenario import Scenario, load_scenario
 
 
 @dataclass
@@ -55,6 +62,30 @@ def prepare(scenario: Scenario | str | Path, variant: str | None = None,
     return sc.with_variant(variant).with_overrides(overrides)
 
 
+@dataclass
+class HILHooks:
+    """The runtime objects of a scenario's HIL specs: the link impairments, then the event
+    schedule (those present), the timing monitor (pacing), and the notes on how link
+    delays and event times were put on the step grid."""
+
+    manipulators: list[Manipulator]
+    monitor: TimingMonitor
+    notes: list[str]
+
+
+def hil_hooks(sc: Scenario, resolved: dict[str, ResolvedFMU], realtime: float | None = None) -> HILHooks:
+    """The HILHooks of a checked scenario; realtime: the pacing factor (None: the
+    scenario's [realtime] factor, if any)."""
+    h, hil = sc.experiment.step_size, sc.hil
+    links = LinkImpairments(hil.links, h, hil.seed) if hil.links else None
+    events, notes = scenario_events(sc, resolved)
+    controller, period = sample_period(sc, resolved)
+    monitor = TimingMonitor(h, sample_period=period, controller=controller,
+                            factor=realtime if realtime is not None else hil.realtime.factor)
+    manipulators = [m for m in (links, EventSchedule(events) if events else None) if m is not None]
+    return HILHooks(manipulators, monitor, [*(links.notes if links is not None else []), *notes])
+
+
 def run_scenario(scenario: Scenario | str | Path, variant: str | None = None,
                  overrides: dict | None = None, out_dir: str | Path | None = None,
                  progress: bool = False, manipulators: list[Manipulator] = (),
@@ -71,12 +102,9 @@ def run_scenario(scenario: Scenario | str | Path, variant: str | None = None,
     sc = prepare(scenario, variant, overrides)
     resolved = check_scenario(sc)
     if out_dir is not None:
-        results.output_folder(out_dir)
-    links = links_from_scenario(sc)
-    events, notes = events_from_scenario(sc, resolved)
-    monitor = monitor_from_scenario(sc, resolved, realtime)
-    notes = [*(links.notes if links is not None else []), *notes]
-    manipulators = [*manipulators, *(m for m in (links, events) if m is not None)]
+        files.output_folder(out_dir)
+    hooks = hil_hooks(sc, resolved, realtime)
+    manipulators, monitor, notes = [*manipulators, *hooks.manipulators], hooks.monitor, hooks.notes
     recorder = Recorder(sc.experiment.n_steps)
     obs = [recorder, *observers]
     if progress:
@@ -105,9 +133,9 @@ def run_scenario(scenario: Scenario | str | Path, variant: str | None = None,
 
 def write_run(result: RunResult) -> None:
     """results.csv, metrics.json, the PNG plots and timing.json/.csv/.png into result.out_dir."""
-    out = results.output_folder(result.out_dir)
-    results.write_csv(out / results.RESULTS_CSV, result.time, result.outputs)
-    results.write_metrics(out / results.METRICS_JSON, result.metrics, scenario=result.scenario,
+    out = files.output_folder(result.out_dir)
+    files.write_csv(out / files.RESULTS_CSV, result.time, result.outputs)
+    files.write_metrics(out / files.METRICS_JSON, result.metrics, scenario=result.scenario,
                           variant=result.variant, status=result.status, error=result.error,
                           signals=result.signals)
     if len(result.time) > 1:
@@ -125,7 +153,7 @@ def compare_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None
     realtime: as for run_scenario."""
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     names = variants or list(sc.variants) or [None]
-    out = results.output_folder(out_dir) if out_dir is not None else None
+    out = files.output_folder(out_dir) if out_dir is not None else None
     runs = {}
     for name in names:
         sub = out / (name or "base") if out is not None else None
@@ -134,5 +162,5 @@ def compare_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None
         ok = {k: (r.time, r.outputs) for k, r in runs.items() if len(r.time) > 1}
         if ok:
             plots.plot_all(ok, next(iter(runs.values())).signals, out)
-        (out / "metrics.md").write_text(results.metrics_table({k: r.metrics for k, r in runs.items()}) + "\n")
+        (out / "metrics.md").write_text(files.metrics_table({k: r.metrics for k, r in runs.items()}) + "\n")
     return runs

@@ -1,7 +1,4 @@
-"""Monte Carlo and parameter sweeps on Dask: `usv-cosim sweep SWEEP.toml`.
-
-example: usv-cosim sweep scenarios/sweep_robustness.toml --workers 2 --out results/robustness
-example: usv-cosim sweep SWEEP.toml --scheduler tcp://10.0.0.5:8786     # an existing cluster
+"""Monte Carlo and parameter sweeps on Dask: `run_sweep` (the CLI: `usv-cosim sweep`).
 
 Each case is one co-simulation through the FMUs in a Dask worker process (a local
 cluster of worker processes by default). The output folder holds `cases.jsonl` (every
@@ -9,22 +6,21 @@ finished case, appended as it ends), `results.csv` (one row a case: its paramete
 status, error and metrics) and `summary.png`. Running the same command again resumes:
 cases already recorded are not run again. With `--scheduler`, the workers must see the
 sweep's scenario and FMU files at the same paths (a shared file system).
-The sweep file format is documented in `orchestrator.sweep_spec`.
+The sweep file format is documented in `orchestrator.spec.sweep`.
 """
 from __future__ import annotations
 
-import argparse
 import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
-from orchestrator.errors import ScenarioError
-from orchestrator.results import output_folder
-from orchestrator.scenario import check_scenario, load_scenario
+from orchestrator.bind import check_scenario
+from orchestrator.report.files import output_folder
+from orchestrator.report.sweep_plots import write_summary
+from orchestrator.spec.scenario import load_scenario
+from orchestrator.spec.sweep import Case, Sweep, SweepError, expand
 from orchestrator.sweep_exec import (TABLE, CaseFn, check_manifest, dask_client, execute, run_cosim_case,
                                      table_rows, write_table)
-from orchestrator.sweep_plots import write_summary
-from orchestrator.sweep_spec import Case, Sweep, SweepError, expand, load_sweep
 
 SUMMARY_PLOT = "summary.png"
 
@@ -121,33 +117,3 @@ def run_sweep(sweep: Sweep, out_dir: str | Path, *, workers: int | None = None, 
 
 def _no_nominal(parameter: str, variant: str | None) -> float:
     raise SweepError(f"a factor axis on {parameter} needs nominal values: pass nominal= to run_sweep")
-
-
-def add_parser(subparsers) -> argparse.ArgumentParser:
-    """Add the `sweep` subcommand to the CLI's subparsers."""
-    parser = subparsers.add_parser(
-        "sweep", help="run a Monte Carlo / parameter sweep on Dask",
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("sweep_file", metavar="SWEEP.toml", type=Path, help="sweep file (format: orchestrator/sweep_spec.py)")
-    parser.add_argument("--workers", metavar="N", type=int, default=None, help="worker processes of the local cluster (default: one a core)")
-    parser.add_argument("--scheduler", metavar="ADDRESS", default=None,
-                        help="address of an existing Dask scheduler, e.g. tcp://host:8786 (instead of a local cluster)")
-    parser.add_argument("--out", metavar="DIR", type=Path, default=None, help="output folder (default: results/sweeps/<sweep name>)")
-    parser.add_argument("--retry-failed", action="store_true", help="run the recorded failed cases again")
-    parser.set_defaults(func=main)
-    return parser
-
-
-def main(args: argparse.Namespace) -> int:
-    """Run the `sweep` subcommand; prints a one-line account and the output paths."""
-    sweep = load_sweep(args.sweep_file)
-    out = args.out or Path("results") / "sweeps" / sweep.path.stem
-    try:
-        result = run_sweep(sweep, out, workers=args.workers, scheduler=args.scheduler, retry_failed=args.retry_failed)
-    except ScenarioError as exc:
-        raise SweepError(f"{sweep.path}: {exc}") from exc
-    print(f"{len(result.rows)} cases: {result.ran} run, {result.resumed} resumed, {result.failed} failed")
-    print(f"table: {result.table}")
-    if result.plot:
-        print(f"summary plot: {result.plot}")
-    return 0

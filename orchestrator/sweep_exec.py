@@ -20,7 +20,7 @@ import dask
 from distributed import Client, LocalCluster, as_completed
 from tqdm import tqdm
 
-from orchestrator.sweep_spec import Case, Sweep, SweepError
+from orchestrator.spec.sweep import Case, Sweep, SweepError
 
 RECORDS = "cases.jsonl"
 TABLE = "results.csv"
@@ -38,7 +38,7 @@ def run_cosim_case(scenario: str, variant: str | None, overrides: dict) -> dict:
     only the metrics travel back, not the time series.
     """
     from orchestrator.runner import run_scenario
-    from orchestrator.scenario import load_scenario
+    from orchestrator.spec.scenario import load_scenario
 
     result = run_scenario(load_scenario(scenario), variant=variant, overrides=overrides)
     return {"status": result.status, "error": result.error or "", "metrics": dict(result.metrics)}

@@ -14,7 +14,7 @@ from controller.flatness import reference as paper_reference
 from controller.sway_reference import SwayReference
 from controller.tracking import TrackingController, preset
 from controller.vessel import VesselParams
-from orchestrator.fmu import resolve_fmu
+from orchestrator.fmi import resolve_fmu
 from orchestrator.runner import run_scenario
 
 P = VesselParams()

@@ -18,7 +18,7 @@ from fmpy.validation import validate_fmu
 from controller import trajectory
 from controller.tracking import ControllerConfig, TrackingController, preset
 from fmus.build import ensure_built
-from fmus.host import Instance
+from orchestrator.fmi import Instance
 
 REPO = Path(__file__).resolve().parents[1]
 BUILD = REPO / "build" / "fmus"

@@ -14,7 +14,7 @@ from libcosimpy.CosimObserver import CosimObserver
 from libcosimpy.CosimSlave import CosimLocalSlave
 
 from fmus.build import ensure_built
-from fmus.host import Instance
+from orchestrator.fmi import Instance
 
 BUILD = Path(__file__).resolve().parents[1] / "build" / "fmus"
 STATE = ["x", "y", "psi", "u", "v", "r"]

@@ -57,7 +57,7 @@ class Nested(_Base):
 DRIVER = r'''
 import gc, sys
 import fmpy
-from fmus.host import Instance
+from orchestrator.fmi import Instance
 
 folder, cycles = sys.argv[1], int(sys.argv[2])
 fmus = {name: f"{folder}/{name}.fmu" for name in ("Raiser", "Nested", "USVPlant", "USVController")}
@@ -126,9 +126,9 @@ print("ok")
 # the exception guard (a user's FMU): Unguarded.fmu, failed through both hosts.
 HOSTS_DRIVER = r'''
 import gc, sys
-from fmus.host import Instance
+from orchestrator.fmi import Instance
 from orchestrator.runner import run_scenario
-from orchestrator.scenario import parse_scenario
+from orchestrator.spec.scenario import parse_scenario
 
 path, cycles = sys.argv[1], int(sys.argv[2])
 scenario = {"name": "fatal", "experiment": {"stop_time": 1.0, "step_size": 0.1},
@@ -199,7 +199,7 @@ def test_hosts_make_no_call_after_fatal(tmp_path):
 PERCENT_DRIVER = r'''
 import sys
 from orchestrator.runner import run_scenario
-from orchestrator.scenario import parse_scenario
+from orchestrator.spec.scenario import parse_scenario
 
 method = "%s%s%s%s%s%s%s%s%n"
 scenario = {"name": "percent", "experiment": {"stop_time": 0.2, "step_size": 0.1}, "connections": [],

@@ -13,7 +13,7 @@ from fmpy.validation import validate_fmu
 from scipy.integrate import solve_ivp
 
 from fmus.build import ensure_built
-from fmus.host import Instance
+from orchestrator.fmi import Instance
 
 BUILD = Path(__file__).resolve().parents[1] / "build" / "fmus"
 STATE = ["x", "y", "psi", "u", "v", "r"]

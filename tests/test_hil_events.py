@@ -1,10 +1,13 @@
-"""Scheduled events (orchestrator/events.py): validation at load time and their application."""
+"""Scheduled events: validation at load time (orchestrator/spec/hil.py), against the FMUs'
+variables (orchestrator/bind.py), and their application (orchestrator/sim/events.py)."""
 from types import SimpleNamespace
 
 import pytest
 
-from orchestrator.events import EventError, EventSchedule, parse_events
-from orchestrator.scenario import Connection
+from orchestrator.bind import bind_events
+from orchestrator.sim.events import EventSchedule
+from orchestrator.spec.hil import EventError, on_grid, parse_events
+from orchestrator.spec.scenario import Connection, Experiment
 
 
 def var(name, causality, variability="continuous", type="Real"):
@@ -21,9 +24,10 @@ VARIABLES = {
 TARGETS = ["controller.x", "controller.psi", "plant.tau_u"]
 
 
-def parse(entries, start=0.0, stop=10.0, h=0.1):
-    return parse_events(entries, start=start, stop=stop, step_size=h, variables=VARIABLES,
-                        connection_targets=TARGETS)
+def parse(entries, start=0.0, stop=10.0, h=0.1, variables=VARIABLES):
+    """Load-time checks, then the grid and the variables' checks, as a scenario's run does."""
+    specs = parse_events(entries, instances=VARIABLES, targets=TARGETS)
+    return bind_events(specs, Experiment(start, stop, h), variables)
 
 
 def test_events_are_sorted_and_put_on_the_step_grid():
@@ -52,10 +56,11 @@ def test_events_are_sorted_and_put_on_the_step_grid():
         ({"time": 1.0, "set": "plant.x", "value": 1.0}, "causality 'output'"),
         ({"time": 1.0, "set": "plant.tau_u", "value": 1.0}, "fed by a connection"),
         ({"time": 1.0, "set": "plant.tau_u_max"}, "needs a 'value'"),
-        ({"time": 1.0, "set": "plant.tau_u_max", "value": "half"}, "is Real, got value 'half'"),
+        ({"time": 1.0, "set": "plant.tau_u_max", "value": "half"}, "is Real: give a number, not 'half'"),
         ({"time": 1.0, "set": "plant.thruster_ok", "value": 1}, "is Boolean"),
         ({"time": 1.0, "override": "controller.tau_u"}, "controller.tau_u is not the target of any connection"),
-        ({"time": 1.0, "override": "controller.y"}, "controller has no variable 'y'"),
+        ({"time": 1.0, "override": "controller.y"}, "controller.y is not the target of any connection"),
+        ({"time": 1.0, "override": "controller.psi", "value": "north"}, "controller.psi is Real: give a number"),
         ({"time": 1.0, "release": "controller.x"}, "no override or scale of it is active"),
         ({"time": 1.0, "set": "plant.tau_u_max", "release": "controller.x", "value": 1.0}, "exactly one of"),
         ({"time": 1.0, "when": 2.0, "set": "plant.tau_u_max", "value": 1.0}, "unknown key(s) when"),
@@ -119,11 +124,12 @@ def test_scale_needs_a_factor():
 
 
 def test_without_model_descriptions_only_fmu_free_checks_run():
-    events, _ = parse_events([{"time": 1.0, "set": "plant.anything", "value": 1.0}], start=0.0, stop=10.0,
-                             step_size=0.1, variables=None, connection_targets=TARGETS)
+    events = parse_events([{"time": 1.0, "set": "plant.anything", "value": 1.0}], instances=VARIABLES, targets=TARGETS)
     assert events[0].target == "plant.anything"
-    for entry, message in [({"time": 11.0, "set": "plant.a", "value": 1.0}, "outside the run"),
-                           ({"time": 1.0, "override": "controller.y"}, "not the target of any connection"),
+    for entry, message in [({"time": 1.0, "override": "controller.y"}, "not the target of any connection"),
                            ({"time": 1.0, "set": "plant.tau_u", "value": 1.0}, "fed by a connection")]:
         with pytest.raises(EventError, match=message):
-            parse_events([entry], start=0.0, stop=10.0, step_size=0.1, variables=None, connection_targets=TARGETS)
+            parse_events([entry], instances=VARIABLES, targets=TARGETS)
+    with pytest.raises(EventError, match="outside the run"):  # the run's times: on the grid
+        on_grid(parse_events([{"time": 11.0, "set": "plant.a", "value": 1.0}], instances=VARIABLES, targets=TARGETS),
+                start=0.0, stop=10.0, step_size=0.1)

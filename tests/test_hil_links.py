@@ -2,8 +2,10 @@
 import numpy as np
 import pytest
 
-from orchestrator.links import LinkError, LinkImpairments, LinkSpec, parse_links
-from orchestrator.scenario import Connection
+from orchestrator.sim.links import LinkImpairments
+from orchestrator.errors import ScenarioError
+from orchestrator.spec.hil import LinkError, LinkSpec, parse_hil, parse_links
+from orchestrator.spec.scenario import Connection
 
 H = 0.1
 
@@ -107,7 +109,7 @@ TARGETS = ["controller.x", "controller.y", "controller.psi"]
 
 def test_parse_links_expands_lists():
     specs = parse_links([{"to": ["controller.x", "controller.y"], "delay": 0.2, "noise_std": 0.05},
-                         {"to": "controller.psi", "quantum": 0.01}], TARGETS)
+                         {"to": "controller.psi", "quantum": 0.01}], TARGETS, seed=1)
     assert [s.target for s in specs] == TARGETS
     assert specs[1] == LinkSpec("controller.y", delay=0.2, noise_std=0.05)
 
@@ -127,12 +129,12 @@ def test_parse_links_expands_lists():
 )
 def test_bad_links_fail_with_the_problem_named(table, message):
     with pytest.raises(LinkError, match=None) as err:
-        parse_links(table, TARGETS)
+        parse_links(table, TARGETS, seed=1)
     assert message in str(err.value)
 
 
 def test_random_links_need_a_seed():
     with pytest.raises(LinkError, match="need a seed"):
-        LinkImpairments([LinkSpec("controller.x", noise_std=0.1)], H, seed=None)
-    with pytest.raises(LinkError, match="integer >= 0"):
-        LinkImpairments([LinkSpec("controller.x", noise_std=0.1)], H, seed=-1)
+        parse_links([{"to": "controller.x", "noise_std": 0.1}], TARGETS, seed=None)
+    with pytest.raises(ScenarioError, match="integer >= 0"):
+        parse_hil({"seed": -1, "links": [{"to": "controller.x", "noise_std": 0.1}]}, ["controller"], TARGETS)

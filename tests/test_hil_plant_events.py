@@ -3,9 +3,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from orchestrator.events import events_from_scenario
-from orchestrator.master import Master, Observer
-from orchestrator.scenario import check_scenario, parse_scenario
+from orchestrator.runner import hil_hooks
+from orchestrator.sim.hooks import Observer
+from orchestrator.sim.master import Master
+from orchestrator.bind import check_scenario
+from orchestrator.spec.scenario import parse_scenario
 
 
 class PlantRows(Observer):
@@ -21,9 +23,8 @@ def run_plant_alone(events):
     sc = parse_scenario({"name": "plant_alone", "connections": [], "fmus": [plant],
                          "experiment": {"stop_time": 3.0, "step_size": 0.1}, "events": events})
     resolved = check_scenario(sc)
-    schedule, _ = events_from_scenario(sc, resolved)
     rows = PlantRows()
-    Master(sc, resolved, [schedule] if schedule else [], [rows]).run()
+    Master(sc, resolved, hil_hooks(sc, resolved).manipulators, [rows]).run()
     return np.array(rows.rows).T
 
 

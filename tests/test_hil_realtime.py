@@ -4,7 +4,8 @@ import json
 import numpy as np
 import pytest
 
-from orchestrator.realtime import TimingMonitor, format_report, write_timing
+from orchestrator.report.timing import format_report, write_timing
+from orchestrator.sim.pacing import TimingMonitor
 
 
 class FakeClock:

@@ -16,13 +16,12 @@ from pythonfmu import FmuBuilder
 
 from fmus.build import entry_module_source
 from orchestrator.errors import ScenarioError
-from orchestrator.events import events_from_scenario
-from orchestrator.links import links_from_scenario
-from orchestrator.master import Master, Observer
-from orchestrator.realtime import monitor_from_scenario
+from orchestrator.sim.hooks import Observer
+from orchestrator.sim.master import Master
 from orchestrator import cli
-from orchestrator.runner import run_scenario
-from orchestrator.scenario import check_scenario, load_scenario, parse_scenario
+from orchestrator.runner import hil_hooks, run_scenario
+from orchestrator.bind import check_scenario, sample_period
+from orchestrator.spec.scenario import load_scenario, parse_scenario
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 HEADER = '''
@@ -107,12 +106,10 @@ class Values(Observer):
 
 def run(sc, factor=None):
     resolved = check_scenario(sc)
-    links = links_from_scenario(sc)
-    events, _ = events_from_scenario(sc, resolved)
-    monitor = monitor_from_scenario(sc, resolved, factor)
+    hooks = hil_hooks(sc, resolved, factor)
     values = Values()
-    Master(sc, resolved, [m for m in (links, events) if m is not None], [values, monitor]).run()
-    return np.array(values.rows), monitor.report()
+    Master(sc, resolved, hooks.manipulators, [values, hooks.monitor]).run()
+    return np.array(values.rows), hooks.monitor.report()
 
 
 def test_delay_shifts_what_the_controller_receives_by_exactly_n_steps(fmus):
@@ -175,7 +172,7 @@ def test_an_event_sets_an_input_of_the_usv_plant_at_exactly_its_time():
                          "experiment": {"stop_time": 2.0, "step_size": 0.1},
                          "events": [{"time": 1.0, "set": "plant.tau_u", "value": 12.0}]})
     resolved = check_scenario(sc)
-    events, _ = events_from_scenario(sc, resolved)
+    events = hil_hooks(sc, resolved).manipulators
 
     class Surge(Observer):
         def __init__(self):
@@ -185,7 +182,7 @@ def test_an_event_sets_an_input_of_the_usv_plant_at_exactly_its_time():
             self.rows.append((t, system.get("plant", "u")))
 
     surge = Surge()
-    Master(sc, resolved, [events], [surge]).run()
+    Master(sc, resolved, events, [surge]).run()
     t, u = np.array(surge.rows).T
     assert np.all(u[t < 1.05] == 0.0)  # at rest, no disturbance, until the event
     assert u[np.isclose(t, 1.1)] == pytest.approx(12.0 / 25.8 * 0.1, rel=0.05)  # accelerates from t = 1.0
@@ -203,8 +200,8 @@ def test_bad_realtime_tables_fail_when_the_scenario_loads(fmus, table, message):
 
 def test_sample_period_comes_from_the_controller_parameter(fmus):
     sc = scenario(fmus, realtime={"sample_period": 0.5})
-    assert monitor_from_scenario(sc, check_scenario(sc)).sample_period == 0.5
-    assert monitor_from_scenario(scenario(fmus), {}).sample_period == 0.1  # no sample_time: the step
+    assert hil_hooks(sc, check_scenario(sc)).monitor.sample_period == 0.5
+    assert sample_period(scenario(fmus), {}) == ("controller", 0.1)  # no sample_time: the step
 
 
 def write_scenario(folder, fmus, tail):
@@ -230,7 +227,7 @@ def write_scenario(folder, fmus, tail):
     ('[[links]]\nto = "controller.xx"\ndelay = 0.1\n', "links[0]: 'controller.xx' is not the target of any connection (nearest: controller.x)"),
     ('[[events]]\ntime = 1.5\nset = "plant.offset"\nvalue = 1.0\n', "events[0]: time 1.5 s is outside the run [0.0, 1.0)"),
     ('[[events]]\ntime = 0.5\nrelease = "controller.x"\n', "no override or scale of it is active"),
-    ('seed_ = 1\n', "unknown key(s) 'seed_'"),
+    ('seed_ = 1\n', "unknown key(s) seed_"),
 ])
 def test_bad_links_and_events_fail_when_the_scenario_loads(fmus, tmp_path, tail, message):
     with pytest.raises(ScenarioError) as err:

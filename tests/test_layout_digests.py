@@ -22,7 +22,7 @@ from pathlib import Path
 import pytest
 
 from orchestrator.runner import run_scenario
-from orchestrator.scenario import parse_scenario
+from orchestrator.spec.scenario import parse_scenario
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 DIGESTS = Path(__file__).resolve().parent / "data" / "short_run_digests.json"

@@ -9,11 +9,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_orchestrator_fmus import test_fmus  # noqa: F401 (fixture)
 
-from orchestrator.fmu import resolve_fmu
+from orchestrator.fmi import resolve_fmu
 from orchestrator.runner import run_scenario
-from orchestrator.scenario import load_scenario
+from orchestrator.spec.scenario import load_scenario
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 

@@ -5,11 +5,11 @@ import json
 import zipfile
 
 import pytest
-from test_orchestrator_fmus import test_fmus  # noqa: F401 (fixture)
 from test_orchestrator_scenario import write
 
-from orchestrator import cli, results
-from orchestrator.plots import PLOTS
+from orchestrator import cli
+from orchestrator.report import files as results
+from orchestrator.report.plots import PLOTS
 
 
 def test_run_writes_results_and_prints_the_table(tmp_path, test_fmus, capsys):
@@ -53,7 +53,7 @@ def test_fmu_option_swaps_the_plant_file(tmp_path, test_fmus, capsys):
 
 @pytest.mark.parametrize("argv_tail, message", [
     (["--variant", "nope"], "has no variant 'nope'; variants: fast"),
-    (["--set", "controller.gian=1"], "nearest names: gain"),
+    (["--set", "controller.gian=1"], "nearest: gain"),
     (["--set", "step_size=0"], "step_size must be positive"),
     (["--set", "oops"], "--set 'oops': expected KEY=VALUE"),
 ])

@@ -1,16 +1,18 @@
 """The Gauss-Seidel master: order, initialisation, recording, hooks and failures (test FMUs)."""
 from __future__ import annotations
 
+import dataclasses
 import pickle
 
 import numpy as np
 import pytest
-from test_orchestrator_fmus import test_fmus  # noqa: F401 (fixture)
 
-from orchestrator import results
-from orchestrator.master import Manipulator, Master, Observer
+from orchestrator.report import files as results
+from orchestrator.sim.hooks import Manipulator, Observer
+from orchestrator.sim.master import Master
 from orchestrator.runner import run_scenario
-from orchestrator.scenario import check_scenario, parse_scenario
+from orchestrator.bind import check_scenario
+from orchestrator.spec.scenario import parse_scenario
 
 
 def chain(fmus, first="Counter", second="Echo", stop=1.0, **extra):
@@ -34,7 +36,7 @@ def test_gauss_seidel_target_sees_the_source_value_of_the_same_step(test_fmus):
 
 def test_reversed_order_delays_by_one_step(test_fmus):
     sc = chain(test_fmus)
-    sc.fmus.reverse()  # b (Echo) first: it sees a's count of the previous step
+    sc = dataclasses.replace(sc, fmus=sc.fmus[::-1])  # b (Echo) first: it sees a's count of the previous step
     res = run_scenario(sc)
     np.testing.assert_array_equal(res.outputs["b.seen"][1:], res.outputs["a.count"][:-1])
 
@@ -94,7 +96,7 @@ class Watch(Observer):
 def test_manipulators_and_observers(test_fmus):
     doubler, watch = Doubler(), Watch()
     sc = chain(test_fmus, stop=0.5)
-    sc.fmus.reverse()  # b first: it reads a's output cache, which the Resetter overrides
+    sc = dataclasses.replace(sc, fmus=sc.fmus[::-1])  # b first: it reads a's output cache, which the Resetter overrides
     res = run_scenario(sc, manipulators=[doubler, Resetter()], observers=[watch])
     assert doubler.seen[0] == (0, "a.count -> b.inp") and len(doubler.seen) == 5
     # b sees 2 * a's count of the step before; at step 3 the override, doubled
@@ -132,7 +134,7 @@ def test_failing_set_by_a_manipulator_stops_the_run_with_the_fmu_named(test_fmus
                 system.set("a", "limit", -1.0)
     res = run_scenario(chain(test_fmus, first="Faulty", stop=0.3), manipulators=[Reject()])
     assert res.status == "failed"
-    assert "FMU instance 'a' (Faulty.fmu)" in res.error and "fmi2Set* (limit)" in res.error
+    assert "FMU instance 'a' (Faulty.fmu)" in res.error and "from fmi2SetReal (limit)" in res.error
     assert "at t = 0.2 s" in res.error and "limit must be >= 0" in res.error
 
 

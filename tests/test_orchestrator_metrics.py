@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from orchestrator.metrics import compute_metrics, path_distance
+from orchestrator.report.metrics import compute_metrics, path_distance
 
 H = 0.1
 T = np.arange(0, 301) * H  # 0 .. 30 s

@@ -1,15 +1,17 @@
 """Scenario loading and checking: every bad scenario fails with a message naming the problem."""
 from __future__ import annotations
 
+import dataclasses
 import textwrap
 from pathlib import Path
 
 import pytest
-from test_orchestrator_fmus import test_fmus  # noqa: F401 (fixture)
 
 from orchestrator.errors import ScenarioError
 from orchestrator.runner import run_scenario
-from orchestrator.scenario import check_scenario, load_scenario, parse_scenario
+from orchestrator.bind import check_scenario
+from orchestrator.spec.hil import HILSpec, LinkSpec, RealtimeSpec
+from orchestrator.spec.scenario import load_scenario, parse_scenario
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -73,10 +75,12 @@ def test_default_connections_follow_the_contract_and_mapping():
     assert len(cons) == 8
 
 
-def test_reserved_tables_are_kept_in_extras():
+def test_hil_tables_are_parsed_into_typed_specs():
     sc = parse_scenario({"fmus": [{"name": "controller", "fmu": "a.fmu"}, {"name": "plant", "fmu": "b.fmu"}],
                          "links": [{"to": "controller.x", "delay": 0.2}], "seed": 7, "events": [], "realtime": {}})
-    assert sc.extras == {"links": [{"to": "controller.x", "delay": 0.2}], "seed": 7, "events": [], "realtime": {}}
+    assert sc.hil == HILSpec(seed=7, links=(LinkSpec("controller.x", delay=0.2),), events=(), realtime=RealtimeSpec())
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        sc.hil = HILSpec()  # specs are frozen: with_variant/with_overrides return new ones
 
 
 def test_overrides_and_variants_apply_without_changing_the_original(tmp_path, test_fmus):
@@ -92,7 +96,7 @@ def test_overrides_and_variants_apply_without_changing_the_original(tmp_path, te
     (dict(step=-0.1), "step_size must be positive"),
     (dict(stop=0.0), "stop_time (0.0 s) must be after start_time"),
     (dict(stop=1.05), "is not a whole number of steps of 0.1 s"),
-    (dict(top='colour = "red"'), "unknown key(s) 'colour'"),
+    (dict(top='colour = "red"'), "unknown key(s) colour"),
     (dict(top='default_variant = "slow"'), "default_variant 'slow' is not one of the variants (fast)"),
 ])
 def test_structural_errors_are_named(tmp_path, test_fmus, fields, message):
@@ -121,7 +125,7 @@ def test_missing_builtin_fmu_says_how_to_build_it(tmp_path, test_fmus, monkeypat
 def test_unknown_parameter_lists_nearest_names(tmp_path, test_fmus):
     path = write(tmp_path, test_fmus, ctrl_params="gian = 3.0")
     with pytest.raises(ScenarioError, match=r"parameter controller.gian: .*has no parameter/input 'gian'; "
-                                            r"nearest names: gain"):
+                                            r"nearest: gain"):
         run_scenario(path)
 
 
@@ -133,7 +137,7 @@ def test_unknown_override_parameter_is_named(tmp_path, test_fmus):
 def test_connection_to_missing_variable_lists_nearest_names(tmp_path, test_fmus):
     path = write(tmp_path, test_fmus, top='connections = [{from = "plant.xx", to = "controller.x"}]')
     with pytest.raises(ScenarioError, match=r"connection plant.xx -> controller.x: .*has no output 'xx'; "
-                                            r"nearest names: x"):
+                                            r"nearest: x"):
         check_scenario(load_scenario(path))
 
 

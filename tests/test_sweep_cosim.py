@@ -14,12 +14,12 @@ from distributed import Client
 from fmpy import read_model_description
 
 from orchestrator.cli import main as cli_main
-from orchestrator.fmu import resolve_fmu
+from orchestrator.fmi import resolve_fmu
 from orchestrator.runner import run_scenario
-from orchestrator.scenario import load_scenario
+from orchestrator.spec.scenario import load_scenario
 from orchestrator.sweep import check_cases, run_sweep, scenario_nominal
 from orchestrator.sweep_exec import RECORDS, local_cluster
-from orchestrator.sweep_spec import SweepError, expand, load_sweep
+from orchestrator.spec.sweep import SweepError, expand, load_sweep
 
 # The workers cannot import this test module: ship its functions by value.
 cloudpickle.register_pickle_by_value(sys.modules[__name__])
@@ -94,7 +94,7 @@ values = [1.0, -1.0, 0.9]
 
 def worker_state() -> tuple[int, bool, str]:
     """In a worker: its pid, whether fmpy is imported, its extraction of USVPlant.fmu."""
-    from orchestrator import fmu
+    from orchestrator import fmi as fmu
 
     return os.getpid(), "fmpy" in sys.modules, fmu.extracted_dir(fmu.resolve_fmu("USVPlant"))
 
@@ -117,7 +117,7 @@ def test_shipped_robustness_sweep_is_methods_by_amplitude_by_mass_mismatch():
 
 @pytest.mark.parametrize("axis, message", [
     ('variant = ["proposed", "method_IV"]', "has no variant 'method_IV'; variants: proposed, method_I"),
-    ('parameter = "plant.m12"\nvalues = [1.0]', "has no parameter/input 'm12'; nearest names: m22, m11"),
+    ('parameter = "plant.m12"\nvalues = [1.0]', "has no parameter/input 'm12'; nearest: m22, m11"),
 ])
 def test_unknown_variant_or_parameter_is_refused_before_any_case_runs(tmp_path, capsys, axis, message):
     path = tmp_path / "sweep.toml"

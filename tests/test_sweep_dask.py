@@ -3,6 +3,7 @@ result table, resume, failure capture (an exception, a worker that dies), summar
 from __future__ import annotations
 
 import csv
+import dataclasses
 import functools
 import os
 import sys
@@ -14,7 +15,7 @@ import pytest
 
 from orchestrator.sweep import run_sweep
 from orchestrator.sweep_exec import RECORDS, local_cluster
-from orchestrator.sweep_spec import SweepError, load_sweep
+from orchestrator.spec.sweep import SweepError, load_sweep
 
 # The workers cannot import this test module: ship its functions by value.
 cloudpickle.register_pickle_by_value(sys.modules[__name__])
@@ -106,7 +107,7 @@ def test_output_folder_of_another_scenario_is_refused(tmp_path, scheduler):
     sweep, case_fn, log = make_sweep(tmp_path, "0.0")
     run_sweep(sweep, tmp_path / "out", scheduler=scheduler, case_fn=case_fn)
     (tmp_path / "other.toml").write_text("name = 'other'\n")
-    sweep.scenario = tmp_path / "other.toml"
+    sweep = dataclasses.replace(sweep, scenario=tmp_path / "other.toml")
     with pytest.raises(SweepError, match="holds a sweep of scenario 'scenario.toml', not 'other.toml'"):
         run_sweep(sweep, tmp_path / "out", scheduler=scheduler, case_fn=case_fn)
 

@@ -6,8 +6,8 @@ from pathlib import Path
 import pytest
 
 from orchestrator.sweep_exec import MANIFEST, check_manifest
-from orchestrator.sweep_plots import metric_unit
-from orchestrator.sweep_spec import SweepError, case_key, expand, load_sweep
+from orchestrator.report.sweep_plots import metric_unit
+from orchestrator.spec.sweep import SweepError, case_key, expand, load_sweep
 
 BASE = 'scenario = "scenario.toml"\n'
 GRID = BASE + """
@@ -85,7 +85,7 @@ def test_case_key_depends_on_parameters_not_on_their_order():
 
 @pytest.mark.parametrize("text, message", [
     ("seed = 1\n[[axis]]\nparameter='plant.m11'\nvalues=[1.0]\n", "missing 'scenario"),
-    (BASE + "colour = 1\n[[axis]]\nparameter='plant.m11'\nvalues=[1.0]\n", "unknown key(s) ['colour']"),
+    (BASE + "colour = 1\n[[axis]]\nparameter='plant.m11'\nvalues=[1.0]\n", "unknown key(s) colour; allowed: axis"),
     (BASE, "no [[axis]]"),
     (BASE + "[[axis]]\nparameter='m11'\nvalues=[1.0]\n", "'m11' is not a parameter"),
     (BASE + "[[axis]]\nparameter='plant.m11'\n", "exactly one of 'values"),

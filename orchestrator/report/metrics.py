@@ -1,8 +1,8 @@
 """Closed-loop metrics of one run, from the recorded outputs.
 
-Sample alignment: the controller's outputs recorded at t_{k+1} (its doStep from t_k) are
-what it computed at the sample t_k from the plant's state at t_k (reference, command,
-observer estimate). So the tracking error at t_k pairs the plant's row k with the
+Sample alignment (`sampled`): the controller's outputs recorded at t_{k+1} (its doStep
+from t_k) are what it computed at the sample t_k from the plant's state at t_k (reference,
+command, observer estimate). So the tracking error at t_k pairs the plant's row k with the
 controller's row k + 1, and likewise the observer error. Position error is measured
 against the controller's `x_ref`, `y_ref` (the reference after the transition process,
 which is the true reference once the vessel is within 1 m of it, eq. 9).
@@ -11,12 +11,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from orchestrator.scenario import Scenario
+from contract import CONTROLLER_SIGNALS, PLANT_SIGNALS
+from orchestrator.spec.scenario import Scenario
 
 SETTLE_BAND = 0.2  # m: settling time is when the position error stays below this
-PLANT_SIGNALS = ("x", "y", "psi", "u", "v", "r", "tau_du", "tau_dv", "tau_dr")
-CONTROLLER_SIGNALS = ("tau_u", "tau_r", "x_ref", "y_ref", "psi_ref", "u_ref", "v_ref", "r_ref",
-                      "tau_du_hat", "tau_dv_hat", "tau_dr_hat", "solver_status", "solve_time")
 
 METRICS = {
     "rms_position_error": "m, RMS of |(x, y) - (x_ref, y_ref)| over [t_settle, end]",
@@ -59,6 +57,15 @@ def signal(outputs: dict[str, np.ndarray], signals: dict[str, str], key: str) ->
     return outputs.get(name) if name is not None else None
 
 
+def sampled(outputs: dict[str, np.ndarray], signals: dict[str, str], key: str) -> np.ndarray | None:
+    """The contract signal `key` at the sample times t_k = time[:-1], shape (n - 1,): the
+    plant's rows k, the controller's rows k + 1 (what it computed at t_k); None if not recorded."""
+    column = signal(outputs, signals, key)
+    if column is None:
+        return None
+    return column[1:] if key.startswith("controller.") else column[:-1]
+
+
 def _rms(a: np.ndarray) -> float:
     return float(np.sqrt(np.mean(a**2))) if a.size else np.nan
 
@@ -89,18 +96,18 @@ def compute_metrics(time: np.ndarray, outputs: dict[str, np.ndarray], signals: d
 
     time: (n,) s; outputs: recorded columns (n,); signals: `signal_columns(scenario)`.
     """
-    def col(key):
-        return signal(outputs, signals, key)
+    def at_tk(key):
+        return sampled(outputs, signals, key)
 
     m = {k: np.nan for k in METRICS}
     n = len(time)
     if n < 2:
         return m
-    tk = time[:-1]  # sample times t_k; plant rows [:-1] pair with controller rows [1:]
+    tk = time[:-1]  # the sample times
     window = tk >= t_settle - 1e-9
-    x, y, xr, yr = col("plant.x"), col("plant.y"), col("controller.x_ref"), col("controller.y_ref")
+    x, y, xr, yr = at_tk("plant.x"), at_tk("plant.y"), at_tk("controller.x_ref"), at_tk("controller.y_ref")
     if all(s is not None for s in (x, y, xr, yr)):
-        err = np.hypot(x[:-1] - xr[1:], y[:-1] - yr[1:])
+        err = np.hypot(x - xr, y - yr)
         m["rms_position_error"] = _rms(err[window])
         m["max_position_error"] = _max(err[window])
         above = np.nonzero(~(err < SETTLE_BAND))[0]
@@ -109,26 +116,26 @@ def compute_metrics(time: np.ndarray, outputs: dict[str, np.ndarray], signals: d
         elif above[-1] + 1 < len(err):
             m["settling_time"] = float(tk[above[-1] + 1])
         if window.any():
-            pts = np.column_stack([x[:-1][window], y[:-1][window]])
-            ref = np.column_stack([xr[1:][window], yr[1:][window]])
+            pts = np.column_stack([x[window], y[window]])
+            ref = np.column_stack([xr[window], yr[window]])
             cte = path_distance(pts, ref)
             m["mean_cross_track_error"] = float(np.mean(cte))
             m["max_cross_track_error"] = float(np.max(cte))
     for axis in ("u", "r"):
-        tau = col(f"controller.tau_{axis}")
+        tau, recorded = at_tk(f"controller.tau_{axis}"), signal(outputs, signals, f"controller.tau_{axis}")
         if tau is not None:
-            m[f"peak_tau_{axis}"] = float(np.max(np.abs(tau[1:])))
-            m[f"max_dtau_{axis}"] = float(np.max(np.abs(np.diff(tau))))
+            m[f"peak_tau_{axis}"] = float(np.max(np.abs(tau)))
+            m[f"max_dtau_{axis}"] = float(np.max(np.abs(np.diff(recorded))))
     for axis in ("u", "v", "r"):
-        est, true = col(f"controller.tau_d{axis}_hat"), col(f"plant.tau_d{axis}")
+        est, true = at_tk(f"controller.tau_d{axis}_hat"), at_tk(f"plant.tau_d{axis}")
         if est is not None and true is not None:
-            m[f"observer_rms_error_{axis}"] = _rms((est[1:] - true[:-1])[window])
-    solve = col("controller.solve_time")
+            m[f"observer_rms_error_{axis}"] = _rms((est - true)[window])
+    solve = at_tk("controller.solve_time")
     if solve is not None:
-        m["solve_time_median"] = float(np.median(solve[1:]))
-        m["solve_time_p95"] = float(np.percentile(solve[1:], 95))
-        m["solve_time_max"] = float(np.max(solve[1:]))
-    status = col("controller.solver_status")
+        m["solve_time_median"] = float(np.median(solve))
+        m["solve_time_p95"] = float(np.percentile(solve, 95))
+        m["solve_time_max"] = float(np.max(solve))
+    status = at_tk("controller.solver_status")
     if status is not None:
-        m["solver_failures"] = float(np.count_nonzero(status[1:] != 0))
+        m["solver_failures"] = float(np.count_nonzero(status != 0))
     return m

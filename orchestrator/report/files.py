@@ -1,4 +1,4 @@
-"""Result files: `results.csv` (INTERFACE.md format), `metrics.json`, and the metrics table."""
+"""Result files: `results.csv` (docs/interface.md, "Results"), `metrics.json`, the metrics table."""
 from __future__ import annotations
 
 import json
@@ -7,10 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from contract import METRICS_JSON, RESULTS_CSV, TIME_COLUMN  # noqa: F401 (the file names, for callers)
 from orchestrator.errors import UsvCosimError, require_file
-
-RESULTS_CSV = "results.csv"
-METRICS_JSON = "metrics.json"
 
 
 def output_folder(path: str | Path) -> Path:
@@ -30,7 +28,7 @@ def write_csv(path: Path, time: np.ndarray, outputs: dict[str, np.ndarray]) -> N
     names = list(outputs)
     data = np.column_stack([time] + [outputs[n] for n in names]) if len(time) else \
         np.empty((0, len(names) + 1))
-    np.savetxt(path, data, delimiter=",", header=",".join(["time"] + names), comments="", fmt="%.10g")
+    np.savetxt(path, data, delimiter=",", header=",".join([TIME_COLUMN] + names), comments="", fmt="%.10g")
 
 
 def read_csv(path: Path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
@@ -39,8 +37,8 @@ def read_csv(path: Path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     require_file(path, f"results file {str(path)!r}", "write one with `usv-cosim run`")
     with path.open() as fh:
         header = fh.readline().strip().split(",")
-    if not header or header[0] != "time":
-        raise UsvCosimError(f"{str(path)!r} is not a usv-cosim results.csv: first column must be `time`")
+    if not header or header[0] != TIME_COLUMN:
+        raise UsvCosimError(f"{str(path)!r} is not a usv-cosim results.csv: first column must be `{TIME_COLUMN}`")
     try:
         data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
     except ValueError as exc:

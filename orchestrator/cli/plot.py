@@ -5,8 +5,9 @@ import argparse
 import json
 from pathlib import Path
 
-from orchestrator import plots, results
 from orchestrator.errors import UsvCosimError
+from orchestrator.report import files as results
+from orchestrator.report import plots
 
 
 def add_parser(subparsers) -> None:

@@ -6,7 +6,8 @@ import sys
 import numpy as np
 from tqdm import tqdm
 
-from orchestrator.master import Observer, System
+import contract
+from orchestrator.sim.hooks import Observer, System
 
 
 class Recorder(Observer):
@@ -24,8 +25,8 @@ class Recorder(Observer):
         self._rows = 0
 
     def start(self, t: float, system: System) -> None:
-        self._instances = list(system.instances.values())
-        self._names = [f"{i.name}.{n}" for i in self._instances for n in i.output_names]
+        self._instances = system.instance_outputs()
+        self._names = [contract.column(name, n) for name, names, _ in self._instances for n in names]
         self._data = np.full((self.n_steps + 1, len(self._names)), np.nan)
         self._t = np.full(self.n_steps + 1, np.nan)
         self._record(t)
@@ -36,9 +37,9 @@ class Recorder(Observer):
     def _record(self, t: float) -> None:
         row = self._data[self._rows]
         j = 0
-        for inst in self._instances:
-            n = len(inst.outputs)
-            row[j:j + n] = inst.outputs
+        for _, _, outputs in self._instances:
+            n = len(outputs)
+            row[j:j + n] = outputs
             j += n
         self._t[self._rows] = t
         self._rows += 1

@@ -35,6 +35,7 @@ A sweep file (TOML) names a base scenario and the axes to vary::
 
 Parameters are `"<instance>.<parameter>"` of the scenario's FMUs, or `step_size`,
 `start_time`, `stop_time`, `t_settle` (the overrides of `orchestrator.runner.run_scenario`).
+The sweep's cases run through `orchestrator.sweep`.
 A `scale = "factor"` axis multiplies the nominal value: the scenario's own value, else
 the FMU's start value; only that FMU's parameter changes, so a factor on a plant mass is
 a plant-model mismatch (the controller keeps its nominal model).
@@ -58,6 +59,7 @@ from pathlib import Path
 import numpy as np
 
 from orchestrator.errors import UsvCosimError, require_file
+from orchestrator.spec import checks
 
 SIMULATION_KEYS = ("step_size", "start_time", "stop_time", "t_settle")
 TOP_KEYS = {"scenario", "variant", "seed", "samples", "set", "axis", "summary"}
@@ -124,7 +126,7 @@ class Case:
         return case_key(self.variant, self.overrides)
 
 
-@dataclass
+@dataclass(frozen=True)
 class Sweep:
     """A parsed sweep file. path: the sweep file; scenario: the base scenario file."""
 
@@ -168,20 +170,20 @@ def load_sweep(path: str | Path) -> Sweep:
 def parse_sweep(data: dict, path: Path) -> Sweep:
     """Validate the TOML table of a sweep file read from `path` (for relative paths)."""
     where = str(path)
-    _no_unknown(data, TOP_KEYS, where)
+    checks.reject_unknown_keys(data, sorted(TOP_KEYS), where, SweepError)
     if "scenario" not in data:
         raise SweepError(f"{where}: missing 'scenario = \"<file>.toml\"' (the base scenario, relative to the sweep file)")
     scenario = (path.parent / _typed(data, "scenario", str, where)).resolve()
     require_file(scenario, f"{where}: scenario {scenario}", "give its path relative to the sweep file", SweepError)
     variant = _typed(data, "variant", str, where) if "variant" in data else None
-    seed = _typed(data, "seed", int, where) if "seed" in data else 0
+    seed = checks.seed(data["seed"], SweepError) if "seed" in data else 0
     samples = _typed(data, "samples", int, where) if "samples" in data else 1
     if samples < 1:
         raise SweepError(f"{where}: samples = {samples}: give a positive number of random draws per grid point")
     fixed = _typed(data, "set", dict, where) if "set" in data else {}
     for name, value in fixed.items():
         _check_parameter(name, f"{where} [set]")
-        _check_value(value, f"{where} [set] {name}")
+        checks.scalar(value, f"{where} [set] {name}", SweepError)
     raw_axes = _typed(data, "axis", list, where) if "axis" in data else []
     axes = [_parse_axis(raw, f"{where} axis {i + 1}") for i, raw in enumerate(raw_axes)]
     if not axes:
@@ -197,7 +199,7 @@ def parse_sweep(data: dict, path: Path) -> Sweep:
 def _parse_axis(raw: dict, where: str) -> Axis:
     if not isinstance(raw, dict):
         raise SweepError(f"{where}: an axis is a table ([[axis]]), got {raw!r}")
-    _no_unknown(raw, AXIS_KEYS, where)
+    checks.reject_unknown_keys(raw, sorted(AXIS_KEYS), where, SweepError)
     if "variant" in raw:
         extra = sorted(set(raw) - {"variant", "name"})
         if extra:
@@ -230,12 +232,12 @@ def _parse_axis(raw: dict, where: str) -> Axis:
         if not values:
             raise SweepError(f"{where}: values = []: give at least one value")
         for v in values:
-            _check_value(v, where)
-            if factor and not _is_number(v):
+            checks.scalar(v, where, SweepError)
+            if factor and not checks.is_number(v):
                 raise SweepError(f"{where}: factor {v!r} is not a number")
         kind = "grid"
     else:
-        if len(values) != 2 or not all(_is_number(v) for v in values):
+        if len(values) != 2 or not all(checks.is_number(v) for v in values):
             raise SweepError(f"{where}: {kind} = {values!r}: give two numbers")
         if kind == "uniform" and not values[0] < values[1]:
             raise SweepError(f"{where}: uniform = {values!r}: low must be below high")
@@ -255,7 +257,7 @@ def _parse_axis(raw: dict, where: str) -> Axis:
 def _parse_summary(raw: dict, axes: list[Axis], where: str) -> Summary:
     if not isinstance(raw, dict):
         raise SweepError(f"{where}: [summary] must be a table")
-    _no_unknown(raw, SUMMARY_KEYS, f"{where} [summary]")
+    checks.reject_unknown_keys(raw, sorted(SUMMARY_KEYS), f"{where} [summary]", SweepError)
     names = [a.name for a in axes]
     group = raw.get("group")
     if group is None:
@@ -271,7 +273,7 @@ def _parse_summary(raw: dict, axes: list[Axis], where: str) -> Summary:
     success = raw.get("success_below", DEFAULT_SUCCESS_BELOW)
     if not isinstance(metric, str):
         raise SweepError(f"{where} [summary]: metric must be the name of a metric (a string)")
-    if not _is_number(success):
+    if not checks.is_number(success):
         raise SweepError(f"{where} [summary]: success_below must be a number")
     return Summary(group, amplitude, metric, float(success))
 
@@ -341,15 +343,6 @@ def _is_instance_parameter(name: str) -> bool:
     return bool(instance and dot and parameter)
 
 
-def _check_value(value: object, where: str) -> None:
-    if not isinstance(value, (bool, int, float, str)):
-        raise SweepError(f"{where}: {value!r} is not a number, string or boolean")
-
-
-def _is_number(value: object) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool)
-
-
 def _typed(table: dict, key: str, kind: type, where: str):
     value = table[key]
     if kind is int:
@@ -359,9 +352,3 @@ def _typed(table: dict, key: str, kind: type, where: str):
     if not ok:
         raise SweepError(f"{where}: '{key}' must be a {kind.__name__}, got {value!r}")
     return value
-
-
-def _no_unknown(table: dict, allowed: set[str], where: str) -> None:
-    unknown = sorted(set(table) - allowed)
-    if unknown:
-        raise SweepError(f"{where}: unknown key(s) {unknown}; allowed: {sorted(allowed)}")

@@ -1,4 +1,5 @@
-"""`usv-cosim`: the command line. Each command module exposes `add_parser(subparsers)`
+"""`usv-cosim`: the command line (argparse only; the work is done by the modules it calls).
+Each command module exposes `add_parser(subparsers)`
 and sets `func(args) -> int` on its parser; COMMANDS lists the modules (add one line to
 add a command). Errors print as one message with exit code 2 (`--debug`: traceback).
 """
@@ -10,10 +11,10 @@ import sys
 import traceback
 
 COMMANDS = [
-    "orchestrator.cmd_run",   # run, compare
-    "orchestrator.cmd_plot",  # plot
-    "orchestrator.cmd_fmu",   # validate, info
-    "orchestrator.sweep",     # sweep
+    "orchestrator.cli.run",    # run, compare
+    "orchestrator.cli.plot",   # plot
+    "orchestrator.cli.fmu",    # validate, info
+    "orchestrator.cli.sweep",  # sweep
 ]
 
 

@@ -1,7 +1,9 @@
 """PNG plots like the paper's Figs 3-10, one line per run (variants overlaid).
 
 Each function takes `runs`: {label: (time (n,) s, outputs {column: (n,)})} and `signals`
-(`metrics.signal_columns`), and writes one PNG. Missing signals are left out.
+(`metrics.signal_columns`), and writes one PNG. Missing signals are left out. The
+controller's outputs are drawn at the sample time they were computed for
+(`metrics.sampled`, against t[:-1]).
 """
 from __future__ import annotations
 
@@ -13,7 +15,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from orchestrator.metrics import signal  # noqa: E402
+from orchestrator.report.metrics import sampled, signal  # noqa: E402
 
 Runs = dict[str, tuple[np.ndarray, dict[str, np.ndarray]]]
 PLOTS = ("trajectory.png", "velocities.png", "thrust.png", "observer.png", "error.png")
@@ -36,9 +38,9 @@ def plot_trajectory(runs: Runs, signals: dict[str, str], path: Path) -> Path:
     ref_drawn = False
     for label, (t, out) in runs.items():
         x, y = signal(out, signals, "plant.x"), signal(out, signals, "plant.y")
-        xr, yr = signal(out, signals, "controller.x_ref"), signal(out, signals, "controller.y_ref")
+        xr, yr = sampled(out, signals, "controller.x_ref"), sampled(out, signals, "controller.y_ref")
         if xr is not None and yr is not None and not ref_drawn:
-            ax.plot(xr[1:], yr[1:], "k--", lw=1.2, label="reference (after transition)")
+            ax.plot(xr, yr, "k--", lw=1.2, label="reference (after transition)")
             ref_drawn = True
         if x is not None and y is not None:
             ax.plot(x, y, lw=1.2, label=label)
@@ -58,9 +60,9 @@ def _time_panels(runs, signals, path, panels, title):
             v = signal(out, signals, key)
             if v is not None:
                 ax.plot(t, v, lw=1.0, label=label)
-            r = signal(out, signals, ref_key) if ref_key else None
+            r = sampled(out, signals, ref_key) if ref_key else None
             if r is not None and i == 0:
-                ax.plot(t[:-1], r[1:], "k--", lw=0.9, label="reference" if "hat" not in key else "true")
+                ax.plot(t[:-1], r, "k--", lw=0.9, label="reference" if "hat" not in key else "true")
         ax.set_ylabel(ylabel)
         ax.grid(True, alpha=0.3)
     np.atleast_1d(axes)[0].set_title(title)
@@ -90,11 +92,11 @@ def plot_observer(runs: Runs, signals: dict[str, str], path: Path) -> Path:
     for ax, axis, unit in zip(axes, "uvr", ("N", "N", "N.m")):
         for i, (label, (t, out)) in enumerate(runs.items()):
             true = signal(out, signals, f"plant.tau_d{axis}")
-            est = signal(out, signals, f"controller.tau_d{axis}_hat")
+            est = sampled(out, signals, f"controller.tau_d{axis}_hat")
             if true is not None and i == 0:
                 ax.plot(t, true, "k--", lw=1.0, label="true")
             if est is not None:
-                ax.plot(t[:-1], est[1:], lw=1.0, label=f"{label} estimate")
+                ax.plot(t[:-1], est, lw=1.0, label=f"{label} estimate")
         ax.set_ylabel(f"tau_d{axis} [{unit}]")
         ax.grid(True, alpha=0.3)
     axes[0].set_title("Disturbance observer")
@@ -107,10 +109,10 @@ def plot_error(runs: Runs, signals: dict[str, str], path: Path) -> Path:
     """Position error |(x, y) - reference| at each sample (log scale)."""
     fig, ax = plt.subplots(figsize=(8, 3.2))
     for label, (t, out) in runs.items():
-        x, y = signal(out, signals, "plant.x"), signal(out, signals, "plant.y")
-        xr, yr = signal(out, signals, "controller.x_ref"), signal(out, signals, "controller.y_ref")
+        x, y = sampled(out, signals, "plant.x"), sampled(out, signals, "plant.y")
+        xr, yr = sampled(out, signals, "controller.x_ref"), sampled(out, signals, "controller.y_ref")
         if all(s is not None for s in (x, y, xr, yr)) and len(t) > 1:
-            ax.semilogy(t[:-1], np.hypot(x[:-1] - xr[1:], y[:-1] - yr[1:]) + 1e-6, lw=1.0, label=label)
+            ax.semilogy(t[:-1], np.hypot(x - xr, y - yr) + 1e-6, lw=1.0, label=label)
     ax.set_xlabel("t [s]")
     ax.set_ylabel("position error [m]")
     ax.grid(True, which="both", alpha=0.3)

@@ -7,8 +7,8 @@ import tomllib
 from pathlib import Path
 
 from orchestrator.errors import ScenarioError
-from orchestrator.results import metrics_table
-from orchestrator.scenario import Scenario, load_scenario
+from orchestrator.report.files import metrics_table
+from orchestrator.spec.scenario import Scenario, load_scenario
 
 # the metrics the terminal table shows (metrics.json holds all of them)
 TABLE_METRICS = [
@@ -83,7 +83,7 @@ def add_parser(subparsers) -> None:
 
 def _print_timing(result) -> None:
     """The run's notes (link delays, event times on the step grid) and its timing report."""
-    from orchestrator.realtime import format_report
+    from orchestrator.report.timing import format_report
 
     for note in result.timing.get("notes", []):
         print(f"note: {note}")

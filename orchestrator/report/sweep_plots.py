@@ -8,15 +8,15 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from orchestrator.metrics import METRICS
-from orchestrator.sweep_spec import Summary
+from orchestrator.report.metrics import METRICS
+from orchestrator.spec.sweep import Summary
 
 MARKERS = "osD^v<>"
 DASHES = ("-", "--", ":", "-.")
 
 
 def metric_unit(metric: str) -> str:
-    """" [unit]" of a metric of orchestrator.metrics.METRICS ("" for a count or another metric)."""
+    """" [unit]" of a metric of orchestrator.report.metrics.METRICS ("" for a count or another metric)."""
     unit, comma, _ = METRICS.get(metric, "").partition(",")
     return f" [{unit}]" if comma and " " not in unit else ""
 

@@ -1,7 +1,8 @@
 """Link impairments on connections: transport delay, jitter, dropouts, sensor noise, quantisation.
 
-A scenario describes them in `[[links]]` tables, each naming the connections it acts on by
-their target input (an input has exactly one source, so the name is unique):
+A scenario describes them in `[[links]]` tables (format: orchestrator/spec/hil.py), each
+naming the connections it acts on by their target input (an input has exactly one source,
+so the name is unique):
 
     seed = 7                                  # every random draw comes from this seed
     [[links]]
@@ -27,96 +28,14 @@ here, and setting one impairment to zero leaves the draws of the others unchange
 """
 from __future__ import annotations
 
-import difflib
-import math
 import zlib
 from collections.abc import Iterable
-from dataclasses import dataclass
 
 import numpy as np
 
-from orchestrator.errors import ScenarioError, reject_unknown_keys
-from orchestrator.master import Manipulator
-
-
-LINK_KEYS = ("to", "delay", "jitter", "dropout", "noise_std", "quantum")
-
-
-class LinkError(ScenarioError):
-    """A `[[links]]` entry of a scenario is invalid."""
-
-
-@dataclass(frozen=True)
-class LinkSpec:
-    """Impairments of the connection into `target` ("instance.variable"); seconds, SI units."""
-
-    target: str
-    delay: float = 0.0
-    jitter: float = 0.0
-    dropout: float = 0.0
-    noise_std: float = 0.0
-    quantum: float = 0.0
-
-    @property
-    def is_random(self) -> bool:
-        """True when the link draws random numbers (jitter, dropout or noise)."""
-        return self.jitter > 0 or self.dropout > 0 or self.noise_std > 0
-
-
-def target_name(connection: object) -> str:
-    """"instance.variable" of the input a connection feeds."""
-    return f"{connection.target}.{connection.target_variable}"
-
-
-def nearest_names(name: str, names: Iterable[str]) -> str:
-    """"nearest: a, b" (or the known names) for an error message about `name`."""
-    close = difflib.get_close_matches(name, list(names), n=3, cutoff=0.5)
-    return f"nearest: {', '.join(close)}" if close else f"known: {', '.join(sorted(names)) or 'none'}"
-
-
-def parse_links(table: object, targets: Iterable[str]) -> list[LinkSpec]:
-    """LinkSpecs from the scenario's `links` value (a list of tables), one per target input.
-
-    targets: the connection targets "instance.variable" of the scenario. Raises LinkError
-    naming the entry and the problem.
-    """
-    known = set(targets)
-    if not isinstance(table, list):
-        raise LinkError("'links' must be a list of tables: write each entry as [[links]]")
-    specs: dict[str, LinkSpec] = {}
-    for i, entry in enumerate(table):
-        where = f"links[{i}]"
-        if not isinstance(entry, dict):
-            raise LinkError(f"{where}: must be a table ([[links]] with keys {', '.join(LINK_KEYS)})")
-        reject_unknown_keys(entry, LINK_KEYS, where, LinkError)
-        if "to" not in entry:
-            raise LinkError(f"{where}: missing 'to', the target input(s) \"instance.variable\"")
-        to = entry["to"]
-        names = [to] if isinstance(to, str) else to
-        if not isinstance(names, list) or not names or not all(isinstance(n, str) for n in names):
-            raise LinkError(f"{where}: 'to' must be a string or a non-empty list of strings \"instance.variable\"")
-        values = {}
-        for key in LINK_KEYS[1:]:
-            value = entry.get(key, 0.0)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise LinkError(f"{where}: '{key}' must be a finite number, got {value!r}")
-            if value < 0:
-                raise LinkError(f"{where}: '{key}' must be >= 0, got {value}")
-            values[key] = float(value)
-        if values["dropout"] > 1:
-            raise LinkError(f"{where}: 'dropout' is a probability in [0, 1], got {values['dropout']}")
-        for name in names:
-            if name not in known:
-                raise LinkError(f"{where}: '{name}' is not the target of any connection ({nearest_names(name, known)})")
-            if name in specs:
-                raise LinkError(f"{where}: '{name}' already has a link; give each input one [[links]] entry")
-            specs[name] = LinkSpec(target=name, **values)
-    return list(specs.values())
-
-
-def steps_of(seconds: float, step_size: float) -> int:
-    """Whole communication steps nearest to `seconds` (s) at step `step_size` (s)."""
-    return int(round(seconds / step_size))
+from orchestrator.sim.hooks import Connection, Manipulator
+from orchestrator.spec import checks
+from orchestrator.spec.hil import LinkSpec
 
 
 def signal_rngs(seed: int, name: str) -> tuple[np.random.Generator, ...]:
@@ -130,8 +49,8 @@ class _SignalLink:
 
     def __init__(self, spec: LinkSpec, step_size: float, seed: int):
         self.spec = spec
-        self.delay_steps = steps_of(spec.delay, step_size)
-        self.jitter_steps = steps_of(spec.jitter, step_size)
+        self.delay_steps = checks.steps(spec.delay, step_size)
+        self.jitter_steps = checks.steps(spec.jitter, step_size)
         self.noise_rng, self.drop_rng, self.jitter_rng = signal_rngs(seed, spec.target)
         self.in_flight: list[tuple[int, int, float]] = []  # (arrival step, send step, value)
         self.held: tuple[int, float] | None = None  # (send step, value)
@@ -175,20 +94,15 @@ class _SignalLink:
 
 
 class LinkImpairments(Manipulator):
-    """Manipulator applying LinkSpecs to the values passed over the connections they name.
+    """Manipulator applying LinkSpecs (checked by orchestrator.spec.hil.parse_links) to the
+    values passed over the connections they name.
 
-    step_size: communication step h in s; seed: the scenario's seed (int >= 0).
-    `notes` says, per link, the delay and jitter in whole steps actually applied.
+    step_size: communication step h in s (> 0); seed: the scenario's seed (int >= 0; None
+    only if no link draws random numbers). `notes` says, per link, the delay and jitter in
+    whole steps actually applied.
     """
 
     def __init__(self, specs: Iterable[LinkSpec], step_size: float, seed: int | None):
-        specs = list(specs)
-        if step_size <= 0:
-            raise LinkError(f"step size must be > 0 s, got {step_size}")
-        if seed is None and any(s.is_random for s in specs):
-            raise LinkError("links with jitter, dropout or noise need a seed: add 'seed = <integer>' to the scenario")
-        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
-            raise LinkError(f"'seed' must be an integer >= 0, got {seed!r}")
         self.signals = {s.target: _SignalLink(s, step_size, seed or 0) for s in specs}
         self.notes = [self._describe(link, step_size) for link in self.signals.values()]
 
@@ -206,15 +120,6 @@ class LinkImpairments(Manipulator):
             parts.append(f"quantum {s.quantum:g}")
         return f"link into {s.target}: " + ", ".join(parts) + f" (h = {h:g} s)"
 
-    def transform(self, t: float, step_index: int, connection: object, value: object) -> object:
-        link = self.signals.get(target_name(connection))
+    def transform(self, t: float, step_index: int, connection: Connection, value: float) -> float:
+        link = self.signals.get(connection.target_input)
         return value if link is None else link.receive(step_index, value)
-
-
-def links_from_scenario(scenario: object) -> LinkImpairments | None:
-    """The LinkImpairments of a scenario's `links` and `seed`, or None without `links`."""
-    table = scenario.extras.get("links")
-    if table is None:
-        return None
-    targets = [target_name(c) for c in scenario.connections]
-    return LinkImpairments(parse_links(table, targets), scenario.experiment.step_size, scenario.extras.get("seed"))

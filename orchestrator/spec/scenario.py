@@ -34,33 +34,34 @@ Format (see scenarios/case1_line.toml)::
 An optional top-level array `connections = [{from = "plant.x", to = "controller.x"}, ...]`
 (written before the first table) replaces the contract's default connections.
 
-Without `connections`, the contract of INTERFACE.md connects the `plant` role's x, y, psi,
-u, v, r to the `controller` role's inputs of the same names and tau_u, tau_r back, each
-name passed through the instance's `mapping`. The top-level `links`, `events`, `realtime`
-and `seed` (hardware-in-the-loop features, formats in orchestrator/links.py, events.py and
-realtime.py) are kept in `Scenario.extras` and checked by `check_hil`: on loading as far
-as no FMU is needed, against the FMUs' variables in `check_scenario`.
+Without `connections`, the contract (docs/interface.md, "Default connections") connects
+the `plant` role's x, y, psi, u, v, r to the `controller` role's inputs of the same names
+and tau_u, tau_r back, each name passed through the instance's `mapping`. The top-level
+`links`, `events`, `realtime` and `seed` (hardware-in-the-loop features, formats in
+orchestrator/spec/hil.py) are parsed into `Scenario.hil`. Everything that needs no FMU is
+checked here, when the file loads; the checks against the FMUs: `orchestrator.bind`.
+The specs are frozen: `with_variant`, `with_overrides` and `with_fmu` return new ones.
 """
 from __future__ import annotations
 
-import copy
+import dataclasses
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from orchestrator import fmu as fmu_files
+import contract
+from contract import CONTROLLER_TO_PLANT, PLANT_TO_CONTROLLER, ROLES
 from orchestrator.errors import ScenarioError, require_file
+from orchestrator.spec import checks
+from orchestrator.spec.hil import HILSpec, on_grid, parse_hil
 
-PLANT_TO_CONTROLLER = ("x", "y", "psi", "u", "v", "r")
-CONTROLLER_TO_PLANT = ("tau_u", "tau_r")
-ROLES = ("plant", "controller")
 RESERVED_KEYS = ("links", "events", "realtime", "seed")
 EXPERIMENT_KEYS = ("start_time", "stop_time", "step_size", "t_settle")
 _TOP_KEYS = ("name", "description", "default_variant", "experiment", "fmus", "connections",
              "variants") + RESERVED_KEYS
 _FMU_KEYS = ("name", "fmu", "role", "parameters", "mapping")
-Value = float | int | bool | str
+Value = checks.Value
 
 
 @dataclass(frozen=True)
@@ -73,10 +74,15 @@ class Connection:
     target_variable: str
 
     def __str__(self) -> str:
-        return f"{self.source}.{self.source_variable} -> {self.target}.{self.target_variable}"
+        return f"{self.source}.{self.source_variable} -> {self.target_input}"
+
+    @property
+    def target_input(self) -> str:
+        """"instance.variable" of the input this connection feeds (unique: an input has one source)."""
+        return f"{self.target}.{self.target_variable}"
 
 
-@dataclass
+@dataclass(frozen=True)
 class FMUSpec:
     """One FMU instance of a scenario: instance name, FMU reference, role, parameters, mapping."""
 
@@ -91,7 +97,7 @@ class FMUSpec:
         return self.mapping.get(contract_name, contract_name)
 
 
-@dataclass
+@dataclass(frozen=True)
 class Experiment:
     """Fixed-step experiment: start and stop time, step size h and metrics window start (s)."""
 
@@ -103,23 +109,23 @@ class Experiment:
     @property
     def n_steps(self) -> int:
         """Number of communication steps from start to stop (a whole number: checked at load)."""
-        return int(round((self.stop_time - self.start_time) / self.step_size))
+        return checks.steps(self.stop_time - self.start_time, self.step_size)
 
 
-@dataclass
+@dataclass(frozen=True)
 class Scenario:
-    """A loaded, structurally validated scenario. FMU-level checks: `check_scenario`."""
+    """A loaded, structurally validated scenario. FMU-level checks: `orchestrator.bind`."""
 
     name: str
-    fmus: list[FMUSpec]
+    fmus: tuple[FMUSpec, ...]
     experiment: Experiment
     description: str = ""
     path: Path | None = None
-    explicit_connections: list[Connection] | None = None
+    explicit_connections: tuple[Connection, ...] | None = None
     variants: dict[str, dict[str, Value]] = field(default_factory=dict)
     default_variant: str | None = None
     variant: str | None = None
-    extras: dict[str, Any] = field(default_factory=dict)
+    hil: HILSpec = HILSpec()
 
     @property
     def base_dir(self) -> Path:
@@ -143,7 +149,7 @@ class Scenario:
     def signal(self, role: str, contract_name: str) -> str | None:
         """Recorded column `<instance>.<variable>` of a contract variable, or None."""
         spec = self.role(role)
-        return None if spec is None else f"{spec.name}.{spec.variable(contract_name)}"
+        return None if spec is None else contract.column(spec.name, spec.variable(contract_name))
 
     @property
     def connections(self) -> list[Connection]:
@@ -164,10 +170,10 @@ class Scenario:
 
     def with_overrides(self, overrides: dict[str, Value] | None) -> Scenario:
         """A copy with `{"<instance>.<parameter>": value, "step_size": h, ...}` applied."""
-        new = copy.deepcopy(self)
+        times, params = {}, {}
         for key, value in (overrides or {}).items():
             if key in EXPERIMENT_KEYS:
-                setattr(new.experiment, key, _number(value, f"override {key!r}"))
+                times[key] = checks.number(value, f"override {key!r}")
                 continue
             instance, dot, param = key.partition(".")
             if not dot or not param:
@@ -175,29 +181,31 @@ class Scenario:
                     f"override {key!r}: use '<instance>.<parameter>' or one of "
                     f"{', '.join(EXPERIMENT_KEYS)}"
                 )
-            new.instance(instance).parameters[param] = _value(value, f"override {key!r}")
-        _check_experiment(new.experiment, f"scenario {new.name!r}")
-        return new
+            self.instance(instance)
+            params.setdefault(instance, {})[param] = checks.scalar(value, f"override {key!r}")
+        experiment = dataclasses.replace(self.experiment, **times)
+        _check_experiment(experiment, f"scenario {self.name!r}")
+        fmus = tuple(dataclasses.replace(s, parameters={**s.parameters, **params[s.name]})
+                     if s.name in params else s for s in self.fmus)
+        return dataclasses.replace(self, fmus=fmus, experiment=experiment)
 
     def with_variant(self, variant: str | None) -> Scenario:
         """A copy with the named variant applied (None: the default variant, if any)."""
         name = variant if variant is not None else self.default_variant
         if name is None:
-            return copy.deepcopy(self)
+            return self
         if name not in self.variants:
             raise ScenarioError(
                 f"scenario {self.name!r} has no variant {name!r}; "
                 f"variants: {', '.join(self.variants) or '(none)'}"
             )
-        new = self.with_overrides(self.variants[name])
-        new.variant = name
-        return new
+        return dataclasses.replace(self.with_overrides(self.variants[name]), variant=name)
 
     def with_fmu(self, instance: str, ref: str) -> Scenario:
         """A copy where instance `instance` uses the FMU `ref` (path or built-in name)."""
-        new = copy.deepcopy(self)
-        new.instance(instance).fmu = str(ref)
-        return new
+        self.instance(instance)
+        fmus = tuple(dataclasses.replace(s, fmu=str(ref)) if s.name == instance else s for s in self.fmus)
+        return dataclasses.replace(self, fmus=fmus)
 
 
 def load_scenario(path: str | Path) -> Scenario:
@@ -215,13 +223,13 @@ def load_scenario(path: str | Path) -> Scenario:
 def parse_scenario(data: dict[str, Any], path: Path | None = None) -> Scenario:
     """Build a Scenario from the TOML table `data` (what `load_scenario` reads)."""
     where = f"scenario {str(path) if path else '<table>'!r}"
-    _no_unknown(data, _TOP_KEYS, where)
+    checks.reject_unknown_keys(data, _TOP_KEYS, where)
     name = data.get("name", path.stem if path else "scenario")
     experiment = _parse_experiment(data.get("experiment", {}), where)
     fmus = _parse_fmus(data.get("fmus"), where)
     connections = None
     if "connections" in data:
-        connections = [_parse_connection(c, i, fmus, where) for i, c in enumerate(data["connections"])]
+        connections = tuple(_parse_connection(c, i, fmus, where) for i, c in enumerate(data["connections"]))
     variants = {}
     for vname, table in data.get("variants", {}).items():
         if not isinstance(table, dict):
@@ -234,62 +242,22 @@ def parse_scenario(data: dict[str, Any], path: Path | None = None) -> Scenario:
             f"({', '.join(variants) or 'none defined'})"
         )
     scenario = Scenario(
-        name=str(name), fmus=fmus, experiment=experiment,
+        name=str(name), fmus=tuple(fmus), experiment=experiment,
         description=str(data.get("description", "")), path=path,
         explicit_connections=connections, variants=variants, default_variant=default_variant,
-        extras={k: copy.deepcopy(data[k]) for k in RESERVED_KEYS if k in data},
     )
-    scenario.connections  # noqa: B018 -- raises now if the default connections cannot be built
+    targets = [c.target_input for c in scenario.connections]  # raises if no default can be built
     try:
-        check_hil(scenario)
+        hil = parse_hil(data, [s.name for s in fmus], targets)
+        check_event_times(hil, experiment)
     except ScenarioError as exc:
         raise ScenarioError(f"{where}: {exc}") from None
-    return scenario
+    return dataclasses.replace(scenario, hil=hil)
 
 
-def check_hil(scenario: Scenario, resolved: dict[str, ResolvedFMU] | None = None) -> None:
-    """Check `seed`, `links`, `events` and `[realtime]` (orchestrator.links/events/realtime).
-
-    Without `resolved` only what needs no FMU (structure, times, connection targets); with
-    it, events are also checked against the FMUs' variables. ScenarioError otherwise.
-    """
-    # imported here: these modules build on orchestrator.master, which imports this module
-    from orchestrator.events import events_from_scenario, parse_events
-    from orchestrator.links import links_from_scenario, target_name
-    from orchestrator.realtime import monitor_from_scenario
-
-    seed = scenario.extras.get("seed")
-    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
-        raise ScenarioError(f"'seed' must be an integer >= 0, got {seed!r}")
-    links_from_scenario(scenario)
-    monitor_from_scenario(scenario, resolved or {})
-    if resolved is not None:
-        events_from_scenario(scenario, resolved)
-    elif "events" in scenario.extras:
-        exp = scenario.experiment
-        parse_events(scenario.extras["events"], start=exp.start_time, stop=exp.stop_time,
-                     step_size=exp.step_size, variables=None,
-                     connection_targets=[target_name(c) for c in scenario.connections])
-
-
-def _no_unknown(table: dict, allowed: tuple[str, ...], where: str) -> None:
-    unknown = [k for k in table if k not in allowed]
-    if unknown:
-        raise ScenarioError(
-            f"{where}: unknown key(s) {', '.join(map(repr, unknown))}; allowed: {', '.join(allowed)}"
-        )
-
-
-def _number(value: Any, where: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ScenarioError(f"{where}: expected a number, got {value!r}")
-    return float(value)
-
-
-def _value(value: Any, where: str) -> Value:
-    if not isinstance(value, (bool, int, float, str)):
-        raise ScenarioError(f"{where}: expected a number, boolean or string, got {value!r}")
-    return value
+def check_event_times(hil: HILSpec, experiment: Experiment) -> None:
+    """EventError if an event time lies outside the run [start_time, stop_time)."""
+    on_grid(hil.events, experiment.start_time, experiment.stop_time, experiment.step_size)
 
 
 def _check_experiment(exp: Experiment, where: str) -> None:
@@ -312,8 +280,8 @@ def _check_experiment(exp: Experiment, where: str) -> None:
 def _parse_experiment(table: Any, where: str) -> Experiment:
     if not isinstance(table, dict):
         raise ScenarioError(f"{where}: [experiment] must be a table")
-    _no_unknown(table, EXPERIMENT_KEYS, f"{where} [experiment]")
-    exp = Experiment(**{k: _number(v, f"{where} experiment.{k}") for k, v in table.items()})
+    checks.reject_unknown_keys(table, EXPERIMENT_KEYS, f"{where} [experiment]")
+    exp = Experiment(**{k: checks.number(v, f"{where} experiment.{k}") for k, v in table.items()})
     _check_experiment(exp, where)
     return exp
 
@@ -326,7 +294,7 @@ def _parse_fmus(entries: Any, where: str) -> list[FMUSpec]:
         at = f"{where} fmus[{i}]"
         if not isinstance(entry, dict):
             raise ScenarioError(f"{at}: must be a table")
-        _no_unknown(entry, _FMU_KEYS, at)
+        checks.reject_unknown_keys(entry, _FMU_KEYS, at)
         for key in ("name", "fmu"):
             if not isinstance(entry.get(key), str) or not entry[key]:
                 raise ScenarioError(f"{at}: `{key}` (a string) is required")
@@ -342,7 +310,7 @@ def _parse_fmus(entries: Any, where: str) -> list[FMUSpec]:
         mapping = entry.get("mapping", {})
         if not isinstance(params, dict) or not isinstance(mapping, dict):
             raise ScenarioError(f"{at}: `parameters` and `mapping` must be tables")
-        params = {k: _value(v, f"{at} parameters.{k}") for k, v in params.items()}
+        params = {k: checks.scalar(v, f"{at} parameters.{k}") for k, v in params.items()}
         for k, v in mapping.items():
             if not isinstance(v, str):
                 raise ScenarioError(f"{at} mapping.{k}: expected the FMU's variable name (string)")
@@ -380,67 +348,12 @@ def _flatten_variant(table: dict, vname: str, fmus: list[FMUSpec], where: str) -
             for k, v in value.items():
                 if k not in EXPERIMENT_KEYS:
                     raise ScenarioError(f"{at}: experiment.{k} is not one of {', '.join(EXPERIMENT_KEYS)}")
-                flat[k] = _number(v, f"{at} experiment.{k}")
+                flat[k] = checks.number(v, f"{at} experiment.{k}")
         elif key in names and isinstance(value, dict):
             for k, v in value.items():
-                flat[f"{key}.{k}"] = _value(v, f"{at} {key}.{k}")
+                flat[f"{key}.{k}"] = checks.scalar(v, f"{at} {key}.{k}")
         else:
             raise ScenarioError(
                 f"{at}: {key!r} is neither an instance ({', '.join(sorted(names))}) nor `experiment`"
             )
     return flat
-
-
-# ---- checks against the FMUs' model descriptions ---------------------------------------
-
-@dataclass
-class ResolvedFMU:
-    """An instance's FMU file and its parsed model description."""
-
-    spec: FMUSpec
-    path: Path
-    description: Any  # fmpy.model_description.ModelDescription
-
-
-def check_scenario(scenario: Scenario) -> dict[str, ResolvedFMU]:
-    """Resolve every FMU and check parameters and connections against the FMUs.
-
-    Returns {instance: ResolvedFMU}. Raises ScenarioError for a missing FMU, a parameter
-    the FMU does not have, a connection to a variable that does not exist (with the
-    nearest names) and an input that is neither connected nor given a value.
-    """
-    resolved = {}
-    for spec in scenario.fmus:
-        path = fmu_files.resolve_fmu(spec.fmu, scenario.base_dir)
-        resolved[spec.name] = ResolvedFMU(spec, path, fmu_files.model_description(path))
-    for spec in scenario.fmus:
-        md = resolved[spec.name].description
-        for pname in spec.parameters:
-            var = fmu_files.lookup(md, pname, f"parameter {spec.name}.{pname}", spec.name,
-                                   ("parameter", "input"))
-            if var.variability == "constant":
-                raise ScenarioError(f"parameter {spec.name}.{pname} is a constant of the FMU")
-            fmu_files.check_value(var, spec.parameters[pname], f"{spec.name}.{pname}")
-    connected = set()
-    for con in scenario.connections:
-        fmu_files.lookup(resolved[con.source].description, con.source_variable,
-                         f"connection {con}", con.source, ("output",))
-        fmu_files.lookup(resolved[con.target].description, con.target_variable,
-                         f"connection {con}", con.target, ("input",))
-        if (con.target, con.target_variable) in connected:
-            raise ScenarioError(f"connection {con}: input {con.target}.{con.target_variable} "
-                                "is already connected")
-        connected.add((con.target, con.target_variable))
-    for spec in scenario.fmus:
-        for var in resolved[spec.name].description.modelVariables:
-            if (var.causality == "input" and (spec.name, var.name) not in connected
-                    and var.name not in spec.parameters):
-                hint = " (map it with [fmus.mapping] or list it in `connections`)" \
-                    if spec.role is not None else ""
-                raise ScenarioError(
-                    f"input {spec.name}.{var.name} is not connected{hint}; connect it or give "
-                    f"it a value in the instance's [fmus.parameters]"
-                )
-    check_hil(scenario, resolved)
-    return resolved
-

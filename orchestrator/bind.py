@@ -1,0 +1,154 @@
+"""A scenario spec bound to its FMUs: files, model descriptions, and every check that needs
+them (parameters, connections, unconnected inputs, events' variables and values, the
+controller's sample period).
+"""
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
+import contract
+from orchestrator import fmi
+from orchestrator.fmi import ModelDescription, ScalarVariable
+from orchestrator.errors import ScenarioError
+from orchestrator.spec import checks
+from orchestrator.spec.hil import EventError, EventSpec, on_grid
+from orchestrator.spec.scenario import Experiment, FMUSpec, Scenario
+
+
+@dataclass(frozen=True)
+class ResolvedFMU:
+    """An instance's FMU file and its parsed model description."""
+
+    spec: FMUSpec
+    path: Path
+    description: ModelDescription
+
+
+@dataclass(frozen=True)
+class Event:
+    """An EventSpec on the communication grid: it acts at step `step_index` (time `time`, s),
+    its value converted to the FMU variable's type."""
+
+    time: float
+    step_index: int
+    kind: str
+    instance: str
+    variable: str
+    value: object = None
+
+    @property
+    def target(self) -> str:
+        """"instance.variable" the event acts on."""
+        return f"{self.instance}.{self.variable}"
+
+
+def check_scenario(scenario: Scenario) -> dict[str, ResolvedFMU]:
+    """Resolve every FMU and check the scenario against the FMUs.
+
+    Returns {instance: ResolvedFMU}. Raises ScenarioError for a missing FMU, a parameter
+    the FMU does not have, a connection to a variable that does not exist (with the
+    nearest names), an input that is neither connected nor given a value, and an event
+    on a variable it cannot act on.
+    """
+    resolved = {}
+    for spec in scenario.fmus:
+        path = fmi.resolve_fmu(spec.fmu, scenario.base_dir)
+        resolved[spec.name] = ResolvedFMU(spec, path, fmi.model_description(path))
+    for spec in scenario.fmus:
+        md = resolved[spec.name].description
+        for pname in spec.parameters:
+            var = fmi.lookup(md, pname, f"parameter {spec.name}.{pname}", spec.name, ("parameter", "input"))
+            if var.variability == "constant":
+                raise ScenarioError(f"parameter {spec.name}.{pname} is a constant of the FMU")
+            checks.of_type(var.type, spec.parameters[pname], f"{spec.name}.{pname}")
+    connected = set()
+    for con in scenario.connections:
+        fmi.lookup(resolved[con.source].description, con.source_variable, f"connection {con}", con.source, ("output",))
+        fmi.lookup(resolved[con.target].description, con.target_variable, f"connection {con}", con.target, ("input",))
+        if (con.target, con.target_variable) in connected:
+            raise ScenarioError(f"connection {con}: input {con.target_input} is already connected")
+        connected.add((con.target, con.target_variable))
+    for spec in scenario.fmus:
+        for var in resolved[spec.name].description.modelVariables:
+            if (var.causality == "input" and (spec.name, var.name) not in connected
+                    and var.name not in spec.parameters):
+                hint = " (map it with [fmus.mapping] or list it in `connections`)" if spec.role is not None else ""
+                raise ScenarioError(f"input {spec.name}.{var.name} is not connected{hint}; connect it or give "
+                                    f"it a value in the instance's [fmus.parameters]")
+    scenario_events(scenario, resolved)
+    return resolved
+
+
+def scenario_events(scenario: Scenario, resolved: dict[str, ResolvedFMU]) -> tuple[list[Event], list[str]]:
+    """`bind_events` of the scenario's events against its resolved FMUs."""
+    variables = {name: fmi.variables(r.description) for name, r in resolved.items()}
+    return bind_events(scenario.hil.events, scenario.experiment, variables)
+
+
+def bind_events(specs: Iterable[EventSpec], experiment: Experiment,
+                variables: Mapping[str, Mapping[str, ScalarVariable]]) -> tuple[list[Event], list[str]]:
+    """Events on the experiment's communication grid, checked against the FMUs' variables
+    ({instance: {name: variable}}), and the notes on times rounded to the grid. EventError
+    for an event that cannot act (a missing variable, a fixed parameter, a wrong type)."""
+    exp = experiment
+    scheduled, notes = on_grid(specs, exp.start_time, exp.stop_time, exp.step_size)
+    events = []
+    for step, spec in scheduled:
+        value = _event_value(spec, variables[spec.instance])
+        events.append(Event(exp.start_time + step * exp.step_size, step, spec.kind, spec.instance,
+                            spec.variable, value))
+    return events, notes
+
+
+def _event_value(e: EventSpec, variables: dict) -> object:
+    """The event's value converted to its variable's type; EventError if it cannot act."""
+    var = variables.get(e.variable)
+    if var is None:
+        raise EventError(f"{e.where}: {e.instance} has no variable '{e.variable}' "
+                         f"({checks.nearest_names(e.variable, variables)})")
+    if e.kind == "set":
+        if var.causality == "parameter" and var.variability != "tunable":
+            raise EventError(
+                f"{e.where}: {e.target} is a {var.variability} parameter: the FMU does not allow changing it "
+                "during the run (FMI variability must be 'tunable'); set it in the scenario's parameters instead")
+        if var.causality not in ("parameter", "input"):
+            raise EventError(f"{e.where}: {e.target} has causality '{var.causality}'; "
+                             "only tunable parameters and inputs can be set")
+    if e.kind == "scale" and var.type != "Real":
+        raise EventError(f"{e.where}: 'scale' needs a Real target and a numeric 'value' (the factor)")
+    if e.value is None:
+        return None
+    value = checks.of_type(var.type, e.value, f"{e.where}: {e.target}", EventError)
+    if var.type == "Real":
+        checks.finite(value, f"{e.where}: value", EventError)
+    return value
+
+
+def sample_period(scenario: Scenario, resolved: dict[str, ResolvedFMU]) -> tuple[str, float]:
+    """(controller instance, its sample period in s) for the timing report: `[realtime]`'s,
+    else the instance with role controller and its `sample_time` parameter or start value;
+    the period is at least the step size (the step size if none is given)."""
+    h = scenario.experiment.step_size
+    rt = scenario.hil.realtime
+    role = scenario.role("controller")
+    controller = rt.controller or (role.name if role is not None else "controller")
+    period = rt.sample_period
+    if period is None and controller in resolved:
+        start = {v.name: v.start for v in resolved[controller].description.modelVariables}
+        period = scenario.instance(controller).parameters.get("sample_time", start.get("sample_time"))
+    return controller, max(float(period), h) if period is not None else h
+
+
+def contract_problems(md: ModelDescription, model: str) -> list[str]:
+    """Variables of the contract of `model` ("USVPlant", "USVController"; docs/interface.md)
+    the FMU lacks or has with another causality."""
+    have = fmi.variables(md)
+    out = []
+    for name, causality in contract.CONTRACTS[model].items():
+        if name not in have:
+            out.append(f"{model} contract: missing {causality} {name!r}")
+        elif have[name].causality != causality:
+            out.append(f"{model} contract: {name!r} is {have[name].causality}, expected {causality}")
+    return out

@@ -1,0 +1,1 @@
+"""What a run leaves: result files, metrics, plots, the timing report."""

@@ -1,0 +1,1 @@
+"""The co-simulation at run time: the master, its hooks (manipulators, observers), links, events, pacing, recorder."""

@@ -1,0 +1,1 @@
+"""Scenario, HIL and sweep files to frozen specs; imports only orchestrator.errors and the contract."""

@@ -1,0 +1,104 @@
+"""One helper for each validation rule of the input files (scenario, HIL tables, sweep).
+
+Each raises `error` (a UsvCosimError subclass, ScenarioError by default) with a one-line
+message that starts with `where`, names the problem and the fix.
+"""
+from __future__ import annotations
+
+import difflib
+import math
+from collections.abc import Iterable, Mapping
+
+from orchestrator.errors import ScenarioError, UsvCosimError
+
+Value = float | int | bool | str
+_EXPECTED = {"Real": "a number", "Integer": "an integer", "Enumeration": "an integer",
+             "Boolean": "true or false", "String": "a string"}
+
+
+def reject_unknown_keys(table: Mapping, allowed: Iterable[str], where: str,
+                        error: type[UsvCosimError] = ScenarioError) -> None:
+    """`error` "<where>: unknown key(s) ...; allowed: ..." if `table` has a key not in `allowed`."""
+    allowed = tuple(allowed)
+    unknown = sorted(set(table) - set(allowed))
+    if unknown:
+        raise error(f"{where}: unknown key(s) {', '.join(unknown)}; allowed: {', '.join(allowed)}")
+
+
+def nearest_names(name: str, names: Iterable[str]) -> str:
+    """"nearest: a, b" (or "known: ..." when none is close) for a message about `name`."""
+    names = sorted(set(names))
+    close = difflib.get_close_matches(name, names, n=5, cutoff=0.5)
+    if close:
+        return f"nearest: {', '.join(close)}"
+    more = f", ... ({len(names)} in all)" if len(names) > 8 else ""
+    return f"known: {', '.join(names[:8]) or 'none'}{more}"
+
+
+def is_number(value: object) -> bool:
+    """True for an int or float (a TOML boolean is not a number)."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def number(value: object, where: str, error: type[UsvCosimError] = ScenarioError) -> float:
+    """`value` as a float; `error` if it is not a number."""
+    if not is_number(value):
+        raise error(f"{where}: expected a number, got {value!r}")
+    return float(value)
+
+
+def finite(value: object, where: str, error: type[UsvCosimError] = ScenarioError) -> float:
+    """`value` as a float; `error` if it is not a finite number."""
+    if not is_number(value) or not math.isfinite(value):
+        raise error(f"{where}: must be a finite number, got {value!r}")
+    return float(value)
+
+
+def positive(value: object, where: str, expected: str, error: type[UsvCosimError] = ScenarioError) -> float:
+    """`value` as a float if it is a number > 0; `error` saying `expected` otherwise."""
+    if not is_number(value) or not value > 0:
+        raise error(f"{where} must be {expected}, got {value!r}")
+    return float(value)
+
+
+def scalar(value: object, where: str, error: type[UsvCosimError] = ScenarioError) -> Value:
+    """`value` if it is a number, boolean or string (what an FMU variable can take)."""
+    if not isinstance(value, (bool, int, float, str)):
+        raise error(f"{where}: expected a number, boolean or string, got {value!r}")
+    return value
+
+
+def seed(value: object, error: type[UsvCosimError] = ScenarioError) -> int:
+    """`value` if it is an integer >= 0 (a scenario's or a sweep's `seed`)."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+        raise error(f"'seed' must be an integer >= 0, got {value!r}")
+    return value
+
+
+def of_type(kind: str, value: object, where: str, error: type[UsvCosimError] = ScenarioError) -> Value:
+    """`value` converted to FMU variable type `kind` (Real, Integer, Enumeration, Boolean,
+    String: float, int, int, bool, str); `error` if it does not fit."""
+    if kind == "Real" and is_number(value):
+        return float(value)
+    if kind in ("Integer", "Enumeration") and is_number(value) and int(value) == value:
+        return int(value)
+    if kind == "Boolean" and isinstance(value, bool):
+        return value
+    if kind == "String" and isinstance(value, str):
+        return value
+    raise error(f"{where} is {kind}: give {_EXPECTED.get(kind, kind)}, not {value!r}")
+
+
+def steps(seconds: float, step_size: float) -> int:
+    """Whole communication steps of `step_size` (s) nearest to `seconds` (s)."""
+    return int(round(seconds / step_size))
+
+
+def split_name(name: object, where: str, error: type[UsvCosimError] = ScenarioError) -> tuple[str, str]:
+    """("instance", "variable") of "instance.variable"; `error` for anything else."""
+    if not isinstance(name, str) or "." not in name:
+        raise error(f"{where}: name the variable as \"instance.variable\", got {name!r}")
+    instance, _, variable = name.partition(".")
+    if not instance or not variable:
+        raise error(f"{where}: name the variable as \"instance.variable\", got {name!r}")
+    return instance, variable

@@ -1,0 +1,179 @@
+"""Fixtures shared by the test modules: `test_fmus`, small pythonfmu FMUs built once per
+test process in a temporary folder.
+
+- Toy{Plant,Controller}: the contract's variable names with trivial dynamics, to test the
+  master and the scenario checks without the real FMUs.
+- OtherUSV: the 3-DOF USV of eq. 1 (Table 1 coefficients) with its own variable names,
+  to show a different plant runs through a scenario's mapping table.
+- Counter / Echo / Faulty: to test stepping order, recording and failure reporting.
+"""
+from __future__ import annotations
+
+import textwrap
+from pathlib import Path
+
+import pytest
+from pythonfmu.builder import FmuBuilder
+
+from fmus.build import entry_module_source
+
+HEADER = """
+import math
+from pythonfmu import Fmi2Slave, Fmi2Causality as C, Fmi2Variability as V, Real, Integer, String
+"""
+
+SOURCES = {
+    "ToyPlant": """
+class ToyPlant(Fmi2Slave):
+    '''Point mass: x' = u cos psi, y' = u sin psi, u' = tau_u - u, r' = tau_r - r.'''
+    def __init__(self, **kw):
+        super().__init__(**kw)
+        for n in ("x", "y", "psi", "u", "v", "r", "tau_du", "tau_dv", "tau_dr"):
+            setattr(self, n, 0.0)
+            self.register_variable(Real(n, causality=C.output))
+        for n in ("tau_u", "tau_r", "x0"):
+            setattr(self, n, 0.0)
+            self.register_variable(Real(n, causality=C.input if n.startswith("tau") else C.parameter,
+                                        variability=V.continuous if n.startswith("tau") else V.tunable))
+    def exit_initialization_mode(self):
+        self.x = self.x0
+    def do_step(self, t, dt):
+        self.x += dt * self.u * math.cos(self.psi)
+        self.y += dt * self.u * math.sin(self.psi)
+        self.psi += dt * self.r
+        self.u += dt * (self.tau_u - self.u)
+        self.r += dt * (self.tau_r - self.r)
+        return True
+""",
+    "ToyController": """
+class ToyController(Fmi2Slave):
+    '''Drives x to x_target: tau_u = gain * (x_target - x); counts its steps in `steps`.'''
+    def __init__(self, **kw):
+        super().__init__(**kw)
+        for n in ("x", "y", "psi", "u", "v", "r"):
+            setattr(self, n, 0.0)
+            self.register_variable(Real(n, causality=C.input))
+        for n in ("tau_u", "tau_r", "x_ref", "y_ref", "seen_x"):
+            setattr(self, n, 0.0)
+            self.register_variable(Real(n, causality=C.output))
+        self.gain, self.x_target, self.method, self.steps = 1.0, 1.0, "proposed", 0
+        self.register_variable(Real("gain", causality=C.parameter, variability=V.tunable))
+        self.register_variable(Real("x_target", causality=C.parameter, variability=V.tunable))
+        self.register_variable(String("method", causality=C.parameter, variability=V.tunable))
+        self.register_variable(Integer("steps", causality=C.output, variability=V.discrete))
+    def do_step(self, t, dt):
+        self.seen_x = self.x
+        self.x_ref, self.y_ref = self.x_target, 0.0
+        self.tau_u = self.gain * (self.x_target - self.x)
+        self.steps += 1
+        return True
+""",
+    "Counter": """
+class Counter(Fmi2Slave):
+    '''count = number of doStep calls so far; time = t + dt of the last step.'''
+    def __init__(self, **kw):
+        super().__init__(**kw)
+        self.count, self.time = 0.0, 0.0
+        self.register_variable(Real("count", causality=C.output))
+        self.register_variable(Real("time", causality=C.output))
+    def do_step(self, t, dt):
+        self.count += 1.0
+        self.time = t + dt
+        return True
+""",
+    "Echo": """
+class Echo(Fmi2Slave):
+    '''seen = the input `inp` as it was when doStep was called.'''
+    def __init__(self, **kw):
+        super().__init__(**kw)
+        self.inp, self.seen = 0.0, -1.0
+        self.register_variable(Real("inp", causality=C.input))
+        self.register_variable(Real("seen", causality=C.output))
+    def do_step(self, t, dt):
+        self.seen = self.inp
+        return True
+""",
+    "Faulty": """
+class Faulty(Fmi2Slave):
+    '''Raises in doStep from t >= fail_at, in the getter of y once y >= fail_read_at, and in
+    the setter of limit for a negative value (pythonfmu then returns an error status).'''
+    def __init__(self, **kw):
+        super().__init__(**kw)
+        self.fail_at, self.fail_read_at, self.y, self._limit = 0.35, 1e9, 0.0, 0.0
+        self.register_variable(Real("fail_at", causality=C.parameter, variability=V.tunable))
+        self.register_variable(Real("fail_read_at", causality=C.parameter, variability=V.tunable))
+        self.register_variable(Real("limit", causality=C.parameter, variability=V.tunable,
+                                    getter=lambda: self._limit, setter=self._set_limit))
+        self.register_variable(Real("y", causality=C.output, getter=self._get_y))
+    def _get_y(self):
+        if self.y >= self.fail_read_at - 1e-9:
+            raise RuntimeError(f"y unreadable at y={self.y:.2f}")
+        return self.y
+    def _set_limit(self, value):
+        if value < 0:
+            raise ValueError(f"limit must be >= 0, got {value}")
+        self._limit = value
+    def do_step(self, t, dt):
+        if t >= self.fail_at - 1e-9:
+            raise RuntimeError(f"thruster controller exploded at t={t:.2f}")
+        self.y = t + dt
+        return True
+""",
+    "OtherUSV": """
+import numpy as np
+from scipy.integrate import solve_ivp
+
+class OtherUSV(Fmi2Slave):
+    '''3-DOF USV of eq. 1 with Table 1 coefficients, named its own way:
+    outputs north, east, heading, surge, sway, yaw_rate; inputs thrust, moment;
+    disturbance current_{surge,sway,yaw} = bias + bias*sin(0.2 t) (the paper's Case I).'''
+    def __init__(self, **kw):
+        super().__init__(**kw)
+        self.m = (25.8, 33.8, 2.76)
+        self.d = (12.0, 17.0, 0.5)
+        self.state = np.zeros(6)
+        for n in ("north", "east", "heading", "surge", "sway", "yaw_rate"):
+            self.register_variable(Real(n, causality=C.output, getter=self._getter(n)))
+        self.thrust, self.moment, self.north0 = 0.0, 0.0, 0.0
+        self.bias_surge, self.bias_sway, self.bias_yaw = 5.0, 1.0, 5.0
+        self.register_variable(Real("thrust", causality=C.input))
+        self.register_variable(Real("moment", causality=C.input))
+        for n in ("north0", "bias_surge", "bias_sway", "bias_yaw"):
+            self.register_variable(Real(n, causality=C.parameter, variability=V.tunable))
+    _names = ("north", "east", "heading", "surge", "sway", "yaw_rate")
+    def _getter(self, n):
+        i = self._names.index(n)
+        return lambda: float(self.state[i])
+    def exit_initialization_mode(self):
+        self.state[0] = self.north0
+    def _rhs(self, t, s, tu, tr):
+        x, y, p, u, v, r = s
+        (m1, m2, m3), (d1, d2, d3) = self.m, self.d
+        w = math.sin(0.2 * t)
+        du = self.bias_surge * (1 + w); dv = self.bias_sway * (1 + w); dr = self.bias_yaw * (1 + w)
+        return [u * math.cos(p) - v * math.sin(p), u * math.sin(p) + v * math.cos(p), r,
+                (m2 * v * r - d1 * u + tu + du) / m1,
+                (-m1 * u * r - d2 * v + dv) / m2,
+                ((m1 - m2) * u * v - d3 * r + tr + dr) / m3]
+    def do_step(self, t, dt):
+        tu = max(-48.0, min(48.0, self.thrust)); tr = max(-48.0, min(48.0, self.moment))
+        sol = solve_ivp(self._rhs, (t, t + dt), self.state, args=(tu, tr), rtol=1e-8, atol=1e-10)
+        self.state = sol.y[:, -1]
+        return True
+""",
+}
+
+
+def build_fmu(name: str, folder: Path) -> Path:
+    """Build the test FMU `name` of SOURCES into folder; returns the .fmu path."""
+    folder.mkdir(parents=True, exist_ok=True)
+    script = folder / f"{name}.py"
+    script.write_text(entry_module_source(HEADER + textwrap.dedent(SOURCES[name])))  # safe under pythonfmu 0.7
+    return Path(FmuBuilder.build_FMU(script, dest=folder))
+
+
+@pytest.fixture(scope="session")
+def test_fmus(tmp_path_factory) -> dict[str, Path]:
+    """All test FMUs built once per test process: {name: path}."""
+    folder = tmp_path_factory.mktemp("test_fmus")
+    return {name: build_fmu(name, folder) for name in SOURCES}

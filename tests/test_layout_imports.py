@@ -1,0 +1,138 @@
+"""The imports run one way (docs/design.md, "The house"): read with ast from every module of
+the packages, also the imports inside functions. A circle or a backwards import fails here.
+"""
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+PACKAGES = ("contract", "controller", "fmus", "orchestrator")
+
+# Layers of the orchestrator, in the direction of the data: a module imports only from
+# lower layers and from its own package (a `spec.*` module from `spec.*`).
+LAYERS = [
+    ["contract"],
+    ["orchestrator.errors"],
+    ["orchestrator.spec"],
+    ["orchestrator.fmi"],
+    ["orchestrator.bind"],
+    ["orchestrator.sim", "orchestrator.report"],  # side by side: neither imports the other
+    ["orchestrator.runner"],
+    ["orchestrator.sweep_exec"],
+    ["orchestrator.sweep"],
+    ["orchestrator.cli"],
+]
+
+
+def module_name(path: Path) -> str:
+    parts = list(path.relative_to(REPO).with_suffix("").parts)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def project_modules() -> dict[str, Path]:
+    return {module_name(p): p for pkg in PACKAGES for p in (REPO / pkg).rglob("*.py")}
+
+
+def imported(name: str, path: Path, modules: dict[str, Path]) -> set[str]:
+    """The modules `name` imports: project modules by name, others by their top package."""
+    out = set()
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            targets = [alias.name for alias in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                base = ".".join(package.split(".")[: len(package.split(".")) - node.level + 1] + ([base] if base else []))
+            targets = [f"{base}.{alias.name}" if f"{base}.{alias.name}" in modules else base for alias in node.names]
+        else:
+            continue
+        for target in targets:
+            while target not in modules and "." in target:
+                target = target.rpartition(".")[0]
+            out.add(target)
+    out.discard(name)
+    return out
+
+
+def graph() -> dict[str, set[str]]:
+    modules = project_modules()
+    return {name: imported(name, path, modules) for name, path in modules.items()}
+
+
+def in_package(module: str, package: str) -> bool:
+    return module == package or module.startswith(package + ".")
+
+
+def layer(module: str) -> int | None:
+    for i, packages in enumerate(LAYERS):
+        if any(in_package(module, p) for p in packages):
+            return i
+    return None
+
+
+def group(module: str) -> str | None:
+    return next((p for packages in LAYERS for p in packages if in_package(module, p)), None)
+
+
+def test_the_graph_sees_the_packages_and_their_imports():
+    g = graph()
+    assert {"contract", "orchestrator.fmi", "orchestrator.sim.master", "fmus.build", "controller.mpc"} <= set(g)
+    assert {"orchestrator.fmi", "orchestrator.sim.hooks", "orchestrator.spec.scenario"} <= g["orchestrator.sim.master"]
+    assert "fmpy" in g["orchestrator.fmi"]
+
+
+def test_no_import_circle():
+    g = graph()
+    state: dict[str, int] = {}  # 1: on the current path, 2: done
+
+    def visit(node, path):
+        state[node] = 1
+        for nxt in sorted(g.get(node, ())):
+            if nxt not in g:
+                continue
+            if state.get(nxt) == 1:
+                pytest.fail("import circle: " + " -> ".join(path[path.index(nxt):] + [nxt]))
+            if nxt not in state:
+                visit(nxt, path + [nxt])
+        state[node] = 2
+
+    for node in sorted(g):
+        if node not in state:
+            visit(node, [node])
+
+
+def test_packages_import_one_way():
+    allowed = {"contract": set(), "controller": {"controller", "contract"},
+               "fmus": {"fmus", "controller", "contract"}}
+    for name, targets in graph().items():
+        top = name.split(".")[0]
+        if top in allowed:
+            project = {t.split(".")[0] for t in targets} & set(PACKAGES)
+            assert project <= allowed[top], f"{name} imports {sorted(project - allowed[top])}"
+
+
+def test_orchestrator_layers_import_downwards_and_only_fmi_touches_fmpy():
+    for name, targets in graph().items():
+        if not name.startswith("orchestrator") or name == "orchestrator":
+            continue
+        for target in targets:
+            if target.split(".")[0] == "fmpy":
+                assert name == "orchestrator.fmi", f"{name} imports fmpy (only orchestrator/fmi.py may)"
+            if layer(target) is None:
+                continue
+            same = group(name) == group(target)
+            assert same or layer(target) < layer(name), f"{name} imports {target}: a backwards import"
+
+
+def test_hooks_and_spec_stay_leaves():
+    g = graph()
+    assert not {t for t in g["orchestrator.sim.hooks"] if t.split(".")[0] in PACKAGES}
+    for name, targets in g.items():
+        if in_package(name, "orchestrator.spec"):
+            project = {t for t in targets if t.split(".")[0] in PACKAGES}
+            assert all(t in ("contract", "orchestrator.errors") or in_package(t, "orchestrator.spec")
+                       for t in project), f"{name} imports {sorted(project)}"
