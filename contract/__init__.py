@@ -11,7 +11,8 @@ from typing import NamedTuple
 
 
 class Variable(NamedTuple):
-    """One variable of the contract: name, causality ("input"/"output"), SI unit, meaning."""
+    """One variable of the contract: name, causality ("input"/"output"), SI unit ("" if
+    dimensionless), meaning."""
 
     name: str
     causality: str
@@ -55,7 +56,7 @@ CONTROLLER_VARIABLES = (
     Variable("tau_du_hat", "output", "N", "observer estimate of tau_du"),
     Variable("tau_dv_hat", "output", "N", "observer estimate of tau_dv"),
     Variable("tau_dr_hat", "output", "N.m", "observer estimate of tau_dr"),
-    Variable("solver_status", "output", "1", "QP status of the last solve (0 = solved)"),
+    Variable("solver_status", "output", "", "QP status of the last solve (0 = solved)"),
     Variable("solve_time", "output", "s", "wall time of the last QP solve"),
 )
 

@@ -1,6 +1,6 @@
 """Reference states and inputs from the flat output (x_R, y_R): eq. 6 with the exact r_dot_R.
 
-Implemented reading (DESIGN.md):
+Implemented reading (docs/design.md):
 - psi_R = atan2(y_dot, x_dot), unwrapped to lie within pi of the previous reference
   heading, so that it is continuous like the plant's heading;
 - v_R = 0 (Assumption 1), u_R = sqrt(x_dot^2 + y_dot^2), r_R = (y_dd x_d - x_dd y_d) / s^2

@@ -10,7 +10,7 @@ Cost (eq. 24/26): sum_{i=1}^{Np-1} |chi_err(k+i)|_Q^2 + |xi(k+Np)|_P^2 + sum |dt
 H = 2 (Rbar + Gamma^T Qbar Gamma), q = 2 Gamma^T Qbar Omega xi; P is the terminal weight of
 the augmented state (module `terminal`), or Qhat = diag(Q, 0) without it (Method III).
 
-Constraints (eq. 27/28, DESIGN.md reading): the dtau box; the applied input
+Constraints (eq. 27/28, docs/design.md reading): the dtau box; the applied input
 tau_R + tau_err - compensation within [tau_min, tau_max] at every control step (widened to
 what the dtau box can reach, so that a jump of tau_R cannot make the QP infeasible); the
 state-error bounds soft: chi_min - s <= chi_err(k+i) <= chi_max + s for i = 1..Np, s >= 0 (6),

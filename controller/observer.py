@@ -1,6 +1,6 @@
 """Nonlinear disturbance observer of eq. 11 with the sign of eq. 10, exactly discretised.
 
-Continuous form (corrected sign, DESIGN.md): tau_d_hat = z + L M nu,
+Continuous form (corrected sign, docs/design.md): tau_d_hat = z + L M nu,
 z_dot = -L tau_d_hat - L (-C(nu) nu - D nu + tau), L = diag(l), i.e. z_dot = -L (z + w) with
 w = L M nu - C(nu) nu - D nu + tau; the estimate error then obeys e_dot = tau_d_dot - L e.
 The paper prints +M^-1 C(nu) nu; with it the estimate converges to tau_d - 2 C(nu) nu.

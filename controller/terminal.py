@@ -3,7 +3,7 @@
 K is the discrete LQR gain of the augmented system (A~, B~, Qhat = diag(Q, 0), R) from
 scipy's DARE, with A~ + B~ K stable; P solves eq. 21,
 kappa^2 A_K^T P A_K - P + Qhat + K^T R K = 0, which has a positive-definite solution only
-for 1 < kappa < 1/rho(A_K). P is the weight of the augmented state xi (8 x 8, DESIGN.md).
+for 1 < kappa < 1/rho(A_K). P is the weight of the augmented state xi (8 x 8, docs/design.md).
 
 Cost per step (the trap of a DARE plus a Lyapunov solve every sample, > 1 ms):
 - Rotation invariance: A~(psi) = T^T A~(0) T with T = rotation(psi) orthogonal on the

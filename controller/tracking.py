@@ -45,7 +45,7 @@ PI_2 = math.pi / 2.0
 
 @dataclass
 class ControllerConfig:
-    """Every tuning value of Table 1 (paper defaults as read in DESIGN.md) and the method switches.
+    """Every tuning value of Table 1 (paper defaults as read in docs/design.md) and the method switches.
 
     Units: s, N, N.m, m, rad, m/s, rad/s; tuples are per axis ([tau_u, tau_r] or the 6 states).
     kappa: eq. 21's factor, 1 < kappa < 1/rho(A+BK): checked at the speed floor and at the
