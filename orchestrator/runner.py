@@ -36,10 +36,11 @@ class RunResult:
 
     status: "ok" or "failed" (an FMU returned Discard/Error/Fatal; `error` says which,
     when and its log; outputs hold the points recorded until then). time: (n,) s;
-    outputs: {"<instance>.<variable>": (n,)}; metrics: see orchestrator.metrics.METRICS
-    plus wall_time (s) and realtime_factor (simulated s per wall s of the stepping loop).
-    timing: the timing report (orchestrator.realtime; its "notes" say how link delays and
-    event times were put on the step grid); timing_points: its per-point arrays.
+    outputs: {"<instance>.<variable>": (n,)}; metrics: see orchestrator.report.metrics.METRICS
+    plus wall_time (s, of the master's run: instantiation, initialisation and the steps) and
+    run_speed (simulated s per second of that wall time). timing: the timing report
+    (orchestrator.sim.pacing; its stepping_speed covers the steps only; its "notes" say how
+    link delays and event times were put on the step grid); timing_points: its per-point arrays.
     """
 
     scenario: str
@@ -121,7 +122,7 @@ def run_scenario(scenario: Scenario | str | Path, variant: str | None = None,
     metrics = compute_metrics(recorder.time, recorder.outputs, signals, sc.experiment.t_settle)
     simulated = float(recorder.time[-1] - recorder.time[0]) if len(recorder.time) > 1 else 0.0
     metrics["wall_time"] = wall
-    metrics["realtime_factor"] = simulated / wall if wall > 0 else float("nan")
+    metrics["run_speed"] = simulated / wall if wall > 0 else float("nan")
     timing = {**monitor.report(), "notes": notes}
     result = RunResult(sc.name, sc.variant, status, error, recorder.time, recorder.outputs,
                        metrics, signals, Path(out_dir) if out_dir is not None else None,

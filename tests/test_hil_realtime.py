@@ -46,7 +46,7 @@ def test_factor_scales_the_deadlines():
     clock = FakeClock()
     rep = run(TimingMonitor(0.1, factor=10.0, clock=clock, sleep=clock.sleep), clock, [0.002] * 50)
     assert rep["wall_time"] == pytest.approx(0.5)
-    assert rep["realtime_ratio"] == pytest.approx(10.0)
+    assert rep["stepping_speed"] == pytest.approx(10.0)
 
 
 def test_slow_controller_misses_every_deadline_on_an_absolute_schedule():

@@ -27,7 +27,7 @@ cloudpickle.register_pickle_by_value(sys.modules[__name__])
 CASE1 = Path(__file__).resolve().parents[1] / "scenarios" / "case1_line.toml"
 SHORT = "[set]\nstop_time = 4.0\nt_settle = 2.0\n"
 # wall-clock measurements differ from run to run; every other metric must agree exactly
-TIMING = ("wall_time", "realtime_factor", "solve_time_median", "solve_time_p95", "solve_time_max")
+TIMING = ("wall_time", "run_speed", "solve_time_median", "solve_time_p95", "solve_time_max")
 
 
 def write_sweep(tmp_path: Path, axes: str) -> Path:

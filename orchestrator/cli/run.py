@@ -15,7 +15,7 @@ TABLE_METRICS = [
     "rms_position_error", "max_position_error", "mean_cross_track_error", "max_cross_track_error",
     "settling_time", "peak_tau_u", "peak_tau_r", "max_dtau_u", "max_dtau_r",
     "observer_rms_error_u", "observer_rms_error_v", "observer_rms_error_r",
-    "solve_time_median", "solve_time_p95", "solve_time_max", "solver_failures", "realtime_factor",
+    "solve_time_median", "solve_time_p95", "solve_time_max", "solver_failures", "run_speed",
 ]
 
 

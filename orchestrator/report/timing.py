@@ -69,7 +69,7 @@ def format_report(report: Mapping) -> str:
     cf = report["controller_compute_fraction"]
     lines = [
         f"timing: {report['points']} points, {pace}; {report['simulated_time']:g} s simulated in "
-        f"{report['wall_time']:.3g} s wall ({report['realtime_ratio']:.3g}x real time)",
+        f"{report['wall_time']:.3g} s wall ({report['stepping_speed']:.3g}x real time)",
         f"  deadline misses: {report['deadline_misses']} of {report['points']} "
         f"(lateness {report['lateness_kind']}: p50 {lat['p50'] * 1e3:.3g} ms, p99 {lat['p99'] * 1e3:.3g} ms, "
         f"max {lat['max'] * 1e3:.3g} ms)",

@@ -101,7 +101,12 @@ class TimingMonitor(Observer):
         self.wall_time = self.clock() - self._wall0 if self._t0 is not None else 0.0
 
     def report(self) -> dict:
-        """The timing report as a JSON-ready dict (seconds unless named fraction)."""
+        """The timing report as a JSON-ready dict (seconds unless named fraction).
+
+        wall_time: from the first communication point (after initialisation) to the end;
+        stepping_speed: simulated s per second of it (`factor` is the pacing factor asked
+        for; the run's `run_speed` metric also counts instantiation and initialisation).
+        """
         lateness = np.asarray(self.lateness)
         ctrl = np.asarray(self.fmu_times.get(self.controller, []))
         wall = getattr(self, "wall_time", self.clock() - self._wall0 if self._t0 is not None else 0.0)
@@ -118,7 +123,7 @@ class TimingMonitor(Observer):
             "lateness": summary(lateness),
             "simulated_time": sim,
             "wall_time": wall,
-            "realtime_ratio": sim / wall if wall > 0 else float("nan"),
+            "stepping_speed": sim / wall if wall > 0 else float("nan"),
             "controller_compute_fraction": summary(ctrl / self.sample_period),
             "fmu_step_time": {name: summary(np.asarray(v)) for name, v in self.fmu_times.items()},
         }

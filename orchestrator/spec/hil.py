@@ -93,7 +93,7 @@ class EventSpec:
     kind: str
     instance: str
     variable: str
-    value: object = None
+    value: checks.Value | None = None
 
     @property
     def target(self) -> str:
