@@ -49,6 +49,46 @@ def read_csv(path: Path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     return data[:, 0], {name: data[:, j] for j, name in enumerate(header) if j > 0}
 
 
+def run_folders(folder: Path) -> list[Path]:
+    """The run folders of a results folder: itself if it holds results.csv, else its
+    subfolders that do (a compare folder). UsvCosimError naming the folder and the fix."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        problem = "is a file, not a folder" if folder.exists() else "does not exist"
+        raise UsvCosimError(f"results folder {str(folder)!r} {problem}: give the --out folder of "
+                            "`usv-cosim run` or `usv-cosim compare`")
+    if (folder / RESULTS_CSV).is_file():
+        return [folder]
+    found = sorted(p.parent for p in folder.glob(f"*/{RESULTS_CSV}"))
+    if not found:
+        raise UsvCosimError(f"no {RESULTS_CSV} in {str(folder)!r} or its subfolders "
+                            "(write one with `usv-cosim run` or `usv-cosim compare`)")
+    return found
+
+
+def read_runs(folders: list[Path]) -> tuple[dict[str, tuple[np.ndarray, dict[str, np.ndarray]]], dict[str, str]]:
+    """({folder name: (time, outputs)}, the signals' columns) of run folders: the signals of
+    the first metrics.json, or the contract's names if there is none."""
+    runs, signals = {}, {}
+    for d in folders:
+        t, outputs = read_csv(d / RESULTS_CSV)
+        runs[d.name] = (t, outputs)
+        signals = signals or _signals(d, outputs)
+    return runs, signals
+
+
+def _signals(folder: Path, columns) -> dict[str, str]:
+    meta = folder / METRICS_JSON
+    if meta.is_file():
+        try:
+            return json.loads(meta.read_text()).get("signals", {})
+        except json.JSONDecodeError as exc:
+            raise UsvCosimError(f"{str(meta)!r} is not valid JSON ({exc}): delete it (the plots then "
+                                "assume the contract's names) or write it again with `usv-cosim run`") from exc
+    # without metrics.json, assume the contract's names on instances `plant` and `controller`
+    return {c: c for c in columns}
+
+
 def write_metrics(path: Path, metrics: dict, **info) -> None:
     """metrics.json: {"metrics": {...}, plus info such as status, error, variant}; NaN -> null."""
     clean = {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in metrics.items()}
