@@ -8,7 +8,9 @@ folder). Extractions and parsed model descriptions are cached per process.
 `Instance` is one FMI 2.0 co-simulation instance, for the master and for tests and
 benchmarks that drive an FMU by hand: `Instance(path, "plant").initialize(x0=-1.0)`,
 `.step(t, h)`, `.get("x", "y")`, `.set(tau_u=1.0)`, `.close()`; `messages` holds the FMU's
-log. Every FMU's status is FMUError here: the master never sees an fmpy exception.
+log. Inside `with instance.calls(t):` a failed FMI call becomes an FMUError naming the
+instance, the FMI function, the time and the log (the master uses nothing else); outside
+it the by-name methods raise fmpy's FMICallException, as FMU tests expect.
 """
 from __future__ import annotations
 

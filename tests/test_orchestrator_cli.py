@@ -2,6 +2,8 @@
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 import zipfile
 
 import pytest
@@ -129,3 +131,8 @@ def test_bad_paths_are_one_message_with_exit_code_2(tmp_path, test_fmus, capsys,
     assert rc == 2
     assert message.format(**names) in err and "Traceback" not in err
     assert err.count("\n") == 1
+
+
+def test_the_cli_runs_as_a_module():
+    proc = subprocess.run([sys.executable, "-m", "orchestrator.cli", "--help"], capture_output=True, text=True)
+    assert proc.returncode == 0 and proc.stdout.startswith("usage: usv-cosim"), proc.stderr

@@ -45,7 +45,3 @@ def main(argv: list[str] | None = None) -> int:
             traceback.print_exc()
         print(f"usv-cosim {args.command}: error: {exc}", file=sys.stderr)
         return 2
-
-
-if __name__ == "__main__":
-    sys.exit(main())
