@@ -21,6 +21,7 @@ from pathlib import Path
 
 import pytest
 
+from orchestrator.report import files
 from orchestrator.runner import run_scenario
 from orchestrator.spec.scenario import parse_scenario
 
@@ -44,9 +45,11 @@ def short_run_digest(name: str, out_dir: Path) -> str:
     data["experiment"]["stop_time"] = stop
     for event in data.get("events", []):
         event["time"] = event_time
-    result = run_scenario(parse_scenario(data, path=path), variant, out_dir=out_dir)
+    result = run_scenario(parse_scenario(data, path=path), variant)
     assert result.status == "ok", result.error
-    return results_digest(out_dir / "results.csv")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    files.write_csv(out_dir / files.RESULTS_CSV, result.time, result.outputs)  # what `usv-cosim run` writes
+    return results_digest(out_dir / files.RESULTS_CSV)
 
 
 def results_digest(path: Path, wall_clock: tuple[str, ...] = ("controller.solve_time",)) -> str:
