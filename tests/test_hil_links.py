@@ -1,4 +1,4 @@
-"""Link impairments (orchestrator/links.py) on a stream of samples, without FMUs."""
+"""Link impairments (orchestrator/sim/links.py, orchestrator/spec/hil.py) on a stream of samples, without FMUs."""
 import numpy as np
 import pytest
 

@@ -1,4 +1,4 @@
-"""Timing report and pacing arithmetic of orchestrator/realtime.py, on a simulated clock."""
+"""Timing report and pacing arithmetic (orchestrator/sim/pacing.py, orchestrator/report/timing.py) on a simulated clock."""
 import json
 
 import numpy as np
