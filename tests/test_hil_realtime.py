@@ -1,10 +1,11 @@
-"""Timing report and pacing arithmetic of orchestrator/realtime.py, on a simulated clock."""
+"""Timing report and pacing arithmetic (orchestrator/sim/pacing.py, orchestrator/report/timing.py) on a simulated clock."""
 import json
 
 import numpy as np
 import pytest
 
-from orchestrator.realtime import TimingMonitor, format_report, write_timing
+from orchestrator.report.timing import format_report, write_timing
+from orchestrator.sim.pacing import TimingMonitor
 
 
 class FakeClock:
@@ -45,7 +46,7 @@ def test_factor_scales_the_deadlines():
     clock = FakeClock()
     rep = run(TimingMonitor(0.1, factor=10.0, clock=clock, sleep=clock.sleep), clock, [0.002] * 50)
     assert rep["wall_time"] == pytest.approx(0.5)
-    assert rep["realtime_ratio"] == pytest.approx(10.0)
+    assert rep["stepping_speed"] == pytest.approx(10.0)
 
 
 def test_slow_controller_misses_every_deadline_on_an_absolute_schedule():

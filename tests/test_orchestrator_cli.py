@@ -2,14 +2,16 @@
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 import zipfile
 
 import pytest
-from test_orchestrator_fmus import test_fmus  # noqa: F401 (fixture)
 from test_orchestrator_scenario import write
 
-from orchestrator import cli, results
-from orchestrator.plots import PLOTS
+from orchestrator import cli
+from orchestrator.report import files as results
+from orchestrator.report.plots import PLOTS
 
 
 def test_run_writes_results_and_prints_the_table(tmp_path, test_fmus, capsys):
@@ -53,7 +55,7 @@ def test_fmu_option_swaps_the_plant_file(tmp_path, test_fmus, capsys):
 
 @pytest.mark.parametrize("argv_tail, message", [
     (["--variant", "nope"], "has no variant 'nope'; variants: fast"),
-    (["--set", "controller.gian=1"], "nearest names: gain"),
+    (["--set", "controller.gian=1"], "nearest: gain"),
     (["--set", "step_size=0"], "step_size must be positive"),
     (["--set", "oops"], "--set 'oops': expected KEY=VALUE"),
 ])
@@ -129,3 +131,8 @@ def test_bad_paths_are_one_message_with_exit_code_2(tmp_path, test_fmus, capsys,
     assert rc == 2
     assert message.format(**names) in err and "Traceback" not in err
     assert err.count("\n") == 1
+
+
+def test_the_cli_runs_as_a_module():
+    proc = subprocess.run([sys.executable, "-m", "orchestrator.cli", "--help"], capture_output=True, text=True)
+    assert proc.returncode == 0 and proc.stdout.startswith("usage: usv-cosim"), proc.stderr

@@ -7,15 +7,15 @@ import tomllib
 from pathlib import Path
 
 from orchestrator.errors import ScenarioError
-from orchestrator.results import metrics_table
-from orchestrator.scenario import Scenario, load_scenario
+from orchestrator.report.files import metrics_table
+from orchestrator.spec.scenario import Scenario, load_scenario
 
 # the metrics the terminal table shows (metrics.json holds all of them)
 TABLE_METRICS = [
     "rms_position_error", "max_position_error", "mean_cross_track_error", "max_cross_track_error",
     "settling_time", "peak_tau_u", "peak_tau_r", "max_dtau_u", "max_dtau_r",
     "observer_rms_error_u", "observer_rms_error_v", "observer_rms_error_r",
-    "solve_time_median", "solve_time_p95", "solve_time_max", "solver_failures", "realtime_factor",
+    "solve_time_median", "solve_time_p95", "solve_time_max", "solver_failures", "run_speed",
 ]
 
 
@@ -83,7 +83,7 @@ def add_parser(subparsers) -> None:
 
 def _print_timing(result) -> None:
     """The run's notes (link delays, event times on the step grid) and its timing report."""
-    from orchestrator.realtime import format_report
+    from orchestrator.report.timing import format_report
 
     for note in result.timing.get("notes", []):
         print(f"note: {note}")

@@ -1,4 +1,4 @@
-"""Result files: `results.csv` (INTERFACE.md format), `metrics.json`, and the metrics table."""
+"""Result files: `results.csv` (docs/interface.md, "Results"), `metrics.json`, the metrics table."""
 from __future__ import annotations
 
 import json
@@ -7,10 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from contract import METRICS_JSON, RESULTS_CSV, TIME_COLUMN  # noqa: F401 (the file names, for callers)
 from orchestrator.errors import UsvCosimError, require_file
-
-RESULTS_CSV = "results.csv"
-METRICS_JSON = "metrics.json"
 
 
 def output_folder(path: str | Path) -> Path:
@@ -30,7 +28,7 @@ def write_csv(path: Path, time: np.ndarray, outputs: dict[str, np.ndarray]) -> N
     names = list(outputs)
     data = np.column_stack([time] + [outputs[n] for n in names]) if len(time) else \
         np.empty((0, len(names) + 1))
-    np.savetxt(path, data, delimiter=",", header=",".join(["time"] + names), comments="", fmt="%.10g")
+    np.savetxt(path, data, delimiter=",", header=",".join([TIME_COLUMN] + names), comments="", fmt="%.10g")
 
 
 def read_csv(path: Path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
@@ -39,8 +37,8 @@ def read_csv(path: Path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     require_file(path, f"results file {str(path)!r}", "write one with `usv-cosim run`")
     with path.open() as fh:
         header = fh.readline().strip().split(",")
-    if not header or header[0] != "time":
-        raise UsvCosimError(f"{str(path)!r} is not a usv-cosim results.csv: first column must be `time`")
+    if not header or header[0] != TIME_COLUMN:
+        raise UsvCosimError(f"{str(path)!r} is not a usv-cosim results.csv: first column must be `{TIME_COLUMN}`")
     try:
         data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
     except ValueError as exc:
@@ -49,6 +47,46 @@ def read_csv(path: Path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     if data.size == 0:
         data = np.empty((0, len(header)))
     return data[:, 0], {name: data[:, j] for j, name in enumerate(header) if j > 0}
+
+
+def run_folders(folder: Path) -> list[Path]:
+    """The run folders of a results folder: itself if it holds results.csv, else its
+    subfolders that do (a compare folder). UsvCosimError naming the folder and the fix."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        problem = "is a file, not a folder" if folder.exists() else "does not exist"
+        raise UsvCosimError(f"results folder {str(folder)!r} {problem}: give the --out folder of "
+                            "`usv-cosim run` or `usv-cosim compare`")
+    if (folder / RESULTS_CSV).is_file():
+        return [folder]
+    found = sorted(p.parent for p in folder.glob(f"*/{RESULTS_CSV}"))
+    if not found:
+        raise UsvCosimError(f"no {RESULTS_CSV} in {str(folder)!r} or its subfolders "
+                            "(write one with `usv-cosim run` or `usv-cosim compare`)")
+    return found
+
+
+def read_runs(folders: list[Path]) -> tuple[dict[str, tuple[np.ndarray, dict[str, np.ndarray]]], dict[str, str]]:
+    """({folder name: (time, outputs)}, the signals' columns) of run folders: the signals of
+    the first metrics.json, or the contract's names if there is none."""
+    runs, signals = {}, {}
+    for d in folders:
+        t, outputs = read_csv(d / RESULTS_CSV)
+        runs[d.name] = (t, outputs)
+        signals = signals or _signals(d, outputs)
+    return runs, signals
+
+
+def _signals(folder: Path, columns) -> dict[str, str]:
+    meta = folder / METRICS_JSON
+    if meta.is_file():
+        try:
+            return json.loads(meta.read_text()).get("signals", {})
+        except json.JSONDecodeError as exc:
+            raise UsvCosimError(f"{str(meta)!r} is not valid JSON ({exc}): delete it (the plots then "
+                                "assume the contract's names) or write it again with `usv-cosim run`") from exc
+    # without metrics.json, assume the contract's names on instances `plant` and `controller`
+    return {c: c for c in columns}
 
 
 def write_metrics(path: Path, metrics: dict, **info) -> None:
