@@ -6,6 +6,9 @@ STAMP  := $(VENV)/.installed
 FMU_DIR := build/fmus
 FMUS   := $(FMU_DIR)/USVPlant.fmu $(FMU_DIR)/USVController.fmu
 FMU_SOURCES := $(wildcard fmus/*.py controller/*.py) pyproject.toml
+NATIVE_MODELS := $(patsubst fmus/native/models/%/model.py,%,$(wildcard fmus/native/models/*/model.py))
+NATIVE_FMUS := $(foreach v,fmi2 fmi3,$(foreach m,$(NATIVE_MODELS),$(FMU_DIR)/native/$(v)/$(m).fmu))
+NATIVE_SOURCES := $(shell find fmus/native -name '*.[ch]' -o -name '*.py') $(wildcard fmus/*.py)
 
 .PHONY: all venv fmus demo test bench clean
 
@@ -19,10 +22,13 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet -e '.[dev]'
 	touch $@
 
-fmus: $(FMUS)
+fmus: $(FMUS) $(NATIVE_FMUS)
 
 $(FMUS) &: $(STAMP) $(FMU_SOURCES)
 	$(PY) -m fmus.build --out $(FMU_DIR)
+
+$(NATIVE_FMUS) &: $(STAMP) $(NATIVE_SOURCES)
+	$(PY) -m fmus.native_build --out $(FMU_DIR)/native
 
 demo: fmus
 	$(VENV)/bin/usv-cosim compare scenarios/case1_line.toml --out results/case1_line
