@@ -1,0 +1,420 @@
+"""The native USVPlant (C; FMI 2.0 and 3.0, CS and ME) under fmpy: the Python plant's
+interface and numbers, a binary that needs nothing but libc and libm, the FMI state machine,
+rejected values, FMU states and logging."""
+from __future__ import annotations
+
+import ctypes
+import struct
+import subprocess
+import xml.etree.ElementTree as ET
+import zlib
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fmpy import extract, read_model_description, simulate_fmu
+from fmpy.validation import validate_fmu
+
+from controller.vessel import VesselParams, dynamics
+from native_fmu import (CASE1_DISTURBANCE, STATE, FMICallException, NativeInstance, native_fmus, python_plant_run,
+                        states_after)
+from fmus.build import ensure_built as ensure_python_built
+from fmus.native_build import CFLAGS
+
+BUILD = Path(__file__).resolve().parents[1] / "build" / "fmus"
+CASE1 = dict(x0=-1.0, **CASE1_DISTURBANCE)
+VERSIONS = (2, 3)
+
+
+@pytest.fixture(scope="module")
+def fmus():
+    return native_fmus()
+
+
+@pytest.fixture(scope="module")
+def python_md():
+    return read_model_description(str(ensure_python_built(BUILD, ["USVPlant"])["USVPlant"]))
+
+
+def start(fmus, version, interface="cs", name="plant", **params) -> NativeInstance:
+    p = NativeInstance(fmus[version], interface, name)
+    p.initialize(**params)
+    return p
+
+
+# -- what the FMUs are ---------------------------------------------------------------------
+@pytest.mark.parametrize("version", VERSIONS)
+def test_fmpy_validate_reports_no_problem(fmus, version):
+    assert validate_fmu(str(fmus[version])) == []
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_every_variable_is_the_python_plants(fmus, python_md, version):
+    md = read_model_description(str(fmus[version]))
+    native = {v.name: v for v in md.modelVariables}
+    types = {"Real": "Float64" if version == 3 else "Real"}
+    for pv in python_md.modelVariables:
+        nv = native.pop(pv.name)
+        for field in ("causality", "variability", "unit", "description", "valueReference", "initial"):
+            assert getattr(nv, field) == getattr(pv, field), (pv.name, field)
+        assert nv.type == types[pv.type], pv.name
+        assert (nv.start is None) == (pv.start is None) and (pv.start is None or float(nv.start) == float(pv.start))
+    # beyond the Python plant: the derivatives of the states (and FMI 3.0's independent time)
+    extra = {f"der({s})" for s in STATE} | ({"time"} if version == 3 else set())
+    assert set(native) == extra
+    for s in STATE:
+        der = native[f"der({s})"]
+        assert der.causality == "local" and der.derivative.name == s
+    assert md.coSimulation is not None and md.modelExchange is not None
+    assert [u.variable.name for u in md.derivatives] == [f"der({s})" for s in STATE]
+    assert md.numberOfEventIndicators == 0
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_binary_needs_only_libc_and_libm(fmus, version):
+    unzipped = Path(extract(str(fmus[version])))
+    [binary] = (unzipped / "binaries").glob("*/USVPlant.so")
+    dynamic = subprocess.run(["readelf", "-d", str(binary)], capture_output=True, text=True, check=True).stdout
+    needed = {line.split("[")[1].split("]")[0] for line in dynamic.splitlines() if "(NEEDED)" in line}
+    assert needed <= {"libc.so.6", "libm.so.6"} and "libc.so.6" in needed
+    undefined = subprocess.run(["nm", "-D", "--undefined-only", str(binary)], capture_output=True, text=True,
+                               check=True).stdout.splitlines()
+    names = [line.split()[-1] for line in undefined if line.split()[-2] == "U"]  # not the weak "w" of crt
+    assert names and not any(n.lstrip("_").startswith("Py") for n in names)
+    assert all("@GLIBC" in n for n in names), names
+    exported = subprocess.run(["nm", "-D", "--defined-only", str(binary)], capture_output=True, text=True,
+                              check=True).stdout.split()[2::3]
+    assert exported and all(name.startswith(f"fmi{version}") for name in exported), exported
+
+
+def test_sources_and_build_description_compile_into_a_working_fmu(fmus, tmp_path):
+    unzipped = Path(extract(str(fmus[3]), unzipdir=str(tmp_path / "fmu")))
+    sources = unzipped / "sources"
+    config = ET.parse(sources / "buildDescription.xml").getroot().find("BuildConfiguration")
+    files = [sources / f.get("name") for f in config.iter("SourceFile")]
+    [binary] = (unzipped / "binaries").glob("*/USVPlant.so")
+    shipped = simulate_fmu(str(unzipped), stop_time=2.0, output_interval=0.5, start_values=dict(tau_u=10.0, **CASE1))
+    binary.unlink()
+    subprocess.run(["cc", *CFLAGS, "-I", str(sources), "-o", str(binary), *map(str, files), "-lm"],
+                   check=True)
+    rebuilt = simulate_fmu(str(unzipped), stop_time=2.0, output_interval=0.5, start_values=dict(tau_u=10.0, **CASE1))
+    assert np.array_equal(np.array(rebuilt.tolist()), np.array(shipped.tolist()))
+    assert rebuilt["x"][-1] > -1.0  # it moved
+
+
+# -- the numbers -------------------------------------------------------------------------------
+@pytest.mark.parametrize("h", [0.01, 0.1, 0.25, 0.5, 1.0])
+@pytest.mark.parametrize("version", VERSIONS)
+def test_co_simulation_state_after_10s_is_the_python_plants(fmus, version, h):
+    native = states_after(fmus[version], h, 10.0, **CASE1)
+    python = python_plant_run(h, 10.0, params=tuple(CASE1.items()))
+    assert np.max(np.abs(native - python)) < 1e-9
+
+
+@pytest.mark.parametrize("interface", ["CoSimulation", "ModelExchange"])
+@pytest.mark.parametrize("version", VERSIONS)
+def test_fmpy_simulate_fmu_agrees_with_the_python_plant(fmus, version, interface):
+    result = simulate_fmu(str(fmus[version]), fmi_type=interface, stop_time=10.0, output_interval=0.1,
+                          relative_tolerance=1e-10, start_values=dict(tau_u=10.0, tau_r=1.0, **CASE1))
+    got = np.array([result[s][-1] for s in STATE])
+    python = python_plant_run(0.1, 10.0, params=tuple(CASE1.items()))
+    # CS: the same integrator; ME: fmpy's CVode at rtol 1e-10
+    assert np.max(np.abs(got - python)) < (1e-9 if interface == "CoSimulation" else 1e-6)
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_model_exchange_derivatives_are_eq_1_of_the_controller_library(fmus, version):
+    p = start(fmus, version, "me", **CASE1)
+    try:
+        chi = [1.0, -2.0, 0.7, 1.3, -0.4, 0.25]
+        p.fmu.setTime(3.0)
+        p.fmu.setContinuousStates((ctypes.c_double * 6)(*chi), 6)
+        p.set(tau_u=60.0, tau_r=-3.0)  # tau_u saturates at 48 N
+        dx = (ctypes.c_double * 6)()
+        (p.fmu.getDerivatives if version == 2 else p.fmu.getContinuousStateDerivatives)(dx, 6)
+        tau_d = [CASE1[f"dist_{a}_bias"] + CASE1[f"dist_{a}_amp"] * np.sin(CASE1[f"dist_{a}_omega"] * 3.0)
+                 for a in "uvr"]
+        expected = dynamics(chi, (48.0, -3.0), VesselParams(), tau_d)
+        np.testing.assert_allclose(list(dx), expected, rtol=1e-14, atol=1e-14)
+        np.testing.assert_allclose(p.get("tau_du", "tau_dv", "tau_dr"), tau_d, rtol=1e-15)
+    finally:
+        p.close()
+
+
+# -- the state machine and rejected values ---------------------------------------------------
+@pytest.mark.parametrize("version", VERSIONS)
+def test_a_call_in_the_wrong_state_is_an_error_naming_the_call_and_the_state(fmus, version):
+    p = NativeInstance(fmus[version])
+    try:
+        with pytest.raises(FMICallException):
+            p.step(0.0, 0.1)
+        assert any(f"fmi{version}DoStep is not allowed in state Instantiated" in m for m in p.errors()), p.messages
+        p.initialize()
+        with pytest.raises(FMICallException):
+            p.fmu.exitInitializationMode()
+        assert any(f"fmi{version}ExitInitializationMode is not allowed in state StepMode" in m for m in p.errors())
+        p.step(0.0, 0.1)  # nothing was broken by the rejected calls
+    finally:
+        p.close()
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_a_fixed_parameter_set_after_initialisation_is_rejected_and_unchanged(fmus, version):
+    p = start(fmus, version)
+    try:
+        with pytest.raises(FMICallException):
+            p.set(m11=30.0)
+        assert any("m11 is a fixed parameter" in m for m in p.errors()), p.messages
+        assert p.get("m11") == [25.8]
+        p.set(dist_u_bias=3.0)  # tunable: accepted, and it acts now
+        assert p.get("tau_du") == [3.0]
+    finally:
+        p.close()
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_a_nan_or_inf_input_is_rejected_naming_the_variable_and_the_time(fmus, version):
+    p = start(fmus, version)
+    try:
+        p.set(tau_u=5.0)
+        p.step(0.0, 0.5)
+        for bad in (float("nan"), float("inf")):
+            with pytest.raises(FMICallException):
+                p.set(tau_u=bad)
+        assert any("input tau_u = nan at t = 0.5 s is not finite" in m for m in p.errors()), p.messages
+        assert any("input tau_u = inf at t = 0.5 s" in m for m in p.errors())
+        assert p.get("tau_u") == [5.0]
+    finally:
+        p.close()
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_unusable_values_are_rejected_with_the_reason(fmus, version):
+    p = NativeInstance(fmus[version])
+    try:
+        p.fmu.enterInitializationMode() if version == 3 else (p.fmu.setupExperiment(), p.fmu.enterInitializationMode())
+        p.set(m11=0.0)
+        with pytest.raises(FMICallException):
+            p.fmu.exitInitializationMode()
+        assert any("parameter m11 = 0 must be > 0 (an inertia)" in m for m in p.errors()), p.messages
+        p.set(m11=25.8)  # still in initialisation mode: fix it and go on
+        p.fmu.exitInitializationMode()
+        with pytest.raises(FMICallException):
+            p.set(tau_u_max=-1.0)
+        assert any("tau_u_max = -1 at t = 0 s: an actuator limit must be >= 0" in m for m in p.errors())
+        assert p.get("tau_u_max") == [48.0]
+        p.set(tau_u_max=0.0)  # actuator lost: allowed while running
+        with pytest.raises(FMICallException):
+            p.set(x=1.0)
+        assert any("x is an output computed by the FMU" in m for m in p.errors())
+        with pytest.raises(FMICallException):
+            p.step(1.0, 0.1)
+        assert any("currentCommunicationPoint = 1 s, but the instance is at t = 0 s" in m for m in p.errors())
+    finally:
+        p.close()
+
+
+def test_a_guid_of_another_fmu_is_refused_at_instantiation(fmus):
+    md = read_model_description(str(fmus[2]))
+    md.guid = "{00000000-0000-0000-0000-000000000000}"
+    messages = []
+    from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+    callbacks = fmi2CallbackFunctions()
+    callbacks.logger = fmi2CallbackLoggerTYPE(lambda env, name, status, cat, msg: messages.append(msg.decode()))
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(fmus[2])), modelIdentifier="USVPlant",
+                    instanceName="stranger")
+    with pytest.raises(Exception, match="Failed to instantiate"):
+        fmu.instantiate(callbacks=callbacks)
+    assert any("is not the one of this USVPlant" in m for m in messages), messages
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_stiff_parameters_fail_the_step_with_the_python_plants_reason(fmus, version):
+    p = start(fmus, version, m33=1e-6)
+    try:
+        p.set(tau_u=10.0, tau_r=1.0)
+        with pytest.raises(FMICallException):
+            p.step(0.0, 0.1)
+        assert any("did not converge" in m and "t = 0 s" in m and "m11..m33" in m for m in p.errors()), p.messages
+        assert p.get("x", "u") == [0.0, 0.0]  # the variables of the last good time
+    finally:
+        p.close()
+
+
+# -- FMU states -------------------------------------------------------------------------------
+def envelope(data: bytes) -> dict:
+    """The fields of a serialized FMU state (the layout of fmus/native/fmi/fmu_core.c)."""
+    assert data[:8] == b"USVCOSIM"
+    pos, fields = 8, {}
+    fields["version"], = struct.unpack_from("<I", data, pos)
+    pos += 4
+    for key in ("guid", "model", "payload"):
+        n, = struct.unpack_from("<I", data, pos)
+        fields[key] = data[pos + 4:pos + 4 + n]
+        pos += 4 + n
+    fields["crc"], = struct.unpack_from("<I", data, pos)
+    assert pos + 4 == len(data)
+    return fields
+
+
+def pack(version: int, guid: bytes, model: bytes, payload: bytes) -> bytes:
+    body = b"USVCOSIM" + struct.pack("<I", version)
+    for part in (guid, model, payload):
+        body += struct.pack("<I", len(part)) + part
+    return body + struct.pack("<I", zlib.crc32(body))
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_serialized_state_is_the_usvcosim_envelope_with_zlib_crc32(fmus, version):
+    p = start(fmus, version, **CASE1)
+    try:
+        p.set(tau_u=10.0, tau_r=1.0)
+        p.step(0.0, 0.5)
+        data = p.fmu.serializeFMUstate(p.fmu.getFMUstate()) if version == 2 else \
+            p.fmu.serializeFMUState(p.fmu.getFMUState())
+        fields = envelope(data)
+        md = read_model_description(str(fmus[version]))
+        assert fields["version"] == 1 and fields["guid"].decode() == md.guid and fields["model"] == b"USVPlant"
+        assert fields["crc"] == zlib.crc32(data[:-4])
+        interface, state, t, n = struct.unpack_from("<IIdI", fields["payload"])
+        assert (interface, t, n) == (1, 0.5, len(read_model_description(str(fmus[2])).modelVariables))
+    finally:
+        p.close()
+
+
+@pytest.mark.parametrize("interface", ["cs", "me"])
+@pytest.mark.parametrize("version", VERSIONS)
+def test_a_restored_state_continues_exactly(fmus, version, interface):
+    def advance(p, t0, t1):
+        if interface == "cs":
+            p.step(t0, t1 - t0)
+        else:
+            p.fmu.setTime(t1)  # a state change the restore must undo
+            p.fmu.setContinuousStates((ctypes.c_double * 6)(*[7.0] * 6), 6)
+
+    p = start(fmus, version, interface, **CASE1)
+    q = start(fmus, version, interface, name="other")
+    try:
+        p.set(tau_u=10.0, tau_r=1.0)
+        advance(p, 0.0, 1.0)
+        data = p.fmu.serializeFMUState(p.fmu.getFMUState())
+        advance(p, 1.0, 2.0)
+        first = p.get(*STATE, "tau_du")
+        p.fmu.setFMUState(p.fmu.deserializeFMUState(data) if version == 3 else p.fmu.deSerializeFMUstate(data))
+        advance(p, 1.0, 2.0)
+        assert p.get(*STATE, "tau_du") == first
+        # into another instance of the same FMU: its parameters and time come with it
+        q.fmu.setFMUState(q.fmu.deserializeFMUState(data) if version == 3 else q.fmu.deSerializeFMUstate(data))
+        advance(q, 1.0, 2.0)
+        assert q.get(*STATE, "tau_du") == first
+    finally:
+        p.close()
+        q.close()
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_garbage_and_foreign_states_are_errors_and_change_nothing(fmus, version):
+    p = start(fmus, version, **CASE1)
+    me = start(fmus, version, "me", name="me")
+    other = start(fmus, 5 - version, name="other_version")
+    python = ensure_python_built(BUILD, ["USVPlant"])["USVPlant"]
+    from fmus.host import Instance
+    py = Instance(python, "python")
+    try:
+        p.set(tau_u=10.0, tau_r=1.0)
+        p.step(0.0, 0.5)
+        good = p.fmu.serializeFMUState(p.fmu.getFMUState())
+        fields = envelope(good)
+        nan_payload = bytearray(fields["payload"])
+        nan_payload[20:28] = struct.pack("<d", float("nan"))  # the first variable, tau_u
+        bad = {
+            "garbage": bytes(range(256)) * 3,
+            "empty": b"",
+            "truncated": good[:-9],
+            "crc": good[:-1] + bytes([good[-1] ^ 1]),
+            "flipped": good[:40] + bytes([good[40] ^ 0x10]) + good[41:],
+            "version": pack(2, fields["guid"], fields["model"], fields["payload"]),
+            "model": pack(1, fields["guid"], b"USVPlantHiFi", fields["payload"]),
+            "guid": pack(1, b"{11111111-2222-3333-4444-555555555555}", fields["model"], fields["payload"]),
+            "trailing": pack(1, fields["guid"], fields["model"], fields["payload"] + b"\0"),
+            "nan": pack(1, fields["guid"], fields["model"], bytes(nan_payload)),
+            "model exchange": me.fmu.serializeFMUState(me.fmu.getFMUState()),
+            "other FMI version": other.fmu.serializeFMUState(other.fmu.getFMUState()),
+            "python plant": py.slave.serializeFMUstate(py.slave.getFMUstate()),
+        }
+        before = p.get(*STATE, "tau_du", "m11")
+        for what, data in bad.items():
+            n_errors = len(p.errors())
+            deserialize = p.fmu.deserializeFMUState if version == 3 else p.fmu.deSerializeFMUstate
+            try:
+                p.fmu.setFMUState(deserialize(data))
+                raise AssertionError(f"a {what} state was accepted")
+            except FMICallException:
+                pass
+            assert len(p.errors()) > n_errors, what
+        assert p.get(*STATE, "tau_du", "m11") == before
+        p.step(0.5, 0.5)  # and the instance still works
+        messages = " ".join(p.errors())
+        for phrase in ("not a serialized FMU state of usv-cosim", "truncated", "CRC-32", "format version 2",
+                       'of model "USVPlantHiFi"', "another build of USVPlant", "after its end",
+                       "tau_u = nan (not finite)", "model-exchange instance"):
+            assert phrase in messages, phrase
+    finally:
+        for q in (p, me, other):
+            q.close()
+        py.close()
+
+
+# -- several instances, logging ---------------------------------------------------------------
+@pytest.mark.parametrize("version", VERSIONS)
+def test_two_instances_in_one_process_give_their_solo_results(fmus, version):
+    solo_a = states_after(fmus[version], 0.1, 3.0, (10.0, 1.0), **CASE1)
+    solo_b = states_after(fmus[version], 0.1, 3.0, (-20.0, 4.0), m11=40.0)
+    a = start(fmus, version, name="a", **CASE1)
+    b = start(fmus, version, name="b", m11=40.0)
+    try:
+        a.set(tau_u=10.0, tau_r=1.0)
+        b.set(tau_u=-20.0, tau_r=4.0)
+        for k in range(30):
+            a.step(k * 0.1, 0.1)
+            b.step(k * 0.1, 0.1)
+        assert np.array_equal(a.get(*STATE), solo_a) and np.array_equal(b.get(*STATE), solo_b)
+    finally:
+        a.close()
+        b.close()
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_errors_are_logged_with_logging_off_unless_the_host_switches_their_category_off(fmus, version):
+    p = NativeInstance(fmus[version], logging_on=False)
+    try:
+        with pytest.raises(FMICallException):
+            p.step(0.0, 0.1)
+        assert len(p.errors()) == 1
+        p.fmu.setDebugLogging(False, ["logStatusError"])
+        with pytest.raises(FMICallException):
+            p.step(0.0, 0.1)
+        assert len(p.errors()) == 1
+        p.fmu.setDebugLogging(True, [])
+        with pytest.raises(FMICallException):
+            p.fmu.setDebugLogging(True, ["logNoSuchCategory"])
+        with pytest.raises(FMICallException):
+            p.step(0.0, 0.1)
+        assert len(p.errors()) == 3 and 'unknown log category "logNoSuchCategory"' in p.errors()[1]
+    finally:
+        p.close()
+
+
+def test_fmi3_time_is_a_float64_and_other_types_are_refused(fmus):
+    p = start(fmus, 3)
+    try:
+        p.step(0.0, 0.25)
+        time_vr = p.vr("time")
+        assert list(p.fmu.getFloat64([time_vr])) == [0.25]
+        with pytest.raises(FMICallException):
+            p.fmu.setFloat64([time_vr], [1.0])
+        with pytest.raises(FMICallException):
+            p.fmu.getFloat32([p.vr("x")])
+        assert any("value reference 2 is x, not a Float32" in m for m in p.errors()), p.messages
+    finally:
+        p.close()
