@@ -10,7 +10,8 @@
  * (compiled with -DCOUNT_ALLOCATIONS, which interposes malloc, calloc and realloc).
  * twin: two instances stepped in turn, the second with tau inputs negated.
  * state: CS, at T/2 serialize the FMU state, run to T, deserialize and restore it, run to T
- * again (both lines must be equal), then feed damaged states (each must be rejected).
+ * again (both lines must be equal), then feed damaged states (each must be rejected); the
+ * allocations counted are those of fmi2GetFMUstate.
  */
 #define _GNU_SOURCE
 #include <dlfcn.h>
@@ -186,7 +187,9 @@ static int run2(const char *mode, const char *token, double h, long steps) {
         advance2(&a, c, type, 0.0, h, half);
         fmi2FMUstate state = NULL, restored = NULL;
         size_t size;
+        counting = 1; /* the state object is allocated: proves the counter sees the FMU's calls */
         OK(a.get_state(c, &state));
+        counting = 0;
         OK(a.state_size(c, state, &size));
         fmi2Byte *bytes = malloc(size);
         OK(a.serialize(c, state, bytes, size));
