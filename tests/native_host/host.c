@@ -12,6 +12,7 @@
  * state: CS, at T/2 serialize the FMU state, run to T, deserialize and restore it, run to T
  * again (both lines must be equal), then feed damaged states (each must be rejected); the
  * allocations counted are those of fmi2GetFMUstate.
+ * time (FMI 2.0): CS, prints "median_ns <n>", the median wall time of one fmi2DoStep.
  */
 #define _GNU_SOURCE
 #include <dlfcn.h>
@@ -20,6 +21,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <time.h>
 
 #include "fmi2Functions.h"
 #include "fmi3Functions.h"
@@ -59,6 +61,22 @@ static void logger3(fmi3InstanceEnvironment env, fmi3Status status, fmi3String c
     (void)env;
     if (status >= fmi3Error) errors_logged++;
     fprintf(stderr, "[%d %s] %s\n", (int)status, category, message);
+}
+
+static double now_ns(void) {
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return ts.tv_sec * 1e9 + ts.tv_nsec;
+}
+
+static int by_value(const void *a, const void *b) {
+    double x = *(const double *)a, y = *(const double *)b;
+    return (x > y) - (x < y);
+}
+
+static double median(double *values, long n) {
+    qsort(values, (size_t)n, sizeof *values, by_value);
+    return values[n / 2];
 }
 
 static void fail(const char *what, int status) {
@@ -217,6 +235,15 @@ static int run2(const char *mode, const char *token, double h, long steps) {
         OK(a.free_state(c, &restored));
         OK(a.free_state(c, &bad));
         free(bytes);
+    } else if (strcmp(mode, "time") == 0) {
+        double *ns = malloc(sizeof *ns * (size_t)steps);
+        for (long k = 0; k < steps; k++) {
+            double t0 = now_ns();
+            OK(a.do_step(c, k * h, h, fmi2True));
+            ns[k] = now_ns() - t0;
+        }
+        printf("median_ns %.0f\n", median(ns, steps));
+        free(ns);
     } else if (strcmp(mode, "twin") == 0) {
         fmi2Component d = start2(&a, "twin", type, token, -1.0);
         for (long k = 0; k < steps; k++) {

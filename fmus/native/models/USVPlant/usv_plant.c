@@ -62,7 +62,11 @@ static FmuStatus evaluate(FmuInstance *inst) {
     double t = inst->time;
     double tau_u = saturate(v->tau_u, v->tau_u_max), tau_r = saturate(v->tau_r, v->tau_r_max);
     double c = cos(v->psi), s = sin(v->psi);
-    double sin_u = sin(v->dist_u_omega * t), sin_v = sin(v->dist_v_omega * t), sin_r = sin(v->dist_r_omega * t);
+    /* the sines are most of the cost of an evaluation: the axes often share one frequency */
+    double sin_u = sin(v->dist_u_omega * t);
+    double sin_v = v->dist_v_omega == v->dist_u_omega ? sin_u : sin(v->dist_v_omega * t);
+    double sin_r = v->dist_r_omega == v->dist_u_omega ? sin_u
+                   : v->dist_r_omega == v->dist_v_omega ? sin_v : sin(v->dist_r_omega * t);
     v->tau_du = v->dist_u_bias + v->dist_u_amp * sin_u;
     v->tau_dv = v->dist_v_bias + v->dist_v_amp * sin_v;
     v->tau_dr = v->dist_r_bias + v->dist_r_amp * sin_r;
