@@ -1,6 +1,7 @@
 """Both FMUs co-simulate Case I in DNV's libcosim (libcosimpy) and match an fmpy master
 loop with libcosim's ordering (fixed-step Jacobi: every slave steps on the inputs of
-the previous exchange, then all outputs are transferred)."""
+the previous exchange, then all outputs are transferred). The native plant (C, FMI 2.0)
+runs there too, next to the Python controller, and gives the Python plant's run."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -15,6 +16,7 @@ from libcosimpy.CosimSlave import CosimLocalSlave
 
 from fmus.build import ensure_built
 from fmus.host import Instance
+from fmus.native_build import ensure_built as ensure_native_built
 
 BUILD = Path(__file__).resolve().parents[1] / "build" / "fmus"
 STATE = ["x", "y", "psi", "u", "v", "r"]
@@ -31,12 +33,14 @@ def fmus():
     return ensure_built(BUILD)
 
 
-def run_libcosim(fmus) -> np.ndarray:
-    """Rows [plant state (6), controller command (2)] after each step."""
+def run_libcosim(fmus, plant_fmu=None) -> np.ndarray:
+    """Rows [plant state (6), controller command (2)] after each step (plant_fmu: instead of
+    the Python plant)."""
     log_output_level(CosimLogLevel.ERROR)
     execution = CosimExecution.from_step_size(STEP_NS)
     # the slave handles stay referenced until the execution is gone
-    slaves = [CosimLocalSlave(fmu_path=str(fmus[name]), instance_name=instance)
+    paths = {"USVPlant": plant_fmu or fmus["USVPlant"], "USVController": fmus["USVController"]}
+    slaves = [CosimLocalSlave(fmu_path=str(paths[name]), instance_name=instance)
               for name, instance in (("USVPlant", "plant"), ("USVController", "controller"))]
     plant, ctrl = (execution.add_local_slave(s) for s in slaves)
     vr = {i: {v.name.decode(): v.reference for v in execution.slave_variables(i)} for i in (plant, ctrl)}
@@ -99,3 +103,11 @@ def test_case1_in_libcosim_matches_fmpy_jacobi_master(fmus):
     # and it tracks: after 15 s the vessel is within 1 m of the line y = 0.3 x + 4
     x, y = cosim[-1, 0], cosim[-1, 1]
     assert abs(y - (0.3 * x + 4.0)) / np.hypot(1.0, 0.3) < 1.0
+
+
+def test_case1_in_libcosim_with_the_native_plant_is_the_python_plants_run(fmus):
+    native = ensure_native_built(BUILD / "native", ["USVPlant"], versions=(2,))["USVPlant", 2]
+    with_native = run_libcosim(fmus, native)
+    with_python = run_libcosim(fmus)
+    assert np.all(np.isfinite(with_native))
+    assert np.max(np.abs(with_native - with_python)) < 1e-8
