@@ -17,6 +17,7 @@ import argparse
 import fcntl
 import hashlib
 import importlib
+import importlib.util
 import os
 import platform
 import shutil
@@ -48,16 +49,23 @@ LIBS = ("-lm",)
 
 @dataclass(frozen=True)
 class NativeModel:
-    """A model of fmus/native/models/<name>/: model.py and the C files of the directory."""
+    """A model directory (default fmus/native/models/<name>/): model.py, which defines
+    MODEL = ModelSpec(...), and the model's C files."""
 
     name: str
+    where: Path | None = None
 
     @property
     def directory(self) -> Path:
-        return NATIVE / "models" / self.name
+        return self.where or NATIVE / "models" / self.name
 
     def spec(self) -> ModelSpec:
-        return importlib.import_module(f"fmus.native.models.{self.name}.model").MODEL
+        if self.where is None:
+            return importlib.import_module(f"fmus.native.models.{self.name}.model").MODEL
+        loader = importlib.util.spec_from_file_location(f"_native_model_{self.name}", self.directory / "model.py")
+        module = importlib.util.module_from_spec(loader)
+        loader.loader.exec_module(module)
+        return module.MODEL
 
     def sources(self) -> list[Path]:
         return sorted(p for p in self.directory.iterdir() if p.suffix in (".c", ".h"))

@@ -75,16 +75,32 @@ class NativeInstance:
     def vr(self, name: str) -> int:
         return self.variables[name].valueReference
 
-    def set(self, **values) -> None:
-        vrs = [self.vr(n) for n in values]
-        if self.version == 2:
-            self.fmu.setReal(vrs, [float(v) for v in values.values()])
-        else:
-            self.fmu.setFloat64(vrs, [float(v) for v in values.values()])
+    # the fmpy accessor of each variable type, by FMI version
+    SETTERS = {"Real": "setReal", "Integer": "setInteger", "Boolean": "setBoolean", "String": "setString",
+               "Float64": "setFloat64", "Int32": "setInt32"}
 
-    def get(self, *names) -> list[float]:
-        vrs = [self.vr(n) for n in names]
-        return list(self.fmu.getReal(vrs) if self.version == 2 else self.fmu.getFloat64(vrs))
+    def set(self, **values) -> None:
+        """Set variables by name; all Reals in one call (as hosts do), the others one by one."""
+        reals = {n: float(v) for n, v in values.items() if self.variables[n].type in ("Real", "Float64")}
+        if reals:
+            getattr(self.fmu, "setReal" if self.version == 2 else "setFloat64")([self.vr(n) for n in reals],
+                                                                                list(reals.values()))
+        for name, value in values.items():
+            kind = self.variables[name].type
+            if name not in reals:
+                getattr(self.fmu, self.SETTERS[kind])([self.vr(name)], [value])
+
+    def get(self, *names) -> list:
+        """Values by name: Reals as floats, Integers as ints, Booleans as bools, Strings as str."""
+        if all(self.variables[n].type in ("Real", "Float64") for n in names):
+            vrs = [self.vr(n) for n in names]
+            return list(self.fmu.getReal(vrs) if self.version == 2 else self.fmu.getFloat64(vrs))
+        out = []
+        for name in names:
+            kind = self.variables[name].type
+            value = getattr(self.fmu, self.SETTERS[kind].replace("set", "get"))([self.vr(name)])[0]
+            out.append(bool(value) if kind == "Boolean" else value.decode() if isinstance(value, bytes) else value)
+        return out
 
     def initialize(self, **parameters) -> None:
         if self.version == 2:

@@ -58,6 +58,17 @@ def c_header(spec: ModelSpec, model_token: str) -> str:
     return "\n".join(lines)
 
 
+def _c_start(v: Variable) -> str:
+    """The start-value initialiser of a table entry (0, false or "" if it has none)."""
+    if v.type == "Real":
+        return f".start_real = {_c_number(v.start or 0.0)}"
+    if v.type == "Integer":
+        return f".start_integer = {int(v.start or 0)}"
+    if v.type == "Boolean":
+        return f".start_boolean = {'true' if v.start else 'false'}"
+    return f".start_string = {_c_string(v.start or '')}"
+
+
 def c_table(spec: ModelSpec) -> str:
     """model_variables.c: the variable table (fmu_table.h) of the generic layer."""
     enum = {"Real": "FMU_REAL", "Integer": "FMU_INTEGER", "Boolean": "FMU_BOOLEAN", "String": "FMU_STRING"}
@@ -66,10 +77,7 @@ def c_table(spec: ModelSpec) -> str:
     lines = [f"/* {GENERATED} */", "#include <stddef.h>", "", '#include "fmu_table.h"', "",
              "const FmuVariable fmu_variables[MODEL_N_VARIABLES] = {"]
     for v in spec.variables:
-        start = {"Real": f".start_real = {_c_number(v.start or 0.0)}",
-                 "Integer": f".start_integer = {int(v.start or 0)}",
-                 "Boolean": f".start_boolean = {'true' if v.start else 'false'}",
-                 "String": f".start_string = {_c_string(v.start or '')}"}[v.type]
+        start = _c_start(v)
         lines.append(f"    {{.name = {_c_string(v.name)}, .type = {enum[v.type]}, .causality = {causality[v.causality]}, "
                      f".variability = FMU_{v.variability.upper()}, .offset = offsetof(ModelVariables, {v.c_name}), "
                      f".max_length = {v.max_length if v.type == 'String' else 0}, {start}}},")
