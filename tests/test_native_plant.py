@@ -87,6 +87,20 @@ def test_binary_needs_only_libc_and_libm(fmus, version):
     assert exported and all(name.startswith(f"fmi{version}") for name in exported), exported
 
 
+@pytest.mark.parametrize("version", VERSIONS)
+def test_binary_has_no_global_mutable_state(fmus, version):
+    # writable data (.data, .bss) holds only the C runtime's own objects; our tables are const
+    [binary] = Path(extract(str(fmus[version]))).glob("binaries/*/USVPlant.so")
+    sections = subprocess.run(["readelf", "-SW", str(binary)], capture_output=True, text=True, check=True).stdout
+    names = {line.split("]")[0].split("[")[1].strip(): line.split("]")[1].split()[0]
+             for line in sections.splitlines() if line.strip().startswith("[") and "]" in line and line.split("]")[1].split()}
+    writable = {index for index, name in names.items()
+                if name == ".bss" or (name.startswith(".data") and not name.startswith(".data.rel.ro"))}
+    symbols = subprocess.run(["readelf", "-sW", str(binary)], capture_output=True, text=True, check=True).stdout
+    objects = {f[7] for f in (line.split() for line in symbols.splitlines()) if len(f) >= 8 and f[6] in writable}
+    assert writable and objects <= {"completed.0", "__dso_handle", "__TMC_END__"}, objects
+
+
 def test_sources_and_build_description_compile_into_a_working_fmu(fmus, tmp_path):
     unzipped = Path(extract(str(fmus[3]), unzipdir=str(tmp_path / "fmu")))
     sources = unzipped / "sources"

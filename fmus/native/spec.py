@@ -20,7 +20,7 @@ VARIABILITIES = ("constant", "fixed", "tunable", "discrete", "continuous")
 # SI base-unit exponents of every unit a native FMU may declare (the Python FMUs' table, plus
 # the units of the state derivatives).
 UNITS: dict[str, dict[str, int]] = {**PYTHON_UNITS, "rad/s2": {"rad": 1, "s": -2}}
-DERIVATIVE_UNITS = {"m": "m/s", "rad": "rad/s", "m/s": "m/s2", "rad/s": "rad/s2", "N": None, "N.m": None}
+DERIVATIVE_UNITS = {"m": "m/s", "rad": "rad/s", "m/s": "m/s2", "rad/s": "rad/s2"}  # others: no unit
 STRING_CAPACITY = 255  # bytes of a String variable unless it says otherwise (the instance holds them)
 
 

@@ -154,8 +154,8 @@ static void reset_variables(FmuInstance *inst) {
     }
 }
 
-static const char *TYPE_NAMES[] = {"Real (Float64)", "Integer (Int32)", "Boolean", "String"};
-static const char *CAUSALITY_NAMES[] = {"parameter", "calculated parameter", "input", "output", "local variable"};
+static const char *const TYPE_NAMES[] = {"Real (Float64)", "Integer (Int32)", "Boolean", "String"};
+static const char *const CAUSALITY_NAMES[] = {"parameter", "calculated parameter", "input", "output", "local variable"};
 
 FmuInstance *fmu_instantiate(const FmuSetup *setup) {
     char message[512];

@@ -5,11 +5,15 @@
  *     variables (name, type, causality, variability, start, unit, description), its continuous
  *     states, and whether it offers model exchange. The build generates from it
  *     "model_variables.h" (struct ModelVariables: one field per variable, named after it,
- *     der(x) -> der_x) and the variable table; never write those by hand.
+ *     der(x) -> der_x), the variable table, and #define MODEL_<NAME> for every entry of
+ *     ModelSpec.constants (numbers shared with Python); never write those by hand.
+ *     fmus.native.spec.pythonfmu_variables(cls) takes the variables of a Python FMU class,
+ *     so that a native model offers exactly its interface.
  *  2. fmus/native/models/<Name>/ C files: #include "model.h" and define
  *         const FmuModel fmu_model = { .evaluate = ..., ... };
  *     with the hooks below (the equations). Read and write variables as inst->v.<name>.
- *  3. One entry in MODELS of fmus/native_build.py.
+ *  3. One entry in MODELS of fmus/native_build.py (`make fmus` then builds
+ *     build/fmus/native/fmi2/<Name>.fmu and fmi3/<Name>.fmu).
  *
  * The generic layer does everything else: the FMI functions of both versions, the state
  * machine (a call in the wrong state is an Error naming the call and the state), setting
