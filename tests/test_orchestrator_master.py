@@ -12,14 +12,16 @@ from orchestrator.sim.hooks import Manipulator, Observer
 from orchestrator.sim.master import Master
 from orchestrator.runner import run_scenario
 from orchestrator.bind import check_scenario
+from orchestrator.errors import ScenarioError
 from orchestrator.spec.scenario import parse_scenario
 
 
-def chain(fmus, first="Counter", second="Echo", stop=1.0, **extra):
+def chain(fmus, first="Counter", second="Echo", stop=1.0, experiment_algorithm=None, **extra):
     """Scenario: `a` (first) then `b` (second), a.<out> -> b.inp."""
     out = {"Counter": "count", "Faulty": "y"}[first]
+    algorithm = {} if experiment_algorithm is None else {"algorithm": experiment_algorithm}
     return parse_scenario({
-        "name": "chain", "experiment": {"stop_time": stop, "step_size": 0.1},
+        "name": "chain", "experiment": {"stop_time": stop, "step_size": 0.1, **algorithm},
         "fmus": [{"name": "a", "fmu": str(fmus[first])}, {"name": "b", "fmu": str(fmus[second])}],
         "connections": [{"from": f"a.{out}", "to": "b.inp"}], **extra,
     })
@@ -39,6 +41,24 @@ def test_reversed_order_delays_by_one_step(test_fmus):
     sc = dataclasses.replace(sc, fmus=sc.fmus[::-1])  # b (Echo) first: it sees a's count of the previous step
     res = run_scenario(sc)
     np.testing.assert_array_equal(res.outputs["b.seen"][1:], res.outputs["a.count"][:-1])
+
+
+@pytest.mark.parametrize("reverse", [False, True])
+def test_jacobi_steps_every_instance_on_the_previous_outputs_in_either_order(test_fmus, reverse):
+    sc = chain(test_fmus, experiment_algorithm="jacobi")
+    assert sc.experiment.algorithm == "jacobi"
+    if reverse:
+        sc = dataclasses.replace(sc, fmus=sc.fmus[::-1])
+    res = run_scenario(sc)
+    np.testing.assert_array_equal(res.outputs["b.seen"][1:], res.outputs["a.count"][:-1])
+
+
+def test_algorithm_is_checked_and_can_be_overridden(test_fmus):
+    with pytest.raises(ScenarioError, match=r"experiment.algorithm: expected one of 'gauss_seidel', 'jacobi', got 'newton'"):
+        chain(test_fmus, experiment_algorithm="newton")
+    assert chain(test_fmus).with_overrides({"algorithm": "jacobi"}).experiment.algorithm == "jacobi"
+    with pytest.raises(ScenarioError, match="override 'algorithm'"):
+        chain(test_fmus).with_overrides({"algorithm": 1.0})
 
 
 def test_initial_outputs_are_propagated_and_recorded(tmp_path, test_fmus):

@@ -1,4 +1,4 @@
-"""Fixed-step Gauss-Seidel co-simulation master over FMI 2.0 co-simulation instances.
+"""Fixed-step Gauss-Seidel (or Jacobi) co-simulation master over FMI 2.0 co-simulation instances.
 
 Modelled on libcosim: the master algorithm (`Master`) is kept apart from `Manipulator`s
 (change what passes over a connection, or the instances before a step) and `Observer`s
@@ -6,8 +6,10 @@ Modelled on libcosim: the master algorithm (`Master`) is kept apart from `Manipu
 One step from t to t + h, in the scenario's order (docs/design.md, "One communication
 step"), for each instance: its connected inputs receive the current outputs of their
 sources (so the controller samples the plant at t, the plant then receives the
-controller's new command), then `doStep(t, h)`, then its outputs are read. Observers see
-every value at t + h.
+controller's new command), then `doStep(t, h)`, then its outputs are read. With the
+scenario's `algorithm = "jacobi"` every instance first receives the outputs at t, then
+all step (libcosim's fixed-step algorithm; the controller's command reaches the plant one
+step later). Observers see every value at t + h.
 
 `Master.run` = instantiate (one `fmi.Instance` per FMU), plan (the connections as
 preallocated input arrays per target), initialise, step; every failed FMI call is an
@@ -164,6 +166,7 @@ class Master:
         t0, h = exp.start_time, exp.step_size
         before = [m for m in self.manipulators if type(m).before_step is not Manipulator.before_step]
         transform = [m for m in self.manipulators if type(m).transform is not Manipulator.transform]
+        jacobi = exp.algorithm == "jacobi"
         system.time = t0
         for obs in self.observers:
             obs.start(t0, system)
@@ -173,10 +176,15 @@ class Master:
             for m in before:
                 m.before_step(t, k, system)
             walls = {}
+            if jacobi:
+                for inputs in plan:
+                    with inputs.instance.calls(t):
+                        inputs.transfer(transform, t, k)
             for inputs in plan:
                 inst = inputs.instance
                 with inst.calls(t):
-                    inputs.transfer(transform, t, k)
+                    if not jacobi:
+                        inputs.transfer(transform, t, k)
                     w0 = time.perf_counter()
                     inst.slave.doStep(t, h)
                     walls[inst.name] = time.perf_counter() - w0

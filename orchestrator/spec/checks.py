@@ -68,6 +68,14 @@ def scalar(value: object, where: str, error: type[UsvCosimError] = ScenarioError
     return value
 
 
+def choice(value: object, options: tuple[str, ...], where: str,
+           error: type[UsvCosimError] = ScenarioError) -> str:
+    """`value` if it is one of the strings `options`; `error` listing them otherwise."""
+    if not isinstance(value, str) or value not in options:
+        raise error(f"{where}: expected one of {', '.join(map(repr, options))}, got {value!r}")
+    return value
+
+
 def seed(value: object, error: type[UsvCosimError] = ScenarioError) -> int:
     """`value` if it is an integer >= 0 (a scenario's or a sweep's `seed`)."""
     if isinstance(value, bool) or not isinstance(value, int) or value < 0:

@@ -11,6 +11,7 @@ Format (see scenarios/case1_line.toml)::
     stop_time = 100.0
     step_size = 0.1                       # communication step h
     t_settle = 20.0                       # metrics window starts here (default 20 s)
+    algorithm = "gauss_seidel"            # or "jacobi" (docs/design.md, "One communication step")
 
     [[fmus]]                              # Gauss-Seidel order: the order of this list
     name = "controller"                   # instance name (prefix of the recorded columns)
@@ -57,7 +58,8 @@ from orchestrator.spec import checks
 from orchestrator.spec.hil import HILSpec, on_grid, parse_hil
 
 RESERVED_KEYS = ("links", "events", "realtime", "seed")
-EXPERIMENT_KEYS = ("start_time", "stop_time", "step_size", "t_settle")
+EXPERIMENT_KEYS = ("start_time", "stop_time", "step_size", "t_settle", "algorithm")
+ALGORITHMS = ("gauss_seidel", "jacobi")
 _TOP_KEYS = ("name", "description", "default_variant", "experiment", "fmus", "connections",
              "variants") + RESERVED_KEYS
 _FMU_KEYS = ("name", "fmu", "role", "parameters", "mapping")
@@ -99,12 +101,15 @@ class FMUSpec:
 
 @dataclass(frozen=True)
 class Experiment:
-    """Fixed-step experiment: start and stop time, step size h and metrics window start (s)."""
+    """Fixed-step experiment: start and stop time, step size h and metrics window start (s),
+    and the master algorithm: "gauss_seidel" (each instance in turn, on the outputs of those
+    before it) or "jacobi" (every instance on the outputs of the previous step)."""
 
     start_time: float = 0.0
     stop_time: float = 100.0
     step_size: float = 0.1
     t_settle: float = 20.0
+    algorithm: str = "gauss_seidel"
 
     @property
     def n_steps(self) -> int:
@@ -173,7 +178,7 @@ class Scenario:
         times, params = {}, {}
         for key, value in (overrides or {}).items():
             if key in EXPERIMENT_KEYS:
-                times[key] = checks.number(value, f"override {key!r}")
+                times[key] = _experiment_value(key, value, f"override {key!r}")
                 continue
             instance, dot, param = key.partition(".")
             if not dot or not param:
@@ -277,11 +282,18 @@ def _check_experiment(exp: Experiment, where: str) -> None:
         )
 
 
+def _experiment_value(key: str, value: Any, where: str) -> float | str:
+    """An [experiment] value: `algorithm` one of ALGORITHMS, the others numbers (s)."""
+    if key == "algorithm":
+        return checks.choice(value, ALGORITHMS, where)
+    return checks.number(value, where)
+
+
 def _parse_experiment(table: Any, where: str) -> Experiment:
     if not isinstance(table, dict):
         raise ScenarioError(f"{where}: [experiment] must be a table")
     checks.reject_unknown_keys(table, EXPERIMENT_KEYS, f"{where} [experiment]")
-    exp = Experiment(**{k: checks.number(v, f"{where} experiment.{k}") for k, v in table.items()})
+    exp = Experiment(**{k: _experiment_value(k, v, f"{where} experiment.{k}") for k, v in table.items()})
     _check_experiment(exp, where)
     return exp
 
@@ -348,7 +360,7 @@ def _flatten_variant(table: dict, vname: str, fmus: list[FMUSpec], where: str) -
             for k, v in value.items():
                 if k not in EXPERIMENT_KEYS:
                     raise ScenarioError(f"{at}: experiment.{k} is not one of {', '.join(EXPERIMENT_KEYS)}")
-                flat[k] = checks.number(v, f"{at} experiment.{k}")
+                flat[k] = _experiment_value(k, v, f"{at} experiment.{k}")
         elif key in names and isinstance(value, dict):
             for k, v in value.items():
                 flat[f"{key}.{k}"] = checks.scalar(v, f"{at} {key}.{k}")
