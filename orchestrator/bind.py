@@ -15,6 +15,7 @@ from orchestrator.errors import ScenarioError
 from orchestrator.spec import checks
 from orchestrator.spec.hil import EventError, EventSpec, on_grid
 from orchestrator.spec.scenario import Experiment, FMUSpec, Scenario
+from orchestrator.spec.ssp import Declared
 
 
 @dataclass(frozen=True)
@@ -47,15 +48,17 @@ class Event:
 def check_scenario(scenario: Scenario) -> dict[str, ResolvedFMU]:
     """Resolve every FMU and check the scenario against the FMUs.
 
-    Returns {instance: ResolvedFMU}. Raises ScenarioError for a missing FMU, a parameter
-    the FMU does not have, a connection to a variable that does not exist (with the
-    nearest names), an input that is neither connected nor given a value, and an event
-    on a variable it cannot act on.
+    Returns {instance: ResolvedFMU}. Raises ScenarioError for a missing FMU, what an SSP
+    declares of a variable that the FMU contradicts (`check_declared`), a parameter the FMU
+    does not have, a connection to a variable that does not exist (with the nearest names),
+    an input that is neither connected nor given a value, and an event on a variable it
+    cannot act on.
     """
     resolved = {}
     for spec in scenario.fmus:
         path = fmi.resolve_fmu(spec.fmu, scenario.base_dir)
         resolved[spec.name] = ResolvedFMU(spec, path, fmi.model_description(path))
+    check_declared(scenario.declared, resolved)
     for spec in scenario.fmus:
         md = resolved[spec.name].description
         for pname in spec.parameters:
@@ -79,6 +82,20 @@ def check_scenario(scenario: Scenario) -> dict[str, ResolvedFMU]:
                                     f"it a value in the instance's [fmus.parameters]")
     scenario_events(scenario, resolved)
     return resolved
+
+
+def check_declared(declared: Iterable[Declared], resolved: dict[str, ResolvedFMU]) -> None:
+    """ScenarioError naming the SSP element if a declared variable is not in its FMU, has
+    another causality than the connector's kind (a bound value: parameter or input), or
+    another type (an FMU Enumeration is an SSP Integer)."""
+    for d in declared:
+        md = resolved[d.instance].description
+        causalities = ("parameter", "input") if d.kind == "binding" else (d.kind,)
+        var = fmi.lookup(md, d.variable, d.element, d.instance, causalities)
+        fmu_type = "Integer" if var.type == "Enumeration" else var.type
+        if fmu_type != d.type:
+            raise ScenarioError(f"{d.element} is {d.type}, but {d.instance}.{d.variable} of the FMU "
+                                f"({md.modelName}) is {var.type}: declare it as {fmu_type}")
 
 
 def scenario_events(scenario: Scenario, resolved: dict[str, ResolvedFMU]) -> tuple[list[Event], list[str]]:

@@ -35,6 +35,12 @@ Format (see scenarios/case1_line.toml)::
 An optional top-level array `connections = [{from = "plant.x", to = "controller.x"}, ...]`
 (written before the first table) replaces the contract's default connections.
 
+`system = "case1.ssp"` (a path relative to the file) in place of `[[fmus]]` and
+`connections` takes the FMUs, their parameters, the connections and the experiment from
+an SSP archive (orchestrator/spec/ssp.py); the file's `[experiment]` values replace the
+SSP's, and it may add variants, `name` (default: the SSP's) and the HIL tables.
+`load_scenario("x.ssp")` reads an SSP archive alone so.
+
 Without `connections`, the contract (docs/interface.md, "Default connections") connects
 the `plant` role's x, y, psi, u, v, r to the `controller` role's inputs of the same names
 and tau_u, tau_r back, each name passed through the instance's `mapping`. The top-level
@@ -54,14 +60,14 @@ from typing import Any
 import contract
 from contract import CONTROLLER_TO_PLANT, PLANT_TO_CONTROLLER, ROLES
 from orchestrator.errors import ScenarioError, require_file
-from orchestrator.spec import checks
+from orchestrator.spec import checks, ssp
 from orchestrator.spec.hil import HILSpec, on_grid, parse_hil
 
 RESERVED_KEYS = ("links", "events", "realtime", "seed")
 EXPERIMENT_KEYS = ("start_time", "stop_time", "step_size", "t_settle", "algorithm")
 ALGORITHMS = ("gauss_seidel", "jacobi")
 _TOP_KEYS = ("name", "description", "default_variant", "experiment", "fmus", "connections",
-             "variants") + RESERVED_KEYS
+             "variants", "system") + RESERVED_KEYS
 _FMU_KEYS = ("name", "fmu", "role", "parameters", "mapping")
 Value = checks.Value
 
@@ -119,7 +125,11 @@ class Experiment:
 
 @dataclass(frozen=True)
 class Scenario:
-    """A loaded, structurally validated scenario. FMU-level checks: `orchestrator.bind`."""
+    """A loaded, structurally validated scenario. FMU-level checks: `orchestrator.bind`.
+
+    declared: what an SSP system declares of the FMUs' variables (connectors, parameter
+    types; orchestrator.spec.ssp.Declared), checked against the FMUs by `orchestrator.bind`.
+    """
 
     name: str
     fmus: tuple[FMUSpec, ...]
@@ -131,6 +141,7 @@ class Scenario:
     default_variant: str | None = None
     variant: str | None = None
     hil: HILSpec = HILSpec()
+    declared: tuple[ssp.Declared, ...] = ()
 
     @property
     def base_dir(self) -> Path:
@@ -214,9 +225,13 @@ class Scenario:
 
 
 def load_scenario(path: str | Path) -> Scenario:
-    """Read and validate a scenario TOML file; ScenarioError naming the problem otherwise."""
+    """Read and validate a scenario TOML file or an SSP archive (.ssp); ScenarioError naming
+    the problem otherwise."""
     path = Path(path)
-    require_file(path, f"scenario file {str(path)!r}", "give the path of a .toml scenario file", ScenarioError)
+    require_file(path, f"scenario file {str(path)!r}", "give the path of a .toml scenario file or an .ssp archive",
+                 ScenarioError)
+    if path.suffix.lower() == ".ssp":
+        return parse_scenario({"system": path.name}, path=path.resolve())
     try:
         with path.open("rb") as fh:
             data = tomllib.load(fh)
@@ -229,6 +244,9 @@ def parse_scenario(data: dict[str, Any], path: Path | None = None) -> Scenario:
     """Build a Scenario from the TOML table `data` (what `load_scenario` reads)."""
     where = f"scenario {str(path) if path else '<table>'!r}"
     checks.reject_unknown_keys(data, _TOP_KEYS, where)
+    declared: tuple[ssp.Declared, ...] = ()
+    if "system" in data:
+        data, declared = _with_system(data, path.parent if path else Path.cwd(), where)
     name = data.get("name", path.stem if path else "scenario")
     experiment = _parse_experiment(data.get("experiment", {}), where)
     fmus = _parse_fmus(data.get("fmus"), where)
@@ -257,7 +275,30 @@ def parse_scenario(data: dict[str, Any], path: Path | None = None) -> Scenario:
         check_event_times(hil, experiment)
     except ScenarioError as exc:
         raise ScenarioError(f"{where}: {exc}") from None
-    return dataclasses.replace(scenario, hil=hil)
+    return dataclasses.replace(scenario, hil=hil, declared=declared)
+
+
+def _with_system(data: dict[str, Any], base_dir: Path, where: str) -> tuple[dict[str, Any], tuple[ssp.Declared, ...]]:
+    """The table of a scenario naming an SSP `system`: the SSP's name, FMUs, connections and
+    experiment, under the scenario's own keys ([experiment] values replace the SSP's)."""
+    for key in ("fmus", "connections"):
+        if key in data:
+            raise ScenarioError(f"{where}: a scenario naming an SSP `system` takes its FMUs and connections "
+                                f"from it: remove `{key}`")
+    ref, own = data["system"], data.get("experiment", {})
+    if not isinstance(ref, str) or not ref:
+        raise ScenarioError(f"{where}: `system` must be the path of an .ssp archive, got {ref!r}")
+    if not isinstance(own, dict):
+        raise ScenarioError(f"{where}: [experiment] must be a table")
+    system = ssp.read_ssp(base_dir / Path(ref).expanduser())
+    experiment = {**system.table["experiment"], **own}
+    for key, what in (("stop_time", "DefaultExperiment stopTime"),
+                      ("step_size", "step size (osp:FixedStepAlgorithm baseStepSize)")):
+        if key not in experiment:
+            raise ScenarioError(f"{where}: the SSP {ref!r} gives no {what}: add it, or name the SSP as the "
+                                f"`system` of a TOML scenario with [experiment] {key}")
+    table = {**system.table, **{k: v for k, v in data.items() if k != "system"}, "experiment": experiment}
+    return table, system.declared
 
 
 def check_event_times(hil: HILSpec, experiment: Experiment) -> None:
