@@ -137,6 +137,19 @@ def validate(path: Path) -> list[str]:
     return list(validate_fmu(str(path)))
 
 
+def validate_ssp(path: Path) -> list[str]:
+    """fmpy's problems with an SSP archive (empty: none): its reader validates
+    SystemStructure.ssd and every .ssv file a ParameterBinding names against the SSP 1.0
+    XML schemas fmpy ships."""
+    from fmpy.ssp.ssd import read_ssd
+
+    try:
+        read_ssd(str(path), validate=True)
+    except Exception as exc:  # fmpy raises a bare Exception listing the schema errors
+        return [str(exc)]
+    return []
+
+
 def simulate_briefly(path: Path, stop_time: float = 0.3, step_size: float = 0.1) -> str | None:
     """Simulate the FMU alone with fmpy for `stop_time` s; the failure as text, None if it ran."""
     try:

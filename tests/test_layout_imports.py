@@ -19,7 +19,7 @@ LAYERS = [
     ["orchestrator.spec"],
     ["orchestrator.fmi"],
     ["orchestrator.bind"],
-    ["orchestrator.sim", "orchestrator.report"],  # side by side: neither imports the other
+    ["orchestrator.sim", "orchestrator.report", "orchestrator.ssp_export"],  # side by side: none imports another
     ["orchestrator.runner"],
     ["orchestrator.sweep_exec"],
     ["orchestrator.sweep"],

@@ -15,6 +15,7 @@ COMMANDS = [
     "orchestrator.cli.plot",   # plot
     "orchestrator.cli.fmu",    # validate, info
     "orchestrator.cli.sweep",  # sweep
+    "orchestrator.cli.export",  # export
 ]
 
 

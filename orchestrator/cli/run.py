@@ -35,7 +35,8 @@ def parse_value(text: str):
         return text
 
 
-def _scenario(args) -> tuple[Scenario, dict]:
+def scenario_and_overrides(args) -> tuple[Scenario, dict]:
+    """The scenario of args.scenario with the --fmu files, and the --set overrides."""
     sc = load_scenario(args.scenario)
     for item in args.fmu or []:
         name, path = parse_assignment(item, "--fmu")
@@ -48,7 +49,7 @@ def _scenario(args) -> tuple[Scenario, dict]:
 
 
 def _common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("scenario", metavar="SCENARIO", help="scenario TOML file")
+    p.add_argument("scenario", metavar="SCENARIO", help="scenario TOML file or SSP archive (.ssp)")
     p.add_argument("--out", metavar="DIR", type=Path, help="results folder (default: results/<scenario>)")
     p.add_argument("--set", action="append", metavar="FMU.PARAM=VALUE",
                    help="override a parameter (or step_size/start_time/stop_time=SECONDS); repeatable")
@@ -94,7 +95,7 @@ def _print_timing(result) -> None:
 def cmd_run(args) -> int:
     from orchestrator.runner import run_scenario
 
-    sc, overrides = _scenario(args)
+    sc, overrides = scenario_and_overrides(args)
     variant = args.variant if args.variant is not None else sc.default_variant
     out = args.out or Path("results") / sc.name / (variant or "base")
     result = run_scenario(sc, args.variant, overrides, out_dir=out, progress=True, realtime=args.realtime)
@@ -110,7 +111,7 @@ def cmd_run(args) -> int:
 def cmd_compare(args) -> int:
     from orchestrator.runner import compare_scenario
 
-    sc, overrides = _scenario(args)
+    sc, overrides = scenario_and_overrides(args)
     out = args.out or Path("results") / sc.name
     runs = compare_scenario(sc, out, overrides, progress=True, realtime=args.realtime)
     print(f"## {sc.name}: {sc.description}".rstrip(": "))

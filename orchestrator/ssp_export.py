@@ -1,0 +1,315 @@
+"""A scenario written as an SSP 1.0 archive (`usv-cosim export`): `export_ssp`.
+
+The archive, for libcosim 0.11 (libcosimpy `CosimExecution.from_ssp_file`), FMPy 0.3
+(`fmpy.ssp`) and `usv-cosim run X.ssp` (orchestrator/spec/ssp.py):
+
+    SystemStructure.ssd        one System: a Component an instance (the scenario's order)
+                               with its Connectors and one ParameterBinding; the Connections;
+                               the Units; DefaultExperiment startTime, stopTime, the step
+                               size in the OSP annotation (osp:FixedStepAlgorithm
+                               baseStepSize), the algorithm and t_settle in ours
+    resources/<FMU file>       each FMU file once, as it is
+    resources/<instance>.ssv   the instance's parameter values (an ssv:ParameterSet)
+
+Written with the ssd:, ssc:, ssv: prefixes (libcosim reads the tags literally, it refuses
+a default namespace) and one ParameterBinding a Component (libcosim applies only the
+first). Connectors: every numeric input and output of the FMU (what another tool can
+connect and record) and every bound parameter, with its type and unit. Nothing depends on
+which FMUs they are: the types, causalities and units come from the model descriptions.
+
+For a Jacobi engine (libcosim and FMPy step every FMU on the outputs of the previous
+step), a Gauss-Seidel scenario is exported as Jacobi, its controller compensating the one
+step by which each command now reaches the plant later: `measurement_delay` + h
+(`for_jacobi`; README, "SSP"). `as_is=True` exports the scenario unchanged.
+
+The export checks itself: the scenario against its FMUs before (orchestrator.bind), and
+after writing, the archive read back (orchestrator.spec.ssp and bind's checks of the
+declared connectors and parameter types) must be the exported scenario, and fmpy's reader
+must find it valid against the SSP 1.0 schemas.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import xml.etree.ElementTree as ET
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+
+from orchestrator import fmi
+from orchestrator.bind import ResolvedFMU, check_scenario, sample_period
+from orchestrator.errors import ScenarioError, UsvCosimError
+from orchestrator.spec import checks
+from orchestrator.spec.hil import HILSpec
+from orchestrator.spec.scenario import Scenario, parse_scenario
+from orchestrator.spec.ssp import (FMU_TYPE, NS, OSP_ANNOTATION, PARAMETER_SET_TYPE, SSD_NAME, USV_ANNOTATION,
+                                   tag)
+
+DELAY_PARAMETER = "measurement_delay"  # s, the controller's measurement-delay compensation
+_BASE_UNIT = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
+_DATE = (1980, 1, 1, 0, 0, 0)  # fixed member times: the same scenario gives the same archive
+
+for _prefix, _uri in NS.items():
+    ET.register_namespace(_prefix, _uri)
+
+
+@dataclass(frozen=True)
+class Export:
+    """A written archive: its path, the scenario it holds (what `usv-cosim run` of it runs:
+    no variants, no links, events or [realtime]) and the notes of the export (one line each:
+    the ordering, what SSP cannot hold)."""
+
+    path: Path
+    scenario: Scenario
+    notes: tuple[str, ...]
+
+
+def export_ssp(scenario: Scenario, out: str | Path, as_is: bool = False) -> Export:
+    """Write `scenario` (variant and overrides applied) as the SSP archive `out`.
+
+    as_is: keep the scenario's algorithm and parameters (else `for_jacobi`). Raises
+    ScenarioError for a scenario its FMUs reject or a value SSP cannot hold.
+    """
+    out = Path(out)
+    resolved = check_scenario(scenario)
+    exported, ordering = (scenario, _as_is_note(scenario)) if as_is else for_jacobi(scenario, resolved)
+    exported = dataclasses.replace(exported, variants={}, default_variant=None, hil=HILSpec())
+    resolved = check_scenario(exported)
+    notes = (ordering, *left_out(scenario))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    partial = out.with_name(out.name + ".partial")
+    try:
+        _write(exported, resolved, partial)
+        _check_written(exported, partial)
+        os.replace(partial, out)
+    finally:
+        partial.unlink(missing_ok=True)
+    return Export(out, exported, notes)
+
+
+def for_jacobi(scenario: Scenario, resolved: dict[str, ResolvedFMU]) -> tuple[Scenario, str]:
+    """The scenario as a Jacobi engine should run it, and the line that says what was set.
+
+    Gauss-Seidel -> Jacobi delays each command by one step h on its way to the plant. The
+    controller's measurement-delay compensation predicts the state over its delay with the
+    commands applied meanwhile: one more step of it (measurement_delay + h) covers the
+    Jacobi step, when the controller's FMU has that parameter and samples every step.
+    """
+    exp = scenario.experiment
+    h = exp.step_size
+    if exp.algorithm == "jacobi":
+        return scenario, "ordering: the scenario is Jacobi already, as libcosim and FMPy step: exported unchanged"
+    jacobi = scenario.with_overrides({"algorithm": "jacobi"})
+    head = (f"ordering: libcosim and FMPy step Jacobi, so each command reaches the plant one step ({h:g} s) "
+            "later than in this Gauss-Seidel scenario")
+    ctrl = scenario.role("controller")
+    variables = fmi.variables(resolved[ctrl.name].description) if ctrl is not None else {}
+    var = variables.get(DELAY_PARAMETER)
+    if var is None or var.causality != "parameter" or var.type != "Real":
+        return jacobi, f"{head}; not compensated: no controller with a Real parameter {DELAY_PARAMETER}"
+    _, period = sample_period(scenario, resolved)
+    if abs(period - h) > 1e-9 * h:
+        return jacobi, (f"{head}; not compensated: the controller samples every {period:g} s, "
+                        f"its {DELAY_PARAMETER} counts whole samples")
+    old = float(ctrl.parameters.get(DELAY_PARAMETER, var.start or 0.0))
+    new = round(old + h, 12)
+    return (jacobi.with_overrides({f"{ctrl.name}.{DELAY_PARAMETER}": new}),
+            f"{head}: set {ctrl.name}.{DELAY_PARAMETER} = {new:g} s (was {old:g} s) to predict over it "
+            "(robust to a faster vessel, costs a little on ours: README, \"SSP\"); --as-is exports the "
+            "scenario unchanged")
+
+
+def left_out(scenario: Scenario) -> list[str]:
+    """One line for each part of the scenario SSP 1.0 cannot hold: links, events, [realtime]."""
+    hil, notes = scenario.hil, []
+    if hil.links:
+        seed = f", seed {hil.seed}" if hil.seed is not None else ""
+        notes.append(f"left out: [[links]] on {', '.join(link.target for link in hil.links)}{seed}: "
+                     "SSP has no delays, noise or dropouts on connections")
+    if hil.events:
+        notes.append(f"left out: [[events]] {', '.join(f'{e.kind} {e.target} at {e.time:g} s' for e in hil.events)}: "
+                     "SSP has no scheduled changes")
+    rt = hil.realtime
+    if (rt.factor, rt.controller, rt.sample_period) != (None, None, None):
+        notes.append("left out: [realtime]: SSP has no pacing (libcosim: CosimExecution.real_time_simulation_enabled)")
+    return notes
+
+
+def _as_is_note(scenario: Scenario) -> str:
+    if scenario.experiment.algorithm == "jacobi":
+        return "ordering: Jacobi, as the scenario (and libcosim and FMPy) step"
+    return ("ordering: Gauss-Seidel kept (--as-is) for `usv-cosim run`; libcosim and FMPy step it Jacobi, "
+            "each command reaching the plant one step later, not compensated")
+
+
+# ---- writing ------------------------------------------------------------------------
+
+def _write(scenario: Scenario, resolved: dict[str, ResolvedFMU], path: Path) -> None:
+    sources = _sources(scenario, resolved)
+    units: dict[str, object] = {}
+    root = ET.Element(tag("ssd", "SystemStructureDescription"),
+                      {"version": "1.0", "name": scenario.name, "generationTool": "usv-cosim export"})
+    system = ET.SubElement(root, tag("ssd", "System"), {"name": scenario.name})
+    if scenario.description:
+        system.set("description", scenario.description)
+    elements = ET.SubElement(system, tag("ssd", "Elements"))
+    parameter_sets = {}
+    for spec in scenario.fmus:
+        r = resolved[spec.name]
+        component = ET.SubElement(elements, tag("ssd", "Component"), {
+            "name": spec.name, "type": FMU_TYPE, "source": sources[spec.name], "implementation": "CoSimulation"})
+        connectors = ET.SubElement(component, tag("ssd", "Connectors"))
+        for var in _connector_variables(spec, r):
+            connector = ET.SubElement(connectors, tag("ssd", "Connector"), {"name": var.name, "kind": var.causality})
+            _type_element(connector, "ssc", var, r.description, units)
+        if spec.parameters:
+            ssv = f"resources/{spec.name}.ssv"
+            bindings = ET.SubElement(component, tag("ssd", "ParameterBindings"))
+            ET.SubElement(bindings, tag("ssd", "ParameterBinding"), {"type": PARAMETER_SET_TYPE, "source": ssv})
+            parameter_sets[ssv] = _parameter_set(spec, r, units)
+        if spec.role is not None or spec.mapping:
+            ours = _annotation(component, tag("ssd", "Annotations"), USV_ANNOTATION)
+            instance = ET.SubElement(ours, tag("usv", "Instance"), {"role": spec.role} if spec.role else {})
+            for contract_name, variable in spec.mapping.items():
+                ET.SubElement(instance, tag("usv", "Map"), {"contract": contract_name, "variable": variable})
+    connections = ET.SubElement(system, tag("ssd", "Connections"))
+    for con in scenario.connections:
+        ET.SubElement(connections, tag("ssd", "Connection"), {
+            "startElement": con.source, "startConnector": con.source_variable,
+            "endElement": con.target, "endConnector": con.target_variable})
+    if units:
+        unit_list = ET.SubElement(root, tag("ssd", "Units"))
+        for name, definition in units.items():
+            unit = ET.SubElement(unit_list, tag("ssc", "Unit"), {"name": name})
+            ET.SubElement(unit, tag("ssc", "BaseUnit"), _base_unit(definition))
+    _experiment(root, scenario)
+    with zipfile.ZipFile(path, "w") as archive:
+        _add(archive, SSD_NAME, _xml(root), zipfile.ZIP_DEFLATED)
+        for name, pset in parameter_sets.items():
+            _add(archive, name, _xml(pset), zipfile.ZIP_DEFLATED)
+        for source, fmu in {sources[s.name]: resolved[s.name].path for s in scenario.fmus}.items():
+            _add(archive, source, fmu.read_bytes(), zipfile.ZIP_STORED)
+
+
+def _sources(scenario: Scenario, resolved: dict[str, ResolvedFMU]) -> dict[str, str]:
+    """{instance: archive path of its FMU}: resources/<file name>, once a file."""
+    by_path: dict[Path, str] = {}
+    out = {}
+    for spec in scenario.fmus:
+        path = resolved[spec.name].path
+        if path not in by_path:
+            name = f"resources/{path.name}"
+            by_path[path] = name if name not in by_path.values() else f"resources/{spec.name}-{path.name}"
+        out[spec.name] = by_path[path]
+    return out
+
+
+def _connector_variables(spec, r: ResolvedFMU) -> list[fmi.ScalarVariable]:
+    """The FMU's numeric inputs and outputs and the bound parameters, in its order."""
+    return [v for v in r.description.modelVariables
+            if (v.causality in ("input", "output") and v.type in fmi.NUMERIC) or v.name in spec.parameters]
+
+
+def _type_element(parent: ET.Element, prefix: str, var: fmi.ScalarVariable, md, units: dict,
+                  value: checks.Value | None = None) -> None:
+    """ssc:Real (with the unit, if the FMU defines it), ssc:Integer (also an Enumeration:
+    libcosim 0.11 reads no Enumeration connectors), ssc:Boolean or ssc:String under
+    `parent`; in ssv (prefix "ssv"), with the value."""
+    kind = "Integer" if var.type == "Enumeration" else var.type
+    attrs = {}
+    if value is not None:
+        attrs["value"] = _text(kind, value, var.name)
+    unit = _unit(var, md)
+    if kind == "Real" and unit is not None:
+        attrs["unit"] = unit.name
+        units.setdefault(unit.name, unit.baseUnit)
+    ET.SubElement(parent, tag(prefix, kind), attrs)
+
+
+def _unit(var: fmi.ScalarVariable, md):
+    name = var.unit or (var.declaredType.unit if var.declaredType is not None else None)
+    return next((u for u in md.unitDefinitions if u.name == name), None) if name else None
+
+
+def _text(kind: str, value: checks.Value, name: str) -> str:
+    """A value as its xs:double (shortest exact repr), xs:int, xs:boolean or xs:string."""
+    if kind == "Real":
+        if not math.isfinite(value):
+            raise ScenarioError(f"parameter {name} = {value!r}: an SSP parameter must be finite")
+        return repr(float(value))
+    if kind == "Boolean":
+        return "true" if value else "false"
+    return str(value)
+
+
+def _parameter_set(spec, r: ResolvedFMU, units: dict) -> ET.Element:
+    pset = ET.Element(tag("ssv", "ParameterSet"), {"version": "1.0", "name": spec.name})
+    parameters = ET.SubElement(pset, tag("ssv", "Parameters"))
+    variables = fmi.variables(r.description)
+    for name, value in spec.parameters.items():
+        var = variables[name]
+        parameter = ET.SubElement(parameters, tag("ssv", "Parameter"), {"name": name})
+        _type_element(parameter, "ssv", var, r.description, units,
+                      checks.of_type(var.type, value, f"{spec.name}.{name}"))
+    return pset
+
+
+def _base_unit(definition) -> dict[str, str]:
+    """The BaseUnit attributes of an FMU unit definition (those that are not the default)."""
+    if definition is None:
+        return {}
+    attrs = {k: str(getattr(definition, k)) for k in _BASE_UNIT if getattr(definition, k)}
+    attrs.update({k: repr(float(getattr(definition, k))) for k, default in (("factor", 1.0), ("offset", 0.0))
+                  if float(getattr(definition, k)) != default})
+    return attrs
+
+
+def _annotation(parent: ET.Element, annotations_tag: str, kind: str) -> ET.Element:
+    """A new ssc:Annotation of type `kind` in the parent's Annotations element."""
+    annotations = parent.find(annotations_tag)
+    if annotations is None:
+        annotations = ET.SubElement(parent, annotations_tag)
+    return ET.SubElement(annotations, tag("ssc", "Annotation"), {"type": kind})
+
+
+def _experiment(root: ET.Element, scenario: Scenario) -> None:
+    exp = scenario.experiment
+    default = ET.SubElement(root, tag("ssd", "DefaultExperiment"),
+                            {"startTime": repr(exp.start_time), "stopTime": repr(exp.stop_time)})
+    osp = _annotation(default, tag("ssd", "Annotations"), OSP_ANNOTATION)
+    algorithm = ET.SubElement(osp, tag("osp", "Algorithm"))
+    ET.SubElement(algorithm, tag("osp", "FixedStepAlgorithm"), {"baseStepSize": repr(exp.step_size)})
+    ours = _annotation(default, tag("ssd", "Annotations"), USV_ANNOTATION)
+    ET.SubElement(ours, tag("usv", "Experiment"), {"algorithm": exp.algorithm, "t_settle": repr(exp.t_settle)})
+
+
+def _xml(root: ET.Element) -> bytes:
+    ET.indent(root)
+    return ET.tostring(root, encoding="UTF-8", xml_declaration=True) + b"\n"
+
+
+def _add(archive: zipfile.ZipFile, name: str, data: bytes, compression: int) -> None:
+    info = zipfile.ZipInfo(name, date_time=_DATE)
+    info.compress_type = compression
+    archive.writestr(info, data)
+
+
+# ---- checking what was written --------------------------------------------------------
+
+def _check_written(exported: Scenario, path: Path) -> None:
+    """The archive read back is `exported` (its FMUs accept what it declares) and fmpy finds
+    it valid against the SSP 1.0 schemas; UsvCosimError otherwise."""
+    back = parse_scenario({"system": path.name}, path=path)
+    check_scenario(back)
+    differences = [what for what, a, b in (
+        ("experiment", exported.experiment, back.experiment),
+        ("instances", [(s.name, s.role, s.mapping) for s in exported.fmus], [(s.name, s.role, s.mapping) for s in back.fmus]),
+        ("parameters", [s.parameters for s in exported.fmus], [s.parameters for s in back.fmus]),
+        ("connections", exported.connections, back.connections)) if a != b]
+    if differences:
+        raise UsvCosimError(f"export to {path.name}: read back, the archive differs in {', '.join(differences)} "
+                            "(a bug of usv-cosim export: please report it)")
+    problems = fmi.validate_ssp(path)
+    if problems:
+        raise UsvCosimError(f"export to {path.name}: fmpy finds the archive invalid: {'; '.join(problems)}")
