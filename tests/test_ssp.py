@@ -1,0 +1,344 @@
+"""SSP export and import: the SSP 1.0 schemas, libcosim and FMPy running the exported Case
+I, export-then-import bit for bit, every shipped scenario, a scenario naming an SSP
+system, and the one-line errors of bad archives."""
+from __future__ import annotations
+
+import dataclasses
+import re
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fmpy.ssp.ssd import validate_tree
+from libcosimpy.CosimExecution import CosimExecution
+from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+from libcosimpy.CosimObserver import CosimObserver
+from lxml import etree
+
+from orchestrator import fmi
+from orchestrator.bind import check_scenario
+from orchestrator.cli import main as cli_main
+from orchestrator.errors import ScenarioError
+from orchestrator.runner import run_scenario
+from orchestrator.spec import ssp
+from orchestrator.spec.scenario import load_scenario
+from orchestrator.ssp_export import export_ssp
+
+ROOT = Path(__file__).resolve().parents[1]
+CASE1 = ROOT / "scenarios" / "case1_line.toml"
+EXAMPLE = ROOT / "examples" / "case1_ssp_fmpy.py"
+# wall-clock: differs from run to run
+WALL_CLOCK = "controller.solve_time"
+
+
+@pytest.fixture(scope="module")
+def case1_ssp(tmp_path_factory) -> Path:
+    """Case I exported for a Jacobi engine (the default)."""
+    out = tmp_path_factory.mktemp("ssp") / "case1.ssp"
+    assert cli_main(["export", str(CASE1), "--ssp", str(out)]) == 0
+    return out
+
+
+def ssd_root(path: Path) -> ET.Element:
+    with zipfile.ZipFile(path) as z:
+        return ET.fromstring(z.read("SystemStructure.ssd"))
+
+
+def q(name: str) -> str:
+    prefix, _, local = name.partition(":")
+    return ssp.tag(prefix, local)
+
+
+# ---- the archive ------------------------------------------------------------------
+
+def test_export_is_valid_against_the_ssp_1_0_schemas_fmpy_ships(case1_ssp):
+    with zipfile.ZipFile(case1_ssp) as z:
+        names = set(z.namelist())
+        ssd_text = z.read("SystemStructure.ssd")
+        validate_tree(etree.fromstring(ssd_text), "SystemStructureDescription.xsd")
+        ssvs = sorted(n for n in names if n.endswith(".ssv"))
+        for name in ssvs:
+            validate_tree(etree.fromstring(z.read(name)), "SystemStructureParameterValues.xsd")
+    assert names == {"SystemStructure.ssd", "resources/USVController.fmu", "resources/USVPlant.fmu",
+                     "resources/controller.ssv", "resources/plant.ssv"}
+    assert ssvs == ["resources/controller.ssv", "resources/plant.ssv"]
+    # libcosim reads the tags literally: the ssd:/ssc: prefixes, never a default namespace
+    assert b"<ssd:SystemStructureDescription " in ssd_text and b"<ssc:Real " in ssd_text
+    assert b'xmlns="' not in ssd_text
+    with pytest.raises(Exception, match="Failed to validate"):  # the schema check can fail
+        validate_tree(etree.fromstring(ssd_text.replace(b'kind="input"', b'kind="sideways"', 1)),
+                      "SystemStructureDescription.xsd")
+
+
+def test_export_holds_the_experiment_bindings_and_typed_connectors(case1_ssp):
+    root = ssd_root(case1_ssp)
+    exp = root.find(q("ssd:DefaultExperiment"))
+    assert (exp.get("startTime"), exp.get("stopTime")) == ("0.0", "100.0")
+    step = exp.find(f"{q('ssd:Annotations')}/{q('ssc:Annotation')}/{q('osp:Algorithm')}/{q('osp:FixedStepAlgorithm')}")
+    assert step.get("baseStepSize") == "0.1"
+    sc = load_scenario(CASE1).with_variant(None)
+    resolved = check_scenario(sc)
+    components = root.findall(f"{q('ssd:System')}/{q('ssd:Elements')}/{q('ssd:Component')}")
+    assert [c.get("name") for c in components] == ["controller", "plant"]
+    for c in components:
+        assert len(c.findall(f"{q('ssd:ParameterBindings')}/{q('ssd:ParameterBinding')}")) == 1  # libcosim: the first only
+        variables = fmi.variables(resolved[c.get("name")].description)
+        connectors = {con.get("name"): con for con in c.iter(q("ssd:Connector"))}
+        needed = set(sc.instance(c.get("name")).parameters)
+        needed |= {v for con in sc.connections for i, v in ((con.source, con.source_variable),
+                                                              (con.target, con.target_variable)) if i == c.get("name")}
+        assert needed <= set(connectors)
+        for name, con in connectors.items():
+            var = variables[name]
+            assert con.get("kind") == var.causality
+            (kind,) = list(con)
+            assert kind.tag == q(f"ssc:{var.type}")
+            assert kind.get("unit") == var.unit
+    units = {u.get("name") for u in root.iter(q("ssc:Unit"))}
+    assert {"m", "rad/s", "N.m", "kg.m2"} <= units
+
+
+def test_export_compensates_the_jacobi_step_and_says_so_in_one_line(tmp_path, capsys):
+    out = tmp_path / "c1.ssp"
+    assert cli_main(["export", str(CASE1), "--ssp", str(out), "--set", "controller.measurement_delay=0.2"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    ordering = [line for line in lines if line.startswith("ordering:")]
+    assert len(ordering) == 1
+    assert "controller.measurement_delay = 0.3 s (was 0.2 s)" in ordering[0]
+    assert not any(line.startswith("left out") for line in lines)  # Case I has no links, events, [realtime]
+    back = load_scenario(out)
+    assert back.experiment.algorithm == "jacobi"
+    assert back.instance("controller").parameters["measurement_delay"] == 0.3
+    assert cli_main(["export", str(CASE1), "--ssp", str(out), "--as-is"]) == 0
+    assert "Gauss-Seidel kept" in capsys.readouterr().out
+    back = load_scenario(out)
+    assert back.experiment.algorithm == "gauss_seidel"
+    assert "measurement_delay" not in back.instance("controller").parameters
+
+
+@pytest.mark.parametrize("scenario", sorted(p.name for p in (ROOT / "scenarios").glob("case*.toml")))
+def test_every_shipped_scenario_exports_and_names_what_it_left_out(tmp_path, capsys, scenario):
+    sc = load_scenario(ROOT / "scenarios" / scenario)
+    result = export_ssp(sc.with_variant(None), tmp_path / "x.ssp")
+    back = load_scenario(result.path)
+    assert [s.parameters for s in back.fmus] == [s.parameters for s in result.scenario.fmus]
+    assert back.connections == result.scenario.connections
+    left = [n for n in result.notes if n.startswith("left out")]
+    assert len(left) == bool(sc.hil.links) + bool(sc.hil.events) + (sc.hil.realtime != type(sc.hil.realtime)())
+    if sc.hil.links:
+        assert "[[links]] on controller.x, controller.y" in left[0] and "seed 2022" in left[0]
+    if sc.hil.events:
+        assert any("[[events]] scale plant.tau_u at 60 s" in n for n in left)
+
+
+def test_export_works_for_any_fmu_of_the_contract(tmp_path, test_fmus):
+    """Nothing of the export depends on which FMUs they are (the native ones included)."""
+    sc = load_scenario(CASE1).with_variant(None)
+    toy = sc.with_fmu("plant", str(test_fmus["ToyPlant"])).with_fmu("controller", str(test_fmus["ToyController"]))
+    toy = dataclasses.replace(toy.with_overrides({"stop_time": 1.0}),  # the toys have none of Case I's parameters
+                              fmus=tuple(dataclasses.replace(s, parameters={}) for s in toy.fmus))
+    result = export_ssp(toy, tmp_path / "toy.ssp")
+    assert "not compensated: no controller with a Real parameter measurement_delay" in result.notes[0]
+    assert fmi.validate_ssp(result.path) == []
+    a, b = run_scenario(result.scenario), run_scenario(result.path)
+    assert all(np.array_equal(a.outputs[k], b.outputs[k]) for k in a.outputs)
+
+
+# ---- engines ---------------------------------------------------------------------
+
+def run_libcosim(path: Path, steps: int, columns: list[str]) -> np.ndarray:
+    """Rows of `columns` ("instance.variable") after each of `steps` libcosim steps."""
+    log_output_level(CosimLogLevel.ERROR)
+    execution = CosimExecution.from_ssp_file(str(path))  # the step size: the OSP annotation
+    observer = CosimObserver.create_last_value()
+    assert execution.add_observer(observer)
+    index = {s.name.decode(): s.index for s in execution.slave_infos()}
+    refs = {name: {v.name.decode(): v.reference for v in execution.slave_variables(i)} for name, i in index.items()}
+    wanted = [c.split(".") for c in columns]
+    rows = []
+    for _ in range(steps):
+        assert execution.step(), "libcosim step failed"
+        rows.append([observer.last_real_values(index[i], [refs[i][v]])[0] for i, v in wanted])
+    del execution, observer
+    return np.array(rows)
+
+
+def test_libcosim_runs_the_exported_case1_like_our_jacobi_run(case1_ssp):
+    ours = run_scenario(case1_ssp, overrides={"stop_time": 15.0})
+    columns = [c for c in ours.outputs if c != WALL_CLOCK and c != "controller.solver_status"]
+    cosim = run_libcosim(case1_ssp, 150, columns)
+    mine = np.column_stack([ours.outputs[c][1:] for c in columns])
+    assert np.all(np.isfinite(cosim)) and cosim.shape == mine.shape
+    assert np.max(np.abs(cosim - mine)) < 1e-9
+    # and the same run of the TOML scenario: our Jacobi master with the export's setting
+    toml = run_scenario(CASE1, overrides={"stop_time": 15.0, "algorithm": "jacobi",
+                                          "controller.measurement_delay": 0.1})
+    assert np.max(np.abs(cosim - np.column_stack([toml.outputs[c][1:] for c in columns]))) < 1e-9
+
+
+def test_fmpy_simulates_the_exported_case1_and_it_tracks(case1_ssp):
+    out = subprocess.run([sys.executable, str(EXAMPLE), str(case1_ssp), "40"], cwd=ROOT,
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    words = out.stdout.split()
+    rms, rows, finite = float(words[1]), int(words[3]), words[5]
+    assert finite == "True" and rows in (400, 401)  # FMPy adds up the steps: a 401st may start at 39.999... s
+    ours = run_scenario(case1_ssp, overrides={"stop_time": 40.0}).metrics["rms_position_error"]
+    assert 0.05 < ours < 0.3
+    assert rms == pytest.approx(ours, rel=0.1)
+
+
+# ---- round trip -------------------------------------------------------------------
+
+def csv_without_wall_clock(path: Path) -> list[str]:
+    lines = path.read_text().splitlines()
+    drop = lines[0].split(",").index(WALL_CLOCK)
+    return [",".join(v for i, v in enumerate(line.split(",")) if i != drop) for line in lines]
+
+
+@pytest.mark.parametrize("as_is", [True, False])
+def test_export_then_import_gives_the_same_results_csv_bit_for_bit(tmp_path, as_is):
+    short = {"stop_time": 3.0, "t_settle": 1.0}
+    sc = load_scenario(CASE1).with_variant("method_I").with_overrides(short)
+    exported = export_ssp(sc, tmp_path / "m1.ssp", as_is=as_is).scenario
+    assert exported.instance("controller").parameters["method"] == "method_I"
+    assert exported.experiment.algorithm == ("gauss_seidel" if as_is else "jacobi")
+    # as is: the TOML scenario's own run; else the run the export intends (Jacobi, compensated)
+    a = run_scenario(CASE1, variant="method_I", overrides=short, out_dir=tmp_path / "toml") if as_is else \
+        run_scenario(exported, out_dir=tmp_path / "toml")
+    b = run_scenario(tmp_path / "m1.ssp", out_dir=tmp_path / "ssp")
+    assert a.status == b.status == "ok" and list(a.outputs) == list(b.outputs)
+    assert all(np.array_equal(a.outputs[k], b.outputs[k]) for k in a.outputs if k != WALL_CLOCK)
+    assert csv_without_wall_clock(tmp_path / "toml" / "results.csv") == \
+        csv_without_wall_clock(tmp_path / "ssp" / "results.csv")
+    assert b.metrics["rms_position_error"] == a.metrics["rms_position_error"]  # roles and t_settle kept
+
+
+def test_a_scenario_naming_an_ssp_system_runs_variants_and_sweeps(tmp_path, case1_ssp):
+    toml = tmp_path / "on_ssp.toml"
+    toml.write_text(f'''name = "on_ssp"
+system = "{case1_ssp.as_posix()}"
+default_variant = "no_observer"
+[experiment]
+stop_time = 2.0
+t_settle = 1.0
+[variants.no_observer]
+controller.method = "method_I"
+''')
+    sc = load_scenario(toml)
+    assert sc.name == "on_ssp" and sc.experiment.stop_time == 2.0 and sc.experiment.step_size == 0.1
+    assert sc.with_variant(None).instance("controller").parameters["method"] == "method_I"
+    base = run_scenario(sc, variant=None)
+    direct = run_scenario(case1_ssp, overrides={"stop_time": 2.0, "controller.method": "method_I"})
+    assert np.array_equal(base.outputs["plant.x"], direct.outputs["plant.x"])
+    sweep = tmp_path / "sweep.toml"
+    sweep.write_text(f'scenario = "{toml.as_posix()}"\n[[axis]]\nname = "x0"\nparameters = ["plant.x0"]\n'
+                     'values = [-1.0, -2.0]\n')
+    assert cli_main(["sweep", str(sweep), "--workers", "1", "--out", str(tmp_path / "sweep")]) == 0
+    rows = (tmp_path / "sweep" / "results.csv").read_text().splitlines()
+    assert len(rows) == 3 and all(",ok," in row for row in rows[1:])
+
+
+# ---- bad archives -----------------------------------------------------------------
+
+def edited(src: Path, dst: Path, ssd=None, drop=(), extra=(), member=None) -> Path:
+    """A copy of the archive `src` with SystemStructure.ssd passed through `ssd` (a function of
+    its text), members `drop` left out, `extra` (name, bytes) added, `member` (name, function)
+    applied to one member's text."""
+    with zipfile.ZipFile(src) as z, zipfile.ZipFile(dst, "w") as out:
+        for info in z.infolist():
+            data = z.read(info)
+            if info.filename in drop:
+                continue
+            if info.filename == "SystemStructure.ssd" and ssd is not None:
+                data = ssd(data.decode()).encode()
+            if member is not None and info.filename == member[0]:
+                data = member[1](data.decode()).encode()
+            out.writestr(info, data)
+        for name, data in extra:
+            out.writestr(name, data)
+    return dst
+
+
+def sub(pattern: str, repl: str, count: int = 1):
+    def apply(text: str) -> str:
+        new, n = re.subn(pattern, repl, text, count=count)
+        assert n, pattern
+        return new
+    return apply
+
+
+BAD = {
+    "missing FMU": (dict(drop=("resources/USVPlant.fmu",)),
+                    r"Component 'plant' source 'resources/USVPlant.fmu' is not in the archive"),
+    "zip slip": (dict(ssd=sub(r'source="resources/USVPlant.fmu"', 'source="../../USVPlant.fmu"')),
+                 r"Component 'plant' source '../../USVPlant.fmu' is not a relative path inside the archive"),
+    "absolute source": (dict(ssd=sub(r'source="resources/USVPlant.fmu"', 'source="file:///tmp/USVPlant.fmu"')),
+                        r"is not a relative path inside the archive"),
+    "unknown connector": (dict(ssd=sub(r'endElement="plant" endConnector="tau_u"', 'endElement="plant" endConnector="tau_x"')),
+                          r"Connection controller.tau_u -> plant.tau_x: Component 'plant' has no Connector 'tau_x'; "
+                          r"nearest: tau_u"),
+    "unknown component": (dict(ssd=sub(r'endElement="plant" endConnector="tau_u"', 'endElement="plnt" endConnector="tau_u"')),
+                          r"no Component 'plnt'; nearest: plant"),
+    "output to output": (dict(ssd=sub(r'endElement="plant" endConnector="tau_u"', 'endElement="plant" endConnector="x"')),
+                         r"Connection controller.tau_u -> plant.x joins an output and an output connector: "
+                         r"a connection joins an output and an input"),
+    "types differ": (dict(ssd=sub(r'(<ssd:Connector name="tau_u" kind="input">\s*)<ssc:Real unit="N" />',
+                                  r"\1<ssc:Integer />")),
+                     r"Connection controller.tau_u -> plant.tau_u joins a Real and an Integer connector"),
+    "connector not in the FMU": (dict(ssd=sub(r'<ssd:Connector name="tau_du" kind="output">', '<ssd:Connector name="tau_dx" kind="output">')),
+                                 r"Connector 'tau_dx' of Component 'plant': FMU instance 'plant' \(USVPlant\) has no "
+                                 r"output 'tau_dx'; nearest: .*tau_du"),
+    "kind against causality": (dict(ssd=sub(r'<ssd:Connector name="x_ref" kind="output">', '<ssd:Connector name="x_ref" kind="input">')),
+                               r"Connector 'x_ref' of Component 'controller': .* has 'x_ref' with causality 'output', not input"),
+    "connector type against the FMU": (dict(ssd=sub(r'(<ssd:Connector name="tau_du" kind="output">\s*)<ssc:Real unit="N" />',
+                                                    r"\1<ssc:Boolean />")),
+                                       r"Connector 'tau_du' of Component 'plant' is Boolean, but plant.tau_du of the FMU "
+                                       r"\(USVPlant\) is Real: declare it as Real"),
+    "parameter type": (dict(member=("resources/plant.ssv", sub(r'<ssv:Real value="25.8" unit="kg" />', '<ssv:String value="heavy" />'))),
+                       r"Parameter 'm11' in the ParameterBinding of Component 'plant' is String, but plant.m11 of the FMU "
+                       r"\(USVPlant\) is Real: declare it as Real"),
+    "parameter not a number": (dict(member=("resources/plant.ssv", sub(r'value="25.8"', 'value="heavy"'))),
+                               r"Parameter 'm11' in the ParameterBinding of Component 'plant' is Real: 'heavy' is not a number"),
+    "unknown parameter": (dict(member=("resources/plant.ssv", sub(r'name="m11"', 'name="m_11"'))),
+                          r"Parameter 'm_11' in the ParameterBinding of Component 'plant': FMU instance 'plant' \(USVPlant\) "
+                          r"has no parameter/input 'm_11'; nearest: m11"),
+    "two bindings": (dict(ssd=sub(r'(<ssd:ParameterBinding [^>]*/>)', r"\1\1")),
+                     r"Component 'controller' has 2 ParameterBindings: libcosim applies only the first"),
+    "no step size": (dict(ssd=sub(r'(?s)<ssc:Annotation type="com.opensimulationplatform">.*?</ssc:Annotation>', "")),
+                     r"gives no step size \(osp:FixedStepAlgorithm baseStepSize\)"),
+    "transformation": (dict(ssd=sub(r'(endConnector="tau_u") />', r'\1><ssc:LinearTransformation factor="2" /></ssd:Connection>')),
+                       r"Connection controller.tau_u -> plant.tau_u has ssc:LinearTransformation: transformations on "
+                       r"connections are not supported"),
+    "no SSD": (dict(drop=("SystemStructure.ssd",)), r"has no SystemStructure.ssd"),
+    "not XML": (dict(ssd=lambda text: text[:200]), r"SystemStructure.ssd is not well-formed XML"),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD))
+def test_a_bad_ssp_is_a_one_line_error_naming_the_element(tmp_path, capsys, case1_ssp, case):
+    edits, message = BAD[case]
+    bad = edited(case1_ssp, tmp_path / "bad.ssp", **edits)
+    assert cli_main(["run", str(bad), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("usv-cosim run: error: ") and len(err.strip().splitlines()) == 1
+    assert re.search(message, err), err
+    assert not (tmp_path / "out").exists()  # refused before any FMU was instantiated
+
+
+def test_oversized_members_and_non_archives_are_refused(tmp_path, case1_ssp, monkeypatch):
+    (tmp_path / "text.ssp").write_text("not a zip")
+    with pytest.raises(ScenarioError, match="is not a zip archive"):
+        load_scenario(tmp_path / "text.ssp")
+    copy = edited(case1_ssp, tmp_path / "copy.ssp")
+    monkeypatch.setattr(ssp, "MAX_XML_BYTES", 1000)
+    with pytest.raises(ScenarioError, match=r"SystemStructure.ssd is \d+ bytes, more than the 1000"):
+        load_scenario(copy)
+    monkeypatch.setattr(ssp, "MAX_XML_BYTES", 2**20)
+    monkeypatch.setattr(ssp, "MAX_FMU_BYTES", 1000)
+    with pytest.raises(ScenarioError, match=r"source 'resources/USVController.fmu' is \d+ bytes, more than the 1000"):
+        load_scenario(copy)
