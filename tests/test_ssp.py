@@ -23,6 +23,7 @@ from orchestrator import fmi
 from orchestrator.bind import check_scenario
 from orchestrator.cli import main as cli_main
 from orchestrator.errors import ScenarioError
+from orchestrator.report import files
 from orchestrator.runner import run_scenario
 from orchestrator.spec import ssp
 from orchestrator.spec.scenario import load_scenario
@@ -208,13 +209,13 @@ def test_export_then_import_gives_the_same_results_csv_bit_for_bit(tmp_path, as_
     assert exported.instance("controller").parameters["method"] == "method_I"
     assert exported.experiment.algorithm == ("gauss_seidel" if as_is else "jacobi")
     # as is: the TOML scenario's own run; else the run the export intends (Jacobi, compensated)
-    a = run_scenario(CASE1, variant="method_I", overrides=short, out_dir=tmp_path / "toml") if as_is else \
-        run_scenario(exported, out_dir=tmp_path / "toml")
-    b = run_scenario(tmp_path / "m1.ssp", out_dir=tmp_path / "ssp")
+    a = run_scenario(CASE1, variant="method_I", overrides=short) if as_is else run_scenario(exported)
+    b = run_scenario(tmp_path / "m1.ssp")
     assert a.status == b.status == "ok" and list(a.outputs) == list(b.outputs)
     assert all(np.array_equal(a.outputs[k], b.outputs[k]) for k in a.outputs if k != WALL_CLOCK)
-    assert csv_without_wall_clock(tmp_path / "toml" / "results.csv") == \
-        csv_without_wall_clock(tmp_path / "ssp" / "results.csv")
+    for run, name in ((a, "toml.csv"), (b, "ssp.csv")):  # what `usv-cosim run` writes (plots left out)
+        files.write_csv(tmp_path / name, run.time, run.outputs)
+    assert csv_without_wall_clock(tmp_path / "toml.csv") == csv_without_wall_clock(tmp_path / "ssp.csv")
     assert b.metrics["rms_position_error"] == a.metrics["rms_position_error"]  # roles and t_settle kept
 
 
