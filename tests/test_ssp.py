@@ -278,7 +278,7 @@ BAD = {
                     r"Component 'plant' source 'resources/USVPlant.fmu' is not in the archive"),
     "zip slip": (dict(ssd=sub(r'source="resources/USVPlant.fmu"', 'source="../../USVPlant.fmu"')),
                  r"Component 'plant' source '../../USVPlant.fmu' is not a relative path inside the archive"),
-    "absolute source": (dict(ssd=sub(r'source="resources/USVPlant.fmu"', 'source="file:///tmp/USVPlant.fmu"')),
+    "absolute source": (dict(ssd=sub(r'source="resources/USVPlant.fmu"', 'source="file:///models/USVPlant.fmu"')),
                         r"is not a relative path inside the archive"),
     "unknown connector": (dict(ssd=sub(r'endElement="plant" endConnector="tau_u"', 'endElement="plant" endConnector="tau_x"')),
                           r"Connection controller.tau_u -> plant.tau_x: Component 'plant' has no Connector 'tau_x'; "
