@@ -56,13 +56,17 @@ def check_scenario(scenario: Scenario) -> dict[str, ResolvedFMU]:
     for spec in scenario.fmus:
         path = fmi.resolve_fmu(spec.fmu, scenario.base_dir)
         resolved[spec.name] = ResolvedFMU(spec, path, fmi.model_description(path))
+        offered = fmi.interfaces(resolved[spec.name].description)
+        if spec.interface is not None and spec.interface not in offered:
+            raise ScenarioError(f"FMU instance {spec.name!r}: {path.name} has no {spec.interface} interface "
+                                f"(it offers {', '.join(offered)}): set `interface` to that or use another FMU")
     for spec in scenario.fmus:
         md = resolved[spec.name].description
         for pname in spec.parameters:
             var = fmi.lookup(md, pname, f"parameter {spec.name}.{pname}", spec.name, ("parameter", "input"))
             if var.variability == "constant":
                 raise ScenarioError(f"parameter {spec.name}.{pname} is a constant of the FMU")
-            checks.of_type(var.type, spec.parameters[pname], f"{spec.name}.{pname}")
+            checks.of_type(fmi.value_kind(var), spec.parameters[pname], f"{spec.name}.{pname}")
     connected = set()
     for con in scenario.connections:
         fmi.lookup(resolved[con.source].description, con.source_variable, f"connection {con}", con.source, ("output",))
@@ -116,12 +120,13 @@ def _event_value(e: EventSpec, variables: dict) -> object:
         if var.causality not in ("parameter", "input"):
             raise EventError(f"{e.where}: {e.target} has causality '{var.causality}'; "
                              "only tunable parameters and inputs can be set")
-    if e.kind == "scale" and var.type != "Real":
+    kind = fmi.value_kind(var)
+    if e.kind == "scale" and kind != "Real":
         raise EventError(f"{e.where}: 'scale' needs a Real target and a numeric 'value' (the factor)")
     if e.value is None:
         return None
-    value = checks.of_type(var.type, e.value, f"{e.where}: {e.target}", EventError)
-    if var.type == "Real":
+    value = checks.of_type(kind, e.value, f"{e.where}: {e.target}", EventError)
+    if kind == "Real":
         checks.finite(value, f"{e.where}: value", EventError)
     return value
 

@@ -1,4 +1,5 @@
-"""Fixed-step Gauss-Seidel co-simulation master over FMI 2.0 co-simulation instances.
+"""Fixed-step Gauss-Seidel co-simulation master over FMI 2.0 and 3.0 instances (co-simulation,
+or model exchange integrated between the communication points: orchestrator.fmi).
 
 Modelled on libcosim: the master algorithm (`Master`) is kept apart from `Manipulator`s
 (change what passes over a connection, or the instances before a step) and `Observer`s
@@ -72,7 +73,7 @@ class _Inputs:
         for con in connections:
             var = target.variables[con.target_variable]
             source = instances[con.source]
-            if con.source_variable not in source.output_index or var.type not in fmi.NUMERIC:
+            if con.source_variable not in source.output_index or fmi.value_kind(var) not in fmi.NUMERIC:
                 raise ScenarioError(f"connection {con}: only numeric (Real, Integer, Boolean) "
                                     "variables can be connected")
         self.instance = target
@@ -128,7 +129,9 @@ class Master:
         """One fmi.Instance per FMU of the scenario, in step order."""
         for spec in self.scenario.fmus:
             r = self.resolved[spec.name]
-            self.instances[spec.name] = fmi.Instance(r.path, spec.name, description=r.description, log_size=50)
+            self.instances[spec.name] = fmi.Instance(r.path, spec.name, description=r.description, log_size=50,
+                                                     interface=spec.interface,
+                                                     relative_tolerance=spec.relative_tolerance)
 
     def _plan(self) -> list[_Inputs]:
         """The connected inputs of each instance, in step order."""
@@ -138,15 +141,14 @@ class Master:
         return [_Inputs(inst, into[name], self.instances) for name, inst in self.instances.items()]
 
     def _initialize(self, plan: list[_Inputs]) -> None:
-        """FMI 2.0 initialisation: setup, init mode, parameters, initial outputs
-        propagated through the connections in step order, exit init mode."""
+        """Initialisation: setup, init mode, parameters, initial outputs propagated through
+        the connections in step order, exit init mode."""
         exp = self.scenario.experiment
         t0 = exp.start_time
         for inputs in plan:
             inst = inputs.instance
             with inst.calls(t0, "parameters"):
-                inst.slave.setupExperiment(startTime=t0, stopTime=t0 + exp.n_steps * exp.step_size)
-                inst.slave.enterInitializationMode()
+                inst.enter_initialization(t0, t0 + exp.n_steps * exp.step_size)
                 inst.set(**self.scenario.instance(inst.name).parameters)
                 inst.read_outputs()
         for inputs in plan:
@@ -155,7 +157,7 @@ class Master:
                 inputs.instance.read_outputs()
         for inputs in plan:
             with inputs.instance.calls(t0):
-                inputs.instance.slave.exitInitializationMode()
+                inputs.instance.exit_initialization()
                 inputs.instance.read_outputs()
 
     def _step(self, plan: list[_Inputs], system: System) -> None:
@@ -178,7 +180,7 @@ class Master:
                 with inst.calls(t):
                     inputs.transfer(transform, t, k)
                     w0 = time.perf_counter()
-                    inst.slave.doStep(t, h)
+                    inst.do_step(t, h)
                     walls[inst.name] = time.perf_counter() - w0
                     inst.read_outputs()
             system.time = t0 + (k + 1) * h

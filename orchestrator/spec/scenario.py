@@ -22,7 +22,11 @@ Format (see scenarios/case1_line.toml)::
 
     [[fmus]]
     name = "plant"
-    fmu = "USVPlant"
+    fmu = "USVPlant"                      # or "native/fmi2/USVPlant", "native/fmi3/USVPlant"
+    interface = "model_exchange"          # optional: "co_simulation" (the default when the
+                                          # FMU has it) or "model_exchange"
+    relative_tolerance = 1e-6             # optional: CVode's for model exchange; passed to
+                                          # the FMU either way
     [fmus.parameters]
     x0 = -1.0
     [fmus.mapping]                        # optional: contract name = this FMU's name
@@ -30,6 +34,10 @@ Format (see scenarios/case1_line.toml)::
 
     [variants.method_I]                   # named overrides: instance.parameter = value
     controller.method = "method_I"        # or experiment.stop_time = ...
+
+    [variants.native_me]                  # instance.fmu/.interface/.relative_tolerance
+    plant.fmu = "native/fmi3/USVPlant"    # override those keys of the [[fmus]] entry
+    plant.interface = "model_exchange"
 
 An optional top-level array `connections = [{from = "plant.x", to = "controller.x"}, ...]`
 (written before the first table) replaces the contract's default connections.
@@ -60,7 +68,10 @@ RESERVED_KEYS = ("links", "events", "realtime", "seed")
 EXPERIMENT_KEYS = ("start_time", "stop_time", "step_size", "t_settle")
 _TOP_KEYS = ("name", "description", "default_variant", "experiment", "fmus", "connections",
              "variants") + RESERVED_KEYS
-_FMU_KEYS = ("name", "fmu", "role", "parameters", "mapping")
+INTERFACES = ("co_simulation", "model_exchange")
+RELATIVE_TOLERANCE_RANGE = (1e-12, 0.1)
+FMU_OVERRIDE_KEYS = ("fmu", "interface", "relative_tolerance")  # <instance>.<key> overrides these
+_FMU_KEYS = ("name", "fmu", "role", "parameters", "mapping", "interface", "relative_tolerance")
 Value = checks.Value
 
 
@@ -84,13 +95,18 @@ class Connection:
 
 @dataclass(frozen=True)
 class FMUSpec:
-    """One FMU instance of a scenario: instance name, FMU reference, role, parameters, mapping."""
+    """One FMU instance of a scenario: instance name, FMU reference, role, parameters,
+    mapping, the FMU's interface to use (one of INTERFACES; None: co-simulation if the FMU
+    has it, else model exchange) and the relative tolerance of its integration (None: the
+    default of orchestrator.fmi)."""
 
     name: str
     fmu: str
     role: str | None = None
     parameters: dict[str, Value] = field(default_factory=dict)
     mapping: dict[str, str] = field(default_factory=dict)
+    interface: str | None = None
+    relative_tolerance: float | None = None
 
     def variable(self, contract_name: str) -> str:
         """This FMU's name for a variable of the interface contract."""
@@ -169,8 +185,10 @@ class Scenario:
         return out
 
     def with_overrides(self, overrides: dict[str, Value] | None) -> Scenario:
-        """A copy with `{"<instance>.<parameter>": value, "step_size": h, ...}` applied."""
-        times, params = {}, {}
+        """A copy with `{"<instance>.<parameter>": value, "step_size": h, ...}` applied;
+        `<instance>.fmu`, `.interface` and `.relative_tolerance` set those keys of the
+        instance's [[fmus]] entry."""
+        times, params, entries = {}, {}, {}
         for key, value in (overrides or {}).items():
             if key in EXPERIMENT_KEYS:
                 times[key] = checks.number(value, f"override {key!r}")
@@ -182,11 +200,15 @@ class Scenario:
                     f"{', '.join(EXPERIMENT_KEYS)}"
                 )
             self.instance(instance)
+            if param in FMU_OVERRIDE_KEYS:
+                entries.setdefault(instance, {})[param] = _fmu_key(param, value, f"override {key!r}")
+                continue
             params.setdefault(instance, {})[param] = checks.scalar(value, f"override {key!r}")
         experiment = dataclasses.replace(self.experiment, **times)
         _check_experiment(experiment, f"scenario {self.name!r}")
-        fmus = tuple(dataclasses.replace(s, parameters={**s.parameters, **params[s.name]})
-                     if s.name in params else s for s in self.fmus)
+        fmus = tuple(dataclasses.replace(s, parameters={**s.parameters, **params.get(s.name, {})},
+                                         **entries.get(s.name, {}))
+                     if s.name in params or s.name in entries else s for s in self.fmus)
         return dataclasses.replace(self, fmus=fmus, experiment=experiment)
 
     def with_variant(self, variant: str | None) -> Scenario:
@@ -314,9 +336,29 @@ def _parse_fmus(entries: Any, where: str) -> list[FMUSpec]:
         for k, v in mapping.items():
             if not isinstance(v, str):
                 raise ScenarioError(f"{at} mapping.{k}: expected the FMU's variable name (string)")
+        options = {key: _fmu_key(key, entry[key], f"{at} {key}") for key in ("interface", "relative_tolerance")
+                   if key in entry}
         specs.append(FMUSpec(name=name, fmu=entry["fmu"], role=role, parameters=params,
-                             mapping=dict(mapping)))
+                             mapping=dict(mapping), **options))
     return specs
+
+
+def _fmu_key(key: str, value: Any, where: str) -> Value:
+    """A checked value of the [[fmus]] key `key` (one of FMU_OVERRIDE_KEYS)."""
+    if key == "fmu":
+        if not isinstance(value, str) or not value:
+            raise ScenarioError(f"{where}: give the FMU as a built-in name or a path (a string), got {value!r}")
+        return value
+    if key == "interface":
+        if value not in INTERFACES:
+            raise ScenarioError(f"{where}: {value!r} is not an interface; give one of {', '.join(INTERFACES)}")
+        return value
+    low, high = RELATIVE_TOLERANCE_RANGE
+    tolerance = checks.number(value, where)
+    if not low <= tolerance <= high:
+        raise ScenarioError(f"{where}: {value!r} is out of range; give a number from {low:g} to {high:g} "
+                            "(e.g. 1e-6)")
+    return tolerance
 
 
 def _split_ref(ref: Any, fmus: list[FMUSpec], at: str) -> tuple[str, str]:
@@ -351,7 +393,8 @@ def _flatten_variant(table: dict, vname: str, fmus: list[FMUSpec], where: str) -
                 flat[k] = checks.number(v, f"{at} experiment.{k}")
         elif key in names and isinstance(value, dict):
             for k, v in value.items():
-                flat[f"{key}.{k}"] = checks.scalar(v, f"{at} {key}.{k}")
+                flat[f"{key}.{k}"] = (_fmu_key(k, v, f"{at} {key}.{k}") if k in FMU_OVERRIDE_KEYS
+                                      else checks.scalar(v, f"{at} {key}.{k}"))
         else:
             raise ScenarioError(
                 f"{at}: {key!r} is neither an instance ({', '.join(sorted(names))}) nor `experiment`"
