@@ -103,7 +103,7 @@ def test_every_command_has_help_with_an_example(capsys):
     (["compare", "{scenario}", "--out", "{file}/sub"], "'{file}' is a file, not a folder: give another --out"),
     (["info", "{file}"], "cannot read FMU '{file}' (File is not a zip file): give an FMU file"),
     (["validate", "{file}"], "cannot read FMU '{file}'"),
-    (["info", "{me_fmu}"], "is an FMI 2.0 model exchange FMU: usv-cosim runs FMI 2.0 co-simulation FMUs only"),
+    (["info", "{fmi1_fmu}"], "is an FMI 1.0 FMU: usv-cosim runs FMI 2.0 and 3.0 FMUs (export the model as one)"),
     (["plot", "{dir}/absent"], "results folder '{dir}/absent' does not exist"),
     (["plot", "{dir}", "--out", "{file}"], "output folder '{file}'"),
     (["plot", "{garbled}"], "is not a usv-cosim results.csv (could not convert"),
@@ -118,13 +118,13 @@ def test_bad_paths_are_one_message_with_exit_code_2(tmp_path, test_fmus, capsys,
     (garbled / results.RESULTS_CSV).write_text("time,plant.x\n0.0,oops\n")
     (folder / results.RESULTS_CSV).write_text("time,plant.x\n0.0,1.0\n0.1,1.0\n")
     (folder / results.METRICS_JSON).write_text('{"signals": ')
-    me_fmu = tmp_path / "me.fmu"
-    with zipfile.ZipFile(me_fmu, "w") as archive:
-        archive.writestr("modelDescription.xml", '<fmiModelDescription fmiVersion="2.0" modelName="m" guid="{g}">'
-                         '<ModelExchange modelIdentifier="m"/><ModelVariables/><ModelStructure/>'
-                         '</fmiModelDescription>')
+    fmi1_fmu = tmp_path / "fmi1.fmu"
+    with zipfile.ZipFile(fmi1_fmu, "w") as archive:
+        archive.writestr("modelDescription.xml", '<fmiModelDescription fmiVersion="1.0" modelName="m" guid="{g}" '
+                         'modelIdentifier="m" numberOfContinuousStates="0" numberOfEventIndicators="0">'
+                         '<ModelVariables/></fmiModelDescription>')
     names = {"dir": str(folder), "file": str(tmp_path / "a_file.txt"), "garbled": str(garbled),
-             "scenario": str(write(tmp_path, test_fmus)), "me_fmu": str(me_fmu)}
+             "scenario": str(write(tmp_path, test_fmus)), "fmi1_fmu": str(fmi1_fmu)}
     (tmp_path / "a_file.txt").write_text("not an FMU, not a folder\n")
     rc = cli.main([a.format(**names) for a in argv])
     err = capsys.readouterr().err

@@ -52,7 +52,8 @@ def test_shipped_scenarios_load_with_the_paper_values():
     c1 = load_scenario(REPO / "scenarios" / "case1_line.toml")
     c2 = load_scenario(REPO / "scenarios" / "case2_sine.toml")
     for sc in (c1, c2):
-        assert list(sc.variants) == ["proposed", "method_I", "method_II", "method_III", "proposed_sway"]
+        assert list(sc.variants) == ["proposed", "method_I", "method_II", "method_III", "proposed_sway",
+                                     "native_fmi2", "native_fmi3", "native_me_fmi2", "native_me_fmi3"]
         assert [s.name for s in sc.fmus] == ["controller", "plant"]
         plant = sc.instance("plant").parameters
         assert (plant["x0"], plant["dist_u_bias"], plant["dist_v_amp"], plant["dist_r_omega"]) == (-1.0, 5.0, 1.0, 0.2)
@@ -61,6 +62,9 @@ def test_shipped_scenarios_load_with_the_paper_values():
     assert c1.instance("controller").parameters["trajectory_slope"] == 0.3
     assert c2.instance("controller").parameters["trajectory_amplitude"] == 10.0
     assert c1.with_variant("method_II").instance("controller").parameters["method"] == "method_II"
+    me = c2.with_variant("native_me_fmi3").instance("plant")
+    assert (me.fmu, me.interface, me.relative_tolerance) == ("native/fmi3/USVPlant", "model_exchange", 1e-8)
+    assert me.parameters == c2.instance("plant").parameters
 
 
 def test_default_connections_follow_the_contract_and_mapping():

@@ -9,7 +9,7 @@ from orchestrator.bind import contract_problems
 
 
 def _path(ref: str):
-    """The FMU file of a built-in name or path, checked to be a readable FMI 2.0 co-simulation FMU."""
+    """The FMU file of a built-in name or path, checked to be a readable FMI 2.0 or 3.0 FMU."""
     path = fmi.resolve_fmu(ref, None)
     fmi.model_description(path)
     return path
@@ -41,7 +41,7 @@ def cmd_validate(args) -> int:
     path = _path(args.fmu)
     problems = fmi.validate(path)
     md = fmi.model_description(path)
-    contract = md.coSimulation.modelIdentifier if args.contract == "auto" else args.contract
+    contract = (md.coSimulation or md.modelExchange).modelIdentifier if args.contract == "auto" else args.contract
     if contract in CONTRACTS:
         problems += contract_problems(md, contract)
     if not problems:
@@ -54,7 +54,8 @@ def cmd_validate(args) -> int:
         for p in problems:
             print(f"  - {p}")
         return 1
-    print(f"{path}: OK (model description{checked}; 3 steps of 0.1 s simulated)")
+    print(f"{path}: OK (model description{checked}; 3 steps of 0.1 s simulated through "
+          f"{' and '.join(i.replace('co_', 'co-').replace('_', ' ') for i in fmi.interfaces(md))})")
     return 0
 
 

@@ -75,9 +75,12 @@ def add_parser(subparsers) -> None:
         "compare", help="run every variant of a scenario and tabulate them",
         description="Run all variants into DIR/<variant>/, overlay their plots in DIR and print "
                     "one metrics table (also written to DIR/metrics.md).",
-        epilog="example: usv-cosim compare scenarios/case1_line.toml --out results/case1_line",
+        epilog="example: usv-cosim compare scenarios/case1_line.toml --out results/case1_line\n"
+               "example: usv-cosim compare scenarios/case1_line.toml "
+               "--variants proposed,native_fmi2,native_me_fmi3   # the plant in C, as CS and ME",
         formatter_class=argparse.RawDescriptionHelpFormatter)
     _common(p)
+    p.add_argument("--variants", metavar="V,V,...", help="run only these variants, in this order (default: all)")
     p.set_defaults(func=cmd_compare)
 
 
@@ -111,8 +114,11 @@ def cmd_compare(args) -> int:
     from orchestrator.runner import compare_scenario
 
     sc, overrides = _scenario(args)
+    variants = [v.strip() for v in args.variants.split(",")] if args.variants else None
+    for name in variants or []:
+        sc.with_variant(name)  # an unknown name fails here, before any run
     out = args.out or Path("results") / sc.name
-    runs = compare_scenario(sc, out, overrides, progress=True, realtime=args.realtime)
+    runs = compare_scenario(sc, out, overrides, progress=True, variants=variants, realtime=args.realtime)
     print(f"## {sc.name}: {sc.description}".rstrip(": "))
     print(metrics_table({k: r.metrics for k, r in runs.items()}, TABLE_METRICS))
     for name, result in runs.items():
