@@ -663,16 +663,11 @@ class ContinuousTime:
         while time < t_end - eps:
             time_event = self.next_event is not None and self.next_event <= t_end + eps
             target = max(self.next_event, time) if time_event else t_end
-            state_event = False
-            if target > time + eps:
-                state_event, _, time = self._integrate(time, target)
+            state_event = step_event = False
+            if target > time + eps:  # else a time event now
+                state_event, time = self._integrate(time, target)
+                step_event = self._step_events and self._completed_step(time)
             time_event = time_event and time >= target - eps
-            step_event = False
-            if self._step_events:
-                step_event, terminate = self.fmu.completedIntegratorStep()
-                if terminate:
-                    raise self.instance.failure("completedIntegratorStep", time,
-                                                "the FMU asked to terminate the simulation")
             if time_event or state_event or step_event:
                 self.fmu.enterEventMode()
                 self._discrete_update(time)
@@ -680,10 +675,17 @@ class ContinuousTime:
         self.fmu.setTime(t_end)
         self.time = t_end
 
-    def _integrate(self, t: float, target: float) -> tuple[bool, object, float]:
-        """CVode from t towards target: (state event, roots, time reached)."""
+    def _completed_step(self, t: float) -> bool:
+        """completedIntegratorStep: True if the FMU asks for event mode."""
+        enter_event_mode, terminate = self.fmu.completedIntegratorStep()
+        if terminate:
+            raise self.instance.failure("completedIntegratorStep", t, "the FMU asked to terminate the simulation")
+        return enter_event_mode
+
+    def _integrate(self, t: float, target: float) -> tuple[bool, float]:
+        """CVode from t towards target: (a state event stopped it, the time reached)."""
         try:
-            state_event, roots, time = self.solver.step(t, target)
+            state_event, _, time = self.solver.step(t, target)
         except FMICallException:
             raise
         except Exception as exc:  # CVode failed (fmpy raises RuntimeError, or fails to format it)
@@ -693,4 +695,4 @@ class ContinuousTime:
             raise self.instance.failure("CVode", t, f"the integration failed ({exc}): a smaller "
                                         "relative_tolerance or step_size may help") from None
         self.fmu.setTime(time)
-        return state_event, roots, time
+        return state_event, time

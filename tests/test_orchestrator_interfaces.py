@@ -225,11 +225,13 @@ class ScriptedModel:
 
     g, e = 9.81, 0.8
 
-    def __init__(self, terminate_at: float | None = None, fail_after: float | None = None):
+    def __init__(self, terminate_at: float | None = None, fail_after: float | None = None,
+                 step_event_at: float | None = None):
         self.x = np.array([1.0, 0.0, 0.0])  # h, v, integral of k
         self.time, self.k = 0.0, 0
         self.events: list[float] = []
-        self.terminate_at, self.fail_after = terminate_at, fail_after
+        self.completed_steps: list[float] = []
+        self.terminate_at, self.fail_after, self.step_event_at = terminate_at, fail_after, step_event_at
         self.mode = "initialization"
 
     @staticmethod
@@ -275,10 +277,16 @@ class ScriptedModel:
     def enterContinuousTimeMode(self):
         self.mode = "continuous"
 
+    def completedIntegratorStep(self):
+        assert self.mode == "continuous"
+        self.completed_steps.append(self.time)  # event mode at the first step ending after step_event_at
+        after = [t >= self.step_event_at for t in self.completed_steps]
+        return after[-1] and after.index(True) == len(after) - 1, False
+
 
 def continuous_time(model: ScriptedModel) -> fmi.ContinuousTime:
     md = SimpleNamespace(numberOfContinuousStates=3, numberOfEventIndicators=1,
-                         modelExchange=SimpleNamespace(needsCompletedIntegratorStep=False))
+                         modelExchange=SimpleNamespace(needsCompletedIntegratorStep=model.step_event_at is not None))
     instance = SimpleNamespace(slave=model, md=md, fmi3=False, relative_tolerance=1e-10,
                                failure=lambda function, t, problem: FMUError(f"{problem} in {function} at t = {t:g}"))
     return fmi.ContinuousTime(instance, 0.0)
@@ -301,6 +309,16 @@ def test_time_and_state_events_stop_the_integration_at_their_time():
     for t, h in zip(0.1 * np.arange(1, 11), heights):
         expected = 1 - model.g * t ** 2 / 2 if t < impact else bounce * (t - impact) - model.g * (t - impact) ** 2 / 2
         assert h == pytest.approx(expected, abs=1e-6)
+
+
+def test_a_step_event_enters_event_mode_after_its_integrator_step():
+    model = ScriptedModel(step_event_at=0.15)
+    stepper = continuous_time(model)
+    for k in range(3):
+        stepper.advance(0.1 * k, 0.1 * (k + 1))
+    # one completed step per integration: to 0.1, 0.2, the time event 0.25, 0.3
+    assert model.completed_steps == pytest.approx([0.1, 0.2, 0.25, 0.3])
+    assert model.events == pytest.approx([0.2, 0.25])  # the step event at 0.2, then the time event
 
 
 def test_a_terminating_model_and_a_failing_derivative_stop_the_run():
