@@ -334,7 +334,7 @@ def value_kind(var: ScalarVariable) -> str:
     """The FMI 2.0 type name of a variable of either version (Real, Integer, Enumeration,
     Boolean, String; FMI 3.0: Float32/64 are Real, [U]Int8..64 Integer; Binary, Clock and
     arrays, which the master does not exchange, as "Binary", "Clock", "Array")."""
-    if var.dimensions:
+    if getattr(var, "dimensions", None):  # (the FMI 3.0 arrays; also duck-typed variables)
         return "Array"
     return _FMI3_KINDS.get(var.type, "Integer" if "Int" in var.type else var.type)
 
