@@ -22,9 +22,9 @@ from fmpy import extract, read_model_description
 
 from benchmarks.common import Figure
 from fmus.build import ensure_built
-from orchestrator.fmi import Instance
 from fmus.native_build import ensure_built as ensure_native_built
 from fmus.plant_fmu import USVPlant
+from orchestrator.fmi import Instance
 
 ROOT = Path(__file__).resolve().parents[1]
 BUILD = ROOT / "build" / "fmus"

@@ -14,8 +14,8 @@ from fmpy import calloc, free
 from fmpy.fmi3 import FMU3Model, FMU3Slave
 
 from fmus.build import ensure_built as ensure_python_built
-from orchestrator.fmi import Instance
 from fmus.native_build import ensure_built
+from orchestrator.fmi import Instance
 
 ROOT = Path(__file__).resolve().parents[1]
 BUILD = ROOT / "build" / "fmus"
