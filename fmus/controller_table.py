@@ -1,0 +1,307 @@
+"""The USVController's variable table, shared by the Python FMU and the native one.
+
+The Python controller FMU (fmus/controller_fmu.py, with the tuning values of
+`controller.tracking.ControllerConfig` through `tuning_parameters()`) is the one place where
+the controller's parameters, inputs and outputs are declared: names, types, units, start
+values and descriptions. The native controller's model description and its C parameter
+structure are generated from it at build time (`write_c`), so a parameter added on the
+Python side appears in the native FMU with the same name, unit, default and description.
+
+A parameter the native controller does not implement yet (a ControllerConfig field missing
+from IMPLEMENTED_FIELDS, an FMU-level parameter missing from NATIVE_PARAMETERS) is still
+declared, stored and readable; initialisation refuses it with an error naming it unless it is
+left at its start value. The inputs and outputs must be exactly the native ones: an output
+the C code does not compute fails the build here.
+
+    python -m fmus.controller_table --out DIR    # writes DIR/usvc_parameters.{h,c}
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import importlib
+import shutil
+import sys
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+LIBRARY = HERE.parent / "controller"
+
+# ControllerConfig fields the C controller (fmus/native/controller/) implements.
+IMPLEMENTED_FIELDS = {
+    "params", "sample_time", "Np", "Nc", "Q", "R", "kappa", "tau_min", "tau_max", "dtau_min", "dtau_max",
+    "chi_err_min", "chi_err_max", "observer_gains", "k_r", "switch_distance", "use_observer",
+    "use_transition", "use_terminal_cost", "speed_floor", "terminal_refresh_speed",
+    "terminal_refresh_yaw_rate", "slack_weight", "osqp_eps", "osqp_scaling", "osqp_max_iter",
+    "paper_printed_signs", "measurement_delay", "reference_model",
+}
+# FMU-level parameters (not ControllerConfig fields) the native controller reads.
+NATIVE_PARAMETERS = {"method", "trajectory_kind", "trajectory_speed", "trajectory_slope", "trajectory_offset",
+                     "trajectory_amplitude", "trajectory_wavenumber", "trajectory_file"}
+# Inputs and outputs of the native controller, as its C code reads and writes them.
+NATIVE_INPUTS = ("x", "y", "psi", "u", "v", "r")
+NATIVE_OUTPUTS = ("tau_u", "tau_r", "x_ref", "y_ref", "psi_ref", "u_ref", "v_ref", "r_ref",
+                  "tau_du_hat", "tau_dv_hat", "tau_dr_hat", "solver_status", "solve_time")
+
+C_TYPES = {"Real": "double", "Integer": "int", "Boolean": "int", "String": "const char *"}
+
+
+@dataclass(frozen=True)
+class Variable:
+    """One variable of the controller FMU as the Python FMU declares it."""
+
+    name: str
+    value_reference: int
+    type: str  # Real | Integer | Boolean | String
+    causality: str  # parameter | input | output
+    variability: str  # fixed | continuous | discrete
+    start: object  # the Python FMU's start value (None for outputs)
+    unit: str | None
+    description: str
+    member: str  # C member of usvc_parameters (parameters) or usvc_io (inputs, outputs)
+    implemented: bool
+
+
+def _python_fmu():
+    """(USVController class, tuning_parameters, PRESETS), imported as they are inside the built FMU.
+
+    fmus/controller_fmu.py imports the library as its subpackage `.controller` (fmus/build.py
+    copies it there); here it is staged the same way in a temporary package."""
+    stage = Path(tempfile.mkdtemp(prefix="usvc_table_"))
+    package = "usvc_table_stage"
+    try:
+        pkg = stage / package
+        pkg.mkdir()
+        (pkg / "__init__.py").write_text("")
+        for name in ("_fmi.py", "controller_fmu.py"):
+            shutil.copy2(HERE / name, pkg / name)
+        shutil.copytree(LIBRARY, pkg / "controller", ignore=shutil.ignore_patterns("__pycache__"))
+        sys.path.insert(0, str(stage))
+        try:
+            module = importlib.import_module(f"{package}.controller_fmu")
+            tracking = importlib.import_module(f"{package}.controller.tracking")
+        finally:
+            sys.path.remove(str(stage))
+        return module.USVController, module.tuning_parameters, tracking.PRESETS
+    finally:
+        for key in [k for k in sys.modules if k == package or k.startswith(package + ".")]:
+            del sys.modules[key]
+        shutil.rmtree(stage, ignore_errors=True)
+
+
+def variables() -> tuple[list[Variable], dict[str, dict[str, object]]]:
+    """Every variable of the Python controller FMU, in value-reference order, and the presets
+    {method: {FMU parameter: value}}."""
+    cls, tuning_parameters, presets = _python_fmu()
+    fmu = cls(instance_name="table")
+    tuning = {name: (field, index) for name, field, index, *_ in tuning_parameters()}
+    out = []
+    for vr, v in fmu.vars.items():
+        causality, kind = v.causality.name, type(v).__name__
+        kind = "Real" if kind == "UnitReal" else kind
+        if causality == "parameter":
+            if v.name in tuning:
+                field, index = tuning[v.name]
+                member = v.name if field == "params" else field if index is None else f"{field}[{index}]"
+                implemented = field in IMPLEMENTED_FIELDS
+            else:
+                member, implemented = v.name, v.name in NATIVE_PARAMETERS
+            start = getattr(fmu, v.name)
+        else:
+            member, implemented, start = v.name, True, None
+        out.append(Variable(v.name, vr, kind, causality, v.variability.name, start, getattr(v, "unit", None),
+                            v.description or "", member, implemented))
+    inputs = tuple(v.name for v in out if v.causality == "input")
+    outputs = tuple(v.name for v in out if v.causality == "output")
+    if inputs != NATIVE_INPUTS or outputs != NATIVE_OUTPUTS:
+        raise RuntimeError(f"the Python controller FMU has inputs {inputs} and outputs {outputs}; the native "
+                           f"controller computes {NATIVE_INPUTS} and {NATIVE_OUTPUTS}: add the new ones to the "
+                           "C controller (fmus/native/controller/) and to NATIVE_INPUTS/NATIVE_OUTPUTS in "
+                           "fmus/controller_table.py")
+    by_field = {field: name for name, field, index, *_ in tuning_parameters() if index is None}
+    preset_values = {}
+    for method, overrides in presets.items():
+        preset_values[method] = {}
+        for field, value in overrides.items():
+            if field not in by_field or isinstance(value, (str, tuple)):
+                raise RuntimeError(f"preset {method!r} sets {field} = {value!r}: the native controller's presets "
+                                   "take scalar numeric or boolean fields only; extend fmus/controller_table.py")
+            preset_values[method][by_field[field]] = value
+    return out, preset_values
+
+
+def _c_string(text: str | None) -> str:
+    """A C string literal of `text` (NULL for None); non-ASCII bytes as octal escapes."""
+    if text is None:
+        return "NULL"
+    out = []
+    for byte in text.encode("utf-8"):
+        ch = chr(byte)
+        if ch in '"\\':
+            out.append("\\" + ch)
+        elif 32 <= byte < 127:
+            out.append(ch)
+        else:
+            out.append(f"\\{byte:03o}")
+    return '"' + "".join(out) + '"'
+
+
+def _c_number(value) -> str:
+    if isinstance(value, bool):
+        return "1" if value else "0"
+    if isinstance(value, int):
+        return str(value)
+    return repr(float(value))
+
+
+def _members(table: list[Variable], causalities: tuple[str, ...]) -> list[str]:
+    """C member declarations (arrays for the per-axis tuples) of the variables of `causalities`."""
+    sizes: dict[str, tuple[str, int]] = {}
+    for v in table:
+        if v.causality in causalities:
+            base = v.member.split("[")[0]
+            count = int(v.member.split("[")[1][:-1]) + 1 if "[" in v.member else 0
+            old = sizes.get(base, (C_TYPES[v.type], 0))
+            sizes[base] = (C_TYPES[v.type], max(old[1], count))
+    lines = []
+    for base, (ctype, count) in sizes.items():
+        sep = "" if ctype.endswith("*") else " "
+        lines.append(f"    {ctype}{sep}{base}{f'[{count}]' if count else ''};")
+    return lines
+
+
+def header(table: list[Variable], presets: dict) -> str:
+    """usvc_parameters.h: the parameter and input/output structures and the table's declarations."""
+    return "\n".join([
+        "/* Generated by fmus/controller_table.py from the Python USVController FMU: do not edit.",
+        " * The variables of the controller FMU (names, value references, units, start values,",
+        " * descriptions) and the structures that hold them. */",
+        "#ifndef USVC_PARAMETERS_H",
+        "#define USVC_PARAMETERS_H",
+        "",
+        "#include <stddef.h>",
+        "",
+        "/* Every parameter; strings point to storage the caller owns. */",
+        "typedef struct {",
+        *_members(table, ("parameter",)),
+        "} usvc_parameters;",
+        "",
+        "/* Inputs (the measured state) and outputs of one sample. */",
+        "typedef struct {",
+        *_members(table, ("input", "output")),
+        "} usvc_io;",
+        "",
+        "typedef enum { USVC_REAL, USVC_INTEGER, USVC_BOOLEAN, USVC_STRING } usvc_type;",
+        "typedef enum { USVC_PARAMETER, USVC_INPUT, USVC_OUTPUT } usvc_causality;",
+        "",
+        "typedef struct {",
+        "    const char *name;",
+        "    unsigned value_reference;",
+        "    usvc_type type;",
+        "    usvc_causality causality;",
+        "    const char *variability;   /* fixed | continuous | discrete */",
+        "    const char *unit;          /* NULL: dimensionless or not a Real */",
+        "    const char *description;",
+        "    double start;              /* Real, Integer, Boolean parameters */",
+        "    const char *start_string;  /* String parameters */",
+        "    size_t offset;             /* in usvc_parameters (parameters) or usvc_io */",
+        "    int implemented;           /* 0: refused at initialisation unless at its start value */",
+        "} usvc_variable;",
+        "",
+        f"#define USVC_N_VARIABLES {len(table)}",
+        "extern const usvc_variable usvc_variables[USVC_N_VARIABLES];",
+        "",
+        "/* A preset of `method`: the parameter takes `value` unless it was set away from its start. */",
+        "typedef struct {",
+        "    const char *method;",
+        "    size_t variable;           /* index in usvc_variables */",
+        "    double value;",
+        "} usvc_preset_entry;",
+        "",
+        f"#define USVC_N_METHODS {len(presets)}",
+        "extern const char *const usvc_methods[USVC_N_METHODS];",
+        f"#define USVC_N_PRESET_ENTRIES {max(1, sum(len(v) for v in presets.values()))}",
+        "extern const usvc_preset_entry usvc_preset_entries[USVC_N_PRESET_ENTRIES];",
+        "extern const size_t usvc_n_preset_entries;",
+        "",
+        "/* params <- every parameter's start value. */",
+        "void usvc_parameters_default(usvc_parameters *params);",
+        "",
+        "/* sizeof(usvc_parameters) and USVC_N_VARIABLES, for bindings that read the table. */",
+        "extern const size_t usvc_parameters_size, usvc_n_variables;",
+        "",
+        "#endif",
+        "",
+    ])
+
+
+def source(table: list[Variable], presets: dict) -> str:
+    """usvc_parameters.c: the table and the defaults."""
+    kinds = {"Real": "USVC_REAL", "Integer": "USVC_INTEGER", "Boolean": "USVC_BOOLEAN", "String": "USVC_STRING"}
+    rows = []
+    for v in table:
+        struct = "usvc_parameters" if v.causality == "parameter" else "usvc_io"
+        start = "0.0" if v.start is None or v.type == "String" else _c_number(v.start)
+        start_string = _c_string(v.start) if v.type == "String" else "NULL"
+        rows.append(f"    {{{_c_string(v.name)}, {v.value_reference}u, {kinds[v.type]}, "
+                    f"USVC_{v.causality.upper()}, {_c_string(v.variability)}, {_c_string(v.unit)},\n"
+                    f"     {_c_string(v.description)},\n"
+                    f"     {start}, {start_string}, offsetof({struct}, {v.member}), {int(v.implemented)}}},")
+    defaults = []
+    for v in table:
+        if v.causality == "parameter":
+            value = _c_string(v.start) if v.type == "String" else _c_number(v.start)
+            defaults.append(f"    params->{v.member} = {value};")
+    index = {v.name: i for i, v in enumerate(table)}
+    entries = [f"    {{{_c_string(method)}, {index[name]}u, {_c_number(value)}}},"
+               for method, overrides in presets.items() for name, value in overrides.items()]
+    n_entries = len(entries)
+    if not entries:
+        entries = ["    {NULL, 0u, 0.0},"]
+    return "\n".join([
+        "/* Generated by fmus/controller_table.py from the Python USVController FMU: do not edit. */",
+        '#include "usvc_parameters.h"',
+        "",
+        "const usvc_variable usvc_variables[USVC_N_VARIABLES] = {",
+        *rows,
+        "};",
+        "",
+        "const char *const usvc_methods[USVC_N_METHODS] = {" + ", ".join(_c_string(m) for m in presets) + "};",
+        "",
+        "const usvc_preset_entry usvc_preset_entries[USVC_N_PRESET_ENTRIES] = {",
+        *entries,
+        "};",
+        f"const size_t usvc_n_preset_entries = {n_entries};",
+        "const size_t usvc_parameters_size = sizeof(usvc_parameters);",
+        "const size_t usvc_n_variables = USVC_N_VARIABLES;",
+        "",
+        "void usvc_parameters_default(usvc_parameters *params) {",
+        *defaults,
+        "}",
+        "",
+    ])
+
+
+def write_c(out: Path) -> list[Path]:
+    """Write out/usvc_parameters.h and out/usvc_parameters.c; returns their paths."""
+    table, presets = variables()
+    out.mkdir(parents=True, exist_ok=True)
+    paths = [out / "usvc_parameters.h", out / "usvc_parameters.c"]
+    paths[0].write_text(header(table, presets))
+    paths[1].write_text(source(table, presets))
+    return paths
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--out", type=Path, required=True, help="directory for usvc_parameters.h and .c")
+    args = parser.parse_args(argv)
+    for path in write_c(args.out):
+        print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,45 @@
+/* controller/observer.py, elementwise in the same evaluation order. */
+#include <math.h>
+
+#include "observer.h"
+
+void usvc_observer_init(usvc_observer *o, const usvc_vessel *p, const double gains[3], double h,
+                        const double nu0[3], int printed_sign) {
+    double m[3] = {p->m11, p->m22, p->m33}, d[3] = {p->d11, p->d22, p->d33};
+    o->p = *p;
+    o->coriolis_sign = printed_sign ? 1.0 : -1.0;
+    for (int i = 0; i < 3; i++) {
+        double lh = gains[i] * h;
+        o->LM[i] = gains[i] * m[i];
+        o->d[i] = d[i];
+        o->decay[i] = exp(-lh);
+        o->beta[i] = (1.0 - o->decay[i]) - (1.0 - o->decay[i] - o->decay[i] * lh) / lh;
+        o->z[i] = -o->LM[i] * nu0[i];
+        o->w_prev[i] = o->tau_prev[i] = 0.0;
+    }
+    o->pending = 0;
+}
+
+static void w_of(const usvc_observer *o, const double nu[3], const double tau3[3], double w[3]) {
+    double cor[3];
+    usvc_coriolis(&o->p, nu, cor);
+    for (int i = 0; i < 3; i++) w[i] = o->LM[i] * nu[i] + o->coriolis_sign * cor[i] - o->d[i] * nu[i] + tau3[i];
+}
+
+void usvc_observer_estimate(usvc_observer *o, const double nu[3], double tau_d_hat[3]) {
+    if (o->pending) {
+        double w_now[3];
+        w_of(o, nu, o->tau_prev, w_now);
+        for (int i = 0; i < 3; i++)
+            o->z[i] = o->decay[i] * o->z[i] - (1.0 - o->decay[i]) * o->w_prev[i]
+                      - o->beta[i] * (w_now[i] - o->w_prev[i]);
+        o->pending = 0;
+    }
+    for (int i = 0; i < 3; i++) tau_d_hat[i] = o->z[i] + o->LM[i] * nu[i];
+}
+
+void usvc_observer_hold(usvc_observer *o, const double nu[3], const double tau3[3]) {
+    w_of(o, nu, tau3, o->w_prev);
+    for (int i = 0; i < 3; i++) o->tau_prev[i] = tau3[i];
+    o->pending = 1;
+}

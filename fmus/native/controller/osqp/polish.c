@@ -1,0 +1,6 @@
+#include "polish.h"
+
+OSQPInt polish(OSQPSolver *solver) {
+    (void)solver;
+    return 1;
+}

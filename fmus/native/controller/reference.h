@@ -1,0 +1,32 @@
+/* Reference states and inputs from the flat output (x_R, y_R): eq. 6 with the exact r_dot_R
+ * (controller/flatness.py) and the sway-consistent reference (controller/sway_reference.py). */
+#ifndef USVC_REFERENCE_H
+#define USVC_REFERENCE_H
+
+#include "vessel.h"
+
+#define USVC_HOLD_SPEED 1e-3  /* m/s: below it the reference heading is held (flatness.HOLD_SPEED) */
+#define USVC_BETA_MAX 0.78539816339744830962  /* rad: crab-angle limit pi/4 (sway_reference.BETA_MAX) */
+
+/* Angle wrapped to [-pi, pi) (rad), as Python's (a + pi) % (2 pi) - pi. */
+double usvc_wrap_angle(double a);
+
+/* chi_R (6) and tau_R (2) [N, N.m] of eq. 6 from derivs (4 x 2: p, p', p'', p''' of (x, y));
+ * previous_heading (rad) unwraps psi_R and is held below USVC_HOLD_SPEED. */
+void usvc_flat_reference(const double derivs[8], const usvc_vessel *p, double previous_heading,
+                         double chi_R[6], double tau_R[2]);
+
+/* The crab-angle state beta (rad) of the sway-consistent reference. */
+typedef struct {
+    usvc_vessel p;
+    double h;            /* sample time (s) */
+    double speed_floor;  /* m/s: below it the paper's reference is used */
+    double beta;
+} usvc_sway;
+
+/* chi_R, tau_R at this sample from derivs and the observer's tau_dv_hat (N); advances beta.
+ * hold: the transition process is active (paper's reference, beta held at 0). */
+void usvc_sway_reference(usvc_sway *sway, const double derivs[8], double tau_dv, double previous_heading,
+                         int hold, double chi_R[6], double tau_R[2]);
+
+#endif

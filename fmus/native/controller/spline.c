@@ -1,0 +1,310 @@
+/* The waypoint spline (spline.h), written out rather than linked: the native controller links
+ * only libc and libm. Same construction as scipy 1.17's make_interp_spline and BSpline:
+ * not-a-knot knots (k + 1 copies of each end, the interior data sites t_3 .. t_{n-4}),
+ * the collocation system solved by a banded LU with partial pivoting (LAPACK gbsv's
+ * algorithm), derivatives by differencing the coefficients (scipy's splder) and the
+ * Cox-de Boor recursion for the basis. Tested against scipy to 1e-9 (tests/test_native_controller.py). */
+#include <errno.h>
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "spline.h"
+
+#define K USVC_SPLINE_DEGREE
+#define KL K                     /* lower bandwidth of the collocation matrix */
+#define KU K                     /* upper bandwidth */
+#define BAND (2 * KL + KU + 1)   /* columns kept per row: the band plus the fill of pivoting */
+
+/* The interval l with knots[l] <= x < knots[l + 1], k <= l < n (x at the right end: n - 1);
+ * scipy's find_interval. */
+static int find_interval(const double *knots, int k, int n, double x) {
+    int l = k;
+    while (x >= knots[l + 1] && l + 1 < n) l++;
+    return l;
+}
+
+/* The k + 1 B-splines of degree k that are non-zero on interval l, at x (scipy's _deBoor_D, m = 0). */
+static void basis(const double *knots, double x, int k, int l, double h[K + 1]) {
+    double hh[K + 1];
+    h[0] = 1.0;
+    for (int j = 1; j <= k; j++) {
+        memcpy(hh, h, (size_t)j * sizeof *h);
+        h[0] = 0.0;
+        for (int m = 1; m <= j; m++) {
+            double xb = knots[l + m], xa = knots[l + m - j];
+            if (xb == xa) {
+                h[m] = 0.0;
+                continue;
+            }
+            double w = hh[m - 1] / (xb - xa);
+            h[m - 1] += w * (xb - x);
+            h[m] = w * (x - xa);
+        }
+    }
+}
+
+/* Value of the spline (knots, coef, degree k, n coefficients) of (x, y) at x: out (2). */
+static void value(const double *knots, const double *coef, int k, int n, double x, double out[2]) {
+    double h[K + 1];
+    int l = find_interval(knots, k, n, x);
+    basis(knots, x, k, l, h);
+    out[0] = out[1] = 0.0;
+    for (int a = 0; a <= k; a++) {
+        out[0] = out[0] + coef[2 * (l + a - k)] * h[a];
+        out[1] = out[1] + coef[2 * (l + a - k) + 1] * h[a];
+    }
+}
+
+/* Solve the banded system (row i holds columns i - KL .. i - KL + BAND - 1) for two
+ * right-hand sides rhs (n x 2) in place; Gaussian elimination with partial pivoting.
+ * Returns -1 if a pivot is exactly zero (singular). */
+static int banded_solve(double *band, double *rhs, int n) {
+#define AT(i, j) band[(size_t)(i) * BAND + (size_t)((j) - (i) + KL)]
+    for (int j = 0; j < n; j++) {
+        int last = j + KL < n - 1 ? j + KL : n - 1;
+        int right = j + KL + KU < n - 1 ? j + KL + KU : n - 1;
+        int p = j;
+        for (int i = j + 1; i <= last; i++)
+            if (fabs(AT(i, j)) > fabs(AT(p, j))) p = i;
+        if (AT(p, j) == 0.0) return -1;
+        if (p != j) {
+            for (int c = j; c <= right; c++) {
+                double tmp = AT(j, c);
+                AT(j, c) = AT(p, c);
+                AT(p, c) = tmp;
+            }
+            for (int c = 0; c < 2; c++) {
+                double tmp = rhs[2 * j + c];
+                rhs[2 * j + c] = rhs[2 * p + c];
+                rhs[2 * p + c] = tmp;
+            }
+        }
+        for (int i = j + 1; i <= last; i++) {
+            double f = AT(i, j) / AT(j, j);
+            if (f == 0.0) continue;
+            for (int c = j + 1; c <= right; c++) AT(i, c) -= f * AT(j, c);
+            rhs[2 * i] -= f * rhs[2 * j];
+            rhs[2 * i + 1] -= f * rhs[2 * j + 1];
+        }
+    }
+    for (int i = n - 1; i >= 0; i--) {
+        int right = i + KL + KU < n - 1 ? i + KL + KU : n - 1;
+        for (int c = 0; c < 2; c++) {
+            double s = rhs[2 * i + c];
+            for (int j = i + 1; j <= right; j++) s -= AT(i, j) * rhs[2 * j + c];
+            rhs[2 * i + c] = s / AT(i, i);
+        }
+    }
+    return 0;
+#undef AT
+}
+
+int usvc_spline_fit(usvc_spline *s, const double *t, const double *x, const double *y, int n,
+                    char *message, size_t size) {
+    memset(s, 0, sizeof *s);
+    if (n < K + 1) {
+        snprintf(message, size, "waypoints: %d rows given, a quintic spline needs at least %d; add waypoints",
+                 n, K + 1);
+        return -1;
+    }
+    for (int i = 0; i < n; i++) {
+        if (!(isfinite(t[i]) && isfinite(x[i]) && isfinite(y[i]))) {
+            snprintf(message, size, "waypoints row %d: (t, x, y) = (%.17g, %.17g, %.17g) is not finite",
+                     i, t[i], x[i], y[i]);
+            return -1;
+        }
+        if (i > 0 && !(t[i] > t[i - 1])) {
+            snprintf(message, size, "waypoints row %d: t = %.17g is not after row %d (t = %.17g); "
+                     "times must be strictly increasing", i, t[i], i - 1, t[i - 1]);
+            return -1;
+        }
+    }
+    s->knots = malloc((size_t)(n + K + 1) * sizeof *s->knots);
+    for (int d = 0; d < 4; d++) s->coef[d] = malloc((size_t)(2 * (n - d)) * sizeof *s->coef[d]);
+    double *band = calloc((size_t)n * BAND, sizeof *band);
+    int ok = s->knots && s->coef[0] && s->coef[1] && s->coef[2] && s->coef[3] && band;
+    if (!ok) {
+        free(band);
+        usvc_spline_free(s);
+        snprintf(message, size, "waypoints: out of memory for %d rows", n);
+        return -1;
+    }
+    s->n = n;
+    for (int i = 0; i <= K; i++) {
+        s->knots[i] = t[0];
+        s->knots[n + i] = t[n - 1];
+    }
+    for (int i = (K + 1) / 2; i < n - (K + 1) / 2; i++) s->knots[i + K + 1 - (K + 1) / 2] = t[i];
+    for (int i = 0; i < n; i++) {  /* collocation: row i = the basis at t_i */
+        double h[K + 1];
+        int l = find_interval(s->knots, K, n, t[i]);
+        basis(s->knots, t[i], K, l, h);
+        for (int a = 0; a <= K; a++) band[(size_t)i * BAND + (size_t)(l - K + a - i + KL)] = h[a];
+        s->coef[0][2 * i] = x[i];
+        s->coef[0][2 * i + 1] = y[i];
+    }
+    int status = banded_solve(band, s->coef[0], n);
+    free(band);
+    if (status != 0) {
+        usvc_spline_free(s);
+        snprintf(message, size, "waypoints: the collocation matrix is singular; space the waypoint times apart");
+        return -1;
+    }
+    for (int d = 1; d < 4; d++) {  /* scipy's splder: c'_i = (c_{i+1} - c_i) k / (t_{i+k+1} - t_{i+1}) */
+        const double *kn = s->knots + (d - 1);
+        int k = K - (d - 1);
+        for (int i = 0; i < n - d; i++)
+            for (int c = 0; c < 2; c++)
+                s->coef[d][2 * i + c] = (s->coef[d - 1][2 * (i + 1) + c] - s->coef[d - 1][2 * i + c]) * k
+                                        / (kn[i + k + 1] - kn[i + 1]);
+    }
+    s->t_start = t[0];
+    s->t_end = t[n - 1];
+    return 0;
+}
+
+void usvc_spline_evaluate(const usvc_spline *s, double t, double derivs[8]) {
+    if (t <= s->t_start || t >= s->t_end) {
+        memset(derivs, 0, 8 * sizeof *derivs);
+        value(s->knots, s->coef[0], K, s->n, t <= s->t_start ? s->t_start : s->t_end, derivs);
+        return;
+    }
+    for (int d = 0; d < 4; d++) value(s->knots + d, s->coef[d], K - d, s->n - d, t, derivs + 2 * d);
+}
+
+void usvc_spline_free(usvc_spline *s) {
+    free(s->knots);
+    for (int d = 0; d < 4; d++) free(s->coef[d]);
+    memset(s, 0, sizeof *s);
+}
+
+/* One CSV field as a number: the whole field, surrounding blanks allowed (Python's float()). */
+static int parse_number(const char *begin, const char *end, double *out) {
+    char buffer[128];
+    while (begin < end && (*begin == ' ' || *begin == '\t')) begin++;
+    while (end > begin && (end[-1] == ' ' || end[-1] == '\t' || end[-1] == '\r')) end--;
+    size_t length = (size_t)(end - begin);
+    if (length == 0 || length >= sizeof buffer) return -1;
+    memcpy(buffer, begin, length);
+    buffer[length] = '\0';
+    char *stop;
+    errno = 0;
+    *out = strtod(buffer, &stop);
+    return *stop == '\0' && errno == 0 ? 0 : -1;
+}
+
+/* Split `line` (without its newline) into `count` comma-separated fields; -1 if another count. */
+static int split(const char *line, const char *end, const char **fields, int count) {
+    int found = 0;
+    fields[found++] = line;
+    for (const char *p = line; p < end; p++) {
+        if (*p == ',') {
+            if (found == count) return -1;
+            fields[found++] = p + 1;
+        }
+    }
+    fields[found] = end + 1;  /* one past the last field's end (its terminator) */
+    return found == count ? 0 : -1;
+}
+
+int usvc_spline_from_csv(usvc_spline *s, const char *path, char *message, size_t size) {
+    memset(s, 0, sizeof *s);
+    FILE *file = fopen(path, "rb");
+    if (!file) {
+        snprintf(message, size, "trajectory_file = '%s' cannot be read (%s); give an existing CSV of t,x,y rows",
+                 path, strerror(errno));
+        return -1;
+    }
+    char *text = NULL;
+    size_t length = 0, capacity = 0;
+    for (;;) {
+        if (length + 4096 + 1 > capacity) {
+            capacity = 2 * capacity + 4096 + 1;
+            char *grown = realloc(text, capacity);
+            if (!grown) break;
+            text = grown;
+        }
+        size_t got = fread(text + length, 1, capacity - length - 1, file);
+        length += got;
+        if (got == 0) break;
+    }
+    int failed = ferror(file) || !text;
+    fclose(file);
+    if (failed) {
+        free(text);
+        snprintf(message, size, "%s: could not be read", path);
+        return -1;
+    }
+    text[length] = '\0';
+    size_t rows_capacity = 1;
+    for (size_t i = 0; i < length; i++) rows_capacity += text[i] == '\n';
+    double *values = malloc(3 * rows_capacity * sizeof *values);
+    if (!values) {
+        free(text);
+        snprintf(message, size, "%s: out of memory", path);
+        return -1;
+    }
+    int rows = 0, header = 0, status = 0;
+    for (char *line = text; *line && status == 0;) {
+        char *end = strchr(line, '\n');
+        char *next = end ? end + 1 : line + strlen(line);
+        if (!end) end = line + strlen(line);
+        char *stop = end;
+        while (stop > line && stop[-1] == '\r') stop--;
+        if (stop > line) {  /* blank lines are skipped, as Python's csv module does */
+            const char *fields[4];
+            if (!header) {
+                static const char *const names[3] = {"t", "x", "y"};
+                int good = split(line, stop, fields, 3) == 0;
+                for (int c = 0; good && c < 3; c++) {
+                    const char *b = fields[c], *e = fields[c + 1] - 1;
+                    while (b < e && (*b == ' ' || *b == '\t')) b++;
+                    while (e > b && (e[-1] == ' ' || e[-1] == '\t')) e--;
+                    good = (size_t)(e - b) == 1 && *b == names[c][0];
+                }
+                if (!good) {
+                    snprintf(message, size, "%s: header is '%.*s', expected exactly t,x,y", path,
+                             (int)(stop - line > 80 ? 80 : stop - line), line);
+                    status = -1;
+                }
+                header = 1;
+            } else {
+                int good = split(line, stop, fields, 3) == 0;
+                for (int c = 0; good && c < 3; c++)
+                    good = parse_number(fields[c], fields[c + 1] - 1, &values[3 * rows + c]) == 0;
+                if (!good) {
+                    snprintf(message, size, "%s: data row %d ('%.*s') does not hold three numbers t,x,y", path,
+                             rows, (int)(stop - line > 80 ? 80 : stop - line), line);
+                    status = -1;
+                }
+                rows++;
+            }
+        }
+        line = next;
+    }
+    free(text);
+    if (status == 0 && !header) {
+        snprintf(message, size, "%s: header is empty, expected exactly t,x,y", path);
+        status = -1;
+    }
+    if (status == 0 && rows == 0) {
+        snprintf(message, size, "%s: no waypoint rows after the header", path);
+        status = -1;
+    }
+    if (status == 0) {
+        double *columns = malloc(3 * (size_t)rows * sizeof *columns);
+        if (!columns) {
+            snprintf(message, size, "%s: out of memory", path);
+            status = -1;
+        } else {
+            for (int i = 0; i < rows; i++)
+                for (int c = 0; c < 3; c++) columns[c * rows + i] = values[3 * i + c];
+            status = usvc_spline_fit(s, columns, columns + rows, columns + 2 * rows, rows, message, size);
+            free(columns);
+        }
+    }
+    free(values);
+    return status;
+}

@@ -1,0 +1,298 @@
+/* terminal.h. The DARE by structured doubling (Chu, Fan, Lin 2005: quadratic convergence, no
+ * eigenvalue problem; scipy's QZ-based solve_discrete_are is the reference in the tests), eq. 21
+ * by LU of the 64 x 64 Kronecker system as scipy's solve_discrete_lyapunov(method="direct"),
+ * the spectral radius by Gelfand's formula with repeated squaring. */
+#include <math.h>
+#include <stdio.h>
+#include <string.h>
+
+#include "dense.h"
+#include "repr.h"
+#include "terminal.h"
+
+#define N USVC_NXI
+#define NN (USVC_NXI * USVC_NXI)
+#define DARE_MAX_ITER 100
+#define DARE_TOL 1e-15
+
+void usvc_augment(const double Ad[36], const double Bd[12], double At[64], double Bt[16]) {
+    memset(At, 0, 64 * sizeof *At);
+    memset(Bt, 0, 16 * sizeof *Bt);
+    for (int i = 0; i < 6; i++) {
+        for (int j = 0; j < 6; j++) At[i * N + j] = Ad[i * 6 + j];
+        for (int j = 0; j < 2; j++) At[i * N + 6 + j] = Bt[i * 2 + j] = Bd[i * 2 + j];
+    }
+    At[6 * N + 6] = At[7 * N + 7] = 1.0;
+    Bt[6 * 2 + 0] = Bt[7 * 2 + 1] = 1.0;
+}
+
+static double norm1(const double *M, int n) {
+    double best = 0.0;
+    for (int j = 0; j < n; j++) {
+        double s = 0.0;
+        for (int i = 0; i < n; i++) s += fabs(M[i * n + j]);
+        if (s > best) best = s;
+    }
+    return best;
+}
+
+static void symmetrise(double *M) {
+    for (int i = 0; i < N; i++)
+        for (int j = i + 1; j < N; j++) M[i * N + j] = M[j * N + i] = 0.5 * (M[i * N + j] + M[j * N + i]);
+}
+
+int usvc_dare(const double A[64], const double B[16], const double Q[64], const double R[4], double X[64]) {
+    /* A_0 = A, G_0 = B R^-1 B^T, H_0 = Q; W = I + G H;
+     * A' = A W^-1 A, G' = G + A W^-1 G A^T, H' = H + A^T H W^-1 A; H -> X. */
+    double Ak[NN], G[NN], H[NN], W[NN], Y[N * 2 * N], T[NN], T2[NN], Rinv[4], RB[16];
+    int piv[N];
+    double det = R[0] * R[3] - R[1] * R[2];
+    if (!(det != 0.0)) return -1;
+    Rinv[0] = R[3] / det; Rinv[1] = -R[1] / det; Rinv[2] = -R[2] / det; Rinv[3] = R[0] / det;
+    memcpy(Ak, A, sizeof Ak);
+    memcpy(H, Q, sizeof H);
+    for (int i = 0; i < N; i++)          /* RB = R^-1 B^T (2 x 8) */
+        for (int c = 0; c < 2; c++) RB[c * N + i] = Rinv[c * 2 + 0] * B[i * 2 + 0] + Rinv[c * 2 + 1] * B[i * 2 + 1];
+    usvc_matmul(N, 2, N, B, RB, G);
+    symmetrise(G);
+    for (int iter = 0; iter < DARE_MAX_ITER; iter++) {
+        usvc_matmul(N, N, N, G, H, W);
+        for (int i = 0; i < N; i++) W[i * N + i] += 1.0;
+        if (usvc_lu_factor(N, W, piv) != 0) return -1;
+        for (int i = 0; i < N; i++)          /* Y = W^-1 [A_k, G] */
+            for (int j = 0; j < N; j++) {
+                Y[i * 2 * N + j] = Ak[i * N + j];
+                Y[i * 2 * N + N + j] = G[i * N + j];
+            }
+        usvc_lu_solve(N, W, piv, Y, 2 * N);
+        double Y1[NN], Y2[NN];
+        for (int i = 0; i < N; i++)
+            for (int j = 0; j < N; j++) {
+                Y1[i * N + j] = Y[i * 2 * N + j];
+                Y2[i * N + j] = Y[i * 2 * N + N + j];
+            }
+        double H_next[NN], G_next[NN], A_next[NN];
+        usvc_matmul_tn(N, N, N, Ak, H, T);   /* A^T H */
+        usvc_matmul(N, N, N, T, Y1, T2);     /* A^T H W^-1 A */
+        for (int i = 0; i < NN; i++) H_next[i] = H[i] + T2[i];
+        usvc_matmul(N, N, N, Ak, Y2, T);     /* A W^-1 G */
+        for (int i = 0; i < N; i++)          /* ... A^T */
+            for (int j = 0; j < N; j++) {
+                double s = 0.0;
+                for (int k = 0; k < N; k++) s += T[i * N + k] * Ak[j * N + k];
+                G_next[i * N + j] = G[i * N + j] + s;
+            }
+        usvc_matmul(N, N, N, Ak, Y1, A_next);
+        symmetrise(H_next);
+        symmetrise(G_next);
+        double change[NN];
+        for (int i = 0; i < NN; i++) change[i] = H_next[i] - H[i];
+        memcpy(H, H_next, sizeof H);
+        memcpy(G, G_next, sizeof G);
+        memcpy(Ak, A_next, sizeof Ak);
+        for (int i = 0; i < NN; i++)
+            if (!isfinite(H[i])) return -1;
+        if (norm1(change, N) <= DARE_TOL * norm1(H, N)) {
+            memcpy(X, H, sizeof H);
+            return 0;
+        }
+    }
+    return -1;
+}
+
+int usvc_lqr_gain(const double A[64], const double B[16], const double Q[64], const double R[4], double K[16]) {
+    double X[NN], XB[16], XA[NN], S[4], T[16];
+    int piv[2];
+    if (usvc_dare(A, B, Q, R, X) != 0) return -1;
+    usvc_matmul(N, N, 2, X, B, XB);
+    usvc_matmul_tn(2, N, 2, B, XB, S);   /* B^T X B */
+    for (int i = 0; i < 4; i++) S[i] += R[i];
+    usvc_matmul(N, N, N, X, A, XA);
+    usvc_matmul_tn(2, N, N, B, XA, T);   /* B^T X A */
+    if (usvc_lu_factor(2, S, piv) != 0) return -1;
+    usvc_lu_solve(2, S, piv, T, N);
+    for (int i = 0; i < 16; i++) K[i] = -T[i];
+    return 0;
+}
+
+static void closed_loop(const double A[64], const double B[16], const double K[16], double AK[64]) {
+    usvc_matmul(N, 2, N, B, K, AK);
+    for (int i = 0; i < NN; i++) AK[i] = A[i] + AK[i];
+}
+
+/* Q + K^T R K (8 x 8). */
+static void stage_weight(const double K[16], const double Q[64], const double R[4], double out[64]) {
+    double RK[16];
+    usvc_matmul(2, 2, N, R, K, RK);
+    usvc_matmul_tn(N, 2, N, K, RK, out);
+    for (int i = 0; i < NN; i++) out[i] = Q[i] + out[i];
+}
+
+int usvc_lyapunov_terminal(const double A[64], const double B[16], const double K[16], const double Q[64],
+                           const double R[4], double kappa, double P[64], double lhs[USVC_LYAPUNOV_WORK]) {
+    enum { n2 = NN };
+    double AK[NN], a[NN], rhs[NN], L[NN];
+    int piv[NN];
+    closed_loop(A, B, K, AK);
+    for (int i = 0; i < N; i++)
+        for (int j = 0; j < N; j++) a[i * N + j] = kappa * AK[j * N + i];
+    /* lhs[(i, k), (j, l)] = delta - a[i, j] a[k, l]: I - kron(a, a) for row-major vec */
+    for (int i = 0; i < N; i++)
+        for (int k = 0; k < N; k++)
+            for (int j = 0; j < N; j++)
+                for (int l = 0; l < N; l++)
+                    lhs[(i * N + k) * n2 + j * N + l] = -a[i * N + j] * a[k * N + l];
+    for (int i = 0; i < n2; i++) lhs[i * n2 + i] += 1.0;
+    stage_weight(K, Q, R, rhs);
+    if (usvc_lu_factor(n2, lhs, piv) != 0) return -1;
+    usvc_lu_solve(n2, lhs, piv, rhs, 1);
+    for (int i = 0; i < N; i++)
+        for (int j = 0; j < N; j++) P[i * N + j] = 0.5 * (rhs[i * N + j] + rhs[j * N + i]);
+    memcpy(L, P, sizeof L);
+    return usvc_cholesky(N, L) == 0 ? 0 : -1;
+}
+
+int usvc_decreases(const double A[64], const double B[16], const double K[16], const double P[64],
+                   const double Q[64], const double R[4], double kappa_c) {
+    double AK[NN], M[NN], W[NN], PA[NN], APA[NN];
+    closed_loop(A, B, K, AK);
+    stage_weight(K, Q, R, W);  /* Q + K^T R K; M = P - Q - K^T R K - kappa_c^2 A_K^T P A_K */
+    usvc_matmul(N, N, N, P, AK, PA);
+    usvc_matmul_tn(N, N, N, AK, PA, APA);
+    double k2 = kappa_c * kappa_c;
+    for (int i = 0; i < NN; i++) M[i] = P[i] - W[i] - k2 * APA[i];
+    return usvc_cholesky(N, M) == 0;
+}
+
+double usvc_kappa_limit(const double A[64], const double B[16], const double K[16]) {
+    /* rho(M) = lim ||M^(2^j)||^(1/2^j): square and renormalise; log rho accumulates log-norms */
+    double M[NN], S[NN];
+    closed_loop(A, B, K, M);
+    double log_rho = 0.0, weight = 1.0;
+    for (int j = 0; j < 64; j++) {
+        double norm = norm1(M, N);
+        if (norm == 0.0) return INFINITY;  /* nilpotent: no upper limit */
+        for (int i = 0; i < NN; i++) M[i] /= norm;
+        log_rho += weight * log(norm);
+        weight *= 0.5;
+        usvc_matmul(N, N, N, M, M, S);
+        memcpy(M, S, sizeof M);
+    }
+    return exp(-log_rho);
+}
+
+void usvc_terminal_init(usvc_terminal *t, const usvc_vessel *p, double h, const double Q[6], const double R[2],
+                        double kappa, double speed_floor, double refresh_speed, double refresh_yaw_rate) {
+    memset(t, 0, sizeof *t);
+    t->p = *p;
+    t->h = h;
+    t->kappa = kappa;
+    t->kappa_c = sqrt((1.0 + kappa * kappa) / 2.0);
+    t->speed_floor = speed_floor;
+    t->refresh[0] = refresh_speed;
+    t->refresh[1] = refresh_yaw_rate;
+    for (int i = 0; i < 6; i++) t->Qhat[i * N + i] = Q[i];
+    t->R[0] = R[0];
+    t->R[3] = R[1];
+    t->isotropic = Q[0] == Q[1];
+    t->K_point[0] = t->K_point[1] = NAN;
+    for (int i = 0; i < 3; i++) t->P_key[i] = t->checked_key[i] = NAN;
+}
+
+static void design_point(const usvc_terminal *t, double u_R, double r_R, double psi_R, double key[3]) {
+    key[0] = u_R > t->speed_floor ? u_R : t->speed_floor;  /* max(u_R, floor) */
+    key[1] = r_R;
+    key[2] = t->isotropic ? 0.0 : psi_R;
+}
+
+static void design_system(const usvc_terminal *t, const double key[3], double At[64], double Bt[16]) {
+    double chi[6] = {0.0, 0.0, key[2], key[0], 0.0, key[1]}, A[36], B[12], Ad[36], Bd[12];
+    usvc_jacobians(&t->p, chi, A, B);
+    for (int i = 0; i < 36; i++) Ad[i] = (i % 7 == 0 ? 1.0 : 0.0) + A[i] * t->h;
+    for (int i = 0; i < 12; i++) Bd[i] = B[i] * t->h;
+    usvc_augment(Ad, Bd, At, Bt);
+}
+
+/* P0 for the design point (controller/terminal.py TerminalCost._solve). */
+static int solve_point(usvc_terminal *t, const double At[64], const double Bt[16], const double key[3],
+                       char *message, size_t size) {
+    int stale = !t->has_K0 || fabs(key[0] - t->K_point[0]) > t->refresh[0]
+                || fabs(key[1] - t->K_point[1]) > t->refresh[1];
+    int found = 0;
+    if (!stale) {
+        found = usvc_lyapunov_terminal(At, Bt, t->K0, t->Qhat, t->R, t->kappa, t->P0, t->work) == 0;
+        t->lyapunov_count++;
+    }
+    if (!found) {
+        if (usvc_lqr_gain(At, Bt, t->Qhat, t->R, t->K0) != 0) {
+            snprintf(message, size, "terminal cost: the DARE has no stabilising solution at u_R = %.3g m/s, "
+                     "r_R = %.3g rad/s", key[0], key[1]);
+            t->has_K0 = t->has_P0 = 0;
+            return -1;
+        }
+        t->has_K0 = 1;
+        t->K_point[0] = key[0];
+        t->K_point[1] = key[1];
+        t->dare_count++;
+        found = usvc_lyapunov_terminal(At, Bt, t->K0, t->Qhat, t->R, t->kappa, t->P0, t->work) == 0;
+        t->lyapunov_count++;
+    }
+    if (!found) {  /* kappa outside the window here: use the middle of the window, and count it */
+        double kappa = 0.5 * (1.0 + usvc_kappa_limit(At, Bt, t->K0));
+        found = usvc_lyapunov_terminal(At, Bt, t->K0, t->Qhat, t->R, kappa, t->P0, t->work) == 0;
+        t->kappa_reductions++;
+    }
+    if (!found) {
+        snprintf(message, size, "terminal cost: eq. 21 has no positive-definite solution at u_R = %.3g m/s, "
+                 "r_R = %.3g rad/s even at the middle of its kappa window", key[0], key[1]);
+        t->has_P0 = 0;
+        return -1;
+    }
+    t->has_P0 = 1;
+    return 0;
+}
+
+int usvc_terminal_weight(usvc_terminal *t, double u_R, double r_R, double psi_R, double P[64],
+                         char *message, size_t size) {
+    double key[3];
+    design_point(t, u_R, r_R, psi_R, key);
+    if (!(key[0] == t->checked_key[0] && key[1] == t->checked_key[1] && key[2] == t->checked_key[2])) {
+        double At[NN], Bt[16];
+        design_system(t, key, At, Bt);
+        if (!t->has_P0 || !usvc_decreases(At, Bt, t->K0, t->P0, t->Qhat, t->R, t->kappa_c)) {
+            if (solve_point(t, At, Bt, key, message, size) != 0) return -1;
+            memcpy(t->P_key, key, sizeof t->P_key);
+        }
+        memcpy(t->checked_key, key, sizeof t->checked_key);
+    }
+    if (t->isotropic) {  /* P(psi) = T^T P0 T, T the rotation by -psi of the position block */
+        double T[NN] = {0}, PT[NN];
+        double c = cos(psi_R), s = sin(psi_R);
+        for (int i = 0; i < N; i++) T[i * N + i] = 1.0;
+        T[0] = c; T[1] = s; T[N] = -s; T[N + 1] = c;
+        usvc_matmul(N, N, N, t->P0, T, PT);
+        usvc_matmul_tn(N, N, N, T, PT, P);
+    } else {
+        memcpy(P, t->P0, NN * sizeof *P);
+    }
+    return 0;
+}
+
+int usvc_terminal_check(usvc_terminal *t, double u_R, double r_R, char *message, size_t size) {
+    double key[3], At[NN], Bt[16], K[16], P[NN];
+    design_point(t, u_R, r_R, 0.0, key);
+    design_system(t, key, At, Bt);
+    if (usvc_lqr_gain(At, Bt, t->Qhat, t->R, K) != 0) {
+        snprintf(message, size, "the DARE of the terminal cost has no stabilising solution at u_R = %.3g m/s, "
+                 "r_R = %.3g rad/s; check the vessel parameters and Q, R", key[0], key[1]);
+        return -1;
+    }
+    if (usvc_lyapunov_terminal(At, Bt, K, t->Qhat, t->R, t->kappa, P, t->work) != 0) {
+        char kappa[32];
+        snprintf(message, size, "kappa = %s: eq. 21 has no positive-definite solution at u_R = %.3g m/s, "
+                 "r_R = %.3g rad/s; it needs 1 < kappa < 1/rho(A+BK) = %.6g: choose a smaller kappa",
+                 usvc_repr(t->kappa, kappa), key[0], key[1], usvc_kappa_limit(At, Bt, K));
+        return -1;
+    }
+    return 0;
+}

@@ -1,0 +1,624 @@
+/* The tracking controller of Fig. 2 / eq. 29 (controller/tracking.py; its module docstring
+ * gives the steps), its parameter checks (ControllerConfig.__post_init__ and the FMU's) and its
+ * state. */
+#if !defined(_WIN32) && !defined(_POSIX_C_SOURCE)
+#define _POSIX_C_SOURCE 200809L  /* clock_gettime */
+#endif
+#include <math.h>
+#include <stdarg.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+#include "mpc.h"
+#include "observer.h"
+#include "reference.h"
+#include "repr.h"
+#include "terminal.h"
+#include "trajectory.h"
+#include "transition.h"
+#include "usvc.h"
+#include "vessel.h"
+
+#define NP_MAX 100           /* horizons beyond it are refused (set-up memory and time grow fast) */
+#define DELAY_MAX 1000       /* measurement delay in samples */
+#define STATE_MAGIC 0x55535643  /* "USVC" */
+#define STATE_VERSION 1
+#define PI_2 1.57079632679489661923
+
+struct usvc_controller {
+    usvc_parameters p;  /* resolved: the method's preset applied; strings are not kept */
+    usvc_vessel vessel;
+    double h;
+    int delay;          /* d = round(measurement_delay / sample_time) */
+    int sway_model;     /* reference_model == "sway_consistent" */
+    double compensation_sign;
+    uint64_t fingerprint;  /* of the resolved parameters, checked when a state is loaded */
+    usvc_trajectory trajectory;
+    usvc_differentiator td;
+    int latched;
+    usvc_observer observer;
+    usvc_terminal terminal;
+    usvc_mpc mpc;
+    usvc_sway sway;
+    double heading;     /* last reference heading (rad, continuous) */
+    double tau_err[2];  /* tau_err(k-1) of eq. 18 */
+    double *applied;    /* commands of the last d samples (d x 2), oldest first */
+    double samples, t_last;
+};
+
+static double now(void) {
+    struct timespec ts;
+#ifdef _WIN32
+    timespec_get(&ts, TIME_UTC);
+#else
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+#endif
+    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+static int fail(char *message, size_t size, const char *format, ...) {
+    va_list args;
+    va_start(args, format);
+    vsnprintf(message, size, format, args);
+    va_end(args);
+    return -1;
+}
+
+static double *real_at(usvc_parameters *p, size_t offset) {
+    return (double *)((char *)p + offset);
+}
+
+static int *int_at(usvc_parameters *p, size_t offset) {
+    return (int *)((char *)p + offset);
+}
+
+static const char *const *string_at(const usvc_parameters *p, size_t offset) {
+    return (const char *const *)((const char *)p + offset);
+}
+
+/* A parameter that the native controller does not implement and that is not at its start value. */
+static const usvc_variable *unimplemented_parameter(usvc_parameters *p) {
+    for (int i = 0; i < USVC_N_VARIABLES; i++) {
+        const usvc_variable *v = &usvc_variables[i];
+        if (v->causality != USVC_PARAMETER || v->implemented) continue;
+        int same = 1;
+        switch (v->type) {
+        case USVC_REAL: same = *real_at(p, v->offset) == v->start; break;
+        case USVC_INTEGER: case USVC_BOOLEAN: same = *int_at(p, v->offset) == (int)v->start; break;
+        case USVC_STRING: {
+            const char *s = *string_at(p, v->offset);
+            same = s && strcmp(s, v->start_string) == 0;
+            break;
+        }
+        }
+        if (!same) return v;
+    }
+    return NULL;
+}
+
+/* The preset of `method` (fmus/controller_fmu.py _make_config: a parameter left at its start value
+ * takes the preset's value). -1 if the method is unknown. */
+static int apply_preset(usvc_parameters *p) {
+    int known = 0;
+    for (int m = 0; m < USVC_N_METHODS; m++) known |= p->method && strcmp(p->method, usvc_methods[m]) == 0;
+    if (!known) return -1;
+    for (size_t e = 0; e < usvc_n_preset_entries; e++) {
+        const usvc_preset_entry *entry = &usvc_preset_entries[e];
+        const usvc_variable *v = &usvc_variables[entry->variable];
+        if (strcmp(entry->method, p->method) != 0) continue;
+        if (v->type == USVC_REAL) {
+            double *value = real_at(p, v->offset);
+            if (*value == v->start) *value = entry->value;
+        } else {
+            int *value = int_at(p, v->offset);
+            if (*value == (int)v->start) *value = (int)entry->value;
+        }
+    }
+    return 0;
+}
+
+static int all_finite(const double *v, int n) {
+    for (int i = 0; i < n; i++)
+        if (!isfinite(v[i])) return 0;
+    return 1;
+}
+
+static const char *list(const double *v, int n, char *out, size_t size) {
+    char number[32];
+    size_t used = (size_t)snprintf(out, size, "(");
+    for (int i = 0; i < n && used < size; i++)
+        used += (size_t)snprintf(out + used, size - used, "%s%s", usvc_repr(v[i], number), i + 1 < n ? ", " : ")");
+    return out;
+}
+
+/* ControllerConfig.__post_init__ and the FMU's trajectory checks on the resolved parameters. */
+static int validate(const usvc_parameters *p, char *message, size_t size) {
+    char text[256], number[32];
+    const double *vessel = &p->m11;
+    static const char *const vessel_names[6] = {"m11", "m22", "m33", "d11", "d22", "d33"};
+    for (int i = 0; i < 6; i++)
+        if (!(isfinite(vessel[i]) && vessel[i] > 0))
+            return fail(message, size, "VesselParams.%s = %s: must be a finite number > 0", vessel_names[i],
+                        usvc_repr(vessel[i], number));
+    struct { const char *name; const double *v; int n; } tuples[] = {
+        {"Q", p->Q, 6}, {"R", p->R, 2}, {"tau_min", p->tau_min, 2}, {"tau_max", p->tau_max, 2},
+        {"dtau_min", p->dtau_min, 2}, {"dtau_max", p->dtau_max, 2}, {"chi_err_min", p->chi_err_min, 6},
+        {"chi_err_max", p->chi_err_max, 6}, {"observer_gains", p->observer_gains, 3},
+    };
+    for (size_t t = 0; t < sizeof tuples / sizeof *tuples; t++)
+        if (!all_finite(tuples[t].v, tuples[t].n)) {
+            snprintf(message, size, "%s = %s: must hold %d finite numbers", tuples[t].name,
+                     list(tuples[t].v, tuples[t].n, text, sizeof text), tuples[t].n);
+            return -1;
+        }
+    struct { const char *name; double v; } positive[] = {
+        {"sample_time", p->sample_time}, {"k_r", p->k_r}, {"speed_floor", p->speed_floor},
+        {"osqp_eps", p->osqp_eps}, {"slack_weight", p->slack_weight},
+        {"terminal_refresh_speed", p->terminal_refresh_speed},
+        {"terminal_refresh_yaw_rate", p->terminal_refresh_yaw_rate},
+    };
+    for (size_t t = 0; t < sizeof positive / sizeof *positive; t++)
+        if (!(isfinite(positive[t].v) && positive[t].v > 0))
+            return fail(message, size, "%s = %s: must be a finite number > 0", positive[t].name,
+                        usvc_repr(positive[t].v, number));
+    struct { const char *name; int v, least; } integers[] = {
+        {"Np", p->Np, 1}, {"Nc", p->Nc, 1}, {"osqp_max_iter", p->osqp_max_iter, 1}, {"osqp_scaling", p->osqp_scaling, 0},
+    };
+    for (size_t t = 0; t < sizeof integers / sizeof *integers; t++)
+        if (integers[t].v < integers[t].least) {
+            snprintf(message, size, "%s = %d: must be an integer >= %d", integers[t].name, integers[t].v,
+                     integers[t].least);
+            return -1;
+        }
+    if (p->Nc > p->Np) {
+        snprintf(message, size, "Nc = %d > Np = %d: the control horizon must not exceed the prediction horizon",
+                 p->Nc, p->Np);
+        return -1;
+    }
+    if (p->Np > NP_MAX) {
+        snprintf(message, size, "Np = %d: the native controller takes Np <= %d; use a shorter horizon or the "
+                 "Python controller FMU", p->Np, NP_MAX);
+        return -1;
+    }
+    if (!(isfinite(p->kappa) && p->kappa > 1))
+        return fail(message, size, "kappa = %s: eq. 21 needs kappa > 1 (and below 1/rho(A+BK): 1.0103 at h = "
+                    "0.1 s and the 0.1 m/s speed floor)", usvc_repr(p->kappa, number));
+    if (!(isfinite(p->measurement_delay) && p->measurement_delay >= 0))
+        return fail(message, size, "measurement_delay = %s: must be a finite delay >= 0 s (0 = no compensation)",
+                    usvc_repr(p->measurement_delay, number));
+    if (p->measurement_delay / p->sample_time > DELAY_MAX)
+        return fail(message, size, "measurement_delay = %s: more than %d samples; the native controller "
+                    "compensates at most that", usvc_repr(p->measurement_delay, number), DELAY_MAX);
+    if (!p->reference_model || (strcmp(p->reference_model, "paper") && strcmp(p->reference_model, "sway_consistent")))
+        return fail(message, size, "reference_model = '%s' is unknown; use one of paper, sway_consistent",
+                    p->reference_model ? p->reference_model : "");
+    if (!(isfinite(p->switch_distance) && p->switch_distance >= 0))
+        return fail(message, size, "switch_distance = %s: must be a finite distance >= 0 m",
+                    usvc_repr(p->switch_distance, number));
+    int positive_weights = 1;
+    for (int i = 0; i < 6; i++) positive_weights &= p->Q[i] > 0;
+    for (int i = 0; i < 2; i++) positive_weights &= p->R[i] > 0;
+    for (int i = 0; i < 3; i++) positive_weights &= p->observer_gains[i] > 0;
+    if (!positive_weights) {
+        char q[160], r[64];
+        snprintf(message, size, "Q = %s, R = %s, observer_gains = %s: all entries must be > 0",
+                 list(p->Q, 6, q, sizeof q), list(p->R, 2, r, sizeof r), list(p->observer_gains, 3, text, sizeof text));
+        return -1;
+    }
+    struct { const char *lo, *hi; const double *a, *b; int n; } bands[] = {
+        {"tau_min", "tau_max", p->tau_min, p->tau_max, 2}, {"dtau_min", "dtau_max", p->dtau_min, p->dtau_max, 2},
+        {"chi_err_min", "chi_err_max", p->chi_err_min, p->chi_err_max, 6},
+    };
+    for (size_t t = 0; t < sizeof bands / sizeof *bands; t++)
+        for (int i = 0; i < bands[t].n; i++)
+            if (!(bands[t].a[i] < 0 && 0 < bands[t].b[i])) {
+                char a[160], b[160];
+                snprintf(message, size, "%s = %s, %s = %s: need %s < 0 < %s in every entry", bands[t].lo,
+                         list(bands[t].a, bands[t].n, a, sizeof a), bands[t].hi,
+                         list(bands[t].b, bands[t].n, b, sizeof b), bands[t].lo, bands[t].hi);
+                return -1;
+            }
+    const double traj[5] = {p->trajectory_speed, p->trajectory_slope, p->trajectory_offset, p->trajectory_amplitude,
+                            p->trajectory_wavenumber};
+    static const char *const traj_names[5] = {"trajectory_speed", "trajectory_slope", "trajectory_offset",
+                                              "trajectory_amplitude", "trajectory_wavenumber"};
+    for (int i = 0; i < 5; i++)
+        if (!isfinite(traj[i]))
+            return fail(message, size, "%s = %s is not finite", traj_names[i], usvc_repr(traj[i], number));
+    return 0;
+}
+
+static uint64_t fnv1a(uint64_t hash, const void *data, size_t size) {
+    const unsigned char *bytes = data;
+    for (size_t i = 0; i < size; i++) hash = (hash ^ bytes[i]) * 0x100000001b3ull;
+    return hash;
+}
+
+/* A fingerprint of everything the state's meaning depends on: every numeric parameter, the
+ * strings' values and the waypoints. */
+static uint64_t fingerprint(const usvc_controller *c, const usvc_parameters *given) {
+    uint64_t hash = 0xcbf29ce484222325ull;
+    for (int i = 0; i < USVC_N_VARIABLES; i++) {
+        const usvc_variable *v = &usvc_variables[i];
+        if (v->causality != USVC_PARAMETER) continue;
+        const char *at = (const char *)&c->p + v->offset;
+        if (v->type == USVC_REAL) hash = fnv1a(hash, at, sizeof(double));
+        else if (v->type != USVC_STRING) hash = fnv1a(hash, at, sizeof(int));
+        else {
+            const char *s = *string_at(given, v->offset);
+            hash = fnv1a(hash, s ? s : "", s ? strlen(s) + 1 : 1);
+        }
+    }
+    const usvc_spline *s = &c->trajectory.spline;
+    if (s->n) hash = fnv1a(hash, s->coef[0], 2 * (size_t)s->n * sizeof(double));
+    return hash;
+}
+
+usvc_controller *usvc_create(const usvc_parameters *params, const double chi0[6], double t0,
+                             char *message, size_t size) {
+    char number[32];
+    usvc_controller *c = calloc(1, sizeof *c);
+    if (!c) {
+        snprintf(message, size, "out of memory for the controller");
+        return NULL;
+    }
+    c->p = *params;
+    usvc_parameters *p = &c->p;
+    const usvc_variable *unimplemented = unimplemented_parameter(p);
+    if (unimplemented) {
+        snprintf(message, size, "parameter %s is not implemented by the native controller; leave it at its "
+                 "default or use the Python controller FMU", unimplemented->name);
+        goto fail;
+    }
+    if (apply_preset(p) != 0) {
+        char methods[256] = "";
+        for (int m = 0; m < USVC_N_METHODS; m++) {
+            strncat(methods, usvc_methods[m], sizeof methods - strlen(methods) - 1);
+            if (m + 1 < USVC_N_METHODS) strncat(methods, ", ", sizeof methods - strlen(methods) - 1);
+        }
+        snprintf(message, size, "method = '%s' is unknown; use one of %s", p->method ? p->method : "", methods);
+        goto fail;
+    }
+    if (validate(p, message, size) != 0) goto fail;
+    if (!all_finite(chi0, 6) || !isfinite(t0)) {
+        snprintf(message, size, "initial state or start time is not finite; pass a finite [x, y, psi, u, v, r]");
+        goto fail;
+    }
+    const char *kind = p->trajectory_kind ? p->trajectory_kind : "";
+    usvc_trajectory *tr = &c->trajectory;
+    tr->speed = p->trajectory_speed;
+    tr->slope = p->trajectory_slope;
+    tr->offset = p->trajectory_offset;
+    tr->amplitude = p->trajectory_amplitude;
+    tr->wavenumber = p->trajectory_wavenumber;
+    if (strcmp(kind, "line") == 0) {
+        tr->kind = USVC_LINE;
+    } else if (strcmp(kind, "sine") == 0) {
+        tr->kind = USVC_SINE;
+    } else if (strcmp(kind, "waypoints") == 0) {
+        tr->kind = USVC_WAYPOINTS;
+        if (!p->trajectory_file || !*p->trajectory_file) {
+            snprintf(message, size, "trajectory_kind = 'waypoints' needs trajectory_file (a CSV of t,x,y rows)");
+            goto fail;
+        }
+        if (usvc_spline_from_csv(&tr->spline, p->trajectory_file, message, size) != 0) goto fail;
+    } else {
+        snprintf(message, size, "trajectory_kind = '%s' is unknown; use one of line, sine, waypoints", kind);
+        goto fail;
+    }
+    c->vessel = (usvc_vessel){p->m11, p->m22, p->m33, p->d11, p->d22, p->d33};
+    c->h = p->sample_time;
+    c->delay = (int)nearbyint(p->measurement_delay / p->sample_time);  /* Python's round: half to even */
+    c->sway_model = strcmp(p->reference_model, "sway_consistent") == 0;
+    if (c->sway_model && !(p->m22 > p->m11)) {
+        char m11[32];
+        snprintf(message, size, "reference_model = 'sway_consistent' needs m22 > m11 (m11 = %s, m22 = %s): the "
+                 "crab-angle ODE is unstable for forward motion otherwise; use reference_model = 'paper'",
+                 usvc_repr(p->m11, m11), usvc_repr(p->m22, number));
+        goto fail;
+    }
+    c->compensation_sign = p->paper_printed_signs ? 1.0 : -1.0;
+    c->td = (usvc_differentiator){{chi0[0], chi0[1]}, {0.0, 0.0}, p->k_r, c->h};
+    usvc_observer_init(&c->observer, &c->vessel, p->observer_gains, c->h, chi0 + 3, p->paper_printed_signs);
+    usvc_terminal_init(&c->terminal, &c->vessel, c->h, p->Q, p->R, p->kappa, p->speed_floor,
+                       p->terminal_refresh_speed, p->terminal_refresh_yaw_rate);
+    c->sway = (usvc_sway){c->vessel, c->h, p->speed_floor, 0.0};
+    usvc_mpc_setup setup = {.Np = p->Np, .Nc = p->Nc, .slack_weight = p->slack_weight, .eps = p->osqp_eps,
+                            .max_iter = p->osqp_max_iter, .scaling = p->osqp_scaling};
+    memcpy(setup.Q, p->Q, sizeof setup.Q);
+    memcpy(setup.R, p->R, sizeof setup.R);
+    memcpy(setup.dtau_min, p->dtau_min, sizeof setup.dtau_min);
+    memcpy(setup.dtau_max, p->dtau_max, sizeof setup.dtau_max);
+    memcpy(setup.tau_min, p->tau_min, sizeof setup.tau_min);
+    memcpy(setup.tau_max, p->tau_max, sizeof setup.tau_max);
+    memcpy(setup.chi_err_min, p->chi_err_min, sizeof setup.chi_err_min);
+    memcpy(setup.chi_err_max, p->chi_err_max, sizeof setup.chi_err_max);
+    if (usvc_mpc_init(&c->mpc, &setup, message, size) != 0) goto fail;
+    c->applied = calloc((size_t)(2 * c->delay + 1), sizeof *c->applied);
+    if (!c->applied) {
+        snprintf(message, size, "out of memory for the delay buffer");
+        goto fail;
+    }
+    c->heading = chi0[2];
+    c->t_last = t0;
+    if (p->use_terminal_cost) {  /* a kappa outside eq. 21's window fails here, not mid-run */
+        double d[8];
+        usvc_trajectory_evaluate(tr, t0, d);
+        if (usvc_terminal_check(&c->terminal, p->speed_floor, 0.0, message, size) != 0
+            || usvc_terminal_check(&c->terminal, hypot(d[2], d[3]), 0.0, message, size) != 0)
+            goto fail;
+    }
+    c->fingerprint = fingerprint(c, params);
+    for (int i = 0; i < USVC_N_VARIABLES; i++)  /* strings are the caller's: none is kept */
+        if (usvc_variables[i].type == USVC_STRING && usvc_variables[i].causality == USVC_PARAMETER)
+            *(const char **)((char *)p + usvc_variables[i].offset) = NULL;
+    return c;
+fail:
+    usvc_free(c);
+    return NULL;
+}
+
+void usvc_free(usvc_controller *c) {
+    if (!c) return;
+    usvc_mpc_free(&c->mpc);
+    usvc_spline_free(&c->trajectory.spline);
+    free(c->applied);
+    free(c);
+}
+
+double usvc_sample_time(const usvc_controller *c) {
+    return c->h;
+}
+
+void usvc_terminal_counts(const usvc_controller *c, long counts[3]) {
+    counts[0] = c->terminal.dare_count;
+    counts[1] = c->terminal.lyapunov_count;
+    counts[2] = c->terminal.kappa_reductions;
+}
+
+/* derivs of the reference at t: the trajectory, or the transition process until latched. */
+static void reference_derivatives(usvc_controller *c, double t, const double position[2], double d[8]) {
+    usvc_trajectory_evaluate(&c->trajectory, t, d);
+    if (!c->p.use_transition) return;
+    c->latched = c->latched || hypot(position[0] - d[0], position[1] - d[1]) <= c->p.switch_distance;
+    if (c->latched) return;
+    double target[2] = {d[0], d[1]}, out[6];
+    usvc_differentiator_step(&c->td, target, out);
+    memcpy(d, out, sizeof out);
+    d[6] = d[7] = 0.0;
+}
+
+int usvc_step(usvc_controller *c, double t, const double measured[6], usvc_output *out, char *message, size_t size) {
+    const usvc_parameters *p = &c->p;
+    if (!all_finite(measured, 6)) {
+        char text[256];
+        snprintf(message, size, "measured_state = %s holds NaN or inf; pass a finite [x, y, psi, u, v, r]",
+                 list(measured, 6, text, sizeof text));
+        return -1;
+    }
+    if (!isfinite(t)) {
+        snprintf(message, size, "t = %g is not a finite time", t);
+        return -1;
+    }
+    double chi[6], tau_d_hat[3], nu[3] = {measured[3], measured[4], measured[5]};
+    memcpy(chi, measured, sizeof chi);
+    usvc_observer_estimate(&c->observer, nu, tau_d_hat);
+    int delayed = c->delay > 0;
+    if (delayed) {  /* the measurement is d samples old: pair it with the command then, predict to now */
+        double tau3[3] = {c->applied[0], 0.0, c->applied[1]}, zero[3] = {0.0, 0.0, 0.0};
+        usvc_observer_hold(&c->observer, nu, tau3);
+        usvc_predict(&c->vessel, chi, c->applied, c->delay, p->use_observer ? tau_d_hat : zero, c->h);
+    }
+    double d[8], chi_R[6], tau_R[2];
+    reference_derivatives(c, t, chi, d);
+    if (!c->sway_model)
+        usvc_flat_reference(d, &c->vessel, c->heading, chi_R, tau_R);
+    else
+        usvc_sway_reference(&c->sway, d, p->use_observer ? tau_d_hat[1] : 0.0, c->heading,
+                            !(!p->use_transition || c->latched), chi_R, tau_R);
+    c->heading = chi_R[2];
+    double offset[2];  /* applied tau = offset + tau_err */
+    offset[0] = tau_R[0] + c->compensation_sign * (p->use_observer ? tau_d_hat[0] : 0.0);
+    offset[1] = tau_R[1] + c->compensation_sign * (p->use_observer ? tau_d_hat[2] : 0.0);
+    double err[6];
+    for (int i = 0; i < 6; i++) err[i] = chi[i] - chi_R[i];
+    err[2] = usvc_wrap_angle(err[2]);
+    double A[36], B[12], Ad[36], Bd[12], P[64];
+    usvc_jacobians(&c->vessel, chi_R, A, B);
+    for (int i = 0; i < 36; i++) Ad[i] = (i % 7 == 0 ? 1.0 : 0.0) + A[i] * c->h;  /* eq. 15 */
+    for (int i = 0; i < 12; i++) Bd[i] = B[i] * c->h;
+    if (p->use_terminal_cost && usvc_terminal_weight(&c->terminal, chi_R[3], chi_R[5], chi_R[2], P, message, size))
+        return -1;
+    double start = now();
+    usvc_qp_result qp;
+    usvc_mpc_solve(&c->mpc, err, c->tau_err, Ad, Bd, p->use_terminal_cost ? P : NULL, offset, &qp);
+    out->solve_time = now() - start;
+    double tau[2];
+    for (int b = 0; b < 2; b++) {
+        tau[b] = fmin(fmax(offset[b] + c->tau_err[b] + qp.du0[b], p->tau_min[b]), p->tau_max[b]);
+        c->tau_err[b] = tau[b] - offset[b];
+    }
+    if (delayed) {
+        memmove(c->applied, c->applied + 2, (size_t)(2 * (c->delay - 1)) * sizeof *c->applied);
+        c->applied[2 * (c->delay - 1)] = tau[0];
+        c->applied[2 * (c->delay - 1) + 1] = tau[1];
+    } else {
+        double tau3[3] = {tau[0], 0.0, tau[1]};
+        usvc_observer_hold(&c->observer, nu, tau3);
+    }
+    c->samples += 1;
+    c->t_last = t;
+    memcpy(out->tau, tau, sizeof tau);
+    memcpy(out->reference, chi_R, sizeof chi_R);
+    memcpy(out->disturbance_estimate, tau_d_hat, sizeof tau_d_hat);
+    out->qp_status = qp.status;
+    out->qp_status_text = qp.status_text;
+    out->state_bounds_active = qp.state_bounds_active;
+    return 0;
+}
+
+/* -- state ------------------------------------------------------------------------------------ */
+/* Layout: header (magic, version, fingerprint halves, Np, Nc, d), then the fields in the order
+ * of `fields` below. The same walk saves, loads and sizes the state. */
+enum { HEADER = 7 };
+
+typedef enum { ANY, FINITE, FLAG, COUNT, POSITIVE } kind;
+
+typedef struct {
+    double *state;       /* save: written; load: read */
+    const double *in;
+    size_t at, count;
+    int load, bad;
+    const char *problem;
+} walker;
+
+static void field(walker *w, double *values, size_t n, kind k, const char *name) {
+    for (size_t i = 0; i < n; i++, w->at++) {
+        if (!w->load) {
+            if (w->state) w->state[w->at] = values[i];
+            continue;
+        }
+        if (w->bad || w->at >= w->count) continue;
+        double v = w->in[w->at];
+        int good = k == ANY ? !isinf(v)
+                 : k == FINITE ? isfinite(v)
+                 : k == FLAG ? (v == 0.0 || v == 1.0)
+                 : k == COUNT ? (isfinite(v) && v >= 0 && v == floor(v))
+                 : (isfinite(v) && v > 0);
+        if (!good) {
+            w->bad = 1;
+            w->problem = name;
+        }
+    }
+}
+
+static void int_field(walker *w, int *value, kind k, const char *name, double *scratch) {
+    *scratch = (double)*value;
+    field(w, scratch, 1, k, name);
+}
+
+/* Walk the state: on save write it from c, on load check it (pass 1) or copy it into c (pass 2). */
+static void walk(usvc_controller *c, walker *w) {
+    usvc_mpc *m = &c->mpc;
+    usvc_terminal *t = &c->terminal;
+    double scratch[9];
+    double rho_in = usvc_qp_rho(&m->qp_in), rho_full = usvc_qp_rho(&m->qp_full);
+    double counts[3] = {(double)t->dare_count, (double)t->lyapunov_count, (double)t->kappa_reductions};
+    field(w, c->td.x1, 2, FINITE, "td_x1");
+    field(w, c->td.x2, 2, FINITE, "td_x2");
+    int_field(w, &c->latched, FLAG, "latched", &scratch[0]);
+    field(w, c->observer.z, 3, FINITE, "observer z");
+    field(w, c->observer.w_prev, 3, FINITE, "observer w_prev");
+    field(w, c->observer.tau_prev, 3, FINITE, "observer tau_prev");
+    int_field(w, &c->observer.pending, FLAG, "observer pending", &scratch[1]);
+    field(w, c->tau_err, 2, FINITE, "tau_err");
+    field(w, c->applied, (size_t)(2 * c->delay), FINITE, "applied");
+    field(w, &c->heading, 1, FINITE, "heading");
+    field(w, &c->sway.beta, 1, FINITE, "beta");
+    field(w, &c->samples, 1, COUNT, "samples");
+    field(w, &c->t_last, 1, FINITE, "t_last");
+    field(w, m->qp_in.x, (size_t)m->qp_in.n, FINITE, "qp_in x");
+    field(w, m->qp_in.y, (size_t)m->qp_in.m, FINITE, "qp_in y");
+    field(w, &rho_in, 1, POSITIVE, "qp_in rho");
+    field(w, m->qp_full.x, (size_t)m->qp_full.n, FINITE, "qp_full x");
+    field(w, m->qp_full.y, (size_t)m->qp_full.m, FINITE, "qp_full y");
+    field(w, &rho_full, 1, POSITIVE, "qp_full rho");
+    field(w, m->plan, (size_t)m->nu, FINITE, "plan");
+    int_field(w, &m->failures, COUNT, "failures", &scratch[2]);
+    int_field(w, &t->has_K0, FLAG, "terminal has_K0", &scratch[3]);
+    field(w, t->K0, 16, FINITE, "terminal K0");
+    field(w, t->K_point, 2, ANY, "terminal K_point");
+    field(w, t->P_key, 3, ANY, "terminal P_key");
+    int_field(w, &t->has_P0, FLAG, "terminal has_P0", &scratch[4]);
+    field(w, t->P0, 64, FINITE, "terminal P0");
+    field(w, t->checked_key, 3, ANY, "terminal checked_key");
+    field(w, counts, 3, COUNT, "terminal counts");
+}
+
+/* Copy a checked state into c (the walk in load order, assigning). */
+static void assign(usvc_controller *c, const double *s) {
+    usvc_mpc *m = &c->mpc;
+    usvc_terminal *t = &c->terminal;
+    size_t at = HEADER;
+#define TAKE(dst, n) do { for (size_t i_ = 0; i_ < (size_t)(n); i_++) (dst)[i_] = s[at++]; } while (0)
+#define TAKE_INT(dst) do { (dst) = (int)s[at++]; } while (0)
+    TAKE(c->td.x1, 2);
+    TAKE(c->td.x2, 2);
+    TAKE_INT(c->latched);
+    TAKE(c->observer.z, 3);
+    TAKE(c->observer.w_prev, 3);
+    TAKE(c->observer.tau_prev, 3);
+    TAKE_INT(c->observer.pending);
+    TAKE(c->tau_err, 2);
+    TAKE(c->applied, 2 * c->delay);
+    c->heading = s[at++];
+    c->sway.beta = s[at++];
+    c->samples = s[at++];
+    c->t_last = s[at++];
+    TAKE(m->qp_in.x, m->qp_in.n);
+    TAKE(m->qp_in.y, m->qp_in.m);
+    m->qp_in.rho = s[at++];
+    m->qp_in.rho_pending = 1;
+    TAKE(m->qp_full.x, m->qp_full.n);
+    TAKE(m->qp_full.y, m->qp_full.m);
+    m->qp_full.rho = s[at++];
+    m->qp_full.rho_pending = 1;
+    TAKE(m->plan, m->nu);
+    TAKE_INT(m->failures);
+    TAKE_INT(t->has_K0);
+    TAKE(t->K0, 16);
+    TAKE(t->K_point, 2);
+    TAKE(t->P_key, 3);
+    TAKE_INT(t->has_P0);
+    TAKE(t->P0, 64);
+    TAKE(t->checked_key, 3);
+    t->dare_count = (long)s[at++];
+    t->lyapunov_count = (long)s[at++];
+    t->kappa_reductions = (long)s[at++];
+#undef TAKE
+#undef TAKE_INT
+}
+
+static void header(const usvc_controller *c, double h[HEADER]) {
+    h[0] = STATE_MAGIC;
+    h[1] = STATE_VERSION;
+    h[2] = (double)(uint32_t)(c->fingerprint >> 32);
+    h[3] = (double)(uint32_t)c->fingerprint;
+    h[4] = c->p.Np;
+    h[5] = c->p.Nc;
+    h[6] = c->delay;
+}
+
+size_t usvc_state_size(const usvc_controller *c) {
+    walker w = {0};
+    walk((usvc_controller *)c, &w);
+    return HEADER + w.at;
+}
+
+void usvc_state_save(const usvc_controller *c, double *state) {
+    header(c, state);
+    walker w = {.state = state + HEADER};
+    walk((usvc_controller *)c, &w);
+}
+
+int usvc_state_load(usvc_controller *c, const double *state, size_t count, char *message, size_t size) {
+    double h[HEADER];
+    header(c, h);
+    size_t expected = usvc_state_size(c);
+    if (count != expected || memcmp(state, h, sizeof h) != 0) {
+        snprintf(message, size, "the controller state (%zu values) is not one of this controller (%zu values, same "
+                 "parameters); restore a state saved by an instance with the same parameters", count, expected);
+        return -1;
+    }
+    walker w = {.in = state + HEADER, .count = count - HEADER, .load = 1};
+    walk(c, &w);
+    if (w.bad) {
+        snprintf(message, size, "the controller state holds an invalid %s; it is corrupt", w.problem);
+        return -1;
+    }
+    assign(c, state);
+    return 0;
+}

@@ -1,0 +1,19 @@
+/* Transition process (controller/transition.py): Han's tracking differentiator (eq. 7-8) on
+ * x and y and the latched switch of eq. 9. */
+#ifndef USVC_TRANSITION_H
+#define USVC_TRANSITION_H
+
+typedef struct {
+    double x1[2];  /* position (m) */
+    double x2[2];  /* velocity (m/s) */
+    double k_r;    /* acceleration bound (m/s2) */
+    double dt;     /* sample time (s) */
+} usvc_differentiator;
+
+/* Han's fhan of eq. 8 (m/s2), |fhan| <= k_r. */
+double usvc_fhan(double x1, double x2, double k_r, double dt);
+
+/* out (3 x 2): rows x1, x2, u_f at this sample; then advance one sample towards target (2). */
+void usvc_differentiator_step(usvc_differentiator *td, const double target[2], double out[6]);
+
+#endif

@@ -1,0 +1,240 @@
+"""Sources and compilation of the native USVController (C, fmus/native/controller/).
+
+The controller's C sources, OSQP's C sources as the installed osqp package ships them
+(osqp/codegen/codegen_src: nothing is downloaded) and the parameter table generated from the
+Python FMU (fmus/controller_table.py) are staged into one directory tree, which is compiled
+with the system C compiler and also goes into the FMU's sources/:
+
+    controller/   our sources (C99, compiled with -Wall -Wextra -Werror)
+    osqp/         OSQP's src/ and inc/ with our osqp_configure.h, amd.h, polish.h
+    generated/    usvc_parameters.h, usvc_parameters.c
+
+OSQP is compiled in its full mode (osqp_setup allocates): every controller instance sets its
+solvers up at initialisation and afterwards only updates them in place. The package lacks two
+files of that mode, the AMD ordering and solution polishing; fmus/native/controller/osqp/
+supplies a minimum-degree ordering and a polish() that refuses (polishing is never enabled).
+"""
+from __future__ import annotations
+
+import ctypes
+import fcntl
+import hashlib
+import importlib.util
+import os
+import shutil
+import subprocess
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+from . import controller_table
+
+HERE = Path(__file__).resolve().parent
+SOURCE = HERE / "native" / "controller"
+# -ffp-contract=off: no fused multiply-add, so that every platform rounds as x86-64 does
+CFLAGS = ["-std=c99", "-O2", "-fPIC", "-ffp-contract=off"]
+WARNINGS = ["-Wall", "-Wextra", "-Werror"]  # on our code; OSQP's own sources are compiled as they come
+
+
+def osqp_sources() -> Path:
+    """The OSQP C sources the installed osqp package ships (its codegen_src directory)."""
+    spec = importlib.util.find_spec("osqp")
+    if spec is None or spec.origin is None:
+        raise RuntimeError("the osqp package is not installed; run `make venv`")
+    root = Path(spec.origin).parent / "codegen" / "codegen_src"
+    if not (root / "src" / "osqp_api.c").is_file():
+        raise RuntimeError(f"{root} holds no OSQP sources; osqp >= 1.0 ships them (pyproject.toml pins it)")
+    return root
+
+
+def stage(dest: Path) -> Path:
+    """Stage the whole source tree of the native controller into dest (created); returns dest."""
+    dest.mkdir(parents=True, exist_ok=True)
+    shutil.copytree(SOURCE, dest / "controller", dirs_exist_ok=True, ignore=shutil.ignore_patterns("osqp"))
+    osqp = osqp_sources()
+    for part in ("src", "inc"):
+        shutil.copytree(osqp / part, dest / "osqp" / part, dirs_exist_ok=True)
+    for name in os.listdir(SOURCE / "osqp"):
+        shutil.copy2(SOURCE / "osqp" / name, dest / "osqp" / name)
+    controller_table.write_c(dest / "generated")
+    return dest
+
+
+def includes(root: Path) -> list[str]:
+    """-I options for a staged tree."""
+    return [f"-I{root / d}" for d in ("controller", "osqp", "osqp/inc/public", "osqp/inc/private", "generated")]
+
+
+def c_files(root: Path) -> tuple[list[Path], list[Path]]:
+    """(our C files, OSQP's C files) of a staged tree."""
+    ours = sorted((root / "controller").glob("*.c")) + sorted((root / "generated").glob("*.c"))
+    osqp = sorted((root / "osqp" / "src").glob("*.c")) + sorted((root / "osqp").glob("*.c"))
+    return ours, osqp
+
+
+def compile_objects(root: Path, out: Path, cc: str = "cc", extra: tuple[str, ...] = ()) -> list[Path]:
+    """Compile every C file of the staged tree `root` into objects in out (in parallel); their paths."""
+    out.mkdir(parents=True, exist_ok=True)
+    ours, osqp = c_files(root)
+    jobs = []
+    for files, flags in ((ours, WARNINGS), (osqp, ["-w"])):
+        for src in files:
+            obj = out / f"{src.parent.name}_{src.stem}.o"
+            jobs.append((obj, [cc, *CFLAGS, *flags, *extra, *includes(root), "-c", str(src), "-o", str(obj)]))
+    with ThreadPoolExecutor(max_workers=os.cpu_count() or 2) as pool:
+        list(pool.map(_run, [command for _, command in jobs]))
+    return [obj for obj, _ in jobs]
+
+
+def shared_library(dest: Path, cc: str = "cc") -> Path:
+    """Stage and compile the controller core into dest/libusvc.so (for tests and the native host)."""
+    root = stage(dest / "src")
+    objects = compile_objects(root, dest / "obj", cc)
+    library = dest / "libusvc.so"
+    _run([cc, "-shared", "-o", str(library), *map(str, objects), "-lm"])
+    return library
+
+
+def _run(command: list[str]) -> None:
+    result = subprocess.run(command, capture_output=True, text=True)
+    if result.returncode != 0:
+        raise RuntimeError(f"{' '.join(command[:1])} failed:\n{' '.join(command)}\n{result.stderr}")
+
+
+# -- ctypes binding of the core (tests, benchmarks) ----------------------------------------------
+class _Variable(ctypes.Structure):
+    _fields_ = [("name", ctypes.c_char_p), ("value_reference", ctypes.c_uint), ("type", ctypes.c_int),
+                ("causality", ctypes.c_int), ("variability", ctypes.c_char_p), ("unit", ctypes.c_char_p),
+                ("description", ctypes.c_char_p), ("start", ctypes.c_double), ("start_string", ctypes.c_char_p),
+                ("offset", ctypes.c_size_t), ("implemented", ctypes.c_int)]
+
+
+class _Output(ctypes.Structure):
+    _fields_ = [("tau", ctypes.c_double * 2), ("reference", ctypes.c_double * 6),
+                ("disturbance_estimate", ctypes.c_double * 3), ("qp_status", ctypes.c_int),
+                ("qp_status_text", ctypes.c_char_p), ("solve_time", ctypes.c_double),
+                ("state_bounds_active", ctypes.c_int)]
+
+
+REAL, INTEGER, BOOLEAN, STRING = range(4)
+PARAMETER = 0
+
+
+class CoreError(RuntimeError):
+    """A parameter or input the C controller refused; the message is the controller's."""
+
+
+class Core:
+    """The C controller core loaded from a shared library built by `shared_library`."""
+
+    def __init__(self, library: Path):
+        lib = self.lib = ctypes.CDLL(str(library))
+        n = ctypes.c_size_t.in_dll(lib, "usvc_n_variables").value
+        table = (_Variable * n).in_dll(lib, "usvc_variables")
+        self.variables = {v.name.decode(): v for v in table}
+        self.parameters_size = ctypes.c_size_t.in_dll(lib, "usvc_parameters_size").value
+        lib.usvc_create.restype = ctypes.c_void_p
+        lib.usvc_create.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_double), ctypes.c_double,
+                                    ctypes.c_char_p, ctypes.c_size_t]
+        lib.usvc_step.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.POINTER(ctypes.c_double),
+                                  ctypes.POINTER(_Output), ctypes.c_char_p, ctypes.c_size_t]
+        lib.usvc_free.argtypes = [ctypes.c_void_p]
+        lib.usvc_state_size.restype = ctypes.c_size_t
+        lib.usvc_state_size.argtypes = [ctypes.c_void_p]
+        lib.usvc_state_save.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_double)]
+        lib.usvc_state_load.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_double), ctypes.c_size_t,
+                                        ctypes.c_char_p, ctypes.c_size_t]
+        lib.usvc_terminal_counts.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_long)]
+        lib.usvc_parameters_default.argtypes = [ctypes.c_void_p]
+
+    def controller(self, parameters: dict, chi0, t0: float = 0.0) -> "CoreController":
+        """A controller with the FMU parameters `parameters` (name: value; others at their defaults)."""
+        buffer = ctypes.create_string_buffer(self.parameters_size)
+        self.lib.usvc_parameters_default(buffer)
+        keep = []  # string buffers referenced by the structure until usvc_create returns
+        for name, value in parameters.items():
+            v = self.variables.get(name)
+            if v is None or v.causality != PARAMETER:
+                raise KeyError(f"{name!r} is not a parameter of the controller")
+            at = ctypes.addressof(buffer) + v.offset
+            if v.type == REAL:
+                ctypes.c_double.from_address(at).value = float(value)
+            elif v.type in (INTEGER, BOOLEAN):
+                ctypes.c_int.from_address(at).value = int(value)
+            else:
+                keep.append(ctypes.create_string_buffer(str(value).encode()))
+                ctypes.c_char_p.from_address(at).value = None
+                ctypes.c_void_p.from_address(at).value = ctypes.addressof(keep[-1])
+        message = ctypes.create_string_buffer(1024)
+        chi = (ctypes.c_double * 6)(*map(float, chi0))
+        handle = self.lib.usvc_create(buffer, chi, float(t0), message, len(message))
+        if not handle:
+            raise CoreError(message.value.decode())
+        return CoreController(self, handle)
+
+
+class CoreController:
+    """One C controller instance (usvc.h); `step` mirrors TrackingController.step."""
+
+    def __init__(self, core: Core, handle: int):
+        self.core, self.handle = core, handle
+        self._out, self._message = _Output(), ctypes.create_string_buffer(1024)
+
+    def step(self, t: float, chi) -> _Output:
+        """The sample at t (s) from the measured state chi (6); the output structure is reused."""
+        state = (ctypes.c_double * 6)(*map(float, chi))
+        if self.core.lib.usvc_step(self.handle, float(t), state, ctypes.byref(self._out), self._message,
+                                   len(self._message)) != 0:
+            raise CoreError(self._message.value.decode())
+        return self._out
+
+    def get_state(self) -> list[float]:
+        n = self.core.lib.usvc_state_size(self.handle)
+        buffer = (ctypes.c_double * n)()
+        self.core.lib.usvc_state_save(self.handle, buffer)
+        return list(buffer)
+
+    def set_state(self, state) -> None:
+        buffer = (ctypes.c_double * len(state))(*state)
+        if self.core.lib.usvc_state_load(self.handle, buffer, len(state), self._message, len(self._message)) != 0:
+            raise CoreError(self._message.value.decode())
+
+    def terminal_counts(self) -> tuple[int, int, int]:
+        counts = (ctypes.c_long * 3)()
+        self.core.lib.usvc_terminal_counts(self.handle, counts)
+        return tuple(counts)
+
+    def close(self) -> None:
+        if self.handle:
+            self.core.lib.usvc_free(self.handle)
+            self.handle = None
+
+    def __del__(self):
+        self.close()
+
+
+def source_hash() -> str:
+    """First 10 hex digits of the SHA-256 of everything a build of the controller core depends on."""
+    digest = hashlib.sha256()
+    repo = HERE.parent
+    paths = sorted(SOURCE.rglob("*.[ch]")) + sorted((repo / "controller").glob("*.py"))
+    paths += [HERE / n for n in ("_fmi.py", "controller_fmu.py", "controller_table.py", "native_controller.py")]
+    for path in paths:
+        digest.update(path.relative_to(repo).as_posix().encode())
+        digest.update(path.read_bytes())
+    osqp = osqp_sources()
+    for path in sorted(osqp.rglob("*.[ch]")):
+        digest.update(path.relative_to(osqp).as_posix().encode())
+        digest.update(path.read_bytes())
+    return digest.hexdigest()[:10]
+
+
+def ensure_shared_library(out: Path) -> Path:
+    """out/<hash>/libusvc.so, built unless current; safe from several processes at once."""
+    out.mkdir(parents=True, exist_ok=True)
+    target = out / source_hash()
+    with open(out / ".build.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not (target / "libusvc.so").is_file():
+            shutil.rmtree(target, ignore_errors=True)
+            shared_library(target)
+    return target / "libusvc.so"

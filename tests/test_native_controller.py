@@ -1,0 +1,273 @@
+"""The C controller core (fmus/native/controller/) against the Python controller (controller/).
+
+The core is compiled into a shared library and driven through ctypes (fmus/native_controller.py
+Core). Tie tests: the Python controller runs a short closed loop (a scipy stand-in plant with
+the paper's disturbance, measurements delayed and noisy for the HIL variants); its recorded
+inputs are replayed through the C controller and the commands compared at every step.
+"""
+import ctypes
+import math
+
+import numpy as np
+import pytest
+import scipy.linalg as sla
+from scipy.integrate import solve_ivp
+from scipy.interpolate import make_interp_spline
+
+from controller import trajectory as tr
+from controller.terminal import TerminalCost, kappa_limit, lqr_gain, lyapunov_terminal
+from controller.tracking import TrackingController, preset
+from controller.vessel import VesselParams, dynamics
+from fmus import native_controller as nc
+
+CHI0 = (-1.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+LINE = dict(trajectory_kind="line", trajectory_speed=0.6, trajectory_slope=0.3, trajectory_offset=4.0)
+SINE = dict(trajectory_kind="sine", trajectory_speed=0.5, trajectory_amplitude=10.0, trajectory_wavenumber=0.1,
+            trajectory_offset=2.0)
+TRAJECTORIES = {"line": tr.line(0.6, 0.3, 4.0), "sine": tr.sine(0.5, 10.0, 0.1, 2.0)}
+NOISE = np.array([0.02, 0.02, 0.005, 0.01, 0.01, 0.005])  # scenarios/case2_hil.toml
+RTOL = 1e-6
+
+
+@pytest.fixture(scope="module")
+def core(tmp_path_factory):
+    return nc.Core(nc.ensure_shared_library(tmp_path_factory.getbasetemp().parent / "native-core"))
+
+
+def disturbance(t):
+    s = math.sin(0.2 * t)
+    return np.array([5 + 5 * s, 1 + s, 5 + 5 * s])
+
+
+def record(traj, config, T, delay=0, seed=None):
+    """Closed loop of the Python controller over [0, T]: [(t, measured state, command)] per sample.
+
+    delay (samples) and seed (Gaussian sensor noise of case2_hil.toml) impair the measurements."""
+    rng = None if seed is None else np.random.default_rng(seed)
+    ctrl = TrackingController(traj, config, np.array(CHI0))
+    h, chi, history, out = config.sample_time, np.array(CHI0), [np.array(CHI0)] * (delay + 1), []
+    for k in range(int(round(T / h))):
+        t = k * h
+        measured = history[-1 - delay] + (0.0 if rng is None else rng.normal(0.0, NOISE))
+        tau = ctrl.step(t, measured).tau
+        out.append((t, measured, tau.copy()))
+        chi = solve_ivp(lambda s, x: dynamics(x, tau, config.params, disturbance(s)), (t, t + h), chi,
+                        rtol=1e-8, atol=1e-9).y[:, -1]
+        history.append(chi)
+    return out
+
+
+def replay(controller, recorded):
+    """Commands (n, 2) of `controller` (C, or a Python TrackingController) on the recorded inputs."""
+    step = controller.step
+    return np.array([np.array(step(t, measured).tau[:]) for t, measured, _ in recorded])
+
+
+def relative_error(a, b):
+    """max |a - b| / max(|b|, 1 N): relative to the command, absolute below 1 N (N, N.m)."""
+    return float(np.max(np.abs(a - b) / np.maximum(np.abs(b), 1.0)))
+
+
+CASES = {  # name: (trajectory, FMU parameters, ControllerConfig preset and overrides, delay, noise seed)
+    "case_I_proposed": ("line", {}, ("proposed", {}), 0, None),
+    "case_II_proposed": ("sine", {}, ("proposed", {}), 0, None),
+    "case_II_method_I": ("sine", {"method": "method_I"}, ("method_I", {}), 0, None),
+    "case_II_method_II": ("sine", {"method": "method_II"}, ("method_II", {}), 0, None),
+    "case_II_method_III": ("sine", {"method": "method_III"}, ("method_III", {}), 0, None),
+    "case_II_sway": ("sine", {"reference_model": "sway_consistent"}, ("proposed", {"reference_model": "sway_consistent"}),
+                     0, None),
+    "hil_delay_compensated": ("sine", {"measurement_delay": 0.2}, ("proposed", {"measurement_delay": 0.2}), 2, 2022),
+}
+
+
+@pytest.mark.parametrize("name", CASES)
+def test_commands_match_the_python_controller_on_recorded_inputs(core, name):
+    kind, params, (method, overrides), delay, seed = CASES[name]
+    recorded = record(TRAJECTORIES[kind], preset(method, **overrides), 20.0, delay, seed)
+    native = core.controller({**(LINE if kind == "line" else SINE), **params}, CHI0)
+    commands = replay(native, recorded)
+    assert relative_error(commands, np.array([tau for *_, tau in recorded])) < RTOL
+
+
+def test_ill_conditioned_hil_variant_matches_within_the_python_controllers_own_reproducibility(core):
+    """case2_hil proposed_slow_yaw (0.2 s delay uncompensated, noise, R_r = 100): here the QP's ADMM
+    path is so sensitive that the Python controller fed inputs one ulp apart drifts apart by more
+    than 1e-6 (the adapted rho carries the difference from sample to sample). The C controller
+    must stay as close to the Python one as the Python one stays to itself."""
+    config = preset("proposed", R=(1.0, 100.0))
+    recorded = record(TRAJECTORIES["sine"], config, 15.0, delay=2, seed=2022)
+    python = np.array([tau for *_, tau in recorded])
+    nudged = [(t, np.nextafter(measured, np.inf), tau) for t, measured, tau in recorded]
+    own = relative_error(replay(TrackingController(TRAJECTORIES["sine"], config, np.array(CHI0)), nudged), python)
+    native = relative_error(replay(core.controller({**SINE, "R_r": 100.0}, CHI0), recorded), python)
+    assert own > RTOL  # the premise: the variant is not reproducible to 1e-6 by the Python controller itself
+    assert native < 3.0 * own
+
+
+def test_two_controllers_side_by_side_each_give_their_solo_result(core):
+    line, sine = record(TRAJECTORIES["line"], preset("proposed"), 10.0), record(TRAJECTORIES["sine"], preset("proposed"), 10.0)
+    solo = [replay(core.controller(LINE, CHI0), line), replay(core.controller(SINE, CHI0), sine)]
+    a, b = core.controller(LINE, CHI0), core.controller(SINE, CHI0)
+    together = [[], []]
+    for (t, chi_a, _), (_, chi_b, _) in zip(line, sine):  # interleaved steps, one process
+        together[0].append(np.array(a.step(t, chi_a).tau[:]))
+        together[1].append(np.array(b.step(t, chi_b).tau[:]))
+    np.testing.assert_array_equal(np.array(together[0]), solo[0])
+    np.testing.assert_array_equal(np.array(together[1]), solo[1])
+
+
+@pytest.mark.parametrize("params", [SINE, {**SINE, "reference_model": "sway_consistent", "measurement_delay": 0.2}])
+def test_restored_state_reproduces_outputs_bit_for_bit(core, params):
+    recorded = record(TRAJECTORIES["sine"], preset("proposed"), 12.0)
+    ctrl = core.controller(params, CHI0)
+    first = replay(ctrl, recorded[:60])
+    saved = ctrl.get_state()
+    rest = replay(ctrl, recorded[60:])
+    fresh = core.controller(params, CHI0)
+    fresh.set_state(saved)
+    np.testing.assert_array_equal(replay(fresh, recorded[60:]), rest)
+    ctrl.set_state(saved)  # a rollback of the same instance
+    np.testing.assert_array_equal(replay(ctrl, recorded[60:]), rest)
+    assert first.shape == (60, 2)
+
+
+def test_foreign_or_corrupt_state_is_refused(core):
+    ctrl = core.controller(SINE, CHI0)
+    ctrl.step(0.0, CHI0)
+    state = ctrl.get_state()
+    with pytest.raises(nc.CoreError, match="not one of this controller"):
+        core.controller({**SINE, "kappa": 1.005}, CHI0).set_state(state)
+    with pytest.raises(nc.CoreError, match="not one of this controller"):
+        ctrl.set_state(state[:-1])
+    corrupt = list(state)
+    corrupt[7 + 4] = 0.5  # the `latched` flag
+    with pytest.raises(nc.CoreError, match="latched"):
+        ctrl.set_state(corrupt)
+    corrupt = list(state)
+    corrupt[-1] = math.inf
+    with pytest.raises(nc.CoreError, match="invalid"):
+        ctrl.set_state(corrupt)
+    np.testing.assert_array_equal(ctrl.get_state(), state)  # unchanged by the refused loads
+
+
+@pytest.mark.parametrize("params, message", [
+    ({"kappa": 1.05}, "kappa = 1.05: eq. 21 has no positive-definite solution"),
+    ({"kappa": 1.0}, "kappa = 1.0: eq. 21 needs kappa > 1"),
+    ({"Np": 5, "Nc": 8}, "Nc = 8 > Np = 5"),
+    ({"Np": 101, "Nc": 10}, "Np = 101: the native controller takes Np <= 100"),
+    ({"sample_time": 0.0}, "sample_time = 0.0: must be a finite number > 0"),
+    ({"m22": -1.0}, "VesselParams.m22 = -1.0"),
+    ({"Q_y": math.nan}, "Q = \\(100.0, nan"),
+    ({"tau_min_u": 1.0}, "need tau_min < 0 < tau_max"),
+    ({"method": "method_IV"}, "method = 'method_IV' is unknown; use one of proposed, method_I, method_II, method_III"),
+    ({"reference_model": "exact"}, "reference_model = 'exact' is unknown"),
+    ({"trajectory_kind": "circle"}, "trajectory_kind = 'circle' is unknown"),
+    ({"trajectory_kind": "waypoints"}, "needs trajectory_file"),
+    ({"trajectory_kind": "waypoints", "trajectory_file": "no/such.csv"}, "trajectory_file = 'no/such.csv' cannot be read"),
+    ({"trajectory_speed": math.inf}, "trajectory_speed = inf is not finite"),
+    ({"reference_model": "sway_consistent", "m22": 20.0}, "needs m22 > m11"),
+])
+def test_bad_parameter_is_refused_with_its_name(core, params, message):
+    with pytest.raises(nc.CoreError, match=message):
+        core.controller({**SINE, **params}, CHI0)
+
+
+def test_non_finite_measurement_is_refused(core):
+    ctrl = core.controller(SINE, CHI0)
+    with pytest.raises(nc.CoreError, match="measured_state = .*nan"):
+        ctrl.step(0.0, (0.0, 0.0, math.nan, 0.0, 0.0, 0.0))
+
+
+# -- the terminal cost's linear algebra against scipy ------------------------------------------------
+def _doubles(values):
+    flat = np.ascontiguousarray(values, dtype=float).ravel()
+    return (ctypes.c_double * len(flat))(*flat)
+
+
+@pytest.mark.parametrize("u, r", [(0.1, 0.0), (0.5, 0.05), (1.2, -0.2)])
+def test_dare_gain_eq21_and_kappa_limit_agree_with_scipy(core, u, r):
+    cost = TerminalCost(VesselParams(), 0.1, (100.0,) * 6, (1.0, 1.0), 1.01, 0.1, 0.05, 0.02)
+    At, Bt = cost.system(u, r, 0.0)
+    Qhat, R = cost.Qhat, cost.R
+    lib = core.lib
+    X = _doubles(np.zeros((8, 8)))
+    assert lib.usvc_dare(_doubles(At), _doubles(Bt), _doubles(Qhat), _doubles(R), X) == 0
+    X_ref = sla.solve_discrete_are(At, Bt, Qhat, R)
+    np.testing.assert_allclose(np.array(X[:]).reshape(8, 8), X_ref, rtol=1e-9, atol=1e-9 * np.abs(X_ref).max())
+    K = _doubles(np.zeros((2, 8)))
+    assert lib.usvc_lqr_gain(_doubles(At), _doubles(Bt), _doubles(Qhat), _doubles(R), K) == 0
+    K_ref = lqr_gain(At, Bt, Qhat, R)
+    np.testing.assert_allclose(np.array(K[:]).reshape(2, 8), K_ref, rtol=1e-9, atol=1e-12)
+    P, work = _doubles(np.zeros((8, 8))), _doubles(np.zeros(64 * 64))
+    assert lib.usvc_lyapunov_terminal(_doubles(At), _doubles(Bt), K, _doubles(Qhat), _doubles(R),
+                                      ctypes.c_double(1.01), P, work) == 0
+    P_ref = lyapunov_terminal(At, Bt, K_ref, Qhat, R, 1.01)
+    P_sci = sla.solve_discrete_lyapunov(1.01 * (At + Bt @ K_ref).T, Qhat + K_ref.T @ R @ K_ref)
+    scale = 1e-10 * np.abs(P_ref).max()  # the couplings that vanish by symmetry are round-off in scipy's
+    np.testing.assert_allclose(np.array(P[:]).reshape(8, 8), P_ref, rtol=1e-8, atol=scale)
+    np.testing.assert_allclose(P_ref, P_sci, rtol=1e-8, atol=scale)
+    lib.usvc_kappa_limit.restype = ctypes.c_double
+    limit = lib.usvc_kappa_limit(_doubles(At), _doubles(Bt), K)
+    assert limit == pytest.approx(kappa_limit(At, Bt, K_ref), rel=1e-12)
+    beyond = 1.001 * limit  # eq. 21 has no positive-definite solution beyond the window
+    assert lib.usvc_lyapunov_terminal(_doubles(At), _doubles(Bt), K, _doubles(Qhat), _doubles(R),
+                                      ctypes.c_double(beyond), P, work) == -1
+
+
+# -- waypoints: the spline against scipy -----------------------------------------------------------
+def test_waypoint_spline_agrees_with_scipy_to_the_third_derivative(core, tmp_path):
+    rng = np.random.default_rng(3)
+    t = np.cumsum(rng.uniform(2.0, 6.0, 25))
+    x, y = 0.5 * t + rng.normal(0, 1.0, 25), 3.0 * np.sin(0.1 * t) + rng.normal(0, 0.5, 25)
+    path = tmp_path / "route.csv"
+    path.write_text("t, x ,y\n" + "\n".join(f"{float(a)!r},{float(b)!r}, {float(c)!r}" for a, b, c in zip(t, x, y)) + "\n\n")
+    python = tr.waypoints_from_csv(path)
+    spline = make_interp_spline(t, np.column_stack([x, y]), k=5)
+    native = core.controller({**SINE, "trajectory_kind": "waypoints", "trajectory_file": str(path)}, CHI0)
+    samples = np.concatenate([np.linspace(t[0] - 1.0, t[-1] + 1.0, 400), t])
+    c_eval = _spline_evaluator(core, path)
+    for s in samples:
+        ours, ref = c_eval(s), python.evaluate(s)
+        scale = np.abs(np.array([spline(np.clip(s, t[0], t[-1]), nu=n) for n in range(4)])).max(axis=1, keepdims=True)
+        np.testing.assert_allclose(ours, ref, rtol=0, atol=1e-9 * max(1.0, float(scale.max())))
+    assert native.step(t[0], CHI0).qp_status == 0
+
+
+def _spline_evaluator(core, path):
+    class Spline(ctypes.Structure):
+        _fields_ = [("n", ctypes.c_int), ("knots", ctypes.c_void_p), ("coef", ctypes.c_void_p * 4),
+                    ("t_start", ctypes.c_double), ("t_end", ctypes.c_double)]
+
+    spline, message = Spline(), ctypes.create_string_buffer(512)
+    assert core.lib.usvc_spline_from_csv(ctypes.byref(spline), str(path).encode(), message, 512) == 0, message.value
+
+    def evaluate(t):
+        out = (ctypes.c_double * 8)()
+        core.lib.usvc_spline_evaluate(ctypes.byref(spline), ctypes.c_double(t), out)
+        return np.array(out[:]).reshape(4, 2)
+
+    return evaluate
+
+
+@pytest.mark.parametrize("text, message", [
+    ("a,b,c\n1,2,3\n", "header is 'a,b,c', expected exactly t,x,y"),
+    ("t,x,y\n", "no waypoint rows after the header"),
+    ("t,x,y\n0,0,0\n1,1\n", "data row 1 .* does not hold three numbers"),
+    ("t,x,y\n" + "".join(f"{i},{i},0\n" for i in range(5)), "5 rows given, a quintic spline needs at least 6"),
+    ("t,x,y\n" + "".join(f"{i % 4},{i},0\n" for i in range(8)), "row 4: t = 0 is not after row 3"),
+    ("t,x,y\n" + "".join(f"{i},{'nan' if i == 2 else i},0\n" for i in range(8)), "row 2: .* is not finite"),
+])
+def test_bad_waypoint_file_is_refused_with_the_problem(core, tmp_path, text, message):
+    path = tmp_path / "bad.csv"
+    path.write_text(text)
+    with pytest.raises(nc.CoreError, match=message):
+        core.controller({**SINE, "trajectory_kind": "waypoints", "trajectory_file": str(path)}, CHI0)
+
+
+def test_waypoint_commands_match_the_python_controller(core, tmp_path):
+    t = np.linspace(0.0, 40.0, 11)
+    path = tmp_path / "route.csv"
+    path.write_text("t,x,y\n" + "".join(f"{float(a)!r},{float(0.5 * a)!r},{float(3.0 + 2.0 * np.sin(0.1 * a))!r}\n" for a in t))
+    recorded = record(tr.waypoints_from_csv(path), preset("proposed"), 20.0)
+    native = core.controller({"trajectory_kind": "waypoints", "trajectory_file": str(path)}, CHI0)
+    assert relative_error(replay(native, recorded), np.array([tau for *_, tau in recorded])) < RTOL
