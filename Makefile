@@ -8,7 +8,7 @@ FMUS   := $(FMU_DIR)/USVPlant.fmu $(FMU_DIR)/USVController.fmu
 FMU_SOURCES := $(wildcard fmus/*.py controller/*.py) pyproject.toml
 NATIVE_MODELS := $(patsubst fmus/native/models/%/model.py,%,$(wildcard fmus/native/models/*/model.py))
 NATIVE_FMUS := $(foreach v,fmi2 fmi3,$(foreach m,$(NATIVE_MODELS),$(FMU_DIR)/native/$(v)/$(m).fmu))
-NATIVE_SOURCES := $(shell find fmus/native -name '*.[ch]' -o -name '*.py') $(wildcard fmus/*.py)
+NATIVE_SOURCES := $(shell find fmus/native -name '*.[ch]' -o -name '*.py') $(wildcard fmus/*.py controller/*.py)
 
 .PHONY: all venv fmus demo test bench clean
 

@@ -42,15 +42,19 @@ VERSION_FILES = {
     2: ("fmi2.c", "fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h"),
     3: ("fmi3.c", "fmi3Functions.h", "fmi3FunctionTypes.h", "fmi3PlatformTypes.h"),
 }
-CFLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-fPIC", "-shared", "-fvisibility=hidden",
-          "-Wl,--no-undefined", "-Wl,--as-needed")
+# -ffp-contract=off: no fused multiply-add, so that every platform rounds as x86-64 does
+CODEGEN = ("-std=c99", "-O2", "-fPIC", "-fvisibility=hidden", "-ffp-contract=off")
+CFLAGS = (*CODEGEN, "-Wall", "-Wextra", "-Werror", "-shared", "-Wl,--no-undefined", "-Wl,--as-needed")
+THIRD_PARTY_FLAGS = (*CODEGEN, "-w")  # a model's third-party sources compile as they come
 LIBS = ("-lm",)
 
 
 @dataclass(frozen=True)
 class NativeModel:
     """A model directory (default fmus/native/models/<name>/): model.py, which defines
-    MODEL = ModelSpec(...), and the model's C files."""
+    MODEL = ModelSpec(...), and the model's C files. model.py may also define
+    `extra_sources()` -> {file name: bytes} (generated files, third-party code) for sources/,
+    and THIRD_PARTY, the names of those C files that are compiled without -Werror."""
 
     name: str
     where: Path | None = None
@@ -59,19 +63,29 @@ class NativeModel:
     def directory(self) -> Path:
         return self.where or NATIVE / "models" / self.name
 
-    def spec(self) -> ModelSpec:
+    def module(self):
         if self.where is None:
-            return importlib.import_module(f"fmus.native.models.{self.name}.model").MODEL
+            return importlib.import_module(f"fmus.native.models.{self.name}.model")
         loader = importlib.util.spec_from_file_location(f"_native_model_{self.name}", self.directory / "model.py")
         module = importlib.util.module_from_spec(loader)
         loader.loader.exec_module(module)
-        return module.MODEL
+        return module
+
+    def spec(self) -> ModelSpec:
+        return self.module().MODEL
 
     def sources(self) -> list[Path]:
         return sorted(p for p in self.directory.iterdir() if p.suffix in (".c", ".h"))
 
+    def extra_sources(self) -> dict[str, bytes]:
+        extra = getattr(self.module(), "extra_sources", None)
+        return extra() if extra else {}
 
-MODELS = (NativeModel("USVPlant"),)
+    def third_party(self) -> frozenset[str]:
+        return frozenset(getattr(self.module(), "THIRD_PARTY", ()))
+
+
+MODELS = (NativeModel("USVPlant"), NativeModel("USVController"))
 BY_NAME = {m.name: m for m in MODELS}
 
 
@@ -95,6 +109,10 @@ def _files(model: NativeModel, fmi_version: int) -> dict[str, bytes]:
         if path.name in files:
             raise RuntimeError(f"{path}: a model file may not be named like a file of the generic layer")
         files[path.name] = path.read_bytes()
+    for name, content in model.extra_sources().items():
+        if name in files:
+            raise RuntimeError(f"{model.name}: extra source {name} clashes with a file of the model or the generic layer")
+        files[name] = content
     return files
 
 
@@ -137,12 +155,15 @@ def build_one(model: NativeModel, fmi_version: int, out: Path) -> Path:
         (stage / "modelDescription.xml").write_text(description)
         binary = stage / "binaries" / platform_directory(fmi_version) / f"{model.name}.so"
         binary.parent.mkdir(parents=True)
-        command = [compiler(), *CFLAGS, "-I", str(stage / "sources"), "-o", str(binary),
-                   *(str(stage / "sources" / n) for n in names if n.endswith(".c")), *LIBS]
-        result = subprocess.run(command, capture_output=True, text=True)
-        if result.returncode != 0:
-            raise RuntimeError(f"compiling {model.name} (FMI {fmi_version}) failed:\n{' '.join(command)}\n"
-                               f"{result.stdout}{result.stderr}")
+        third_party = model.third_party()
+        objects = []
+        for name in (n for n in names if n.endswith(".c") and n in third_party):
+            objects.append(str(Path(tmp) / f"{name[:-2]}.o"))
+            _compile([compiler(), *THIRD_PARTY_FLAGS, "-I", str(stage / "sources"), "-c",
+                      str(stage / "sources" / name), "-o", objects[-1]], model, fmi_version)
+        _compile([compiler(), *CFLAGS, "-I", str(stage / "sources"), "-o", str(binary),
+                  *(str(stage / "sources" / n) for n in names if n.endswith(".c") and n not in third_party),
+                  *objects, *LIBS], model, fmi_version)
         fmu = Path(tmp) / f"{model.name}.fmu"
         with zipfile.ZipFile(fmu, "w", zipfile.ZIP_DEFLATED) as archive:
             for path in sorted(stage.rglob("*")):
@@ -155,6 +176,13 @@ def build_one(model: NativeModel, fmi_version: int, out: Path) -> Path:
         shutil.copy2(fmu, part)
         os.replace(part, target)  # readers never see half an FMU
     return target
+
+
+def _compile(command: list[str], model: NativeModel, fmi_version: int) -> None:
+    result = subprocess.run(command, capture_output=True, text=True)
+    if result.returncode != 0:
+        raise RuntimeError(f"compiling {model.name} (FMI {fmi_version}) failed:\n{' '.join(command)}\n"
+                           f"{result.stdout}{result.stderr}")
 
 
 def is_current(fmu: Path, token: str) -> bool:

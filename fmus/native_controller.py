@@ -1,18 +1,20 @@
-"""Sources and compilation of the native USVController (C, fmus/native/controller/).
+"""Sources and compilation of the native USVController's core (C, fmus/native/models/USVController/).
 
-The controller's C sources, OSQP's C sources as the installed osqp package ships them
-(osqp/codegen/codegen_src: nothing is downloaded) and the parameter table generated from the
-Python FMU (fmus/controller_table.py) are staged into one directory tree, which is compiled
-with the system C compiler and also goes into the FMU's sources/:
-
-    controller/   our sources (C99, compiled with -Wall -Wextra -Werror)
-    osqp/         OSQP's src/ and inc/ with our osqp_configure.h, amd.h, polish.h
-    generated/    usvc_parameters.h, usvc_parameters.c
+The model directory holds the controller in C (usvc.h: pure C, no FMI) and its FMI hooks
+(usv_controller.c, for fmus/native_build.py). Around them come OSQP's C sources as the
+installed osqp package ships them (osqp/codegen/codegen_src: nothing is downloaded) and the
+parameter table generated from the Python FMU (fmus/controller_table.py); all are staged flat,
+as in the FMU's sources/.
 
 OSQP is compiled in its full mode (osqp_setup allocates): every controller instance sets its
-solvers up at initialisation and afterwards only updates them in place. The package lacks two
-files of that mode, the AMD ordering and solution polishing; fmus/native/controller/osqp/
-supplies a minimum-degree ordering and a polish() that refuses (polishing is never enabled).
+solvers up at initialisation and afterwards only updates them in place, so instances never
+share a workspace (the generated embedded code would keep one in static globals). The package
+lacks two files of that mode, SuiteSparse's AMD ordering and solution polishing; the model's
+osqp/ directory supplies a minimum-degree ordering and a polish() that refuses (polishing is
+never enabled).
+
+`shared_library` compiles the core alone (no FMI) for the tests and benchmarks, which drive it
+through `Core` (ctypes).
 """
 from __future__ import annotations
 
@@ -29,10 +31,12 @@ from pathlib import Path
 from . import controller_table
 
 HERE = Path(__file__).resolve().parent
-SOURCE = HERE / "native" / "controller"
-# -ffp-contract=off: no fused multiply-add, so that every platform rounds as x86-64 does
+MODEL_DIR = HERE / "native" / "models" / "USVController"
+FMU_HOOKS = "usv_controller.c"  # the model's FMI hooks: not part of the core
+# -ffp-contract=off: no fused multiply-add, so that every platform rounds alike
 CFLAGS = ["-std=c99", "-O2", "-fPIC", "-ffp-contract=off"]
-WARNINGS = ["-Wall", "-Wextra", "-Werror"]  # on our code; OSQP's own sources are compiled as they come
+WARNINGS = ["-Wall", "-Wextra", "-Werror"]  # our code; OSQP's own sources are compiled as they come
+THIRD_PARTY_FLAGS = ["-w"]
 
 
 def osqp_sources() -> Path:
@@ -46,49 +50,51 @@ def osqp_sources() -> Path:
     return root
 
 
-def stage(dest: Path) -> Path:
-    """Stage the whole source tree of the native controller into dest (created); returns dest."""
-    dest.mkdir(parents=True, exist_ok=True)
-    shutil.copytree(SOURCE, dest / "controller", dirs_exist_ok=True, ignore=shutil.ignore_patterns("osqp"))
-    osqp = osqp_sources()
-    for part in ("src", "inc"):
-        shutil.copytree(osqp / part, dest / "osqp" / part, dirs_exist_ok=True)
-    for name in os.listdir(SOURCE / "osqp"):
-        shutil.copy2(SOURCE / "osqp" / name, dest / "osqp" / name)
-    controller_table.write_c(dest / "generated")
-    return dest
+def osqp_files() -> dict[str, bytes]:
+    """OSQP's sources and headers from the package, flat, and the model's osqp/ supplements."""
+    root = osqp_sources()
+    paths = sorted((root / "src").glob("*.c")) + sorted((root / "inc").rglob("*.h"))
+    files = {p.name: p.read_bytes() for p in paths}
+    files.update({p.name: p.read_bytes() for p in sorted((MODEL_DIR / "osqp").iterdir()) if p.suffix in (".c", ".h")})
+    return files
 
 
-def includes(root: Path) -> list[str]:
-    """-I options for a staged tree."""
-    return [f"-I{root / d}" for d in ("controller", "osqp", "osqp/inc/public", "osqp/inc/private", "generated")]
+def third_party() -> frozenset[str]:
+    """Names of the C files that come from the osqp package (compiled without our -Werror)."""
+    return frozenset(p.name for p in (osqp_sources() / "src").glob("*.c"))
 
 
-def c_files(root: Path) -> tuple[list[Path], list[Path]]:
-    """(our C files, OSQP's C files) of a staged tree."""
-    ours = sorted((root / "controller").glob("*.c")) + sorted((root / "generated").glob("*.c"))
-    osqp = sorted((root / "osqp" / "src").glob("*.c")) + sorted((root / "osqp").glob("*.c"))
-    return ours, osqp
+def core_files() -> dict[str, bytes]:
+    """{name: content} of every file of the core: the model directory without its FMI hooks,
+    OSQP, and the generated parameter table."""
+    files = {p.name: p.read_bytes() for p in sorted(MODEL_DIR.iterdir())
+             if p.suffix in (".c", ".h") and p.name != FMU_HOOKS}
+    files.update(osqp_files())
+    files.update({name: text.encode() for name, text in controller_table.c_files().items()})
+    return files
 
 
-def compile_objects(root: Path, out: Path, cc: str = "cc", extra: tuple[str, ...] = ()) -> list[Path]:
-    """Compile every C file of the staged tree `root` into objects in out (in parallel); their paths."""
-    out.mkdir(parents=True, exist_ok=True)
-    ours, osqp = c_files(root)
+def compile_objects(files: dict[str, bytes], root: Path, cc: str = "cc", extra: tuple[str, ...] = ()) -> list[Path]:
+    """Write `files` flat into root/src and compile each C file into root/obj (in parallel)."""
+    src, obj = root / "src", root / "obj"
+    for directory in (src, obj):
+        directory.mkdir(parents=True, exist_ok=True)
+    for name, content in files.items():
+        (src / name).write_bytes(content)
+    relaxed = third_party()
     jobs = []
-    for files, flags in ((ours, WARNINGS), (osqp, ["-w"])):
-        for src in files:
-            obj = out / f"{src.parent.name}_{src.stem}.o"
-            jobs.append((obj, [cc, *CFLAGS, *flags, *extra, *includes(root), "-c", str(src), "-o", str(obj)]))
+    for name in sorted(n for n in files if n.endswith(".c")):
+        flags = THIRD_PARTY_FLAGS if name in relaxed else WARNINGS
+        target = obj / f"{name[:-2]}.o"
+        jobs.append((target, [cc, *CFLAGS, *flags, *extra, f"-I{src}", "-c", str(src / name), "-o", str(target)]))
     with ThreadPoolExecutor(max_workers=os.cpu_count() or 2) as pool:
         list(pool.map(_run, [command for _, command in jobs]))
-    return [obj for obj, _ in jobs]
+    return [target for target, _ in jobs]
 
 
 def shared_library(dest: Path, cc: str = "cc") -> Path:
-    """Stage and compile the controller core into dest/libusvc.so (for tests and the native host)."""
-    root = stage(dest / "src")
-    objects = compile_objects(root, dest / "obj", cc)
+    """Compile the controller core into dest/libusvc.so (for tests, benchmarks and native hosts)."""
+    objects = compile_objects(core_files(), dest, cc)
     library = dest / "libusvc.so"
     _run([cc, "-shared", "-o", str(library), *map(str, objects), "-lm"])
     return library
@@ -97,7 +103,31 @@ def shared_library(dest: Path, cc: str = "cc") -> Path:
 def _run(command: list[str]) -> None:
     result = subprocess.run(command, capture_output=True, text=True)
     if result.returncode != 0:
-        raise RuntimeError(f"{' '.join(command[:1])} failed:\n{' '.join(command)}\n{result.stderr}")
+        raise RuntimeError(f"{command[0]} failed:\n{' '.join(command)}\n{result.stderr}")
+
+
+def source_hash() -> str:
+    """First 10 hex digits of the SHA-256 of everything a build of the core depends on."""
+    digest = hashlib.sha256()
+    repo = HERE.parent
+    for path in sorted((repo / "controller").glob("*.py")) + [HERE / n for n in (
+            "_fmi.py", "controller_fmu.py", "controller_table.py", "native_controller.py")]:
+        digest.update(path.relative_to(repo).as_posix().encode() + b"\0" + path.read_bytes())
+    for name, content in sorted(core_files().items()):
+        digest.update(name.encode() + b"\0" + content)
+    return digest.hexdigest()[:10]
+
+
+def ensure_shared_library(out: Path) -> Path:
+    """out/<hash>/libusvc.so, built unless current; safe from several processes at once."""
+    out.mkdir(parents=True, exist_ok=True)
+    target = out / source_hash()
+    with open(out / ".build.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not (target / "libusvc.so").is_file():
+            shutil.rmtree(target, ignore_errors=True)
+            shared_library(target)
+    return target / "libusvc.so"
 
 
 # -- ctypes binding of the core (tests, benchmarks) ----------------------------------------------
@@ -138,6 +168,8 @@ class Core:
         lib.usvc_step.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.POINTER(ctypes.c_double),
                                   ctypes.POINTER(_Output), ctypes.c_char_p, ctypes.c_size_t]
         lib.usvc_free.argtypes = [ctypes.c_void_p]
+        lib.usvc_reset.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_double), ctypes.c_double,
+                                   ctypes.c_char_p, ctypes.c_size_t]
         lib.usvc_state_size.restype = ctypes.c_size_t
         lib.usvc_state_size.argtypes = [ctypes.c_void_p]
         lib.usvc_state_save.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_double)]
@@ -187,6 +219,12 @@ class CoreController:
             raise CoreError(self._message.value.decode())
         return self._out
 
+    def reset(self, chi0, t0: float) -> None:
+        """Back to a new controller's state, started from chi0 (6) at t0 (s)."""
+        state = (ctypes.c_double * 6)(*map(float, chi0))
+        if self.core.lib.usvc_reset(self.handle, state, float(t0), self._message, len(self._message)) != 0:
+            raise CoreError(self._message.value.decode())
+
     def get_state(self) -> list[float]:
         n = self.core.lib.usvc_state_size(self.handle)
         buffer = (ctypes.c_double * n)()
@@ -211,30 +249,3 @@ class CoreController:
     def __del__(self):
         self.close()
 
-
-def source_hash() -> str:
-    """First 10 hex digits of the SHA-256 of everything a build of the controller core depends on."""
-    digest = hashlib.sha256()
-    repo = HERE.parent
-    paths = sorted(SOURCE.rglob("*.[ch]")) + sorted((repo / "controller").glob("*.py"))
-    paths += [HERE / n for n in ("_fmi.py", "controller_fmu.py", "controller_table.py", "native_controller.py")]
-    for path in paths:
-        digest.update(path.relative_to(repo).as_posix().encode())
-        digest.update(path.read_bytes())
-    osqp = osqp_sources()
-    for path in sorted(osqp.rglob("*.[ch]")):
-        digest.update(path.relative_to(osqp).as_posix().encode())
-        digest.update(path.read_bytes())
-    return digest.hexdigest()[:10]
-
-
-def ensure_shared_library(out: Path) -> Path:
-    """out/<hash>/libusvc.so, built unless current; safe from several processes at once."""
-    out.mkdir(parents=True, exist_ok=True)
-    target = out / source_hash()
-    with open(out / ".build.lock", "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        if not (target / "libusvc.so").is_file():
-            shutil.rmtree(target, ignore_errors=True)
-            shared_library(target)
-    return target / "libusvc.so"

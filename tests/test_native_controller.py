@@ -131,6 +131,24 @@ def test_restored_state_reproduces_outputs_bit_for_bit(core, params):
     assert first.shape == (60, 2)
 
 
+def test_a_reset_controller_is_a_new_one(core):
+    recorded = record(TRAJECTORIES["sine"], preset("proposed"), 8.0)
+    used = core.controller(SINE, (3.0, 1.0, 0.5, 0.2, 0.0, 0.0), t0=2.0)
+    replay(used, recorded[:40])
+    used.reset(CHI0, 0.0)
+    np.testing.assert_array_equal(replay(used, recorded), replay(core.controller(SINE, CHI0), recorded))
+
+
+def test_a_parameter_the_native_controller_does_not_implement_is_refused_unless_at_its_default(tmp_path, monkeypatch):
+    from fmus import controller_table
+    monkeypatch.setattr(controller_table, "IMPLEMENTED_FIELDS", controller_table.IMPLEMENTED_FIELDS - {"slack_weight"})
+    core = nc.Core(nc.shared_library(tmp_path))
+    core.controller(SINE, CHI0)  # left at its default: accepted
+    with pytest.raises(nc.CoreError, match="parameter slack_weight is not implemented by the native controller; "
+                                           "leave it at its default or use the Python controller FMU"):
+        core.controller({**SINE, "slack_weight": 10.0}, CHI0)
+
+
 def test_foreign_or_corrupt_state_is_refused(core):
     ctrl = core.controller(SINE, CHI0)
     ctrl.step(0.0, CHI0)

@@ -283,10 +283,6 @@ usvc_controller *usvc_create(const usvc_parameters *params, const double chi0[6]
         goto fail;
     }
     if (validate(p, message, size) != 0) goto fail;
-    if (!all_finite(chi0, 6) || !isfinite(t0)) {
-        snprintf(message, size, "initial state or start time is not finite; pass a finite [x, y, psi, u, v, r]");
-        goto fail;
-    }
     const char *kind = p->trajectory_kind ? p->trajectory_kind : "";
     usvc_trajectory *tr = &c->trajectory;
     tr->speed = p->trajectory_speed;
@@ -321,11 +317,6 @@ usvc_controller *usvc_create(const usvc_parameters *params, const double chi0[6]
         goto fail;
     }
     c->compensation_sign = p->paper_printed_signs ? 1.0 : -1.0;
-    c->td = (usvc_differentiator){{chi0[0], chi0[1]}, {0.0, 0.0}, p->k_r, c->h};
-    usvc_observer_init(&c->observer, &c->vessel, p->observer_gains, c->h, chi0 + 3, p->paper_printed_signs);
-    usvc_terminal_init(&c->terminal, &c->vessel, c->h, p->Q, p->R, p->kappa, p->speed_floor,
-                       p->terminal_refresh_speed, p->terminal_refresh_yaw_rate);
-    c->sway = (usvc_sway){c->vessel, c->h, p->speed_floor, 0.0};
     usvc_mpc_setup setup = {.Np = p->Np, .Nc = p->Nc, .slack_weight = p->slack_weight, .eps = p->osqp_eps,
                             .max_iter = p->osqp_max_iter, .scaling = p->osqp_scaling};
     memcpy(setup.Q, p->Q, sizeof setup.Q);
@@ -342,15 +333,7 @@ usvc_controller *usvc_create(const usvc_parameters *params, const double chi0[6]
         snprintf(message, size, "out of memory for the delay buffer");
         goto fail;
     }
-    c->heading = chi0[2];
-    c->t_last = t0;
-    if (p->use_terminal_cost) {  /* a kappa outside eq. 21's window fails here, not mid-run */
-        double d[8];
-        usvc_trajectory_evaluate(tr, t0, d);
-        if (usvc_terminal_check(&c->terminal, p->speed_floor, 0.0, message, size) != 0
-            || usvc_terminal_check(&c->terminal, hypot(d[2], d[3]), 0.0, message, size) != 0)
-            goto fail;
-    }
+    if (usvc_reset(c, chi0, t0, message, size) != 0) goto fail;
     c->fingerprint = fingerprint(c, params);
     for (int i = 0; i < USVC_N_VARIABLES; i++)  /* strings are the caller's: none is kept */
         if (usvc_variables[i].type == USVC_STRING && usvc_variables[i].causality == USVC_PARAMETER)
@@ -359,6 +342,34 @@ usvc_controller *usvc_create(const usvc_parameters *params, const double chi0[6]
 fail:
     usvc_free(c);
     return NULL;
+}
+
+int usvc_reset(usvc_controller *c, const double chi0[6], double t0, char *message, size_t size) {
+    const usvc_parameters *p = &c->p;
+    if (!all_finite(chi0, 6) || !isfinite(t0)) {
+        snprintf(message, size, "initial state or start time is not finite; pass a finite [x, y, psi, u, v, r]");
+        return -1;
+    }
+    c->td = (usvc_differentiator){{chi0[0], chi0[1]}, {0.0, 0.0}, p->k_r, c->h};
+    c->latched = 0;
+    usvc_observer_init(&c->observer, &c->vessel, p->observer_gains, c->h, chi0 + 3, p->paper_printed_signs);
+    usvc_terminal_init(&c->terminal, &c->vessel, c->h, p->Q, p->R, p->kappa, p->speed_floor,
+                       p->terminal_refresh_speed, p->terminal_refresh_yaw_rate);
+    c->sway = (usvc_sway){c->vessel, c->h, p->speed_floor, 0.0};
+    usvc_mpc_reset(&c->mpc);
+    c->heading = chi0[2];
+    c->tau_err[0] = c->tau_err[1] = 0.0;
+    memset(c->applied, 0, (size_t)(2 * c->delay) * sizeof *c->applied);
+    c->samples = 0.0;
+    c->t_last = t0;
+    if (p->use_terminal_cost) {  /* a kappa outside eq. 21's window fails here, not mid-run */
+        double d[8];
+        usvc_trajectory_evaluate(&c->trajectory, t0, d);
+        if (usvc_terminal_check(&c->terminal, p->speed_floor, 0.0, message, size) != 0
+            || usvc_terminal_check(&c->terminal, hypot(d[2], d[3]), 0.0, message, size) != 0)
+            return -1;
+    }
+    return 0;
 }
 
 void usvc_free(usvc_controller *c) {

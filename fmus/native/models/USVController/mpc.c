@@ -96,6 +96,7 @@ static int qp_init(usvc_qp *qp, OSQPInt n, OSQPInt m, const unsigned char *p_mas
     settings.warm_starting = 1;
     settings.verbose = 0;
     settings.scaling = 0;  /* done here (equilibrate), as mpc.py does */
+    qp->rho_default = settings.rho;
     if (osqp_setup(&qp->solver, &qp->P, qp->qs, &qp->A, qp->ls, qp->us, m, n, &settings) != 0) {
         qp->solver = NULL;
         return -1;
@@ -287,6 +288,20 @@ done:
         usvc_mpc_free(mpc);
     }
     return status;
+}
+
+static void qp_reset(usvc_qp *qp) {
+    memset(qp->x, 0, (size_t)qp->n * sizeof *qp->x);
+    memset(qp->y, 0, (size_t)qp->m * sizeof *qp->y);
+    qp->rho = qp->rho_default;
+    qp->rho_pending = 1;
+}
+
+void usvc_mpc_reset(usvc_mpc *mpc) {
+    qp_reset(&mpc->qp_in);
+    qp_reset(&mpc->qp_full);
+    memset(mpc->plan, 0, (size_t)mpc->nu * sizeof *mpc->plan);
+    mpc->failures = 0;
 }
 
 void usvc_mpc_free(usvc_mpc *mpc) {

@@ -19,6 +19,7 @@ typedef struct {
     int *P_dense, *A_dense;    /* dense index row * n + col of each pattern entry */
     double *x, *y;             /* last solution, unscaled: the next warm start */
     double rho;                /* rho to restore before the next solve (rho_pending) */
+    double rho_default;        /* OSQP's default rho, the one set up with */
     int rho_pending;
     double *D, *E;             /* equilibration */
     double *Ps, *Ax, *Px, *qs, *ls, *us, *xw, *yw, *colmax;  /* work */
@@ -67,6 +68,9 @@ int usvc_mpc_init(usvc_mpc *mpc, const usvc_mpc_setup *setup, char *message, siz
 void usvc_mpc_solve(usvc_mpc *mpc, const double chi_err[6], const double tau_err_prev[2], const double Ad[36],
                     const double Bd[12], const double *P_terminal, const double tau_offset[2],
                     usvc_qp_result *result);
+
+/* Back to the state just after usvc_mpc_init: no plan, no warm start, OSQP's default rho. */
+void usvc_mpc_reset(usvc_mpc *mpc);
 
 void usvc_mpc_free(usvc_mpc *mpc);
 

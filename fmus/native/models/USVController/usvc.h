@@ -34,6 +34,11 @@ usvc_controller *usvc_create(const usvc_parameters *params, const double chi0[6]
 int usvc_step(usvc_controller *controller, double t, const double chi[6], usvc_output *out,
               char *message, size_t size);
 
+/* Back to the state just after usvc_create, from chi0 at t0 (as a new controller with the same
+ * parameters, without allocating). 0, or -1 with a message (chi0 not finite; kappa outside
+ * eq. 21's window at the trajectory's speed at t0). */
+int usvc_reset(usvc_controller *controller, const double chi0[6], double t0, char *message, size_t size);
+
 void usvc_free(usvc_controller *controller);
 
 /* The resolved sample time (s). */

@@ -1,0 +1,255 @@
+"""The native USVController FMU (FMI 2.0 and 3.0, build/fmus/native/fmi*/USVController.fmu) under fmpy:
+its interface is the Python controller FMU's, its closed loop gives the Python controller's
+metrics, instances are independent, FMU states restore exactly, bad input is an error."""
+from __future__ import annotations
+
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fmpy import extract, read_model_description
+from native_fmu import FMICallException, NativeInstance
+
+from fmus.build import ensure_built as ensure_python_built
+from fmus.native_build import ensure_built
+from orchestrator.runner import run_scenario
+from orchestrator.scenario import load_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+BUILD = ROOT / "build" / "fmus"
+SCENARIOS = ROOT / "scenarios"
+VERSIONS = (2, 3)
+STATE = ("x", "y", "psi", "u", "v", "r")
+LINE = dict(trajectory_kind="line", trajectory_speed=0.6, trajectory_slope=0.3, trajectory_offset=4.0)
+SINE = dict(trajectory_kind="sine", trajectory_speed=0.5, trajectory_amplitude=10.0, trajectory_wavenumber=0.1,
+            trajectory_offset=2.0)
+DISTURBANCE = dict(x0=-1.0, dist_u_bias=5.0, dist_u_amp=5.0, dist_u_omega=0.2, dist_v_bias=1.0, dist_v_amp=1.0,
+                   dist_v_omega=0.2, dist_r_bias=5.0, dist_r_amp=5.0, dist_r_omega=0.2)
+
+
+@pytest.fixture(scope="module")
+def fmus() -> dict[tuple[str, int], Path]:
+    return ensure_built(BUILD / "native", ["USVController", "USVPlant"])
+
+
+def controller(fmus, version=2, name="controller", **parameters) -> NativeInstance:
+    c = NativeInstance(fmus["USVController", version], name=name)
+    c.initialize(**parameters)
+    return c
+
+
+def closed_loop(fmus, version, steps, parameters, h=0.1, name="c"):
+    """The native controller with the native plant (Case I/II disturbance), Gauss-Seidel as the
+    master (controller first): the commands of every step (steps, 2)."""
+    c = controller(fmus, version, f"{name}_controller", **parameters)
+    p = NativeInstance(fmus["USVPlant", version], name=f"{name}_plant")
+    p.initialize(**DISTURBANCE)
+    try:
+        commands = []
+        for k in range(steps):
+            c.set(**dict(zip(STATE, p.get(*STATE))))
+            c.step(k * h, h)
+            tau = c.get("tau_u", "tau_r")
+            p.set(tau_u=tau[0], tau_r=tau[1])
+            p.step(k * h, h)
+            commands.append(tau)
+        return np.array(commands)
+    finally:
+        c.close()
+        p.close()
+
+
+# -- interface -------------------------------------------------------------------------------
+@pytest.mark.parametrize("version", VERSIONS)
+def test_every_variable_is_the_python_controllers(fmus, version):
+    python = read_model_description(str(ensure_python_built(BUILD, ["USVController"])["USVController"]))
+    native = read_model_description(str(fmus["USVController", version]))
+    types = {"Float64": "Real", "Int32": "Integer"}
+    ours = [v for v in native.modelVariables if v.name != "time"]
+    assert [v.name for v in ours] == [v.name for v in python.modelVariables]
+    for n, p in zip(ours, python.modelVariables):
+        assert (types.get(n.type, n.type), n.causality, n.variability, n.unit, n.description) == \
+               (p.type, p.causality, p.variability, p.unit, p.description), p.name
+        if p.causality == "parameter":
+            assert n.start == p.start, p.name
+    assert native.coSimulation is not None and native.modelExchange is None
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_binary_needs_only_libc_and_libm_and_holds_no_mutable_data_of_its_own(fmus, version):
+    [binary] = Path(extract(str(fmus["USVController", version]))).glob("binaries/*/USVController.so")
+    dynamic = subprocess.run(["readelf", "-dW", str(binary)], capture_output=True, text=True, check=True).stdout
+    needed = {line.split("[")[1].split("]")[0] for line in dynamic.splitlines() if "(NEEDED)" in line}
+    assert needed <= {"libc.so.6", "libm.so.6"}, needed
+    sections = subprocess.run(["readelf", "-SW", str(binary)], capture_output=True, text=True, check=True).stdout
+    names = {line.split("]")[0].split("[")[1].strip(): line.split("]")[1].split()[0]
+             for line in sections.splitlines() if line.strip().startswith("[") and "]" in line and line.split("]")[1].split()}
+    writable = {index for index, name in names.items()
+                if name == ".bss" or (name.startswith(".data") and not name.startswith(".data.rel.ro"))}
+    symbols = subprocess.run(["readelf", "-sW", str(binary)], capture_output=True, text=True, check=True).stdout
+    objects = {f[7] for f in (line.split() for line in symbols.splitlines()) if len(f) >= 8 and f[6] in writable}
+    # OSQP's two message tables are arrays of pointers (`const char *[]`), which C places in
+    # writable data; OSQP never writes them
+    assert objects <= {"completed.0", "__dso_handle", "__TMC_END__", "OSQP_ERROR_MESSAGE", "OSQP_STATUS_MESSAGE"}, objects
+
+
+# -- the closed loop -----------------------------------------------------------------------------
+@pytest.mark.parametrize("case, variant, stop", [("case1_line", "proposed", 40.0), ("case2_sine", "method_I", 30.0),
+                                                 ("case2_sine", "proposed_sway", 30.0),
+                                                 ("case2_hil", "proposed_delay_compensated", 65.0)])
+def test_closed_loop_through_fmpy_gives_the_python_controllers_metrics(fmus, case, variant, stop):
+    scenario = load_scenario(SCENARIOS / f"{case}.toml")
+    python = run_scenario(scenario, variant=variant, overrides={"stop_time": stop})
+    native = run_scenario(scenario.with_fmu("controller", str(fmus["USVController", 2])), variant=variant,
+                          overrides={"stop_time": stop})
+    assert python.status == native.status == "ok", native.error
+    for name in ("rms_position_error", "max_position_error", "mean_cross_track_error", "peak_tau_u", "peak_tau_r",
+                 "max_dtau_u", "max_dtau_r", "observer_rms_error_u", "observer_rms_error_r", "solver_failures"):
+        assert native.metrics[name] == pytest.approx(python.metrics[name], rel=5e-4, abs=1e-12), name  # 3 figures
+    for name in ("plant.x", "plant.y", "plant.psi", "controller.tau_u", "controller.tau_r"):
+        assert np.max(np.abs(native.outputs[name] - python.outputs[name])) < 1e-6, name
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_two_instances_side_by_side_give_their_solo_results(fmus, version):
+    solo = [closed_loop(fmus, version, 60, LINE, name="a"), closed_loop(fmus, version, 60, SINE, name="b")]
+    a, b = controller(fmus, version, "a", **LINE), controller(fmus, version, "b", **SINE)
+    plants = [NativeInstance(fmus["USVPlant", version], name=n) for n in ("pa", "pb")]
+    try:
+        for p in plants:
+            p.initialize(**DISTURBANCE)
+        together = [[], []]
+        for k in range(60):  # the two loops interleaved, step by step
+            for c, p, out in zip((a, b), plants, together):
+                c.set(**dict(zip(STATE, p.get(*STATE))))
+                c.step(k * 0.1, 0.1)
+                out.append(c.get("tau_u", "tau_r"))
+                p.set(tau_u=out[-1][0], tau_r=out[-1][1])
+                p.step(k * 0.1, 0.1)
+        assert np.array_equal(np.array(together[0]), solo[0]) and np.array_equal(np.array(together[1]), solo[1])
+        assert not np.array_equal(solo[0], solo[1])
+    finally:
+        for q in (a, b, *plants):
+            q.close()
+
+
+# -- sampling, errors ---------------------------------------------------------------------------
+def test_command_is_held_between_samples_of_a_shorter_communication_step(fmus):
+    c = controller(fmus, 2, **SINE, sample_time=0.2)
+    try:
+        c.set(x=-1.0)
+        held = []
+        for k in range(4):
+            c.step(k * 0.1, 0.1)
+            held.append(c.get("tau_u", "tau_r"))
+        assert held[0] == held[1] and held[2] == held[3] and held[1] != held[2]
+    finally:
+        c.close()
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_a_communication_step_longer_than_the_sample_time_is_a_discard_with_the_fix(fmus, version):
+    c = controller(fmus, version, **SINE)
+    try:
+        with pytest.raises(FMICallException):
+            c.step(0.0, 0.5)
+        assert any("longer than sample_time = 0.1 s; set sample_time >= the communication step" in m
+                   for _, m in c.messages)
+        c.step(0.0, 0.1)  # the instance still steps
+    finally:
+        c.close()
+
+
+@pytest.mark.parametrize("parameters, message", [
+    ({"kappa": 1.05}, "invalid parameter: kappa = 1.05: eq. 21 has no positive-definite solution"),
+    ({"method": "method_IV"}, "invalid parameter: method = 'method_IV' is unknown"),
+    ({"Np": 5, "Nc": 8}, "invalid parameter: Nc = 8 > Np = 5"),
+    ({"trajectory_kind": "waypoints", "trajectory_file": "no/such.csv"}, "trajectory_file = 'no/such.csv' cannot be read"),
+])
+def test_an_invalid_parameter_fails_initialisation_naming_it(fmus, parameters, message):
+    c = NativeInstance(fmus["USVController", 2])
+    try:
+        with pytest.raises(FMICallException):
+            c.initialize(**{**SINE, **parameters})
+        assert any(message in m for m in c.errors()), c.errors()
+    finally:
+        c.close()
+
+
+def test_a_fixed_parameter_set_after_initialisation_is_rejected(fmus):
+    c = controller(fmus, 2, **SINE)
+    try:
+        with pytest.raises(FMICallException):
+            c.set(kappa=1.005)
+        assert c.get("kappa") == [1.01]
+    finally:
+        c.close()
+
+
+def test_an_unsolved_qp_is_a_warning_naming_its_status_and_the_fallback(fmus):
+    c = controller(fmus, 2, **SINE, osqp_max_iter=10, osqp_eps=1e-12)
+    try:
+        c.set(x=-1.0)
+        statuses = []
+        for k in range(3):
+            c.step(0.1 * k, 0.1)
+            statuses += c.get("solver_status")
+        assert 7 in statuses  # OSQP_MAX_ITER_REACHED
+        assert any(s == "WARNING" and "maximum iterations reached (OSQP status 7); applied the fallback increment" in m
+                   for s, m in c.messages), c.messages
+    finally:
+        c.close()
+
+
+# -- FMU states ---------------------------------------------------------------------------------
+@pytest.mark.parametrize("version", VERSIONS)
+def test_a_restored_state_continues_exactly_also_in_another_instance(fmus, version):
+    c = controller(fmus, version, **SINE)
+    other = controller(fmus, version, "other", **SINE)
+    fresh = NativeInstance(fmus["USVController", version], name="fresh")  # not initialised yet
+    measured = [(-1.0 + 0.05 * k, 0.1 * k, 0.01 * k, 0.02 * k, 0.0, 0.001 * k) for k in range(40)]
+    try:
+        def run(q, ks):
+            out = []
+            for k in ks:
+                q.set(**dict(zip(STATE, measured[k])))
+                q.step(k * 0.1, 0.1)
+                out.append(q.get("tau_u", "tau_r", "tau_du_hat", "psi_ref"))
+            return out
+
+        run(c, range(20))
+        data = c.fmu.serializeFMUState(c.fmu.getFMUState())
+        first = run(c, range(20, 40))
+        deserialize = "deserializeFMUState" if version == 3 else "deSerializeFMUstate"
+        for q in (c, other, fresh):
+            q.fmu.setFMUState(getattr(q.fmu, deserialize)(data))
+            assert run(q, range(20, 40)) == first
+    finally:
+        for q in (c, other, fresh):
+            q.close()
+
+
+def test_a_state_of_an_instance_with_other_parameters_or_damaged_is_refused(fmus):
+    c = controller(fmus, 2, **SINE)
+    other = controller(fmus, 2, "other", **SINE, kappa=1.005)
+    try:
+        c.set(x=-1.0)
+        c.step(0.0, 0.1)
+        good = c.fmu.serializeFMUstate(c.fmu.getFMUstate())
+        with pytest.raises(FMICallException):
+            other.fmu.setFMUstate(other.fmu.deSerializeFMUstate(good))
+        assert any("restore a state saved by an instance with the same parameters" in m for m in other.errors())
+        assert other.get("kappa") == [1.005]  # unchanged
+        import struct
+        import zlib
+        damaged = bytearray(good)
+        damaged[-12:-4] = struct.pack("<d", float("inf"))  # the controller state's last value
+        damaged[-4:] = struct.pack("<I", zlib.crc32(bytes(damaged[:-4])))
+        with pytest.raises(FMICallException):
+            c.fmu.setFMUstate(c.fmu.deSerializeFMUstate(bytes(damaged)))
+        assert any("the controller state holds an invalid" in m for m in c.errors()), c.errors()
+        c.step(0.1, 0.1)  # the instance still works
+    finally:
+        c.close()
+        other.close()
