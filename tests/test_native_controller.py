@@ -216,7 +216,7 @@ def test_dare_gain_eq21_and_kappa_limit_agree_with_scipy(core, u, r):
     assert lib.usvc_lqr_gain(_doubles(At), _doubles(Bt), _doubles(Qhat), _doubles(R), K) == 0
     K_ref = lqr_gain(At, Bt, Qhat, R)
     np.testing.assert_allclose(np.array(K[:]).reshape(2, 8), K_ref, rtol=1e-9, atol=1e-12)
-    P, work = _doubles(np.zeros((8, 8))), _doubles(np.zeros(64 * 64))
+    P, work = _doubles(np.zeros((8, 8))), _doubles(np.zeros(36 * 36))
     assert lib.usvc_lyapunov_terminal(_doubles(At), _doubles(Bt), K, _doubles(Qhat), _doubles(R),
                                       ctypes.c_double(1.01), P, work) == 0
     P_ref = lyapunov_terminal(At, Bt, K_ref, Qhat, R, 1.01)

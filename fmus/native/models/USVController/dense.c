@@ -1,26 +1,8 @@
-/* dense.h: plain loops; sizes are at most 64. */
+/* dense.h: plain loops; sizes are at most 36. */
 #include <math.h>
 #include <string.h>
 
 #include "dense.h"
-
-void usvc_matmul(int n, int m, int p, const double *A, const double *B, double *C) {
-    for (int i = 0; i < n; i++)
-        for (int j = 0; j < p; j++) {
-            double s = 0.0;
-            for (int k = 0; k < m; k++) s += A[i * m + k] * B[k * p + j];
-            C[i * p + j] = s;
-        }
-}
-
-void usvc_matmul_tn(int n, int m, int p, const double *A, const double *B, double *C) {
-    for (int i = 0; i < n; i++)
-        for (int j = 0; j < p; j++) {
-            double s = 0.0;
-            for (int k = 0; k < m; k++) s += A[k * n + i] * B[k * p + j];
-            C[i * p + j] = s;
-        }
-}
 
 int usvc_lu_factor(int n, double *A, int *piv) {
     for (int j = 0; j < n; j++) {
@@ -54,17 +36,18 @@ void usvc_lu_solve(int n, const double *LU, const int *piv, double *B, int nrhs)
                 B[j * nrhs + c] = B[piv[j] * nrhs + c];
                 B[piv[j] * nrhs + c] = t;
             }
-    for (int c = 0; c < nrhs; c++) {
-        for (int i = 1; i < n; i++) {
-            double s = B[i * nrhs + c];
-            for (int k = 0; k < i; k++) s -= LU[i * n + k] * B[k * nrhs + c];
-            B[i * nrhs + c] = s;
+    for (int i = 1; i < n; i++)  /* row-wise: each update runs over the right-hand sides */
+        for (int k = 0; k < i; k++) {
+            double f = LU[i * n + k];
+            for (int c = 0; c < nrhs; c++) B[i * nrhs + c] -= f * B[k * nrhs + c];
         }
-        for (int i = n - 1; i >= 0; i--) {
-            double s = B[i * nrhs + c];
-            for (int k = i + 1; k < n; k++) s -= LU[i * n + k] * B[k * nrhs + c];
-            B[i * nrhs + c] = s / LU[i * n + i];
+    for (int i = n - 1; i >= 0; i--) {
+        for (int k = i + 1; k < n; k++) {
+            double f = LU[i * n + k];
+            for (int c = 0; c < nrhs; c++) B[i * nrhs + c] -= f * B[k * nrhs + c];
         }
+        double d = LU[i * n + i];
+        for (int c = 0; c < nrhs; c++) B[i * nrhs + c] /= d;
     }
 }
 

@@ -219,9 +219,9 @@ int usvc_mpc_init(usvc_mpc *mpc, const usvc_mpc_setup *s, char *message, size_t 
     int n = mpc->n_full, m = mpc->m_full;
     for (int i = 0; i < NX; i++) mpc->q_diag[i] = s->Q[i];
     mpc->seq = zalloc((size_t)Np * NXI * 3, sizeof *mpc->seq);
-    mpc->Gamma = zalloc((size_t)NXI * Np * nu, sizeof *mpc->Gamma);
+    mpc->GammaT = zalloc((size_t)NXI * Np * nu, sizeof *mpc->GammaT);
     mpc->X0 = zalloc((size_t)NXI * Np, sizeof *mpc->X0);
-    mpc->QG = zalloc((size_t)NXI * Np * nu, sizeof *mpc->QG);
+    mpc->QGT = zalloc((size_t)NXI * Np * nu, sizeof *mpc->QGT);
     mpc->H = zalloc((size_t)nu * nu, sizeof *mpc->H);
     mpc->q = zalloc((size_t)nu, sizeof *mpc->q);
     mpc->A_in = zalloc((size_t)2 * nu * nu, sizeof *mpc->A_in);
@@ -235,7 +235,7 @@ int usvc_mpc_init(usvc_mpc *mpc, const usvc_mpc_setup *s, char *message, size_t 
     mpc->plan = zalloc((size_t)nu, sizeof *mpc->plan);
     unsigned char *p_mask = zalloc((size_t)n * n, 1), *a_mask = zalloc((size_t)m * n, 1);
     int status = -1;
-    if (!mpc->seq || !mpc->Gamma || !mpc->X0 || !mpc->QG || !mpc->H || !mpc->q || !mpc->A_in || !mpc->l_in
+    if (!mpc->seq || !mpc->GammaT || !mpc->X0 || !mpc->QGT || !mpc->H || !mpc->q || !mpc->A_in || !mpc->l_in
         || !mpc->u_in || !mpc->P_full || !mpc->q_full || !mpc->A_full || !mpc->l_full || !mpc->u_full
         || !mpc->plan || !p_mask || !a_mask)
         goto done;
@@ -307,7 +307,7 @@ void usvc_mpc_reset(usvc_mpc *mpc) {
 void usvc_mpc_free(usvc_mpc *mpc) {
     qp_free(&mpc->qp_in);
     qp_free(&mpc->qp_full);
-    free(mpc->seq); free(mpc->Gamma); free(mpc->X0); free(mpc->QG); free(mpc->H); free(mpc->q);
+    free(mpc->seq); free(mpc->GammaT); free(mpc->X0); free(mpc->QGT); free(mpc->H); free(mpc->q);
     free(mpc->A_in); free(mpc->l_in); free(mpc->u_in);
     free(mpc->P_full); free(mpc->q_full); free(mpc->A_full); free(mpc->l_full); free(mpc->u_full);
     free(mpc->plan);
@@ -351,31 +351,32 @@ static void build(usvc_mpc *mpc, const double chi_err[6], const double tau_err_p
             mpc->X0[row] = seq[(i * NXI + a) * 3];
             for (int j = 0; j < Nc; j++)
                 for (int b = 0; b < NU; b++)
-                    mpc->Gamma[row * nu + j * NU + b] = i >= j ? seq[((i - j) * NXI + a) * 3 + 1 + b] : 0.0;
+                    mpc->GammaT[(j * NU + b) * rows + row] = i >= j ? seq[((i - j) * NXI + a) * 3 + 1 + b] : 0.0;
         }
-    for (int row = 0; row < rows; row++)  /* Qbar Gamma; the last 8 rows P_terminal Gamma[-8:] */
-        for (int c = 0; c < nu; c++) mpc->QG[row * nu + c] = mpc->q_diag[row % NXI] * mpc->Gamma[row * nu + c];
-    if (P_terminal) {
-        const double *G = mpc->Gamma + (rows - NXI) * nu;
-        for (int a = 0; a < NXI; a++)
-            for (int c = 0; c < nu; c++) {
+    for (int c = 0; c < nu; c++) {  /* Qbar Gamma; the last 8 rows P_terminal Gamma[-8:] */
+        const double *g = mpc->GammaT + c * rows;
+        double *qg = mpc->QGT + c * rows;
+        for (int row = 0; row < rows; row++) qg[row] = mpc->q_diag[row % NXI] * g[row];
+        if (P_terminal)
+            for (int a = 0; a < NXI; a++) {
                 double v = 0.0;
-                for (int k = 0; k < NXI; k++) v += P_terminal[a * NXI + k] * G[k * nu + c];
-                mpc->QG[(rows - NXI + a) * nu + c] = v;
+                for (int k = 0; k < NXI; k++) v += P_terminal[a * NXI + k] * g[rows - NXI + k];
+                qg[rows - NXI + a] = v;
             }
     }
     for (int i = 0; i < nu; i++)  /* H = 2 (Gamma^T Qbar Gamma + Rbar); Gamma's block column j is 0 above step j */
         for (int j = i; j < nu; j++) {
-            int first = NXI * (j / NU);
+            const double *g = mpc->GammaT + i * rows, *qg = mpc->QGT + j * rows;
             double v = 0.0;
-            for (int row = first; row < rows; row++) v += mpc->Gamma[row * nu + i] * mpc->QG[row * nu + j];
+            for (int row = NXI * (j / NU); row < rows; row++) v += g[row] * qg[row];
             v *= 2.0;
             if (i == j) v += 2.0 * s->R[i % NU];
             mpc->H[i * nu + j] = mpc->H[j * nu + i] = v;
         }
     for (int c = 0; c < nu; c++) {  /* q = 2 (Qbar Gamma)^T Omega xi */
+        const double *qg = mpc->QGT + c * rows;
         double v = 0.0;
-        for (int row = NXI * (c / NU); row < rows; row++) v += mpc->QG[row * nu + c] * mpc->X0[row];
+        for (int row = NXI * (c / NU); row < rows; row++) v += qg[row] * mpc->X0[row];
         mpc->q[c] = 2.0 * v;
     }
     for (int b = 0; b < NU; b++) {  /* applied-input band, widened to what the dtau box reaches */
@@ -405,7 +406,8 @@ static int solve_full(usvc_mpc *mpc, int from_relaxation) {
     for (int i = 0; i < s->Np; i++)
         for (int a = 0; a < NX; a++) {
             int row = i * NXI + a, lo = 2 * nu + NX * i + a, hi = lo + nb;
-            for (int j = 0; j < nu; j++) mpc->A_full[lo * n + j] = mpc->A_full[hi * n + j] = mpc->Gamma[row * nu + j];
+            for (int j = 0; j < nu; j++)
+                mpc->A_full[lo * n + j] = mpc->A_full[hi * n + j] = mpc->GammaT[j * NXI * s->Np + row];
             mpc->l_full[lo] = s->chi_err_min[a] - mpc->X0[row];
             mpc->u_full[hi] = s->chi_err_max[a] - mpc->X0[row];
         }
@@ -431,7 +433,7 @@ void usvc_mpc_solve(usvc_mpc *mpc, const double chi_err[6], const double tau_err
             for (int a = 0; a < NX; a++) {
                 int row = i * NXI + a;
                 double v = 0.0;
-                for (int k = 0; k < nu; k++) v += mpc->Gamma[row * nu + k] * mpc->qp_in.x[k];
+                for (int k = 0; k < nu; k++) v += mpc->GammaT[k * NXI * s->Np + row] * mpc->qp_in.x[k];
                 v += mpc->X0[row];
                 if (v > s->chi_err_max[a] + BOUND_TOL || v < s->chi_err_min[a] - BOUND_TOL) {
                     r->state_bounds_active = 1;

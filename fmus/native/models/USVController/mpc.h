@@ -40,9 +40,9 @@ typedef struct {
     double q_diag[8];
     double At[64];
     double *seq;      /* (Np, 8, 3): A~^n [A~ xi, B~] */
-    double *Gamma;    /* (8 Np, 2 Nc) */
+    double *GammaT;   /* Gamma^T (2 Nc, 8 Np): a row per increment, contiguous over the predictions */
     double *X0;       /* Omega xi (8 Np) */
-    double *QG;       /* Qbar Gamma */
+    double *QGT;      /* (Qbar Gamma)^T, the terminal weight in its last 8 columns */
     double *H, *q;    /* input-only QP: P, q */
     double *A_in, *l_in, *u_in;
     double *P_full, *q_full, *A_full, *l_full, *u_full;

@@ -1,6 +1,7 @@
 /* terminal.h. The DARE by structured doubling (Chu, Fan, Lin 2005: quadratic convergence, no
  * eigenvalue problem; scipy's QZ-based solve_discrete_are is the reference in the tests), eq. 21
- * by LU of the 64 x 64 Kronecker system as scipy's solve_discrete_lyapunov(method="direct"),
+ * by LU of the Kronecker system as scipy's solve_discrete_lyapunov(method="direct"), with the
+ * symmetry of P used (36 unknowns, not 64: a sixth of the work),
  * the spectral radius by Gelfand's formula with repeated squaring. */
 #include <math.h>
 #include <stdio.h>
@@ -130,24 +131,32 @@ static void stage_weight(const double K[16], const double Q[64], const double R[
 
 int usvc_lyapunov_terminal(const double A[64], const double B[16], const double K[16], const double Q[64],
                            const double R[4], double kappa, double P[64], double lhs[USVC_LYAPUNOV_WORK]) {
-    enum { n2 = NN };
-    double AK[NN], a[NN], rhs[NN], L[NN];
-    int piv[NN];
+    /* P - a P a^T = W with a = kappa A_K^T, W = Q + K^T R K: (I - kron(a, a)) vec P = vec W, reduced to
+     * the 36 unknowns p_jl (j <= l) of the symmetric P (the solution of a symmetric W is symmetric),
+     * the equations of the entries i <= k: p_ik - sum_{j <= l} (a_ij a_kl + a_il a_kj [j < l]) p_jl = w_ik */
+    enum { NS = N * (N + 1) / 2 };
+    double AK[NN], a[NN], W[NN], rhs[NS], L[NN];
+    int piv[NS], index[N][N];
     closed_loop(A, B, K, AK);
     for (int i = 0; i < N; i++)
         for (int j = 0; j < N; j++) a[i * N + j] = kappa * AK[j * N + i];
-    /* lhs[(i, k), (j, l)] = delta - a[i, j] a[k, l]: I - kron(a, a) for row-major vec */
+    for (int i = 0, u = 0; i < N; i++)
+        for (int j = i; j < N; j++, u++) index[i][j] = index[j][i] = u;
+    stage_weight(K, Q, R, W);
     for (int i = 0; i < N; i++)
-        for (int k = 0; k < N; k++)
+        for (int k = i; k < N; k++) {
+            double *row = lhs + index[i][k] * NS;
+            rhs[index[i][k]] = W[i * N + k];
             for (int j = 0; j < N; j++)
-                for (int l = 0; l < N; l++)
-                    lhs[(i * N + k) * n2 + j * N + l] = -a[i * N + j] * a[k * N + l];
-    for (int i = 0; i < n2; i++) lhs[i * n2 + i] += 1.0;
-    stage_weight(K, Q, R, rhs);
-    if (usvc_lu_factor(n2, lhs, piv) != 0) return -1;
-    usvc_lu_solve(n2, lhs, piv, rhs, 1);
+                for (int l = j; l < N; l++)
+                    row[index[j][l]] = j < l ? -(a[i * N + j] * a[k * N + l] + a[i * N + l] * a[k * N + j])
+                                             : -a[i * N + j] * a[k * N + j];
+            row[index[i][k]] += 1.0;
+        }
+    if (usvc_lu_factor(NS, lhs, piv) != 0) return -1;
+    usvc_lu_solve(NS, lhs, piv, rhs, 1);
     for (int i = 0; i < N; i++)
-        for (int j = 0; j < N; j++) P[i * N + j] = 0.5 * (rhs[i * N + j] + rhs[j * N + i]);
+        for (int j = 0; j < N; j++) P[i * N + j] = rhs[index[i][j]];
     memcpy(L, P, sizeof L);
     return usvc_cholesky(N, L) == 0 ? 0 : -1;
 }

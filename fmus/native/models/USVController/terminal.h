@@ -18,11 +18,11 @@ int usvc_dare(const double A[64], const double B[16], const double Q[64], const 
 /* K (2 x 8) = -(R + B^T X B)^-1 B^T X A with X from usvc_dare: A + B K is stable. 0, or -1. */
 int usvc_lqr_gain(const double A[64], const double B[16], const double Q[64], const double R[4], double K[16]);
 
-#define USVC_LYAPUNOV_WORK (64 * 64)
+#define USVC_LYAPUNOV_WORK (36 * 36)
 
 /* P (8 x 8) solving eq. 21, kappa^2 A_K^T P A_K - P + Q + K^T R K = 0 with A_K = A + B K, by the
- * direct Kronecker method (the 64 x 64 system (I - kron(a, a)) vec P = vec(Q + K^T R K),
- * a = kappa A_K^T, by LU in `work`). Returns 0, or -1 if it has no positive-definite solution. */
+ * direct Kronecker method (I - kron(a, a)) vec P = vec(Q + K^T R K), a = kappa A_K^T, on the 36
+ * entries of the symmetric P, by LU in `work`. Returns 0, or -1 without a positive-definite solution. */
 int usvc_lyapunov_terminal(const double A[64], const double B[16], const double K[16], const double Q[64],
                            const double R[4], double kappa, double P[64], double work[USVC_LYAPUNOV_WORK]);
 
