@@ -24,6 +24,7 @@ from benchmarks.common import Figure
 from fmus.build import ensure_built
 from fmus.host import Instance
 from fmus.native_build import ensure_built as ensure_native_built
+from fmus.native_build import platform_directory
 from fmus.plant_fmu import USVPlant
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -66,7 +67,7 @@ def _host_command(native_fmu: Path, host: Path, steps: int) -> list[str]:
     """The C test host timing `steps` fmi2DoStep calls of the native plant (prints median_ns)."""
     md = read_model_description(str(native_fmu))
     vr = {v.name: v.valueReference for v in md.modelVariables}
-    [library] = Path(extract(str(native_fmu))).glob("binaries/*/USVPlant.so")
+    [library] = Path(extract(str(native_fmu))).glob(f"binaries/{platform_directory(2)}/USVPlant.so")
     return [str(host), "2", "time", str(library), md.guid, repr(H), repr(steps * H),
             ",".join(str(vr[s]) for s in STATE), f"{vr['tau_u']},{vr['tau_r']}", "10,1",
             *(f"{vr[k]}={v!r}" for k, v in CASE1.items())]

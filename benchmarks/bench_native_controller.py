@@ -12,6 +12,9 @@
 - A sweep (sweep_robustness.toml's axes, a subset of its cases, shortened) on one worker with
   the native pair against the Python pair: cases per minute.
 - case2_hil.toml paced at 10x real time with the native controller: deadline misses.
+- Every variant of every shipped scenario (case1_line, case2_sine, case2_hil), whole runs, with
+  the native controller and with the Python one: the largest relative difference of their
+  metrics (three significant figures: < 5e-4).
 The targets are issue 14's aims; this machine is shared, so the tails (p99, max) carry its load.
 """
 from __future__ import annotations
@@ -32,6 +35,7 @@ from controller.tracking import TrackingController, preset
 from fmus.build import ensure_built
 from fmus.host import Instance
 from fmus.native_build import ensure_built as ensure_native_built
+from fmus.native_build import platform_directory
 from orchestrator.runner import run_scenario
 from orchestrator.scenario import load_scenario
 from orchestrator.sweep_exec import call_case, run_cosim_case
@@ -100,7 +104,7 @@ def _host_time(host: Path, native: dict[str, Path]) -> dict[str, list[float]]:
     vrs = {}
     for name in ("USVPlant", "USVController"):
         md = read_model_description(str(native[name]))
-        [library] = Path(extract(str(native[name]))).glob(f"binaries/*/{name}.so")
+        [library] = Path(extract(str(native[name]))).glob(f"binaries/{platform_directory(2)}/{name}.so")
         vrs[name] = {v.name: v.valueReference for v in md.modelVariables}
         args += [str(library), md.guid]
     pv, cv = vrs["USVPlant"], vrs["USVController"]
@@ -212,4 +216,38 @@ def run() -> list[Figure]:
         figures.append(Figure("case2_hil paced at 10x real time, native controller: deadline misses",
                               float(paced.timing["deadline_misses"]), "steps", "", None, "0 (issue 14)",
                               f"of {paced.timing['points']} points; variant proposed_delay_compensated"))
+        figures += _scenario_metrics(native["USVController"])
     return figures
+
+
+METRICS = ("rms_position_error", "max_position_error", "mean_cross_track_error", "max_cross_track_error",
+           "peak_tau_u", "peak_tau_r", "max_dtau_u", "max_dtau_r", "observer_rms_error_u", "observer_rms_error_v",
+           "observer_rms_error_r", "solver_failures", "settling_time")
+
+
+def _scenario_metrics(native_controller: Path) -> list[Figure]:
+    """The largest relative metric difference, native against Python controller, over every variant
+    that tracks (Python RMS position error below 1 m); and the RMS errors of those that do not (there
+    the closed loop is chaotic: the Python controller itself diverges from its own run on inputs
+    one ulp apart)."""
+    worst, where, runs, lost = 0.0, "", 0, []
+    for case in ("case1_line", "case2_sine", "case2_hil"):
+        scenario = load_scenario(SCENARIOS / f"{case}.toml")
+        for variant in scenario.variants:
+            python = run_scenario(scenario, variant=variant)
+            native = run_scenario(scenario.with_fmu("controller", str(native_controller)), variant=variant)
+            if python.status != native.status:
+                raise RuntimeError(f"{case} {variant}: Python {python.status}, native {native.status}")
+            if python.metrics["rms_position_error"] > 1.0:
+                lost.append(f"{case} {variant}: RMS {python.metrics['rms_position_error']:.4g} m (Python), "
+                            f"{native.metrics['rms_position_error']:.4g} m (native)")
+                continue
+            runs += 1
+            for name in METRICS:
+                a, b = native.metrics[name], python.metrics[name]
+                if np.isfinite(a) and np.isfinite(b) and abs(a - b) / max(abs(b), 1e-12) > worst:
+                    worst, where = abs(a - b) / max(abs(b), 1e-12), f"{case} {variant} {name}"
+    return [Figure("closed-loop metrics, native vs Python controller: largest relative difference", worst, "",
+                   "", None, "< 5e-4 (three significant figures, issue 14)",
+                   f"{runs} whole runs (every variant of case1_line, case2_sine, case2_hil that tracks); "
+                   f"largest at {where}; not tracking, so not compared: {'; '.join(lost) or 'none'}")]

@@ -9,7 +9,9 @@ generates the variable table and the model description, gathers the generic laye
 sources/ (with buildDescription.xml for FMI 3.0), compiles that directory with the system C
 compiler into binaries/<platform>/<Name>.so (C99, -O2 -Wall -Wextra -Werror, only the FMI
 functions exported, linked against libc and libm only), and checks the FMU with
-`fmpy.validation.validate_fmu`; any problem fails the build.
+`fmpy.validation.validate_fmu`; any problem fails the build. Where a cross compiler of
+CROSS_COMPILERS is installed (aarch64-linux-gnu-gcc: Debian's crossbuild-essential-arm64), the
+same sources are also compiled for its platform into the same FMU (binaries/aarch64-linux/).
 """
 from __future__ import annotations
 
@@ -25,6 +27,7 @@ import subprocess
 import sys
 import tempfile
 import zipfile
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -136,6 +139,18 @@ def compiler() -> str:
     return os.environ.get("CC", "cc")
 
 
+# Cross compilers (Debian's crossbuild-essential-<arch>; .ci/run installs them): each one found
+# adds its platform's binary to every FMU, next to the build machine's.
+CROSS_COMPILERS = {"aarch64-linux": "aarch64-linux-gnu-gcc"}
+
+
+def cross_targets() -> dict[str, str]:
+    """{binaries/ platform directory: compiler} of the cross compilers installed here, other than
+    the build machine's own platform."""
+    own = {platform_directory(2), platform_directory(3)}
+    return {where: cc for where, cc in CROSS_COMPILERS.items() if where not in own and shutil.which(cc)}
+
+
 def build_one(model: NativeModel, fmi_version: int, out: Path) -> Path:
     """Build out/fmi<version>/<name>.fmu and return its path; RuntimeError on any problem."""
     spec, files, token = sources(model, fmi_version)
@@ -153,17 +168,11 @@ def build_one(model: NativeModel, fmi_version: int, out: Path) -> Path:
         for name, content in files.items():
             (stage / "sources" / name).write_bytes(content)
         (stage / "modelDescription.xml").write_text(description)
-        binary = stage / "binaries" / platform_directory(fmi_version) / f"{model.name}.so"
-        binary.parent.mkdir(parents=True)
-        third_party = model.third_party()
-        objects = []
-        for name in (n for n in names if n.endswith(".c") and n in third_party):
-            objects.append(str(Path(tmp) / f"{name[:-2]}.o"))
-            _compile([compiler(), *THIRD_PARTY_FLAGS, "-I", str(stage / "sources"), "-c",
-                      str(stage / "sources" / name), "-o", objects[-1]], model, fmi_version)
-        _compile([compiler(), *CFLAGS, "-I", str(stage / "sources"), "-o", str(binary),
-                  *(str(stage / "sources" / n) for n in names if n.endswith(".c") and n not in third_party),
-                  *objects, *LIBS], model, fmi_version)
+        targets = {platform_directory(fmi_version): compiler(), **cross_targets()}
+        for where, cc in targets.items():
+            binary = stage / "binaries" / where / f"{model.name}.so"
+            binary.parent.mkdir(parents=True)
+            _link(cc, model, fmi_version, stage / "sources", names, binary, Path(tmp) / where)
         fmu = Path(tmp) / f"{model.name}.fmu"
         with zipfile.ZipFile(fmu, "w", zipfile.ZIP_DEFLATED) as archive:
             for path in sorted(stage.rglob("*")):
@@ -178,6 +187,21 @@ def build_one(model: NativeModel, fmi_version: int, out: Path) -> Path:
     return target
 
 
+def _link(cc: str, model: NativeModel, fmi_version: int, sources_dir: Path, names: list[str], binary: Path,
+          scratch: Path) -> None:
+    """Compile sources/ with `cc` into `binary`: the model's third-party C files first (in parallel,
+    without -Werror), then ours, linked against libm."""
+    third_party = model.third_party()
+    scratch.mkdir(parents=True, exist_ok=True)
+    jobs = [(name, str(scratch / f"{name[:-2]}.o")) for name in names if name.endswith(".c") and name in third_party]
+    with ThreadPoolExecutor(max_workers=os.cpu_count() or 2) as pool:
+        list(pool.map(lambda job: _compile([cc, *THIRD_PARTY_FLAGS, "-I", str(sources_dir), "-c",
+                                            str(sources_dir / job[0]), "-o", job[1]], model, fmi_version), jobs))
+    _compile([cc, *CFLAGS, "-I", str(sources_dir), "-o", str(binary),
+              *(str(sources_dir / n) for n in names if n.endswith(".c") and n not in third_party),
+              *(obj for _, obj in jobs), *LIBS], model, fmi_version)
+
+
 def _compile(command: list[str], model: NativeModel, fmi_version: int) -> None:
     result = subprocess.run(command, capture_output=True, text=True)
     if result.returncode != 0:
@@ -186,10 +210,13 @@ def _compile(command: list[str], model: NativeModel, fmi_version: int) -> None:
 
 
 def is_current(fmu: Path, token: str) -> bool:
-    """True if `fmu` exists and was built from the current sources (its token is `token`)."""
+    """True if `fmu` exists, was built from the current sources (its token is `token`) and holds
+    a binary for every cross compiler installed here."""
     try:
         with zipfile.ZipFile(fmu) as archive:
-            return token in archive.read("modelDescription.xml").decode()
+            names = set(archive.namelist())
+            return token in archive.read("modelDescription.xml").decode() and all(
+                f"binaries/{where}/{fmu.stem}.so" in names for where in cross_targets())
     except (OSError, KeyError, zipfile.BadZipFile):
         return False
 

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from fmpy import extract, read_model_description
 
-from fmus.native_build import ensure_built
+from fmus.native_build import ensure_built, platform_directory
 from orchestrator.runner import run_scenario
 from orchestrator.scenario import load_scenario
 
@@ -32,25 +32,34 @@ LINE = dict(trajectory_kind="line", trajectory_speed=0.6, trajectory_slope=0.3, 
 @pytest.fixture(scope="module")
 def hosts(tmp_path_factory) -> dict[str, Path]:
     out = tmp_path_factory.mktemp("closed_loop")
-    built = {}
-    for variant, flags in (("plain", []), ("counting", ["-DCOUNT_ALLOCATIONS"])):
-        built[variant] = out / f"closed_loop_{variant}"
-        subprocess.run(["cc", "-std=c99", "-O2", "-g", "-Wall", "-Wextra", "-Werror", *flags, "-I", str(HEADERS),
-                        str(HOST), "-o", str(built[variant]), "-ldl", "-lm"], check=True)
-    return built
+    return {variant: compile_host("cc", out / f"closed_loop_{variant}", flags)
+            for variant, flags in (("plain", []), ("counting", ["-DCOUNT_ALLOCATIONS"]))}
 
 
-@pytest.fixture(scope="module")
-def units() -> dict[int, dict[str, tuple[str, str, dict]]]:
-    """{FMI version: {model: (shared library, token, {variable: value reference})}}."""
+def libraries(platform=None) -> dict[int, dict[str, tuple[str, str, dict]]]:
+    """{FMI version: {model: (shared library, token, {variable: value reference})}} of both native
+    FMUs, the binaries of `platform` (a binaries/ directory; default: this machine's)."""
     built = ensure_built(BUILD, ["USVPlant", "USVController"])
     out = {}
     for (name, version), fmu in built.items():
         md = read_model_description(str(fmu))
-        [library] = Path(extract(str(fmu))).glob(f"binaries/*/{name}.so")
+        library = Path(extract(str(fmu))) / "binaries" / (platform or platform_directory(version)) / f"{name}.so"
+        assert library.is_file(), f"{fmu} has no {library.parent.name} binary: run `make fmus`"
         token = md.guid if version == 2 else md.instantiationToken
         out.setdefault(version, {})[name] = (str(library), token, {v.name: v.valueReference for v in md.modelVariables})
     return out
+
+
+def compile_host(cc: str, out: Path, flags=()) -> Path:
+    """tests/native_host/closed_loop.c compiled with `cc` into out."""
+    subprocess.run([cc, "-std=c99", "-O2", "-g", "-Wall", "-Wextra", "-Werror", *flags, "-I", str(HEADERS),
+                    str(HOST), "-o", str(out), "-ldl", "-lm"], check=True)
+    return out
+
+
+@pytest.fixture(scope="module")
+def units() -> dict[int, dict[str, tuple[str, str, dict]]]:
+    return libraries()
 
 
 def command(host, units, version, mode, T, controller=SINE, twin=None, h=0.1) -> list[str]:
@@ -71,8 +80,9 @@ def command(host, units, version, mode, T, controller=SINE, twin=None, h=0.1) ->
             *controller_assignments(twin or {}, "B:")]
 
 
-def run(*args, **kwargs) -> list[str]:
-    result = subprocess.run(command(*args, **kwargs), capture_output=True, text=True)
+def run(*args, runner=(), **kwargs) -> list[str]:
+    """The host's output lines; runner: a command to run the host under (qemu)."""
+    result = subprocess.run([*runner, *command(*args, **kwargs)], capture_output=True, text=True)
     assert result.returncode == 0, result.stderr[-3000:]
     return result.stdout.splitlines()
 

@@ -12,7 +12,7 @@ from fmpy import extract, read_model_description
 from native_fmu import FMICallException, NativeInstance
 
 from fmus.build import ensure_built as ensure_python_built
-from fmus.native_build import ensure_built
+from fmus.native_build import ensure_built, platform_directory
 from orchestrator.runner import run_scenario
 from orchestrator.scenario import load_scenario
 
@@ -78,7 +78,7 @@ def test_every_variable_is_the_python_controllers(fmus, version):
 
 @pytest.mark.parametrize("version", VERSIONS)
 def test_binary_needs_only_libc_and_libm_and_holds_no_mutable_data_of_its_own(fmus, version):
-    [binary] = Path(extract(str(fmus["USVController", version]))).glob("binaries/*/USVController.so")
+    [binary] = Path(extract(str(fmus["USVController", version]))).glob(f"binaries/{platform_directory(version)}/USVController.so")
     dynamic = subprocess.run(["readelf", "-dW", str(binary)], capture_output=True, text=True, check=True).stdout
     needed = {line.split("[")[1].split("]")[0] for line in dynamic.splitlines() if "(NEEDED)" in line}
     assert needed <= {"libc.so.6", "libm.so.6"}, needed

@@ -14,6 +14,8 @@ from fmpy import extract, read_model_description
 
 from native_fmu import CASE1_DISTURBANCE, STATE, native_fmus, python_plant_run
 
+from fmus.native_build import platform_directory
+
 HOST = Path(__file__).resolve().parent / "native_host" / "host.c"
 HEADERS = Path(fmpy.__file__).parent / "c-code"
 CASE1 = dict(x0=-1.0, **CASE1_DISTURBANCE)
@@ -38,7 +40,7 @@ def plants() -> dict[int, tuple[str, str, dict]]:
     out = {}
     for version, fmu in native_fmus().items():
         md = read_model_description(str(fmu))
-        [library] = Path(extract(str(fmu))).glob("binaries/*/USVPlant.so")
+        [library] = Path(extract(str(fmu))).glob(f"binaries/{platform_directory(version)}/USVPlant.so")
         out[version] = (str(library), md.guid, {v.name: v.valueReference for v in md.modelVariables})
     return out
 

@@ -19,7 +19,7 @@ from controller.vessel import VesselParams, dynamics
 from native_fmu import (CASE1_DISTURBANCE, STATE, FMICallException, NativeInstance, native_fmus, python_plant_run,
                         states_after)
 from fmus.build import ensure_built as ensure_python_built
-from fmus.native_build import CFLAGS
+from fmus.native_build import CFLAGS, platform_directory
 
 BUILD = Path(__file__).resolve().parents[1] / "build" / "fmus"
 CASE1 = dict(x0=-1.0, **CASE1_DISTURBANCE)
@@ -73,7 +73,7 @@ def test_every_variable_is_the_python_plants(fmus, python_md, version):
 @pytest.mark.parametrize("version", VERSIONS)
 def test_binary_needs_only_libc_and_libm(fmus, version):
     unzipped = Path(extract(str(fmus[version])))
-    [binary] = (unzipped / "binaries").glob("*/USVPlant.so")
+    [binary] = (unzipped / "binaries").glob(f"{platform_directory(version)}/USVPlant.so")
     dynamic = subprocess.run(["readelf", "-d", str(binary)], capture_output=True, text=True, check=True).stdout
     needed = {line.split("[")[1].split("]")[0] for line in dynamic.splitlines() if "(NEEDED)" in line}
     assert needed <= {"libc.so.6", "libm.so.6"} and "libc.so.6" in needed
@@ -90,7 +90,7 @@ def test_binary_needs_only_libc_and_libm(fmus, version):
 @pytest.mark.parametrize("version", VERSIONS)
 def test_binary_has_no_global_mutable_state(fmus, version):
     # writable data (.data, .bss) holds only the C runtime's own objects; our tables are const
-    [binary] = Path(extract(str(fmus[version]))).glob("binaries/*/USVPlant.so")
+    [binary] = Path(extract(str(fmus[version]))).glob(f"binaries/{platform_directory(version)}/USVPlant.so")
     sections = subprocess.run(["readelf", "-SW", str(binary)], capture_output=True, text=True, check=True).stdout
     names = {line.split("]")[0].split("[")[1].strip(): line.split("]")[1].split()[0]
              for line in sections.splitlines() if line.strip().startswith("[") and "]" in line and line.split("]")[1].split()}
@@ -106,7 +106,7 @@ def test_sources_and_build_description_compile_into_a_working_fmu(fmus, tmp_path
     sources = unzipped / "sources"
     config = ET.parse(sources / "buildDescription.xml").getroot().find("BuildConfiguration")
     files = [sources / f.get("name") for f in config.iter("SourceFile")]
-    [binary] = (unzipped / "binaries").glob("*/USVPlant.so")
+    [binary] = (unzipped / "binaries").glob(f"{platform_directory(3)}/USVPlant.so")
     shipped = simulate_fmu(str(unzipped), stop_time=2.0, output_interval=0.5, start_values=dict(tau_u=10.0, **CASE1))
     binary.unlink()
     subprocess.run(["cc", *CFLAGS, "-I", str(sources), "-o", str(binary), *map(str, files), "-lm"],
