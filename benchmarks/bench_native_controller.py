@@ -227,7 +227,7 @@ METRICS = ("rms_position_error", "max_position_error", "mean_cross_track_error",
 
 def _scenario_metrics(native_controller: Path) -> list[Figure]:
     """The largest relative metric difference, native against Python controller, over every variant
-    that tracks (Python RMS position error below 1 m); and the RMS errors of those that do not (there
+    that tracks (Python RMS position error below 5 m); and the RMS errors of those that do not (there
     the closed loop is chaotic: the Python controller itself diverges from its own run on inputs
     one ulp apart)."""
     worst, where, runs, lost = 0.0, "", 0, []
@@ -238,7 +238,7 @@ def _scenario_metrics(native_controller: Path) -> list[Figure]:
             native = run_scenario(scenario.with_fmu("controller", str(native_controller)), variant=variant)
             if python.status != native.status:
                 raise RuntimeError(f"{case} {variant}: Python {python.status}, native {native.status}")
-            if python.metrics["rms_position_error"] > 1.0:
+            if python.metrics["rms_position_error"] > 5.0:
                 lost.append(f"{case} {variant}: RMS {python.metrics['rms_position_error']:.4g} m (Python), "
                             f"{native.metrics['rms_position_error']:.4g} m (native)")
                 continue
