@@ -91,7 +91,11 @@ def _python_fmu():
             tracking = importlib.import_module(f"{package}.controller.tracking")
         finally:
             sys.path.remove(str(stage))
-        return module.USVController, module.tuning_parameters, tracking.PRESETS
+        tuning = getattr(module, "tuning_parameters", None) or getattr(tracking, "tuning_parameters", None)
+        if tuning is None:
+            raise RuntimeError("neither fmus/controller_fmu.py nor controller/tracking.py defines tuning_parameters(); "
+                               "fmus/controller_table.py reads the FMU's tuning parameters from it")
+        return module.USVController, tuning, tracking.PRESETS
     finally:
         for key in [k for k in sys.modules if k == package or k.startswith(package + ".")]:
             del sys.modules[key]

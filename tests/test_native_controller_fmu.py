@@ -4,11 +4,14 @@ metrics, instances are independent, FMU states restore exactly, bad input is an 
 from __future__ import annotations
 
 import subprocess
+import xml.etree.ElementTree as ET
+import zipfile
 from pathlib import Path
 
 import numpy as np
 import pytest
 from fmpy import extract, read_model_description
+from fmpy.validation import validate_fmu
 from native_fmu import FMICallException, NativeInstance
 
 from fmus.build import ensure_built as ensure_python_built
@@ -92,6 +95,31 @@ def test_binary_needs_only_libc_and_libm_and_holds_no_mutable_data_of_its_own(fm
     # OSQP's two message tables are arrays of pointers (`const char *[]`), which C places in
     # writable data; OSQP never writes them
     assert objects <= {"completed.0", "__dso_handle", "__TMC_END__", "OSQP_ERROR_MESSAGE", "OSQP_STATUS_MESSAGE"}, objects
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_fmpy_validate_reports_no_problem(fmus, version):
+    assert validate_fmu(str(fmus["USVController", version])) == []
+
+
+def test_the_sources_it_carries_compile_into_the_same_fmu(fmus, tmp_path):
+    """sources/ with the command of its buildDescription.xml (FMI 3.0), OSQP's files included."""
+    unzipped = Path(extract(str(fmus["USVController", 3]), unzipdir=str(tmp_path / "fmu")))
+    sources = unzipped / "sources"
+    config = ET.parse(sources / "buildDescription.xml").getroot().find("BuildConfiguration")
+    files = [str(sources / f.get("name")) for f in config.iter("SourceFile")]
+    command = config.get("description").split()
+    assert command[:1] == ["cc"] and command[-2:] == ["*.c", "-lm"], command
+    binary = unzipped / "binaries" / platform_directory(3) / "USVController.so"
+    binary.unlink()
+    subprocess.run([*command[:-2], "-I", str(sources), "-o", str(binary), *files, "-lm"], check=True)
+    rebuilt = tmp_path / "USVController.fmu"
+    with zipfile.ZipFile(rebuilt, "w") as archive:
+        for path in sorted(unzipped.rglob("*")):
+            if path.is_file():
+                archive.write(path, path.relative_to(unzipped).as_posix())
+    shipped = closed_loop(fmus, 3, 20, SINE)
+    assert np.array_equal(closed_loop({**fmus, ("USVController", 3): rebuilt}, 3, 20, SINE), shipped)
 
 
 # -- the closed loop -----------------------------------------------------------------------------

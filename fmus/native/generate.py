@@ -218,7 +218,7 @@ def build_description(spec: ModelSpec, sources: list[str]) -> str:
     """sources/buildDescription.xml (FMI 3.0 sec. 2.5.1): compile these files, link libm."""
     root = Element("fmiBuildDescription", fmiVersion="3.0")
     config = SubElement(root, "BuildConfiguration", modelIdentifier=spec.name,
-                        description="cc -std=c99 -O2 -fPIC -shared *.c -lm")
+                        description="cc -std=c99 -O2 -fPIC -ffp-contract=off -shared *.c -lm")
     files = SubElement(config, "SourceFileSet", language="C99")
     for name in sources:
         if name.endswith(".c"):
