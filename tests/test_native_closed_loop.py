@@ -4,6 +4,7 @@ run, nothing is allocated while stepping, two loops side by side give their solo
 states restore exactly, and valgrind finds nothing."""
 from __future__ import annotations
 
+import math
 import subprocess
 from pathlib import Path
 
@@ -130,10 +131,18 @@ def test_restored_fmu_states_continue_exactly(hosts, units):
     assert out[0] == out[1] and out[-1] == "errors 0"
 
 
-@pytest.mark.parametrize("version, mode", [(2, "state"), (3, "log")])
-def test_valgrind_finds_no_invalid_access_and_no_leak(hosts, units, version, mode):
+@pytest.mark.parametrize("version, mode, features", [(2, "state", False), (3, "log", False), (2, "state", True)])
+def test_valgrind_finds_no_invalid_access_and_no_leak(hosts, units, tmp_path, version, mode, features):
+    controller = SINE
+    if features:  # waypoints from a CSV, the sway-consistent reference, delay compensation
+        route = tmp_path / "route.csv"
+        route.write_text("t,x,y\n" + "".join(f"{4.0 * i},{2.0 * i},{3.0 + 2.0 * math.sin(0.4 * i)!r}\n" for i in range(11)))
+        controller = dict(trajectory_kind="waypoints", trajectory_file=str(route), reference_model="sway_consistent",
+                          measurement_delay=0.2)
     result = subprocess.run(["valgrind", "--quiet", "--error-exitcode=99", "--leak-check=full",
                              "--show-leak-kinds=definite,indirect", "--errors-for-leak-kinds=definite,indirect",
-                             *command(hosts["plain"], units, version, mode, 1.0)], capture_output=True, text=True)
+                             *command(hosts["plain"], units, version, mode, 1.0, controller=controller)],
+                            capture_output=True, text=True)
     assert result.returncode == 0, result.stderr[-3000:]
     assert "Invalid" not in result.stderr and "definitely lost" not in result.stderr
+    assert result.stdout.splitlines()[-1] == "errors 0"
