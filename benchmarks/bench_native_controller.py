@@ -33,11 +33,11 @@ from benchmarks.common import Figure
 from controller import trajectory
 from controller.tracking import TrackingController, preset
 from fmus.build import ensure_built
-from fmus.host import Instance
+from orchestrator.fmi import Instance
 from fmus.native_build import ensure_built as ensure_native_built
 from fmus.native_build import platform_directory
 from orchestrator.runner import run_scenario
-from orchestrator.scenario import load_scenario
+from orchestrator.spec.scenario import load_scenario
 from orchestrator.sweep_exec import call_case, run_cosim_case
 
 ROOT = Path(__file__).resolve().parents[1]

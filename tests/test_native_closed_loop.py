@@ -15,7 +15,7 @@ from fmpy import extract, read_model_description
 
 from fmus.native_build import ensure_built, platform_directory
 from orchestrator.runner import run_scenario
-from orchestrator.scenario import load_scenario
+from orchestrator.spec.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 HOST = ROOT / "tests" / "native_host" / "closed_loop.c"

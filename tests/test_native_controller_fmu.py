@@ -17,7 +17,7 @@ from native_fmu import FMICallException, NativeInstance
 from fmus.build import ensure_built as ensure_python_built
 from fmus.native_build import ensure_built, platform_directory
 from orchestrator.runner import run_scenario
-from orchestrator.scenario import load_scenario
+from orchestrator.spec.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 BUILD = ROOT / "build" / "fmus"
