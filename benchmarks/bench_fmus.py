@@ -139,6 +139,7 @@ def _direct_plant(name: str) -> USVPlant:
     for key, value in CASE1.items():
         setattr(plant, key, value)
     plant.setup_experiment(0.0)
+    plant.enter_initialization_mode()
     plant.exit_initialization_mode()
     return plant
 

@@ -5,8 +5,8 @@
 Layout inside each FMU's resources (pythonfmu loads the module named in slavemodule.txt):
 
     usvplant_<hash>_fmu.py       thin entry module: imports the slave class
-    usvplant_<hash>/             package: _fmi.py, plant_fmu.py
-    usvcontroller_<hash>/        package: _fmi.py, controller_fmu.py, controller/ (the library)
+    usvplant_<hash>/             package: _fmi.py, fmu_state.py, plant_fmu.py
+    usvcontroller_<hash>/        package: _fmi.py, fmu_state.py, controller_fmu.py, controller/ (the library)
     requirements.txt             for `pythonfmu deploy`
 
 pythonfmu FMUs share one interpreter per process, so every module name carries the FMU's
@@ -45,12 +45,58 @@ LIBRARY = REPO / "controller"
 #   consumes (only the outermost callback pins, so once per exception). A host that follows
 #   FMI 2.0 (no call after fmi2Fatal) leaks the instance, which is harmless.
 # `_fmu_state_to_bytes`/`_fmu_state_from_bytes` are called on the class with no instance to
-# pin: they must not raise (fmus/_fmi.py keeps them total).
+# pin: they must not raise (fmus/_fmi.py keeps them total). Our own FMUs let no exception
+# escape at all (fmus/_fmi.py); the pinning stays for FMUs built on Fmi2Slave directly.
+# A third bug reads and writes freed heap memory at process exit: the binary keeps its
+# interpreter state in a namespace-scope std::shared_ptr, which C++ static destruction frees
+# (from exit's handler list) before the library destructor `finalizePythonInterpreter`
+# (run by _dl_fini) resets it again; valgrind shows the invalid read, and with the freed
+# block reused glibc aborts ("corrupted double-linked list"). Every instantiation runs that
+# reset itself from an exit handler registered after the library's static destructor, so it
+# runs first, while the shared_ptr is alive; the later call then finds it empty. The library
+# is pinned (RTLD_NODELETE) so that the handler's code stays mapped.
 SAFE_PRELUDE = '''
 import ctypes as _ctypes
 import functools as _functools
 
 _ctypes.pythonapi.Py_IncRef(_ctypes.py_object(globals()))  # balances pythonfmu 0.7's extra release
+_EXIT_RELEASED = globals().get("_EXIT_RELEASED", set())  # binaries whose exit reset is registered
+
+
+def _release_at_exit(resources):
+    """Register, once per loaded FMU binary of this FMU, its `finalizePythonInterpreter` as an
+    exit handler (fmus/build.py explains why); a binary not loaded from here is left alone."""
+    import glob
+    import os
+    import sys
+    if not (resources and sys.platform.startswith("linux")):
+        return
+    for path in glob.glob(os.path.join(resources, os.pardir, "binaries", "linux64", "*.so")):
+        path = os.path.realpath(path)
+        if path in _EXIT_RELEASED:
+            continue
+        try:
+            library = _ctypes.CDLL(path, mode=os.RTLD_NOLOAD | os.RTLD_NODELETE)
+            reset = _ctypes.cast(library.finalizePythonInterpreter, _ctypes.c_void_p)
+        except (OSError, AttributeError):  # not loaded (another copy runs us), or not pythonfmu's
+            continue
+        libc = _ctypes.CDLL(None)
+        libc.__cxa_atexit.argtypes = (_ctypes.c_void_p, _ctypes.c_void_p, _ctypes.c_void_p)
+        if libc.__cxa_atexit(reset, None, None) == 0:
+            _EXIT_RELEASED.add(path)
+
+
+def _releasing_at_exit(init):
+    """`__init__` that also registers the exit reset for the instance's binary."""
+    @_functools.wraps(init)
+    def __init__(self, *args, **kwargs):
+        init(self, *args, **kwargs)
+        try:
+            _release_at_exit(kwargs.get("resources"))
+        except Exception:  # best effort: without it the process may still abort at exit
+            pass
+    __init__._releases_at_exit = True
+    return __init__
 
 _CALLBACKS = ("setup_experiment", "enter_initialization_mode", "exit_initialization_mode", "do_step",
               "terminate", "get_real", "get_integer", "get_boolean", "get_string", "set_real",
@@ -80,7 +126,7 @@ def _pin_on_raise(method):
 
 
 def _guard_slaves(namespace):
-    """Wrap the callbacks of every Fmi2Slave subclass in `namespace` (once per class)."""
+    """Wrap the callbacks and `__init__` of every Fmi2Slave subclass in `namespace` (once per class)."""
     from pythonfmu import Fmi2Slave
     for cls in list(namespace.values()):
         if isinstance(cls, type) and issubclass(cls, Fmi2Slave) and cls is not Fmi2Slave:
@@ -88,6 +134,8 @@ def _guard_slaves(namespace):
                 method = getattr(cls, name)
                 if not getattr(method, "_pins_on_raise", False):
                     setattr(cls, name, _pin_on_raise(method))
+            if not getattr(cls.__init__, "_releases_at_exit", False):
+                cls.__init__ = _releasing_at_exit(cls.__init__)
 '''
 SAFE_FOOTER = "\n_guard_slaves(locals())  # after every class of the module is defined\n"
 
@@ -101,10 +149,12 @@ def entry_module_source(body: str, docstring: str = "pythonfmu FMU entry module 
 
 FMUS = {
     # model identifier: (package prefix, slave module, files of fmus/, carries the library)
-    "USVPlant": ("usvplant", "plant_fmu", ["_fmi.py", "plant_fmu.py"], False),
-    "USVController": ("usvcontroller", "controller_fmu", ["_fmi.py", "controller_fmu.py"], True),
+    "USVPlant": ("usvplant", "plant_fmu", ["_fmi.py", "fmu_state.py", "plant_fmu.py"], False),
+    "USVController": ("usvcontroller", "controller_fmu", ["_fmi.py", "fmu_state.py", "controller_fmu.py"], True),
 }
-REQUIREMENTS = {False: ["numpy>=1.26", "scipy>=1.11"], True: ["numpy>=1.26", "scipy>=1.11", "osqp>=1.0,<2"]}
+# resources/requirements.txt, for `pythonfmu deploy`: what the FMU's code imports beyond the
+# standard library and pythonfmu (the plant: nothing; the controller: its library's imports)
+REQUIREMENTS = {False: [], True: ["numpy>=1.26", "scipy>=1.11", "osqp>=1.0,<2"]}
 
 
 def source_hash(name: str) -> str:
@@ -136,7 +186,7 @@ def build_one(name: str, out: Path) -> Path:
                                    "FMU needs the controller library")
             shutil.copytree(LIBRARY, pkg / "controller", ignore=shutil.ignore_patterns("__pycache__"))
         requirements = stage / "requirements.txt"
-        requirements.write_text("\n".join(REQUIREMENTS[with_library]) + "\n")
+        requirements.write_text("".join(f"{r}\n" for r in REQUIREMENTS[with_library]))
         entry = stage / f"{package}_fmu.py"
         entry.write_text(entry_module_source(f"from {package}.{module} import {name}\n",
                                              f"{name} FMU entry module (generated by fmus/build.py)."))

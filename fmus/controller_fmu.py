@@ -19,13 +19,14 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 
 import numpy as np
-from pythonfmu import Fmi2Causality, Fmi2Variability, Boolean
+from pythonfmu import Fmi2Causality
 from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.enums import Fmi2Status
 
-from ._fmi import FmuBase
+from ._fmi import FAILED, FmuBase, Refusal, check_like
 from .controller import trajectory as trajectories
 from .controller.tracking import PRESETS, ControllerConfig, TrackingController, preset
 from .controller.vessel import VesselParams
@@ -36,6 +37,9 @@ AXES = {6: MEASURED, 3: ("u", "v", "r"), 2: ("u", "r")}
 TRAJECTORY_KINDS = ("line", "sine", "waypoints")
 QP_INACCURATE = 2  # OSQP "solved inaccurate": the library uses the solution
 TIME_EPS = 1e-9  # relative tolerance on sample instants (communication points carry round-off)
+# |measured value| (m, rad, m/s, rad/s) beyond which an input cannot be a vessel's: UTM coordinates
+# stay below 1e7 m, and at 1e9 the products of eq. 1 and the QP's weighted errors stay finite.
+MEASUREMENT_LIMIT = 1e9
 
 # Description and unit of every ControllerConfig field (a field missing here fails the build).
 FIELDS = {
@@ -115,6 +119,7 @@ class USVController(FmuBase):
 
     author = "usv-cosim"
     description = "USV trajectory-tracking controller: flatness, transition process, NDO, quasi-infinite-horizon MPC"
+    arrays_in_state = True
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=100.0, step_size=0.1)
 
     def __init__(self, **kwargs):
@@ -148,9 +153,7 @@ class USVController(FmuBase):
         self._tuning = tuning_parameters()
         for name, _, _, value, text, unit in self._tuning:
             if isinstance(value, bool):
-                setattr(self, name, value)
-                self.register_variable(Boolean(name, causality=P, variability=Fmi2Variability.fixed,
-                                               description=text))
+                self._boolean(name, value, text)
             elif isinstance(value, int):
                 self._integer(name, value, P, text)
             elif isinstance(value, str):
@@ -165,28 +168,35 @@ class USVController(FmuBase):
         self._t0 = None  # time of the first sample
         self._next_sample = 0  # index of the next sample
 
-    # -- FMI callbacks --------------------------------------------------------------
-    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
-        self.time = float(start_time)
-
-    def exit_initialization_mode(self):
+    # -- FMI hooks (fmus/_fmi.py) ---------------------------------------------------
+    def _on_exit_initialisation(self):
         # A controller is built now so that every invalid tuning value (including a kappa
         # outside eq. 21's window) fails here; the first doStep rebuilds it if the measured
         # state or the time then differ from the inputs seen now.
         measured = np.array([getattr(self, name) for name in MEASURED])
-        try:
-            self._config = self._make_config()
-            self._trajectory = self._make_trajectory()
-            self._create(np.where(np.isfinite(measured), measured, 0.0), self.time)
-        except (ValueError, TypeError, OSError) as exc:
-            self._fail_initialisation(f"{self.instance_name}: invalid parameter: {exc}")
+        self._config = self._make_config()
+        self._trajectory = self._make_trajectory()
+        self._create(np.where(np.isfinite(measured) & (np.abs(measured) <= MEASUREMENT_LIMIT), measured, 0.0),
+                     self.time)
 
-    def do_step(self, current_time, step_size):
-        try:
-            return self._step(float(current_time), float(step_size))
-        except Exception as exc:  # never let an exception reach pythonfmu's C wrapper
-            self._error(f"{self.instance_name}: doStep at t = {current_time:.6g} s failed: {exc!r}")
-            return False
+    def _on_step(self, t: float, h: float) -> None:
+        ts = self._config.sample_time
+        if h > ts * (1 + TIME_EPS):
+            raise Refusal(f"{self.instance_name}: fmi2DoStep at t = {t:.6g} s refused: communication step {h:.6g} s "
+                          f"is longer than sample_time = {ts:.6g} s; set sample_time >= the communication step")
+        measured = np.array([getattr(self, name) for name in MEASURED])
+        for name, value in zip(MEASURED, measured):
+            if abs(value) > MEASUREMENT_LIMIT:
+                raise Refusal(f"{self.instance_name}: fmi2DoStep at t = {t:.6g} s refused: input {name} = {value:g} "
+                              f"{MEASURED_UNITS[name]} is beyond |{name}| <= {MEASUREMENT_LIMIT:g}, which no vessel "
+                              "reaches (and beyond which eq. 1's products overflow); check the connected output")
+        if not self._started:
+            if not (self._init_args[1] == t and np.array_equal(self._init_args[0], measured)):
+                self._create(measured, t)
+            self._started = True
+        if t >= self._t0 + (self._next_sample - TIME_EPS) * ts:
+            self._sample(t, measured)
+            self._next_sample = int(math.floor((t - self._t0) / ts + TIME_EPS)) + 1
 
     # -- set-up ---------------------------------------------------------------------
     def _make_config(self) -> ControllerConfig:
@@ -221,35 +231,19 @@ class USVController(FmuBase):
         if kind == "sine":
             return trajectories.sine(self.trajectory_speed, self.trajectory_amplitude,
                                      self.trajectory_wavenumber, self.trajectory_offset)
-        if not self.trajectory_file:
+        path = self.trajectory_file
+        if not path:
             raise ValueError("trajectory_kind = 'waypoints' needs trajectory_file (a CSV of t,x,y rows)")
+        if not os.path.exists(path):
+            raise ValueError(f"trajectory_file = {path!r} does not exist")
+        if not os.path.isfile(path):
+            raise ValueError(f"trajectory_file = {path!r} is not a file (a folder?); give a CSV of t,x,y rows")
         try:
-            return trajectories.waypoints_from_csv(self.trajectory_file)
-        except FileNotFoundError:
-            raise ValueError(f"trajectory_file = {self.trajectory_file!r} does not exist") from None
+            return trajectories.waypoints_from_csv(path)
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ValueError(f"trajectory_file = {path!r} cannot be read as a CSV of t,x,y rows ({exc})") from None
 
     # -- stepping -------------------------------------------------------------------
-    def _step(self, t: float, h: float) -> bool:
-        problem = self._nonfinite_inputs(t)
-        if problem:
-            self._error(problem)
-            return False
-        ts = self._config.sample_time
-        if h > ts * (1 + TIME_EPS):
-            self._error(f"{self.instance_name}: communication step {h:.6g} s at t = {t:.6g} s is longer than "
-                        f"sample_time = {ts:.6g} s; set sample_time >= the communication step")
-            return False
-        measured = np.array([getattr(self, name) for name in MEASURED])
-        if not self._started:
-            if not (self._init_args[1] == t and np.array_equal(self._init_args[0], measured)):
-                self._create(measured, t)
-            self._started = True
-        if t >= self._t0 + (self._next_sample - TIME_EPS) * ts:
-            self._sample(t, measured)
-            self._next_sample = int(math.floor((t - self._t0) / ts + TIME_EPS)) + 1
-        self.time = t + h
-        return True
-
     def _create(self, measured: np.ndarray, t0: float) -> None:
         self._controller = TrackingController(self._trajectory, self._config, measured, t0)
         self._init_args = (measured.copy(), t0)
@@ -257,6 +251,13 @@ class USVController(FmuBase):
 
     def _sample(self, t: float, measured: np.ndarray) -> None:
         out = self._controller.step(t, measured)
+        values = np.concatenate([out.tau, out.reference, out.disturbance_estimate])
+        if not np.isfinite(values).all():  # the outputs keep their last values; the state is lost
+            self._failure = (f"{self.instance_name}: the sample at t = {t:.6g} s gave non-finite outputs (tau = "
+                             f"{out.tau.tolist()}) from the measured state {measured.tolist()}; restore an earlier "
+                             "FMU state or instantiate anew")
+            self._enter(FAILED)
+            raise Refusal(self._failure)
         self.tau_u, self.tau_r = out.tau.tolist()
         self.x_ref, self.y_ref, self.psi_ref, self.u_ref, self.v_ref, self.r_ref = out.reference.tolist()
         self.tau_du_hat, self.tau_dv_hat, self.tau_dr_hat = out.disturbance_estimate.tolist()
@@ -273,6 +274,12 @@ class USVController(FmuBase):
         return {**super()._snapshot(), "controller": controller, "init_args": self._init_args,
                 "started": self._started, "t0": self._t0, "next_sample": self._next_sample}
 
+    def _check_snapshot(self, snapshot) -> None:
+        # the controller's own state depends on the parameters restored with it: `_restore` checks it
+        if not isinstance(snapshot, dict) or not isinstance(snapshot.get("controller", {}), (dict, type(None))):
+            raise ValueError("state.controller must be a dict or None")
+        super()._check_snapshot({**snapshot, "controller": None})
+
     def _restore(self, snapshot: dict) -> None:
         before = (self._parameter_values(), self._init_args)
         super()._restore(snapshot)
@@ -281,9 +288,10 @@ class USVController(FmuBase):
         else:
             measured, t0 = snapshot["init_args"]
             same = (self._controller is not None and before[0] == self._parameter_values()
-                    and before[1][1] == t0 and np.array_equal(before[1][0], measured))
+                    and before[1] is not None and before[1][1] == t0 and np.array_equal(before[1][0], measured))
             if not same:  # e.g. a state deserialised into an instance initialised differently
                 self._config, self._trajectory = self._make_config(), self._make_trajectory()
                 self._create(measured, t0)
+            check_like(snapshot["controller"], self._controller.get_state(), "state.controller")
             self._controller.set_state(snapshot["controller"])
         self._started, self._t0, self._next_sample = snapshot["started"], snapshot["t0"], snapshot["next_sample"]

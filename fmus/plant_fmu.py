@@ -33,11 +33,12 @@ their _uarray into a host.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 from pythonfmu import Fmi2Causality, Fmi2Variability
 from pythonfmu.default_experiment import DefaultExperiment
 
-from ._fmi import FmuBase
+from ._fmi import STEPPING, TERMINATED, FmuBase
 
 RTOL = 1e-9
 ATOL = 1e-9
@@ -57,12 +58,31 @@ STATE_MEANING = {"x": "position north in the earth frame", "y": "position east i
                  "psi": "heading (not wrapped, continuous)", "u": "surge velocity (body frame)",
                  "v": "sway velocity (body frame)", "r": "yaw rate"}
 AXES = {"u": ("N", "surge"), "v": ("N", "sway"), "r": ("N.m", "yaw")}
-COEFFICIENTS = (*MODEL_DEFAULTS, "dist_u_bias", "dist_v_bias", "dist_r_bias", "dist_u_amp", "dist_v_amp",
-                "dist_r_amp", "dist_u_omega", "dist_v_omega", "dist_r_omega")
 
 
-def usv_rhs(t: float, chi, p: tuple, tau_u: float, tau_r: float) -> tuple:
-    """d chi / dt of eq. 1 (6 floats); chi = [x, y, psi, u, v, r], p = (m11..d33, bias(3), amp(3), omega(3))."""
+class Coefficients(NamedTuple):
+    """The parameters the right-hand side of eq. 1 reads, in the order the integrator unpacks them;
+    the disturbance on axis a is tau_da(t) = dist_a_bias + dist_a_amp sin(dist_a_omega t)."""
+
+    m11: float
+    m22: float
+    m33: float
+    d11: float
+    d22: float
+    d33: float
+    dist_u_bias: float
+    dist_v_bias: float
+    dist_r_bias: float
+    dist_u_amp: float
+    dist_v_amp: float
+    dist_r_amp: float
+    dist_u_omega: float
+    dist_v_omega: float
+    dist_r_omega: float
+
+
+def usv_rhs(t: float, chi, p: Coefficients, tau_u: float, tau_r: float) -> tuple:
+    """d chi / dt of eq. 1 (6 floats); chi = [x, y, psi, u, v, r]."""
     m11, m22, m33, d11, d22, d33, bu, bv, br, au, av, ar, wu, wv, wr = p
     _, _, psi, u, v, r = chi
     c, s = math.cos(psi), math.sin(psi)
@@ -74,7 +94,7 @@ def usv_rhs(t: float, chi, p: tuple, tau_u: float, tau_r: float) -> tuple:
             (tau_r + br + ar * math.sin(wr * t) + (m11 - m22) * u * v - d33 * r) / m33)
 
 
-def _midpoint(t: float, H: float, n: int, chi, f0: tuple, p: tuple, tau_u: float, tau_r: float) -> tuple:
+def _midpoint(t: float, H: float, n: int, chi, f0: tuple, p: Coefficients, tau_u: float, tau_r: float) -> tuple:
     """Gragg's modified midpoint rule over [t, t + H] with n substeps (HNW I, sec. II.9), no smoothing.
 
     f0 = usv_rhs at (t, chi), shared by all rows. The right-hand side is eq. 1 written out
@@ -101,7 +121,7 @@ def _midpoint(t: float, H: float, n: int, chi, f0: tuple, p: tuple, tau_u: float
     return x1, y1, s1, u1, v1, r1
 
 
-def _extrapolate(t: float, H: float, chi, p: tuple, tau_u: float, tau_r: float) -> list | None:
+def _extrapolate(t: float, H: float, chi, p: Coefficients, tau_u: float, tau_r: float) -> list | None:
     """chi at t + H from the extrapolation table, or None if it does not converge (or overflows)."""
     try:
         f0 = usv_rhs(t, chi, p, tau_u, tau_r)
@@ -120,7 +140,7 @@ def _extrapolate(t: float, H: float, chi, p: tuple, tau_u: float, tau_r: float) 
     return None
 
 
-def gbs_step(t: float, H: float, chi, p: tuple, tau_u: float, tau_r: float, halvings: int = 0) -> list:
+def gbs_step(t: float, H: float, chi, p: Coefficients, tau_u: float, tau_r: float, halvings: int = 0) -> list:
     """chi (6 floats) at t + H (s) from chi at t, inputs held; halves H where the extrapolation fails."""
     out = _extrapolate(t, H, chi, p, tau_u, tau_r)
     if out is not None:
@@ -148,8 +168,7 @@ class USVPlant(FmuBase):
 
         def P(name, value, description, unit, tunable=False):  # until initialised, outputs follow the parameters
             variability = Fmi2Variability.tunable if tunable else Fmi2Variability.fixed
-            self._real(name, value, Fmi2Causality.parameter, description, unit, variability=variability,
-                       setter=lambda v: self._set_parameter(name, v))
+            self._real(name, value, Fmi2Causality.parameter, description, unit, variability=variability)
 
         self._real("tau_u", 0.0, IN, "surge force command (saturated at tau_u_max)", "N")
         self._real("tau_r", 0.0, IN, "yaw moment command (saturated at tau_r_max)", "N.m")
@@ -169,32 +188,40 @@ class USVPlant(FmuBase):
             P(f"dist_{axis}_omega", 0.0, f"{word} disturbance angular frequency (tunable)", "rad/s", tunable=True)
         P("tau_u_max", 48.0, "surge force saturation |tau_u| <= tau_u_max (Table 1; tunable, >= 0)", "N", tunable=True)
         P("tau_r_max", 48.0, "yaw moment saturation |tau_r| <= tau_r_max (Table 1; tunable, >= 0)", "N.m", tunable=True)
-        self._initialised = False
         self._initial_outputs()
 
-    # -- FMI callbacks --------------------------------------------------------------
-    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
-        self.time = float(start_time)
+    # -- FMI hooks (fmus/_fmi.py) ---------------------------------------------------
+    def _on_setup(self, start_time):
         self._initial_outputs()
 
-    def exit_initialization_mode(self):
+    def _on_exit_initialisation(self):
         problem = self._invalid_parameter()
         if problem:
-            self._fail_initialisation(f"{self.instance_name}: {problem}")
+            raise ValueError(problem)
         self._initial_outputs()
-        self._initialised = True
 
-    def do_step(self, current_time, step_size):
-        try:
-            problem = self._nonfinite_inputs(current_time)
-            if problem:
-                self._error(problem)
-                return False
-            self._integrate(float(current_time), float(step_size))
-            return True
-        except Exception as exc:  # never let an exception reach pythonfmu's C wrapper
-            self._error(f"{self.instance_name}: doStep at t = {current_time:.6g} s failed: {exc!r}")
-            return False
+    def _check_set(self, name, value):
+        """During the run the tunable parameters (disturbance, saturation) must stay usable;
+        before, anything goes until fmi2ExitInitializationMode checks them all."""
+        if self._phase != STEPPING:
+            return None
+        if not math.isfinite(value):
+            return f"a tunable parameter must be finite during the run (t = {self.time:.6g} s)"
+        if name in ("tau_u_max", "tau_r_max") and value < 0:
+            return f"an actuator limit must be >= 0 (0 = actuator lost; t = {self.time:.6g} s)"
+        return None
+
+    def _on_set(self, name):
+        """Before initialisation the outputs follow the parameters; during the run a new
+        disturbance acts from the current time on (the saturation is read at each step)."""
+        if self._phase != STEPPING:
+            self._initial_outputs()
+        elif name.startswith("dist_"):
+            self._coefficients = self._read_coefficients()
+            self._update_disturbance(self.time)
+
+    def _on_step(self, t, h):
+        self._integrate(t, h)
 
     # -- model ----------------------------------------------------------------------
     def _invalid_parameter(self) -> str | None:
@@ -214,55 +241,40 @@ class USVPlant(FmuBase):
                 return f"parameter {name} = {values[name]} must be > 0 (an actuator limit)"
         return None
 
-    def _set_parameter(self, name: str, value: float) -> None:
-        """Before initialisation any parameter; during the run the tunable ones (disturbance,
-        saturation), which act from the current time on."""
-        value = float(value)
-        if self._initialised and name in ("tau_u_max", "tau_r_max") and not value >= 0:
-            raise ValueError(f"{self.instance_name}: {name} = {value} at t = {self.time:.6g} s: "
-                             "an actuator limit must be >= 0 (0 = actuator lost)")
-        setattr(self, name, value)
-        if not self._initialised:
-            self._initial_outputs()
-        elif name.startswith("dist_"):
-            values = self._parameter_values()
-            self._coefficients = tuple(values[k] for k in COEFFICIENTS)
-            self._update_disturbance(self.time)
+    def _read_coefficients(self) -> Coefficients:
+        # float(): a numpy scalar set in-process would make every operation of the integrator ~3x slower
+        return Coefficients(*(float(getattr(self, name)) for name in Coefficients._fields))
 
     def _initial_outputs(self) -> None:
         """Outputs at the start time from the parameters (valid in initialisation mode, FMI 2.0 sec. 4.2.4)."""
-        values = self._parameter_values()
-        self._coefficients = tuple(values[k] for k in COEFFICIENTS)
+        self._coefficients = self._read_coefficients()
         for name in STATE:
-            setattr(self, name, values[f"{name}0"])
+            setattr(self, name, getattr(self, f"{name}0"))
         self._update_disturbance(self.time)
 
     def _integrate(self, t0: float, h: float) -> None:
-        # float(): a numpy scalar set in-process would make every operation below ~3x slower
         tau_u = float(min(max(self.tau_u, -self.tau_u_max), self.tau_u_max))
         tau_r = float(min(max(self.tau_r, -self.tau_r_max), self.tau_r_max))
-        if h > 0:
-            chi = tuple(float(getattr(self, name)) for name in STATE)
-            # hosts that derive h from a difference of times pass e.g. 0.4 - 0.3 = 0.10000000000000003:
-            # that is one substep, not two (which would change the result at the 1e-11 level)
-            n = max(1, math.ceil(h / H_MAX - 1e-9))
-            for i in range(n):
-                chi = gbs_step(t0 + i * h / n, h / n, chi, self._coefficients, tau_u, tau_r)
-            for name, value in zip(STATE, chi):
-                setattr(self, name, value)
-        self.time = t0 + h
-        self._update_disturbance(self.time)
+        chi = tuple(float(getattr(self, name)) for name in STATE)
+        # hosts that derive h from a difference of times pass e.g. 0.4 - 0.3 = 0.10000000000000003:
+        # that is one substep, not two (which would change the result at the 1e-11 level)
+        n = max(1, math.ceil(h / H_MAX - 1e-9))
+        for i in range(n):
+            chi = gbs_step(t0 + i * h / n, h / n, chi, self._coefficients, tau_u, tau_r)
+        for name, value in zip(STATE, chi):
+            setattr(self, name, value)
+        self._update_disturbance(t0 + h)
 
     def _update_disturbance(self, t: float) -> None:
         p = self._coefficients
-        self.tau_du = p[6] + p[9] * math.sin(p[12] * t)
-        self.tau_dv = p[7] + p[10] * math.sin(p[13] * t)
-        self.tau_dr = p[8] + p[11] * math.sin(p[14] * t)
-
-    def _snapshot(self) -> dict:
-        return {**super()._snapshot(), "coefficients": self._coefficients, "initialised": self._initialised}
+        self.tau_du = p.dist_u_bias + p.dist_u_amp * math.sin(p.dist_u_omega * t)
+        self.tau_dv = p.dist_v_bias + p.dist_v_amp * math.sin(p.dist_v_omega * t)
+        self.tau_dr = p.dist_r_bias + p.dist_r_amp * math.sin(p.dist_r_omega * t)
 
     def _restore(self, snapshot: dict) -> None:
-        self._initialised = True  # restore the parameters without recomputing the outputs from them
-        super()._restore(snapshot)
-        self._coefficients, self._initialised = snapshot["coefficients"], snapshot["initialised"]
+        super()._restore(snapshot)  # every variable, the parameters included
+        if self._phase in (STEPPING, TERMINATED):
+            problem = self._invalid_parameter()
+            if problem:
+                raise ValueError(problem)
+        self._coefficients = self._read_coefficients()

@@ -220,6 +220,7 @@ def test_nonfinite_input_fails_the_step_naming_variable_and_time(fmus, value):
     ({"k_r": -0.5}, ["k_r", "> 0"]),
     ({"trajectory_kind": "spiral"}, ["trajectory_kind", "spiral", "line"]),
     ({"trajectory_kind": "waypoints", "trajectory_file": "no/such/file.csv"}, ["no/such/file.csv", "does not exist"]),
+    ({"trajectory_kind": "waypoints", "trajectory_file": "."}, ["trajectory_file = '.'", "not a file"]),
     ({"method": "method_IV"}, ["method_IV", "proposed"]),
     ({"kappa": 1.5}, ["kappa = 1.5", "smaller kappa"]),
 ])
@@ -228,11 +229,14 @@ def test_invalid_parameter_fails_initialisation_saying_which_and_why(fmus, param
     c.slave.setupExperiment(startTime=0.0)
     c.slave.enterInitializationMode()
     c.set(**params)
-    with pytest.raises(FMICallException):
-        c.slave.exitInitializationMode()
+    c.slave.exitInitializationMode()  # pythonfmu 0.7 can answer only OK here without raising (fmus/_fmi.py)
+    with pytest.raises(FMICallException, match="discard"):  # every doStep is refused, naming the reason
+        c.step(0.0, 0.1)
     c.close()
+    assert not c.slave.fatal
     errors = [m for s, m in c.messages if s == "ERROR"]
-    assert any(all(w in m for w in words) for m in errors), c.messages
+    assert any("fmi2ExitInitializationMode" in m and all(w in m for w in words) for m in errors), c.messages
+    assert "fmi2DoStep" in errors[-1] and all(w in errors[-1] for w in words), c.messages
     ok = controller(fmus, "good")  # the host carries on
     try:
         ok.initialize()
@@ -328,13 +332,21 @@ def test_fmus_run_without_the_source_tree(fmus, tmp_path):
     assert -1.0 < x < 2.0
 
 
-def test_mistyped_set_is_fatal_for_the_instance_only(fmus):
+def test_mistyped_access_is_refused_and_reported_by_the_next_step(fmus):
     c = controller(fmus, "mistyped")
     c.initialize()
-    with pytest.raises(FMICallException):
-        c.slave.setReal([c.vr("method")], [1.0])  # "method" is a String
-    c.slave.freeInstance()
-    assert any(s == "ERROR" and "set_real" in m for s, m in c.messages), c.messages
+    c.slave.setReal([c.vr("method")], [1.0])  # "method" is a String: refused, nothing changes
+    assert c.get("method") == ["proposed"]
+    assert c.slave.getReal([c.vr("method"), c.vr("tau_u")])[1] == 0.0  # the Real is answered
+    errors = [m for s, m in c.messages if s == "ERROR"]
+    assert any("fmi2SetReal of method" in m and "not a Real variable" in m for m in errors), c.messages
+    assert any("fmi2GetReal of method" in m for m in errors), c.messages
+    with pytest.raises(FMICallException, match="discard"):  # the first refusal, reported once
+        c.step(0.0, 0.1)
+    assert "refused once for 2 earlier refused call(s)" in c.messages[-1][1] and "fmi2SetReal" in c.messages[-1][1]
+    c.step(0.0, 0.1)
+    c.close()
+    assert not c.slave.fatal
     ok = controller(fmus, "after")
     try:
         ok.initialize()

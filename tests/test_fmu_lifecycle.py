@@ -55,7 +55,7 @@ class Nested(_Base):
 # Run in a fresh interpreter: argv = fmu directory, number of cycles. Prints one line per
 # cycle: the refcounts of every slave class loaded so far and of their module namespaces.
 DRIVER = r'''
-import gc, sys
+import gc, math, sys
 import fmpy
 from fmus.host import Instance
 
@@ -96,14 +96,16 @@ def cycle(i):
     restored = plant.slave.deSerializeFMUstate(data)
     plant.slave.setFMUstate(restored)
     plant.slave.freeFMUstate(restored)
-    garbage = plant.slave.deSerializeFMUstate(b"not a pickled state")
-    assert fatal(lambda: plant.slave.setFMUstate(garbage)), "garbage state was accepted"
+    garbage = plant.slave.deSerializeFMUstate(b"not a serialized state")
+    plant.slave.setFMUstate(garbage)  # refused with an error log (our FMUs never answer Fatal)
+    assert "fmi2SetFMUstate refused" in plant.messages[-1][1], "garbage state was accepted"
     plant.slave.freeFMUstate(garbage)
+    assert fatal(lambda: plant.step(0.1, 0.1)), "the refusal was not reported by the next doStep"
     plant.slave.terminate()
     plant.slave.freeInstance()
     ctrl = Instance(fmus["USVController"], f"ctrl{i}", dirs["USVController"])
     method = ctrl.vr("method")
-    assert fatal(lambda: ctrl.slave.getReal([method])), "getReal of a String was accepted"
+    assert math.isnan(ctrl.slave.getReal([method])[0]), "getReal of a String was answered"
     ctrl.slave.terminate()
     ctrl.slave.freeInstance()
     gc.collect()
@@ -125,7 +127,7 @@ print("ok")
 # Hosts that follow FMI 2.0 (no call after fmi2Fatal) survive a pythonfmu FMU built without
 # the exception guard (a user's FMU): Unguarded.fmu, failed through both hosts.
 HOSTS_DRIVER = r'''
-import gc, sys
+import gc, math, sys
 from fmus.host import Instance
 from orchestrator.runner import run_scenario
 from orchestrator.scenario import parse_scenario

@@ -239,10 +239,14 @@ def test_invalid_parameter_fails_initialisation_and_host_survives(plant_fmu, unz
     p.slave.setupExperiment(startTime=0.0)
     p.slave.enterInitializationMode()
     p.set(**{param: value})
-    with pytest.raises(FMICallException):
-        p.slave.exitInitializationMode()
+    p.slave.exitInitializationMode()  # pythonfmu 0.7 can answer only OK here without raising (fmus/_fmi.py)
+    assert any(s == "ERROR" and "fmi2ExitInitializationMode" in m and param in m and why in m for s, m in p.messages)
+    for t in (0.0, 0.0):  # every doStep is refused (Discard), naming the reason
+        with pytest.raises(FMICallException, match="discard"):
+            p.step(t, 0.1)
+        assert "fmi2DoStep" in p.messages[-1][1] and param in p.messages[-1][1] and why in p.messages[-1][1]
     p.close()
-    assert any(s == "ERROR" and param in m and why in m for s, m in p.messages), p.messages
+    assert not p.slave.fatal
     # the process is intact: a fresh instance runs normally
     assert np.all(np.isfinite(run_plant(plant_fmu, unzipped, 0.1, 1.0)))
 
