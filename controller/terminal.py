@@ -158,9 +158,15 @@ class TerminalCost:
         At, Bt = self.system(u, r, psi)
         K = lqr_gain(At, Bt, self.Qhat, self.R)
         if lyapunov_terminal(At, Bt, K, self.Qhat, self.R, self.kappa) is None:
+            limit = kappa_limit(At, Bt, K)
+            if self.kappa < limit:  # kappa is not the cause: the design itself is numerically singular
+                raise ValueError(
+                    f"eq. 21 has no positive-definite solution at u_R = {u:.3g} m/s, r_R = {r:.3g} rad/s although "
+                    f"kappa = {self.kappa} is inside its window (1, {limit:.6g}): the Riccati and Lyapunov equations "
+                    "are numerically singular; check the weights Q and R and the model parameters")
             raise ValueError(
                 f"kappa = {self.kappa}: eq. 21 has no positive-definite solution at u_R = {u:.3g} m/s, "
-                f"r_R = {r:.3g} rad/s; it needs 1 < kappa < 1/rho(A+BK) = {kappa_limit(At, Bt, K):.6g}: "
+                f"r_R = {r:.3g} rad/s; it needs 1 < kappa < 1/rho(A+BK) = {limit:.6g}: "
                 "choose a smaller kappa"
             )
 

@@ -41,6 +41,15 @@ from .transition import Switch, TrackingDifferentiator
 from .vessel import VesselParams, jacobians
 
 PI_2 = math.pi / 2.0
+# Limits on values that cannot be meant, each with what goes wrong beyond it (issue 11):
+MAX_HORIZON = 200  # Np: the condensed QP is dense, Np x Nc; Np = Nc = 200 takes ~0.4 s a sample on one
+#                    core, Np = 1000 6-8 s, Np = 10000 exhausts the memory (the paper uses Np = 10)
+MAX_DELAY_SAMPLES = 100  # measurement_delay / sample_time: the predictor integrates d samples at every
+#                          sample and keeps d commands; 100 samples is 10 s at the paper's 0.1 s
+MAX_WEIGHT_RATIO = 1e12  # between any entries of Q and R: beyond it the smaller weight vanishes in the
+#                          Riccati equation of eq. 21 (16 digits), which then fails for any kappa
+MAX_REFERENCE_SPEED = 100.0  # m/s: no surface vessel is that fast (Table 1's boat: tau_max / d11 = 4 m/s);
+#                              far beyond it the terminal design's Riccati equation fails (1e4 m/s)
 
 
 @dataclass
@@ -115,6 +124,10 @@ class ControllerConfig:
             if int(value) != value or value < least:
                 raise ValueError(f"{name} = {value!r}: must be an integer >= {least}")
             setattr(self, name, int(value))
+        if self.Np > MAX_HORIZON:
+            raise ValueError(f"Np = {self.Np} is beyond the limit of {MAX_HORIZON} samples: the dense QP grows as "
+                             f"Np x Nc (Np = Nc = {MAX_HORIZON} already takes ~0.4 s a sample); choose Np <= "
+                             f"{MAX_HORIZON} (the paper uses 10)")
         if self.Nc > self.Np:
             raise ValueError(f"Nc = {self.Nc} > Np = {self.Np}: the control horizon must not exceed the prediction horizon")
         if not (math.isfinite(self.kappa) and self.kappa > 1):
@@ -122,6 +135,14 @@ class ControllerConfig:
         if not (math.isfinite(self.measurement_delay) and self.measurement_delay >= 0):
             raise ValueError(f"measurement_delay = {self.measurement_delay!r}: must be a finite delay >= 0 s "
                              "(0 = no compensation)")
+        if self.measurement_delay > MAX_DELAY_SAMPLES * self.sample_time:
+            raise ValueError(f"measurement_delay = {self.measurement_delay:g} s is beyond the limit of "
+                             f"{MAX_DELAY_SAMPLES} samples ({MAX_DELAY_SAMPLES * self.sample_time:g} s at sample_time = "
+                             f"{self.sample_time:g} s): the predictor integrates every delayed sample at every "
+                             f"sample; give a delay <= {MAX_DELAY_SAMPLES * self.sample_time:g} s")
+        if self.speed_floor > MAX_REFERENCE_SPEED:
+            raise ValueError(f"speed_floor = {self.speed_floor:g} m/s is beyond the limit of {MAX_REFERENCE_SPEED:g} "
+                             "m/s (no surface vessel is that fast); give a floor below the reference speed")
         if self.reference_model not in REFERENCE_MODELS:
             raise ValueError(f"reference_model = {self.reference_model!r} is unknown; use one of "
                              f"{', '.join(REFERENCE_MODELS)}")
@@ -129,6 +150,11 @@ class ControllerConfig:
             raise ValueError(f"switch_distance = {self.switch_distance!r}: must be a finite distance >= 0 m")
         if any(v <= 0 for v in self.Q) or any(v <= 0 for v in self.R) or any(v <= 0 for v in self.observer_gains):
             raise ValueError(f"Q = {self.Q}, R = {self.R}, observer_gains = {self.observer_gains}: all entries must be > 0")
+        weights = self.Q + self.R
+        if max(weights) > MAX_WEIGHT_RATIO * min(weights):
+            raise ValueError(f"Q = {self.Q}, R = {self.R}: the weights span {max(weights) / min(weights):.3g}, beyond "
+                             f"the limit of {MAX_WEIGHT_RATIO:g} (the smaller ones vanish against the larger in eq. "
+                             "21's Riccati equation); bring them within a factor 1e12 of one another")
         for lo, hi in (("tau_min", "tau_max"), ("dtau_min", "dtau_max"), ("chi_err_min", "chi_err_max")):
             a, b = getattr(self, lo), getattr(self, hi)
             if not all(x < 0 < y for x, y in zip(a, b)):
@@ -196,6 +222,15 @@ def _finite_vector(value, n: int, name: str) -> np.ndarray:
     return arr
 
 
+def _reference_speed(derivs, t: float) -> float:
+    """|(x_R', y_R')| (m/s) of trajectory derivatives (4, 2); ValueError beyond MAX_REFERENCE_SPEED."""
+    speed = math.hypot(float(derivs[1][0]), float(derivs[1][1]))
+    if not speed <= MAX_REFERENCE_SPEED:
+        raise ValueError(f"the reference speed {speed:.6g} m/s at t = {t:.6g} s is beyond the limit of "
+                         f"{MAX_REFERENCE_SPEED:g} m/s (no surface vessel is that fast); lower the trajectory's speed")
+    return speed
+
+
 class TrackingController:
     """The controller of eq. 29 tracking `trajectory` (an object with evaluate(t) -> (4, 2))."""
 
@@ -221,12 +256,14 @@ class TrackingController:
         self.applied = np.zeros((c.delay_samples, 2))  # commands of the last d samples, oldest first
         self.samples = 0
         self.t_last = float(t0)
+        speed = _reference_speed(trajectory.evaluate(t0), t0)
         if self.terminal is not None:  # a kappa outside eq. 21's window fails here, not mid-run
             self.terminal.check(c.speed_floor, 0.0)
-            self.terminal.check(np.hypot(*trajectory.evaluate(t0)[1]), 0.0)
+            self.terminal.check(speed, 0.0)
 
     def _reference_derivatives(self, t: float, position: np.ndarray) -> np.ndarray:
         derivs = np.asarray(self.trajectory.evaluate(t), dtype=float)
+        _reference_speed(derivs, t)
         if self.td is None or self.switch.update(math.hypot(position[0] - derivs[0, 0], position[1] - derivs[0, 1])):
             return derivs
         return np.vstack([self.td.step(derivs[0]), np.zeros((1, 2))])

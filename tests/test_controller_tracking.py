@@ -174,6 +174,42 @@ def test_bad_configuration_is_a_clear_error(make, message):
         make()
 
 
+@pytest.mark.parametrize("make, words", [
+    # a bare MemoryError before
+    (lambda: preset("proposed", Np=10000, Nc=10), ["Np = 10000", "limit of 200", "choose Np <= 200"]),
+    (lambda: preset("proposed", measurement_delay=1e9), ["measurement_delay = 1e+09 s", "limit of 100 samples",
+                                                         "give a delay <= 10 s"]),
+    # 6-8 s a sample before
+    (lambda: preset("proposed", Np=1000, Nc=1000), ["Np = 1000", "limit of 200"]),
+    # scipy's "Reordering of (A, B) failed ... generalized Schur form" before
+    (lambda: TrackingController(tr.line(1e6, 0.3, 4.0), preset("proposed"), CHI0),
+     ["reference speed 1.04403e+06 m/s at t = 0 s", "limit of 100 m/s", "lower the trajectory's speed"]),
+    (lambda: preset("proposed", speed_floor=1e6), ["speed_floor = 1e+06 m/s", "limit of 100 m/s"]),
+    # "kappa = 1.01: ... choose a smaller kappa" although kappa was inside its window, before
+    (lambda: preset("proposed", R=(1e-300, 1.0)), ["R = (1e-300, 1.0)", "span 1e+302", "limit of 1e+12",
+                                                   "within a factor 1e12"]),
+])
+def test_values_that_cannot_be_meant_are_refused_naming_value_limit_and_fix(make, words):
+    with pytest.raises(ValueError) as info:
+        make()
+    assert all(w in str(info.value) for w in words) and "\n" not in str(info.value), str(info.value)
+
+
+def test_the_limits_admit_what_can_be_meant():
+    config = preset("proposed", Np=200, Nc=10, measurement_delay=10.0, R=(1e-8, 1.0), kappa=1.001)
+    TrackingController(tr.line(50.0, 0.3, 4.0), config, CHI0).step(0.0, CHI0)
+
+
+def test_a_reference_beyond_the_speed_limit_mid_run_is_a_clear_error():
+    # the spline through these waypoints reaches 60 m/s at 40 s and 121 m/s at 42 s
+    path = tr.waypoints(np.array([0.0, 10, 20, 30, 40, 50]), np.array([0.0, 5, 10, 15, 20, 3000]), np.zeros(6))
+    ctrl = TrackingController(path, preset("proposed", use_transition=False, use_terminal_cost=False), CHI0)
+    for t in (0.0, 20.0, 40.0):
+        ctrl.step(t, CHI0)
+    with pytest.raises(ValueError, match="reference speed 120.809 m/s at t = 42 s is beyond the limit of 100 m/s"):
+        ctrl.step(42.0, CHI0)
+
+
 @pytest.mark.parametrize("bad", [np.nan, np.inf])
 def test_non_finite_measurement_is_a_clear_error(bad):
     ctrl = TrackingController(CASE_I[0], preset("proposed"), CHI0)

@@ -223,6 +223,10 @@ def test_nonfinite_input_fails_the_step_naming_variable_and_time(fmus, value):
     ({"trajectory_kind": "waypoints", "trajectory_file": "."}, ["trajectory_file = '.'", "not a file"]),
     ({"method": "method_IV"}, ["method_IV", "proposed"]),
     ({"kappa": 1.5}, ["kappa = 1.5", "smaller kappa"]),
+    ({"Np": 10000, "Nc": 10}, ["Np = 10000", "limit of 200"]),
+    ({"measurement_delay": 1e9}, ["measurement_delay = 1e+09 s", "limit of 100 samples"]),
+    ({"trajectory_speed": 1e6}, ["reference speed 1.04403e+06 m/s", "limit of 100 m/s"]),
+    ({"R_u": 1e-300}, ["R = (1e-300, 1.0)", "limit of 1e+12"]),
 ])
 def test_invalid_parameter_fails_initialisation_saying_which_and_why(fmus, params, words):
     c = controller(fmus, "bad")
