@@ -264,6 +264,7 @@ class FmuBase(Fmi2Slave):
     def do_step(self, current_time, step_size):
         t, h = float(current_time), float(step_size)
         if self._phase == FAILED:
+            self._unreported = []  # this refusal says more than any of them
             raise Refusal(f"{self.instance_name}: fmi2DoStep at t = {t:.6g} s refused: the initialisation failed: "
                           f"{self._failure}")
         self._require("fmi2DoStep", STEPPING, rule="doStep follows fmi2ExitInitializationMode")
