@@ -138,7 +138,7 @@ class FmuBase(Fmi2Slave):
         self.time = 0.0
         self._phase = INSTANTIATED
         self._experiment_set = False
-        self._failure: str | None = None  # why the instance cannot step (phase FAILED)
+        self._failure: str | None = None  # why the instance cannot step (phase FAILED), a sentence
         self._unreported: list[str] = []  # refused calls since the last doStep, which reports them
         self._tables: dict | None = None
 
@@ -224,8 +224,7 @@ class FmuBase(Fmi2Slave):
     # -- FMI calls ------------------------------------------------------------------
     def _require(self, call: str, *phases: str, rule: str) -> None:
         if self._phase not in phases:
-            state = f"the initialisation failed ({self._failure})" if self._phase == FAILED else \
-                f"the instance is {self._phase}"
+            state = self._failure if self._phase == FAILED else f"the instance is {self._phase}"
             raise Refusal(f"{self.instance_name}: {call} refused: {rule} (FMI 2.0 sec. 4.2.4), and {state}")
 
     @_callback()
@@ -253,7 +252,7 @@ class FmuBase(Fmi2Slave):
         except Exception as exc:
             why = "invalid parameter" if isinstance(exc, (ValueError, TypeError, OSError)) else \
                 f"initialisation failed ({type(exc).__name__})"
-            self._failure = f"{self.instance_name}: {why}: {exc}"
+            self._failure = f"the initialisation failed: {why}: {exc}"
             self._enter(FAILED)
             self._error(f"{self.instance_name}: fmi2ExitInitializationMode: {why}: {exc}; every fmi2DoStep will "
                         "answer fmi2Discard")
@@ -265,8 +264,7 @@ class FmuBase(Fmi2Slave):
         t, h = float(current_time), float(step_size)
         if self._phase == FAILED:
             self._unreported = []  # this refusal says more than any of them
-            raise Refusal(f"{self.instance_name}: fmi2DoStep at t = {t:.6g} s refused: the initialisation failed: "
-                          f"{self._failure}")
+            raise Refusal(f"{self.instance_name}: fmi2DoStep at t = {t:.6g} s refused: {self._failure}")
         self._require("fmi2DoStep", STEPPING, rule="doStep follows fmi2ExitInitializationMode")
         if self._unreported:
             earlier, self._unreported = self._unreported, []
@@ -466,7 +464,7 @@ class FmuBase(Fmi2Slave):
                 try:
                     self._restore(backup)
                 except Exception as again:
-                    self._failure = f"{self.instance_name}: fmi2SetFMUstate failed and so did the rollback ({again!r})"
+                    self._failure = f"fmi2SetFMUstate failed and so did the rollback ({again!r})"
                     self._enter(FAILED)
                     problem = f"the state does not fit this instance ({exc}), and the instance is lost: {again!r}"
         raise Refusal(f"{self.instance_name}: fmi2SetFMUstate refused: {problem}")

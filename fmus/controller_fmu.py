@@ -253,11 +253,10 @@ class USVController(FmuBase):
         out = self._controller.step(t, measured)
         values = np.concatenate([out.tau, out.reference, out.disturbance_estimate])
         if not np.isfinite(values).all():  # the outputs keep their last values; the state is lost
-            self._failure = (f"{self.instance_name}: the sample at t = {t:.6g} s gave non-finite outputs (tau = "
-                             f"{out.tau.tolist()}) from the measured state {measured.tolist()}; restore an earlier "
-                             "FMU state or instantiate anew")
+            self._failure = (f"the sample at t = {t:.6g} s gave non-finite outputs (tau = {out.tau.tolist()}) from "
+                             f"the measured state {measured.tolist()}; restore an earlier FMU state or instantiate anew")
             self._enter(FAILED)
-            raise Refusal(self._failure)
+            raise Refusal(f"{self.instance_name}: fmi2DoStep at t = {t:.6g} s refused: {self._failure}")
         self.tau_u, self.tau_r = out.tau.tolist()
         self.x_ref, self.y_ref, self.psi_ref, self.u_ref, self.v_ref, self.r_ref = out.reference.tolist()
         self.tau_du_hat, self.tau_dv_hat, self.tau_dr_hat = out.disturbance_estimate.tolist()

@@ -3,14 +3,17 @@ variable and the rule, nothing changed, and the refusal reported by the next doS
 fmi2Discard (pythonfmu 0.7 answers every other call without an exception with fmi2OK)."""
 from __future__ import annotations
 
+import base64
+import json
 import math
 from pathlib import Path
 
 import numpy as np
 import pytest
-from fmpy import extract
+from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 
+from fmus import fmu_state
 from fmus.build import ensure_built
 from fmus.host import Instance
 
@@ -184,5 +187,30 @@ def test_controller_input_no_vessel_can_have_is_refused_and_the_command_stays(fm
         c.set(u=0.0)
         c.step(0.1, 0.1)
         assert np.all(np.isfinite(c.get("tau_u", "tau_r")))
+    finally:
+        c.close()
+
+
+def test_a_controller_state_that_makes_the_command_nan_never_reaches_the_output(fmus):
+    """A state with a NaN observer state (valid in form, so restored) makes the next sample
+    non-finite: the step is refused, tau_u keeps its value, and the instance stays failed."""
+    c = make(fmus, "USVController")
+    try:
+        c.initialize()
+        c.set(x=-1.0)
+        c.step(0.0, 0.1)
+        command = c.get("tau_u", "tau_r")
+        state = c.slave.getFMUstate()
+        blob = c.slave.serializeFMUstate(state)
+        c.slave.freeFMUstate(state)
+        guid = read_model_description(str(fmus["USVController"][0])).guid
+        tree = json.loads(fmu_state.unpack(blob, guid, "USVController"))
+        tree["controller"]["observer"]["z"]["$ndarray"]["data"] = base64.b64encode(np.full(3, np.nan).tobytes()).decode()
+        poisoned = c.slave.deSerializeFMUstate(fmu_state.pack(guid, "USVController", json.dumps(tree).encode()))
+        c.slave.setFMUstate(poisoned)
+        c.slave.freeFMUstate(poisoned)
+        refused_step(c, 0.1, 0.1, "non-finite outputs", "restore an earlier FMU state")
+        assert c.get("tau_u", "tau_r") == command
+        refused_step(c, 0.1, 0.1, "non-finite outputs")
     finally:
         c.close()
