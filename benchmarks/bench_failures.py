@@ -99,8 +99,7 @@ class Host:
     def set(self, **values):
         for name, value in values.items():
             v = self.vars[name]
-            setter = {"Real": "setReal", "Integer": "setInteger", "Boolean": "setBoolean", "String": "setString"}[v.type]
-            self.call(setter, [v.valueReference], [value])
+            self.call(f"set{v.type}", [v.valueReference], [value])
 
     def get(self, name):
         v = self.vars[name]

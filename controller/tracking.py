@@ -135,11 +135,12 @@ class ControllerConfig:
         if not (math.isfinite(self.measurement_delay) and self.measurement_delay >= 0):
             raise ValueError(f"measurement_delay = {self.measurement_delay!r}: must be a finite delay >= 0 s "
                              "(0 = no compensation)")
-        if self.measurement_delay > MAX_DELAY_SAMPLES * self.sample_time:
+        longest = MAX_DELAY_SAMPLES * self.sample_time
+        if self.measurement_delay > longest:
             raise ValueError(f"measurement_delay = {self.measurement_delay:g} s is beyond the limit of "
-                             f"{MAX_DELAY_SAMPLES} samples ({MAX_DELAY_SAMPLES * self.sample_time:g} s at sample_time = "
-                             f"{self.sample_time:g} s): the predictor integrates every delayed sample at every "
-                             f"sample; give a delay <= {MAX_DELAY_SAMPLES * self.sample_time:g} s")
+                             f"{MAX_DELAY_SAMPLES} samples ({longest:g} s at sample_time = {self.sample_time:g} s): "
+                             f"the predictor integrates every delayed sample at every sample; give a delay <= "
+                             f"{longest:g} s")
         if self.speed_floor > MAX_REFERENCE_SPEED:
             raise ValueError(f"speed_floor = {self.speed_floor:g} m/s is beyond the limit of {MAX_REFERENCE_SPEED:g} "
                              "m/s (no surface vessel is that fast); give a floor below the reference speed")

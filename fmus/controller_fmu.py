@@ -10,10 +10,12 @@ VesselParams give m11 .. d33, and per-axis tuples give one parameter an entry, n
 `<field>_<axis>` with axes x y psi u v r (6 entries), u v r (3) or u r (2, i.e. tau_u,
 tau_r). A tuning value left at its default does not override the `method` preset.
 
-Sampling: the controller samples at t0 + k sample_time (t0 = the first doStep) and holds
-its command between samples when the communication step is shorter; a communication
-step longer than sample_time is an error (the controller would skip samples).
-The TrackingController starts from the measured state at the first doStep.
+Sampling: the controller samples at t0 + k sample_time (t0 = the first doStep, at the
+start time) and holds its command between samples when the communication step is
+shorter; a communication step longer than sample_time is refused (the controller would
+skip samples), and so is a measured value no vessel can have (|value| > 1e9, SI units).
+The TrackingController starts from the measured state at the first doStep. What FMI
+forbids and how a refusal is answered: fmus/_fmi.py.
 """
 from __future__ import annotations
 
@@ -185,11 +187,11 @@ class USVController(FmuBase):
             raise Refusal(f"{self.instance_name}: fmi2DoStep at t = {t:.6g} s refused: communication step {h:.6g} s "
                           f"is longer than sample_time = {ts:.6g} s; set sample_time >= the communication step")
         measured = np.array([getattr(self, name) for name in MEASURED])
-        for name, value in zip(MEASURED, measured):
-            if abs(value) > MEASUREMENT_LIMIT:
-                raise Refusal(f"{self.instance_name}: fmi2DoStep at t = {t:.6g} s refused: input {name} = {value:g} "
-                              f"{MEASURED_UNITS[name]} is beyond |{name}| <= {MEASUREMENT_LIMIT:g}, which no vessel "
-                              "reaches (and beyond which eq. 1's products overflow); check the connected output")
+        if np.abs(measured).max() > MEASUREMENT_LIMIT:
+            name, value = next((n, v) for n, v in zip(MEASURED, measured) if abs(v) > MEASUREMENT_LIMIT)
+            raise Refusal(f"{self.instance_name}: fmi2DoStep at t = {t:.6g} s refused: input {name} = {value:g} "
+                          f"{MEASURED_UNITS[name]} is beyond |{name}| <= {MEASUREMENT_LIMIT:g}, which no vessel "
+                          "reaches (and beyond which eq. 1's products overflow); check the connected output")
         if not self._started:
             if not (self._init_args[1] == t and np.array_equal(self._init_args[0], measured)):
                 self._create(measured, t)
@@ -254,7 +256,8 @@ class USVController(FmuBase):
         values = np.concatenate([out.tau, out.reference, out.disturbance_estimate])
         if not np.isfinite(values).all():  # the outputs keep their last values; the state is lost
             self._failure = (f"the sample at t = {t:.6g} s gave non-finite outputs (tau = {out.tau.tolist()}) from "
-                             f"the measured state {measured.tolist()}; restore an earlier FMU state or instantiate anew")
+                             f"the measured state {measured.tolist()}; restore an earlier FMU state or "
+                             "instantiate anew")
             self._enter(FAILED)
             raise Refusal(f"{self.instance_name}: fmi2DoStep at t = {t:.6g} s refused: {self._failure}")
         self.tau_u, self.tau_r = out.tau.tolist()

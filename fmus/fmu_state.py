@@ -78,7 +78,8 @@ def unpack(data: bytes, guid: str, model_identifier: str) -> bytes:
         parts.append(data[offset:offset + n])
         offset += n
     if offset != end:
-        raise StateError(f"{end - offset} bytes follow the payload before the CRC: not an envelope of version {VERSION}")
+        raise StateError(f"{end - offset} bytes follow the payload before the CRC: not an envelope of "
+                         f"version {VERSION}")
     try:
         found_guid, found_model = parts[0].decode(), parts[1].decode()
     except UnicodeDecodeError:

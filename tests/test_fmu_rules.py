@@ -205,7 +205,8 @@ def test_a_controller_state_that_makes_the_command_nan_never_reaches_the_output(
         c.slave.freeFMUstate(state)
         guid = read_model_description(str(fmus["USVController"][0])).guid
         tree = json.loads(fmu_state.unpack(blob, guid, "USVController"))
-        tree["controller"]["observer"]["z"]["$ndarray"]["data"] = base64.b64encode(np.full(3, np.nan).tobytes()).decode()
+        nan_bytes = base64.b64encode(np.full(3, np.nan).tobytes()).decode()
+        tree["controller"]["observer"]["z"]["$ndarray"]["data"] = nan_bytes
         poisoned = c.slave.deSerializeFMUstate(fmu_state.pack(guid, "USVController", json.dumps(tree).encode()))
         c.slave.setFMUstate(poisoned)
         c.slave.freeFMUstate(poisoned)
