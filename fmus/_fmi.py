@@ -24,7 +24,6 @@
 """
 from __future__ import annotations
 
-import _thread
 import copy
 import functools
 import math
@@ -63,7 +62,7 @@ FAILED = "failed"
 # Relative tolerance on "t = t_prev + h_prev": hosts compute t as k h or as a sum of steps,
 # which differ by a few ulps from the FMU's t_prev + h_prev, never by 1e-9 of a step.
 TIME_TOLERANCE = 1e-9
-# The value types: (pythonfmu class, FMI type name, conversion of a value, placeholder for a refused get).
+# The FMI types: (pythonfmu class, conversion of a value, the answer to a refused get).
 KINDS = {"Real": (Real, float, math.nan), "Integer": (Integer, int, 0), "Boolean": (Boolean, bool, False),
          "String": (String, str, "")}
 FMI_CALLS = {"setup_experiment": "fmi2SetupExperiment", "enter_initialization_mode": "fmi2EnterInitializationMode",
@@ -104,8 +103,11 @@ def _callback(default=None):
 
     A `Refusal` is logged as it is, anything else with the call's name; both are kept for
     the next doStep to report (`FmuBase._unreported`, unless the call is doStep, whose
-    `default` False reports it), and the callback returns `default`.
-    A KeyboardInterrupt is handed back to the host's main thread (it is the user's Ctrl-C).
+    `default` False reports it), and the callback returns `default`. That includes a
+    KeyboardInterrupt (Ctrl-C while the FMU computes): handing it back to the host from here
+    would let it escape (Python raises a pending signal at its next check, which may still
+    be in this callback), so it stops the run as a refused step; a host that wants Ctrl-C
+    to end a run cleanly handles SIGINT itself between its FMI calls.
     """
     def decorate(method):
         call = FMI_CALLS[method.__name__]
@@ -211,8 +213,6 @@ class FmuBase(Fmi2Slave):
 
     def _caught(self, call: str, exc: BaseException, report_later: bool = True) -> None:
         """Log what a callback raised and keep it for the next doStep to report (see `_callback`)."""
-        if isinstance(exc, KeyboardInterrupt):
-            _thread.interrupt_main()  # the host's Python raises it once the call has returned
         message = str(exc) if isinstance(exc, Refusal) else f"{self.instance_name}: {call} failed: {exc!r}"
         try:
             self._error(message)
@@ -368,21 +368,25 @@ class FmuBase(Fmi2Slave):
         return f"{var.name} (value reference {vr}, {type(var).__name__})"
 
     def _get(self, type_name: str, vrs):
-        readable = self._access_tables()[type_name][0]
+        """One value per value reference, always (pythonfmu reads exactly that many)."""
         convert, placeholder = KINDS[type_name][1:]
         try:
+            readable = self._access_tables()[type_name][0]
             return [convert(getattr(self, readable[vr])) for vr in vrs]
-        except Exception:  # a value reference of another type: refuse it, answer the rest
+        except BaseException:  # noqa: B902 -- e.g. a value reference of another type: refuse it, answer the rest
             out, bad = [], []
-            for vr in vrs:
-                try:
-                    out.append(convert(getattr(self, readable[vr])))
-                except Exception:
-                    out.append(placeholder)
-                    bad.append(self._describe(vr))
+            try:
+                for vr in vrs:
+                    try:
+                        out.append(convert(getattr(self, readable[vr])))
+                    except Exception:
+                        out.append(placeholder)
+                        bad.append(self._describe(vr))
+            except BaseException:  # noqa: B902 -- nothing escapes
+                out = [placeholder] * len(vrs)
             self._caught(f"fmi2Get{type_name}", Refusal(
-                f"{self.instance_name}: fmi2Get{type_name} of {', '.join(bad)} refused: not a {type_name} variable "
-                f"(use the call of its type); answered {placeholder!r}"))
+                f"{self.instance_name}: fmi2Get{type_name} of {', '.join(bad) or 'the values'} refused: not a "
+                f"{type_name} variable (use the call of its type); answered {placeholder!r}"))
             return out
 
     def _set(self, type_name: str, vrs, values) -> None:

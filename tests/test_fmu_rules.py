@@ -215,3 +215,41 @@ def test_a_controller_state_that_makes_the_command_nan_never_reaches_the_output(
         refused_step(c, 0.1, 0.1, "non-finite outputs")
     finally:
         c.close()
+
+
+def test_no_exception_leaves_any_callback():
+    """In-process, every callback pythonfmu calls, given nonsense or raising inside, returns
+    (pythonfmu 0.7 answers an escaping exception with fmi2Fatal and releases the instance twice)."""
+    from fmus.plant_fmu import USVPlant
+
+    def raising(exc):
+        def hook(*args):
+            raise exc
+        return hook
+
+    plant = USVPlant(instance_name="p")
+    calls = [("setup_experiment", (float("nan"),)), ("setup_experiment", (0.0,)), ("enter_initialization_mode", ()),
+             ("set_real", ([10 ** 6, -1], [1.0, 2.0])), ("set_string", ([0], ["x"])), ("set_integer", ([0], [1])),
+             ("set_boolean", ([0], [True])), ("get_real", ([10 ** 6],)), ("get_string", ([0],)),
+             ("get_integer", ([0, 1],)), ("get_boolean", ([0],)), ("_set_fmu_state", ("not a state",)),
+             ("_set_fmu_state", (None,)), ("exit_initialization_mode", ()), ("do_step", (float("inf"), -1.0)),
+             ("_get_fmu_state", ()), ("terminate", ())]
+    for name, args in calls:
+        getattr(plant, name)(*args)
+    assert plant.get_integer([0, 1]) == [0, 0] and len(plant.get_real([10 ** 6, 0, 10 ** 7])) == 3
+    assert type(plant)._fmu_state_to_bytes(object()) == b""
+    assert "not one of this FMU" in type(plant)._fmu_state_from_bytes(b"\x00" * 40).problem
+
+    plant = USVPlant(instance_name="q")
+    plant.setup_experiment(0.0)
+    plant.enter_initialization_mode()
+    plant.exit_initialization_mode()
+    for exc in (KeyboardInterrupt(), MemoryError(), RuntimeError("boom"), SystemExit(3)):
+        plant._on_step = raising(exc)
+        assert plant.do_step(0.0, 0.1) is False
+        assert type(exc).__name__ in plant.log_queue[-1].msg
+    plant._snapshot = raising(KeyboardInterrupt())
+    assert plant._get_fmu_state() is None
+    plant._on_set = raising(ValueError("no"))
+    plant.set_real([next(vr for vr, v in plant.vars.items() if v.name == "dist_v_bias")], [2.0])
+    assert "ValueError('no')" in plant.log_queue[-1].msg
