@@ -27,6 +27,8 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
+from fmus.build import FMUS
+
 HERE = Path(__file__).resolve().parent
 LIBRARY = HERE.parent / "controller"
 
@@ -82,7 +84,7 @@ def _python_fmu():
         pkg = stage / package
         pkg.mkdir()
         (pkg / "__init__.py").write_text("")
-        for name in ("_fmi.py", "controller_fmu.py"):
+        for name in FMUS["USVController"][2]:  # the files fmus/build.py packs into the FMU
             shutil.copy2(HERE / name, pkg / name)
         shutil.copytree(LIBRARY, pkg / "controller", ignore=shutil.ignore_patterns("__pycache__"))
         sys.path.insert(0, str(stage))
