@@ -62,7 +62,7 @@ def _warm_run(scenario: str) -> dict:
             self.steps += 1
             self.loop_end = time.perf_counter()
 
-    run_scenario(REPO / scenario, variant="proposed", overrides={"stop_time": 5.0})
+    run_scenario(REPO / scenario, variant="proposed", overrides={"stop_time": 5.0, "t_settle": 0.0})
     fmu_time = DoStepTime()
     start = time.perf_counter()
     res = run_scenario(REPO / scenario, variant="proposed", observers=[fmu_time])
@@ -128,7 +128,7 @@ assert res.status == "ok", res.error
 peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 rss = []
 for i in range({runs}):
-    r = run_scenario("scenarios/case2_sine.toml", variant="proposed", overrides={{"stop_time": {stop}}})
+    r = run_scenario("scenarios/case2_sine.toml", variant="proposed", overrides={{"stop_time": {stop}, "t_settle": 0.0}})
     assert r.status == "ok", r.error
     del r
     gc.collect()  # cyclic garbage is not a leak: measure what survives a collection

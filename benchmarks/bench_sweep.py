@@ -34,7 +34,7 @@ def _sweep_file(folder: Path) -> Path:
 
 def _warm_up(scenario: str) -> None:
     """One short case in this worker: imports, FMU extraction and first load."""
-    run_cosim_case(scenario, "proposed", {"stop_time": 1.0})
+    run_cosim_case(scenario, "proposed", {"stop_time": 1.0, "t_settle": 0.0})
 
 
 def cases_per_minute(workers: int, folder: Path) -> float:

@@ -49,8 +49,8 @@ def check_scenario(scenario: Scenario) -> dict[str, ResolvedFMU]:
 
     Returns {instance: ResolvedFMU}. Raises ScenarioError for a missing FMU, a parameter
     the FMU does not have, a connection to a variable that does not exist (with the
-    nearest names), an input that is neither connected nor given a value, and an event
-    on a variable it cannot act on.
+    nearest names), an input that is neither connected nor given a value, a value given to
+    a connected input, and an event on a variable it cannot act on.
     """
     resolved = {}
     for spec in scenario.fmus:
@@ -69,6 +69,9 @@ def check_scenario(scenario: Scenario) -> dict[str, ResolvedFMU]:
         fmi.lookup(resolved[con.target].description, con.target_variable, f"connection {con}", con.target, ("input",))
         if (con.target, con.target_variable) in connected:
             raise ScenarioError(f"connection {con}: input {con.target_input} is already connected")
+        if con.target_variable in scenario.instance(con.target).parameters:
+            raise ScenarioError(f"parameter {con.target_input} is given a value, but it is the input of connection "
+                                f"{con}, which overwrites it every step: remove the parameter (or the connection)")
         connected.add((con.target, con.target_variable))
     for spec in scenario.fmus:
         for var in resolved[spec.name].description.modelVariables:

@@ -17,11 +17,13 @@ class FMUError(UsvCosimError):
 
 
 def require_file(path: Path, what: str, hint: str, error: type[UsvCosimError] = UsvCosimError) -> Path:
-    """`path` if it is a file; else `error`: "<what> does not exist: <hint>" (or "is a folder, not a file").
+    """`path` if it is a regular file; else `error`: "<what> does not exist: <hint>" (or "is a
+    folder, not a file", or "is not a regular file" for a device, pipe or socket).
 
     what: how the message names the file, e.g. "scenario file 'a.toml'".
     """
     if path.is_file():
         return path
-    problem = "is a folder, not a file" if path.is_dir() else "does not exist"
+    problem = ("is a folder, not a file" if path.is_dir() else
+               "is not a regular file (a device, pipe or socket)" if path.exists() else "does not exist")
     raise error(f"{what} {problem}: {hint}")

@@ -139,7 +139,7 @@ def write_run(result: RunResult) -> None:
     files.write_metrics(out / files.METRICS_JSON, result.metrics, scenario=result.scenario,
                           variant=result.variant, status=result.status, error=result.error,
                           signals=result.signals)
-    if len(result.time) > 1:
+    if files.plot_problem(result.time, result.outputs) is None:
         plots.plot_all({result.variant or result.scenario: (result.time, result.outputs)},
                        result.signals, out)
     if result.timing:

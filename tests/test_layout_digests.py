@@ -43,6 +43,7 @@ def short_run_digest(name: str, out_dir: Path) -> str:
     path = SCENARIOS / file
     data = copy.deepcopy(tomllib.loads(path.read_text()))
     data["experiment"]["stop_time"] = stop
+    data["experiment"]["t_settle"] = 0.0  # the metrics window must lie in the run; results.csv ignores it
     for event in data.get("events", []):
         event["time"] = event_time
     result = run_scenario(parse_scenario(data, path=path), variant)

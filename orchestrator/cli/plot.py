@@ -2,8 +2,10 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
+from orchestrator.errors import UsvCosimError
 from orchestrator.report import files as results
 from orchestrator.report import plots
 
@@ -26,6 +28,14 @@ def cmd_plot(args) -> int:
     folders = results.run_folders(args.results)
     out_dir = results.output_folder(args.out or args.results)
     runs, signals = results.read_runs(folders)
+    problems = {d.name: f"{d / results.RESULTS_CSV} {p}" for d, (t, outputs) in zip(folders, runs.values())
+                if (p := results.plot_problem(t, outputs)) is not None}
+    if len(problems) == len(runs):
+        raise UsvCosimError(f"nothing to plot: {next(iter(problems.values()))}; plot the folder of a run "
+                            "that recorded at least two points")
+    for name, problem in problems.items():
+        print(f"usv-cosim plot: left out {name}: {problem}", file=sys.stderr)
+        del runs[name]
     for path in plots.plot_all(runs, signals, out_dir):
         print(path)
     return 0

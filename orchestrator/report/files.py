@@ -35,18 +35,34 @@ def read_csv(path: Path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """(time (n,), {column: (n,)}) from a results.csv written by `write_csv`."""
     path = Path(path)
     require_file(path, f"results file {str(path)!r}", "write one with `usv-cosim run`")
-    with path.open() as fh:
-        header = fh.readline().strip().split(",")
-    if not header or header[0] != TIME_COLUMN:
-        raise UsvCosimError(f"{str(path)!r} is not a usv-cosim results.csv: first column must be `{TIME_COLUMN}`")
     try:
-        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+        with path.open(encoding="utf-8") as fh:
+            header = fh.readline().strip().split(",")
+        if not header or header[0] != TIME_COLUMN:
+            raise UsvCosimError(f"{str(path)!r} is not a usv-cosim results.csv: first column must be `{TIME_COLUMN}`")
+        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2, encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise UsvCosimError(f"{str(path)!r} is not a usv-cosim results.csv: not UTF-8 text (byte "
+                            f"0x{exc.object[exc.start]:02x} at position {exc.start}); write it again with "
+                            "`usv-cosim run`") from None
     except ValueError as exc:
         raise UsvCosimError(f"{str(path)!r} is not a usv-cosim results.csv ({exc}): "
                             "write it again with `usv-cosim run`") from exc
     if data.size == 0:
         data = np.empty((0, len(header)))
     return data[:, 0], {name: data[:, j] for j, name in enumerate(header) if j > 0}
+
+
+def plot_problem(time: np.ndarray, outputs: dict[str, np.ndarray]) -> str | None:
+    """Why recorded results cannot be plotted ("has no rows", ...), None if they can: at least
+    two rows and a column besides time with a finite value."""
+    if len(time) < 2:
+        return f"has {'no rows' if len(time) == 0 else 'only one row'}"
+    if not outputs:
+        return f"has only the `{TIME_COLUMN}` column"
+    if not any(np.isfinite(v).any() for v in outputs.values()):
+        return "holds no finite value (only NaN or inf)"
+    return None
 
 
 def run_folders(folder: Path) -> list[Path]:
@@ -81,8 +97,8 @@ def _signals(folder: Path, columns) -> dict[str, str]:
     meta = folder / METRICS_JSON
     if meta.is_file():
         try:
-            return json.loads(meta.read_text()).get("signals", {})
-        except json.JSONDecodeError as exc:
+            return json.loads(meta.read_text(encoding="utf-8")).get("signals", {})
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
             raise UsvCosimError(f"{str(meta)!r} is not valid JSON ({exc}): delete it (the plots then "
                                 "assume the contract's names) or write it again with `usv-cosim run`") from exc
     # without metrics.json, assume the contract's names on instances `plant` and `controller`

@@ -7,13 +7,33 @@ from __future__ import annotations
 
 import difflib
 import math
+import sys
+import tomllib
 from collections.abc import Iterable, Mapping
+from pathlib import Path
 
 from orchestrator.errors import ScenarioError, UsvCosimError
 
 Value = float | int | bool | str
+INT32_MIN, INT32_MAX = -2**31, 2**31 - 1  # FMI 2.0 fmi2Integer is a C int (sec. 2.1.2)
 _EXPECTED = {"Real": "a number", "Integer": "an integer", "Enumeration": "an integer",
              "Boolean": "true or false", "String": "a string"}
+
+
+def load_toml(path: Path, what: str, error: type[UsvCosimError] = ScenarioError) -> dict:
+    """The TOML table of the file `path`; `error` naming `what` (e.g. "scenario 'a.toml'") for a
+    file that is not UTF-8 text, not valid TOML, or nested too deeply to parse."""
+    try:
+        with path.open("rb") as fh:
+            return tomllib.load(fh)
+    except UnicodeDecodeError as exc:
+        raise error(f"{what} is not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at position {exc.start}): "
+                    "give a TOML file (TOML files are UTF-8 text)") from None
+    except RecursionError:
+        raise error(f"{what} nests arrays or tables too deeply for the TOML parser (Python's recursion "
+                    f"limit, {sys.getrecursionlimit()}): flatten it") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise error(f"{what} is not valid TOML: {exc}") from exc
 
 
 def reject_unknown_keys(table: Mapping, allowed: Iterable[str], where: str,
@@ -68,10 +88,11 @@ def scalar(value: object, where: str, error: type[UsvCosimError] = ScenarioError
     return value
 
 
-def seed(value: object, error: type[UsvCosimError] = ScenarioError) -> int:
+def seed(value: object, error: type[UsvCosimError] = ScenarioError, where: str = "") -> int:
     """`value` if it is an integer >= 0 (a scenario's or a sweep's `seed`)."""
     if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-        raise error(f"'seed' must be an integer >= 0, got {value!r}")
+        raise error(f"{where + ': ' if where else ''}'seed' must be an integer >= 0 (numpy seeds are "
+                    f"non-negative), got {value!r}: give e.g. seed = 1")
     return value
 
 
@@ -80,13 +101,26 @@ def of_type(kind: str, value: object, where: str, error: type[UsvCosimError] = S
     String: float, int, int, bool, str); `error` if it does not fit."""
     if kind == "Real" and is_number(value):
         return float(value)
-    if kind in ("Integer", "Enumeration") and is_number(value) and int(value) == value:
+    if kind in ("Integer", "Enumeration") and is_number(value) and math.isfinite(value) and int(value) == value:
+        if not INT32_MIN <= value <= INT32_MAX:
+            raise error(f"{where} = {value!r} is out of range: FMI {kind} values are 32-bit integers, "
+                        f"from {INT32_MIN} to {INT32_MAX}; give a value in that range")
         return int(value)
     if kind == "Boolean" and isinstance(value, bool):
         return value
     if kind == "String" and isinstance(value, str):
         return value
     raise error(f"{where} is {kind}: give {_EXPECTED.get(kind, kind)}, not {value!r}")
+
+
+def plain_name(value: object, where: str, error: type[UsvCosimError] = ScenarioError) -> str:
+    """`value` if it is a name that can be one folder of a path (scenario and variant names
+    become results folders): a non-empty string, no '/' or '\\', not '.' or '..'."""
+    if (not isinstance(value, str) or not value.strip() or value in (".", "..")
+            or any(c in value for c in "/\\\0")):
+        raise error(f"{where} {value!r} is not a plain name: it names a results folder, so it must be a "
+                    "non-empty string without '/', '\\' or '..' (e.g. \"case1_line\"); choose the folder with --out")
+    return value
 
 
 def steps(seconds: float, step_size: float) -> int:

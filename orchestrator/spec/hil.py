@@ -242,6 +242,16 @@ def on_grid(events: Iterable[EventSpec], start: float, stop: float,
     return out, notes
 
 
+def check_link_delays(links: Iterable[LinkSpec], start: float, stop: float) -> None:
+    """LinkError for a link whose delay plus jitter is not shorter than the run [start, stop] s
+    (its receiver would hold the first sample for the whole run)."""
+    span = stop - start
+    for s in links:
+        if not s.delay + s.jitter < span:
+            raise LinkError(f"link into {s.target}: delay {s.delay:g} s + jitter {s.jitter:g} s is not shorter "
+                            f"than the run ({span:g} s), so no sample would ever arrive: give a shorter delay")
+
+
 def parse_realtime(table: object, instances: Iterable[str]) -> RealtimeSpec:
     """The RealtimeSpec of the scenario's `[realtime]` table."""
     if not isinstance(table, dict):

@@ -10,7 +10,8 @@ Format (see scenarios/case1_line.toml)::
     start_time = 0.0
     stop_time = 100.0
     step_size = 0.1                       # communication step h
-    t_settle = 20.0                       # metrics window starts here (default 20 s)
+    t_settle = 20.0                       # metrics window [t_settle, end]; before stop_time (default
+                                          # 20 s, or start_time if the run ends by then)
 
     [[fmus]]                              # Gauss-Seidel order: the order of this list
     name = "controller"                   # instance name (prefix of the recorded columns)
@@ -45,7 +46,7 @@ The specs are frozen: `with_variant`, `with_overrides` and `with_fmu` return new
 from __future__ import annotations
 
 import dataclasses
-import tomllib
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -54,9 +55,10 @@ import contract
 from contract import CONTROLLER_TO_PLANT, PLANT_TO_CONTROLLER, ROLES
 from orchestrator.errors import ScenarioError, require_file
 from orchestrator.spec import checks
-from orchestrator.spec.hil import HILSpec, on_grid, parse_hil
+from orchestrator.spec.hil import HILSpec, check_link_delays, on_grid, parse_hil
 
 RESERVED_KEYS = ("links", "events", "realtime", "seed")
+MAX_STEPS = 10_000_000  # communication steps a run may take (at 1 ms of wall time a step, ~3 h)
 EXPERIMENT_KEYS = ("start_time", "stop_time", "step_size", "t_settle")
 _TOP_KEYS = ("name", "description", "default_variant", "experiment", "fmus", "connections",
              "variants") + RESERVED_KEYS
@@ -185,6 +187,10 @@ class Scenario:
             params.setdefault(instance, {})[param] = checks.scalar(value, f"override {key!r}")
         experiment = dataclasses.replace(self.experiment, **times)
         _check_experiment(experiment, f"scenario {self.name!r}")
+        try:
+            check_link_delays(self.hil.links, experiment.start_time, experiment.stop_time)
+        except ScenarioError as exc:
+            raise ScenarioError(f"scenario {self.name!r}: {exc}") from None
         fmus = tuple(dataclasses.replace(s, parameters={**s.parameters, **params[s.name]})
                      if s.name in params else s for s in self.fmus)
         return dataclasses.replace(self, fmus=fmus, experiment=experiment)
@@ -212,11 +218,7 @@ def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario TOML file; ScenarioError naming the problem otherwise."""
     path = Path(path)
     require_file(path, f"scenario file {str(path)!r}", "give the path of a .toml scenario file", ScenarioError)
-    try:
-        with path.open("rb") as fh:
-            data = tomllib.load(fh)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"scenario {str(path)!r} is not valid TOML: {exc}") from exc
+    data = checks.load_toml(path, f"scenario {str(path)!r}")
     return parse_scenario(data, path=path.resolve())
 
 
@@ -224,7 +226,7 @@ def parse_scenario(data: dict[str, Any], path: Path | None = None) -> Scenario:
     """Build a Scenario from the TOML table `data` (what `load_scenario` reads)."""
     where = f"scenario {str(path) if path else '<table>'!r}"
     checks.reject_unknown_keys(data, _TOP_KEYS, where)
-    name = data.get("name", path.stem if path else "scenario")
+    name = checks.plain_name(data.get("name", path.stem if path else "scenario"), f"{where}: name")
     experiment = _parse_experiment(data.get("experiment", {}), where)
     fmus = _parse_fmus(data.get("fmus"), where)
     connections = None
@@ -234,6 +236,7 @@ def parse_scenario(data: dict[str, Any], path: Path | None = None) -> Scenario:
     for vname, table in data.get("variants", {}).items():
         if not isinstance(table, dict):
             raise ScenarioError(f"{where}: [variants.{vname}] must be a table of overrides")
+        checks.plain_name(vname, f"{where}: variant name")
         variants[vname] = _flatten_variant(table, vname, fmus, where)
     default_variant = data.get("default_variant")
     if default_variant is not None and default_variant not in variants:
@@ -242,7 +245,7 @@ def parse_scenario(data: dict[str, Any], path: Path | None = None) -> Scenario:
             f"({', '.join(variants) or 'none defined'})"
         )
     scenario = Scenario(
-        name=str(name), fmus=tuple(fmus), experiment=experiment,
+        name=name, fmus=tuple(fmus), experiment=experiment,
         description=str(data.get("description", "")), path=path,
         explicit_connections=connections, variants=variants, default_variant=default_variant,
     )
@@ -256,11 +259,17 @@ def parse_scenario(data: dict[str, Any], path: Path | None = None) -> Scenario:
 
 
 def check_event_times(hil: HILSpec, experiment: Experiment) -> None:
-    """EventError if an event time lies outside the run [start_time, stop_time)."""
+    """EventError if an event time lies outside the run [start_time, stop_time); LinkError
+    if a link's delay is not shorter than the run."""
     on_grid(hil.events, experiment.start_time, experiment.stop_time, experiment.step_size)
+    check_link_delays(hil.links, experiment.start_time, experiment.stop_time)
 
 
 def _check_experiment(exp: Experiment, where: str) -> None:
+    for key in EXPERIMENT_KEYS:
+        value = getattr(exp, key)
+        if not math.isfinite(value):
+            raise ScenarioError(f"{where}: {key} = {value} is not a finite time: give a finite number of seconds")
     if not exp.step_size > 0:
         raise ScenarioError(f"{where}: step_size must be positive, got {exp.step_size} s")
     if not exp.stop_time > exp.start_time:
@@ -270,10 +279,21 @@ def _check_experiment(exp: Experiment, where: str) -> None:
     span = exp.stop_time - exp.start_time
     if exp.step_size > span:
         raise ScenarioError(f"{where}: step_size {exp.step_size} s is longer than the run ({span} s)")
+    if not span / exp.step_size <= MAX_STEPS:
+        raise ScenarioError(
+            f"{where}: the run would take {span / exp.step_size:.3g} steps ((stop_time - start_time) / "
+            f"step_size = {span:g} s / {exp.step_size:g} s); the limit is {MAX_STEPS:,} steps: "
+            "use a larger step_size or a shorter run"
+        )
     if abs(exp.n_steps * exp.step_size - span) > 1e-9 * span:
         raise ScenarioError(
             f"{where}: the run ({span} s) is not a whole number of steps of {exp.step_size} s; "
             "change stop_time or step_size"
+        )
+    if not exp.t_settle < exp.stop_time:
+        raise ScenarioError(
+            f"{where}: t_settle = {exp.t_settle:g} s is not before stop_time = {exp.stop_time:g} s, so the "
+            "metrics window [t_settle, stop_time] is empty: give a t_settle below stop_time (--set t_settle=...)"
         )
 
 
@@ -282,6 +302,8 @@ def _parse_experiment(table: Any, where: str) -> Experiment:
         raise ScenarioError(f"{where}: [experiment] must be a table")
     checks.reject_unknown_keys(table, EXPERIMENT_KEYS, f"{where} [experiment]")
     exp = Experiment(**{k: checks.number(v, f"{where} experiment.{k}") for k, v in table.items()})
+    if "t_settle" not in table and not exp.t_settle < exp.stop_time:  # a run that ends by the default
+        exp = dataclasses.replace(exp, t_settle=exp.start_time)
     _check_experiment(exp, where)
     return exp
 

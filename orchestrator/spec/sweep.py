@@ -51,7 +51,8 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
-import tomllib
+import math
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -67,6 +68,7 @@ AXIS_KEYS = {"name", "variant", "parameter", "parameters", "scale", "values", "u
 SUMMARY_KEYS = {"group", "amplitude", "metric", "success_below"}
 DEFAULT_METRIC = "rms_position_error"
 DEFAULT_SUCCESS_BELOW = 0.25
+MAX_CASES = 100_000  # cases of one sweep (at a few seconds a case on a few workers: days)
 
 Value = float | int | str | bool
 
@@ -160,11 +162,7 @@ def load_sweep(path: str | Path) -> Sweep:
     """Read and validate a sweep file; raise SweepError naming the problem and the fix."""
     path = Path(path)
     require_file(path, f"sweep file {path}", "give the path of a .toml sweep file", SweepError)
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise SweepError(f"{path} is not valid TOML: {exc}") from exc
-    return parse_sweep(data, path)
+    return parse_sweep(checks.load_toml(path, str(path), SweepError), path)
 
 
 def parse_sweep(data: dict, path: Path) -> Sweep:
@@ -176,7 +174,7 @@ def parse_sweep(data: dict, path: Path) -> Sweep:
     scenario = (path.parent / _typed(data, "scenario", str, where)).resolve()
     require_file(scenario, f"{where}: scenario {scenario}", "give its path relative to the sweep file", SweepError)
     variant = _typed(data, "variant", str, where) if "variant" in data else None
-    seed = checks.seed(data["seed"], SweepError) if "seed" in data else 0
+    seed = checks.seed(data["seed"], SweepError, where) if "seed" in data else 0
     samples = _typed(data, "samples", int, where) if "samples" in data else 1
     if samples < 1:
         raise SweepError(f"{where}: samples = {samples}: give a positive number of random draws per grid point")
@@ -189,6 +187,10 @@ def parse_sweep(data: dict, path: Path) -> Sweep:
     if not axes:
         raise SweepError(f"{where}: no [[axis]] table: add at least one axis to sweep over")
     _check_distinct(fixed, axes, where)
+    count = samples * math.prod(len(a.values) for a in axes if not a.is_random)
+    if count > MAX_CASES:
+        raise SweepError(f"{where}: the sweep has {count:,} cases (grid points x samples); the limit is "
+                         f"{MAX_CASES:,}: use fewer axis values or samples, or split the sweep into several files")
     if samples > 1 and not any(a.is_random for a in axes):
         raise SweepError(f"{where}: samples = {samples} but no random axis: every draw would repeat the same case; "
                          "add a 'uniform' or 'normal' axis or set samples = 1")
@@ -237,8 +239,10 @@ def _parse_axis(raw: dict, where: str) -> Axis:
                 raise SweepError(f"{where}: factor {v!r} is not a number")
         kind = "grid"
     else:
-        if len(values) != 2 or not all(checks.is_number(v) for v in values):
-            raise SweepError(f"{where}: {kind} = {values!r}: give two numbers")
+        if (len(values) != 2 or not all(checks.is_number(v) and math.isfinite(v) for v in values)
+                or not math.isfinite(values[1] - values[0])):
+            raise SweepError(f"{where}: {kind} = {values!r}: give two finite numbers (whose difference "
+                             f"is finite too, below {sys.float_info.max:.3g})")
         if kind == "uniform" and not values[0] < values[1]:
             raise SweepError(f"{where}: uniform = {values!r}: low must be below high")
         if kind == "normal" and not values[1] > 0:
