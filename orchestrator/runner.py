@@ -29,6 +29,8 @@ from orchestrator.sim.pacing import TimingMonitor
 from orchestrator.sim.recorder import Progress, Recorder
 from orchestrator.spec.scenario import Scenario, load_scenario
 
+RUN_METRICS = ("wall_time", "run_speed")  # what a run adds to orchestrator.report.metrics.METRICS
+
 
 @dataclass
 class RunResult:
@@ -154,6 +156,8 @@ def compare_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None
     realtime: as for run_scenario."""
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     names = variants or list(sc.variants) or [None]
+    for name in names:  # every variant is checked before the first one runs
+        check_scenario(prepare(sc, name, overrides))
     out = files.output_folder(out_dir) if out_dir is not None else None
     runs = {}
     for name in names:

@@ -14,9 +14,15 @@ import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
+from tqdm import tqdm
+
 from orchestrator.bind import check_scenario
+from orchestrator.errors import ScenarioError
 from orchestrator.report.files import output_folder
+from orchestrator.report.metrics import METRICS
 from orchestrator.report.sweep_plots import write_summary
+from orchestrator.runner import RUN_METRICS
+from orchestrator.spec.checks import nearest_names
 from orchestrator.spec.scenario import load_scenario
 from orchestrator.spec.sweep import Case, Sweep, SweepError, expand
 from orchestrator.sweep_exec import (TABLE, CaseFn, check_manifest, dask_client, execute, run_cosim_case,
@@ -74,15 +80,34 @@ def scenario_nominal(sweep: Sweep):
     return nominal
 
 
-def check_cases(sweep: Sweep, cases: list[Case]) -> None:
-    """Check the cases against the scenario and its FMUs before any is run: every
-    variant exists and every parameter is one the FMU has (ScenarioError otherwise)."""
+def check_cases(sweep: Sweep, cases: list[Case], progress: bool | None = None) -> None:
+    """Check every case against the scenario and its FMUs before any is run: its variant
+    exists, its times are valid, every parameter is one the FMU has and takes its value
+    (ScenarioError naming the case otherwise). progress: a bar (None: only on a terminal)."""
     base = load_scenario(sweep.scenario)
-    first = {}
-    for case in cases:
-        first.setdefault(case.variant, case)
-    for variant, case in first.items():
-        check_scenario(base.with_variant(variant).with_overrides(case.overrides))
+    variants: dict = {}
+    for case in tqdm(cases, desc="checking cases", unit="case", delay=2.0, leave=False,
+                     disable=None if progress is None else not progress):
+        if case.variant not in variants:
+            variants[case.variant] = base.with_variant(case.variant)
+        try:
+            check_scenario(variants[case.variant].with_overrides(case.overrides))
+        except ScenarioError as exc:
+            labels = ", ".join(f"{k} = {v!r}" for k, v in case.labels.items())
+            raise ScenarioError(f"case {case.index} ({labels}): {exc}") from None
+
+
+def check_summary(sweep: Sweep) -> None:
+    """SweepError for a `[summary] metric` that no case reports, or an axis named like a
+    metric (its column would be overwritten by the metric)."""
+    known = [*METRICS, *RUN_METRICS, "case_wall_time"]
+    if sweep.summary.metric not in known:
+        raise SweepError(f"{sweep.path} [summary]: metric = {sweep.summary.metric!r} is not a metric; "
+                         f"{nearest_names(sweep.summary.metric, known)}")
+    for axis in sweep.axes:
+        if axis.name in known:
+            raise SweepError(f"{sweep.path}: axis {axis.name!r} has the name of a metric column of the result "
+                             "table: give the axis another 'name'")
 
 
 def run_sweep(sweep: Sweep, out_dir: str | Path, *, workers: int | None = None, scheduler: str | None = None,
@@ -99,8 +124,9 @@ def run_sweep(sweep: Sweep, out_dir: str | Path, *, workers: int | None = None, 
     if case_fn is None:
         if sweep.variant is None:  # name the variant the scenario runs by default
             sweep = dataclasses.replace(sweep, variant=load_scenario(sweep.scenario).default_variant)
+        check_summary(sweep)
         cases = expand(sweep, nominal or scenario_nominal(sweep))
-        check_cases(sweep, cases)
+        check_cases(sweep, cases, progress)
         case_fn = run_cosim_case
     else:
         cases = expand(sweep, nominal or _no_nominal)

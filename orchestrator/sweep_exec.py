@@ -175,13 +175,16 @@ def execute(cases: list[Case], scenario: Path, out_dir: Path, client: Client, ca
 
 
 def case_record(case: Case, out: dict) -> dict:
-    """The stored record of a finished case."""
+    """The stored record of a finished case; a failed case's metrics are all null (what a
+    failed run computed from its partial results is not a result of the case)."""
+    status = out.get("status", "failed")
+    metrics = out.get("metrics", {})
     return {
         "key": case.key, "index": case.index, "sample": case.sample, "variant": case.variant,
         "labels": case.labels, "overrides": case.overrides,
-        "status": out.get("status", "failed"), "error": out.get("error", ""),
+        "status": status, "error": out.get("error", ""),
         "case_wall_time": out.get("case_wall_time"), "worker_pid": out.get("worker_pid"),
-        "metrics": out.get("metrics", {}),
+        "metrics": metrics if status == "ok" else dict.fromkeys(metrics),
     }
 
 

@@ -68,6 +68,7 @@ AXIS_KEYS = {"name", "variant", "parameter", "parameters", "scale", "values", "u
 SUMMARY_KEYS = {"group", "amplitude", "metric", "success_below"}
 DEFAULT_METRIC = "rms_position_error"
 DEFAULT_SUCCESS_BELOW = 0.25
+TABLE_COLUMNS = ("case", "key", "variant", "sample", "status", "error", "case_wall_time", "worker_pid")
 MAX_CASES = 100_000  # cases of one sweep (at a few seconds a case on a few workers: days)
 
 Value = float | int | str | bool
@@ -325,6 +326,9 @@ def _check_distinct(fixed: dict, axes: list[Axis], where: str) -> None:
     owner: dict[str, str] = {p: "[set]" for p in fixed}
     names: set[str] = set()
     for axis in axes:
+        if axis.name in TABLE_COLUMNS and not (axis.name == "variant" and axis.kind == "variant"):
+            raise SweepError(f"{where}: an axis is named {axis.name!r}, a column the result table fills itself "
+                             f"({', '.join(TABLE_COLUMNS)}): give the axis another 'name'")
         if axis.name in names:
             raise SweepError(f"{where}: two axes are named {axis.name!r}: give each a distinct 'name'")
         names.add(axis.name)
