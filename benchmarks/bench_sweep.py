@@ -47,7 +47,7 @@ def cases_per_minute(workers: int, folder: Path) -> float:
     with local_cluster(workers) as cluster, dask_client(scheduler=cluster.scheduler_address) as client:
         client.run(_warm_up, str(sweep.scenario))
         start = time.perf_counter()
-        records, ran = execute(cases, sweep.scenario, out, client, progress=False)
+        records, ran, _ = execute(cases, sweep.scenario, out, client, progress=False)
         elapsed = time.perf_counter() - start
     failed = [r["error"] for r in records.values() if r["status"] != "ok"]
     if ran != N_CASES or failed:

@@ -27,3 +27,12 @@ def require_file(path: Path, what: str, hint: str, error: type[UsvCosimError] = 
     problem = ("is a folder, not a file" if path.is_dir() else
                "is not a regular file (a device, pipe or socket)" if path.exists() else "does not exist")
     raise error(f"{what} {problem}: {hint}")
+
+
+class Interrupted(KeyboardInterrupt):
+    """The user interrupted the command (Ctrl-C, SIGINT); the CLI exits 130. `result`: what was
+    done until then (a RunResult, or the runs of a compare), its partial results written."""
+
+    def __init__(self, message: str = "interrupted", result: object = None):
+        super().__init__(message)
+        self.result = result

@@ -17,11 +17,13 @@ from pathlib import Path
 import numpy as np
 
 from orchestrator.bind import ResolvedFMU, check_scenario, sample_period, scenario_events
-from orchestrator.errors import FMUError
+from orchestrator.errors import FMUError, Interrupted
 from orchestrator.report import files, plots
 from orchestrator.report.metrics import compute_metrics, signal_columns
+from orchestrator.report.timing import FILES as timing_files
 from orchestrator.report.timing import write_timing
 from orchestrator.sim.events import EventSchedule
+from orchestrator.sim.interrupt import StopOnInterrupt
 from orchestrator.sim.hooks import Manipulator, Observer
 from orchestrator.sim.links import LinkImpairments
 from orchestrator.sim.master import Master
@@ -30,6 +32,8 @@ from orchestrator.sim.recorder import Progress, Recorder
 from orchestrator.spec.scenario import Scenario, load_scenario
 
 RUN_METRICS = ("wall_time", "run_speed")  # what a run adds to orchestrator.report.metrics.METRICS
+RUN_FILES = (files.RESULTS_CSV, files.METRICS_JSON, *plots.PLOTS, *timing_files)  # what a run writes
+COMPARE_FILES = (files.METRICS_MD, *plots.PLOTS)  # what a compare writes besides its run folders
 
 
 @dataclass
@@ -96,48 +100,67 @@ def run_scenario(scenario: Scenario | str | Path, variant: str | None = None,
     """Run one variant of a scenario through its FMUs.
 
     overrides: {"<instance>.<parameter>": value, "step_size"|"start_time"|"stop_time": s}.
-    out_dir: if given, results.csv, metrics.json, the plots and the timing report are
-    written there (also for a failed run). Bad scenarios raise ScenarioError before any FMU
-    is instantiated. The scenario's links and events act after `manipulators` (links, then
-    events); realtime: pace to the wall clock at this factor (None: the scenario's
-    [realtime] factor, else as fast as possible).
+    out_dir: if given, results.csv (written as the run goes), metrics.json, the plots and the
+    timing report are written there (also for a failed run), after the files of RUN_FILES
+    left there by an earlier run are removed (nothing else is). Bad scenarios and an
+    output folder that cannot be written raise before any FMU is instantiated. The
+    scenario's links and events act after `manipulators` (links, then events); realtime:
+    pace to the wall clock at this factor (None: the scenario's [realtime] factor, else as
+    fast as possible). Ctrl-C (in the main thread) stops the run at the end of the step in
+    progress: its partial results are written with status "interrupted", then Interrupted
+    is raised with the RunResult.
     """
     sc = prepare(scenario, variant, overrides)
     resolved = check_scenario(sc)
-    if out_dir is not None:
-        files.output_folder(out_dir)
+    signals = signal_columns(sc)
+    out = Path(out_dir) if out_dir is not None else None
+    if out is not None:
+        files.output_folder(out)
+        files.clear_outputs(out, RUN_FILES)
+        files.write_metrics(out / files.METRICS_JSON, {}, scenario=sc.name, variant=sc.variant, status="running",
+                            error="the run has not ended (if no usv-cosim is running, it was killed)",
+                            signals=signals)
     hooks = hil_hooks(sc, resolved, realtime)
     manipulators, monitor, notes = [*manipulators, *hooks.manipulators], hooks.monitor, hooks.notes
-    recorder = Recorder(sc.experiment.n_steps)
-    obs = [recorder, *observers]
-    if progress:
-        obs.append(Progress(sc.experiment.n_steps, f"{sc.name}:{sc.variant or 'base'}"))
-    obs.append(monitor)  # last: pacing waits after everything else has seen the point
-    status, error = "ok", None
-    wall0 = _time.perf_counter()
-    try:
-        Master(sc, resolved, manipulators, obs).run()
-    except FMUError as exc:
-        status, error = "failed", str(exc)
-    wall = _time.perf_counter() - wall0
-    signals = signal_columns(sc)
-    metrics = compute_metrics(recorder.time, recorder.outputs, signals, sc.experiment.t_settle)
-    simulated = float(recorder.time[-1] - recorder.time[0]) if len(recorder.time) > 1 else 0.0
-    metrics["wall_time"] = wall
-    metrics["run_speed"] = simulated / wall if wall > 0 else float("nan")
-    timing = {**monitor.report(), "notes": notes}
-    result = RunResult(sc.name, sc.variant, status, error, recorder.time, recorder.outputs,
-                       metrics, signals, Path(out_dir) if out_dir is not None else None,
-                       timing, monitor.points())
-    if out_dir is not None:
-        write_run(result)
+    stream = files.ResultsStream(out / files.RESULTS_CSV) if out is not None else None
+    recorder = Recorder(sc.experiment.n_steps, sink=stream)
+    with StopOnInterrupt() as stop:
+        obs = [recorder, stop, *observers]
+        if progress:
+            obs.append(Progress(sc.experiment.n_steps, f"{sc.name}:{sc.variant or 'base'}"))
+        obs.append(monitor)  # last: pacing waits after everything else has seen the point
+        status, error = "ok", None
+        wall0 = _time.perf_counter()
+        try:
+            Master(sc, resolved, manipulators, obs).run()
+        except Interrupted as exc:
+            status, error = "interrupted", str(exc)
+        except FMUError as exc:  # after a second Ctrl-C the FMU's code may have seen it
+            status, error = ("interrupted", f"interrupted (SIGINT); then {exc}") if stop.requested else ("failed", str(exc))
+        finally:
+            if stream is not None:
+                stream.close()
+        wall = _time.perf_counter() - wall0
+        metrics = compute_metrics(recorder.time, recorder.outputs, signals, sc.experiment.t_settle)
+        simulated = float(recorder.time[-1] - recorder.time[0]) if len(recorder.time) > 1 else 0.0
+        metrics["wall_time"] = wall
+        metrics["run_speed"] = simulated / wall if wall > 0 else float("nan")
+        timing = {**monitor.report(), "notes": notes}
+        result = RunResult(sc.name, sc.variant, status, error, recorder.time, recorder.outputs,
+                           metrics, signals, out, timing, monitor.points())
+        if out is not None:
+            write_run(result, results_csv=not stream.written)
+    if status == "interrupted":
+        raise Interrupted(error, result)
     return result
 
 
-def write_run(result: RunResult) -> None:
-    """results.csv, metrics.json, the PNG plots and timing.json/.csv/.png into result.out_dir."""
+def write_run(result: RunResult, results_csv: bool = True) -> None:
+    """results.csv (unless results_csv is False: it was streamed), metrics.json, the PNG plots
+    and timing.json/.csv/.png into result.out_dir."""
     out = files.output_folder(result.out_dir)
-    files.write_csv(out / files.RESULTS_CSV, result.time, result.outputs)
+    if results_csv:
+        files.write_csv(out / files.RESULTS_CSV, result.time, result.outputs)
     files.write_metrics(out / files.METRICS_JSON, result.metrics, scenario=result.scenario,
                           variant=result.variant, status=result.status, error=result.error,
                           signals=result.signals)
@@ -152,20 +175,46 @@ def compare_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None
                      overrides: dict | None = None, progress: bool = False,
                      variants: list[str] | None = None, realtime: float | None = None) -> dict[str, RunResult]:
     """Run every variant (or those listed); with out_dir, one folder per variant plus the
-    overlaid plots and `metrics.md` (the table of all variants) in out_dir itself.
+    overlaid plots and `metrics.md` (the table of all variants, with their status) in
+    out_dir itself. Every variant is checked before the first runs; files of COMPARE_FILES
+    and the run folders of this scenario's variants left by an earlier compare are removed
+    first. Ctrl-C stops the variant in progress (its partial results written) and runs no
+    other; metrics.md says so; then Interrupted is raised with the runs so far.
     realtime: as for run_scenario."""
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     names = variants or list(sc.variants) or [None]
     for name in names:  # every variant is checked before the first one runs
         check_scenario(prepare(sc, name, overrides))
     out = files.output_folder(out_dir) if out_dir is not None else None
-    runs = {}
-    for name in names:
-        sub = out / (name or "base") if out is not None else None
-        runs[name or "base"] = run_scenario(sc, name, overrides, sub, progress, realtime=realtime)
     if out is not None:
-        ok = {k: (r.time, r.outputs) for k, r in runs.items() if len(r.time) > 1}
-        if ok:
-            plots.plot_all(ok, next(iter(runs.values())).signals, out)
-        (out / "metrics.md").write_text(files.metrics_table({k: r.metrics for k, r in runs.items()}) + "\n")
+        files.clear_outputs(out, COMPARE_FILES)
+        for sub in out.iterdir():  # an earlier compare's variants (removed from the scenario since)
+            if sub.is_dir() and files.run_scenario_name(sub) == sc.name:
+                files.clear_outputs(sub, RUN_FILES)
+                if not any(sub.iterdir()):
+                    sub.rmdir()
+    runs: dict[str, RunResult] = {}
+    interrupted = None
+    with StopOnInterrupt() as stop:
+        for name in names:
+            key = name or "base"
+            try:
+                if stop.requested:
+                    raise Interrupted("interrupted (SIGINT) before it started")
+                runs[key] = run_scenario(sc, name, overrides, out / key if out is not None else None, progress,
+                                         realtime=realtime)
+            except Interrupted as exc:
+                if exc.result is not None:
+                    runs[key] = exc.result
+                not_run = [n or "base" for n in names if (n or "base") not in runs]
+                interrupted = f"variant {key}: {exc}" + (f"; not run: {', '.join(not_run)}" if not_run else "")
+                break
+        if out is not None:
+            ok = {k: (r.time, r.outputs) for k, r in runs.items() if files.plot_problem(r.time, r.outputs) is None}
+            if ok:
+                plots.plot_all(ok, next(iter(runs.values())).signals, out)
+            table = files.metrics_table({k: {"status": r.status, **r.metrics} for k, r in runs.items()})
+            (out / files.METRICS_MD).write_text(table + "\n" + (f"\n{interrupted}\n" if interrupted else ""))
+    if interrupted is not None or stop.requested:
+        raise Interrupted(interrupted or "interrupted (SIGINT)", runs)
     return runs

@@ -17,7 +17,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from orchestrator.bind import check_scenario
-from orchestrator.errors import ScenarioError
+from orchestrator.errors import Interrupted, ScenarioError
 from orchestrator.report.files import output_folder
 from orchestrator.report.metrics import METRICS
 from orchestrator.report.sweep_plots import write_summary
@@ -133,12 +133,16 @@ def run_sweep(sweep: Sweep, out_dir: str | Path, *, workers: int | None = None, 
     output_folder(out_dir)
     check_manifest(out_dir, sweep)
     with dask_client(workers, scheduler) as client:
-        records, ran = execute(cases, sweep.scenario, out_dir, client, case_fn, retry_failed, progress)
+        records, ran, interrupted = execute(cases, sweep.scenario, out_dir, client, case_fn, retry_failed, progress)
     columns, rows = table_rows(sweep, cases, records)
     table = out_dir / TABLE
     write_table(table, columns, rows)
     plot = write_summary(rows, sweep.summary, out_dir / SUMMARY_PLOT, title=sweep.path.stem) if rows else None
-    return SweepResult(rows, ran, len(rows) - ran, table, plot)
+    result = SweepResult(rows, ran, len(rows) - ran, table, plot)
+    if interrupted:
+        raise Interrupted(f"interrupted (SIGINT) after {len(rows)} of {len(cases)} cases ({ran} run now), "
+                          f"table written to {table}: run the same command again to resume", result)
+    return result
 
 
 def _no_nominal(parameter: str, variant: str | None) -> float:

@@ -10,6 +10,8 @@ import csv
 import json
 import logging
 import os
+import signal
+import threading
 import time
 import warnings
 from collections.abc import Callable, Iterator
@@ -17,7 +19,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 import dask
-from distributed import Client, LocalCluster, as_completed
+from distributed import Client, LocalCluster, WorkerPlugin, as_completed
 from tqdm import tqdm
 
 from orchestrator.spec.sweep import Case, Sweep, SweepError
@@ -88,7 +90,18 @@ def dask_client(workers: int | None = None, scheduler: str | None = None) -> Ite
             yield client
         return
     with local_cluster(workers) as cluster, Client(cluster) as client:
+        client.register_plugin(IgnoreInterrupts())
         yield client
+
+
+class IgnoreInterrupts(WorkerPlugin):
+    """Makes the workers of the local cluster ignore SIGINT: a terminal's Ctrl-C reaches the
+    whole process group, and only the sweep's master decides what it stops (the cases in
+    progress are dropped, not recorded as failed). Applied to every worker that joins."""
+
+    def setup(self, worker) -> None:
+        if threading.current_thread() is threading.main_thread():  # the worker's event loop runs there
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 class RecordStore:
@@ -140,10 +153,11 @@ def check_manifest(out_dir: Path, sweep: Sweep) -> None:
 
 
 def execute(cases: list[Case], scenario: Path, out_dir: Path, client: Client, case_fn: CaseFn = run_cosim_case,
-            retry_failed: bool = False, progress: bool | None = None) -> tuple[dict[str, dict], int]:
+            retry_failed: bool = False, progress: bool | None = None) -> tuple[dict[str, dict], int, bool]:
     """Run the cases not yet recorded in out_dir on the client's workers.
 
-    Returns (records by key, number of cases run now). retry_failed: run recorded failed
+    Returns (records by key, number of cases run now, whether Ctrl-C stopped it: then the
+    cases in progress are cancelled and not recorded). retry_failed: run recorded failed
     cases again. progress: a bar of cases done, failed and the rate; None shows it only
     on a terminal.
     """
@@ -151,7 +165,7 @@ def execute(cases: list[Case], scenario: Path, out_dir: Path, client: Client, ca
     records = store.load()
     todo = [c for c in cases if c.key not in records or (retry_failed and records[c.key]["status"] != "ok")]
     futures = {client.submit(call_case, case_fn, str(scenario), c.variant, c.overrides, pure=False): c for c in todo}
-    failed = 0
+    failed, ran, interrupted = 0, 0, False
     bar = tqdm(total=len(cases), initial=len(cases) - len(todo), unit="case", desc="sweep",
                disable=None if progress is None else not progress)
     try:
@@ -164,14 +178,17 @@ def execute(cases: list[Case], scenario: Path, out_dir: Path, client: Client, ca
             record = case_record(case, out)
             store.append(record)
             records[case.key] = record
+            ran += 1
             failed += record["status"] != "ok"
             bar.set_postfix(failed=failed, refresh=False)
             bar.update(1)
             future.release()
+    except KeyboardInterrupt:  # Ctrl-C: the finished cases are recorded; resume runs the others
+        interrupted = True
     finally:
         bar.close()
         client.cancel(list(futures))
-    return records, len(todo)
+    return records, ran, interrupted
 
 
 def case_record(case: Case, out: dict) -> dict:

@@ -1,7 +1,7 @@
 """`usv-cosim`: the command line (argparse only; the work is done by the modules it calls).
 Each command module exposes `add_parser(subparsers)`
 and sets `func(args) -> int` on its parser; COMMANDS lists the modules (add one line to
-add a command). Errors print as one message with exit code 2 (`--debug`: traceback).
+add a command). Errors print as one message with exit code 2 (`--debug`: traceback); Ctrl-C exits 130.
 """
 from __future__ import annotations
 
@@ -37,8 +37,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except KeyboardInterrupt:
-        print("usv-cosim: interrupted", file=sys.stderr)
+    except KeyboardInterrupt as exc:  # Ctrl-C; Interrupted says what was written
+        print(f"usv-cosim {args.command}: {str(exc) or 'interrupted'}", file=sys.stderr)
         return 130
     except Exception as exc:  # one clear message, no traceback unless --debug
         if args.debug:

@@ -6,7 +6,7 @@ import sys
 import tomllib
 from pathlib import Path
 
-from orchestrator.errors import ScenarioError
+from orchestrator.errors import Interrupted, ScenarioError
 from orchestrator.report.files import metrics_table
 from orchestrator.spec.scenario import Scenario, load_scenario
 
@@ -97,7 +97,10 @@ def cmd_run(args) -> int:
     sc, overrides = _scenario(args)
     variant = args.variant if args.variant is not None else sc.default_variant
     out = args.out or Path("results") / sc.name / (variant or "base")
-    result = run_scenario(sc, args.variant, overrides, out_dir=out, progress=True, realtime=args.realtime)
+    try:
+        result = run_scenario(sc, args.variant, overrides, out_dir=out, progress=True, realtime=args.realtime)
+    except Interrupted as exc:
+        raise Interrupted(f'{exc}; partial results written to {out} (status "interrupted")', exc.result) from None
     print(metrics_table({variant or "base": result.metrics}, TABLE_METRICS))
     _print_timing(result)
     print(f"results written to {out}")
@@ -112,7 +115,10 @@ def cmd_compare(args) -> int:
 
     sc, overrides = _scenario(args)
     out = args.out or Path("results") / sc.name
-    runs = compare_scenario(sc, out, overrides, progress=True, realtime=args.realtime)
+    try:
+        runs = compare_scenario(sc, out, overrides, progress=True, realtime=args.realtime)
+    except Interrupted as exc:
+        raise Interrupted(f"{exc}; partial results written to {out} (metrics.md)", exc.result) from None
     print(f"## {sc.name}: {sc.description}".rstrip(": "))
     print(metrics_table({k: r.metrics for k, r in runs.items()}, TABLE_METRICS))
     for name, result in runs.items():

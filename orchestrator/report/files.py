@@ -3,6 +3,10 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import tempfile
+import warnings
+from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
@@ -12,7 +16,8 @@ from orchestrator.errors import UsvCosimError, require_file
 
 
 def output_folder(path: str | Path) -> Path:
-    """Create the folder `path` (and its parents) if needed; UsvCosimError if a file is in the way."""
+    """Create the folder `path` (and its parents) if needed and check that files can be
+    written into it; UsvCosimError if a file is in the way or it is not writable."""
     path = Path(path)
     try:
         path.mkdir(parents=True, exist_ok=True)
@@ -20,7 +25,37 @@ def output_folder(path: str | Path) -> Path:
         blocker = next((p for p in (path, *path.parents) if p.exists() and not p.is_dir()), path)
         raise UsvCosimError(f"output folder {str(path)!r}: {str(blocker)!r} is a file, not a folder: "
                             "give another --out") from exc
+    except OSError as exc:
+        raise UsvCosimError(f"cannot create output folder {str(path)!r} ({exc.strerror}): give another --out") from exc
+    try:  # a folder can exist and still refuse files (permissions, read-only file system)
+        fd, probe = tempfile.mkstemp(prefix=".usv-cosim-write-test-", dir=path)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise UsvCosimError(f"output folder {str(path)!r} is not writable ({exc.strerror}): give another --out "
+                            "or make it writable") from exc
     return path
+
+
+def clear_outputs(folder: Path, names: Iterable[str]) -> None:
+    """Remove the files `names` (those a run or a compare writes) from `folder`; nothing else."""
+    for name in names:
+        path = Path(folder) / name
+        if path.is_file() or path.is_symlink():
+            path.unlink()
+
+
+def run_scenario_name(folder: Path) -> str | None:
+    """The scenario named in the folder's metrics.json (a run folder of usv-cosim), else None."""
+    try:
+        doc = json.loads((Path(folder) / METRICS_JSON).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    return doc.get("scenario") if isinstance(doc, dict) and "metrics" in doc else None
+
+
+METRICS_MD = "metrics.md"  # the table of a compare
+CSV_FORMAT = "%.10g"  # results.csv values
 
 
 def write_csv(path: Path, time: np.ndarray, outputs: dict[str, np.ndarray]) -> None:
@@ -28,7 +63,31 @@ def write_csv(path: Path, time: np.ndarray, outputs: dict[str, np.ndarray]) -> N
     names = list(outputs)
     data = np.column_stack([time] + [outputs[n] for n in names]) if len(time) else \
         np.empty((0, len(names) + 1))
-    np.savetxt(path, data, delimiter=",", header=",".join([TIME_COLUMN] + names), comments="", fmt="%.10g")
+    np.savetxt(path, data, delimiter=",", header=",".join([TIME_COLUMN] + names), comments="", fmt=CSV_FORMAT)
+
+
+class ResultsStream:
+    """results.csv written while the run goes (the same text as `write_csv`): call it with
+    each block of rows, (column names, time (b,) s, values (b, columns)); `close()` at the end.
+    `written`: whether a block came (else nothing was created)."""
+
+    def __init__(self, path: Path):
+        self.path = Path(path)
+        self._fh = None
+        self.written = False
+
+    def __call__(self, names: list[str], time: np.ndarray, values: np.ndarray) -> None:
+        if self._fh is None:
+            self._fh = self.path.open("w")
+            self._fh.write(",".join([TIME_COLUMN] + names) + "\n")
+            self.written = True
+        np.savetxt(self._fh, np.column_stack([time, values]), delimiter=",", fmt=CSV_FORMAT)
+        self._fh.flush()  # a killed run leaves the rows it computed
+
+    def close(self) -> None:
+        if self._fh is not None:
+            self._fh.close()
+            self._fh = None
 
 
 def read_csv(path: Path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
@@ -40,7 +99,9 @@ def read_csv(path: Path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
             header = fh.readline().strip().split(",")
         if not header or header[0] != TIME_COLUMN:
             raise UsvCosimError(f"{str(path)!r} is not a usv-cosim results.csv: first column must be `{TIME_COLUMN}`")
-        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2, encoding="utf-8")
+        with warnings.catch_warnings():  # no rows: said by plot_problem, not as a warning
+            warnings.filterwarnings("ignore", "loadtxt: input contained no data")
+            data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2, encoding="utf-8")
     except UnicodeDecodeError as exc:
         raise UsvCosimError(f"{str(path)!r} is not a usv-cosim results.csv: not UTF-8 text (byte "
                             f"0x{exc.object[exc.start]:02x} at position {exc.start}); write it again with "
@@ -117,10 +178,10 @@ def read_metrics(path: Path) -> dict[str, float]:
     return {k: (math.nan if v is None else v) for k, v in doc["metrics"].items()}
 
 
-def _fmt(value: float | None) -> str:
+def _fmt(value: float | str | None) -> str:
     if value is None or (isinstance(value, float) and math.isnan(value)):
         return "-"
-    return f"{value:.4g}"
+    return value if isinstance(value, str) else f"{value:.4g}"
 
 
 def metrics_table(runs: dict[str, dict[str, float]], metrics: list[str] | None = None) -> str:

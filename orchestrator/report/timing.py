@@ -10,11 +10,14 @@ from pathlib import Path
 
 import numpy as np
 
+FILES = ("timing.json", "timing.csv", "timing.png")
+
+
 def write_timing(out_dir: Path, report: Mapping, points: Mapping[str, np.ndarray]) -> list[Path]:
     """Write timing.json (the report), timing.csv (one row a point) and timing.png into out_dir."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    paths = [out_dir / "timing.json", out_dir / "timing.csv", out_dir / "timing.png"]
+    paths = [out_dir / name for name in FILES]
     paths[0].write_text(json.dumps(_nan_to_null(report), indent=2) + "\n")
     with paths[1].open("w", newline="") as f:
         writer = csv.writer(f)

@@ -2,6 +2,8 @@
 from __future__ import annotations
 
 import sys
+import tempfile
+from collections.abc import Callable
 
 import numpy as np
 from tqdm import tqdm
@@ -13,13 +15,20 @@ from orchestrator.sim.hooks import Observer, System
 class Recorder(Observer):
     """Records every numeric output of every instance at each communication point.
 
-    After the run, `time` is an array of shape (n,) in s and `outputs` maps
-    `<instance>.<variable>` to arrays of shape (n,), n the number of recorded points
-    (fewer than planned if the run failed).
+    The rows do not stay in memory: every BLOCK rows go to `sink` (if given; the runner
+    streams results.csv so, `sink(names, time, data)` with time (b,) s and data (b, columns))
+    and to a temporary binary file (unlinked at once, so nothing is left behind even if the
+    process is killed). After the run, `time` is an array of shape (n,) in s and `outputs`
+    maps `<instance>.<variable>` to arrays of shape (n,), read-only views of that file
+    (memory-mapped: the OS pages them in as they are read), n the number of recorded points
+    (fewer than planned if the run failed or was interrupted).
     """
 
-    def __init__(self, n_steps: int):
+    BLOCK = 256  # rows a block
+
+    def __init__(self, n_steps: int, sink: Callable[[list[str], np.ndarray, np.ndarray], None] | None = None):
         self.n_steps = n_steps
+        self.sink = sink
         self.time = np.empty(0)
         self.outputs: dict[str, np.ndarray] = {}
         self._rows = 0
@@ -27,30 +36,47 @@ class Recorder(Observer):
     def start(self, t: float, system: System) -> None:
         self._instances = system.instance_outputs()
         self._names = [contract.column(name, n) for name, names, _ in self._instances for n in names]
-        self._data = np.full((self.n_steps + 1, len(self._names)), np.nan)
-        self._t = np.full(self.n_steps + 1, np.nan)
+        self._block = np.empty((min(self.BLOCK, self.n_steps + 1), 1 + len(self._names)))  # column 0: time
+        self._filled = 0
+        self._file = tempfile.TemporaryFile(prefix="usv-cosim-recording-")
         self._record(t)
 
     def after_step(self, t, step_index, system, step_wall_times) -> None:
         self._record(t)
 
     def _record(self, t: float) -> None:
-        row = self._data[self._rows]
-        j = 0
+        row = self._block[self._filled]
+        row[0] = t
+        j = 1
         for _, _, outputs in self._instances:
             n = len(outputs)
             row[j:j + n] = outputs
             j += n
-        self._t[self._rows] = t
+        self._filled += 1
         self._rows += 1
+        if self._filled == len(self._block):
+            self._flush()
+
+    def _flush(self) -> None:
+        block = self._block[: self._filled]
+        self._file.write(block.tobytes())
+        if self.sink is not None:
+            self.sink(self._names, block[:, 0], block[:, 1:])
+        self._filled = 0
 
     def finish(self) -> None:
-        if not hasattr(self, "_data"):
+        if not hasattr(self, "_file"):
             return  # the run failed before initialisation ended: nothing recorded
-        self.time = self._t[: self._rows].copy()
-        data = self._data[: self._rows]
-        self.outputs = {name: data[:, j].copy() for j, name in enumerate(self._names)}
-        del self._data, self._t
+        try:
+            self._flush()
+            self._file.flush()
+            data = (np.asarray(np.memmap(self._file, dtype=float, mode="r", shape=(self._rows, 1 + len(self._names))))
+                    if self._rows else np.empty((0, 1 + len(self._names))))
+        finally:
+            self._file.close()  # the mapping keeps the (unlinked) file until the arrays are freed
+            del self._file, self._block
+        self.time = data[:, 0]
+        self.outputs = {name: data[:, j + 1] for j, name in enumerate(self._names)}
 
 
 class Progress(Observer):

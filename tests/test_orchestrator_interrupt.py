@@ -1,0 +1,94 @@
+"""Ctrl-C (SIGINT to the command's process group, as a terminal sends it) during `run`,
+`compare` and `sweep` (issue 11, item 4): the command stops at the end of the step in
+progress, writes the partial results marked "interrupted", exits 130, and never reports
+an FMU failure."""
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from orchestrator.report import files
+from orchestrator.sweep_exec import RECORDS
+
+CASE1 = Path(__file__).resolve().parents[1] / "scenarios" / "case1_line.toml"
+
+
+def start(args: list[str]) -> subprocess.Popen:
+    """`usv-cosim ARGS` in its own process group (a terminal's foreground job)."""
+    return subprocess.Popen([sys.executable, "-m", "orchestrator.cli", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+
+
+def interrupt_when(proc: subprocess.Popen, ready, timeout: float = 120.0,
+                   sig: int = signal.SIGINT) -> tuple[int, str, str]:
+    """Send `sig` to proc's group once ready() is true; its (exit code, stdout, stderr)."""
+    deadline = time.monotonic() + timeout
+    while not ready():
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() < deadline, "the command never got going"
+        time.sleep(0.05)
+    os.killpg(proc.pid, sig)
+    out, err = proc.communicate(timeout=timeout)
+    return proc.returncode, out, err
+
+
+def rows(path: Path) -> int:
+    """Complete data rows of a results.csv being written (0 while it does not exist)."""
+    return max(path.read_text().count("\n") - 1, 0) if path.is_file() else 0
+
+
+def test_ctrl_c_stops_a_run_and_writes_its_partial_results(tmp_path):
+    out = tmp_path / "run"
+    proc = start(["run", str(CASE1), "--set", "stop_time=100", "--out", str(out)])
+    rc, _, err = interrupt_when(proc, lambda: rows(out / files.RESULTS_CSV) > 0)
+    assert rc == 130, err
+    assert err.count("\n") == 1 and "Fatal" not in err and "FMU" not in err, err
+    assert "usv-cosim run: interrupted (SIGINT) at t = " in err
+    assert f'partial results written to {out} (status "interrupted")' in err
+    doc = json.loads((out / files.METRICS_JSON).read_text())
+    assert doc["status"] == "interrupted" and doc["error"].startswith("interrupted (SIGINT) at t = ")
+    t, outputs = files.read_csv(out / files.RESULTS_CSV)
+    stopped_at = float(doc["error"].split("t = ")[1].split(" s")[0])
+    assert 0 < t[-1] < 100.0 and t[-1] == stopped_at  # every step done is there, and no more
+    assert len(t) == round(t[-1] / 0.1) + 1 and outputs["plant.x"].shape == t.shape
+    assert doc["metrics"]["peak_tau_u"] is not None  # metrics of the partial run
+    assert (out / "trajectory.png").is_file() and (out / "timing.json").is_file()
+
+
+def test_ctrl_c_stops_a_compare_without_running_the_other_variants(tmp_path):
+    out = tmp_path / "cmp"
+    proc = start(["compare", str(CASE1), "--set", "stop_time=100", "--out", str(out)])
+    rc, _, err = interrupt_when(proc, lambda: rows(out / "proposed" / files.RESULTS_CSV) > 0)
+    assert rc == 130, err
+    assert "Fatal" not in err and "run failed" not in err, err
+    assert "usv-cosim compare: variant proposed: interrupted (SIGINT) at t = " in err
+    assert "not run: method_I, method_II, method_III, proposed_sway" in err
+    assert sorted(p.name for p in out.iterdir() if p.is_dir()) == ["proposed"]
+    table = (out / files.METRICS_MD).read_text()
+    assert "| metric | proposed |" in table and "| status | interrupted |" in table
+    assert "not run: method_I, method_II, method_III, proposed_sway" in table
+    assert json.loads((out / "proposed" / files.METRICS_JSON).read_text())["status"] == "interrupted"
+
+
+def test_ctrl_c_stops_a_sweep_keeping_the_finished_cases(tmp_path):
+    sweep = tmp_path / "sweep.toml"
+    values = ", ".join(f"{0.1 * i:.1f}" for i in range(40))
+    sweep.write_text(f'scenario = "{CASE1.as_posix()}"\nvariant = "proposed"\n[set]\nstop_time = 3.0\n'
+                     f't_settle = 0.0\n[[axis]]\nparameter = "plant.y0"\nvalues = [{values}]\n')
+    out = tmp_path / "sweep"
+    proc = start(["sweep", str(sweep), "--workers", "2", "--out", str(out)])
+    rc, _, err = interrupt_when(proc, lambda: (out / RECORDS).is_file() and (out / RECORDS).read_text().count("\n") >= 2)
+    assert rc == 130, err
+    assert "usv-cosim sweep: interrupted (SIGINT) after" in err and "run the same command again to resume" in err, err
+    records = [json.loads(line) for line in (out / RECORDS).read_text().splitlines()]
+    assert 2 <= len(records) < 40
+    assert all(r["status"] == "ok" for r in records), [r["error"] for r in records]  # none blamed on the case
+    with (out / "results.csv").open() as f:
+        table = list(csv.DictReader(f))
+    assert len(table) == len(records) and all(r["status"] == "ok" for r in table)

@@ -1,0 +1,118 @@
+"""What a run leaves on disk (issue 11, items 5, 9 and 11): the output folder is checked before
+the first step, an earlier run's files are cleared (nothing else), results.csv is streamed
+(the same bytes as written at the end), and `plot` refuses results with nothing to plot."""
+from __future__ import annotations
+
+import json
+import signal
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_layout_digests import DIGESTS, results_digest
+from test_orchestrator_input_checks import one_line_error
+from test_orchestrator_interrupt import interrupt_when, rows, start
+from test_orchestrator_master import chain
+from test_orchestrator_scenario import write
+
+from orchestrator import cli
+from orchestrator.report import files
+from orchestrator.report.plots import PLOTS
+from orchestrator.runner import run_scenario
+from orchestrator.sim.recorder import Recorder
+
+CASE1 = Path(__file__).resolve().parents[1] / "scenarios" / "case1_line.toml"
+
+
+def test_a_folder_that_cannot_be_written_is_refused_before_the_first_step(tmp_path, test_fmus, capsys):
+    scenario = write(tmp_path, test_fmus)
+    one_line_error(capsys, ["run", str(scenario), "--out", "/sys/kernel"],  # exists; not writable, even by root
+                   "output folder '/sys/kernel' is not writable (")
+    one_line_error(capsys, ["compare", str(scenario), "--out", "/proc/self/results"],
+                   "cannot create output folder '/proc/self/results' (No such file or directory): give another --out")
+
+
+def test_a_run_into_an_earlier_runs_folder_clears_its_files_and_nothing_else(tmp_path, test_fmus):
+    out = tmp_path / "run"
+    first = run_scenario(chain(test_fmus, first="Faulty").with_overrides({"a.fail_at": 1e9}), out_dir=out)
+    assert first.status == "ok" and all((out / name).is_file() for name in PLOTS)
+    (out / "notes.txt").write_text("mine\n")
+    (out / "mine").mkdir()
+    (out / "mine" / "results.csv").write_text("kept\n")
+    failed = run_scenario(chain(test_fmus, first="Faulty").with_overrides({"a.fail_at": 0.0}), out_dir=out)
+    assert failed.status == "failed"
+    left = sorted(p.name for p in out.iterdir())
+    assert left == ["metrics.json", "mine", "notes.txt", "results.csv", "timing.csv", "timing.json", "timing.png"]
+    assert json.loads((out / "metrics.json").read_text())["status"] == "failed"
+    assert len(files.read_csv(out / "results.csv")[0]) == 1  # the failed run's one point, not the first run's
+    assert (out / "mine" / "results.csv").read_text() == "kept\n"
+
+
+def test_compare_clears_the_folders_of_variants_no_longer_in_the_scenario(tmp_path, test_fmus, capsys):
+    scenario = write(tmp_path, test_fmus)
+    text = scenario.read_text()
+    scenario.write_text(text + "[variants.slow]\ncontroller.gain = 0.5\n")
+    out = tmp_path / "cmp"
+    assert cli.main(["compare", str(scenario), "--out", str(out)]) == 0
+    (out / "slow" / "notes.txt").write_text("mine\n")
+    (out / "other").mkdir()
+    (out / "other" / "metrics.json").write_text('{"scenario": "another", "metrics": {}}\n')
+    scenario.write_text(text)  # only `fast` now
+    assert cli.main(["compare", str(scenario), "--out", str(out)]) == 0
+    assert sorted(p.name for p in (out / "slow").iterdir()) == ["notes.txt"]
+    assert (out / "other" / "metrics.json").is_file()
+    assert "| fast |" in (out / "metrics.md").read_text() and "slow" not in (out / "metrics.md").read_text()
+    assert cli.main(["plot", str(out)]) == 0  # overlays only `fast`
+    capsys.readouterr()
+
+
+def test_streamed_results_csv_is_byte_identical_to_writing_it_at_the_end(tmp_path, test_fmus):
+    stop = 0.1 * (2 * Recorder.BLOCK + 7)  # three blocks, the last one short
+    res = run_scenario(write(tmp_path, test_fmus, stop=round(stop, 1)), out_dir=tmp_path / "run")
+    assert res.status == "ok" and len(res.time) == 2 * Recorder.BLOCK + 8
+    files.write_csv(tmp_path / "at_end.csv", res.time, res.outputs)
+    assert (tmp_path / "run" / "results.csv").read_bytes() == (tmp_path / "at_end.csv").read_bytes()
+    assert not isinstance(res.outputs["plant.x"], np.memmap) and not res.outputs["plant.x"].flags.writeable
+
+
+def test_usv_cosim_run_streams_the_committed_results_csv(tmp_path):
+    res = run_scenario(CASE1, "method_II", {"stop_time": 2.0, "t_settle": 0.0}, out_dir=tmp_path)
+    assert res.status == "ok"
+    expected = json.loads(DIGESTS.read_text())["case1_line-method_II"]
+    assert results_digest(tmp_path / files.RESULTS_CSV) == expected
+
+
+def test_a_killed_run_leaves_the_rows_it_computed(tmp_path):
+    out = tmp_path / "run"
+    proc = start(["run", str(CASE1), "--set", "stop_time=100", "--out", str(out)])
+    rc, _, _ = interrupt_when(proc, lambda: rows(out / files.RESULTS_CSV) > 0, sig=signal.SIGKILL)
+    assert rc == -signal.SIGKILL
+    doc = json.loads((out / files.METRICS_JSON).read_text())
+    assert doc["status"] == "running" and "was killed" in doc["error"]
+    t, outputs = files.read_csv(out / files.RESULTS_CSV)
+    assert len(t) >= Recorder.BLOCK and np.all(np.diff(t) > 0) and np.isfinite(outputs["plant.x"]).all()
+
+
+@pytest.mark.parametrize("text, problem", [
+    ("time,plant.x\n", "has no rows"),
+    ("time\n0.0\n0.1\n", "has only the `time` column"),
+    ("time,plant.x,plant.y\n0.0,nan,nan\n0.1,nan,nan\n", "holds no finite value (only NaN or inf)"),
+], ids=["no-rows", "only-time", "only-nan"])
+def test_plot_of_results_with_nothing_to_plot_is_refused(tmp_path, capsys, text, problem):
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / files.RESULTS_CSV).write_text(text)
+    one_line_error(capsys, ["plot", str(run)], f"nothing to plot: {run / files.RESULTS_CSV} {problem}")
+    assert not list(run.glob("*.png"))
+    good = tmp_path / "good"
+    good.mkdir()
+    (good / files.RESULTS_CSV).write_text("time,plant.x,plant.y\n0.0,1.0,2.0\n0.1,1.5,2.5\n")
+    assert cli.main(["plot", str(tmp_path)]) == 0  # a compare folder: the other run is plotted
+    assert f"left out run: {run / files.RESULTS_CSV} {problem}" in capsys.readouterr().err
+    assert all((tmp_path / name).is_file() for name in PLOTS)
+
+
+def test_binary_results_csv_is_named(tmp_path, capsys):
+    (tmp_path / files.RESULTS_CSV).write_bytes(b"time,plant.x\n\x00\xff\xfe")
+    one_line_error(capsys, ["plot", str(tmp_path)], f"'{tmp_path / files.RESULTS_CSV}' is not a usv-cosim "
+                                                    "results.csv: not UTF-8 text (byte 0xff at position ")
