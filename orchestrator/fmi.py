@@ -3,7 +3,9 @@
 FMU files: a built-in name (`USVPlant`, `USVController`) resolves to `<dir>/<name>.fmu`
 with `<dir>` the environment variable `USV_COSIM_FMU_DIR` if set, else `build/fmus` of the
 repository; anything else is a path (relative paths are taken relative to the scenario's
-folder). Extractions and parsed model descriptions are cached per process.
+folder). Extractions and parsed model descriptions are cached per process; the
+extractions live in a folder of the process in TMPDIR, removed at exit (those of killed
+processes by `remove_stale_extractions`).
 
 `Instance` is one FMI 2.0 co-simulation instance, for the master and for tests and
 benchmarks that drive an FMU by hand: `Instance(path, "plant").initialize(x0=-1.0)`,
@@ -17,10 +19,12 @@ from __future__ import annotations
 import atexit
 import collections
 import ctypes
+import fcntl
 import itertools
 import os
 import shutil
 import tempfile
+import time
 from ctypes import byref
 from pathlib import Path
 from typing import Any
@@ -95,17 +99,74 @@ def model_description(path: Path) -> ModelDescription:
 
 
 def extracted_dir(path: Path) -> str:
-    """A folder holding the extracted FMU, shared by the runs of this process."""
+    """A folder holding the extracted FMU, shared by the runs of this process (in its
+    extraction root, `extraction_root`); ScenarioError if the FMU cannot be extracted."""
     key = _key(Path(path))
     if key not in _extracted:
-        _extracted[key] = fmpy.extract(str(path), unzipdir=tempfile.mkdtemp(prefix="usv-cosim-fmu-"))
+        folder = Path(tempfile.mkdtemp(prefix=f"{Path(path).stem}-", dir=extraction_root()))
+        try:
+            _extracted[key] = str(fmpy.extract(str(path), unzipdir=str(folder)))
+        except Exception as exc:  # fmpy raises a bare Exception for illegal member names
+            shutil.rmtree(folder, ignore_errors=True)
+            raise ScenarioError(f"cannot extract FMU {str(path)!r} ({exc}): give a valid FMU file") from None
     return _extracted[key]
+
+
+# The extractions of a process live in one root folder in TMPDIR, `<EXTRACTION_PREFIX>*`, with
+# a file `.lock` the process holds an flock on while it lives. The root is removed when the
+# process exits; a process that is killed cannot, so `remove_stale_extractions` removes every
+# root whose lock nobody holds (called by every process at exit and by a sweep at its end).
+EXTRACTION_PREFIX = "usv-cosim-run-"
+_LOCK = ".lock"
+_root: tuple[int, Path, Any] | None = None  # (pid, folder, the open lock file) of this process
+
+
+def extraction_root() -> Path:
+    """This process's extraction root (created and locked at the first call)."""
+    global _root
+    if _root is None or _root[0] != os.getpid():  # none yet, or inherited through fork
+        folder = Path(tempfile.mkdtemp(prefix=EXTRACTION_PREFIX))
+        lock = (folder / _LOCK).open("w")
+        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        _root = (os.getpid(), folder, lock)
+        _extracted.clear()
+    return _root[1]
+
+
+def remove_stale_extractions() -> list[Path]:
+    """Remove the extraction roots in TMPDIR left by processes that were killed (no process
+    holds their lock; a root without a lock file counts once it is a minute old). Returns them."""
+    removed = []
+    for folder in Path(tempfile.gettempdir()).glob(f"{EXTRACTION_PREFIX}*"):
+        try:
+            lock = (folder / _LOCK).open("r+")
+        except FileNotFoundError:  # being created right now, or broken
+            try:
+                stale = time.time() - folder.stat().st_mtime > 60
+            except OSError:
+                continue
+            if stale:
+                shutil.rmtree(folder, ignore_errors=True)
+                removed.append(folder)
+            continue
+        except OSError:  # another user's, or not a folder
+            continue
+        with lock:
+            try:
+                fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:  # held: its process is alive
+                continue
+            shutil.rmtree(folder, ignore_errors=True)
+            removed.append(folder)
+    return removed
 
 
 @atexit.register
 def _cleanup() -> None:
-    for folder in _extracted.values():
-        shutil.rmtree(folder, ignore_errors=True)
+    if _root is not None and _root[0] == os.getpid():
+        shutil.rmtree(_root[1], ignore_errors=True)
+        _root[2].close()
+    remove_stale_extractions()
 
 
 def variables(md: ModelDescription) -> dict[str, ScalarVariable]:

@@ -18,6 +18,7 @@ from tqdm import tqdm
 
 from orchestrator.bind import check_scenario
 from orchestrator.errors import Interrupted, ScenarioError
+from orchestrator.fmi import remove_stale_extractions
 from orchestrator.report.files import output_folder
 from orchestrator.report.metrics import METRICS
 from orchestrator.report.sweep_plots import write_summary
@@ -134,6 +135,7 @@ def run_sweep(sweep: Sweep, out_dir: str | Path, *, workers: int | None = None, 
     check_manifest(out_dir, sweep)
     with dask_client(workers, scheduler) as client:
         records, ran, interrupted = execute(cases, sweep.scenario, out_dir, client, case_fn, retry_failed, progress)
+    remove_stale_extractions()  # of the local workers that were killed (or stopped without their atexit)
     columns, rows = table_rows(sweep, cases, records)
     table = out_dir / TABLE
     write_table(table, columns, rows)
