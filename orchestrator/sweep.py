@@ -11,6 +11,8 @@ The sweep file format is documented in `orchestrator.spec.sweep`.
 from __future__ import annotations
 
 import dataclasses
+import os
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -127,12 +129,15 @@ def run_sweep(sweep: Sweep, out_dir: str | Path, *, workers: int | None = None, 
             sweep = dataclasses.replace(sweep, variant=load_scenario(sweep.scenario).default_variant)
         check_summary(sweep)
         cases = expand(sweep, nominal or scenario_nominal(sweep))
+        _say(progress, f"sweep: {len(cases)} cases; checking each against the scenario and its FMUs")
         check_cases(sweep, cases, progress)
         case_fn = run_cosim_case
     else:
         cases = expand(sweep, nominal or _no_nominal)
     output_folder(out_dir)
     check_manifest(out_dir, sweep)
+    _say(progress, f"sweep: {len(cases)} cases into {out_dir}; " + (f"connecting to {scheduler}" if scheduler else
+         f"starting {workers or os.cpu_count() or 1} local Dask workers"))
     with dask_client(workers, scheduler) as client:
         records, ran, interrupted = execute(cases, sweep.scenario, out_dir, client, case_fn, retry_failed, progress)
     remove_stale_extractions()  # of the local workers that were killed (or stopped without their atexit)
@@ -145,6 +150,12 @@ def run_sweep(sweep: Sweep, out_dir: str | Path, *, workers: int | None = None, 
         raise Interrupted(f"interrupted (SIGINT) after {len(rows)} of {len(cases)} cases ({ran} run now), "
                           f"table written to {table}: run the same command again to resume", result)
     return result
+
+
+def _say(progress: bool | None, text: str) -> None:
+    """Print a line about the work ahead on stderr (progress None: only on a terminal)."""
+    if progress or (progress is None and sys.stderr.isatty()):
+        print(text, file=sys.stderr, flush=True)
 
 
 def _no_nominal(parameter: str, variant: str | None) -> float:

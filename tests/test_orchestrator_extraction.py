@@ -79,10 +79,11 @@ def extract_then_die(scenario: str, variant, overrides: dict) -> dict:
     return {"status": "ok", "error": "", "metrics": {"rms_position_error": 0.0}}
 
 
-def test_a_sweep_leaves_no_extraction_of_its_workers(tmpdir_only):
+def test_a_sweep_leaves_no_extraction_of_its_workers(tmpdir_only, capsys):
     (tmpdir_only / "scenario.toml").write_text("name = 'dummy'\n")
     path = tmpdir_only / "sweep.toml"
     path.write_text('scenario = "scenario.toml"\n[[axis]]\nparameter = "plant.y0"\nvalues = [1.0, -1.0, 2.0]\n')
-    result = run_sweep(load_sweep(path), tmpdir_only / "out", workers=2, case_fn=extract_then_die, progress=False)
+    result = run_sweep(load_sweep(path), tmpdir_only / "out", workers=2, case_fn=extract_then_die, progress=True)
+    assert f"sweep: 3 cases into {tmpdir_only / 'out'}; starting 2 local Dask workers" in capsys.readouterr().err
     assert result.failed == 1 and "KilledWorker" in next(r["error"] for r in result.rows if r["status"] != "ok")
     assert roots(tmpdir_only) == set()
