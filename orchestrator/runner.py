@@ -40,8 +40,9 @@ COMPARE_FILES = (files.METRICS_MD, *plots.PLOTS)  # what a compare writes beside
 class RunResult:
     """Outcome of one run.
 
-    status: "ok" or "failed" (an FMU returned Discard/Error/Fatal; `error` says which,
-    when and its log; outputs hold the points recorded until then). time: (n,) s;
+    status: "ok", "failed" (an FMU returned Discard/Error/Fatal; `error` says which,
+    when and its log; outputs hold the points recorded until then) or "interrupted"
+    (Ctrl-C; likewise). time: (n,) s;
     outputs: {"<instance>.<variable>": (n,)}; metrics: see orchestrator.report.metrics.METRICS
     plus wall_time (s, of the master's run: instantiation, initialisation and the steps) and
     run_speed (simulated s per second of that wall time). timing: the timing report
