@@ -53,17 +53,17 @@ def test_the_native_plant_variants_give_the_python_plant_run(case):
     """CS: every value to 1e-8 (m, rad, m/s, N); ME (CVode at relative_tolerance 1e-8): the
     plant's to 1e-5, the controller's commands and estimates (N, N.m) to 1e-3."""
     path = SCENARIOS / f"{case}.toml"
-    python = run_scenario(path, "proposed", {"stop_time": SHORT})
+    python = run_scenario(path, "proposed", {"stop_time": SHORT, "t_settle": 0.0})
     for variant, (plant_bound, bound) in NATIVE.items():
-        run = run_scenario(path, variant, {"stop_time": SHORT})
+        run = run_scenario(path, variant, {"stop_time": SHORT, "t_settle": 0.0})
         assert deviation(run, python, "plant.") < plant_bound and deviation(run, python) < bound, variant
 
 
 def test_the_model_exchange_tolerance_reaches_the_solver():
     path = SCENARIOS / "case1_line.toml"
-    cs = run_scenario(path, "native_fmi3", {"stop_time": SHORT})
-    tight = deviation(run_scenario(path, "native_me_fmi3", {"stop_time": SHORT}), cs, "plant.")
-    loose = deviation(run_scenario(path, "native_me_fmi3", {"stop_time": SHORT, "plant.relative_tolerance": 1e-3}),
+    cs = run_scenario(path, "native_fmi3", {"stop_time": SHORT, "t_settle": 0.0})
+    tight = deviation(run_scenario(path, "native_me_fmi3", {"stop_time": SHORT, "t_settle": 0.0}), cs, "plant.")
+    loose = deviation(run_scenario(path, "native_me_fmi3", {"stop_time": SHORT, "t_settle": 0.0, "plant.relative_tolerance": 1e-3}),
                       cs, "plant.")
     assert tight < 1e-5 and 100 * tight < loose < 1e-1
 
@@ -73,7 +73,7 @@ def short_hil(interface: str):
     event at 0.5 s and a tunable-parameter `set` at 1.0 s (event mode for model exchange)."""
     path = SCENARIOS / "case2_hil.toml"
     data = copy.deepcopy(tomllib.loads(path.read_text()))
-    data["experiment"]["stop_time"] = 2.0
+    data["experiment"].update(stop_time=2.0, t_settle=0.0)
     data["events"][0]["time"] = 0.5
     data["events"].append({"time": 1.0, "set": "plant.dist_u_bias", "value": 9.0})
     plant = data["fmus"][1]
@@ -143,7 +143,7 @@ def test_the_cli_runs_a_variant_list_and_names_a_bad_one(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "has no variant 'nope'; variants: proposed, method_I" in err and err.count("\n") == 1
     assert not (tmp_path / "c").exists()
-    assert cli.main(["run", str(scenario_file), "--set", "stop_time=0.3", "--set", "plant.fmu=native/fmi3/USVPlant",
+    assert cli.main(["run", str(scenario_file), "--set", "stop_time=0.3", "--set", "t_settle=0", "--set", "plant.fmu=native/fmi3/USVPlant",
                      "--set", "plant.interface=model_exchange", "--out", str(tmp_path / "r")]) == 0
     assert (tmp_path / "r" / "results.csv").read_text().count("\n") == 1 + 4  # header, 0 to 0.3 s
 

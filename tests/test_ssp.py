@@ -140,7 +140,7 @@ def test_export_works_for_any_fmu_of_the_contract(tmp_path, test_fmus):
     """Nothing of the export depends on which FMUs they are (the native ones included)."""
     sc = load_scenario(CASE1).with_variant(None)
     toy = sc.with_fmu("plant", str(test_fmus["ToyPlant"])).with_fmu("controller", str(test_fmus["ToyController"]))
-    toy = dataclasses.replace(toy.with_overrides({"stop_time": 1.0}),  # the toys have none of Case I's parameters
+    toy = dataclasses.replace(toy.with_overrides({"stop_time": 1.0, "t_settle": 0.0}),  # the toys have none of Case I's parameters
                               fmus=tuple(dataclasses.replace(s, parameters={}) for s in toy.fmus))
     result = export_ssp(toy, tmp_path / "toy.ssp")
     assert "not compensated: no controller with a Real parameter measurement_delay" in result.notes[0]
@@ -169,14 +169,14 @@ def run_libcosim(path: Path, steps: int, columns: list[str]) -> np.ndarray:
 
 
 def test_libcosim_runs_the_exported_case1_like_our_jacobi_run(case1_ssp):
-    ours = run_scenario(case1_ssp, overrides={"stop_time": 15.0})
+    ours = run_scenario(case1_ssp, overrides={"stop_time": 15.0, "t_settle": 5.0})
     columns = [c for c in ours.outputs if c != WALL_CLOCK and c != "controller.solver_status"]
     cosim = run_libcosim(case1_ssp, 150, columns)
     mine = np.column_stack([ours.outputs[c][1:] for c in columns])
     assert np.all(np.isfinite(cosim)) and cosim.shape == mine.shape
     assert np.max(np.abs(cosim - mine)) < 1e-9
     # and the same run of the TOML scenario: our Jacobi master with the export's setting
-    toml = run_scenario(CASE1, overrides={"stop_time": 15.0, "algorithm": "jacobi",
+    toml = run_scenario(CASE1, overrides={"stop_time": 15.0, "t_settle": 5.0, "algorithm": "jacobi",
                                           "controller.measurement_delay": 0.1})
     assert np.max(np.abs(cosim - np.column_stack([toml.outputs[c][1:] for c in columns]))) < 1e-9
 
@@ -234,7 +234,7 @@ controller.method = "method_I"
     assert sc.name == "on_ssp" and sc.experiment.stop_time == 2.0 and sc.experiment.step_size == 0.1
     assert sc.with_variant(None).instance("controller").parameters["method"] == "method_I"
     base = run_scenario(sc, variant=None)
-    direct = run_scenario(case1_ssp, overrides={"stop_time": 2.0, "controller.method": "method_I"})
+    direct = run_scenario(case1_ssp, overrides={"stop_time": 2.0, "t_settle": 1.0, "controller.method": "method_I"})
     assert np.array_equal(base.outputs["plant.x"], direct.outputs["plant.x"])
     sweep = tmp_path / "sweep.toml"
     sweep.write_text(f'scenario = "{toml.as_posix()}"\n[[axis]]\nname = "x0"\nparameters = ["plant.x0"]\n'

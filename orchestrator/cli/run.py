@@ -6,7 +6,7 @@ import sys
 import tomllib
 from pathlib import Path
 
-from orchestrator.errors import ScenarioError
+from orchestrator.errors import Interrupted, ScenarioError
 from orchestrator.report.files import metrics_table
 from orchestrator.spec.scenario import Scenario, load_scenario
 
@@ -101,7 +101,10 @@ def cmd_run(args) -> int:
     sc, overrides = scenario_and_overrides(args)
     variant = args.variant if args.variant is not None else sc.default_variant
     out = args.out or Path("results") / sc.name / (variant or "base")
-    result = run_scenario(sc, args.variant, overrides, out_dir=out, progress=True, realtime=args.realtime)
+    try:
+        result = run_scenario(sc, args.variant, overrides, out_dir=out, progress=True, realtime=args.realtime)
+    except Interrupted as exc:
+        raise Interrupted(f'{exc}; partial results written to {out} (status "interrupted")', exc.result) from None
     print(metrics_table({variant or "base": result.metrics}, TABLE_METRICS))
     _print_timing(result)
     print(f"results written to {out}")
@@ -119,7 +122,10 @@ def cmd_compare(args) -> int:
     for name in variants or []:
         sc.with_variant(name)  # an unknown name fails here, before any run
     out = args.out or Path("results") / sc.name
-    runs = compare_scenario(sc, out, overrides, progress=True, variants=variants, realtime=args.realtime)
+    try:
+        runs = compare_scenario(sc, out, overrides, progress=True, variants=variants, realtime=args.realtime)
+    except Interrupted as exc:
+        raise Interrupted(f"{exc}; partial results written to {out} (metrics.md)", exc.result) from None
     print(f"## {sc.name}: {sc.description}".rstrip(": "))
     print(metrics_table({k: r.metrics for k, r in runs.items()}, TABLE_METRICS))
     for name, result in runs.items():
