@@ -11,19 +11,19 @@ first-order ODE
     beta_dot = f(beta) = [tau_dv + (m22 V_dot + d22 V) sin(beta) - m11 V chi_p_dot cos(beta)]
                          / ((m11 - m22) V cos(beta)),
 
-driven by the path (V, V_dot, chi_p_dot) and the observer's lateral estimate tau_dv_hat (N):
-its equilibrium is the crab angle that holds the vessel against a side force. Linearised,
+driven by the path (V, V_dot, chi_p_dot) and the lateral force tau_dv, the observer's lateral
+estimate tau_dv_hat (N) filtered as below: its equilibrium is the crab angle that holds the vessel against a side force. Linearised,
 df/dbeta = -(d22 + m22 V_dot / V) / (m22 - m11) at beta = 0: stable for forward motion
 (V cos beta > 0) when m22 > m11 and V_dot / V > -d22 / m22 (time constant (m22 - m11) / d22
 = 0.47 s with Table 1). u_R, v_R, r_R then give tau_uR and tau_rR from the surge and yaw
 equations of eq. 5 (with v_R != 0):
 tau_uR = m11 u_dot_R - m22 v_R r_R + d11 u_R, tau_rR = m33 r_dot_R - (m11 - m22) u_R v_R + d33 r_R,
 with r_dot_R = chi_p_ddot + beta_ddot, beta_ddot = f_beta f + f_V V_dot + f_Vdot V_ddot
-+ f_chi chi_p_ddot (the estimate tau_dv_hat held: its derivative is taken as zero).
++ f_chi chi_p_ddot (the lateral force held: its derivative is taken as zero).
 
 Integration: beta is advanced over one sample h by classical RK4 with the path inputs
 extended by their first-order Taylor expansion (V + V_dot s, V_dot + V_ddot s,
-chi_p_dot + chi_p_ddot s) and tau_dv_hat held. A fixed-step scheme keeps the cost per sample
+chi_p_dot + chi_p_ddot s) and the lateral force held. A fixed-step scheme keeps the cost per sample
 fixed and the state bit-exact on restore (solve_ivp's adaptive start costs more than the
 whole step); |h df/dbeta| = 0.21 at h = 0.1 s, deep inside RK4's stability region.
 
@@ -34,6 +34,26 @@ side force cannot be balanced (d22 V small): started at the speed floor, the ODE
 towards asin(tau_dv / (d22 V)) ~ 0.6 rad within 0.5 s and tau_r to 39 N.m. The ODE starts
 from beta = 0 (psi_R continuous) once the switch of eq. 9 has latched and the speed is above
 the floor. beta is limited to +-BETA_MAX (the ODE is singular at |beta| = pi/2).
+
+The lateral force F (N) in f is not tau_dv_hat itself but a filtered state of it. The ODE
+passes F straight into the reference yaw rate (d beta_dot / d F = 1 / ((m11 - m22) V cos beta),
+0.2 rad/s per N at 0.63 m/s), and the estimate is the lateral force the nominal model needs to
+explain the measured motion. On a vessel the model describes, that is the external force, which
+does not depend on the motion. On a vessel with sway-yaw coupling the diagonal model lacks
+(CyberShip II: Y_r, N_v, x_g), the estimate also holds the vessel's own sway response to the
+yaw motion the reference commands, and fed back unfiltered it closes the loop
+r_R -> r -> tau_dv_hat -> r_R, unstable there (an oscillation of ~0.3 Hz that grows within a few
+seconds even when started on a settled vessel). An external force varies slowly (the paper's
+assumption for the observer, tau_d_dot -> 0); an estimate that moves fast is the vessel's own
+motion seen through a wrong model, or an observer still converging. So F follows the estimate
+through a first-order lag whose time constant T grows with how fast the estimate has recently
+moved: T = T_v q / (1 + q), q = (rho / ESTIMATE_RATE_SCALE)^4, with rho the recent peak of
+|d tau_dv_hat / dt| (memory RATE_MEMORY) and T_v = m22 / d22 the nominal vessel's sway time
+constant. An estimate that changes by less than ESTIMATE_RATE_SCALE (5x the paper's wave,
+0.2 N/s) is followed at once (T < 0.06 T_v at half the scale), as the unfiltered reference did;
+one that jumps is followed no faster than the vessel's sway responds. F starts, when the ODE
+starts, from m11 V chi_p_dot, the lateral force under which beta = 0 is stationary (the handover
+from the paper's reference is smooth also in r_R).
 
 The MPC linearises about chi_R with v_R != 0 (`vessel.jacobians` is general). The terminal
 cost (`terminal`) is designed at (max(u_R, speed_floor), r_R) with v = 0 and uses the rotation
@@ -52,6 +72,8 @@ from .vessel import VesselParams
 
 REFERENCE_MODELS = ("paper", "sway_consistent")
 BETA_MAX = math.pi / 4.0  # rad: crab-angle limit
+ESTIMATE_RATE_SCALE = 1.0  # N/s: rate of tau_dv_hat above which the lateral force lags it
+RATE_MEMORY = 5.0  # s: decay time of the recent peak rate of tau_dv_hat
 
 
 def _path(derivs: np.ndarray) -> tuple[float, float, float, float, float, float]:
@@ -69,7 +91,8 @@ def _path(derivs: np.ndarray) -> tuple[float, float, float, float, float, float]
 
 
 class SwayReference:
-    """The crab-angle state beta (rad) and the sway-consistent chi_R (6,), tau_R (2,) of each sample."""
+    """The crab-angle state beta (rad), the lateral force it is driven by (N) and the
+    sway-consistent chi_R (6,), tau_R (2,) of each sample."""
 
     def __init__(self, params: VesselParams, h: float, speed_floor: float):
         if params.m22 <= params.m11:
@@ -77,7 +100,12 @@ class SwayReference:
                              f"m22 = {params.m22}): the crab-angle ODE is unstable for forward motion "
                              "otherwise; use reference_model = 'paper'")
         self.params, self.h, self.speed_floor = params, float(h), float(speed_floor)
+        self.sway_time_constant = params.m22 / params.d22  # T_v (s)
+        self.rate_decay = math.exp(-self.h / RATE_MEMORY)
         self.beta = 0.0
+        self.force: float | None = None  # F (N); None while the paper's reference is used
+        self.estimate = 0.0  # tau_dv_hat of the last sample (N): the observer starts at zero
+        self.rate_peak = 0.0  # rho (N/s)
 
     def rate(self, beta: float, V: float, V_dot: float, chi_dot: float, tau_dv: float) -> float:
         """beta_dot = f(beta) (rad/s) of the module docstring."""
@@ -85,6 +113,19 @@ class SwayReference:
         sb, cb = math.sin(beta), math.cos(beta)
         return ((tau_dv + (p.m22 * V_dot + p.d22 * V) * sb - p.m11 * V * chi_dot * cb)
                 / ((p.m11 - p.m22) * V * cb))
+
+    def lag(self) -> float:
+        """T (s) of the lateral force's first-order lag behind tau_dv_hat (module docstring)."""
+        q = (self.rate_peak / ESTIMATE_RATE_SCALE) ** 4
+        return self.sway_time_constant * q / (1.0 + q)
+
+    def _follow(self, tau_dv: float) -> None:
+        """Record the estimate tau_dv_hat (N) of this sample: its recent peak rate, and F when running."""
+        self.rate_peak = max(abs(tau_dv - self.estimate) / self.h, self.rate_peak * self.rate_decay)
+        self.estimate = tau_dv
+        if self.force is not None:  # exact step of the lag, T held over the sample
+            T = self.lag()
+            self.force = tau_dv if T == 0.0 else self.force - math.expm1(-self.h / T) * (tau_dv - self.force)
 
     def _advance(self, V, V_dot, V_ddot, chi_dot, chi_ddot, tau_dv) -> None:
         """beta <- beta(t + h): RK4, path inputs by first-order Taylor expansion, tau_dv held."""
@@ -102,20 +143,25 @@ class SwayReference:
 
     def reference(self, derivs: np.ndarray, tau_dv: float, previous_heading: float, hold: bool = False
                   ) -> tuple[np.ndarray, np.ndarray]:
-        """chi_R (6,), tau_R (2,) [N, N.m] at this sample from derivs (4, 2) and tau_dv (N); advances beta.
+        """chi_R (6,), tau_R (2,) [N, N.m] at this sample from derivs (4, 2) and tau_dv_hat (N); advances beta.
 
         hold: use the paper's reference and keep beta at 0 (the transition process is active).
         """
         derivs = np.asarray(derivs, dtype=float)
         if hold or math.hypot(*derivs[1]) < self.speed_floor:
-            self.beta = 0.0
+            self.beta, self.force = 0.0, None
+            self._follow(tau_dv)
             return paper_reference(derivs, self.params, previous_heading)
         p = self.params
         chi_p, V, V_dot, V_ddot, chi_dot, chi_ddot = _path(derivs)
+        if self.force is None:  # the ODE starts: beta = 0 stationary
+            self.force = p.m11 * V * chi_dot
+        self._follow(tau_dv)
+        force = self.force
         beta = self.beta
         sb, cb = math.sin(beta), math.cos(beta)
         den = (p.m11 - p.m22) * V * cb
-        f = self.rate(beta, V, V_dot, chi_dot, tau_dv)
+        f = self.rate(beta, V, V_dot, chi_dot, force)
         # partial derivatives of f (module docstring) for beta_ddot
         f_beta = ((p.m22 * V_dot + p.d22 * V) * cb + p.m11 * V * chi_dot * sb) / den + f * sb / cb
         f_V = (p.d22 * sb - p.m11 * chi_dot * cb) / den - f / V
@@ -129,5 +175,13 @@ class SwayReference:
         chi_R = np.array([derivs[0, 0], derivs[0, 1], psi, u, v, r])
         tau_R = np.array([p.m11 * u_dot - p.m22 * v * r + p.d11 * u,
                           p.m33 * r_dot - (p.m11 - p.m22) * u * v + p.d33 * r])
-        self._advance(V, V_dot, V_ddot, chi_dot, chi_ddot, tau_dv)
+        self._advance(V, V_dot, V_ddot, chi_dot, chi_ddot, force)
         return chi_R, tau_R
+
+    def get_state(self) -> dict:
+        """beta (rad), F (N or None), the last estimate (N) and the peak rate (N/s): plain floats."""
+        return {"beta": self.beta, "force": self.force, "estimate": self.estimate, "rate_peak": self.rate_peak}
+
+    def set_state(self, state: dict) -> None:
+        self.beta, self.estimate, self.rate_peak = (float(state[k]) for k in ("beta", "estimate", "rate_peak"))
+        self.force = None if state["force"] is None else float(state["force"])

@@ -284,7 +284,7 @@ class TrackingController:
             "tau_err": self.tau_err.copy(),
             "applied": self.applied.copy(),
             "heading": self.heading,
-            "beta": None if self.sway is None else self.sway.beta,
+            "sway": None if self.sway is None else self.sway.get_state(),
             "samples": self.samples,
             "t_last": self.t_last,
             "mpc": self.mpc.get_state(),
@@ -303,7 +303,7 @@ class TrackingController:
         self.applied = state["applied"]
         self.heading = float(state["heading"])
         if self.sway is not None:
-            self.sway.beta = float(state["beta"])
+            self.sway.set_state(state["sway"])
         self.samples, self.t_last = int(state["samples"]), float(state["t_last"])
         self.mpc.set_state(state["mpc"])
         if self.terminal is not None:

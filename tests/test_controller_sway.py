@@ -1,11 +1,14 @@
 """The sway-consistent reference (ControllerConfig.reference_model = "sway_consistent").
 
-Eq. 5 along the reference, the start below the speed floor, closed loop against the paper's
-reference (v_R = 0) with the scipy stand-in plant of test_controller_tracking, bad input, and
-the controller FMU's reference_model parameter (state restore: test_controller_tracking).
+Eq. 5 along the reference, the start below the speed floor, the lateral force's lag, closed
+loop against the paper's reference (v_R = 0) with the scipy stand-in plant of
+test_controller_tracking and with the CyberShip II model of hifi_model (a vessel the diagonal
+Table 1 model does not describe), bad input, and the controller FMU's reference_model
+parameter (state restore: test_controller_tracking).
 """
 from pathlib import Path
 
+import hifi_model
 import numpy as np
 import pytest
 from test_controller_tracking import CASE_I, CASE_II, CHI0, simulate
@@ -39,6 +42,7 @@ def _eq5_residuals(refs, taus, tau_dv, h):
 def test_reference_satisfies_all_three_equations_of_eq_5_along_the_case_II_sine():
     traj, h, tau_dv = CASE_II[0], 0.02, 1.5  # a constant lateral estimate: tau_dv of eq. 5 (N)
     sway, heading = SwayReference(P, h, speed_floor=0.1), 0.0
+    sway.set_state({**sway.get_state(), "estimate": tau_dv})  # the observer has held it: no lag
     refs, taus, paper_refs, paper_taus = [], [], [], []
     for k in range(int(round(60.0 / h))):
         derivs = traj.evaluate(k * h)
@@ -58,6 +62,7 @@ def test_reference_satisfies_all_three_equations_of_eq_5_along_the_case_II_sine(
 
 def test_below_the_speed_floor_the_reference_is_the_papers_and_the_ode_starts_at_beta_zero():
     sway = SwayReference(P, 0.1, speed_floor=0.1)
+    sway.set_state({**sway.get_state(), "estimate": 2.0})  # the observer has held 2 N: no lag
     slow = np.array([[1.0, 2.0], [0.05, 0.02], [0.1, 0.0], [0.0, 0.0]])
     chi_R, tau_R = sway.reference(slow, 2.0, 0.3)
     chi_P, tau_P = paper_reference(slow, P, 0.3)
@@ -74,6 +79,25 @@ def test_below_the_speed_floor_the_reference_is_the_papers_and_the_ode_starts_at
         chi_R, _ = sway.reference(fast, 2.0, chi_R[2])
     # equilibrium of the sway equation on a straight line: d22 v_R = tau_dv
     assert chi_R[4] == pytest.approx(2.0 / P.d22, rel=1e-6)
+
+
+def test_lateral_force_follows_a_slow_estimate_at_once_and_a_jump_at_the_sway_time_constant():
+    h, line = 0.1, np.array([[0.0, 0.0], [0.6, 0.0], [0.0, 0.0], [0.0, 0.0]])
+    sway, heading = SwayReference(P, h, speed_floor=0.1), 0.0
+    sway.set_state({**sway.get_state(), "estimate": 1.0})  # the observer has converged
+    for k in range(300):  # the paper's wave, 1 + sin(0.2 t): at most 0.2 N/s
+        estimate = 1.0 + np.sin(0.2 * k * h)
+        heading = sway.reference(line, estimate, heading)[0][2]
+        assert sway.force == pytest.approx(estimate, abs=1e-9)
+    assert sway.lag() < 0.01 * P.m22 / P.d22
+    jump = estimate + 5.0  # an estimate that jumps by 5 N in one sample
+    sway.reference(line, jump, heading)
+    T_v = P.m22 / P.d22
+    assert sway.lag() == pytest.approx(T_v, rel=1e-4)  # followed at the nominal sway time constant
+    assert sway.force - estimate == pytest.approx(5.0 * -np.expm1(-h / T_v), rel=1e-3)
+    for _ in range(400):  # 40 s later the jump has been forgotten and followed
+        heading = sway.reference(line, jump, heading)[0][2]
+    assert sway.lag() < 1e-6 and sway.force == pytest.approx(jump, abs=1e-6)
 
 
 def _cross_track(traj, T, positions):
@@ -93,17 +117,43 @@ def test_closed_loop_beats_the_paper_reference(case):
                           _cross_track(traj, T, log["chi"][late, :2]).mean(), np.abs(log["tau"][:, 1]).max())
     # measured (m): Case I RMS 0.132 -> 0.032, cross-track 0.103 -> 0.027;
     # Case II RMS 0.148 -> 0.032, cross-track 0.123 -> 0.027
-    # peak |tau_r| (N.m): 15.3 -> 16.4 (Case I), 13.5 -> 13.5 (Case II): the ODE starts after the transition
+    # peak |tau_r| (N.m): 15.3 -> 15.3 (Case I), 13.5 -> 13.5 (Case II): the ODE starts after the transition
     (rms_paper, ct_paper, peak_paper), (rms_sway, ct_sway, peak_sway) = figures["paper"], figures["sway_consistent"]
     assert rms_sway * 3.0 < rms_paper
     assert ct_sway * 3.0 < ct_paper
     assert peak_sway < 1.25 * peak_paper
 
 
+def test_on_cybership_ii_the_sway_mode_keeps_tracking_and_beats_the_papers_reference():
+    """Case I over 40 s on the CyberShip II model with the paper's disturbance, controller on Table 1.
+
+    Before the lateral force was filtered, the sway mode left the track here (37 m RMS over
+    100 s): the estimate fed back on itself through the reference yaw rate.
+    """
+    traj = CASE_I[0]
+    p = hifi_model.params(**{f"dist_{a}_{k}": v for a, (b, amp) in zip("uvr", ((5, 5), (1, 1), (5, 5)))
+                             for k, v in (("bias", b), ("amp", amp), ("omega", 0.2))})
+    rms = {}
+    for model in ("paper", "sway_consistent"):
+        ctrl = TrackingController(traj, preset("proposed", reference_model=model), CHI0)
+        state, err = np.concatenate([CHI0, [0.0, 0.0]]), []
+        for k in range(400):
+            t = 0.1 * k
+            out = ctrl.step(t, state[:6])
+            assert out.qp_status == 0, (model, t)
+            err.append(np.hypot(*(state[:2] - traj.evaluate(t)[0])))
+            state = hifi_model.step(t, state, out.tau, 0.1, p, rtol=1e-8, atol=1e-9)
+        late = np.array(err[200:])
+        rms[model] = np.sqrt(np.mean(late ** 2))
+        assert late.max() < 0.5, model
+    # measured: paper 0.249 m, sway_consistent 0.126 m (max 0.47, 0.26 m)
+    assert rms["sway_consistent"] < 0.6 * rms["paper"]
+
+
 def test_default_is_the_paper_reference():
     assert preset("proposed").reference_model == "paper"
     ctrl = TrackingController(CASE_II[0], preset("proposed"), CHI0)
-    assert ctrl.sway is None and ctrl.get_state()["beta"] is None
+    assert ctrl.sway is None and ctrl.get_state()["sway"] is None
 
 
 @pytest.mark.parametrize("make, message", [

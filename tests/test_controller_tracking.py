@@ -122,7 +122,7 @@ def test_restored_state_reproduces_outputs_bit_for_bit(reference_model):
         chi = solve_ivp(lambda s, x: dynamics(x, out.tau, cfg.params, paper_disturbance(s)),
                         (0.1 * k, 0.1 * k + 0.1), chi, rtol=1e-8).y[:, -1]
     if reference_model == "sway_consistent":
-        assert saved["beta"] != 0.0  # the crab angle is part of the saved state
+        assert saved["sway"]["beta"] != 0.0  # the crab angle is part of the saved state
     for restored in (TrackingController(traj, cfg, CHI0), ctrl):  # a fresh instance, and a rollback
         restored.set_state(saved)
         for k in range(60, 120):
