@@ -71,7 +71,7 @@ class NativeModel:
         return sorted(p for p in self.directory.iterdir() if p.suffix in (".c", ".h"))
 
 
-MODELS = (NativeModel("USVPlant"),)
+MODELS = (NativeModel("USVPlant"), NativeModel("USVPlantHiFi"))
 BY_NAME = {m.name: m for m in MODELS}
 
 

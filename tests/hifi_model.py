@@ -17,23 +17,17 @@ from __future__ import annotations
 import numpy as np
 from scipy.integrate import solve_ivp
 
-# Identified CyberShip II parameters (kg, m, kg.m2, hydrodynamic derivatives in SI units).
-CYBERSHIP_II = {
-    "m": 23.8, "Iz": 1.76, "xg": 0.046,
-    "X_udot": -2.0, "Y_vdot": -10.0, "Y_rdot": 0.0, "N_vdot": 0.0, "N_rdot": -1.0,
-    "X_u": -0.72253, "X_uu": -1.32742, "X_uuu": -5.86643,
-    "Y_v": -0.88965, "Y_vv": -36.47287, "Y_rv": -0.805, "Y_r": -7.250, "Y_vr": -0.845, "Y_rr": -3.450,
-    "N_v": 0.03130, "N_vv": 3.95645, "N_rv": 0.130, "N_r": -1.900, "N_vr": 0.080, "N_rr": -0.750,
-}
-ACTUATORS = {"tau_u_max": 48.0, "tau_r_max": 48.0, "T_u": 0.2, "T_r": 0.2,
-             "rate_u_max": 100.0, "rate_r_max": 100.0}
+from fmus.native.models.USVPlantHiFi.model import ACTUATORS, CURRENT, MODEL, VESSEL
+
+DISTURBANCE = {f"dist_{axis}_{kind}": 0.0 for axis in "uvr" for kind in ("bias", "amp", "omega")}
+LIMITS = {v.name: v.start for v in MODEL.variables if v.name in ("tau_u_max", "tau_r_max")}  # the contract's
 
 
 def params(**overrides) -> dict:
-    """Vessel, actuator, current and disturbance parameters with overrides; current and disturbance off."""
-    p = {**CYBERSHIP_II, **ACTUATORS, "current_speed": 0.0, "current_direction": 0.0}
-    for axis in "uvr":
-        p.update({f"dist_{axis}_bias": 0.0, f"dist_{axis}_amp": 0.0, f"dist_{axis}_omega": 0.0})
+    """The FMU's parameters (the one table of fmus/native/models/USVPlantHiFi/model.py, current and
+    disturbance off by default) with overrides."""
+    p = {name: entry[0] for table in (VESSEL, ACTUATORS, CURRENT) for name, entry in table.items()}
+    p.update(DISTURBANCE, **LIMITS)
     unknown = set(overrides) - set(p)
     if unknown:
         raise KeyError(f"unknown parameters {sorted(unknown)}")
@@ -107,7 +101,7 @@ def rhs(t, state, tau_cmd, p):
     lag = []
     for f, cmd, ax in ((fu, tau_cmd[0], "u"), (fr, tau_cmd[1], "r")):
         target = np.clip(cmd, -p[f"tau_{ax}_max"], p[f"tau_{ax}_max"])
-        lag.append(np.clip((target - f) / p[f"T_{ax}"], -p[f"rate_{ax}_max"], p[f"rate_{ax}_max"]))
+        lag.append(np.clip((target - f) / p[f"tau_{ax}_lag"], -p[f"tau_{ax}_rate_max"], p[f"tau_{ax}_rate_max"]))
     return np.array([c * u - s * v, s * u + c * v, r, *nu_dot, *lag])
 
 

@@ -19,7 +19,12 @@ CAUSALITIES = ("parameter", "calculatedParameter", "input", "output", "local")
 VARIABILITIES = ("constant", "fixed", "tunable", "discrete", "continuous")
 # SI base-unit exponents of every unit a native FMU may declare (the Python FMUs' table, plus
 # the units of the state derivatives).
-UNITS: dict[str, dict[str, int]] = {**PYTHON_UNITS, "rad/s2": {"rad": 1, "s": -2}}
+UNITS: dict[str, dict[str, int]] = {
+    **PYTHON_UNITS, "rad/s2": {"rad": 1, "s": -2},
+    # hydrodynamic derivatives and actuator rates of USVPlantHiFi
+    "kg.m": {"kg": 1, "m": 1}, "kg/m": {"kg": 1, "m": -1}, "kg.s/m2": {"kg": 1, "m": -2, "s": 1},
+    "kg.m/s": {"kg": 1, "m": 1, "s": -1}, "N/s": {"kg": 1, "m": 1, "s": -3}, "N.m/s": {"kg": 1, "m": 2, "s": -3},
+}
 DERIVATIVE_UNITS = {"m": "m/s", "rad": "rad/s", "m/s": "m/s2", "rad/s": "rad/s2"}  # others: no unit
 STRING_CAPACITY = 255  # bytes of a String variable unless it says otherwise (the instance holds them)
 
