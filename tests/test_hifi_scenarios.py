@@ -1,0 +1,61 @@
+"""The paper's cases on the higher-fidelity vessel (scenarios/case*_hifi.toml, the native
+USVPlantHiFi with the Python controller on Table 1), and the sway-consistent reference against
+the paper's on every shipped plant, through the orchestrator (short runs)."""
+from pathlib import Path
+
+import pytest
+
+from fmus.build import ensure_built as ensure_python_built
+from fmus.native_build import ensure_built as ensure_native_built
+from orchestrator.runner import run_scenario
+from orchestrator.scenario import load_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIOS = ROOT / "scenarios"
+BUILD = ROOT / "build" / "fmus"
+VARIANTS = ("proposed", "method_I", "method_II", "method_III", "proposed_sway")
+
+
+@pytest.fixture(scope="module", autouse=True)
+def built():
+    ensure_python_built(BUILD, ["USVPlant", "USVController"])
+    return ensure_native_built(BUILD / "native", ["USVPlant", "USVPlantHiFi"], versions=(2,))
+
+
+def test_case_files_name_the_hifi_plant_and_every_method():
+    for name in ("case1_hifi", "case2_hifi"):
+        sc = load_scenario(SCENARIOS / f"{name}.toml")
+        assert sc.instance("plant").fmu.endswith("native/fmi2/USVPlantHiFi.fmu")
+        assert set(VARIANTS) <= set(sc.variants)
+        base = load_scenario(SCENARIOS / f"{name.replace('_hifi', '')}_{'line' if '1' in name else 'sine'}.toml")
+        assert sc.instance("controller").parameters == base.instance("controller").parameters  # Table 1
+        plant, paper = sc.instance("plant").parameters, base.instance("plant").parameters
+        assert {k: v for k, v in paper.items() if k not in ("m11", "m22", "m33", "d11", "d22", "d33")} == plant
+
+
+def test_case_I_on_the_hifi_vessel_every_method_ends_and_the_proposed_and_sway_modes_track():
+    metrics = {}
+    for variant in VARIANTS:
+        res = run_scenario(SCENARIOS / "case1_hifi.toml", variant=variant, overrides={"stop_time": 50.0})
+        assert res.status == "ok", (variant, res.error)
+        metrics[variant] = res.metrics
+    # measured over [20 s, 50 s]: proposed 0.31 m, proposed_sway 0.11 m (max 0.47, 0.26 m)
+    assert metrics["proposed"]["rms_position_error"] < 0.35 and metrics["proposed"]["max_position_error"] < 0.6
+    assert metrics["proposed_sway"]["rms_position_error"] < 0.18 and metrics["proposed_sway"]["max_position_error"] < 0.4
+    assert all(m["solver_failures"] == 0 for m in metrics.values())
+
+
+@pytest.mark.parametrize("plant, scenario", [
+    ("USVPlant", "case1_line.toml"),                                   # the Python plant (Table 1)
+    ("../build/fmus/native/fmi2/USVPlant.fmu", "case1_line.toml"),      # the native plant
+    ("../build/fmus/native/fmi2/USVPlantHiFi.fmu", "case1_hifi.toml"),  # CyberShip II
+], ids=["python", "native", "hifi"])
+def test_the_sway_mode_is_not_worse_than_the_papers_reference_on_every_shipped_plant(plant, scenario):
+    sc = load_scenario(SCENARIOS / scenario).with_fmu("plant", plant)
+    rms = {}
+    for variant in ("proposed", "proposed_sway"):
+        res = run_scenario(sc, variant=variant, overrides={"stop_time": 40.0})
+        assert res.status == "ok", res.error
+        rms[variant] = res.metrics["rms_position_error"]
+    # measured over [20 s, 40 s] (m): python and native 0.113 -> 0.034, hifi 0.249 -> 0.126
+    assert rms["proposed_sway"] <= rms["proposed"], rms
