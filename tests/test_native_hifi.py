@@ -1,20 +1,24 @@
 """The native USVPlantHiFi (CyberShip II; FMI 2.0 and 3.0, CS and ME) under fmpy: the contract's
 interface, the equations against the independent numpy model of hifi_model (derivatives and
 trajectories), the published model's steady behaviour, the actuators, the current, rejected
-parameters and FMU states. The generic FMI layer itself is tested with the native USVPlant
-(test_native_plant, test_native_host)."""
+parameters, FMU states, and a run in the native host of test_native_host (no allocation,
+valgrind). The generic FMI layer itself is tested with the native USVPlant (test_native_plant,
+test_native_host)."""
 from __future__ import annotations
 
 import ctypes
 import math
+import subprocess
+from pathlib import Path
 
 import hifi_model
 import numpy as np
 import pytest
-from fmpy import read_model_description, simulate_fmu
+from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.validation import validate_fmu
 from native_fmu import BUILD, CASE1_DISTURBANCE, FMICallException, NativeInstance
 from scipy.optimize import brentq
+from test_native_host import hosts  # noqa: F401 (the fixture: the native host, compiled)
 
 from fmus.build import ensure_built as ensure_python_built
 from fmus.native.models.USVPlantHiFi.model import ACTUATORS, CURRENT, STATES, VESSEL
@@ -245,3 +249,48 @@ def test_a_restored_state_continues_exactly_with_the_actuator_states(fmus, versi
         assert p.get(*STATES) == after
     finally:
         p.close()
+
+
+# -- in a native host (tests/native_host/host.c: dlopen, no Python) ------------------------------
+@pytest.fixture(scope="module")
+def hifi_libraries(fmus) -> dict[int, tuple[str, str, dict]]:
+    """{FMI version: (shared library, token, {variable: value reference})}, for host_command."""
+    out = {}
+    for version, fmu in fmus.items():
+        md = read_model_description(str(fmu))
+        [library] = Path(extract(str(fmu))).glob("binaries/*/USVPlantHiFi.so")
+        out[version] = (str(library), md.guid, {v.name: v.valueReference for v in md.modelVariables})
+    return out
+
+
+def hifi_host_command(host, library, version, mode, h, T) -> list[str]:
+    path, token, vr = library
+    params = dict(x0=-1.0, **CASE1_DISTURBANCE, **CURRENT_60)
+    return [str(host), str(version), mode, path, token, repr(h), repr(T), ",".join(str(vr[s]) for s in STATES),
+            f"{vr['tau_u']},{vr['tau_r']}", "20.0,2.0", *(f"{vr[name]}={value!r}" for name, value in params.items())]
+
+
+@pytest.mark.parametrize("version, mode", [(2, "cs"), (3, "me")])
+def test_in_a_native_host_it_runs_without_allocating_and_agrees_with_the_numpy_model(hosts, hifi_libraries,
+                                                                                   version, mode):
+    result = subprocess.run(hifi_host_command(hosts["counting"], hifi_libraries[version], version, mode,
+                                              0.1 if mode == "cs" else 0.002, 5.0), capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    out = result.stdout.splitlines()
+    reference = hifi_model.params(**CASE1_DISTURBANCE, **CURRENT_60)
+    state = np.array([-1.0, 0, 0, 0, 0, 0, 0, 0])
+    for k in range(50):
+        state = hifi_model.step(0.1 * k, state, (20.0, 2.0), 0.1, reference, rtol=1e-12, atol=1e-12)
+    got = np.array([float(x) for x in out[0].split()])
+    assert np.abs(got - state).max() < (1e-7 if mode == "cs" else 1e-5)  # CS: GBS at 1e-9 (measured 1.6e-8); ME: RK4
+    assert out[1:] == ["allocations 0", "errors 0"]
+
+
+@pytest.mark.parametrize("version, mode", [(2, "state"), (3, "me")])
+def test_valgrind_finds_no_invalid_access_and_no_leak(hosts, hifi_libraries, version, mode):
+    command = ["valgrind", "--quiet", "--error-exitcode=99", "--leak-check=full", "--show-leak-kinds=definite,indirect",
+               "--errors-for-leak-kinds=definite,indirect",
+               *hifi_host_command(hosts["plain"], hifi_libraries[version], version, mode, 0.1, 1.0)]
+    result = subprocess.run(command, capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert "Invalid" not in result.stderr and "definitely lost" not in result.stderr
