@@ -3,12 +3,15 @@ USVPlantHiFi with the Python controller on Table 1), and the sway-consistent ref
 the paper's on every shipped plant, through the orchestrator (short runs)."""
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from fmus.build import ensure_built as ensure_python_built
+from fmus.native.models.USVPlantHiFi.model import CURRENT
 from fmus.native_build import ensure_built as ensure_native_built
 from orchestrator.runner import run_scenario
 from orchestrator.scenario import load_scenario
+from orchestrator.sweep_spec import expand, load_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"
@@ -31,6 +34,18 @@ def test_case_files_name_the_hifi_plant_and_every_method():
         assert sc.instance("controller").parameters == base.instance("controller").parameters  # Table 1
         plant, paper = sc.instance("plant").parameters, base.instance("plant").parameters
         assert {k: v for k, v in paper.items() if k not in ("m11", "m22", "m33", "d11", "d22", "d33")} == plant
+
+
+def test_current_sweep_is_every_method_x_8_directions_x_3_speeds_on_the_hifi_case():
+    sweep = load_sweep(SCENARIOS / "sweep_current_hifi.toml")
+    cases = expand(sweep, lambda parameter, variant: pytest.fail(f"no factor axis here: {parameter}"))
+    assert len(cases) == len(VARIANTS) * 8 * 3
+    assert {c.variant for c in cases} == set(VARIANTS)
+    directions = sorted({c.overrides["plant.current_direction"] for c in cases})
+    assert np.allclose(np.diff(directions), np.pi / 4) and directions[0] == 0.0
+    assert sorted({c.overrides["plant.current_speed"] for c in cases}) == [0.0, 0.1, 0.2]
+    sc = load_scenario(sweep.scenario)
+    assert sc.name == "case2_hifi" and {"current_speed", "current_direction"} <= set(CURRENT)
 
 
 def test_case_I_on_the_hifi_vessel_every_method_ends_and_the_proposed_and_sway_modes_track():
