@@ -11,20 +11,20 @@ first-order ODE
     beta_dot = f(beta) = [tau_dv + (m22 V_dot + d22 V) sin(beta) - m11 V chi_p_dot cos(beta)]
                          / ((m11 - m22) V cos(beta)),
 
-driven by the path (V, V_dot, chi_p_dot) and the lateral force tau_dv, the observer's lateral
-estimate tau_dv_hat (N) filtered as below: its equilibrium is the crab angle that holds the vessel against a side force. Linearised,
-df/dbeta = -(d22 + m22 V_dot / V) / (m22 - m11) at beta = 0: stable for forward motion
-(V cos beta > 0) when m22 > m11 and V_dot / V > -d22 / m22 (time constant (m22 - m11) / d22
-= 0.47 s with Table 1). u_R, v_R, r_R then give tau_uR and tau_rR from the surge and yaw
-equations of eq. 5 (with v_R != 0):
+driven by the path (V, V_dot, chi_p_dot) and the lateral force tau_dv (N), the observer's
+lateral estimate tau_dv_hat filtered as below: its equilibrium is the crab angle that holds the
+vessel against a side force. Linearised, df/dbeta = -(d22 + m22 V_dot / V) / (m22 - m11) at
+beta = 0: stable for forward motion (V cos beta > 0) when m22 > m11 and V_dot / V > -d22 / m22
+(time constant (m22 - m11) / d22 = 0.47 s with Table 1). u_R, v_R, r_R then give tau_uR and
+tau_rR from the surge and yaw equations of eq. 5 (with v_R != 0):
 tau_uR = m11 u_dot_R - m22 v_R r_R + d11 u_R, tau_rR = m33 r_dot_R - (m11 - m22) u_R v_R + d33 r_R,
 with r_dot_R = chi_p_ddot + beta_ddot, beta_ddot = f_beta f + f_V V_dot + f_Vdot V_ddot
 + f_chi chi_p_ddot (the lateral force held: its derivative is taken as zero).
 
 Integration: beta is advanced over one sample h by classical RK4 with the path inputs
 extended by their first-order Taylor expansion (V + V_dot s, V_dot + V_ddot s,
-chi_p_dot + chi_p_ddot s) and the lateral force held. A fixed-step scheme keeps the cost per sample
-fixed and the state bit-exact on restore (solve_ivp's adaptive start costs more than the
+chi_p_dot + chi_p_ddot s) and the lateral force held. A fixed-step scheme keeps the cost per
+sample fixed and the state bit-exact on restore (solve_ivp's adaptive start costs more than the
 whole step); |h df/dbeta| = 0.21 at h = 0.1 s, deep inside RK4's stability region.
 
 Start and low speed: while the transition process (eq. 7-9) is active, and whenever the path

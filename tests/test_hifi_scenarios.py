@@ -55,8 +55,8 @@ def test_case_I_on_the_hifi_vessel_every_method_ends_and_the_proposed_and_sway_m
         assert res.status == "ok", (variant, res.error)
         metrics[variant] = res.metrics
     # measured over [20 s, 50 s]: proposed 0.31 m, proposed_sway 0.11 m (max 0.47, 0.26 m)
-    assert metrics["proposed"]["rms_position_error"] < 0.35 and metrics["proposed"]["max_position_error"] < 0.6
-    assert metrics["proposed_sway"]["rms_position_error"] < 0.18 and metrics["proposed_sway"]["max_position_error"] < 0.4
+    for variant, rms, peak in (("proposed", 0.35, 0.6), ("proposed_sway", 0.18, 0.4)):
+        assert metrics[variant]["rms_position_error"] < rms and metrics[variant]["max_position_error"] < peak, variant
     assert all(m["solver_failures"] == 0 for m in metrics.values())
 
 

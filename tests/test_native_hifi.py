@@ -119,8 +119,8 @@ def test_model_exchange_derivatives_and_outputs_are_the_numpy_models(fmus, versi
             np.testing.assert_allclose(derivatives(p), expected, rtol=1e-12, atol=1e-12, err_msg=str(trial))
             np.testing.assert_allclose(p.get("tau_cu", "tau_cv", "tau_cr"), hifi_model.current_force(state, reference),
                                        rtol=1e-12, atol=1e-12)
-            np.testing.assert_allclose(p.get("tau_du", "tau_dv", "tau_dr"), hifi_model.additive_disturbance(t, reference),
-                                       rtol=1e-14, atol=1e-14)
+            np.testing.assert_allclose(p.get("tau_du", "tau_dv", "tau_dr"),
+                                       hifi_model.additive_disturbance(t, reference), rtol=1e-14, atol=1e-14)
     finally:
         p.close()
 
