@@ -22,6 +22,7 @@ class Variable(NamedTuple):
 
 PLANT_MODEL = "USVPlant"
 CONTROLLER_MODEL = "USVController"
+HIFI_PLANT_MODEL = "USVPlantHiFi"  # native only: CyberShip II, the contract's plant names
 ROLES = ("plant", "controller")
 
 PLANT_VARIABLES = (

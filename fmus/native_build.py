@@ -88,7 +88,7 @@ class NativeModel:
         return frozenset(getattr(self.module(), "THIRD_PARTY", ()))
 
 
-MODELS = (NativeModel("USVPlant"), NativeModel("USVController"))
+MODELS = (NativeModel("USVPlant"), NativeModel("USVPlantHiFi"), NativeModel("USVController"))
 BY_NAME = {m.name: m for m in MODELS}
 
 

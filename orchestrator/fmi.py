@@ -52,7 +52,9 @@ FMU_DIR_ENV = "USV_COSIM_FMU_DIR"
 REPO_ROOT = Path(__file__).resolve().parents[1]
 STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
 NUMERIC = ("Real", "Integer", "Enumeration", "Boolean")
-NATIVE_FMUS = tuple(f"native/fmi{version}/{contract.PLANT_MODEL}" for version in (2, 3))
+# the native C FMUs `make fmus` builds (docs/interface.md, "Names that later work keeps stable")
+NATIVE_MODELS = (contract.PLANT_MODEL, contract.HIFI_PLANT_MODEL, contract.CONTROLLER_MODEL)
+NATIVE_FMUS = tuple(f"native/fmi{version}/{model}" for version in (2, 3) for model in NATIVE_MODELS)
 CO_SIMULATION, MODEL_EXCHANGE = INTERFACES
 DEFAULT_RELATIVE_TOLERANCE = 1e-6  # of CVode for a model-exchange unit (fmpy's simulate_fmu: 1e-5)
 
@@ -71,8 +73,8 @@ def builtin_dir() -> Path:
 def resolve_fmu(ref: str, base_dir: Path | None = None) -> Path:
     """Absolute path of an FMU given a built-in name or a path; ScenarioError if missing.
 
-    The built-in names are the Python FMUs (BUILTIN_FMUS) and the native plants
-    (NATIVE_FMUS, `native/fmi2/USVPlant` and `native/fmi3/USVPlant`), all in builtin_dir().
+    The built-in names are the Python FMUs (BUILTIN_FMUS) and the native ones (NATIVE_FMUS:
+    `native/fmi2/USVPlant`, `native/fmi3/USVPlantHiFi`, ...), all in builtin_dir().
     """
     if ref in BUILTIN_FMUS + NATIVE_FMUS:
         path = builtin_dir() / f"{ref}.fmu"
