@@ -49,18 +49,40 @@ void usvc_flat_reference(const double d[8], const usvc_vessel *p, double previou
     tau_R[1] = p->m33 * r_dot + p->d33 * r;
 }
 
-/* beta_dot = f(beta) (rad/s), sway_reference.SwayReference.rate. */
-static double rate(const usvc_vessel *p, double beta, double V, double V_dot, double chi_dot, double tau_dv) {
+/* beta_dot = f(beta) (rad/s) under the lateral force F (N), sway_reference.SwayReference.rate. */
+static double rate(const usvc_vessel *p, double beta, double V, double V_dot, double chi_dot, double force) {
     double sb = sin(beta), cb = cos(beta);
-    return ((tau_dv + (p->m22 * V_dot + p->d22 * V) * sb - p->m11 * V * chi_dot * cb)
+    return ((force + (p->m22 * V_dot + p->d22 * V) * sb - p->m11 * V * chi_dot * cb)
             / ((p->m11 - p->m22) * V * cb));
 }
 
-/* beta <- beta(t + h): RK4, path inputs by first-order Taylor expansion, tau_dv held. */
+void usvc_sway_init(usvc_sway *s, const usvc_vessel *p, double h, double speed_floor) {
+    *s = (usvc_sway){*p, h, speed_floor, p->m22 / p->d22, exp(-h / USVC_RATE_MEMORY), 0.0, 0, 0.0, 0.0, 0.0};
+}
+
+/* T (s) of the lateral force's first-order lag behind tau_dv_hat, SwayReference.lag. A peak
+ * rate whose fourth power overflows (Python raises there) lags by T_v, the limit. */
+static double lag(const usvc_sway *s) {
+    double q = pow(s->rate_peak / USVC_ESTIMATE_RATE_SCALE, 4.0);
+    return isinf(q) ? s->sway_time_constant : s->sway_time_constant * q / (1.0 + q);
+}
+
+/* Record the estimate tau_dv_hat (N) of this sample: its recent peak rate, and F when running
+ * (SwayReference._follow). */
+static void follow(usvc_sway *s, double tau_dv) {
+    s->rate_peak = fmax(fabs(tau_dv - s->estimate) / s->h, s->rate_peak * s->rate_decay);
+    s->estimate = tau_dv;
+    if (s->running) {  /* exact step of the lag, T held over the sample */
+        double T = lag(s);
+        s->force = T == 0.0 ? tau_dv : s->force - expm1(-s->h / T) * (tau_dv - s->force);
+    }
+}
+
+/* beta <- beta(t + h): RK4, path inputs by first-order Taylor expansion, the lateral force held. */
 static void advance(usvc_sway *s, double V, double V_dot, double V_ddot, double chi_dot, double chi_ddot,
-                    double tau_dv) {
+                    double force) {
     double h = s->h, b = s->beta;
-#define F(beta, t) rate(&s->p, (beta), V + V_dot * (t), V_dot + V_ddot * (t), chi_dot + chi_ddot * (t), tau_dv)
+#define F(beta, t) rate(&s->p, (beta), V + V_dot * (t), V_dot + V_ddot * (t), chi_dot + chi_ddot * (t), force)
     double k1 = F(b, 0.0);
     double k2 = F(b + 0.5 * h * k1, 0.5 * h);
     double k3 = F(b + 0.5 * h * k2, 0.5 * h);
@@ -75,6 +97,9 @@ void usvc_sway_reference(usvc_sway *s, const double d[8], double tau_dv, double 
     const usvc_vessel *p = &s->p;
     if (hold || hypot(d[2], d[3]) < s->speed_floor) {
         s->beta = 0.0;
+        s->running = 0;
+        s->force = 0.0;
+        follow(s, tau_dv);
         usvc_flat_reference(d, p, previous_heading, chi_R, tau_R);
         return;
     }
@@ -88,10 +113,16 @@ void usvc_sway_reference(usvc_sway *s, const double d[8], double tau_dv, double 
     double chi_dot = cross / s2;
     double chi_ddot = ((yddd * xd - xddd * yd) * s2 - 2.0 * dot * cross) / (s2 * s2);
     double chi_p = atan2(yd, xd);
+    if (!s->running) {  /* the ODE starts: beta = 0 stationary */
+        s->running = 1;
+        s->force = p->m11 * V * chi_dot;
+    }
+    follow(s, tau_dv);
+    double force = s->force;
     double beta = s->beta;
     double sb = sin(beta), cb = cos(beta);
     double den = (p->m11 - p->m22) * V * cb;
-    double f = rate(p, beta, V, V_dot, chi_dot, tau_dv);
+    double f = rate(p, beta, V, V_dot, chi_dot, force);
     double f_beta = ((p->m22 * V_dot + p->d22 * V) * cb + p->m11 * V * chi_dot * sb) / den + f * sb / cb;
     double f_V = (p->d22 * sb - p->m11 * chi_dot * cb) / den - f / V;
     double f_Vdot = p->m22 * sb / den;
@@ -109,5 +140,5 @@ void usvc_sway_reference(usvc_sway *s, const double d[8], double tau_dv, double 
     chi_R[5] = r;
     tau_R[0] = p->m11 * u_dot - p->m22 * v * r + p->d11 * u;
     tau_R[1] = p->m33 * r_dot - (p->m11 - p->m22) * u * v + p->d33 * r;
-    advance(s, V, V_dot, V_ddot, chi_dot, chi_ddot, tau_dv);
+    advance(s, V, V_dot, V_ddot, chi_dot, chi_ddot, force);
 }

@@ -7,6 +7,8 @@
 
 #define USVC_HOLD_SPEED 1e-3  /* m/s: below it the reference heading is held (flatness.HOLD_SPEED) */
 #define USVC_BETA_MAX 0.78539816339744830962  /* rad: crab-angle limit pi/4 (sway_reference.BETA_MAX) */
+#define USVC_ESTIMATE_RATE_SCALE 1.0  /* N/s: rate of tau_dv_hat above which the lateral force lags it */
+#define USVC_RATE_MEMORY 5.0          /* s: decay time of the recent peak rate of tau_dv_hat */
 
 /* Angle wrapped to [-pi, pi) (rad), as Python's (a + pi) % (2 pi) - pi. */
 double usvc_wrap_angle(double a);
@@ -16,16 +18,27 @@ double usvc_wrap_angle(double a);
 void usvc_flat_reference(const double derivs[8], const usvc_vessel *p, double previous_heading,
                          double chi_R[6], double tau_R[2]);
 
-/* The crab-angle state beta (rad) of the sway-consistent reference. */
+/* The crab-angle state beta (rad) of the sway-consistent reference and the lateral force F (N)
+ * it is driven by: tau_dv_hat through a first-order lag whose time constant grows with the
+ * estimate's recent peak rate (controller/sway_reference.py's module docstring). */
 typedef struct {
     usvc_vessel p;
-    double h;            /* sample time (s) */
-    double speed_floor;  /* m/s: below it the paper's reference is used */
+    double h;                   /* sample time (s) */
+    double speed_floor;         /* m/s: below it the paper's reference is used */
+    double sway_time_constant;  /* T_v = m22 / d22 (s) */
+    double rate_decay;          /* exp(-h / USVC_RATE_MEMORY) */
     double beta;
+    int running;                /* the ODE runs and F holds a value (Python: force is not None) */
+    double force;               /* F (N); 0 while not running */
+    double estimate;            /* tau_dv_hat of the last sample (N): the observer starts at zero */
+    double rate_peak;           /* rho (N/s) */
 } usvc_sway;
 
-/* chi_R, tau_R at this sample from derivs and the observer's tau_dv_hat (N); advances beta.
- * hold: the transition process is active (paper's reference, beta held at 0). */
+/* The reference's state at the start: beta = 0, not running, no estimate seen. */
+void usvc_sway_init(usvc_sway *sway, const usvc_vessel *p, double h, double speed_floor);
+
+/* chi_R, tau_R at this sample from derivs and the observer's tau_dv_hat (N); advances beta and F.
+ * hold: the transition process is active (paper's reference, beta held at 0, F stopped). */
 void usvc_sway_reference(usvc_sway *sway, const double derivs[8], double tau_dv, double previous_heading,
                          int hold, double chi_R[6], double tau_R[2]);
 

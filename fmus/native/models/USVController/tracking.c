@@ -25,7 +25,7 @@
 #define NP_MAX 100           /* horizons beyond it are refused (set-up memory and time grow fast) */
 #define DELAY_MAX 1000       /* measurement delay in samples */
 #define STATE_MAGIC 0x55535643  /* "USVC" */
-#define STATE_VERSION 1
+#define STATE_VERSION 2
 #define PI_2 1.57079632679489661923
 
 struct usvc_controller {
@@ -355,7 +355,7 @@ int usvc_reset(usvc_controller *c, const double chi0[6], double t0, char *messag
     usvc_observer_init(&c->observer, &c->vessel, p->observer_gains, c->h, chi0 + 3, p->paper_printed_signs);
     usvc_terminal_init(&c->terminal, &c->vessel, c->h, p->Q, p->R, p->kappa, p->speed_floor,
                        p->terminal_refresh_speed, p->terminal_refresh_yaw_rate);
-    c->sway = (usvc_sway){c->vessel, c->h, p->speed_floor, 0.0};
+    usvc_sway_init(&c->sway, &c->vessel, c->h, p->speed_floor);
     usvc_mpc_reset(&c->mpc);
     c->heading = chi0[2];
     c->tau_err[0] = c->tau_err[1] = 0.0;
@@ -476,7 +476,7 @@ int usvc_step(usvc_controller *c, double t, const double measured[6], usvc_outpu
  * of `fields` below. The same walk saves, loads and sizes the state. */
 enum { HEADER = 7 };
 
-typedef enum { ANY, FINITE, FLAG, COUNT, POSITIVE } kind;
+typedef enum { ANY, FINITE, FLAG, COUNT, POSITIVE, NONNEGATIVE } kind;
 
 typedef struct {
     double *state;       /* save: written; load: read */
@@ -498,6 +498,7 @@ static void field(walker *w, double *values, size_t n, kind k, const char *name)
                  : k == FINITE ? isfinite(v)
                  : k == FLAG ? (v == 0.0 || v == 1.0)
                  : k == COUNT ? (isfinite(v) && v >= 0 && v == floor(v))
+                 : k == NONNEGATIVE ? (isfinite(v) && v >= 0)
                  : (isfinite(v) && v > 0);
         if (!good) {
             w->bad = 1;
@@ -528,7 +529,11 @@ static void walk(usvc_controller *c, walker *w) {
     field(w, c->tau_err, 2, FINITE, "tau_err");
     field(w, c->applied, (size_t)(2 * c->delay), FINITE, "applied");
     field(w, &c->heading, 1, FINITE, "heading");
-    field(w, &c->sway.beta, 1, FINITE, "beta");
+    field(w, &c->sway.beta, 1, FINITE, "sway beta");
+    int_field(w, &c->sway.running, FLAG, "sway running", &scratch[5]);
+    field(w, &c->sway.force, 1, FINITE, "sway force");
+    field(w, &c->sway.estimate, 1, FINITE, "sway estimate");
+    field(w, &c->sway.rate_peak, 1, NONNEGATIVE, "sway rate_peak");
     field(w, &c->samples, 1, COUNT, "samples");
     field(w, &c->t_last, 1, FINITE, "t_last");
     field(w, m->qp_in.x, (size_t)m->qp_in.n, FINITE, "qp_in x");
@@ -567,6 +572,10 @@ static void assign(usvc_controller *c, const double *s) {
     TAKE(c->applied, 2 * c->delay);
     c->heading = s[at++];
     c->sway.beta = s[at++];
+    TAKE_INT(c->sway.running);
+    c->sway.force = s[at++];
+    c->sway.estimate = s[at++];
+    c->sway.rate_peak = s[at++];
     c->samples = s[at++];
     c->t_last = s[at++];
     TAKE(m->qp_in.x, m->qp_in.n);
