@@ -41,60 +41,87 @@ from .transition import Switch, TrackingDifferentiator
 from .vessel import VesselParams, jacobians
 
 PI_2 = math.pi / 2.0
+INPUT_UNITS = ("N", "N.m")  # per entry of [tau_u, tau_r]
+STATE_UNITS = ("m", "m", "rad", "m/s", "m/s", "rad/s")  # per entry of [x, y, psi, u, v, r]
+
+
+def _doc(description: str, unit: str | tuple | None = None) -> dict:
+    """Field metadata: what the value does and its unit (one per entry for a tuple); the FMU reads both."""
+    return {"description": description, "unit": unit}
 
 
 @dataclass
 class ControllerConfig:
     """Every tuning value of Table 1 (paper defaults as read in DESIGN.md) and the method switches.
 
-    Units: s, N, N.m, m, rad, m/s, rad/s; tuples are per axis ([tau_u, tau_r] or the 6 states).
-    kappa: eq. 21's factor, 1 < kappa < 1/rho(A+BK): checked at the speed floor and at the
-        trajectory's initial speed (at h = 0.1 s the window is kappa < 1.0103 at 0.1 m/s and
-        < 1.04 at 0.5 m/s). Within the window a larger kappa tracks better (Case II RMS
-        error 0.148 m at 1.01, 0.108 m at 1.03 with speed_floor 0.4).
-    speed_floor: reference speed used for the terminal design at low speed (m/s).
-    terminal_refresh_speed/_yaw_rate: move of (u_R, r_R) after which K is redesigned (DARE).
-    slack_weight: penalty w (s^T s + 1^T s) on the soft state-error bounds.
-    osqp_eps (absolute and relative), osqp_max_iter: OSQP tolerances; osqp_scaling: Ruiz
-    equilibration iterations of the QP with state bounds (`mpc.equilibrate`).
-    paper_printed_signs: use the printed (wrong) signs of eq. 11 and 29 (comparison only).
-    measurement_delay: transport delay of the measurements (s) that the controller compensates
-        (module docstring), rounded to whole samples, d = round(measurement_delay / sample_time);
-        0 (the default) = no compensation.
-    reference_model: "paper" (eq. 6 with v_R = 0, Assumption 1) or "sway_consistent" (beyond the
-        paper: the heading from the sway equation of eq. 5 with the observer's tau_dv_hat,
-        `sway_reference`, started once the transition process is over; it needs m22 > m11).
+    Each field's metadata holds what it does and its unit (`_doc`); the controller FMU makes its
+    parameters from them. Tuples are per axis: [tau_u, tau_r], [u, v, r] or the 6 states.
+    kappa: checked at the speed floor and at the trajectory's initial speed (at h = 0.1 s the
+        window is kappa < 1.0103 at 0.1 m/s and < 1.04 at 0.5 m/s). Within the window a larger
+        kappa tracks better (Case II RMS error 0.148 m at 1.01, 0.108 m at 1.03 with speed_floor 0.4).
+    slack_weight: w of the penalty w (s^T s + 1^T s) on the soft state-error bounds.
+    osqp_scaling: `mpc.equilibrate`. measurement_delay: the module docstring,
+        d = round(measurement_delay / sample_time) samples.
+    reference_model "sway_consistent": `sway_reference`, started once the transition process is over.
     """
 
-    params: VesselParams = field(default_factory=VesselParams)
-    sample_time: float = 0.1
-    Np: int = 10
-    Nc: int = 10
-    Q: tuple = (100.0,) * 6
-    R: tuple = (1.0, 1.0)
-    kappa: float = 1.01
-    tau_min: tuple = (-48.0, -48.0)
-    tau_max: tuple = (48.0, 48.0)
-    dtau_min: tuple = (-10.0, -10.0)
-    dtau_max: tuple = (10.0, 10.0)
-    chi_err_min: tuple = (-10.0, -8.0, -PI_2, -2.0, -2.0, -2.0)
-    chi_err_max: tuple = (10.0, 8.0, PI_2, 2.0, 2.0, 2.0)
-    observer_gains: tuple = (3.0, 3.0, 3.0)
-    k_r: float = 0.5
-    switch_distance: float = 1.0
-    use_observer: bool = True
-    use_transition: bool = True
-    use_terminal_cost: bool = True
-    speed_floor: float = 0.1
-    terminal_refresh_speed: float = 0.05
-    terminal_refresh_yaw_rate: float = 0.02
-    slack_weight: float = 1e4
-    osqp_eps: float = 1e-6
-    osqp_scaling: int = 3
-    osqp_max_iter: int = 10000
-    paper_printed_signs: bool = False
-    measurement_delay: float = 0.0
-    reference_model: str = "paper"
+    params: VesselParams = field(default_factory=VesselParams, metadata=_doc(
+        "the controller's model of the vessel (Table 1)"))
+    sample_time: float = field(default=0.1, metadata=_doc(
+        "controller sample period; the command is held between samples", "s"))
+    Np: int = field(default=10, metadata=_doc("prediction horizon N_p in samples (Table 1)"))
+    Nc: int = field(default=10, metadata=_doc("control horizon N_c in samples, <= Np (Table 1)"))
+    Q: tuple = field(default=(100.0,) * 6, metadata=_doc(
+        "state-error weight, diagonal of Q (eq. 24; Table 1: 100 I6)"))
+    R: tuple = field(default=(1.0, 1.0), metadata=_doc("input-increment weight, diagonal of R (eq. 24; Table 1: I)"))
+    kappa: float = field(default=1.01, metadata=_doc(
+        "eq. 21 factor, 1 < kappa < 1/rho(A+BK): 1 < kappa < 1.0103 at 0.1 s with the design at the 0.1 m/s "
+        "speed floor"))
+    tau_min: tuple = field(default=(-48.0, -48.0), metadata=_doc(
+        "lower bound of the applied input (eq. 27; Table 1: -48)", INPUT_UNITS))
+    tau_max: tuple = field(default=(48.0, 48.0), metadata=_doc(
+        "upper bound of the applied input (eq. 27; Table 1: 48)", INPUT_UNITS))
+    dtau_min: tuple = field(default=(-10.0, -10.0), metadata=_doc(
+        "lower bound of the input increment per sample (Table 1: -10)", INPUT_UNITS))
+    dtau_max: tuple = field(default=(10.0, 10.0), metadata=_doc(
+        "upper bound of the input increment per sample (Table 1: 10)", INPUT_UNITS))
+    chi_err_min: tuple = field(default=(-10.0, -8.0, -PI_2, -2.0, -2.0, -2.0), metadata=_doc(
+        "lower soft bound of the state error (Table 1)", STATE_UNITS))
+    chi_err_max: tuple = field(default=(10.0, 8.0, PI_2, 2.0, 2.0, 2.0), metadata=_doc(
+        "upper soft bound of the state error (Table 1)", STATE_UNITS))
+    observer_gains: tuple = field(default=(3.0, 3.0, 3.0), metadata=_doc(
+        "disturbance-observer bandwidth l (eq. 11; Table 1: 3)", ("1/s",) * 3))
+    k_r: float = field(default=0.5, metadata=_doc(
+        "tracking-differentiator acceleration bound k_r of eq. 8 (Table 1: 0.5), > 0", "m/s2"))
+    switch_distance: float = field(default=1.0, metadata=_doc(
+        "distance below which eq. 9 switches to the true reference (latched)", "m"))
+    use_observer: bool = field(default=True, metadata=_doc(
+        "compensate the observed disturbance (false: Method I)"))
+    use_transition: bool = field(default=True, metadata=_doc(
+        "arrange the transition process, eq. 7-9 (false: Method II)"))
+    use_terminal_cost: bool = field(default=True, metadata=_doc(
+        "quasi-infinite terminal cost, eq. 21 (false: Method III)"))
+    speed_floor: float = field(default=0.1, metadata=_doc(
+        "lowest reference speed used for the terminal-cost design", "m/s"))
+    terminal_refresh_speed: float = field(default=0.05, metadata=_doc(
+        "reference-speed move after which the LQR gain K is redesigned", "m/s"))
+    terminal_refresh_yaw_rate: float = field(default=0.02, metadata=_doc(
+        "reference-yaw-rate move after which K is redesigned", "rad/s"))
+    slack_weight: float = field(default=1e4, metadata=_doc(
+        "penalty on the slack of the soft state-error bounds"))
+    osqp_eps: float = field(default=1e-6, metadata=_doc("OSQP absolute and relative tolerance"))
+    osqp_scaling: int = field(default=3, metadata=_doc(
+        "Ruiz equilibration iterations of the full QP, the one with the soft state bounds (0: none; the "
+        "input-only QP is only cost-scaled)"))
+    osqp_max_iter: int = field(default=10000, metadata=_doc("OSQP iteration limit per sample"))
+    paper_printed_signs: bool = field(default=False, metadata=_doc(
+        "use the printed (wrong) signs of eq. 11 and 29, for comparison only"))
+    measurement_delay: float = field(default=0.0, metadata=_doc(
+        "transport delay of the measurements that the controller compensates, rounded to whole samples "
+        "(0: none)", "s"))
+    reference_model: str = field(default="paper", metadata=_doc(
+        "paper: eq. 6 with v_R = 0 (Assumption 1) | sway_consistent (beyond the paper): heading from the sway "
+        "equation of eq. 5 with the observer's tau_dv_hat, needs m22 > m11"))
 
     def __post_init__(self):
         if not isinstance(self.params, VesselParams):

@@ -7,21 +7,23 @@ disturbance tau_d (3,) = [tau_du, tau_dv, tau_dr] (N, N, N.m).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
 
 @dataclass(frozen=True)
 class VesselParams:
-    """Inertia (kg, kg, kg.m2) and linear damping (kg/s, kg/s, kg.m2/s); Table 1 defaults."""
+    """Inertia (kg, kg, kg.m2) and linear damping (kg/s, kg/s, kg.m2/s); Table 1 defaults.
 
-    m11: float = 25.8
-    m22: float = 33.8
-    m33: float = 2.76
-    d11: float = 12.0
-    d22: float = 17.0
-    d33: float = 0.5
+    Each field's metadata holds its description and unit (the controller FMU's parameters)."""
+
+    m11: float = field(default=25.8, metadata={"description": "surge inertia incl. added mass", "unit": "kg"})
+    m22: float = field(default=33.8, metadata={"description": "sway inertia incl. added mass", "unit": "kg"})
+    m33: float = field(default=2.76, metadata={"description": "yaw inertia incl. added mass", "unit": "kg.m2"})
+    d11: float = field(default=12.0, metadata={"description": "linear surge damping", "unit": "kg/s"})
+    d22: float = field(default=17.0, metadata={"description": "linear sway damping", "unit": "kg/s"})
+    d33: float = field(default=0.5, metadata={"description": "linear yaw damping", "unit": "kg.m2/s"})
 
     def __post_init__(self):
         for f in fields(self):

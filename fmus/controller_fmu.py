@@ -8,7 +8,8 @@ Parameters: the contract's (method, trajectory_*, sample_time) and every field o
 `ControllerConfig`, with the library's defaults: scalars keep the field name, the
 VesselParams give m11 .. d33, and per-axis tuples give one parameter an entry, named
 `<field>_<axis>` with axes x y psi u v r (6 entries), u v r (3) or u r (2, i.e. tau_u,
-tau_r). A tuning value left at its default does not override the `method` preset.
+tau_r). Descriptions and units are the fields' metadata. A tuning value left at its default
+does not override the `method` preset.
 
 Sampling: the controller samples at t0 + k sample_time (t0 = the first doStep) and holds
 its command between samples when the communication step is shorter; a communication
@@ -37,76 +38,33 @@ TRAJECTORY_KINDS = ("line", "sine", "waypoints")
 QP_INACCURATE = 2  # OSQP "solved inaccurate": the library uses the solution
 TIME_EPS = 1e-9  # relative tolerance on sample instants (communication points carry round-off)
 
-# Description and unit of every ControllerConfig field (a field missing here fails the build).
-FIELDS = {
-    "sample_time": ("controller sample period; the command is held between samples", "s"),
-    "Np": ("prediction horizon N_p in samples (Table 1)", None),
-    "Nc": ("control horizon N_c in samples, <= Np (Table 1)", None),
-    "Q": ("state-error weight, diagonal of Q (eq. 24; Table 1: 100 I6)", None),
-    "R": ("input-increment weight, diagonal of R (eq. 24; Table 1: I)", None),
-    "kappa": ("eq. 21 factor, 1 < kappa < 1/rho(A+BK): 1 < kappa < 1.0103 at 0.1 s with the design at "
-              "the 0.1 m/s speed floor", None),
-    "tau_min": ("lower bound of the applied input (eq. 27; Table 1: -48)", "axis"),
-    "tau_max": ("upper bound of the applied input (eq. 27; Table 1: 48)", "axis"),
-    "dtau_min": ("lower bound of the input increment per sample (Table 1: -10)", "axis"),
-    "dtau_max": ("upper bound of the input increment per sample (Table 1: 10)", "axis"),
-    "chi_err_min": ("lower soft bound of the state error (Table 1)", "state"),
-    "chi_err_max": ("upper soft bound of the state error (Table 1)", "state"),
-    "observer_gains": ("disturbance-observer bandwidth l (eq. 11; Table 1: 3)", "1/s"),
-    "k_r": ("tracking-differentiator acceleration bound k_r of eq. 8 (Table 1: 0.5), > 0", "m/s2"),
-    "switch_distance": ("distance below which eq. 9 switches to the true reference (latched)", "m"),
-    "use_observer": ("compensate the observed disturbance (false: Method I)", None),
-    "use_transition": ("arrange the transition process, eq. 7-9 (false: Method II)", None),
-    "use_terminal_cost": ("quasi-infinite terminal cost, eq. 21 (false: Method III)", None),
-    "speed_floor": ("lowest reference speed used for the terminal-cost design", "m/s"),
-    "terminal_refresh_speed": ("reference-speed move after which the LQR gain K is redesigned", "m/s"),
-    "terminal_refresh_yaw_rate": ("reference-yaw-rate move after which K is redesigned", "rad/s"),
-    "slack_weight": ("penalty on the slack of the soft state-error bounds", None),
-    "osqp_eps": ("OSQP absolute and relative tolerance", None),
-    "osqp_scaling": ("Ruiz equilibration iterations of the full QP, the one with the soft state bounds "
-                     "(0: none; the input-only QP is only cost-scaled)", None),
-    "osqp_max_iter": ("OSQP iteration limit per sample", None),
-    "measurement_delay": ("transport delay of the measurements that the controller compensates, "
-                          "rounded to whole samples (0: none)", "s"),
-    "paper_printed_signs": ("use the printed (wrong) signs of eq. 11 and 29, for comparison only", None),
-    "reference_model": ("paper: eq. 6 with v_R = 0 (Assumption 1) | sway_consistent (beyond the paper): "
-                        "heading from the sway equation of eq. 5 with the observer's tau_dv_hat, needs m22 > m11",
-                        None),
-}
-VESSEL_UNITS = {"m11": "kg", "m22": "kg", "m33": "kg.m2", "d11": "kg/s", "d22": "kg/s", "d33": "kg.m2/s"}
-
-
-def _axis_unit(axis: str, kind: str | None) -> str | None:
-    """Unit of one entry: "axis" = per input (N, N.m), "state" = per state, else kind itself."""
-    if kind == "axis":
-        return "N" if axis == "u" else "N.m"
-    if kind == "state":
-        return MEASURED_UNITS[axis]
-    return kind
-
 
 def tuning_parameters() -> list[tuple[str, str, int | None, object, str, str | None]]:
-    """(FMU name, config field, tuple index or None, default, description, unit) of every tuning value."""
+    """(FMU name, config field, tuple index or None, default, description, unit) of every tuning value.
+
+    Description and unit come from the metadata of the ControllerConfig (and VesselParams) fields;
+    a field without a description fails the build.
+    """
     defaults = ControllerConfig()
     out = []
     for f in dataclasses.fields(ControllerConfig):
         value = getattr(defaults, f.name)
         if isinstance(value, VesselParams):
             for vf in dataclasses.fields(VesselParams):
-                kind = "inertia incl. added mass" if vf.name[0] == "m" else "linear damping"
                 out.append((vf.name, f.name, None, getattr(value, vf.name),
-                            f"controller model {kind} {vf.name} (Table 1)", VESSEL_UNITS[vf.name]))
+                            f"controller model: {vf.metadata['description']} {vf.name} (Table 1)",
+                            vf.metadata["unit"]))
             continue
-        if f.name not in FIELDS:
-            raise KeyError(f"ControllerConfig.{f.name} has no FMU description: add it to FIELDS in "
-                           "fmus/controller_fmu.py")
-        text, kind = FIELDS[f.name]
+        if not f.metadata.get("description"):
+            raise KeyError(f"ControllerConfig.{f.name} has no description: give the field "
+                           "metadata=_doc(description, unit) in controller/tracking.py")
+        text, unit = f.metadata["description"], f.metadata["unit"]
         if isinstance(value, tuple):
+            units = unit if isinstance(unit, tuple) else (unit,) * len(value)
             for i, axis in enumerate(AXES[len(value)]):
-                out.append((f"{f.name}_{axis}", f.name, i, value[i], f"{text}, {axis} entry",
-                            _axis_unit(axis, kind)))
+                out.append((f"{f.name}_{axis}", f.name, i, value[i], f"{text}, {axis} entry", units[i]))
         else:
-            out.append((f.name, f.name, None, value, text, kind))
+            out.append((f.name, f.name, None, value, text, unit))
     return out
 
 
@@ -199,7 +157,7 @@ class USVController(FmuBase):
         overrides = {}
         for field, entries in values.items():
             if field == "params":
-                value = VesselParams(**{n: getattr(self, n) for n in VESSEL_UNITS})
+                value = VesselParams(**{f.name: getattr(self, f.name) for f in dataclasses.fields(VesselParams)})
             elif entries[0][0] is None:
                 value = entries[0][1]
             else:

@@ -3,6 +3,7 @@
 The stand-in plant is the controller's own vessel model (eq. 1) with the paper's
 disturbances, integrated by scipy's solve_ivp with the command held over each sample.
 """
+import dataclasses
 import pickle
 
 import numpy as np
@@ -155,6 +156,19 @@ def test_presets_switch_the_methods():
     assert not preset("method_II").use_transition
     assert not preset("method_III").use_terminal_cost
     assert preset("proposed", kappa=1.005).kappa == 1.005
+
+
+def test_every_config_field_carries_its_description_and_units():
+    """The controller FMU's parameters come from this metadata (fmus/controller_fmu.py)."""
+    defaults = ControllerConfig()
+    for f in dataclasses.fields(ControllerConfig) + dataclasses.fields(VesselParams):
+        assert f.metadata["description"], f.name
+        value = getattr(defaults if f.name in ControllerConfig.__dataclass_fields__ else defaults.params, f.name)
+        unit = f.metadata["unit"]
+        if isinstance(unit, tuple):
+            assert isinstance(value, tuple) and len(unit) == len(value), f.name
+    units = {f.name: f.metadata["unit"] for f in dataclasses.fields(ControllerConfig)}
+    assert units["tau_max"] == ("N", "N.m") and units["chi_err_min"][2] == "rad" and units["sample_time"] == "s"
 
 
 @pytest.mark.parametrize("make, message", [

@@ -79,18 +79,21 @@ def test_contract_and_every_tuning_value_are_parameters_with_library_defaults(fm
         defaults = ControllerConfig()
         for f in dataclasses.fields(ControllerConfig):
             value = getattr(defaults, f.name)
+            unit = f.metadata["unit"]
             if f.name == "params":
-                expected = {n.name: getattr(value, n.name) for n in dataclasses.fields(value)}
+                expected = {n.name: (getattr(value, n.name), n.metadata["unit"]) for n in dataclasses.fields(value)}
             elif isinstance(value, tuple):
                 axes = {6: STATE, 3: ["u", "v", "r"], 2: ["u", "r"]}[len(value)]
-                expected = {f"{f.name}_{a}": x for a, x in zip(axes, value)}
+                units = unit if isinstance(unit, tuple) else (unit,) * len(value)
+                expected = {f"{f.name}_{a}": (x, u) for a, x, u in zip(axes, value, units)}
             else:
-                expected = {f.name: value}
-            for name, x in expected.items():
+                expected = {f.name: (value, unit)}
+            for name, (x, unit) in expected.items():
                 var = v[name]
                 assert var.causality == "parameter" and var.description, name
                 start = var.start == "true" if var.type == "Boolean" else type(x)(var.start)
                 assert start == x, (name, var.start, x)
+                assert var.type != "Real" or var.unit == unit, (name, var.unit, unit)  # from the field's metadata
     finally:
         c.close()
 
