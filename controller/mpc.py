@@ -68,13 +68,14 @@ def _csc_pattern(mask: np.ndarray) -> tuple[sp.csc_matrix, np.ndarray]:
     return sp.csc_matrix((np.zeros(len(rows)), rows, indptr), shape=mask.shape), rows * mask.shape[1] + cols
 
 
-def equilibrate(P: np.ndarray, A: np.ndarray, iterations: int) -> tuple[np.ndarray, np.ndarray, float]:
-    """Ruiz equilibration of the KKT matrix [[P, A^T], [A, 0]] and OSQP's cost scaling.
+def equilibrate(P: np.ndarray, A: np.ndarray, iterations: int) -> tuple[np.ndarray, np.ndarray]:
+    """Ruiz equilibration of the KKT matrix [[P, A^T], [A, 0]].
 
-    Returns D (n,), E (m,), c: the QP is solved in x = D x~ with P~ = c D P D, q~ = c D q,
-    A~ = E A D, l~ = E l, u~ = E u. This is OSQP's own scaling (norms limited to
-    [1e-4, 1e4]) done here because OSQP's, when matrices are updated, depends on the
-    previous data: with it a restored controller would differ in the last bits.
+    Returns D (n,), E (m,): the QP is solved in x = D x~ with P~ = D P D, q~ = D q,
+    A~ = E A D, l~ = E l, u~ = E u (OSQP's cost scaling c is applied after, in
+    `_Problem.solve`). This is OSQP's own scaling (norms limited to [1e-4, 1e4]) done here
+    because OSQP's, when matrices are updated, depends on the previous data: with it a
+    restored controller would differ in the last bits.
     """
     D, E = np.ones(P.shape[0]), np.ones(A.shape[0])
     absP, absA = np.abs(P), np.abs(A)
