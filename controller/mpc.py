@@ -244,11 +244,13 @@ class MPC:
         self.failures = 0  # consecutive failed solves
         self.last: dict = {}  # the last build: H, q, Gamma, X0, P_terminal and its inputs
 
-    def build(self, chi_err, tau_err_prev, Ad, Bd, P_terminal, tau_offset) -> None:
+    def build(self, chi_err, tau_err_prev, Ad, Bd, P_terminal, tau_offset, drift=None) -> None:
         """H, q, the state-bound rows and the input bounds for xi = [chi_err (6), tau_err_prev (2)].
 
         Ad (6, 6), Bd (6, 2): the discrete error model; P_terminal (8, 8) or None (Method III);
-        tau_offset (2,): applied input = tau_offset + tau_err (tau_R minus the compensation).
+        tau_offset (2,), or (Nc, 2) one per control step: applied input = tau_offset + tau_err
+        (tau_R minus the compensation); drift (Np, 6) or None (zero): a known term of the error
+        model, chi_err(k+i+1) = Ad chi_err(k+i) + Bd tau_err(k+i) + drift[i] (a forecast disturbance).
         """
         Np, nu = self.Np, self.n_du
         At = self.At  # A~ of eq. 18 updated in place (`augment`); its last two rows stay [0 I]
@@ -257,9 +259,13 @@ class MPC:
         seq[0, :N_X, 0], seq[0, N_X:, 0] = chi_err, tau_err_prev
         seq[0, :, 0] = np.dot(At, seq[0, :, 0])
         seq[0, :N_X, 1:] = Bd  # B~ = [Bd; I], the I set once
+        if drift is not None:  # the free response X0 carries it: x(n+1) = A~ x(n) + [drift[n]; 0]
+            seq[0, :N_X, 0] += drift[0]
         for n in range(1, Np):  # np.dot: half the call overhead of matmul at this size
             np.dot(At, seq[n - 1], out=seq[n])
-        X0 = seq[:, :, 0].reshape(-1)  # Omega xi (8 Np,)
+            if drift is not None:
+                seq[n, :N_X, 0] += drift[n]
+        X0 = seq[:, :, 0].reshape(-1)  # Omega xi (+ the drift's response) (8 Np,)
         self.gamma_flat[:-1].reshape(Np, N_XI, N_U)[:] = seq[:, :, 1:]
         Gamma = self.gamma_flat.take(self.gamma_index)  # (8 Np, 2 Nc)
         QG = self.q_col * Gamma  # Qbar Gamma
@@ -276,7 +282,7 @@ class MPC:
         np.minimum(lo, self.reach_hi, out=self.l_in[nu:].reshape(self.Nc, N_U))
         np.maximum(hi, self.reach_lo, out=self.u_in[nu:].reshape(self.Nc, N_U))
         self.last = {"H": H, "q": q, "Gamma": Gamma, "X0": X0, "P_terminal": P_terminal,
-                     "inputs": (chi_err, tau_err_prev, Ad, Bd, P_terminal, tau_offset)}
+                     "inputs": (chi_err, tau_err_prev, Ad, Bd, P_terminal, tau_offset, drift)}
 
     def _state_rows(self) -> tuple[np.ndarray, np.ndarray]:
         """Predicted state errors as Gx dU + X0x: Gx (6 Np, 2 Nc), X0x (6 Np,)."""
@@ -299,10 +305,10 @@ class MPC:
         self.u_full[self.rows_hi] = self.chi_max - self.X0x
         return self.qp_full.solve(self.P_full, self.q_full, self.A_full, self.l_full, self.u_full)
 
-    def solve(self, chi_err, tau_err_prev, Ad, Bd, P_terminal, tau_offset) -> QPResult:
-        """Build and solve; after an OSQP failure apply the last plan's next increment (else zero)."""
+    def solve(self, chi_err, tau_err_prev, Ad, Bd, P_terminal, tau_offset, drift=None) -> QPResult:
+        """Build (arguments of `build`) and solve; after an OSQP failure apply the last plan's next increment (else zero)."""
         t0 = time.perf_counter()
-        self.build(chi_err, tau_err_prev, Ad, Bd, P_terminal, tau_offset)
+        self.build(chi_err, tau_err_prev, Ad, Bd, P_terminal, tau_offset, drift)
         t1 = time.perf_counter()
         nu = self.n_du
         ok, info = self.qp_in.solve(self.P_in, self.q_in, self.A_in, self.l_in, self.u_in)

@@ -12,6 +12,13 @@ One `step(t, measured_state)` per controller sample:
 6. the observer records nu and the applied tau (held until the next sample).
 The error input tau_err starts at zero: the first command is tau_R + dtau - compensation.
 
+Wave disturbance model (`ControllerConfig.disturbance_model = "wave"`, beyond the paper): step 3
+is `wave_observer.WaveObserver` (a bias and an oscillator per axis, the wave frequency known or
+frequency-locked), and its forecast replaces the held estimate: the compensation of eq. 29 is
+the forecast mean over this sample, the sway-consistent reference takes the sway forecast of this
+sample, and the MPC gets a compensation per control step and the sway force the reference does
+not balance as a known drift of its error model (`_horizon_terms`).
+
 Measurement-delay compensation (`ControllerConfig.measurement_delay`, d samples > 0): the
 measured state is chi(t - d h). The observer then pairs that measurement with the command
 that acted from that time (the command applied d samples ago, kept in a buffer; zero before
@@ -39,8 +46,10 @@ from .sway_reference import REFERENCE_MODELS, SwayReference
 from .terminal import TerminalCost
 from .transition import Switch, TrackingDifferentiator
 from .vessel import VesselParams, jacobians
+from .wave_observer import WaveObserver
 
 PI_2 = math.pi / 2.0
+DISTURBANCE_MODELS = ("constant", "wave")
 INPUT_UNITS = ("N", "N.m")  # per entry of [tau_u, tau_r]
 STATE_UNITS = ("m", "m", "rad", "m/s", "m/s", "rad/s")  # per entry of [x, y, psi, u, v, r]
 
@@ -122,12 +131,33 @@ class ControllerConfig:
     reference_model: str = field(default="paper", metadata=_doc(
         "paper: eq. 6 with v_R = 0 (Assumption 1) | sway_consistent (beyond the paper): heading from the sway "
         "equation of eq. 5 with the observer's tau_dv_hat, needs m22 > m11"))
+    disturbance_model: str = field(default="constant", metadata=_doc(
+        "constant: the paper's observer (eq. 11), its estimate held over the horizon | wave (beyond the paper): "
+        "a bias and an oscillator at the wave frequency per axis, forecast over the horizon and in eq. 29"))
+    wave_frequency: float = field(default=0.2, metadata=_doc(
+        "wave model: the wave frequency omega, known (wave_frequency_gain = 0) or the frequency lock's first "
+        "guess", "rad/s"))
+    wave_frequency_gain: float = field(default=0.5, metadata=_doc(
+        "wave model: frequency-lock gain kappa, omega_dot = kappa omega (w - omega) on average (error time "
+        "constant 1/(kappa omega)); 0: omega fixed at wave_frequency"))
+    wave_frequency_min: float = field(default=0.02, metadata=_doc(
+        "wave model: lowest frequency the lock may reach", "rad/s"))
+    wave_frequency_max: float = field(default=1.0, metadata=_doc(
+        "wave model: highest frequency the lock may reach, < pi / (2 sample_time)", "rad/s"))
+    wave_bandwidth: tuple = field(default=(3.0, 3.0, 3.0), metadata=_doc(
+        "wave model: bandwidth l of the observer's fast (bias) pole", ("1/s",) * 3))
+    wave_oscillator_ratio: float = field(default=3.0, metadata=_doc(
+        "wave model: the observer's two oscillator poles at this multiple of omega (1/s per rad/s)"))
+    wave_amplitude_floor: tuple = field(default=(0.2, 0.2, 0.2), metadata=_doc(
+        "wave model: oscillation amplitude below which an axis barely moves the frequency lock",
+        ("N", "N", "N.m")))
 
     def __post_init__(self):
         if not isinstance(self.params, VesselParams):
             raise TypeError(f"params = {self.params!r}: must be a VesselParams")
         for name, n in (("Q", 6), ("R", 2), ("tau_min", 2), ("tau_max", 2), ("dtau_min", 2),
-                        ("dtau_max", 2), ("chi_err_min", 6), ("chi_err_max", 6), ("observer_gains", 3)):
+                        ("dtau_max", 2), ("chi_err_min", 6), ("chi_err_max", 6), ("observer_gains", 3),
+                        ("wave_bandwidth", 3), ("wave_amplitude_floor", 3)):
             value = tuple(float(v) for v in np.ravel(getattr(self, name)))
             if len(value) != n or not all(math.isfinite(v) for v in value):
                 raise ValueError(f"{name} = {getattr(self, name)!r}: must hold {n} finite numbers")
@@ -156,10 +186,32 @@ class ControllerConfig:
             raise ValueError(f"switch_distance = {self.switch_distance!r}: must be a finite distance >= 0 m")
         if any(v <= 0 for v in self.Q) or any(v <= 0 for v in self.R) or any(v <= 0 for v in self.observer_gains):
             raise ValueError(f"Q = {self.Q}, R = {self.R}, observer_gains = {self.observer_gains}: all entries must be > 0")
+        self._check_wave_model()
         for lo, hi in (("tau_min", "tau_max"), ("dtau_min", "dtau_max"), ("chi_err_min", "chi_err_max")):
             a, b = getattr(self, lo), getattr(self, hi)
             if not all(x < 0 < y for x, y in zip(a, b)):
                 raise ValueError(f"{lo} = {a}, {hi} = {b}: need {lo} < 0 < {hi} in every entry")
+
+    def _check_wave_model(self) -> None:
+        """The disturbance_model and wave_* fields (ValueError naming the field and the fix)."""
+        if self.disturbance_model not in DISTURBANCE_MODELS:
+            raise ValueError(f"disturbance_model = {self.disturbance_model!r} is unknown; use one of "
+                             f"{', '.join(DISTURBANCE_MODELS)}")
+        w_min, w_max, nyquist = self.wave_frequency_min, self.wave_frequency_max, math.pi / (2.0 * self.sample_time)
+        if not (0.0 < w_min < w_max < nyquist):
+            raise ValueError(f"wave_frequency_min = {w_min!r}, wave_frequency_max = {w_max!r}: need "
+                             f"0 < min < max < pi / (2 sample_time) = {nyquist:.4g} rad/s")
+        if not (w_min <= self.wave_frequency <= w_max):
+            raise ValueError(f"wave_frequency = {self.wave_frequency!r}: must lie in [wave_frequency_min, "
+                             f"wave_frequency_max] = [{w_min}, {w_max}] rad/s")
+        if not (math.isfinite(self.wave_frequency_gain) and self.wave_frequency_gain >= 0):
+            raise ValueError(f"wave_frequency_gain = {self.wave_frequency_gain!r}: must be a finite number >= 0 "
+                             "(0: the frequency fixed at wave_frequency)")
+        if not (math.isfinite(self.wave_oscillator_ratio) and self.wave_oscillator_ratio > 0):
+            raise ValueError(f"wave_oscillator_ratio = {self.wave_oscillator_ratio!r}: must be a finite number > 0")
+        if any(v <= 0 for v in self.wave_bandwidth + self.wave_amplitude_floor):
+            raise ValueError(f"wave_bandwidth = {self.wave_bandwidth}, wave_amplitude_floor = "
+                             f"{self.wave_amplitude_floor}: all entries must be > 0")
 
     @property
     def delay_samples(self) -> int:
@@ -180,6 +232,8 @@ PRESETS = {
     "method_I": {"use_observer": False},
     "method_II": {"use_transition": False},
     "method_III": {"use_terminal_cost": False},
+    # beyond the paper: the best configuration this project offers (README, "Beyond the paper")
+    "best": {"reference_model": "sway_consistent", "disturbance_model": "wave"},
 }
 
 
@@ -201,7 +255,8 @@ class ControlOutput:
     qp_status: 0 = solved, else OSQP's status value (2 = solved inaccurate, solution used;
     others: the fallback increment was applied); solve_time: OSQP wall time (s);
     state_bounds_active: the soft state-error bounds bound (the full QP was solved);
-    timing: wall times (s) of the parts of the step.
+    timing: wall times (s) of the parts of the step;
+    wave_frequency: the wave model's frequency omega (rad/s) after this sample (0: constant model).
     """
 
     tau: np.ndarray
@@ -212,6 +267,7 @@ class ControlOutput:
     solve_time: float
     state_bounds_active: bool = False
     timing: dict = field(default_factory=dict)
+    wave_frequency: float = 0.0
 
 
 def _finite_vector(value, n: int, name: str) -> np.ndarray:
@@ -233,7 +289,13 @@ class TrackingController:
         h = c.sample_time
         self.td = TrackingDifferentiator(chi0[:2], c.k_r, h) if c.use_transition else None
         self.switch = Switch(c.switch_distance)
-        self.observer = DisturbanceObserver(c.params, c.observer_gains, h, chi0[3:], c.paper_printed_signs)
+        if c.disturbance_model == "wave":
+            self.observer = WaveObserver(c.params, c.wave_bandwidth, h, c.wave_frequency, c.wave_frequency_gain,
+                                         (c.wave_frequency_min, c.wave_frequency_max), c.wave_amplitude_floor,
+                                         c.paper_printed_signs, c.wave_oscillator_ratio)
+        else:
+            self.observer = DisturbanceObserver(c.params, c.observer_gains, h, chi0[3:], c.paper_printed_signs)
+        self.forecasting = c.disturbance_model == "wave" and c.use_observer
         self.compensation_sign = 1.0 if c.paper_printed_signs else -1.0
         self.terminal = (TerminalCost(c.params, h, c.Q, c.R, c.kappa, c.speed_floor,
                                       c.terminal_refresh_speed, c.terminal_refresh_yaw_rate)
@@ -258,6 +320,24 @@ class TrackingController:
             return derivs
         return np.vstack([self.td.step(derivs[0]), np.zeros((1, 2))])
 
+    def _horizon_terms(self, ahead: np.ndarray, tau_R: np.ndarray, balanced_v: float
+                       ) -> tuple[np.ndarray, np.ndarray]:
+        """The MPC's input offsets (Nc, 2) and drift (Np, 6) from the wave model's forecast `ahead` (>= Np, 3).
+
+        At step i of the horizon the compensation of eq. 29 will be the forecast over that step,
+        offset_i = tau_R - [ahead_u, ahead_r]_i, so the forecast cancels in surge and yaw. The sway
+        force, which no actuator cancels, drives the error model (Euler, as eq. 15) by what the
+        reference, held over the horizon (eq. 20), does not balance:
+        drift_i = h [0, 0, 0, 0, (ahead_v,i - balanced_v) / m22, 0], balanced_v the sway force the
+        reference was computed with (0 for the paper's, v_R = 0; this sample's forecast for the
+        sway-consistent one).
+        """
+        c = self.config
+        offsets = tau_R + self.compensation_sign * ahead[:c.Nc, [0, 2]]
+        drift = np.zeros((c.Np, 6))
+        drift[:, 4] = c.sample_time / c.params.m22 * (ahead[:c.Np, 1] - balanced_v)
+        return offsets, drift
+
     def step(self, t: float, measured_state) -> ControlOutput:
         """Command for the sample at time t (s) from the measured state (6,)."""
         t_start = time.perf_counter()
@@ -267,30 +347,38 @@ class TrackingController:
         c = self.config
         nu = chi[3:]
         tau_d_hat = self.observer.estimate(nu)
-        delayed = len(self.applied) > 0
-        if delayed:  # the measurement is d samples old: pair it with the command then, predict to now
+        d = len(self.applied)
+        # the wave model's forecast: mean disturbance over each sample from the estimate's (d samples old) on
+        forecast = self.observer.forecast(d + c.Np) if self.forecasting else None
+        disturbance = tau_d_hat if c.use_observer else np.zeros(3)  # over this sample (held: the paper)
+        if forecast is not None:
+            disturbance = forecast[d]
+        if d:  # the measurement is d samples old: pair it with the command then, predict to now
             self.observer.hold(nu, np.array([self.applied[0, 0], 0.0, self.applied[0, 1]]))
-            chi = predict(chi, self.applied, tau_d_hat if c.use_observer else np.zeros(3), c.params,
+            chi = predict(chi, self.applied, disturbance if forecast is None else forecast[:d], c.params,
                           c.sample_time)
         derivs = self._reference_derivatives(t, chi[:2])
         if self.sway is None:
             chi_R, tau_R = reference(derivs, c.params, self.heading)
         else:
-            chi_R, tau_R = self.sway.reference(derivs, tau_d_hat[1] if c.use_observer else 0.0, self.heading,
+            chi_R, tau_R = self.sway.reference(derivs, disturbance[1], self.heading,
                                                hold=not (self.td is None or self.switch.latched))
         self.heading = float(chi_R[2])
-        compensation = tau_d_hat[[0, 2]] if c.use_observer else np.zeros(2)
-        offset = tau_R + self.compensation_sign * compensation  # applied tau = offset + tau_err
+        offset = tau_R + self.compensation_sign * disturbance[[0, 2]]  # applied tau = offset + tau_err
         err = chi - chi_R
         err[2] = wrap_angle(err[2])
         A, B = jacobians(chi_R, tau_R, c.params)
         Ad, Bd = discretise(A, B, c.sample_time)
         P = None if self.terminal is None else self.terminal.weight(chi_R[3], chi_R[5], chi_R[2])
         t_lin = time.perf_counter()
-        qp = self.mpc.solve(err, self.tau_err, Ad, Bd, P, offset)
+        if forecast is None:
+            qp = self.mpc.solve(err, self.tau_err, Ad, Bd, P, offset)
+        else:
+            balanced_v = 0.0 if self.sway is None else disturbance[1]
+            qp = self.mpc.solve(err, self.tau_err, Ad, Bd, P, *self._horizon_terms(forecast[d:], tau_R, balanced_v))
         tau = np.minimum(np.maximum(offset + self.tau_err + qp.du0, self.tau_min), self.tau_max)  # = np.clip, faster
         self.tau_err = tau - offset
-        if delayed:
+        if d:
             self.applied = np.vstack([self.applied[1:], tau])
         else:
             self.observer.hold(nu, np.array([tau[0], 0.0, tau[1]]))
@@ -299,7 +387,7 @@ class TrackingController:
         timing = {"linearisation_terminal": t_lin - t_start, "qp_build": qp.build_time,
                   "qp_solve": qp.solve_time, "total": time.perf_counter() - t_start}
         return ControlOutput(tau, chi_R, tau_d_hat, qp.status, qp.status_text, qp.solve_time,
-                             qp.state_bounds_active, timing)
+                             qp.state_bounds_active, timing, getattr(self.observer, "omega", 0.0))
 
     def get_state(self) -> dict:
         """The whole internal state as plain picklable data (numpy arrays, floats, bools)."""

@@ -90,10 +90,13 @@ class USVController(FmuBase):
         self._integer("solver_status", 0, OUT, "QP status of the last sample: 0 solved, 2 solved inaccurate "
                       "(solution used), any other value the OSQP failure status (fallback increment applied)")
         self._real("solve_time", 0.0, OUT, "wall time of the last QP solve", "s")
+        self._real("wave_frequency_hat", 0.0, OUT, "wave frequency of the disturbance model after the last "
+                   "sample (disturbance_model = wave; 0 otherwise)", "rad/s")
 
         P = Fmi2Causality.parameter
         self._string("method", "proposed", "proposed | method_I (no observer compensation) | method_II "
-                     "(no transition process) | method_III (no terminal cost)")
+                     "(no transition process) | method_III (no terminal cost) | best (beyond the paper: "
+                     "sway-consistent reference and wave disturbance model)")
         self._string("trajectory_kind", "line", "line: x_R = speed t, y_R = slope x_R + offset; sine: x_R = "
                      "speed t, y_R = amplitude sin(wavenumber x_R) + offset; waypoints: trajectory_file")
         self._real("trajectory_speed", 0.6, P, "reference speed along x (line, sine)", "m/s")
@@ -220,6 +223,7 @@ class USVController(FmuBase):
         self.tau_du_hat, self.tau_dv_hat, self.tau_dr_hat = out.disturbance_estimate.tolist()
         self.solver_status = int(out.qp_status)
         self.solve_time = float(out.solve_time)
+        self.wave_frequency_hat = float(out.wave_frequency)
         if out.qp_status != 0:
             used = "used the inaccurate solution" if out.qp_status == QP_INACCURATE else "applied the fallback increment"
             self.log(f"{self.instance_name}: QP at t = {t:.6g} s: {out.qp_status_text} (OSQP status "
