@@ -144,20 +144,21 @@ class ControllerConfig:
         "wave model: lowest frequency the lock may reach", "rad/s"))
     wave_frequency_max: float = field(default=1.0, metadata=_doc(
         "wave model: highest frequency the lock may reach, < pi / (2 sample_time)", "rad/s"))
-    wave_bandwidth: tuple = field(default=(3.0, 3.0, 3.0), metadata=_doc(
-        "wave model: bandwidth l of the observer's fast (bias) pole", ("1/s",) * 3))
+    wave_bandwidth: tuple = field(default=(2.0, 2.0, 2.0), metadata=_doc(
+        "wave model: bandwidth l of the main observer's bias pole", ("1/s",) * 3))
     wave_oscillator_ratio: float = field(default=3.0, metadata=_doc(
-        "wave model: the observer's two oscillator poles at this multiple of omega (1/s per rad/s)"))
-    wave_amplitude_floor: tuple = field(default=(0.2, 0.2, 0.2), metadata=_doc(
-        "wave model: oscillation amplitude below which an axis barely moves the frequency lock",
-        ("N", "N", "N.m")))
+        "wave model: the main observer's two oscillator poles at this multiple of omega (at most l / 3), "
+        "1/s per rad/s"))
+    wave_lock_ratio: float = field(default=1.5, metadata=_doc(
+        "wave model: the narrow-band observer's poles (forecast, frequency lock) at this multiple of omega, "
+        "1/s per rad/s"))
 
     def __post_init__(self):
         if not isinstance(self.params, VesselParams):
             raise TypeError(f"params = {self.params!r}: must be a VesselParams")
         for name, n in (("Q", 6), ("R", 2), ("tau_min", 2), ("tau_max", 2), ("dtau_min", 2),
                         ("dtau_max", 2), ("chi_err_min", 6), ("chi_err_max", 6), ("observer_gains", 3),
-                        ("wave_bandwidth", 3), ("wave_amplitude_floor", 3)):
+                        ("wave_bandwidth", 3)):
             value = tuple(float(v) for v in np.ravel(getattr(self, name)))
             if len(value) != n or not all(math.isfinite(v) for v in value):
                 raise ValueError(f"{name} = {getattr(self, name)!r}: must hold {n} finite numbers")
@@ -207,11 +208,11 @@ class ControllerConfig:
         if not (math.isfinite(self.wave_frequency_gain) and self.wave_frequency_gain >= 0):
             raise ValueError(f"wave_frequency_gain = {self.wave_frequency_gain!r}: must be a finite number >= 0 "
                              "(0: the frequency fixed at wave_frequency)")
-        if not (math.isfinite(self.wave_oscillator_ratio) and self.wave_oscillator_ratio > 0):
-            raise ValueError(f"wave_oscillator_ratio = {self.wave_oscillator_ratio!r}: must be a finite number > 0")
-        if any(v <= 0 for v in self.wave_bandwidth + self.wave_amplitude_floor):
-            raise ValueError(f"wave_bandwidth = {self.wave_bandwidth}, wave_amplitude_floor = "
-                             f"{self.wave_amplitude_floor}: all entries must be > 0")
+        for name in ("wave_oscillator_ratio", "wave_lock_ratio"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
+                raise ValueError(f"{name} = {getattr(self, name)!r}: must be a finite number > 0")
+        if any(v <= 0 for v in self.wave_bandwidth):
+            raise ValueError(f"wave_bandwidth = {self.wave_bandwidth}: all entries must be > 0")
 
     @property
     def delay_samples(self) -> int:
@@ -291,8 +292,8 @@ class TrackingController:
         self.switch = Switch(c.switch_distance)
         if c.disturbance_model == "wave":
             self.observer = WaveObserver(c.params, c.wave_bandwidth, h, c.wave_frequency, c.wave_frequency_gain,
-                                         (c.wave_frequency_min, c.wave_frequency_max), c.wave_amplitude_floor,
-                                         c.paper_printed_signs, c.wave_oscillator_ratio)
+                                         (c.wave_frequency_min, c.wave_frequency_max), c.paper_printed_signs,
+                                         c.wave_oscillator_ratio, c.wave_lock_ratio)
         else:
             self.observer = DisturbanceObserver(c.params, c.observer_gains, h, chi0[3:], c.paper_printed_signs)
         self.forecasting = c.disturbance_model == "wave" and c.use_observer

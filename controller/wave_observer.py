@@ -16,46 +16,56 @@ actuator holds it) and the velocity terms by the trapezoidal rule,
 
 is the integral of tau_dj over the sample: z_k = H x(k), H = [h, sin(omega h)/omega, (1 - cos(omega h))/omega].
 
-Observer (one update per sample, when nu(k+1) arrives):
+Two observers of this model run on the same z_k, one update per sample when nu(k+1) arrives:
 
-    x^(k+1) = Phi x^(k) + K (z_k - H x^(k)),  so the error obeys e(k+1) = (Phi - K H) e(k).
+    x^(k+1) = Phi x^(k) + K (z_k - H x^(k)),  the error obeys e(k+1) = (Phi - K H) e(k).
 
-K places the eigenvalues of Phi - K H at exp(-l h) (the bias pole, l the bandwidth, 1/s) and
-twice at exp(-c omega h) (the oscillator poles, c = `oscillator_ratio`), by Ackermann's formula
-K = (Phi - a1 I)(Phi - a2 I)(Phi - a3 I) O^-1 [0, 0, 1]^T, O = [H; H Phi; H Phi^2] (observable for
-0 < omega h < pi). The oscillator poles scale with omega so that K, which grows as
-l (c omega)^2 / omega^2 when a bias and a slow wave must be told apart, stays bounded at any wave
-frequency. Internal-model principle: the estimate is exact in steady state for any bias plus a
-sinusoid at omega; for a sinusoid at another frequency w its error gain is
-|E(jw)| = w |omega^2 - w^2| / |(jw + l)(jw + c omega)^2|, against w / |jw + l| for the paper's
-observer (at l = 3, c = 3, omega = 0.2: 0.003 and 0.033 at w = 0.1 rad/s). The price is the
-step response: a step of the current is met with a 10-20 % overshoot decaying at c omega.
+- The main observer (estimate and compensation) places the eigenvalues of Phi - K H at
+  exp(-l h) (l the bandwidth, 1/s) and twice at exp(-l_w h), l_w = min(c omega, l / 3)
+  (c = oscillator_ratio): K, which grows as l l_w^2 / omega^2 when a bias and a slow wave must
+  be told apart, stays bounded at any wave frequency, and the noise it passes at high
+  frequency, (l + 2 l_w)/s, stays within 5/3 of l/s, the paper's. Internal-model principle:
+  the estimate is exact in steady state for any bias plus a sinusoid at omega; for a sinusoid
+  at another frequency w the error gain is |E(jw)| = w |omega^2 - w^2| / |(jw + l)(jw + l_w)^2|,
+  against w / |jw + l| for the paper's observer (at w = 0.1 rad/s: 0.004 for l = 2,
+  omega = 0.2; 0.033 for the paper's l = 3). A step of the current is met with a 10-20 %
+  overshoot decaying at l_w.
+- The narrow-band observer (forecast and frequency lock) has its three eigenvalues at
+  exp(-c_f omega h) (c_f = lock_ratio): its oscillator estimate q_f carries the wave with
+  little of the measurement noise.
+K is Ackermann's formula K = (Phi - a1 I)(Phi - a2 I)(Phi - a3 I) O^-1 [0, 0, 1]^T,
+O = [H; H Phi; H Phi^2] (observable for 0 < omega h < pi; `observer_gains`).
 
-Start: for the first ceil(5 / (l h)) samples (l the smallest bandwidth) only the bias is
-estimated, b^ <- b^ + (1 - a)(z_k - H x^)/h, a = exp(-l h) (the pole of the paper's observer; the
-oscillator held at zero): the unknown current at the start would otherwise excite the oscillator,
-and the overshoot would raise the start's peak thrust.
+Start: for the first n_s = ceil(5 / (l h)) samples (l the smallest bandwidth) only the bias is
+estimated, b^ <- b^ + (1 - a)(z_k - H x^)/h, a = exp(-l h) (the pole of the paper's observer;
+the oscillators held at zero, the narrow-band bias set to b^): the unknown current at the start
+would otherwise excite the oscillators, and the overshoot raise the start's peak thrust.
 
-Outputs: the estimate at t_k, tau_d^ = b^ + q1^ (3,); the forecast over the next N samples, the mean
-of the model's disturbance over sample k + i (what a command held over that sample must cancel),
-H Phi^i x^(k) / h, i = 0 .. N - 1 (N, 3).
+Outputs: the estimate at t_k, tau_d^ = b^ + q1^ (3,); the forecast of the mean disturbance over
+sample k + i, i = 0 .. N - 1 (what a command held over that sample must cancel), the main
+observer's mean over sample k plus the narrow-band oscillator's change,
+H x^ / h + H (Phi^i - I) x_f^ / h (N, 3).
 
-Frequency lock (gain kappa > 0; kappa = 0 keeps omega as given), after each full update. In steady
-state the linear observer's oscillator estimate, driven by a wave at w, is an ellipse traversed at
-w whatever omega is, so the angle it turns per sample measures w (exactly on average over a
-period, and at every sample once omega = w, when the ellipse is a circle):
+Frequency lock (gain kappa > 0; kappa = 0 keeps omega as given), from sample
+n_s + ceil(3 / (c_f omega_0 h)) on (the narrow-band observer settled), after each update.
+In steady state a linear observer's oscillator estimate, driven by a wave at w, is an ellipse
+traversed at w whatever omega is (a circle once omega = w), so the lag-one products of q_f,
+averaged over the axes and in time, turn by w h per sample:
 
-    theta_j = atan2(q2_old q1_new - q1_old q2_new, q1_old q1_new + q2_old q2_new),
-    w_j = clip(theta_j / h, omega_min, omega_max),  g_j = |q_j|^2 / (|q_j|^2 + floor_j^2),
-    omega <- clip(omega + kappa omega h G (w_bar - omega), omega_min, omega_max),
-    w_bar = sum_j g_j w_j / sum_j g_j,  G = max_j g_j
+    cross = sum_j (q2_old q1_new - q1_old q2_new),  dot = sum_j (q1_old q1_new + q2_old q2_new),
+    C <- C + mu (cross - C),  D <- D + mu (dot - D),  mu = kappa omega h,
+    omega <- clip(atan2(C, D) / h, max(omega (1 - mu), omega_min), min(omega (1 + mu), omega_max)),
+    K re-placed for the new omega,
 
-(g_j: the confidence of axis j, near 0 when its oscillation is below its amplitude floor, so noise
-alone barely moves omega). Averaged, omega_dot = kappa G omega (w - omega), a logistic equation:
-with waves well above the floors, omega(t) = w / (1 + (w / omega_0 - 1) exp(-kappa w t)), within
-5 % of w after ln(19) / (kappa w) from omega_0 = w / 2 and ln(10.5) / (kappa w) from 2 w (29 s and
-24 s at kappa = 0.5, w = 0.2 rad/s): a fixed number of wave periods at any frequency. K is
-re-placed for each new omega.
+with C, D started at dot [sin(omega_0 h), cos(omega_0 h)] (the guess weighs as much as the
+first products), and omega moving by at most a fraction mu per sample (the product average's
+own rate: a jump of the frequency would upset the observers). The products weigh each sample by the oscillation's power, so noise that
+dips the amplitude barely moves omega (averaging the angles instead does). Averaged, omega
+relaxes towards w with the time constant 1/(kappa w) of the product average (10 s at
+kappa = 0.5, w = 0.2 rad/s): within 5 % after about three of them, a fixed number of wave
+periods at any frequency (measured convergence times: tests/test_controller_wave.py, README).
+Without any wave (noise alone) nothing locks: omega follows the noise's mean frequency within
+[omega_min, omega_max], and l_w <= l / 3 bounds what that costs.
 """
 from __future__ import annotations
 
@@ -66,6 +76,7 @@ import numpy as np
 from .vessel import VesselParams, coriolis
 
 START_TIME_CONSTANTS = 5.0  # the bias-only start lasts this many 1/l (its error then below 1 %)
+LOCK_TIME_CONSTANTS = 3.0  # the lock starts this many 1/(c_f omega_0) after the start
 
 
 def transition(omega: float, h: float) -> tuple[np.ndarray, np.ndarray]:
@@ -76,13 +87,13 @@ def transition(omega: float, h: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 def observer_gains(Phi: np.ndarray, H: np.ndarray, poles) -> np.ndarray:
-    """K (axes, 3): for each row of poles (axes, 3), the gain with eig(Phi - K_j H) = that row (Ackermann).
+    """K (rows, 3): for each row of poles (rows, 3), the gain with eig(Phi - K_j H) = that row (Ackermann).
 
     Closed form for this Phi = blockdiag(1, R): O^-1 [0, 0, 1]^T = (r0 x r1) / (r2 . (r0 x r1)) for the
     rows r_i = H Phi^i of O, and prod_i (Phi - a_i I) = blockdiag(prod (1 - a_i), [[X, Y], [-Y, X]]) with
     X + jY = prod (cos + j sin - a_i) (matrices [[x, y], [-y, x]] multiply as x + jy). Written out
     because scipy.signal.place_poles rejects a pole repeated more often than the rank of the input
-    matrix (1 here) and costs far more than this per call; the test compares the two on distinct poles.
+    matrix (1 here) and costs about 50x this per call; the test compares the two on distinct poles.
     """
     c, s = float(Phi[1, 1]), float(Phi[1, 2])
     h0, h1, h2 = H.tolist()
@@ -102,38 +113,43 @@ def observer_gains(Phi: np.ndarray, H: np.ndarray, poles) -> np.ndarray:
 
 
 class WaveObserver:
-    """The observer of the module docstring on nu = [u, v, r] (m/s, m/s, rad/s), one update per sample.
+    """The observers and the lock of the module docstring on nu = [u, v, r] (m/s, m/s, rad/s).
 
     bandwidths l (3,) 1/s; omega the initial (or known) wave frequency (rad/s); gain kappa of the
-    frequency lock (0: omega fixed); omega_band (omega_min, omega_max) rad/s; floors (3,) N, N, N.m;
-    printed_sign: the paper's printed Coriolis sign (as `observer`); oscillator_ratio c.
+    frequency lock (0: omega fixed); omega_band (omega_min, omega_max) rad/s; printed_sign: the
+    paper's printed Coriolis sign (as `observer`); oscillator_ratio c; lock_ratio c_f.
     The same calls as `observer.DisturbanceObserver`: estimate(nu) advances to this sample,
-    hold(nu, tau3) records the command applied until the next one.
+    hold(nu, tau3) records the command applied until the next one; and forecast(n).
     """
 
     def __init__(self, params: VesselParams, bandwidths, sample_time: float, omega: float, gain: float,
-                 omega_band, floors, printed_sign: bool = False, oscillator_ratio: float = 3.0):
+                 omega_band, printed_sign: bool = False, oscillator_ratio: float = 3.0, lock_ratio: float = 1.5):
         self.params, self.h = params, float(sample_time)
         self.m, self.d = np.diag(params.M), np.diag(params.D)
-        self.l = np.asarray(bandwidths, dtype=float)
-        self.ratio = float(oscillator_ratio)
-        self.gain = float(gain)
+        self.l = [float(v) for v in bandwidths]
+        self.bias_poles = np.exp(-np.asarray(self.l) * self.h)  # exp(-l h) per axis
+        self.ratio, self.lock_ratio, self.gain = float(oscillator_ratio), float(lock_ratio), float(gain)
         self.omega_min, self.omega_max = (float(w) for w in omega_band)
-        self.floor2 = np.asarray(floors, dtype=float) ** 2
         self.coriolis_sign = 1.0 if printed_sign else -1.0
-        self.x = np.zeros((3, 3))  # rows: axes u, v, r; columns: b, q1, q2
-        self.start_samples = int(math.ceil(START_TIME_CONSTANTS / (float(self.l.min()) * self.h)))
+        self.start_samples = math.ceil(START_TIME_CONSTANTS / (min(self.l) * self.h))
+        self.lock_samples = self.start_samples + math.ceil(LOCK_TIME_CONSTANTS / (self.lock_ratio * omega * self.h))
+        # rows 0-2: the main observer, 3-5: the narrow-band one, axes u, v, r; columns b, q1, q2
+        self.X = np.zeros((6, 3))
+        self.C = self.D = 0.0  # averaged lag-one products of the lock
         self.samples = 0  # updates so far
-        self.nu_prev: np.ndarray | None = None  # nu and tau3 of the last sample, until the next arrives
+        self.nu_prev: np.ndarray | None = None  # nu, n(nu) and tau3 of the last sample, until the next arrives
+        self.n_prev: np.ndarray | None = None
         self.tau_prev: np.ndarray | None = None
         self._set_omega(float(omega))
 
     def _set_omega(self, omega: float) -> None:
         self.omega = omega
         self.Phi, self.H = transition(omega, self.h)
-        lw = np.full(3, self.ratio * omega)
-        self.poles = np.exp(-np.column_stack([self.l, lw, lw]) * self.h)
-        self.K = observer_gains(self.Phi, self.H, self.poles)
+        self.PhiT = self.Phi.T.copy()
+        h, narrow = self.h, math.exp(-self.lock_ratio * omega * self.h)
+        poles = [(a, w, w) for a, w in zip(self.bias_poles.tolist(),
+                                           (math.exp(-min(self.ratio * omega, l / 3.0) * h) for l in self.l))]
+        self.K = observer_gains(self.Phi, self.H, poles + [(narrow, narrow, narrow)] * 3)
 
     def _n(self, nu: np.ndarray) -> np.ndarray:
         """n(nu) = C(nu) nu + D nu (3,), with the Coriolis sign of eq. 10 (or the printed one)."""
@@ -142,54 +158,55 @@ class WaveObserver:
     def estimate(self, nu: np.ndarray) -> np.ndarray:
         """Advance to this sample with the measured nu (3,), then return tau_d^ (3,) [N, N, N.m]."""
         if self.tau_prev is not None:
-            h = self.h
-            z = self.m * (nu - self.nu_prev) - h * (self.tau_prev - 0.5 * (self._n(self.nu_prev) + self._n(nu)))
-            old = self.x[:, 1:].copy()
-            innovation = z - self.x @ self.H
-            if self.samples < self.start_samples:  # start: bias only, pole exp(-l h) (the paper's observer)
-                self.x[:, 0] += (1.0 - self.poles[:, 0]) / h * innovation
+            h, X = self.h, self.X
+            z = self.m * (nu - self.nu_prev) - h * (self.tau_prev - 0.5 * (self.n_prev + self._n(nu)))
+            if self.samples < self.start_samples:  # bias only, pole exp(-l h) (the paper's observer)
+                X[:3, 0] += (1.0 - self.bias_poles) * (z / h - X[:3, 0])
+                X[3:, 0] = X[:3, 0]
             else:
-                self.x = self.x @ self.Phi.T + self.K * innovation[:, None]
-                if self.gain > 0.0:
-                    self._lock(old, self.x[:, 1:])
+                old = X[3:, 1:].copy()
+                innovation = np.concatenate([z, z]) - np.dot(X, self.H)
+                self.X = np.dot(X, self.PhiT) + self.K * innovation[:, None]
+                if self.gain > 0.0 and self.samples >= self.lock_samples:
+                    self._lock(old, self.X[3:, 1:])
             self.samples += 1
             self.tau_prev = None
-        return self.x[:, 0] + self.x[:, 1]
+        return self.X[:3, 0] + self.X[:3, 1]
 
     def _lock(self, old: np.ndarray, new: np.ndarray) -> None:
-        """One step of the frequency lock (module docstring) from the oscillator estimates old, new (3, 2)."""
-        theta = np.arctan2(old[:, 1] * new[:, 0] - old[:, 0] * new[:, 1], (old * new).sum(axis=1))
-        w = np.clip(theta / self.h, self.omega_min, self.omega_max)
-        power = (new * new).sum(axis=1)
-        g = power / (power + self.floor2)
-        total = g.sum()
-        if total > 0.0:
-            w_bar = float(g @ w) / total
-            omega = self.omega + self.gain * self.omega * self.h * float(g.max()) * (w_bar - self.omega)
-            self._set_omega(min(max(omega, self.omega_min), self.omega_max))
+        """One step of the frequency lock (module docstring) from the narrow-band oscillator's old, new (3, 2)."""
+        cross = float((old[:, 1] * new[:, 0] - old[:, 0] * new[:, 1]).sum())
+        dot = float((old * new).sum())
+        if self.samples == self.lock_samples:  # the guess weighs as much as the products now
+            self.C, self.D = dot * math.sin(self.omega * self.h), dot * math.cos(self.omega * self.h)
+        mu = self.gain * self.omega * self.h
+        self.C += mu * (cross - self.C)
+        self.D += mu * (dot - self.D)
+        low, high = max(self.omega * (1.0 - mu), self.omega_min), min(self.omega * (1.0 + mu), self.omega_max)
+        self._set_omega(min(max(math.atan2(self.C, self.D) / self.h, low), high))
 
     def hold(self, nu: np.ndarray, tau3: np.ndarray) -> None:
         """Record this sample's nu (3,) and the applied tau3 = [tau_u, 0, tau_r] held until the next one."""
         self.nu_prev = np.array(nu, dtype=float)
+        self.n_prev = self._n(self.nu_prev)
         self.tau_prev = np.array(tau3, dtype=float)
 
     def forecast(self, n: int) -> np.ndarray:
-        """(n, 3): the model's mean disturbance over samples k .. k + n - 1 from this sample's estimate."""
+        """(n, 3): the forecast mean disturbance over samples k .. k + n - 1 (module docstring)."""
         angles = self.omega * self.h * np.arange(n)
-        c, s = np.cos(angles)[:, None], np.sin(angles)[:, None]
-        q1, q2 = self.x[:, 1], self.x[:, 2]
-        # R(i omega h) q, then H / h of the module docstring
-        r1, r2 = c * q1 + s * q2, -s * q1 + c * q2
-        return self.x[:, 0] + (r1 * self.H[1] + r2 * self.H[2]) / self.h
+        c, s = np.cos(angles)[:, None] - 1.0, np.sin(angles)[:, None]
+        q1, q2 = self.X[3:, 1], self.X[3:, 2]
+        r1, r2 = c * q1 + s * q2, c * q2 - s * q1  # (R(i omega h) - I) q_f
+        return (np.dot(self.X[:3], self.H) + r1 * self.H[1] + r2 * self.H[2]) / self.h
 
     def get_state(self) -> dict:
-        return {"x": self.x.copy(), "omega": self.omega, "samples": self.samples,
-                "nu_prev": None if self.nu_prev is None else self.nu_prev.copy(),
-                "tau_prev": None if self.tau_prev is None else self.tau_prev.copy()}
+        copy = lambda a: None if a is None else a.copy()  # noqa: E731
+        return {"X": self.X.copy(), "omega": self.omega, "C": self.C, "D": self.D, "samples": self.samples,
+                "nu_prev": copy(self.nu_prev), "n_prev": copy(self.n_prev), "tau_prev": copy(self.tau_prev)}
 
     def set_state(self, state: dict) -> None:
-        self.x = np.array(state["x"])
-        self.samples = int(state["samples"])
-        self.nu_prev = None if state["nu_prev"] is None else np.array(state["nu_prev"])
-        self.tau_prev = None if state["tau_prev"] is None else np.array(state["tau_prev"])
+        self.X = np.array(state["X"])
+        self.C, self.D, self.samples = float(state["C"]), float(state["D"]), int(state["samples"])
+        self.nu_prev, self.n_prev, self.tau_prev = (None if state[k] is None else np.array(state[k])
+                                                    for k in ("nu_prev", "n_prev", "tau_prev"))
         self._set_omega(float(state["omega"]))
