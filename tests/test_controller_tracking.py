@@ -108,14 +108,15 @@ def test_zero_error_without_disturbance_commands_tau_R():
         assert out.qp_status == 0
 
 
-@pytest.mark.parametrize("reference_model", ["paper", "sway_consistent"])
-def test_restored_state_reproduces_outputs_bit_for_bit(reference_model):
+@pytest.mark.parametrize("method, reference_model, save", [("proposed", "paper", 60), ("proposed", "sway_consistent", 60),
+                                                           ("best", "sway_consistent", 150)])
+def test_restored_state_reproduces_outputs_bit_for_bit(method, reference_model, save):
     traj, _ = CASE_II
-    cfg = preset("proposed", reference_model=reference_model)
+    cfg = preset(method, reference_model=reference_model)
     ctrl = TrackingController(traj, cfg, CHI0)
     chi, states, outs = CHI0.copy(), [], []
-    for k in range(120):
-        if k == 60:
+    for k in range(2 * save):
+        if k == save:
             saved = pickle.loads(pickle.dumps(ctrl.get_state()))
         states.append(chi)
         out = ctrl.step(0.1 * k, chi)
@@ -124,13 +125,16 @@ def test_restored_state_reproduces_outputs_bit_for_bit(reference_model):
                         (0.1 * k, 0.1 * k + 0.1), chi, rtol=1e-8).y[:, -1]
     if reference_model == "sway_consistent":
         assert saved["beta"] != 0.0  # the crab angle is part of the saved state
+    if method == "best":
+        assert saved["observer"]["C"] != 0.0  # the frequency lock runs (from 12.5 s on) and is saved
     for restored in (TrackingController(traj, cfg, CHI0), ctrl):  # a fresh instance, and a rollback
         restored.set_state(saved)
-        for k in range(60, 120):
+        for k in range(save, 2 * save):
             out = restored.step(0.1 * k, states[k])
             np.testing.assert_array_equal(out.tau, outs[k].tau)
             np.testing.assert_array_equal(out.reference, outs[k].reference)
             np.testing.assert_array_equal(out.disturbance_estimate, outs[k].disturbance_estimate)
+            assert out.wave_frequency == outs[k].wave_frequency
 
 
 def test_state_is_plain_data():
