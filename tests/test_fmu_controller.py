@@ -58,6 +58,30 @@ def closed_loop(p, c, t0, steps, h, record=None):
     return np.array(rows)
 
 
+def test_best_method_runs_the_wave_model_and_reports_its_frequency(fmus):
+    """method = best with a wrong frequency guess: the FMU = the library, wave_frequency_hat = its omega."""
+    p, c = plant(fmus), controller(fmus)
+    try:
+        p.initialize(x0=-1.0, **CASE1_DISTURBANCE)
+        c.initialize(method="best", wave_frequency=0.1)
+        x0 = np.array(p.get(*STATE))
+        rows, omegas = [], []
+        for k in range(250):  # 25 s: the frequency lock runs from 22.5 s on
+            rows.append(closed_loop(p, c, k * 0.1, 1, 0.1)[0])
+            omegas.append(c.get("wave_frequency_hat")[0])
+    finally:
+        p.close()
+        c.close()
+    rows = np.array(rows)
+    direct = TrackingController(trajectory.line(0.6, 0.3, 4.0), preset("best", wave_frequency=0.1), x0, 0.0)
+    states = np.vstack([x0, rows[:-1, -6:]])
+    for k, measured in enumerate(states):
+        out = direct.step(k * 0.1, measured)
+        np.testing.assert_array_equal(rows[k, :2], out.tau)
+        assert omegas[k] == out.wave_frequency
+    assert omegas[0] == 0.1 and omegas[-1] != 0.1  # the lock has moved the guess
+
+
 def test_fmpy_validate_reports_no_problem(fmus):
     assert validate_fmu(str(fmus["USVController"][0])) == []
 
@@ -69,7 +93,7 @@ def test_contract_and_every_tuning_value_are_parameters_with_library_defaults(fm
         for name in STATE:
             assert v[name].causality == "input" and v[name].unit == {"psi": "rad", "r": "rad/s"}.get(
                 name, "m" if name in "xy" else "m/s")
-        for name in OUTPUTS + ["solver_status", "solve_time"]:
+        for name in OUTPUTS + ["solver_status", "solve_time", "wave_frequency_hat"]:
             assert v[name].causality == "output" and v[name].description
         assert v["solver_status"].type == "Integer" and v["tau_r"].unit == "N.m"
         assert v["method"].start == "proposed" and v["trajectory_kind"].start == "line"

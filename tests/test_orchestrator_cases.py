@@ -40,6 +40,18 @@ def test_proposed_variant_meets_the_closed_loop_bounds(case):
     assert m["observer_rms_error_u"] < 0.5
 
 
+@pytest.mark.parametrize("case", ["case1_line", "case2_sine", "case2_hil"])
+def test_best_variant_of_every_case_file_beats_the_closed_loop_bounds_by_far(case):
+    """61 s of each case with `best` (README, "Beyond the paper"; the HIL thrust loss acts at 60 s):
+    within a tenth of the bounds of the proposed method."""
+    res = run_scenario(SCENARIOS / f"{case}.toml", variant="best", overrides={"stop_time": 61.0})
+    assert res.status == "ok", res.error
+    m = res.metrics
+    assert m["rms_position_error"] < 0.025 and m["max_position_error"] < 0.05  # measured <= 0.017, 0.043
+    assert m["solver_failures"] == 0
+    assert np.all(res.outputs["controller.wave_frequency_hat"][1:] > 0.0)  # the wave model runs (row 0: before it)
+
+
 @pytest.mark.parametrize("variant", ["method_I", "method_II", "method_III"])
 def test_other_variants_run_to_the_end(variant):
     res = run_scenario(SCENARIOS / "case2_sine.toml", variant=variant, overrides={"stop_time": 30.0})
