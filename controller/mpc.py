@@ -306,7 +306,8 @@ class MPC:
         return self.qp_full.solve(self.P_full, self.q_full, self.A_full, self.l_full, self.u_full)
 
     def solve(self, chi_err, tau_err_prev, Ad, Bd, P_terminal, tau_offset, drift=None) -> QPResult:
-        """Build (arguments of `build`) and solve; after an OSQP failure apply the last plan's next increment (else zero)."""
+        """Build (the arguments of `build`) and solve; after an OSQP failure apply the last plan's next
+        increment (else zero)."""
         t0 = time.perf_counter()
         self.build(chi_err, tau_err_prev, Ad, Bd, P_terminal, tau_offset, drift)
         t1 = time.perf_counter()

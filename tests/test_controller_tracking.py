@@ -108,8 +108,8 @@ def test_zero_error_without_disturbance_commands_tau_R():
         assert out.qp_status == 0
 
 
-@pytest.mark.parametrize("method, reference_model, save", [("proposed", "paper", 60), ("proposed", "sway_consistent", 60),
-                                                           ("best", "sway_consistent", 150)])
+@pytest.mark.parametrize("method, reference_model, save", [
+    ("proposed", "paper", 60), ("proposed", "sway_consistent", 60), ("best", "sway_consistent", 150)])
 def test_restored_state_reproduces_outputs_bit_for_bit(method, reference_model, save):
     traj, _ = CASE_II
     cfg = preset(method, reference_model=reference_model)

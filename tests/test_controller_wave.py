@@ -42,7 +42,8 @@ def observe(observer, T, w=W):
         times.append(t)
         omegas.append(getattr(observer, "omega", np.nan))
         observer.hold(chi[3:], np.array([tau[0], 0.0, tau[1]]))
-        chi = solve_ivp(lambda s, x: dynamics(x, tau, P, wave(s, w)), (t, t + H_S), chi, rtol=1e-10, atol=1e-10).y[:, -1]
+        chi = solve_ivp(lambda s, x: dynamics(x, tau, P, wave(s, w)), (t, t + H_S), chi,
+                        rtol=1e-10, atol=1e-10).y[:, -1]
     return np.array(times), np.array(errors), np.array(omegas)
 
 
