@@ -61,8 +61,8 @@ with C, D started at dot [sin(omega_0 h), cos(omega_0 h)] (the guess weighs as m
 first products), and omega moving by at most a fraction mu per sample (the product average's
 own rate: a jump of the frequency would upset the observers). The products weigh each sample
 by the oscillation's power, so noise that dips the amplitude barely moves omega (averaging
-the angles instead does: under the noise of scenarios/case2_force_noise.toml it drifts to
-0.55 rad/s from a 0.2 rad/s wave). Averaged, omega
+the angles instead does: in trials with the force noise of scenarios/case2_force_noise.toml
+on a 0.2 rad/s wave it drifted to 0.3-0.55 rad/s). Averaged, omega
 relaxes towards w with the time constant 1/(kappa w) of the product average (10 s at
 kappa = 0.5, w = 0.2 rad/s): within 5 % after about three of them, a fixed number of wave
 periods at any frequency (measured convergence times: tests/test_controller_wave.py, README).
