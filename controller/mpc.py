@@ -68,13 +68,14 @@ def _csc_pattern(mask: np.ndarray) -> tuple[sp.csc_matrix, np.ndarray]:
     return sp.csc_matrix((np.zeros(len(rows)), rows, indptr), shape=mask.shape), rows * mask.shape[1] + cols
 
 
-def equilibrate(P: np.ndarray, A: np.ndarray, iterations: int) -> tuple[np.ndarray, np.ndarray, float]:
-    """Ruiz equilibration of the KKT matrix [[P, A^T], [A, 0]] and OSQP's cost scaling.
+def equilibrate(P: np.ndarray, A: np.ndarray, iterations: int) -> tuple[np.ndarray, np.ndarray]:
+    """Ruiz equilibration of the KKT matrix [[P, A^T], [A, 0]].
 
-    Returns D (n,), E (m,), c: the QP is solved in x = D x~ with P~ = c D P D, q~ = c D q,
-    A~ = E A D, l~ = E l, u~ = E u. This is OSQP's own scaling (norms limited to
-    [1e-4, 1e4]) done here because OSQP's, when matrices are updated, depends on the
-    previous data: with it a restored controller would differ in the last bits.
+    Returns D (n,), E (m,): the QP is solved in x = D x~ with P~ = D P D, q~ = D q,
+    A~ = E A D, l~ = E l, u~ = E u (OSQP's cost scaling c is applied after, in
+    `_Problem.solve`). This is OSQP's own scaling (norms limited to [1e-4, 1e4]) done here
+    because OSQP's, when matrices are updated, depends on the previous data: with it a
+    restored controller would differ in the last bits.
     """
     D, E = np.ones(P.shape[0]), np.ones(A.shape[0])
     absP, absA = np.abs(P), np.abs(A)
@@ -243,11 +244,13 @@ class MPC:
         self.failures = 0  # consecutive failed solves
         self.last: dict = {}  # the last build: H, q, Gamma, X0, P_terminal and its inputs
 
-    def build(self, chi_err, tau_err_prev, Ad, Bd, P_terminal, tau_offset) -> None:
+    def build(self, chi_err, tau_err_prev, Ad, Bd, P_terminal, tau_offset, drift=None) -> None:
         """H, q, the state-bound rows and the input bounds for xi = [chi_err (6), tau_err_prev (2)].
 
         Ad (6, 6), Bd (6, 2): the discrete error model; P_terminal (8, 8) or None (Method III);
-        tau_offset (2,): applied input = tau_offset + tau_err (tau_R minus the compensation).
+        tau_offset (2,), or (Nc, 2) one per control step: applied input = tau_offset + tau_err
+        (tau_R minus the compensation); drift (Np, 6) or None (zero): a known term of the error
+        model, chi_err(k+i+1) = Ad chi_err(k+i) + Bd tau_err(k+i) + drift[i] (a forecast disturbance).
         """
         Np, nu = self.Np, self.n_du
         At = self.At  # A~ of eq. 18 updated in place (`augment`); its last two rows stay [0 I]
@@ -256,9 +259,13 @@ class MPC:
         seq[0, :N_X, 0], seq[0, N_X:, 0] = chi_err, tau_err_prev
         seq[0, :, 0] = np.dot(At, seq[0, :, 0])
         seq[0, :N_X, 1:] = Bd  # B~ = [Bd; I], the I set once
+        if drift is not None:  # the free response X0 carries it: x(n+1) = A~ x(n) + [drift[n]; 0]
+            seq[0, :N_X, 0] += drift[0]
         for n in range(1, Np):  # np.dot: half the call overhead of matmul at this size
             np.dot(At, seq[n - 1], out=seq[n])
-        X0 = seq[:, :, 0].reshape(-1)  # Omega xi (8 Np,)
+            if drift is not None:
+                seq[n, :N_X, 0] += drift[n]
+        X0 = seq[:, :, 0].reshape(-1)  # Omega xi (+ the drift's response) (8 Np,)
         self.gamma_flat[:-1].reshape(Np, N_XI, N_U)[:] = seq[:, :, 1:]
         Gamma = self.gamma_flat.take(self.gamma_index)  # (8 Np, 2 Nc)
         QG = self.q_col * Gamma  # Qbar Gamma
@@ -275,7 +282,7 @@ class MPC:
         np.minimum(lo, self.reach_hi, out=self.l_in[nu:].reshape(self.Nc, N_U))
         np.maximum(hi, self.reach_lo, out=self.u_in[nu:].reshape(self.Nc, N_U))
         self.last = {"H": H, "q": q, "Gamma": Gamma, "X0": X0, "P_terminal": P_terminal,
-                     "inputs": (chi_err, tau_err_prev, Ad, Bd, P_terminal, tau_offset)}
+                     "inputs": (chi_err, tau_err_prev, Ad, Bd, P_terminal, tau_offset, drift)}
 
     def _state_rows(self) -> tuple[np.ndarray, np.ndarray]:
         """Predicted state errors as Gx dU + X0x: Gx (6 Np, 2 Nc), X0x (6 Np,)."""
@@ -298,10 +305,11 @@ class MPC:
         self.u_full[self.rows_hi] = self.chi_max - self.X0x
         return self.qp_full.solve(self.P_full, self.q_full, self.A_full, self.l_full, self.u_full)
 
-    def solve(self, chi_err, tau_err_prev, Ad, Bd, P_terminal, tau_offset) -> QPResult:
-        """Build and solve; after an OSQP failure apply the last plan's next increment (else zero)."""
+    def solve(self, chi_err, tau_err_prev, Ad, Bd, P_terminal, tau_offset, drift=None) -> QPResult:
+        """Build (the arguments of `build`) and solve; after an OSQP failure apply the last plan's next
+        increment (else zero)."""
         t0 = time.perf_counter()
-        self.build(chi_err, tau_err_prev, Ad, Bd, P_terminal, tau_offset)
+        self.build(chi_err, tau_err_prev, Ad, Bd, P_terminal, tau_offset, drift)
         t1 = time.perf_counter()
         nu = self.n_du
         ok, info = self.qp_in.solve(self.P_in, self.q_in, self.A_in, self.l_in, self.u_in)

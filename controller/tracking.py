@@ -12,6 +12,13 @@ One `step(t, measured_state)` per controller sample:
 6. the observer records nu and the applied tau (held until the next sample).
 The error input tau_err starts at zero: the first command is tau_R + dtau - compensation.
 
+Wave disturbance model (`ControllerConfig.disturbance_model = "wave"`, beyond the paper): step 3
+is `wave_observer.WaveObserver` (a bias and an oscillator per axis, the wave frequency known or
+frequency-locked), and its forecast replaces the held estimate: the compensation of eq. 29 is
+the forecast mean over this sample, the sway-consistent reference takes the sway forecast of this
+sample, and the MPC gets a compensation per control step and the sway force the reference does
+not balance as a known drift of its error model (`_horizon_terms`).
+
 Measurement-delay compensation (`ControllerConfig.measurement_delay`, d samples > 0): the
 measured state is chi(t - d h). The observer then pairs that measurement with the command
 that acted from that time (the command applied d samples ago, kept in a buffer; zero before
@@ -39,6 +46,7 @@ from .sway_reference import REFERENCE_MODELS, SwayReference
 from .terminal import TerminalCost
 from .transition import Switch, TrackingDifferentiator
 from .vessel import VesselParams, jacobians
+from .wave_observer import WaveObserver
 
 PI_2 = math.pi / 2.0
 # Limits on values that cannot be meant, each with what goes wrong beyond it (issue 11):
@@ -51,65 +59,116 @@ MAX_WEIGHT_RATIO = 1e12  # between any entries of Q and R: beyond it the smaller
 MAX_REFERENCE_SPEED = 100.0  # m/s: no surface vessel is that fast (Table 1's boat: tau_max / d11 = 4 m/s);
 #                              far beyond it the terminal design's Riccati equation fails (1e4 m/s)
 
+DISTURBANCE_MODELS = ("constant", "wave")
+INPUT_UNITS = ("N", "N.m")  # per entry of [tau_u, tau_r]
+STATE_UNITS = ("m", "m", "rad", "m/s", "m/s", "rad/s")  # per entry of [x, y, psi, u, v, r]
+
+
+def _doc(description: str, unit: str | tuple | None = None) -> dict:
+    """Field metadata: what the value does and its unit (one per entry for a tuple); the FMU reads both."""
+    return {"description": description, "unit": unit}
+
 
 @dataclass
 class ControllerConfig:
     """Every tuning value of Table 1 (paper defaults as read in docs/design.md) and the method switches.
 
-    Units: s, N, N.m, m, rad, m/s, rad/s; tuples are per axis ([tau_u, tau_r] or the 6 states).
-    kappa: eq. 21's factor, 1 < kappa < 1/rho(A+BK): checked at the speed floor and at the
-        trajectory's initial speed (at h = 0.1 s the window is kappa < 1.0103 at 0.1 m/s and
-        < 1.04 at 0.5 m/s). Within the window a larger kappa tracks better (Case II RMS
-        error 0.148 m at 1.01, 0.108 m at 1.03 with speed_floor 0.4).
-    speed_floor: reference speed used for the terminal design at low speed (m/s).
-    terminal_refresh_speed/_yaw_rate: move of (u_R, r_R) after which K is redesigned (DARE).
-    slack_weight: penalty w (s^T s + 1^T s) on the soft state-error bounds.
-    osqp_eps (absolute and relative), osqp_max_iter: OSQP tolerances; osqp_scaling: Ruiz
-    equilibration iterations of the QP with state bounds (`mpc.equilibrate`).
-    paper_printed_signs: use the printed (wrong) signs of eq. 11 and 29 (comparison only).
-    measurement_delay: transport delay of the measurements (s) that the controller compensates
-        (module docstring), rounded to whole samples, d = round(measurement_delay / sample_time);
-        0 (the default) = no compensation.
-    reference_model: "paper" (eq. 6 with v_R = 0, Assumption 1) or "sway_consistent" (beyond the
-        paper: the heading from the sway equation of eq. 5 with the observer's tau_dv_hat,
-        `sway_reference`, started once the transition process is over; it needs m22 > m11).
+    Each field's metadata holds what it does and its unit (`_doc`); the controller FMU makes its
+    parameters from them. Tuples are per axis: [tau_u, tau_r], [u, v, r] or the 6 states.
+    kappa: checked at the speed floor and at the trajectory's initial speed (at h = 0.1 s the
+        window is kappa < 1.0103 at 0.1 m/s and < 1.04 at 0.5 m/s). Within the window a larger
+        kappa tracks better (Case II RMS error 0.148 m at 1.01, 0.108 m at 1.03 with speed_floor 0.4).
+    slack_weight: w of the penalty w (s^T s + 1^T s) on the soft state-error bounds.
+    osqp_scaling: `mpc.equilibrate`. measurement_delay: the module docstring,
+        d = round(measurement_delay / sample_time) samples.
+    reference_model "sway_consistent": `sway_reference`, started once the transition process is over.
     """
 
-    params: VesselParams = field(default_factory=VesselParams)
-    sample_time: float = 0.1
-    Np: int = 10
-    Nc: int = 10
-    Q: tuple = (100.0,) * 6
-    R: tuple = (1.0, 1.0)
-    kappa: float = 1.01
-    tau_min: tuple = (-48.0, -48.0)
-    tau_max: tuple = (48.0, 48.0)
-    dtau_min: tuple = (-10.0, -10.0)
-    dtau_max: tuple = (10.0, 10.0)
-    chi_err_min: tuple = (-10.0, -8.0, -PI_2, -2.0, -2.0, -2.0)
-    chi_err_max: tuple = (10.0, 8.0, PI_2, 2.0, 2.0, 2.0)
-    observer_gains: tuple = (3.0, 3.0, 3.0)
-    k_r: float = 0.5
-    switch_distance: float = 1.0
-    use_observer: bool = True
-    use_transition: bool = True
-    use_terminal_cost: bool = True
-    speed_floor: float = 0.1
-    terminal_refresh_speed: float = 0.05
-    terminal_refresh_yaw_rate: float = 0.02
-    slack_weight: float = 1e4
-    osqp_eps: float = 1e-6
-    osqp_scaling: int = 3
-    osqp_max_iter: int = 10000
-    paper_printed_signs: bool = False
-    measurement_delay: float = 0.0
-    reference_model: str = "paper"
+    params: VesselParams = field(default_factory=VesselParams, metadata=_doc(
+        "the controller's model of the vessel (Table 1)"))
+    sample_time: float = field(default=0.1, metadata=_doc(
+        "controller sample period; the command is held between samples", "s"))
+    Np: int = field(default=10, metadata=_doc("prediction horizon N_p in samples (Table 1)"))
+    Nc: int = field(default=10, metadata=_doc("control horizon N_c in samples, <= Np (Table 1)"))
+    Q: tuple = field(default=(100.0,) * 6, metadata=_doc(
+        "state-error weight, diagonal of Q (eq. 24; Table 1: 100 I6)"))
+    R: tuple = field(default=(1.0, 1.0), metadata=_doc("input-increment weight, diagonal of R (eq. 24; Table 1: I)"))
+    kappa: float = field(default=1.01, metadata=_doc(
+        "eq. 21 factor, 1 < kappa < 1/rho(A+BK): 1 < kappa < 1.0103 at 0.1 s with the design at the 0.1 m/s "
+        "speed floor"))
+    tau_min: tuple = field(default=(-48.0, -48.0), metadata=_doc(
+        "lower bound of the applied input (eq. 27; Table 1: -48)", INPUT_UNITS))
+    tau_max: tuple = field(default=(48.0, 48.0), metadata=_doc(
+        "upper bound of the applied input (eq. 27; Table 1: 48)", INPUT_UNITS))
+    dtau_min: tuple = field(default=(-10.0, -10.0), metadata=_doc(
+        "lower bound of the input increment per sample (Table 1: -10)", INPUT_UNITS))
+    dtau_max: tuple = field(default=(10.0, 10.0), metadata=_doc(
+        "upper bound of the input increment per sample (Table 1: 10)", INPUT_UNITS))
+    chi_err_min: tuple = field(default=(-10.0, -8.0, -PI_2, -2.0, -2.0, -2.0), metadata=_doc(
+        "lower soft bound of the state error (Table 1)", STATE_UNITS))
+    chi_err_max: tuple = field(default=(10.0, 8.0, PI_2, 2.0, 2.0, 2.0), metadata=_doc(
+        "upper soft bound of the state error (Table 1)", STATE_UNITS))
+    observer_gains: tuple = field(default=(3.0, 3.0, 3.0), metadata=_doc(
+        "disturbance-observer bandwidth l (eq. 11; Table 1: 3)", ("1/s",) * 3))
+    k_r: float = field(default=0.5, metadata=_doc(
+        "tracking-differentiator acceleration bound k_r of eq. 8 (Table 1: 0.5), > 0", "m/s2"))
+    switch_distance: float = field(default=1.0, metadata=_doc(
+        "distance below which eq. 9 switches to the true reference (latched)", "m"))
+    use_observer: bool = field(default=True, metadata=_doc(
+        "compensate the observed disturbance (false: Method I)"))
+    use_transition: bool = field(default=True, metadata=_doc(
+        "arrange the transition process, eq. 7-9 (false: Method II)"))
+    use_terminal_cost: bool = field(default=True, metadata=_doc(
+        "quasi-infinite terminal cost, eq. 21 (false: Method III)"))
+    speed_floor: float = field(default=0.1, metadata=_doc(
+        "lowest reference speed used for the terminal-cost design", "m/s"))
+    terminal_refresh_speed: float = field(default=0.05, metadata=_doc(
+        "reference-speed move after which the LQR gain K is redesigned", "m/s"))
+    terminal_refresh_yaw_rate: float = field(default=0.02, metadata=_doc(
+        "reference-yaw-rate move after which K is redesigned", "rad/s"))
+    slack_weight: float = field(default=1e4, metadata=_doc(
+        "penalty on the slack of the soft state-error bounds"))
+    osqp_eps: float = field(default=1e-6, metadata=_doc("OSQP absolute and relative tolerance"))
+    osqp_scaling: int = field(default=3, metadata=_doc(
+        "Ruiz equilibration iterations of the full QP, the one with the soft state bounds (0: none; the "
+        "input-only QP is only cost-scaled)"))
+    osqp_max_iter: int = field(default=10000, metadata=_doc("OSQP iteration limit per sample"))
+    paper_printed_signs: bool = field(default=False, metadata=_doc(
+        "use the printed (wrong) signs of eq. 11 and 29, for comparison only"))
+    measurement_delay: float = field(default=0.0, metadata=_doc(
+        "transport delay of the measurements that the controller compensates, rounded to whole samples "
+        "(0: none)", "s"))
+    reference_model: str = field(default="paper", metadata=_doc(
+        "paper: eq. 6 with v_R = 0 (Assumption 1) | sway_consistent (beyond the paper): heading from the sway "
+        "equation of eq. 5 with the observer's tau_dv_hat, needs m22 > m11"))
+    disturbance_model: str = field(default="constant", metadata=_doc(
+        "constant: the paper's observer (eq. 11), its estimate held over the horizon | wave (beyond the paper): "
+        "a bias and an oscillator at the wave frequency per axis, forecast over the horizon and in eq. 29"))
+    wave_frequency: float = field(default=0.2, metadata=_doc(
+        "wave model: the wave frequency omega, known (wave_frequency_gain = 0) or the frequency lock's first "
+        "guess", "rad/s"))
+    wave_frequency_gain: float = field(default=0.5, metadata=_doc(
+        "wave model: frequency-lock gain kappa, omega_dot = kappa omega (w - omega) on average (error time "
+        "constant 1/(kappa omega)); 0: omega fixed at wave_frequency"))
+    wave_frequency_min: float = field(default=0.02, metadata=_doc(
+        "wave model: lowest frequency the lock may reach", "rad/s"))
+    wave_frequency_max: float = field(default=1.0, metadata=_doc(
+        "wave model: highest frequency the lock may reach, < pi / (2 sample_time)", "rad/s"))
+    wave_bandwidth: tuple = field(default=(2.0, 2.0, 2.0), metadata=_doc(
+        "wave model: bandwidth l of the main observer's bias pole", ("1/s",) * 3))
+    wave_oscillator_ratio: float = field(default=3.0, metadata=_doc(
+        "wave model: the main observer's two oscillator poles at this multiple of omega (at most l / 3), "
+        "1/s per rad/s"))
+    wave_lock_ratio: float = field(default=1.5, metadata=_doc(
+        "wave model: the narrow-band observer's poles (forecast, frequency lock) at this multiple of omega, "
+        "1/s per rad/s"))
 
     def __post_init__(self):
         if not isinstance(self.params, VesselParams):
             raise TypeError(f"params = {self.params!r}: must be a VesselParams")
         for name, n in (("Q", 6), ("R", 2), ("tau_min", 2), ("tau_max", 2), ("dtau_min", 2),
-                        ("dtau_max", 2), ("chi_err_min", 6), ("chi_err_max", 6), ("observer_gains", 3)):
+                        ("dtau_max", 2), ("chi_err_min", 6), ("chi_err_max", 6), ("observer_gains", 3),
+                        ("wave_bandwidth", 3)):
             value = tuple(float(v) for v in np.ravel(getattr(self, name)))
             if len(value) != n or not all(math.isfinite(v) for v in value):
                 raise ValueError(f"{name} = {getattr(self, name)!r}: must hold {n} finite numbers")
@@ -156,10 +215,32 @@ class ControllerConfig:
             raise ValueError(f"Q = {self.Q}, R = {self.R}: the weights span {max(weights) / min(weights):.3g}, beyond "
                              f"the limit of {MAX_WEIGHT_RATIO:g} (the smaller ones vanish against the larger in eq. "
                              "21's Riccati equation); bring them within a factor 1e12 of one another")
+        self._check_wave_model()
         for lo, hi in (("tau_min", "tau_max"), ("dtau_min", "dtau_max"), ("chi_err_min", "chi_err_max")):
             a, b = getattr(self, lo), getattr(self, hi)
             if not all(x < 0 < y for x, y in zip(a, b)):
                 raise ValueError(f"{lo} = {a}, {hi} = {b}: need {lo} < 0 < {hi} in every entry")
+
+    def _check_wave_model(self) -> None:
+        """The disturbance_model and wave_* fields (ValueError naming the field and the fix)."""
+        if self.disturbance_model not in DISTURBANCE_MODELS:
+            raise ValueError(f"disturbance_model = {self.disturbance_model!r} is unknown; use one of "
+                             f"{', '.join(DISTURBANCE_MODELS)}")
+        w_min, w_max, nyquist = self.wave_frequency_min, self.wave_frequency_max, math.pi / (2.0 * self.sample_time)
+        if not (0.0 < w_min < w_max < nyquist):
+            raise ValueError(f"wave_frequency_min = {w_min!r}, wave_frequency_max = {w_max!r}: need "
+                             f"0 < min < max < pi / (2 sample_time) = {nyquist:.4g} rad/s")
+        if not (w_min <= self.wave_frequency <= w_max):
+            raise ValueError(f"wave_frequency = {self.wave_frequency!r}: must lie in [wave_frequency_min, "
+                             f"wave_frequency_max] = [{w_min}, {w_max}] rad/s")
+        if not (math.isfinite(self.wave_frequency_gain) and self.wave_frequency_gain >= 0):
+            raise ValueError(f"wave_frequency_gain = {self.wave_frequency_gain!r}: must be a finite number >= 0 "
+                             "(0: the frequency fixed at wave_frequency)")
+        for name in ("wave_oscillator_ratio", "wave_lock_ratio"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
+                raise ValueError(f"{name} = {getattr(self, name)!r}: must be a finite number > 0")
+        if any(v <= 0 for v in self.wave_bandwidth):
+            raise ValueError(f"wave_bandwidth = {self.wave_bandwidth}: all entries must be > 0")
 
     @property
     def delay_samples(self) -> int:
@@ -180,6 +261,8 @@ PRESETS = {
     "method_I": {"use_observer": False},
     "method_II": {"use_transition": False},
     "method_III": {"use_terminal_cost": False},
+    # beyond the paper: the best configuration this project offers (README, "Beyond the paper")
+    "best": {"reference_model": "sway_consistent", "disturbance_model": "wave"},
 }
 
 
@@ -201,7 +284,8 @@ class ControlOutput:
     qp_status: 0 = solved, else OSQP's status value (2 = solved inaccurate, solution used;
     others: the fallback increment was applied); solve_time: OSQP wall time (s);
     state_bounds_active: the soft state-error bounds bound (the full QP was solved);
-    timing: wall times (s) of the parts of the step.
+    timing: wall times (s) of the parts of the step;
+    wave_frequency: the wave model's frequency omega (rad/s) after this sample (0: constant model).
     """
 
     tau: np.ndarray
@@ -212,6 +296,7 @@ class ControlOutput:
     solve_time: float
     state_bounds_active: bool = False
     timing: dict = field(default_factory=dict)
+    wave_frequency: float = 0.0
 
 
 def _finite_vector(value, n: int, name: str) -> np.ndarray:
@@ -242,7 +327,13 @@ class TrackingController:
         h = c.sample_time
         self.td = TrackingDifferentiator(chi0[:2], c.k_r, h) if c.use_transition else None
         self.switch = Switch(c.switch_distance)
-        self.observer = DisturbanceObserver(c.params, c.observer_gains, h, chi0[3:], c.paper_printed_signs)
+        if c.disturbance_model == "wave":
+            self.observer = WaveObserver(c.params, c.wave_bandwidth, h, c.wave_frequency, c.wave_frequency_gain,
+                                         (c.wave_frequency_min, c.wave_frequency_max), c.paper_printed_signs,
+                                         c.wave_oscillator_ratio, c.wave_lock_ratio)
+        else:
+            self.observer = DisturbanceObserver(c.params, c.observer_gains, h, chi0[3:], c.paper_printed_signs)
+        self.forecasting = c.disturbance_model == "wave" and c.use_observer
         self.compensation_sign = 1.0 if c.paper_printed_signs else -1.0
         self.terminal = (TerminalCost(c.params, h, c.Q, c.R, c.kappa, c.speed_floor,
                                       c.terminal_refresh_speed, c.terminal_refresh_yaw_rate)
@@ -269,6 +360,24 @@ class TrackingController:
             return derivs
         return np.vstack([self.td.step(derivs[0]), np.zeros((1, 2))])
 
+    def _horizon_terms(self, ahead: np.ndarray, tau_R: np.ndarray, balanced_v: float
+                       ) -> tuple[np.ndarray, np.ndarray]:
+        """The MPC's input offsets (Nc, 2) and drift (Np, 6) from the wave model's forecast `ahead` (>= Np, 3).
+
+        At step i of the horizon the compensation of eq. 29 will be the forecast over that step,
+        offset_i = tau_R - [ahead_u, ahead_r]_i, so the forecast cancels in surge and yaw. The sway
+        force, which no actuator cancels, drives the error model (Euler, as eq. 15) by what the
+        reference, held over the horizon (eq. 20), does not balance:
+        drift_i = h [0, 0, 0, 0, (ahead_v,i - balanced_v) / m22, 0], balanced_v the sway force the
+        reference was computed with (0 for the paper's, v_R = 0; this sample's forecast for the
+        sway-consistent one).
+        """
+        c = self.config
+        offsets = tau_R + self.compensation_sign * ahead[:c.Nc, [0, 2]]
+        drift = np.zeros((c.Np, 6))
+        drift[:, 4] = c.sample_time / c.params.m22 * (ahead[:c.Np, 1] - balanced_v)
+        return offsets, drift
+
     def step(self, t: float, measured_state) -> ControlOutput:
         """Command for the sample at time t (s) from the measured state (6,)."""
         t_start = time.perf_counter()
@@ -278,30 +387,38 @@ class TrackingController:
         c = self.config
         nu = chi[3:]
         tau_d_hat = self.observer.estimate(nu)
-        delayed = len(self.applied) > 0
-        if delayed:  # the measurement is d samples old: pair it with the command then, predict to now
+        d = len(self.applied)
+        # the wave model's forecast: mean disturbance over each sample from the estimate's (d samples old) on
+        forecast = self.observer.forecast(d + c.Np) if self.forecasting else None
+        disturbance = tau_d_hat if c.use_observer else np.zeros(3)  # over this sample (held: the paper)
+        if forecast is not None:
+            disturbance = forecast[d]
+        if d:  # the measurement is d samples old: pair it with the command then, predict to now
             self.observer.hold(nu, np.array([self.applied[0, 0], 0.0, self.applied[0, 1]]))
-            chi = predict(chi, self.applied, tau_d_hat if c.use_observer else np.zeros(3), c.params,
+            chi = predict(chi, self.applied, disturbance if forecast is None else forecast[:d], c.params,
                           c.sample_time)
         derivs = self._reference_derivatives(t, chi[:2])
         if self.sway is None:
             chi_R, tau_R = reference(derivs, c.params, self.heading)
         else:
-            chi_R, tau_R = self.sway.reference(derivs, tau_d_hat[1] if c.use_observer else 0.0, self.heading,
+            chi_R, tau_R = self.sway.reference(derivs, disturbance[1], self.heading,
                                                hold=not (self.td is None or self.switch.latched))
         self.heading = float(chi_R[2])
-        compensation = tau_d_hat[[0, 2]] if c.use_observer else np.zeros(2)
-        offset = tau_R + self.compensation_sign * compensation  # applied tau = offset + tau_err
+        offset = tau_R + self.compensation_sign * disturbance[[0, 2]]  # applied tau = offset + tau_err
         err = chi - chi_R
         err[2] = wrap_angle(err[2])
         A, B = jacobians(chi_R, tau_R, c.params)
         Ad, Bd = discretise(A, B, c.sample_time)
         P = None if self.terminal is None else self.terminal.weight(chi_R[3], chi_R[5], chi_R[2])
         t_lin = time.perf_counter()
-        qp = self.mpc.solve(err, self.tau_err, Ad, Bd, P, offset)
+        if forecast is None:
+            qp = self.mpc.solve(err, self.tau_err, Ad, Bd, P, offset)
+        else:
+            balanced_v = 0.0 if self.sway is None else disturbance[1]
+            qp = self.mpc.solve(err, self.tau_err, Ad, Bd, P, *self._horizon_terms(forecast[d:], tau_R, balanced_v))
         tau = np.minimum(np.maximum(offset + self.tau_err + qp.du0, self.tau_min), self.tau_max)  # = np.clip, faster
         self.tau_err = tau - offset
-        if delayed:
+        if d:
             self.applied = np.vstack([self.applied[1:], tau])
         else:
             self.observer.hold(nu, np.array([tau[0], 0.0, tau[1]]))
@@ -310,7 +427,7 @@ class TrackingController:
         timing = {"linearisation_terminal": t_lin - t_start, "qp_build": qp.build_time,
                   "qp_solve": qp.solve_time, "total": time.perf_counter() - t_start}
         return ControlOutput(tau, chi_R, tau_d_hat, qp.status, qp.status_text, qp.solve_time,
-                             qp.state_bounds_active, timing)
+                             qp.state_bounds_active, timing, getattr(self.observer, "omega", 0.0))
 
     def get_state(self) -> dict:
         """The whole internal state as plain picklable data (numpy arrays, floats, bools)."""

@@ -58,6 +58,30 @@ def closed_loop(p, c, t0, steps, h, record=None):
     return np.array(rows)
 
 
+def test_best_method_runs_the_wave_model_and_reports_its_frequency(fmus):
+    """method = best with a wrong frequency guess: the FMU = the library, wave_frequency_hat = its omega."""
+    p, c = plant(fmus), controller(fmus)
+    try:
+        p.initialize(x0=-1.0, **CASE1_DISTURBANCE)
+        c.initialize(method="best", wave_frequency=0.1)
+        x0 = np.array(p.get(*STATE))
+        rows, omegas = [], []
+        for k in range(250):  # 25 s: the frequency lock runs from 22.5 s on
+            rows.append(closed_loop(p, c, k * 0.1, 1, 0.1)[0])
+            omegas.append(c.get("wave_frequency_hat")[0])
+    finally:
+        p.close()
+        c.close()
+    rows = np.array(rows)
+    direct = TrackingController(trajectory.line(0.6, 0.3, 4.0), preset("best", wave_frequency=0.1), x0, 0.0)
+    states = np.vstack([x0, rows[:-1, -6:]])
+    for k, measured in enumerate(states):
+        out = direct.step(k * 0.1, measured)
+        np.testing.assert_array_equal(rows[k, :2], out.tau)
+        assert omegas[k] == out.wave_frequency
+    assert omegas[0] == 0.1 and omegas[-1] != 0.1  # the lock has moved the guess
+
+
 def test_fmpy_validate_reports_no_problem(fmus):
     assert validate_fmu(str(fmus["USVController"][0])) == []
 
@@ -69,7 +93,7 @@ def test_contract_and_every_tuning_value_are_parameters_with_library_defaults(fm
         for name in STATE:
             assert v[name].causality == "input" and v[name].unit == {"psi": "rad", "r": "rad/s"}.get(
                 name, "m" if name in "xy" else "m/s")
-        for name in OUTPUTS + ["solver_status", "solve_time"]:
+        for name in OUTPUTS + ["solver_status", "solve_time", "wave_frequency_hat"]:
             assert v[name].causality == "output" and v[name].description
         assert v["solver_status"].type == "Integer" and v["tau_r"].unit == "N.m"
         assert v["method"].start == "proposed" and v["trajectory_kind"].start == "line"
@@ -79,18 +103,21 @@ def test_contract_and_every_tuning_value_are_parameters_with_library_defaults(fm
         defaults = ControllerConfig()
         for f in dataclasses.fields(ControllerConfig):
             value = getattr(defaults, f.name)
+            unit = f.metadata["unit"]
             if f.name == "params":
-                expected = {n.name: getattr(value, n.name) for n in dataclasses.fields(value)}
+                expected = {n.name: (getattr(value, n.name), n.metadata["unit"]) for n in dataclasses.fields(value)}
             elif isinstance(value, tuple):
                 axes = {6: STATE, 3: ["u", "v", "r"], 2: ["u", "r"]}[len(value)]
-                expected = {f"{f.name}_{a}": x for a, x in zip(axes, value)}
+                units = unit if isinstance(unit, tuple) else (unit,) * len(value)
+                expected = {f"{f.name}_{a}": (x, u) for a, x, u in zip(axes, value, units)}
             else:
-                expected = {f.name: value}
-            for name, x in expected.items():
+                expected = {f.name: (value, unit)}
+            for name, (x, unit) in expected.items():
                 var = v[name]
                 assert var.causality == "parameter" and var.description, name
                 start = var.start == "true" if var.type == "Boolean" else type(x)(var.start)
                 assert start == x, (name, var.start, x)
+                assert var.type != "Real" or var.unit == unit, (name, var.unit, unit)  # from the field's metadata
     finally:
         c.close()
 
