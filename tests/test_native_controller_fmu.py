@@ -192,6 +192,9 @@ def test_a_communication_step_longer_than_the_sample_time_is_a_discard_with_the_
 @pytest.mark.parametrize("parameters, message", [
     ({"kappa": 1.05}, "invalid parameter: kappa = 1.05: eq. 21 has no positive-definite solution"),
     ({"method": "method_IV"}, "invalid parameter: method = 'method_IV' is unknown"),
+    ({"method": "best"}, "method = 'best' sets disturbance_model = 'wave', which the native controller does not "
+                         "implement yet; use the Python controller FMU"),
+    ({"disturbance_model": "wave"}, "parameter disturbance_model is not implemented by the native controller"),
     ({"Np": 5, "Nc": 8}, "invalid parameter: Nc = 8 > Np = 5"),
     ({"trajectory_kind": "waypoints", "trajectory_file": "no/such.csv"}, "trajectory_file = 'no/such.csv' cannot be read"),
 ])

@@ -273,6 +273,13 @@ usvc_controller *usvc_create(const usvc_parameters *params, const double chi0[6]
                  "default or use the Python controller FMU", unimplemented->name);
         goto fail;
     }
+    for (size_t m = 0; m < usvc_n_unsupported_methods; m++)
+        if (p->method && strcmp(p->method, usvc_unsupported_methods[m].method) == 0) {
+            snprintf(message, size, "method = '%s' sets %s, which the native controller does not implement yet; "
+                     "use the Python controller FMU (build/fmus/USVController.fmu) for it", p->method,
+                     usvc_unsupported_methods[m].settings);
+            goto fail;
+        }
     if (apply_preset(p) != 0) {
         char methods[256] = "";
         for (int m = 0; m < USVC_N_METHODS; m++) {
