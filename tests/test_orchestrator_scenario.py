@@ -52,7 +52,7 @@ def test_shipped_scenarios_load_with_the_paper_values():
     c1 = load_scenario(REPO / "scenarios" / "case1_line.toml")
     c2 = load_scenario(REPO / "scenarios" / "case2_sine.toml")
     for sc in (c1, c2):
-        assert list(sc.variants) == ["proposed", "method_I", "method_II", "method_III", "proposed_sway",
+        assert list(sc.variants) == ["proposed", "method_I", "method_II", "method_III", "proposed_sway", "best",
                                      "native_fmi2", "native_fmi3", "native_me_fmi2", "native_me_fmi3"]
         assert [s.name for s in sc.fmus] == ["controller", "plant"]
         plant = sc.instance("plant").parameters

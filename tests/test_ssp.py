@@ -131,8 +131,12 @@ def test_every_shipped_scenario_exports_and_names_what_it_left_out(tmp_path, cap
     left = [n for n in result.notes if n.startswith("left out")]
     assert len(left) == bool(sc.hil.links) + bool(sc.hil.events) + (sc.hil.realtime != type(sc.hil.realtime)())
     if sc.hil.links:
+        assert left[0].startswith("left out: [[links]] on ") and "SSP has no delays, noise or dropouts" in left[0]
+    if scenario == "case2_hil.toml":
         assert "[[links]] on controller.x, controller.y" in left[0] and "seed 2022" in left[0]
     if sc.hil.events:
+        assert any(n.startswith("left out: [[events]] ") for n in left)
+    if scenario == "case2_hil.toml":
         assert any("[[events]] scale plant.tau_u at 60 s" in n for n in left)
 
 
