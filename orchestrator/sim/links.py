@@ -1,17 +1,8 @@
 """Link impairments on connections: transport delay, jitter, dropouts, sensor noise, quantisation.
 
-A scenario describes them in `[[links]]` tables (format: orchestrator/spec/hil.py), each
-naming the connections it acts on by their target input (an input has exactly one source,
-so the name is unique):
-
-    seed = 7                                  # every random draw comes from this seed
-    [[links]]
-    to = ["controller.x", "controller.y"]     # target inputs "instance.variable", a string or a list
-    delay = 0.2        # s, transport delay, rounded to whole communication steps (the notes say so)
-    jitter = 0.1       # s, largest random extra delay: uniform whole steps in [0, round(jitter / h)]
-    dropout = 0.05     # probability that a sample is lost; the receiver holds the last value
-    noise_std = 0.05   # standard deviation of additive Gaussian sensor noise (unit of the signal)
-    quantum = 0.01     # quantisation step (unit of the signal); 0 = none
+A scenario describes them in `[[links]]` tables (the format and an example: orchestrator/spec/hil.py),
+each naming the connections it acts on by their target input (an input has exactly one source,
+so the name is unique).
 
 Signal path of the sample a source sends at communication step k (its output at t_k): add
 noise, quantise (round to the nearest multiple of `quantum`), lose it with probability
