@@ -432,7 +432,8 @@ class Instance:
     interface: CO_SIMULATION or MODEL_EXCHANGE (None: `default_interface`);
     relative_tolerance: the tolerance of the CVode integration of a model-exchange
     instance (None: DEFAULT_RELATIVE_TOLERANCE), also passed to the FMU when the experiment
-    is set up (for a co-simulation instance only if given). `slave` is the fmpy FMU object
+    is set up (for a co-simulation instance only if given); logging_on: instantiate's
+    loggingOn (the FMU's debug logging). `slave` is the fmpy FMU object
     (FMU2Slave, FMU2Model, FMU3Slave or FMU3Model, guarded). Numeric outputs are cached in
     `outputs` (order of `output_names`) by `read_outputs`; connections and observers read
     that cache. A failed instantiation raises FMUError with the FMU's log.
@@ -440,7 +441,7 @@ class Instance:
 
     def __init__(self, fmu: str | Path, name: str, unzip_dir: str | None = None, *,
                  description: ModelDescription | None = None, log_size: int | None = None,
-                 interface: str | None = None, relative_tolerance: float | None = None):
+                 interface: str | None = None, relative_tolerance: float | None = None, logging_on: bool = True):
         self.name = name
         self.path = Path(fmu)
         self.md = description if description is not None else model_description(self.path)
@@ -463,7 +464,7 @@ class Instance:
         _logs[self._key] = self.messages
         try:
             if self.fmi3:
-                self.slave.instantiate(loggingOn=True, logMessage=self._log_fmi3)
+                self.slave.instantiate(loggingOn=logging_on, logMessage=self._log_fmi3)
             else:
                 self._callbacks = fmi2CallbackFunctions()
                 self._callbacks.logger = _LOGGER
@@ -471,7 +472,7 @@ class Instance:
                 self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
                 self._callbacks.componentEnvironment = self._key
                 addLoggerProxy(byref(self._callbacks))
-                self.slave.instantiate(callbacks=self._callbacks, loggingOn=True)
+                self.slave.instantiate(callbacks=self._callbacks, loggingOn=logging_on)
         except Exception as exc:  # fmpy raises a bare Exception when instantiation returns NULL
             _logs.pop(self._key, None)
             raise FMUError(f"FMU instance {name!r} ({self.path.name}) failed to instantiate ({exc}); "

@@ -12,13 +12,9 @@ from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
 from scipy.integrate import solve_ivp
 
+from fmu_support import BUILD, CASE1_DISTURBANCE, STATE, run_plant
 from fmus.build import ensure_built
 from orchestrator.fmi import Instance
-
-BUILD = Path(__file__).resolve().parents[1] / "build" / "fmus"
-STATE = ["x", "y", "psi", "u", "v", "r"]
-CASE1_DISTURBANCE = dict(dist_u_bias=5.0, dist_u_amp=5.0, dist_u_omega=0.2, dist_v_bias=1.0, dist_v_amp=1.0,
-                         dist_v_omega=0.2, dist_r_bias=5.0, dist_r_amp=5.0, dist_r_omega=0.2)
 
 
 @pytest.fixture(scope="module")
@@ -43,18 +39,6 @@ def reference_rhs(t, chi, tau, m=(25.8, 33.8, 2.76), d=(12.0, 17.0, 0.5), dist=C
     nu = np.array([u, v, r])
     nu_dot = np.linalg.solve(M, np.array([tau[0], 0.0, tau[1]]) + tau_d - C @ nu - D @ nu)
     return np.concatenate([J @ nu, nu_dot])
-
-
-def run_plant(fmu, unzip_dir, h, T, tau=(10.0, 1.0), name="plant", **params):
-    p = Instance(fmu, name, unzip_dir)
-    try:
-        p.initialize(**params)
-        p.set(tau_u=tau[0], tau_r=tau[1])
-        for k in range(int(round(T / h))):
-            p.step(k * h, h)
-        return np.array(p.get(*STATE))
-    finally:
-        p.close()
 
 
 def test_fmpy_validate_reports_no_problem(plant_fmu):
@@ -87,9 +71,9 @@ def test_every_contract_variable_has_causality_unit_and_description(plant_fmu, u
 
 # 0.25 s is cut into 3 substeps of 1/12 s, 1 s into 10 (the integrator's longest substep is 0.1 s)
 @pytest.mark.parametrize("h", [0.01, 0.1, 0.25, 0.5, 1.0])
-def test_state_after_10s_matches_solve_ivp_for_any_step(plant_fmu, unzipped, h):
+def test_state_after_10s_matches_solve_ivp_for_any_step(plant_fmu, h):
     x0 = [-1.0, 0.0, 0.0, 0.0, 0.0, 0.0]
-    got = run_plant(plant_fmu, unzipped, h, 10.0, x0=-1.0, **CASE1_DISTURBANCE)
+    got = run_plant(plant_fmu, h, 10.0, x0=-1.0, **CASE1_DISTURBANCE)
     ref = solve_ivp(reference_rhs, (0.0, 10.0), x0, args=((10.0, 1.0),), method="DOP853", rtol=1e-10, atol=1e-12)
     assert np.max(np.abs(got - ref.y[:, -1])) < 1e-6
 
@@ -107,14 +91,14 @@ def test_a_step_one_rounding_error_longer_than_0_1_s_is_still_one_substep(plant_
         got = np.array(p.get(*STATE))
     finally:
         p.close()
-    exact_steps = run_plant(plant_fmu, unzipped, 0.1, 3.0, x0=-1.0, **CASE1_DISTURBANCE)
+    exact_steps = run_plant(plant_fmu, 0.1, 3.0, x0=-1.0, **CASE1_DISTURBANCE)
     np.testing.assert_allclose(got, exact_steps, rtol=0, atol=1e-13)
 
 
-def test_fast_yaw_time_constant_halves_the_substep_and_keeps_the_accuracy(plant_fmu, unzipped):
+def test_fast_yaw_time_constant_halves_the_substep_and_keeps_the_accuracy(plant_fmu):
     # m33 / d33 = 2 ms: a 0.1 s extrapolation does not converge, the substep is halved until it does
     x0 = [-1.0, 0.0, 0.0, 0.0, 0.0, 0.0]
-    got = run_plant(plant_fmu, unzipped, 0.1, 2.0, x0=-1.0, m33=0.01, d33=5.0, **CASE1_DISTURBANCE)
+    got = run_plant(plant_fmu, 0.1, 2.0, x0=-1.0, m33=0.01, d33=5.0, **CASE1_DISTURBANCE)
     ref = solve_ivp(reference_rhs, (0.0, 2.0), x0, args=((10.0, 1.0), (25.8, 33.8, 0.01), (12.0, 17.0, 5.0)),
                     method="DOP853", rtol=1e-10, atol=1e-12)
     assert np.max(np.abs(got - ref.y[:, -1])) < 1e-6
@@ -141,11 +125,11 @@ def test_plant_module_loads_neither_scipy_nor_numpy():
     assert out.strip() == "[]"
 
 
-def test_inputs_saturate_at_tau_max(plant_fmu, unzipped):
-    limited = run_plant(plant_fmu, unzipped, 0.1, 3.0, tau=(48.0, -48.0))
-    commanded = run_plant(plant_fmu, unzipped, 0.1, 3.0, tau=(500.0, -90.0))
-    lower_limit = run_plant(plant_fmu, unzipped, 0.1, 3.0, tau=(20.0, -10.0), tau_u_max=20.0, tau_r_max=10.0)
-    over_lower = run_plant(plant_fmu, unzipped, 0.1, 3.0, tau=(48.0, -48.0), tau_u_max=20.0, tau_r_max=10.0)
+def test_inputs_saturate_at_tau_max(plant_fmu):
+    limited = run_plant(plant_fmu, 0.1, 3.0, tau=(48.0, -48.0))
+    commanded = run_plant(plant_fmu, 0.1, 3.0, tau=(500.0, -90.0))
+    lower_limit = run_plant(plant_fmu, 0.1, 3.0, tau=(20.0, -10.0), tau_u_max=20.0, tau_r_max=10.0)
+    over_lower = run_plant(plant_fmu, 0.1, 3.0, tau=(48.0, -48.0), tau_u_max=20.0, tau_r_max=10.0)
     np.testing.assert_array_equal(commanded, limited)
     np.testing.assert_array_equal(over_lower, lower_limit)
     assert not np.allclose(limited, lower_limit)
@@ -165,8 +149,8 @@ def test_disturbance_output_is_ground_truth_now(plant_fmu, unzipped):
 
 
 def test_two_instances_are_independent_and_instantiation_repeats(plant_fmu, unzipped):
-    solo_a = run_plant(plant_fmu, unzipped, 0.1, 2.0, tau=(10.0, 1.0))
-    solo_b = run_plant(plant_fmu, unzipped, 0.1, 2.0, tau=(-5.0, 2.0), m11=40.0)
+    solo_a = run_plant(plant_fmu, 0.1, 2.0, tau=(10.0, 1.0))
+    solo_b = run_plant(plant_fmu, 0.1, 2.0, tau=(-5.0, 2.0), m11=40.0)
     a, b = Instance(plant_fmu, "vessel_a", unzipped), Instance(plant_fmu, "vessel_b", unzipped)
     try:
         a.initialize()
@@ -248,7 +232,7 @@ def test_invalid_parameter_fails_initialisation_and_host_survives(plant_fmu, unz
     p.close()
     assert not p.slave.fatal
     # the process is intact: a fresh instance runs normally
-    assert np.all(np.isfinite(run_plant(plant_fmu, unzipped, 0.1, 1.0)))
+    assert np.all(np.isfinite(run_plant(plant_fmu, 0.1, 1.0)))
 
 
 def test_outputs_follow_the_initial_state_parameters_during_initialisation(plant_fmu, unzipped):

@@ -12,10 +12,12 @@ import numpy as np
 import pytest
 from fmpy import extract, read_model_description
 from fmpy.validation import validate_fmu
-from native_fmu import FMICallException, NativeInstance
+from fmu_support import errors
+from fmpy.fmi1 import FMICallException
 
 from fmus.build import ensure_built as ensure_python_built
 from fmus.native_build import ensure_built, platform_directory
+from orchestrator.fmi import Instance
 from orchestrator.runner import run_scenario
 from orchestrator.spec.scenario import load_scenario
 
@@ -36,8 +38,8 @@ def fmus() -> dict[tuple[str, int], Path]:
     return ensure_built(BUILD / "native", ["USVController", "USVPlant"])
 
 
-def controller(fmus, version=2, name="controller", **parameters) -> NativeInstance:
-    c = NativeInstance(fmus["USVController", version], name=name)
+def controller(fmus, version=2, name="controller", **parameters) -> Instance:
+    c = Instance(fmus["USVController", version], name)
     c.initialize(**parameters)
     return c
 
@@ -46,7 +48,7 @@ def closed_loop(fmus, version, steps, parameters, h=0.1, name="c"):
     """The native controller with the native plant (Case I/II disturbance), Gauss-Seidel as the
     master (controller first): the commands of every step (steps, 2)."""
     c = controller(fmus, version, f"{name}_controller", **parameters)
-    p = NativeInstance(fmus["USVPlant", version], name=f"{name}_plant")
+    p = Instance(fmus["USVPlant", version], f"{name}_plant")
     p.initialize(**DISTURBANCE)
     try:
         commands = []
@@ -143,7 +145,7 @@ def test_closed_loop_through_fmpy_gives_the_python_controllers_metrics(fmus, cas
 def test_two_instances_side_by_side_give_their_solo_results(fmus, version):
     solo = [closed_loop(fmus, version, 60, LINE, name="a"), closed_loop(fmus, version, 60, SINE, name="b")]
     a, b = controller(fmus, version, "a", **LINE), controller(fmus, version, "b", **SINE)
-    plants = [NativeInstance(fmus["USVPlant", version], name=n) for n in ("pa", "pb")]
+    plants = [Instance(fmus["USVPlant", version], n) for n in ("pa", "pb")]
     try:
         for p in plants:
             p.initialize(**DISTURBANCE)
@@ -199,13 +201,13 @@ def test_a_communication_step_longer_than_the_sample_time_is_a_discard_with_the_
     ({"trajectory_kind": "waypoints", "trajectory_file": "no/such.csv"}, "trajectory_file = 'no/such.csv' cannot be read"),
 ])
 def test_an_invalid_parameter_fails_initialisation_naming_it(fmus, parameters, message):
-    c = NativeInstance(fmus["USVController", 2])
+    c = Instance(fmus["USVController", 2], "controller")
     try:
         with pytest.raises(FMICallException):
             c.initialize(**{**SINE, **parameters})
-        assert any(message in m for m in c.errors()), c.errors()
+        assert any(message in m for m in errors(c)), errors(c)
     finally:
-        c.close()
+        c.free()  # no fmiTerminate in this state
 
 
 def test_a_fixed_parameter_set_after_initialisation_is_rejected(fmus):
@@ -238,7 +240,7 @@ def test_an_unsolved_qp_is_a_warning_naming_its_status_and_the_fallback(fmus):
 def test_a_restored_state_continues_exactly_also_in_another_instance(fmus, version):
     c = controller(fmus, version, **SINE)
     other = controller(fmus, version, "other", **SINE)
-    fresh = NativeInstance(fmus["USVController", version], name="fresh")  # not initialised yet
+    fresh = Instance(fmus["USVController", version], "fresh")  # not initialised yet
     measured = [(-1.0 + 0.05 * k, 0.1 * k, 0.01 * k, 0.02 * k, 0.0, 0.001 * k) for k in range(40)]
     try:
         def run(q, ks):
@@ -250,11 +252,11 @@ def test_a_restored_state_continues_exactly_also_in_another_instance(fmus, versi
             return out
 
         run(c, range(20))
-        data = c.fmu.serializeFMUState(c.fmu.getFMUState())
+        data = c.slave.serializeFMUState(c.slave.getFMUState())
         first = run(c, range(20, 40))
         deserialize = "deserializeFMUState" if version == 3 else "deSerializeFMUstate"
         for q in (c, other, fresh):
-            q.fmu.setFMUState(getattr(q.fmu, deserialize)(data))
+            q.slave.setFMUState(getattr(q.slave, deserialize)(data))
             assert run(q, range(20, 40)) == first
     finally:
         for q in (c, other, fresh):
@@ -267,10 +269,10 @@ def test_a_state_of_an_instance_with_other_parameters_or_damaged_is_refused(fmus
     try:
         c.set(x=-1.0)
         c.step(0.0, 0.1)
-        good = c.fmu.serializeFMUstate(c.fmu.getFMUstate())
+        good = c.slave.serializeFMUstate(c.slave.getFMUstate())
         with pytest.raises(FMICallException):
-            other.fmu.setFMUstate(other.fmu.deSerializeFMUstate(good))
-        assert any("restore a state saved by an instance with the same parameters" in m for m in other.errors())
+            other.slave.setFMUstate(other.slave.deSerializeFMUstate(good))
+        assert any("restore a state saved by an instance with the same parameters" in m for m in errors(other))
         assert other.get("kappa") == [1.005]  # unchanged
         import struct
         import zlib
@@ -278,8 +280,8 @@ def test_a_state_of_an_instance_with_other_parameters_or_damaged_is_refused(fmus
         damaged[-12:-4] = struct.pack("<d", float("inf"))  # the controller state's last value
         damaged[-4:] = struct.pack("<I", zlib.crc32(bytes(damaged[:-4])))
         with pytest.raises(FMICallException):
-            c.fmu.setFMUstate(c.fmu.deSerializeFMUstate(bytes(damaged)))
-        assert any("the controller state holds an invalid" in m for m in c.errors()), c.errors()
+            c.slave.setFMUstate(c.slave.deSerializeFMUstate(bytes(damaged)))
+        assert any("the controller state holds an invalid" in m for m in errors(c)), errors(c)
         c.step(0.1, 0.1)  # the instance still works
     finally:
         c.close()

@@ -16,7 +16,8 @@ import numpy as np
 import pytest
 from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.validation import validate_fmu
-from native_fmu import BUILD, CASE1_DISTURBANCE, FMICallException, NativeInstance
+from fmpy.fmi1 import FMICallException
+from fmu_support import BUILD, CASE1_DISTURBANCE, errors
 from scipy.optimize import brentq
 from test_native_host import hosts  # noqa: F401 (the fixture: the native host, compiled)
 
@@ -24,6 +25,7 @@ from fmus.build import ensure_built as ensure_python_built
 from fmus.native.models.USVPlantHiFi.model import ACTUATORS, CURRENT, STATES, VESSEL
 from fmus.native_build import ensure_built, platform_directory
 from fmus.plant_fmu import MODEL_DEFAULTS
+from orchestrator.fmi import CO_SIMULATION, MODEL_EXCHANGE, Instance
 
 VERSIONS = (2, 3)
 N = len(STATES)
@@ -36,19 +38,19 @@ def fmus():
     return {version: built["USVPlantHiFi", version] for version in VERSIONS}
 
 
-def start(fmu, interface="cs", **params) -> NativeInstance:
-    p = NativeInstance(fmu, interface, "hifi")
+def start(fmu, interface=CO_SIMULATION, **params) -> Instance:
+    p = Instance(fmu, "hifi", interface=interface)
     p.initialize(**params)
     return p
 
 
-def set_states(p: NativeInstance, state) -> None:
-    p.fmu.setContinuousStates((ctypes.c_double * N)(*state), N)
+def set_states(p: Instance, state) -> None:
+    p.slave.setContinuousStates((ctypes.c_double * N)(*state), N)
 
 
-def derivatives(p: NativeInstance) -> np.ndarray:
+def derivatives(p: Instance) -> np.ndarray:
     dx = (ctypes.c_double * N)()
-    (p.fmu.getDerivatives if p.version == 2 else p.fmu.getContinuousStateDerivatives)(dx, N)
+    (p.slave.getDerivatives if not p.fmi3 else p.slave.getContinuousStateDerivatives)(dx, N)
     return np.array(list(dx))
 
 
@@ -103,7 +105,7 @@ def test_contract_variables_are_the_python_plants_and_the_vessel_has_its_own(fmu
 def test_model_exchange_derivatives_and_outputs_are_the_numpy_models(fmus, version):
     rng = np.random.default_rng(13)
     params = dict(**CASE1_DISTURBANCE, **CURRENT_60)
-    p = start(fmus[version], "me", **params)
+    p = start(fmus[version], MODEL_EXCHANGE, **params)
     reference = hifi_model.params(**params)
     try:
         for trial in range(20):
@@ -112,7 +114,7 @@ def test_model_exchange_derivatives_and_outputs_are_the_numpy_models(fmus, versi
                                     rng.uniform(-40, 40, 2)])
             command = rng.uniform(-70, 70, 2)
             t = float(rng.uniform(0, 30))
-            p.fmu.setTime(t)
+            p.slave.setTime(t)
             set_states(p, state)
             p.set(tau_u=command[0], tau_r=command[1])
             expected = hifi_model.rhs(t, state, command, reference)
@@ -210,13 +212,13 @@ def test_thrust_step_is_rate_limited_then_lags_and_saturates(fmus):
     ("current_speed", -0.1, "a speed must be >= 0"),
 ])
 def test_unusable_parameters_are_rejected_at_initialisation_with_the_reason(fmus, version, name, value, reason):
-    p = NativeInstance(fmus[version], "cs", "hifi")
+    p = Instance(fmus[version], "hifi")
     try:
         with pytest.raises(FMICallException):
             p.initialize(**{name: value})
-        assert any(name in m and reason in m for m in p.errors()), p.messages
+        assert any(name in m and reason in m for m in errors(p)), p.messages
     finally:
-        p.close()
+        p.free()  # no fmiTerminate in this state
 
 
 @pytest.mark.parametrize("version", VERSIONS)
@@ -229,7 +231,7 @@ def test_current_is_tunable_while_running_and_a_negative_speed_is_refused(fmus, 
         assert p.get("tau_cu")[0] != 0.0 and p.get("x")[0] > 0.0  # the current acts from t = 1 s
         with pytest.raises(FMICallException):
             p.set(current_speed=-1.0)
-        assert any("current_speed" in m and ">= 0" in m for m in p.errors()), p.messages
+        assert any("current_speed" in m and ">= 0" in m for m in errors(p)), p.messages
     finally:
         p.close()
 
@@ -240,10 +242,10 @@ def test_a_restored_state_continues_exactly_with_the_actuator_states(fmus, versi
     try:
         p.set(tau_u=30.0, tau_r=5.0)
         p.step(0.0, 0.1)  # the actuators are mid-ramp
-        saved = p.fmu.getFMUState() if version == 2 else p.fmu.getFMUState()
+        saved = p.slave.getFMUState() if version == 2 else p.slave.getFMUState()
         p.step(0.1, 0.5)
         after = p.get(*STATES)
-        p.fmu.setFMUState(saved)
+        p.slave.setFMUState(saved)
         assert p.get("tau_u_act")[0] == pytest.approx(10.0, rel=1e-9)  # 100 N/s for 0.1 s
         p.step(0.1, 0.5)
         assert p.get(*STATES) == after

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from fmpy import extract, read_model_description
 
-from native_fmu import CASE1_DISTURBANCE, STATE, native_fmus, python_plant_run
+from fmu_support import CASE1_DISTURBANCE, STATE, native_fmus, python_plant_run
 
 from fmus.native_build import platform_directory
 

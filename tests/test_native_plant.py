@@ -16,12 +16,12 @@ from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.validation import validate_fmu
 
 from controller.vessel import VesselParams, dynamics
-from native_fmu import (CASE1_DISTURBANCE, STATE, FMICallException, NativeInstance, native_fmus, python_plant_run,
-                        states_after)
+from fmpy.fmi1 import FMICallException
+from fmu_support import BUILD, CASE1_DISTURBANCE, STATE, errors, native_fmus, python_plant_run, run_plant
 from fmus.build import ensure_built as ensure_python_built
 from fmus.native_build import CFLAGS, platform_directory
+from orchestrator.fmi import CO_SIMULATION, MODEL_EXCHANGE, Instance
 
-BUILD = Path(__file__).resolve().parents[1] / "build" / "fmus"
 CASE1 = dict(x0=-1.0, **CASE1_DISTURBANCE)
 VERSIONS = (2, 3)
 
@@ -36,8 +36,8 @@ def python_md():
     return read_model_description(str(ensure_python_built(BUILD, ["USVPlant"])["USVPlant"]))
 
 
-def start(fmus, version, interface="cs", name="plant", **params) -> NativeInstance:
-    p = NativeInstance(fmus[version], interface, name)
+def start(fmus, version, interface=CO_SIMULATION, name="plant", **params) -> Instance:
+    p = Instance(fmus[version], name, interface=interface)
     p.initialize(**params)
     return p
 
@@ -120,7 +120,7 @@ def test_sources_and_build_description_compile_into_a_working_fmu(fmus, tmp_path
 @pytest.mark.parametrize("h", [0.01, 0.1, 0.25, 0.5, 1.0])
 @pytest.mark.parametrize("version", VERSIONS)
 def test_co_simulation_state_after_10s_is_the_python_plants(fmus, version, h):
-    native = states_after(fmus[version], h, 10.0, **CASE1)
+    native = run_plant(fmus[version], h, 10.0, **CASE1)
     python = python_plant_run(h, 10.0, params=tuple(CASE1.items()))
     assert np.max(np.abs(native - python)) < 1e-9
 
@@ -138,14 +138,14 @@ def test_fmpy_simulate_fmu_agrees_with_the_python_plant(fmus, version, interface
 
 @pytest.mark.parametrize("version", VERSIONS)
 def test_model_exchange_derivatives_are_eq_1_of_the_controller_library(fmus, version):
-    p = start(fmus, version, "me", **CASE1)
+    p = start(fmus, version, MODEL_EXCHANGE, **CASE1)
     try:
         chi = [1.0, -2.0, 0.7, 1.3, -0.4, 0.25]
-        p.fmu.setTime(3.0)
-        p.fmu.setContinuousStates((ctypes.c_double * 6)(*chi), 6)
+        p.slave.setTime(3.0)
+        p.slave.setContinuousStates((ctypes.c_double * 6)(*chi), 6)
         p.set(tau_u=60.0, tau_r=-3.0)  # tau_u saturates at 48 N
         dx = (ctypes.c_double * 6)()
-        (p.fmu.getDerivatives if version == 2 else p.fmu.getContinuousStateDerivatives)(dx, 6)
+        (p.slave.getDerivatives if version == 2 else p.slave.getContinuousStateDerivatives)(dx, 6)
         tau_d = [CASE1[f"dist_{a}_bias"] + CASE1[f"dist_{a}_amp"] * np.sin(CASE1[f"dist_{a}_omega"] * 3.0)
                  for a in "uvr"]
         expected = dynamics(chi, (48.0, -3.0), VesselParams(), tau_d)
@@ -158,15 +158,15 @@ def test_model_exchange_derivatives_are_eq_1_of_the_controller_library(fmus, ver
 # -- the state machine and rejected values ---------------------------------------------------
 @pytest.mark.parametrize("version", VERSIONS)
 def test_a_call_in_the_wrong_state_is_an_error_naming_the_call_and_the_state(fmus, version):
-    p = NativeInstance(fmus[version])
+    p = Instance(fmus[version], "plant")
     try:
         with pytest.raises(FMICallException):
             p.step(0.0, 0.1)
-        assert any(f"fmi{version}DoStep is not allowed in state Instantiated" in m for m in p.errors()), p.messages
+        assert any(f"fmi{version}DoStep is not allowed in state Instantiated" in m for m in errors(p)), p.messages
         p.initialize()
         with pytest.raises(FMICallException):
-            p.fmu.exitInitializationMode()
-        assert any(f"fmi{version}ExitInitializationMode is not allowed in state StepMode" in m for m in p.errors())
+            p.slave.exitInitializationMode()
+        assert any(f"fmi{version}ExitInitializationMode is not allowed in state StepMode" in m for m in errors(p))
         p.step(0.0, 0.1)  # nothing was broken by the rejected calls
     finally:
         p.close()
@@ -178,7 +178,7 @@ def test_a_fixed_parameter_set_after_initialisation_is_rejected_and_unchanged(fm
     try:
         with pytest.raises(FMICallException):
             p.set(m11=30.0)
-        assert any("m11 is a fixed parameter" in m for m in p.errors()), p.messages
+        assert any("m11 is a fixed parameter" in m for m in errors(p)), p.messages
         assert p.get("m11") == [25.8]
         p.set(dist_u_bias=3.0)  # tunable: accepted, and it acts now
         assert p.get("tau_du") == [3.0]
@@ -195,8 +195,8 @@ def test_a_nan_or_inf_input_is_rejected_naming_the_variable_and_the_time(fmus, v
         for bad in (float("nan"), float("inf")):
             with pytest.raises(FMICallException):
                 p.set(tau_u=bad)
-        assert any("input tau_u = nan at t = 0.5 s is not finite" in m for m in p.errors()), p.messages
-        assert any("input tau_u = inf at t = 0.5 s" in m for m in p.errors())
+        assert any("input tau_u = nan at t = 0.5 s is not finite" in m for m in errors(p)), p.messages
+        assert any("input tau_u = inf at t = 0.5 s" in m for m in errors(p))
         assert p.get("tau_u") == [5.0]
     finally:
         p.close()
@@ -204,26 +204,26 @@ def test_a_nan_or_inf_input_is_rejected_naming_the_variable_and_the_time(fmus, v
 
 @pytest.mark.parametrize("version", VERSIONS)
 def test_unusable_values_are_rejected_with_the_reason(fmus, version):
-    p = NativeInstance(fmus[version])
+    p = Instance(fmus[version], "plant")
     try:
-        p.fmu.enterInitializationMode() if version == 3 else (p.fmu.setupExperiment(), p.fmu.enterInitializationMode())
+        p.slave.enterInitializationMode() if version == 3 else (p.slave.setupExperiment(), p.slave.enterInitializationMode())
         p.set(m11=0.0)
         with pytest.raises(FMICallException):
-            p.fmu.exitInitializationMode()
-        assert any("parameter m11 = 0 must be > 0 (an inertia)" in m for m in p.errors()), p.messages
+            p.slave.exitInitializationMode()
+        assert any("parameter m11 = 0 must be > 0 (an inertia)" in m for m in errors(p)), p.messages
         p.set(m11=25.8)  # still in initialisation mode: fix it and go on
-        p.fmu.exitInitializationMode()
+        p.slave.exitInitializationMode()
         with pytest.raises(FMICallException):
             p.set(tau_u_max=-1.0)
-        assert any("tau_u_max = -1 at t = 0 s: an actuator limit must be >= 0" in m for m in p.errors())
+        assert any("tau_u_max = -1 at t = 0 s: an actuator limit must be >= 0" in m for m in errors(p))
         assert p.get("tau_u_max") == [48.0]
         p.set(tau_u_max=0.0)  # actuator lost: allowed while running
         with pytest.raises(FMICallException):
             p.set(x=1.0)
-        assert any("x is an output computed by the FMU" in m for m in p.errors())
+        assert any("x is an output computed by the FMU" in m for m in errors(p))
         with pytest.raises(FMICallException):
             p.step(1.0, 0.1)
-        assert any("currentCommunicationPoint = 1 s, but the instance is at t = 0 s" in m for m in p.errors())
+        assert any("currentCommunicationPoint = 1 s, but the instance is at t = 0 s" in m for m in errors(p))
     finally:
         p.close()
 
@@ -249,7 +249,7 @@ def test_stiff_parameters_fail_the_step_with_the_python_plants_reason(fmus, vers
         p.set(tau_u=10.0, tau_r=1.0)
         with pytest.raises(FMICallException):
             p.step(0.0, 0.1)
-        assert any("did not converge" in m and "t = 0 s" in m and "m11..m33" in m for m in p.errors()), p.messages
+        assert any("did not converge" in m and "t = 0 s" in m and "m11..m33" in m for m in errors(p)), p.messages
         assert p.get("x", "u") == [0.0, 0.0]  # the variables of the last good time
     finally:
         p.close()
@@ -284,8 +284,8 @@ def test_serialized_state_is_the_usvcosim_envelope_with_zlib_crc32(fmus, version
     try:
         p.set(tau_u=10.0, tau_r=1.0)
         p.step(0.0, 0.5)
-        data = p.fmu.serializeFMUstate(p.fmu.getFMUstate()) if version == 2 else \
-            p.fmu.serializeFMUState(p.fmu.getFMUState())
+        data = p.slave.serializeFMUstate(p.slave.getFMUstate()) if version == 2 else \
+            p.slave.serializeFMUState(p.slave.getFMUState())
         fields = envelope(data)
         md = read_model_description(str(fmus[version]))
         assert fields["version"] == 1 and fields["guid"].decode() == md.guid and fields["model"] == b"USVPlant"
@@ -296,29 +296,29 @@ def test_serialized_state_is_the_usvcosim_envelope_with_zlib_crc32(fmus, version
         p.close()
 
 
-@pytest.mark.parametrize("interface", ["cs", "me"])
+@pytest.mark.parametrize("interface", [CO_SIMULATION, MODEL_EXCHANGE])
 @pytest.mark.parametrize("version", VERSIONS)
 def test_a_restored_state_continues_exactly(fmus, version, interface):
     def advance(p, t0, t1):
-        if interface == "cs":
+        if interface == CO_SIMULATION:
             p.step(t0, t1 - t0)
         else:
-            p.fmu.setTime(t1)  # a state change the restore must undo
-            p.fmu.setContinuousStates((ctypes.c_double * 6)(*[7.0] * 6), 6)
+            p.slave.setTime(t1)  # a state change the restore must undo
+            p.slave.setContinuousStates((ctypes.c_double * 6)(*[7.0] * 6), 6)
 
     p = start(fmus, version, interface, **CASE1)
     q = start(fmus, version, interface, name="other")
     try:
         p.set(tau_u=10.0, tau_r=1.0)
         advance(p, 0.0, 1.0)
-        data = p.fmu.serializeFMUState(p.fmu.getFMUState())
+        data = p.slave.serializeFMUState(p.slave.getFMUState())
         advance(p, 1.0, 2.0)
         first = p.get(*STATE, "tau_du")
-        p.fmu.setFMUState(p.fmu.deserializeFMUState(data) if version == 3 else p.fmu.deSerializeFMUstate(data))
+        p.slave.setFMUState(p.slave.deserializeFMUState(data) if version == 3 else p.slave.deSerializeFMUstate(data))
         advance(p, 1.0, 2.0)
         assert p.get(*STATE, "tau_du") == first
         # into another instance of the same FMU: its parameters and time come with it
-        q.fmu.setFMUState(q.fmu.deserializeFMUState(data) if version == 3 else q.fmu.deSerializeFMUstate(data))
+        q.slave.setFMUState(q.slave.deserializeFMUState(data) if version == 3 else q.slave.deSerializeFMUstate(data))
         advance(q, 1.0, 2.0)
         assert q.get(*STATE, "tau_du") == first
     finally:
@@ -329,15 +329,14 @@ def test_a_restored_state_continues_exactly(fmus, version, interface):
 @pytest.mark.parametrize("version", VERSIONS)
 def test_garbage_and_foreign_states_are_errors_and_change_nothing(fmus, version):
     p = start(fmus, version, **CASE1)
-    me = start(fmus, version, "me", name="me")
+    me = start(fmus, version, MODEL_EXCHANGE, name="me")
     other = start(fmus, 5 - version, name="other_version")
     python = ensure_python_built(BUILD, ["USVPlant"])["USVPlant"]
-    from orchestrator.fmi import Instance
     py = Instance(python, "python")
     try:
         p.set(tau_u=10.0, tau_r=1.0)
         p.step(0.0, 0.5)
-        good = p.fmu.serializeFMUState(p.fmu.getFMUState())
+        good = p.slave.serializeFMUState(p.slave.getFMUState())
         fields = envelope(good)
         nan_payload = bytearray(fields["payload"])
         nan_payload[20:28] = struct.pack("<d", float("nan"))  # the first variable, tau_u
@@ -352,23 +351,23 @@ def test_garbage_and_foreign_states_are_errors_and_change_nothing(fmus, version)
             "guid": pack(1, b"{11111111-2222-3333-4444-555555555555}", fields["model"], fields["payload"]),
             "trailing": pack(1, fields["guid"], fields["model"], fields["payload"] + b"\0"),
             "nan": pack(1, fields["guid"], fields["model"], bytes(nan_payload)),
-            "model exchange": me.fmu.serializeFMUState(me.fmu.getFMUState()),
-            "other FMI version": other.fmu.serializeFMUState(other.fmu.getFMUState()),
+            "model exchange": me.slave.serializeFMUState(me.slave.getFMUState()),
+            "other FMI version": other.slave.serializeFMUState(other.slave.getFMUState()),
             "python plant": py.slave.serializeFMUstate(py.slave.getFMUstate()),
         }
         before = p.get(*STATE, "tau_du", "m11")
         for what, data in bad.items():
-            n_errors = len(p.errors())
-            deserialize = p.fmu.deserializeFMUState if version == 3 else p.fmu.deSerializeFMUstate
+            n_errors = len(errors(p))
+            deserialize = p.slave.deserializeFMUState if version == 3 else p.slave.deSerializeFMUstate
             try:
-                p.fmu.setFMUState(deserialize(data))
+                p.slave.setFMUState(deserialize(data))
                 raise AssertionError(f"a {what} state was accepted")
             except FMICallException:
                 pass
-            assert len(p.errors()) > n_errors, what
+            assert len(errors(p)) > n_errors, what
         assert p.get(*STATE, "tau_du", "m11") == before
         p.step(0.5, 0.5)  # and the instance still works
-        messages = " ".join(p.errors())
+        messages = " ".join(errors(p))
         for phrase in ("not a serialized FMU state of usv-cosim", "truncated", "CRC-32", "format version 2",
                        'of model "USVPlantHiFi"', "another build of USVPlant", "after its end",
                        "tau_u = nan (not finite)", "model-exchange instance"):
@@ -382,8 +381,8 @@ def test_garbage_and_foreign_states_are_errors_and_change_nothing(fmus, version)
 # -- several instances, logging ---------------------------------------------------------------
 @pytest.mark.parametrize("version", VERSIONS)
 def test_two_instances_in_one_process_give_their_solo_results(fmus, version):
-    solo_a = states_after(fmus[version], 0.1, 3.0, (10.0, 1.0), **CASE1)
-    solo_b = states_after(fmus[version], 0.1, 3.0, (-20.0, 4.0), m11=40.0)
+    solo_a = run_plant(fmus[version], 0.1, 3.0, (10.0, 1.0), **CASE1)
+    solo_b = run_plant(fmus[version], 0.1, 3.0, (-20.0, 4.0), m11=40.0)
     a = start(fmus, version, name="a", **CASE1)
     b = start(fmus, version, name="b", m11=40.0)
     try:
@@ -400,23 +399,23 @@ def test_two_instances_in_one_process_give_their_solo_results(fmus, version):
 
 @pytest.mark.parametrize("version", VERSIONS)
 def test_errors_are_logged_with_logging_off_unless_the_host_switches_their_category_off(fmus, version):
-    p = NativeInstance(fmus[version], logging_on=False)
+    p = Instance(fmus[version], "plant", logging_on=False)
     try:
         with pytest.raises(FMICallException):
             p.step(0.0, 0.1)
-        assert len(p.errors()) == 1
-        p.fmu.setDebugLogging(False, ["logStatusError"])
+        assert len(errors(p)) == 1
+        p.slave.setDebugLogging(False, ["logStatusError"])
         with pytest.raises(FMICallException):
             p.step(0.0, 0.1)
-        assert len(p.errors()) == 1
-        p.fmu.setDebugLogging(True, [])
+        assert len(errors(p)) == 1
+        p.slave.setDebugLogging(True, [])
         with pytest.raises(FMICallException):
-            p.fmu.setDebugLogging(True, ["logNoSuchCategory"])
+            p.slave.setDebugLogging(True, ["logNoSuchCategory"])
         with pytest.raises(FMICallException):
             p.step(0.0, 0.1)
-        assert len(p.errors()) == 3 and 'unknown log category "logNoSuchCategory"' in p.errors()[1]
+        assert len(errors(p)) == 3 and 'unknown log category "logNoSuchCategory"' in errors(p)[1]
     finally:
-        p.close()
+        p.free()  # no fmiTerminate in this state
 
 
 def test_fmi3_time_is_a_float64_and_other_types_are_refused(fmus):
@@ -424,11 +423,11 @@ def test_fmi3_time_is_a_float64_and_other_types_are_refused(fmus):
     try:
         p.step(0.0, 0.25)
         time_vr = p.vr("time")
-        assert list(p.fmu.getFloat64([time_vr])) == [0.25]
+        assert list(p.slave.getFloat64([time_vr])) == [0.25]
         with pytest.raises(FMICallException):
-            p.fmu.setFloat64([time_vr], [1.0])
+            p.slave.setFloat64([time_vr], [1.0])
         with pytest.raises(FMICallException):
-            p.fmu.getFloat32([p.vr("x")])
-        assert any("value reference 2 is x, not a Float32" in m for m in p.errors()), p.messages
+            p.slave.getFloat32([p.vr("x")])
+        assert any("value reference 2 is x, not a Float32" in m for m in errors(p)), p.messages
     finally:
         p.close()
