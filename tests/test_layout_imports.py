@@ -80,9 +80,11 @@ def group(module: str) -> str | None:
 
 def test_the_graph_sees_the_packages_and_their_imports():
     g = graph()
-    assert {"contract", "orchestrator.fmi", "orchestrator.sim.master", "fmus.build", "controller.mpc"} <= set(g)
+    assert {"contract", "orchestrator.fmi", "orchestrator.fmi.model_exchange", "orchestrator.sim.master",
+            "fmus.build", "controller.mpc"} <= set(g)
     assert {"orchestrator.fmi", "orchestrator.sim.hooks", "orchestrator.spec.scenario"} <= g["orchestrator.sim.master"]
-    assert "fmpy" in g["orchestrator.fmi"]
+    assert {"orchestrator.fmi.files", "orchestrator.fmi.model_exchange"} <= g["orchestrator.fmi"]
+    assert "fmpy" in g["orchestrator.fmi"] and "fmpy" in g["orchestrator.fmi.model_exchange"]
 
 
 def test_no_import_circle():
@@ -115,13 +117,13 @@ def test_packages_import_one_way():
             assert project <= allowed[top], f"{name} imports {sorted(project - allowed[top])}"
 
 
-def test_orchestrator_layers_import_downwards_and_only_fmi_touches_fmpy():
+def test_orchestrator_layers_import_downwards_and_only_the_fmi_package_touches_fmpy():
     for name, targets in graph().items():
         if not name.startswith("orchestrator") or name == "orchestrator":
             continue
         for target in targets:
             if target.split(".")[0] == "fmpy":
-                assert name == "orchestrator.fmi", f"{name} imports fmpy (only orchestrator/fmi.py may)"
+                assert in_package(name, "orchestrator.fmi"), f"{name} imports fmpy (only orchestrator/fmi/ may)"
             if layer(target) is None:
                 continue
             same = group(name) == group(target)

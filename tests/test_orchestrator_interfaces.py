@@ -1,7 +1,7 @@
 """FMI 3.0 and model-exchange units in the master: the native plant (C, fmus/native) as
 co-simulation and model exchange, FMI 2.0 and 3.0, next to the Python controller; the
 scenario keys `interface` and `relative_tolerance`; FMU states; the event handling of the
-model-exchange stepping (orchestrator.fmi.ContinuousTime) on a scripted model.
+model-exchange stepping (orchestrator.fmi.model_exchange.ContinuousTime) on a scripted model.
 """
 from __future__ import annotations
 
@@ -20,8 +20,9 @@ from fmus.native_build import ensure_built as ensure_native_built
 from orchestrator import cli, fmi
 from orchestrator.bind import check_scenario
 from orchestrator.errors import FMUError, ScenarioError
+from orchestrator.fmi import model_exchange
 from orchestrator.runner import run_scenario
-from orchestrator.spec.scenario import load_scenario, parse_scenario
+from orchestrator.spec.scenario import INTERFACES, load_scenario, parse_scenario
 
 REPO = Path(__file__).resolve().parents[1]
 SCENARIOS = REPO / "scenarios"
@@ -150,7 +151,7 @@ def test_the_cli_runs_a_variant_list_and_names_a_bad_one(tmp_path, capsys):
 
 # ---- one instance of each kind -------------------------------------------------------
 
-KINDS = [(version, interface) for version in (2, 3) for interface in fmi.INTERFACES]
+KINDS = [(version, interface) for version in (2, 3) for interface in INTERFACES]
 
 
 def native_instance(version: int, interface: str, **kw) -> fmi.Instance:
@@ -198,7 +199,7 @@ def test_a_failed_call_of_every_kind_names_the_call_and_carries_the_fmu_log(vers
 
 @pytest.mark.parametrize("version, interface, tolerance, passed",
                          [(2, "co_simulation", None, None), (2, "co_simulation", 1e-7, 1e-7),
-                          (2, "model_exchange", None, fmi.DEFAULT_RELATIVE_TOLERANCE),
+                          (2, "model_exchange", None, model_exchange.DEFAULT_RELATIVE_TOLERANCE),
                           (3, "model_exchange", 1e-9, 1e-9), (3, "co_simulation", None, None)])
 def test_the_tolerance_is_passed_to_the_fmu(version, interface, tolerance, passed):
     plant = native_instance(version, interface, relative_tolerance=tolerance)
@@ -284,12 +285,12 @@ class ScriptedModel:
         return after[-1] and after.index(True) == len(after) - 1, False
 
 
-def continuous_time(model: ScriptedModel) -> fmi.ContinuousTime:
+def continuous_time(model: ScriptedModel) -> model_exchange.ContinuousTime:
     md = SimpleNamespace(numberOfContinuousStates=3, numberOfEventIndicators=1,
                          modelExchange=SimpleNamespace(needsCompletedIntegratorStep=model.step_event_at is not None))
     instance = SimpleNamespace(slave=model, md=md, fmi3=False, relative_tolerance=1e-10,
                                failure=lambda function, t, problem: FMUError(f"{problem} in {function} at t = {t:g}"))
-    return fmi.ContinuousTime(instance, 0.0)
+    return model_exchange.ContinuousTime(instance, 0.0)
 
 
 def test_time_and_state_events_stop_the_integration_at_their_time():

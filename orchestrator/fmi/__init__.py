@@ -1,11 +1,5 @@
-"""The one module that touches fmpy: FMU files, the guarded slave, and `Instance`.
-
-FMU files: a built-in name (`USVPlant`, `USVController`) resolves to `<dir>/<name>.fmu`
-with `<dir>` the environment variable `USV_COSIM_FMU_DIR` if set, else `build/fmus` of the
-repository; anything else is a path (relative paths are taken relative to the scenario's
-folder). Extractions and parsed model descriptions are cached per process; the
-extractions live in a folder of the process in TMPDIR, removed at exit (those of killed
-processes by `remove_stale_extractions`).
+"""The one package that touches fmpy: FMU files (orchestrator.fmi.files, whose names are
+also this package's), the guarded slave, and `Instance`.
 
 `Instance` is one instance of an FMI 2.0 or 3.0 FMU, through its co-simulation or its
 model-exchange interface, for the master and for tests and benchmarks that drive an FMU by
@@ -15,253 +9,34 @@ instance.calls(t):` a failed FMI call becomes an FMUError naming the instance, t
 function, the time and the log (the master uses nothing else); outside it the by-name
 methods raise fmpy's FMICallException, as FMU tests expect. A model-exchange instance is
 stepped like a co-simulation one: `ContinuousTime` integrates it from one communication
-point to the next with fmpy's CVode wrapper (the solver of fmpy's `simulate_fmu`).
+point to the next with fmpy's CVode wrapper (orchestrator.fmi.model_exchange).
 """
 from __future__ import annotations
 
-import atexit
 import collections
-import contextlib
 import ctypes
-import fcntl
 import itertools
-import os
-import shutil
-import tempfile
-import time
 from ctypes import byref
 from pathlib import Path
-from typing import Any
 
-import fmpy
 from fmpy.fmi1 import FMICallException, calloc, free
 from fmpy.fmi2 import (FMU2Model, FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2Fatal)
 from fmpy.fmi3 import FMU3Model, FMU3Slave
 from fmpy.logging import addLoggerProxy
-from fmpy.sundials import CVodeSolver
 from fmpy.model_description import ModelDescription, ScalarVariable  # noqa: F401 (also for bind)
 
-import contract
-from orchestrator.errors import FMUError, ScenarioError, require_file
+from orchestrator.errors import FMUError
+from orchestrator.fmi.files import (BUILTIN_FMUS, CO_SIMULATION, EXTRACTION_PREFIX, FMU_DIR_ENV,  # noqa: F401
+                                    MODEL_EXCHANGE, NATIVE_FMUS, NATIVE_MODELS, builtin_dir, default_interface,
+                                    extracted_dir, extraction_root, fmi3, info, interfaces, lookup, model_description,
+                                    remove_stale_extractions, resolve_fmu, simulate_briefly, validate, validate_ssp,
+                                    variables)
+from orchestrator.fmi.model_exchange import DEFAULT_RELATIVE_TOLERANCE, ContinuousTime
 from orchestrator.spec import checks
-from orchestrator.spec.scenario import INTERFACES
 
-BUILTIN_FMUS = (contract.PLANT_MODEL, contract.CONTROLLER_MODEL)
-FMU_DIR_ENV = "USV_COSIM_FMU_DIR"
-REPO_ROOT = Path(__file__).resolve().parents[1]
 STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
 NUMERIC = ("Real", "Integer", "Enumeration", "Boolean")
-# the native C FMUs `make fmus` builds (docs/interface.md, "Names that later work keeps stable")
-NATIVE_MODELS = (contract.PLANT_MODEL, contract.HIFI_PLANT_MODEL, contract.CONTROLLER_MODEL)
-NATIVE_FMUS = tuple(f"native/fmi{version}/{model}" for version in (2, 3) for model in NATIVE_MODELS)
-CO_SIMULATION, MODEL_EXCHANGE = INTERFACES
-DEFAULT_RELATIVE_TOLERANCE = 1e-6  # of CVode for a model-exchange unit (fmpy's simulate_fmu: 1e-5)
-
-# Per-process caches keyed by (path, mtime_ns, size): one extraction and one parsed
-# model description per FMU file per process, removed when the process exits.
-_extracted: dict[tuple, str] = {}
-_descriptions: dict[tuple, ModelDescription] = {}
-
-
-def builtin_dir() -> Path:
-    """The folder holding the built-in FMUs."""
-    env = os.environ.get(FMU_DIR_ENV)
-    return Path(env) if env else REPO_ROOT / "build" / "fmus"
-
-
-def resolve_fmu(ref: str, base_dir: Path | None = None) -> Path:
-    """Absolute path of an FMU given a built-in name or a path; ScenarioError if missing.
-
-    The built-in names are the Python FMUs (BUILTIN_FMUS) and the native ones (NATIVE_FMUS:
-    `native/fmi2/USVPlant`, `native/fmi3/USVPlantHiFi`, ...), all in builtin_dir().
-    """
-    if ref in BUILTIN_FMUS + NATIVE_FMUS:
-        path = builtin_dir() / f"{ref}.fmu"
-        if not path.is_file():
-            raise ScenarioError(
-                f"built-in FMU {ref!r} not found at {path}: build it with `make fmus` "
-                f"(or point {FMU_DIR_ENV} at a folder holding {ref}.fmu)"
-            )
-        return path
-    path = Path(ref).expanduser()
-    if not path.is_absolute() and base_dir is not None:
-        path = base_dir / path
-    require_file(path, f"FMU file {str(path)!r}",
-                 f"give an existing .fmu path or a built-in name ({', '.join(BUILTIN_FMUS + NATIVE_FMUS)})", ScenarioError)
-    return path.resolve()
-
-
-def _key(path: Path) -> tuple:
-    st = path.stat()
-    return (str(path), st.st_mtime_ns, st.st_size)
-
-
-def model_description(path: Path) -> ModelDescription:
-    """The parsed modelDescription.xml of an FMI 2.0 or 3.0 FMU (cached per process)."""
-    key = _key(Path(path))
-    if key not in _descriptions:
-        try:
-            _descriptions[key] = fmpy.read_model_description(str(path), validate=False)
-        except Exception as exc:
-            raise ScenarioError(f"cannot read FMU {str(path)!r} ({exc}): give an FMU file, "
-                                "a zip archive holding modelDescription.xml") from exc
-    md = _descriptions[key]
-    if md.fmiVersion != "2.0" and not md.fmiVersion.startswith("3."):
-        raise ScenarioError(f"FMU {str(path)!r} is an FMI {md.fmiVersion} FMU: usv-cosim runs FMI 2.0 and 3.0 "
-                            "FMUs (export the model as one)")
-    if not interfaces(md):
-        raise ScenarioError(f"FMU {str(path)!r} offers neither co-simulation nor model exchange: usv-cosim "
-                            "runs those two interfaces (export the model with one of them)")
-    return md
-
-
-def interfaces(md: ModelDescription) -> tuple[str, ...]:
-    """The interfaces the FMU offers, of INTERFACES (co-simulation first)."""
-    return tuple(name for name, offered in ((CO_SIMULATION, md.coSimulation), (MODEL_EXCHANGE, md.modelExchange))
-                 if offered is not None)
-
-
-def default_interface(md: ModelDescription) -> str:
-    """Co-simulation if the FMU offers it, else model exchange."""
-    return interfaces(md)[0]
-
-
-def fmi3(md: ModelDescription) -> bool:
-    """True for an FMI 3.0 FMU (else FMI 2.0)."""
-    return md.fmiVersion.startswith("3.")
-
-
-def extracted_dir(path: Path) -> str:
-    """A folder holding the extracted FMU, shared by the runs of this process (in its
-    extraction root, `extraction_root`); ScenarioError if the FMU cannot be extracted."""
-    key = _key(Path(path))
-    if key not in _extracted:
-        folder = Path(tempfile.mkdtemp(prefix=f"{Path(path).stem}-", dir=extraction_root()))
-        try:
-            _extracted[key] = str(fmpy.extract(str(path), unzipdir=str(folder)))
-        except Exception as exc:  # fmpy raises a bare Exception for illegal member names
-            shutil.rmtree(folder, ignore_errors=True)
-            raise ScenarioError(f"cannot extract FMU {str(path)!r} ({exc}): give a valid FMU file") from None
-    return _extracted[key]
-
-
-# The extractions of a process live in one root folder in TMPDIR, `<EXTRACTION_PREFIX>*`, with
-# a file `.lock` the process holds an flock on while it lives. The root is removed when the
-# process exits; a process that is killed cannot, so `remove_stale_extractions` removes every
-# root whose lock nobody holds (called by every process at exit and by a sweep at its end).
-EXTRACTION_PREFIX = "usv-cosim-run-"
-_LOCK = ".lock"
-_root: tuple[int, Path, Any] | None = None  # (pid, folder, the open lock file) of this process
-
-
-def extraction_root() -> Path:
-    """This process's extraction root (created and locked at the first call)."""
-    global _root
-    if _root is None or _root[0] != os.getpid():  # none yet, or inherited through fork
-        folder = Path(tempfile.mkdtemp(prefix=EXTRACTION_PREFIX))
-        lock = (folder / _LOCK).open("w")
-        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        _root = (os.getpid(), folder, lock)
-        _extracted.clear()
-    return _root[1]
-
-
-def remove_stale_extractions() -> list[Path]:
-    """Remove the extraction roots in TMPDIR left by processes that were killed (no process
-    holds their lock; a root without a lock file counts once it is a minute old). Returns them."""
-    removed = []
-    for folder in Path(tempfile.gettempdir()).glob(f"{EXTRACTION_PREFIX}*"):
-        try:
-            lock = (folder / _LOCK).open("r+")
-        except FileNotFoundError:  # being created right now, or broken
-            try:
-                stale = time.time() - folder.stat().st_mtime > 60
-            except OSError:
-                continue
-            if stale:
-                shutil.rmtree(folder, ignore_errors=True)
-                removed.append(folder)
-            continue
-        except OSError:  # another user's, or not a folder
-            continue
-        with lock:
-            try:
-                fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except OSError:  # held: its process is alive
-                continue
-            shutil.rmtree(folder, ignore_errors=True)
-            removed.append(folder)
-    return removed
-
-
-@atexit.register
-def _cleanup() -> None:
-    if _root is not None and _root[0] == os.getpid():
-        shutil.rmtree(_root[1], ignore_errors=True)
-        _root[2].close()
-    remove_stale_extractions()
-
-
-def variables(md: ModelDescription) -> dict[str, ScalarVariable]:
-    """The model variables of an FMU by name."""
-    return {v.name: v for v in md.modelVariables}
-
-
-def lookup(md: ModelDescription, name: str, what: str, instance: str,
-           causalities: tuple[str, ...] | None = None) -> ScalarVariable:
-    """The variable `name` of an FMU, or a ScenarioError listing the nearest names.
-
-    causalities: the causalities allowed for this use (None: any).
-    """
-    var = variables(md).get(name)
-    if var is None or (causalities is not None and var.causality not in causalities):
-        candidates = [v.name for v in md.modelVariables if causalities is None or v.causality in causalities]
-        kind = "/".join(causalities) if causalities else "variable"
-        problem = f"has no {kind} {name!r}" if var is None else \
-            f"has {name!r} with causality {var.causality!r}, not {kind}"
-        raise ScenarioError(f"{what}: FMU instance {instance!r} ({md.modelName}) {problem}; "
-                            f"{checks.nearest_names(name, candidates)}")
-    return var
-
-
-def validate(path: Path) -> list[str]:
-    """fmpy's problems with the FMU's model description (empty: none)."""
-    from fmpy.validation import validate_fmu
-
-    return list(validate_fmu(str(path)))
-
-
-def validate_ssp(path: Path) -> list[str]:
-    """fmpy's problems with an SSP archive (empty: none): its reader validates
-    SystemStructure.ssd and every .ssv file a ParameterBinding names against the SSP 1.0
-    XML schemas fmpy ships."""
-    from fmpy.ssp.ssd import read_ssd
-
-    try:
-        read_ssd(str(path), validate=True)
-    except Exception as exc:  # fmpy raises a bare Exception listing the schema errors
-        return [str(exc)]
-    return []
-
-
-def simulate_briefly(path: Path, stop_time: float = 0.3, step_size: float = 0.1) -> str | None:
-    """Simulate the FMU alone with fmpy for `stop_time` s through each interface it offers;
-    the failure as text, None if it ran."""
-    for interface in interfaces(model_description(path)):
-        try:
-            fmpy.simulate_fmu(str(path), stop_time=stop_time, step_size=step_size, output_interval=step_size,
-                              fmi_type="CoSimulation" if interface == CO_SIMULATION else "ModelExchange")
-        except Exception as exc:  # report the failure as a problem of the FMU
-            return f"{interface.replace('co_', 'co-').replace('_', ' ')}: {exc}"
-    return None
-
-
-def info(path: Path) -> str:
-    """fmpy's text about the FMU: model information, default experiment, variables."""
-    from fmpy.util import fmu_info
-
-    return fmu_info(str(path))
 
 
 class _Guarded:
@@ -643,133 +418,3 @@ class Instance:
             self.close()
         except Exception:  # a failed FMU may refuse terminate; the instance is freed anyway
             pass
-
-
-class _HeldInputs:
-    """The inputs of a model-exchange unit between communication points: held (the master
-    sets them at each point), so fmpy's CVodeSolver has nothing to apply."""
-
-    def apply(self, time: float, **_) -> None:
-        pass
-
-
-class _CVode(CVodeSolver):
-    """fmpy's CVodeSolver whose right-hand side and root functions stop the integration
-    when an FMI call fails (CVode callbacks cannot raise: fmpy's would go on with garbage
-    derivatives); the FMICallException is kept in `failure`."""
-
-    failure: FMICallException | None = None
-
-    def f(self, t, y, ydot, user_data):
-        try:
-            return super().f(t, y, ydot, user_data)
-        except FMICallException as exc:
-            self.failure = exc
-            return -1  # unrecoverable: CVode returns CV_RHSFUNC_FAIL
-
-    def g(self, t, y, gout, user_data):
-        try:
-            return super().g(t, y, gout, user_data)
-        except FMICallException as exc:
-            self.failure = exc
-            return -1
-
-
-class ContinuousTime:
-    """A model-exchange instance in continuous-time mode, integrated from one communication
-    point to the next by CVode (fmpy.sundials, set up as fmpy's simulate_fmu sets it up:
-    BDF, dense Newton, abstol = rtol x the states' nominals) with the instance's
-    relative_tolerance (DEFAULT_RELATIVE_TOLERANCE if None).
-
-    Events as the FMU declares them (FMI 2.0 sec. 3.1, FMI 3.0 sec. 3.1): time events
-    (nextEventTime), state events (event indicators, CVode's root finding) and step events
-    (completedIntegratorStep when needsCompletedIntegratorStep) stop the integration at
-    their time, then event mode and the discrete-state iteration run and the integration
-    restarts. CVode also restarts at every communication point, where the inputs may jump.
-    An FMU asking to terminate or a failing integration stops the run with an FMUError.
-    """
-
-    def __init__(self, instance: Instance, t: float):
-        self.instance = instance
-        self.fmu = fmu = instance.slave
-        md = instance.md
-        self.next_event: float | None = None
-        self.time = t  # s: the FMU's time
-        self._update = fmu.updateDiscreteStates if instance.fmi3 else fmu.newDiscreteStates
-        self._step_events = bool(md.modelExchange.needsCompletedIntegratorStep)
-        self._discrete_update(t)
-        tolerance = instance.relative_tolerance or DEFAULT_RELATIVE_TOLERANCE
-        try:
-            self.solver = _CVode(nx=md.numberOfContinuousStates, nz=md.numberOfEventIndicators,
-                                 get_x=fmu.getContinuousStates, set_x=fmu.setContinuousStates,
-                                 get_dx=fmu.getContinuousStateDerivatives if instance.fmi3 else fmu.getDerivatives,
-                                 get_z=fmu.getEventIndicators, get_nominals=fmu.getNominalsOfContinuousStates,
-                                 set_time=fmu.setTime, input=_HeldInputs(), startTime=t,
-                                 relativeTolerance=tolerance)
-        except FMICallException:
-            raise
-        except Exception as exc:  # fmpy raises a bare Exception when a CVode set-up call fails
-            raise instance.failure("CVode's set-up", t, f"the integrator could not start ({exc})") from None
-
-    @contextlib.contextmanager
-    def event_mode(self):
-        """`with continuous_time.event_mode():` set what needs event mode (at the FMU's
-        current time); then the event iteration and back to continuous-time mode."""
-        self.fmu.enterEventMode()
-        yield
-        self._discrete_update(self.time)
-
-    def _discrete_update(self, t: float) -> None:
-        """The event iteration (the FMU is in event mode), then continuous-time mode."""
-        again = True
-        while again:
-            again, terminate, _, _, defined, next_time = self._update()
-            if terminate:
-                raise self.instance.failure("the event iteration", t, "the FMU asked to terminate the simulation")
-        if defined and next_time <= t + 1e-12 * max(1.0, abs(t)):
-            raise self.instance.failure("the event iteration", t, f"the FMU set its next time event to "
-                                        f"t = {next_time:.6g} s, not after the current time")
-        self.next_event = next_time if defined else None
-        self.fmu.enterContinuousTimeMode()
-
-    def advance(self, t: float, t_end: float) -> None:
-        """Integrate from t to t_end (s) with the inputs held, stopping at every event."""
-        solver, eps = self.solver, 1e-12 * max(1.0, abs(t_end))
-        solver.reset(t)  # the inputs may have jumped at t
-        time = t
-        while time < t_end - eps:
-            time_event = self.next_event is not None and self.next_event <= t_end + eps
-            target = max(self.next_event, time) if time_event else t_end
-            state_event = step_event = False
-            if target > time + eps:  # else a time event now
-                state_event, time = self._integrate(time, target)
-                step_event = self._step_events and self._completed_step(time)
-            time_event = time_event and time >= target - eps
-            if time_event or state_event or step_event:
-                self.fmu.enterEventMode()
-                self._discrete_update(time)
-                solver.reset(time)
-        self.fmu.setTime(t_end)
-        self.time = t_end
-
-    def _completed_step(self, t: float) -> bool:
-        """completedIntegratorStep: True if the FMU asks for event mode."""
-        enter_event_mode, terminate = self.fmu.completedIntegratorStep()
-        if terminate:
-            raise self.instance.failure("completedIntegratorStep", t, "the FMU asked to terminate the simulation")
-        return enter_event_mode
-
-    def _integrate(self, t: float, target: float) -> tuple[bool, float]:
-        """CVode from t towards target: (a state event stopped it, the time reached)."""
-        try:
-            state_event, _, time = self.solver.step(t, target)
-        except FMICallException:
-            raise
-        except Exception as exc:  # CVode failed (fmpy raises RuntimeError, or fails to format it)
-            failure, self.solver.failure = self.solver.failure, None
-            if failure is not None:
-                raise failure from None
-            raise self.instance.failure("CVode", t, f"the integration failed ({exc}): a smaller "
-                                        "relative_tolerance or step_size may help") from None
-        self.fmu.setTime(time)
-        return state_event, time
