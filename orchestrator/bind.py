@@ -14,7 +14,7 @@ from orchestrator.fmi import ModelDescription, ScalarVariable
 from orchestrator.errors import ScenarioError
 from orchestrator.spec import checks
 from orchestrator.spec.hil import EventError, EventSpec, on_grid
-from orchestrator.spec.scenario import Experiment, FMUSpec, Scenario
+from orchestrator.spec.scenario import Connection, Experiment, FMUSpec, Scenario
 from orchestrator.spec.ssp import Declared
 
 
@@ -51,8 +51,9 @@ def check_scenario(scenario: Scenario) -> dict[str, ResolvedFMU]:
     Returns {instance: ResolvedFMU}. Raises ScenarioError for a missing FMU, what an SSP
     declares of a variable that the FMU contradicts (`check_declared`), a parameter the FMU
     does not have, a connection to a variable that does not exist (with the nearest names),
-    an input that is neither connected nor given a value, a value given to a connected
-    input, and an event on a variable it cannot act on.
+    a connection between types that do not convert exactly (`check_connection_types`), an
+    input that is neither connected nor given a value, a value given to a connected input,
+    and an event on a variable it cannot act on.
     """
     resolved = {}
     for spec in scenario.fmus:
@@ -72,8 +73,11 @@ def check_scenario(scenario: Scenario) -> dict[str, ResolvedFMU]:
             checks.of_type(fmi.value_kind(var), spec.parameters[pname], f"{spec.name}.{pname}")
     connected = set()
     for con in scenario.connections:
-        fmi.lookup(resolved[con.source].description, con.source_variable, f"connection {con}", con.source, ("output",))
-        fmi.lookup(resolved[con.target].description, con.target_variable, f"connection {con}", con.target, ("input",))
+        source = fmi.lookup(resolved[con.source].description, con.source_variable, f"connection {con}", con.source,
+                            ("output",))
+        target = fmi.lookup(resolved[con.target].description, con.target_variable, f"connection {con}", con.target,
+                            ("input",))
+        check_connection_types(con, fmi.value_kind(source), fmi.value_kind(target))
         if (con.target, con.target_variable) in connected:
             raise ScenarioError(f"connection {con}: input {con.target_input} is already connected")
         if con.target_variable in scenario.instance(con.target).parameters:
@@ -89,6 +93,24 @@ def check_scenario(scenario: Scenario) -> dict[str, ResolvedFMU]:
                                     f"it a value in the instance's [fmus.parameters]")
     scenario_events(scenario, resolved)
     return resolved
+
+
+# (output type, input type) a connection may join besides equal types: those that convert
+# exactly. FMI defines no conversion between an FMU's variables, and SSP 1.0's connection
+# transformations map Real to Real (LinearTransformation) and Integer/Enumeration to
+# Integer/Enumeration (IntegerMappingTransformation), never Real to Integer: the master would
+# have to round, and an Integer input that wraps or truncates silently is wrong.
+EXACT_CONVERSIONS = {("Integer", "Enumeration"), ("Enumeration", "Integer"), ("Integer", "Real"),
+                     ("Enumeration", "Real")}
+
+
+def check_connection_types(con: Connection, source_kind: str, target_kind: str) -> None:
+    """ScenarioError naming the connection and both types unless its output's type
+    (fmi.value_kind) converts exactly into its input's."""
+    if source_kind != target_kind and (source_kind, target_kind) not in EXACT_CONVERSIONS:
+        raise ScenarioError(f"connection {con}: the output is {source_kind} and the input {target_kind}, and FMI "
+                            f"and SSP define no {source_kind}-to-{target_kind} conversion: connect an output of type "
+                            f"{target_kind} to {con.target_input}, or give it a value")
 
 
 def check_declared(declared: Iterable[Declared], resolved: dict[str, ResolvedFMU]) -> None:

@@ -6,6 +6,7 @@ test process in a temporary folder.
 - OtherUSV: the 3-DOF USV of eq. 1 (Table 1 coefficients) with its own variable names,
   to show a different plant runs through a scenario's mapping table.
 - Counter / Echo / Faulty: to test stepping order, recording and failure reporting.
+- IntegerEcho: an Integer input and output, to test the type checks of connections.
 """
 from __future__ import annotations
 
@@ -91,6 +92,18 @@ class Echo(Fmi2Slave):
         self.register_variable(Real("seen", causality=C.output))
     def do_step(self, t, dt):
         self.seen = self.inp
+        return True
+""",
+    "IntegerEcho": """
+class IntegerEcho(Fmi2Slave):
+    '''n_out = the Integer input n as it was when doStep was called.'''
+    def __init__(self, **kw):
+        super().__init__(**kw)
+        self.n, self.n_out = 0, 0
+        self.register_variable(Integer("n", causality=C.input, variability=V.discrete))
+        self.register_variable(Integer("n_out", causality=C.output, variability=V.discrete))
+    def do_step(self, t, dt):
+        self.n_out = self.n
         return True
 """,
     "Faulty": """

@@ -10,7 +10,8 @@ from test_orchestrator_scenario import write
 from orchestrator import cli
 from orchestrator.errors import ScenarioError
 from orchestrator.spec import checks
-from orchestrator.spec.scenario import load_scenario
+from orchestrator.bind import check_scenario
+from orchestrator.spec.scenario import load_scenario, parse_scenario
 
 CASE1 = Path(__file__).resolve().parents[1] / "scenarios" / "case1_line.toml"
 
@@ -131,4 +132,26 @@ def test_sweep_values_beyond_any_meant_sweep_are_refused(tmp_path, capsys, text,
     sweep = tmp_path / "sweep.toml"
     sweep.write_text(f'scenario = "{CASE1.as_posix()}"\n' + text)
     one_line_error(capsys, ["sweep", str(sweep), "--out", str(tmp_path / "o")], message)
+    assert not (tmp_path / "o").exists()
+
+
+def echo_chain(test_fmus, source: str) -> dict:
+    """A scenario table: `source` (an output of Counter or IntegerEcho "first") into IntegerEcho's Integer input n."""
+    return {"name": "types", "connections": [{"from": source, "to": "second.n"}],
+            "fmus": [{"name": "counter", "fmu": str(test_fmus["Counter"])},
+                     {"name": "first", "fmu": str(test_fmus["IntegerEcho"]), "parameters": {"n": 3}},
+                     {"name": "second", "fmu": str(test_fmus["IntegerEcho"])}]}
+
+
+def test_a_real_output_into_an_integer_input_is_refused_naming_connection_and_types(tmp_path, test_fmus, capsys):
+    with pytest.raises(ScenarioError) as info:
+        check_scenario(parse_scenario(echo_chain(test_fmus, "counter.count")))
+    assert str(info.value).startswith("connection counter.count -> second.n: the output is Real and the input "
+                                      "Integer, and FMI and SSP define no Real-to-Integer conversion"), info.value
+    check_scenario(parse_scenario(echo_chain(test_fmus, "first.n_out")))  # Integer into Integer: fine
+    path = tmp_path / "types.toml"
+    path.write_text('name = "types"\nconnections = [{from = "counter.count", to = "second.n"}]\n' + "".join(
+        f'[[fmus]]\nname = "{name}"\nfmu = "{test_fmus[model].as_posix()}"\n'
+        for name, model in (("counter", "Counter"), ("first", "IntegerEcho"), ("second", "IntegerEcho"))))
+    one_line_error(capsys, ["run", str(path), "--out", str(tmp_path / "o")], "no Real-to-Integer conversion")
     assert not (tmp_path / "o").exists()
