@@ -157,3 +157,16 @@ def test_wrong_parameter_type_is_named(tmp_path, test_fmus):
     path = write(tmp_path, test_fmus, ctrl_params='x_target = "far"')
     with pytest.raises(ScenarioError, match=r"controller.x_target is Real: give a number, not 'far'"):
         run_scenario(path)
+
+
+def test_a_scenario_with_its_variant_applied_runs_that_variant_once(tmp_path, test_fmus):
+    path = write(tmp_path, test_fmus, top='default_variant = "slow"')
+    path.write_text(path.read_text() + "[variants.slow]\ncontroller.gain = 1.0\n")
+    fast = load_scenario(path).with_variant("fast")
+    assert fast.with_variant(None) is fast and fast.with_variant("fast") is fast
+    result = run_scenario(fast)
+    assert result.variant == "fast"
+    # ToyController: tau_u = gain * (x_target - x) with x_target = 1, x0 = -1: 8 N at gain 4 (slow: 2 N)
+    assert result.outputs["controller.tau_u"][1] == pytest.approx(4.0 * (1.0 - result.outputs["plant.x"][0]))
+    with pytest.raises(ScenarioError, match="already has variant 'fast' applied: apply 'slow' to the scenario as loaded"):
+        fast.with_variant("slow")

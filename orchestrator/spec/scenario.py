@@ -235,7 +235,14 @@ class Scenario:
         return dataclasses.replace(self, fmus=fmus, experiment=experiment)
 
     def with_variant(self, variant: str | None) -> Scenario:
-        """A copy with the named variant applied (None: the default variant, if any)."""
+        """A copy with the named variant applied (None: the default variant, if any). A
+        variant is applied once: on a scenario that has one, None or its name returns the
+        scenario as it is, another name is a ScenarioError."""
+        if self.variant is not None:
+            if variant in (None, self.variant):
+                return self
+            raise ScenarioError(f"scenario {self.name!r} already has variant {self.variant!r} applied: apply "
+                                f"{variant!r} to the scenario as loaded (variants do not stack)")
         name = variant if variant is not None else self.default_variant
         if name is None:
             return self
