@@ -89,8 +89,9 @@ def dask_client(workers: int | None = None, scheduler: str | None = None) -> Ite
         with Client(scheduler) as client:
             yield client
         return
-    with local_cluster(workers) as cluster, Client(cluster) as client:
+    with local_cluster(workers) as cluster, Client(cluster) as client:  # on exit the client closes first
         client.register_plugin(IgnoreInterrupts())
+        client.register_plugin(QuietHeartbeatLoss())
         yield client
 
 
@@ -102,6 +103,24 @@ class IgnoreInterrupts(WorkerPlugin):
     def setup(self, worker) -> None:
         if threading.current_thread() is threading.main_thread():  # the worker's event loop runs there
             signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+HEARTBEAT_LOSS = "Failed to communicate with scheduler during heartbeat"  # distributed.worker's ERROR record
+
+
+def _not_a_heartbeat_loss(record: logging.LogRecord) -> bool:
+    return not record.getMessage().startswith(HEARTBEAT_LOSS)
+
+
+class QuietHeartbeatLoss(WorkerPlugin):
+    """Drops the workers' "Failed to communicate with scheduler during heartbeat" record, with
+    its traceback. The scheduler of the local cluster lives in the sweep's process, so a
+    worker's heartbeat finds it gone only while the cluster shuts down: a heartbeat already
+    under way when the scheduler closes (a known race of distributed's shutdown,
+    dask/distributed#7891). Every other worker log stays as it is."""
+
+    def setup(self, worker) -> None:
+        logging.getLogger("distributed.worker").addFilter(_not_a_heartbeat_loss)
 
 
 class RecordStore:

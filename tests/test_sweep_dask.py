@@ -138,3 +138,24 @@ def _worker_pids(address: str) -> list[int]:
 
     with Client(address) as client:
         return list(client.run(os.getpid).values())
+
+
+def heartbeat_lost_case(log_dir, scenario, variant, overrides):
+    """toy_case, after the worker logs what distributed's worker logs when its heartbeat finds the
+    scheduler gone (the race of a local cluster's shutdown, made certain here)."""
+    import logging
+
+    try:
+        raise OSError("Stream is closed")
+    except OSError:
+        logging.getLogger("distributed.worker").exception("Failed to communicate with scheduler during heartbeat.")
+    return toy_case(log_dir, scenario, variant, overrides)
+
+
+def test_a_sweep_on_its_local_cluster_shuts_down_without_a_traceback(tmp_path, capfd):
+    sweep, _, log = make_sweep(tmp_path, "0.0")
+    result = run_sweep(sweep, tmp_path / "out", workers=1, progress=False,
+                       case_fn=functools.partial(heartbeat_lost_case, str(log)))
+    assert result.ran == 2 and result.failed == 0
+    err = capfd.readouterr().err
+    assert "Traceback" not in err and "heartbeat" not in err, err
