@@ -159,3 +159,26 @@ def test_a_sweep_on_its_local_cluster_shuts_down_without_a_traceback(tmp_path, c
     assert result.ran == 2 and result.failed == 0
     err = capfd.readouterr().err
     assert "Traceback" not in err and "heartbeat" not in err, err
+
+
+def test_summary_plots_the_metric_against_every_numeric_grid_axis(tmp_path):
+    from orchestrator.report.sweep_plots import summary_figure, write_summary
+
+    (tmp_path / "scenario.toml").write_text("name = 'dummy'\n")
+    path = tmp_path / "sweep.toml"
+    path.write_text(SWEEP.replace("AMPLITUDES", "0.0, 1.0") + "[[axis]]\nname = 'mass'\nparameters = ['plant.m11']\n"
+                    "scale = 'factor'\nvalues = [0.8, 1.25]\n[[axis]]\nparameter = 'plant.y0'\nvalues = [1.0]\n")
+    summary = load_sweep(path).summary
+    assert summary.against == ("plant.dist_v_amp", "mass")  # a one-value axis has nothing to plot against
+    rows = [{"variant": v, "plant.dist_v_amp": a, "mass": m, "plant.y0": 1.0, "status": "ok",
+             "rms_position_error": 0.1 * a * m + (v == "b")} for v in "ab" for a in (0.0, 1.0) for m in (0.8, 1.25)]
+    fig = summary_figure(rows, summary)
+    assert len(fig.axes) == 5  # the box plot, then success rate and metric against each of the two axes
+    assert [ax.get_xlabel() for ax in fig.axes[1:]] == ["plant.dist_v_amp", "mass", "plant.dist_v_amp", "mass"]
+    lines = {ax.get_title(): ax.get_lines() for ax in fig.axes}
+    against_mass = lines["success rate against mass"]
+    assert [list(line.get_xdata()) for line in against_mass] == [[0.8, 1.25]] * 2  # a line a variant
+    one_axis = summary_figure(rows, dataclasses.replace(summary, against=summary.against[:1]))
+    assert len(one_axis.axes) == 3
+    png = write_summary(rows, summary, tmp_path / "summary.png")
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

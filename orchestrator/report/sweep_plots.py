@@ -1,5 +1,5 @@
 """Summary plot of a sweep: error distribution per method; success rate and error
-against the swept disturbance amplitude."""
+against the swept disturbance amplitude and against each other numeric grid axis."""
 from __future__ import annotations
 
 import math
@@ -45,16 +45,28 @@ def success(row: dict, summary: Summary) -> bool:
 
 
 def summary_figure(rows: list[dict], summary: Summary, title: str = "") -> Figure:
-    """Three panels: the metric per group (box plot with the cases), success rate and
-    the median metric (band: quartiles) against the amplitude column, a line a group.
-    Without an amplitude column, only the first panel."""
+    """The metric per group (box plot with the cases); then for each column of
+    `summary.against` (the amplitude, then the other numeric grid axes) a column of two
+    panels: the success rate and the median metric (band: quartiles) against it, a line a
+    group, the cases of the other axes pooled. Without such a column, only the box plot."""
     groups = _groups(rows, summary.group)
-    panels = 3 if summary.amplitude else 1
-    fig = Figure(figsize=(5.0 * panels, 4.2), layout="constrained")
-    axes = fig.subplots(1, panels, squeeze=False)[0]
+    columns = summary.against
+    mosaic = [["box", *(f"rate {i}" for i in range(len(columns)))],
+              ["box", *(f"metric {i}" for i in range(len(columns)))]] if columns else [["box"]]
+    fig = Figure(figsize=(5.0 * (1 + len(columns)), 8.0 if columns else 4.2), layout="constrained")
+    panels = fig.subplot_mosaic(mosaic)
     unit = metric_unit(summary.metric)
+    _box_panel(panels["box"], groups, summary, unit)
+    for i, column in enumerate(columns):
+        _against_panels(panels[f"rate {i}"], panels[f"metric {i}"], groups, summary, column, unit,
+                        log=panels["box"].get_yscale() == "log")
+    if title:
+        fig.suptitle(title)
+    return fig
 
-    ax = axes[0]
+
+def _box_panel(ax, groups: dict[str, list[dict]], summary: Summary, unit: str) -> None:
+    """The metric per group: a box plot with the cases (jittered) and the success threshold."""
     data, labels = [], []
     for name, members in groups.items():
         values = np.array([_metric(r, summary.metric) for r in members])
@@ -75,40 +87,39 @@ def summary_figure(rows: list[dict], summary: Summary, title: str = "") -> Figur
     ax.set_title(f"{summary.metric} per {summary.group or 'case'}")
     ax.legend(fontsize=8)
 
-    if summary.amplitude:
-        for i, (name, members) in enumerate(groups.items()):
-            # markers and dashes differ by group, so that coinciding curves stay visible
-            style = dict(color=f"C{i}", marker=MARKERS[i % len(MARKERS)], ls=DASHES[i % len(DASHES)],
-                         ms=8 - 1.5 * (i % 3), label=name)
-            amplitudes = sorted({float(r[summary.amplitude]) for r in members})
-            rate, median, low, high = [], [], [], []
-            for a in amplitudes:
-                at = [r for r in members if float(r[summary.amplitude]) == a]
-                rate.append(np.mean([success(r, summary) for r in at]))
-                values = np.array([_metric(r, summary.metric) for r in at])
-                values = values[np.isfinite(values)]
-                q = np.percentile(values, [25, 50, 75]) if len(values) else [np.nan] * 3
-                low.append(q[0])
-                median.append(q[1])
-                high.append(q[2])
-            axes[1].plot(amplitudes, rate, **style)
-            axes[2].plot(amplitudes, median, **style)
-            axes[2].fill_between(amplitudes, low, high, color=style["color"], alpha=0.15)
-        axes[1].set_ylim(-0.05, 1.05)
-        axes[1].set_xlabel(summary.amplitude)
-        axes[1].set_ylabel(f"success rate ({summary.metric} < {summary.success_below:g})")
-        axes[1].set_title("success rate")
-        axes[2].set_xlabel(summary.amplitude)
-        axes[2].set_ylabel(f"{summary.metric}{unit}")
-        axes[2].set_title(f"{summary.metric}: median and quartiles")
-        if axes[0].get_yscale() == "log":
-            axes[2].set_yscale("log")
-        for ax in axes[1:]:
-            ax.grid(alpha=0.3)
-            ax.legend(fontsize=8)
-    if title:
-        fig.suptitle(title)
-    return fig
+
+def _against_panels(rate_ax, metric_ax, groups: dict[str, list[dict]], summary: Summary, column: str, unit: str,
+                    log: bool) -> None:
+    """Success rate and median metric (band: quartiles) against `column`, a line a group."""
+    for i, (name, members) in enumerate(groups.items()):
+        # markers and dashes differ by group, so that coinciding curves stay visible
+        style = dict(color=f"C{i}", marker=MARKERS[i % len(MARKERS)], ls=DASHES[i % len(DASHES)],
+                     ms=8 - 1.5 * (i % 3), label=name)
+        xs = sorted({float(r[column]) for r in members})
+        rate, low, median, high = [], [], [], []
+        for x in xs:
+            at = [r for r in members if float(r[column]) == x]
+            rate.append(np.mean([success(r, summary) for r in at]))
+            values = np.array([_metric(r, summary.metric) for r in at])
+            values = values[np.isfinite(values)]
+            q = np.percentile(values, [25, 50, 75]) if len(values) else [np.nan] * 3
+            low.append(q[0])
+            median.append(q[1])
+            high.append(q[2])
+        rate_ax.plot(xs, rate, **style)
+        metric_ax.plot(xs, median, **style)
+        metric_ax.fill_between(xs, low, high, color=style["color"], alpha=0.15)
+    rate_ax.set_ylim(-0.05, 1.05)
+    rate_ax.set_ylabel(f"success rate ({summary.metric} < {summary.success_below:g})")
+    rate_ax.set_title(f"success rate against {column}")
+    metric_ax.set_ylabel(f"{summary.metric}{unit}")
+    metric_ax.set_title(f"{summary.metric} against {column}: median, quartiles")
+    if log:
+        metric_ax.set_yscale("log")
+    for ax in (rate_ax, metric_ax):
+        ax.set_xlabel(column)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
 
 
 def write_summary(rows: list[dict], summary: Summary, path: Path, title: str = "") -> Path:

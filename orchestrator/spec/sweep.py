@@ -29,7 +29,8 @@ A sweep file (TOML) names a base scenario and the axes to vary::
 
     [summary]                        # optional: what the summary plots show
     group = "variant"                # column that names the method
-    amplitude = "plant.dist_v_amp"   # column of the disturbance amplitude
+    amplitude = "plant.dist_v_amp"   # column of the disturbance amplitude (plotted first;
+                                     # the other numeric grid axes follow, a panel each)
     metric = "rms_position_error"    # error metric plotted
     success_below = 0.25             # a case succeeds if ok and metric < this
 
@@ -106,6 +107,7 @@ class Summary:
     amplitude: str | None
     metric: str = DEFAULT_METRIC
     success_below: float = DEFAULT_SUCCESS_BELOW
+    against: tuple[str, ...] = ()  # the columns the metric is plotted against: amplitude, then the numeric grid axes
 
 
 @dataclass(frozen=True)
@@ -280,7 +282,9 @@ def _parse_summary(raw: dict, axes: list[Axis], where: str) -> Summary:
         raise SweepError(f"{where} [summary]: metric must be the name of a metric (a string)")
     if not checks.is_number(success):
         raise SweepError(f"{where} [summary]: success_below must be a number")
-    return Summary(group, amplitude, metric, float(success))
+    grid = [a.name for a in axes if a.kind == "grid" and a.name not in (group, amplitude) and len(a.values) > 1
+            and all(checks.is_number(v) for v in a.values)]
+    return Summary(group, amplitude, metric, float(success), tuple([amplitude] if amplitude else []) + tuple(grid))
 
 
 def expand(sweep: Sweep, nominal: Callable[[str, str | None], float]) -> list[Case]:
