@@ -38,7 +38,15 @@ IMPLEMENTED_FIELDS = {
     "chi_err_min", "chi_err_max", "observer_gains", "k_r", "switch_distance", "use_observer",
     "use_transition", "use_terminal_cost", "speed_floor", "terminal_refresh_speed",
     "terminal_refresh_yaw_rate", "slack_weight", "osqp_eps", "osqp_scaling", "osqp_max_iter",
-    "paper_printed_signs", "measurement_delay", "reference_model",
+    "paper_printed_signs", "measurement_delay", "reference_model", "disturbance_model", "wave_frequency",
+    "wave_frequency_gain", "wave_frequency_min", "wave_frequency_max", "wave_bandwidth", "wave_oscillator_ratio",
+    "wave_lock_ratio",
+}
+# Constants of the controller library the C controller uses, as #defines of usvc_parameters.h:
+# {C name: (module of controller/, name)}.
+LIBRARY_CONSTANTS = {
+    "USVC_WAVE_START_TIME_CONSTANTS": ("wave_observer", "START_TIME_CONSTANTS"),
+    "USVC_WAVE_LOCK_TIME_CONSTANTS": ("wave_observer", "LOCK_TIME_CONSTANTS"),
 }
 # FMU-level parameters (not ControllerConfig fields) the native controller reads.
 NATIVE_PARAMETERS = {"method", "trajectory_kind", "trajectory_speed", "trajectory_slope", "trajectory_offset",
@@ -72,9 +80,15 @@ def python_fmu_class():
     return _python_fmu()[0]
 
 
+def library_constants() -> dict[str, float]:
+    """{C name: value} of LIBRARY_CONSTANTS, read from the controller library."""
+    return dict(_python_fmu()[3])
+
+
 @functools.lru_cache(maxsize=1)
 def _python_fmu():
-    """(USVController class, tuning_parameters, PRESETS), imported as they are inside the built FMU.
+    """(USVController class, tuning_parameters, PRESETS, {LIBRARY_CONSTANTS name: value}), imported as
+    they are inside the built FMU.
 
     fmus/controller_fmu.py imports the library as its subpackage `.controller` (fmus/build.py
     copies it there); here it is staged the same way in a temporary package."""
@@ -91,13 +105,15 @@ def _python_fmu():
         try:
             module = importlib.import_module(f"{package}.controller_fmu")
             tracking = importlib.import_module(f"{package}.controller.tracking")
+            constants = {c_name: getattr(importlib.import_module(f"{package}.controller.{module}"), name)
+                         for c_name, (module, name) in LIBRARY_CONSTANTS.items()}
         finally:
             sys.path.remove(str(stage))
         tuning = getattr(module, "tuning_parameters", None) or getattr(tracking, "tuning_parameters", None)
         if tuning is None:
             raise RuntimeError("neither fmus/controller_fmu.py nor controller/tracking.py defines tuning_parameters(); "
                                "fmus/controller_table.py reads the FMU's tuning parameters from it")
-        return module.USVController, tuning, tracking.PRESETS
+        return module.USVController, tuning, tracking.PRESETS, constants
     finally:
         for key in [k for k in sys.modules if k == package or k.startswith(package + ".")]:
             del sys.modules[key]
@@ -108,7 +124,7 @@ def variables() -> tuple[list[Variable], dict[str, dict[str, object]], dict[str,
     """Every variable of the Python controller FMU, in value-reference order, the presets
     {method: {FMU parameter: value}} the native controller implements, and the others
     {method: the settings it does not implement} (refused by name at initialisation)."""
-    cls, tuning_parameters, presets = _python_fmu()
+    cls, tuning_parameters, presets, _ = _python_fmu()
     fmu = cls(instance_name="table")
     tuning = {name: (field, index) for name, field, index, *_ in tuning_parameters()}
     out = []
@@ -135,6 +151,7 @@ def variables() -> tuple[list[Variable], dict[str, dict[str, object]], dict[str,
                            "C controller (fmus/native/controller/) and to NATIVE_INPUTS/NATIVE_OUTPUTS in "
                            "fmus/controller_table.py")
     by_field = {field: name for name, field, index, *_ in tuning_parameters() if index is None}
+    types = {v.name: v.type for v in out}
     preset_values, unsupported = {}, {}
     for method, overrides in presets.items():
         missing = [f"{field} = {value!r}" for field, value in overrides.items() if field not in IMPLEMENTED_FIELDS]
@@ -143,9 +160,10 @@ def variables() -> tuple[list[Variable], dict[str, dict[str, object]], dict[str,
             continue
         preset_values[method] = {}
         for field, value in overrides.items():
-            if field not in by_field or isinstance(value, (str, tuple)):
+            if field not in by_field or isinstance(value, tuple) or isinstance(value, str) != (
+                    types[by_field[field]] == "String"):
                 raise RuntimeError(f"preset {method!r} sets {field} = {value!r}: the native controller's presets "
-                                   "take scalar numeric or boolean fields only; extend fmus/controller_table.py")
+                                   "take scalar numeric, boolean or string fields only; extend fmus/controller_table.py")
             preset_values[method][by_field[field]] = value
     return out, preset_values, unsupported
 
@@ -190,7 +208,7 @@ def _members(table: list[Variable], causalities: tuple[str, ...]) -> list[str]:
     return lines
 
 
-def header(table: list[Variable], presets: dict, unsupported: dict) -> str:
+def header(table: list[Variable], presets: dict, unsupported: dict, constants: dict) -> str:
     """usvc_parameters.h: the parameter and input/output structures and the table's declarations."""
     return "\n".join([
         "/* Generated by fmus/controller_table.py from the Python USVController FMU: do not edit.",
@@ -231,11 +249,13 @@ def header(table: list[Variable], presets: dict, unsupported: dict) -> str:
         f"#define USVC_N_VARIABLES {len(table)}",
         "extern const usvc_variable usvc_variables[USVC_N_VARIABLES];",
         "",
-        "/* A preset of `method`: the parameter takes `value` unless it was set away from its start. */",
+        "/* A preset of `method`: the parameter takes `value` (`string` for a String parameter) unless it",
+        " * was set away from its start. */",
         "typedef struct {",
         "    const char *method;",
         "    size_t variable;           /* index in usvc_variables */",
         "    double value;",
+        "    const char *string;        /* NULL unless a String parameter */",
         "} usvc_preset_entry;",
         "",
         f"#define USVC_N_METHODS {len(presets)}",
@@ -253,6 +273,9 @@ def header(table: list[Variable], presets: dict, unsupported: dict) -> str:
         f"#define USVC_N_UNSUPPORTED_METHODS {max(1, len(unsupported))}",
         "extern const usvc_unsupported_method usvc_unsupported_methods[USVC_N_UNSUPPORTED_METHODS];",
         "extern const size_t usvc_n_unsupported_methods;",
+        "",
+        "/* Constants of the controller library (controller/): the same values in both languages. */",
+        *(f"#define {name} {_c_number(value)}" for name, value in constants.items()),
         "",
         "/* params <- every parameter's start value. */",
         "void usvc_parameters_default(usvc_parameters *params);",
@@ -283,11 +306,12 @@ def source(table: list[Variable], presets: dict, unsupported: dict) -> str:
             value = _c_string(v.start) if v.type == "String" else _c_number(v.start)
             defaults.append(f"    params->{v.member} = {value};")
     index = {v.name: i for i, v in enumerate(table)}
-    entries = [f"    {{{_c_string(method)}, {index[name]}u, {_c_number(value)}}},"
+    entries = [f"    {{{_c_string(method)}, {index[name]}u, "
+               + (f"0.0, {_c_string(value)}}}," if isinstance(value, str) else f"{_c_number(value)}, NULL}},")
                for method, overrides in presets.items() for name, value in overrides.items()]
     n_entries = len(entries)
     if not entries:
-        entries = ["    {NULL, 0u, 0.0},"]
+        entries = ["    {NULL, 0u, 0.0, NULL},"]
     return "\n".join([
         "/* Generated by fmus/controller_table.py from the Python USVController FMU: do not edit. */",
         '#include "usvc_parameters.h"',
@@ -337,7 +361,7 @@ def model_glue(table: list[Variable]) -> dict[str, str]:
 def c_files(with_model_glue: bool = False) -> dict[str, str]:
     """{file name: text} of the generated C: usvc_parameters.{h,c}, and with_model_glue usvc_model.{h,c}."""
     table, presets, unsupported = variables()
-    files = {"usvc_parameters.h": header(table, presets, unsupported),
+    files = {"usvc_parameters.h": header(table, presets, unsupported, library_constants()),
              "usvc_parameters.c": source(table, presets, unsupported)}
     if with_model_glue:
         files.update(model_glue(table))

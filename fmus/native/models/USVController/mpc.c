@@ -314,9 +314,10 @@ void usvc_mpc_free(usvc_mpc *mpc) {
     memset(mpc, 0, sizeof *mpc);
 }
 
-/* H, q, the input band for xi (mpc.py MPC.build). */
+/* H, q, the input band for xi (mpc.py MPC.build; the offsets and drift of usvc_mpc_solve). */
 static void build(usvc_mpc *mpc, const double chi_err[6], const double tau_err_prev[2], const double Ad[36],
-                  const double Bd[12], const double *P_terminal, const double tau_offset[2]) {
+                  const double Bd[12], const double *P_terminal, const double *tau_offset, int offset_stride,
+                  const double *drift) {
     const usvc_mpc_setup *s = &mpc->s;
     int Np = s->Np, Nc = s->Nc, nu = mpc->nu, rows = NXI * Np;
     double *At = mpc->At, *seq = mpc->seq;
@@ -335,6 +336,8 @@ static void build(usvc_mpc *mpc, const double chi_err[6], const double tau_err_p
         seq[a * 3 + 1] = a < NX ? Bd[a * NU] : (a == 6 ? 1.0 : 0.0);
         seq[a * 3 + 2] = a < NX ? Bd[a * NU + 1] : (a == 7 ? 1.0 : 0.0);
     }
+    if (drift)  /* the free response X0 carries it: x(n+1) = A~ x(n) + [drift_n; 0] */
+        for (int a = 0; a < NX; a++) seq[a * 3] += drift[a];
     for (int step = 1; step < Np; step++) {  /* seq[n] = A~ seq[n - 1] */
         const double *prev = seq + (step - 1) * NXI * 3;
         double *cur = seq + step * NXI * 3;
@@ -344,6 +347,8 @@ static void build(usvc_mpc *mpc, const double chi_err[6], const double tau_err_p
                 for (int k = 0; k < NXI; k++) v += At[a * NXI + k] * prev[k * 3 + c];
                 cur[a * 3 + c] = v;
             }
+        if (drift)
+            for (int a = 0; a < NX; a++) cur[a * 3] += drift[NX * step + a];
     }
     for (int i = 0; i < Np; i++)
         for (int a = 0; a < NXI; a++) {
@@ -379,14 +384,13 @@ static void build(usvc_mpc *mpc, const double chi_err[6], const double tau_err_p
         for (int row = NXI * (c / NU); row < rows; row++) v += qg[row] * mpc->X0[row];
         mpc->q[c] = 2.0 * v;
     }
-    for (int b = 0; b < NU; b++) {  /* applied-input band, widened to what the dtau box reaches */
-        double lo = s->tau_min[b] - tau_offset[b] - tau_err_prev[b];
-        double hi = s->tau_max[b] - tau_offset[b] - tau_err_prev[b];
+    for (int b = 0; b < NU; b++)  /* applied-input band, widened to what the dtau box reaches */
         for (int j = 0; j < Nc; j++) {
+            double offset = tau_offset[offset_stride * j + b];
+            double lo = s->tau_min[b] - offset - tau_err_prev[b], hi = s->tau_max[b] - offset - tau_err_prev[b];
             mpc->l_in[nu + NU * j + b] = fmin(lo, (j + 1) * s->dtau_max[b]);
             mpc->u_in[nu + NU * j + b] = fmax(hi, (j + 1) * s->dtau_min[b]);
         }
-    }
 }
 
 /* The QP with the soft state bounds, warm started from the input-only QP if `from_relaxation`. */
@@ -419,10 +423,11 @@ static int solve_full(usvc_mpc *mpc, int from_relaxation) {
 }
 
 void usvc_mpc_solve(usvc_mpc *mpc, const double chi_err[6], const double tau_err_prev[2], const double Ad[36],
-                    const double Bd[12], const double *P_terminal, const double tau_offset[2], usvc_qp_result *r) {
+                    const double Bd[12], const double *P_terminal, const double *tau_offset, int offset_stride,
+                    const double *drift, usvc_qp_result *r) {
     const usvc_mpc_setup *s = &mpc->s;
     int nu = mpc->nu;
-    build(mpc, chi_err, tau_err_prev, Ad, Bd, P_terminal, tau_offset);
+    build(mpc, chi_err, tau_err_prev, Ad, Bd, P_terminal, tau_offset, offset_stride, drift);
     int ok = qp_solve(&mpc->qp_in, mpc->H, mpc->q, NULL, mpc->l_in, mpc->u_in);
     const usvc_qp *last = &mpc->qp_in;
     const double *plan = mpc->qp_in.x;

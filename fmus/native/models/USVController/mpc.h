@@ -63,11 +63,14 @@ typedef struct {
 int usvc_mpc_init(usvc_mpc *mpc, const usvc_mpc_setup *setup, char *message, size_t size);
 
 /* Build and solve for xi = [chi_err (6), tau_err_prev (2)]; Ad (6 x 6), Bd (6 x 2) the discrete
- * error model, P_terminal (8 x 8) or NULL (Method III), tau_offset (2): applied input =
- * tau_offset + tau_err. After an OSQP failure the last plan's next increment is applied. */
+ * error model, P_terminal (8 x 8) or NULL (Method III); tau_offset: applied input = tau_offset +
+ * tau_err, one (2) for every control step (offset_stride 0) or one per step (Nc x 2, stride 2);
+ * drift (Np x 6) or NULL (zero): a known term of the error model, chi_err(k+i+1) =
+ * Ad chi_err(k+i) + Bd tau_err(k+i) + drift_i (a forecast disturbance). After an OSQP failure
+ * the last plan's next increment is applied. */
 void usvc_mpc_solve(usvc_mpc *mpc, const double chi_err[6], const double tau_err_prev[2], const double Ad[36],
-                    const double Bd[12], const double *P_terminal, const double tau_offset[2],
-                    usvc_qp_result *result);
+                    const double Bd[12], const double *P_terminal, const double *tau_offset, int offset_stride,
+                    const double *drift, usvc_qp_result *result);
 
 /* Back to the state just after usvc_mpc_init: no plan, no warm start, OSQP's default rho. */
 void usvc_mpc_reset(usvc_mpc *mpc);

@@ -21,11 +21,13 @@
 #include "transition.h"
 #include "usvc.h"
 #include "vessel.h"
+#include "wave_observer.h"
 
 #define NP_MAX 100           /* horizons beyond it are refused (set-up memory and time grow fast) */
 #define DELAY_MAX 1000       /* measurement delay in samples */
 #define STATE_MAGIC 0x55535643  /* "USVC" */
-#define STATE_VERSION 2
+#define STATE_VERSION 3  /* 3: the wave observer's state (disturbance_model = "wave") */
+#define PI 3.14159265358979323846
 #define PI_2 1.57079632679489661923
 
 struct usvc_controller {
@@ -34,12 +36,18 @@ struct usvc_controller {
     double h;
     int delay;          /* d = round(measurement_delay / sample_time) */
     int sway_model;     /* reference_model == "sway_consistent" */
+    int wave_model;     /* disturbance_model == "wave" */
+    int forecasting;    /* the wave model's forecast is used (wave_model and use_observer) */
     double compensation_sign;
     uint64_t fingerprint;  /* of the resolved parameters, checked when a state is loaded */
     usvc_trajectory trajectory;
     usvc_differentiator td;
     int latched;
-    usvc_observer observer;
+    usvc_observer observer;        /* disturbance_model = "constant" */
+    usvc_wave_observer wave;       /* disturbance_model = "wave" */
+    double *forecast;   /* the wave model's forecast ((d + Np) x 3) */
+    double *offsets;    /* the MPC's input offset per control step (Nc x 2) */
+    double *drift;      /* the MPC's known drift per prediction step (Np x 6) */
     usvc_terminal terminal;
     usvc_mpc mpc;
     usvc_sway sway;
@@ -109,7 +117,10 @@ static int apply_preset(usvc_parameters *p) {
         const usvc_preset_entry *entry = &usvc_preset_entries[e];
         const usvc_variable *v = &usvc_variables[entry->variable];
         if (strcmp(entry->method, p->method) != 0) continue;
-        if (v->type == USVC_REAL) {
+        if (v->type == USVC_STRING) {
+            const char **value = (const char **)((char *)p + v->offset);
+            if (*value && strcmp(*value, v->start_string) == 0) *value = entry->string;
+        } else if (v->type == USVC_REAL) {
             double *value = real_at(p, v->offset);
             if (*value == v->start) *value = entry->value;
         } else {
@@ -134,6 +145,35 @@ static const char *list(const double *v, int n, char *out, size_t size) {
     return out;
 }
 
+/* ControllerConfig._check_wave_model: the disturbance_model and wave_* parameters. */
+static int validate_wave_model(const usvc_parameters *p, char *message, size_t size) {
+    char a[32], b[32], text[160];
+    if (!p->disturbance_model || (strcmp(p->disturbance_model, "constant") && strcmp(p->disturbance_model, "wave")))
+        return fail(message, size, "disturbance_model = '%s' is unknown; use one of constant, wave",
+                    p->disturbance_model ? p->disturbance_model : "");
+    double w_min = p->wave_frequency_min, w_max = p->wave_frequency_max, nyquist = PI / (2.0 * p->sample_time);
+    if (!(0.0 < w_min && w_min < w_max && w_max < nyquist))
+        return fail(message, size, "wave_frequency_min = %s, wave_frequency_max = %s: need 0 < min < max < pi / "
+                    "(2 sample_time) = %.4g rad/s", usvc_repr(w_min, a), usvc_repr(w_max, b), nyquist);
+    if (!(w_min <= p->wave_frequency && p->wave_frequency <= w_max))
+        return fail(message, size, "wave_frequency = %s: must lie in [wave_frequency_min, wave_frequency_max] = "
+                    "[%s, %s] rad/s", usvc_repr(p->wave_frequency, text), usvc_repr(w_min, a), usvc_repr(w_max, b));
+    if (!(isfinite(p->wave_frequency_gain) && p->wave_frequency_gain >= 0))
+        return fail(message, size, "wave_frequency_gain = %s: must be a finite number >= 0 (0: the frequency fixed "
+                    "at wave_frequency)", usvc_repr(p->wave_frequency_gain, a));
+    struct { const char *name; double v; } ratios[] = {
+        {"wave_oscillator_ratio", p->wave_oscillator_ratio}, {"wave_lock_ratio", p->wave_lock_ratio},
+    };
+    for (size_t t = 0; t < sizeof ratios / sizeof *ratios; t++)
+        if (!(isfinite(ratios[t].v) && ratios[t].v > 0))
+            return fail(message, size, "%s = %s: must be a finite number > 0", ratios[t].name, usvc_repr(ratios[t].v, a));
+    for (int i = 0; i < 3; i++)
+        if (!(p->wave_bandwidth[i] > 0))
+            return fail(message, size, "wave_bandwidth = %s: all entries must be > 0",
+                        list(p->wave_bandwidth, 3, text, sizeof text));
+    return 0;
+}
+
 /* ControllerConfig.__post_init__ and the FMU's trajectory checks on the resolved parameters. */
 static int validate(const usvc_parameters *p, char *message, size_t size) {
     char text[256], number[32];
@@ -147,6 +187,7 @@ static int validate(const usvc_parameters *p, char *message, size_t size) {
         {"Q", p->Q, 6}, {"R", p->R, 2}, {"tau_min", p->tau_min, 2}, {"tau_max", p->tau_max, 2},
         {"dtau_min", p->dtau_min, 2}, {"dtau_max", p->dtau_max, 2}, {"chi_err_min", p->chi_err_min, 6},
         {"chi_err_max", p->chi_err_max, 6}, {"observer_gains", p->observer_gains, 3},
+        {"wave_bandwidth", p->wave_bandwidth, 3},
     };
     for (size_t t = 0; t < sizeof tuples / sizeof *tuples; t++)
         if (!all_finite(tuples[t].v, tuples[t].n)) {
@@ -208,6 +249,7 @@ static int validate(const usvc_parameters *p, char *message, size_t size) {
                  list(p->Q, 6, q, sizeof q), list(p->R, 2, r, sizeof r), list(p->observer_gains, 3, text, sizeof text));
         return -1;
     }
+    if (validate_wave_model(p, message, size) != 0) return -1;
     struct { const char *lo, *hi; const double *a, *b; int n; } bands[] = {
         {"tau_min", "tau_max", p->tau_min, p->tau_max, 2}, {"dtau_min", "dtau_max", p->dtau_min, p->dtau_max, 2},
         {"chi_err_min", "chi_err_max", p->chi_err_min, p->chi_err_max, 6},
@@ -323,6 +365,8 @@ usvc_controller *usvc_create(const usvc_parameters *params, const double chi0[6]
                  usvc_repr(p->m11, m11), usvc_repr(p->m22, number));
         goto fail;
     }
+    c->wave_model = strcmp(p->disturbance_model, "wave") == 0;
+    c->forecasting = c->wave_model && p->use_observer;
     c->compensation_sign = p->paper_printed_signs ? 1.0 : -1.0;
     usvc_mpc_setup setup = {.Np = p->Np, .Nc = p->Nc, .slack_weight = p->slack_weight, .eps = p->osqp_eps,
                             .max_iter = p->osqp_max_iter, .scaling = p->osqp_scaling};
@@ -336,8 +380,11 @@ usvc_controller *usvc_create(const usvc_parameters *params, const double chi0[6]
     memcpy(setup.chi_err_max, p->chi_err_max, sizeof setup.chi_err_max);
     if (usvc_mpc_init(&c->mpc, &setup, message, size) != 0) goto fail;
     c->applied = calloc((size_t)(2 * c->delay + 1), sizeof *c->applied);
-    if (!c->applied) {
-        snprintf(message, size, "out of memory for the delay buffer");
+    c->forecast = calloc((size_t)(3 * (c->delay + p->Np)), sizeof *c->forecast);
+    c->offsets = calloc((size_t)(2 * p->Nc), sizeof *c->offsets);
+    c->drift = calloc((size_t)(6 * p->Np), sizeof *c->drift);
+    if (!c->applied || !c->forecast || !c->offsets || !c->drift) {
+        snprintf(message, size, "out of memory for the delay and horizon buffers");
         goto fail;
     }
     if (usvc_reset(c, chi0, t0, message, size) != 0) goto fail;
@@ -360,6 +407,9 @@ int usvc_reset(usvc_controller *c, const double chi0[6], double t0, char *messag
     c->td = (usvc_differentiator){{chi0[0], chi0[1]}, {0.0, 0.0}, p->k_r, c->h};
     c->latched = 0;
     usvc_observer_init(&c->observer, &c->vessel, p->observer_gains, c->h, chi0 + 3, p->paper_printed_signs);
+    usvc_wave_init(&c->wave, &c->vessel, p->wave_bandwidth, c->h, p->wave_frequency, p->wave_frequency_gain,
+                   p->wave_frequency_min, p->wave_frequency_max, p->paper_printed_signs, p->wave_oscillator_ratio,
+                   p->wave_lock_ratio);
     usvc_terminal_init(&c->terminal, &c->vessel, c->h, p->Q, p->R, p->kappa, p->speed_floor,
                        p->terminal_refresh_speed, p->terminal_refresh_yaw_rate);
     usvc_sway_init(&c->sway, &c->vessel, c->h, p->speed_floor);
@@ -384,6 +434,9 @@ void usvc_free(usvc_controller *c) {
     usvc_mpc_free(&c->mpc);
     usvc_spline_free(&c->trajectory.spline);
     free(c->applied);
+    free(c->forecast);
+    free(c->offsets);
+    free(c->drift);
     free(c);
 }
 
@@ -409,6 +462,21 @@ static void reference_derivatives(usvc_controller *c, double t, const double pos
     d[6] = d[7] = 0.0;
 }
 
+/* The MPC's input offsets (Nc x 2) and drift (Np x 6) from the wave model's forecast `ahead` (>= Np
+ * rows from this sample's; tracking.py _horizon_terms): at step i the compensation of eq. 29 is
+ * the forecast over that step, offset_i = tau_R - [ahead_u, ahead_r]_i; the sway force no
+ * actuator cancels drives the error model by what the reference does not balance,
+ * drift_i = h [0, 0, 0, 0, (ahead_v,i - balanced_v) / m22, 0]. */
+static void horizon_terms(usvc_controller *c, const double *ahead, const double tau_R[2], double balanced_v) {
+    const usvc_parameters *p = &c->p;
+    for (int i = 0; i < p->Nc; i++) {
+        c->offsets[2 * i] = tau_R[0] + c->compensation_sign * ahead[3 * i];
+        c->offsets[2 * i + 1] = tau_R[1] + c->compensation_sign * ahead[3 * i + 2];
+    }
+    double scale = c->h / c->vessel.m22;
+    for (int i = 0; i < p->Np; i++) c->drift[6 * i + 4] = scale * (ahead[3 * i + 1] - balanced_v);
+}
+
 int usvc_step(usvc_controller *c, double t, const double measured[6], usvc_output *out, char *message, size_t size) {
     const usvc_parameters *p = &c->p;
     if (!all_finite(measured, 6)) {
@@ -423,24 +491,38 @@ int usvc_step(usvc_controller *c, double t, const double measured[6], usvc_outpu
     }
     double chi[6], tau_d_hat[3], nu[3] = {measured[3], measured[4], measured[5]};
     memcpy(chi, measured, sizeof chi);
-    usvc_observer_estimate(&c->observer, nu, tau_d_hat);
+    if (c->wave_model)
+        usvc_wave_estimate(&c->wave, nu, tau_d_hat);
+    else
+        usvc_observer_estimate(&c->observer, nu, tau_d_hat);
+    /* the wave model's forecast: mean disturbance over each sample from the estimate's (d samples old) on */
+    if (c->forecasting) usvc_wave_forecast(&c->wave, c->delay + p->Np, c->forecast);
+    double zero[3] = {0.0, 0.0, 0.0};
+    const double *disturbance = p->use_observer ? tau_d_hat : zero;  /* over this sample (held: the paper) */
+    if (c->forecasting) disturbance = c->forecast + 3 * c->delay;
     int delayed = c->delay > 0;
     if (delayed) {  /* the measurement is d samples old: pair it with the command then, predict to now */
-        double tau3[3] = {c->applied[0], 0.0, c->applied[1]}, zero[3] = {0.0, 0.0, 0.0};
-        usvc_observer_hold(&c->observer, nu, tau3);
-        usvc_predict(&c->vessel, chi, c->applied, c->delay, p->use_observer ? tau_d_hat : zero, c->h);
+        double tau3[3] = {c->applied[0], 0.0, c->applied[1]};
+        if (c->wave_model)
+            usvc_wave_hold(&c->wave, nu, tau3);
+        else
+            usvc_observer_hold(&c->observer, nu, tau3);
+        if (c->forecasting)  /* the forecast over each delayed sample */
+            usvc_predict(&c->vessel, chi, c->applied, c->delay, c->forecast, 3, c->h);
+        else
+            usvc_predict(&c->vessel, chi, c->applied, c->delay, disturbance, 0, c->h);
     }
     double d[8], chi_R[6], tau_R[2];
     reference_derivatives(c, t, chi, d);
     if (!c->sway_model)
         usvc_flat_reference(d, &c->vessel, c->heading, chi_R, tau_R);
     else
-        usvc_sway_reference(&c->sway, d, p->use_observer ? tau_d_hat[1] : 0.0, c->heading,
-                            !(!p->use_transition || c->latched), chi_R, tau_R);
+        usvc_sway_reference(&c->sway, d, disturbance[1], c->heading, !(!p->use_transition || c->latched), chi_R,
+                            tau_R);
     c->heading = chi_R[2];
     double offset[2];  /* applied tau = offset + tau_err */
-    offset[0] = tau_R[0] + c->compensation_sign * (p->use_observer ? tau_d_hat[0] : 0.0);
-    offset[1] = tau_R[1] + c->compensation_sign * (p->use_observer ? tau_d_hat[2] : 0.0);
+    offset[0] = tau_R[0] + c->compensation_sign * disturbance[0];
+    offset[1] = tau_R[1] + c->compensation_sign * disturbance[2];
     double err[6];
     for (int i = 0; i < 6; i++) err[i] = chi[i] - chi_R[i];
     err[2] = usvc_wrap_angle(err[2]);
@@ -452,7 +534,13 @@ int usvc_step(usvc_controller *c, double t, const double measured[6], usvc_outpu
         return -1;
     double start = now();
     usvc_qp_result qp;
-    usvc_mpc_solve(&c->mpc, err, c->tau_err, Ad, Bd, p->use_terminal_cost ? P : NULL, offset, &qp);
+    if (c->forecasting) {
+        horizon_terms(c, disturbance, tau_R, c->sway_model ? disturbance[1] : 0.0);
+        usvc_mpc_solve(&c->mpc, err, c->tau_err, Ad, Bd, p->use_terminal_cost ? P : NULL, c->offsets, 2, c->drift,
+                       &qp);
+    } else {
+        usvc_mpc_solve(&c->mpc, err, c->tau_err, Ad, Bd, p->use_terminal_cost ? P : NULL, offset, 0, NULL, &qp);
+    }
     out->solve_time = now() - start;
     double tau[2];
     for (int b = 0; b < 2; b++) {
@@ -465,13 +553,17 @@ int usvc_step(usvc_controller *c, double t, const double measured[6], usvc_outpu
         c->applied[2 * (c->delay - 1) + 1] = tau[1];
     } else {
         double tau3[3] = {tau[0], 0.0, tau[1]};
-        usvc_observer_hold(&c->observer, nu, tau3);
+        if (c->wave_model)
+            usvc_wave_hold(&c->wave, nu, tau3);
+        else
+            usvc_observer_hold(&c->observer, nu, tau3);
     }
     c->samples += 1;
     c->t_last = t;
     memcpy(out->tau, tau, sizeof tau);
     memcpy(out->reference, chi_R, sizeof chi_R);
     memcpy(out->disturbance_estimate, tau_d_hat, sizeof tau_d_hat);
+    out->wave_frequency = c->wave_model ? c->wave.omega : 0.0;
     out->qp_status = qp.status;
     out->qp_status_text = qp.status_text;
     out->state_bounds_active = qp.state_bounds_active;
@@ -514,6 +606,15 @@ static void field(walker *w, double *values, size_t n, kind k, const char *name)
     }
 }
 
+/* A value that must lie in [lo, hi]. */
+static void bounded_field(walker *w, double *value, double lo, double hi, const char *name) {
+    if (w->load && !w->bad && w->at < w->count && !(w->in[w->at] >= lo && w->in[w->at] <= hi)) {
+        w->bad = 1;
+        w->problem = name;
+    }
+    field(w, value, 1, FINITE, name);
+}
+
 static void int_field(walker *w, int *value, kind k, const char *name, double *scratch) {
     *scratch = (double)*value;
     field(w, scratch, 1, k, name);
@@ -533,6 +634,18 @@ static void walk(usvc_controller *c, walker *w) {
     field(w, c->observer.w_prev, 3, FINITE, "observer w_prev");
     field(w, c->observer.tau_prev, 3, FINITE, "observer tau_prev");
     int_field(w, &c->observer.pending, FLAG, "observer pending", &scratch[1]);
+    if (c->wave_model) {  /* WaveObserver.get_state */
+        usvc_wave_observer *o = &c->wave;
+        field(w, &o->X[0][0], 18, FINITE, "wave X");
+        bounded_field(w, &o->omega, o->omega_min, o->omega_max, "wave omega");
+        field(w, &o->C, 1, FINITE, "wave C");
+        field(w, &o->D, 1, FINITE, "wave D");
+        field(w, &o->samples, 1, COUNT, "wave samples");
+        field(w, o->nu_prev, 3, FINITE, "wave nu_prev");
+        field(w, o->n_prev, 3, FINITE, "wave n_prev");
+        field(w, o->tau_prev, 3, FINITE, "wave tau_prev");
+        int_field(w, &o->pending, FLAG, "wave pending", &scratch[6]);
+    }
     field(w, c->tau_err, 2, FINITE, "tau_err");
     field(w, c->applied, (size_t)(2 * c->delay), FINITE, "applied");
     field(w, &c->heading, 1, FINITE, "heading");
@@ -575,6 +688,19 @@ static void assign(usvc_controller *c, const double *s) {
     TAKE(c->observer.w_prev, 3);
     TAKE(c->observer.tau_prev, 3);
     TAKE_INT(c->observer.pending);
+    if (c->wave_model) {
+        usvc_wave_observer *o = &c->wave;
+        TAKE(&o->X[0][0], 18);
+        double omega = s[at++];
+        o->C = s[at++];
+        o->D = s[at++];
+        o->samples = s[at++];
+        TAKE(o->nu_prev, 3);
+        TAKE(o->n_prev, 3);
+        TAKE(o->tau_prev, 3);
+        TAKE_INT(o->pending);
+        usvc_wave_set_omega(o, omega);  /* Phi, H, K for the restored omega */
+    }
     TAKE(c->tau_err, 2);
     TAKE(c->applied, 2 * c->delay);
     c->heading = s[at++];

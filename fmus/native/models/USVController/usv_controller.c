@@ -123,7 +123,7 @@ static FmuStatus sample(FmuInstance *inst, double t, const double chi[6]) {
     v->tau_dr_hat = out.disturbance_estimate[2];
     v->solver_status = out.qp_status;
     v->solve_time = out.solve_time;
-    v->wave_frequency_hat = 0.0; /* disturbance_model = "constant" only (the wave model is refused) */
+    v->wave_frequency_hat = out.wave_frequency;
     if (out.qp_status != 0)
         fmu_log(inst, FMU_WARNING, "QP at t = %.6g s: %s (OSQP status %d); %s", t, out.qp_status_text, out.qp_status,
                 out.qp_status == QP_INACCURATE ? "used the inaccurate solution" : "applied the fallback increment");

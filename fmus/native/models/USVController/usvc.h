@@ -22,6 +22,7 @@ typedef struct {
     const char *qp_status_text;      /* OSQP's status text; valid until the next step */
     double solve_time;               /* wall time of the QP solves (s) */
     int state_bounds_active;         /* the soft state-error bounds bound (the full QP was solved) */
+    double wave_frequency;           /* the wave model's omega after this sample (rad/s); 0: constant model */
 } usvc_output;
 
 /* A controller starting from the measured state chi0 (6) at t0 (s), or NULL with a one-line

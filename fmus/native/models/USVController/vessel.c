@@ -52,20 +52,20 @@ void usvc_jacobians(const usvc_vessel *p, const double chi[6], double A[36], dou
 }
 
 void usvc_predict(const usvc_vessel *p, double chi[6], const double *commands, int count,
-                  const double tau_d_hat[3], double h) {
+                  const double *tau_d_hat, int stride, double h) {
     int n = (int)ceil(h / MAX_SUBSTEP - 1e-9);
     double dt = h / n;
     double k1[6], k2[6], k3[6], k4[6], x[6];
     for (int c = 0; c < count; c++) {
-        const double *tau = commands + 2 * c;
+        const double *tau = commands + 2 * c, *tau_d = tau_d_hat + stride * c;
         for (int step = 0; step < n; step++) {
-            usvc_dynamics(p, chi, tau, tau_d_hat, k1);
+            usvc_dynamics(p, chi, tau, tau_d, k1);
             for (int i = 0; i < 6; i++) x[i] = chi[i] + 0.5 * dt * k1[i];
-            usvc_dynamics(p, x, tau, tau_d_hat, k2);
+            usvc_dynamics(p, x, tau, tau_d, k2);
             for (int i = 0; i < 6; i++) x[i] = chi[i] + 0.5 * dt * k2[i];
-            usvc_dynamics(p, x, tau, tau_d_hat, k3);
+            usvc_dynamics(p, x, tau, tau_d, k3);
             for (int i = 0; i < 6; i++) x[i] = chi[i] + dt * k3[i];
-            usvc_dynamics(p, x, tau, tau_d_hat, k4);
+            usvc_dynamics(p, x, tau, tau_d, k4);
             for (int i = 0; i < 6; i++)
                 chi[i] = chi[i] + (dt / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
         }

@@ -21,8 +21,9 @@ void usvc_jacobians(const usvc_vessel *p, const double chi[6], double A[36], dou
 
 /* Measurement-delay compensation (controller/predictor.py): chi (6) advanced in place over
  * `count` samples of h (s) by RK4 with substeps of at most 0.05 s, commands (count x 2,
- * oldest first) held over their samples and tau_d_hat (3) held over the window. */
+ * oldest first) held over their samples; tau_d_hat (3) held over the window (stride 0), or
+ * one per sample (count x 3, stride 3: a forecast, held over its sample). */
 void usvc_predict(const usvc_vessel *p, double chi[6], const double *commands, int count,
-                  const double tau_d_hat[3], double h);
+                  const double *tau_d_hat, int stride, double h);
 
 #endif
