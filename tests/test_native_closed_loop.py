@@ -1,7 +1,8 @@
 """Both native FMUs in a small native host (tests/native_host/closed_loop.c, compiled here: dlopen,
 no Python in the process), FMI 2.0 and 3.0: the closed loop of Case II gives the fmpy master's
 run, nothing is allocated while stepping, two loops side by side give their solo runs, FMU
-states restore exactly, and valgrind finds nothing."""
+states restore exactly, and valgrind finds nothing; also with method = "best" (the wave
+disturbance model, its frequency lock running from 12.5 s)."""
 from __future__ import annotations
 
 import math
@@ -28,6 +29,7 @@ PLANT = dict(x0=-1.0, dist_u_bias=5.0, dist_u_amp=5.0, dist_u_omega=0.2, dist_v_
 SINE = dict(trajectory_kind="sine", trajectory_speed=0.5, trajectory_amplitude=10.0, trajectory_wavenumber=0.1,
             trajectory_offset=2.0)
 LINE = dict(trajectory_kind="line", trajectory_speed=0.6, trajectory_slope=0.3, trajectory_offset=4.0)
+BEST = {**SINE, "method": "best"}
 
 
 @pytest.fixture(scope="module")
@@ -93,16 +95,16 @@ def rows(lines: list[str], prefix: str = "") -> np.ndarray:
                      and not line.startswith(("allocations", "errors"))])
 
 
-@pytest.mark.parametrize("version", [2, 3])
-def test_case_II_in_the_native_host_is_the_fmpy_masters_run_with_no_allocation(hosts, units, version):
-    out = run(hosts["counting"], units, version, "log", 40.0)
+@pytest.mark.parametrize("version, method", [(2, "proposed"), (3, "proposed"), (2, "best"), (3, "best")])
+def test_case_II_in_the_native_host_is_the_fmpy_masters_run_with_no_allocation(hosts, units, version, method):
+    out = run(hosts["counting"], units, version, "log", 40.0, controller={**SINE, "method": method})
     assert out[-2:] == ["allocations 0", "errors 0"]
     host = rows(out)
     scenario = load_scenario(ROOT / "scenarios" / "case2_sine.toml")
     for name in ("plant", "controller"):
         model = "USVPlant" if name == "plant" else "USVController"
         scenario = scenario.with_fmu(name, str(BUILD / "fmi2" / f"{model}.fmu"))
-    fmpy_run = run_scenario(scenario, variant="proposed", overrides={"stop_time": 40.0})
+    fmpy_run = run_scenario(scenario, variant=method, overrides={"stop_time": 40.0})
     assert fmpy_run.status == "ok", fmpy_run.error
     for column, name in enumerate(("plant.x", "plant.y", "plant.psi", "plant.u", "plant.v", "plant.r"), start=1):
         assert np.max(np.abs(host[:, column] - fmpy_run.outputs[name][:len(host)])) < 1e-9, name
@@ -126,22 +128,26 @@ def test_two_loops_side_by_side_give_their_solo_runs(hosts, units, version):
     assert not np.array_equal(rows(solo_a), rows(solo_b))
 
 
-def test_restored_fmu_states_continue_exactly(hosts, units):
-    out = run(hosts["plain"], units, 2, "state", 6.0)
+@pytest.mark.parametrize("controller, T", [(SINE, 6.0), (BEST, 30.0)])  # best: saved at 15 s, the lock running
+def test_restored_fmu_states_continue_exactly(hosts, units, controller, T):
+    out = run(hosts["plain"], units, 2, "state", T, controller=controller)
     assert out[0] == out[1] and out[-1] == "errors 0"
 
 
-@pytest.mark.parametrize("version, mode, features", [(2, "state", False), (3, "log", False), (2, "state", True)])
+@pytest.mark.parametrize("version, mode, features", [(2, "state", False), (3, "log", False), (2, "state", True),
+                                                    (3, "state", "best")])
 def test_valgrind_finds_no_invalid_access_and_no_leak(hosts, units, tmp_path, version, mode, features):
-    controller = SINE
-    if features:  # waypoints from a CSV, the sway-consistent reference, delay compensation
+    controller, T = SINE, 1.0
+    if features == "best":  # the wave model, saved and restored at 7 s, the lock running from 12.5 s to 14 s
+        controller, T = BEST, 14.0
+    elif features:  # waypoints from a CSV, the sway-consistent reference, delay compensation
         route = tmp_path / "route.csv"
         route.write_text("t,x,y\n" + "".join(f"{4.0 * i},{2.0 * i},{3.0 + 2.0 * math.sin(0.4 * i)!r}\n" for i in range(11)))
         controller = dict(trajectory_kind="waypoints", trajectory_file=str(route), reference_model="sway_consistent",
                           measurement_delay=0.2)
     result = subprocess.run(["valgrind", "--quiet", "--error-exitcode=99", "--leak-check=full",
                              "--show-leak-kinds=definite,indirect", "--errors-for-leak-kinds=definite,indirect",
-                             *command(hosts["plain"], units, version, mode, 1.0, controller=controller)],
+                             *command(hosts["plain"], units, version, mode, T, controller=controller)],
                             capture_output=True, text=True)
     assert result.returncode == 0, result.stderr[-3000:]
     assert "Invalid" not in result.stderr and "definitely lost" not in result.stderr

@@ -3,7 +3,8 @@
 The core is compiled into a shared library and driven through ctypes (fmus/native_controller.py
 Core). Tie tests: the Python controller runs a short closed loop (a scipy stand-in plant with
 the paper's disturbance, measurements delayed and noisy for the HIL variants); its recorded
-inputs are replayed through the C controller and the commands compared at every step.
+inputs are replayed through the C controller and the commands compared at every step (and for
+the wave disturbance model, method = "best", the estimate tau_d_hat and the locked frequency).
 """
 import ctypes
 import math
@@ -77,6 +78,12 @@ CASES = {  # name: (trajectory, FMU parameters, ControllerConfig preset and over
     "case_II_sway": ("sine", {"reference_model": "sway_consistent"}, ("proposed", {"reference_model": "sway_consistent"}),
                      0, None),
     "hil_delay_compensated": ("sine", {"measurement_delay": 0.2}, ("proposed", {"measurement_delay": 0.2}), 2, 2022),
+    "case_I_best": ("line", {"method": "best"}, ("best", {}), 0, None),
+    "case_II_best": ("sine", {"method": "best"}, ("best", {}), 0, None),
+    "case_II_wave_model_only": ("sine", {"disturbance_model": "wave"}, ("proposed", {"disturbance_model": "wave"}),
+                                0, None),
+    "hil_best_delay_compensated": ("sine", {"method": "best", "measurement_delay": 0.2},
+                                   ("best", {"measurement_delay": 0.2}), 2, 2022),
 }
 
 
@@ -87,6 +94,41 @@ def test_commands_match_the_python_controller_on_recorded_inputs(core, name):
     native = core.controller({**(LINE if kind == "line" else SINE), **params}, CHI0)
     commands = replay(native, recorded)
     assert relative_error(commands, np.array([tau for *_, tau in recorded])) < RTOL
+
+
+WAVE_RTOL = 1e-9  # tau_d_hat and omega: measured 1e-11 and 1e-12 over 30 s (the commands: 1e-11)
+
+
+@pytest.mark.parametrize("kind, params, overrides", [
+    ("sine", {"method": "best"}, {}), ("line", {"method": "best"}, {}),
+    ("sine", {"method": "best", "use_observer": False}, {"use_observer": False}),  # estimated, not compensated
+    ("sine", {"method": "best", "wave_frequency_gain": 0.0, "wave_frequency": 0.25}, {"wave_frequency_gain": 0.0,
+                                                                                     "wave_frequency": 0.25}),
+])
+def test_wave_model_estimate_and_locked_frequency_match_the_python_controller(core, kind, params, overrides):
+    """Over 30 s the frequency lock (from sample 125: the 2.5 s start and 10 s of the narrow-band
+    observer's settling) moves omega away from its first guess; tau_d_hat, omega and the commands
+    agree at every sample."""
+    config = preset("best", **overrides)
+    recorded = record(TRAJECTORIES[kind], config, 30.0)
+    python = TrackingController(TRAJECTORIES[kind], config, np.array(CHI0))
+    native = core.controller({**(LINE if kind == "line" else SINE), **params}, CHI0)
+    ours, theirs = [], []
+    for t, measured, _ in recorded:
+        a, b = python.step(t, measured), native.step(t, measured)
+        theirs.append([*a.tau, *a.disturbance_estimate, a.wave_frequency])
+        ours.append([*b.tau, *b.disturbance_estimate, b.wave_frequency])
+    ours, theirs = np.array(ours), np.array(theirs)
+    assert relative_error(ours[:, :2], theirs[:, :2]) < RTOL
+    assert relative_error(ours[:, 2:5], theirs[:, 2:5]) < WAVE_RTOL
+    assert np.max(np.abs(ours[:, 5] / theirs[:, 5] - 1.0)) < WAVE_RTOL
+    omega0 = config.wave_frequency
+    assert ours[0, 5] == omega0
+    if config.wave_frequency_gain > 0:
+        assert abs(ours[-1, 5] - omega0) > 1e-3  # the lock has moved it (to 0.192 rad/s here)
+    else:
+        assert np.all(ours[:, 5] == omega0)
+    assert np.ptp(ours[:, 3]) > 0.5  # the estimate follows the wave (sway: 1 + sin(0.2 t) N)
 
 
 def test_ill_conditioned_hil_variant_matches_within_the_python_controllers_own_reproducibility(core):
@@ -116,19 +158,28 @@ def test_two_controllers_side_by_side_each_give_their_solo_result(core):
     np.testing.assert_array_equal(np.array(together[1]), solo[1])
 
 
-@pytest.mark.parametrize("params", [SINE, {**SINE, "reference_model": "sway_consistent", "measurement_delay": 0.2}])
+@pytest.mark.parametrize("params", [SINE, {**SINE, "reference_model": "sway_consistent", "measurement_delay": 0.2},
+                                    {**SINE, "method": "best"}])
 def test_restored_state_reproduces_outputs_bit_for_bit(core, params):
-    recorded = record(TRAJECTORIES["sine"], preset("proposed"), 12.0)
+    """Saved at 15 s: for method = best the frequency lock is running then (from 12.5 s)."""
+    recorded = record(TRAJECTORIES["sine"], preset("proposed"), 20.0)
+
+    def run(controller, part):  # commands, tau_d_hat and omega
+        return np.array([[*o.tau, *o.disturbance_estimate, o.wave_frequency]
+                         for o in (controller.step(t, measured) for t, measured, _ in part)])
+
     ctrl = core.controller(params, CHI0)
-    first = replay(ctrl, recorded[:60])
+    first = run(ctrl, recorded[:150])
     saved = ctrl.get_state()
-    rest = replay(ctrl, recorded[60:])
+    rest = run(ctrl, recorded[150:])
     fresh = core.controller(params, CHI0)
     fresh.set_state(saved)
-    np.testing.assert_array_equal(replay(fresh, recorded[60:]), rest)
+    np.testing.assert_array_equal(run(fresh, recorded[150:]), rest)
     ctrl.set_state(saved)  # a rollback of the same instance
-    np.testing.assert_array_equal(replay(ctrl, recorded[60:]), rest)
-    assert first.shape == (60, 2)
+    np.testing.assert_array_equal(run(ctrl, recorded[150:]), rest)
+    assert first.shape == (150, 6)
+    if params.get("method") == "best":
+        assert first[-1, 5] != first[-2, 5] != 0.2  # the lock moves omega at every sample
 
 
 def test_a_reset_controller_is_a_new_one(core):
@@ -166,6 +217,15 @@ def test_foreign_or_corrupt_state_is_refused(core):
     with pytest.raises(nc.CoreError, match="invalid"):
         ctrl.set_state(corrupt)
     np.testing.assert_array_equal(ctrl.get_state(), state)  # unchanged by the refused loads
+    wave = core.controller({**SINE, "method": "best"}, CHI0)
+    wave.step(0.0, CHI0)
+    state = wave.get_state()
+    assert len(state) == len(ctrl.get_state()) + 32  # the wave observer: X 18, omega, C, D, samples, nu, n, tau 3 each, flag
+    corrupt = list(state)
+    corrupt[7 + 5 + 9 + 1 + 18] = 1.5  # omega, beyond wave_frequency_max = 1 rad/s
+    with pytest.raises(nc.CoreError, match="invalid wave omega"):
+        wave.set_state(corrupt)
+    np.testing.assert_array_equal(wave.get_state(), state)
 
 
 @pytest.mark.parametrize("params, message", [
@@ -188,6 +248,26 @@ def test_foreign_or_corrupt_state_is_refused(core):
 def test_bad_parameter_is_refused_with_its_name(core, params, message):
     with pytest.raises(nc.CoreError, match=message):
         core.controller({**SINE, **params}, CHI0)
+
+
+@pytest.mark.parametrize("fmu, config", [
+    ({"disturbance_model": "waves"}, {"disturbance_model": "waves"}),
+    ({"wave_frequency_max": 20.0}, {"wave_frequency_max": 20.0}),
+    ({"wave_frequency_min": 0.0}, {"wave_frequency_min": 0.0}),
+    ({"wave_frequency": 1.5}, {"wave_frequency": 1.5}),
+    ({"wave_frequency_gain": -1.0}, {"wave_frequency_gain": -1.0}),
+    ({"wave_frequency_gain": math.nan}, {"wave_frequency_gain": math.nan}),
+    ({"wave_oscillator_ratio": 0.0}, {"wave_oscillator_ratio": 0.0}),
+    ({"wave_lock_ratio": math.inf}, {"wave_lock_ratio": math.inf}),
+    ({"wave_bandwidth_v": 0.0}, {"wave_bandwidth": (2.0, 0.0, 2.0)}),
+    ({"wave_bandwidth_r": math.nan}, {"wave_bandwidth": (2.0, 2.0, math.nan)}),
+])
+def test_bad_wave_parameter_is_refused_with_the_python_controllers_message(core, fmu, config):
+    with pytest.raises(ValueError) as python:
+        preset("best", **config)
+    with pytest.raises(nc.CoreError) as native:
+        core.controller({**SINE, "method": "best", **fmu}, CHI0)
+    assert str(native.value) == str(python.value)
 
 
 def test_non_finite_measurement_is_refused(core):

@@ -125,18 +125,30 @@ def test_the_sources_it_carries_compile_into_the_same_fmu(fmus, tmp_path):
 # -- the closed loop -----------------------------------------------------------------------------
 @pytest.mark.parametrize("case, variant, stop", [("case1_line", "proposed", 40.0), ("case2_sine", "method_I", 30.0),
                                                  ("case2_sine", "proposed_sway", 30.0),
-                                                 ("case2_hil", "proposed_delay_compensated", 65.0)])
+                                                 ("case2_hil", "proposed_delay_compensated", 65.0),
+                                                 ("case1_line", "best", 30.0), ("case2_sine", "best", 30.0)])
 def test_closed_loop_through_fmpy_gives_the_python_controllers_metrics(fmus, case, variant, stop):
+    """best: the scenario's variant native_best (both units native) against best, the wave model's
+    frequency lock running from 12.5 s (wave_frequency_hat compared)."""
     scenario = load_scenario(SCENARIOS / f"{case}.toml")
     python = run_scenario(scenario, variant=variant, overrides={"stop_time": stop})
-    native = run_scenario(scenario.with_fmu("controller", str(fmus["USVController", 2])), variant=variant,
-                          overrides={"stop_time": stop})
+    if variant == "best":
+        native = run_scenario(scenario, variant="native_best", overrides={"stop_time": stop})
+    else:
+        native = run_scenario(scenario.with_fmu("controller", str(fmus["USVController", 2])), variant=variant,
+                              overrides={"stop_time": stop})
     assert python.status == native.status == "ok", native.error
     for name in ("rms_position_error", "max_position_error", "mean_cross_track_error", "peak_tau_u", "peak_tau_r",
                  "max_dtau_u", "max_dtau_r", "observer_rms_error_u", "observer_rms_error_r", "solver_failures"):
         assert native.metrics[name] == pytest.approx(python.metrics[name], rel=5e-4, abs=1e-12), name  # 3 figures
-    for name in ("plant.x", "plant.y", "plant.psi", "controller.tau_u", "controller.tau_r"):
+    for name in ("plant.x", "plant.y", "plant.psi", "controller.tau_u", "controller.tau_r", "controller.tau_du_hat",
+                 "controller.tau_dv_hat", "controller.wave_frequency_hat"):
         assert np.max(np.abs(native.outputs[name] - python.outputs[name])) < 1e-6, name
+    omega = native.outputs["controller.wave_frequency_hat"]
+    if variant == "best":
+        assert 0.2 in omega and abs(omega[-1] - 0.2) > 1e-3  # locked away from the first guess
+    else:
+        assert not omega.any()
 
 
 @pytest.mark.parametrize("version", VERSIONS)
@@ -192,9 +204,9 @@ def test_a_communication_step_longer_than_the_sample_time_is_a_discard_with_the_
 @pytest.mark.parametrize("parameters, message", [
     ({"kappa": 1.05}, "invalid parameter: kappa = 1.05: eq. 21 has no positive-definite solution"),
     ({"method": "method_IV"}, "invalid parameter: method = 'method_IV' is unknown"),
-    ({"method": "best"}, "method = 'best' sets disturbance_model = 'wave', which the native controller does not "
-                         "implement yet; use the Python controller FMU"),
-    ({"disturbance_model": "wave"}, "parameter disturbance_model is not implemented by the native controller"),
+    ({"method": "best", "wave_frequency": 2.0}, "invalid parameter: wave_frequency = 2.0: must lie in "
+                                                "[wave_frequency_min, wave_frequency_max] = [0.02, 1.0] rad/s"),
+    ({"disturbance_model": "wave", "wave_frequency_gain": -0.5}, "invalid parameter: wave_frequency_gain = -0.5"),
     ({"Np": 5, "Nc": 8}, "invalid parameter: Nc = 8 > Np = 5"),
     ({"trajectory_kind": "waypoints", "trajectory_file": "no/such.csv"}, "trajectory_file = 'no/such.csv' cannot be read"),
 ])
@@ -234,28 +246,33 @@ def test_an_unsolved_qp_is_a_warning_naming_its_status_and_the_fallback(fmus):
 
 
 # -- FMU states ---------------------------------------------------------------------------------
-@pytest.mark.parametrize("version", VERSIONS)
-def test_a_restored_state_continues_exactly_also_in_another_instance(fmus, version):
-    c = controller(fmus, version, **SINE)
-    other = controller(fmus, version, "other", **SINE)
+@pytest.mark.parametrize("version, method, saved_at", [(2, "proposed", 20), (3, "proposed", 20), (2, "best", 140),
+                                                       (3, "best", 140)])
+def test_a_restored_state_continues_exactly_also_in_another_instance(fmus, version, method, saved_at):
+    """best: saved at 14 s, the wave model's frequency lock running (from 12.5 s)."""
+    c = controller(fmus, version, **SINE, method=method)
+    other = controller(fmus, version, "other", **SINE, method=method)
     fresh = NativeInstance(fmus["USVController", version], name="fresh")  # not initialised yet
-    measured = [(-1.0 + 0.05 * k, 0.1 * k, 0.01 * k, 0.02 * k, 0.0, 0.001 * k) for k in range(40)]
+    measured = [(-1.0 + 0.05 * k, 0.1 * k + 0.3 * np.sin(0.02 * k), 0.01 * k, 0.02 * k, 0.05 * np.sin(0.02 * k),
+                 0.001 * k) for k in range(saved_at + 20)]
     try:
         def run(q, ks):
             out = []
             for k in ks:
                 q.set(**dict(zip(STATE, measured[k])))
                 q.step(k * 0.1, 0.1)
-                out.append(q.get("tau_u", "tau_r", "tau_du_hat", "psi_ref"))
+                out.append(q.get("tau_u", "tau_r", "tau_du_hat", "tau_dv_hat", "psi_ref", "wave_frequency_hat"))
             return out
 
-        run(c, range(20))
+        run(c, range(saved_at))
         data = c.fmu.serializeFMUState(c.fmu.getFMUState())
-        first = run(c, range(20, 40))
+        first = run(c, range(saved_at, saved_at + 20))
+        if method == "best":
+            assert first[-1][-1] != first[0][-1] != 0.2  # omega moves
         deserialize = "deserializeFMUState" if version == 3 else "deSerializeFMUstate"
         for q in (c, other, fresh):
             q.fmu.setFMUState(getattr(q.fmu, deserialize)(data))
-            assert run(q, range(20, 40)) == first
+            assert run(q, range(saved_at, saved_at + 20)) == first
     finally:
         for q in (c, other, fresh):
             q.close()

@@ -53,7 +53,7 @@ def test_shipped_scenarios_load_with_the_paper_values():
     c2 = load_scenario(REPO / "scenarios" / "case2_sine.toml")
     for sc in (c1, c2):
         assert list(sc.variants) == ["proposed", "method_I", "method_II", "method_III", "proposed_sway", "best",
-                                     "native_fmi2", "native_fmi3", "native_me_fmi2", "native_me_fmi3"]
+                                     "native_fmi2", "native_fmi3", "native_me_fmi2", "native_me_fmi3", "native_best"]
         assert [s.name for s in sc.fmus] == ["controller", "plant"]
         plant = sc.instance("plant").parameters
         assert (plant["x0"], plant["dist_u_bias"], plant["dist_v_amp"], plant["dist_r_omega"]) == (-1.0, 5.0, 1.0, 0.2)
