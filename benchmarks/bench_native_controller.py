@@ -6,7 +6,8 @@
   median, p99 and max of the native one, the Python one's as baselines.
 - Without a host's overhead: the native controller in the native closed-loop host
   (tests/native_host/closed_loop.c, dlopen, both native FMUs, no Python in the process) against
-  the Python library's TrackingController.step in-process on the same Case II.
+  the Python library's TrackingController.step in-process on the same Case II; and there the
+  native controller with method = "best" (the wave disturbance model) against `proposed`.
 - Case II through both native FMUs in the fmpy master (orchestrator) and in the native host,
   as real-time factors; baseline the Python pair in the fmpy master.
 - A sweep (sweep_robustness.toml's axes, a subset of its cases, shortened) on one worker with
@@ -98,8 +99,8 @@ def _host(tmp: Path) -> Path:
     return host
 
 
-def _host_time(host: Path, native: dict[str, Path]) -> dict[str, list[float]]:
-    """The native host's `time` report of Case II: {label: numbers}."""
+def _host_time(host: Path, native: dict[str, Path], method: str = "proposed") -> dict[str, list[float]]:
+    """The native host's `time` report of Case II with the controller's `method`: {label: numbers}."""
     args = []
     vrs = {}
     for name in ("USVPlant", "USVController"):
@@ -111,7 +112,8 @@ def _host_time(host: Path, native: dict[str, Path]) -> dict[str, list[float]]:
     command = [str(host), "2", "time", *args, repr(H), repr(T), ",".join(str(pv[s]) for s in STATE),
                ",".join(str(pv[c]) for c in COMMAND), ",".join(str(cv[s]) for s in STATE),
                ",".join(str(cv[c]) for c in COMMAND), *(f"p{pv[n]}={v!r}" for n, v in PLANT.items()),
-               *(f"cs{cv[n]}={v}" if isinstance(v, str) else f"c{cv[n]}={v!r}" for n, v in SINE.items())]
+               *(f"cs{cv[n]}={v}" if isinstance(v, str) else f"c{cv[n]}={v!r}"
+                 for n, v in {**SINE, "method": method}.items())]
     out = subprocess.run(command, capture_output=True, text=True, check=True).stdout
     report = {line.split()[0]: [float(x) for x in line.split()[1:]] for line in out.splitlines()}
     if report["allocations"] != [0.0] or report["errors"] != [0.0]:
@@ -186,6 +188,11 @@ def run() -> list[Figure]:
             figures.append(Figure(f"native controller doStep in the native host (no Python), {label}", ns[i] / 1e3,
                                   "us", f"Python TrackingController.step in-process, {label}", in_process[i],
                                   STEP_TARGET, "Case II, 1500 samples, both native FMUs in tests/native_host/closed_loop.c"))
+        best = _host_time(_host(tmp), native, "best")["controller_ns"]
+        figures.append(Figure("native controller doStep in the native host, method best, median", best[0] / 1e3, "us",
+                              "same, method proposed, median", ns[0] / 1e3, "",
+                              "Case II, 1500 samples; best adds the wave observer, its forecast over the horizon "
+                              f"and the MPC's drift term; p99 {best[1] / 1e3:.1f} us (proposed {ns[1] / 1e3:.1f} us)"))
         host_factor = T / report["wall_s"][0]
         fmpy_native = run_scenario(_scenario_with(tmp, native), variant="proposed")
         fmpy_python = run_scenario(SCENARIOS / "case2_sine.toml", variant="proposed")
