@@ -572,7 +572,9 @@ int usvc_step(usvc_controller *c, double t, const double measured[6], usvc_outpu
 
 /* -- state ------------------------------------------------------------------------------------ */
 /* Layout: header (magic, version, fingerprint halves, Np, Nc, d), then the fields in the order
- * of `fields` below. The same walk saves, loads and sizes the state. */
+ * of `walk` below (version 3: with the wave observer's, for disturbance_model = "wave"). The
+ * same walk saves, loads and sizes the state; a state of another version, size or parameter
+ * fingerprint is refused. */
 enum { HEADER = 7 };
 
 typedef enum { ANY, FINITE, FLAG, COUNT, POSITIVE, NONNEGATIVE } kind;
