@@ -11,7 +11,9 @@ A parameter the native controller does not implement yet (a ControllerConfig fie
 from IMPLEMENTED_FIELDS, an FMU-level parameter missing from NATIVE_PARAMETERS) is still
 declared, stored and readable; initialisation refuses it with an error naming it unless it is
 left at its start value. The inputs and outputs must be exactly the native ones: an output
-the C code does not compute fails the build here.
+the C code does not compute fails the build here. Constants of the controller library that
+the C code uses (LIBRARY_CONSTANTS) are read from it into the generated header, so neither
+language has its own copy.
 
     python -m fmus.controller_table --out DIR    # writes DIR/usvc_parameters.{h,c}
 """

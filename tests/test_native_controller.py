@@ -191,13 +191,44 @@ def test_a_reset_controller_is_a_new_one(core):
 
 
 def test_a_parameter_the_native_controller_does_not_implement_is_refused_unless_at_its_default(tmp_path, monkeypatch):
+    """And a method whose preset sets such a parameter is refused naming the setting."""
     from fmus import controller_table
-    monkeypatch.setattr(controller_table, "IMPLEMENTED_FIELDS", controller_table.IMPLEMENTED_FIELDS - {"slack_weight"})
+    monkeypatch.setattr(controller_table, "IMPLEMENTED_FIELDS",
+                        controller_table.IMPLEMENTED_FIELDS - {"slack_weight", "disturbance_model"})
     core = nc.Core(nc.shared_library(tmp_path))
     core.controller(SINE, CHI0)  # left at its default: accepted
     with pytest.raises(nc.CoreError, match="parameter slack_weight is not implemented by the native controller; "
                                            "leave it at its default or use the Python controller FMU"):
         core.controller({**SINE, "slack_weight": 10.0}, CHI0)
+    with pytest.raises(nc.CoreError, match="method = 'best' sets disturbance_model = 'wave', which the native "
+                                           "controller does not implement yet"):
+        core.controller({**SINE, "method": "best"}, CHI0)
+
+
+def test_the_library_constants_reach_the_generated_header():
+    from controller import wave_observer
+    from fmus import controller_table
+    header = controller_table.c_files()["usvc_parameters.h"]
+    assert f"#define USVC_WAVE_START_TIME_CONSTANTS {wave_observer.START_TIME_CONSTANTS!r}" in header
+    assert f"#define USVC_WAVE_LOCK_TIME_CONSTANTS {wave_observer.LOCK_TIME_CONSTANTS!r}" in header
+
+
+@pytest.mark.parametrize("omega", [0.05, 0.2, 1.0])
+def test_wave_observer_gains_place_the_poles_as_scipy_does(core, omega):
+    """usvc_wave_gains (Ackermann in closed form) against scipy.signal.place_poles on distinct
+    poles, and a triple pole (which place_poles refuses) by the characteristic polynomial."""
+    import scipy.signal
+    from controller.wave_observer import observer_gains, transition
+    Phi, H = transition(omega, 0.1)
+    poles = [[0.74, 0.95, 0.9], [0.8] * 3]
+    K = _doubles(np.zeros(6))
+    core.lib.usvc_wave_gains(ctypes.c_double(Phi[1, 1]), ctypes.c_double(Phi[1, 2]), _doubles(H), _doubles(poles),
+                             2, K)
+    K = np.array(K[:]).reshape(2, 3)
+    np.testing.assert_allclose(K[0], scipy.signal.place_poles(Phi.T, H[:, None], poles[0]).gain_matrix.ravel(),
+                               rtol=1e-8)
+    np.testing.assert_allclose(np.poly(Phi - np.outer(K[1], H)), np.poly(poles[1]), atol=1e-10)
+    np.testing.assert_allclose(K, observer_gains(Phi, H, poles), rtol=1e-12)
 
 
 def test_foreign_or_corrupt_state_is_refused(core):
