@@ -152,7 +152,7 @@ def _scenario_with(tmp: Path, fmus: dict[str, Path]) -> Path:
 
 def _sweep_rate(scenario: Path, cases: list[tuple[str, dict]]) -> float:
     """Cases per minute of `cases` (variant, overrides) run one after the other in this process."""
-    run_cosim_case(str(scenario), "proposed", {"stop_time": 1.0})  # warm-up: FMU extraction, imports
+    run_cosim_case(str(scenario), "proposed", {"stop_time": 1.0, "t_settle": 0.0})  # warm-up: FMU extraction, imports
     start = time.perf_counter()
     for variant, overrides in cases:
         out = call_case(run_cosim_case, str(scenario), variant, overrides)
@@ -201,10 +201,10 @@ def run() -> list[Figure]:
                 raise RuntimeError(f"Case II failed: {r.error}")
         figures += [
             Figure("Case II (150 s), both native FMUs, native host", host_factor, "x real time",
-                   "both Python FMUs, fmpy master", fmpy_python.metrics["realtime_factor"], ">= 3000x (issue 14)",
+                   "both Python FMUs, fmpy master", fmpy_python.metrics["run_speed"], ">= 3000x (issue 14)",
                    "stepping loop only"),
-            Figure("Case II (150 s), both native FMUs, fmpy master", fmpy_native.metrics["realtime_factor"],
-                   "x real time", "both Python FMUs, fmpy master", fmpy_python.metrics["realtime_factor"], "",
+            Figure("Case II (150 s), both native FMUs, fmpy master", fmpy_native.metrics["run_speed"],
+                   "x real time", "both Python FMUs, fmpy master", fmpy_python.metrics["run_speed"], "",
                    f"RMS position error {fmpy_native.metrics['rms_position_error']:.6g} m (Python pair "
                    f"{fmpy_python.metrics['rms_position_error']:.6g} m)"),
         ]
