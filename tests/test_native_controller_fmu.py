@@ -273,7 +273,7 @@ def test_a_restored_state_continues_exactly_also_in_another_instance(fmus, versi
             assert first[-1][-1] != first[0][-1] != 0.2  # omega moves
         deserialize = "deserializeFMUState" if version == 3 else "deSerializeFMUstate"
         for q in (c, other, fresh):
-            q.slave.setFMUState(getattr(q.fmu, deserialize)(data))
+            q.slave.setFMUState(getattr(q.slave, deserialize)(data))
             assert run(q, range(saved_at, saved_at + 20)) == first
     finally:
         for q in (c, other, fresh):
