@@ -33,7 +33,13 @@ is held at 0. The transition's path starts at rest, where the heading is ill-def
 side force cannot be balanced (d22 V small): started at the speed floor, the ODE drives beta
 towards asin(tau_dv / (d22 V)) ~ 0.6 rad within 0.5 s and tau_r to 39 N.m. The ODE starts
 from beta = 0 (psi_R continuous) once the switch of eq. 9 has latched and the speed is above
-the floor. beta is limited to +-BETA_MAX (the ODE is singular at |beta| = pi/2).
+the floor. beta is limited to +-BETA_MAX (the ODE is singular at |beta| = pi/2): at the limit,
+with f pushing beyond it, beta_dot = beta_ddot = 0 (beta does not move, so it adds nothing to
+r_R), and the lateral force entering f is clipped to a bound on what a crab angle within the
+limit can balance (f = 0 at some |beta| <= BETA_MAX needs |F| <= m11 V |chi_p_dot| + |m22 V_dot + d22 V| sin(BETA_MAX)).
+Without both, an estimate far beyond any balanceable force (a vessel with slower thrusters
+than the model: CyberShip II with 0.3 s thruster lags) drove r_R to 50 rad/s and the vessel
+off the path (40 m RMS; 0.15 m with them).
 
 The lateral force F (N) in f is not tau_dv_hat itself but a filtered state of it. The ODE
 passes F straight into the reference yaw rate (d beta_dot / d F = 1 / ((m11 - m22) V cos beta),
@@ -49,7 +55,11 @@ motion seen through a wrong model, or an observer still converging. So F follows
 through a first-order lag whose time constant T grows with how fast the estimate has recently
 moved: T = T_v q / (1 + q), q = (rho / ESTIMATE_RATE_SCALE)^4, with rho the recent peak of
 |d tau_dv_hat / dt| (memory RATE_MEMORY) and T_v = m22 / d22 the nominal vessel's sway time
-constant. An estimate that changes by less than ESTIMATE_RATE_SCALE (5x the paper's wave,
+constant. The rate is that of tau_dv_hat low-passed with the time constant RATE_SMOOTHING
+(1 s): white measurement noise has a large sample-to-sample rate and little power below
+1 rad/s, and read unfiltered it held the lag at T_v all along (scenarios/case2_hil.toml,
+`best`: 0.036 m RMS against 0.024 m with the low-pass); the coupling oscillation it must catch
+(~2 rad/s) passes at half its amplitude. An estimate that changes by less than ESTIMATE_RATE_SCALE (5x the paper's wave,
 0.2 N/s) is followed at once (T < 0.06 T_v at half the scale), as the unfiltered reference did;
 one that jumps is followed no faster than the vessel's sway responds. F starts, when the ODE
 starts, from m11 V chi_p_dot, the lateral force under which beta = 0 is stationary (the handover
@@ -74,6 +84,7 @@ REFERENCE_MODELS = ("paper", "sway_consistent")
 BETA_MAX = math.pi / 4.0  # rad: crab-angle limit
 ESTIMATE_RATE_SCALE = 1.0  # N/s: rate of tau_dv_hat above which the lateral force lags it
 RATE_MEMORY = 5.0  # s: decay time of the recent peak rate of tau_dv_hat
+RATE_SMOOTHING = 1.0  # s: time constant of the low-pass on tau_dv_hat whose rate is measured
 
 
 def _path(derivs: np.ndarray) -> tuple[float, float, float, float, float, float]:
@@ -102,9 +113,10 @@ class SwayReference:
         self.params, self.h, self.speed_floor = params, float(h), float(speed_floor)
         self.sway_time_constant = params.m22 / params.d22  # T_v (s)
         self.rate_decay = math.exp(-self.h / RATE_MEMORY)
+        self.smoothing = -math.expm1(-self.h / RATE_SMOOTHING)  # 1 - exp(-h / RATE_SMOOTHING)
         self.beta = 0.0
         self.force: float | None = None  # F (N); None while the paper's reference is used
-        self.estimate = 0.0  # tau_dv_hat of the last sample (N): the observer starts at zero
+        self.estimate = 0.0  # tau_dv_hat low-passed (RATE_SMOOTHING), N: the observer starts at zero
         self.rate_peak = 0.0  # rho (N/s)
 
     def rate(self, beta: float, V: float, V_dot: float, chi_dot: float, tau_dv: float) -> float:
@@ -120,9 +132,10 @@ class SwayReference:
         return self.sway_time_constant * q / (1.0 + q)
 
     def _follow(self, tau_dv: float) -> None:
-        """Record the estimate tau_dv_hat (N) of this sample: its recent peak rate, and F when running."""
-        self.rate_peak = max(abs(tau_dv - self.estimate) / self.h, self.rate_peak * self.rate_decay)
-        self.estimate = tau_dv
+        """Record the estimate tau_dv_hat (N) of this sample: the recent peak rate of its low-pass, and F when running."""
+        smoothed = self.estimate + self.smoothing * (tau_dv - self.estimate)
+        self.rate_peak = max(abs(smoothed - self.estimate) / self.h, self.rate_peak * self.rate_decay)
+        self.estimate = smoothed
         if self.force is not None:  # exact step of the lag, T held over the sample
             T = self.lag()
             self.force = tau_dv if T == 0.0 else self.force - math.expm1(-self.h / T) * (tau_dv - self.force)
@@ -157,17 +170,21 @@ class SwayReference:
         if self.force is None:  # the ODE starts: beta = 0 stationary
             self.force = p.m11 * V * chi_dot
         self._follow(tau_dv)
-        force = self.force
+        balanceable = p.m11 * V * abs(chi_dot) + abs(p.m22 * V_dot + p.d22 * V) * math.sin(BETA_MAX)
+        force = min(max(self.force, -balanceable), balanceable)
         beta = self.beta
         sb, cb = math.sin(beta), math.cos(beta)
         den = (p.m11 - p.m22) * V * cb
         f = self.rate(beta, V, V_dot, chi_dot, force)
-        # partial derivatives of f (module docstring) for beta_ddot
-        f_beta = ((p.m22 * V_dot + p.d22 * V) * cb + p.m11 * V * chi_dot * sb) / den + f * sb / cb
-        f_V = (p.d22 * sb - p.m11 * chi_dot * cb) / den - f / V
-        f_Vdot = p.m22 * sb / den
-        f_chi = -p.m11 * V * cb / den
-        beta_ddot = f_beta * f + f_V * V_dot + f_Vdot * V_ddot + f_chi * chi_ddot
+        if abs(beta) >= BETA_MAX and f * beta > 0.0:  # held at the limit: beta does not move
+            f = beta_ddot = 0.0
+        else:
+            # partial derivatives of f (module docstring) for beta_ddot
+            f_beta = ((p.m22 * V_dot + p.d22 * V) * cb + p.m11 * V * chi_dot * sb) / den + f * sb / cb
+            f_V = (p.d22 * sb - p.m11 * chi_dot * cb) / den - f / V
+            f_Vdot = p.m22 * sb / den
+            f_chi = -p.m11 * V * cb / den
+            beta_ddot = f_beta * f + f_V * V_dot + f_Vdot * V_ddot + f_chi * chi_ddot
         psi = previous_heading + wrap_angle(chi_p + beta - previous_heading)
         u, v, r = V * cb, -V * sb, chi_dot + f
         u_dot = V_dot * cb - V * sb * f

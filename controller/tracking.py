@@ -156,9 +156,10 @@ class ControllerConfig:
         "wave model: highest frequency the lock may reach, < pi / (2 sample_time)", "rad/s"))
     wave_bandwidth: tuple = field(default=(2.0, 2.0, 2.0), metadata=_doc(
         "wave model: bandwidth l of the main observer's bias pole", ("1/s",) * 3))
-    wave_oscillator_ratio: float = field(default=3.0, metadata=_doc(
+    wave_oscillator_ratio: float = field(default=1.0, metadata=_doc(
         "wave model: the main observer's two oscillator poles at this multiple of omega (at most l / 3), "
-        "1/s per rad/s"))
+        "1/s per rad/s; larger tracks a vessel the model describes better and a mismatched one worse "
+        "(controller/wave_observer.py)"))
     wave_lock_ratio: float = field(default=1.5, metadata=_doc(
         "wave model: the narrow-band observer's poles (forecast, frequency lock) at this multiple of omega, "
         "1/s per rad/s"))

@@ -27,9 +27,16 @@ Two observers of this model run on the same z_k, one update per sample when nu(k
   frequency, (l + 2 l_w)/s, stays within 5/3 of l/s, the paper's. Internal-model principle:
   the estimate is exact in steady state for any bias plus a sinusoid at omega; for a sinusoid
   at another frequency w the error gain is |E(jw)| = w |omega^2 - w^2| / |(jw + l)(jw + l_w)^2|,
-  against w / |jw + l| for the paper's observer (at w = 0.1 rad/s: 0.004 for l = 2,
-  omega = 0.2; 0.033 for the paper's l = 3). A step of the current is met with a 10-20 %
-  overshoot decaying at l_w.
+  against w / |jw + l| for the paper's observer (at w = 0.1 rad/s, l = 2, omega = 0.2: 0.030
+  with c = 1, 0.004 with c = 3; 0.033 for the paper's l = 3). A step of the current is met
+  with a 10-20 % overshoot decaying at l_w.
+  Robustness sets c (default 1): the estimate of a vessel the model does not describe holds
+  its own response to the commands (thruster lag, other damping), and the compensation feeds
+  it back through F(s) = 1 - E(s), whose peak |F| the internal model raises above the paper
+  observer's 1: 1.10 at c = 1, 1.21 at c = 3 (l = 2, omega = 0.2). On CyberShip II
+  (scenarios/case1_hifi.toml, thruster lags 0.1-0.3 s) c = 1 tracks within 0.11-0.22 m RMS,
+  c = 1.5-3 falls into a limit cycle at 0.2 s (0.29-0.32 m, worse than the paper's 0.29 m);
+  on the nominal vessel c = 1 gives 0.0038 m (Case I) against 0.0018 m at c = 3 (README).
 - The narrow-band observer (forecast and frequency lock) has its three eigenvalues at
   exp(-c_f omega h) (c_f = lock_ratio): its oscillator estimate q_f carries the wave with
   little of the measurement noise.
@@ -125,7 +132,7 @@ class WaveObserver:
     """
 
     def __init__(self, params: VesselParams, bandwidths, sample_time: float, omega: float, gain: float,
-                 omega_band, printed_sign: bool = False, oscillator_ratio: float = 3.0, lock_ratio: float = 1.5):
+                 omega_band, printed_sign: bool = False, oscillator_ratio: float = 1.0, lock_ratio: float = 1.5):
         self.params, self.h = params, float(sample_time)
         self.m, self.d = np.diag(params.M), np.diag(params.D)
         self.l = [float(v) for v in bandwidths]

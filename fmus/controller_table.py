@@ -49,6 +49,11 @@ IMPLEMENTED_FIELDS = {
 LIBRARY_CONSTANTS = {
     "USVC_WAVE_START_TIME_CONSTANTS": ("wave_observer", "START_TIME_CONSTANTS"),
     "USVC_WAVE_LOCK_TIME_CONSTANTS": ("wave_observer", "LOCK_TIME_CONSTANTS"),
+    "USVC_HOLD_SPEED": ("flatness", "HOLD_SPEED"),
+    "USVC_BETA_MAX": ("sway_reference", "BETA_MAX"),
+    "USVC_ESTIMATE_RATE_SCALE": ("sway_reference", "ESTIMATE_RATE_SCALE"),
+    "USVC_RATE_MEMORY": ("sway_reference", "RATE_MEMORY"),
+    "USVC_RATE_SMOOTHING": ("sway_reference", "RATE_SMOOTHING"),
 }
 # FMU-level parameters (not ControllerConfig fields) the native controller reads.
 NATIVE_PARAMETERS = {"method", "trajectory_kind", "trajectory_speed", "trajectory_slope", "trajectory_offset",

@@ -14,7 +14,7 @@ import pytest
 from test_controller_tracking import CASE_I, CASE_II, CHI0, simulate
 
 from controller.flatness import reference as paper_reference
-from controller.sway_reference import SwayReference
+from controller.sway_reference import BETA_MAX, ESTIMATE_RATE_SCALE, RATE_SMOOTHING, SwayReference
 from controller.tracking import TrackingController, preset
 from controller.vessel import VesselParams
 from orchestrator.fmi import resolve_fmu
@@ -91,13 +91,31 @@ def test_lateral_force_follows_a_slow_estimate_at_once_and_a_jump_at_the_sway_ti
         assert sway.force == pytest.approx(estimate, abs=1e-9)
     assert sway.lag() < 0.01 * P.m22 / P.d22
     jump = estimate + 5.0  # an estimate that jumps by 5 N in one sample
+    smoothed = sway.estimate  # the low-pass of the estimate, whose rate is measured
     sway.reference(line, jump, heading)
     T_v = P.m22 / P.d22
-    assert sway.lag() == pytest.approx(T_v, rel=1e-4)  # followed at the nominal sway time constant
-    assert sway.force - estimate == pytest.approx(5.0 * -np.expm1(-h / T_v), rel=1e-3)
+    rate = (jump - smoothed) * -np.expm1(-h / RATE_SMOOTHING) / h  # 4.8 N/s
+    q = (rate / ESTIMATE_RATE_SCALE) ** 4
+    assert sway.lag() == pytest.approx(T_v * q / (1.0 + q), rel=1e-12)
+    assert sway.lag() > 0.99 * T_v  # about the nominal sway time constant
+    assert sway.force - estimate == pytest.approx(5.0 * -np.expm1(-h / sway.lag()), rel=1e-12)
     for _ in range(400):  # 40 s later the jump has been forgotten and followed
         heading = sway.reference(line, jump, heading)[0][2]
     assert sway.lag() < 1e-6 and sway.force == pytest.approx(jump, abs=1e-6)
+
+
+def test_an_estimate_beyond_any_balanceable_force_holds_beta_at_the_limit_without_yaw_rate():
+    """500 N of side force at 0.6 m/s (the most a crab angle within pi/4 balances: 7.2 N): beta
+    reaches the limit and stays, r_R is the path's (0 on a line), not f of an unbalanceable force."""
+    h, line = 0.1, np.array([[0.0, 0.0], [0.6, 0.0], [0.0, 0.0], [0.0, 0.0]])
+    sway, heading = SwayReference(P, h, speed_floor=0.1), 0.0
+    for _ in range(200):
+        chi_R, tau_R = sway.reference(line, 500.0, heading)
+        heading = chi_R[2]
+    assert sway.beta == pytest.approx(-BETA_MAX, abs=1e-12) and chi_R[2] == pytest.approx(-BETA_MAX, abs=1e-12)
+    assert chi_R[5] == pytest.approx(0.0, abs=1e-9)  # no yaw rate at the limit (unclipped: -460 rad/s)
+    # tau_rR: the held crab angle's Munk moment only
+    assert tau_R[1] == pytest.approx(-(P.m11 - P.m22) * chi_R[3] * chi_R[4], abs=1e-9)
 
 
 def _cross_track(traj, T, positions):

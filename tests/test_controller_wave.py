@@ -63,16 +63,17 @@ def test_gains_place_the_poles_as_scipy_does(omega):
 
 
 def test_known_frequency_estimate_converges_on_a_sinusoid():
-    times, err, _ = observe(wave_observer(W, 0.0), 40.0)
-    _, ndo, _ = observe(DisturbanceObserver(P, (3.0,) * 3, H_S, [0.5, 0.0, 0.0]), 40.0)
+    times, err, _ = observe(wave_observer(W, 0.0), 60.0)
+    _, ndo, _ = observe(DisturbanceObserver(P, (3.0,) * 3, H_S, [0.5, 0.0, 0.0]), 60.0)
     obs = wave_observer(W, 0.0)
-    # design: 5/l of the bias-only start, then the slowest pole l_w = 3 omega = 0.6 1/s: after
-    # five of its time constants the error is below 1 % of the amplitude (measured 0.003 N)
-    settled = times > obs.start_samples * H_S + 5.0 / (3.0 * W)
+    # design: 5/l of the bias-only start, then the slowest pole, double, at l_w = c omega (c = 1:
+    # 0.2 1/s): after eight of its time constants the error is below (1 + 8) e^-8 = 0.3 % of the
+    # amplitude it started from
+    l_w = min(obs.ratio * W, 2.0 / 3.0)
+    settled = times > obs.start_samples * H_S + 8.0 / l_w
     assert np.all(np.abs(err[settled]) < 0.01 * AMP)
     # the paper's observer lags: error ~ amp * omega / l (0.33 N in surge at l = 3)
-    late = times > 20.0
-    assert np.abs(err[late]).max() * 20 < np.abs(ndo[late]).max()
+    assert np.abs(err[settled]).max() * 20 < np.abs(ndo[settled]).max()
 
 
 @pytest.mark.parametrize("omega0", [W / 2, 2 * W])

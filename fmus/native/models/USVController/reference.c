@@ -57,7 +57,8 @@ static double rate(const usvc_vessel *p, double beta, double V, double V_dot, do
 }
 
 void usvc_sway_init(usvc_sway *s, const usvc_vessel *p, double h, double speed_floor) {
-    *s = (usvc_sway){*p, h, speed_floor, p->m22 / p->d22, exp(-h / USVC_RATE_MEMORY), 0.0, 0, 0.0, 0.0, 0.0};
+    *s = (usvc_sway){*p, h, speed_floor, p->m22 / p->d22, exp(-h / USVC_RATE_MEMORY), -expm1(-h / USVC_RATE_SMOOTHING),
+                     0.0, 0, 0.0, 0.0, 0.0};
 }
 
 /* T (s) of the lateral force's first-order lag behind tau_dv_hat, SwayReference.lag. A peak
@@ -67,11 +68,12 @@ static double lag(const usvc_sway *s) {
     return isinf(q) ? s->sway_time_constant : s->sway_time_constant * q / (1.0 + q);
 }
 
-/* Record the estimate tau_dv_hat (N) of this sample: its recent peak rate, and F when running
- * (SwayReference._follow). */
+/* Record the estimate tau_dv_hat (N) of this sample: the recent peak rate of its low-pass, and F
+ * when running (SwayReference._follow). */
 static void follow(usvc_sway *s, double tau_dv) {
-    s->rate_peak = fmax(fabs(tau_dv - s->estimate) / s->h, s->rate_peak * s->rate_decay);
-    s->estimate = tau_dv;
+    double smoothed = s->estimate + s->smoothing * (tau_dv - s->estimate);
+    s->rate_peak = fmax(fabs(smoothed - s->estimate) / s->h, s->rate_peak * s->rate_decay);
+    s->estimate = smoothed;
     if (s->running) {  /* exact step of the lag, T held over the sample */
         double T = lag(s);
         s->force = T == 0.0 ? tau_dv : s->force - expm1(-s->h / T) * (tau_dv - s->force);
@@ -118,16 +120,23 @@ void usvc_sway_reference(usvc_sway *s, const double d[8], double tau_dv, double 
         s->force = p->m11 * V * chi_dot;
     }
     follow(s, tau_dv);
-    double force = s->force;
+    /* F clipped to a bound on what a crab angle within the limit can balance (module docstring) */
+    double balanceable = p->m11 * V * fabs(chi_dot) + fabs(p->m22 * V_dot + p->d22 * V) * sin(USVC_BETA_MAX);
+    double force = fmin(fmax(s->force, -balanceable), balanceable);
     double beta = s->beta;
     double sb = sin(beta), cb = cos(beta);
     double den = (p->m11 - p->m22) * V * cb;
     double f = rate(p, beta, V, V_dot, chi_dot, force);
-    double f_beta = ((p->m22 * V_dot + p->d22 * V) * cb + p->m11 * V * chi_dot * sb) / den + f * sb / cb;
-    double f_V = (p->d22 * sb - p->m11 * chi_dot * cb) / den - f / V;
-    double f_Vdot = p->m22 * sb / den;
-    double f_chi = -p->m11 * V * cb / den;
-    double beta_ddot = f_beta * f + f_V * V_dot + f_Vdot * V_ddot + f_chi * chi_ddot;
+    double beta_ddot;
+    if (fabs(beta) >= USVC_BETA_MAX && f * beta > 0.0) {  /* held at the limit: beta does not move */
+        f = beta_ddot = 0.0;
+    } else {  /* partial derivatives of f for beta_ddot */
+        double f_beta = ((p->m22 * V_dot + p->d22 * V) * cb + p->m11 * V * chi_dot * sb) / den + f * sb / cb;
+        double f_V = (p->d22 * sb - p->m11 * chi_dot * cb) / den - f / V;
+        double f_Vdot = p->m22 * sb / den;
+        double f_chi = -p->m11 * V * cb / den;
+        beta_ddot = f_beta * f + f_V * V_dot + f_Vdot * V_ddot + f_chi * chi_ddot;
+    }
     double psi = previous_heading + usvc_wrap_angle(chi_p + beta - previous_heading);
     double u = V * cb, v = -V * sb, r = chi_dot + f;
     double u_dot = V_dot * cb - V * sb * f;

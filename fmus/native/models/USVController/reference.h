@@ -3,12 +3,9 @@
 #ifndef USVC_REFERENCE_H
 #define USVC_REFERENCE_H
 
+#include "usvc_parameters.h"  /* USVC_HOLD_SPEED (flatness.HOLD_SPEED), USVC_BETA_MAX, USVC_ESTIMATE_RATE_SCALE,
+                                  USVC_RATE_MEMORY, USVC_RATE_SMOOTHING (sway_reference), read from the library */
 #include "vessel.h"
-
-#define USVC_HOLD_SPEED 1e-3  /* m/s: below it the reference heading is held (flatness.HOLD_SPEED) */
-#define USVC_BETA_MAX 0.78539816339744830962  /* rad: crab-angle limit pi/4 (sway_reference.BETA_MAX) */
-#define USVC_ESTIMATE_RATE_SCALE 1.0  /* N/s: rate of tau_dv_hat above which the lateral force lags it */
-#define USVC_RATE_MEMORY 5.0          /* s: decay time of the recent peak rate of tau_dv_hat */
 
 /* Angle wrapped to [-pi, pi) (rad), as Python's (a + pi) % (2 pi) - pi. */
 double usvc_wrap_angle(double a);
@@ -27,10 +24,11 @@ typedef struct {
     double speed_floor;         /* m/s: below it the paper's reference is used */
     double sway_time_constant;  /* T_v = m22 / d22 (s) */
     double rate_decay;          /* exp(-h / USVC_RATE_MEMORY) */
+    double smoothing;           /* 1 - exp(-h / USVC_RATE_SMOOTHING) */
     double beta;
     int running;                /* the ODE runs and F holds a value (Python: force is not None) */
     double force;               /* F (N); 0 while not running */
-    double estimate;            /* tau_dv_hat of the last sample (N): the observer starts at zero */
+    double estimate;            /* tau_dv_hat low-passed (USVC_RATE_SMOOTHING), N: the observer starts at zero */
     double rate_peak;           /* rho (N/s) */
 } usvc_sway;
 
