@@ -62,8 +62,10 @@ constant. The rate is that of tau_dv_hat low-passed with the time constant RATE_
 (~2 rad/s) passes at half its amplitude. An estimate that changes by less than ESTIMATE_RATE_SCALE (5x the paper's wave,
 0.2 N/s) is followed at once (T < 0.06 T_v at half the scale), as the unfiltered reference did;
 one that jumps is followed no faster than the vessel's sway responds. F starts, when the ODE
-starts, from m11 V chi_p_dot, the lateral force under which beta = 0 is stationary (the handover
-from the paper's reference is smooth also in r_R).
+starts, from m11 V chi_p_dot, the lateral force under which beta = 0 is stationary, and the step
+from there to the estimate counts as a jump of the estimate (its low-passed rate enters rho):
+the handover from the paper's reference is smooth also in r_R (followed at once, the step put
+-0.35 rad/s into r_R at the switch of Case I and raised the peak yaw moment from 15.3 to 16.4 N.m).
 
 The MPC linearises about chi_R with v_R != 0 (`vessel.jacobians` is general). The terminal
 cost (`terminal`) is designed at (max(u_R, speed_floor), r_R) with v = 0 and uses the rotation
@@ -167,8 +169,9 @@ class SwayReference:
             return paper_reference(derivs, self.params, previous_heading)
         p = self.params
         chi_p, V, V_dot, V_ddot, chi_dot, chi_ddot = _path(derivs)
-        if self.force is None:  # the ODE starts: beta = 0 stationary
+        if self.force is None:  # the ODE starts: beta = 0 stationary, the step to the estimate a jump
             self.force = p.m11 * V * chi_dot
+            self.rate_peak = max(self.rate_peak, self.smoothing * abs(tau_dv - self.force) / self.h)
         self._follow(tau_dv)
         balanceable = p.m11 * V * abs(chi_dot) + abs(p.m22 * V_dot + p.d22 * V) * math.sin(BETA_MAX)
         force = min(max(self.force, -balanceable), balanceable)

@@ -115,9 +115,10 @@ void usvc_sway_reference(usvc_sway *s, const double d[8], double tau_dv, double 
     double chi_dot = cross / s2;
     double chi_ddot = ((yddd * xd - xddd * yd) * s2 - 2.0 * dot * cross) / (s2 * s2);
     double chi_p = atan2(yd, xd);
-    if (!s->running) {  /* the ODE starts: beta = 0 stationary */
+    if (!s->running) {  /* the ODE starts: beta = 0 stationary, the step to the estimate a jump */
         s->running = 1;
         s->force = p->m11 * V * chi_dot;
+        s->rate_peak = fmax(s->rate_peak, s->smoothing * fabs(tau_dv - s->force) / s->h);
     }
     follow(s, tau_dv);
     /* F clipped to a bound on what a crab angle within the limit can balance (module docstring) */
