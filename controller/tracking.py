@@ -17,7 +17,8 @@ is `wave_observer.WaveObserver` (a bias and an oscillator per axis, the wave fre
 frequency-locked), and its forecast replaces the held estimate: the compensation of eq. 29 is
 the forecast mean over this sample, the sway-consistent reference takes the sway forecast of this
 sample, and the MPC gets a compensation per control step and the sway force the reference does
-not balance as a known drift of its error model (`_horizon_terms`).
+not balance as a known drift of its error model (`_horizon_terms`). The wave observer's
+oscillators start only once the transition process has handed over (`WaveObserver.hold_start`).
 
 Measurement-delay compensation (`ControllerConfig.measurement_delay`, d samples > 0): the
 measured state is chi(t - d h). The observer then pairs that measurement with the command
@@ -156,7 +157,7 @@ class ControllerConfig:
         "wave model: highest frequency the lock may reach, < pi / (2 sample_time)", "rad/s"))
     wave_bandwidth: tuple = field(default=(2.0, 2.0, 2.0), metadata=_doc(
         "wave model: bandwidth l of the main observer's bias pole", ("1/s",) * 3))
-    wave_oscillator_ratio: float = field(default=1.0, metadata=_doc(
+    wave_oscillator_ratio: float = field(default=1.5, metadata=_doc(
         "wave model: the main observer's two oscillator poles at this multiple of omega (at most l / 3), "
         "1/s per rad/s; larger tracks a vessel the model describes better and a mismatched one worse "
         "(controller/wave_observer.py)"))
@@ -399,6 +400,8 @@ class TrackingController:
             chi = predict(chi, self.applied, disturbance if forecast is None else forecast[:d], c.params,
                           c.sample_time)
         derivs = self._reference_derivatives(t, chi[:2])
+        if c.disturbance_model == "wave" and self.td is not None and not self.switch.latched:
+            self.observer.hold_start()  # the wave model's oscillators wait for the transient's end
         if self.sway is None:
             chi_R, tau_R = reference(derivs, c.params, self.heading)
         else:

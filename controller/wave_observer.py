@@ -27,16 +27,18 @@ Two observers of this model run on the same z_k, one update per sample when nu(k
   frequency, (l + 2 l_w)/s, stays within 5/3 of l/s, the paper's. Internal-model principle:
   the estimate is exact in steady state for any bias plus a sinusoid at omega; for a sinusoid
   at another frequency w the error gain is |E(jw)| = w |omega^2 - w^2| / |(jw + l)(jw + l_w)^2|,
-  against w / |jw + l| for the paper's observer (at w = 0.1 rad/s, l = 2, omega = 0.2: 0.030
-  with c = 1, 0.004 with c = 3; 0.033 for the paper's l = 3). A step of the current is met
+  against w / |jw + l| for the paper's observer (at w = 0.1 rad/s, l = 2, omega = 0.2: 0.015
+  with c = 1.5, 0.004 with c = 3; 0.033 for the paper's l = 3). A step of the current is met
   with a 10-20 % overshoot decaying at l_w.
-  Robustness sets c (default 1): the estimate of a vessel the model does not describe holds
+  Robustness sets c (default 1.5): the estimate of a vessel the model does not describe holds
   its own response to the commands (thruster lag, other damping), and the compensation feeds
   it back through F(s) = 1 - E(s), whose peak |F| the internal model raises above the paper
-  observer's 1: 1.10 at c = 1, 1.21 at c = 3 (l = 2, omega = 0.2). On CyberShip II
-  (scenarios/case1_hifi.toml, thruster lags 0.1-0.3 s) c = 1 tracks within 0.11-0.22 m RMS,
-  c = 1.5-3 falls into a limit cycle at 0.2 s (0.29-0.32 m, worse than the paper's 0.29 m);
-  on the nominal vessel c = 1 gives 0.0038 m (Case I) against 0.0018 m at c = 3 (README).
+  observer's 1: 1.10 at c = 1, 1.14 at c = 1.5, 1.17 at c = 2, 1.21 at c = 3 (l = 2,
+  omega = 0.2, near 0.6-1.1 rad/s). On CyberShip II (scenarios/case{1,2}_hifi.toml) with its
+  thruster lags of 0.2 s every c tracks to 0.09-0.11 m RMS; at 0.25 s c = 3 falls into a limit
+  cycle on Case II (0.40 m against the paper method's 0.30 m), c = 2 grows (0.13 m) and
+  c = 1-1.5 do not (0.09-0.11 m); on the paper's vessel c = 1.5 gives 0.0039 m in Case I,
+  c = 3 0.0021 m.
 - The narrow-band observer (forecast and frequency lock) has its three eigenvalues at
   exp(-c_f omega h) (c_f = lock_ratio): its oscillator estimate q_f carries the wave with
   little of the measurement noise.
@@ -46,15 +48,21 @@ O = [H; H Phi; H Phi^2] (observable for 0 < omega h < pi; `observer_gains`).
 Start: for the first n_s = ceil(5 / (l h)) samples (l the smallest bandwidth) only the bias is
 estimated, b^ <- b^ + (1 - a)(z_k - H x^)/h, a = exp(-l h) (the pole of the paper's observer;
 the oscillators held at zero, the narrow-band bias set to b^): the unknown current at the start
-would otherwise excite the oscillators, and the overshoot raise the start's peak thrust.
+would otherwise excite the oscillators, and the overshoot raise the start's peak thrust. The
+controller extends the start while its own transient lasts (`hold_start`: the transition
+process of eq. 7-9 until the switch latches, then n_s samples more): the estimate of a vessel
+the model does not describe holds its response to the start's large, saturated commands, and
+oscillators started on it fell into a limit cycle with the thrusters at their limits
+(CyberShip II, scenarios/case1_hifi.toml: 0.32 m RMS with c = 3 started at 2.5 s, 0.10 m with
+the start held through the transient; 0.30 m with c = 1.5 and 0.25 s thruster lags, 0.11 m).
 
 Outputs: the estimate at t_k, tau_d^ = b^ + q1^ (3,); the forecast of the mean disturbance over
 sample k + i, i = 0 .. N - 1 (what a command held over that sample must cancel), the main
 observer's mean over sample k plus the narrow-band oscillator's change,
 H x^ / h + H (Phi^i - I) x_f^ / h (N, 3).
 
-Frequency lock (gain kappa > 0; kappa = 0 keeps omega as given), from sample
-n_s + ceil(3 / (c_f omega_0 h)) on (the narrow-band observer settled), after each update.
+Frequency lock (gain kappa > 0; kappa = 0 keeps omega as given), from ceil(3 / (c_f omega_0 h))
+samples after the start on (the narrow-band observer settled), after each update.
 In steady state a linear observer's oscillator estimate, driven by a wave at w, is an ellipse
 traversed at w whatever omega is (a circle once omega = w), so the lag-one products of q_f,
 averaged over the axes and in time, turn by w h per sample:
@@ -132,7 +140,7 @@ class WaveObserver:
     """
 
     def __init__(self, params: VesselParams, bandwidths, sample_time: float, omega: float, gain: float,
-                 omega_band, printed_sign: bool = False, oscillator_ratio: float = 1.0, lock_ratio: float = 1.5):
+                 omega_band, printed_sign: bool = False, oscillator_ratio: float = 1.5, lock_ratio: float = 1.5):
         self.params, self.h = params, float(sample_time)
         self.m, self.d = np.diag(params.M), np.diag(params.D)
         self.l = [float(v) for v in bandwidths]
@@ -140,8 +148,9 @@ class WaveObserver:
         self.ratio, self.lock_ratio, self.gain = float(oscillator_ratio), float(lock_ratio), float(gain)
         self.omega_min, self.omega_max = (float(w) for w in omega_band)
         self.coriolis_sign = 1.0 if printed_sign else -1.0
-        self.start_samples = math.ceil(START_TIME_CONSTANTS / (min(self.l) * self.h))
-        self.lock_samples = self.start_samples + math.ceil(LOCK_TIME_CONSTANTS / (self.lock_ratio * omega * self.h))
+        self.start_length = math.ceil(START_TIME_CONSTANTS / (min(self.l) * self.h))  # n_s
+        self.lock_delay = math.ceil(LOCK_TIME_CONSTANTS / (self.lock_ratio * omega * self.h))
+        self.start_samples = self.start_length  # the bias-only start ends at this update (`hold_start`)
         # rows 0-2: the main observer, 3-5: the narrow-band one, axes u, v, r; columns b, q1, q2
         self.X = np.zeros((6, 3))
         self.C = self.D = 0.0  # averaged lag-one products of the lock
@@ -150,6 +159,15 @@ class WaveObserver:
         self.n_prev: np.ndarray | None = None
         self.tau_prev: np.ndarray | None = None
         self._set_omega(float(omega))
+
+    @property
+    def lock_samples(self) -> int:
+        """The update from which the frequency lock runs (module docstring)."""
+        return self.start_samples + self.lock_delay
+
+    def hold_start(self) -> None:
+        """Keep the bias-only start for n_s updates from now (the controller's transient lasts)."""
+        self.start_samples = self.samples + self.start_length
 
     def _set_omega(self, omega: float) -> None:
         self.omega = omega
@@ -211,11 +229,13 @@ class WaveObserver:
     def get_state(self) -> dict:
         copy = lambda a: None if a is None else a.copy()  # noqa: E731
         return {"X": self.X.copy(), "omega": self.omega, "C": self.C, "D": self.D, "samples": self.samples,
+                "start_samples": self.start_samples,
                 "nu_prev": copy(self.nu_prev), "n_prev": copy(self.n_prev), "tau_prev": copy(self.tau_prev)}
 
     def set_state(self, state: dict) -> None:
         self.X = np.array(state["X"])
         self.C, self.D, self.samples = float(state["C"]), float(state["D"]), int(state["samples"])
+        self.start_samples = int(state["start_samples"])
         self.nu_prev, self.n_prev, self.tau_prev = (None if state[k] is None else np.array(state[k])
                                                     for k in ("nu_prev", "n_prev", "tau_prev"))
         self._set_omega(float(state["omega"]))

@@ -42,7 +42,7 @@ def _eq5_residuals(refs, taus, tau_dv, h):
 def test_reference_satisfies_all_three_equations_of_eq_5_along_the_case_II_sine():
     traj, h, tau_dv = CASE_II[0], 0.02, 1.5  # a constant lateral estimate: tau_dv of eq. 5 (N)
     sway, heading = SwayReference(P, h, speed_floor=0.1), 0.0
-    sway.set_state({**sway.get_state(), "estimate": tau_dv})  # the observer has held it: no lag
+    sway.set_state({**sway.get_state(), "estimate": tau_dv})  # the observer has held it
     refs, taus, paper_refs, paper_taus = [], [], [], []
     for k in range(int(round(60.0 / h))):
         derivs = traj.evaluate(k * h)
@@ -51,12 +51,15 @@ def test_reference_satisfies_all_three_equations_of_eq_5_along_the_case_II_sine(
         refs.append(chi_R), taus.append(tau_R)
         chi_P, tau_P = paper_reference(derivs, P, heading)
         paper_refs.append(chi_P), paper_taus.append(tau_P)
-    refs, taus = np.array(refs)[250:], np.array(taus)[250:]  # after the 0.47 s crab-angle transient
+    # from 25 s on: the handover's step to the estimate (a jump, followed at about T_v = 2 s) and
+    # the crab-angle transient (0.47 s) are over, the lag's memory of the jump (5 s) is gone
+    start = int(round(25.0 / h))
+    refs, taus = np.array(refs)[start:], np.array(taus)[start:]
     res = np.abs(_eq5_residuals(refs, taus, tau_dv, h))
     assert res[:, :2].max() < 1e-6  # m/s: the path point moves with the body velocity at psi_R
     assert res[:, 2:].max() < 1e-4  # N, N, N.m (measured 2.4e-6: central differences over 0.02 s)
     assert np.abs(refs[:, 4]).max() > 0.05  # v_R != 0: the vessel crabs
-    paper = np.abs(_eq5_residuals(np.array(paper_refs)[250:], np.array(paper_taus)[250:], tau_dv, h))
+    paper = np.abs(_eq5_residuals(np.array(paper_refs)[start:], np.array(paper_taus)[start:], tau_dv, h))
     assert paper[:, 3].max() > 1.0  # the paper's v_R = 0 breaks the sway equation by more than 1 N
 
 

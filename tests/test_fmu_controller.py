@@ -66,7 +66,7 @@ def test_best_method_runs_the_wave_model_and_reports_its_frequency(fmus):
         c.initialize(method="best", wave_frequency=0.1)
         x0 = np.array(p.get(*STATE))
         rows, omegas = [], []
-        for k in range(250):  # 25 s: the frequency lock runs from 22.5 s on
+        for k in range(300):  # 30 s: the frequency lock runs from 27 s on (the transition hands over at 4.5 s)
             rows.append(closed_loop(p, c, k * 0.1, 1, 0.1)[0])
             omegas.append(c.get("wave_frequency_hat")[0])
     finally:

@@ -36,11 +36,11 @@ def test_case_files_name_the_hifi_plant_and_every_method():
         assert {k: v for k, v in paper.items() if k not in ("m11", "m22", "m33", "d11", "d22", "d33")} == plant
 
 
-def test_current_sweep_is_every_method_x_8_directions_x_3_speeds_on_the_hifi_case():
+def test_current_sweep_is_every_method_and_best_x_8_directions_x_3_speeds_on_the_hifi_case():
     sweep = load_sweep(SCENARIOS / "sweep_current_hifi.toml")
     cases = expand(sweep, lambda parameter, variant: pytest.fail(f"no factor axis here: {parameter}"))
-    assert len(cases) == len(VARIANTS) * 8 * 3
-    assert {c.variant for c in cases} == set(VARIANTS)
+    assert len(cases) == (len(VARIANTS) + 1) * 8 * 3
+    assert {c.variant for c in cases} == {*VARIANTS, "best"}
     directions = sorted({c.overrides["plant.current_direction"] for c in cases})
     assert np.allclose(np.diff(directions), np.pi / 4) and directions[0] == 0.0
     assert sorted({c.overrides["plant.current_speed"] for c in cases}) == [0.0, 0.1, 0.2]
@@ -60,17 +60,27 @@ def test_case_I_on_the_hifi_vessel_every_method_ends_and_the_proposed_and_sway_m
     assert all(m["solver_failures"] == 0 for m in metrics.values())
 
 
-@pytest.mark.parametrize("plant, scenario", [
-    ("USVPlant", "case1_line.toml"),                                   # the Python plant (Table 1)
-    ("../build/fmus/native/fmi2/USVPlant.fmu", "case1_line.toml"),      # the native plant
-    ("../build/fmus/native/fmi2/USVPlantHiFi.fmu", "case1_hifi.toml"),  # CyberShip II
-], ids=["python", "native", "hifi"])
-def test_the_sway_mode_is_not_worse_than_the_papers_reference_on_every_shipped_plant(plant, scenario):
+SLOW_THRUSTERS = {"plant.tau_u_lag": 0.25, "plant.tau_r_lag": 0.25}  # CyberShip II, 0.25 s thruster lags
+
+
+@pytest.mark.parametrize("plant, scenario, overrides", [
+    ("USVPlant", "case1_line.toml", {}),                                   # the Python plant (Table 1)
+    ("../build/fmus/native/fmi2/USVPlant.fmu", "case1_line.toml", {}),      # the native plant
+    ("../build/fmus/native/fmi2/USVPlantHiFi.fmu", "case1_hifi.toml", {}),  # CyberShip II
+    ("../build/fmus/native/fmi2/USVPlantHiFi.fmu", "case2_hifi.toml", {}),
+    ("../build/fmus/native/fmi2/USVPlantHiFi.fmu", "case1_hifi.toml", SLOW_THRUSTERS),
+], ids=["python", "native", "hifi", "hifi_case2", "hifi_slow_thrusters"])
+def test_the_sway_mode_and_best_are_not_worse_than_the_papers_method_on_every_shipped_plant(plant, scenario,
+                                                                                             overrides):
+    """The limit cycles this guards against (best's oscillators started in the transient on CyberShip
+    II: 0.32 m on Case I; the sway reference's unclipped lateral force with 0.3 s thruster lags:
+    40 m) set in within 10 s."""
     sc = load_scenario(SCENARIOS / scenario).with_fmu("plant", plant)
     rms = {}
-    for variant in ("proposed", "proposed_sway"):
-        res = run_scenario(sc, variant=variant, overrides={"stop_time": 40.0})
+    for variant in ("proposed", "proposed_sway", "best"):
+        res = run_scenario(sc, variant=variant, overrides={"stop_time": 40.0, **overrides})
         assert res.status == "ok", res.error
         rms[variant] = res.metrics["rms_position_error"]
-    # measured over [20 s, 40 s] (m): python and native 0.113 -> 0.034, hifi 0.249 -> 0.126
-    assert rms["proposed_sway"] <= rms["proposed"], rms
+    # measured over [20 s, 40 s] (m), proposed / proposed_sway / best: python and native 0.113 / 0.034 /
+    # 0.0063; hifi 0.249 / 0.125 / 0.137, Case II 0.425 / 0.051 / 0.102, slow thrusters 0.234 / 0.122 / 0.154
+    assert rms["proposed_sway"] <= rms["proposed"] and rms["best"] <= rms["proposed"], rms

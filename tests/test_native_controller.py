@@ -161,23 +161,24 @@ def test_two_controllers_side_by_side_each_give_their_solo_result(core):
 @pytest.mark.parametrize("params", [SINE, {**SINE, "reference_model": "sway_consistent", "measurement_delay": 0.2},
                                     {**SINE, "method": "best"}])
 def test_restored_state_reproduces_outputs_bit_for_bit(core, params):
-    """Saved at 15 s: for method = best the frequency lock is running then (from 12.5 s)."""
-    recorded = record(TRAJECTORIES["sine"], preset("proposed"), 20.0)
+    """Saved at 18 s: for method = best the frequency lock is running then (from 16.5 s: the
+    transition hands over at 4 s, the bias-only start lasts 2.5 s more, the lock waits 10 s)."""
+    recorded = record(TRAJECTORIES["sine"], preset("proposed"), 23.0)
 
     def run(controller, part):  # commands, tau_d_hat and omega
         return np.array([[*o.tau, *o.disturbance_estimate, o.wave_frequency]
                          for o in (controller.step(t, measured) for t, measured, _ in part)])
 
     ctrl = core.controller(params, CHI0)
-    first = run(ctrl, recorded[:150])
+    first = run(ctrl, recorded[:180])
     saved = ctrl.get_state()
-    rest = run(ctrl, recorded[150:])
+    rest = run(ctrl, recorded[180:])
     fresh = core.controller(params, CHI0)
     fresh.set_state(saved)
-    np.testing.assert_array_equal(run(fresh, recorded[150:]), rest)
+    np.testing.assert_array_equal(run(fresh, recorded[180:]), rest)
     ctrl.set_state(saved)  # a rollback of the same instance
-    np.testing.assert_array_equal(run(ctrl, recorded[150:]), rest)
-    assert first.shape == (150, 6)
+    np.testing.assert_array_equal(run(ctrl, recorded[180:]), rest)
+    assert first.shape == (180, 6)
     if params.get("method") == "best":
         assert first[-1, 5] != first[-2, 5] != 0.2  # the lock moves omega at every sample
 
@@ -251,7 +252,8 @@ def test_foreign_or_corrupt_state_is_refused(core):
     wave = core.controller({**SINE, "method": "best"}, CHI0)
     wave.step(0.0, CHI0)
     state = wave.get_state()
-    assert len(state) == len(ctrl.get_state()) + 32  # the wave observer: X 18, omega, C, D, samples, nu, n, tau 3 each, flag
+    assert len(state) == len(ctrl.get_state()) + 33  # the wave observer: X 18, omega, C, D, samples, start_samples,
+    #                                                  nu, n, tau 3 each, flag
     corrupt = list(state)
     corrupt[7 + 5 + 9 + 1 + 18] = 1.5  # omega, beyond wave_frequency_max = 1 rad/s
     with pytest.raises(nc.CoreError, match="invalid wave omega"):

@@ -251,9 +251,10 @@ def test_an_unsolved_qp_is_a_warning_naming_its_status_and_the_fallback(fmus):
 @pytest.mark.parametrize("version, method, saved_at", [(2, "proposed", 20), (3, "proposed", 20), (2, "best", 140),
                                                        (3, "best", 140)])
 def test_a_restored_state_continues_exactly_also_in_another_instance(fmus, version, method, saved_at):
-    """best: saved at 14 s, the wave model's frequency lock running (from 12.5 s)."""
-    c = controller(fmus, version, **SINE, method=method)
-    other = controller(fmus, version, "other", **SINE, method=method)
+    """best: saved at 14 s, the wave model's frequency lock running (from 12.5 s: the switch of
+    eq. 9 latches at once at this switch_distance, so the wave model's start is not held)."""
+    c = controller(fmus, version, **SINE, method=method, switch_distance=100.0)
+    other = controller(fmus, version, "other", **SINE, method=method, switch_distance=100.0)
     fresh = Instance(fmus["USVController", version], "fresh")  # not initialised yet
     measured = [(-1.0 + 0.05 * k, 0.1 * k + 0.3 * np.sin(0.02 * k), 0.01 * k, 0.02 * k, 0.05 * np.sin(0.02 * k),
                  0.001 * k) for k in range(saved_at + 20)]

@@ -26,7 +26,7 @@
 #define NP_MAX 100           /* horizons beyond it are refused (set-up memory and time grow fast) */
 #define DELAY_MAX 1000       /* measurement delay in samples */
 #define STATE_MAGIC 0x55535643  /* "USVC" */
-#define STATE_VERSION 3  /* 3: the wave observer's state (disturbance_model = "wave") */
+#define STATE_VERSION 4  /* 3: the wave observer's state (disturbance_model = "wave"); 4: its start_samples */
 #define PI 3.14159265358979323846
 #define PI_2 1.57079632679489661923
 
@@ -514,6 +514,8 @@ int usvc_step(usvc_controller *c, double t, const double measured[6], usvc_outpu
     }
     double d[8], chi_R[6], tau_R[2];
     reference_derivatives(c, t, chi, d);
+    if (c->wave_model && p->use_transition && !c->latched)
+        usvc_wave_hold_start(&c->wave);  /* the wave model's oscillators wait for the transient's end */
     if (!c->sway_model)
         usvc_flat_reference(d, &c->vessel, c->heading, chi_R, tau_R);
     else
@@ -572,7 +574,7 @@ int usvc_step(usvc_controller *c, double t, const double measured[6], usvc_outpu
 
 /* -- state ------------------------------------------------------------------------------------ */
 /* Layout: header (magic, version, fingerprint halves, Np, Nc, d), then the fields in the order
- * of `walk` below (version 3: with the wave observer's, for disturbance_model = "wave"). The
+ * of `walk` below (version 4: with the wave observer's, for disturbance_model = "wave"). The
  * same walk saves, loads and sizes the state; a state of another version, size or parameter
  * fingerprint is refused. */
 enum { HEADER = 7 };
@@ -643,6 +645,7 @@ static void walk(usvc_controller *c, walker *w) {
         field(w, &o->C, 1, FINITE, "wave C");
         field(w, &o->D, 1, FINITE, "wave D");
         field(w, &o->samples, 1, COUNT, "wave samples");
+        field(w, &o->start_samples, 1, COUNT, "wave start_samples");
         field(w, o->nu_prev, 3, FINITE, "wave nu_prev");
         field(w, o->n_prev, 3, FINITE, "wave n_prev");
         field(w, o->tau_prev, 3, FINITE, "wave tau_prev");
@@ -697,6 +700,7 @@ static void assign(usvc_controller *c, const double *s) {
         o->C = s[at++];
         o->D = s[at++];
         o->samples = s[at++];
+        o->start_samples = s[at++];
         TAKE(o->nu_prev, 3);
         TAKE(o->n_prev, 3);
         TAKE(o->tau_prev, 3);

@@ -71,8 +71,9 @@ void usvc_wave_init(usvc_wave_observer *o, const usvc_vessel *p, const double ba
     o->omega_min = omega_min;
     o->omega_max = omega_max;
     o->coriolis_sign = printed_sign ? 1.0 : -1.0;
-    o->start_samples = ceil(USVC_WAVE_START_TIME_CONSTANTS / (l_min * h));
-    o->lock_samples = o->start_samples + ceil(USVC_WAVE_LOCK_TIME_CONSTANTS / (lock_ratio * omega * h));
+    o->start_length = ceil(USVC_WAVE_START_TIME_CONSTANTS / (l_min * h));
+    o->lock_delay = ceil(USVC_WAVE_LOCK_TIME_CONSTANTS / (lock_ratio * omega * h));
+    o->start_samples = o->start_length;
     usvc_wave_set_omega(o, omega);
 }
 
@@ -89,7 +90,7 @@ static void lock(usvc_wave_observer *o, const double old[3][2], const double new
     for (int j = 0; j < 3; j++) cross += old[j][1] * new_[j][0] - old[j][0] * new_[j][1];
     for (int j = 0; j < 3; j++) dot = dot + old[j][0] * new_[j][0] + old[j][1] * new_[j][1];
     double omega = o->omega, h = o->h;
-    if (o->samples == o->lock_samples) {  /* the guess weighs as much as the products now */
+    if (o->samples == o->start_samples + o->lock_delay) {  /* the guess weighs as much as the products now */
         o->C = dot * sin(omega * h);
         o->D = dot * cos(omega * h);
     }
@@ -126,7 +127,7 @@ void usvc_wave_estimate(usvc_wave_observer *o, const double nu[3], double tau_d_
                 x[1] = q1 + o->K[r][1] * innovation;
                 x[2] = q2 + o->K[r][2] * innovation;
             }
-            if (o->gain > 0.0 && o->samples >= o->lock_samples) {
+            if (o->gain > 0.0 && o->samples >= o->start_samples + o->lock_delay) {
                 double new_[3][2];
                 for (int j = 0; j < 3; j++) {
                     new_[j][0] = o->X[3 + j][1];
@@ -140,6 +141,8 @@ void usvc_wave_estimate(usvc_wave_observer *o, const double nu[3], double tau_d_
     }
     for (int i = 0; i < 3; i++) tau_d_hat[i] = o->X[i][0] + o->X[i][1];  /* b^ + q1^ */
 }
+
+void usvc_wave_hold_start(usvc_wave_observer *o) { o->start_samples = o->samples + o->start_length; }
 
 void usvc_wave_hold(usvc_wave_observer *o, const double nu[3], const double tau3[3]) {
     memcpy(o->nu_prev, nu, sizeof o->nu_prev);

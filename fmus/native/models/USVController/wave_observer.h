@@ -17,9 +17,10 @@ typedef struct {
     double ratio, lock_ratio, gain;  /* c, c_f, kappa */
     double omega_min, omega_max;     /* rad/s */
     double coriolis_sign;     /* -1, or +1 for the paper's printed sign */
-    double start_samples;     /* n_s = ceil(START_TIME_CONSTANTS / (min l h)) */
-    double lock_samples;      /* n_s + ceil(LOCK_TIME_CONSTANTS / (c_f omega_0 h)) */
+    double start_length;      /* n_s = ceil(START_TIME_CONSTANTS / (min l h)) */
+    double lock_delay;        /* ceil(LOCK_TIME_CONSTANTS / (c_f omega_0 h)): the lock runs from start_samples + this */
     /* state */
+    double start_samples;     /* the bias-only start ends at this update (n_s, moved on by usvc_wave_hold_start) */
     double X[6][3];           /* rows 0-2 the main observer, 3-5 the narrow-band one (u, v, r); b, q1, q2 */
     double C, D;              /* averaged lag-one products of the lock */
     double samples;           /* updates so far */
@@ -43,6 +44,10 @@ void usvc_wave_set_omega(usvc_wave_observer *obs, double omega);
 
 /* Advance to this sample with the measured nu (3), then tau_d_hat (3) [N, N, N.m]. */
 void usvc_wave_estimate(usvc_wave_observer *obs, const double nu[3], double tau_d_hat[3]);
+
+/* Keep the bias-only start for n_s updates from now: the controller's transient lasts
+ * (WaveObserver.hold_start). */
+void usvc_wave_hold_start(usvc_wave_observer *obs);
 
 /* Record this sample's nu (3) and the applied tau3 = [tau_u, 0, tau_r] held until the next one. */
 void usvc_wave_hold(usvc_wave_observer *obs, const double nu[3], const double tau3[3]);
