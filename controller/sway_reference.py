@@ -58,10 +58,12 @@ moved: T = T_v q / (1 + q), q = (rho / ESTIMATE_RATE_SCALE)^4, with rho the rece
 constant. The rate is that of tau_dv_hat low-passed with the time constant RATE_SMOOTHING
 (1 s): white measurement noise has a large sample-to-sample rate and little power below
 1 rad/s, and read unfiltered it held the lag at T_v all along (scenarios/case2_hil.toml,
-`best`: 0.036 m RMS against 0.024 m with the low-pass); the coupling oscillation it must catch
-(~2 rad/s) passes at half its amplitude. An estimate that changes by less than ESTIMATE_RATE_SCALE (5x the paper's wave,
-0.2 N/s) is followed at once (T < 0.06 T_v at half the scale), as the unfiltered reference did;
-one that jumps is followed no faster than the vessel's sway responds. F starts, when the ODE
+`best`: 0.036 m RMS against 0.016 m with the low-pass and the scale below); the coupling
+oscillation it must catch (~2 rad/s) passes at half its amplitude. An estimate that changes by
+less than ESTIMATE_RATE_SCALE (2 N/s: 10x the paper's sway wave, 0.2 N/s; 3x that wave at
+0.5 rad/s, 1.5 N/s, is followed) is followed at once (T < 0.06 T_v at half the scale); one that
+jumps is followed no faster than the vessel's sway responds. (At 1 N/s the 3x wave at 0.5 rad/s
+lagged: 0.090 m RMS against 0.038 m; at 3 N/s `best` on CyberShip II Case II rose to 0.20 m.) F starts, when the ODE
 starts, from m11 V chi_p_dot, the lateral force under which beta = 0 is stationary, and the step
 from there to the estimate counts as a jump of the estimate (its low-passed rate enters rho):
 the handover from the paper's reference is smooth also in r_R (followed at once, the step put
@@ -84,7 +86,7 @@ from .vessel import VesselParams
 
 REFERENCE_MODELS = ("paper", "sway_consistent")
 BETA_MAX = math.pi / 4.0  # rad: crab-angle limit
-ESTIMATE_RATE_SCALE = 1.0  # N/s: rate of tau_dv_hat above which the lateral force lags it
+ESTIMATE_RATE_SCALE = 2.0  # N/s: rate of tau_dv_hat above which the lateral force lags it
 RATE_MEMORY = 5.0  # s: decay time of the recent peak rate of tau_dv_hat
 RATE_SMOOTHING = 1.0  # s: time constant of the low-pass on tau_dv_hat whose rate is measured
 

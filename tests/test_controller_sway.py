@@ -88,20 +88,23 @@ def test_lateral_force_follows_a_slow_estimate_at_once_and_a_jump_at_the_sway_ti
     h, line = 0.1, np.array([[0.0, 0.0], [0.6, 0.0], [0.0, 0.0], [0.0, 0.0]])
     sway, heading = SwayReference(P, h, speed_floor=0.1), 0.0
     sway.set_state({**sway.get_state(), "estimate": 1.0})  # the observer has converged
+    for _ in range(300):  # 30 s of a constant estimate: the handover's step to it is followed, then forgotten
+        heading = sway.reference(line, 1.0, heading)[0][2]
+    assert sway.force == pytest.approx(1.0, abs=1e-9)
     for k in range(300):  # the paper's wave, 1 + sin(0.2 t): at most 0.2 N/s
         estimate = 1.0 + np.sin(0.2 * k * h)
         heading = sway.reference(line, estimate, heading)[0][2]
         assert sway.force == pytest.approx(estimate, abs=1e-9)
     assert sway.lag() < 0.01 * P.m22 / P.d22
-    jump = estimate + 5.0  # an estimate that jumps by 5 N in one sample
+    jump = estimate + 10.0  # an estimate that jumps by 10 N in one sample
     smoothed = sway.estimate  # the low-pass of the estimate, whose rate is measured
     sway.reference(line, jump, heading)
     T_v = P.m22 / P.d22
-    rate = (jump - smoothed) * -np.expm1(-h / RATE_SMOOTHING) / h  # 4.8 N/s
+    rate = (jump - smoothed) * -np.expm1(-h / RATE_SMOOTHING) / h  # 9.5 N/s
     q = (rate / ESTIMATE_RATE_SCALE) ** 4
     assert sway.lag() == pytest.approx(T_v * q / (1.0 + q), rel=1e-12)
     assert sway.lag() > 0.99 * T_v  # about the nominal sway time constant
-    assert sway.force - estimate == pytest.approx(5.0 * -np.expm1(-h / sway.lag()), rel=1e-12)
+    assert sway.force - estimate == pytest.approx(10.0 * -np.expm1(-h / sway.lag()), rel=1e-12)
     for _ in range(400):  # 40 s later the jump has been forgotten and followed
         heading = sway.reference(line, jump, heading)[0][2]
     assert sway.lag() < 1e-6 and sway.force == pytest.approx(jump, abs=1e-6)

@@ -109,7 +109,7 @@ def test_zero_error_without_disturbance_commands_tau_R():
 
 
 @pytest.mark.parametrize("method, reference_model, save", [
-    ("proposed", "paper", 60), ("proposed", "sway_consistent", 60), ("best", "sway_consistent", 150)])
+    ("proposed", "paper", 60), ("proposed", "sway_consistent", 60), ("best", "sway_consistent", 180)])
 def test_restored_state_reproduces_outputs_bit_for_bit(method, reference_model, save):
     traj, _ = CASE_II
     cfg = preset(method, reference_model=reference_model)
@@ -126,7 +126,7 @@ def test_restored_state_reproduces_outputs_bit_for_bit(method, reference_model, 
     if reference_model == "sway_consistent":
         assert saved["sway"]["beta"] != 0.0  # the crab angle is part of the saved state
     if method == "best":
-        assert saved["observer"]["C"] != 0.0  # the frequency lock runs (from 12.5 s on) and is saved
+        assert saved["observer"]["C"] != 0.0  # the frequency lock runs (from 16.5 s on) and is saved
     for restored in (TrackingController(traj, cfg, CHI0), ctrl):  # a fresh instance, and a rollback
         restored.set_state(saved)
         for k in range(save, 2 * save):

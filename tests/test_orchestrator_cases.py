@@ -46,9 +46,8 @@ def test_best_variant_of_every_case_file_beats_the_closed_loop_bounds_by_far(cas
     res = run_scenario(SCENARIOS / f"{case}.toml", variant="best", overrides={"stop_time": 61.0})
     assert res.status == "ok", res.error
     m = res.metrics
-    # measured (61 s): Case I/II <= 0.002 / 0.005 m; case2_hil 0.030 / 0.060 m since the sway
-    # reference's rate-adaptive lag (it reads the velocity noise as a fast-moving estimate)
-    rms, peak = (0.05, 0.1) if case == "case2_hil" else (0.025, 0.05)
+    # measured (61 s): Case I/II 0.0051 / 0.014 m and 0.0055 / 0.014 m, case2_hil 0.013 / 0.036 m
+    rms, peak = (0.025, 0.05)
     assert m["rms_position_error"] < rms and m["max_position_error"] < peak
     assert m["solver_failures"] == 0
     assert np.all(res.outputs["controller.wave_frequency_hat"][1:] > 0.0)  # the wave model runs (row 0: before it)
