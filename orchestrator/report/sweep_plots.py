@@ -113,7 +113,7 @@ def _against_panels(rate_ax, metric_ax, groups: dict[str, list[dict]], summary: 
     rate_ax.set_ylabel(f"success rate ({summary.metric} < {summary.success_below:g})")
     rate_ax.set_title(f"success rate against {column}")
     metric_ax.set_ylabel(f"{summary.metric}{unit}")
-    metric_ax.set_title(f"{summary.metric} against {column}: median, quartiles")
+    metric_ax.set_title(f"{summary.metric} against {column}\n(median, quartiles)")
     if log:
         metric_ax.set_yscale("log")
     for ax in (rate_ax, metric_ax):
