@@ -141,7 +141,12 @@ class TerminalCost:
             P = lyapunov_terminal(At, Bt, self.K0, self.Qhat, self.R, self.kappa)
             self.lyapunov_count += 1
         if P is None:
-            self.K0 = lqr_gain(At, Bt, self.Qhat, self.R)
+            try:
+                self.K0 = lqr_gain(At, Bt, self.Qhat, self.R)
+            except np.linalg.LinAlgError:  # as the C controller's terminal.c says it
+                raise ValueError(f"terminal cost: the DARE has no stabilising solution at u_R = {u:.3g} m/s, "
+                                 f"r_R = {r:.3g} rad/s (no vessel turns that fast: smooth the trajectory, or "
+                                 "use method_III, without the terminal cost)") from None
             self.K_point = (u, r)
             self.dare_count += 1
             P = lyapunov_terminal(At, Bt, self.K0, self.Qhat, self.R, self.kappa)

@@ -136,3 +136,13 @@ def test_osqp_failure_falls_back_to_the_previous_plan_and_recovers(monkeypatch):
     monkeypatch.undo()
     res3 = mpc.solve(err, np.zeros(2), Ad, Bd, None, np.zeros(2))
     assert res3.status == 0 and mpc.failures == 0
+
+
+def test_a_reference_no_vessel_can_turn_is_a_clear_error_not_a_linalg_error():
+    """r_R = 1e4 rad/s: scipy's DARE finds no finite solution; the message names the point and the fix."""
+    c = preset("proposed")
+    terminal = TerminalCost(c.params, c.sample_time, c.Q, c.R, c.kappa, c.speed_floor, c.terminal_refresh_speed,
+                            c.terminal_refresh_yaw_rate)
+    terminal.weight(1.0, 0.1, 0.0)  # an ordinary point works
+    with pytest.raises(ValueError, match=r"no stabilising solution at u_R = 1 m/s, r_R = 1e\+04 rad/s .*smooth"):
+        terminal.weight(1.0, 1e4, 0.0)
