@@ -45,7 +45,7 @@ def rows(path: Path) -> int:
 
 def test_ctrl_c_stops_a_run_and_writes_its_partial_results(tmp_path):
     out = tmp_path / "run"
-    proc = start(["run", str(CASE1), "--set", "stop_time=100", "--out", str(out)])
+    proc = start(["run", str(CASE1), "--set", "stop_time=1000", "--out", str(out)])  # 10^4 steps: still running when the signal comes (100 s could end first)
     rc, _, err = interrupt_when(proc, lambda: rows(out / files.RESULTS_CSV) > 0)
     assert rc == 130, err
     assert err.count("\n") == 1 and "Fatal" not in err and "FMU" not in err, err
@@ -55,7 +55,7 @@ def test_ctrl_c_stops_a_run_and_writes_its_partial_results(tmp_path):
     assert doc["status"] == "interrupted" and doc["error"].startswith("interrupted (SIGINT) at t = ")
     t, outputs = files.read_csv(out / files.RESULTS_CSV)
     stopped_at = float(doc["error"].split("t = ")[1].split(" s")[0])
-    assert 0 < t[-1] < 100.0 and t[-1] == stopped_at  # every step done is there, and no more
+    assert 0 < t[-1] < 1000.0 and t[-1] == stopped_at  # every step done is there, and no more
     assert len(t) == round(t[-1] / 0.1) + 1 and outputs["plant.x"].shape == t.shape
     assert doc["metrics"]["peak_tau_u"] is not None  # metrics of the partial run
     assert (out / "trajectory.png").is_file() and (out / "timing.json").is_file()
@@ -63,7 +63,7 @@ def test_ctrl_c_stops_a_run_and_writes_its_partial_results(tmp_path):
 
 def test_ctrl_c_stops_a_compare_without_running_the_other_variants(tmp_path):
     out = tmp_path / "cmp"
-    proc = start(["compare", str(CASE1), "--set", "stop_time=100", "--out", str(out)])
+    proc = start(["compare", str(CASE1), "--set", "stop_time=1000", "--out", str(out)])
     rc, _, err = interrupt_when(proc, lambda: rows(out / "proposed" / files.RESULTS_CSV) > 0)
     assert rc == 130, err
     assert "Fatal" not in err and "run failed" not in err, err
