@@ -75,6 +75,7 @@ def fatal(call):
 def cycle(i):
     for name in ("Raiser", "Nested"):
         inst = Instance(fmus[name], f"{name}{i}", dirs[name])
+        inst.slave.check_calls = False  # this host reaches the FMU whatever the state
         inst.initialize()
         t, failed = 0.0, False
         while not failed:
@@ -104,6 +105,7 @@ def cycle(i):
     plant.slave.terminate()
     plant.slave.freeInstance()
     ctrl = Instance(fmus["USVController"], f"ctrl{i}", dirs["USVController"])
+    ctrl.slave.check_calls = False
     method = ctrl.vr("method")
     assert math.isnan(ctrl.slave.getReal([method])[0]), "getReal of a String was answered"
     ctrl.slave.terminate()

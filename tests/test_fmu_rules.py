@@ -126,6 +126,7 @@ def test_an_output_is_never_set(fmus, kind, output):
 @pytest.mark.parametrize("kind", ["USVPlant", "USVController"])
 def test_calls_out_of_the_fmi_order_are_refused(fmus, kind):
     inst = make(fmus, kind)
+    inst.slave.check_calls = False  # the FMU's own checks, not the host's
     try:
         refused_step(inst, 0.0, 0.1, "follows fmi2ExitInitializationMode", "instantiated")
         inst.slave.enterInitializationMode()

@@ -219,7 +219,7 @@ def test_an_invalid_parameter_fails_initialisation_naming_it(fmus, parameters, m
             c.initialize(**{**SINE, **parameters})
         assert any(message in m for m in errors(c)), errors(c)
     finally:
-        c.free()  # no fmiTerminate in this state
+        c.close()
 
 
 def test_a_fixed_parameter_set_after_initialisation_is_rejected(fmus):

@@ -218,7 +218,7 @@ def test_unusable_parameters_are_rejected_at_initialisation_with_the_reason(fmus
             p.initialize(**{name: value})
         assert any(name in m and reason in m for m in errors(p)), p.messages
     finally:
-        p.free()  # no fmiTerminate in this state
+        p.close()
 
 
 @pytest.mark.parametrize("version", VERSIONS)

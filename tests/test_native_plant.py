@@ -159,6 +159,7 @@ def test_model_exchange_derivatives_are_eq_1_of_the_controller_library(fmus, ver
 @pytest.mark.parametrize("version", VERSIONS)
 def test_a_call_in_the_wrong_state_is_an_error_naming_the_call_and_the_state(fmus, version):
     p = Instance(fmus[version], "plant")
+    p.slave.check_calls = False  # the FMU's own checks, not the host's
     try:
         with pytest.raises(FMICallException):
             p.step(0.0, 0.1)
@@ -400,6 +401,7 @@ def test_two_instances_in_one_process_give_their_solo_results(fmus, version):
 @pytest.mark.parametrize("version", VERSIONS)
 def test_errors_are_logged_with_logging_off_unless_the_host_switches_their_category_off(fmus, version):
     p = Instance(fmus[version], "plant", logging_on=False)
+    p.slave.check_calls = False  # steps in Instantiated reach the FMU, which logs them
     try:
         with pytest.raises(FMICallException):
             p.step(0.0, 0.1)
@@ -415,7 +417,7 @@ def test_errors_are_logged_with_logging_off_unless_the_host_switches_their_categ
             p.step(0.0, 0.1)
         assert len(errors(p)) == 3 and 'unknown log category "logNoSuchCategory"' in errors(p)[1]
     finally:
-        p.free()  # no fmiTerminate in this state
+        p.close()
 
 
 def test_fmi3_time_is_a_float64_and_other_types_are_refused(fmus):

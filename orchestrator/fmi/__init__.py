@@ -9,7 +9,10 @@ instance.calls(t):` a failed FMI call becomes an FMUError naming the instance, t
 function, the time and the log (the master uses nothing else); outside it the by-name
 methods raise fmpy's FMICallException, as FMU tests expect. A model-exchange instance is
 stepped like a co-simulation one: `ContinuousTime` integrates it from one communication
-point to the next with fmpy's CVode wrapper (orchestrator.fmi.model_exchange).
+point to the next with fmpy's CVode wrapper (orchestrator.fmi.model_exchange). An instance
+tracks its FMI state (`state`): a call the FMI state machine forbids there is an
+FMIStateError naming the call and the state before it reaches the FMU, and `close` calls
+terminate only where it is allowed.
 """
 from __future__ import annotations
 
@@ -21,7 +24,7 @@ from pathlib import Path
 
 from fmpy.fmi1 import FMICallException, calloc, free
 from fmpy.fmi2 import (FMU2Model, FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2Fatal)
+                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2Discard, fmi2Error, fmi2Fatal)
 from fmpy.fmi3 import FMU3Model, FMU3Slave
 from fmpy.logging import addLoggerProxy
 from fmpy.model_description import ModelDescription, ScalarVariable  # noqa: F401 (also for bind)
@@ -39,8 +42,95 @@ STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
 NUMERIC = ("Real", "Integer", "Enumeration", "Boolean")
 
 
+# The FMI state machine an Instance tracks (FMI 2.0 sec. 3.2.3 and 4.2.4, FMI 3.0 sec. 3.2 and
+# 4.2; the names are FMI 3.0's, FMI 2.0's stepComplete is StepMode). FMI 2.0 co-simulation
+# only: StepFailed, after fmi2DoStep returned Discard (FMI 3.0: a Discard leaves the state).
+INSTANTIATED, INITIALIZATION, STEP, STEP_FAILED = "Instantiated", "InitializationMode", "StepMode", "StepFailed"
+EVENT, CONTINUOUS, TERMINATED = "EventMode", "ContinuousTimeMode", "Terminated"
+ERROR = "Error (after an Error status: restore an FMU state, reset or free)"
+FATAL = "Fatal (after a Fatal status: no call at all)"
+FREED = "freed"
+_LIVE = frozenset({INSTANTIATED, INITIALIZATION, STEP, STEP_FAILED, EVENT, CONTINUOUS, TERMINATED, ERROR})
+_INITIALIZED = frozenset({STEP, EVENT, CONTINUOUS})
+# After an Error (or an FMI 2.0 Discard of doStep) FMI expects the host to restore an FMU
+# state, reset, terminate (StepFailed) or free. The shipped FMUs refuse a bad value or step
+# without changing anything and go on (their tests drive them on), so calls in these states
+# are left to the FMU's own state machine (which must answer Error where it does not allow
+# them: FMI 3.0 sec. 2.2.3); only `Instance.close` does not terminate after an Error.
+_FMU_DECIDES = frozenset({ERROR, STEP_FAILED})
+
+
+def _allowed_states(fmi3: bool) -> dict[str, frozenset]:
+    """The states in which each FMI call is allowed, by function name without its "fmi2"/"fmi3"
+    prefix; the tables of the FMI 2.0 state machines (as the Reference-FMUs' fmi2Functions.c
+    masks them) and the FMI 3.0 ones (the masks of their fmi3Functions.c). Calls not listed
+    (directional derivatives, clocks, ...) are left to the FMU."""
+    readable = {INITIALIZATION, TERMINATED} | _INITIALIZED | (set() if fmi3 else {STEP_FAILED, ERROR})
+    writable = {INSTANTIATED, INITIALIZATION, STEP, EVENT} | ({TERMINATED} if fmi3 else set())
+    equations = {INITIALIZATION, EVENT, CONTINUOUS, TERMINATED} | (set() if fmi3 else {ERROR})
+    table = {
+        "SetupExperiment": {INSTANTIATED}, "EnterInitializationMode": {INSTANTIATED},
+        "ExitInitializationMode": {INITIALIZATION},
+        "Terminate": _INITIALIZED | (set() if fmi3 else {STEP_FAILED}),
+        "Reset": _LIVE, "FreeInstance": _LIVE, "SetDebugLogging": _LIVE,
+        **dict.fromkeys(["GetFMUstate", "SetFMUstate", "FreeFMUstate", "SerializedFMUstateSize",
+                         "SerializeFMUstate", "DeSerializeFMUstate"], _LIVE),
+        "DoStep": {STEP},
+        "EnterEventMode": {EVENT, CONTINUOUS}, "EnterContinuousTimeMode": {EVENT},
+        "NewDiscreteStates": {EVENT}, "UpdateDiscreteStates": {EVENT},
+        "CompletedIntegratorStep": {CONTINUOUS}, "SetTime": {EVENT, CONTINUOUS},
+        "SetContinuousStates": {CONTINUOUS} if fmi3 else {EVENT, CONTINUOUS},
+        **dict.fromkeys(["GetDerivatives", "GetContinuousStateDerivatives", "GetEventIndicators",
+                         "GetContinuousStates", "GetNominalsOfContinuousStates"], equations),
+    }
+    if fmi3:
+        kinds = ["Float32", "Float64", "Boolean", "String", "Binary"] + [f"{u}Int{b}" for u in ("", "U")
+                                                                       for b in (8, 16, 32, 64)]
+        table.update({f"Get{k}": readable for k in kinds})
+        table.update({f"Set{k}": writable | ({CONTINUOUS} if k.startswith("Float") else set()) for k in kinds})
+        table = {name.replace("FMUstate", "FMUState").replace("DeSerialize", "Deserialize"): states
+                 for name, states in table.items()}
+    else:
+        table.update({f"Get{k}": readable for k in ("Real", "Integer", "Boolean", "String")})
+        table.update({f"Set{k}": writable | ({CONTINUOUS} if k == "Real" else set())
+                      for k in ("Real", "Integer", "Boolean", "String")})
+        table.update(dict.fromkeys(["GetStatus", "GetRealStatus", "GetIntegerStatus", "GetBooleanStatus",
+                                    "GetStringStatus"], {STEP, STEP_FAILED, TERMINATED}))
+    prefix = "fmi3" if fmi3 else "fmi2"
+    return {prefix + name: frozenset(states) for name, states in table.items()}
+
+
+_ALLOWED = {False: _allowed_states(False), True: _allowed_states(True)}
+
+
+class FMIStateError(FMICallException):
+    """An FMI call the host refused before it reached the FMU: the instance is in a state in
+    which the FMI state machine does not allow it. (An FMICallException with status Error, the
+    status the FMU would have to return, so hosts handle it as any failed call.)"""
+
+    def __init__(self, function: str, state: str, allowed: frozenset, instance: str, fmi3: bool):
+        super().__init__(function=function, status=3)
+        states = ", ".join(sorted(s.split(" (")[0] for s in allowed)) or "no state"
+        self.message = (f"FMU instance {instance!r}: {function} called in state {state}; FMI "
+                        f"{'3.0' if fmi3 else '2.0'} allows it only in: {states} (the call did not reach the FMU)")
+
+    def __str__(self) -> str:
+        return self.message
+
+
+def _pointer(arg) -> int | None:
+    """The address an FMUstate argument holds (fmpy passes byref(state) or the state)."""
+    return getattr(getattr(arg, "_obj", arg), "value", None)
+
+
 class _Guarded:
-    """Mixin for fmpy's FMU classes: remembers in `fatal` whether any call answered Fatal.
+    """Mixin for fmpy's FMU classes: tracks the instance's FMI state (`state`) through every
+    FMI call and refuses, with an FMIStateError before the FMU sees it, a call the FMI state
+    machine does not allow in that state (after an Error: see _FMU_DECIDES; `check_calls =
+    False` lets a test reach the FMU's own checks, as a host that ignores FMI would). Any Error status leaves the instance in
+    ERROR until a call that changes the state succeeds, Fatal in FATAL; a successful
+    SetFMUstate returns it to the state its FMU state was taken in (a deserialised one: the
+    state of an initialised instance, StepMode or ContinuousTimeMode).
 
     FMI 2.0 (sec. 2.1.3) and 3.0 (sec. 2.2.4) allow no call after Fatal, not even
     freeInstance, and a pythonfmu 0.7 FMU freed after a Python exception escaped it
@@ -50,15 +140,49 @@ class _Guarded:
     start with "FMU2" or "FMU3"; fmi3Fatal is fmi2Fatal, 4.)
     """
 
-    fatal = False
+    version3 = False  # (not "fmi3...": fmpy loads every fmi3* member as an FMI function)
+    model_exchange = False
+    state = INSTANTIATED
+    check_calls = True
+
+    @property
+    def fatal(self) -> bool:
+        """True once a call answered Fatal."""
+        return self.state == FATAL
 
     def _call(self, fname: str, *args):
+        allowed = _ALLOWED[self.version3].get(fname)
+        if allowed is not None and self.check_calls and self.state not in allowed and self.state not in _FMU_DECIDES:
+            raise FMIStateError(fname, self.state, allowed, self.instanceName, self.version3)
         try:
-            return super()._call(fname, *args)
+            result = super()._call(fname, *args)
         except FMICallException as exc:
             if exc.status == fmi2Fatal:
-                self.fatal = True
+                self.state = FATAL
+            elif exc.status == fmi2Error:
+                self.state = ERROR
+            elif exc.status == fmi2Discard and fname == "fmi2DoStep":
+                self.state = STEP_FAILED
             raise
+        self._advance(fname[4:], args)
+        return result
+
+    def _advance(self, call: str, args: tuple) -> None:
+        """The state after a successful `call` (its name without the fmi2/fmi3 prefix)."""
+        resting = CONTINUOUS if self.model_exchange else STEP
+        if call == "EnterInitializationMode":
+            self.state = INITIALIZATION
+        elif call == "ExitInitializationMode":
+            self.state = EVENT if self.model_exchange else STEP
+        elif call in ("EnterEventMode", "EnterContinuousTimeMode", "Terminate", "Reset", "FreeInstance"):
+            self.state = {"EnterEventMode": EVENT, "EnterContinuousTimeMode": CONTINUOUS, "Terminate": TERMINATED,
+                          "Reset": INSTANTIATED, "FreeInstance": FREED}[call]
+        elif call in ("GetFMUstate", "GetFMUState"):
+            self.__dict__.setdefault("_snapshots", {})[_pointer(args[1])] = self.state
+        elif call in ("SetFMUstate", "SetFMUState"):
+            self.state = self.__dict__.get("_snapshots", {}).get(_pointer(args[1]), resting)
+        elif call in ("FreeFMUstate", "FreeFMUState"):
+            self.__dict__.get("_snapshots", {}).pop(_pointer(args[1]), None)
 
 
 class FMU2GuardedSlave(_Guarded, FMU2Slave):
@@ -68,13 +192,19 @@ class FMU2GuardedSlave(_Guarded, FMU2Slave):
 class FMU2GuardedModel(_Guarded, FMU2Model):
     """fmpy's FMU2Model (FMI 2.0 model exchange), guarded (`_Guarded`)."""
 
+    model_exchange = True
+
 
 class FMU3GuardedSlave(_Guarded, FMU3Slave):
     """fmpy's FMU3Slave (FMI 3.0 co-simulation), guarded (`_Guarded`)."""
 
+    version3 = True
+
 
 class FMU3GuardedModel(_Guarded, FMU3Model):
     """fmpy's FMU3Model (FMI 3.0 model exchange), guarded (`_Guarded`)."""
+
+    version3 = model_exchange = True
 
 
 _FMU_CLASSES = {(False, CO_SIMULATION): FMU2GuardedSlave, (False, MODEL_EXCHANGE): FMU2GuardedModel,
@@ -368,19 +498,27 @@ class Instance:
         self.slave.freeFMUState(state[0])
 
     def close(self) -> None:
-        """terminate (if possible) and free the instance; nothing after an fmi2Fatal (FMI
-        2.0 sec. 2.1.3). An error of terminate is raised after the instance is freed."""
+        """Terminate the instance where the FMI state machine allows it (initialised, not
+        after an Error: FMI 2.0 sec. 4.2.4, FMI 3.0 sec. 4.2) and free it; nothing after a
+        Fatal (FMI 2.0 sec. 2.1.3). An error of terminate is raised after the instance is freed."""
         if not self._alive:
             return
         self._alive = False
         _logs.pop(self._key, None)
         self.continuous_time = None  # frees the integrator
-        if self.slave.fatal:
+        slave = self.slave
+        if slave.fatal:
             return
         try:
-            self.slave.terminate()
+            if slave.state in _ALLOWED[self.fmi3]["fmi3Terminate" if self.fmi3 else "fmi2Terminate"]:
+                slave.terminate()
         finally:
-            self.slave.freeInstance()
+            slave.freeInstance()
+
+    @property
+    def state(self) -> str:
+        """The instance's FMI state (INSTANTIATED, INITIALIZATION, STEP, ..., ERROR, FATAL, FREED)."""
+        return self.slave.state
 
     # ---- for the master ----------------------------------------------------------
 
@@ -407,6 +545,8 @@ class Instance:
 
     def error(self, exc: FMICallException, t: float, detail: str = "") -> FMUError:
         """The FMUError for the failed FMI call `exc` at time t (s), with the FMU's log."""
+        if isinstance(exc, FMIStateError):
+            return FMUError(f"{exc} at t = {t:.6g} s; FMU log:\n  {self.log_text()}")
         label = STATUS[exc.status] if 0 <= exc.status < len(STATUS) else str(exc.status)
         call = f"{exc.function} ({detail})" if detail else exc.function
         return FMUError(f"FMU instance {self.name!r} ({self.path.name}) returned {label.capitalize()} "
