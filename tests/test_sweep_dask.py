@@ -11,6 +11,7 @@ import uuid
 from pathlib import Path
 
 import cloudpickle
+import numpy as np
 import pytest
 
 from orchestrator.sweep import run_sweep
@@ -182,3 +183,33 @@ def test_summary_plots_the_metric_against_every_numeric_grid_axis(tmp_path):
     assert len(one_axis.axes) == 3
     png = write_summary(rows, summary, tmp_path / "summary.png")
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_summary_scatters_the_metric_against_every_random_axis(tmp_path):
+    from orchestrator.report.sweep_plots import summary_figure
+
+    (tmp_path / "scenario.toml").write_text("name = 'dummy'\n")
+    path = tmp_path / "sweep.toml"
+    path.write_text("samples = 3\n" + SWEEP.replace("AMPLITUDES", "0.0, 1.0") + "[[axis]]\nparameter = 'plant.x0'\nuniform = [-4.0, 0.0]\n"
+                    "[[axis]]\nparameter = 'plant.dist_v_bias'\nnormal = [1.0, 0.5]\n")
+    summary = load_sweep(path).summary
+    assert summary.against == ("plant.dist_v_amp",) and summary.scattered == ("plant.x0", "plant.dist_v_bias")
+    rng = np.random.default_rng(1)
+    rows = [{"variant": v, "plant.dist_v_amp": a, "plant.x0": rng.uniform(-4, 0), "plant.dist_v_bias": rng.normal(1, 0.5),
+             "status": "ok", "rms_position_error": 0.1 + 0.2 * (v == "b")} for v in "ab" for a in (0.0, 1.0)
+            for _ in range(3)]
+    rows[0]["status"] = "failed"  # a failed case has no point
+    fig = summary_figure(rows, summary)
+    assert len(fig.axes) == 5  # box; success rate and metric against the amplitude; a scatter a random axis
+    scatters = {ax.get_xlabel(): ax for ax in fig.axes if ax.get_xlabel().endswith("(drawn)")}
+    assert list(scatters) == ["plant.x0 (drawn)", "plant.dist_v_bias (drawn)"]
+    for column, ax in zip(summary.scattered, scatters.values()):
+        assert ax.get_ylabel() == "rms_position_error [m]"
+        points, threshold = ax.get_lines()[:2], ax.get_lines()[2]
+        assert [len(line.get_xdata()) for line in points] == [5, 6]  # a colour a variant, the cases that ran
+        assert {line.get_color() for line in points} == {"C0", "C1"}
+        expected = [float(r[column]) for r in rows if r["variant"] == "b"]
+        assert list(points[1].get_xdata()) == expected
+        assert threshold.get_linestyle() == "--" and list(threshold.get_ydata()) == [0.5, 0.5]
+    only_random = summary_figure(rows, dataclasses.replace(summary, against=()))
+    assert len(only_random.axes) == 3

@@ -1,5 +1,6 @@
 """Summary plot of a sweep: error distribution per method; success rate and error
-against the swept disturbance amplitude and against each other numeric grid axis."""
+against the swept disturbance amplitude and against each other numeric grid axis; the
+error of every case against the value drawn for each random axis."""
 from __future__ import annotations
 
 import math
@@ -13,6 +14,7 @@ from orchestrator.spec.sweep import Summary
 
 MARKERS = "osD^v<>"
 DASHES = ("-", "--", ":", "-.")
+SCATTER_COLUMNS = 3  # scatter panels of the random axes a row (more when the grid panels are wider)
 
 
 def metric_unit(metric: str) -> str:
@@ -48,18 +50,27 @@ def summary_figure(rows: list[dict], summary: Summary, title: str = "") -> Figur
     """The metric per group (box plot with the cases); then for each column of
     `summary.against` (the amplitude, then the other numeric grid axes) a column of two
     panels: the success rate and the median metric (band: quartiles) against it, a line a
-    group, the cases of the other axes pooled. Without such a column, only the box plot."""
+    group, the cases of the other axes pooled; below, for each random axis of
+    `summary.scattered`, the metric of every case against its drawn value (a colour a
+    group, the success threshold dashed), up to SCATTER_COLUMNS panels a row."""
     groups = _groups(rows, summary.group)
-    columns = summary.against
-    mosaic = [["box", *(f"rate {i}" for i in range(len(columns)))],
-              ["box", *(f"metric {i}" for i in range(len(columns)))]] if columns else [["box"]]
-    fig = Figure(figsize=(5.0 * (1 + len(columns)), 8.0 if columns else 4.2), layout="constrained")
+    columns, scattered = summary.against, summary.scattered
+    width = max(1 + len(columns), min(len(scattered), SCATTER_COLUMNS))
+    box = ["box"] * (width - len(columns))
+    mosaic = [box + [f"rate {i}" for i in range(len(columns))],
+              box + [f"metric {i}" for i in range(len(columns))]] if columns else [box]
+    names = [f"scatter {i}" for i in range(len(scattered))]
+    mosaic += [(names[k:k + width] + ["."] * width)[:width] for k in range(0, len(names), width)]
+    height = (8.0 if columns else 4.2) + 4.0 * math.ceil(len(names) / width)
+    fig = Figure(figsize=(5.0 * width, height), layout="constrained")
     panels = fig.subplot_mosaic(mosaic)
     unit = metric_unit(summary.metric)
     _box_panel(panels["box"], groups, summary, unit)
+    log = panels["box"].get_yscale() == "log"
     for i, column in enumerate(columns):
-        _against_panels(panels[f"rate {i}"], panels[f"metric {i}"], groups, summary, column, unit,
-                        log=panels["box"].get_yscale() == "log")
+        _against_panels(panels[f"rate {i}"], panels[f"metric {i}"], groups, summary, column, unit, log)
+    for name, column in zip(names, scattered):
+        _scatter_panel(panels[name], groups, summary, column, unit, log)
     if title:
         fig.suptitle(title)
     return fig
@@ -120,6 +131,25 @@ def _against_panels(rate_ax, metric_ax, groups: dict[str, list[dict]], summary: 
         ax.set_xlabel(column)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
+
+
+def _scatter_panel(ax, groups: dict[str, list[dict]], summary: Summary, column: str, unit: str, log: bool) -> None:
+    """The metric of every case that ran against the value drawn for the random axis
+    `column`, a colour and marker a group; the success threshold dashed."""
+    for i, (name, members) in enumerate(groups.items()):
+        points = [(float(r[column]), _metric(r, summary.metric)) for r in members]
+        points = [(x, y) for x, y in points if math.isfinite(y)]
+        xs, ys = zip(*points) if points else ((), ())
+        ax.plot(xs, ys, ls="", marker=MARKERS[i % len(MARKERS)], ms=4, alpha=0.7, color=f"C{i}",
+                label=f"{name} ({len(points)} of {len(members)} ran)")
+    ax.axhline(summary.success_below, color="k", lw=0.8, ls="--", label=f"success < {summary.success_below:g}")
+    ax.set_xlabel(f"{column} (drawn)")
+    ax.set_ylabel(summary.metric + unit)
+    ax.set_title(f"{summary.metric} against {column}\n(a point a case)")
+    if log:
+        ax.set_yscale("log")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
 
 
 def write_summary(rows: list[dict], summary: Summary, path: Path, title: str = "") -> Path:

@@ -108,6 +108,7 @@ class Summary:
     metric: str = DEFAULT_METRIC
     success_below: float = DEFAULT_SUCCESS_BELOW
     against: tuple[str, ...] = ()  # the columns the metric is plotted against: amplitude, then the numeric grid axes
+    scattered: tuple[str, ...] = ()  # the random axes: the metric of every case against its drawn value
 
 
 @dataclass(frozen=True)
@@ -284,7 +285,9 @@ def _parse_summary(raw: dict, axes: list[Axis], where: str) -> Summary:
         raise SweepError(f"{where} [summary]: success_below must be a number")
     grid = [a.name for a in axes if a.kind == "grid" and a.name not in (group, amplitude) and len(a.values) > 1
             and all(checks.is_number(v) for v in a.values)]
-    return Summary(group, amplitude, metric, float(success), tuple([amplitude] if amplitude else []) + tuple(grid))
+    random = tuple(a.name for a in axes if a.is_random and a.name != group)
+    against = tuple([amplitude] if amplitude and amplitude not in random else []) + tuple(grid)
+    return Summary(group, amplitude, metric, float(success), against, random)
 
 
 def expand(sweep: Sweep, nominal: Callable[[str, str | None], float]) -> list[Case]:
