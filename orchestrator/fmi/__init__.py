@@ -101,6 +101,10 @@ def _allowed_states(fmi3: bool) -> dict[str, frozenset]:
 
 
 _ALLOWED = {False: _allowed_states(False), True: _allowed_states(True)}
+# The calls (without their fmi2/fmi3 prefix) after which `_Guarded._advance` may change the state.
+_STATE_CHANGING = frozenset({"EnterInitializationMode", "ExitInitializationMode", "EnterEventMode",
+                             "EnterContinuousTimeMode", "Terminate", "Reset", "FreeInstance", "GetFMUstate",
+                             "GetFMUState", "SetFMUstate", "SetFMUState", "FreeFMUstate", "FreeFMUState"})
 
 
 class FMIStateError(FMICallException):
@@ -151,9 +155,9 @@ class _Guarded:
         return self.state == FATAL
 
     def _call(self, fname: str, *args):
-        allowed = _ALLOWED[self.version3].get(fname)
-        if allowed is not None and self.check_calls and self.state not in allowed and self.state not in _FMU_DECIDES:
-            raise FMIStateError(fname, self.state, allowed, self.instanceName, self.version3)
+        state = self.state
+        if state not in _ALLOWED[self.version3].get(fname, (state,)) and self.check_calls and state not in _FMU_DECIDES:
+            raise FMIStateError(fname, state, _ALLOWED[self.version3][fname], self.instanceName, self.version3)
         try:
             result = super()._call(fname, *args)
         except FMICallException as exc:
@@ -164,7 +168,8 @@ class _Guarded:
             elif exc.status == fmi2Discard and fname == "fmi2DoStep":
                 self.state = STEP_FAILED
             raise
-        self._advance(fname[4:], args)
+        if fname[4:] in _STATE_CHANGING:  # not get, set, doStep, derivatives: the hot path keeps the state
+            self._advance(fname[4:], args)
         return result
 
     def _advance(self, call: str, args: tuple) -> None:
