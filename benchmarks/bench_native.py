@@ -95,13 +95,17 @@ def _python_in_process_us(steps: int) -> float:
     for key, value in CASE1.items():
         setattr(plant, key, value)
     plant.setup_experiment(0.0)
+    plant.enter_initialization_mode()
     plant.exit_initialization_mode()
     plant.tau_u, plant.tau_r = 10.0, 1.0
-    times = np.empty(steps)
+    times, done = np.empty(steps), np.empty(steps, dtype=bool)
     for k in range(steps):
         start = time.perf_counter()
-        plant.do_step(k * H, H)
+        done[k] = plant.do_step(k * H, H)
         times[k] = time.perf_counter() - start
+    if not done.all():  # a refused step returns at once: its time is not a step's
+        raise RuntimeError(f"USVPlant.do_step failed in {int((~done).sum())} of {steps} steps: "
+                           f"{plant.log_queue[-1].msg if plant.log_queue else 'no log'}")
     return float(np.median(times)) * 1e6
 
 
