@@ -199,6 +199,11 @@ def build_one(name: str, out: Path) -> Path:
         problems = validate_fmu(str(fmu))
         if problems:
             raise RuntimeError(f"{name}.fmu fails fmpy validation:\n" + "\n".join(problems))
+        binary = f"binaries/linux64/{name}.so"  # fmpy's validation does not look for it
+        with zipfile.ZipFile(fmu) as archive:
+            if binary not in archive.namelist():
+                raise RuntimeError(f"{name}.fmu was built without {binary} (pythonfmu's binaries missing "
+                                   "from its package?): reinstall pythonfmu (make venv) and build again")
         target = out / f"{name}.fmu"
         shutil.copy2(fmu, target.with_suffix(".fmu.part"))
         os.replace(target.with_suffix(".fmu.part"), target)  # readers never see half an FMU

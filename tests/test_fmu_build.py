@@ -64,3 +64,25 @@ def test_the_guid_is_the_one_the_instance_derives_from_its_sources(name):
     slave = {"USVPlant": "plant_fmu", "USVController": "controller_fmu"}[name]
     expected = uuid.uuid5(uuid.NAMESPACE_URL, f"usv-cosim:{package}.{slave}.{name}")  # package: <name>_<source hash>
     assert read_model_description(str(fmu)).guid == str(expected)
+
+
+def test_an_fmu_built_without_its_binary_is_refused_and_not_installed(tmp_path, monkeypatch):
+    """Seen once in a benchmark run: an FMU without binaries/ in build/fmus. fmpy's validation passes it."""
+    import fmus.build as build
+
+    real = build.FmuBuilder.build_FMU
+
+    def without_binaries(*args, **kwargs):
+        fmu = Path(real(*args, **kwargs))
+        stripped = fmu.with_suffix(".stripped")
+        with zipfile.ZipFile(fmu) as src, zipfile.ZipFile(stripped, "w") as dst:
+            for item in src.infolist():
+                if not item.filename.startswith("binaries/"):
+                    dst.writestr(item, src.read(item))
+        stripped.replace(fmu)
+        return fmu
+
+    monkeypatch.setattr(build.FmuBuilder, "build_FMU", staticmethod(without_binaries))
+    with pytest.raises(RuntimeError, match=r"USVPlant.fmu was built without binaries/linux64/USVPlant.so"):
+        build.build_one("USVPlant", tmp_path)
+    assert not (tmp_path / "USVPlant.fmu").exists()
