@@ -84,13 +84,19 @@ def test_usv_cosim_run_streams_the_committed_results_csv(tmp_path):
 
 def test_a_killed_run_leaves_the_rows_it_computed(tmp_path):
     out = tmp_path / "run"
-    proc = start(["run", str(CASE1), "--set", "stop_time=100", "--out", str(out)])
+    proc = start(["run", str(CASE1), "--set", "stop_time=1000", "--out", str(out)])  # 10^4 steps: still running
     rc, _, _ = interrupt_when(proc, lambda: rows(out / files.RESULTS_CSV) > 0, sig=signal.SIGKILL)
     assert rc == -signal.SIGKILL
     doc = json.loads((out / files.METRICS_JSON).read_text())
     assert doc["status"] == "running" and "was killed" in doc["error"]
-    t, outputs = files.read_csv(out / files.RESULTS_CSV)
-    assert len(t) >= Recorder.BLOCK and np.all(np.diff(t) > 0) and np.isfinite(outputs["plant.x"]).all()
+    # the rows the file system has: the kill can cut a block of Recorder.BLOCK rows while it is
+    # written (a fresh-clone CI run kept 232 of the first 256), even within a row; the whole rows
+    text = (out / files.RESULTS_CSV).read_text()
+    whole = tmp_path / "whole.csv"
+    whole.write_text(text[:text.rindex("\n") + 1])
+    t, outputs = files.read_csv(whole)
+    assert len(t) >= 1 and np.all(np.diff(t) > 0) and np.isfinite(outputs["plant.x"]).all()
+    assert np.allclose(t, 0.1 * np.arange(len(t)))
 
 
 @pytest.mark.parametrize("text, problem", [
