@@ -19,10 +19,18 @@ from orchestrator.sweep_exec import RECORDS
 CASE1 = Path(__file__).resolve().parents[1] / "scenarios" / "case1_line.toml"
 
 
+def _foreground_signals() -> None:
+    """In the child before exec: SIGINT handled by default, as in a terminal's foreground job. A
+    job a non-interactive shell starts in the background (`cmd &`, as a CI runner may start the
+    tests) inherits SIGINT ignored, and usv-cosim then keeps ignoring it, as it should there."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def start(args: list[str]) -> subprocess.Popen:
     """`usv-cosim ARGS` in its own process group (a terminal's foreground job)."""
     return subprocess.Popen([sys.executable, "-m", "orchestrator.cli", *args], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+                            stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            preexec_fn=_foreground_signals)
 
 
 def interrupt_when(proc: subprocess.Popen, ready, timeout: float = 120.0,
