@@ -128,7 +128,8 @@ def test_two_loops_side_by_side_give_their_solo_runs(hosts, units, version):
     assert not np.array_equal(rows(solo_a), rows(solo_b))
 
 
-@pytest.mark.parametrize("controller, T", [(SINE, 6.0), (BEST, 30.0)])  # best: saved at 15 s, the lock running
+@pytest.mark.parametrize("controller, T", [(SINE, 6.0), (BEST, 36.0)])  # best: saved at 18 s, the lock running
+# (from 16.5 s: the transition hands over at 4 s, the wave model's start lasts 2.5 s more, the lock waits 10 s)
 def test_restored_fmu_states_continue_exactly(hosts, units, controller, T):
     out = run(hosts["plain"], units, 2, "state", T, controller=controller)
     assert out[0] == out[1] and out[-1] == "errors 0"
@@ -138,8 +139,8 @@ def test_restored_fmu_states_continue_exactly(hosts, units, controller, T):
                                                     (3, "state", "best")])
 def test_valgrind_finds_no_invalid_access_and_no_leak(hosts, units, tmp_path, version, mode, features):
     controller, T = SINE, 1.0
-    if features == "best":  # the wave model, saved and restored at 7 s, the lock running from 12.5 s to 14 s
-        controller, T = BEST, 14.0
+    if features == "best":  # the wave model, saved and restored at 10 s, the lock running from 16.5 s to 20 s
+        controller, T = BEST, 20.0
     elif features:  # waypoints from a CSV, the sway-consistent reference, delay compensation
         route = tmp_path / "route.csv"
         route.write_text("t,x,y\n" + "".join(f"{4.0 * i},{2.0 * i},{3.0 + 2.0 * math.sin(0.4 * i)!r}\n" for i in range(11)))

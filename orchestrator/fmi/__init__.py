@@ -145,6 +145,11 @@ class _Guarded:
     """
 
     version3 = False  # (not "fmi3...": fmpy loads every fmi3* member as an FMI function)
+    allowed = _ALLOWED[False]  # the table of this class's FMI version, set per class (`__init_subclass__`)
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        cls.allowed = _ALLOWED[cls.version3]
     model_exchange = False
     state = INSTANTIATED
     check_calls = True
@@ -156,8 +161,8 @@ class _Guarded:
 
     def _call(self, fname: str, *args):
         state = self.state
-        if state not in _ALLOWED[self.version3].get(fname, (state,)) and self.check_calls and state not in _FMU_DECIDES:
-            raise FMIStateError(fname, state, _ALLOWED[self.version3][fname], self.instanceName, self.version3)
+        if state not in self.allowed.get(fname, (state,)) and self.check_calls and state not in _FMU_DECIDES:
+            raise FMIStateError(fname, state, self.allowed[fname], self.instanceName, self.version3)
         try:
             result = super()._call(fname, *args)
         except FMICallException as exc:
@@ -515,7 +520,7 @@ class Instance:
         if slave.fatal:
             return
         try:
-            if slave.state in _ALLOWED[self.fmi3]["fmi3Terminate" if self.fmi3 else "fmi2Terminate"]:
+            if slave.state in slave.allowed["fmi3Terminate" if self.fmi3 else "fmi2Terminate"]:
                 slave.terminate()
         finally:
             slave.freeInstance()

@@ -477,6 +477,22 @@ static void horizon_terms(usvc_controller *c, const double *ahead, const double 
     for (int i = 0; i < p->Np; i++) c->drift[6 * i + 4] = scale * (ahead[3 * i + 1] - balanced_v);
 }
 
+/* The disturbance model's observer (the wave model's or the paper's): advance to this sample with
+ * nu (3), then tau_d_hat (3); and record the tau3 applied from this sample on. */
+static void observer_estimate(usvc_controller *c, const double nu[3], double tau_d_hat[3]) {
+    if (c->wave_model)
+        usvc_wave_estimate(&c->wave, nu, tau_d_hat);
+    else
+        usvc_observer_estimate(&c->observer, nu, tau_d_hat);
+}
+
+static void observer_hold(usvc_controller *c, const double nu[3], const double tau3[3]) {
+    if (c->wave_model)
+        usvc_wave_hold(&c->wave, nu, tau3);
+    else
+        usvc_observer_hold(&c->observer, nu, tau3);
+}
+
 int usvc_step(usvc_controller *c, double t, const double measured[6], usvc_output *out, char *message, size_t size) {
     const usvc_parameters *p = &c->p;
     if (!all_finite(measured, 6)) {
@@ -491,10 +507,7 @@ int usvc_step(usvc_controller *c, double t, const double measured[6], usvc_outpu
     }
     double chi[6], tau_d_hat[3], nu[3] = {measured[3], measured[4], measured[5]};
     memcpy(chi, measured, sizeof chi);
-    if (c->wave_model)
-        usvc_wave_estimate(&c->wave, nu, tau_d_hat);
-    else
-        usvc_observer_estimate(&c->observer, nu, tau_d_hat);
+    observer_estimate(c, nu, tau_d_hat);
     /* the wave model's forecast: mean disturbance over each sample from the estimate's (d samples old) on */
     if (c->forecasting) usvc_wave_forecast(&c->wave, c->delay + p->Np, c->forecast);
     double zero[3] = {0.0, 0.0, 0.0};
@@ -503,10 +516,7 @@ int usvc_step(usvc_controller *c, double t, const double measured[6], usvc_outpu
     int delayed = c->delay > 0;
     if (delayed) {  /* the measurement is d samples old: pair it with the command then, predict to now */
         double tau3[3] = {c->applied[0], 0.0, c->applied[1]};
-        if (c->wave_model)
-            usvc_wave_hold(&c->wave, nu, tau3);
-        else
-            usvc_observer_hold(&c->observer, nu, tau3);
+        observer_hold(c, nu, tau3);
         if (c->forecasting)  /* the forecast over each delayed sample */
             usvc_predict(&c->vessel, chi, c->applied, c->delay, c->forecast, 3, c->h);
         else
@@ -555,10 +565,7 @@ int usvc_step(usvc_controller *c, double t, const double measured[6], usvc_outpu
         c->applied[2 * (c->delay - 1) + 1] = tau[1];
     } else {
         double tau3[3] = {tau[0], 0.0, tau[1]};
-        if (c->wave_model)
-            usvc_wave_hold(&c->wave, nu, tau3);
-        else
-            usvc_observer_hold(&c->observer, nu, tau3);
+        observer_hold(c, nu, tau3);
     }
     c->samples += 1;
     c->t_last = t;
