@@ -7,6 +7,9 @@ test process in a temporary folder.
   to show a different plant runs through a scenario's mapping table.
 - Counter / Echo / Faulty: to test stepping order, recording and failure reporting.
 - IntegerEcho: an Integer input and output, to test the type checks of connections.
+
+Also the marker `needs(tool, ...)` of tests/optional_tools.py: such a test is skipped with the
+install command where the tool is missing (failed under .ci/run).
 """
 from __future__ import annotations
 
@@ -17,6 +20,7 @@ import pytest
 from pythonfmu.builder import FmuBuilder
 
 from fmus.build import entry_module_source
+from optional_tools import require
 
 HEADER = """
 import math
@@ -190,3 +194,14 @@ def test_fmus(tmp_path_factory) -> dict[str, Path]:
     """All test FMUs built once per test process: {name: path}."""
     folder = tmp_path_factory.mktemp("test_fmus")
     return {name: build_fmu(name, folder) for name in SOURCES}
+
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "needs(*tools): the test needs these optional tools of "
+                                       "tests/optional_tools.py (skipped with the install command where missing)")
+
+
+def pytest_runtest_setup(item):
+    for mark in item.iter_markers("needs"):
+        for tool in mark.args:
+            require(tool, module_level=False)

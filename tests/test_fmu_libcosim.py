@@ -9,6 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 from fmpy import extract
+from optional_tools import require
+
+require("libcosim")  # before the imports of libcosimpy
 from libcosimpy.CosimExecution import CosimExecution
 from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
 from libcosimpy.CosimObserver import CosimObserver

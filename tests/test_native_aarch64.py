@@ -6,12 +6,12 @@ libraries' sin, cos, exp, atan2 could differ; on the machine this was written on
 were bit for bit equal."""
 from __future__ import annotations
 
-import shutil
 import subprocess
 from pathlib import Path
 
 import numpy as np
 import pytest
+from optional_tools import require
 from test_native_closed_loop import compile_host, libraries, rows, run
 
 CROSS, QEMU = "aarch64-linux-gnu-gcc", "qemu-aarch64"
@@ -21,10 +21,7 @@ PLATFORM = "aarch64-linux"
 @pytest.fixture(scope="module")
 def toolchain() -> tuple[str, Path]:
     """(cross compiler, its sysroot, where qemu finds the aarch64 libc)."""
-    missing = [tool for tool in (CROSS, QEMU) if shutil.which(tool) is None]
-    if missing:
-        pytest.fail(f"{', '.join(missing)} not installed: apt-get install crossbuild-essential-arm64 qemu-user "
-                    "(.ci/run does), then `make fmus` adds the aarch64 binaries")
+    require("aarch64", module_level=False)
     libc = subprocess.run([CROSS, "-print-file-name=libc.so.6"], capture_output=True, text=True, check=True).stdout
     return CROSS, Path(libc.strip()).resolve().parent.parent
 

@@ -137,6 +137,7 @@ def test_restored_fmu_states_continue_exactly(hosts, units, controller, T):
 
 @pytest.mark.parametrize("version, mode, features", [(2, "state", False), (3, "log", False), (2, "state", True),
                                                     (3, "state", "best")])
+@pytest.mark.needs("valgrind")
 def test_valgrind_finds_no_invalid_access_and_no_leak(hosts, units, tmp_path, version, mode, features):
     controller, T = SINE, 1.0
     if features == "best":  # the wave model, saved and restored at 10 s, the lock running from 16.5 s to 20 s

@@ -81,6 +81,7 @@ def test_every_variable_is_the_python_controllers(fmus, version):
     assert native.coSimulation is not None and native.modelExchange is None
 
 
+@pytest.mark.needs("binutils")
 @pytest.mark.parametrize("version", VERSIONS)
 def test_binary_needs_only_libc_and_libm_and_holds_no_mutable_data_of_its_own(fmus, version):
     [binary] = Path(extract(str(fmus["USVController", version]))).glob(f"binaries/{platform_directory(version)}/USVController.so")

@@ -288,6 +288,7 @@ def test_in_a_native_host_it_runs_without_allocating_and_agrees_with_the_numpy_m
     assert out[1:] == ["allocations 0", "errors 0"]
 
 
+@pytest.mark.needs("valgrind")
 @pytest.mark.parametrize("version, mode", [(2, "state"), (3, "me")])
 def test_valgrind_finds_no_invalid_access_and_no_leak(hosts, hifi_libraries, version, mode):
     command = ["valgrind", "--quiet", "--error-exitcode=99", "--leak-check=full", "--show-leak-kinds=definite,indirect",

@@ -99,6 +99,7 @@ def test_a_restored_state_continues_exactly_and_damaged_ones_are_refused(hosts, 
     assert rejected == tried and int(tried) > 100
 
 
+@pytest.mark.needs("valgrind")
 @pytest.mark.parametrize("version, mode", [(2, "state"), (2, "me"), (3, "cs"), (3, "twin")])
 def test_valgrind_finds_no_invalid_access_and_no_leak(hosts, plants, version, mode):
     command = ["valgrind", "--quiet", "--error-exitcode=99", "--leak-check=full", "--show-leak-kinds=definite,indirect",

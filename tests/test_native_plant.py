@@ -70,6 +70,7 @@ def test_every_variable_is_the_python_plants(fmus, python_md, version):
     assert md.numberOfEventIndicators == 0
 
 
+@pytest.mark.needs("binutils")
 @pytest.mark.parametrize("version", VERSIONS)
 def test_binary_needs_only_libc_and_libm(fmus, version):
     unzipped = Path(extract(str(fmus[version])))
@@ -87,6 +88,7 @@ def test_binary_needs_only_libc_and_libm(fmus, version):
     assert exported and all(name.startswith(f"fmi{version}") for name in exported), exported
 
 
+@pytest.mark.needs("binutils")
 @pytest.mark.parametrize("version", VERSIONS)
 def test_binary_has_no_global_mutable_state(fmus, version):
     # writable data (.data, .bss) holds only the C runtime's own objects; our tables are const

@@ -14,9 +14,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 from fmpy.ssp.ssd import validate_tree
-from libcosimpy.CosimExecution import CosimExecution
-from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
-from libcosimpy.CosimObserver import CosimObserver
 from lxml import etree
 
 from orchestrator import fmi
@@ -157,6 +154,10 @@ def test_export_works_for_any_fmu_of_the_contract(tmp_path, test_fmus):
 
 def run_libcosim(path: Path, steps: int, columns: list[str]) -> np.ndarray:
     """Rows of `columns` ("instance.variable") after each of `steps` libcosim steps."""
+    from libcosimpy.CosimExecution import CosimExecution  # an optional tool (tests/optional_tools.py)
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from libcosimpy.CosimObserver import CosimObserver
+
     log_output_level(CosimLogLevel.ERROR)
     execution = CosimExecution.from_ssp_file(str(path))  # the step size: the OSP annotation
     observer = CosimObserver.create_last_value()
@@ -172,6 +173,7 @@ def run_libcosim(path: Path, steps: int, columns: list[str]) -> np.ndarray:
     return np.array(rows)
 
 
+@pytest.mark.needs("libcosim")
 def test_libcosim_runs_the_exported_case1_like_our_jacobi_run(case1_ssp):
     ours = run_scenario(case1_ssp, overrides={"stop_time": 15.0, "t_settle": 5.0})
     columns = [c for c in ours.outputs if c != WALL_CLOCK and c != "controller.solver_status"]

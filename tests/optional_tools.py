@@ -1,0 +1,81 @@
+"""Optional tools: what a test needs beyond Python, the project's dependencies and a C compiler.
+
+A test that needs one carries the marker `@pytest.mark.needs("valgrind")` (or, for a module
+that imports the tool, calls `require("libcosim")` before the import). Where the tool is
+missing the test is skipped with the reason and the command that installs it; with
+REQUIRE_ENV set (`.ci/run` sets it, having installed them all) the same test fails instead,
+so CI runs every test and a missing install step shows.
+"""
+from __future__ import annotations
+
+import importlib.util
+import os
+import shutil
+import subprocess
+from dataclasses import dataclass
+from functools import cache
+from typing import Callable
+
+import pytest
+
+REQUIRE_ENV = "USV_COSIM_REQUIRE_OPTIONAL_TOOLS"
+
+
+def _commands(*names: str) -> Callable[[], list[str]]:
+    return lambda: [name for name in names if shutil.which(name) is None]
+
+
+def _modules(*names: str) -> Callable[[], list[str]]:
+    return lambda: [name for name in names if importlib.util.find_spec(name) is None]
+
+
+def _sanitizers() -> list[str]:
+    """['cc -fsanitize=address,undefined'] unless cc builds and runs a sanitized program."""
+    if shutil.which("cc") is None:
+        return ["cc"]
+    probe = subprocess.run(["cc", "-x", "c", "-fsanitize=address,undefined", "-o", os.devnull, "-"],
+                           input="int main(void) { return 0; }\n", capture_output=True, text=True)
+    return [] if probe.returncode == 0 else ["cc -fsanitize=address,undefined"]
+
+
+@dataclass(frozen=True)
+class Tool:
+    """An optional tool: `missing()` lists what of it is not there; `install` gets it."""
+
+    missing: Callable[[], list[str]]
+    install: str
+
+
+TOOLS = {
+    "binutils": Tool(_commands("readelf", "nm"), "apt-get install binutils"),
+    "valgrind": Tool(_commands("valgrind"), "apt-get install valgrind"),
+    "aarch64": Tool(_commands("aarch64-linux-gnu-gcc", "qemu-aarch64"),
+                    "apt-get install crossbuild-essential-arm64 qemu-user, then `make fmus` adds the aarch64 binaries"),
+    "sanitizers": Tool(_sanitizers, "apt-get install gcc (its libasan and libubsan)"),
+    "libcosim": Tool(_modules("libcosimpy"), "pip install -r requirements-dev.lock (libcosimpy)"),
+}
+
+
+@cache
+def missing_reason(name: str) -> str | None:
+    """Why the optional tool `name` cannot be used here (with its install command), or None."""
+    if name not in TOOLS:
+        raise KeyError(f"unknown optional tool {name!r}: add it to TOOLS in tests/optional_tools.py")
+    tool = TOOLS[name]
+    missing = tool.missing()
+    return f"{', '.join(missing)} not installed: {tool.install}" if missing else None
+
+
+def required() -> bool:
+    """Whether a missing optional tool fails its tests (CI) rather than skipping them."""
+    return os.environ.get(REQUIRE_ENV, "") not in ("", "0")
+
+
+def require(name: str, *, module_level: bool = True) -> None:
+    """Skip (or, under REQUIRE_ENV, fail) the calling test or module unless tool `name` is here."""
+    reason = missing_reason(name)
+    if reason is None:
+        return
+    if required():
+        pytest.fail(f"optional tool {name!r} required ({REQUIRE_ENV} is set): {reason}", pytrace=False)
+    pytest.skip(f"needs {name}: {reason}", allow_module_level=module_level)
