@@ -37,7 +37,7 @@ demo: fmus
 	$(VENV)/bin/usv-cosim compare scenarios/case2_sine.toml --out results/case2_sine
 
 test: fmus
-	$(PY) -m pytest -q -n 2 --durations=15
+	$(PY) -m pytest -q -n 2 --dist loadgroup --durations=15
 
 bench: fmus
 	$(PY) -m benchmarks.run --out benchmarks/RESULTS.md

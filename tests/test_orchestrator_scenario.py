@@ -122,7 +122,18 @@ def test_missing_fmu_path_is_named(tmp_path, test_fmus):
 
 def test_missing_builtin_fmu_says_how_to_build_it(tmp_path, test_fmus, monkeypatch):
     monkeypatch.setenv("USV_COSIM_FMU_DIR", str(tmp_path / "empty"))
-    with pytest.raises(ScenarioError, match=r"built-in FMU 'USVPlant' not found .*make fmus"):
+    with pytest.raises(ScenarioError, match=r"built-in FMU 'USVPlant' not found at .*empty.*usv-cosim fmus build"):
+        check_scenario(load_scenario(write(tmp_path, test_fmus, plant="USVPlant")))
+
+
+def test_an_installed_package_finds_its_builtin_fmus_in_the_user_cache(tmp_path, test_fmus, monkeypatch):
+    from orchestrator.fmi import files
+    monkeypatch.delenv("USV_COSIM_FMU_DIR", raising=False)
+    assert files.builtin_dir() == files.REPO_ROOT / "build" / "fmus"  # a source checkout: `make fmus`
+    monkeypatch.setattr(files, "in_source_checkout", lambda: False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    assert files.builtin_dir().is_relative_to(tmp_path / "cache" / "usv-cosim")
+    with pytest.raises(ScenarioError, match=r"'USVPlant' not found at .*cache/usv-cosim/.*usv-cosim fmus build"):
         check_scenario(load_scenario(write(tmp_path, test_fmus, plant="USVPlant")))
 
 

@@ -13,7 +13,8 @@ import traceback
 COMMANDS = [
     "orchestrator.cli.run",    # run, compare
     "orchestrator.cli.plot",   # plot
-    "orchestrator.cli.fmu",    # validate, info
+    "orchestrator.cli.fmu",    # validate, info, fmus
+    "orchestrator.cli.scenarios",  # scenarios
     "orchestrator.cli.sweep",  # sweep
     "orchestrator.cli.export",  # export
 ]
@@ -23,7 +24,7 @@ def build_parser() -> argparse.ArgumentParser:
     """The argument parser with every command of COMMANDS."""
     parser = argparse.ArgumentParser(
         prog="usv-cosim", description="Co-simulate the USV plant and its MPC controller FMUs.",
-        epilog="example: usv-cosim run scenarios/case1_line.toml --variant method_I --out results/c1",
+        epilog="example: usv-cosim run case1_line --variant method_I --out results/c1",
     )
     parser.add_argument("--debug", action="store_true", help="show the traceback of an error")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")

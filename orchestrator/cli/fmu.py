@@ -1,7 +1,17 @@
-"""`usv-cosim validate` and `usv-cosim info`: look at an FMU without running a scenario."""
+"""`usv-cosim validate` and `usv-cosim info`: look at an FMU without running a scenario;
+`usv-cosim fmus build|path|list`: the built-in FMUs (orchestrator/fmi/files.py, builtin_dir).
+
+`fmus build` runs the FMU builders (`python -m fmus.build`, `python -m fmus.native_build`) as
+programs: the orchestrator talks to FMUs only through FMI, it never imports their code.
+"""
 from __future__ import annotations
 
 import argparse
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
 
 from contract import CONTRACTS
 from orchestrator import fmi
@@ -35,6 +45,23 @@ def add_parser(subparsers) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("fmu", metavar="FMU", help="FMU file or built-in name (USVPlant, USVController)")
     p.set_defaults(func=cmd_info)
+    p = subparsers.add_parser(
+        "fmus", help="build the built-in FMUs, or say where they are",
+        description="The built-in FMUs (USVPlant, USVController, native/fmi2/USVPlant, ...): "
+                    f"build them into {fmi.builtin_dir()}, print the path of one, or list them.",
+        epilog="example: usv-cosim fmus build\n"
+               "         usv-cosim fmus path native/fmi3/USVController   # for another FMI tool",
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="action", required=True, metavar="ACTION")
+    build = sub.add_parser("build", help="build every built-in FMU (the native ones need a C compiler)")
+    build.add_argument("--out", type=Path, metavar="DIR", help=f"folder (default {fmi.builtin_dir()})")
+    build.add_argument("--python-only", action="store_true", help="only the Python FMUs (no C compiler needed)")
+    build.set_defaults(func=cmd_fmus_build)
+    path = sub.add_parser("path", help="print the path of a built-in FMU")
+    path.add_argument("name", metavar="NAME", choices=fmi.BUILTIN_FMUS + fmi.NATIVE_FMUS,
+                      help=", ".join(fmi.BUILTIN_FMUS + fmi.NATIVE_FMUS))
+    path.set_defaults(func=cmd_fmus_path)
+    sub.add_parser("list", help="list the built-in FMUs and whether each is built").set_defaults(func=cmd_fmus_list)
 
 
 def cmd_validate(args) -> int:
@@ -61,4 +88,36 @@ def cmd_validate(args) -> int:
 
 def cmd_info(args) -> int:
     print(fmi.info(_path(args.fmu)))
+    return 0
+
+
+def cmd_fmus_build(args) -> int:
+    out = args.out or fmi.builtin_dir()
+    builders = [("Python FMUs", "fmus.build", out)]
+    if not args.python_only:
+        compiler = os.environ.get("CC", "cc")
+        if shutil.which(compiler) is None:
+            raise RuntimeError(f"no C compiler ({compiler}) for the native FMUs: install one (apt-get install gcc) "
+                               "or build only the Python FMUs with --python-only")
+        builders.append(("native FMUs", "fmus.native_build", out / "native"))
+    for what, module, folder in builders:
+        print(f"building the {what} into {folder} ...", flush=True)
+        result = subprocess.run([sys.executable, "-m", module, "--out", str(folder)], capture_output=True, text=True)
+        if result.returncode != 0:
+            raise RuntimeError(f"`python -m {module}` failed (exit {result.returncode}):\n"
+                               f"{(result.stderr or result.stdout).strip()}")
+    print(f"built {sum(1 for _ in out.rglob('*.fmu'))} FMUs in {out}")
+    return 0
+
+
+def cmd_fmus_path(args) -> int:
+    print(fmi.resolve_fmu(args.name))
+    return 0
+
+
+def cmd_fmus_list(args) -> int:
+    folder = fmi.builtin_dir()
+    for name in fmi.BUILTIN_FMUS + fmi.NATIVE_FMUS:
+        path = folder / f"{name}.fmu"
+        print(f"{name:32s} {path if path.is_file() else 'not built (usv-cosim fmus build)'}")
     return 0

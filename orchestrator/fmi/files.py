@@ -2,9 +2,10 @@
 fmpy's checks of it (validation, a brief simulation, its information text).
 
 A built-in name (`USVPlant`, `USVController`, `native/fmi2/USVPlant`, ...) resolves to
-`<dir>/<name>.fmu` with `<dir>` the environment variable `USV_COSIM_FMU_DIR` if set, else
-`build/fmus` of the repository; anything else is a path (relative paths are taken relative
-to the scenario's folder). Extractions and parsed model descriptions are cached per
+`<dir>/<name>.fmu` with `<dir>` (builtin_dir) the environment variable `USV_COSIM_FMU_DIR` if
+set, else in a source checkout its `build/fmus` (`make fmus`), else the per-user cache
+`${XDG_CACHE_HOME:-~/.cache}/usv-cosim/<version>/fmus` (`usv-cosim fmus build`); anything
+else is a path (relative paths are taken relative to the scenario's folder). Extractions and parsed model descriptions are cached per
 process; the extractions live in a folder of the process in TMPDIR, removed at exit (those
 of killed processes by `remove_stale_extractions`).
 """
@@ -12,6 +13,7 @@ from __future__ import annotations
 
 import atexit
 import fcntl
+import importlib.metadata
 import os
 import shutil
 import tempfile
@@ -41,10 +43,29 @@ _extracted: dict[tuple, str] = {}
 _descriptions: dict[tuple, ModelDescription] = {}
 
 
+def in_source_checkout() -> bool:
+    """Whether the package runs from the repository (an editable install), not from a wheel."""
+    return (REPO_ROOT / "pyproject.toml").is_file() and (REPO_ROOT / "fmus" / "build.py").is_file()
+
+
 def builtin_dir() -> Path:
-    """The folder holding the built-in FMUs."""
+    """The folder holding the built-in FMUs (see the module's docstring)."""
     env = os.environ.get(FMU_DIR_ENV)
-    return Path(env) if env else REPO_ROOT / "build" / "fmus"
+    if env:
+        return Path(env)
+    if in_source_checkout():
+        return REPO_ROOT / "build" / "fmus"
+    cache = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    try:
+        version = importlib.metadata.version("usv-cosim")
+    except importlib.metadata.PackageNotFoundError:
+        version = "unknown"
+    return Path(cache) / "usv-cosim" / version / "fmus"
+
+
+def build_command() -> str:
+    """The command that builds the built-in FMUs into builtin_dir()."""
+    return "`make fmus`" if in_source_checkout() and not os.environ.get(FMU_DIR_ENV) else "`usv-cosim fmus build`"
 
 
 def resolve_fmu(ref: str, base_dir: Path | None = None) -> Path:
@@ -57,7 +78,7 @@ def resolve_fmu(ref: str, base_dir: Path | None = None) -> Path:
         path = builtin_dir() / f"{ref}.fmu"
         if not path.is_file():
             raise ScenarioError(
-                f"built-in FMU {ref!r} not found at {path}: build it with `make fmus` "
+                f"built-in FMU {ref!r} not found at {path}: build it with {build_command()} "
                 f"(or point {FMU_DIR_ENV} at a folder holding {ref}.fmu)"
             )
         return path

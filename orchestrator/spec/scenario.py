@@ -69,7 +69,7 @@ from typing import Any
 import contract
 from contract import CONTROLLER_TO_PLANT, PLANT_TO_CONTROLLER, ROLES
 from orchestrator.errors import ScenarioError, require_file
-from orchestrator.spec import checks, ssp
+from orchestrator.spec import checks, shipped, ssp
 from orchestrator.spec.hil import HILSpec, check_link_delays, on_grid, parse_hil
 
 RESERVED_KEYS = ("links", "events", "realtime", "seed")
@@ -261,11 +261,11 @@ class Scenario:
 
 
 def load_scenario(path: str | Path) -> Scenario:
-    """Read and validate a scenario TOML file or an SSP archive (.ssp); ScenarioError naming
-    the problem otherwise."""
-    path = Path(path)
-    require_file(path, f"scenario file {str(path)!r}", "give the path of a .toml scenario file or an .ssp archive",
-                 ScenarioError)
+    """Read and validate a scenario TOML file or an SSP archive (.ssp), or the shipped scenario of
+    that name (orchestrator/spec/shipped.py); ScenarioError naming the problem otherwise."""
+    path = shipped.find(path)
+    require_file(path, f"scenario file {str(path)!r}", "give the path of a .toml scenario file or an .ssp archive, "
+                 "or the name of a shipped scenario (`usv-cosim scenarios` lists them)", ScenarioError)
     if path.suffix.lower() == ".ssp":
         return parse_scenario({"system": path.name}, path=path.resolve())
     data = checks.load_toml(path, f"scenario {str(path)!r}")

@@ -61,7 +61,7 @@ from pathlib import Path
 import numpy as np
 
 from orchestrator.errors import UsvCosimError, require_file
-from orchestrator.spec import checks
+from orchestrator.spec import checks, shipped
 
 SIMULATION_KEYS = ("step_size", "start_time", "stop_time", "t_settle")
 TOP_KEYS = {"scenario", "variant", "seed", "samples", "set", "axis", "summary"}
@@ -164,8 +164,9 @@ def case_key(variant: str | None, overrides: dict[str, Value]) -> str:
 
 def load_sweep(path: str | Path) -> Sweep:
     """Read and validate a sweep file; raise SweepError naming the problem and the fix."""
-    path = Path(path)
-    require_file(path, f"sweep file {path}", "give the path of a .toml sweep file", SweepError)
+    path = shipped.find(path)
+    require_file(path, f"sweep file {path}", "give the path of a .toml sweep file or the name of a shipped "
+                 "sweep (`usv-cosim scenarios` lists them)", SweepError)
     return parse_sweep(checks.load_toml(path, str(path), SweepError), path)
 
 
