@@ -7,9 +7,9 @@ import json
 import signal
 from pathlib import Path
 
+import golden
 import numpy as np
 import pytest
-from test_layout_digests import DIGESTS, results_digest
 from test_orchestrator_input_checks import one_line_error
 from test_orchestrator_interrupt import interrupt_when, rows, start
 from test_orchestrator_master import chain
@@ -75,11 +75,10 @@ def test_streamed_results_csv_is_byte_identical_to_writing_it_at_the_end(tmp_pat
     assert not isinstance(res.outputs["plant.x"], np.memmap) and not res.outputs["plant.x"].flags.writeable
 
 
-def test_usv_cosim_run_streams_the_committed_results_csv(tmp_path):
+def test_usv_cosim_run_streams_the_golden_results_csv(tmp_path):
     res = run_scenario(CASE1, "method_II", {"stop_time": 2.0, "t_settle": 0.0}, out_dir=tmp_path)
     assert res.status == "ok"
-    expected = json.loads(DIGESTS.read_text())["case1_line-method_II"]
-    assert results_digest(tmp_path / files.RESULTS_CSV) == expected
+    assert golden.differences("case1_line-method_II", tmp_path / files.RESULTS_CSV) == []
 
 
 def test_a_killed_run_leaves_the_rows_it_computed(tmp_path):
