@@ -1,4 +1,4 @@
-"""Figures 5 and 6 (issue 5): co-simulation throughput and memory through both FMUs.
+"""Co-simulation throughput (figure 5 below) and memory (figure 6) through both FMUs.
 
 5. Simulated seconds per wall second of Case I (100 s) and Case II (150 s), proposed
    method, h = 0.1 s:

@@ -1,4 +1,4 @@
-"""Stress every failure path of the two FMUs and count the crashes (issue 11, item 3).
+"""Stress every failure path of the two FMUs and count the crashes (docs/other_tools.md, "Errors").
 
     python -m benchmarks.bench_failures [--processes 300] [--valgrind 3] [--evidence]
 

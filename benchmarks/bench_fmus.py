@@ -36,8 +36,8 @@ STATE = ["x", "y", "psi", "u", "v", "r"]
 CASE1 = dict(x0=-1.0, dist_u_bias=5.0, dist_u_amp=5.0, dist_u_omega=0.2, dist_v_bias=1.0, dist_v_amp=1.0,
              dist_v_omega=0.2, dist_r_bias=5.0, dist_r_amp=5.0, dist_r_omega=0.2)
 H = 0.1
-TARGET = "< 30 us (issue 3: < 50 us)"
-PREVIOUS = dict(method="DOP853", rtol=1e-10, atol=1e-10)  # solve_ivp settings of the plant before issue 5
+TARGET = "< 30 us (first aim: < 50 us)"
+PREVIOUS = dict(method="DOP853", rtol=1e-10, atol=1e-10)  # solve_ivp settings of the plant before its GBS step
 PREVIOUS_LABEL = "solve_ivp DOP853 rtol 1e-10 on the same span (previous plant)"
 
 
@@ -187,10 +187,10 @@ def plant_figures(fmus, steps: int = 500) -> list[Figure]:
                PREVIOUS_LABEL, np.median(t_ivp) * 1e6, "",
                f"median of {steps} steps, Case I disturbance, tau = [10 sin(0.05 k), 2 cos(0.05 k)]"),
         Figure("plant USVPlant.do_step 0.1 s in-process, open loop (spinning)", np.median(t_direct) * 1e6, "us",
-               PREVIOUS_LABEL, np.median(t_ivp) * 1e6, "< 100 us (issue 5)",
+               PREVIOUS_LABEL, np.median(t_ivp) * 1e6, "< 100 us",
                f"GBS rtol {RTOL:g}; the same {steps} steps"),
         Figure("plant USVPlant.do_step 0.1 s in-process, Case I closed loop", np.median(closed_loop) * 1e6, "us",
-               PREVIOUS_LABEL, np.median(closed_loop_ivp) * 1e6, "< 100 us (issue 5)",
+               PREVIOUS_LABEL, np.median(closed_loop_ivp) * 1e6, "< 100 us",
                f"{len(closed_loop)} recorded steps replayed; max state difference to the previous plant "
                f"{closed_loop_diff:.1e}"),
     ]

@@ -1,4 +1,4 @@
-"""The native (C) plant against the Python plant, side by side in one run (issue 12).
+"""The native (C) plant against the Python plant, side by side in one run.
 
 Through fmpy: both FMI 2.0 co-simulation FMUs are stepped on the same inputs, one doStep of
 each in turn (the order alternating), each doStep call timed alone; the native median has
@@ -6,7 +6,7 @@ the Python median as its baseline. fmpy's ctypes call costs a few microseconds p
 which bounds this ratio. Without a host's overhead: the native plant in the native test
 host (tests/native_host/host.c, dlopen, no Python in the process; what a C tool sees)
 against the Python plant's `do_step` called in-process, on the same fixed input. The
-target (issue 12) is the native plant at least 20x faster per doStep. The fmpy run checks
+target is the native plant at least 20x faster per doStep. The fmpy run checks
 that the two plants agree.
 """
 from __future__ import annotations
@@ -34,7 +34,7 @@ STATE = ["x", "y", "psi", "u", "v", "r"]
 CASE1 = dict(x0=-1.0, dist_u_bias=5.0, dist_u_amp=5.0, dist_u_omega=0.2, dist_v_bias=1.0, dist_v_amp=1.0,
              dist_v_omega=0.2, dist_r_bias=5.0, dist_r_amp=5.0, dist_r_omega=0.2)
 H = 0.1
-TARGET = "<= 0.05 (>= 20x faster, issue 12)"
+TARGET = "<= 0.05 (>= 20x faster)"
 
 
 def _fmpy_steps(python_fmu: Path, native_fmu: Path, steps: int) -> tuple[np.ndarray, np.ndarray, float]:

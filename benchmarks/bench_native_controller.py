@@ -1,4 +1,4 @@
-"""The native (C) controller against the Python controller, side by side in one run (issue 14).
+"""The native (C) controller against the Python controller, side by side in one run.
 
 - Controller step over Case II (150 s, 1500 samples): both controller FMUs (FMI 2.0) stepped
   through fmpy on the same measurements (the Python plant closing the loop with the Python
@@ -16,7 +16,8 @@
 - Every variant of every shipped scenario (case1_line, case2_sine, case2_hil), whole runs, with
   the native controller and with the Python one: the largest relative difference of their
   metrics (three significant figures: < 5e-4).
-The targets are issue 14's aims; this machine is shared, so the tails (p99, max) carry its load.
+The targets are the aims set for the native controller (docs/performance.md); this machine is
+shared, so the tails (p99, max) carry its load.
 """
 from __future__ import annotations
 
@@ -52,7 +53,7 @@ SINE = dict(trajectory_kind="sine", trajectory_speed=0.5, trajectory_amplitude=1
 PLANT = dict(x0=-1.0, dist_u_bias=5.0, dist_u_amp=5.0, dist_u_omega=0.2, dist_v_bias=1.0, dist_v_amp=1.0,
              dist_v_omega=0.2, dist_r_bias=5.0, dist_r_amp=5.0, dist_r_omega=0.2)
 H, T = 0.1, 150.0
-STEP_TARGET = "median < 30 us, p99 < 60 us, max < 200 us (issue 14)"
+STEP_TARGET = "median < 30 us, p99 < 60 us, max < 200 us"
 
 
 def _stats_us(seconds) -> tuple[float, float, float]:
@@ -178,7 +179,7 @@ def run() -> list[Figure]:
                for i, label in enumerate(("median", "p99", "max"))]
     figures.append(Figure("native controller doStep via fmpy, steps over 10x the median", float(np.sum(
         t_native > 10 * np.median(t_native))), "steps", "Python controller FMU, same", float(np.sum(
-            t_python > 10 * np.median(t_python))), "0 (issue 14)", note))
+            t_python > 10 * np.median(t_python))), "0", note))
     in_process = _stats_us(_python_in_process_steps())
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
@@ -201,7 +202,7 @@ def run() -> list[Figure]:
                 raise RuntimeError(f"Case II failed: {r.error}")
         figures += [
             Figure("Case II (150 s), both native FMUs, native host", host_factor, "x real time",
-                   "both Python FMUs, fmpy master", fmpy_python.metrics["run_speed"], ">= 3000x (issue 14)",
+                   "both Python FMUs, fmpy master", fmpy_python.metrics["run_speed"], ">= 3000x",
                    "stepping loop only"),
             Figure("Case II (150 s), both native FMUs, fmpy master", fmpy_native.metrics["run_speed"],
                    "x real time", "both Python FMUs, fmpy master", fmpy_python.metrics["run_speed"], "",
@@ -221,7 +222,7 @@ def run() -> list[Figure]:
         if paced.status != "ok":
             raise RuntimeError(f"case2_hil paced failed: {paced.error}")
         figures.append(Figure("case2_hil paced at 10x real time, native controller: deadline misses",
-                              float(paced.timing["deadline_misses"]), "steps", "", None, "0 (issue 14)",
+                              float(paced.timing["deadline_misses"]), "steps", "", None, "0",
                               f"of {paced.timing['points']} points; variant proposed_delay_compensated"))
         figures += _scenario_metrics(native["USVController"])
     return figures
@@ -255,6 +256,6 @@ def _scenario_metrics(native_controller: Path) -> list[Figure]:
                 if np.isfinite(a) and np.isfinite(b) and abs(a - b) / max(abs(b), 1e-12) > worst:
                     worst, where = abs(a - b) / max(abs(b), 1e-12), f"{case} {variant} {name}"
     return [Figure("closed-loop metrics, native vs Python controller: largest relative difference", worst, "",
-                   "", None, "< 5e-4 (three significant figures, issue 14)",
+                   "", None, "< 5e-4 (three significant figures)",
                    f"{runs} whole runs (every variant of case1_line, case2_sine, case2_hil that tracks); "
                    f"largest at {where}; not tracking, so not compared: {'; '.join(lost) or 'none'}")]

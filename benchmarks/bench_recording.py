@@ -3,7 +3,7 @@
 The Recorder writes each block of rows to an unlinked temporary file instead of holding
 every step: its resident memory must not grow with the length of the run. The baseline,
 measured in the same run, is what holding the steps costs: a preallocated
-(steps + 1) x columns float64 array filled row by row (the recorder before issue 11).
+(steps + 1) x columns float64 array filled row by row (the recorder before it streamed its rows).
 Each variant runs in a fresh process; memory is VmRSS growth while the rows are recorded.
 """
 from __future__ import annotations

@@ -50,7 +50,7 @@ from .vessel import VesselParams, jacobians
 from .wave_observer import WaveObserver
 
 PI_2 = math.pi / 2.0
-# Limits on values that cannot be meant, each with what goes wrong beyond it (issue 11):
+# Limits on values that cannot be meant, each with what goes wrong beyond it:
 MAX_HORIZON = 200  # Np: the condensed QP is dense, Np x Nc; Np = Nc = 200 takes ~0.4 s a sample on one
 #                    core, Np = 1000 6-8 s, Np = 10000 exhausts the memory (the paper uses Np = 10)
 MAX_DELAY_SAMPLES = 100  # measurement_delay / sample_time: the predictor integrates d samples at every
@@ -263,7 +263,7 @@ PRESETS = {
     "method_I": {"use_observer": False},
     "method_II": {"use_transition": False},
     "method_III": {"use_terminal_cost": False},
-    # beyond the paper: the best configuration this project offers (README, "Beyond the paper")
+    # beyond the paper: the best configuration this project offers (docs/beyond_the_paper.md)
     "best": {"reference_model": "sway_consistent", "disturbance_model": "wave"},
 }
 

@@ -80,7 +80,7 @@ the angles instead does: in trials with the force noise of scenarios/case2_force
 on a 0.2 rad/s wave it drifted to 0.3-0.55 rad/s). Averaged, omega
 relaxes towards w with the time constant 1/(kappa w) of the product average (10 s at
 kappa = 0.5, w = 0.2 rad/s): within 5 % after about three of them, a fixed number of wave
-periods at any frequency (measured convergence times: tests/test_controller_wave.py, README).
+periods at any frequency (measured convergence times: tests/test_controller_wave.py, docs/beyond_the_paper.md).
 Without any wave (noise alone) nothing locks: omega follows the noise's mean frequency within
 [omega_min, omega_max], and l_w <= l / 3 bounds what that costs.
 """

@@ -34,7 +34,7 @@ from fmus.build import FMUS
 HERE = Path(__file__).resolve().parent
 LIBRARY = HERE.parent / "controller"
 
-# ControllerConfig fields the C controller (fmus/native/controller/) implements.
+# ControllerConfig fields the C controller (fmus/native/models/USVController/) implements.
 IMPLEMENTED_FIELDS = {
     "params", "sample_time", "Np", "Nc", "Q", "R", "kappa", "tau_min", "tau_max", "dtau_min", "dtau_max",
     "chi_err_min", "chi_err_max", "observer_gains", "k_r", "switch_distance", "use_observer",
@@ -155,7 +155,7 @@ def variables() -> tuple[list[Variable], dict[str, dict[str, object]], dict[str,
     if inputs != NATIVE_INPUTS or outputs != NATIVE_OUTPUTS:
         raise RuntimeError(f"the Python controller FMU has inputs {inputs} and outputs {outputs}; the native "
                            f"controller computes {NATIVE_INPUTS} and {NATIVE_OUTPUTS}: add the new ones to the "
-                           "C controller (fmus/native/controller/) and to NATIVE_INPUTS/NATIVE_OUTPUTS in "
+                           "C controller (fmus/native/models/USVController/) and to NATIVE_INPUTS/NATIVE_OUTPUTS in "
                            "fmus/controller_table.py")
     by_field = {field: name for name, field, index, *_ in tuning_parameters() if index is None}
     types = {v.name: v.type for v in out}

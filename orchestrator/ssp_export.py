@@ -20,7 +20,7 @@ which FMUs they are: the types, causalities and units come from the model descri
 For a Jacobi engine (libcosim and FMPy step every FMU on the outputs of the previous
 step), a Gauss-Seidel scenario is exported as Jacobi, its controller compensating the one
 step by which each command now reaches the plant later: `measurement_delay` + h
-(`for_jacobi`; README, "SSP"). `as_is=True` exports the scenario unchanged.
+(`for_jacobi`; docs/ssp.md, "The Jacobi trade"). `as_is=True` exports the scenario unchanged.
 
 The export checks itself: the scenario against its FMUs before (orchestrator.bind), and
 after writing, the archive read back (orchestrator.spec.ssp and bind's checks of the
@@ -116,8 +116,8 @@ def for_jacobi(scenario: Scenario, resolved: dict[str, ResolvedFMU]) -> tuple[Sc
     new = round(old + h, 12)
     return (jacobi.with_overrides({f"{ctrl.name}.{DELAY_PARAMETER}": new}),
             f"{head}: set {ctrl.name}.{DELAY_PARAMETER} = {new:g} s (was {old:g} s) to predict over it "
-            "(robust to a faster vessel, costs a little on ours: README, \"SSP\"); --as-is exports the "
-            "scenario unchanged")
+            "(robust to a faster vessel, costs a little on ours: docs/ssp.md, \"The Jacobi trade\"); "
+            "--as-is exports the scenario unchanged")
 
 
 def left_out(scenario: Scenario) -> list[str]:

@@ -3,7 +3,8 @@
 The observer on a known sinusoid with a known and an unknown frequency (bounds from its design),
 its gains against scipy, its forecast against the exact mean of the modelled disturbance, the
 MPC's prediction carrying the forecast, and a short closed loop of Case II: `best` against
-`proposed`. Long measurements (convergence from a factor 2, the frequency sweep): README.
+`proposed`. Long measurements (convergence from a factor 2, the frequency sweep):
+docs/beyond_the_paper.md.
 """
 import math
 

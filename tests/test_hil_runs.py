@@ -262,7 +262,7 @@ def test_shipped_case2_hil_stays_within_its_bound_through_the_thrust_loss():
     result = run_scenario(SCENARIOS / "case2_hil.toml", "proposed_slow_yaw", {"stop_time": 80.0})
     assert result.status == "ok"
     assert result.timing["notes"][0].startswith("link into controller.x: delay 0.2 s -> 2 step(s)")
-    assert result.metrics["max_position_error"] < 0.5  # README: 0.40 m over [20 s, 150 s]
+    assert result.metrics["max_position_error"] < 0.5  # docs/hil.md: 0.40 m over [20 s, 150 s]
     # the observer's surge residual matches the missing half of the thrust from 60 s on, not before
     t, out = result.time, result.outputs
     residual = out["controller.tau_du_hat"] - out["plant.tau_du"]

@@ -1,4 +1,5 @@
-"""The C controller core (fmus/native/controller/) against the Python controller (controller/).
+"""The C controller core (fmus/native/models/USVController/) against the Python controller
+(controller/).
 
 The core is compiled into a shared library and driven through ctypes (fmus/native_controller.py
 Core). Tie tests: the Python controller runs a short closed loop (a scipy stand-in plant with

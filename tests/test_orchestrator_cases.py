@@ -41,7 +41,7 @@ def test_proposed_variant_meets_the_closed_loop_bounds(case):
 
 @pytest.mark.parametrize("case", ["case1_line", "case2_sine", "case2_hil"])
 def test_best_variant_of_every_case_file_beats_the_closed_loop_bounds_by_far(case):
-    """61 s of each case with `best` (README, "Beyond the paper"; the HIL thrust loss acts at 60 s):
+    """61 s of each case with `best` (docs/beyond_the_paper.md; the HIL thrust loss acts at 60 s):
     within a tenth of the bounds of the proposed method."""
     res = run_scenario(SCENARIOS / f"{case}.toml", variant="best", overrides={"stop_time": 61.0})
     assert res.status == "ok", res.error

@@ -1,4 +1,4 @@
-"""FMU extraction folders (issue 11, item 11): a failed extraction leaves nothing, and the
+"""FMU extraction folders (orchestrator/fmi/files.py): a failed extraction leaves nothing, and the
 folders of killed processes (sweep workers) are removed, those of live ones kept."""
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
-"""Bad input found at load, before any FMU runs (issue 11, items 2, 6, 9, 10, 11): each is one
-line naming the value, the limit and the fix, exit code 2, and nothing is written."""
+"""Bad input found at load, before any FMU runs (orchestrator/spec/, orchestrator/bind.py): each is
+one line naming the value, the limit and the fix, exit code 2, and nothing is written."""
 from __future__ import annotations
 
 from pathlib import Path

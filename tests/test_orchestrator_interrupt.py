@@ -1,5 +1,5 @@
 """Ctrl-C (SIGINT to the command's process group, as a terminal sends it) during `run`,
-`compare` and `sweep` (issue 11, item 4): the command stops at the end of the step in
+`compare` and `sweep` (orchestrator/sim/interrupt.py): the command stops at the end of the step in
 progress, writes the partial results marked "interrupted", exits 130, and never reports
 an FMU failure."""
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""What a run leaves on disk (issue 11, items 5, 9 and 11): the output folder is checked before
+"""What a run leaves on disk (docs/scenarios.md, "Output files"): the output folder is checked before
 the first step, an earlier run's files are cleared (nothing else), results.csv is streamed
 (the same bytes as written at the end), and `plot` refuses results with nothing to plot."""
 from __future__ import annotations

@@ -1,5 +1,5 @@
 """Every variant of `compare` and every case of a sweep is checked before the first one runs
-(issue 11, item 8); a failed case carries no metric values."""
+(docs/sweeps.md); a failed case carries no metric values."""
 from __future__ import annotations
 
 from pathlib import Path

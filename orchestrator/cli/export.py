@@ -12,8 +12,8 @@ and `usv-cosim run OUT.ssp` run: its FMUs, parameter values, connections and exp
 
 libcosim and FMPy step Jacobi (every FMU on the previous step's outputs): a Gauss-Seidel
 scenario is exported as Jacobi with the controller's measurement_delay one step longer, to
-compensate (README, "SSP"); --as-is exports it unchanged. Links, events and [realtime] have
-no SSP counterpart: a line each says what was left out.
+compensate (docs/ssp.md, "The Jacobi trade"); --as-is exports it unchanged. Links, events and
+[realtime] have no SSP counterpart: a line each says what was left out.
 
 example: usv-cosim export scenarios/case1_line.toml --ssp build/case1_line.ssp
 example: usv-cosim run build/case1_line.ssp --out results/case1_ssp
