@@ -6,6 +6,8 @@ docs_dir: docs
 site_dir: build/site
 theme:
   name: readthedocs
+extra_css:
+  - css/guide.css
 strict: true
 validation:
   omitted_files: warn
