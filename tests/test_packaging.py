@@ -17,7 +17,9 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 PACKAGES = ("contract", "controller", "fmus", "orchestrator")
 UV = Path(sys.executable).parent / "uv"  # of requirements-dev.lock
-pytestmark = pytest.mark.xdist_group("wheel")  # one wheel and venv per run (make test: --dist loadgroup)
+# one wheel and venv per run (make test: --dist loadgroup); building it, installing it and the
+# FMUs take about a minute on a quiet machine, three on a loaded one: a longer timeout than 300 s
+pytestmark = [pytest.mark.xdist_group("wheel"), pytest.mark.timeout(900)]
 
 
 def test_pyproject_lists_every_package_and_every_folder_of_c_sources():
