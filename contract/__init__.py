@@ -67,6 +67,10 @@ CONTRACTS = {
     CONTROLLER_MODEL: {v.name: v.causality for v in CONTROLLER_VARIABLES},
 }
 
+#: the String parameters that name a file the FMU reads (the controller's waypoints: a CSV
+#: of t,x,y rows); an SSP archive binds them to a file inside itself
+FILE_PARAMETERS = ("trajectory_file",)
+
 #: the default connections (the roles' variables of the same name, through each mapping)
 PLANT_TO_CONTROLLER = ("x", "y", "psi", "u", "v", "r")
 CONTROLLER_TO_PLANT = ("tau_u", "tau_r")

@@ -105,13 +105,13 @@ def waypoints_from_csv(path) -> Waypoints:
     with path.open(newline="") as fh:
         reader = csv.DictReader(fh)
         if reader.fieldnames is None or [n.strip() for n in reader.fieldnames] != ["t", "x", "y"]:
-            raise ValueError(f"{path}: header is {reader.fieldnames}, expected exactly t,x,y")
+            raise ValueError(f"{path}: the first line is not the header t,x,y")  # its text is not echoed
         rows = []
         for i, row in enumerate(reader):
             try:
                 rows.append([float(row[k]) for k in reader.fieldnames])
             except (TypeError, ValueError):
-                raise ValueError(f"{path}: data row {i} ({row}) does not hold three numbers t,x,y") from None
+                raise ValueError(f"{path}: data row {i} does not hold three numbers t,x,y") from None
     if not rows:
         raise ValueError(f"{path}: no waypoint rows after the header")
     t, x, y = np.array(rows).T

@@ -10,6 +10,8 @@ The archive, for libcosim 0.11 (libcosimpy `CosimExecution.from_ssp_file`), FMPy
                                baseStepSize), the algorithm and t_settle in ours
     resources/<FMU file>       each FMU file once, as it is
     resources/<instance>.ssv   the instance's parameter values (an ssv:ParameterSet)
+    resources/<instance>-<file>  the file a file parameter names (contract.FILE_PARAMETERS),
+                               bound to that member: an archive names no file outside itself
 
 Written with the ssd:, ssc:, ssv: prefixes (libcosim reads the tags literally, it refuses
 a default namespace) and one ParameterBinding a Component (libcosim applies only the
@@ -37,9 +39,10 @@ import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
+import contract
 from orchestrator import fmi
 from orchestrator.bind import ResolvedFMU, check_scenario, sample_period
-from orchestrator.errors import ScenarioError, UsvCosimError
+from orchestrator.errors import ScenarioError, UsvCosimError, require_file
 from orchestrator.spec import checks
 from orchestrator.spec.hil import HILSpec
 from orchestrator.spec.scenario import Scenario, parse_scenario
@@ -147,6 +150,7 @@ def _as_is_note(scenario: Scenario) -> str:
 
 def _write(scenario: Scenario, resolved: dict[str, ResolvedFMU], path: Path) -> None:
     sources = _sources(scenario, resolved)
+    packed = _packed_files(scenario)
     units: dict[str, object] = {}
     root = ET.Element(tag("ssd", "SystemStructureDescription"),
                       {"version": "1.0", "name": scenario.name, "generationTool": "usv-cosim export"})
@@ -167,7 +171,7 @@ def _write(scenario: Scenario, resolved: dict[str, ResolvedFMU], path: Path) -> 
             ssv = f"resources/{spec.name}.ssv"
             bindings = ET.SubElement(component, tag("ssd", "ParameterBindings"))
             ET.SubElement(bindings, tag("ssd", "ParameterBinding"), {"type": PARAMETER_SET_TYPE, "source": ssv})
-            parameter_sets[ssv] = _parameter_set(spec, r, units)
+            parameter_sets[ssv] = _parameter_set(spec, r, units, packed)
         if spec.role is not None or spec.mapping:
             ours = _annotation(component, tag("ssd", "Annotations"), USV_ANNOTATION)
             instance = ET.SubElement(ours, tag("usv", "Instance"), {"role": spec.role} if spec.role else {})
@@ -190,6 +194,29 @@ def _write(scenario: Scenario, resolved: dict[str, ResolvedFMU], path: Path) -> 
             _add(archive, name, _xml(pset), zipfile.ZIP_DEFLATED)
         for source, fmu in {sources[s.name]: resolved[s.name].path for s in scenario.fmus}.items():
             _add(archive, source, fmu.read_bytes(), zipfile.ZIP_STORED)
+        for member, file in packed.values():
+            _add(archive, member, file.read_bytes(), zipfile.ZIP_DEFLATED)
+
+
+def _packed_files(scenario: Scenario) -> dict[tuple[str, str], tuple[str, Path]]:
+    """{(instance, parameter): (archive member, file)} of the file parameters given a file:
+    resources/<instance>-<file name>. ScenarioError if the file is not there."""
+    out = {}
+    for spec in scenario.fmus:
+        for name in contract.FILE_PARAMETERS:
+            value = spec.parameters.get(name)
+            if isinstance(value, str) and value:
+                file = require_file(Path(value), f"parameter {spec.name}.{name} = {value!r}",
+                                    "the export packs the file into the archive: give an existing file",
+                                    ScenarioError)
+                out[(spec.name, name)] = (f"resources/{spec.name}-{file.name}", file)
+    return out
+
+
+def _packed_contents(spec) -> dict[str, checks.Value | bytes]:
+    """The instance's parameters with each file parameter's value replaced by the file's bytes."""
+    return {k: Path(v).read_bytes() if k in contract.FILE_PARAMETERS and isinstance(v, str) and v else v
+            for k, v in spec.parameters.items()}
 
 
 def _sources(scenario: Scenario, resolved: dict[str, ResolvedFMU]) -> dict[str, str]:
@@ -243,13 +270,15 @@ def _text(kind: str, value: checks.Value, name: str) -> str:
     return str(value)
 
 
-def _parameter_set(spec, r: ResolvedFMU, units: dict) -> ET.Element:
+def _parameter_set(spec, r: ResolvedFMU, units: dict, packed: dict[tuple[str, str], tuple[str, Path]]) -> ET.Element:
     pset = ET.Element(tag("ssv", "ParameterSet"), {"version": "1.0", "name": spec.name})
     parameters = ET.SubElement(pset, tag("ssv", "Parameters"))
     variables = fmi.variables(r.description)
     for name, value in spec.parameters.items():
         var = variables[name]
         parameter = ET.SubElement(parameters, tag("ssv", "Parameter"), {"name": name})
+        if (spec.name, name) in packed:
+            value = packed[(spec.name, name)][0]
         _type_element(parameter, "ssv", var, r.description, units,
                       checks.of_type(var.type, value, f"{spec.name}.{name}"))
     return pset
@@ -305,7 +334,7 @@ def _check_written(exported: Scenario, path: Path) -> None:
     differences = [what for what, a, b in (
         ("experiment", exported.experiment, back.experiment),
         ("instances", [(s.name, s.role, s.mapping) for s in exported.fmus], [(s.name, s.role, s.mapping) for s in back.fmus]),
-        ("parameters", [s.parameters for s in exported.fmus], [s.parameters for s in back.fmus]),
+        ("parameters", [_packed_contents(s) for s in exported.fmus], [_packed_contents(s) for s in back.fmus]),
         ("connections", exported.connections, back.connections)) if a != b]
     if differences:
         raise UsvCosimError(f"export to {path.name}: read back, the archive differs in {', '.join(differences)} "

@@ -1,8 +1,12 @@
 """FMU extraction folders (issue 11, item 11): a failed extraction leaves nothing, and the
-folders of killed processes (sweep workers) are removed, those of live ones kept."""
+folders of killed processes (sweep workers, SSP runs) are removed, those of live ones kept;
+an extraction has a budget, and a full TMPDIR is said as such."""
 from __future__ import annotations
 
+import errno
+import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -13,11 +17,15 @@ from pathlib import Path
 import cloudpickle
 import pytest
 
-from orchestrator import fmi
+from orchestrator import cli, fmi
 from orchestrator.errors import ScenarioError
+from orchestrator.report import files
+from orchestrator.runner import run_scenario
+from orchestrator.spec.scenario import load_scenario
 from orchestrator.spec.sweep import load_sweep
 from orchestrator.sweep import run_sweep
 
+CASE1 = Path(__file__).resolve().parents[1] / "scenarios" / "case1_line.toml"
 cloudpickle.register_pickle_by_value(sys.modules[__name__])  # the workers cannot import this module
 
 HOLD = ("import sys, time\nfrom orchestrator import fmi\n"
@@ -87,3 +95,68 @@ def test_a_sweep_leaves_no_extraction_of_its_workers(tmpdir_only, capsys):
     assert f"sweep: 3 cases into {tmpdir_only / 'out'}; starting 2 local Dask workers" in capsys.readouterr().err
     assert result.failed == 1 and "KilledWorker" in next(r["error"] for r in result.rows if r["status"] != "ok")
     assert roots(tmpdir_only) == set()
+
+
+HOLD_SSP = ("import sys, time\nfrom orchestrator.spec.scenario import load_scenario\n"
+            "print(load_scenario(sys.argv[1]).instance('plant').fmu, flush=True)\ntime.sleep(120)\n")
+
+
+def test_a_killed_ssp_runs_copies_are_removed_with_its_extractions(tmpdir_only):
+    ssp = tmpdir_only / "case1.ssp"
+    assert cli.main(["export", str(CASE1), "--ssp", str(ssp)]) == 0
+    proc = subprocess.Popen([sys.executable, "-c", HOLD_SSP, str(ssp)], stdout=subprocess.PIPE, text=True)
+    try:
+        copy = Path(proc.stdout.readline().strip())
+        assert copy.is_file() and copy.parent.parent.name.startswith(fmi.EXTRACTION_PREFIX)  # in its scratch folder
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        assert copy.parent.parent in fmi.remove_stale_extractions()
+        assert not copy.exists()
+    finally:
+        proc.kill()
+        proc.wait()
+
+
+def fresh_plant(folder: Path) -> Path:
+    """A copy of the plant FMU this process has not extracted yet."""
+    path = folder / "Plant.fmu"
+    shutil.copy(fmi.resolve_fmu("USVPlant"), path)
+    return path
+
+
+def test_an_fmu_extracting_beyond_the_budget_is_refused_before_a_byte_is_written(tmp_path, monkeypatch):
+    plant = fresh_plant(tmp_path)
+    with zipfile.ZipFile(plant) as z:
+        total = sum(i.file_size for i in z.infolist())
+    monkeypatch.setattr(fmi.files, "MAX_EXTRACTED_BYTES", total - 1)
+    before = set(os.listdir(fmi.extraction_root()))
+    with pytest.raises(ScenarioError, match=rf"FMU '.*Plant.fmu' would extract to {total} bytes, more than the "
+                                            rf"{total - 1} usv-cosim extracts of one FMU"):
+        fmi.extracted_dir(plant)
+    assert set(os.listdir(fmi.extraction_root())) == before
+    monkeypatch.setattr(fmi.files, "MAX_EXTRACTED_BYTES", total)
+    assert (Path(fmi.extracted_dir(plant)) / "modelDescription.xml").is_file()
+
+
+def test_a_full_tmpdir_during_extraction_says_so_and_the_run_is_marked_failed(tmp_path, monkeypatch):
+    plant = fresh_plant(tmp_path)
+    copy = shutil.copyfileobj
+
+    def fill_up(src, dst, length=0):  # what zipfile writes each member with
+        dst.write(src.read(100))
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(shutil, "copyfileobj", fill_up)
+    before = set(os.listdir(fmi.extraction_root()))
+    out = tmp_path / "run"
+    sc = load_scenario(CASE1).with_fmu("plant", str(plant)).with_overrides({"stop_time": 1.0, "t_settle": 0.0})
+    with pytest.raises(ScenarioError) as caught:
+        run_scenario(sc, out_dir=out)
+    message = str(caught.value)
+    assert f"into {str(fmi.extraction_root())!r}: the disk is full (No space left on device)" in message
+    assert "set TMPDIR to a folder on a disk with room" in message and "valid FMU" not in message
+    doc = json.loads((out / files.METRICS_JSON).read_text())
+    assert doc["status"] == "failed" and doc["error"] == message
+    assert set(os.listdir(fmi.extraction_root())) == before  # the partial extraction removed
+    monkeypatch.setattr(shutil, "copyfileobj", copy)
+    assert run_scenario(sc).status == "ok"

@@ -271,9 +271,9 @@ def edited(src: Path, dst: Path, ssd=None, drop=(), extra=(), member=None) -> Pa
     return dst
 
 
-def sub(pattern: str, repl: str, count: int = 1):
+def sub(pattern: str, repl: str, count: int = 1, flags: int = 0):
     def apply(text: str) -> str:
-        new, n = re.subn(pattern, repl, text, count=count)
+        new, n = re.subn(pattern, repl, text, count=count, flags=flags)
         assert n, pattern
         return new
     return apply
@@ -314,6 +314,13 @@ BAD = {
     "unknown parameter": (dict(member=("resources/plant.ssv", sub(r'name="m11"', 'name="m_11"'))),
                           r"Parameter 'm_11' in the ParameterBinding of Component 'plant': FMU instance 'plant' \(USVPlant\) "
                           r"has no parameter/input 'm_11'; nearest: m11"),
+    "Real with an underscore": (dict(member=("resources/plant.ssv", sub(r'value="25.8"', 'value="2_5.8"'))),
+                                r"Parameter 'm11' in the ParameterBinding of Component 'plant' is Real: '2_5.8' is not a "
+                                r"number \(xs:double"),
+    "Real in other digits": (dict(member=("resources/plant.ssv", sub(r'value="25.8"', 'value="\u0662\u0665.8"'))),
+                             r"Parameter 'm11' .* is Real: '\u0662\u0665.8' is not a number"),
+    "start time with an underscore": (dict(ssd=sub(r'startTime="0.0"', 'startTime="0_0"')),
+                                      r"DefaultExperiment startTime is Real: '0_0' is not a number"),
     "two bindings": (dict(ssd=sub(r'(<ssd:ParameterBinding [^>]*/>)', r"\1\1")),
                      r"Component 'controller' has 2 ParameterBindings: libcosim applies only the first"),
     "no step size": (dict(ssd=sub(r'(?s)<ssc:Annotation type="com.opensimulationplatform">.*?</ssc:Annotation>', "")),
@@ -349,3 +356,100 @@ def test_oversized_members_and_non_archives_are_refused(tmp_path, case1_ssp, mon
     monkeypatch.setattr(ssp, "MAX_FMU_BYTES", 1000)
     with pytest.raises(ScenarioError, match=r"source 'resources/USVController.fmu' is \d+ bytes, more than the 1000"):
         load_scenario(copy)
+
+
+# ---- files, elements, members, numbers ----------------------------------------------
+
+def with_route(src: Path, dst: Path, file_value: str, extra=()) -> Path:
+    """The archive with the controller on waypoints, its trajectory_file bound to `file_value`."""
+    binding = (f'<ssv:Parameter name="trajectory_file"><ssv:String value="{file_value}" /></ssv:Parameter>'
+               '<ssv:Parameter name="use_transition"><ssv:Boolean value="false" /></ssv:Parameter>')
+    return edited(src, dst, extra=extra, member=("resources/controller.ssv", lambda text: sub(
+        r'<ssv:String value="line" />\s*</ssv:Parameter>', f'<ssv:String value="waypoints" /></ssv:Parameter>{binding}')(text)))
+
+
+ROUTE = "t,x,y\n" + "".join(f"{t}.0,{0.5 * t},3.0\n" for t in range(0, 60, 5))
+
+
+def test_a_file_parameter_names_a_member_of_the_archive_never_a_file_outside_it(tmp_path, case1_ssp):
+    outside = tmp_path / "secret.csv"
+    outside.write_text("root:x:0:0:root:/root:/bin/bash\n")
+    for value in (str(outside), "../secret.csv", "file:///etc/passwd"):
+        bad = with_route(case1_ssp, tmp_path / "outside.ssp", value)
+        with pytest.raises(ScenarioError, match=r"Parameter 'trajectory_file' in the ParameterBinding of Component "
+                                                r"'controller' names the file .* is not a relative path inside the archive"):
+            load_scenario(bad)
+    inside = with_route(case1_ssp, tmp_path / "inside.ssp", "resources/route.csv", extra=[("resources/route.csv", ROUTE)])
+    bound = Path(load_scenario(inside).instance("controller").parameters["trajectory_file"])
+    assert bound.read_text() == ROUTE and bound.is_relative_to(fmi.extraction_root())  # a copy of ours
+    result = run_scenario(inside, overrides={"stop_time": 1.0, "t_settle": 0.0})
+    assert result.status == "ok" and abs(result.outputs["controller.y_ref"][-1] - 3.0) < 1e-9
+    # an export packs the file and binds the member
+    back = export_ssp(load_scenario(inside), tmp_path / "again.ssp").path
+    with zipfile.ZipFile(back) as z:
+        assert z.read("resources/controller-route.csv").decode() == ROUTE
+        assert 'value="resources/controller-route.csv"' in z.read("resources/controller.ssv").decode()
+
+
+def test_a_bad_waypoint_file_is_refused_without_echoing_its_content(tmp_path, case1_ssp):
+    secret = "root:x:0:0:root:/root:/bin/bash\n"
+    bad = with_route(case1_ssp, tmp_path / "bad.ssp", "resources/route.csv",
+                     extra=[("resources/route.csv", secret + "1,2,3\n")])
+    result = run_scenario(bad, overrides={"stop_time": 1.0, "t_settle": 0.0})
+    assert result.status == "failed" and "is not the header t,x,y" in result.error
+    assert "root" not in result.error and "bash" not in result.error
+    rows = with_route(case1_ssp, tmp_path / "rows.ssp", "resources/route.csv",
+                      extra=[("resources/route.csv", "t,x,y\nsecret-word,2,3\n")])
+    result = run_scenario(rows, overrides={"stop_time": 1.0, "t_settle": 0.0})
+    assert result.status == "failed" and "does not hold three numbers" in result.error
+    assert "secret-word" not in result.error
+
+
+UNKNOWN = {
+    "misspelled bindings": (dict(ssd=sub(r"<ssd:ParameterBindings>(.*?)</ssd:ParameterBindings>",
+                                         r"<ssd:ParameterBinding_s>\1</ssd:ParameterBinding_s>", flags=re.S)),
+                            r"SystemStructure.ssd: ssd:Component holds an unknown element 'ssd:ParameterBinding_s'; "
+                            r"nearest: ssd:ParameterBindings"),
+    "bindings in another namespace": (dict(ssd=sub(r"<ssd:ParameterBindings>(.*?)</ssd:ParameterBindings>",
+                                                   r'<x:ParameterBindings xmlns:x="urn:other">\1</x:ParameterBindings>', flags=re.S)),
+                                      r"holds an unknown element '\{urn:other\}ParameterBindings'"),
+    "misspelled parameter": (dict(member=("resources/plant.ssv", sub(r'<ssv:Parameter name="m11">(.*?)</ssv:Parameter>',
+                                                                     r'<ssv:Paramter name="m11">\1</ssv:Paramter>', flags=re.S))),
+                             r"resources/plant.ssv: ssv:Parameters holds an unknown element 'ssv:Paramter'; nearest: "
+                             r"ssv:Parameter"),
+    "parameter in the SSD's namespace": (dict(member=("resources/plant.ssv", sub(
+        r'<ssv:Parameter name="m11">(.*?)</ssv:Parameter>',
+        r'<ssd:Parameter xmlns:ssd="http://ssp-standard.org/SSP1/SystemStructureDescription" name="m11">\1</ssd:Parameter>',
+        flags=re.S))),
+        r"ssv:Parameters holds an unknown element 'ssd:Parameter'"),
+}
+
+
+@pytest.mark.parametrize("case", list(UNKNOWN))
+def test_an_unknown_element_outside_annotations_is_refused(tmp_path, case1_ssp, case):
+    edits, message = UNKNOWN[case]
+    with pytest.raises(ScenarioError, match=message):
+        load_scenario(edited(case1_ssp, tmp_path / "bad.ssp", **edits))
+
+
+def test_an_archive_naming_a_member_twice_is_refused(tmp_path, case1_ssp):
+    for name in ("SystemStructure.ssd", "resources/plant.ssv"):
+        with zipfile.ZipFile(case1_ssp) as z:
+            data = z.read(name)
+        with pytest.warns(UserWarning, match="Duplicate name"):  # zipfile writes it, and says so
+            twice = edited(case1_ssp, tmp_path / "twice.ssp", extra=[(name, data)])
+        with pytest.raises(ScenarioError, match=rf"holds '{name}' more than once: tools differ in which copy"):
+            load_scenario(twice)
+
+
+def test_what_is_copied_out_of_an_archive_has_a_budget_in_all(tmp_path, case1_ssp, monkeypatch):
+    with zipfile.ZipFile(case1_ssp) as z:
+        sizes = {i.filename: i.file_size for i in z.infolist() if i.filename.endswith(".fmu")}
+    monkeypatch.setattr(ssp, "MAX_ARCHIVE_BYTES", max(sizes.values()) + 1)  # one FMU fits, not both
+    copy = edited(case1_ssp, tmp_path / "copy.ssp")  # a new file: nothing of it copied yet
+    before = {p for p in fmi.extraction_root().rglob("*") if p.is_file()}
+    with pytest.raises(ScenarioError, match=r"source 'resources/USVPlant.fmu' \(\d+ bytes\) would take what is copied "
+                                            r"out of the archive to \d+ bytes, more than the \d+ an SSP may hold in all"):
+        load_scenario(copy)
+    written = {p for p in fmi.extraction_root().rglob("*") if p.is_file()} - before
+    assert sum(p.stat().st_size for p in written) == sizes["resources/USVController.fmu"]  # the plant never written

@@ -10,21 +10,18 @@ of killed processes by `remove_stale_extractions`).
 """
 from __future__ import annotations
 
-import atexit
-import fcntl
+import errno
 import os
 import shutil
 import tempfile
-import time
+import zipfile
 from pathlib import Path
-from typing import Any
-
 import fmpy
 from fmpy.model_description import ModelDescription, ScalarVariable
 
 import contract
 from orchestrator.errors import ScenarioError, require_file
-from orchestrator.spec import checks
+from orchestrator.spec import checks, scratch
 from orchestrator.spec.scenario import INTERFACES
 
 BUILTIN_FMUS = (contract.PLANT_MODEL, contract.CONTROLLER_MODEL)
@@ -111,73 +108,63 @@ def fmi3(md: ModelDescription) -> bool:
 
 def extracted_dir(path: Path) -> str:
     """A folder holding the extracted FMU, shared by the runs of this process (in its
-    extraction root, `extraction_root`); ScenarioError if the FMU cannot be extracted."""
+    extraction root, `extraction_root`); ScenarioError if the FMU cannot be extracted: it
+    would take more than MAX_EXTRACTED_BYTES, it is not a valid zip archive, or the disk
+    is full (saying where)."""
     key = _key(Path(path))
     if key not in _extracted:
+        _check_extracted_size(Path(path))
         folder = Path(tempfile.mkdtemp(prefix=f"{Path(path).stem}-", dir=extraction_root()))
         try:
             _extracted[key] = str(fmpy.extract(str(path), unzipdir=str(folder)))
+        except OSError as exc:  # the disk, not the FMU
+            shutil.rmtree(folder, ignore_errors=True)
+            raise ScenarioError(f"cannot extract FMU {str(path)!r} into {str(folder.parent)!r}: "
+                                f"{_tmpdir_problem(exc)}") from None
         except Exception as exc:  # fmpy raises a bare Exception for illegal member names
             shutil.rmtree(folder, ignore_errors=True)
             raise ScenarioError(f"cannot extract FMU {str(path)!r} ({exc}): give a valid FMU file") from None
     return _extracted[key]
 
 
-# The extractions of a process live in one root folder in TMPDIR, `<EXTRACTION_PREFIX>*`, with
-# a file `.lock` the process holds an flock on while it lives. The root is removed when the
-# process exits; a process that is killed cannot, so `remove_stale_extractions` removes every
-# root whose lock nobody holds (called by every process at exit and by a sweep at its end).
-EXTRACTION_PREFIX = "usv-cosim-run-"
-_LOCK = ".lock"
-_root: tuple[int, Path, Any] | None = None  # (pid, folder, the open lock file) of this process
+MAX_EXTRACTED_BYTES = 2**30  # the files of one FMU, extracted
+
+
+def _check_extracted_size(path: Path) -> None:
+    """ScenarioError if the FMU's files (zipfile reads no more than their declared sizes)
+    would take more than MAX_EXTRACTED_BYTES."""
+    try:
+        with zipfile.ZipFile(path) as archive:
+            total = sum(info.file_size for info in archive.infolist())
+    except (zipfile.BadZipFile, OSError) as exc:
+        raise ScenarioError(f"cannot extract FMU {str(path)!r} ({exc}): give a valid FMU file") from None
+    if total > MAX_EXTRACTED_BYTES:
+        raise ScenarioError(f"FMU {str(path)!r} would extract to {total} bytes, more than the {MAX_EXTRACTED_BYTES} "
+                            "usv-cosim extracts of one FMU: give an FMU without its large resources/ files")
+
+
+def _tmpdir_problem(exc: OSError) -> str:
+    """What a failed write means for the user: the disk is full, else the OS's reason; and the fix."""
+    if exc.errno in (errno.ENOSPC, errno.EDQUOT):
+        return (f"the disk is full ({exc.strerror}): free space there, or set TMPDIR to a folder on a disk with "
+                "room")
+    return f"{exc.strerror or exc}: check that folder (permissions, space), or set TMPDIR to another one"
+
+
+# The extractions of a process live in its scratch folder (orchestrator/spec/scratch.py),
+# removed at exit, those of killed processes by `remove_stale_extractions`.
+EXTRACTION_PREFIX = scratch.PREFIX
+remove_stale_extractions = scratch.remove_stale
+_owner: int | None = None  # the process whose extractions `_extracted` lists
 
 
 def extraction_root() -> Path:
-    """This process's extraction root (created and locked at the first call)."""
-    global _root
-    if _root is None or _root[0] != os.getpid():  # none yet, or inherited through fork
-        folder = Path(tempfile.mkdtemp(prefix=EXTRACTION_PREFIX))
-        lock = (folder / _LOCK).open("w")
-        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        _root = (os.getpid(), folder, lock)
+    """This process's extraction root: its scratch folder."""
+    global _owner
+    if _owner != os.getpid():  # none yet, or inherited through fork: the parent's are not ours
         _extracted.clear()
-    return _root[1]
-
-
-def remove_stale_extractions() -> list[Path]:
-    """Remove the extraction roots in TMPDIR left by processes that were killed (no process
-    holds their lock; a root without a lock file counts once it is a minute old). Returns them."""
-    removed = []
-    for folder in Path(tempfile.gettempdir()).glob(f"{EXTRACTION_PREFIX}*"):
-        try:
-            lock = (folder / _LOCK).open("r+")
-        except FileNotFoundError:  # being created right now, or broken
-            try:
-                stale = time.time() - folder.stat().st_mtime > 60
-            except OSError:
-                continue
-            if stale:
-                shutil.rmtree(folder, ignore_errors=True)
-                removed.append(folder)
-            continue
-        except OSError:  # another user's, or not a folder
-            continue
-        with lock:
-            try:
-                fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except OSError:  # held: its process is alive
-                continue
-            shutil.rmtree(folder, ignore_errors=True)
-            removed.append(folder)
-    return removed
-
-
-@atexit.register
-def _cleanup() -> None:
-    if _root is not None and _root[0] == os.getpid():
-        shutil.rmtree(_root[1], ignore_errors=True)
-        _root[2].close()
-    remove_stale_extractions()
+        _owner = os.getpid()
+    return scratch.process_folder()
 
 
 def variables(md: ModelDescription) -> dict[str, ScalarVariable]:

@@ -23,19 +23,23 @@ Anything else that changes a run (sub-systems, system connectors, signal diction
 parameter mappings or prefixes, transformations on connections) is refused with a one-line
 error naming the element.
 
+An element the reader does not know (a misspelled name, another namespace) is refused
+wherever its meaning could matter: everywhere but inside an ssc:Annotation (CHILDREN).
+
 Safety: the archive is read with zipfile and xml.etree (expat: no external entities, no
-DTD fetching); nothing in it is executed, and no member is extracted under its own path
-(zip-slip): a Component's FMU is copied, at most MAX_FMU_BYTES, into a per-process folder
-under a name of our own; an XML member is read only up to MAX_XML_BYTES.
+DTD fetching); nothing in it is executed, an archive naming a member twice is refused, and
+no member is extracted under its own path (zip-slip): a Component's FMU (at most
+MAX_FMU_BYTES) and the file a file parameter names (contract.FILE_PARAMETERS, at most
+MAX_FILE_BYTES; it must be a member of the archive) are copied into the process's scratch
+folder (orchestrator/spec/scratch.py) under names of our own, at most MAX_ARCHIVE_BYTES
+from one archive; an XML member is read only up to MAX_XML_BYTES.
 """
 from __future__ import annotations
 
-import atexit
+import collections
 import itertools
 import math
 import re
-import shutil
-import tempfile
 import xml.etree.ElementTree as ET
 import zipfile
 from dataclasses import dataclass
@@ -43,8 +47,9 @@ from pathlib import Path, PurePosixPath
 from typing import Any
 from urllib.parse import unquote, urlsplit
 
+import contract
 from orchestrator.errors import ScenarioError, require_file
-from orchestrator.spec import checks
+from orchestrator.spec import checks, scratch
 
 SSD_NAME = "SystemStructure.ssd"
 NS = {
@@ -62,12 +67,49 @@ TYPES = ("Real", "Integer", "Boolean", "String")
 KINDS = ("input", "output", "parameter", "calculatedParameter")
 MAX_XML_BYTES = 16 * 2**20
 MAX_FMU_BYTES = 512 * 2**20
+MAX_FILE_BYTES = 16 * 2**20  # a file a file parameter names
+MAX_ARCHIVE_BYTES = 2**30  # all that is copied out of one archive
 _CHUNK = 2**20
+# xs:double and xs:int (XML Schema 1.0, sec. 3.2.5 and 3.3.17): ASCII digits, no "_"
+_DOUBLE = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?|[+-]?INF|NaN")
+_INT = re.compile(r"[+-]?[0-9]+")
+_XML_SPACE = " \t\r\n"
 
-# Per-process copies of the archives' FMUs, keyed by (path, mtime_ns, size); removed at exit.
+# Per-process copies of the archives' members, keyed by (scratch folder, path, mtime_ns,
+# size); they live in the process's scratch folder, removed at exit.
 _copies: dict[tuple, dict[str, Path]] = {}
-_folders: list[str] = []
 _numbers = itertools.count()
+
+
+def _children(ns: str, *names: str) -> set[str]:
+    return {f"{{{NS[ns]}}}{name}" for name in names}
+
+
+_VALUE_TYPES = ("Real", "Integer", "Boolean", "String", "Enumeration", "Binary")
+# The children SSP 1.0 allows (its schemas), for every element whose children the reader
+# looks at; the content of an ssc:Annotation is free.
+CHILDREN = {
+    "ssd:SystemStructureDescription": _children("ssd", "System", "Enumerations", "Units", "DefaultExperiment",
+                                                "Annotations"),
+    "ssd:System": _children("ssd", "Connectors", "ElementGeometry", "ParameterBindings", "Elements", "Connections",
+                            "SignalDictionaries", "SystemGeometry", "GraphicalElements", "Annotations"),
+    "ssd:Elements": _children("ssd", "Component", "SignalDictionaryReference", "System"),
+    "ssd:Component": _children("ssd", "Connectors", "ElementGeometry", "ParameterBindings", "Annotations"),
+    "ssd:Connectors": _children("ssd", "Connector"),
+    "ssd:Connector": _children("ssc", *_VALUE_TYPES) | _children("ssd", "ConnectorGeometry", "Annotations"),
+    "ssd:ParameterBindings": _children("ssd", "ParameterBinding"),
+    "ssd:ParameterBinding": _children("ssd", "ParameterValues", "ParameterMapping", "Annotations"),
+    "ssd:ParameterValues": _children("ssv", "ParameterSet"),
+    "ssv:ParameterSet": _children("ssv", "Parameters", "Enumerations", "Units", "Annotations"),
+    "ssv:Parameters": _children("ssv", "Parameter"),
+    "ssv:Parameter": _children("ssv", *_VALUE_TYPES, "Annotations"),
+    "ssd:Connections": _children("ssd", "Connection"),
+    "ssd:Connection": _children("ssc", "LinearTransformation", "BooleanMappingTransformation",
+                                "IntegerMappingTransformation", "EnumerationMappingTransformation")
+                      | _children("ssd", "ConnectionGeometry", "Annotations"),
+    "ssd:DefaultExperiment": _children("ssd", "Annotations"),
+    **{f"{ns}:Annotations": _children("ssc", "Annotation") for ns in ("ssd", "ssv")},
+}
 
 
 @dataclass(frozen=True)
@@ -113,7 +155,13 @@ def read_ssp(path: str | Path) -> SSPSystem:
 class _Reader:
     def __init__(self, path: Path, archive: zipfile.ZipFile, where: str):
         self.path, self.archive, self.where = path, archive, where
+        counts = collections.Counter(info.filename for info in archive.infolist())
+        twice = sorted(name for name, n in counts.items() if n > 1)
+        if twice:
+            raise ScenarioError(f"{where} holds {', '.join(map(repr, twice))} more than once: tools differ in "
+                                "which copy they read; rebuild the archive with one of each")
         self.members = {info.filename: info for info in archive.infolist()}
+        self.copied = 0  # bytes copied out of the archive by this reader
 
     # ---- archive members ---------------------------------------------------------
 
@@ -147,29 +195,48 @@ class _Reader:
         if root.tag != root_tag:
             raise ScenarioError(f"{self.where}: the root element of {info.filename} is {_name(root.tag)!r}, "
                                 f"expected {_name(root_tag)!r} in the SSP 1.0 namespace {root_tag[1:].split('}')[0]}")
+        self._known(root, info.filename)
         return root
 
-    def _fmu(self, info: zipfile.ZipInfo, what: str) -> Path:
-        """A copy of the FMU member in this process's folder for the archive (once a member)."""
+    def _known(self, element: ET.Element, member: str) -> None:
+        """ScenarioError naming the first element under `element` that SSP 1.0 does not allow
+        where it is (CHILDREN), outside ssc:Annotation."""
+        allowed = CHILDREN.get(_short(element.tag))
+        if allowed is None:
+            return
+        for child in element:
+            if not isinstance(child.tag, str):  # a comment or processing instruction
+                continue
+            if child.tag not in allowed:
+                names = sorted(_short(t) for t in allowed)
+                raise ScenarioError(f"{self.where}: {member}: {_short(element.tag)} holds an unknown element "
+                                    f"{_short(child.tag)!r}; {checks.nearest_names(_short(child.tag), names)} "
+                                    "(fix its name or namespace; anything else goes into an ssc:Annotation)")
+            self._known(child, member)
+
+    def _copy(self, info: zipfile.ZipInfo, what: str, limit: int, kind: str) -> Path:
+        """A copy of the member in this process's scratch folder (once a member), at most
+        `limit` bytes (`kind` names what may have that many) and MAX_ARCHIVE_BYTES in all."""
         st = self.path.stat()
-        copies = _copies.setdefault((str(self.path.resolve()), st.st_mtime_ns, st.st_size), {})
+        copies = _copies.setdefault((str(scratch.process_folder()), str(self.path.resolve()), st.st_mtime_ns,
+                                     st.st_size), {})
         if info.filename in copies:
             return copies[info.filename]
-        if info.file_size > MAX_FMU_BYTES:
+        if info.file_size > limit:
             raise ScenarioError(f"{self.where}: {what} {info.filename!r} is {info.file_size} bytes, more than "
-                                f"the {MAX_FMU_BYTES} an FMU may have")
-        if not _folders:
-            _folders.append(tempfile.mkdtemp(prefix="usv-cosim-ssp-"))
-        folder = Path(_folders[0]) / str(next(_numbers))
+                                f"the {limit} {kind} may have")
+        if self.copied + info.file_size > MAX_ARCHIVE_BYTES:
+            raise ScenarioError(f"{self.where}: {what} {info.filename!r} ({info.file_size} bytes) would take what "
+                                f"is copied out of the archive to {self.copied + info.file_size} bytes, more than "
+                                f"the {MAX_ARCHIVE_BYTES} an SSP may hold in all: share FMUs between Components "
+                                "or split the system")
+        folder = scratch.process_folder() / f"ssp-{next(_numbers)}"
         folder.mkdir()
-        target = folder / (re.sub(r"[^A-Za-z0-9._-]", "_", PurePosixPath(info.filename).name) or "model.fmu")
-        size = 0
-        with self.archive.open(info) as src, target.open("wb") as dst:
+        target = folder / (re.sub(r"[^A-Za-z0-9._-]", "_", PurePosixPath(info.filename).name) or "member")
+        with self.archive.open(info) as src, target.open("wb") as dst:  # zipfile reads at most file_size bytes
             while chunk := src.read(_CHUNK):
-                size += len(chunk)
-                if size > MAX_FMU_BYTES:
-                    raise ScenarioError(f"{self.where}: {what} {info.filename!r} is larger than {MAX_FMU_BYTES} bytes")
                 dst.write(chunk)
+        self.copied += info.file_size
         copies[info.filename] = target
         return target
 
@@ -231,7 +298,8 @@ class _Reader:
                                 "usv-cosim runs FMUs as co-simulation")
         if c.get("source") is None:
             raise ScenarioError(f"{self.where}: {what} has no `source` (the FMU in the archive)")
-        fmu = self._fmu(self._member(c.get("source"), f"{what} source"), f"{what} source")
+        fmu = self._copy(self._member(c.get("source"), f"{what} source"), f"{what} source", MAX_FMU_BYTES,
+                         "an FMU")
         connectors: dict[str, tuple[str, str]] = {}
         declared = []
         for con in c.findall(f"{tag('ssd', 'Connectors')}/{tag('ssd', 'Connector')}"):
@@ -301,8 +369,16 @@ class _Reader:
             if kind not in TYPES:
                 raise ScenarioError(f"{self.where}: {at} has type {kind}; supported: ssv:{', ssv:'.join(TYPES)}")
             parameters[pname] = self._value(kind, values[0].get("value"), at)
+            if pname in contract.FILE_PARAMETERS and kind == "String" and parameters[pname]:
+                parameters[pname] = self._file_parameter(parameters[pname], at)
             declared.append(Declared(instance, pname, "binding", kind, f"{self.where}: {at}"))
         return parameters, declared
+
+    def _file_parameter(self, uri: str, at: str) -> str:
+        """The path of the copy of the member a file parameter names (a relative path inside
+        the archive, like resources/route.csv): an archive names no file outside itself."""
+        info = self._member(uri, f"{at} names the file")
+        return str(self._copy(info, f"{at} names the file", MAX_FILE_BYTES, "a file parameter's file"))
 
     def _value(self, kind: str, text: str | None, at: str) -> checks.Value:
         """A value attribute of SSP type `kind` (xs:double, xs:int, xs:boolean, xs:string)."""
@@ -310,16 +386,18 @@ class _Reader:
             raise ScenarioError(f"{self.where}: {at} has no `value`")
         if kind == "String":
             return text
-        text = text.strip()
+        text = text.strip(_XML_SPACE)
         if kind == "Boolean":
             if text not in ("true", "false", "1", "0"):
                 raise ScenarioError(f"{self.where}: {at} is Boolean: give true or false, not {text!r}")
             return text in ("true", "1")
-        try:
-            value = int(text) if kind == "Integer" else float(text)
-        except ValueError:
+        pattern = _INT if kind == "Integer" else _DOUBLE
+        if not pattern.fullmatch(text):
             raise ScenarioError(f"{self.where}: {at} is {kind}: {text!r} is not "
-                                f"{'an integer' if kind == 'Integer' else 'a number'}") from None
+                                f"{'an xs:int' if kind == 'Integer' else 'a number (xs:double, like -1.5e3)'}")
+        value = int(text) if kind == "Integer" else float(text)
+        if kind == "Integer" and not -2**31 <= value < 2**31:
+            raise ScenarioError(f"{self.where}: {at} is Integer: {text} is outside the 32-bit range of xs:int")
         if kind == "Real" and not math.isfinite(value):
             raise ScenarioError(f"{self.where}: {at} must be finite, got {text!r}")
         return value
@@ -386,7 +464,8 @@ def _name(qualified: str) -> str:
     return qualified.rpartition("}")[2]
 
 
-@atexit.register
-def _cleanup() -> None:
-    for folder in _folders:
-        shutil.rmtree(folder, ignore_errors=True)
+def _short(qualified: str) -> str:
+    """An ElementTree tag as "prefix:name" for the namespaces of NS, else as it is."""
+    namespace, _, name = qualified[1:].partition("}") if qualified.startswith("{") else ("", "", qualified)
+    prefix = next((p for p, uri in NS.items() if uri == namespace), None)
+    return f"{prefix}:{name}" if prefix else qualified
