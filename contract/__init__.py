@@ -61,6 +61,9 @@ CONTROLLER_VARIABLES = (
     Variable("solve_time", "output", "s", "wall time of the last QP solve"),
 )
 
+#: {role: its variables}: what a scenario's mapping may rename
+ROLE_VARIABLES = {"plant": PLANT_VARIABLES, "controller": CONTROLLER_VARIABLES}
+
 #: {model identifier: {variable: causality}}: what `usv-cosim validate` checks
 CONTRACTS = {
     PLANT_MODEL: {v.name: v.causality for v in PLANT_VARIABLES},

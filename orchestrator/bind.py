@@ -49,7 +49,8 @@ def check_scenario(scenario: Scenario) -> dict[str, ResolvedFMU]:
     """Resolve every FMU and check the scenario against the FMUs.
 
     Returns {instance: ResolvedFMU}. Raises ScenarioError for a missing FMU, what an SSP
-    declares of a variable that the FMU contradicts (`check_declared`), a parameter the FMU
+    declares of a variable that the FMU contradicts (`check_declared`), a mapping to a
+    variable the FMU lacks (`check_mapping`), a parameter the FMU
     does not have, a connection to a variable that does not exist (with the nearest names),
     a connection between types that do not convert exactly (`check_connection_types`), an
     input that is neither connected nor given a value, a value given to a connected input,
@@ -66,6 +67,7 @@ def check_scenario(scenario: Scenario) -> dict[str, ResolvedFMU]:
     check_declared(scenario.declared, resolved)
     for spec in scenario.fmus:
         md = resolved[spec.name].description
+        check_mapping(spec, md)
         for pname in spec.parameters:
             var = fmi.lookup(md, pname, f"parameter {spec.name}.{pname}", spec.name, ("parameter", "input"))
             if var.variability == "constant":
@@ -93,6 +95,15 @@ def check_scenario(scenario: Scenario) -> dict[str, ResolvedFMU]:
                                     f"it a value in the instance's [fmus.parameters]")
     scenario_events(scenario, resolved)
     return resolved
+
+
+def check_mapping(spec: FMUSpec, md: ModelDescription) -> None:
+    """ScenarioError naming the entry if a mapping names a variable the FMU lacks, or one of
+    another causality than the contract's (the spec checked that the role's contract has
+    each name)."""
+    causalities = {v.name: v.causality for v in contract.ROLE_VARIABLES.get(spec.role, ())}
+    for name, variable in spec.mapping.items():
+        fmi.lookup(md, variable, f"mapping {spec.name}.{name} = {variable!r}", spec.name, (causalities[name],))
 
 
 # (output type, input type) a connection may join besides equal types: those that convert

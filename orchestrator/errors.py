@@ -12,6 +12,10 @@ class ScenarioError(UsvCosimError, ValueError):
     """A scenario file, a variant, an override or an FMU reference is invalid."""
 
 
+class OutputError(UsvCosimError):
+    """A result file could not be written (the disk is full, ...); the message names it."""
+
+
 class FMUError(UsvCosimError):
     """An FMU returned Discard, Error or Fatal; the message names it, the time and its log."""
 

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from orchestrator.bind import ResolvedFMU, check_scenario, sample_period, scenario_events
-from orchestrator.errors import FMUError, Interrupted
+from orchestrator.errors import FMUError, Interrupted, OutputError, UsvCosimError
 from orchestrator.report import files, plots
 from orchestrator.report.metrics import compute_metrics, signal_columns
 from orchestrator.report.timing import FILES as timing_files
@@ -109,18 +109,32 @@ def run_scenario(scenario: Scenario | str | Path, variant: str | None = None,
     pace to the wall clock at this factor (None: the scenario's [realtime] factor, else as
     fast as possible). Ctrl-C (in the main thread) stops the run at the end of the step in
     progress: its partial results are written with status "interrupted", then Interrupted
-    is raised with the RunResult.
+    is raised with the RunResult; so does SIGTERM. While it runs, the run holds the output
+    folder (files.claimed): a second run into it is refused. A result file that cannot be
+    written (a full disk) fails the run (files.OutputError, naming the file); any other
+    error after the folder was cleared is written to metrics.json (status "failed") and raised.
     """
     sc = prepare(scenario, variant, overrides)
     resolved = check_scenario(sc)
-    signals = signal_columns(sc)
-    out = Path(out_dir) if out_dir is not None else None
-    if out is not None:
-        files.output_folder(out)
+    if out_dir is None:
+        return _run(sc, resolved, None, progress, manipulators, observers, realtime)
+    out = files.output_folder(out_dir)
+    with files.claimed(out):  # one run at a time writes a folder
         files.clear_outputs(out, RUN_FILES)
-        files.write_metrics(out / files.METRICS_JSON, {}, scenario=sc.name, variant=sc.variant, status="running",
-                            error="the run has not ended (if no usv-cosim is running, it was killed)",
-                            signals=signals)
+        info = dict(scenario=sc.name, variant=sc.variant, signals=signal_columns(sc))
+        files.write_metrics(out / files.METRICS_JSON, {}, status="running",
+                            error="the run has not ended (if no usv-cosim is running, it was killed)", **info)
+        try:
+            return _run(sc, resolved, out, progress, manipulators, observers, realtime)
+        except (UsvCosimError, OSError) as exc:  # e.g. an FMU that cannot be extracted: the run failed
+            files.write_metrics(out / files.METRICS_JSON, {}, status="failed", error=str(exc), **info)
+            raise
+
+
+def _run(sc: Scenario, resolved: dict[str, ResolvedFMU], out: Path | None, progress: bool,
+         manipulators: list[Manipulator], observers: list[Observer], realtime: float | None) -> RunResult:
+    """run_scenario of a checked scenario, its output folder (if any) claimed and cleared."""
+    signals = signal_columns(sc)
     hooks = hil_hooks(sc, resolved, realtime)
     manipulators, monitor, notes = [*manipulators, *hooks.manipulators], hooks.monitor, hooks.notes
     stream = files.ResultsStream(out / files.RESULTS_CSV) if out is not None else None
@@ -137,7 +151,10 @@ def run_scenario(scenario: Scenario | str | Path, variant: str | None = None,
         except Interrupted as exc:
             status, error = "interrupted", str(exc)
         except FMUError as exc:  # after a second Ctrl-C the FMU's code may have seen it
-            status, error = ("interrupted", f"interrupted (SIGINT); then {exc}") if stop.requested else ("failed", str(exc))
+            status, error = (("interrupted", f"interrupted ({stop.reason}); then {exc}") if stop.requested
+                             else ("failed", str(exc)))
+        except OutputError as exc:  # results.csv: cut back to its last whole row
+            status, error = "failed", str(exc)
         finally:
             if stream is not None:
                 stream.close()
@@ -165,11 +182,12 @@ def write_run(result: RunResult, results_csv: bool = True) -> None:
     files.write_metrics(out / files.METRICS_JSON, result.metrics, scenario=result.scenario,
                           variant=result.variant, status=result.status, error=result.error,
                           signals=result.signals)
-    if files.plot_problem(result.time, result.outputs) is None:
-        plots.plot_all({result.variant or result.scenario: (result.time, result.outputs)},
-                       result.signals, out)
-    if result.timing:
-        write_timing(out, result.timing, result.timing_points)
+    with files.writing(out):
+        if files.plot_problem(result.time, result.outputs) is None:
+            plots.plot_all({result.variant or result.scenario: (result.time, result.outputs)},
+                           result.signals, out)
+        if result.timing:
+            write_timing(out, result.timing, result.timing_points)
 
 
 def compare_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = None,
@@ -180,20 +198,29 @@ def compare_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None
     out_dir itself. Every variant is checked before the first runs; files of COMPARE_FILES
     and the run folders of this scenario's variants left by an earlier compare are removed
     first. Ctrl-C stops the variant in progress (its partial results written) and runs no
-    other; metrics.md says so; then Interrupted is raised with the runs so far.
+    other; metrics.md says so; then Interrupted is raised with the runs so far (SIGTERM
+    likewise). While it runs, the compare holds out_dir (files.claimed).
     realtime: as for run_scenario."""
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     names = variants or list(sc.variants) or [None]
     for name in names:  # every variant is checked before the first one runs
         check_scenario(prepare(sc, name, overrides))
-    out = files.output_folder(out_dir) if out_dir is not None else None
-    if out is not None:
+    if out_dir is None:
+        return _compare(sc, names, None, overrides, progress, realtime)
+    out = files.output_folder(out_dir)
+    with files.claimed(out):  # one compare at a time writes a folder
         files.clear_outputs(out, COMPARE_FILES)
         for sub in out.iterdir():  # an earlier compare's variants (removed from the scenario since)
             if sub.is_dir() and files.run_scenario_name(sub) == sc.name:
                 files.clear_outputs(sub, RUN_FILES)
                 if not any(sub.iterdir()):
                     sub.rmdir()
+        return _compare(sc, names, out, overrides, progress, realtime)
+
+
+def _compare(sc: Scenario, names: list[str | None], out: Path | None, overrides: dict | None, progress: bool,
+             realtime: float | None) -> dict[str, RunResult]:
+    """compare_scenario of checked variants, its output folder (if any) claimed and cleared."""
     runs: dict[str, RunResult] = {}
     interrupted = None
     with StopOnInterrupt() as stop:
@@ -201,7 +228,7 @@ def compare_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None
             key = name or "base"
             try:
                 if stop.requested:
-                    raise Interrupted("interrupted (SIGINT) before it started")
+                    raise Interrupted(f"interrupted ({stop.reason}) before it started")
                 runs[key] = run_scenario(sc, name, overrides, out / key if out is not None else None, progress,
                                          realtime=realtime)
             except Interrupted as exc:
@@ -212,10 +239,11 @@ def compare_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None
                 break
         if out is not None:
             ok = {k: (r.time, r.outputs) for k, r in runs.items() if files.plot_problem(r.time, r.outputs) is None}
-            if ok:
-                plots.plot_all(ok, next(iter(runs.values())).signals, out)
-            table = files.metrics_table({k: {"status": r.status, **r.metrics} for k, r in runs.items()})
-            (out / files.METRICS_MD).write_text(table + "\n" + (f"\n{interrupted}\n" if interrupted else ""))
+            with files.writing(out):
+                if ok:
+                    plots.plot_all(ok, next(iter(runs.values())).signals, out)
+                table = files.metrics_table({k: {"status": r.status, **r.metrics} for k, r in runs.items()})
+                (out / files.METRICS_MD).write_text(table + "\n" + (f"\n{interrupted}\n" if interrupted else ""))
     if interrupted is not None or stop.requested:
-        raise Interrupted(interrupted or "interrupted (SIGINT)", runs)
+        raise Interrupted(interrupted or f"interrupted ({stop.reason})", runs)
     return runs

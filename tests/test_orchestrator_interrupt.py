@@ -33,14 +33,19 @@ def start(args: list[str]) -> subprocess.Popen:
                             preexec_fn=_foreground_signals)
 
 
-def interrupt_when(proc: subprocess.Popen, ready, timeout: float = 120.0,
-                   sig: int = signal.SIGINT) -> tuple[int, str, str]:
-    """Send `sig` to proc's group once ready() is true; its (exit code, stdout, stderr)."""
+def wait_until(proc: subprocess.Popen, ready, timeout: float = 120.0) -> None:
+    """Return once ready() is true, proc still running."""
     deadline = time.monotonic() + timeout
     while not ready():
         assert proc.poll() is None, proc.communicate()
         assert time.monotonic() < deadline, "the command never got going"
         time.sleep(0.05)
+
+
+def interrupt_when(proc: subprocess.Popen, ready, timeout: float = 120.0,
+                   sig: int = signal.SIGINT) -> tuple[int, str, str]:
+    """Send `sig` to proc's group once ready() is true; its (exit code, stdout, stderr)."""
+    wait_until(proc, ready, timeout)
     os.killpg(proc.pid, sig)
     out, err = proc.communicate(timeout=timeout)
     return proc.returncode, out, err
@@ -100,3 +105,27 @@ def test_ctrl_c_stops_a_sweep_keeping_the_finished_cases(tmp_path):
     with (out / "results.csv").open() as f:
         table = list(csv.DictReader(f))
     assert len(table) == len(records) and all(r["status"] == "ok" for r in table)
+
+
+def test_sigterm_stops_a_run_as_ctrl_c_does_and_leaves_no_temporary_folder(tmp_path, monkeypatch):
+    scratch = tmp_path / "tmp"
+    scratch.mkdir()
+    monkeypatch.setenv("TMPDIR", str(scratch))  # the run's extractions go there
+    out = tmp_path / "run"
+    proc = start(["run", str(CASE1), "--set", "stop_time=1000", "--out", str(out)])
+    rc, _, err = interrupt_when(proc, lambda: rows(out / files.RESULTS_CSV) > 0, sig=signal.SIGTERM)
+    assert rc == 130, err
+    assert "usv-cosim run: interrupted (SIGTERM) at t = " in err and "Fatal" not in err, err
+    doc = json.loads((out / files.METRICS_JSON).read_text())
+    assert doc["status"] == "interrupted" and doc["error"].startswith("interrupted (SIGTERM) at t = ")
+    t, _ = files.read_csv(out / files.RESULTS_CSV)
+    assert t[-1] == float(doc["error"].split("t = ")[1].split(" s")[0])
+    assert doc["metrics"]["peak_tau_u"] is not None
+    assert not list(scratch.glob("usv-cosim-*"))  # the extractions removed at exit
+
+
+def test_sigterm_before_the_steps_exits_as_ctrl_c_does(tmp_path):
+    """SIGTERM while the command starts (imports, extraction): KeyboardInterrupt, exit 130."""
+    proc = start(["run", str(CASE1), "--set", "stop_time=1000", "--out", str(tmp_path / "run")])
+    rc, _, err = interrupt_when(proc, lambda: (tmp_path / "run").is_dir(), sig=signal.SIGTERM)
+    assert rc == 130 and "interrupted (SIGTERM)" in err, err

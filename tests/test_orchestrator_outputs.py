@@ -3,7 +3,9 @@ the first step, an earlier run's files are cleared (nothing else), results.csv i
 (the same bytes as written at the end), and `plot` refuses results with nothing to plot."""
 from __future__ import annotations
 
+import errno
 import json
+import os
 import signal
 from pathlib import Path
 
@@ -11,7 +13,7 @@ import numpy as np
 import pytest
 from test_layout_digests import DIGESTS, results_digest
 from test_orchestrator_input_checks import one_line_error
-from test_orchestrator_interrupt import interrupt_when, rows, start
+from test_orchestrator_interrupt import interrupt_when, rows, start, wait_until
 from test_orchestrator_master import chain
 from test_orchestrator_scenario import write
 
@@ -122,3 +124,64 @@ def test_binary_results_csv_is_named(tmp_path, capsys):
     (tmp_path / files.RESULTS_CSV).write_bytes(b"time,plant.x\n\x00\xff\xfe")
     one_line_error(capsys, ["plot", str(tmp_path)], f"'{tmp_path / files.RESULTS_CSV}' is not a usv-cosim "
                                                     "results.csv: not UTF-8 text (byte 0xff at position ")
+
+
+def test_a_second_run_into_a_folder_in_use_is_refused_and_the_first_keeps_its_files(tmp_path, capsys):
+    out = tmp_path / "run"
+    first = start(["run", str(CASE1), "--set", "stop_time=1000", "--out", str(out)])  # 10^4 steps: still running
+    try:
+        wait_until(first, lambda: rows(out / files.RESULTS_CSV) > 0)
+        one_line_error(capsys, ["run", str(CASE1), "--set", "stop_time=30", "--out", str(out)],
+                       f"output folder '{out}' is in use by another usv-cosim run (which holds its lock): wait for "
+                       "that run to end, or give another --out")
+        one_line_error(capsys, ["compare", str(CASE1), "--set", "stop_time=30", "--out", str(out)],
+                       f"output folder '{out}' is in use by another usv-cosim run")
+        assert json.loads((out / files.METRICS_JSON).read_text())["status"] == "running"  # the first's
+        assert rows(out / files.RESULTS_CSV) > 0
+    finally:
+        rc, _, err = interrupt_when(first, lambda: True)
+    assert rc == 130, err
+    doc = json.loads((out / files.METRICS_JSON).read_text())
+    t, _ = files.read_csv(out / files.RESULTS_CSV)
+    assert doc["status"] == "interrupted" and t[-1] == float(doc["error"].split("t = ")[1].split(" s")[0])
+    assert run_scenario(CASE1, overrides={"stop_time": 1.0, "t_settle": 0.0}, out_dir=out).status == "ok"  # free again
+
+
+def fail_writes_to(name: str, after: int, monkeypatch) -> None:
+    """os.write to a file called `name` writes up to `after` bytes in all, then fails with
+    ENOSPC (what a full disk does: a part of the last write, then the error)."""
+    write, written = os.write, [0]
+
+    def full(fd, data):
+        if not os.readlink(f"/proc/self/fd/{fd}").endswith(f"/{name}"):
+            return write(fd, data)
+        room = after - written[0]
+        if room <= 0:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        n = write(fd, bytes(data[:room]))
+        written[0] += n
+        return n
+
+    monkeypatch.setattr(os, "write", full)
+
+
+def test_a_full_disk_names_the_file_fails_the_run_and_leaves_whole_rows(tmp_path, capsys, monkeypatch):
+    out = tmp_path / "run"
+    block = len(run_scenario(CASE1, overrides={"stop_time": 0.1 * (Recorder.BLOCK - 1), "t_settle": 0.0},
+                             out_dir=out).time)
+    first_block = (out / files.RESULTS_CSV).stat().st_size  # the header and one block (about: solve_time varies)
+    assert block == Recorder.BLOCK
+    fail_writes_to(files.RESULTS_CSV, first_block + 1000, monkeypatch)  # within the second block
+    rc = cli.main(["run", str(CASE1), "--set", "stop_time=100", "--out", str(out)])
+    err = capsys.readouterr().err
+    message = f"cannot write '{out / files.RESULTS_CSV}': the disk is full (No space left on device): free space " \
+              "there, or give another --out"
+    assert rc == 1 and f"usv-cosim run: run failed: {message}" in err, err
+    doc = json.loads((out / files.METRICS_JSON).read_text())
+    assert doc["status"] == "failed" and doc["error"] == message
+    text = (out / files.RESULTS_CSV).read_text()
+    lines = text.splitlines()
+    assert text.endswith("\n") and {line.count(",") for line in lines} == {lines[0].count(",")}  # whole rows only
+    t, outputs = files.read_csv(out / files.RESULTS_CSV)
+    assert len(t) == Recorder.BLOCK and np.isfinite(outputs["plant.x"]).all()
+    assert doc["metrics"]["peak_tau_u"] is not None  # the metrics of what was recorded

@@ -79,6 +79,18 @@ def test_default_connections_follow_the_contract_and_mapping():
     assert len(cons) == 8
 
 
+@pytest.mark.parametrize("entry, message", [
+    ({"name": "a", "fmu": "a.fmu", "mapping": {"x": "north"}},
+     "fmus[0]: `mapping` renames the contract's variables of a role: set `role` (plant, controller)"),
+    ({"name": "plant", "fmu": "a.fmu", "mapping": {"tau_x": "thrust"}},
+     "fmus[0] mapping: 'tau_x' is not a variable of the plant contract (docs/interface.md); nearest: tau_u"),
+])
+def test_a_mapping_names_the_contract_variables_of_a_role(entry, message):
+    with pytest.raises(ScenarioError) as caught:
+        parse_scenario({"fmus": [entry], "connections": []})
+    assert message in str(caught.value)
+
+
 def test_hil_tables_are_parsed_into_typed_specs():
     sc = parse_scenario({"fmus": [{"name": "controller", "fmu": "a.fmu"}, {"name": "plant", "fmu": "b.fmu"}],
                          "links": [{"to": "controller.x", "delay": 0.2}], "seed": 7, "events": [], "realtime": {}})

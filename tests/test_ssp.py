@@ -453,3 +453,26 @@ def test_what_is_copied_out_of_an_archive_has_a_budget_in_all(tmp_path, case1_ss
         load_scenario(copy)
     written = {p for p in fmi.extraction_root().rglob("*") if p.is_file()} - before
     assert sum(p.stat().st_size for p in written) == sizes["resources/USVController.fmu"]  # the plant never written
+
+
+MAPPINGS = {
+    "to a variable the FMU lacks": ('<usv:Map contract="x" variable="north" />',
+                                    r"mapping plant.x = 'north': FMU instance 'plant' \(USVPlant\) has no output 'north'; "
+                                    r"known: psi, r, "),
+    "to a variable of another causality": ('<usv:Map contract="x" variable="tau_u" />',
+                                           r"mapping plant.x = 'tau_u': .* has 'tau_u' with causality 'input', not output"),
+    "from a name the contract lacks": ('<usv:Map contract="xx" variable="x" />',
+                                       r"mapping: 'xx' is not a variable of the plant contract \(docs/interface.md\); "
+                                       r"nearest: x"),
+}
+
+
+@pytest.mark.parametrize("case", list(MAPPINGS))
+def test_a_bad_mapping_is_refused_with_explicit_connections(tmp_path, case1_ssp, capsys, case):
+    entry, message = MAPPINGS[case]
+    bad = edited(case1_ssp, tmp_path / "bad.ssp", ssd=sub(r'<usv:Instance role="plant" />',
+                                                          f'<usv:Instance role="plant">{entry}</usv:Instance>'))
+    assert cli_main(["run", str(bad), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert re.search(message, err) and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "out").exists()  # refused before any FMU was instantiated

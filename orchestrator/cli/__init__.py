@@ -1,13 +1,17 @@
 """`usv-cosim`: the command line (argparse only; the work is done by the modules it calls).
 Each command module exposes `add_parser(subparsers)`
 and sets `func(args) -> int` on its parser; COMMANDS lists the modules (add one line to
-add a command). Errors print as one message with exit code 2 (`--debug`: traceback); Ctrl-C exits 130.
+add a command). Errors print as one message with exit code 2 (`--debug`: traceback); Ctrl-C
+and SIGTERM exit 130 (`terminate_as_interrupt`).
 """
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
+import signal
 import sys
+import threading
 import traceback
 
 COMMANDS = [
@@ -32,12 +36,34 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt(f"interrupted ({signal.Signals(signum).name})")
+
+
+@contextlib.contextmanager
+def terminate_as_interrupt():
+    """While entered (in the main thread), SIGTERM raises KeyboardInterrupt as SIGINT does
+    (unless the process ignores it), so the command stops as after Ctrl-C: partial results
+    written, temporary folders removed (a run's steps handle both signals themselves:
+    orchestrator/sim/interrupt.py)."""
+    if threading.current_thread() is not threading.main_thread() or \
+            signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL:
+        yield
+        return
+    signal.signal(signal.SIGTERM, _interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit code (0 ok, 1 a run failed or problems found, 2 error)."""
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return int(args.func(args) or 0)
+        with terminate_as_interrupt():
+            return int(args.func(args) or 0)
     except KeyboardInterrupt as exc:  # Ctrl-C; Interrupted says what was written
         print(f"usv-cosim {args.command}: {str(exc) or 'interrupted'}", file=sys.stderr)
         return 130

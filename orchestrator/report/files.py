@@ -1,18 +1,22 @@
 """Result files: `results.csv` (docs/interface.md, "Results"), `metrics.json`, the metrics table."""
 from __future__ import annotations
 
+import contextlib
+import errno
+import fcntl
+import io
 import json
 import math
 import os
 import tempfile
 import warnings
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 import numpy as np
 
 from contract import METRICS_JSON, RESULTS_CSV, TIME_COLUMN  # noqa: F401 (the file names, for callers)
-from orchestrator.errors import UsvCosimError, require_file
+from orchestrator.errors import OutputError, UsvCosimError, require_file
 
 
 def output_folder(path: str | Path) -> Path:
@@ -35,6 +39,33 @@ def output_folder(path: str | Path) -> Path:
         raise UsvCosimError(f"output folder {str(path)!r} is not writable ({exc.strerror}): give another --out "
                             "or make it writable") from exc
     return path
+
+
+@contextlib.contextmanager
+def claimed(folder: Path) -> Iterator[Path]:
+    """Hold an flock on the (existing) folder while a run or a compare writes there; released
+    when the process ends, also when it is killed. UsvCosimError if another process holds it."""
+    fd = os.open(folder, os.O_RDONLY | os.O_DIRECTORY)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise UsvCosimError(f"output folder {str(folder)!r} is in use by another usv-cosim run (which holds "
+                                "its lock): wait for that run to end, or give another --out") from None
+        yield Path(folder)
+    finally:
+        os.close(fd)
+
+
+@contextlib.contextmanager
+def writing(path: Path) -> Iterator[None]:
+    """Turn an OSError while writing `path` into an OutputError naming it, the problem and the fix."""
+    try:
+        yield
+    except OSError as exc:
+        problem = (f"the disk is full ({exc.strerror})" if exc.errno in (errno.ENOSPC, errno.EDQUOT)
+                   else exc.strerror or str(exc))
+        raise OutputError(f"cannot write {str(path)!r}: {problem}: free space there, or give another --out") from None
 
 
 def clear_outputs(folder: Path, names: Iterable[str]) -> None:
@@ -63,31 +94,49 @@ def write_csv(path: Path, time: np.ndarray, outputs: dict[str, np.ndarray]) -> N
     names = list(outputs)
     data = np.column_stack([time] + [outputs[n] for n in names]) if len(time) else \
         np.empty((0, len(names) + 1))
-    np.savetxt(path, data, delimiter=",", header=",".join([TIME_COLUMN] + names), comments="", fmt=CSV_FORMAT)
+    with writing(path):
+        np.savetxt(path, data, delimiter=",", header=",".join([TIME_COLUMN] + names), comments="", fmt=CSV_FORMAT)
 
 
 class ResultsStream:
     """results.csv written while the run goes (the same text as `write_csv`): call it with
     each block of rows, (column names, time (b,) s, values (b, columns)); `close()` at the end.
-    `written`: whether a block came (else nothing was created)."""
+    `written`: whether a block came (else nothing was created). A block is written whole,
+    unbuffered (a killed run leaves the rows it computed), or not at all: a failed write
+    (a full disk) cuts the file back to its last whole row and raises OutputError naming it."""
 
     def __init__(self, path: Path):
         self.path = Path(path)
-        self._fh = None
+        self._fd: int | None = None
+        self._size = 0  # bytes of whole rows in the file
         self.written = False
 
     def __call__(self, names: list[str], time: np.ndarray, values: np.ndarray) -> None:
-        if self._fh is None:
-            self._fh = self.path.open("w")
-            self._fh.write(",".join([TIME_COLUMN] + names) + "\n")
+        if self._fd is None:
+            with writing(self.path):
+                self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o666)
             self.written = True
-        np.savetxt(self._fh, np.column_stack([time, values]), delimiter=",", fmt=CSV_FORMAT)
-        self._fh.flush()  # a killed run leaves the rows it computed
+            self._write((",".join([TIME_COLUMN] + names) + "\n").encode())
+        rows = io.StringIO()
+        np.savetxt(rows, np.column_stack([time, values]), delimiter=",", fmt=CSV_FORMAT)
+        self._write(rows.getvalue().encode())
+
+    def _write(self, data: bytes) -> None:
+        with writing(self.path):
+            try:
+                view = memoryview(data)
+                while view:
+                    view = view[os.write(self._fd, view):]
+            except OSError:
+                os.ftruncate(self._fd, self._size)
+                os.lseek(self._fd, self._size, os.SEEK_SET)
+                raise
+        self._size += len(data)
 
     def close(self) -> None:
-        if self._fh is not None:
-            self._fh.close()
-            self._fh = None
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
 
 
 def read_csv(path: Path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
@@ -169,7 +218,8 @@ def _signals(folder: Path, columns) -> dict[str, str]:
 def write_metrics(path: Path, metrics: dict, **info) -> None:
     """metrics.json: {"metrics": {...}, plus info such as status, error, variant}; NaN -> null."""
     clean = {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in metrics.items()}
-    path.write_text(json.dumps({**info, "metrics": clean}, indent=2) + "\n")
+    with writing(path):
+        path.write_text(json.dumps({**info, "metrics": clean}, indent=2) + "\n")
 
 
 def read_metrics(path: Path) -> dict[str, float]:

@@ -60,9 +60,9 @@ class Recorder(Observer):
     def _flush(self) -> None:
         block = self._block[: self._filled]
         self._file.write(block.tobytes())
+        self._filled = 0  # recorded, also if the sink fails (finish() then records no row twice)
         if self.sink is not None:
             self.sink(self._names, block[:, 0], block[:, 1:])
-        self._filled = 0
 
     def finish(self) -> None:
         if not hasattr(self, "_file"):

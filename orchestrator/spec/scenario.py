@@ -419,11 +419,24 @@ def _parse_fmus(entries: Any, where: str) -> list[FMUSpec]:
         for k, v in mapping.items():
             if not isinstance(v, str):
                 raise ScenarioError(f"{at} mapping.{k}: expected the FMU's variable name (string)")
+        _check_mapping_names(mapping, role, at)
         options = {key: _fmu_key(key, entry[key], f"{at} {key}") for key in ("interface", "relative_tolerance")
                    if key in entry}
         specs.append(FMUSpec(name=name, fmu=entry["fmu"], role=role, parameters=params,
                              mapping=dict(mapping), **options))
     return specs
+
+
+def _check_mapping_names(mapping: dict[str, str], role: str | None, at: str) -> None:
+    """ScenarioError unless every key of the mapping names a variable of the role's contract."""
+    if mapping and role is None:
+        raise ScenarioError(f"{at}: `mapping` renames the contract's variables of a role: set `role` "
+                            f"({', '.join(ROLES)}) or remove the mapping")
+    names = [v.name for v in contract.ROLE_VARIABLES.get(role, ())]
+    for name in mapping:
+        if name not in names:
+            raise ScenarioError(f"{at} mapping: {name!r} is not a variable of the {role} contract "
+                                f"(docs/interface.md); {checks.nearest_names(name, names)}")
 
 
 def _fmu_key(key: str, value: Any, where: str) -> Value:

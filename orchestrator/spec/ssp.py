@@ -314,13 +314,16 @@ class _Reader:
             declared.append(Declared(name, cname, kind, kind_type, f"{self.where}: {at}"))
         parameters, bound = self._bindings(c, what, name)
         fmu_entry = {"name": name, "fmu": str(fmu), "parameters": parameters}
-        for annotation in c.findall(f"{tag('ssd', 'Annotations')}/{tag('ssc', 'Annotation')}"):
-            ours = annotation.find(tag("usv", "Instance")) if annotation.get("type") == USV_ANNOTATION else None
-            if ours is not None:
-                if ours.get("role") is not None:
-                    fmu_entry["role"] = ours.get("role")
-                fmu_entry["mapping"] = {m.get("contract", ""): m.get("variable", "")
-                                        for m in ours.findall(tag("usv", "Map"))}
+        annotations = c.findall(f"{tag('ssd', 'Annotations')}/{tag('ssc', 'Annotation')}")
+        ours = [a.find(tag("usv", "Instance")) for a in annotations if a.get("type") == USV_ANNOTATION]
+        ours = [instance for instance in ours if instance is not None]
+        if len(ours) > 1:
+            raise ScenarioError(f"{self.where}: {what} has {len(ours)} usv:Instance annotations: give one")
+        for instance in ours:
+            if instance.get("role") is not None:
+                fmu_entry["role"] = instance.get("role")
+            fmu_entry["mapping"] = {m.get("contract", ""): m.get("variable", "")
+                                    for m in instance.findall(tag("usv", "Map"))}
         return fmu_entry, connectors, declared + bound
 
     def _type(self, element: ET.Element, prefix: str, at: str) -> str:
