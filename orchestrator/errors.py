@@ -34,8 +34,9 @@ def require_file(path: Path, what: str, hint: str, error: type[UsvCosimError] = 
 
 
 class Interrupted(KeyboardInterrupt):
-    """The user interrupted the command (Ctrl-C, SIGINT); the CLI exits 130. `result`: what was
-    done until then (a RunResult, or the runs of a compare), its partial results written."""
+    """The user interrupted the command (Ctrl-C: SIGINT; or SIGTERM); the CLI exits 130.
+    `result`: what was done until then (a RunResult, or the runs of a compare), its partial
+    results written."""
 
     def __init__(self, message: str = "interrupted", result: object = None):
         super().__init__(message)

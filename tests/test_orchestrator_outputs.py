@@ -7,6 +7,7 @@ import errno
 import json
 import os
 import signal
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -185,3 +186,31 @@ def test_a_full_disk_names_the_file_fails_the_run_and_leaves_whole_rows(tmp_path
     t, outputs = files.read_csv(out / files.RESULTS_CSV)
     assert len(t) == Recorder.BLOCK and np.isfinite(outputs["plant.x"]).all()
     assert doc["metrics"]["peak_tau_u"] is not None  # the metrics of what was recorded
+
+
+class FullFile:
+    """A file on a full disk: every write fails with ENOSPC."""
+
+    def __init__(self, file):
+        self._file = file
+
+    def write(self, data):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self._file.close()
+
+    def __getattr__(self, name):
+        return getattr(self._file, name)
+
+
+def test_a_full_tmpdir_under_the_recording_fails_the_run_saying_where(tmp_path, monkeypatch):
+    real = tempfile.TemporaryFile
+    monkeypatch.setattr(tempfile, "TemporaryFile", lambda *args, **kwargs: FullFile(real(*args, **kwargs)))
+    res = run_scenario(CASE1, overrides={"stop_time": 5.0, "t_settle": 0.0}, out_dir=tmp_path / "run")
+    assert res.status == "failed" and res.error.startswith("cannot write the run's recording into ")
+    assert "the disk is full (No space left on device): free space there, or set TMPDIR" in res.error
+    assert json.loads((tmp_path / "run" / files.METRICS_JSON).read_text())["status"] == "failed"

@@ -476,3 +476,18 @@ def test_a_bad_mapping_is_refused_with_explicit_connections(tmp_path, case1_ssp,
     err = capsys.readouterr().err
     assert re.search(message, err) and len(err.strip().splitlines()) == 1, err
     assert not (tmp_path / "out").exists()  # refused before any FMU was instantiated
+
+
+def test_a_full_tmpdir_while_copying_an_fmu_out_says_so(tmp_path, case1_ssp, monkeypatch):
+    from test_orchestrator_outputs import FullFile
+
+    real = Path.open  # a full disk: what the reader writes fails
+    monkeypatch.setattr(Path, "open", lambda self, mode="r", *args, **kwargs: (
+        FullFile(real(self, mode, *args, **kwargs)) if mode == "wb" else real(self, mode, *args, **kwargs)))
+    copy = edited(case1_ssp, tmp_path / "copy.ssp")
+    before = set(fmi.extraction_root().glob("ssp-*"))
+    with pytest.raises(ScenarioError) as caught:
+        load_scenario(copy)
+    assert (f"cannot copy Component 'controller' source 'resources/USVController.fmu' into "
+            f"{str(fmi.extraction_root())!r}: the disk is full (No space left on device)") in str(caught.value)
+    assert set(fmi.extraction_root().glob("ssp-*")) == before  # the partial copy removed

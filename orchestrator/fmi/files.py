@@ -10,7 +10,6 @@ of killed processes by `remove_stale_extractions`).
 """
 from __future__ import annotations
 
-import errno
 import os
 import shutil
 import tempfile
@@ -120,7 +119,7 @@ def extracted_dir(path: Path) -> str:
         except OSError as exc:  # the disk, not the FMU
             shutil.rmtree(folder, ignore_errors=True)
             raise ScenarioError(f"cannot extract FMU {str(path)!r} into {str(folder.parent)!r}: "
-                                f"{_tmpdir_problem(exc)}") from None
+                                f"{scratch.tmpdir_problem(exc)}") from None
         except Exception as exc:  # fmpy raises a bare Exception for illegal member names
             shutil.rmtree(folder, ignore_errors=True)
             raise ScenarioError(f"cannot extract FMU {str(path)!r} ({exc}): give a valid FMU file") from None
@@ -141,14 +140,6 @@ def _check_extracted_size(path: Path) -> None:
     if total > MAX_EXTRACTED_BYTES:
         raise ScenarioError(f"FMU {str(path)!r} would extract to {total} bytes, more than the {MAX_EXTRACTED_BYTES} "
                             "usv-cosim extracts of one FMU: give an FMU without its large resources/ files")
-
-
-def _tmpdir_problem(exc: OSError) -> str:
-    """What a failed write means for the user: the disk is full, else the OS's reason; and the fix."""
-    if exc.errno in (errno.ENOSPC, errno.EDQUOT):
-        return (f"the disk is full ({exc.strerror}): free space there, or set TMPDIR to a folder on a disk with "
-                "room")
-    return f"{exc.strerror or exc}: check that folder (permissions, space), or set TMPDIR to another one"
 
 
 # The extractions of a process live in its scratch folder (orchestrator/spec/scratch.py),

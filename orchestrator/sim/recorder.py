@@ -1,6 +1,7 @@
 """Observers the runner uses: the results recorder and the progress bar."""
 from __future__ import annotations
 
+import contextlib
 import sys
 import tempfile
 from collections.abc import Callable
@@ -9,7 +10,9 @@ import numpy as np
 from tqdm import tqdm
 
 import contract
+from orchestrator.errors import OutputError
 from orchestrator.sim.hooks import Observer, System
+from orchestrator.spec import scratch
 
 
 class Recorder(Observer):
@@ -39,6 +42,7 @@ class Recorder(Observer):
         self._block = np.empty((min(self.BLOCK, self.n_steps + 1), 1 + len(self._names)))  # column 0: time
         self._filled = 0
         self._file = tempfile.TemporaryFile(prefix="usv-cosim-recording-")
+        self._broken = False  # a write of the recording failed: it records no more
         self._record(t)
 
     def after_step(self, t, step_index, system, step_wall_times) -> None:
@@ -58,8 +62,11 @@ class Recorder(Observer):
             self._flush()
 
     def _flush(self) -> None:
+        if self._broken:
+            return
         block = self._block[: self._filled]
-        self._file.write(block.tobytes())
+        with self._writing():
+            self._file.write(block.tobytes())
         self._filled = 0  # recorded, also if the sink fails (finish() then records no row twice)
         if self.sink is not None:
             self.sink(self._names, block[:, 0], block[:, 1:])
@@ -69,14 +76,28 @@ class Recorder(Observer):
             return  # the run failed before initialisation ended: nothing recorded
         try:
             self._flush()
-            self._file.flush()
+            if self._broken:  # raised already: the master frees the instances after finish()
+                return
+            with self._writing():
+                self._file.flush()
             data = (np.asarray(np.memmap(self._file, dtype=float, mode="r", shape=(self._rows, 1 + len(self._names))))
                     if self._rows else np.empty((0, 1 + len(self._names))))
         finally:
-            self._file.close()  # the mapping keeps the (unlinked) file until the arrays are freed
+            with contextlib.suppress(OSError):  # a failed write raised already; its rows are lost
+                self._file.close()  # the mapping keeps the (unlinked) file until the arrays are freed
             del self._file, self._block
         self.time = data[:, 0]
         self.outputs = {name: data[:, j + 1] for j, name in enumerate(self._names)}
+
+    @contextlib.contextmanager
+    def _writing(self):
+        """An OSError writing the recording (in TMPDIR) as an OutputError saying where and why."""
+        try:
+            yield
+        except OSError as exc:
+            self._broken = True
+            raise OutputError(f"cannot write the run's recording into {tempfile.gettempdir()!r}: "
+                              f"{scratch.tmpdir_problem(exc)}") from None
 
 
 class Progress(Observer):

@@ -10,6 +10,7 @@ at exit and by a sweep at its end).
 from __future__ import annotations
 
 import atexit
+import errno
 import fcntl
 import os
 import shutil
@@ -61,6 +62,15 @@ def remove_stale() -> list[Path]:
             shutil.rmtree(folder, ignore_errors=True)
             removed.append(folder)
     return removed
+
+
+def tmpdir_problem(exc: OSError) -> str:
+    """What a failed write into TMPDIR means for the user: the disk is full, else the OS's
+    reason; and the fix."""
+    if exc.errno in (errno.ENOSPC, errno.EDQUOT):
+        return (f"the disk is full ({exc.strerror}): free space there, or set TMPDIR to a folder on a disk with "
+                "room")
+    return f"{exc.strerror or exc}: check that folder (permissions, space), or set TMPDIR to another one"
 
 
 @atexit.register

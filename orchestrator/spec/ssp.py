@@ -40,6 +40,7 @@ import collections
 import itertools
 import math
 import re
+import shutil
 import xml.etree.ElementTree as ET
 import zipfile
 from dataclasses import dataclass
@@ -231,11 +232,16 @@ class _Reader:
                                 f"the {MAX_ARCHIVE_BYTES} an SSP may hold in all: share FMUs between Components "
                                 "or split the system")
         folder = scratch.process_folder() / f"ssp-{next(_numbers)}"
-        folder.mkdir()
         target = folder / (re.sub(r"[^A-Za-z0-9._-]", "_", PurePosixPath(info.filename).name) or "member")
-        with self.archive.open(info) as src, target.open("wb") as dst:  # zipfile reads at most file_size bytes
-            while chunk := src.read(_CHUNK):
-                dst.write(chunk)
+        try:
+            folder.mkdir()
+            with self.archive.open(info) as src, target.open("wb") as dst:  # zipfile reads at most file_size bytes
+                while chunk := src.read(_CHUNK):
+                    dst.write(chunk)
+        except OSError as exc:
+            shutil.rmtree(folder, ignore_errors=True)
+            raise ScenarioError(f"{self.where}: cannot copy {what} {info.filename!r} into {str(folder.parent)!r}: "
+                                f"{scratch.tmpdir_problem(exc)}") from None
         self.copied += info.file_size
         copies[info.filename] = target
         return target
