@@ -105,7 +105,7 @@ def waypoints_from_csv(path) -> Waypoints:
     with path.open(newline="") as fh:
         reader = csv.DictReader(fh)
         if reader.fieldnames is None or [n.strip() for n in reader.fieldnames] != ["t", "x", "y"]:
-            raise ValueError(f"{path}: the first line is not the header t,x,y")  # its text is not echoed
+            raise ValueError(f"{path}: the first line is not the header: expected exactly t,x,y")  # not echoed
         rows = []
         for i, row in enumerate(reader):
             try:

@@ -396,7 +396,7 @@ def test_a_bad_waypoint_file_is_refused_without_echoing_its_content(tmp_path, ca
     bad = with_route(case1_ssp, tmp_path / "bad.ssp", "resources/route.csv",
                      extra=[("resources/route.csv", secret + "1,2,3\n")])
     result = run_scenario(bad, overrides={"stop_time": 1.0, "t_settle": 0.0})
-    assert result.status == "failed" and "is not the header t,x,y" in result.error
+    assert result.status == "failed" and "the first line is not the header: expected exactly t,x,y" in result.error
     assert "root" not in result.error and "bash" not in result.error
     rows = with_route(case1_ssp, tmp_path / "rows.ssp", "resources/route.csv",
                       extra=[("resources/route.csv", "t,x,y\nsecret-word,2,3\n")])

@@ -83,6 +83,7 @@ _numbers = itertools.count()
 
 
 def _children(ns: str, *names: str) -> set[str]:
+    """The ElementTree tags of `names` in the namespace of the prefix `ns`."""
     return {f"{{{NS[ns]}}}{name}" for name in names}
 
 
