@@ -61,11 +61,18 @@ CONTROLLER_VARIABLES = (
     Variable("solve_time", "output", "s", "wall time of the last QP solve"),
 )
 
+#: {role: its variables}: what a scenario's mapping may rename
+ROLE_VARIABLES = {"plant": PLANT_VARIABLES, "controller": CONTROLLER_VARIABLES}
+
 #: {model identifier: {variable: causality}}: what `usv-cosim validate` checks
 CONTRACTS = {
     PLANT_MODEL: {v.name: v.causality for v in PLANT_VARIABLES},
     CONTROLLER_MODEL: {v.name: v.causality for v in CONTROLLER_VARIABLES},
 }
+
+#: the String parameters that name a file the FMU reads (the controller's waypoints: a CSV
+#: of t,x,y rows); an SSP archive binds them to a file inside itself
+FILE_PARAMETERS = ("trajectory_file",)
 
 #: the default connections (the roles' variables of the same name, through each mapping)
 PLANT_TO_CONTROLLER = ("x", "y", "psi", "u", "v", "r")
