@@ -127,12 +127,13 @@ def check_connection_types(con: Connection, source_kind: str, target_kind: str) 
 def check_declared(declared: Iterable[Declared], resolved: dict[str, ResolvedFMU]) -> None:
     """ScenarioError naming the SSP element if a declared variable is not in its FMU, has
     another causality than the connector's kind (a bound value: parameter or input), or
-    another type (an FMU Enumeration is an SSP Integer)."""
+    another type (an FMU Enumeration is an SSP Integer; an FMI 3.0 type is its FMI 2.0 kind,
+    fmi.value_kind: Float64 is an SSP Real)."""
     for d in declared:
         md = resolved[d.instance].description
         causalities = ("parameter", "input") if d.kind == "binding" else (d.kind,)
         var = fmi.lookup(md, d.variable, d.element, d.instance, causalities)
-        fmu_type = "Integer" if var.type == "Enumeration" else var.type
+        fmu_type = "Integer" if fmi.value_kind(var) == "Enumeration" else fmi.value_kind(var)
         if fmu_type != d.type:
             raise ScenarioError(f"{d.element} is {d.type}, but {d.instance}.{d.variable} of the FMU "
                                 f"({md.modelName}) is {var.type}: declare it as {fmu_type}")

@@ -109,7 +109,7 @@ def for_jacobi(scenario: Scenario, resolved: dict[str, ResolvedFMU]) -> tuple[Sc
     ctrl = scenario.role("controller")
     variables = fmi.variables(resolved[ctrl.name].description) if ctrl is not None else {}
     var = variables.get(DELAY_PARAMETER)
-    if var is None or var.causality != "parameter" or var.type != "Real":
+    if var is None or var.causality != "parameter" or fmi.value_kind(var) != "Real":
         return jacobi, f"{head}; not compensated: no controller with a Real parameter {DELAY_PARAMETER}"
     _, period = sample_period(scenario, resolved)
     if abs(period - h) > 1e-9 * h:
@@ -235,15 +235,17 @@ def _sources(scenario: Scenario, resolved: dict[str, ResolvedFMU]) -> dict[str, 
 def _connector_variables(spec, r: ResolvedFMU) -> list[fmi.ScalarVariable]:
     """The FMU's numeric inputs and outputs and the bound parameters, in its order."""
     return [v for v in r.description.modelVariables
-            if (v.causality in ("input", "output") and v.type in fmi.NUMERIC) or v.name in spec.parameters]
+            if (v.causality in ("input", "output") and fmi.value_kind(v) in fmi.NUMERIC) or v.name in spec.parameters]
 
 
 def _type_element(parent: ET.Element, prefix: str, var: fmi.ScalarVariable, md, units: dict,
                   value: checks.Value | None = None) -> None:
     """ssc:Real (with the unit, if the FMU defines it), ssc:Integer (also an Enumeration:
     libcosim 0.11 reads no Enumeration connectors), ssc:Boolean or ssc:String under
-    `parent`; in ssv (prefix "ssv"), with the value."""
-    kind = "Integer" if var.type == "Enumeration" else var.type
+    `parent`; in ssv (prefix "ssv"), with the value. An FMI 3.0 type goes as its FMI 2.0 kind
+    (Float64: Real, Int32: Integer, ...: fmi.value_kind)."""
+    kind = fmi.value_kind(var)
+    kind = "Integer" if kind == "Enumeration" else kind
     attrs = {}
     if value is not None:
         attrs["value"] = _text(kind, value, var.name)
@@ -280,7 +282,7 @@ def _parameter_set(spec, r: ResolvedFMU, units: dict, packed: dict[tuple[str, st
         if (spec.name, name) in packed:
             value = packed[(spec.name, name)][0]
         _type_element(parameter, "ssv", var, r.description, units,
-                      checks.of_type(var.type, value, f"{spec.name}.{name}"))
+                      checks.of_type(fmi.value_kind(var), value, f"{spec.name}.{name}"))
     return pset
 
 

@@ -225,6 +225,19 @@ def test_export_then_import_gives_the_same_results_csv_bit_for_bit(tmp_path, as_
     assert b.metrics["rms_position_error"] == a.metrics["rms_position_error"]  # roles and t_settle kept
 
 
+def test_a_variant_with_fmi_3_fmus_exports_and_runs_as_its_toml_run(tmp_path, variant="native_fmi3"):
+    short = {"stop_time": 3.0, "t_settle": 1.0}
+    sc = load_scenario(CASE1).with_variant(variant).with_overrides(short)
+    exported = export_ssp(sc, tmp_path / "n3.ssp", as_is=True)
+    ssd = zipfile.ZipFile(tmp_path / "n3.ssp").read("SystemStructure.ssd").decode()
+    assert 'name="m11"' in ssd and "<ssc:Real" in ssd  # Float64 parameters and connectors as SSP Reals
+    a = run_scenario(CASE1, variant=variant, overrides=short)
+    b = run_scenario(tmp_path / "n3.ssp")
+    assert exported.scenario.experiment.algorithm == "gauss_seidel"
+    assert a.status == b.status == "ok"
+    assert all(np.array_equal(a.outputs[k], b.outputs[k]) for k in a.outputs if k != WALL_CLOCK)
+
+
 def test_a_scenario_naming_an_ssp_system_runs_variants_and_sweeps(tmp_path, case1_ssp):
     toml = tmp_path / "on_ssp.toml"
     toml.write_text(f'''name = "on_ssp"
