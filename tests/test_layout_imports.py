@@ -20,7 +20,7 @@ LAYERS = [
     ["orchestrator.fmi"],
     ["orchestrator.bind"],
     ["orchestrator.sim", "orchestrator.report", "orchestrator.ssp_export"],  # side by side: none imports another
-    ["orchestrator.runner"],
+    ["orchestrator.runner", "orchestrator.identify"],  # side by side: neither imports the other
     ["orchestrator.sweep_exec"],
     ["orchestrator.sweep"],
     ["orchestrator.cli"],

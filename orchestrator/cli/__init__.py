@@ -17,6 +17,7 @@ COMMANDS = [
     "orchestrator.cli.scenarios",  # scenarios
     "orchestrator.cli.sweep",  # sweep
     "orchestrator.cli.export",  # export
+    "orchestrator.cli.identify",  # identify
 ]
 
 
