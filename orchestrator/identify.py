@@ -16,22 +16,26 @@ the manoeuvres of `manoeuvres` (docs/identify.md):
   held): m33, d33, and m22, d22 through the sway the turn induces (the sway/yaw coupling
   the diagonal model has: sway is driven only by m11 u r);
 - for validation only, a 20/20 zig-zag at other amplitudes (0.7 F, 1.5 N);
-- limit probes: +-P on each axis from rest, to observe the thrust limits.
+- pushes from rest (SATURATION_WINDOW long) on each axis and sign: a command 10 % above the
+  manoeuvres' largest must move the plant 5 % more (else they saturate: an error), and the
+  limit probes (P, and a bisection below it) observe the thrust limits.
 
 The fit is least squares (scipy.optimize.least_squares) on the recorded responses: from
-every half second of each fit record the model is simulated over PREDICTION_HORIZON with
+every PREDICTION_SPACING of each fit record the model is simulated over PREDICTION_HORIZON with
 the recorded commands, and the predicted u, v, r are compared with the recorded ones, each
 channel scaled by its RMS. A horizon of seconds, not one step, weights the time constants
 (what the controller's MPC predicts over) rather than the step-to-step derivative, which a
-thruster lag the model lacks would bias; starting again from the measured state every half
-second keeps an unstable mode of the model (the paper's vessel is directionally unstable)
+thruster lag the model lacks would bias; starting again from the measured state at that
+spacing keeps an unstable mode of the model (the paper's vessel is directionally unstable)
 from diverging over a whole record. The start is the equation-error fit of eq. 1 (linear
 in the six parameters). Validation is a free run of the fitted model over the validation
 manoeuvre's commands: NRMSE per channel (RMS of the error / RMS of the channel).
 
-Thrust limits: the force the plant delivered during a probe, from the fitted model's
-inverse dynamics (eq. 1 integrated over each step), at its largest; a limit is reported
-where that stays below (1 - LIMIT_MARGIN) of the probe's command, else none is observed.
+Thrust limits: a push of a larger command moves any vessel further until its actuator
+saturates, and no further above: the limit is the smallest command whose push moves the
+plant as far as the probe's (`observed_limits`; no model involved, so it holds for a vessel
+with nonlinear damping and thruster lag as well). A limit above P / 1.1 is not observed and
+not written: the controller keeps its own.
 """
 from __future__ import annotations
 
@@ -61,9 +65,9 @@ PLANT_LIMITS = ("tau_u_max", "tau_r_max")
 PREDICTION_HORIZON = 5.0  # s, of each simulated stretch of the fit
 PREDICTION_SPACING = 1.0  # s, between the starts of the stretches
 SUBSTEPS = 2  # RK4 substeps of the model per communication step
-LIMIT_MARGIN = 0.05  # a probe delivering less than 95 % of its command has hit a limit
 INCREMENT = 0.1  # the saturation check's larger command: 10 % more
 SATURATION_WINDOW = 1.0  # s, from rest, of each saturation check
+LIMIT_TOLERANCE = 0.002  # relative, of the limits the probes' bisection finds
 RESPONSE_FLOOR = 1e-6  # m/s, rad/s: below this a manoeuvre's channel did not respond
 DIVERGENCE = 1e3  # m/s, rad/s: above this the plant has diverged
 
@@ -75,7 +79,7 @@ class IdentifyError(UsvCosimError):
 @dataclass(frozen=True)
 class Settings:
     """The manoeuvres' amplitudes: force F (N), moment N (N.m), the limit probes' command P
-    (N and N.m), the communication step (s)."""
+    (N and N.m, above the limits to observe), the communication step (s)."""
 
     force: float = 5.0
     moment: float = 0.5
@@ -87,13 +91,13 @@ class Settings:
 class Manoeuvre:
     """A named command law over `duration` s: law(t, psi, memory) -> (tau_u, tau_r); `memory`
     is a dict the law keeps between steps (the zig-zag's current side). `responds`: the
-    channel that must move; `fit`: used for the fit (else validation or a probe)."""
+    channel that must move; `role`: what the record is for."""
 
     name: str
     duration: float
     law: Callable[[float, float, dict], tuple[float, float]]
     responds: str
-    role: str = "fit"  # "fit", "validation" or "probe"
+    role: str = "fit"  # "fit", "validation" or "push" (a saturation check or a limit probe)
 
 
 @dataclass
@@ -128,7 +132,7 @@ def constant(force: float, moment: float) -> Callable:
 
 
 def manoeuvres(s: Settings) -> list[Manoeuvre]:
-    """The fit, validation and probe manoeuvres at the settings' amplitudes (module docstring)."""
+    """The fit and validation manoeuvres at the settings' amplitudes (module docstring)."""
     F, N, P = s.force, s.moment, s.probe
     ten, twenty = math.radians(10.0), math.radians(20.0)
     return [
@@ -136,10 +140,6 @@ def manoeuvres(s: Settings) -> list[Manoeuvre]:
         Manoeuvre("zig-zag 10/10", 60.0, zigzag(F, N, ten), "r"),
         Manoeuvre("turning circle", 40.0, constant(F, N), "r"),
         Manoeuvre("zig-zag 20/20", 60.0, zigzag(0.7 * F, 1.5 * N, twenty), "r", "validation"),
-        Manoeuvre("surge probe +", 2.0, constant(P, 0.0), "u", "probe"),
-        Manoeuvre("surge probe -", 2.0, constant(-P, 0.0), "u", "probe"),
-        Manoeuvre("yaw probe +", 2.0, constant(0.0, P), "r", "probe"),
-        Manoeuvre("yaw probe -", 2.0, constant(0.0, -P), "r", "probe"),
     ]
 
 
@@ -356,55 +356,62 @@ def nrmse(record: Record, p: np.ndarray, step: float) -> dict[str, float]:
     return out
 
 
-def delivered(record: Record, p: np.ndarray, step: float) -> np.ndarray:
-    """(n, 2): the surge force and yaw moment the plant delivered over each step, from the
-    model's inverse dynamics (eq. 1 integrated over the step, trapezoid rule)."""
-    m11, m22, m33, d11, d22, d33 = p
-    nu = record.nu
-    u, v, r = nu.T
-    rest_u = d11 * u - m22 * v * r
-    rest_r = d33 * r - (m11 - m22) * u * v
-    force = m11 * np.diff(u) / step + 0.5 * (rest_u[1:] + rest_u[:-1])
-    moment = m33 * np.diff(r) / step + 0.5 * (rest_r[1:] + rest_r[:-1])
-    return np.stack([force, moment], 1)
+def push(plant: Plant, axis: int, command: float, step: float) -> float:
+    """How far a push from rest moves the plant in its direction: the surge speed (axis 0)
+    or the yaw rate (axis 1) times the command's sign after SATURATION_WINDOW s of `command`."""
+    channel, what = (("u", "surge force"), ("r", "yaw moment"))[axis]
+    tau = (command, 0.0) if axis == 0 else (0.0, command)
+    record = run_manoeuvre(plant, Manoeuvre(f"push ({what} {command:g})", SATURATION_WINDOW, constant(*tau),
+                                            channel, "push"), step)
+    return math.copysign(1.0, command) * float(record.nu[-1, CHANNELS.index(channel)])
 
 
-def observed_limits(probes: list[Record], p: np.ndarray, step: float) -> dict[str, float]:
-    """The limits the probes hit: tau_max_u, tau_min_u, tau_max_r, tau_min_r (those observed)."""
-    limits = {}
-    for rec in probes:
-        axis = 0 if rec.manoeuvre.responds == "u" else 1
-        command = rec.tau[0, axis]
-        force = delivered(rec, p, step)[:, axis]
-        peak = float(np.max(force)) if command > 0 else float(np.min(force))
-        if abs(peak) < (1.0 - LIMIT_MARGIN) * abs(command):
-            limits[f"tau_{'max' if command > 0 else 'min'}_{'ur'[axis]}"] = peak
-    return limits
-
-
-def check_unsaturated(plant: Plant, records: list[Record], step: float) -> None:
+def check_unsaturated(plant: Plant, records: list[Record], step: float) -> dict[tuple[int, float], float]:
     """IdentifyError naming the manoeuvres if the plant saturates at the largest command they
     give on an axis (each sign): from rest, a command INCREMENT larger must move the plant
-    more over SATURATION_WINDOW (by more than half the increment; any vessel's response to
-    a short push grows with it until an actuator saturates)."""
-    for axis, (channel, what, option) in enumerate((("u", "surge force", "--force"), ("r", "yaw moment", "--moment"))):
+    more (by more than half the increment: a vessel's response to a short push grows with
+    it until an actuator saturates). Returns {(axis, sign): that largest command}."""
+    amplitudes = {}
+    for axis, (what, option) in enumerate((("surge force", "--force"), ("yaw moment", "--moment"))):
         for sign in (1.0, -1.0):
             peaks = {rec.manoeuvre.name: float(np.max(sign * rec.tau[:, axis])) for rec in records}
             command = max(peaks.values())
             if command <= 0:
                 continue
-            i = CHANNELS.index(channel)
-            moved = []
-            for c in (command, (1.0 + INCREMENT) * command):
-                tau = (sign * c, 0.0) if axis == 0 else (0.0, sign * c)
-                check = Manoeuvre(f"saturation check ({what} {sign * c:g})", SATURATION_WINDOW, constant(*tau), channel)
-                moved.append(abs(run_manoeuvre(plant, check, step).nu[-1, i]))
+            moved = [push(plant, axis, sign * c, step) for c in (command, (1.0 + INCREMENT) * command)]
             if moved[1] < (1.0 + 0.5 * INCREMENT) * moved[0]:
                 names = ", ".join(n for n, peak in peaks.items() if peak >= command * (1.0 - 1e-9))
                 raise IdentifyError(
                     f"the plant saturates during the {names} manoeuvre: at its {what} of {sign * command:g}, "
                     f"{100 * INCREMENT:g} % more moves it {moved[1] / moved[0]:.3f} times as far in "
                     f"{SATURATION_WINDOW:g} s (not {1 + INCREMENT:g}): lower {option}")
+            amplitudes[axis, sign] = command
+    return amplitudes
+
+
+def observed_limits(plant: Plant, amplitudes: Mapping[tuple[int, float], float], probe: float,
+                    step: float) -> dict[str, float]:
+    """The limits of LIMITS the plant shows below the probe's command: on each axis and sign,
+    the smallest command whose push moves the plant as far as a push of `probe` does (above
+    a limit a larger command changes nothing), by bisection from the manoeuvres' unsaturated
+    amplitude (0 for a sign they do not command) to LIMIT_TOLERANCE. No model is involved: the limit is the plant's, whatever
+    its damping or thruster lag. A limit is observed where 1/(1 + INCREMENT) of the probe
+    moves the plant as far as the probe."""
+    limits = {}
+    for axis, sign in ((0, 1.0), (0, -1.0), (1, 1.0), (1, -1.0)):
+        low = amplitudes.get((axis, sign), 0.0)
+        far = push(plant, axis, sign * probe, step)
+        high = probe / (1.0 + INCREMENT)
+        if push(plant, axis, sign * high, step) < far * (1.0 - 1e-9) or high <= low:
+            continue
+        while high - low > LIMIT_TOLERANCE * high:
+            middle = 0.5 * (low + high)
+            if push(plant, axis, sign * middle, step) < far * (1.0 - 1e-9):
+                low = middle
+            else:
+                high = middle
+        limits[f"tau_{'max' if sign > 0 else 'min'}_{'ur'[axis]}"] = sign * 0.5 * (low + high)
+    return limits
 
 
 @dataclass
@@ -431,10 +438,10 @@ def identify(plant: Plant, settings: Settings = Settings()) -> Identified:
     for name in ("force", "moment", "probe", "step"):
         checks.positive(getattr(settings, name), f"--{name}", "a positive number")
     records = [run_manoeuvre(plant, m, settings.step) for m in manoeuvres(settings)]
-    check_unsaturated(plant, [r for r in records if r.manoeuvre.role != "probe"], settings.step)
+    amplitudes = check_unsaturated(plant, records, settings.step)
     fit = [r for r in records if r.manoeuvre.role == "fit"]
     p = prediction_fit(fit, settings.step, equation_error_fit(fit, settings.step))
-    limits = observed_limits([r for r in records if r.manoeuvre.role == "probe"], p, settings.step)
+    limits = observed_limits(plant, amplitudes, settings.probe, settings.step)
     validation = next(r for r in records if r.manoeuvre.role == "validation")
     notes = list(plant.notes)
     unseen = [f"{n} (probe {settings.probe:g})" for n in LIMITS if n not in limits]
