@@ -16,6 +16,7 @@ the manoeuvres of `manoeuvres` (docs/identify.md):
   held): m33, d33, and m22, d22 through the sway the turn induces (the sway/yaw coupling
   the diagonal model has: sway is driven only by m11 u r);
 - for validation only, a 20/20 zig-zag at other amplitudes (0.7 F, 1.5 N);
+- a yaw push from rest: sway/yaw coupling is present if it sways the plant (eq. 1 cannot);
 - pushes from rest (SATURATION_WINDOW long) on each axis and sign: a command 10 % above the
   manoeuvres' largest must move the plant 5 % more (else they saturate: an error), and the
   limit probes (P, and a bisection below it) observe the thrust limits.
@@ -65,10 +66,13 @@ PLANT_LIMITS = ("tau_u_max", "tau_r_max")
 PREDICTION_HORIZON = 5.0  # s, of each simulated stretch of the fit
 PREDICTION_SPACING = 1.0  # s, between the starts of the stretches
 SUBSTEPS = 2  # RK4 substeps of the model per communication step
+FIT_RANGE = math.log(100.0)  # the fit keeps each parameter within a factor 100 of its start
 INCREMENT = 0.1  # the saturation check's larger command: 10 % more
 SATURATION_WINDOW = 1.0  # s, from rest, of each saturation check
 LIMIT_TOLERANCE = 0.002  # relative, of the limits the probes' bisection finds
 RESPONSE_FLOOR = 1e-6  # m/s, rad/s: below this a manoeuvre's channel did not respond
+POOR_FIT = 0.5  # validation NRMSE above which the output warns
+COUPLING_FLOOR = 1e-3  # m, of sway speed per yaw rate in a yaw push from rest: above, coupling is present
 DIVERGENCE = 1e3  # m/s, rad/s: above this the plant has diverged
 
 
@@ -321,18 +325,19 @@ def equation_error_fit(records: list[Record], step: float) -> np.ndarray:
 
 def prediction_fit(records: list[Record], step: float, start: np.ndarray) -> np.ndarray:
     """The six parameters by least squares on the simulated stretches (module docstring),
-    from `start`; the parameters are fitted as logarithms (they stay positive). The
+    from `start`, within FIT_RANGE of it; the parameters are fitted as logarithms (they stay
+    positive). The
     Jacobian is a forward difference, its seven parameter sets simulated in one batch."""
     nu0, taus, measured = _stretches(records, step)
     scale = np.sqrt(np.mean(measured ** 2, axis=(0, 1)))
     scale = np.where(scale > 0, scale, 1.0)
 
     def residuals(log_p: np.ndarray) -> np.ndarray:
-        """(sets, residuals) for log-parameters (6, sets); a diverged prediction costs a lot."""
+        """(sets, residuals) for log-parameters (6, sets); a diverged prediction costs DIVERGENCE."""
         with np.errstate(over="ignore", invalid="ignore"):
             predicted = simulate(nu0, taus, np.exp(log_p)[:, :, None], step)
             error = (predicted[1:] - measured[1:, None]) / scale
-        error = np.nan_to_num(error, nan=1e6, posinf=1e6, neginf=-1e6)
+        error = np.clip(np.nan_to_num(error, nan=DIVERGENCE), -DIVERGENCE, DIVERGENCE)
         return np.moveaxis(error, 1, 0).reshape(log_p.shape[1], -1)
 
     delta = 1e-7
@@ -341,29 +346,45 @@ def prediction_fit(records: list[Record], step: float, start: np.ndarray) -> np.
         sets = residuals(np.column_stack([q, q[:, None] + delta * np.eye(len(q))]))
         return ((sets[1:] - sets[0]) / delta).T
 
-    result = least_squares(lambda q: residuals(q[:, None])[0], np.log(start), jac=jacobian,
+    bounds = (np.log(start) - FIT_RANGE, np.log(start) + FIT_RANGE)
+    result = least_squares(lambda q: residuals(q[:, None])[0], np.log(start), jac=jacobian, bounds=bounds,
                            xtol=1e-10, ftol=1e-10)
     return np.exp(result.x)
 
 
 def nrmse(record: Record, p: np.ndarray, step: float) -> dict[str, float]:
-    """{channel: RMS(error) / RMS(channel)} of a free run of the model over the record's commands."""
-    predicted = simulate(record.nu[0], record.tau, p, step)
-    out = {}
-    for i, name in enumerate(CHANNELS):
-        size = math.sqrt(np.mean(record.nu[:, i] ** 2))
-        out[name] = math.sqrt(np.mean((predicted[:, i] - record.nu[:, i]) ** 2)) / size if size > 0 else float("nan")
+    """{channel: RMS(error) / RMS(channel)} of a free run of the model over the record's
+    commands (inf where the model diverges, nan for a channel that stays 0)."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        predicted = simulate(record.nu[0], record.tau, p, step)
+        out = {}
+        for i, name in enumerate(CHANNELS):
+            size = math.sqrt(np.mean(record.nu[:, i] ** 2))
+            error = math.sqrt(np.mean((predicted[:, i] - record.nu[:, i]) ** 2))
+            out[name] = (error if math.isfinite(error) else math.inf) / size if size > 0 else math.nan
     return out
 
 
-def push(plant: Plant, axis: int, command: float, step: float) -> float:
-    """How far a push from rest moves the plant in its direction: the surge speed (axis 0)
-    or the yaw rate (axis 1) times the command's sign after SATURATION_WINDOW s of `command`."""
+def push_record(plant: Plant, axis: int, command: float, step: float) -> Record:
+    """The record of a push from rest: SATURATION_WINDOW s of `command` on the surge (axis 0)
+    or the yaw axis (1), nothing on the other."""
     channel, what = (("u", "surge force"), ("r", "yaw moment"))[axis]
     tau = (command, 0.0) if axis == 0 else (0.0, command)
-    record = run_manoeuvre(plant, Manoeuvre(f"push ({what} {command:g})", SATURATION_WINDOW, constant(*tau),
-                                            channel, "push"), step)
-    return math.copysign(1.0, command) * float(record.nu[-1, CHANNELS.index(channel)])
+    return run_manoeuvre(plant, Manoeuvre(f"push ({what} {command:g})", SATURATION_WINDOW, constant(*tau),
+                                          channel, "push"), step)
+
+
+def push(plant: Plant, axis: int, command: float, step: float) -> float:
+    """How far a push from rest moves the plant in its direction: the surge speed (axis 0) or
+    the yaw rate (axis 1) at its end, times the command's sign."""
+    return math.copysign(1.0, command) * float(push_record(plant, axis, command, step).nu[-1, 2 * axis])
+
+
+def sway_yaw_coupling(plant: Plant, moment: float, step: float) -> float:
+    """max |v| / max |r| (m) of a yaw push from rest: 0 for eq. 1, whose sway only m11 u r
+    drives; a vessel with off-diagonal sway-yaw inertia or damping sways."""
+    record = push_record(plant, 1, moment, step)
+    return float(np.max(np.abs(record.nu[:, 1])) / np.max(np.abs(record.nu[:, 2])))
 
 
 def check_unsaturated(plant: Plant, records: list[Record], step: float) -> dict[tuple[int, float], float]:
@@ -443,19 +464,44 @@ def identify(plant: Plant, settings: Settings = Settings()) -> Identified:
     p = prediction_fit(fit, settings.step, equation_error_fit(fit, settings.step))
     limits = observed_limits(plant, amplitudes, settings.probe, settings.step)
     validation = next(r for r in records if r.manoeuvre.role == "validation")
-    notes = list(plant.notes)
+    fits = nrmse(validation, p, settings.step)
+    notes = [*plant.notes, *fit_notes(plant, settings, validation.manoeuvre.name, fits, limits)]
+    return Identified(dict(zip(PARAMETERS, map(float, p))), limits, validation.manoeuvre.name,
+                      fits, known_values(plant), records, notes)
+
+
+def fit_notes(plant: Plant, settings: Settings, validation: str, fits: Mapping[str, float],
+              limits: Mapping[str, float]) -> list[str]:
+    """What the user should know of the fit: a poor validation, sway/yaw coupling the model
+    lacks (a yaw push from rest), limits not observed."""
+    notes = []
+    if any(e > POOR_FIT for e in fits.values() if not math.isnan(e)):
+        notes.append(f"the fitted model misses the {validation} manoeuvre by more than {100 * POOR_FIT:g} % NRMSE: "
+                     "the plant is not eq. 1 there; compare runs with this model and the controller's own before "
+                     "using it, or use manoeuvres nearer the mission (--force, --moment)")
+    lever = sway_yaw_coupling(plant, settings.moment, settings.step)
+    if lever > COUPLING_FLOOR:
+        notes.append(f"sway/yaw coupling present: a yaw push from rest sways the plant by {lever:.3g} m/s per rad/s "
+                     "of yaw rate, which eq. 1 cannot (its sway is driven by m11 u r only): the fit is the "
+                     "diagonal model nearest to the responses, the validation says how near")
     unseen = [f"{n} (probe {settings.probe:g})" for n in LIMITS if n not in limits]
     if unseen:
         notes.append(f"no limit observed for {', '.join(unseen)}: not written (the controller keeps its own)")
-    return Identified(dict(zip(PARAMETERS, map(float, p))), limits, validation.manoeuvre.name,
-                      nrmse(validation, p, settings.step), known_values(plant), records, notes)
+    return notes
 
 
 # ---- reporting -------------------------------------------------------------------
 
 def report(result: Identified) -> str:
-    """The fitted values against the plant's own where known, and the validation's fit."""
-    lines = [f"{'parameter':10s} {'fitted':>12s} {'plant':>12s} {'error':>8s}"]
+    """The manoeuvres' ranges, the fitted values against the plant's own where known, and
+    the validation's fit."""
+    lines = []
+    for rec in result.records:
+        if rec.manoeuvre.role != "push":
+            peak = np.max(np.abs(rec.nu), axis=0)
+            lines.append(f"{rec.manoeuvre.name + ' (' + rec.manoeuvre.role + ')':28s} max |u| {peak[0]:.3g} m/s, "
+                         f"|v| {peak[1]:.3g} m/s, |r| {peak[2]:.3g} rad/s")
+    lines.append(f"{'parameter':10s} {'fitted':>12s} {'plant':>12s} {'error':>8s}")
     for name, value in result.controller.items():
         own = result.known.get(name)
         error = f"{100 * (value - own) / abs(own):+7.2f}%" if own else ""

@@ -143,7 +143,8 @@ from scipy.integrate import solve_ivp
 class OtherUSV(Fmi2Slave):
     '''3-DOF USV of eq. 1 with Table 1 coefficients, named its own way:
     outputs north, east, heading, surge, sway, yaw_rate; inputs thrust, moment;
-    disturbance current_{surge,sway,yaw} = bias + bias*sin(0.2 t) (the paper's Case I).'''
+    disturbance current_{surge,sway,yaw} = bias + bias*sin(0.2 t) (the paper's Case I);
+    thrust limits thrust_min <= thrust <= thrust_max, moment within +-48.'''
     def __init__(self, **kw):
         super().__init__(**kw)
         self.m = (25.8, 33.8, 2.76)
@@ -153,9 +154,10 @@ class OtherUSV(Fmi2Slave):
             self.register_variable(Real(n, causality=C.output, getter=self._getter(n)))
         self.thrust, self.moment, self.north0 = 0.0, 0.0, 0.0
         self.bias_surge, self.bias_sway, self.bias_yaw = 5.0, 1.0, 5.0
+        self.thrust_min, self.thrust_max = -48.0, 48.0
         self.register_variable(Real("thrust", causality=C.input))
         self.register_variable(Real("moment", causality=C.input))
-        for n in ("north0", "bias_surge", "bias_sway", "bias_yaw"):
+        for n in ("north0", "bias_surge", "bias_sway", "bias_yaw", "thrust_min", "thrust_max"):
             self.register_variable(Real(n, causality=C.parameter, variability=V.tunable))
     _names = ("north", "east", "heading", "surge", "sway", "yaw_rate")
     def _getter(self, n):
@@ -173,7 +175,7 @@ class OtherUSV(Fmi2Slave):
                 (-m1 * u * r - d2 * v + dv) / m2,
                 ((m1 - m2) * u * v - d3 * r + tr + dr) / m3]
     def do_step(self, t, dt):
-        tu = max(-48.0, min(48.0, self.thrust)); tr = max(-48.0, min(48.0, self.moment))
+        tu = max(self.thrust_min, min(self.thrust_max, self.thrust)); tr = max(-48.0, min(48.0, self.moment))
         sol = solve_ivp(self._rhs, (t, t + dt), self.state, args=(tu, tr), rtol=1e-8, atol=1e-10)
         self.state = sol.y[:, -1]
         return True

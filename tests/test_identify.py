@@ -53,11 +53,13 @@ def test_on_a_scaled_copy_it_recovers_masses_x3_and_damping_x4_and_other_limits(
                              "tau_min_r": -20.0}, 0.01)
 
 
-def test_a_plant_with_its_own_names_is_identified_through_the_mapping(test_fmus):
-    # OtherUSV (tests/conftest.py): eq. 1 with Table 1, limits 48, its own names and disturbance parameters
+def test_a_plant_with_its_own_names_and_asymmetric_thrust_is_identified_through_the_mapping(test_fmus):
+    # OtherUSV (tests/conftest.py): eq. 1 with Table 1, its own names, disturbance and thrust limits
     plant = identify.open_plant(str(test_fmus["OtherUSV"]), OTHER_NAMES,
-                                {"bias_surge": 0.0, "bias_sway": 0.0, "bias_yaw": 0.0})
-    assert_recovers(identify.identify(plant), {**TABLE_1, **LIMITS_48}, 0.01)
+                                {"bias_surge": 0.0, "bias_sway": 0.0, "bias_yaw": 0.0, "thrust_min": -20.0})
+    result = identify.identify(plant)
+    assert_recovers(result, {**TABLE_1, **LIMITS_48, "tau_min_u": -20.0}, 0.01)
+    assert result.known == {} and not any("disturbance" in note for note in result.notes)  # none of its names
 
 
 def test_on_cybership_ii_proposed_tracks_no_worse_with_the_identified_model(native):
