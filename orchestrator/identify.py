@@ -106,11 +106,10 @@ class Manoeuvre:
 
 @dataclass
 class Record:
-    """What a manoeuvre recorded: time (n+1,), nu (n+1, 3) = u, v, r, psi (n+1,), and
-    tau (n, 2): the command held over [time[k], time[k+1]]."""
+    """What a manoeuvre recorded at its n + 1 communication points k h: nu (n+1, 3) = u, v, r,
+    psi (n+1,), and tau (n, 2): the command held from point k to k + 1."""
 
     manoeuvre: Manoeuvre
-    time: np.ndarray
     nu: np.ndarray
     psi: np.ndarray
     tau: np.ndarray
@@ -132,6 +131,7 @@ def zigzag(force: float, moment: float, angle: float) -> Callable:
 
 
 def constant(force: float, moment: float) -> Callable:
+    """tau_u = force, tau_r = moment throughout."""
     return lambda t, psi, memory: (force, moment)
 
 
@@ -182,15 +182,16 @@ def open_plant(ref: str, mapping: Mapping[str, str] | None = None,
     for name in OUTPUTS:
         fmi.lookup(md, plant.name(name), f"contract output {name}", "plant", ("output",))
     have = fmi.variables(md)
-    off = [n for n in DISTURBANCE if n in have and have[n].causality == "parameter"]
-    plant.parameters.update({n: 0.0 for n in off + [n for n in INITIAL_STATE if n in have]})
-    if off:
-        plant.notes.append(f"disturbance off: {', '.join(off)} = 0 (a bias would be fitted as damping)")
+    at_rest = [n for n in DISTURBANCE + INITIAL_STATE if n in have and have[n].causality == "parameter"]
+    plant.parameters.update(dict.fromkeys(at_rest, 0.0))
     for key, value in (overrides or {}).items():
         name = key.removeprefix("plant.")
         var = fmi.lookup(md, name, f"--set {key}", "plant", ("parameter",))
         plant.parameters[name] = checks.of_type(fmi.value_kind(var), value, f"--set {key}")
+    off = [n for n in DISTURBANCE if plant.parameters.get(n) == 0.0]
     live = [n for n in DISTURBANCE if plant.parameters.get(n, 0.0) != 0.0]
+    if off:
+        plant.notes.append(f"disturbance off: {', '.join(off)} = 0 (a bias would be fitted as damping)")
     if live:
         plant.notes.append(f"disturbance on by --set ({', '.join(live)}): it biases the fit")
     return plant
@@ -220,7 +221,7 @@ def run_manoeuvre(plant: Plant, m: Manoeuvre, step: float) -> Record:
     does not respond."""
     n = int(round(m.duration / step))
     instance = fmi.Instance(plant.path, "plant")
-    time, nu, psi, tau = np.arange(n + 1) * step, np.zeros((n + 1, 3)), np.zeros(n + 1), np.zeros((n, 2))
+    nu, psi, tau = np.zeros((n + 1, 3)), np.zeros(n + 1), np.zeros((n, 2))
     outputs = [plant.name(o) for o in OUTPUTS]
     memory: dict = {}
     t = 0.0
@@ -253,7 +254,7 @@ def run_manoeuvre(plant: Plant, m: Manoeuvre, step: float) -> Record:
                             f"stayed within {RESPONSE_FLOOR:g} of 0 under |tau| up to {np.max(np.abs(tau)):g}: "
                             "check that its inputs are the contract's tau_u, tau_r (--mapping tau_u=THEIRS) "
                             "and raise --force/--moment")
-    return Record(m, time, nu, psi, tau)
+    return Record(m, nu, psi, tau)
 
 
 # ---- the model and the fit -------------------------------------------------------

@@ -38,6 +38,7 @@ def test_on_the_native_plant_it_recovers_table_1_and_the_limits_and_validates(na
     assert result.known == {**TABLE_1, **LIMITS_48}  # the plant's own values, from its parameters
     assert result.validation == "zig-zag 20/20" and max(result.nrmse.values()) < 1e-3
     assert any("disturbance off" in note for note in result.notes)
+    assert not any("coupling" in note or "misses" in note for note in result.notes)
 
 
 def test_on_the_python_plant_it_recovers_table_1():
@@ -68,6 +69,8 @@ def test_on_cybership_ii_proposed_tracks_no_worse_with_the_identified_model(nati
     case1_hifi.toml's controller uses for this vessel (Table 1 is its diagonal simplification)."""
     result = identify.identify(identify.open_plant(str(native["USVPlantHiFi"])))
     assert result.known.keys() == LIMITS_48.keys()  # it has no m11 .. d33 of its own
+    assert_recovers(result, LIMITS_48, 0.01)  # observed without the model: its thrusters' own limits
+    assert any(note.startswith("sway/yaw coupling present") for note in result.notes)
     table_1, identified = (
         run_scenario("case1_hifi", "proposed", {"stop_time": 60.0, "controller.fmu": str(native["USVController"]),
                                                 **{f"controller.{k}": v for k, v in model.items()}})
@@ -119,3 +122,11 @@ def test_the_cli_prints_the_fit_writes_the_variant_and_the_run_takes_it(native, 
 def test_a_bad_option_is_an_error_of_the_cli(native, capsys):
     assert main(["identify", str(native["USVPlant"]), "--force", "-1"]) == 2
     assert "--force must be a positive number, got -1.0" in capsys.readouterr().err
+
+
+def test_the_plant_starts_at_rest_without_disturbance_unless_set(native):
+    plant = identify.open_plant(str(native["USVPlant"]), overrides={"plant.dist_u_bias": 2.0, "x0": 3})
+    assert plant.parameters["dist_u_bias"] == 2.0 and plant.parameters["x0"] == 3.0
+    assert plant.parameters["dist_r_amp"] == plant.parameters["u0"] == 0.0
+    assert "dist_u_bias" not in plant.notes[0] and "dist_v_bias" in plant.notes[0]
+    assert plant.notes[1] == "disturbance on by --set (dist_u_bias): it biases the fit"
