@@ -67,6 +67,7 @@ PREDICTION_HORIZON = 5.0  # s, of each simulated stretch of the fit
 PREDICTION_SPACING = 1.0  # s, between the starts of the stretches
 SUBSTEPS = 2  # RK4 substeps of the model per communication step
 FIT_RANGE = math.log(100.0)  # the fit keeps each parameter within a factor 100 of its start
+SHORTEST_TIME_CONSTANT = 2.0  # steps: the fit's m_ii / d_ii are at least this long
 INCREMENT = 0.1  # the saturation check's larger command: 10 % more
 SATURATION_WINDOW = 1.0  # s, from rest, of each saturation check
 LIMIT_TOLERANCE = 0.002  # relative, of the limits the probes' bisection finds
@@ -326,20 +327,26 @@ def equation_error_fit(records: list[Record], step: float) -> np.ndarray:
 
 def prediction_fit(records: list[Record], step: float, start: np.ndarray) -> np.ndarray:
     """The six parameters by least squares on the simulated stretches (module docstring),
-    from `start`, within FIT_RANGE of it; the parameters are fitted as logarithms (they stay
-    positive). The
-    Jacobian is a forward difference, its seven parameter sets simulated in one batch."""
+    from `start`. They are fitted as the logarithms of the time constants m_ii / d_ii and of
+    the dampings d_ii (so all stay positive), each within FIT_RANGE of its start and the
+    time constants no shorter than SHORTEST_TIME_CONSTANT steps: a faster mode is not
+    resolved by the samples (nor by the controller, which predicts at them). The Jacobian
+    is a forward difference, its seven parameter sets simulated in one batch."""
     nu0, taus, measured = _stretches(records, step)
     scale = np.sqrt(np.mean(measured ** 2, axis=(0, 1)))
     scale = np.where(scale > 0, scale, 1.0)
 
-    def residuals(log_p: np.ndarray) -> np.ndarray:
-        """(sets, residuals) for log-parameters (6, sets); a diverged prediction costs DIVERGENCE."""
+    def parameters(q: np.ndarray) -> np.ndarray:
+        """m11 .. d33 (6, ...) of the fitted q = log(m_ii / d_ii), log(d_ii) (6, ...)."""
+        return np.concatenate([np.exp(q[:3] + q[3:]), np.exp(q[3:])])
+
+    def residuals(q: np.ndarray) -> np.ndarray:
+        """(sets, residuals) for q (6, sets); a diverged prediction costs DIVERGENCE."""
         with np.errstate(over="ignore", invalid="ignore"):
-            predicted = simulate(nu0, taus, np.exp(log_p)[:, :, None], step)
+            predicted = simulate(nu0, taus, parameters(q)[:, :, None], step)
             error = (predicted[1:] - measured[1:, None]) / scale
         error = np.clip(np.nan_to_num(error, nan=DIVERGENCE), -DIVERGENCE, DIVERGENCE)
-        return np.moveaxis(error, 1, 0).reshape(log_p.shape[1], -1)
+        return np.moveaxis(error, 1, 0).reshape(q.shape[1], -1)
 
     delta = 1e-7
 
@@ -347,10 +354,14 @@ def prediction_fit(records: list[Record], step: float, start: np.ndarray) -> np.
         sets = residuals(np.column_stack([q, q[:, None] + delta * np.eye(len(q))]))
         return ((sets[1:] - sets[0]) / delta).T
 
-    bounds = (np.log(start) - FIT_RANGE, np.log(start) + FIT_RANGE)
-    result = least_squares(lambda q: residuals(q[:, None])[0], np.log(start), jac=jacobian, bounds=bounds,
+    shortest = np.log(SHORTEST_TIME_CONSTANT * step)
+    q0 = np.log(np.concatenate([start[:3] / start[3:], start[3:]]))
+    q0[:3] = np.maximum(q0[:3], shortest)
+    low, high = q0 - FIT_RANGE, q0 + FIT_RANGE
+    low[:3] = np.maximum(low[:3], shortest)
+    result = least_squares(lambda q: residuals(q[:, None])[0], q0, jac=jacobian, bounds=(low, high),
                            xtol=1e-10, ftol=1e-10)
-    return np.exp(result.x)
+    return parameters(result.x)
 
 
 def nrmse(record: Record, p: np.ndarray, step: float) -> dict[str, float]:
