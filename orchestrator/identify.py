@@ -71,6 +71,7 @@ SHORTEST_TIME_CONSTANT = 2.0  # steps: the fit's m_ii / d_ii are at least this l
 INCREMENT = 0.1  # the saturation check's larger command: 10 % more
 SATURATION_WINDOW = 1.0  # s, from rest, of each saturation check
 LIMIT_TOLERANCE = 0.002  # relative, of the limits the probes' bisection finds
+PLATEAU = 1e-9  # relative: pushes above a limit move the plant as far as each other (to round-off)
 RESPONSE_FLOOR = 1e-6  # m/s, rad/s: below this a manoeuvre's channel did not respond
 POOR_FIT = 0.5  # validation NRMSE above which the output warns
 COUPLING_FLOOR = 1e-3  # m, of sway speed per yaw rate in a yaw push from rest: above, coupling is present
@@ -426,20 +427,20 @@ def observed_limits(plant: Plant, amplitudes: Mapping[tuple[int, float], float],
                     step: float) -> dict[str, float]:
     """The limits of LIMITS the plant shows below the probe's command: on each axis and sign,
     the smallest command whose push moves the plant as far as a push of `probe` does (above
-    a limit a larger command changes nothing), by bisection from the manoeuvres' unsaturated
-    amplitude (0 for a sign they do not command) to LIMIT_TOLERANCE. No model is involved: the limit is the plant's, whatever
-    its damping or thruster lag. A limit is observed where 1/(1 + INCREMENT) of the probe
-    moves the plant as far as the probe."""
+    a limit a larger command changes nothing: PLATEAU), by bisection from the manoeuvres'
+    unsaturated amplitude (0 for a sign they do not command) to LIMIT_TOLERANCE. No model is
+    involved: the limit is the plant's, whatever its damping or thruster lag. A limit is
+    observed where 1/(1 + INCREMENT) of the probe moves the plant as far as the probe."""
     limits = {}
     for axis, sign in ((0, 1.0), (0, -1.0), (1, 1.0), (1, -1.0)):
         low = amplitudes.get((axis, sign), 0.0)
         far = push(plant, axis, sign * probe, step)
         high = probe / (1.0 + INCREMENT)
-        if push(plant, axis, sign * high, step) < far * (1.0 - 1e-9) or high <= low:
+        if push(plant, axis, sign * high, step) < far * (1.0 - PLATEAU) or high <= low:
             continue
         while high - low > LIMIT_TOLERANCE * high:
             middle = 0.5 * (low + high)
-            if push(plant, axis, sign * middle, step) < far * (1.0 - 1e-9):
+            if push(plant, axis, sign * middle, step) < far * (1.0 - PLATEAU):
                 low = middle
             else:
                 high = middle

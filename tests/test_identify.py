@@ -119,9 +119,11 @@ def test_the_cli_prints_the_fit_writes_the_variant_and_the_run_takes_it(native, 
     assert sc.instance("controller").parameters["m11"] == variant["m11"]
 
 
-def test_a_bad_option_is_an_error_of_the_cli(native, capsys):
+def test_a_bad_option_is_an_error_of_the_cli(native, tmp_path, capsys):
     assert main(["identify", str(native["USVPlant"]), "--force", "-1"]) == 2
     assert "--force must be a positive number, got -1.0" in capsys.readouterr().err
+    assert main(["identify", str(native["USVPlant"]), "--out", str(tmp_path)]) == 2
+    assert f"--out {tmp_path} is a folder: give the path of the .toml file to write" in capsys.readouterr().err
 
 
 def test_the_plant_starts_at_rest_without_disturbance_unless_set(native):

@@ -37,7 +37,10 @@ def add_parser(subparsers) -> None:
 
 def cmd_identify(args) -> int:
     from orchestrator import identify
+    from orchestrator.errors import ScenarioError
 
+    if args.out is not None and args.out.is_dir():
+        raise ScenarioError(f"--out {args.out} is a folder: give the path of the .toml file to write")
     mapping = dict(parse_assignment(item, "--mapping") for item in args.mapping or [])
     overrides = {}
     for item in args.set or []:
@@ -57,5 +60,6 @@ def cmd_identify(args) -> int:
     print("run a scenario with it:\n  usv-cosim compare SCENARIO --fmu plant=" + str(plant.path) + plant_args
           + " " + identify.set_arguments(result))
     if mapping:
-        print("  with the plant's [fmus.mapping] in the scenario: " + ", ".join(f'{k} = "{v}"' for k, v in mapping.items()))
+        names = ", ".join(f'{k} = "{v}"' for k, v in mapping.items())
+        print(f"  with the plant's [fmus.mapping] in the scenario: {names}")
     return 0
