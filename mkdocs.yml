@@ -26,6 +26,7 @@ nav:
   - Scenarios: scenarios.md
   - The FMUs in other tools: other_tools.md
   - Swapping the plant: plant_swap.md
+  - Identifying the plant: identify.md
   - Hardware in the loop: hil.md
   - Sweeps on Dask: sweeps.md
   - SSP: ssp.md
