@@ -59,6 +59,12 @@ MAX_WEIGHT_RATIO = 1e12  # between any entries of Q and R: beyond it the smaller
 #                          Riccati equation of eq. 21 (16 digits), which then fails for any kappa
 MAX_REFERENCE_SPEED = 100.0  # m/s: no surface vessel is that fast (Table 1's boat: tau_max / d11 = 4 m/s);
 #                              far beyond it the terminal design's Riccati equation fails (1e4 m/s)
+MAX_OSQP_ITERATIONS = 100_000  # osqp_max_iter: 10x the default; at ~1-5 us an iteration a sample's QPs stay
+#                                within a second (2^31 - 1 iterations never return)
+MIN_OSQP_EPS = 1e-12  # osqp_eps: residuals of the QP's data (entries up to ~1e4) cannot go much below it in
+#                       double precision; below, OSQP runs to its iteration limit every sample
+QP_TIME_LIMIT = 1.0  # s, OSQP's time_limit for one QP solve: a safety stop (the fallback increment applies), far
+#                      above any solve of the shipped scenarios (~1 ms)
 
 DISTURBANCE_MODELS = ("constant", "wave")
 INPUT_UNITS = ("N", "N.m")  # per entry of [tau_u, tau_r]
@@ -185,6 +191,14 @@ class ControllerConfig:
             if int(value) != value or value < least:
                 raise ValueError(f"{name} = {value!r}: must be an integer >= {least}")
             setattr(self, name, int(value))
+        if self.osqp_max_iter > MAX_OSQP_ITERATIONS:
+            raise ValueError(f"osqp_max_iter = {self.osqp_max_iter} is beyond the limit of {MAX_OSQP_ITERATIONS} "
+                             "iterations (each sample solves up to two QPs); choose osqp_max_iter <= "
+                             f"{MAX_OSQP_ITERATIONS} (the default is 10000)")
+        if self.osqp_eps < MIN_OSQP_EPS:
+            raise ValueError(f"osqp_eps = {self.osqp_eps:g} is below the limit of {MIN_OSQP_EPS:g} (double precision "
+                             "cannot resolve the QP's residuals that finely: OSQP would run to osqp_max_iter every "
+                             f"sample); choose osqp_eps >= {MIN_OSQP_EPS:g} (the default is 1e-06)")
         if self.Np > MAX_HORIZON:
             raise ValueError(f"Np = {self.Np} is beyond the limit of {MAX_HORIZON} samples: the dense QP grows as "
                              f"Np x Nc (Np = Nc = {MAX_HORIZON} already takes ~0.4 s a sample); choose Np <= "
@@ -252,10 +266,11 @@ class ControllerConfig:
     def osqp_settings(self) -> dict:
         """OSQP settings. The adaptive-rho interval is fixed (OSQP's default 0 times it by the
         setup time, which is not reproducible); OSQP's own scaling is replaced by `osqp_scaling`
-        Ruiz iterations done in `mpc.equilibrate` (OSQP's depends on past data)."""
+        Ruiz iterations done in `mpc.equilibrate` (OSQP's depends on past data). time_limit
+        (QP_TIME_LIMIT) only stops a solve that would hold the sample up."""
         return dict(eps_abs=self.osqp_eps, eps_rel=self.osqp_eps, max_iter=self.osqp_max_iter,
                     polishing=False, check_termination=10, adaptive_rho=True, adaptive_rho_interval=25,
-                    warm_starting=True, verbose=False)
+                    warm_starting=True, verbose=False, time_limit=QP_TIME_LIMIT)
 
 
 PRESETS = {

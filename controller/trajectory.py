@@ -13,6 +13,8 @@ import numpy as np
 from scipy.interpolate import make_interp_spline
 
 SPLINE_DEGREE = 5  # quintic: the third derivative is continuous (C4 spline)
+# A waypoint file larger than this is refused before it is read (a day of 10 Hz GPS, 1e6 rows, is ~40 MB)
+MAX_WAYPOINT_FILE_BYTES = 1 << 27
 
 
 @dataclass(frozen=True)
@@ -102,6 +104,10 @@ def waypoints(t, x, y) -> Waypoints:
 def waypoints_from_csv(path) -> Waypoints:
     """Waypoints from a CSV file with header `t,x,y` and one waypoint a row."""
     path = Path(path)
+    size = path.stat().st_size
+    if size > MAX_WAYPOINT_FILE_BYTES:
+        raise ValueError(f"{path}: the file has {size} bytes, beyond the limit of {MAX_WAYPOINT_FILE_BYTES} bytes "
+                         f"({MAX_WAYPOINT_FILE_BYTES >> 20} MiB); thin the waypoints")
     with path.open(newline="") as fh:
         reader = csv.DictReader(fh)
         if reader.fieldnames is None or [n.strip() for n in reader.fieldnames] != ["t", "x", "y"]:

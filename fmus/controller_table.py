@@ -54,7 +54,16 @@ LIBRARY_CONSTANTS = {
     "USVC_ESTIMATE_RATE_SCALE": ("sway_reference", "ESTIMATE_RATE_SCALE"),
     "USVC_RATE_MEMORY": ("sway_reference", "RATE_MEMORY"),
     "USVC_RATE_SMOOTHING": ("sway_reference", "RATE_SMOOTHING"),
+    "USVC_MAX_DELAY_SAMPLES": ("tracking", "MAX_DELAY_SAMPLES"),
+    "USVC_MAX_WEIGHT_RATIO": ("tracking", "MAX_WEIGHT_RATIO"),
+    "USVC_MAX_REFERENCE_SPEED": ("tracking", "MAX_REFERENCE_SPEED"),
+    "USVC_MAX_OSQP_ITERATIONS": ("tracking", "MAX_OSQP_ITERATIONS"),
+    "USVC_MIN_OSQP_EPS": ("tracking", "MIN_OSQP_EPS"),
+    "USVC_QP_TIME_LIMIT": ("tracking", "QP_TIME_LIMIT"),
+    "USVC_MAX_WAYPOINT_FILE_BYTES": ("trajectory", "MAX_WAYPOINT_FILE_BYTES"),
 }
+# Constants of the Python controller FMU (fmus/controller_fmu.py) the C controller uses: {C name: name}.
+FMU_CONSTANTS = {"USVC_MEASUREMENT_LIMIT": "MEASUREMENT_LIMIT"}
 # FMU-level parameters (not ControllerConfig fields) the native controller reads.
 NATIVE_PARAMETERS = {"method", "trajectory_kind", "trajectory_speed", "trajectory_slope", "trajectory_offset",
                      "trajectory_amplitude", "trajectory_wavenumber", "trajectory_file"}
@@ -88,7 +97,7 @@ def python_fmu_class():
 
 
 def library_constants() -> dict[str, float]:
-    """{C name: value} of LIBRARY_CONSTANTS, read from the controller library."""
+    """{C name: value} of LIBRARY_CONSTANTS and FMU_CONSTANTS, read from the controller library and FMU."""
     return dict(_python_fmu()[3])
 
 
@@ -114,6 +123,7 @@ def _python_fmu():
             tracking = importlib.import_module(f"{package}.controller.tracking")
             constants = {c_name: getattr(importlib.import_module(f"{package}.controller.{module}"), name)
                          for c_name, (module, name) in LIBRARY_CONSTANTS.items()}
+            constants.update({c_name: getattr(module, name) for c_name, name in FMU_CONSTANTS.items()})
         finally:
             sys.path.remove(str(stage))
         tuning = getattr(module, "tuning_parameters", None) or getattr(tracking, "tuning_parameters", None)
@@ -281,7 +291,7 @@ def header(table: list[Variable], presets: dict, unsupported: dict, constants: d
         "extern const usvc_unsupported_method usvc_unsupported_methods[USVC_N_UNSUPPORTED_METHODS];",
         "extern const size_t usvc_n_unsupported_methods;",
         "",
-        "/* Constants of the controller library (controller/): the same values in both languages. */",
+        "/* Constants of the controller library (controller/) and FMU: the same values in both languages. */",
         *(f"#define {name} {_c_number(value)}" for name, value in constants.items()),
         "",
         "/* params <- every parameter's start value. */",

@@ -3,8 +3,10 @@
 instance's FMU logged."""
 from __future__ import annotations
 
+import multiprocessing
 from functools import lru_cache
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -48,3 +50,30 @@ def run_plant(fmu: Path, h: float, T: float, tau=(10.0, 1.0), name: str = "plant
 def python_plant_run(h: float, T: float, tau=(10.0, 1.0), params: tuple = ()) -> np.ndarray:
     """`run_plant` of the Python USVPlant (params: tuple of (name, value)), cached."""
     return run_plant(ensure_python_built(BUILD, ["USVPlant"])["USVPlant"], h, T, tau, "python_plant", **dict(params))
+
+
+def _send_result(pipe, function: Callable, args: tuple) -> None:
+    pipe.send(function(*args))
+    pipe.close()
+
+
+def isolated(function: Callable, *args, hang: float = 120.0):
+    """function(*args) in a forked child process, for a call that might crash or hang its process:
+    its return value, or an AssertionError naming the child's exit code (-11: a segmentation
+    fault) or saying that it had not returned after `hang` s (the child is then killed)."""
+    context = multiprocessing.get_context("fork")
+    receiver, sender = context.Pipe(duplex=False)
+    child = context.Process(target=_send_result, args=(sender, function, args))
+    child.start()
+    sender.close()
+    try:
+        if not receiver.poll(hang):
+            child.kill()
+            child.join()
+            raise AssertionError(f"{function.__name__} had not returned after {hang:g} s: it hangs")
+        result = receiver.recv()
+    except EOFError:
+        result = None
+    child.join()
+    assert child.exitcode == 0, f"{function.__name__} ended its process with exit code {child.exitcode}"
+    return result

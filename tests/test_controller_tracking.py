@@ -12,7 +12,8 @@ from scipy.integrate import solve_ivp
 
 from controller import trajectory as tr
 from controller.flatness import reference
-from controller.tracking import ControllerConfig, TrackingController, preset
+from controller.tracking import (MAX_OSQP_ITERATIONS, MIN_OSQP_EPS, QP_TIME_LIMIT, ControllerConfig,
+                                 TrackingController, preset)
 from controller.vessel import VesselParams, dynamics
 
 CHI0 = np.array([-1.0, 0.0, 0.0, 0.0, 0.0, 0.0])
@@ -206,6 +207,11 @@ def test_bad_configuration_is_a_clear_error(make, message):
     # "kappa = 1.01: ... choose a smaller kappa" although kappa was inside its window, before
     (lambda: preset("proposed", R=(1e-300, 1.0)), ["R = (1e-300, 1.0)", "span 1e+302", "limit of 1e+12",
                                                    "within a factor 1e12"]),
+    # one sample never returned before (OSQP iterated 2^31 - 1 times to a tolerance it cannot reach)
+    (lambda: preset("proposed", osqp_max_iter=2147483647), ["osqp_max_iter = 2147483647", "limit of 100000",
+                                                            "choose osqp_max_iter <= 100000"]),
+    (lambda: preset("proposed", osqp_eps=1e-300), ["osqp_eps = 1e-300", "below the limit of 1e-12",
+                                                   "choose osqp_eps >= 1e-12"]),
 ])
 def test_values_that_cannot_be_meant_are_refused_naming_value_limit_and_fix(make, words):
     with pytest.raises(ValueError) as info:
@@ -216,6 +222,16 @@ def test_values_that_cannot_be_meant_are_refused_naming_value_limit_and_fix(make
 def test_the_limits_admit_what_can_be_meant():
     config = preset("proposed", Np=200, Nc=10, measurement_delay=10.0, R=(1e-8, 1.0), kappa=1.001)
     TrackingController(tr.line(50.0, 0.3, 4.0), config, CHI0).step(0.0, CHI0)
+
+
+def test_every_qp_solve_has_osqps_time_limit_as_a_safety_stop():
+    ctrl = TrackingController(CASE_I[0], preset("proposed", osqp_max_iter=MAX_OSQP_ITERATIONS, osqp_eps=MIN_OSQP_EPS),
+                              CHI0)
+    out = ctrl.step(0.0, CHI0)  # the slowest settings the limits admit: the sample returns
+    assert np.isfinite(out.tau).all()
+    for problem in (ctrl.mpc.qp_in, ctrl.mpc.qp_full):
+        assert problem.settings["time_limit"] == QP_TIME_LIMIT
+    assert ctrl.mpc.qp_in.ext.get_settings().time_limit == QP_TIME_LIMIT  # reached OSQP
 
 
 def test_a_reference_beyond_the_speed_limit_mid_run_is_a_clear_error():

@@ -8,6 +8,7 @@ the wave disturbance model, method = "best", the estimate tau_d_hat and the lock
 """
 import ctypes
 import math
+import os
 
 import numpy as np
 import pytest
@@ -19,6 +20,7 @@ from controller import trajectory as tr
 from controller.terminal import TerminalCost, kappa_limit, lqr_gain, lyapunov_terminal
 from controller.tracking import TrackingController, preset
 from controller.vessel import VesselParams, dynamics
+from fmu_support import isolated
 from fmus import native_controller as nc
 
 CHI0 = (-1.0, 0.0, 0.0, 0.0, 0.0, 0.0)
@@ -248,6 +250,15 @@ def test_foreign_or_corrupt_state_is_refused(core):
     corrupt[-1] = math.inf
     with pytest.raises(nc.CoreError, match="invalid"):
         ctrl.set_state(corrupt)
+    for huge in (1e300, 2.0 ** 63, -1.0):  # a count beyond its type (a long here) is undefined behaviour when cast
+        corrupt = list(state)
+        corrupt[-1] = huge  # the terminal's kappa reductions
+        with pytest.raises(nc.CoreError, match="invalid terminal counts"):
+            ctrl.set_state(corrupt)
+        corrupt = list(state)
+        corrupt[-94] = huge  # the MPC's count of failed solves (an int), before the terminal's 93 values
+        with pytest.raises(nc.CoreError, match="invalid failures"):
+            ctrl.set_state(corrupt)
     np.testing.assert_array_equal(ctrl.get_state(), state)  # unchanged by the refused loads
     wave = core.controller({**SINE, "method": "best"}, CHI0)
     wave.step(0.0, CHI0)
@@ -301,6 +312,36 @@ def test_bad_wave_parameter_is_refused_with_the_python_controllers_message(core,
     with pytest.raises(nc.CoreError) as native:
         core.controller({**SINE, "method": "best", **fmu}, CHI0)
     assert str(native.value) == str(python.value)
+
+
+@pytest.mark.parametrize("fmu, config", [
+    ({"Q_x": 1e300}, {"Q": (1e300,) + (100.0,) * 5}),
+    ({"R_u": 1e-300}, {"R": (1e-300, 1.0)}),
+    ({"speed_floor": 1e3}, {"speed_floor": 1e3}),
+    ({"measurement_delay": 50.0}, {"measurement_delay": 50.0}),
+    ({"osqp_max_iter": 2147483647}, {"osqp_max_iter": 2147483647}),
+    ({"osqp_eps": 1e-300}, {"osqp_eps": 1e-300}),
+])
+def test_a_parameter_beyond_its_named_limit_is_refused_with_the_python_controllers_message(core, fmu, config):
+    with pytest.raises(ValueError) as python:
+        preset("proposed", **config)
+    with pytest.raises(nc.CoreError) as native:
+        core.controller({**SINE, **fmu}, CHI0)
+    assert str(native.value) == str(python.value)
+
+
+def test_the_slowest_osqp_settings_the_limits_admit_still_return_a_sample(core):
+    from controller.tracking import MAX_OSQP_ITERATIONS, MIN_OSQP_EPS
+    ctrl = core.controller({**SINE, "osqp_max_iter": MAX_OSQP_ITERATIONS, "osqp_eps": MIN_OSQP_EPS}, CHI0)
+    assert np.isfinite(ctrl.step(0.0, CHI0).tau[:]).all()  # OSQP's time limit stops a solve that would not
+
+
+def test_a_trajectory_faster_than_a_vessel_is_refused_with_the_python_controllers_message(core):
+    with pytest.raises(ValueError) as python:
+        TrackingController(tr.sine(1e6, 10.0, 0.1, 2.0), preset("proposed"), np.array(CHI0))
+    with pytest.raises(nc.CoreError) as native:
+        core.controller({**SINE, "trajectory_speed": 1e6}, CHI0)
+    assert str(native.value) == str(python.value) and "beyond the limit of 100 m/s" in str(native.value)
 
 
 def test_non_finite_measurement_is_refused(core):
@@ -393,6 +434,65 @@ def test_bad_waypoint_file_is_refused_with_the_problem(core, tmp_path, text, mes
     path.write_text(text)
     with pytest.raises(nc.CoreError, match=message):
         core.controller({**SINE, "trajectory_kind": "waypoints", "trajectory_file": str(path)}, CHI0)
+
+
+ROWS = "t,x,y\n" + "".join(f"{i},{i},0\n" for i in range(8))
+
+
+@pytest.mark.parametrize("text, row", [
+    (ROWS.replace("1,1,0", "1,0x3,0"), 1),  # Python's float() takes no hexadecimal
+    (ROWS.replace("1,1,0", "1,1_0,0").replace("2,2,0", "2,2__0,0"), 2),  # but an underscore between digits
+    (ROWS + "8,\0,0\n", 8),  # a NUL byte is data, not the end of the file
+    (ROWS + "\0\n9,9,0\n", 8),
+])
+def test_a_field_pythons_float_refuses_is_refused_by_both_controllers(core, tmp_path, text, row):
+    path = tmp_path / "bad.csv"
+    path.write_text(text)
+    message = f"data row {row} .* does not hold three numbers t,x,y"
+    with pytest.raises(nc.CoreError, match=message):
+        core.controller({**SINE, "trajectory_kind": "waypoints", "trajectory_file": str(path)}, CHI0)
+    with pytest.raises(ValueError, match=message):
+        tr.waypoints_from_csv(path)
+
+
+def _waypoint_refusal(core, path) -> str:
+    """The message with which the core refuses `path` as waypoint file ('' if it accepts it)."""
+    try:
+        core.controller({**SINE, "trajectory_kind": "waypoints", "trajectory_file": str(path)}, CHI0).close()
+        return ""
+    except nc.CoreError as exc:
+        return str(exc)
+
+
+def test_a_fifo_or_a_device_as_waypoint_file_is_refused_without_reading_it(core, tmp_path):
+    fifo = tmp_path / "route.csv"
+    os.mkfifo(fifo)  # no writer: opening it for reading would block for ever
+    for path in (fifo, "/dev/zero"):  # /dev/zero would be read until the memory runs out
+        message = isolated(_waypoint_refusal, core, path, hang=60.0)
+        assert f"trajectory_file = '{path}' is not a file (a folder?); give a CSV of t,x,y rows" in message
+
+
+def test_a_waypoint_file_beyond_the_size_limit_is_refused_by_both_controllers(core, tmp_path):
+    path = tmp_path / "huge.csv"
+    with open(path, "wb") as f:  # sparse: no disk space
+        f.write(b"t,x,y\n")
+        f.truncate(tr.MAX_WAYPOINT_FILE_BYTES + 1)
+    with pytest.raises(ValueError) as python:
+        tr.waypoints_from_csv(path)
+    with pytest.raises(nc.CoreError) as native:
+        core.controller({**SINE, "trajectory_kind": "waypoints", "trajectory_file": str(path)}, CHI0)
+    assert str(native.value) == str(python.value)
+    assert f"the file has {tr.MAX_WAYPOINT_FILE_BYTES + 1} bytes, beyond the limit" in str(native.value)
+
+
+def test_a_day_of_10_hz_waypoints_is_fitted_and_interpolates_every_row(core, tmp_path):
+    """10^6 rows: the knot search is a bisection (a linear scan made the fit quadratic: minutes here)."""
+    n = 10 ** 6
+    path = tmp_path / "day.csv"
+    path.write_text("t,x,y\n" + "".join(f"{i // 10}.{i % 10},{i},{i * 7919 % 1000}\n" for i in range(n)))
+    evaluate = _spline_evaluator(core, path)
+    for i in np.random.default_rng(5).integers(1, n - 1, 500):
+        np.testing.assert_allclose(evaluate(float(f"{i // 10}.{i % 10}"))[0], (i, i * 7919 % 1000), rtol=1e-9, atol=1e-9)
 
 
 def test_waypoint_commands_match_the_python_controller(core, tmp_path):

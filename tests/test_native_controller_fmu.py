@@ -3,16 +3,18 @@ its interface is the Python controller FMU's, its closed loop gives the Python c
 metrics, instances are independent, FMU states restore exactly, bad input is an error."""
 from __future__ import annotations
 
+import struct
 import subprocess
 import xml.etree.ElementTree as ET
 import zipfile
+import zlib
 from pathlib import Path
 
 import numpy as np
 import pytest
 from fmpy import extract, read_model_description
 from fmpy.validation import validate_fmu
-from fmu_support import errors
+from fmu_support import errors, isolated
 from fmpy.fmi1 import FMICallException
 
 from fmus.build import ensure_built as ensure_python_built
@@ -293,8 +295,6 @@ def test_a_state_of_an_instance_with_other_parameters_or_damaged_is_refused(fmus
             other.slave.setFMUstate(other.slave.deSerializeFMUstate(good))
         assert any("restore a state saved by an instance with the same parameters" in m for m in errors(other))
         assert other.get("kappa") == [1.005]  # unchanged
-        import struct
-        import zlib
         damaged = bytearray(good)
         damaged[-12:-4] = struct.pack("<d", float("inf"))  # the controller state's last value
         damaged[-4:] = struct.pack("<I", zlib.crc32(bytes(damaged[:-4])))
@@ -305,3 +305,84 @@ def test_a_state_of_an_instance_with_other_parameters_or_damaged_is_refused(fmus
     finally:
         c.close()
         other.close()
+
+
+def _payload_at(data: bytes) -> int:
+    """Offset of the payload in a serialized FMU state (the USVCOSIM envelope of fmus/native/fmi/fmu_core.c:
+    magic, version, then the token, the model name and the payload, each after its u32 length)."""
+    at = 12
+    for _ in range(2):
+        at += 4 + struct.unpack_from("<I", data, at)[0]
+    return at + 4
+
+
+def _with_phase(data: bytes, phase: int) -> bytes:
+    """`data` with the payload's state-machine field (after the interface) set to `phase`, CRC recomputed."""
+    forged = bytearray(data)
+    struct.pack_into("<I", forged, _payload_at(data) + 4, phase)
+    forged[-4:] = struct.pack("<I", zlib.crc32(bytes(forged[:-4])))
+    return bytes(forged)
+
+
+INSTANTIATED, STEP_MODE = 1, 16  # fmus/native/fmi/fmu_core.h
+
+
+def _restore_forged_phases(fmu: Path, version: int) -> list[tuple[bool, list[str]]]:
+    """A state saved in Instantiated (no controller) claiming StepMode, and one saved in StepMode claiming
+    Instantiated: for each, (restored, the errors logged); a restored one is stepped (it crashed once)."""
+    fresh, stepped = Instance(fmu, "fresh"), controller({("USVController", version): fmu}, version, "stepped", **SINE)
+    slave = fresh.slave
+    get, serialize, deserialize = (("getFMUstate", "serializeFMUstate", "deSerializeFMUstate") if version == 2 else
+                                   ("getFMUState", "serializeFMUState", "deserializeFMUState"))
+    try:
+        stepped.step(0.0, 0.1)
+        forged = [_with_phase(getattr(fresh.slave, serialize)(getattr(fresh.slave, get)()), STEP_MODE),
+                  _with_phase(getattr(stepped.slave, serialize)(getattr(stepped.slave, get)()), INSTANTIATED)]
+        out = []
+        for data in forged:
+            try:
+                slave.setFMUState(getattr(slave, deserialize)(data))
+            except FMICallException:
+                out.append((False, errors(fresh)))
+                continue
+            slave.doStep(0.1, 0.1)
+            out.append((True, errors(fresh)))
+        return out
+    finally:
+        fresh.close()
+        stepped.close()
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_a_state_whose_phase_does_not_match_its_controller_is_refused_though_its_crc_is_right(fmus, version):
+    results = isolated(_restore_forged_phases, fmus["USVController", version], version)
+    assert [restored for restored, _ in results] == [False, False]
+    messages = results[-1][1]
+    assert any("the FMU state is inconsistent: its phase is after initialisation, but its controller's part lacks a "
+               "controller" in m for m in messages), messages
+    assert any("its phase is before initialisation, but its controller's part holds a controller" in m
+               for m in messages), messages
+
+
+@pytest.fixture(scope="module")
+def python_controller() -> Path:
+    return ensure_python_built(BUILD, ["USVController"])["USVController"]
+
+
+@pytest.mark.parametrize("name, value", [("x", 1e308), ("u", 1e308), ("r", -1e12), ("v", 1e300)])
+def test_a_measured_value_beyond_the_limit_is_refused_with_the_python_controllers_message(fmus, python_controller,
+                                                                                          name, value):
+    refusals = []
+    for fmu in (fmus["USVController", 2], python_controller):
+        c = Instance(fmu, "c")
+        try:
+            c.initialize(**SINE)
+            c.set(**{name: value})
+            with pytest.raises(FMICallException):
+                c.step(0.0, 0.1)
+            [message] = [m for m in errors(c) if "beyond" in m]
+            refusals.append(message.split(" refused: ", 1)[1])
+        finally:
+            c.close()
+    assert refusals[0] == refusals[1]
+    assert refusals[0].startswith(f"input {name} = {value:g} ") and f"is beyond |{name}| <= 1e+09" in refusals[0]

@@ -17,7 +17,7 @@ from fmpy.validation import validate_fmu
 
 from controller.vessel import VesselParams, dynamics
 from fmpy.fmi1 import FMICallException
-from fmu_support import BUILD, CASE1_DISTURBANCE, STATE, errors, native_fmus, python_plant_run, run_plant
+from fmu_support import BUILD, CASE1_DISTURBANCE, STATE, errors, isolated, native_fmus, python_plant_run, run_plant
 from fmus.build import ensure_built as ensure_python_built
 from fmus.native_build import CFLAGS, platform_directory
 from orchestrator.fmi import CO_SIMULATION, MODEL_EXCHANGE, Instance
@@ -256,6 +256,62 @@ def test_stiff_parameters_fail_the_step_with_the_python_plants_reason(fmus, vers
         assert p.get("x", "u") == [0.0, 0.0]  # the variables of the last good time
     finally:
         p.close()
+
+
+def _null_nominals(fmu: Path, version: int) -> tuple[bool, list[str]]:
+    """GetNominalsOfContinuousStates(instance, NULL, 6) on a model-exchange plant: (refused, errors)."""
+    p = Instance(fmu, "plant", interface=MODEL_EXCHANGE)
+    try:
+        p.initialize()
+        get = p.slave.fmi2GetNominalsOfContinuousStates if version == 2 else p.slave.fmi3GetNominalsOfContinuousStates
+        try:
+            get(p.slave.component, None, 6)
+            return False, errors(p)
+        except FMICallException:
+            return True, errors(p)
+    finally:
+        p.close()
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_null_nominals_array_is_an_error_like_the_other_getters(fmus, version):
+    refused, messages = isolated(_null_nominals, fmus[version], version)
+    assert refused and any("GetNominalsOfContinuousStates: not supported: NULL array" in m for m in messages), messages
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_a_step_needing_more_substeps_than_the_integrator_takes_is_a_discard_and_time_stays(fmus, version):
+    p = start(fmus, version, u0=1.0)
+    try:
+        with pytest.raises(FMICallException) as refused:
+            p.step(0.0, 3e8)
+        assert "status 2" in str(refused.value)  # Discard: the instance steps on with a shorter step
+        assert any("a communication step of 3e+08 s at t = 0 s needs 3e+09 substeps of at most 0.1 s, more than the "
+                   "1000000 one doStep takes; use communication steps <= 100000 s" in m for _, m in p.messages), p.messages
+        assert p.get("u") == [1.0]
+        p.step(0.0, 0.1)  # from where it was: the refused step did not move the time on
+        assert p.get("u")[0] != 1.0
+    finally:
+        p.close()
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_model_exchange_derivatives_that_overflow_are_an_error_as_in_co_simulation(fmus, version):
+    me = start(fmus, version, MODEL_EXCHANGE, name="me")
+    cs = start(fmus, version, name="cs", u0=1e200, v0=1e200, r0=1e200)
+    try:
+        me.slave.setContinuousStates((ctypes.c_double * 6)(0.0, 0.0, 0.0, 1e200, 1e200, 1e200), 6)
+        dx = (ctypes.c_double * 6)()
+        with pytest.raises(FMICallException):
+            (me.slave.getDerivatives if version == 2 else me.slave.getContinuousStateDerivatives)(dx, 6)
+        assert any("der(u) = inf at t = 0 s is not finite: the states (x = 0, y = 0, psi = 0, u = 1e+200, v = 1e+200, "
+                   "r = 1e+200) or the inputs are beyond what the model can integrate" in m for m in errors(me)), me.messages
+        with pytest.raises(FMICallException):
+            cs.step(0.0, 0.1)
+        assert any("did not converge" in m for m in errors(cs))
+    finally:
+        me.close()
+        cs.close()
 
 
 # -- FMU states -------------------------------------------------------------------------------

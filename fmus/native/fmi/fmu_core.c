@@ -64,6 +64,10 @@ FmuStatus fmu_set_debug_logging(FmuInstance *inst, bool on, size_t n, const char
         inst->core->log_mask = on ? (1u << N_LOG_CATEGORIES) - 1 : 0;
         return FMU_OK;
     }
+    if (!categories) {
+        fmu_log(inst, FMU_ERROR, "SetDebugLogging: NULL category array for %zu categories; pass the names or 0", n);
+        return FMU_ERROR;
+    }
     for (size_t i = 0; i < n; i++) { /* check every name before changing anything */
         size_t k = 0;
         while (k < N_LOG_CATEGORIES && (!categories[i] || strcmp(categories[i], LOG_CATEGORIES[k]) != 0)) k++;
@@ -117,6 +121,10 @@ const char *fmu_state_name(unsigned state) {
 unsigned fmu_state(const FmuInstance *inst) { return inst->core->state; }
 
 void fmu_set_state(FmuInstance *inst, unsigned state) { inst->core->state = state; }
+
+bool fmu_is_initialized(const FmuInstance *inst) {
+    return (inst->core->state & (FMU_STATES_INITIALIZED | FMU_STATE_TERMINATED)) != 0;
+}
 
 bool fmu_allowed(FmuInstance *inst, const char *call, unsigned states) {
     if (inst->core->state & states) return true;
@@ -223,12 +231,39 @@ void fmu_free_instance(FmuInstance *inst) {
     release((FmuBlock *)inst);
 }
 
+/* Model exchange: Error with a log unless every derivative is finite (finite but huge states
+ * overflow eq. 1's products; co-simulation's integrator then fails to converge, an Error too). */
+static FmuStatus check_derivatives(FmuInstance *inst) {
+#if MODEL_N_STATES > 0
+    for (size_t i = 0; i < MODEL_N_STATES; i++) {
+        const FmuVariable *der = &fmu_variables[fmu_derivative_vrs[i]];
+        double value = *(const double *)field_of(inst, der);
+        if (isfinite(value)) continue;
+        char states[512] = "";
+        for (size_t k = 0; k < MODEL_N_STATES; k++) {
+            const FmuVariable *x = &fmu_variables[fmu_state_vrs[k]];
+            size_t used = strlen(states);
+            snprintf(states + used, sizeof states - used, "%s%s = %g", k ? ", " : "", x->name,
+                     *(const double *)field_of(inst, x));
+        }
+        fmu_log(inst, FMU_ERROR, "%s = %g at t = %.6g s is not finite: the states (%s) or the inputs are beyond "
+                "what the model can integrate; restore an FMU state or reset the instance", der->name, value,
+                inst->time, states);
+        return FMU_ERROR;
+    }
+#else
+    (void)inst;
+#endif
+    return FMU_OK;
+}
+
 /* The outputs and derivatives for the current values (once after any change). */
 static FmuStatus update(FmuInstance *inst) {
     struct FmuCore *core = inst->core;
     if (!core->dirty || core->state == FMU_STATE_ERROR) return FMU_OK;
     if (core->state == FMU_STATE_INITIALIZATION && fmu_model.initial_state) fmu_model.initial_state(inst);
     FmuStatus status = fmu_model.evaluate ? fmu_model.evaluate(inst) : FMU_OK;
+    if (status == FMU_OK && inst->interface == FMU_MODEL_EXCHANGE) status = check_derivatives(inst);
     if (status == FMU_OK) core->dirty = false;
     return status;
 }
@@ -558,7 +593,12 @@ FmuStatus fmu_get_nominals(FmuInstance *inst, const char *call, double nominals[
     if (!is_model_exchange(inst, call) || !fmu_allowed(inst, call, FMU_STATE_INSTANTIATED | FMU_STATES_READABLE)
         || !count_is(inst, call, n, MODEL_N_STATES, "nominals"))
         return FMU_ERROR;
+#if MODEL_N_STATES > 0
+    if (!nominals) return fmu_unsupported(inst, call, "NULL array");
     for (size_t i = 0; i < n; i++) nominals[i] = 1.0;
+#else
+    (void)nominals;
+#endif
     return FMU_OK;
 }
 

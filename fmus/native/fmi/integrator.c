@@ -13,7 +13,9 @@
 
 #if MODEL_N_STATES > 0
 
-enum { N = MODEL_N_STATES, ROWS = 6, MAX_HALVINGS = 10 };
+/* MAX_SUBSTEPS: a communication step needing more substeps of step_max is a Discard (10^6 are
+ * 28 h at the plants' 0.1 s; beyond INT_MAX the count would not even fit the loop). */
+enum { N = MODEL_N_STATES, ROWS = 6, MAX_HALVINGS = 10, MAX_SUBSTEPS = 1000000 };
 static const int SEQUENCE[ROWS] = {2, 4, 6, 8, 10, 12}; /* midpoint substeps per row (harmonic) */
 
 static double *state_field(FmuInstance *inst, size_t i) {
@@ -112,6 +114,12 @@ FmuStatus fmu_integrate_gbs(FmuInstance *inst, double t, double h) {
     /* hosts that derive h from a difference of times pass e.g. 0.4 - 0.3 = 0.10000000000000003:
      * that is one substep, not two */
     double substeps = ceil(h / fmu_model.step_max - 1e-9);
+    if (!(substeps <= MAX_SUBSTEPS)) {
+        fmu_log(inst, FMU_DISCARD, "doStep: a communication step of %g s at t = %.6g s needs %.3g substeps of at "
+                "most %g s, more than the %d one doStep takes; use communication steps <= %g s", h, t, substeps,
+                fmu_model.step_max, (int)MAX_SUBSTEPS, MAX_SUBSTEPS * fmu_model.step_max);
+        return FMU_DISCARD;
+    }
     int n = substeps < 1.0 ? 1 : (int)substeps;
     for (int i = 0; i < n; i++) {
         FmuStatus status = step(inst, t + i * h / n, h / n, chi, 0);

@@ -115,6 +115,10 @@ void fmu_log(const FmuInstance *inst, FmuStatus status, const char *fmt, ...)
 #endif
     ;
 
+/* Whether the instance is past its initialisation (EventMode, ContinuousTimeMode, StepMode,
+ * Terminated); in `load`, that of the restored FMU state. */
+bool fmu_is_initialized(const FmuInstance *inst);
+
 /* Heap memory through the host's allocator (FMI 2.0) or calloc/free (FMI 3.0). Only in
  * instantiate and exit_initialization. fmu_calloc logs an Error and returns NULL on failure. */
 void *fmu_calloc(const FmuInstance *inst, size_t count, size_t size);

@@ -1,12 +1,14 @@
 /* mpc.h. The QP build, the equilibration and the warm starts follow controller/mpc.py step by
  * step (same formulation, same OSQP settings, same scalings), so both controllers take the same
  * ADMM path up to round-off. */
+#include <limits.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
 #include "mpc.h"
+#include "usvc_parameters.h"
 
 #define NX 6
 #define NU 2
@@ -96,6 +98,7 @@ static int qp_init(usvc_qp *qp, OSQPInt n, OSQPInt m, const unsigned char *p_mas
     settings.warm_starting = 1;
     settings.verbose = 0;
     settings.scaling = 0;  /* done here (equilibrate), as mpc.py does */
+    settings.time_limit = USVC_QP_TIME_LIMIT;  /* a safety stop (OSQP_ENABLE_PROFILING: osqp/osqp_configure.h) */
     qp->rho_default = settings.rho;
     if (osqp_setup(&qp->solver, &qp->P, qp->qs, &qp->A, qp->ls, qp->us, m, n, &settings) != 0) {
         qp->solver = NULL;
@@ -457,7 +460,7 @@ void usvc_mpc_solve(usvc_mpc *mpc, const double chi_err[6], const double tau_err
         r->du0[0] = mpc->plan[0];
         r->du0[1] = mpc->plan[1];
     } else {
-        int k = ++mpc->failures;
+        int k = mpc->failures < INT_MAX ? ++mpc->failures : mpc->failures;  /* a restored count may be INT_MAX */
         for (int b = 0; b < NU; b++) {
             double du = k < s->Nc ? mpc->plan[NU * k + b] : 0.0;
             r->du0[b] = fmin(fmax(du, fmax(s->dtau_min[b], mpc->l_in[nu + b])), fmin(s->dtau_max[b], mpc->u_in[nu + b]));

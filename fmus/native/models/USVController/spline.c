@@ -9,8 +9,14 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/stat.h>
 
 #include "spline.h"
+#include "usvc_parameters.h"
+
+#if !defined(S_ISREG) && defined(S_IFMT) && defined(S_IFREG)
+#define S_ISREG(mode) (((mode) & S_IFMT) == S_IFREG)
+#endif
 
 #define K USVC_SPLINE_DEGREE
 #define KL K                     /* lower bandwidth of the collocation matrix */
@@ -18,11 +24,16 @@
 #define BAND (2 * KL + KU + 1)   /* columns kept per row: the band plus the fill of pivoting */
 
 /* The interval l with knots[l] <= x < knots[l + 1], k <= l < n (x at the right end: n - 1);
- * scipy's find_interval. */
+ * scipy's find_interval: the first l from k on with x < knots[l + 1], found by bisection (the
+ * knots do not decrease), so that a fit is O(n log n) and an evaluation O(log n). */
 static int find_interval(const double *knots, int k, int n, double x) {
-    int l = k;
-    while (x >= knots[l + 1] && l + 1 < n) l++;
-    return l;
+    int lo = k, hi = n - 1;
+    while (lo < hi) {
+        int mid = lo + (hi - lo) / 2;
+        if (x >= knots[mid + 1]) lo = mid + 1;
+        else hi = mid;
+    }
+    return lo;
 }
 
 /* The k + 1 B-splines of degree k that are non-zero on interval l, at x (scipy's _deBoor_D, m = 0). */
@@ -180,19 +191,45 @@ void usvc_spline_free(usvc_spline *s) {
     memset(s, 0, sizeof *s);
 }
 
-/* One CSV field as a number: the whole field, surrounding blanks allowed (Python's float()). */
+static int is_digit(char c) { return c >= '0' && c <= '9'; }
+
+/* Whether [begin, end) (blanks trimmed) is inf, infinity or nan, any case, after an optional sign. */
+static int is_special(const char *begin, const char *end) {
+    static const char *const words[3] = {"inf", "infinity", "nan"};
+    if (begin < end && (*begin == '+' || *begin == '-')) begin++;
+    size_t length = (size_t)(end - begin);
+    for (int w = 0; w < 3; w++) {
+        size_t i = 0;
+        while (i < length && words[w][i] && (begin[i] | 0x20) == words[w][i]) i++;
+        if (i == length && !words[w][i]) return 1;
+    }
+    return 0;
+}
+
+/* One CSV field as a number: the whole field, surrounding blanks allowed, in the syntax of
+ * Python's float() (decimal digits, '.', an exponent, '_' between digits; inf and nan): no
+ * hexadecimal (strtod's "0x3"), no NUL byte. */
 static int parse_number(const char *begin, const char *end, double *out) {
     char buffer[128];
     while (begin < end && (*begin == ' ' || *begin == '\t')) begin++;
     while (end > begin && (end[-1] == ' ' || end[-1] == '\t' || end[-1] == '\r')) end--;
-    size_t length = (size_t)(end - begin);
-    if (length == 0 || length >= sizeof buffer) return -1;
-    memcpy(buffer, begin, length);
+    if (begin == end || (size_t)(end - begin) >= sizeof buffer) return -1;
+    size_t length = 0;
+    if (is_special(begin, end)) {
+        memcpy(buffer, begin, (size_t)(end - begin));
+        length = (size_t)(end - begin);
+    } else {
+        for (const char *p = begin; p < end; p++) {
+            if (*p == '_' && p > begin && is_digit(p[-1]) && p + 1 < end && is_digit(p[1])) continue;
+            if (!is_digit(*p) && (*p == '\0' || !strchr("+-.eE", *p))) return -1;
+            buffer[length++] = *p;
+        }
+    }
     buffer[length] = '\0';
     char *stop;
     errno = 0;
     *out = strtod(buffer, &stop);
-    return *stop == '\0' && errno == 0 ? 0 : -1;
+    return *stop == '\0' && errno != ERANGE ? 0 : -1;
 }
 
 /* Split `line` (without its newline) into `count` comma-separated fields; -1 if another count. */
@@ -209,35 +246,52 @@ static int split(const char *line, const char *end, const char **fields, int cou
     return found == count ? 0 : -1;
 }
 
-int usvc_spline_from_csv(usvc_spline *s, const char *path, char *message, size_t size) {
-    memset(s, 0, sizeof *s);
+/* The whole of the regular file `path` (at most USVC_MAX_WAYPOINT_FILE_BYTES) in *text (malloc'd,
+ * NUL-terminated after *length bytes), or NULL with a message. A FIFO, a device or a folder is
+ * refused before it is opened (opening a FIFO blocks, /dev/zero never ends), as
+ * fmus/controller_fmu.py refuses what is not a file. */
+static char *read_file(const char *path, size_t *length, char *message, size_t size) {
+    struct stat info;
+    if (stat(path, &info) != 0) {
+        snprintf(message, size, "trajectory_file = '%s' cannot be read (%s); give an existing CSV of t,x,y rows",
+                 path, strerror(errno));
+        return NULL;
+    }
+    if (!S_ISREG(info.st_mode)) {
+        snprintf(message, size, "trajectory_file = '%s' is not a file (a folder?); give a CSV of t,x,y rows", path);
+        return NULL;
+    }
+    const size_t limit = USVC_MAX_WAYPOINT_FILE_BYTES;
+    if ((unsigned long long)info.st_size > limit) {  /* controller/trajectory.py's message */
+        snprintf(message, size, "%s: the file has %lld bytes, beyond the limit of %zu bytes (%zu MiB); thin the "
+                 "waypoints", path, (long long)info.st_size, limit, limit >> 20);
+        return NULL;
+    }
     FILE *file = fopen(path, "rb");
     if (!file) {
         snprintf(message, size, "trajectory_file = '%s' cannot be read (%s); give an existing CSV of t,x,y rows",
                  path, strerror(errno));
-        return -1;
+        return NULL;
     }
-    char *text = NULL;
-    size_t length = 0, capacity = 0;
-    for (;;) {
-        if (length + 4096 + 1 > capacity) {
-            capacity = 2 * capacity + 4096 + 1;
-            char *grown = realloc(text, capacity);
-            if (!grown) break;
-            text = grown;
-        }
-        size_t got = fread(text + length, 1, capacity - length - 1, file);
-        length += got;
-        if (got == 0) break;
-    }
-    int failed = ferror(file) || !text;
+    size_t expected = (size_t)info.st_size;
+    char *text = malloc(expected + 2);
+    *length = text ? fread(text, 1, expected + 1, file) : 0;  /* one byte more shows a file that grew */
+    int failed = !text || ferror(file) || *length > expected;
     fclose(file);
     if (failed) {
+        snprintf(message, size, "%s: could not be read%s", path, *length > expected ? " (it grew while read)" : "");
         free(text);
-        snprintf(message, size, "%s: could not be read", path);
-        return -1;
+        return NULL;
     }
-    text[length] = '\0';
+    text[*length] = '\0';
+    return text;
+}
+
+int usvc_spline_from_csv(usvc_spline *s, const char *path, char *message, size_t size) {
+    memset(s, 0, sizeof *s);
+    size_t length;
+    char *text = read_file(path, &length, message, size);
+    if (!text) return -1;
     size_t rows_capacity = 1;
     for (size_t i = 0; i < length; i++) rows_capacity += text[i] == '\n';
     double *values = malloc(3 * rows_capacity * sizeof *values);
@@ -247,10 +301,10 @@ int usvc_spline_from_csv(usvc_spline *s, const char *path, char *message, size_t
         return -1;
     }
     int rows = 0, header = 0, status = 0;
-    for (char *line = text; *line && status == 0;) {
-        char *end = strchr(line, '\n');
-        char *next = end ? end + 1 : line + strlen(line);
-        if (!end) end = line + strlen(line);
+    for (char *line = text; line < text + length && status == 0;) {  /* by length: a NUL byte is data */
+        char *end = memchr(line, '\n', (size_t)(text + length - line));
+        char *next = end ? end + 1 : text + length;
+        if (!end) end = text + length;
         char *stop = end;
         while (stop > line && stop[-1] == '\r') stop--;
         if (stop > line) {  /* blank lines are skipped, as Python's csv module does */

@@ -4,6 +4,7 @@
 #if !defined(_WIN32) && !defined(_POSIX_C_SOURCE)
 #define _POSIX_C_SOURCE 200809L  /* clock_gettime */
 #endif
+#include <limits.h>
 #include <math.h>
 #include <stdarg.h>
 #include <stdint.h>
@@ -24,7 +25,6 @@
 #include "wave_observer.h"
 
 #define NP_MAX 100           /* horizons beyond it are refused (set-up memory and time grow fast) */
-#define DELAY_MAX 1000       /* measurement delay in samples */
 #define STATE_MAGIC 0x55535643  /* "USVC" */
 #define STATE_VERSION 4  /* 3: the wave observer's state (disturbance_model = "wave"); 4: its start_samples */
 #define PI 3.14159265358979323846
@@ -174,6 +174,26 @@ static int validate_wave_model(const usvc_parameters *p, char *message, size_t s
     return 0;
 }
 
+/* max / min over the entries of Q and R (all > 0). */
+static double weight_span(const usvc_parameters *p) {
+    double lo = p->R[0], hi = p->R[0];
+    for (int i = 0; i < 6; i++) {
+        lo = fmin(lo, p->Q[i]);
+        hi = fmax(hi, p->Q[i]);
+    }
+    lo = fmin(lo, p->R[1]);
+    hi = fmax(hi, p->R[1]);
+    return hi / lo;
+}
+
+/* tracking.py _reference_speed: -1 with its message if |(x_R', y_R')| of derivs (8) at t is beyond the limit. */
+static int check_reference_speed(const double d[8], double t, char *message, size_t size) {
+    double speed = hypot(d[2], d[3]);
+    if (speed <= USVC_MAX_REFERENCE_SPEED) return 0;
+    return fail(message, size, "the reference speed %.6g m/s at t = %.6g s is beyond the limit of %g m/s (no surface "
+                "vessel is that fast); lower the trajectory's speed", speed, t, USVC_MAX_REFERENCE_SPEED);
+}
+
 /* ControllerConfig.__post_init__ and the FMU's trajectory checks on the resolved parameters. */
 static int validate(const usvc_parameters *p, char *message, size_t size) {
     char text[256], number[32];
@@ -214,6 +234,16 @@ static int validate(const usvc_parameters *p, char *message, size_t size) {
                      integers[t].least);
             return -1;
         }
+    if (p->osqp_max_iter > USVC_MAX_OSQP_ITERATIONS) {
+        snprintf(message, size, "osqp_max_iter = %d is beyond the limit of %d iterations (each sample solves up to "
+                 "two QPs); choose osqp_max_iter <= %d (the default is 10000)", p->osqp_max_iter,
+                 USVC_MAX_OSQP_ITERATIONS, USVC_MAX_OSQP_ITERATIONS);
+        return -1;
+    }
+    if (p->osqp_eps < USVC_MIN_OSQP_EPS)
+        return fail(message, size, "osqp_eps = %g is below the limit of %g (double precision cannot resolve the QP's "
+                    "residuals that finely: OSQP would run to osqp_max_iter every sample); choose osqp_eps >= %g "
+                    "(the default is 1e-06)", p->osqp_eps, USVC_MIN_OSQP_EPS, USVC_MIN_OSQP_EPS);
     if (p->Nc > p->Np) {
         snprintf(message, size, "Nc = %d > Np = %d: the control horizon must not exceed the prediction horizon",
                  p->Nc, p->Np);
@@ -230,9 +260,14 @@ static int validate(const usvc_parameters *p, char *message, size_t size) {
     if (!(isfinite(p->measurement_delay) && p->measurement_delay >= 0))
         return fail(message, size, "measurement_delay = %s: must be a finite delay >= 0 s (0 = no compensation)",
                     usvc_repr(p->measurement_delay, number));
-    if (p->measurement_delay / p->sample_time > DELAY_MAX)
-        return fail(message, size, "measurement_delay = %s: more than %d samples; the native controller "
-                    "compensates at most that", usvc_repr(p->measurement_delay, number), DELAY_MAX);
+    double longest = USVC_MAX_DELAY_SAMPLES * p->sample_time;
+    if (p->measurement_delay > longest)
+        return fail(message, size, "measurement_delay = %g s is beyond the limit of %d samples (%g s at sample_time = "
+                    "%g s): the predictor integrates every delayed sample at every sample; give a delay <= %g s",
+                    p->measurement_delay, USVC_MAX_DELAY_SAMPLES, longest, p->sample_time, longest);
+    if (p->speed_floor > USVC_MAX_REFERENCE_SPEED)
+        return fail(message, size, "speed_floor = %g m/s is beyond the limit of %g m/s (no surface vessel is that "
+                    "fast); give a floor below the reference speed", p->speed_floor, USVC_MAX_REFERENCE_SPEED);
     if (!p->reference_model || (strcmp(p->reference_model, "paper") && strcmp(p->reference_model, "sway_consistent")))
         return fail(message, size, "reference_model = '%s' is unknown; use one of paper, sway_consistent",
                     p->reference_model ? p->reference_model : "");
@@ -247,6 +282,14 @@ static int validate(const usvc_parameters *p, char *message, size_t size) {
         char q[160], r[64];
         snprintf(message, size, "Q = %s, R = %s, observer_gains = %s: all entries must be > 0",
                  list(p->Q, 6, q, sizeof q), list(p->R, 2, r, sizeof r), list(p->observer_gains, 3, text, sizeof text));
+        return -1;
+    }
+    if (weight_span(p) > USVC_MAX_WEIGHT_RATIO) {
+        char q[160], r[64];
+        snprintf(message, size, "Q = %s, R = %s: the weights span %.3g, beyond the limit of %g (the smaller ones "
+                 "vanish against the larger in eq. 21's Riccati equation); bring them within a factor 1e12 of one "
+                 "another", list(p->Q, 6, q, sizeof q), list(p->R, 2, r, sizeof r), weight_span(p),
+                 USVC_MAX_WEIGHT_RATIO);
         return -1;
     }
     if (validate_wave_model(p, message, size) != 0) return -1;
@@ -419,9 +462,10 @@ int usvc_reset(usvc_controller *c, const double chi0[6], double t0, char *messag
     memset(c->applied, 0, (size_t)(2 * c->delay) * sizeof *c->applied);
     c->samples = 0.0;
     c->t_last = t0;
+    double d[8];
+    usvc_trajectory_evaluate(&c->trajectory, t0, d);
+    if (check_reference_speed(d, t0, message, size) != 0) return -1;
     if (p->use_terminal_cost) {  /* a kappa outside eq. 21's window fails here, not mid-run */
-        double d[8];
-        usvc_trajectory_evaluate(&c->trajectory, t0, d);
         if (usvc_terminal_check(&c->terminal, p->speed_floor, 0.0, message, size) != 0
             || usvc_terminal_check(&c->terminal, hypot(d[2], d[3]), 0.0, message, size) != 0)
             return -1;
@@ -450,16 +494,20 @@ void usvc_terminal_counts(const usvc_controller *c, long counts[3]) {
     counts[2] = c->terminal.kappa_reductions;
 }
 
-/* derivs of the reference at t: the trajectory, or the transition process until latched. */
-static void reference_derivatives(usvc_controller *c, double t, const double position[2], double d[8]) {
+/* derivs of the reference at t: the trajectory, or the transition process until latched; -1 with a
+ * message if the trajectory is faster than a vessel can be. */
+static int reference_derivatives(usvc_controller *c, double t, const double position[2], double d[8], char *message,
+                                 size_t size) {
     usvc_trajectory_evaluate(&c->trajectory, t, d);
-    if (!c->p.use_transition) return;
+    if (check_reference_speed(d, t, message, size) != 0) return -1;
+    if (!c->p.use_transition) return 0;
     c->latched = c->latched || hypot(position[0] - d[0], position[1] - d[1]) <= c->p.switch_distance;
-    if (c->latched) return;
+    if (c->latched) return 0;
     double target[2] = {d[0], d[1]}, out[6];
     usvc_differentiator_step(&c->td, target, out);
     memcpy(d, out, sizeof out);
     d[6] = d[7] = 0.0;
+    return 0;
 }
 
 /* The MPC's input offsets (Nc x 2) and drift (Np x 6) from the wave model's forecast `ahead` (>= Np
@@ -523,7 +571,7 @@ int usvc_step(usvc_controller *c, double t, const double measured[6], usvc_outpu
             usvc_predict(&c->vessel, chi, c->applied, c->delay, disturbance, 0, c->h);
     }
     double d[8], chi_R[6], tau_R[2];
-    reference_derivatives(c, t, chi, d);
+    if (reference_derivatives(c, t, chi, d, message, size) != 0) return -1;
     if (c->wave_model && p->use_transition && !c->latched)
         usvc_wave_hold_start(&c->wave);  /* the wave model's oscillators wait for the transient's end */
     if (!c->sway_model)
@@ -586,7 +634,20 @@ int usvc_step(usvc_controller *c, double t, const double measured[6], usvc_outpu
  * fingerprint is refused. */
 enum { HEADER = 7 };
 
-typedef enum { ANY, FINITE, FLAG, COUNT, POSITIVE, NONNEGATIVE } kind;
+/* COUNT, INT_COUNT, LONG_COUNT: a whole number >= 0 held as a double, an int, a long, at most the
+ * largest value of that type that the state's double carries exactly (a larger one, 1e300 say, is
+ * undefined behaviour when cast). */
+typedef enum { ANY, FINITE, FLAG, COUNT, INT_COUNT, LONG_COUNT, POSITIVE, NONNEGATIVE } kind;
+#define DOUBLE_COUNT_MAX 9007199254740992.0  /* 2^53 */
+#if LONG_MAX > 9007199254740992
+#define LONG_COUNT_MAX DOUBLE_COUNT_MAX
+#else
+#define LONG_COUNT_MAX ((double)LONG_MAX)
+#endif
+
+static double count_max(kind k) {
+    return k == INT_COUNT ? (double)INT_MAX : k == LONG_COUNT ? LONG_COUNT_MAX : DOUBLE_COUNT_MAX;
+}
 
 typedef struct {
     double *state;       /* save: written; load: read */
@@ -607,7 +668,7 @@ static void field(walker *w, double *values, size_t n, kind k, const char *name)
         int good = k == ANY ? !isinf(v)
                  : k == FINITE ? isfinite(v)
                  : k == FLAG ? (v == 0.0 || v == 1.0)
-                 : k == COUNT ? (isfinite(v) && v >= 0 && v == floor(v))
+                 : k == COUNT || k == INT_COUNT || k == LONG_COUNT ? (v >= 0 && v <= count_max(k) && v == floor(v))
                  : k == NONNEGATIVE ? (isfinite(v) && v >= 0)
                  : (isfinite(v) && v > 0);
         if (!good) {
@@ -675,7 +736,7 @@ static void walk(usvc_controller *c, walker *w) {
     field(w, m->qp_full.y, (size_t)m->qp_full.m, FINITE, "qp_full y");
     field(w, &rho_full, 1, POSITIVE, "qp_full rho");
     field(w, m->plan, (size_t)m->nu, FINITE, "plan");
-    int_field(w, &m->failures, COUNT, "failures", &scratch[2]);
+    int_field(w, &m->failures, INT_COUNT, "failures", &scratch[2]);
     int_field(w, &t->has_K0, FLAG, "terminal has_K0", &scratch[3]);
     field(w, t->K0, 16, FINITE, "terminal K0");
     field(w, t->K_point, 2, ANY, "terminal K_point");
@@ -683,7 +744,7 @@ static void walk(usvc_controller *c, walker *w) {
     int_field(w, &t->has_P0, FLAG, "terminal has_P0", &scratch[4]);
     field(w, t->P0, 64, FINITE, "terminal P0");
     field(w, t->checked_key, 3, ANY, "terminal checked_key");
-    field(w, counts, 3, COUNT, "terminal counts");
+    field(w, counts, 3, LONG_COUNT, "terminal counts");
 }
 
 /* Copy a checked state into c (the walk in load order, assigning). */

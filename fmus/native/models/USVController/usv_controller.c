@@ -95,9 +95,25 @@ static FmuStatus create_controller(FmuInstance *inst, const double chi[6], doubl
     return FMU_OK;
 }
 
+/* The index of the first measured value beyond |value| <= USVC_MEASUREMENT_LIMIT (NaN included), or -1. */
+static int beyond_limit(const double chi[6]) {
+    for (int i = 0; i < 6; i++)
+        if (!(fabs(chi[i]) <= USVC_MEASUREMENT_LIMIT)) return i;
+    return -1;
+}
+
+/* The usvc_variables entry of measured value i (the inputs, in the order of measured_state). */
+static const usvc_variable *measured_variable(int i) {
+    for (int k = 0; k < USVC_N_VARIABLES; k++)
+        if (usvc_variables[k].causality == USVC_INPUT && i-- == 0) return &usvc_variables[k];
+    return NULL;
+}
+
 static FmuStatus exit_initialization(FmuInstance *inst) {
     double chi[6];
     measured_state(inst, chi);
+    for (int i = beyond_limit(chi); i >= 0; i = beyond_limit(chi))
+        chi[i] = 0.0;  /* as fmus/controller_fmu.py: the first doStep refuses such a value */
     return create_controller(inst, chi, inst->time);
 }
 
@@ -139,6 +155,14 @@ static FmuStatus do_step(FmuInstance *inst, double t, double h) {
         return FMU_DISCARD;
     }
     measured_state(inst, chi);
+    int bad = beyond_limit(chi);
+    if (bad >= 0) {  /* fmus/controller_fmu.py's message */
+        const usvc_variable *var = measured_variable(bad);
+        fmu_log(inst, FMU_ERROR, "doStep at t = %.6g s refused: input %s = %g %s is beyond |%s| <= %g, which no vessel "
+                "reaches (and beyond which eq. 1's products overflow); check the connected output", t, var->name,
+                chi[bad], var->unit, var->name, USVC_MEASUREMENT_LIMIT);
+        return FMU_ERROR;
+    }
     if (!d->started) {
         if (!(d->init_t == t && memcmp(d->init_chi, chi, sizeof chi) == 0)) {
             if (usvc_reset(d->controller, chi, t, d->message, sizeof d->message) != 0) {
@@ -181,6 +205,15 @@ static FmuStatus load(FmuInstance *inst, FmuReader *r) {
     uint32_t tag = fmu_read_u32(r), has_controller = fmu_read_u32(r);
     if (r->failed || tag != STATE_TAG || has_controller > 1) {
         fmu_log(inst, FMU_ERROR, "the controller's part of the FMU state is corrupt");
+        return FMU_ERROR;
+    }
+    /* a controller exists from the end of initialisation on, and only then: a state whose phase
+     * says otherwise is forged or damaged beyond its CRC (a doStep would use a missing controller) */
+    bool initialised = fmu_is_initialized(inst);
+    if (has_controller != (initialised ? 1u : 0u)) {
+        fmu_log(inst, FMU_ERROR, "the FMU state is inconsistent: its phase is %s initialisation, but its controller's "
+                "part %s a controller; restore a state saved by this FMU", initialised ? "after" : "before",
+                has_controller ? "holds" : "lacks");
         return FMU_ERROR;
     }
     if (!has_controller) {  /* saved before initialisation */
