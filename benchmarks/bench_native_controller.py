@@ -13,6 +13,8 @@
 - A sweep (sweep_robustness.toml's axes, a subset of its cases, shortened) on one worker with
   the native pair against the Python pair: cases per minute.
 - case2_hil.toml paced at 10x real time with the native controller: deadline misses.
+- A waypoint file of 1e5, 3e5 and 1e6 rows: the native controller's set-up (read and spline fit)
+  against the Python library's.
 - Every variant of every shipped scenario (case1_line, case2_sine, case2_hil), whole runs, with
   the native controller and with the Python one: the largest relative difference of their
   metrics (three significant figures: < 5e-4).
@@ -20,6 +22,7 @@ The targets are issue 14's aims; this machine is shared, so the tails (p99, max)
 """
 from __future__ import annotations
 
+import math
 import os
 import subprocess
 import tempfile
@@ -224,6 +227,28 @@ def run() -> list[Figure]:
                               float(paced.timing["deadline_misses"]), "steps", "", None, "0 (issue 14)",
                               f"of {paced.timing['points']} points; variant proposed_delay_compensated"))
         figures += _scenario_metrics(native["USVController"])
+        figures += _waypoint_setup(Path(tmp))
+    return figures
+
+
+def _waypoint_setup(tmp: Path) -> list[Figure]:
+    """A waypoint file of n rows (10 Hz) read and its spline fitted: the native controller's set-up
+    against the Python library's (waypoints_from_csv, scipy's make_interp_spline), for n = 1e5, 3e5, 1e6."""
+    from fmus import native_controller as nc
+    core = nc.Core(nc.ensure_shared_library(BUILD / "native-core"))
+    figures = []
+    for n in (10 ** 5, 3 * 10 ** 5, 10 ** 6):
+        path = tmp / f"route_{n}.csv"
+        path.write_text("t,x,y\n" + "".join(f"{i // 10}.{i % 10},{0.05 * i!r},{3.0 * math.sin(1e-4 * i)!r}\n"
+                                            for i in range(n)))
+        start = time.perf_counter()
+        core.controller({"trajectory_kind": "waypoints", "trajectory_file": str(path)}, (0.0,) * 6).close()
+        native = time.perf_counter() - start
+        start = time.perf_counter()
+        trajectory.waypoints_from_csv(path)
+        python = time.perf_counter() - start
+        figures.append(Figure(f"native controller set-up, {n} waypoint rows", native, "s", "Python library",
+                              python, "linear in the rows", "CSV read and quintic spline fitted"))
     return figures
 
 

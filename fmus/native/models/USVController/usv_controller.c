@@ -104,8 +104,8 @@ static int beyond_limit(const double chi[6]) {
 
 /* The usvc_variables entry of measured value i (the inputs, in the order of measured_state). */
 static const usvc_variable *measured_variable(int i) {
-    for (int k = 0; k < USVC_N_VARIABLES; k++)
-        if (usvc_variables[k].causality == USVC_INPUT && i-- == 0) return &usvc_variables[k];
+    for (int k = 0, inputs = 0; k < USVC_N_VARIABLES; k++)
+        if (usvc_variables[k].causality == USVC_INPUT && inputs++ == i) return &usvc_variables[k];
     return NULL;
 }
 
