@@ -79,24 +79,40 @@ def test_no_fmi_call_and_no_mutated_state_crashes_an_fmu(fmus, fuzz_host, name, 
 
 # -- the sanitizers ------------------------------------------------------------------------------
 def sanitized_binary(fmu: Path, name: str, out: Path) -> Path:
-    """The FMU's sources/ compiled with the sanitizers into out/<name>.so (warnings are the normal build's)."""
+    """The FMU's sources/ compiled with the sanitizers into out/<name>.so, a file at a time in parallel
+    (warnings are the normal build's business)."""
     sources = Path(extract(str(fmu))) / "sources"
+    flags = ["-std=c99", *SANITIZE, "-ffp-contract=off", "-fPIC", "-w", "-I", str(sources)]
+
+    def compile_one(source: Path) -> str:
+        subprocess.run(["cc", *flags, "-c", str(source), "-o", str(out / f"{source.stem}.o")], check=True)
+        return str(out / f"{source.stem}.o")
+
+    with ThreadPoolExecutor(max_workers=os.cpu_count() or 2) as pool:
+        objects = list(pool.map(compile_one, sorted(sources.glob("*.c"))))
     binary = out / f"{name}.so"
-    subprocess.run(["cc", "-std=c99", *SANITIZE, "-ffp-contract=off", "-fPIC", "-shared", "-w", "-I", str(sources),
-                    *sorted(map(str, sources.glob("*.c"))), "-o", str(binary), "-lm"], check=True)
+    subprocess.run(["cc", *SANITIZE, "-shared", *objects, "-o", str(binary), "-lm"], check=True)
     return binary
 
 
+class SanitizedBinaries(dict):
+    """{(model, version): the FMU's binary built with the sanitizers}, each built when first asked for
+    (so that a test's set-up builds only what it runs)."""
+
+    def __init__(self, fmus, out: Path):
+        super().__init__()
+        self.fmus, self.out = fmus, out
+
+    def __missing__(self, key: tuple[str, int]) -> Path:
+        directory = self.out / f"{key[0]}_fmi{key[1]}"
+        directory.mkdir()
+        self[key] = sanitized_binary(self.fmus[key][0], key[0], directory)
+        return self[key]
+
+
 @pytest.fixture(scope="module")
-def sanitized(fmus, tmp_path_factory) -> dict[tuple[str, int], Path]:
-    """{(model, version): the FMU's binary built with the sanitizers}."""
-    out = tmp_path_factory.mktemp("sanitized")
-    jobs = {key: out / f"fmi{key[1]}" for key in fmus}
-    for directory in jobs.values():
-        directory.mkdir(exist_ok=True)
-    with ThreadPoolExecutor(max_workers=os.cpu_count() or 2) as pool:
-        built = pool.map(lambda key: sanitized_binary(fmus[key][0], key[0], jobs[key]), jobs)
-        return dict(zip(jobs, built))
+def sanitized(fmus, tmp_path_factory) -> SanitizedBinaries:
+    return SanitizedBinaries(fmus, tmp_path_factory.mktemp("sanitized"))
 
 
 @pytest.fixture(scope="module")

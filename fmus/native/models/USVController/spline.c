@@ -246,15 +246,19 @@ static int split(const char *line, const char *end, const char **fields, int cou
     return found == count ? 0 : -1;
 }
 
-/* The whole of the regular file `path` (at most USVC_MAX_WAYPOINT_FILE_BYTES) in *text (malloc'd,
+static void cannot_read(const char *path, char *message, size_t size) {
+    snprintf(message, size, "trajectory_file = '%s' cannot be read (%s); give an existing CSV of t,x,y rows", path,
+             strerror(errno));
+}
+
+/* The text of the regular file `path` (at most USVC_MAX_WAYPOINT_FILE_BYTES; malloc'd,
  * NUL-terminated after *length bytes), or NULL with a message. A FIFO, a device or a folder is
  * refused before it is opened (opening a FIFO blocks, /dev/zero never ends), as
  * fmus/controller_fmu.py refuses what is not a file. */
 static char *read_file(const char *path, size_t *length, char *message, size_t size) {
     struct stat info;
     if (stat(path, &info) != 0) {
-        snprintf(message, size, "trajectory_file = '%s' cannot be read (%s); give an existing CSV of t,x,y rows",
-                 path, strerror(errno));
+        cannot_read(path, message, size);
         return NULL;
     }
     if (!S_ISREG(info.st_mode)) {
@@ -269,8 +273,7 @@ static char *read_file(const char *path, size_t *length, char *message, size_t s
     }
     FILE *file = fopen(path, "rb");
     if (!file) {
-        snprintf(message, size, "trajectory_file = '%s' cannot be read (%s); give an existing CSV of t,x,y rows",
-                 path, strerror(errno));
+        cannot_read(path, message, size);
         return NULL;
     }
     size_t expected = (size_t)info.st_size;
