@@ -423,9 +423,9 @@ def _spline_evaluator(core, path):
 
 
 @pytest.mark.parametrize("text, message", [
-    ("a,b,c\n1,2,3\n", "header is 'a,b,c', expected exactly t,x,y"),
+    ("a,b,c\n1,2,3\n", "bad.csv: the first line is not the header: expected exactly t,x,y$"),  # not echoed
     ("t,x,y\n", "no waypoint rows after the header"),
-    ("t,x,y\n0,0,0\n1,1\n", "data row 1 .* does not hold three numbers"),
+    ("t,x,y\n0,0,0\n1,1\n", "bad.csv: data row 1 does not hold three numbers t,x,y$"),
     ("t,x,y\n" + "".join(f"{i},{i},0\n" for i in range(5)), "5 rows given, a quintic spline needs at least 6"),
     ("t,x,y\n" + "".join(f"{i % 4},{i},0\n" for i in range(8)), "row 4: t = 0 is not after row 3"),
     ("t,x,y\n" + "".join(f"{i},{'nan' if i == 2 else i},0\n" for i in range(8)), "row 2: .* is not finite"),
@@ -449,7 +449,7 @@ ROWS = "t,x,y\n" + "".join(f"{i},{i},0\n" for i in range(8))
 def test_a_field_pythons_float_refuses_is_refused_by_both_controllers(core, tmp_path, text, row):
     path = tmp_path / "bad.csv"
     path.write_text(text)
-    message = f"data row {row} .* does not hold three numbers t,x,y"
+    message = f"data row {row} does not hold three numbers t,x,y"
     with pytest.raises(nc.CoreError, match=message):
         core.controller({**SINE, "trajectory_kind": "waypoints", "trajectory_file": str(path)}, CHI0)
     with pytest.raises(ValueError, match=message):

@@ -322,8 +322,8 @@ int usvc_spline_from_csv(usvc_spline *s, const char *path, char *message, size_t
                     good = (size_t)(e - b) == 1 && *b == names[c][0];
                 }
                 if (!good) {
-                    snprintf(message, size, "%s: header is '%.*s', expected exactly t,x,y", path,
-                             (int)(stop - line > 80 ? 80 : stop - line), line);
+                    /* the line is not echoed: the file may be any file (controller/trajectory.py) */
+                    snprintf(message, size, "%s: the first line is not the header: expected exactly t,x,y", path);
                     status = -1;
                 }
                 header = 1;
@@ -332,8 +332,7 @@ int usvc_spline_from_csv(usvc_spline *s, const char *path, char *message, size_t
                 for (int c = 0; good && c < 3; c++)
                     good = parse_number(fields[c], fields[c + 1] - 1, &values[3 * rows + c]) == 0;
                 if (!good) {
-                    snprintf(message, size, "%s: data row %d ('%.*s') does not hold three numbers t,x,y", path,
-                             rows, (int)(stop - line > 80 ? 80 : stop - line), line);
+                    snprintf(message, size, "%s: data row %d does not hold three numbers t,x,y", path, rows);
                     status = -1;
                 }
                 rows++;
@@ -343,7 +342,7 @@ int usvc_spline_from_csv(usvc_spline *s, const char *path, char *message, size_t
     }
     free(text);
     if (status == 0 && !header) {
-        snprintf(message, size, "%s: header is empty, expected exactly t,x,y", path);
+        snprintf(message, size, "%s: the first line is not the header: expected exactly t,x,y", path);
         status = -1;
     }
     if (status == 0 && rows == 0) {
