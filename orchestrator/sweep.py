@@ -27,7 +27,7 @@ from orchestrator.report.sweep_plots import write_summary
 from orchestrator.runner import RUN_METRICS
 from orchestrator.spec.checks import nearest_names
 from orchestrator.spec.scenario import load_scenario
-from orchestrator.spec.sweep import Case, Sweep, SweepError, expand
+from orchestrator.spec.sweep import Case, Sweep, SweepError, check_no_worker_timeout, expand
 from orchestrator.sweep_exec import (TABLE, CaseFn, check_manifest, dask_client, execute, run_cosim_case,
                                      table_rows, write_table)
 
@@ -115,15 +115,20 @@ def check_summary(sweep: Sweep) -> None:
 
 def run_sweep(sweep: Sweep, out_dir: str | Path, *, workers: int | None = None, scheduler: str | None = None,
               progress: bool | None = None, retry_failed: bool = False, case_fn: CaseFn | None = None,
-              nominal=None) -> SweepResult:
+              nominal=None, no_worker_timeout: float | None = None) -> SweepResult:
     """Run a sweep into out_dir (created if needed), resuming what is already there.
 
     workers: size of the local cluster (default: one a core); scheduler: address of an
     existing Dask scheduler instead. case_fn: what runs a case (default: the
     co-simulation through the FMUs, checked against the scenario first); with another
     case_fn, `nominal(parameter, variant) -> float` is needed for factor axes.
+    no_worker_timeout: seconds the cluster may be without a worker, its local workers take to
+    start (default: the sweep file's, else 60 s): a cluster without a worker for that long
+    ends the sweep, the cases not ended recorded as failed ("no Dask worker for 60 s: ...").
     """
     out_dir = Path(out_dir)
+    bound = (sweep.no_worker_timeout if no_worker_timeout is None
+             else check_no_worker_timeout(no_worker_timeout, "--no-worker-timeout"))
     if case_fn is None:
         if sweep.variant is None:  # name the variant the scenario runs by default
             sweep = dataclasses.replace(sweep, variant=load_scenario(sweep.scenario).default_variant)
@@ -138,8 +143,8 @@ def run_sweep(sweep: Sweep, out_dir: str | Path, *, workers: int | None = None, 
     check_manifest(out_dir, sweep)
     _say(progress, f"sweep: {len(cases)} cases into {out_dir}; " + (f"connecting to {scheduler}" if scheduler else
          f"starting {workers or os.cpu_count() or 1} local Dask workers"))
-    with dask_client(workers, scheduler) as client:
-        records, ran, interrupted = execute(cases, sweep.scenario, out_dir, client, case_fn, retry_failed, progress)
+    with dask_client(workers, scheduler, bound) as client:
+        records, ran, interrupted = execute(cases, sweep.scenario, out_dir, client, case_fn, retry_failed, progress, bound)
     remove_stale_extractions()  # of the local workers that were killed (or stopped without their atexit)
     columns, rows = table_rows(sweep, cases, records)
     table = out_dir / TABLE

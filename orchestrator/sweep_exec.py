@@ -3,6 +3,9 @@
 Each finished case is appended at once to `DIR/cases.jsonl` (one JSON record a line),
 so an interrupted sweep loses nothing; resume skips every case whose key is there.
 `DIR/results.csv` is the table of the current sweep's cases, one row a case.
+No wait is unbounded: a local cluster's workers start within the sweep's
+`no_worker_timeout` (orchestrator/spec/sweep.py), a scheduler answers within distributed's
+connect timeout, and a cluster without a worker for `no_worker_timeout` ends the sweep.
 """
 from __future__ import annotations
 
@@ -14,19 +17,21 @@ import signal
 import threading
 import time
 import warnings
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
 import dask
-from distributed import Client, LocalCluster, WorkerPlugin, as_completed
+from distributed import Client, Future, LocalCluster, WorkerPlugin, as_completed
 from tqdm import tqdm
 
-from orchestrator.spec.sweep import Case, Sweep, SweepError
+from orchestrator.spec.sweep import NO_WORKER_TIMEOUT, Case, Sweep, SweepError
 
 RECORDS = "cases.jsonl"
 TABLE = "results.csv"
 MANIFEST = "sweep.json"
+POLL_INTERVAL = 0.1  # s between two looks for ended cases (what distributed's as_completed waits between its own)
+CHECK_INTERVAL = 1.0  # s between two questions to the scheduler about its workers (at most; less for a short bound)
 
 #: A case function runs one case: (scenario path, variant, overrides) -> a dict with
 #: "status" ("ok" or "failed"), "error" (str) and "metrics" (dict[str, float]).
@@ -55,50 +60,74 @@ def call_case(case_fn: CaseFn, scenario: str, variant: str | None, overrides: di
     try:
         out = dict(case_fn(scenario, variant, overrides))
     except Exception as exc:  # the sweep goes on; the error is recorded with the case
-        out = {"status": "failed", "error": f"{type(exc).__name__}: {exc}", "metrics": {}}
+        out = failure(f"{type(exc).__name__}: {exc}")
     out["case_wall_time"] = time.perf_counter() - start
     out["worker_pid"] = os.getpid()
     return out
 
 
-def local_cluster(workers: int | None = None) -> LocalCluster:
+def failure(error: str) -> dict:
+    """The output of a case that failed with `error`."""
+    return {"status": "failed", "error": error, "metrics": {}}
+
+
+def local_cluster(workers: int | None = None, start_timeout: float = NO_WORKER_TIMEOUT) -> LocalCluster:
     """A LocalCluster of `workers` worker processes (default: one a core), one thread each.
 
     The scheduler hands a worker one case at a time. A case whose worker dies (a crash
     inside an FMU) is run once more on a fresh worker, as a bystander of a crash can be
     caught in it too; if that worker dies as well, the case is recorded as failed
-    (KilledWorker). The nanny starts a new worker process after each death.
+    (KilledWorker). The nanny starts a new worker process after each death. Every worker
+    process, the first ones and the restarted ones, must start within start_timeout
+    seconds (SweepError for the first ones) and starts with IgnoreInterrupts and
+    QuietHeartbeatLoss installed, before it takes a case.
     """
     n = workers if workers is not None else (os.cpu_count() or 1)
     if n < 1:
         raise SweepError(f"--workers {n}: give at least one worker")
     with dask.config.set({"distributed.scheduler.allowed-failures": 1,
                           "distributed.scheduler.worker-saturation": 1.0}):
-        # dashboard off; the scheduler's HTTP server (health, metrics) on a free local port
-        return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                            scheduler_kwargs={"dashboard_address": "127.0.0.1:0"}, silence_logs=logging.ERROR)
+        try:  # dashboard off; the scheduler's HTTP server (health, metrics) on a free local port
+            return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+                                scheduler_kwargs={"dashboard_address": "127.0.0.1:0"}, silence_logs=logging.ERROR,
+                                death_timeout=start_timeout, plugins=(IgnoreInterrupts(), QuietHeartbeatLoss()))
+        except TimeoutError as exc:  # a nanny's start (its worker process up and registered) took longer
+            raise SweepError(f"the local Dask cluster did not start its {n} workers within {start_timeout:g} s ({exc}): "
+                             "the machine is overloaded or a worker cannot start; give fewer --workers or a longer "
+                             "--no-worker-timeout") from exc
 
 
 @contextmanager
-def dask_client(workers: int | None = None, scheduler: str | None = None) -> Iterator[Client]:
-    """A Dask client: on the scheduler at `scheduler`, else on a `local_cluster(workers)`."""
+def dask_client(workers: int | None = None, scheduler: str | None = None,
+                start_timeout: float = NO_WORKER_TIMEOUT) -> Iterator[Client]:
+    """A Dask client: on the scheduler at `scheduler`, else on a `local_cluster(workers, start_timeout)`."""
     if scheduler is not None:
         if workers is not None:
             raise SweepError("--workers sets the size of a local cluster; with --scheduler the cluster has its "
                              "own workers: give one of them")
-        with Client(scheduler) as client:
+        with connect(scheduler) as client:
             yield client
         return
-    with local_cluster(workers) as cluster, Client(cluster) as client:  # on exit the client closes first
-        client.register_plugin(IgnoreInterrupts())
-        client.register_plugin(QuietHeartbeatLoss())
+    with local_cluster(workers, start_timeout) as cluster, Client(cluster) as client:  # on exit the client closes first
         yield client
+
+
+def connect(scheduler: str) -> Client:
+    """A client of the scheduler at `scheduler`; SweepError if the address is not one or no
+    scheduler answers there within distributed's connect timeout (distributed.comm.timeouts.connect,
+    30 s by default)."""
+    try:
+        return Client(scheduler)
+    except (OSError, ValueError) as exc:  # OSError: "Timed out trying to connect"; ValueError: not an address
+        raise SweepError(f"--scheduler {scheduler}: {exc}: give the address of a running Dask scheduler, e.g. "
+                         "tcp://host:8786 (started with `dask scheduler`), or leave --scheduler out to run on a local "
+                         "cluster") from exc
 
 
 class IgnoreInterrupts(WorkerPlugin):
     """Makes the workers of the local cluster ignore SIGINT: a terminal's Ctrl-C reaches the
     whole process group, and only the sweep's master decides what it stops (the cases in
-    progress are dropped, not recorded as failed). Applied to every worker that joins."""
+    progress are dropped, not recorded as failed). Given to every worker at its start."""
 
     def setup(self, worker) -> None:
         if threading.current_thread() is threading.main_thread():  # the worker's event loop runs there
@@ -121,6 +150,43 @@ class QuietHeartbeatLoss(WorkerPlugin):
 
     def setup(self, worker) -> None:
         logging.getLogger("distributed.worker").addFilter(_not_a_heartbeat_loss)
+
+
+class WorkerWatch:
+    """Whether the client's cluster has been without a worker for longer than `bound` seconds.
+
+    Asks the scheduler how many workers it has at most every CHECK_INTERVAL s (a fifth of a
+    shorter bound) and waits as long for the answer: a scheduler that is gone or does not
+    answer counts as one without workers. The bound counts from the watch's creation.
+    """
+
+    def __init__(self, client: Client, bound: float):
+        self.client = client
+        self.bound = bound
+        self.interval = min(CHECK_INTERVAL, bound / 5)
+        self.last_seen = self.next_check = time.monotonic()
+
+    def expired(self) -> bool:
+        """True once the cluster has had no worker for longer than the bound."""
+        if time.monotonic() >= self.next_check:
+            if self._workers() > 0:
+                self.last_seen = time.monotonic()
+            self.next_check = time.monotonic() + self.interval
+        return time.monotonic() - self.last_seen > self.bound
+
+    def _workers(self) -> int:
+        try:
+            identity = self.client.sync(self.client.scheduler.identity, n_workers=0, callback_timeout=self.interval)
+        except OSError:  # the scheduler is gone (CommClosedError) or did not answer in time (TimeoutError)
+            return 0
+        return identity["n_workers"]
+
+    @property
+    def reason(self) -> str:
+        """The error recorded with the cases the sweep gave up on."""
+        return (f"no Dask worker for {self.bound:g} s: the cluster lost its workers (or its scheduler stopped answering) "
+                "before this case ended; give the cluster workers again (a local cluster: run the same command) with "
+                "--retry-failed to run the case; --no-worker-timeout (no_worker_timeout in the sweep file) sets the wait")
 
 
 class RecordStore:
@@ -172,13 +238,15 @@ def check_manifest(out_dir: Path, sweep: Sweep) -> None:
 
 
 def execute(cases: list[Case], scenario: Path, out_dir: Path, client: Client, case_fn: CaseFn = run_cosim_case,
-            retry_failed: bool = False, progress: bool | None = None) -> tuple[dict[str, dict], int, bool]:
+            retry_failed: bool = False, progress: bool | None = None,
+            no_worker_timeout: float = NO_WORKER_TIMEOUT) -> tuple[dict[str, dict], int, bool]:
     """Run the cases not yet recorded in out_dir on the client's workers.
 
     Returns (records by key, number of cases run now, whether Ctrl-C stopped it: then the
     cases in progress are cancelled and not recorded). retry_failed: run recorded failed
     cases again. progress: a bar of cases done, failed and the rate; None shows it only
-    on a terminal.
+    on a terminal. no_worker_timeout: once the cluster has had no worker for that many
+    seconds, the cases not ended are recorded as failed with that reason and it returns.
     """
     store = RecordStore(out_dir)
     records = store.load()
@@ -188,12 +256,8 @@ def execute(cases: list[Case], scenario: Path, out_dir: Path, client: Client, ca
     bar = tqdm(total=len(cases), initial=len(cases) - len(todo), unit="case", desc="sweep",
                disable=None if progress is None else not progress)
     try:
-        for future in as_completed(futures):
+        for future, out in ended_cases(futures, WorkerWatch(client, no_worker_timeout)):
             case = futures[future]
-            try:
-                out = future.result()
-            except Exception as exc:  # the worker died (KilledWorker) or the task was lost
-                out = {"status": "failed", "error": f"{type(exc).__name__}: {exc}", "metrics": {}}
             record = case_record(case, out)
             store.append(record)
             records[case.key] = record
@@ -208,6 +272,41 @@ def execute(cases: list[Case], scenario: Path, out_dir: Path, client: Client, ca
         bar.close()
         client.cancel(list(futures))
     return records, ran, interrupted
+
+
+def ended_cases(futures: Iterable[Future], watch: WorkerWatch) -> Iterator[tuple[Future, dict]]:
+    """(future, case output) of each case as it ends, its result already gathered; once the
+    watch has expired, every case not ended yet, as failed with the watch's reason.
+
+    Nothing here waits without a bound: a result lost with its worker after the case ended
+    is computed again, and waited for, only while the cluster has a worker.
+    """
+    completed = as_completed(futures, with_results=True, raise_errors=False)
+    left = set(futures)
+    while left:
+        batch = completed.next_batch(block=False)
+        for future, result in batch:
+            left.discard(future)
+            yield future, case_output(future, result)
+        if not batch:
+            if watch.expired():
+                for future in list(left):
+                    yield future, failure(watch.reason)
+                return
+            time.sleep(POLL_INTERVAL)
+
+
+def case_output(future: Future, result) -> dict:
+    """What an ended future of `call_case` gives: its output, or, for a task that failed on the
+    cluster (KilledWorker: its workers died; cancelled), a failed case with that error.
+
+    result: as distributed's as_completed(with_results=True, raise_errors=False) gives it: the
+    value, an erred task's (type, exception, traceback), or the CancelledError.
+    """
+    if future.status == "finished":
+        return result
+    exc = result[1] if isinstance(result, tuple) else result
+    return failure(f"{type(exc).__name__}: {exc}")
 
 
 def case_record(case: Case, out: dict) -> dict:

@@ -56,6 +56,15 @@ def test_sweep_summary_metric_and_axis_names_are_checked(tmp_path, capsys, text,
     assert not (tmp_path / "out").exists()
 
 
+@pytest.mark.parametrize("value", ["0", "-5", "inf"])
+def test_no_worker_timeout_option_is_checked_before_any_case_runs(tmp_path, capsys, value):
+    path = tmp_path / "sweep.toml"
+    path.write_text(SHORT + '[[axis]]\nparameter = "plant.y0"\nvalues = [0.0]\n')
+    one_line_error(capsys, ["sweep", str(path), "--no-worker-timeout", value, "--out", str(tmp_path / "out")],
+                   f"--no-worker-timeout = {float(value)!r}: give the seconds a sweep waits for a Dask worker")
+    assert not (tmp_path / "out").exists()
+
+
 def test_a_failed_case_carries_no_metric_values(tmp_path):
     path = tmp_path / "sweep.toml"
     path.write_text(SHORT + '[[axis]]\nparameter = "plant.y0"\nvalues = [0.0, 1.0]\n')

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import cloudpickle
 import pytest
-from distributed import Client
+from distributed import Client, LocalCluster
 from fmpy import read_model_description
 
 from orchestrator.cli import main as cli_main
@@ -90,6 +90,22 @@ values = [1.0, -1.0, 0.9]
     for factor in (1.0, 0.9):
         assert rows[factor]["status"] == "ok" and rows[factor]["error"] == ""
         assert float(rows[factor]["rms_position_error"]) >= 0.0
+
+
+def test_a_sweep_on_a_cluster_without_workers_ends_with_its_cases_failed(tmp_path, capsys):
+    path = write_sweep(tmp_path, '[[axis]]\nparameter = "plant.y0"\nvalues = [0.0, 1.0]\n')
+    path.write_text("no_worker_timeout = 600.0\n" + path.read_text())  # the option overrides it
+    with LocalCluster(n_workers=0, dashboard_address=None) as cluster:
+        rc = cli_main(["sweep", str(path), "--scheduler", cluster.scheduler_address, "--no-worker-timeout", "1",
+                       "--out", str(tmp_path / "out")])
+    assert rc == 0  # as for any sweep with failed cases
+    assert "2 cases: 2 run, 0 resumed, 2 failed" in capsys.readouterr().out
+    with (tmp_path / "out" / "results.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert [float(r["plant.y0"]) for r in rows] == [0.0, 1.0]
+    for row in rows:
+        assert row["status"] == "failed" and row["error"].startswith("no Dask worker for 1 s: the cluster lost its workers")
+    assert (tmp_path / "out" / "summary.png").stat().st_size > 0
 
 
 def worker_state() -> tuple[int, bool, str]:

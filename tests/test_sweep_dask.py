@@ -1,16 +1,22 @@
 """Sweep execution on a local Dask cluster with a small real case function (no FMUs):
-result table, resume, failure capture (an exception, a worker that dies), summary plot."""
+result table, resume, failure capture (an exception, a worker that dies, a cluster left
+without workers), summary plot."""
 from __future__ import annotations
 
 import csv
 import dataclasses
 import functools
 import os
+import signal
+import socket
 import sys
+import threading
+import time
 import uuid
 from pathlib import Path
 
 import cloudpickle
+import dask
 import numpy as np
 import pytest
 
@@ -132,6 +138,85 @@ def test_failed_cases_are_recorded_and_the_others_finish(tmp_path, scheduler):
     retried = run_sweep(sweep, tmp_path / "out", scheduler=scheduler, case_fn=case_fn, retry_failed=True)
     assert retried.ran == 3 and retried.failed == 3
     assert [r["key"] for r in retried.rows] == [r["key"] for r in result.rows]
+
+
+def held_case(log_dir, scenario, variant, overrides):
+    """toy_case, but amplitude 5 holds its worker until the test kills it (at most 60 s, so that
+    a test that fails to kill it fails rather than waits)."""
+    if overrides["plant.dist_v_amp"] == 5.0:
+        time.sleep(60.0)
+    return toy_case(log_dir, scenario, variant, overrides)
+
+
+def kill_every_worker_once_recorded(cluster, records: Path, count: int) -> threading.Thread:
+    """A started thread that waits (at most 120 s) until `count` cases are recorded, then kills
+    every worker process of the cluster, each nanny told first to start no new one (the nanny
+    of a loaded machine that did not bring a killed worker back)."""
+    def kill_all() -> None:  # on the cluster's event loop, where the nannies run
+        for nanny in cluster.workers.values():
+            nanny.close_gracefully(reason="test: all workers killed")
+            os.kill(nanny.pid, signal.SIGKILL)
+
+    def wait_then_kill() -> None:
+        deadline = time.monotonic() + 120.0
+        while _lines(records) < count and time.monotonic() < deadline:
+            time.sleep(0.05)
+        cluster.loop.add_callback(kill_all)
+
+    thread = threading.Thread(target=wait_then_kill, daemon=True)
+    thread.start()
+    return thread
+
+
+def _lines(path: Path) -> int:
+    return path.read_text().count("\n") if path.exists() else 0
+
+
+def test_a_cluster_that_loses_every_worker_ends_the_sweep_with_the_rest_failed(tmp_path):
+    sweep, _, log = make_sweep(tmp_path, "0.0, 1.0, 5.0")
+    out = tmp_path / "out"
+    with local_cluster(2) as cluster:
+        killer = kill_every_worker_once_recorded(cluster, out / RECORDS, 4)
+        result = run_sweep(sweep, out, scheduler=cluster.scheduler_address, case_fn=functools.partial(held_case, str(log)),
+                           no_worker_timeout=2.0)
+        killer.join()
+        assert not cluster.scheduler.workers  # the sweep ended without a worker
+    rows = {(r["variant"], r["plant.dist_v_amp"]): r for r in read_csv(result.table)}
+    assert len(rows) == 6 and result.ran == 6 and result.failed == 2
+    for variant in "ab":
+        for ok in ("0.0", "1.0"):  # the cases finished before the workers died are kept
+            assert rows[variant, ok]["status"] == "ok" and rows[variant, ok]["rms_position_error"] != ""
+        held = rows[variant, "5.0"]
+        assert held["status"] == "failed" and held["rms_position_error"] == ""
+        assert held["error"].startswith("no Dask worker for 2 s: ") and "--retry-failed" in held["error"]
+    assert result.plot.stat().st_size > 10_000
+    assert len((out / RECORDS).read_text().splitlines()) == 6
+
+
+def test_a_local_cluster_whose_workers_do_not_start_in_time_is_an_error():
+    with pytest.raises(SweepError, match=r"the local Dask cluster did not start its 1 workers within 0.001 s \(.*\): "
+                                         r"the machine is overloaded .* or a longer --no-worker-timeout"):
+        local_cluster(1, start_timeout=0.001)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.parametrize("address, problem", [
+    ("tcp://127.0.0.1:{port}", "Timed out trying to connect to tcp://127.0.0.1:{port} after 0.5 s"),
+    ("localhost", "missing port number in address 'localhost'"),
+], ids=["nobody-there", "not-an-address"])
+def test_a_scheduler_that_cannot_be_reached_is_an_error(tmp_path, address, problem):
+    sweep, case_fn, log = make_sweep(tmp_path, "0.0")
+    port = _free_port()
+    address, problem = address.format(port=port), problem.format(port=port)
+    with dask.config.set({"distributed.comm.timeouts.connect": "0.5s"}), pytest.raises(SweepError) as info:
+        run_sweep(sweep, tmp_path / "out", scheduler=address, case_fn=case_fn)
+    assert str(info.value).startswith(f"--scheduler {address}: {problem}: give the address of a running Dask scheduler")
+    assert not list(log.iterdir())
 
 
 def _worker_pids(address: str) -> list[int]:

@@ -7,7 +7,7 @@ import pytest
 
 from orchestrator.sweep_exec import MANIFEST, check_manifest
 from orchestrator.report.sweep_plots import metric_unit
-from orchestrator.spec.sweep import SweepError, case_key, expand, load_sweep
+from orchestrator.spec.sweep import NO_WORKER_TIMEOUT, SweepError, case_key, expand, load_sweep
 
 BASE = 'scenario = "scenario.toml"\n'
 GRID = BASE + """
@@ -104,6 +104,19 @@ def test_bad_sweep_files_name_the_problem(tmp_path, text, message):
     with pytest.raises(SweepError) as info:
         load_sweep(write(tmp_path, text))
     assert message in str(info.value)
+
+
+def test_no_worker_timeout_is_60_s_unless_the_sweep_file_sets_it(tmp_path):
+    assert load_sweep(write(tmp_path, GRID)).no_worker_timeout == NO_WORKER_TIMEOUT == 60.0
+    assert load_sweep(write(tmp_path, "no_worker_timeout = 5\n" + GRID)).no_worker_timeout == 5.0
+
+
+@pytest.mark.parametrize("value", ["0", "-1.0", "inf", "nan", "'60'", "true"])
+def test_no_worker_timeout_must_be_a_finite_number_of_seconds(tmp_path, value):
+    with pytest.raises(SweepError) as info:
+        load_sweep(write(tmp_path, f"no_worker_timeout = {value}\n" + GRID))
+    assert "sweep.toml: no_worker_timeout = " in str(info.value)
+    assert "give the seconds a sweep waits for a Dask worker, a finite number > 0 (default 60)" in str(info.value)
 
 
 def test_repeated_values_are_rejected_at_expansion(tmp_path):

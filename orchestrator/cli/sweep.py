@@ -5,7 +5,7 @@ import argparse
 from pathlib import Path
 
 from orchestrator.errors import ScenarioError
-from orchestrator.spec.sweep import SweepError, load_sweep
+from orchestrator.spec.sweep import NO_WORKER_TIMEOUT, SweepError, load_sweep
 from orchestrator.sweep import run_sweep
 
 DESCRIPTION = """Monte Carlo and parameter sweeps on Dask: one co-simulation a case, in a worker process.
@@ -17,7 +17,9 @@ The output folder holds `cases.jsonl` (every finished case, appended as it ends)
 `results.csv` (one row a case: its parameters, status, error and metrics) and
 `summary.png`. Running the same command again resumes: cases already recorded are not run
 again. With `--scheduler`, the workers must see the sweep's scenario and FMU files at the
-same paths (a shared file system). The sweep file format: orchestrator/spec/sweep.py.
+same paths (a shared file system). A cluster without a worker for --no-worker-timeout
+seconds ends the sweep: the cases not ended are recorded as failed (run them with
+--retry-failed). The sweep file format: orchestrator/spec/sweep.py.
 """
 
 
@@ -32,6 +34,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                         help="address of an existing Dask scheduler, e.g. tcp://host:8786 (instead of a local cluster)")
     parser.add_argument("--out", metavar="DIR", type=Path, default=None, help="output folder (default: results/sweeps/<sweep name>)")
     parser.add_argument("--retry-failed", action="store_true", help="run the recorded failed cases again")
+    parser.add_argument("--no-worker-timeout", metavar="SECONDS", type=float, default=None,
+                        help="seconds the Dask cluster may be without a worker (and a local worker takes to start) "
+                             "before the sweep records the cases not ended as failed and ends (default: the sweep "
+                             f"file's no_worker_timeout, else {NO_WORKER_TIMEOUT:g})")
     parser.set_defaults(func=main)
     return parser
 
@@ -41,7 +47,8 @@ def main(args: argparse.Namespace) -> int:
     sweep = load_sweep(args.sweep_file)
     out = args.out or Path("results") / "sweeps" / sweep.path.stem
     try:
-        result = run_sweep(sweep, out, workers=args.workers, scheduler=args.scheduler, retry_failed=args.retry_failed)
+        result = run_sweep(sweep, out, workers=args.workers, scheduler=args.scheduler, retry_failed=args.retry_failed,
+                           no_worker_timeout=args.no_worker_timeout)
     except ScenarioError as exc:
         raise SweepError(f"{sweep.path}: {exc}") from exc
     print(f"{len(result.rows)} cases: {result.ran} run, {result.resumed} resumed, {result.failed} failed")

@@ -6,6 +6,8 @@ A sweep file (TOML) names a base scenario and the axes to vary::
     variant = "proposed"             # optional: the variant of every case
     seed = 7                         # seeds the random axes
     samples = 1                      # random draws per grid point (Monte Carlo)
+    no_worker_timeout = 60.0         # optional (default 60): seconds the Dask cluster may be
+                                     # without a worker before the sweep gives up
 
     [set]                            # overrides applied to every case
     stop_time = 60.0
@@ -46,6 +48,12 @@ random draws. Draw s of every grid point uses the same generator,
 numpy `default_rng([seed, s])`, so that grid points (e.g. methods) are compared on the
 same random conditions (common random numbers). A case is keyed by a hash of its
 variant and overrides: the key is what resume compares.
+
+`no_worker_timeout` (s, default NO_WORKER_TIMEOUT = 60; the option `--no-worker-timeout` of
+`usv-cosim sweep` overrides it) bounds every wait for a Dask worker: each worker of a local
+cluster must start within it, and a cluster with no worker for that long (all of them lost, or
+none ever joined) ends the sweep with the cases not yet ended recorded as failed
+("no Dask worker for 60 s: ..."), the finished ones kept.
 """
 from __future__ import annotations
 
@@ -64,13 +72,14 @@ from orchestrator.errors import UsvCosimError, require_file
 from orchestrator.spec import checks
 
 SIMULATION_KEYS = ("step_size", "start_time", "stop_time", "t_settle")
-TOP_KEYS = {"scenario", "variant", "seed", "samples", "set", "axis", "summary"}
+TOP_KEYS = {"scenario", "variant", "seed", "samples", "no_worker_timeout", "set", "axis", "summary"}
 AXIS_KEYS = {"name", "variant", "parameter", "parameters", "scale", "values", "uniform", "normal"}
 SUMMARY_KEYS = {"group", "amplitude", "metric", "success_below"}
 DEFAULT_METRIC = "rms_position_error"
 DEFAULT_SUCCESS_BELOW = 0.25
 TABLE_COLUMNS = ("case", "key", "variant", "sample", "status", "error", "case_wall_time", "worker_pid")
 MAX_CASES = 100_000  # cases of one sweep (at a few seconds a case on a few workers: days)
+NO_WORKER_TIMEOUT = 60.0  # s a sweep waits for a Dask worker (restarting one takes seconds, on a loaded machine ten)
 
 Value = float | int | str | bool
 
@@ -134,7 +143,8 @@ class Case:
 
 @dataclass(frozen=True)
 class Sweep:
-    """A parsed sweep file. path: the sweep file; scenario: the base scenario file."""
+    """A parsed sweep file. path: the sweep file; scenario: the base scenario file;
+    no_worker_timeout: seconds the cluster may be without a worker (module docstring)."""
 
     path: Path
     scenario: Path
@@ -144,6 +154,7 @@ class Sweep:
     fixed: dict[str, Value]
     axes: list[Axis]
     summary: Summary = field(default_factory=lambda: Summary(None, None))
+    no_worker_timeout: float = NO_WORKER_TIMEOUT
 
     @property
     def parameters(self) -> list[str]:
@@ -182,6 +193,8 @@ def parse_sweep(data: dict, path: Path) -> Sweep:
     samples = _typed(data, "samples", int, where) if "samples" in data else 1
     if samples < 1:
         raise SweepError(f"{where}: samples = {samples}: give a positive number of random draws per grid point")
+    no_worker_timeout = (check_no_worker_timeout(data["no_worker_timeout"], f"{where}: no_worker_timeout")
+                         if "no_worker_timeout" in data else NO_WORKER_TIMEOUT)
     fixed = _typed(data, "set", dict, where) if "set" in data else {}
     for name, value in fixed.items():
         _check_parameter(name, f"{where} [set]")
@@ -199,7 +212,16 @@ def parse_sweep(data: dict, path: Path) -> Sweep:
         raise SweepError(f"{where}: samples = {samples} but no random axis: every draw would repeat the same case; "
                          "add a 'uniform' or 'normal' axis or set samples = 1")
     summary = _parse_summary(data.get("summary", {}), axes, where)
-    return Sweep(path, scenario, variant, seed, samples, fixed, axes, summary)
+    return Sweep(path, scenario, variant, seed, samples, fixed, axes, summary, no_worker_timeout)
+
+
+def check_no_worker_timeout(value: object, where: str) -> float:
+    """`value` as seconds if it is a finite number > 0 (a sweep never waits forever for a worker);
+    SweepError naming `where` otherwise."""
+    if not checks.is_number(value) or not 0 < value < math.inf:
+        raise SweepError(f"{where} = {value!r}: give the seconds a sweep waits for a Dask worker, a finite "
+                         f"number > 0 (default {NO_WORKER_TIMEOUT:g})")
+    return float(value)
 
 
 def _parse_axis(raw: dict, where: str) -> Axis:
