@@ -23,6 +23,7 @@ from pathlib import Path
 
 import dask
 from distributed import Client, Future, LocalCluster, WorkerPlugin, as_completed
+from distributed.comm import get_address_host_port
 from tqdm import tqdm
 
 from orchestrator.spec.sweep import NO_WORKER_TIMEOUT, Case, Sweep, SweepError
@@ -115,8 +116,15 @@ def dask_client(workers: int | None = None, scheduler: str | None = None,
 def connect(scheduler: str) -> Client:
     """A client of the scheduler at `scheduler`; SweepError if the address is not one or no
     scheduler answers there within distributed's connect timeout (distributed.comm.timeouts.connect,
-    30 s by default)."""
+    30 s by default).
+
+    The address is parsed before a Client is made: distributed closes a Client that fails to
+    start only after an OSError, and a Client left half open by a bad address blocks the
+    garbage collection that later meets it (its close waits for a lock of distributed's loop
+    runner, which a starting cluster may hold in the same thread).
+    """
     try:
+        get_address_host_port(scheduler)
         return Client(scheduler)
     except (OSError, ValueError) as exc:  # OSError: "Timed out trying to connect"; ValueError: not an address
         raise SweepError(f"--scheduler {scheduler}: {exc}: give the address of a running Dask scheduler, e.g. "
@@ -156,8 +164,9 @@ class WorkerWatch:
     """Whether the client's cluster has been without a worker for longer than `bound` seconds.
 
     Asks the scheduler how many workers it has at most every CHECK_INTERVAL s (a fifth of a
-    shorter bound) and waits as long for the answer: a scheduler that is gone or does not
-    answer counts as one without workers. The bound counts from the watch's creation.
+    shorter bound) and waits for the answer until the bound would end: a scheduler that is
+    gone, or does not answer by then, counts as one without workers. The bound counts from
+    the watch's creation.
     """
 
     def __init__(self, client: Client, bound: float):
@@ -168,15 +177,16 @@ class WorkerWatch:
 
     def expired(self) -> bool:
         """True once the cluster has had no worker for longer than the bound."""
-        if time.monotonic() >= self.next_check:
-            if self._workers() > 0:
+        now = time.monotonic()
+        if now >= self.next_check:
+            if self._workers(answer_within=max(self.interval, self.last_seen + self.bound - now)) > 0:
                 self.last_seen = time.monotonic()
             self.next_check = time.monotonic() + self.interval
         return time.monotonic() - self.last_seen > self.bound
 
-    def _workers(self) -> int:
+    def _workers(self, answer_within: float) -> int:
         try:
-            identity = self.client.sync(self.client.scheduler.identity, n_workers=0, callback_timeout=self.interval)
+            identity = self.client.sync(self.client.scheduler.identity, n_workers=0, callback_timeout=answer_within)
         except OSError:  # the scheduler is gone (CommClosedError) or did not answer in time (TimeoutError)
             return 0
         return identity["n_workers"]
@@ -185,8 +195,8 @@ class WorkerWatch:
     def reason(self) -> str:
         """The error recorded with the cases the sweep gave up on."""
         return (f"no Dask worker for {self.bound:g} s: the cluster lost its workers (or its scheduler stopped answering) "
-                "before this case ended; give the cluster workers again (a local cluster: run the same command) with "
-                "--retry-failed to run the case; --no-worker-timeout (no_worker_timeout in the sweep file) sets the wait")
+                "before this case ended; run the same command with --retry-failed once the cluster has workers again (a local "
+                "cluster starts new ones) to run it; --no-worker-timeout (no_worker_timeout in the sweep file) sets the wait")
 
 
 class RecordStore:
@@ -287,23 +297,25 @@ def ended_cases(futures: Iterable[Future], watch: WorkerWatch) -> Iterator[tuple
         batch = completed.next_batch(block=False)
         for future, result in batch:
             left.discard(future)
-            yield future, case_output(future, result)
+            yield future, case_output(result)
         if not batch:
             if watch.expired():
-                for future in list(left):
+                for future in [f for f in futures if f in left]:  # in sweep order
                     yield future, failure(watch.reason)
                 return
             time.sleep(POLL_INTERVAL)
 
 
-def case_output(future: Future, result) -> dict:
-    """What an ended future of `call_case` gives: its output, or, for a task that failed on the
-    cluster (KilledWorker: its workers died; cancelled), a failed case with that error.
+def case_output(result) -> dict:
+    """The case output in what distributed's as_completed(with_results=True, raise_errors=False)
+    gives for a future of `call_case`: its value (a dict); for a task that failed on the cluster
+    (KilledWorker: its workers died) the task's (type, exception, traceback), or the
+    CancelledError of a cancelled one, as a failed case with that error.
 
-    result: as distributed's as_completed(with_results=True, raise_errors=False) gives it: the
-    value, an erred task's (type, exception, traceback), or the CancelledError.
+    Read from the result, not from the future's status: a result gathered just before its
+    worker died belongs to a future whose status is "lost" again by the time it is read.
     """
-    if future.status == "finished":
+    if isinstance(result, dict):
         return result
     exc = result[1] if isinstance(result, tuple) else result
     return failure(f"{type(exc).__name__}: {exc}")

@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import functools
+import gc
 import os
 import signal
 import socket
@@ -13,15 +14,17 @@ import sys
 import threading
 import time
 import uuid
+from concurrent.futures import CancelledError
 from pathlib import Path
 
 import cloudpickle
 import dask
 import numpy as np
 import pytest
+from distributed import Client
 
 from orchestrator.sweep import run_sweep
-from orchestrator.sweep_exec import RECORDS, local_cluster
+from orchestrator.sweep_exec import RECORDS, case_output, local_cluster
 from orchestrator.spec.sweep import SweepError, load_sweep
 
 # The workers cannot import this test module: ship its functions by value.
@@ -140,6 +143,18 @@ def test_failed_cases_are_recorded_and_the_others_finish(tmp_path, scheduler):
     assert [r["key"] for r in retried.rows] == [r["key"] for r in result.rows]
 
 
+def test_an_ended_case_is_read_from_its_result_not_from_its_future():
+    # as_completed(with_results=True, raise_errors=False) gives: the value; an erred task's
+    # (type, exception, traceback); a cancelled one's CancelledError. A gathered value counts even
+    # when its future is "lost" again by now (its worker died just after): that was a failed case.
+    out = {"status": "ok", "error": "", "metrics": {"rms_position_error": 0.1}}
+    assert case_output(out) is out
+    erred = case_output((ConnectionError, ConnectionError("worker gone"), None))
+    assert erred == {"status": "failed", "error": "ConnectionError: worker gone", "metrics": {}}
+    cancelled = case_output(CancelledError("call_case-1 cancelled"))
+    assert cancelled["status"] == "failed" and cancelled["error"] == "CancelledError: call_case-1 cancelled"
+
+
 def held_case(log_dir, scenario, variant, overrides):
     """toy_case, but amplitude 5 holds its worker until the test kills it (at most 60 s, so that
     a test that fails to kill it fails rather than waits)."""
@@ -178,7 +193,7 @@ def test_a_cluster_that_loses_every_worker_ends_the_sweep_with_the_rest_failed(t
     with local_cluster(2) as cluster:
         killer = kill_every_worker_once_recorded(cluster, out / RECORDS, 4)
         result = run_sweep(sweep, out, scheduler=cluster.scheduler_address, case_fn=functools.partial(held_case, str(log)),
-                           no_worker_timeout=2.0)
+                           no_worker_timeout=3.0)
         killer.join()
         assert not cluster.scheduler.workers  # the sweep ended without a worker
     rows = {(r["variant"], r["plant.dist_v_amp"]): r for r in read_csv(result.table)}
@@ -188,7 +203,7 @@ def test_a_cluster_that_loses_every_worker_ends_the_sweep_with_the_rest_failed(t
             assert rows[variant, ok]["status"] == "ok" and rows[variant, ok]["rms_position_error"] != ""
         held = rows[variant, "5.0"]
         assert held["status"] == "failed" and held["rms_position_error"] == ""
-        assert held["error"].startswith("no Dask worker for 2 s: ") and "--retry-failed" in held["error"]
+        assert held["error"].startswith("no Dask worker for 3 s: ") and "--retry-failed" in held["error"]
     assert result.plot.stat().st_size > 10_000
     assert len((out / RECORDS).read_text().splitlines()) == 6
 
@@ -209,19 +224,25 @@ def _free_port() -> int:
     ("tcp://127.0.0.1:{port}", "Timed out trying to connect to tcp://127.0.0.1:{port} after 0.5 s"),
     ("localhost", "missing port number in address 'localhost'"),
 ], ids=["nobody-there", "not-an-address"])
-def test_a_scheduler_that_cannot_be_reached_is_an_error(tmp_path, address, problem):
+def test_a_scheduler_that_cannot_be_reached_is_an_error_and_leaves_no_client_open(tmp_path, address, problem):
     sweep, case_fn, log = make_sweep(tmp_path, "0.0")
     port = _free_port()
     address, problem = address.format(port=port), problem.format(port=port)
+    before = _open_clients()
     with dask.config.set({"distributed.comm.timeouts.connect": "0.5s"}), pytest.raises(SweepError) as info:
         run_sweep(sweep, tmp_path / "out", scheduler=address, case_fn=case_fn)
     assert str(info.value).startswith(f"--scheduler {address}: {problem}: give the address of a running Dask scheduler")
     assert not list(log.iterdir())
+    # a Client left half open would block a later garbage collection (sweep_exec.connect)
+    assert _open_clients() <= before
+
+
+def _open_clients() -> set[int]:
+    """The ids of the Dask clients alive and not closed."""
+    return {id(o) for o in gc.get_objects() if isinstance(o, Client) and o.status != "closed"}
 
 
 def _worker_pids(address: str) -> list[int]:
-    from distributed import Client
-
     with Client(address) as client:
         return list(client.run(os.getpid).values())
 

@@ -50,10 +50,12 @@ same random conditions (common random numbers). A case is keyed by a hash of its
 variant and overrides: the key is what resume compares.
 
 `no_worker_timeout` (s, default NO_WORKER_TIMEOUT = 60; the option `--no-worker-timeout` of
-`usv-cosim sweep` overrides it) bounds every wait for a Dask worker: each worker of a local
-cluster must start within it, and a cluster with no worker for that long (all of them lost, or
-none ever joined) ends the sweep with the cases not yet ended recorded as failed
-("no Dask worker for 60 s: ..."), the finished ones kept.
+`usv-cosim sweep` overrides it) bounds every wait for a Dask worker. A worker process of the
+local cluster must start within it (at the sweep's start, else an error before any case runs;
+when its nanny restarts it, else it stays away). A cluster with no worker for that long (all
+of them lost, or none ever joined the scheduler of `--scheduler`) ends the sweep: the cases
+not yet ended are recorded as failed ("no Dask worker for 60 s: ..."), the finished ones are
+kept, the table and summary written; `--retry-failed` runs them again.
 """
 from __future__ import annotations
 
