@@ -63,10 +63,10 @@ def scheduler():
         yield cluster.scheduler_address
 
 
-def make_sweep(tmp_path: Path, amplitudes: str):
+def make_sweep(tmp_path: Path, amplitudes: str, text: str = SWEEP):
     (tmp_path / "scenario.toml").write_text("name = 'dummy'\n")
     path = tmp_path / "sweep.toml"
-    path.write_text(SWEEP.replace("AMPLITUDES", amplitudes))
+    path.write_text(text.replace("AMPLITUDES", amplitudes))
     log = tmp_path / "log"
     log.mkdir(exist_ok=True)
     return load_sweep(path), functools.partial(toy_case, str(log)), log
@@ -187,8 +187,20 @@ def _lines(path: Path) -> int:
     return path.read_text().count("\n") if path.exists() else 0
 
 
+# The amplitude axis first: the held cases are the last two, so every worker runs its other cases before one
+# (a worker takes its cases in sweep order); an ok case queued behind a held one would wait for it.
+AMPLITUDE_FIRST = """
+scenario = "scenario.toml"
+[[axis]]
+parameter = "plant.dist_v_amp"
+values = [AMPLITUDES]
+[[axis]]
+variant = ["a", "b"]
+"""
+
+
 def test_a_cluster_that_loses_every_worker_ends_the_sweep_with_the_rest_failed(tmp_path):
-    sweep, _, log = make_sweep(tmp_path, "0.0, 1.0, 5.0")
+    sweep, _, log = make_sweep(tmp_path, "0.0, 1.0, 5.0", AMPLITUDE_FIRST)
     out = tmp_path / "out"
     with local_cluster(2) as cluster:
         killer = kill_every_worker_once_recorded(cluster, out / RECORDS, 4)
