@@ -81,7 +81,7 @@ DEFAULT_METRIC = "rms_position_error"
 DEFAULT_SUCCESS_BELOW = 0.25
 TABLE_COLUMNS = ("case", "key", "variant", "sample", "status", "error", "case_wall_time", "worker_pid")
 MAX_CASES = 100_000  # cases of one sweep (at a few seconds a case on a few workers: days)
-NO_WORKER_TIMEOUT = 60.0  # s a sweep waits for a Dask worker (restarting one takes seconds, on a loaded machine ten)
+NO_WORKER_TIMEOUT = 60.0  # s a sweep waits for a Dask worker: a wide margin over a worker start (a few seconds)
 
 Value = float | int | str | bool
 
