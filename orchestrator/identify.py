@@ -272,7 +272,11 @@ def model_rates(u, v, r, tau_u, tau_r, p) -> tuple:
 
 def simulate(nu0: np.ndarray, taus: np.ndarray, p, step: float) -> np.ndarray:
     """nu over len(taus) steps from nu0 (..., 3) with taus (steps, ..., 2) held per step (RK4,
-    SUBSTEPS a step; p as for model_rates, broadcasting with nu0[..., 0]): (steps + 1, ..., 3)."""
+    SUBSTEPS a step; p as for model_rates, broadcasting with nu0[..., 0]): (steps + 1, ..., 3).
+
+    Written out rather than scipy's solve_ivp: the fit simulates every stretch for every
+    parameter vector of the least-squares Jacobian at once, as numpy arrays; solve_ivp would
+    integrate them one by one. tests/test_identify.py checks it against solve_ivp."""
     h = step / SUBSTEPS
     shape = np.broadcast_shapes(np.shape(nu0)[:-1], np.shape(p[0]))
     nu = [np.broadcast_to(nu0[..., i], shape) for i in range(3)]

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import tomllib
 
+import numpy as np
 import pytest
+from scipy.integrate import solve_ivp
 
 from fmus.build import ensure_built as ensure_python_built
 from fmus.native_build import ensure_built
@@ -24,6 +26,20 @@ OTHER_NAMES = {"tau_u": "thrust", "tau_r": "moment", "u": "surge", "v": "sway", 
 def native():
     built = ensure_built(BUILD / "native", ["USVPlant", "USVPlantHiFi", "USVController"], versions=(2,))
     return {name: built[name, 2] for name in ("USVPlant", "USVPlantHiFi", "USVController")}
+
+
+def test_the_fits_integrator_agrees_with_scipys_solve_ivp():
+    p = tuple(TABLE_1.values())
+    nu0, step = np.array([0.3, -0.05, 0.1]), 0.1
+    taus = np.array([[20.0 * np.sin(0.3 * k), 3.0 * np.cos(0.2 * k)] for k in range(100)])
+    ours = identify.simulate(nu0, taus, p, step)
+    nu = nu0
+    for k, (tau_u, tau_r) in enumerate(taus):
+        def rates(t, y):  # tau held over the step
+            return identify.model_rates(*y, tau_u, tau_r, p)
+        nu = solve_ivp(rates, (k * step, (k + 1) * step), nu, rtol=1e-11, atol=1e-12).y[:, -1]
+        assert np.allclose(ours[k + 1], nu, rtol=0, atol=1e-6), k  # RK4 at 0.05 s: 8e-8 at most here
+    assert np.max(np.abs(ours[-1])) > 0.1  # it moved
 
 
 def assert_recovers(result: identify.Identified, truth: dict, tolerance: float) -> None:
