@@ -136,3 +136,23 @@ def test_bad_paths_are_one_message_with_exit_code_2(tmp_path, test_fmus, capsys,
 def test_the_cli_runs_as_a_module():
     proc = subprocess.run([sys.executable, "-m", "orchestrator.cli", "--help"], capture_output=True, text=True)
     assert proc.returncode == 0 and proc.stdout.startswith("usage: usv-cosim"), proc.stderr
+
+
+def test_a_reader_that_leaves_early_ends_the_command_quietly():
+    # `usv-cosim scenarios | head -1`: the pipe closes after the first line
+    proc = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "scenarios"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE)
+    proc.stdout.close()  # before it writes: its first write finds no reader
+    stderr = proc.stderr.read().decode()
+    assert proc.wait(timeout=60) == 128 + 13  # as a process killed by SIGPIPE
+    assert stderr == ""
+
+
+def test_the_shipped_scenarios_are_listed_and_copied_with_a_sweeps_base(tmp_path, capsys):
+    assert cli.main(["scenarios"]) == 0
+    names = {line.split()[0] for line in capsys.readouterr().out.splitlines()[:-2] if line}
+    assert {"case1_line", "case2_hil", "sweep_wave"} <= names
+    assert cli.main(["scenarios", "copy", "sweep_wave", str(tmp_path)]) == 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["case2_sine.toml", "sweep_wave.toml"]
+    assert cli.main(["scenarios", "copy", "nope"]) == 2
+    assert "no shipped scenario or sweep 'nope'" in capsys.readouterr().err

@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import importlib
+import os
 import signal
 import sys
 import threading
@@ -65,10 +66,15 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         with terminate_as_interrupt():
-            return int(args.func(args) or 0)
+            code = int(args.func(args) or 0)
+        sys.stdout.flush()  # here, where a reader that left is caught, not at exit
+        return code
     except KeyboardInterrupt as exc:  # Ctrl-C; Interrupted says what was written
         print(f"usv-cosim {args.command}: {str(exc) or 'interrupted'}", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # the reader of stdout left (`usv-cosim scenarios | head -3`): end quietly
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no second error at exit's flush
+        return 128 + signal.SIGPIPE
     except Exception as exc:  # one clear message, no traceback unless --debug
         if args.debug:
             traceback.print_exc()
