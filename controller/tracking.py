@@ -28,6 +28,15 @@ is predicted from the measurement over the d samples with the nominal model (eq.
 commands applied over them and that estimate held (none without the compensation, Method I;
 `predictor.predict`), and steps 1-5 run on the predicted state (a Smith-predictor-style
 compensation). d = 0 is the controller above, bit for bit.
+
+Actuation-delay compensation (`ControllerConfig.actuation_delay`, a samples > 0): the command
+computed at t_k acts from t_k + a h (a Jacobi master, which hands every FMU the outputs of the
+previous step, delays it one step: orchestrator/ssp_export.py). The a commands computed before it
+still act meanwhile, so the buffer holds d + a commands; the measured state is predicted over
+all d + a samples, to the time the command acts, and steps 1-5 track the reference of that time
+t + a h (the transition process advanced by the same time). The output `reference` is that of
+the sample time t, the one computed a samples earlier (before the first a samples: the first
+one computed), so that it pairs with the vessel's state at t as for a = 0. Both delays combine.
 """
 from __future__ import annotations
 
@@ -53,8 +62,8 @@ PI_2 = math.pi / 2.0
 # Limits on values that cannot be meant, each with what goes wrong beyond it:
 MAX_HORIZON = 200  # Np: the condensed QP is dense, Np x Nc; Np = Nc = 200 takes ~0.4 s a sample on one
 #                    core, Np = 1000 6-8 s, Np = 10000 exhausts the memory (the paper uses Np = 10)
-MAX_DELAY_SAMPLES = 100  # measurement_delay / sample_time: the predictor integrates d samples at every
-#                          sample and keeps d commands; 100 samples is 10 s at the paper's 0.1 s
+MAX_DELAY_SAMPLES = 100  # (measurement_delay + actuation_delay) / sample_time: the predictor integrates
+#                          d + a samples at every sample and keeps d + a commands; 100 samples is 10 s at 0.1 s
 MAX_WEIGHT_RATIO = 1e12  # between any entries of Q and R: beyond it the smaller weight vanishes in the
 #                          Riccati equation of eq. 21 (16 digits), which then fails for any kappa
 MAX_REFERENCE_SPEED = 100.0  # m/s: no surface vessel is that fast (Table 1's boat: tau_max / d11 = 4 m/s);
@@ -145,6 +154,9 @@ class ControllerConfig:
     measurement_delay: float = field(default=0.0, metadata=_doc(
         "transport delay of the measurements that the controller compensates, rounded to whole samples "
         "(0: none)", "s"))
+    actuation_delay: float = field(default=0.0, metadata=_doc(
+        "delay from the sample to when its command acts, compensated by predicting to that time and tracking "
+        "the reference of that time; rounded to whole samples (0: none; one step for a Jacobi master)", "s"))
     reference_model: str = field(default="paper", metadata=_doc(
         "paper: eq. 6 with v_R = 0 (Assumption 1) | sway_consistent (beyond the paper): heading from the sway "
         "equation of eq. 5 with the observer's tau_dv_hat, needs m22 > m11"))
@@ -207,15 +219,7 @@ class ControllerConfig:
             raise ValueError(f"Nc = {self.Nc} > Np = {self.Np}: the control horizon must not exceed the prediction horizon")
         if not (math.isfinite(self.kappa) and self.kappa > 1):
             raise ValueError(f"kappa = {self.kappa!r}: eq. 21 needs kappa > 1 (and below 1/rho(A+BK): 1.0103 at h = 0.1 s and the 0.1 m/s speed floor)")
-        if not (math.isfinite(self.measurement_delay) and self.measurement_delay >= 0):
-            raise ValueError(f"measurement_delay = {self.measurement_delay!r}: must be a finite delay >= 0 s "
-                             "(0 = no compensation)")
-        longest = MAX_DELAY_SAMPLES * self.sample_time
-        if self.measurement_delay > longest:
-            raise ValueError(f"measurement_delay = {self.measurement_delay:g} s is beyond the limit of "
-                             f"{MAX_DELAY_SAMPLES} samples ({longest:g} s at sample_time = {self.sample_time:g} s): "
-                             f"the predictor integrates every delayed sample at every sample; give a delay <= "
-                             f"{longest:g} s")
+        self._check_delays()
         if self.speed_floor > MAX_REFERENCE_SPEED:
             raise ValueError(f"speed_floor = {self.speed_floor:g} m/s is beyond the limit of {MAX_REFERENCE_SPEED:g} "
                              "m/s (no surface vessel is that fast); give a floor below the reference speed")
@@ -236,6 +240,23 @@ class ControllerConfig:
             a, b = getattr(self, lo), getattr(self, hi)
             if not all(x < 0 < y for x, y in zip(a, b)):
                 raise ValueError(f"{lo} = {a}, {hi} = {b}: need {lo} < 0 < {hi} in every entry")
+
+    def _check_delays(self) -> None:
+        """measurement_delay, actuation_delay and their sum (ValueError naming the field and the fix)."""
+        longest = MAX_DELAY_SAMPLES * self.sample_time
+        for name in ("measurement_delay", "actuation_delay"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} = {value!r}: must be a finite delay >= 0 s (0 = no compensation)")
+            if value > longest:
+                raise ValueError(f"{name} = {value:g} s is beyond the limit of {MAX_DELAY_SAMPLES} samples "
+                                 f"({longest:g} s at sample_time = {self.sample_time:g} s): the predictor integrates "
+                                 f"every delayed sample at every sample; give a delay <= {longest:g} s")
+        if self.measurement_delay + self.actuation_delay > longest:
+            raise ValueError(f"measurement_delay + actuation_delay = {self.measurement_delay:g} + "
+                             f"{self.actuation_delay:g} s is beyond the limit of {MAX_DELAY_SAMPLES} samples "
+                             f"({longest:g} s at sample_time = {self.sample_time:g} s): the predictor integrates "
+                             f"every delayed sample at every sample; give delays summing to <= {longest:g} s")
 
     def _check_wave_model(self) -> None:
         """The disturbance_model and wave_* fields (ValueError naming the field and the fix)."""
@@ -262,6 +283,11 @@ class ControllerConfig:
     def delay_samples(self) -> int:
         """d: the measurement delay in whole samples, round(measurement_delay / sample_time)."""
         return int(round(self.measurement_delay / self.sample_time))
+
+    @property
+    def actuation_samples(self) -> int:
+        """a: the actuation delay in whole samples, round(actuation_delay / sample_time)."""
+        return int(round(self.actuation_delay / self.sample_time))
 
     def osqp_settings(self) -> dict:
         """OSQP settings. The adaptive-rho interval is fixed (OSQP's default 0 times it by the
@@ -362,7 +388,8 @@ class TrackingController:
                      if c.reference_model == "sway_consistent" else None)
         self.heading = float(chi0[2])  # last reference heading (rad, continuous)
         self.tau_err = np.zeros(2)  # tau_err(k-1) of eq. 18
-        self.applied = np.zeros((c.delay_samples, 2))  # commands of the last d samples, oldest first
+        self.applied = np.zeros((c.delay_samples + c.actuation_samples, 2))  # the last d + a commands, oldest first
+        self.references = np.zeros((c.actuation_samples, 6))  # the references of the next a sample times, oldest first
         self.samples = 0
         self.t_last = float(t0)
         speed = _reference_speed(trajectory.evaluate(t0), t0)
@@ -404,17 +431,17 @@ class TrackingController:
         c = self.config
         nu = chi[3:]
         tau_d_hat = self.observer.estimate(nu)
-        d = len(self.applied)
+        d = len(self.applied)  # d + a of the module docstring: the samples predicted over
         # the wave model's forecast: mean disturbance over each sample from the estimate's (d samples old) on
         forecast = self.observer.forecast(d + c.Np) if self.forecasting else None
         disturbance = tau_d_hat if c.use_observer else np.zeros(3)  # over this sample (held: the paper)
         if forecast is not None:
             disturbance = forecast[d]
-        if d:  # the measurement is d samples old: pair it with the command then, predict to now
+        if d:  # pair the measurement with the command acting then, predict to when this command acts
             self.observer.hold(nu, np.array([self.applied[0, 0], 0.0, self.applied[0, 1]]))
             chi = predict(chi, self.applied, disturbance if forecast is None else forecast[:d], c.params,
                           c.sample_time)
-        derivs = self._reference_derivatives(t, chi[:2])
+        derivs = self._reference_derivatives(t + c.actuation_samples * c.sample_time, chi[:2])
         if c.disturbance_model == "wave" and self.td is not None and not self.switch.latched:
             self.observer.hold_start()  # the wave model's oscillators wait for the transient's end
         if self.sway is None:
@@ -441,12 +468,24 @@ class TrackingController:
             self.applied = np.vstack([self.applied[1:], tau])
         else:
             self.observer.hold(nu, np.array([tau[0], 0.0, tau[1]]))
+        reported = self._reference_of_the_sample(chi_R)
         self.samples += 1
         self.t_last = float(t)
         timing = {"linearisation_terminal": t_lin - t_start, "qp_build": qp.build_time,
                   "qp_solve": qp.solve_time, "total": time.perf_counter() - t_start}
-        return ControlOutput(tau, chi_R, tau_d_hat, qp.status, qp.status_text, qp.solve_time,
+        return ControlOutput(tau, reported, tau_d_hat, qp.status, qp.status_text, qp.solve_time,
                              qp.state_bounds_active, timing, getattr(self.observer, "omega", 0.0))
+
+    def _reference_of_the_sample(self, chi_R: np.ndarray) -> np.ndarray:
+        """The reference of this sample's time: chi_R itself without an actuation delay, else the one
+        computed a samples earlier (the first one computed until there is one), chi_R queued."""
+        if not len(self.references):
+            return chi_R
+        if not self.samples:
+            self.references[:] = chi_R
+        reported = self.references[0].copy()
+        self.references = np.vstack([self.references[1:], chi_R])
+        return reported
 
     def get_state(self) -> dict:
         """The whole internal state as plain picklable data (numpy arrays, floats, bools)."""
@@ -457,6 +496,7 @@ class TrackingController:
             "observer": self.observer.get_state(),
             "tau_err": self.tau_err.copy(),
             "applied": self.applied.copy(),
+            "references": self.references.copy(),
             "heading": self.heading,
             "sway": None if self.sway is None else self.sway.get_state(),
             "samples": self.samples,
@@ -475,6 +515,7 @@ class TrackingController:
         self.observer.set_state(state["observer"])
         self.tau_err = state["tau_err"]
         self.applied = state["applied"]
+        self.references = state["references"]
         self.heading = float(state["heading"])
         if self.sway is not None:
             self.sway.set_state(state["sway"])

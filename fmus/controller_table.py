@@ -40,9 +40,9 @@ IMPLEMENTED_FIELDS = {
     "chi_err_min", "chi_err_max", "observer_gains", "k_r", "switch_distance", "use_observer",
     "use_transition", "use_terminal_cost", "speed_floor", "terminal_refresh_speed",
     "terminal_refresh_yaw_rate", "slack_weight", "osqp_eps", "osqp_scaling", "osqp_max_iter",
-    "paper_printed_signs", "measurement_delay", "reference_model", "disturbance_model", "wave_frequency",
-    "wave_frequency_gain", "wave_frequency_min", "wave_frequency_max", "wave_bandwidth", "wave_oscillator_ratio",
-    "wave_lock_ratio",
+    "paper_printed_signs", "measurement_delay", "actuation_delay", "reference_model", "disturbance_model",
+    "wave_frequency", "wave_frequency_gain", "wave_frequency_min", "wave_frequency_max", "wave_bandwidth",
+    "wave_oscillator_ratio", "wave_lock_ratio",
 }
 # Constants of the controller library the C controller uses, as #defines of usvc_parameters.h:
 # {C name: (module of controller/, name)}.

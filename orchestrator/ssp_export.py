@@ -21,7 +21,8 @@ which FMUs they are: the types, causalities and units come from the model descri
 
 For a Jacobi engine (libcosim and FMPy step every FMU on the outputs of the previous
 step), a Gauss-Seidel scenario is exported as Jacobi, its controller compensating the one
-step by which each command now reaches the plant later: `measurement_delay` + h
+step by which each command now reaches the plant later: `actuation_delay` + h, so that it
+predicts the state to the time its command acts and tracks the reference of that time
 (`for_jacobi`; docs/ssp.md, "The Jacobi trade"). `as_is=True` exports the scenario unchanged.
 
 The export checks itself: the scenario against its FMUs before (orchestrator.bind), and
@@ -49,7 +50,7 @@ from orchestrator.spec.scenario import Scenario, parse_scenario
 from orchestrator.spec.ssp import (FMU_TYPE, NS, OSP_ANNOTATION, PARAMETER_SET_TYPE, SSD_NAME, USV_ANNOTATION,
                                    tag)
 
-DELAY_PARAMETER = "measurement_delay"  # s, the controller's measurement-delay compensation
+DELAY_PARAMETER = "actuation_delay"  # s, the controller's actuation-delay compensation
 _BASE_UNIT = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
 _DATE = (1980, 1, 1, 0, 0, 0)  # fixed member times: the same scenario gives the same archive
 
@@ -94,10 +95,11 @@ def export_ssp(scenario: Scenario, out: str | Path, as_is: bool = False) -> Expo
 def for_jacobi(scenario: Scenario, resolved: dict[str, ResolvedFMU]) -> tuple[Scenario, str]:
     """The scenario as a Jacobi engine should run it, and the line that says what was set.
 
-    Gauss-Seidel -> Jacobi delays each command by one step h on its way to the plant. The
-    controller's measurement-delay compensation predicts the state over its delay with the
-    commands applied meanwhile: one more step of it (measurement_delay + h) covers the
-    Jacobi step, when the controller's FMU has that parameter and samples every step.
+    Gauss-Seidel -> Jacobi delays each command by one step h on its way to the plant: an
+    actuation delay. The controller's actuation-delay compensation predicts the state to the
+    time its command acts, with the commands applied meanwhile, and tracks the reference of
+    that time: one more step of it (actuation_delay + h) covers the Jacobi step, when the
+    controller's FMU has that parameter and samples every step.
     """
     exp = scenario.experiment
     h = exp.step_size
@@ -118,8 +120,8 @@ def for_jacobi(scenario: Scenario, resolved: dict[str, ResolvedFMU]) -> tuple[Sc
     old = float(ctrl.parameters.get(DELAY_PARAMETER, var.start or 0.0))
     new = round(old + h, 12)
     return (jacobi.with_overrides({f"{ctrl.name}.{DELAY_PARAMETER}": new}),
-            f"{head}: set {ctrl.name}.{DELAY_PARAMETER} = {new:g} s (was {old:g} s) to predict over it "
-            "(robust to a faster vessel, costs a little on ours: docs/ssp.md, \"The Jacobi trade\"); "
+            f"{head}: set {ctrl.name}.{DELAY_PARAMETER} = {new:g} s (was {old:g} s) to predict to when "
+            "each command acts and track the reference of that time (docs/ssp.md, \"The Jacobi trade\"); "
             "--as-is exports the scenario unchanged")
 
 

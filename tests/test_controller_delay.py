@@ -119,3 +119,85 @@ def test_prediction_matches_the_model_integrated_by_scipy():
 def test_bad_measurement_delay_is_a_clear_error(bad):
     with pytest.raises(ValueError, match="measurement_delay"):
         preset("proposed", measurement_delay=bad)
+
+
+# ---- actuation delay (ControllerConfig.actuation_delay): the command acts a samples after its sample ----
+
+def simulate_late_commands(config: ControllerConfig, late_samples: int, T: float):
+    """Case II over [0, T], each command reaching the plant late_samples after its sample (a Jacobi
+    master: 1); arrays t, pos_err (the vessel at t against the reference at t), ref, tau."""
+    ctrl = TrackingController(SINE, config, CHI0)
+    h = config.sample_time
+    chi = CHI0.copy()
+    pending = collections.deque([np.zeros(2)] * late_samples)
+    log = {"t": [], "pos_err": [], "ref": [], "tau": []}
+    for k in range(int(round(T / h))):
+        t = k * h
+        out = ctrl.step(t, chi)
+        pending.append(out.tau)
+        for key, value in zip(log, (t, np.hypot(*(chi[:2] - SINE.evaluate(t)[0])), out.reference, out.tau)):
+            log[key].append(value)
+        chi = plant_step(chi, pending.popleft(), config.params, t, h)
+    return {k: np.array(v) for k, v in log.items()}
+
+
+def test_actuation_delay_tracks_the_reference_of_when_the_command_acts():
+    # one sample late (a Jacobi step): predicting the state only, the old compensation, tracks the
+    # reference one sample old (path speed x h ~ 0.05 m behind); predicting to when the command
+    # acts and tracking the reference of that time comes within 2x of the undelayed (1.6x)
+    undelayed = simulate_late_commands(preset("best"), 0, 40.0)
+    new = simulate_late_commands(preset("best", actuation_delay=0.1), 1, 40.0)
+    old = simulate_late_commands(preset("best", measurement_delay=0.1), 1, 40.0)
+    late = undelayed["t"] >= 20.0
+    rms = {name: _rms(run["pos_err"][late]) for name, run in (("undelayed", undelayed), ("new", new), ("old", old))}
+    assert rms["new"] < 2.0 * rms["undelayed"]
+    assert rms["new"] < 0.25 * rms["old"]
+    assert np.all(np.abs(new["tau"]) <= 48.0)
+
+
+def test_the_reported_reference_is_that_of_the_sample_time():
+    # without the transition process the reference is the trajectory's: the output at t is its value at t
+    # (the first sample reports the first one computed, that of t + h)
+    run = simulate_late_commands(preset("method_II", actuation_delay=0.1), 1, 5.0)
+    expected = np.array([SINE.evaluate(t)[0] for t in run["t"]])
+    np.testing.assert_allclose(run["ref"][1:, :2], expected[1:], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(run["ref"][0, :2], SINE.evaluate(0.1)[0], rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("measurement, actuation, commands, references", [
+    (0.0, 0.0, 0, 0), (0.0, 0.04, 0, 0), (0.0, 0.1, 1, 1), (0.2, 0.14, 3, 1), (0.0, 0.26, 3, 3)])
+def test_both_delays_are_rounded_and_predicted_over_together(measurement, actuation, commands, references):
+    cfg = preset("proposed", measurement_delay=measurement, actuation_delay=actuation)
+    ctrl = TrackingController(SINE, cfg, CHI0)
+    assert ctrl.applied.shape == (commands, 2) and ctrl.references.shape == (references, 6)
+
+
+def test_restored_state_with_actuation_delay_reproduces_outputs_bit_for_bit():
+    cfg = preset("best", actuation_delay=0.2, measurement_delay=0.1)
+    ctrl = TrackingController(SINE, cfg, CHI0)
+    chi, outs, fed = CHI0.copy(), [], []
+    for k in range(60):
+        if k == 30:
+            saved = pickle.loads(pickle.dumps(ctrl.get_state()))
+        fed.append(chi)
+        outs.append(ctrl.step(0.1 * k, chi))
+        chi = plant_step(chi, outs[-1].tau, cfg.params, 0.1 * k, 0.1)
+    restored = TrackingController(SINE, cfg, CHI0)
+    restored.set_state(saved)
+    for k in range(30, 60):
+        out = restored.step(0.1 * k, fed[k])
+        np.testing.assert_array_equal(out.tau, outs[k].tau)
+        np.testing.assert_array_equal(out.reference, outs[k].reference)
+
+
+@pytest.mark.parametrize("config, words", [
+    ({"actuation_delay": -0.1}, ["actuation_delay = -0.1", "finite delay >= 0 s"]),
+    ({"actuation_delay": np.nan}, ["actuation_delay = nan"]),
+    ({"actuation_delay": 1e9}, ["actuation_delay = 1e+09 s", "limit of 100 samples"]),
+    ({"actuation_delay": 6.0, "measurement_delay": 6.0}, ["measurement_delay + actuation_delay = 6 + 6 s",
+                                                          "summing to <= 10 s"]),
+])
+def test_bad_actuation_delay_is_a_clear_error(config, words):
+    with pytest.raises(ValueError) as err:
+        preset("proposed", **config)
+    assert all(w in str(err.value) for w in words)

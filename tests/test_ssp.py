@@ -102,20 +102,21 @@ def test_export_holds_the_experiment_bindings_and_typed_connectors(case1_ssp):
 
 def test_export_compensates_the_jacobi_step_and_says_so_in_one_line(tmp_path, capsys):
     out = tmp_path / "c1.ssp"
-    assert cli_main(["export", str(CASE1), "--ssp", str(out), "--set", "controller.measurement_delay=0.2"]) == 0
+    assert cli_main(["export", str(CASE1), "--ssp", str(out), "--set", "controller.actuation_delay=0.2"]) == 0
     lines = capsys.readouterr().out.splitlines()
     ordering = [line for line in lines if line.startswith("ordering:")]
     assert len(ordering) == 1
-    assert "controller.measurement_delay = 0.3 s (was 0.2 s)" in ordering[0]
+    assert "controller.actuation_delay = 0.3 s (was 0.2 s)" in ordering[0]
     assert not any(line.startswith("left out") for line in lines)  # Case I has no links, events, [realtime]
     back = load_scenario(out)
     assert back.experiment.algorithm == "jacobi"
-    assert back.instance("controller").parameters["measurement_delay"] == 0.3
+    assert back.instance("controller").parameters["actuation_delay"] == 0.3
+    assert "measurement_delay" not in back.instance("controller").parameters  # a sensor delay is not added
     assert cli_main(["export", str(CASE1), "--ssp", str(out), "--as-is"]) == 0
     assert "Gauss-Seidel kept" in capsys.readouterr().out
     back = load_scenario(out)
     assert back.experiment.algorithm == "gauss_seidel"
-    assert "measurement_delay" not in back.instance("controller").parameters
+    assert "actuation_delay" not in back.instance("controller").parameters
 
 
 @pytest.mark.parametrize("scenario", sorted(p.name for p in (ROOT / "scenarios").glob("case*.toml")))
@@ -144,7 +145,7 @@ def test_export_works_for_any_fmu_of_the_contract(tmp_path, test_fmus):
     toy = dataclasses.replace(toy.with_overrides({"stop_time": 1.0, "t_settle": 0.0}),  # the toys have none of Case I's parameters
                               fmus=tuple(dataclasses.replace(s, parameters={}) for s in toy.fmus))
     result = export_ssp(toy, tmp_path / "toy.ssp")
-    assert "not compensated: no controller with a Real parameter measurement_delay" in result.notes[0]
+    assert "not compensated: no controller with a Real parameter actuation_delay" in result.notes[0]
     assert fmi.validate_ssp(result.path) == []
     a, b = run_scenario(result.scenario), run_scenario(result.path)
     assert all(np.array_equal(a.outputs[k], b.outputs[k]) for k in a.outputs)
@@ -183,7 +184,7 @@ def test_libcosim_runs_the_exported_case1_like_our_jacobi_run(case1_ssp):
     assert np.max(np.abs(cosim - mine)) < 1e-9
     # and the same run of the TOML scenario: our Jacobi master with the export's setting
     toml = run_scenario(CASE1, overrides={"stop_time": 15.0, "t_settle": 5.0, "algorithm": "jacobi",
-                                          "controller.measurement_delay": 0.1})
+                                          "controller.actuation_delay": 0.1})
     assert np.max(np.abs(cosim - np.column_stack([toml.outputs[c][1:] for c in columns]))) < 1e-9
 
 

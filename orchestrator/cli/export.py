@@ -11,7 +11,7 @@ Parameterization) that libcosim (libcosimpy CosimExecution.from_ssp_file), FMPy 
 and `usv-cosim run OUT.ssp` run: its FMUs, parameter values, connections and experiment.
 
 libcosim and FMPy step Jacobi (every FMU on the previous step's outputs): a Gauss-Seidel
-scenario is exported as Jacobi with the controller's measurement_delay one step longer, to
+scenario is exported as Jacobi with the controller's actuation_delay one step longer, to
 compensate (docs/ssp.md, "The Jacobi trade"); --as-is exports it unchanged. Links, events and
 [realtime] have no SSP counterpart: a line each says what was left out.
 

@@ -26,7 +26,8 @@
 
 #define NP_MAX 100           /* horizons beyond it are refused (set-up memory and time grow fast) */
 #define STATE_MAGIC 0x55535643  /* "USVC" */
-#define STATE_VERSION 4  /* 3: the wave observer's state (disturbance_model = "wave"); 4: its start_samples */
+#define STATE_VERSION 5  /* 3: the wave observer's state (disturbance_model = "wave"); 4: its start_samples;
+                           5: the references of actuation_delay */
 #define PI 3.14159265358979323846
 #define PI_2 1.57079632679489661923
 
@@ -34,7 +35,8 @@ struct usvc_controller {
     usvc_parameters p;  /* resolved: the method's preset applied; strings are not kept */
     usvc_vessel vessel;
     double h;
-    int delay;          /* d = round(measurement_delay / sample_time) */
+    int delay;          /* d + a: the samples predicted over (controller/tracking.py) */
+    int actuation;      /* a = round(actuation_delay / sample_time) */
     int sway_model;     /* reference_model == "sway_consistent" */
     int wave_model;     /* disturbance_model == "wave" */
     int forecasting;    /* the wave model's forecast is used (wave_model and use_observer) */
@@ -53,7 +55,8 @@ struct usvc_controller {
     usvc_sway sway;
     double heading;     /* last reference heading (rad, continuous) */
     double tau_err[2];  /* tau_err(k-1) of eq. 18 */
-    double *applied;    /* commands of the last d samples (d x 2), oldest first */
+    double *applied;    /* commands of the last d + a samples ((d + a) x 2), oldest first */
+    double *references; /* the references of the next a sample times (a x 6), oldest first */
     double samples, t_last;
 };
 
@@ -195,6 +198,20 @@ static int check_reference_speed(const double d[8], double t, char *message, siz
 }
 
 /* ControllerConfig.__post_init__ and the FMU's trajectory checks on the resolved parameters. */
+/* One delay parameter (measurement_delay, actuation_delay): finite, >= 0, at most the limit. */
+static int check_delay(const usvc_parameters *p, const char *name, double value, char *message, size_t size) {
+    char number[32];
+    if (!(isfinite(value) && value >= 0))
+        return fail(message, size, "%s = %s: must be a finite delay >= 0 s (0 = no compensation)", name,
+                    usvc_repr(value, number));
+    double longest = USVC_MAX_DELAY_SAMPLES * p->sample_time;
+    if (value > longest)
+        return fail(message, size, "%s = %g s is beyond the limit of %d samples (%g s at sample_time = %g s): the "
+                    "predictor integrates every delayed sample at every sample; give a delay <= %g s", name, value,
+                    USVC_MAX_DELAY_SAMPLES, longest, p->sample_time, longest);
+    return 0;
+}
+
 static int validate(const usvc_parameters *p, char *message, size_t size) {
     char text[256], number[32];
     const double *vessel = &p->m11;
@@ -257,14 +274,15 @@ static int validate(const usvc_parameters *p, char *message, size_t size) {
     if (!(isfinite(p->kappa) && p->kappa > 1))
         return fail(message, size, "kappa = %s: eq. 21 needs kappa > 1 (and below 1/rho(A+BK): 1.0103 at h = "
                     "0.1 s and the 0.1 m/s speed floor)", usvc_repr(p->kappa, number));
-    if (!(isfinite(p->measurement_delay) && p->measurement_delay >= 0))
-        return fail(message, size, "measurement_delay = %s: must be a finite delay >= 0 s (0 = no compensation)",
-                    usvc_repr(p->measurement_delay, number));
+    if (check_delay(p, "measurement_delay", p->measurement_delay, message, size) != 0
+        || check_delay(p, "actuation_delay", p->actuation_delay, message, size) != 0)
+        return -1;
     double longest = USVC_MAX_DELAY_SAMPLES * p->sample_time;
-    if (p->measurement_delay > longest)
-        return fail(message, size, "measurement_delay = %g s is beyond the limit of %d samples (%g s at sample_time = "
-                    "%g s): the predictor integrates every delayed sample at every sample; give a delay <= %g s",
-                    p->measurement_delay, USVC_MAX_DELAY_SAMPLES, longest, p->sample_time, longest);
+    if (p->measurement_delay + p->actuation_delay > longest)
+        return fail(message, size, "measurement_delay + actuation_delay = %g + %g s is beyond the limit of %d samples "
+                    "(%g s at sample_time = %g s): the predictor integrates every delayed sample at every sample; "
+                    "give delays summing to <= %g s", p->measurement_delay, p->actuation_delay,
+                    USVC_MAX_DELAY_SAMPLES, longest, p->sample_time, longest);
     if (p->speed_floor > USVC_MAX_REFERENCE_SPEED)
         return fail(message, size, "speed_floor = %g m/s is beyond the limit of %g m/s (no surface vessel is that "
                     "fast); give a floor below the reference speed", p->speed_floor, USVC_MAX_REFERENCE_SPEED);
@@ -399,7 +417,8 @@ usvc_controller *usvc_create(const usvc_parameters *params, const double chi0[6]
     }
     c->vessel = (usvc_vessel){p->m11, p->m22, p->m33, p->d11, p->d22, p->d33};
     c->h = p->sample_time;
-    c->delay = (int)nearbyint(p->measurement_delay / p->sample_time);  /* Python's round: half to even */
+    c->actuation = (int)nearbyint(p->actuation_delay / p->sample_time);  /* Python's round: half to even */
+    c->delay = (int)nearbyint(p->measurement_delay / p->sample_time) + c->actuation;
     c->sway_model = strcmp(p->reference_model, "sway_consistent") == 0;
     if (c->sway_model && !(p->m22 > p->m11)) {
         char m11[32];
@@ -426,7 +445,8 @@ usvc_controller *usvc_create(const usvc_parameters *params, const double chi0[6]
     c->forecast = calloc((size_t)(3 * (c->delay + p->Np)), sizeof *c->forecast);
     c->offsets = calloc((size_t)(2 * p->Nc), sizeof *c->offsets);
     c->drift = calloc((size_t)(6 * p->Np), sizeof *c->drift);
-    if (!c->applied || !c->forecast || !c->offsets || !c->drift) {
+    c->references = calloc((size_t)(6 * c->actuation + 1), sizeof *c->references);
+    if (!c->applied || !c->forecast || !c->offsets || !c->drift || !c->references) {
         snprintf(message, size, "out of memory for the delay and horizon buffers");
         goto fail;
     }
@@ -460,6 +480,7 @@ int usvc_reset(usvc_controller *c, const double chi0[6], double t0, char *messag
     c->heading = chi0[2];
     c->tau_err[0] = c->tau_err[1] = 0.0;
     memset(c->applied, 0, (size_t)(2 * c->delay) * sizeof *c->applied);
+    memset(c->references, 0, (size_t)(6 * c->actuation) * sizeof *c->references);
     c->samples = 0.0;
     c->t_last = t0;
     double d[8];
@@ -481,6 +502,7 @@ void usvc_free(usvc_controller *c) {
     free(c->forecast);
     free(c->offsets);
     free(c->drift);
+    free(c->references);
     free(c);
 }
 
@@ -541,6 +563,21 @@ static void observer_hold(usvc_controller *c, const double nu[3], const double t
         usvc_observer_hold(&c->observer, nu, tau3);
 }
 
+/* The reference of this sample's time into `reported`: chi_R itself without an actuation delay, else
+ * the one computed a samples earlier (the first one computed until there is one), chi_R queued
+ * (TrackingController._reference_of_the_sample). */
+static void reference_of_the_sample(usvc_controller *c, const double chi_R[6], double reported[6]) {
+    if (!c->actuation) {
+        memcpy(reported, chi_R, 6 * sizeof *reported);
+        return;
+    }
+    if (c->samples == 0.0)
+        for (int i = 0; i < c->actuation; i++) memcpy(c->references + 6 * i, chi_R, 6 * sizeof *chi_R);
+    memcpy(reported, c->references, 6 * sizeof *reported);
+    memmove(c->references, c->references + 6, (size_t)(6 * (c->actuation - 1)) * sizeof *c->references);
+    memcpy(c->references + 6 * (c->actuation - 1), chi_R, 6 * sizeof *chi_R);
+}
+
 int usvc_step(usvc_controller *c, double t, const double measured[6], usvc_output *out, char *message, size_t size) {
     const usvc_parameters *p = &c->p;
     if (!all_finite(measured, 6)) {
@@ -562,7 +599,7 @@ int usvc_step(usvc_controller *c, double t, const double measured[6], usvc_outpu
     const double *disturbance = p->use_observer ? tau_d_hat : zero;  /* over this sample (held: the paper) */
     if (c->forecasting) disturbance = c->forecast + 3 * c->delay;
     int delayed = c->delay > 0;
-    if (delayed) {  /* the measurement is d samples old: pair it with the command then, predict to now */
+    if (delayed) {  /* pair the measurement with the command acting then, predict to when this command acts */
         double tau3[3] = {c->applied[0], 0.0, c->applied[1]};
         observer_hold(c, nu, tau3);
         if (c->forecasting)  /* the forecast over each delayed sample */
@@ -571,7 +608,7 @@ int usvc_step(usvc_controller *c, double t, const double measured[6], usvc_outpu
             usvc_predict(&c->vessel, chi, c->applied, c->delay, disturbance, 0, c->h);
     }
     double d[8], chi_R[6], tau_R[2];
-    if (reference_derivatives(c, t, chi, d, message, size) != 0) return -1;
+    if (reference_derivatives(c, t + c->actuation * c->h, chi, d, message, size) != 0) return -1;
     if (c->wave_model && p->use_transition && !c->latched)
         usvc_wave_hold_start(&c->wave);  /* the wave model's oscillators wait for the transient's end */
     if (!c->sway_model)
@@ -615,10 +652,10 @@ int usvc_step(usvc_controller *c, double t, const double measured[6], usvc_outpu
         double tau3[3] = {tau[0], 0.0, tau[1]};
         observer_hold(c, nu, tau3);
     }
+    reference_of_the_sample(c, chi_R, out->reference);
     c->samples += 1;
     c->t_last = t;
     memcpy(out->tau, tau, sizeof tau);
-    memcpy(out->reference, chi_R, sizeof chi_R);
     memcpy(out->disturbance_estimate, tau_d_hat, sizeof tau_d_hat);
     out->wave_frequency = c->wave_model ? c->wave.omega : 0.0;
     out->qp_status = qp.status;
@@ -628,10 +665,10 @@ int usvc_step(usvc_controller *c, double t, const double measured[6], usvc_outpu
 }
 
 /* -- state ------------------------------------------------------------------------------------ */
-/* Layout: header (magic, version, fingerprint halves, Np, Nc, d), then the fields in the order
- * of `walk` below (version 4: with the wave observer's, for disturbance_model = "wave"). The
- * same walk saves, loads and sizes the state; a state of another version, size or parameter
- * fingerprint is refused. */
+/* Layout: header (magic, version, fingerprint halves, Np, Nc, d + a), then the fields in the order
+ * of `walk` below (version 5: with the wave observer's, for disturbance_model = "wave", and the
+ * references of actuation_delay). The same walk saves, loads and sizes the state; a state of
+ * another version, size or parameter fingerprint is refused. */
 enum { HEADER = 7 };
 
 /* COUNT, INT_COUNT, LONG_COUNT: a whole number >= 0 held as a double, an int, a long, at most the
@@ -721,6 +758,7 @@ static void walk(usvc_controller *c, walker *w) {
     }
     field(w, c->tau_err, 2, FINITE, "tau_err");
     field(w, c->applied, (size_t)(2 * c->delay), FINITE, "applied");
+    field(w, c->references, (size_t)(6 * c->actuation), FINITE, "references");
     field(w, &c->heading, 1, FINITE, "heading");
     field(w, &c->sway.beta, 1, FINITE, "sway beta");
     int_field(w, &c->sway.running, FLAG, "sway running", &scratch[5]);
@@ -777,6 +815,7 @@ static void assign(usvc_controller *c, const double *s) {
     }
     TAKE(c->tau_err, 2);
     TAKE(c->applied, 2 * c->delay);
+    TAKE(c->references, 6 * c->actuation);
     c->heading = s[at++];
     c->sway.beta = s[at++];
     TAKE_INT(c->sway.running);
