@@ -87,6 +87,8 @@ CASES = {  # name: (trajectory, FMU parameters, ControllerConfig preset and over
                                 0, None),
     "hil_best_delay_compensated": ("sine", {"method": "best", "measurement_delay": 0.2},
                                    ("best", {"measurement_delay": 0.2}), 2, 2022),
+    "jacobi_best_actuation_delay": ("sine", {"method": "best", "actuation_delay": 0.1},
+                                    ("best", {"actuation_delay": 0.1}), 0, None),
 }
 
 
@@ -162,6 +164,7 @@ def test_two_controllers_side_by_side_each_give_their_solo_result(core):
 
 
 @pytest.mark.parametrize("params", [SINE, {**SINE, "reference_model": "sway_consistent", "measurement_delay": 0.2},
+                                    {**SINE, "method": "best", "actuation_delay": 0.2},
                                     {**SINE, "method": "best"}])
 def test_restored_state_reproduces_outputs_bit_for_bit(core, params):
     """Saved at 18 s: for method = best the frequency lock is running then (from 16.5 s: the
@@ -320,6 +323,8 @@ def test_bad_wave_parameter_is_refused_with_the_python_controllers_message(core,
     ({"R_u": 1e-300}, {"R": (1e-300, 1.0)}),
     ({"speed_floor": 1e3}, {"speed_floor": 1e3}),
     ({"measurement_delay": 50.0}, {"measurement_delay": 50.0}),
+    ({"actuation_delay": 50.0}, {"actuation_delay": 50.0}),
+    ({"actuation_delay": 6.0, "measurement_delay": 6.0}, {"actuation_delay": 6.0, "measurement_delay": 6.0}),
     ({"osqp_max_iter": 2147483647}, {"osqp_max_iter": 2147483647}),
     ({"osqp_eps": 1e-300}, {"osqp_eps": 1e-300}),
 ])
