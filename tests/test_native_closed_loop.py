@@ -142,11 +142,11 @@ def test_valgrind_finds_no_invalid_access_and_no_leak(hosts, units, tmp_path, ve
     controller, T = SINE, 1.0
     if features == "best":  # the wave model, saved and restored at 10 s, the lock running from 16.5 s to 20 s
         controller, T = BEST, 20.0
-    elif features:  # waypoints from a CSV, the sway-consistent reference, delay compensation
+    elif features:  # waypoints from a CSV, the sway-consistent reference, both delay compensations
         route = tmp_path / "route.csv"
         route.write_text("t,x,y\n" + "".join(f"{4.0 * i},{2.0 * i},{3.0 + 2.0 * math.sin(0.4 * i)!r}\n" for i in range(11)))
         controller = dict(trajectory_kind="waypoints", trajectory_file=str(route), reference_model="sway_consistent",
-                          measurement_delay=0.2)
+                          measurement_delay=0.2, actuation_delay=0.1)
     result = subprocess.run(["valgrind", "--quiet", "--error-exitcode=99", "--leak-check=full",
                              "--show-leak-kinds=definite,indirect", "--errors-for-leak-kinds=definite,indirect",
                              *command(hosts["plain"], units, version, mode, T, controller=controller)],

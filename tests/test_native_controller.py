@@ -46,15 +46,18 @@ def disturbance(t):
 def record(traj, config, T, delay=0, seed=None):
     """Closed loop of the Python controller over [0, T]: [(t, measured state, command)] per sample.
 
-    delay (samples) and seed (Gaussian sensor noise of case2_hil.toml) impair the measurements."""
+    delay (samples) and seed (Gaussian sensor noise of case2_hil.toml) impair the measurements; each
+    command reaches the plant the controller's actuation_delay late (the loop it is made for)."""
     rng = None if seed is None else np.random.default_rng(seed)
     ctrl = TrackingController(traj, config, np.array(CHI0))
     h, chi, history, out = config.sample_time, np.array(CHI0), [np.array(CHI0)] * (delay + 1), []
+    commands = [np.zeros(2)] * config.actuation_samples
     for k in range(int(round(T / h))):
         t = k * h
         measured = history[-1 - delay] + (0.0 if rng is None else rng.normal(0.0, NOISE))
-        tau = ctrl.step(t, measured).tau
-        out.append((t, measured, tau.copy()))
+        out.append((t, measured, ctrl.step(t, measured).tau.copy()))
+        commands.append(out[-1][2])
+        tau = commands.pop(0)
         chi = solve_ivp(lambda s, x: dynamics(x, tau, config.params, disturbance(s)), (t, t + h), chi,
                         rtol=1e-8, atol=1e-9).y[:, -1]
         history.append(chi)
@@ -89,6 +92,8 @@ CASES = {  # name: (trajectory, FMU parameters, ControllerConfig preset and over
                                    ("best", {"measurement_delay": 0.2}), 2, 2022),
     "jacobi_best_actuation_delay": ("sine", {"method": "best", "actuation_delay": 0.1},
                                     ("best", {"actuation_delay": 0.1}), 0, None),
+    "both_delays": ("sine", {"measurement_delay": 0.2, "actuation_delay": 0.1},
+                    ("proposed", {"measurement_delay": 0.2, "actuation_delay": 0.1}), 2, 2022),
 }
 
 
