@@ -5,7 +5,8 @@ over [t_k - d h, t_k] are the controller's own, so the state now is predicted by
 eq. 5, M nu_dot = tau - C(nu) nu - D nu + tau_d_hat, from the measured state over the d
 samples with each command held over its sample (as the actuator holds it) and the
 disturbance estimate held or forecast (Smith-predictor-style compensation; the model mismatch is left to
-the feedback and the observer).
+the feedback and the observer). With an actuation delay of a samples the window runs on to when
+the command acts: d + a samples (controller/tracking.py).
 """
 from __future__ import annotations
 
