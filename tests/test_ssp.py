@@ -119,6 +119,19 @@ def test_export_compensates_the_jacobi_step_and_says_so_in_one_line(tmp_path, ca
     assert "actuation_delay" not in back.instance("controller").parameters
 
 
+def test_the_jacobi_export_keeps_the_hifi_vessel_on_track_where_jacobi_as_is_loses_it(tmp_path):
+    # CyberShip II (docs/hifi_vessel.md), 40 s: the export's actuation_delay (0.270 m) against
+    # Gauss-Seidel and against the same scenario run Jacobi uncompensated (3.2 m, max 5.1 m)
+    sc = load_scenario(ROOT / "scenarios" / "case1_hifi.toml").with_variant(None).with_overrides({"stop_time": 40.0})
+    exported = export_ssp(sc, tmp_path / "hifi.ssp")
+    assert exported.scenario.instance("controller").parameters["actuation_delay"] == 0.1
+    rms = {name: run_scenario(s).metrics["rms_position_error"]
+           for name, s in (("gauss_seidel", sc), ("jacobi", sc.with_overrides({"algorithm": "jacobi"})),
+                           ("export", exported.path))}
+    assert rms["export"] < 1.1 * rms["gauss_seidel"]
+    assert rms["jacobi"] > 5.0 * rms["export"]
+
+
 @pytest.mark.parametrize("scenario", sorted(p.name for p in (ROOT / "scenarios").glob("case*.toml")))
 def test_every_shipped_scenario_exports_and_names_what_it_left_out(tmp_path, capsys, scenario):
     sc = load_scenario(ROOT / "scenarios" / scenario)
