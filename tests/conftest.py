@@ -20,7 +20,7 @@ import pytest
 from pythonfmu.builder import FmuBuilder
 
 from fmus.build import entry_module_source
-from optional_tools import require
+from optional_tools import missing_reason, require, required
 
 HEADER = """
 import math
@@ -201,6 +201,18 @@ def test_fmus(tmp_path_factory) -> dict[str, Path]:
 def pytest_configure(config):
     config.addinivalue_line("markers", "needs(*tools): the test needs these optional tools of "
                                        "tests/optional_tools.py (skipped with the install command where missing)")
+
+
+def pytest_collection_modifyitems(config, items):
+    """A test whose optional tool is missing is skipped as a `skip` marker would (its own file and
+    line in the summary); under REQUIRE_ENV, pytest_runtest_setup fails it instead."""
+    if required():
+        return
+    for item in items:
+        tools = [tool for mark in item.iter_markers("needs") for tool in mark.args]
+        reasons = [f"{tool}: {missing_reason(tool)}" for tool in tools if missing_reason(tool) is not None]
+        if reasons:
+            item.add_marker(pytest.mark.skip(reason=f"needs {'; '.join(reasons)}"))
 
 
 def pytest_runtest_setup(item):
