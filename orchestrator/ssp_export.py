@@ -46,10 +46,15 @@ from orchestrator.errors import ScenarioError, UsvCosimError, require_file
 from orchestrator.spec import checks
 from orchestrator.spec.hil import HILSpec
 from orchestrator.spec.scenario import Scenario, parse_scenario
-from orchestrator.spec.ssp import (FMU_TYPE, NS, OSP_ANNOTATION, PARAMETER_SET_TYPE, SSD_NAME, USV_ANNOTATION,
-                                   tag)
+from orchestrator.spec.ssp import (FMU_TYPE, NS, OMS_ANNOTATION, OSP_ANNOTATION, PARAMETER_SET_TYPE, SSD_NAME,
+                                   USV_ANNOTATION, tag)
 
 DELAY_PARAMETER = "measurement_delay"  # s, the controller's measurement-delay compensation
+# The name of every component's ParameterSet: ecos applies the sets of one name,
+# `init(parameter_set=...)`, and nothing without it; libcosim applies the first binding.
+PARAMETER_SET_NAME = "initialValues"
+# OMSimulator's fixed-step co-simulation master and its default tolerances
+_OMS_MASTER = {"description": "oms-ma", "absoluteTolerance": "0.0001", "relativeTolerance": "0.0001"}
 _BASE_UNIT = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
 _DATE = (1980, 1, 1, 0, 0, 0)  # fixed member times: the same scenario gives the same archive
 
@@ -182,6 +187,7 @@ def _write(scenario: Scenario, resolved: dict[str, ResolvedFMU], path: Path) -> 
         ET.SubElement(connections, tag("ssd", "Connection"), {
             "startElement": con.source, "startConnector": con.source_variable,
             "endElement": con.target, "endConnector": con.target_variable})
+    _oms_master(system, scenario.experiment.step_size)
     if units:
         unit_list = ET.SubElement(root, tag("ssd", "Units"))
         for name, definition in units.items():
@@ -233,9 +239,10 @@ def _sources(scenario: Scenario, resolved: dict[str, ResolvedFMU]) -> dict[str, 
 
 
 def _connector_variables(spec, r: ResolvedFMU) -> list[fmi.ScalarVariable]:
-    """The FMU's numeric inputs and outputs and the bound parameters, in its order."""
-    return [v for v in r.description.modelVariables
-            if (v.causality in ("input", "output") and fmi.value_kind(v) in fmi.NUMERIC) or v.name in spec.parameters]
+    """The FMU's numeric inputs and outputs and its numeric bound parameters, in its order:
+    OMSimulator refuses a String connector (a String parameter stays bound in the .ssv)."""
+    return [v for v in r.description.modelVariables if fmi.value_kind(v) in fmi.NUMERIC
+            and (v.causality in ("input", "output") or v.name in spec.parameters)]
 
 
 def _type_element(parent: ET.Element, prefix: str, var: fmi.ScalarVariable, md, units: dict,
@@ -273,7 +280,7 @@ def _text(kind: str, value: checks.Value, name: str) -> str:
 
 
 def _parameter_set(spec, r: ResolvedFMU, units: dict, packed: dict[tuple[str, str], tuple[str, Path]]) -> ET.Element:
-    pset = ET.Element(tag("ssv", "ParameterSet"), {"version": "1.0", "name": spec.name})
+    pset = ET.Element(tag("ssv", "ParameterSet"), {"version": "1.0", "name": PARAMETER_SET_NAME})
     parameters = ET.SubElement(pset, tag("ssv", "Parameters"))
     variables = fmi.variables(r.description)
     for name, value in spec.parameters.items():
@@ -302,6 +309,15 @@ def _annotation(parent: ET.Element, annotations_tag: str, kind: str) -> ET.Eleme
     if annotations is None:
         annotations = ET.SubElement(parent, annotations_tag)
     return ET.SubElement(annotations, tag("ssc", "Annotation"), {"type": kind})
+
+
+def _oms_master(system: ET.Element, step_size: float) -> None:
+    """OMSimulator's annotation of the System: a fixed-step co-simulation master of step
+    `step_size` (s). OMSimulator imports no System without it; it reads the start and stop
+    times from the DefaultExperiment."""
+    oms = _annotation(system, tag("ssd", "Annotations"), OMS_ANNOTATION)
+    info = ET.SubElement(ET.SubElement(oms, tag("oms", "Annotations")), tag("oms", "SimulationInformation"))
+    ET.SubElement(info, tag("oms", "FixedStepMaster"), {"stepSize": repr(step_size), **_OMS_MASTER})
 
 
 def _experiment(root: ET.Element, scenario: Scenario) -> None:

@@ -8,6 +8,7 @@ so CI runs every test and a missing install step shows.
 """
 from __future__ import annotations
 
+import ctypes.util
 import importlib.util
 import os
 import shutil
@@ -27,6 +28,15 @@ def _commands(*names: str) -> Callable[[], list[str]]:
 
 def _modules(*names: str) -> Callable[[], list[str]]:
     return lambda: [name for name in names if importlib.util.find_spec(name) is None]
+
+
+def _libraries(*names: str) -> Callable[[], list[str]]:
+    """The shared libraries (`tbb` for libtbb.so) the dynamic loader cannot find."""
+    return lambda: [f"lib{name}" for name in names if ctypes.util.find_library(name) is None]
+
+
+def _all(*checks: Callable[[], list[str]]) -> Callable[[], list[str]]:
+    return lambda: [missing for check in checks for missing in check()]
 
 
 def _sanitizers() -> list[str]:
@@ -53,6 +63,7 @@ TOOLS = {
                     "apt-get install crossbuild-essential-arm64 qemu-user, then `make fmus` adds the aarch64 binaries"),
     "sanitizers": Tool(_sanitizers, "apt-get install gcc (its libasan and libubsan)"),
     "libcosim": Tool(_modules("libcosimpy"), "pip install -r requirements-dev.lock (libcosimpy)"),
+    "ecos": Tool(_all(_modules("ecospy"), _libraries("tbb")), "apt-get install libtbb12 && pip install ecospy"),
 }
 
 

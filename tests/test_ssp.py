@@ -24,7 +24,7 @@ from orchestrator.report import files
 from orchestrator.runner import run_scenario
 from orchestrator.spec import ssp
 from orchestrator.spec.scenario import load_scenario
-from orchestrator.ssp_export import export_ssp
+from orchestrator.ssp_export import PARAMETER_SET_NAME, export_ssp
 
 ROOT = Path(__file__).resolve().parents[1]
 CASE1 = ROOT / "scenarios" / "case1_line.toml"
@@ -86,7 +86,7 @@ def test_export_holds_the_experiment_bindings_and_typed_connectors(case1_ssp):
         assert len(c.findall(f"{q('ssd:ParameterBindings')}/{q('ssd:ParameterBinding')}")) == 1  # libcosim: the first only
         variables = fmi.variables(resolved[c.get("name")].description)
         connectors = {con.get("name"): con for con in c.iter(q("ssd:Connector"))}
-        needed = set(sc.instance(c.get("name")).parameters)
+        needed = {name for name, value in sc.instance(c.get("name")).parameters.items() if not isinstance(value, str)}
         needed |= {v for con in sc.connections for i, v in ((con.source, con.source_variable),
                                                               (con.target, con.target_variable)) if i == c.get("name")}
         assert needed <= set(connectors)
@@ -98,6 +98,36 @@ def test_export_holds_the_experiment_bindings_and_typed_connectors(case1_ssp):
             assert kind.get("unit") == var.unit
     units = {u.get("name") for u in root.iter(q("ssc:Unit"))}
     assert {"m", "rad/s", "N.m", "kg.m2"} <= units
+
+
+def test_string_parameters_are_bound_but_never_connectors(case1_ssp):
+    """OMSimulator refuses a String connector; the value stays in the ParameterSet."""
+    with zipfile.ZipFile(case1_ssp) as z:
+        ssd_text, ssv = z.read("SystemStructure.ssd"), z.read("resources/controller.ssv").decode()
+    assert b"ssc:String" not in ssd_text
+    assert '<ssv:Parameter name="method">\n      <ssv:String value="proposed" />' in ssv
+    assert load_scenario(case1_ssp).instance("controller").parameters["method"] == "proposed"  # read back
+
+
+def test_every_parameter_set_has_the_one_name_an_engine_initialises_with(case1_ssp):
+    """ecos applies the sets of the name given to init(parameter_set=...), and none without."""
+    with zipfile.ZipFile(case1_ssp) as z:
+        names = {n: ET.fromstring(z.read(n)).get("name") for n in z.namelist() if n.endswith(".ssv")}
+    assert names == {"resources/controller.ssv": PARAMETER_SET_NAME, "resources/plant.ssv": PARAMETER_SET_NAME}
+
+
+def test_the_system_carries_omsimulators_fixed_step_master(case1_ssp):
+    """OMSimulator imports no System without its annotation and steps at its own 1 ms
+    otherwise; it reads the tags literally (pugixml), so the oms: prefix matters too."""
+    root = ssd_root(case1_ssp)
+    (annotation,) = root.findall(f"{q('ssd:System')}/{q('ssd:Annotations')}/{q('ssc:Annotation')}")
+    assert annotation.get("type") == "org.openmodelica"
+    (master,) = annotation.findall(f"{q('oms:Annotations')}/{q('oms:SimulationInformation')}/{q('oms:FixedStepMaster')}")
+    assert master.get("description") == "oms-ma" and float(master.get("stepSize")) == 0.1
+    exp = root.find(q("ssd:DefaultExperiment"))  # OMSimulator's start and stop times
+    assert (float(exp.get("startTime")), float(exp.get("stopTime"))) == (0.0, 100.0)
+    with zipfile.ZipFile(case1_ssp) as z:
+        assert b'<oms:FixedStepMaster stepSize="0.1" description="oms-ma"' in z.read("SystemStructure.ssd")
 
 
 def test_export_compensates_the_jacobi_step_and_says_so_in_one_line(tmp_path, capsys):
@@ -185,6 +215,31 @@ def test_libcosim_runs_the_exported_case1_like_our_jacobi_run(case1_ssp):
     toml = run_scenario(CASE1, overrides={"stop_time": 15.0, "t_settle": 5.0, "algorithm": "jacobi",
                                           "controller.measurement_delay": 0.1})
     assert np.max(np.abs(cosim - np.column_stack([toml.outputs[c][1:] for c in columns]))) < 1e-9
+
+
+def run_ecos(path: Path, steps: int, columns: list[str]) -> np.ndarray:
+    """Rows of `columns` ("instance.variable") after each of `steps` ecos steps of 0.1 s,
+    initialised with the archive's parameter set."""
+    from ecospy import EcosSimulation  # an optional tool (tests/optional_tools.py)
+
+    with EcosSimulation(ssp_path=str(path), step_size=0.1) as sim:
+        assert sim.init(parameter_set=PARAMETER_SET_NAME)
+        rows = []
+        for _ in range(steps):
+            sim.step(1)
+            rows.append([sim.get_real(c.replace(".", "::", 1)) for c in columns])
+        sim.terminate()
+    return np.array(rows)
+
+
+@pytest.mark.needs("ecos")
+def test_ecos_runs_the_exported_case1_like_our_jacobi_run(case1_ssp):
+    ours = run_scenario(case1_ssp, overrides={"stop_time": 15.0, "t_settle": 5.0})
+    columns = [c for c in ours.outputs if c != WALL_CLOCK and c != "controller.solver_status"]
+    cosim = run_ecos(case1_ssp, 150, columns)
+    mine = np.column_stack([ours.outputs[c][1:] for c in columns])
+    assert np.all(np.isfinite(cosim)) and cosim.shape == mine.shape
+    assert np.max(np.abs(cosim - mine)) < 1e-9  # the parameters applied, plant.x0 = -1 m among them
 
 
 def test_fmpy_simulates_the_exported_case1_and_it_tracks(case1_ssp):
