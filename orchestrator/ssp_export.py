@@ -1,22 +1,26 @@
 """A scenario written as an SSP 1.0 archive (`usv-cosim export`): `export_ssp`.
 
-The archive, for libcosim 0.11 (libcosimpy `CosimExecution.from_ssp_file`), FMPy 0.3
-(`fmpy.ssp`) and `usv-cosim run X.ssp` (orchestrator/spec/ssp.py):
+The archive, for libcosim 0.11 (libcosimpy `CosimExecution.from_ssp_file`), ecos 0.7
+(ecospy `EcosSimulation(ssp_path=...)`), OMSimulator, FMPy 0.3 (`fmpy.ssp`) and
+`usv-cosim run X.ssp` (orchestrator/spec/ssp.py); docs/ssp.md, "Engines":
 
     SystemStructure.ssd        one System: a Component an instance (the scenario's order)
                                with its Connectors and one ParameterBinding; the Connections;
-                               the Units; DefaultExperiment startTime, stopTime, the step
-                               size in the OSP annotation (osp:FixedStepAlgorithm
-                               baseStepSize), the algorithm and t_settle in ours
+                               OMSimulator's annotation (oms:FixedStepMaster stepSize); the
+                               Units; DefaultExperiment startTime, stopTime, the step size in
+                               the OSP annotation (osp:FixedStepAlgorithm baseStepSize), the
+                               algorithm and t_settle in ours
     resources/<FMU file>       each FMU file once, as it is
-    resources/<instance>.ssv   the instance's parameter values (an ssv:ParameterSet)
+    resources/<instance>.ssv   the instance's parameter values (an ssv:ParameterSet, named
+                               PARAMETER_SET_NAME in every instance: the one set ecos applies)
     resources/<instance>-<file>  the file a file parameter names (contract.FILE_PARAMETERS),
                                bound to that member: an archive names no file outside itself
 
 Written with the ssd:, ssc:, ssv: prefixes (libcosim reads the tags literally, it refuses
 a default namespace) and one ParameterBinding a Component (libcosim applies only the
 first). Connectors: every numeric input and output of the FMU (what another tool can
-connect and record) and every bound parameter, with its type and unit. Nothing depends on
+connect and record) and every numeric bound parameter, with its type and unit (OMSimulator
+refuses String connectors; a String parameter is bound, not declared). Nothing depends on
 which FMUs they are: the types, causalities and units come from the model descriptions.
 
 For a Jacobi engine (libcosim and FMPy step every FMU on the outputs of the previous
