@@ -130,6 +130,14 @@ def test_the_system_carries_omsimulators_fixed_step_master(case1_ssp):
         assert b'<oms:FixedStepMaster stepSize="0.1" description="oms-ma"' in z.read("SystemStructure.ssd")
 
 
+def test_an_archive_with_only_the_openmodelica_step_size_runs_with_it(tmp_path, case1_ssp):
+    """What OMSimulator writes: its annotation, no OSP one."""
+    oms_only = edited(case1_ssp, tmp_path / "oms.ssp", ssd=lambda text: sub(
+        r'(?s)<ssc:Annotation type="com.opensimulationplatform">.*?</ssc:Annotation>', "")(
+        text.replace('stepSize="0.1"', 'stepSize="0.050000"')))
+    assert load_scenario(oms_only).experiment.step_size == 0.05
+
+
 def test_export_compensates_the_jacobi_step_and_says_so_in_one_line(tmp_path, capsys):
     out = tmp_path / "c1.ssp"
     assert cli_main(["export", str(CASE1), "--ssp", str(out), "--set", "controller.measurement_delay=0.2"]) == 0
@@ -391,8 +399,11 @@ BAD = {
                                       r"DefaultExperiment startTime is Real: '0_0' is not a number"),
     "two bindings": (dict(ssd=sub(r'(<ssd:ParameterBinding [^>]*/>)', r"\1\1")),
                      r"Component 'controller' has 2 ParameterBindings: libcosim applies only the first"),
-    "no step size": (dict(ssd=sub(r'(?s)<ssc:Annotation type="com.opensimulationplatform">.*?</ssc:Annotation>', "")),
-                     r"gives no step size \(osp:FixedStepAlgorithm baseStepSize\)"),
+    "no step size": (dict(ssd=sub(r'(?s)<ssc:Annotation type="(com.opensimulationplatform|org.openmodelica)">.*?'
+                                  r'</ssc:Annotation>', "", count=2)),
+                     r"gives no step size \(osp:FixedStepAlgorithm baseStepSize or oms:FixedStepMaster stepSize\)"),
+    "two step sizes": (dict(ssd=sub(r'<oms:FixedStepMaster stepSize="0.1"', '<oms:FixedStepMaster stepSize="0.001"')),
+                       r"osp:FixedStepAlgorithm baseStepSize 0.1 s and oms:FixedStepMaster stepSize 0.001 s differ"),
     "transformation": (dict(ssd=sub(r'(endConnector="tau_u") />', r'\1><ssc:LinearTransformation factor="2" /></ssd:Connection>')),
                        r"Connection controller.tau_u -> plant.tau_u has ssc:LinearTransformation: transformations on "
                        r"connections are not supported"),

@@ -326,7 +326,7 @@ def _with_system(data: dict[str, Any], base_dir: Path, where: str) -> tuple[dict
     system = ssp.read_ssp(base_dir / Path(ref).expanduser())
     experiment = {**system.table["experiment"], **own}
     for key, what in (("stop_time", "DefaultExperiment stopTime"),
-                      ("step_size", "step size (osp:FixedStepAlgorithm baseStepSize)")):
+                      ("step_size", "step size (osp:FixedStepAlgorithm baseStepSize or oms:FixedStepMaster stepSize)")):
         if key not in experiment:
             raise ScenarioError(f"{where}: the SSP {ref!r} gives no {what}: add it, or name the SSP as the "
                                 f"`system` of a TOML scenario with [experiment] {key}")

@@ -16,7 +16,9 @@ Read from SystemStructure.ssd (the ssd/ssc/ssv namespaces of SSP 1.0):
   entries, written by `usv-cosim export`): its role and mapping (scenario.py); without it
   a Component named "plant" or "controller" has that role;
 - DefaultExperiment startTime and stopTime; the step size from the OSP annotation
-  (`osp:FixedStepAlgorithm baseStepSize`, what libcosim reads); the usv-cosim annotation
+  (`osp:FixedStepAlgorithm baseStepSize`, what libcosim reads) or the System's OpenModelica
+  annotation (`oms:FixedStepMaster stepSize`, what OMSimulator reads; both must agree); the
+  usv-cosim annotation
   (`usv:Experiment algorithm, t_settle`, written by `usv-cosim export`). Without it the
   algorithm is Jacobi: how libcosim and FMPy step an SSP.
 Anything else that changes a run (sub-systems, system connectors, signal dictionaries,
@@ -62,7 +64,7 @@ NS = {
     "usv": "urn:usv-cosim:ssp-annotations:1",
 }
 OSP_ANNOTATION = "com.opensimulationplatform"
-OMS_ANNOTATION = "org.openmodelica"  # OMSimulator's; the reader takes the step size from OSP's
+OMS_ANNOTATION = "org.openmodelica"  # OMSimulator's
 USV_ANNOTATION = "org.usv-cosim"
 FMU_TYPE = "application/x-fmu-sharedlibrary"
 PARAMETER_SET_TYPE = "application/x-ssp-parameter-set"
@@ -285,7 +287,7 @@ class _Reader:
         connections = [self._connection(c, i, connectors) for i, c in
                        enumerate(system.findall(f"{tag('ssd', 'Connections')}/{tag('ssd', 'Connection')}"))]
         table = {"name": root.get("name") or self.path.stem, "description": system.get("description", ""),
-                 "experiment": self._experiment(root.find(tag("ssd", "DefaultExperiment"))),
+                 "experiment": self._experiment(root.find(tag("ssd", "DefaultExperiment")), self._oms_step(system)),
                  "fmus": fmus, "connections": connections}
         return SSPSystem(table, tuple(declared))
 
@@ -441,10 +443,23 @@ class _Reader:
         source, target = ends if kinds[0][0] == "output" else ends[::-1]
         return {"from": f"{source[0]}.{source[1]}", "to": f"{target[0]}.{target[1]}"}
 
-    def _experiment(self, exp: ET.Element | None) -> dict[str, Any]:
-        """start_time, stop_time, step_size, algorithm (jacobi unless the usv-cosim annotation
-        says otherwise) and t_settle as far as the SSP gives them."""
+    def _oms_step(self, system: ET.Element) -> float | None:
+        """The step size (s) of the System's OpenModelica annotation, if it has one."""
+        path = "/".join(tag(*t) for t in (("oms", "Annotations"), ("oms", "SimulationInformation"),
+                                          ("oms", "FixedStepMaster")))
+        for annotation in system.findall(f"{tag('ssd', 'Annotations')}/{tag('ssc', 'Annotation')}"):
+            master = annotation.find(path) if annotation.get("type") == OMS_ANNOTATION else None
+            if master is not None and master.get("stepSize") is not None:
+                return self._value("Real", master.get("stepSize"), "oms:FixedStepMaster stepSize")
+        return None
+
+    def _experiment(self, exp: ET.Element | None, oms_step: float | None) -> dict[str, Any]:
+        """start_time, stop_time, step_size (the OSP annotation's, else `oms_step`; both must
+        agree), algorithm (jacobi unless the usv-cosim annotation says otherwise) and t_settle
+        as far as the SSP gives them."""
         out: dict[str, Any] = {"algorithm": "jacobi"}
+        if oms_step is not None:
+            out["step_size"] = oms_step
         if exp is None:
             return out
         for attr, key in (("startTime", "start_time"), ("stopTime", "stop_time")):
@@ -456,7 +471,12 @@ class _Reader:
                 if algorithm is None or algorithm.get("baseStepSize") is None:
                     raise ScenarioError(f"{self.where}: the {OSP_ANNOTATION} annotation of DefaultExperiment "
                                         "needs osp:Algorithm/osp:FixedStepAlgorithm baseStepSize")
-                out["step_size"] = self._value("Real", algorithm.get("baseStepSize"), "osp:FixedStepAlgorithm baseStepSize")
+                step = self._value("Real", algorithm.get("baseStepSize"), "osp:FixedStepAlgorithm baseStepSize")
+                if oms_step is not None and step != oms_step:
+                    raise ScenarioError(f"{self.where}: osp:FixedStepAlgorithm baseStepSize {step!r} s and "
+                                        f"oms:FixedStepMaster stepSize {oms_step!r} s differ: engines would step "
+                                        "differently; give both the same step size")
+                out["step_size"] = step
             elif annotation.get("type") == USV_ANNOTATION:
                 ours = annotation.find(tag("usv", "Experiment"))
                 if ours is not None and ours.get("algorithm") is not None:
