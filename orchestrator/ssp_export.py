@@ -157,7 +157,19 @@ def _as_is_note(scenario: Scenario) -> str:
 
 # ---- writing ------------------------------------------------------------------------
 
+def _refuse_string_connections(scenario: Scenario, resolved: dict[str, ResolvedFMU]) -> None:
+    """ScenarioError naming the first connection between String variables: the archive
+    declares no String connector (_connector_variables)."""
+    for con in scenario.connections:
+        var = fmi.variables(resolved[con.source].description)[con.source_variable]
+        if fmi.value_kind(var) == "String":
+            raise ScenarioError(f"connection {con} joins String variables: an exported archive has no String "
+                                f"connectors (OMSimulator refuses them); give {con.target_input} a parameter "
+                                "value instead, or run the scenario with usv-cosim run")
+
+
 def _write(scenario: Scenario, resolved: dict[str, ResolvedFMU], path: Path) -> None:
+    _refuse_string_connections(scenario, resolved)
     sources = _sources(scenario, resolved)
     packed = _packed_files(scenario)
     units: dict[str, object] = {}

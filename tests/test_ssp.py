@@ -23,7 +23,7 @@ from orchestrator.errors import ScenarioError
 from orchestrator.report import files
 from orchestrator.runner import run_scenario
 from orchestrator.spec import ssp
-from orchestrator.spec.scenario import load_scenario
+from orchestrator.spec.scenario import Connection, load_scenario
 from orchestrator.ssp_export import PARAMETER_SET_NAME, export_ssp
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -107,6 +107,37 @@ def test_string_parameters_are_bound_but_never_connectors(case1_ssp):
     assert b"ssc:String" not in ssd_text
     assert '<ssv:Parameter name="method">\n      <ssv:String value="proposed" />' in ssv
     assert load_scenario(case1_ssp).instance("controller").parameters["method"] == "proposed"  # read back
+
+
+LABELS = '''
+class Labels(Fmi2Slave):
+    """A String output `label` and a String input `label_in`."""
+    def __init__(self, **kw):
+        super().__init__(**kw)
+        self.label, self.label_in = "a", ""
+        self.register_variable(String("label", causality=C.output, variability=V.discrete))
+        self.register_variable(String("label_in", causality=C.input, variability=V.discrete))
+    def do_step(self, t, dt):
+        return True
+'''
+
+
+def test_a_string_connection_is_refused_by_name(tmp_path, monkeypatch):
+    import conftest
+
+    monkeypatch.setitem(conftest.SOURCES, "Labels", LABELS)
+    fmu = conftest.build_fmu("Labels", tmp_path / "fmu")
+    sc = load_scenario(CASE1).with_variant(None)
+    labels = (dataclasses.replace(sc.fmus[0], name=n, fmu=str(fmu), role=None, parameters=p, mapping={})
+              for n, p in (("a", {"label_in": "x"}), ("b", {})))
+    sc = dataclasses.replace(sc, fmus=(*sc.fmus, *labels),
+                             explicit_connections=(*sc.connections, Connection("a", "label", "b", "label_in")))
+    check_scenario(sc)  # a scenario may connect Strings
+    with pytest.raises(ScenarioError, match=r"connection a.label -> b.label_in joins String variables: an exported "
+                                            r"archive has no String connectors \(OMSimulator refuses them\); give "
+                                            r"b.label_in a parameter value instead"):
+        export_ssp(sc, tmp_path / "labels.ssp")
+    assert not (tmp_path / "labels.ssp").exists()
 
 
 def test_every_parameter_set_has_the_one_name_an_engine_initialises_with(case1_ssp):
