@@ -19,8 +19,8 @@ The archive, for libcosim 0.11 (libcosimpy `CosimExecution.from_ssp_file`), ecos
 Written with the ssd:, ssc:, ssv: prefixes (libcosim reads the tags literally, it refuses
 a default namespace) and one ParameterBinding a Component (libcosim applies only the
 first). Connectors: every numeric input and output of the FMU (what another tool can
-connect and record) and every numeric bound parameter, with its type and unit (OMSimulator
-refuses String connectors; a String parameter is bound, not declared). Nothing depends on
+connect and record) and every numeric bound parameter, with its type and unit (OMSimulator's
+older releases refuse String connectors; a String parameter is bound, not declared). Nothing depends on
 which FMUs they are: the types, causalities and units come from the model descriptions.
 
 For a Jacobi engine (libcosim and FMPy step every FMU on the outputs of the previous
@@ -258,7 +258,7 @@ def _sources(scenario: Scenario, resolved: dict[str, ResolvedFMU]) -> dict[str, 
 
 def _connector_variables(spec, r: ResolvedFMU) -> list[fmi.ScalarVariable]:
     """The FMU's numeric inputs and outputs and its numeric bound parameters, in its order:
-    OMSimulator refuses a String connector (a String parameter stays bound in the .ssv)."""
+    older OMSimulator releases refuse a String connector (a String parameter stays bound in the .ssv)."""
     return [v for v in r.description.modelVariables if fmi.value_kind(v) in fmi.NUMERIC
             and (v.causality in ("input", "output") or v.name in spec.parameters)]
 
