@@ -1,22 +1,26 @@
 """A scenario written as an SSP 1.0 archive (`usv-cosim export`): `export_ssp`.
 
-The archive, for libcosim 0.11 (libcosimpy `CosimExecution.from_ssp_file`), FMPy 0.3
-(`fmpy.ssp`) and `usv-cosim run X.ssp` (orchestrator/spec/ssp.py):
+The archive, for libcosim 0.11 (libcosimpy `CosimExecution.from_ssp_file`), ecos 0.7
+(ecospy `EcosSimulation(ssp_path=...)`), OMSimulator, FMPy 0.3 (`fmpy.ssp`) and
+`usv-cosim run X.ssp` (orchestrator/spec/ssp.py); docs/ssp.md, "Engines":
 
     SystemStructure.ssd        one System: a Component an instance (the scenario's order)
                                with its Connectors and one ParameterBinding; the Connections;
-                               the Units; DefaultExperiment startTime, stopTime, the step
-                               size in the OSP annotation (osp:FixedStepAlgorithm
-                               baseStepSize), the algorithm and t_settle in ours
+                               OMSimulator's annotation (oms:FixedStepMaster stepSize); the
+                               Units; DefaultExperiment startTime, stopTime, the step size in
+                               the OSP annotation (osp:FixedStepAlgorithm baseStepSize), the
+                               algorithm and t_settle in ours
     resources/<FMU file>       each FMU file once, as it is
-    resources/<instance>.ssv   the instance's parameter values (an ssv:ParameterSet)
+    resources/<instance>.ssv   the instance's parameter values (an ssv:ParameterSet, named
+                               PARAMETER_SET_NAME in every instance: the one set ecos applies)
     resources/<instance>-<file>  the file a file parameter names (contract.FILE_PARAMETERS),
                                bound to that member: an archive names no file outside itself
 
 Written with the ssd:, ssc:, ssv: prefixes (libcosim reads the tags literally, it refuses
 a default namespace) and one ParameterBinding a Component (libcosim applies only the
 first). Connectors: every numeric input and output of the FMU (what another tool can
-connect and record) and every bound parameter, with its type and unit. Nothing depends on
+connect and record) and every numeric bound parameter, with its type and unit (OMSimulator's
+older releases refuse String connectors; a String parameter is bound, not declared). Nothing depends on
 which FMUs they are: the types, causalities and units come from the model descriptions.
 
 For a Jacobi engine (libcosim and FMPy step every FMU on the outputs of the previous
@@ -47,10 +51,15 @@ from orchestrator.errors import ScenarioError, UsvCosimError, require_file
 from orchestrator.spec import checks
 from orchestrator.spec.hil import HILSpec
 from orchestrator.spec.scenario import Scenario, parse_scenario
-from orchestrator.spec.ssp import (FMU_TYPE, NS, OSP_ANNOTATION, PARAMETER_SET_TYPE, SSD_NAME, USV_ANNOTATION,
-                                   tag)
+from orchestrator.spec.ssp import (FMU_TYPE, NS, OMS_ANNOTATION, OSP_ANNOTATION, PARAMETER_SET_TYPE, SSD_NAME,
+                                   USV_ANNOTATION, tag)
 
 DELAY_PARAMETER = "actuation_delay"  # s, the controller's actuation-delay compensation
+# The name of every component's ParameterSet: ecos applies the sets of one name,
+# `init(parameter_set=...)`, and nothing without it; libcosim applies the first binding.
+PARAMETER_SET_NAME = "initialValues"
+# OMSimulator's fixed-step co-simulation master and its default tolerances
+_OMS_MASTER = {"description": "oms-ma", "absoluteTolerance": "0.0001", "relativeTolerance": "0.0001"}
 _BASE_UNIT = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
 _DATE = (1980, 1, 1, 0, 0, 0)  # fixed member times: the same scenario gives the same archive
 
@@ -150,7 +159,19 @@ def _as_is_note(scenario: Scenario) -> str:
 
 # ---- writing ------------------------------------------------------------------------
 
+def _refuse_string_connections(scenario: Scenario, resolved: dict[str, ResolvedFMU]) -> None:
+    """ScenarioError naming the first connection between String variables: the archive
+    declares no String connector (_connector_variables)."""
+    for con in scenario.connections:
+        var = fmi.variables(resolved[con.source].description)[con.source_variable]
+        if fmi.value_kind(var) == "String":
+            raise ScenarioError(f"connection {con} joins String variables: an exported archive has no String "
+                                f"connectors (OMSimulator refuses them); give {con.target_input} a parameter "
+                                "value instead, or run the scenario with usv-cosim run")
+
+
 def _write(scenario: Scenario, resolved: dict[str, ResolvedFMU], path: Path) -> None:
+    _refuse_string_connections(scenario, resolved)
     sources = _sources(scenario, resolved)
     packed = _packed_files(scenario)
     units: dict[str, object] = {}
@@ -184,6 +205,7 @@ def _write(scenario: Scenario, resolved: dict[str, ResolvedFMU], path: Path) -> 
         ET.SubElement(connections, tag("ssd", "Connection"), {
             "startElement": con.source, "startConnector": con.source_variable,
             "endElement": con.target, "endConnector": con.target_variable})
+    _oms_master(system, scenario.experiment.step_size)
     if units:
         unit_list = ET.SubElement(root, tag("ssd", "Units"))
         for name, definition in units.items():
@@ -235,9 +257,10 @@ def _sources(scenario: Scenario, resolved: dict[str, ResolvedFMU]) -> dict[str, 
 
 
 def _connector_variables(spec, r: ResolvedFMU) -> list[fmi.ScalarVariable]:
-    """The FMU's numeric inputs and outputs and the bound parameters, in its order."""
-    return [v for v in r.description.modelVariables
-            if (v.causality in ("input", "output") and fmi.value_kind(v) in fmi.NUMERIC) or v.name in spec.parameters]
+    """The FMU's numeric inputs and outputs and its numeric bound parameters, in its order:
+    older OMSimulator releases refuse a String connector (a String parameter stays bound in the .ssv)."""
+    return [v for v in r.description.modelVariables if fmi.value_kind(v) in fmi.NUMERIC
+            and (v.causality in ("input", "output") or v.name in spec.parameters)]
 
 
 def _type_element(parent: ET.Element, prefix: str, var: fmi.ScalarVariable, md, units: dict,
@@ -275,7 +298,7 @@ def _text(kind: str, value: checks.Value, name: str) -> str:
 
 
 def _parameter_set(spec, r: ResolvedFMU, units: dict, packed: dict[tuple[str, str], tuple[str, Path]]) -> ET.Element:
-    pset = ET.Element(tag("ssv", "ParameterSet"), {"version": "1.0", "name": spec.name})
+    pset = ET.Element(tag("ssv", "ParameterSet"), {"version": "1.0", "name": PARAMETER_SET_NAME})
     parameters = ET.SubElement(pset, tag("ssv", "Parameters"))
     variables = fmi.variables(r.description)
     for name, value in spec.parameters.items():
@@ -304,6 +327,15 @@ def _annotation(parent: ET.Element, annotations_tag: str, kind: str) -> ET.Eleme
     if annotations is None:
         annotations = ET.SubElement(parent, annotations_tag)
     return ET.SubElement(annotations, tag("ssc", "Annotation"), {"type": kind})
+
+
+def _oms_master(system: ET.Element, step_size: float) -> None:
+    """OMSimulator's annotation of the System: a fixed-step co-simulation master of step
+    `step_size` (s). OMSimulator imports no System without it; it reads the start and stop
+    times from the DefaultExperiment."""
+    oms = _annotation(system, tag("ssd", "Annotations"), OMS_ANNOTATION)
+    info = ET.SubElement(ET.SubElement(oms, tag("oms", "Annotations")), tag("oms", "SimulationInformation"))
+    ET.SubElement(info, tag("oms", "FixedStepMaster"), {"stepSize": repr(step_size), **_OMS_MASTER})
 
 
 def _experiment(root: ET.Element, scenario: Scenario) -> None:
