@@ -63,7 +63,7 @@ TOOLS = {
                     "apt-get install crossbuild-essential-arm64 qemu-user, then `make fmus` adds the aarch64 binaries"),
     "sanitizers": Tool(_sanitizers, "apt-get install gcc (its libasan and libubsan)"),
     "libcosim": Tool(_modules("libcosimpy"), "pip install -r requirements-dev.lock (libcosimpy)"),
-    "ecos": Tool(_all(_modules("ecospy"), _libraries("tbb")), "apt-get install libtbb12 && pip install ecospy"),
+    "ecos": Tool(_all(_modules("ecospy"), _libraries("tbb")), "apt-get install libtbb12 (ecospy, of requirements-dev.lock, loads it)"),
 }
 
 
