@@ -256,20 +256,6 @@ def run_libcosim(path: Path, steps: int, columns: list[str]) -> np.ndarray:
     return np.array(rows)
 
 
-@pytest.mark.needs("libcosim")
-def test_libcosim_runs_the_exported_case1_like_our_jacobi_run(case1_ssp):
-    ours = run_scenario(case1_ssp, overrides={"stop_time": 15.0, "t_settle": 5.0})
-    columns = [c for c in ours.outputs if c != WALL_CLOCK and c != "controller.solver_status"]
-    cosim = run_libcosim(case1_ssp, 150, columns)
-    mine = np.column_stack([ours.outputs[c][1:] for c in columns])
-    assert np.all(np.isfinite(cosim)) and cosim.shape == mine.shape
-    assert np.max(np.abs(cosim - mine)) < 1e-9
-    # and the same run of the TOML scenario: our Jacobi master with the export's setting
-    toml = run_scenario(CASE1, overrides={"stop_time": 15.0, "t_settle": 5.0, "algorithm": "jacobi",
-                                          "controller.actuation_delay": 0.1})
-    assert np.max(np.abs(cosim - np.column_stack([toml.outputs[c][1:] for c in columns]))) < 1e-9
-
-
 def run_ecos(path: Path, steps: int, columns: list[str]) -> np.ndarray:
     """Rows of `columns` ("instance.variable") after each of `steps` ecos steps of 0.1 s,
     initialised with the archive's parameter set."""
@@ -285,14 +271,19 @@ def run_ecos(path: Path, steps: int, columns: list[str]) -> np.ndarray:
     return np.array(rows)
 
 
-@pytest.mark.needs("ecos")
-def test_ecos_runs_the_exported_case1_like_our_jacobi_run(case1_ssp):
+@pytest.mark.parametrize("engine", [pytest.param(run_libcosim, id="libcosim", marks=pytest.mark.needs("libcosim")),
+                                    pytest.param(run_ecos, id="ecos", marks=pytest.mark.needs("ecos"))])
+def test_an_engine_runs_the_exported_case1_like_our_jacobi_run(case1_ssp, engine):
     ours = run_scenario(case1_ssp, overrides={"stop_time": 15.0, "t_settle": 5.0})
     columns = [c for c in ours.outputs if c != WALL_CLOCK and c != "controller.solver_status"]
-    cosim = run_ecos(case1_ssp, 150, columns)
+    cosim = engine(case1_ssp, 150, columns)
     mine = np.column_stack([ours.outputs[c][1:] for c in columns])
     assert np.all(np.isfinite(cosim)) and cosim.shape == mine.shape
     assert np.max(np.abs(cosim - mine)) < 1e-9  # the parameters applied, plant.x0 = -1 m among them
+    # and the same run of the TOML scenario: our Jacobi master with the export's setting
+    toml = run_scenario(CASE1, overrides={"stop_time": 15.0, "t_settle": 5.0, "algorithm": "jacobi",
+                                          "controller.actuation_delay": 0.1})
+    assert np.max(np.abs(cosim - np.column_stack([toml.outputs[c][1:] for c in columns]))) < 1e-9
 
 
 def test_fmpy_simulates_the_exported_case1_and_it_tracks(case1_ssp):
