@@ -29,6 +29,7 @@ constraint matrix is the constant 0/1 matrix [I; cumulative sum], only cost-scal
 """
 from __future__ import annotations
 
+import signal
 import time
 from dataclasses import dataclass
 
@@ -41,6 +42,7 @@ _EYE_X, _EYE_XI = np.eye(N_X), np.eye(N_XI)  # copied, not rebuilt, in the hot p
 
 OSQP_SOLVED = 1
 OSQP_SOLVED_INACCURATE = 2
+OSQP_SIGINT = int(osqp.SolverStatus.OSQP_SIGINT)  # a solve stopped by SIGINT
 OSQP_INFTY = osqp.constant("OSQP_INFTY")  # bounds beyond it are infinite
 BOUND_TOL = 1e-6  # predicted state error may exceed a bound by this before the full QP is solved
 
@@ -143,11 +145,17 @@ class _Problem:
         if self.pending_rho is not None:
             self.ext.update_rho(self.pending_rho)
             self.pending_rho = None
-        if self.scaling:
-            self.ext.warm_start(self.x / D, c * self.y / E)
-        else:
-            self.ext.warm_start(self.x, c * self.y)
-        self.ext.solve()
+        while True:
+            if self.scaling:
+                self.ext.warm_start(self.x / D, c * self.y / E)
+            else:
+                self.ext.warm_start(self.x, c * self.y)
+            self.ext.solve()
+            if self.ext.info.status_val != OSQP_SIGINT:
+                break
+            # OSQP's own SIGINT handler, installed during a solve, took a Ctrl-C meant for the
+            # host (which then never stopped): deliver it again, then solve this sample again
+            signal.raise_signal(signal.SIGINT)
         info = self.ext.info
         x = np.array(self.ext.solution.x)
         ok = info.status_val in (OSQP_SOLVED, OSQP_SOLVED_INACCURATE) and bool(np.isfinite(x).all())

@@ -146,3 +146,42 @@ def test_a_reference_no_vessel_can_turn_is_a_clear_error_not_a_linalg_error():
     terminal.weight(1.0, 0.1, 0.0)  # an ordinary point works
     with pytest.raises(ValueError, match=r"no stabilising solution at u_R = 1 m/s, r_R = 1e\+04 rad/s .*smooth"):
         terminal.weight(1.0, 1e4, 0.0)
+
+
+
+def test_a_ctrl_c_during_a_solve_reaches_the_hosts_handler_and_the_qp_is_solved():
+    """OSQP installs its own SIGINT handler while it solves: a Ctrl-C landing there used to be
+    taken by OSQP (the QP "interrupted", the host never told: its run went on to the end). A
+    QP of 200 variables solved to 1e-9 takes milliseconds, so most of the Ctrl-Cs land in it."""
+    import os
+    import signal
+    import threading
+    import time
+
+    from controller.mpc import _Problem
+
+    n, rng = 200, np.random.default_rng(0)
+    M = rng.standard_normal((n, n)) * (rng.random((n, n)) < 0.1)
+    P, A = M @ M.T + np.eye(n), np.eye(n)
+    problem = _Problem(np.ones((n, n), bool), np.eye(n, dtype=bool),
+                       {"verbose": False, "eps_abs": 1e-9, "eps_rel": 1e-9, "max_iter": 100000}, 0)
+    seen, sent = [], 20
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: seen.append(signum))
+
+    def ctrl_c():
+        for _ in range(sent):
+            time.sleep(0.013)
+            os.kill(os.getpid(), signal.SIGINT)
+
+    sender = threading.Thread(target=ctrl_c)
+    try:
+        sender.start()
+        solved = []
+        while sender.is_alive():
+            solved.append(problem.solve(P, rng.standard_normal(n), A, -np.ones(n), np.ones(n))[0])
+        sender.join()
+        time.sleep(0.05)  # the last one is handled at the next bytecode
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    assert len(seen) >= sent - 1  # before: about 1 in 5 reached the host (OSQP's handler, restored at its end, leaves a window of a few instructions)
+    assert all(solved)
