@@ -149,39 +149,43 @@ def test_a_reference_no_vessel_can_turn_is_a_clear_error_not_a_linalg_error():
 
 
 
-def test_a_ctrl_c_during_a_solve_reaches_the_hosts_handler_and_the_qp_is_solved():
+
+def test_a_ctrl_c_during_a_solve_reaches_the_hosts_handler_and_the_qp_is_solved(monkeypatch):
     """OSQP installs its own SIGINT handler while it solves: a Ctrl-C landing there used to be
     taken by OSQP (the QP "interrupted", the host never told: its run went on to the end). A
-    QP of 200 variables solved to 1e-9 takes milliseconds, so most of the Ctrl-Cs land in it."""
+    QP of 200 variables solved to 1e-9 takes milliseconds, so most Ctrl-Cs land in a solve."""
     import os
     import signal
     import threading
     import time
 
-    from controller.mpc import _Problem
+    from controller import mpc as module
 
     n, rng = 200, np.random.default_rng(0)
     M = rng.standard_normal((n, n)) * (rng.random((n, n)) < 0.1)
     P, A = M @ M.T + np.eye(n), np.eye(n)
-    problem = _Problem(np.ones((n, n), bool), np.eye(n, dtype=bool),
-                       {"verbose": False, "eps_abs": 1e-9, "eps_rel": 1e-9, "max_iter": 100000}, 0)
-    seen, sent = [], 20
+    problem = module._Problem(np.triu(np.ones((n, n), bool)), np.eye(n, dtype=bool),
+                              {"verbose": False, "eps_abs": 1e-9, "eps_rel": 1e-9, "max_iter": 100000}, 0)
+    passed_on, raise_signal = [], signal.raise_signal
+    monkeypatch.setattr(module.signal, "raise_signal", lambda signum: (passed_on.append(signum), raise_signal(signum)))
+    seen = []
     previous = signal.signal(signal.SIGINT, lambda signum, frame: seen.append(signum))
 
     def ctrl_c():
-        for _ in range(sent):
+        for _ in range(20):
             time.sleep(0.013)
             os.kill(os.getpid(), signal.SIGINT)
 
     sender = threading.Thread(target=ctrl_c)
     try:
         sender.start()
-        solved = []
+        results = []
         while sender.is_alive():
-            solved.append(problem.solve(P, rng.standard_normal(n), A, -np.ones(n), np.ones(n))[0])
+            results.append(problem.solve(P, rng.standard_normal(n), A, -np.ones(n), np.ones(n)))
         sender.join()
         time.sleep(0.05)  # the last one is handled at the next bytecode
     finally:
         signal.signal(signal.SIGINT, previous)
-    assert len(seen) >= sent - 1  # before: about 1 in 5 reached the host (OSQP's handler, restored at its end, leaves a window of a few instructions)
-    assert all(solved)
+    assert passed_on  # OSQP took Ctrl-Cs (before: about 4 in 5 of them, never passed on)
+    assert seen  # and the host's handler got them (simultaneous ones coalesce: no exact count)
+    assert all(ok for ok, _ in results) and {info.status_val for _, info in results} <= {1, 2}
