@@ -64,6 +64,8 @@ TOOLS = {
     "sanitizers": Tool(_sanitizers, "apt-get install gcc (its libasan and libubsan)"),
     "libcosim": Tool(_modules("libcosimpy"), "pip install -r requirements-dev.lock (libcosimpy)"),
     "ecos": Tool(_all(_modules("ecospy"), _libraries("tbb")), "apt-get install libtbb12 (ecospy, of requirements-dev.lock, loads it)"),
+    "fmu-manipulation-toolbox": Tool(_modules("fmu_manipulation_toolbox"),
+                                     "pip install -r requirements-dev.lock (fmu-manipulation-toolbox)"),
 }
 
 

@@ -1,6 +1,6 @@
-"""SSP export and import: the SSP 1.0 schemas, libcosim and FMPy running the exported Case
-I, export-then-import bit for bit, every shipped scenario, a scenario naming an SSP
-system, and the one-line errors of bad archives."""
+"""SSP export and import: the SSP 1.0 schemas, FMPy running the exported Case I (libcosim,
+ecos and the fmu-manipulation-toolbox: tests/test_engines.py), export-then-import bit for bit,
+every shipped scenario, a scenario naming an SSP system, and the one-line errors of bad archives."""
 from __future__ import annotations
 
 import dataclasses
@@ -233,58 +233,7 @@ def test_export_works_for_any_fmu_of_the_contract(tmp_path, test_fmus):
     assert all(np.array_equal(a.outputs[k], b.outputs[k]) for k in a.outputs)
 
 
-# ---- engines ---------------------------------------------------------------------
-
-def run_libcosim(path: Path, steps: int, columns: list[str]) -> np.ndarray:
-    """Rows of `columns` ("instance.variable") after each of `steps` libcosim steps."""
-    from libcosimpy.CosimExecution import CosimExecution  # an optional tool (tests/optional_tools.py)
-    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
-    from libcosimpy.CosimObserver import CosimObserver
-
-    log_output_level(CosimLogLevel.ERROR)
-    execution = CosimExecution.from_ssp_file(str(path))  # the step size: the OSP annotation
-    observer = CosimObserver.create_last_value()
-    assert execution.add_observer(observer)
-    index = {s.name.decode(): s.index for s in execution.slave_infos()}
-    refs = {name: {v.name.decode(): v.reference for v in execution.slave_variables(i)} for name, i in index.items()}
-    wanted = [c.split(".") for c in columns]
-    rows = []
-    for _ in range(steps):
-        assert execution.step(), "libcosim step failed"
-        rows.append([observer.last_real_values(index[i], [refs[i][v]])[0] for i, v in wanted])
-    del execution, observer
-    return np.array(rows)
-
-
-def run_ecos(path: Path, steps: int, columns: list[str]) -> np.ndarray:
-    """Rows of `columns` ("instance.variable") after each of `steps` ecos steps of 0.1 s,
-    initialised with the archive's parameter set."""
-    from ecospy import EcosSimulation  # an optional tool (tests/optional_tools.py)
-
-    with EcosSimulation(ssp_path=str(path), step_size=0.1) as sim:
-        assert sim.init(parameter_set=PARAMETER_SET_NAME)
-        rows = []
-        for _ in range(steps):
-            sim.step(1)
-            rows.append([sim.get_real(c.replace(".", "::", 1)) for c in columns])
-        sim.terminate()
-    return np.array(rows)
-
-
-@pytest.mark.parametrize("engine", [pytest.param(run_libcosim, id="libcosim", marks=pytest.mark.needs("libcosim")),
-                                    pytest.param(run_ecos, id="ecos", marks=pytest.mark.needs("ecos"))])
-def test_an_engine_runs_the_exported_case1_like_our_jacobi_run(case1_ssp, engine):
-    ours = run_scenario(case1_ssp, overrides={"stop_time": 15.0, "t_settle": 5.0})
-    columns = [c for c in ours.outputs if c != WALL_CLOCK and c != "controller.solver_status"]
-    cosim = engine(case1_ssp, 150, columns)
-    mine = np.column_stack([ours.outputs[c][1:] for c in columns])
-    assert np.all(np.isfinite(cosim)) and cosim.shape == mine.shape
-    assert np.max(np.abs(cosim - mine)) < 1e-9  # the parameters applied, plant.x0 = -1 m among them
-    # and the same run of the TOML scenario: our Jacobi master with the export's setting
-    toml = run_scenario(CASE1, overrides={"stop_time": 15.0, "t_settle": 5.0, "algorithm": "jacobi",
-                                          "controller.actuation_delay": 0.1})
-    assert np.max(np.abs(cosim - np.column_stack([toml.outputs[c][1:] for c in columns]))) < 1e-9
-
+# ---- FMPy (the other engines: tests/test_engines.py) ----------------------------------
 
 def test_fmpy_simulates_the_exported_case1_and_it_tracks(case1_ssp):
     out = subprocess.run([sys.executable, str(EXAMPLE), str(case1_ssp), "40"], cwd=ROOT,
