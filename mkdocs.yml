@@ -30,6 +30,7 @@ nav:
   - Hardware in the loop: hil.md
   - Sweeps on Dask: sweeps.md
   - SSP: ssp.md
+  - Engines: engines.md
   - Native FMUs: native_fmus.md
   - "The hi-fi vessel: CyberShip II": hifi_vessel.md
   - Beyond the paper: beyond_the_paper.md
