@@ -24,6 +24,8 @@ import argparse
 import shutil
 import subprocess
 import sys
+import xml.etree.ElementTree as ET
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -34,6 +36,7 @@ from orchestrator.bind import check_scenario
 from orchestrator.report.metrics import compute_metrics, signal_columns
 from orchestrator.runner import run_scenario
 from orchestrator.spec.scenario import Scenario, load_scenario
+from orchestrator.spec.ssp import SSD_NAME, tag
 from orchestrator.ssp_export import PARAMETER_SET_NAME, export_ssp
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -124,10 +127,27 @@ def run_ecos(archive: Path, columns: tuple[str, ...]) -> Rows:
     return Rows(columns, np.array(rows))
 
 
+def parameter_values(archive: Path) -> dict[str, dict[str, str]]:
+    """{component: {parameter: value}}: the values of each Component's ParameterSet file as the
+    archive writes them (the text of `value`), what an engine applies."""
+    with zipfile.ZipFile(archive) as z:
+        ssd = ET.fromstring(z.read(SSD_NAME))
+        out = {}
+        for component in ssd.iter(tag("ssd", "Component")):
+            binding = component.find(f"{tag('ssd', 'ParameterBindings')}/{tag('ssd', 'ParameterBinding')}")
+            values = {}
+            if binding is not None:
+                for parameter in ET.fromstring(z.read(binding.get("source"))).iter(tag("ssv", "Parameter")):
+                    (typed,) = parameter  # ssv:Real, ssv:Integer, ssv:Boolean or ssv:String
+                    values[parameter.get("name")] = typed.get("value")
+            out[component.get("name")] = values
+    return out
+
+
 def make_container(archive: Path, out: Path) -> Path:
     """The fmu-manipulation-toolbox's container FMU `out` of the archive's FMUs: its links,
-    its parameter values as start values, every output exposed as "instance.variable";
-    sequential (each FMU on the outputs just computed: Gauss-Seidel) for a Gauss-Seidel
+    its parameter values (`parameter_values`) as start values, every output exposed as
+    "instance.variable"; sequential (each FMU on the outputs just computed: Gauss-Seidel) for a Gauss-Seidel
     archive, else parallel (every FMU on the outputs of the previous step: Jacobi).
 
     Built with the toolbox's Python API (its `fmucontainer` tool takes a JSON file of the same
@@ -154,8 +174,9 @@ def make_container(archive: Path, out: Path) -> Path:
         for var in resolved[spec.name].description.modelVariables:
             if var.causality == "output" and (spec.name, var.name) not in linked:
                 node.add_output(fmu[spec.name], var.name, f"{spec.name}.{var.name}")
-        for name, value in spec.parameters.items():
-            node.add_start_value(fmu[spec.name], name, value if isinstance(value, bool) else str(value))
+    for instance, values in parameter_values(archive).items():
+        for name, value in values.items():
+            node.add_start_value(fmu[instance], name, value)
     node.make_fmu(work)
     shutil.move(work / out.name, out)
     shutil.rmtree(work)
