@@ -148,7 +148,8 @@ def make_container(archive: Path, out: Path) -> Path:
     """The fmu-manipulation-toolbox's container FMU `out` of the archive's FMUs: its links,
     its parameter values (`parameter_values`) as start values, every output exposed as
     "instance.variable"; sequential (each FMU on the outputs just computed: Gauss-Seidel) for a Gauss-Seidel
-    archive, else parallel (every FMU on the outputs of the previous step: Jacobi).
+    archive, else parallel (every FMU on the outputs of the previous step: Jacobi); an FMI 3.0
+    container of FMI 3.0 FMUs, else FMI 2.0.
 
     Built with the toolbox's Python API (its `fmucontainer` tool takes a JSON file of the same
     content); its own SSP reader applies no parameter set.
@@ -177,7 +178,8 @@ def make_container(archive: Path, out: Path) -> Path:
     for instance, values in parameter_values(archive).items():
         for name, value in values.items():
             node.add_start_value(fmu[instance], name, value)
-    node.make_fmu(work)
+    versions = {resolved[spec.name].description.fmiVersion[0] for spec in sc.fmus}
+    node.make_fmu(work, fmi_version=3 if versions == {"3"} else 2)
     shutil.move(work / out.name, out)
     shutil.rmtree(work)
     return out

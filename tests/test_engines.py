@@ -10,11 +10,12 @@ import re
 import zipfile
 from pathlib import Path
 
+import fmpy
 import numpy as np
 import pytest
 
-from engines import CASES, ENGINES, KINDS, VARIANTS, check_fmu, export, max_position_difference, ours, \
-    rms_position_error, scenario
+from engines import CASES, ENGINES, KINDS, VARIANTS, check_fmu, export, make_container, max_position_difference, \
+    ours, rms_position_error, scenario
 from orchestrator.fmi.files import builtin_dir
 from orchestrator.runner import run_scenario
 
@@ -137,6 +138,16 @@ def test_the_checker_passes_every_fmu_we_build():
         assert out.returncode == 0, (fmu, out.stdout + out.stderr)
         log = out.stdout + out.stderr
         assert f"compliant with FMI-{versions[fmu]}.0" in log and f"No semantic error against the FMI-{versions[fmu]}" in log
+
+
+@pytest.mark.needs("fmu-manipulation-toolbox")
+@pytest.mark.parametrize(("kind", "version"), [("native", "2.0"), ("native_fmi3", "3.0")])
+def test_the_container_of_an_archive_has_the_fmi_version_of_its_fmus_and_passes_the_checker(archives, kind, version):
+    archive, _ = archives.get("I", "best", kind)
+    container = make_container(archive, archive.with_name(f"{archive.stem}-checked.fmu"))
+    assert fmpy.read_model_description(str(container)).fmiVersion == version
+    out = check_fmu(container)
+    assert out.returncode == 0 and f"compliant with FMI-{version}" in out.stdout + out.stderr, out.stdout + out.stderr
 
 
 @pytest.mark.needs("fmu-manipulation-toolbox")
