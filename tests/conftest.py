@@ -201,6 +201,8 @@ def test_fmus(tmp_path_factory) -> dict[str, Path]:
 def pytest_configure(config):
     config.addinivalue_line("markers", "needs(*tools): the test needs these optional tools of "
                                        "tests/optional_tools.py (skipped with the install command where missing)")
+    # pytest-xdist registers its own marker only when it is loaded: `-p no:xdist` runs too
+    config.addinivalue_line("markers", "xdist_group(name): tests run in one worker under --dist loadgroup")
 
 
 def pytest_collection_modifyitems(config, items):
