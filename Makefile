@@ -10,9 +10,9 @@ NATIVE_MODELS := $(patsubst fmus/native/models/%/model.py,%,$(wildcard fmus/nati
 NATIVE_FMUS := $(foreach v,fmi2 fmi3,$(foreach m,$(NATIVE_MODELS),$(FMU_DIR)/native/$(v)/$(m).fmu))
 NATIVE_SOURCES := $(shell find fmus/native -name '*.[ch]' -o -name '*.py') $(wildcard fmus/*.py controller/*.py)
 
-.PHONY: all venv fmus demo test bench lock clean
+.PHONY: all venv fmus target demo test bench lock clean
 
-all: fmus
+all: fmus target
 
 venv: $(STAMP)
 
@@ -32,11 +32,30 @@ $(FMUS) &: $(STAMP) $(FMU_SOURCES)
 $(NATIVE_FMUS) &: $(STAMP) $(NATIVE_SOURCES)
 	$(PY) -m fmus.native_build --out $(FMU_DIR)/native
 
+# usv-target, the DCP slave serving a controller FMU (target/): for this machine, and for aarch64
+# where the cross compiler is installed; the FMI headers are fmpy's
+TARGET_SOURCES := $(wildcard target/*.c target/*.h)
+TARGET_CFLAGS := -std=c11 -O2 -Wall -Wextra -Werror
+FMI_HEADERS = $(shell $(PY) -c "import fmpy, pathlib; print(pathlib.Path(fmpy.__file__).parent / 'c-code')")
+MACHINE := $(shell uname -m)
+TARGETS := build/target/$(MACHINE)/usv-target $(if $(filter-out aarch64,$(MACHINE)),$(if $(shell command -v aarch64-linux-gnu-gcc),build/target/aarch64/usv-target))
+target: $(TARGETS)
+
+build/target/$(MACHINE)/usv-target: $(TARGET_SOURCES) $(STAMP)
+	mkdir -p $(@D)
+	$(CC) $(TARGET_CFLAGS) -I "$(FMI_HEADERS)" -o $@ $(filter %.c,$^) -ldl
+
+ifneq ($(MACHINE),aarch64)
+build/target/aarch64/usv-target: $(TARGET_SOURCES) $(STAMP)
+	mkdir -p $(@D)
+	aarch64-linux-gnu-gcc $(TARGET_CFLAGS) -I "$(FMI_HEADERS)" -o $@ $(filter %.c,$^) -ldl
+endif
+
 demo: fmus
 	$(VENV)/bin/usv-cosim compare scenarios/case1_line.toml --out results/case1_line
 	$(VENV)/bin/usv-cosim compare scenarios/case2_sine.toml --out results/case2_sine
 
-test: fmus
+test: fmus target
 	$(PY) -m pytest -q -n 2 --dist loadgroup --durations=15
 
 bench: fmus

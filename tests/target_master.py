@@ -1,0 +1,336 @@
+"""A minimal DCP 1.0 master over UDP for the tests of usv-target (target/): it starts the target
+(natively, under qemu-aarch64 or under valgrind), registers, configures inputs and outputs from
+the slave description, and runs non-real-time (lock-step) or soft real-time sessions; and the
+reference: the same FMU stepped in-process by fmpy with the same inputs.
+"""
+from __future__ import annotations
+
+import platform
+import queue
+import socket
+import struct
+import subprocess
+import threading
+import time
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+MACHINE = platform.machine()
+TARGET = {arch: ROOT / "build" / "target" / arch / "usv-target" for arch in {MACHINE, "aarch64"}}
+CONTROLLER_FMU = {v: ROOT / "build" / "fmus" / "native" / f"fmi{v}" / "USVController.fmu" for v in (2, 3)}
+
+# PDU type ids and states of DCP 1.0 (the ones the tests use)
+STC_REGISTER, STC_DEREGISTER, STC_PREPARE, STC_CONFIGURE, STC_INITIALIZE, STC_RUN, STC_DO_STEP, \
+    STC_SEND_OUTPUTS, STC_STOP, STC_RESET = range(1, 11)
+CFG_TIME_RES, CFG_STEPS, CFG_INPUT, CFG_OUTPUT, CFG_CLEAR, CFG_TARGET_NETWORK_INFORMATION, \
+    CFG_SOURCE_NETWORK_INFORMATION, CFG_PARAMETER = range(0x20, 0x28)
+CFG_SCOPE, INF_STATE = 0x2B, 0x80
+RSP_ACK, RSP_NACK, RSP_STATE_ACK, NTF_STATE_CHANGED, DAT_INPUT_OUTPUT = 0xB0, 0xB1, 0xB2, 0xE0, 0xF0
+STATES = ("ALIVE", "CONFIGURATION", "PREPARING", "PREPARED", "CONFIGURING", "CONFIGURED", "INITIALIZING",
+          "INITIALIZED", "SENDING_I", "SYNCHRONIZING", "SYNCHRONIZED", "RUNNING", "COMPUTING", "COMPUTED",
+          "SENDING_D", "STOPPING", "STOPPED", "ERROR_HANDLING", "ERROR_RESOLVED")
+S = {name: i for i, name in enumerate(STATES)}
+SRT, NRT = 1, 2
+FLOAT64, INT32, UINT8, STRING = 9, 6, 0, 10
+CODES = {"Float64": (FLOAT64, "<d"), "Int32": (INT32, "<i"), "Uint8": (UINT8, "<B"), "String": (STRING, None)}
+
+INPUTS = ("x", "y", "psi", "u", "v", "r")
+OUTPUTS = ("tau_u", "tau_r", "x_ref", "y_ref", "tau_du_hat", "solver_status")
+IN_ID, OUT_ID = 1, 2
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@dataclass
+class Variable:
+    name: str
+    vr: int
+    role: str       # Input, Output, Parameter
+    dcp_type: str   # Float64, Int32, Uint8, String
+    unit: str | None
+    start: str | None
+
+
+@dataclass
+class SlaveDescription:
+    uuid: bytes
+    host: str
+    port: int
+    variables: dict[str, Variable]
+
+    @classmethod
+    def read(cls, path: Path) -> "SlaveDescription":
+        root = ET.parse(path).getroot()
+        control = root.find("TransportProtocols/UDP_IPv4/Control")
+        variables = {}
+        for v in root.iter("Variable"):
+            role = v[0]
+            typ = role[0]
+            variables[v.get("name")] = Variable(v.get("name"), int(v.get("valueReference")), role.tag, typ.tag,
+                                                typ.get("unit"), typ.get("start"))
+        return cls(bytes.fromhex(root.get("uuid").replace("-", "")), control.get("host"), int(control.get("port")),
+                   variables)
+
+
+class Target:
+    """usv-target running on a free port; `lines` collects its stdout, `description` its slave description."""
+
+    def __init__(self, fmu: Path, *, arch: str = MACHINE, sets: dict[str, str] | None = None,
+                 wrapper: list[str] | None = None, once: bool = False, env: dict | None = None):
+        self.port = free_port()
+        command = [*(wrapper or []), str(TARGET[arch]), str(fmu), "--port", str(self.port)]
+        for name, value in (sets or {}).items():
+            command += ["--set", f"{name}={value}"]
+        if once:
+            command.append("--once")
+        self.process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+        self.lines: queue.Queue[str] = queue.Queue()
+        self.stdout: list[str] = []
+        self.stderr: list[str] = []
+        threading.Thread(target=self._read, args=(self.process.stdout, self.stdout, True), daemon=True).start()
+        threading.Thread(target=self._read, args=(self.process.stderr, self.stderr, False), daemon=True).start()
+        line = self.expect("slave description: ", timeout=60)
+        self.description_path = Path(line.split(": ", 1)[1])
+        self.expect("state ALIVE", timeout=30)
+        self.description = SlaveDescription.read(self.description_path)
+
+    def _read(self, stream, into, queue_it):
+        for line in stream:
+            into.append(line.rstrip("\n"))
+            if queue_it:
+                self.lines.put(line.rstrip("\n"))
+
+    def expect(self, prefix: str, timeout: float = 10) -> str:
+        end = time.monotonic() + timeout
+        while True:
+            try:
+                line = self.lines.get(timeout=max(0.01, end - time.monotonic()))
+            except queue.Empty:
+                raise AssertionError(f"usv-target printed no {prefix!r} in {timeout} s; stdout {self.stdout}, "
+                                     f"stderr {self.stderr[-20:]}, exit {self.process.poll()}") from None
+            if line.startswith(prefix):
+                return line
+
+    def stop(self, timeout: float = 60) -> int:
+        if self.process.poll() is None:
+            self.process.terminate()
+        try:
+            return self.process.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            self.process.kill()
+            return self.process.wait()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.stop()
+
+
+@dataclass
+class Master:
+    """The master's side of one session with a target: a UDP socket, the sequence ids, what came back."""
+
+    target: Target
+    dcp_id: int = 1
+    seq: int = 0
+    sock: socket.socket = field(default_factory=lambda: socket.socket(socket.AF_INET, socket.SOCK_DGRAM))
+    states: list[str] = field(default_factory=list)
+    data: list[tuple[int, bytes, float]] = field(default_factory=list)   # (seq, payload, arrival)
+    nacks: list[tuple[int, int]] = field(default_factory=list)          # (seq, error code)
+
+    def __post_init__(self):
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(0.05)
+        self.address = ("127.0.0.1", self.target.port)
+
+    @property
+    def port(self) -> int:
+        return self.sock.getsockname()[1]
+
+    def close(self):
+        self.sock.close()
+
+    def _next(self) -> int:
+        self.seq = (self.seq + 1) % 65536
+        return self.seq
+
+    def send_raw(self, datagram: bytes):
+        self.sock.sendto(datagram, self.address)
+
+    def receive(self, timeout: float):
+        """Read datagrams for up to `timeout` s (or until one arrives); sort them into the lists."""
+        end = time.monotonic() + timeout
+        got = []
+        while time.monotonic() < end:
+            try:
+                datagram, _ = self.sock.recvfrom(70000)
+            except socket.timeout:
+                if got:
+                    return got
+                continue
+            got.append(datagram)
+            kind = datagram[0]
+            if kind == NTF_STATE_CHANGED:
+                self.states.append(STATES[datagram[2]])
+            elif kind == DAT_INPUT_OUTPUT:
+                self.data.append((struct.unpack_from("<H", datagram, 1)[0], datagram[5:], time.monotonic()))
+            elif kind == RSP_NACK:
+                seq, _, _, error = struct.unpack_from("<HBHH", datagram, 1)
+                self.nacks.append((seq, error))
+        return got
+
+    def request(self, body: bytes, kind: int, *, expect_ack: bool = True, timeout: float = 20) -> bytes:
+        """Send control PDU `kind` (its fields after type, seq) and return the response to it."""
+        seq = self._next()
+        self.send_raw(struct.pack("<BH", kind, seq) + body)
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            for datagram in self.receive(0.2):
+                if datagram[0] in (RSP_ACK, RSP_NACK, RSP_STATE_ACK) and struct.unpack_from("<H", datagram, 1)[0] == seq:
+                    if expect_ack:
+                        assert datagram[0] != RSP_NACK, f"PDU {kind:#x} refused: error {struct.unpack_from('<H', datagram, 6)[0]:#x}"
+                    return datagram
+        raise AssertionError(f"no response to PDU {kind:#x} (seq {seq}) in {timeout} s; stderr {self.target.stderr[-10:]}")
+
+    def stc(self, kind: int, state: str, extra: bytes = b"", until: str | None = None, timeout: float = 20):
+        self.request(struct.pack("<BB", self.dcp_id, S[state]) + extra, kind)
+        if until:
+            self.wait_state(until, timeout)
+
+    def wait_state(self, state: str, timeout: float = 20):
+        end = time.monotonic() + timeout
+        while state not in self.states:
+            if time.monotonic() > end:
+                raise AssertionError(f"no NTF_state_changed to {state} in {timeout} s: {self.states}")
+            self.receive(0.2)
+        self.states.clear()
+
+    def register(self, op_mode: int):
+        d = self.target.description
+        self.request(struct.pack("<BB16sBBB", self.dcp_id, S["ALIVE"], d.uuid, op_mode, 1, 0), STC_REGISTER)
+        self.wait_state("CONFIGURATION")
+
+    def configure(self, inputs=INPUTS, outputs=OUTPUTS, steps: int = 100, params: dict | None = None,
+                  time_res=(1, 1000)):
+        """Configure data id IN_ID (inputs, float64) and OUT_ID (outputs to this socket), prepare and configure."""
+        v = self.target.description.variables
+        cfg = lambda kind, fmt, *fields: self.request(struct.pack("<B" + fmt, self.dcp_id, *fields), kind)
+        cfg(CFG_TIME_RES, "II", *time_res)
+        for pos, name in enumerate(inputs):
+            cfg(CFG_INPUT, "HHQB", IN_ID, pos, v[name].vr, FLOAT64)
+        for pos, name in enumerate(outputs):
+            cfg(CFG_OUTPUT, "HHQ", OUT_ID, pos, v[name].vr)
+        cfg(CFG_STEPS, "IH", steps, OUT_ID)
+        cfg(CFG_SOURCE_NETWORK_INFORMATION, "HBHI", IN_ID, 0, self.target.port, 0x7F000001)
+        cfg(CFG_TARGET_NETWORK_INFORMATION, "HBHI", OUT_ID, 0, self.port, 0x7F000001)
+        for name, value in (params or {}).items():
+            var = v[name]
+            code, fmt = CODES[var.dcp_type]
+            raw = struct.pack("<I", len(value.encode())) + value.encode() if fmt is None else struct.pack(fmt, value)
+            self.request(struct.pack("<BQB", self.dcp_id, var.vr, code) + raw, CFG_PARAMETER)
+        self.stc(STC_PREPARE, "CONFIGURATION", until="PREPARED")
+        self.stc(STC_CONFIGURE, "PREPARED", until="CONFIGURED")
+
+    def send_inputs(self, values, seq: int):
+        self.send_raw(struct.pack("<BHH", DAT_INPUT_OUTPUT, seq % 65536, IN_ID) + struct.pack(f"<{len(values)}d", *values))
+
+    def decode(self, payload: bytes, outputs=OUTPUTS) -> list[float]:
+        v = self.target.description.variables
+        values, at = [], 0
+        for name in outputs:
+            fmt = CODES[v[name].dcp_type][1]
+            values.append(struct.unpack_from(fmt, payload, at)[0])
+            at += struct.calcsize(fmt)
+        assert at == len(payload), "output payload longer than the configured outputs"
+        return values
+
+    def run_nrt(self, inputs: np.ndarray, steps: int = 100) -> np.ndarray:
+        """Lock-step: inputs[k] before step k, then the outputs after it; one row per step."""
+        self.stc(STC_RUN, "CONFIGURED", struct.pack("<q", 0), until="SYNCHRONIZED")
+        self.stc(STC_RUN, "SYNCHRONIZED", struct.pack("<q", 0), until="RUNNING")
+        rows = []
+        for k, row in enumerate(inputs):
+            self.send_inputs(row, k + 1)
+            self.stc(STC_DO_STEP, "RUNNING", struct.pack("<I", steps), until="COMPUTED")
+            self.data.clear()
+            self.stc(STC_SEND_OUTPUTS, "COMPUTED", until="RUNNING")
+            end = time.monotonic() + 10
+            while not self.data and time.monotonic() < end:
+                self.receive(0.1)
+            assert len(self.data) == 1, f"step {k}: {len(self.data)} output PDUs"
+            rows.append(self.decode(self.data[0][1]))
+        return np.array(rows)
+
+    def stop_and_deregister(self, state: str = "RUNNING"):
+        self.stc(STC_STOP, state, until="STOPPED", timeout=60)
+        self.stc(STC_DEREGISTER, "STOPPED", until="ALIVE")
+
+
+def reference(fmu: Path, inputs: np.ndarray, h: float = 0.1, outputs=OUTPUTS, params: dict | None = None) -> np.ndarray:
+    """The same FMU in-process (fmpy): inputs[k] set, doStep(t_k, h), the outputs; one row per step."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+    from fmpy.fmi3 import FMU3Slave
+
+    md = read_model_description(str(fmu))
+    unzipped = extract(str(fmu))
+    by_name = {v.name: v for v in md.modelVariables}
+    cls = FMU2Slave if md.fmiVersion.startswith("2") else FMU3Slave
+    slave = cls(guid=md.guid if cls is FMU2Slave else md.instantiationToken, unzipDirectory=unzipped,
+                modelIdentifier=md.coSimulation.modelIdentifier, instanceName="reference")
+    slave.instantiate()
+    try:
+        if cls is FMU2Slave:
+            slave.setupExperiment(startTime=0.0)
+        slave.enterInitializationMode()
+        for name, value in (params or {}).items():
+            var = by_name[name]
+            if var.type == "String":
+                slave.setString([var.valueReference], [value])
+            elif var.type in ("Real", "Float64"):
+                slave.setReal([var.valueReference], [value]) if cls is FMU2Slave else slave.setFloat64([var.valueReference], [value])
+            else:
+                slave.setInteger([var.valueReference], [value]) if cls is FMU2Slave else slave.setInt32([var.valueReference], [value])
+        slave.exitInitializationMode()
+        in_vrs = [by_name[n].valueReference for n in INPUTS]
+        rows = []
+        for k, row in enumerate(inputs):
+            set_real = slave.setReal if cls is FMU2Slave else slave.setFloat64
+            set_real(in_vrs, list(map(float, row)))
+            slave.doStep(currentCommunicationPoint=k * h, communicationStepSize=h)
+            out = []
+            for name in outputs:
+                var = by_name[name]
+                if var.type in ("Real", "Float64"):
+                    get = slave.getReal if cls is FMU2Slave else slave.getFloat64
+                else:
+                    get = slave.getInteger if cls is FMU2Slave else slave.getInt32
+                out.append(get([var.valueReference])[0])
+            rows.append(out)
+        slave.terminate()
+    finally:
+        slave.freeInstance()
+    return np.array(rows, dtype=float)
+
+
+def case1_inputs(n: int, h: float = 0.1) -> np.ndarray:
+    """Measurements that move: the vessel from (-1, 0) drifting along the Case I line, turning."""
+    t = np.arange(n) * h
+    return np.column_stack([-1 + 0.5 * t, 0.3 * t + 0.1 * np.sin(t), 0.2 * np.sin(0.5 * t),
+                            0.5 * (1 - np.exp(-t)), 0.01 * np.cos(t), 0.05 * np.cos(0.5 * t)])
+
+
+def is_close_rows(a: np.ndarray, b: np.ndarray) -> float:
+    """The largest difference between two tables of the same shape."""
+    assert a.shape == b.shape, (a.shape, b.shape)
+    return float(np.max(np.abs(a - b))) if a.size else 0.0
+
