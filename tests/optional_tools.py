@@ -48,6 +48,32 @@ def _sanitizers() -> list[str]:
     return [] if probe.returncode == 0 else ["cc -fsanitize=address,undefined"]
 
 
+#: where the DCPLib sources are (the DCP implementation the interoperability tests run against)
+DCPLIB_ENV = "USV_COSIM_DCPLIB"
+
+
+def dcplib_source() -> str:
+    """The DCPLib source tree: $USV_COSIM_DCPLIB, by default ../shared/vendor/DCPLib next to the repository."""
+    default = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "..", "shared", "vendor", "DCPLib")
+    return os.path.abspath(os.environ.get(DCPLIB_ENV) or default)
+
+
+def _dcplib() -> list[str]:
+    """What DCPLib's build needs and is missing: cmake, a C++ compiler with the asio, Xerces-C and
+    libzip headers, the sources."""
+    missing = _commands("cmake", "c++")()
+    if not missing:
+        for header, package in (("asio.hpp", "libasio-dev"), ("xercesc/util/PlatformUtils.hpp", "libxerces-c-dev"),
+                                ("zip.h", "libzip-dev")):
+            probe = subprocess.run(["c++", "-x", "c++", "-fsyntax-only", "-"], input=f"#include <{header}>\n",
+                                   capture_output=True, text=True)
+            if probe.returncode != 0:
+                missing.append(package)
+    if not os.path.isfile(os.path.join(dcplib_source(), "CMakeLists.txt")):
+        missing.append(f"the DCPLib sources in {dcplib_source()} (${DCPLIB_ENV})")
+    return missing
+
+
 @dataclass(frozen=True)
 class Tool:
     """An optional tool: `missing()` lists what of it is not there; `install` gets it."""
@@ -63,6 +89,8 @@ TOOLS = {
                     "apt-get install crossbuild-essential-arm64 qemu-user, then `make fmus` adds the aarch64 binaries"),
     "sanitizers": Tool(_sanitizers, "apt-get install gcc (its libasan and libubsan)"),
     "libcosim": Tool(_modules("libcosimpy"), "pip install -r requirements-dev.lock (libcosimpy)"),
+    "dcplib": Tool(_dcplib, "apt-get install cmake g++ libasio-dev libxerces-c-dev libzip-dev, and DCPLib's sources "
+                            f"(modelica/DCPLib) in ../shared/vendor/DCPLib or ${DCPLIB_ENV}"),
     "ecos": Tool(_all(_modules("ecospy"), _libraries("tbb")), "apt-get install libtbb12 (ecospy, of requirements-dev.lock, loads it)"),
 }
 

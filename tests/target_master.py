@@ -275,8 +275,11 @@ class Master:
         self.stc(STC_DEREGISTER, "STOPPED", until="ALIVE")
 
 
-def reference(fmu: Path, inputs: np.ndarray, h: float = 0.1, outputs=OUTPUTS, params: dict | None = None) -> np.ndarray:
-    """The same FMU in-process (fmpy): inputs[k] set, doStep(t_k, h), the outputs; one row per step."""
+def reference(fmu: Path, inputs: np.ndarray, steps: int = 100, resolution=(1, 1000), outputs=OUTPUTS,
+              params: dict | None = None, initial: bool = False) -> np.ndarray:
+    """The same FMU in-process (fmpy): inputs[k] set, doStep(t_k, h), the outputs; one row per step
+    (after a first row of the outputs in initialisation mode if `initial`). h and t_k as DCP
+    gives them: `steps` units of the time resolution, t_k = (k steps) numerator / denominator."""
     from fmpy import extract, read_model_description
     from fmpy.fmi2 import FMU2Slave
     from fmpy.fmi3 import FMU3Slave
@@ -300,13 +303,8 @@ def reference(fmu: Path, inputs: np.ndarray, h: float = 0.1, outputs=OUTPUTS, pa
                 slave.setReal([var.valueReference], [value]) if cls is FMU2Slave else slave.setFloat64([var.valueReference], [value])
             else:
                 slave.setInteger([var.valueReference], [value]) if cls is FMU2Slave else slave.setInt32([var.valueReference], [value])
-        slave.exitInitializationMode()
-        in_vrs = [by_name[n].valueReference for n in INPUTS]
-        rows = []
-        for k, row in enumerate(inputs):
-            set_real = slave.setReal if cls is FMU2Slave else slave.setFloat64
-            set_real(in_vrs, list(map(float, row)))
-            slave.doStep(currentCommunicationPoint=k * h, communicationStepSize=h)
+
+        def read():
             out = []
             for name in outputs:
                 var = by_name[name]
@@ -315,7 +313,17 @@ def reference(fmu: Path, inputs: np.ndarray, h: float = 0.1, outputs=OUTPUTS, pa
                 else:
                     get = slave.getInteger if cls is FMU2Slave else slave.getInt32
                 out.append(get([var.valueReference])[0])
-            rows.append(out)
+            return out
+
+        rows = [read()] if initial else []
+        slave.exitInitializationMode()
+        in_vrs = [by_name[n].valueReference for n in INPUTS]
+        set_real = slave.setReal if cls is FMU2Slave else slave.setFloat64
+        for k, row in enumerate(inputs):
+            set_real(in_vrs, list(map(float, row)))
+            slave.doStep(currentCommunicationPoint=k * steps * resolution[0] / resolution[1],
+                         communicationStepSize=steps * resolution[0] / resolution[1])
+            rows.append(read())
         slave.terminate()
     finally:
         slave.freeInstance()

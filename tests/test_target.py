@@ -17,9 +17,8 @@ from target_master import (CFG_INPUT, CFG_STEPS, CONTROLLER_FMU, FLOAT64, IN_ID,
                            STATES, TARGET,
                            MACHINE, Master, Target, case1_inputs, reference)
 
-# the target steps the FMU at t_k = k * (100/1000 s), fmpy's reference at k * 0.1: the times differ in
-# the last bit, and so, through the reference trajectory, the commands (seen: 1e-13 N)
-TOLERANCE = 1e-9
+# the same binary, inputs and communication points in both: equal to the last bit on one machine
+TOLERANCE = 1e-12
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -110,7 +109,7 @@ def test_paced_session_steps_in_real_time_with_the_fmu_commands():
     seqs = [s for s, _, _ in master.data]
     assert seqs == list(range(1, len(seqs) + 1))  # in order, none lost on the loopback
     got = np.array([master.decode(p) for _, p, _ in master.data[:n]])
-    want = reference(CONTROLLER_FMU[2], np.tile(state, (n, 1)), h=period)
+    want = reference(CONTROLLER_FMU[2], np.tile(state, (n, 1)), steps=20)
     assert np.max(np.abs(got - want)) <= TOLERANCE
     # never faster than real time: n steps span at least n - 1 periods
     arrivals = [t for _, _, t in master.data[:n]]
