@@ -3,9 +3,12 @@ C++; tests/dcplib/master.cpp) reads usv-target's slave description with DCPLib's
 reader, runs the target through configuration, initialisation and 300 lock-step steps, and gets
 the commands of the same FMU stepped in-process by fmpy.
 
-DCPLib is built once into build/dcplib/ (configure, build, install: about 200 s wall on a loaded
-2-core machine, `time` of the commands below) and reused while its source path stays the same;
-the master is rebuilt by cmake when tests/dcplib/ changes."""
+DCPLib is header-only: it is configured and installed once into build/dcplib/ and reused while
+its source path stays the same; the master is rebuilt by cmake when tests/dcplib/ changes. Times on
+the 2-core machine shared with other jobs (load 12): DCPLib's configure and install 1 s
+(build/dcplib/build_seconds), building the master 32 s wall, 12 s CPU (`time make -C
+build/dcplib/master` from clean); a full `make` of DCPLib, which compiles only its own test
+program, took 198 s wall (29 s CPU) and is skipped."""
 from __future__ import annotations
 
 import fcntl
@@ -39,8 +42,8 @@ def build_dcplib() -> Path:
         start = time.monotonic()
         _run(["cmake", "-S", source, "-B", str(build), "-DCMAKE_BUILD_TYPE=Release",
               f"-DCMAKE_INSTALL_PREFIX={install}"], CACHE / "configure.log")
-        _run(["make", "-C", str(build), "-j2"], CACHE / "build.log")
-        _run(["make", "-C", str(build), "install"], CACHE / "install.log")
+        # DCPLib is header-only: installing needs no compilation (`make` would build only its own test program)
+        _run(["cmake", "--install", str(build)], CACHE / "install.log")
         stamp.write_text(source)
         (CACHE / "build_seconds").write_text(f"{time.monotonic() - start:.0f}\n")
     return install
@@ -50,8 +53,9 @@ def build_master(install: Path) -> Path:
     folder = CACHE / "master"
     with open(CACHE / ".lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
-        _run(["cmake", "-S", str(ROOT / "tests" / "dcplib"), "-B", str(folder), "-DCMAKE_BUILD_TYPE=Release",
-              f"-DCMAKE_PREFIX_PATH={install}"], CACHE / "master_configure.log")
+        # no optimisation: a test tool, and -O2 triples the compile time of asio's and Xerces' templates
+        _run(["cmake", "-S", str(ROOT / "tests" / "dcplib"), "-B", str(folder), f"-DCMAKE_PREFIX_PATH={install}"],
+             CACHE / "master_configure.log")
         _run(["make", "-C", str(folder)], CACHE / "master_build.log")
     return folder / "dcplib_master"
 
