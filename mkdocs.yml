@@ -28,6 +28,7 @@ nav:
   - Swapping the plant: plant_swap.md
   - Identifying the plant: identify.md
   - Hardware in the loop: hil.md
+  - "The target runner: DCP": target.md
   - Sweeps on Dask: sweeps.md
   - SSP: ssp.md
   - Native FMUs: native_fmus.md

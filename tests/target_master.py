@@ -342,3 +342,42 @@ def is_close_rows(a: np.ndarray, b: np.ndarray) -> float:
     assert a.shape == b.shape, (a.shape, b.shape)
     return float(np.max(np.abs(a - b))) if a.size else 0.0
 
+
+
+def paced_session(fmu: Path, steps: int, period_ms: int, arch: str = MACHINE, wrapper=None) -> dict:
+    """An SRT session of `steps` steps of period_ms: constant inputs (sent again after each output);
+    the target's counters and the intervals between the outputs' arrivals at the master."""
+    state = case1_inputs(1)[0]
+    with Target(fmu, arch=arch, wrapper=wrapper) as target:
+        master = Master(target)
+        master.register(SRT)
+        master.configure(steps=period_ms)
+        master.send_inputs(state, 1)
+        master.stc(STC_RUN, "CONFIGURED", struct.pack("<q", 0), until="SYNCHRONIZED")
+        master.stc(STC_RUN, "SYNCHRONIZED", struct.pack("<q", 0), until="RUNNING")
+        seq, end = 2, time.monotonic() + steps * period_ms / 1000 * 2 + 30
+        while len(master.data) < steps and time.monotonic() < end:
+            before = len(master.data)
+            master.receive(0.05)
+            for _ in range(len(master.data) - before):
+                master.send_inputs(state, seq)
+                seq += 1
+        master.stc(STC_STOP, "RUNNING", until="STOPPED")
+        report = next(line for line in reversed(target.stderr) if "deadline misses" in line)
+    arrivals = np.array([t for _, _, t in master.data[:steps]])
+    gaps = np.diff(arrivals) * 1e3
+    seqs = [s for s, _, _ in master.data[:steps]]
+    return {"steps": len(arrivals), "lost": int(seqs[-1] - seqs[0] + 1 - len(seqs)) if seqs else steps,
+            "interval_ms": {"median": float(np.median(gaps)), "p99": float(np.percentile(gaps, 99)),
+                            "min": float(gaps.min()), "max": float(gaps.max())},
+            "target": report.split("usv-target: ")[1].split("; dropped")[0]}
+
+
+if __name__ == "__main__":
+    # python tests/target_master.py STEPS PERIOD_MS [FMI_VERSION]: a paced session's figures
+    import json
+    import sys
+
+    args = sys.argv[1:]
+    print(json.dumps(paced_session(CONTROLLER_FMU[int(args[2]) if len(args) > 2 else 2], int(args[0]), int(args[1])),
+                     indent=1))
