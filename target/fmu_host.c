@@ -107,7 +107,11 @@ fmu_host *fmu_host_open(const char *fmu_path, const char *directory, fmu_model *
     snprintf(path, sizeof path, "%s/binaries/%s/%s.so", directory, platform, model->identifier);
     h->library = dlopen(path, RTLD_NOW | RTLD_LOCAL);
     if (!h->library) {
-        snprintf(err, err_size, "cannot load the FMU's binary for %s (%s): %s", platform, path, dlerror());
+        const char *why = dlerror();
+        snprintf(err, err_size, "cannot load the FMU's binary for %s (%s): %s%s", platform, path, why,
+                 strstr(why, "undefined symbol: _Py") || strstr(why, "undefined symbol: Py")
+                     ? " (a Python FMU: preload its Python, LD_PRELOAD=libpython3.X.so, with PYTHONPATH to its packages)"
+                     : "");
         free(h);
         return NULL;
     }

@@ -84,20 +84,30 @@ class Target:
     """usv-target running on a free port; `lines` collects its stdout, `description` its slave description."""
 
     def __init__(self, fmu: Path, *, arch: str = MACHINE, sets: dict[str, str] | None = None,
-                 wrapper: list[str] | None = None, once: bool = False, env: dict | None = None):
-        self.port = free_port()
-        command = [*(wrapper or []), str(TARGET[arch]), str(fmu), "--port", str(self.port)]
-        for name, value in (sets or {}).items():
-            command += ["--set", f"{name}={value}"]
-        if once:
-            command.append("--once")
-        self.process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
-        self.lines: queue.Queue[str] = queue.Queue()
-        self.stdout: list[str] = []
-        self.stderr: list[str] = []
-        threading.Thread(target=self._read, args=(self.process.stdout, self.stdout, True), daemon=True).start()
-        threading.Thread(target=self._read, args=(self.process.stderr, self.stderr, False), daemon=True).start()
-        line = self.expect("slave description: ", timeout=60)
+                 wrapper: list[str] | None = None, once: bool = False, env: dict | None = None,
+                 binary: Path | None = None):
+        for attempt in range(3):  # a free port can be taken before the target binds it: another one
+            self.port = free_port()
+            command = [*(wrapper or []), str(binary or TARGET[arch]), str(fmu), "--port", str(self.port)]
+            for name, value in (sets or {}).items():
+                command += ["--set", f"{name}={value}"]
+            if once:
+                command.append("--once")
+            self.process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+            self.lines: queue.Queue[str] = queue.Queue()
+            self.stdout: list[str] = []
+            self.stderr: list[str] = []
+            self.readers = [threading.Thread(target=self._read, args=(stream, into, stream is self.process.stdout),
+                                             daemon=True)
+                            for stream, into in ((self.process.stdout, self.stdout), (self.process.stderr, self.stderr))]
+            for reader in self.readers:
+                reader.start()
+            try:
+                line = self.expect("slave description: ", timeout=60)
+                break
+            except AssertionError:
+                if attempt == 2 or not any("cannot bind" in e for e in self.stderr):
+                    raise
         self.description_path = Path(line.split(": ", 1)[1])
         self.expect("state ALIVE", timeout=30)
         self.description = SlaveDescription.read(self.description_path)
@@ -109,13 +119,17 @@ class Target:
                 self.lines.put(line.rstrip("\n"))
 
     def expect(self, prefix: str, timeout: float = 10) -> str:
+        """The next stdout line starting with prefix; AssertionError after timeout or once the target has ended."""
         end = time.monotonic() + timeout
         while True:
             try:
-                line = self.lines.get(timeout=max(0.01, end - time.monotonic()))
+                line = self.lines.get(timeout=0.1)
             except queue.Empty:
-                raise AssertionError(f"usv-target printed no {prefix!r} in {timeout} s; stdout {self.stdout}, "
-                                     f"stderr {self.stderr[-20:]}, exit {self.process.poll()}") from None
+                ended = self.process.poll() is not None and not any(r.is_alive() for r in self.readers)
+                if ended or time.monotonic() > end:
+                    raise AssertionError(f"usv-target printed no {prefix!r} in {timeout} s; stdout {self.stdout}, "
+                                         f"stderr {self.stderr[-20:]}, exit {self.process.poll()}") from None
+                continue
             if line.startswith(prefix):
                 return line
 

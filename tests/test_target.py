@@ -7,6 +7,8 @@ from __future__ import annotations
 import os
 import struct
 import subprocess
+import sys
+import sysconfig
 import time
 import xml.etree.ElementTree as ET
 
@@ -15,7 +17,7 @@ import pytest
 from target_master import (CFG_INPUT, CFG_STEPS, CONTROLLER_FMU, FLOAT64, IN_ID, INF_STATE, INPUTS, NRT, OUT_ID,
                            OUTPUTS, RSP_NACK, RSP_STATE_ACK, S, SRT, STC_PREPARE, STC_REGISTER, STC_RESET, STC_RUN, STC_STOP,
                            STATES, TARGET,
-                           MACHINE, Master, Target, case1_inputs, reference)
+                           MACHINE, ROOT, Master, Target, case1_inputs, reference)
 
 # the same binary, inputs and communication points in both: equal to the last bit on one machine
 TOLERANCE = 1e-12
@@ -23,7 +25,8 @@ TOLERANCE = 1e-12
 
 @pytest.fixture(scope="module", autouse=True)
 def built():
-    missing = [str(p) for p in (TARGET[MACHINE], *CONTROLLER_FMU.values()) if not p.exists()]
+    missing = [str(p) for p in (TARGET[MACHINE], *CONTROLLER_FMU.values(), ROOT / "build" / "fmus" / "USVController.fmu")
+               if not p.exists()]
     assert not missing, f"{missing} not built: run `make target fmus`"
 
 
@@ -45,6 +48,24 @@ def test_lock_step_session_gives_the_commands_of_the_fmu_in_process(version):
                             "SYNCHRONIZING", "SYNCHRONIZED", "RUNNING", "COMPUTING", "COMPUTED", "SENDING_D"]
     assert changes[-3:] == ["STOPPING", "STOPPED", "ALIVE"]
     assert changes.count("COMPUTING") == 40
+
+
+def test_it_hosts_the_python_controller_fmu_too():
+    """pythonfmu's FMU (FMI 2.0) in the C target: its Python preloaded, as the load error says."""
+    fmu = ROOT / "build" / "fmus" / "USVController.fmu"
+    inputs = case1_inputs(10)
+    plain = subprocess.run([str(TARGET[MACHINE]), str(fmu), "--port", "4711"], capture_output=True, text=True,
+                           timeout=60, env={k: v for k, v in os.environ.items() if k != "LD_PRELOAD"})
+    assert plain.returncode == 1 and "a Python FMU: preload its Python, LD_PRELOAD=" in plain.stderr
+    library = os.path.join(sysconfig.get_config_var("LIBDIR"), sysconfig.get_config_var("LDLIBRARY"))
+    env = {**os.environ, "LD_PRELOAD": library, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}
+    with Target(fmu, env=env) as target:
+        master = Master(target)
+        master.register(NRT)
+        master.configure()
+        got = master.run_nrt(inputs)
+        master.stop_and_deregister()
+    assert np.max(np.abs(got - reference(fmu, inputs))) <= TOLERANCE
 
 
 def test_slave_description_has_the_fmu_variables_with_types_and_units():

@@ -1,17 +1,22 @@
 """usv-target under bad datagrams: a few thousand random and mutated PDUs, from the master's own
 socket and from a foreign one, while configured and while running; each is counted and dropped
 (or, for a control PDU of the master with a wrong sequence id, refused with RSP_nack), the
-target stays up, and then still runs a correct lock-step exchange with the FMU's commands."""
+target stays up, and then still runs a correct lock-step exchange with the FMU's commands; the
+same with the target built with AddressSanitizer and UBSan, which must find nothing."""
 from __future__ import annotations
 
 import random
 import re
 import socket
 import struct
+import subprocess
+from pathlib import Path
 
 import numpy as np
-from target_master import (CONTROLLER_FMU, DAT_INPUT_OUTPUT, IN_ID, INF_STATE, NRT, RSP_STATE_ACK, STATES,
-                           STC_STOP, Master, Target, case1_inputs, reference)
+import pytest
+from optional_tools import require
+from target_master import (CONTROLLER_FMU, DAT_INPUT_OUTPUT, IN_ID, INF_STATE, MACHINE, NRT, ROOT, RSP_STATE_ACK,
+                           STATES, STC_STOP, TARGET, Master, Target, case1_inputs, reference)
 
 VALID_TYPES = (*range(0x01, 0x0B), *range(0x20, 0x2C), 0x80, 0x81, 0x82, 0xF0, 0xF1)
 
@@ -81,10 +86,25 @@ def barrage(rng: random.Random, master: Master, foreign: socket.socket, n: int, 
     return sent
 
 
-def test_thousands_of_bad_datagrams_are_dropped_and_the_target_still_works():
+@pytest.fixture(params=["plain", "sanitized"])
+def binary(request, tmp_path_factory):
+    """The target as `make` builds it, and built with AddressSanitizer and UBSan (errors fatal)."""
+    if request.param == "plain":
+        return TARGET[MACHINE]
+    require("sanitizers", module_level=False)
+    import fmpy
+    out = tmp_path_factory.mktemp("asan") / "usv-target"
+    sources = sorted(str(p) for p in (ROOT / "target").glob("*.c"))
+    subprocess.run(["cc", "-std=c11", "-O1", "-g", "-fno-omit-frame-pointer", "-fsanitize=address,undefined",
+                    "-fno-sanitize-recover=undefined", "-Wall", "-Wextra", "-Werror",
+                    "-I", str(Path(fmpy.__file__).parent / "c-code"), "-o", str(out), *sources, "-ldl"], check=True)
+    return out
+
+
+def test_thousands_of_bad_datagrams_are_dropped_and_the_target_still_works(binary):
     rng = random.Random(20221)
     inputs = case1_inputs(20)
-    with Target(CONTROLLER_FMU[2]) as target:
+    with Target(CONTROLLER_FMU[2], binary=binary) as target:
         master = Master(target)
         foreign = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         foreign.bind(("127.0.0.1", 0))
@@ -106,8 +126,10 @@ def test_thousands_of_bad_datagrams_are_dropped_and_the_target_still_works():
             master.stc(STC_STOP, "RUNNING", until="STOPPED")
         finally:
             foreign.close()
-        assert target.process.poll() is None, "the target died"
-        report = target.stderr[-1]
+        assert target.process.poll() is None, f"the target died: {target.stderr[-20:]}"
+        code = target.stop()
+        report = next(line for line in reversed(target.stderr) if "dropped: " in line)
+    assert code == 0, target.stderr[-30:]  # (sanitized: no error, no leak)
     assert np.max(np.abs(got - reference(CONTROLLER_FMU[2], inputs))) <= 1e-12
     dropped = report.split("dropped: ")[1].split(";")[0]   # "short 3, unknown type 5, ..."
     counts = {m.group(1).strip(): int(m.group(2)) for m in re.finditer(r"([a-z ]+) (\d+)", dropped)}
