@@ -469,6 +469,7 @@ static void control(dcp_slave *s, const dcp_pdu *p, dcp_endpoint from, int64_t n
     uint8_t pdu[8];
     if (s->state == ALIVE) {
         if (p->type == INF_STATE) { s->send(s->context, from, pdu, dcp_rsp_state_ack(pdu, p->seq, p->receiver, ALIVE)); return; }
+        if (p->type == INF_ERROR) { s->send(s->context, from, pdu, dcp_rsp_error_ack(pdu, p->seq, p->receiver, s->error)); return; }
         if (p->type != STC_REGISTER) { dropped(&s->count.not_allowed, "not STC_register while ALIVE", from); return; }
         uint16_t error = p->state_id != ALIVE ? ERR_INVALID_STATE_ID
                          : memcmp(p->uuid, s->uuid, 16) ? 0x2011 /* INVALID_UUID */

@@ -13,7 +13,7 @@
  * entities decoded. 1 if found, 0 if absent, -1 if too long for out. */
 static int attribute(const char *tag, const char *end, const char *name, char *out, size_t size) {
     size_t n = strlen(name);
-    for (const char *p = tag; p + n + 2 < end; p++) {
+    for (const char *p = tag + 1; p + n + 2 < end; p++) { /* tag is the '<': p[-1] is inside the tag */
         if ((p[-1] != ' ' && p[-1] != '\t' && p[-1] != '\n' && p[-1] != '\r') || strncmp(p, name, n) != 0) continue;
         const char *q = p + n;
         while (q < end && (*q == ' ' || *q == '\t' || *q == '\n' || *q == '\r')) q++;

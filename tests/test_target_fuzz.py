@@ -57,12 +57,12 @@ def mutate(rng: random.Random, pdu: bytes, master_seq: int) -> bytes:
 def obeyable(datagram: bytes, master: Master, alive: bool) -> bool:
     """Whether the target could obey (or answer) this datagram: a control PDU with the master's next
     sequence id, a well-formed input PDU, or, while ALIVE (no sequence ids yet), a well-formed
-    STC_register or INF_state."""
+    STC_register, INF_state or INF_error."""
     if len(datagram) < 3:
         return False
     if datagram[0] == DAT_INPUT_OUTPUT:
         return len(datagram) == 53 and datagram[3:5] == struct.pack("<H", IN_ID)
-    if alive and datagram[0] in (0x01, INF_STATE):
+    if alive and datagram[0] in (0x01, INF_STATE, INF_STATE + 1):
         return len(datagram) == (24 if datagram[0] == 0x01 else 4)
     return struct.unpack_from("<H", datagram, 1)[0] == (master.seq + 1) % 65536
 
