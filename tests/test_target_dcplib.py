@@ -1,7 +1,8 @@
 """Interoperability: a master built on DCPLib (the Modelica Association's DCP implementation,
 C++; tests/dcplib/master.cpp) reads usv-target's slave description with DCPLib's validating
 reader, runs the target through configuration, initialisation and 300 lock-step steps, and gets
-the commands of the same FMU stepped in-process by fmpy.
+the commands of the same FMU stepped in-process by fmpy; and a soft real-time session of 200
+steps of 20 ms on the target's clock.
 
 DCPLib is header-only: it is configured and installed once into build/dcplib/ and reused while
 its source path stays the same; the master is rebuilt by cmake when tests/dcplib/ changes. Times on
@@ -12,6 +13,7 @@ program, took 198 s wall (29 s CPU) and is skipped."""
 from __future__ import annotations
 
 import fcntl
+import re
 import subprocess
 import time
 from pathlib import Path
@@ -73,7 +75,7 @@ def test_a_dcplib_master_runs_the_target_and_gets_the_fmu_commands(dcplib_master
     inputs = case1_inputs(n)
     np.savetxt(tmp_path / "inputs.csv", inputs, delimiter=",", fmt="%.17g")
     with Target(CONTROLLER_FMU[version]) as target:
-        result = subprocess.run([str(dcplib_master), str(target.description_path), str(free_port()),
+        result = subprocess.run([str(dcplib_master), "nrt", str(target.description_path), str(free_port()),
                                  str(tmp_path / "inputs.csv"), str(tmp_path / "outputs.csv"), "100", *OUTPUTS],
                                 capture_output=True, text=True, timeout=240)
         target.expect("state ALIVE", timeout=30)  # deregistered
@@ -87,3 +89,23 @@ def test_a_dcplib_master_runs_the_target_and_gets_the_fmu_commands(dcplib_master
     assert np.max(np.abs(got[1:, 0])) > 1.0
     states = [line.split()[1] for line in target.stdout if line.startswith("state ")]
     assert ["CONFIGURED", "INITIALIZING", "INITIALIZED", "SENDING_I", "CONFIGURED"] == states[5:10]
+
+
+def test_a_dcplib_master_runs_the_target_in_soft_real_time(dcplib_master, tmp_path):
+    n, period = 200, 0.02
+    state = case1_inputs(1)
+    np.savetxt(tmp_path / "inputs.csv", np.repeat(state, n, axis=0), delimiter=",", fmt="%.17g")
+    with Target(CONTROLLER_FMU[2]) as target:
+        result = subprocess.run([str(dcplib_master), "srt", str(target.description_path), str(free_port()),
+                                 str(tmp_path / "inputs.csv"), str(tmp_path / "outputs.csv"), "20", *OUTPUTS],
+                                capture_output=True, text=True, timeout=120)
+        target.expect("state ALIVE", timeout=30)
+    assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-2000:]
+    rows = np.loadtxt(tmp_path / "outputs.csv", delimiter=",")
+    got, arrivals = rows[:, :-1], rows[1:, -1]
+    want = reference(CONTROLLER_FMU[2], np.repeat(state, n, axis=0), steps=20, initial=True)
+    assert got.shape == want.shape == (n + 1, len(OUTPUTS))
+    assert np.max(np.abs(got - want)) <= 1e-12
+    assert arrivals[-1] - arrivals[0] >= (n - 1) * period * 0.95  # on the target's clock, not faster
+    report = next(line for line in reversed(target.stderr) if "deadline misses" in line)
+    assert int(re.search(r"steps (\d+)", report).group(1)) >= n

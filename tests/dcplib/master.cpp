@@ -1,6 +1,6 @@
-// A DCPLib master (DCP 1.0, non-real-time) for the interoperability test of usv-target:
+// A DCPLib master (DCP 1.0) for the interoperability test of usv-target:
 //
-//   dcplib_master SLAVE_DESCRIPTION.xml MASTER_PORT INPUTS.csv OUTPUTS.csv STEPS OUTPUT_NAME...
+//   dcplib_master nrt|srt SLAVE_DESCRIPTION.xml MASTER_PORT INPUTS.csv OUTPUTS.csv STEPS OUTPUT_NAME...
 //
 // Reads the slave description with DCPLib's reader (which validates it against the DCP schema),
 // registers the slave, configures data id 1 (the description's inputs, in order, as float64,
@@ -9,6 +9,9 @@
 // steps once per row of INPUTS.csv (one column per input, no header): DAT_input_output,
 // STC_do_step(STEPS), STC_send_outputs. Writes the initial outputs and then each step's as rows of
 // OUTPUTS.csv (%.17g), stops, deregisters; exit 0, or 1 on a NACK or a time-out.
+// srt: soft real time, the slave stepping every STEPS ms on its own clock from the second STC_run;
+// row k of INPUTS.csv is sent after the k-th output (the first before the run), and the session
+// stops after as many outputs as rows; each output row ends with its arrival time (s).
 #include <iostream>  // before DCPLib's headers, which use std::cout without it
 
 #include <dcp/driver/ethernet/udp/UdpDriver.hpp>
@@ -40,10 +43,11 @@ struct Output {
 
 class Session {
 public:
-    Session(std::shared_ptr<SlaveDescription_t> description, uint16_t port, std::vector<std::vector<double>> inputs,
-            std::vector<Output> outputs, std::vector<uint64_t> input_vrs, uint32_t steps)
-        : description(description), driver("127.0.0.1", port), port(port), inputs(inputs), outputs(outputs),
-          input_vrs(input_vrs), steps(steps) {
+    Session(bool realtime, std::shared_ptr<SlaveDescription_t> description, uint16_t port,
+            std::vector<std::vector<double>> inputs, std::vector<Output> outputs, std::vector<uint64_t> input_vrs,
+            uint32_t steps)
+        : realtime(realtime), description(description), driver("127.0.0.1", port), port(port), inputs(inputs),
+          outputs(outputs), input_vrs(input_vrs), steps(steps) {
         manager = new DcpManagerMaster(driver.getDcpDriver());
         const auto &control = description->TransportProtocols.UDP_IPv4->Control;
         slave_port = *control->port;
@@ -67,7 +71,8 @@ public:
     int run(const char *out_path) {
         std::thread io(&DcpManagerMaster::start, manager);
         std::this_thread::sleep_for(std::chrono::milliseconds(200));
-        manager->STC_register(SLAVE, DcpState::ALIVE, convertToUUID(description->uuid), DcpOpMode::NRT, 1, 0);
+        manager->STC_register(SLAVE, DcpState::ALIVE, convertToUUID(description->uuid),
+                              realtime ? DcpOpMode::SRT : DcpOpMode::NRT, 1, 0);
         std::unique_lock<std::mutex> lock(mutex);
         bool finished = done.wait_for(lock, std::chrono::seconds(120), [this] { return over; });
         lock.unlock();
@@ -79,7 +84,7 @@ public:
             out << "\n";
         }
         out.close();
-        std::cout << "dcplib master: " << k << " steps, outputs in " << out_path << std::endl;
+        std::cout << "dcplib master: " << (rows.empty() ? 0 : rows.size() - 1) << " steps, outputs in " << out_path << std::endl;
         std::fflush(stdout);
         std::_Exit(ok ? 0 : 1);  // DCPLib's io thread has no clean stop
     }
@@ -112,10 +117,14 @@ private:
         pending_acks = (int)(3 + input_vrs.size() + outputs.size() + 1);
     }
 
-    void step() {
-        std::vector<uint8_t> payload(8 * inputs[k].size());
-        std::memcpy(payload.data(), inputs[k].data(), payload.size());  // float64, little endian
+    void send_inputs(const std::vector<double> &row) {
+        std::vector<uint8_t> payload(8 * row.size());
+        std::memcpy(payload.data(), row.data(), payload.size());  // float64, little endian
         manager->DAT_input_output(IN_ID, payload.data(), payload.size());
+    }
+
+    void step() {
+        send_inputs(inputs[k]);
         manager->STC_do_step(SLAVE, DcpState::RUNNING, steps);
     }
 
@@ -130,8 +139,12 @@ private:
             initialized = true;
             break;
         case DcpState::INITIALIZED: manager->STC_send_outputs(SLAVE, DcpState::INITIALIZED); break;
-        case DcpState::SYNCHRONIZED: manager->STC_run(SLAVE, DcpState::SYNCHRONIZED, 0); break;
+        case DcpState::SYNCHRONIZED:
+            if (realtime) send_inputs(inputs[0]);
+            manager->STC_run(SLAVE, DcpState::SYNCHRONIZED, 0);
+            break;
         case DcpState::RUNNING:
+            if (realtime) break;  // the slave steps on its own clock
             if (k < inputs.size()) step();
             else manager->STC_stop(SLAVE, DcpState::RUNNING);
             break;
@@ -164,10 +177,20 @@ private:
         }
         if (at != size) return fail("output payload longer than the outputs configured");
         if (rows.empty() && last != DcpState::SENDING_I) return fail("no initial outputs before the first step");
+        if (realtime) {
+            if (last == DcpState::SENDING_I) row.push_back(0.0);
+            else row.push_back(std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count());
+        }
         if (last != DcpState::SENDING_I) k++;
+        if (k > inputs.size()) return;  // (real time: outputs until the stop arrives)
         rows.push_back(row);
+        if (realtime && last != DcpState::SENDING_I) {
+            if (k < inputs.size()) send_inputs(inputs[k]);
+            else manager->STC_stop(SLAVE, DcpState::RUNNING);
+        }
     }
 
+    bool realtime;
     std::shared_ptr<SlaveDescription_t> description;
     UdpDriver driver;
     DcpManagerMaster *manager;
@@ -189,11 +212,14 @@ private:
 }  // namespace
 
 int main(int argc, char *argv[]) {
-    if (argc < 7) {
-        std::cerr << "usage: dcplib_master SLAVE_DESCRIPTION.xml MASTER_PORT INPUTS.csv OUTPUTS.csv STEPS OUTPUT_NAME..."
-                  << std::endl;
+    if (argc < 8 || (std::string(argv[1]) != "nrt" && std::string(argv[1]) != "srt")) {
+        std::cerr << "usage: dcplib_master nrt|srt SLAVE_DESCRIPTION.xml MASTER_PORT INPUTS.csv OUTPUTS.csv STEPS "
+                     "OUTPUT_NAME..." << std::endl;
         return 2;
     }
+    const bool realtime = std::string(argv[1]) == "srt";
+    argv++;
+    argc--;
     std::shared_ptr<SlaveDescription_t> description = readSlaveDescription(argv[1]);
     if (!description) {
         std::cerr << "dcplib master: DCPLib cannot read the slave description " << argv[1] << std::endl;
@@ -231,7 +257,7 @@ int main(int argc, char *argv[]) {
         }
         inputs.push_back(row);
     }
-    Session session(description, (uint16_t)std::stoi(argv[2]), inputs, outputs, input_vrs,
+    Session session(realtime, description, (uint16_t)std::stoi(argv[2]), inputs, outputs, input_vrs,
                     (uint32_t)std::stoul(argv[5]));
     return session.run(argv[4]);
 }
