@@ -1,8 +1,8 @@
 /* The DCP 1.0 slave state machine (dcp_slave.h). Checks in the order of the standard: a
- * datagram must decode (type, length); a control PDU must come from the registered master, be
- * addressed to this slave, carry the next sequence id and the slave's state; then the PDU must be
- * allowed in that state and its content valid. A failed check of the first kind drops the
- * datagram (counted, logged); of the second kind the master gets RSP_nack with the error code. */
+ * datagram must decode (type, length), and a control PDU come from the registered master and be
+ * addressed to this slave's dcp id: else it is dropped (counted, logged). Then it must carry the
+ * next sequence id and, for STC_*, the slave's state, be allowed in that state and have valid
+ * content: else the master gets RSP_nack with the error code. */
 #include "dcp_slave.h"
 
 #include <stddef.h>
@@ -257,7 +257,7 @@ static uint16_t check_configuration(dcp_slave *s) {
 
 static void fmu_failed(dcp_slave *s, const char *what) {
     fprintf(stderr, "usv-target: the FMU failed in %s; the master may STC_reset\n", what);
-    s->error = 0x1001; /* PROTOCOL_ERROR_GENERIC */
+    s->error = ERR_PROTOCOL_ERROR_GENERIC;
     set_state(s, ERROR_HANDLING);
     fmu_free_instance(s->fmu);
     s->in_initialization = 0;
@@ -472,7 +472,7 @@ static void control(dcp_slave *s, const dcp_pdu *p, dcp_endpoint from, int64_t n
         if (p->type == INF_ERROR) { s->send(s->context, from, pdu, dcp_rsp_error_ack(pdu, p->seq, p->receiver, s->error)); return; }
         if (p->type != STC_REGISTER) { dropped(&s->count.not_allowed, "not STC_register while ALIVE", from); return; }
         uint16_t error = p->state_id != ALIVE ? ERR_INVALID_STATE_ID
-                         : memcmp(p->uuid, s->uuid, 16) ? 0x2011 /* INVALID_UUID */
+                         : memcmp(p->uuid, s->uuid, 16) ? ERR_INVALID_UUID
                          : p->op_mode != OP_SRT && p->op_mode != OP_NRT ? ERR_INVALID_OP_MODE
                          : p->major != 1 ? ERR_INVALID_MAJOR_VERSION
                          : p->minor != 0 ? ERR_INVALID_MINOR_VERSION : ERR_NONE;
