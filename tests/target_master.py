@@ -133,14 +133,21 @@ class Target:
             if line.startswith(prefix):
                 return line
 
+    def wait(self, timeout: float = 60) -> int:
+        """The exit code once the target has ended and its output is all read."""
+        code = self.process.wait(timeout=timeout)
+        for reader in self.readers:
+            reader.join(timeout=10)
+        return code
+
     def stop(self, timeout: float = 60) -> int:
         if self.process.poll() is None:
             self.process.terminate()
         try:
-            return self.process.wait(timeout=timeout)
+            return self.wait(timeout)
         except subprocess.TimeoutExpired:
             self.process.kill()
-            return self.process.wait()
+            return self.wait(timeout)
 
     def __enter__(self):
         return self
@@ -377,7 +384,7 @@ def paced_session(fmu: Path, steps: int, period_ms: int, arch: str = MACHINE, wr
                 master.send_inputs(state, seq)
                 seq += 1
         master.stc(STC_STOP, "RUNNING", until="STOPPED")
-        report = next(line for line in reversed(target.stderr) if "deadline misses" in line)
+    report = next(line for line in reversed(target.stderr) if "deadline misses" in line)
     arrivals = np.array([t for _, _, t in master.data[:steps]])
     gaps = np.diff(arrivals) * 1e3
     seqs = [s for s, _, _ in master.data[:steps]]

@@ -33,7 +33,7 @@ def test_a_session_under_valgrind_is_clean(version):
     wrapper = ["valgrind", "--error-exitcode=99", "--leak-check=full", "--errors-for-leak-kinds=definite"]
     with Target(CONTROLLER_FMU[version], wrapper=wrapper, once=True) as target:
         rows = session(target, 5)
-        code = target.process.wait(timeout=120)  # --once: exits after STC_deregister
+        code = target.wait(timeout=120)  # --once: exits after STC_deregister
     log = "\n".join(target.stderr)
     assert code == 0, log[-3000:]
     assert re.search(r"ERROR SUMMARY: 0 errors", log), log[-3000:]
