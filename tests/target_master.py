@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import platform
 import queue
+import re
 import socket
 import struct
 import subprocess
@@ -363,6 +364,14 @@ def is_close_rows(a: np.ndarray, b: np.ndarray) -> float:
     assert a.shape == b.shape, (a.shape, b.shape)
     return float(np.max(np.abs(a - b))) if a.size else 0.0
 
+
+
+def counters(target: Target) -> dict[str, float]:
+    """The target's last report of its counters: {"steps": 300, "deadline misses": 0, "max lateness": 0.004 (s), ...}."""
+    line = next(line for line in reversed(target.stderr) if "deadline misses" in line)
+    found = {m.group(1).strip(): float(m.group(2)) for m in re.finditer(r"([a-z ]+) (\d+(?:\.\d+)?)", line.split(": ", 1)[1])}
+    found["max lateness"] /= 1e3  # printed in ms
+    return found
 
 
 def paced_session(fmu: Path, steps: int, period_ms: int, arch: str = MACHINE, wrapper=None) -> dict:
