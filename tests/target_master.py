@@ -188,8 +188,9 @@ class Master:
     def send_raw(self, datagram: bytes):
         self.sock.sendto(datagram, self.address)
 
-    def receive(self, timeout: float):
-        """Read datagrams for up to `timeout` s (or until one arrives); sort them into the lists."""
+    def receive(self, timeout: float, until=None):
+        """Read datagrams for up to `timeout` s, or until a pause after some arrived, or until one for
+        which until(datagram) holds; sort them into the lists and return them."""
         end = time.monotonic() + timeout
         got = []
         while time.monotonic() < end:
@@ -201,6 +202,8 @@ class Master:
                 continue
             got.append(datagram)
             kind = datagram[0]
+            if until is not None and until(datagram):
+                end = 0  # sorted below, then returned
             if kind == NTF_STATE_CHANGED:
                 self.states.append(STATES[datagram[2]])
             elif kind == DAT_INPUT_OUTPUT:
@@ -215,8 +218,9 @@ class Master:
         seq = self._next()
         self.send_raw(struct.pack("<BH", kind, seq) + body)
         end = time.monotonic() + timeout
+        is_response = lambda d: d[0] in (RSP_ACK, RSP_NACK, RSP_STATE_ACK) and struct.unpack_from("<H", d, 1)[0] == seq
         while time.monotonic() < end:
-            for datagram in self.receive(0.2):
+            for datagram in self.receive(0.2, until=is_response):
                 if datagram[0] in (RSP_ACK, RSP_NACK, RSP_STATE_ACK) and struct.unpack_from("<H", datagram, 1)[0] == seq:
                     if expect_ack:
                         assert datagram[0] != RSP_NACK, f"PDU {kind:#x} refused: error {struct.unpack_from('<H', datagram, 6)[0]:#x}"
@@ -233,7 +237,7 @@ class Master:
         while state not in self.states:
             if time.monotonic() > end:
                 raise AssertionError(f"no NTF_state_changed to {state} in {timeout} s: {self.states}")
-            self.receive(0.2)
+            self.receive(0.2, until=lambda d: d[0] == NTF_STATE_CHANGED)
         self.states.clear()
 
     def register(self, op_mode: int):
@@ -376,7 +380,8 @@ def counters(target: Target) -> dict[str, float]:
 
 def paced_session(fmu: Path, steps: int, period_ms: int, arch: str = MACHINE, wrapper=None) -> dict:
     """An SRT session of `steps` steps of period_ms: constant inputs (sent again after each output);
-    the target's counters and the intervals between the outputs' arrivals at the master."""
+    the target's counters, the intervals between the outputs' arrivals at the master, and 200
+    INF_state round trips while it runs."""
     state = case1_inputs(1)[0]
     with Target(fmu, arch=arch, wrapper=wrapper) as target:
         master = Master(target)
@@ -392,6 +397,11 @@ def paced_session(fmu: Path, steps: int, period_ms: int, arch: str = MACHINE, wr
             for _ in range(len(master.data) - before):
                 master.send_inputs(state, seq)
                 seq += 1
+        trips = []  # INF_state round trips while the target runs
+        for _ in range(200):
+            sent = time.monotonic()
+            master.request(struct.pack("<B", master.dcp_id), INF_STATE)
+            trips.append((time.monotonic() - sent) * 1e3)
         master.stc(STC_STOP, "RUNNING", until="STOPPED")
     report = next(line for line in reversed(target.stderr) if "deadline misses" in line)
     arrivals = np.array([t for _, _, t in master.data[:steps]])
@@ -400,6 +410,8 @@ def paced_session(fmu: Path, steps: int, period_ms: int, arch: str = MACHINE, wr
     return {"steps": len(arrivals), "lost": int(seqs[-1] - seqs[0] + 1 - len(seqs)) if seqs else steps,
             "interval_ms": {"median": float(np.median(gaps)), "p99": float(np.percentile(gaps, 99)),
                             "min": float(gaps.min()), "max": float(gaps.max())},
+            "inf_state_round_trip_ms": {"median": float(np.median(trips)), "p99": float(np.percentile(trips, 99)),
+                                        "max": float(max(trips))},
             "target": report.split("usv-target: ")[1].split("; dropped")[0]}
 
 
