@@ -116,6 +116,12 @@ fmu_host *fmu_host_open(const char *fmu_path, const char *directory, fmu_model *
         return NULL;
     }
     char *absolute = realpath(directory, NULL);
+    if (!absolute) {
+        snprintf(err, err_size, "cannot resolve the folder %s", directory);
+        dlclose(h->library);
+        free(h);
+        return NULL;
+    }
     if (model->fmi_version == 2) snprintf(h->resources, sizeof h->resources, "file://%s/resources", absolute);
     else snprintf(h->resources, sizeof h->resources, "%s/resources/", absolute);
     free(absolute);
