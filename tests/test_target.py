@@ -137,6 +137,25 @@ def test_paced_session_steps_in_real_time_with_the_fmu_commands():
     assert arrivals[-1] - arrivals[0] >= (n - 1) * period - counters(target)["max lateness"] - 0.005
 
 
+def test_the_first_real_time_step_waits_for_the_start_time():
+    """STC_run's start_time (seconds since the epoch): no output before it."""
+    state = case1_inputs(1)[0]
+    with Target(CONTROLLER_FMU[2]) as target:
+        master = Master(target)
+        master.register(SRT)
+        master.configure(steps=20)
+        master.send_inputs(state, 1)
+        master.stc(STC_RUN, "CONFIGURED", struct.pack("<q", 0), until="SYNCHRONIZED")
+        start = int(time.time()) + 2
+        master.stc(STC_RUN, "SYNCHRONIZED", struct.pack("<q", start), until="RUNNING")
+        while not master.data and time.time() < start + 10:
+            master.receive(0.05, until=lambda d: d[0] == 0xF0)
+        first = time.time()
+        assert master.data, "no output in 10 s after the start time"
+        master.stop_and_deregister()
+    assert first >= start - 0.005  # (the clocks: CLOCK_REALTIME in both)
+
+
 def test_master_errors_are_answered_with_rsp_nack():
     with Target(CONTROLLER_FMU[2]) as target:
         master = Master(target)
