@@ -77,6 +77,28 @@ static void escaped(FILE *f, const char *s) {
     }
 }
 
+/* the FMU's units as DCP writes them: each <Unit name> with its <BaseUnit> (the same attributes in
+ * FMI 2.0, 3.0 and DCP), without the display units (FMI 3.0 gives them attributes DCP lacks) */
+static void unit_definitions(FILE *f, const char *fmi) {
+    fputs("  <UnitDefinitions>\n", f);
+    for (const char *u = fmi; (u = strstr(u, "<Unit ")) != NULL;) {
+        const char *open_end = strchr(u, '>');
+        if (!open_end) break;
+        int empty = open_end[-1] == '/';
+        const char *close = empty ? open_end : strstr(open_end, "</Unit>");
+        if (!close) break;
+        fprintf(f, "    %.*s>\n", (int)(open_end - u - empty), u);
+        const char *base = strstr(open_end, "<BaseUnit");
+        if (base && base < close) {
+            const char *base_end = strchr(base, '>');
+            if (base_end) fprintf(f, "      %.*s\n", (int)(base_end - base + 1), base);
+        }
+        fputs("    </Unit>\n", f);
+        u = close + 1;
+    }
+    fputs("  </UnitDefinitions>\n", f);
+}
+
 static void start_attribute(FILE *f, const fmu_var *v) {
     if (!v->has_start && v->causality == C_OUTPUT) return;
     fputs(" start=\"", f);
@@ -107,7 +129,7 @@ int slave_description_write(const char *path, const fmu_model *m, const char *ho
     fprintf(f, " (FMI %d.0 co-simulation FMU served by usv-target)\">\n", m->fmi_version);
     fprintf(f, "  <OpMode>\n    <SoftRealTime/>\n    <NonRealTime defaultSteps=\"%u\" fixedSteps=\"false\" minSteps=\"1\"/>\n"
                "  </OpMode>\n", default_steps);
-    if (m->unit_definitions) fprintf(f, "  %s\n", m->unit_definitions);
+    if (m->unit_definitions && strstr(m->unit_definitions, "<Unit ")) unit_definitions(f, m->unit_definitions);
     fprintf(f, "  <TimeRes>\n    <Resolution numerator=\"%d\" denominator=\"%d\" fixed=\"false\" recommended=\"true\"/>\n"
                "  </TimeRes>\n", TARGET_TIME_RES_NUMERATOR, TARGET_TIME_RES_DENOMINATOR);
     fprintf(f, "  <TransportProtocols>\n    <UDP_IPv4 maxPduSize=\"%d\">\n", DCP_MAX_PDU);
