@@ -171,10 +171,11 @@ def test_master_errors_are_answered_with_rsp_nack():
         nack = master.request(struct.pack("<BHHQB", 1, IN_ID, 0, vr_tau_u, FLOAT64), CFG_INPUT, expect_ack=False)
         assert struct.unpack_from("<H", nack, 6)[0] == 0x2012
         # a skipped sequence id: refused with the id expected
-        master.seq += 5
+        expected = master.seq + 1
+        master.seq += 5  # the next PDU skips five ids
         nack = master.request(struct.pack("<BIH", 1, 100, OUT_ID), CFG_STEPS, expect_ack=False)
-        assert nack[0] == RSP_NACK and struct.unpack_from("<HH", nack, 4) == (master.seq - 5, 0x2013)
-        master.seq -= 6
+        assert nack[0] == RSP_NACK and struct.unpack_from("<HH", nack, 4) == (expected, 0x2013)
+        master.seq = expected - 1  # a refused id is not taken: go on from the one expected
         # a gap in the input positions: STC_prepare refused
         vr_y = target.description.variables["y"].vr
         master.request(struct.pack("<BHHQB", 1, IN_ID, 1, vr_y, FLOAT64), CFG_INPUT)
