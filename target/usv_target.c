@@ -85,14 +85,27 @@ static int remove_entry(const char *path, const struct stat *st, int flag, struc
     return remove(path);
 }
 
+/* what the loop watches of the slave's states: --once's end, and the allocations while running */
+typedef struct {
+    long (*allocations)(void); /* a counter of heap allocations the test harness may preload */
+    long at_run;
+    uint8_t last;
+    int registered;
+} watcher;
+
+/* after every datagram and step: a session can pass through several states in one wake-up */
+static void watch(watcher *w, const dcp_slave *slave) {
+    if (slave->state == w->last) return;
+    if (slave->state == RUNNING && w->allocations) w->at_run = w->allocations();
+    if (slave->state == STOPPED && w->allocations) printf("heap allocations while running: %ld\n", w->allocations() - w->at_run);
+    if (slave->state != ALIVE) w->registered = 1;
+    w->last = slave->state;
+}
+
 /* serve until a signal (or, with --once, the master's STC_deregister); 0 on a clean end */
 static int serve(int fd, int signals, dcp_slave *slave, int once) {
-    /* the test harness may preload a counter of heap allocations: report those made while running */
-    long (*allocations)(void) = (long (*)(void))dlsym(RTLD_DEFAULT, "usv_target_allocations");
-    long at_run = 0;
-    uint8_t last_state = slave->state;
+    watcher w = {(long (*)(void))dlsym(RTLD_DEFAULT, "usv_target_allocations"), 0, slave->state, 0};
     uint8_t datagram[DCP_MAX_PDU + 1];
-    int registered = 0;
     for (;;) {
         struct pollfd fds[2] = {{.fd = fd, .events = POLLIN}, {.fd = signals, .events = POLLIN}};
         int64_t next = dcp_slave_next_step_ns(slave), now = clock_ns(CLOCK_MONOTONIC);
@@ -104,26 +117,21 @@ static int serve(int fd, int signals, dcp_slave *slave, int once) {
             fprintf(stderr, "usv-target: signal, exiting\n");
             return 0;
         }
-        if (ready > 0 && (fds[0].revents & POLLIN)) {
-            for (;;) {
-                struct sockaddr_in from;
-                socklen_t len = sizeof from;
-                ssize_t n = recvfrom(fd, datagram, sizeof datagram, MSG_DONTWAIT, (struct sockaddr *)&from, &len);
-                if (n < 0) break;
-                dcp_endpoint sender = {ntohl(from.sin_addr.s_addr), ntohs(from.sin_port)};
-                dcp_slave_receive(slave, datagram, (size_t)n, sender, clock_ns(CLOCK_MONOTONIC), clock_ns(CLOCK_REALTIME));
-            }
+        /* every datagram waiting, each followed by the steps then due: a flood cannot hold up a step */
+        while (ready > 0 && (fds[0].revents & POLLIN)) {
+            struct sockaddr_in from;
+            socklen_t len = sizeof from;
+            ssize_t n = recvfrom(fd, datagram, sizeof datagram, MSG_DONTWAIT, (struct sockaddr *)&from, &len);
+            if (n < 0) break;
+            dcp_endpoint sender = {ntohl(from.sin_addr.s_addr), ntohs(from.sin_port)};
+            dcp_slave_receive(slave, datagram, (size_t)n, sender, clock_ns(CLOCK_MONOTONIC), clock_ns(CLOCK_REALTIME));
+            watch(&w, slave);
+            dcp_slave_tick(slave, clock_ns(CLOCK_MONOTONIC));
+            watch(&w, slave);
+            if (once && w.registered && slave->state == ALIVE) return 0;
         }
         dcp_slave_tick(slave, clock_ns(CLOCK_MONOTONIC));
-        if (slave->state != last_state) {
-            if (slave->state == RUNNING && allocations) at_run = allocations();
-            if (slave->state == STOPPED && allocations)
-                printf("heap allocations while running: %ld\n", allocations() - at_run);
-            if (slave->state != ALIVE) registered = 1;
-            last_state = slave->state;
-            fflush(stdout);
-        }
-        if (once && registered && slave->state == ALIVE) return 0;
+        watch(&w, slave);
     }
 }
 

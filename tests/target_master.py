@@ -136,7 +136,11 @@ class Target:
 
     def wait(self, timeout: float = 60) -> int:
         """The exit code once the target has ended and its output is all read."""
-        code = self.process.wait(timeout=timeout)
+        try:
+            code = self.process.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            raise AssertionError(f"usv-target still running after {timeout} s; stdout {self.stdout[-10:]}, "
+                                 f"stderr {self.stderr[-10:]}") from None
         for reader in self.readers:
             reader.join(timeout=10)
         return code
@@ -146,7 +150,7 @@ class Target:
             self.process.terminate()
         try:
             return self.wait(timeout)
-        except subprocess.TimeoutExpired:
+        except AssertionError:
             self.process.kill()
             return self.wait(timeout)
 
