@@ -162,6 +162,10 @@ def test_master_errors_are_answered_with_rsp_nack():
         # a wrong UUID: refused, the target stays ALIVE
         nack = master.request(struct.pack("<BB16sBBB", 1, S["ALIVE"], bytes(16), NRT, 1, 0), STC_REGISTER, expect_ack=False)
         assert nack[0] == RSP_NACK and struct.unpack_from("<H", nack, 6)[0] == 0x2011
+        # hard real time: refused (nothing here guarantees it)
+        uuid = target.description.uuid
+        nack = master.request(struct.pack("<BB16sBBB", 1, S["ALIVE"], uuid, 0, 1, 0), STC_REGISTER, expect_ack=False)
+        assert nack[0] == RSP_NACK and struct.unpack_from("<H", nack, 6)[0] == 0x2008
         master.register(NRT)
         # the wrong state id
         nack = master.request(struct.pack("<BB", 1, S["PREPARED"]), STC_PREPARE, expect_ack=False)
