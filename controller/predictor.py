@@ -7,6 +7,20 @@ samples with each command held over its sample (as the actuator holds it) and th
 disturbance estimate held or forecast (Smith-predictor-style compensation; the model mismatch is left to
 the feedback and the observer). With an actuation delay of a samples the window runs on to when
 the command acts: d + a samples (controller/tracking.py).
+
+Over that window the disturbance moves on. Held at the estimate of the measurement's time it lags by
+the window: a Jacobi run (a = 1) of Case I `best` tracked to 0.0063 m against the delay-free
+0.0039 m, with the state predicted to 5e-6 m, and the same run with the true disturbance over the
+command's sample and the MPC's horizon to 0.0024 m. So the disturbance is extrapolated from the
+estimate's trend (`DisturbanceTrend`), its change over the last sample: the command acts with the
+estimate a delay-free controller would have then, estimate + (d + a) trend, and the window uses the
+disturbance of each of its samples (controller/tracking.py `_extrapolate`). An estimate that moves
+faster than an external disturbance does is not one: it holds the response of a vessel the model
+does not describe (masses x 0.25 under Jacobi: a limit cycle at 11 rad/s, the estimate's rate
+~250 N/s against ~1 N/s on the paper's vessel), and extrapolating it breaks the loop (27 m RMS
+against 2.8 m held). So the trend is weighted by 1 / (1 + q), q = (rho / TREND_RATE_SCALE)^4, rho
+the recent peak of its rate per axis (decay time TREND_MEMORY): followed at the paper's wave
+(1 N/s: weight 0.94), dropped where the estimate races (the estimate then held, as before).
 """
 from __future__ import annotations
 
@@ -16,6 +30,8 @@ import numpy as np
 
 from .vessel import VesselParams, dynamics
 
+TREND_RATE_SCALE = 2.0  # N/s (N.m/s in yaw): a disturbance estimate moving faster is followed less (module docstring)
+TREND_MEMORY = 5.0  # s: decay time of the recent peak rate of the estimate
 # Longest RK4 substep (s): the fastest pole of eq. 5 at Table 1 values is d22/m22 = 0.5 1/s,
 # so the local error ~ (0.5 * 0.05)^5 / 120 per substep is far below any sensor noise.
 MAX_SUBSTEP = 0.05
@@ -41,3 +57,27 @@ def predict(chi, commands, tau_d_hat, params: VesselParams, h: float) -> np.ndar
             k4 = dynamics(x + dt * k3, tau, params, tau_d)
             x = x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
     return x
+
+
+class DisturbanceTrend:
+    """The disturbance estimate's change over the last sample (3,) [N, N, N.m], weighted (module docstring)."""
+
+    def __init__(self, h: float):
+        self.h, self.decay = float(h), math.exp(-h / TREND_MEMORY)
+        self.previous: np.ndarray | None = None  # the estimate of the last sample
+        self.peak = np.zeros(3)  # rho (N/s, N/s, N.m/s)
+
+    def update(self, estimate) -> np.ndarray:
+        """Record this sample's estimate (3,) and return its trend per sample (zero at the first)."""
+        estimate = np.array(estimate, dtype=float)
+        change = np.zeros(3) if self.previous is None else estimate - self.previous
+        self.previous = estimate
+        self.peak = np.maximum(np.abs(change) / self.h, self.peak * self.decay)
+        return change / (1.0 + (self.peak / TREND_RATE_SCALE) ** 4)
+
+    def get_state(self) -> dict:
+        return {"previous": None if self.previous is None else self.previous.copy(), "peak": self.peak.copy()}
+
+    def set_state(self, state: dict) -> None:
+        self.previous = None if state["previous"] is None else np.array(state["previous"])
+        self.peak = np.array(state["peak"])

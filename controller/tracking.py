@@ -25,9 +25,10 @@ measured state is chi(t - d h). The observer then pairs that measurement with th
 that acted from that time (the command applied d samples ago, kept in a buffer; zero before
 the start, the vessel at rest), so its estimate is the disturbance at t - d h; the state at t
 is predicted from the measurement over the d samples with the nominal model (eq. 5), the d
-commands applied over them and that estimate held (none without the compensation, Method I;
-`predictor.predict`), and steps 1-5 run on the predicted state (a Smith-predictor-style
-compensation). d = 0 is the controller above, bit for bit.
+commands applied over them and that estimate extrapolated over them by its trend (none without
+the compensation, Method I; `predictor.predict`, `_extrapolate`), and steps 1-5 run on the
+predicted state with the estimate extrapolated to t (a Smith-predictor-style compensation).
+d = 0 is the controller above, bit for bit.
 
 Actuation-delay compensation (`ControllerConfig.actuation_delay`, a samples > 0): the command
 computed at t_k acts from t_k + a h (a Jacobi master, which hands every FMU the outputs of the
@@ -51,7 +52,7 @@ import numpy as np
 from .flatness import reference, wrap_angle
 from .mpc import MPC, discretise
 from .observer import DisturbanceObserver
-from .predictor import predict
+from .predictor import DisturbanceTrend, predict
 from .sway_reference import REFERENCE_MODELS, SwayReference
 from .terminal import TerminalCost
 from .transition import Switch, TrackingDifferentiator
@@ -390,6 +391,7 @@ class TrackingController:
         self.tau_err = np.zeros(2)  # tau_err(k-1) of eq. 18
         self.applied = np.zeros((c.delay_samples + c.actuation_samples, 2))  # the last d + a commands, oldest first
         self.references = np.zeros((c.actuation_samples, 6))  # the references of the next a sample times, oldest first
+        self.trend = DisturbanceTrend(h)  # of the estimate, over the d + a samples (`_extrapolate`)
         self.samples = 0
         self.t_last = float(t0)
         speed = _reference_speed(trajectory.evaluate(t0), t0)
@@ -435,12 +437,14 @@ class TrackingController:
         # the wave model's forecast: mean disturbance over each sample from the estimate's (d samples old) on
         forecast = self.observer.forecast(d + c.Np) if self.forecasting else None
         disturbance = tau_d_hat if c.use_observer else np.zeros(3)  # over this sample (held: the paper)
+        window = disturbance  # over the d samples predicted over
         if forecast is not None:
-            disturbance = forecast[d]
+            disturbance, window = forecast[d], forecast[:d]
         if d:  # pair the measurement with the command acting then, predict to when this command acts
             self.observer.hold(nu, np.array([self.applied[0, 0], 0.0, self.applied[0, 1]]))
-            chi = predict(chi, self.applied, disturbance if forecast is None else forecast[:d], c.params,
-                          c.sample_time)
+            if c.use_observer:
+                window, disturbance, forecast = self._extrapolate(d, tau_d_hat, forecast)
+            chi = predict(chi, self.applied, window, c.params, c.sample_time)
         derivs = self._reference_derivatives(t + c.actuation_samples * c.sample_time, chi[:2])
         if c.disturbance_model == "wave" and self.td is not None and not self.switch.latched:
             self.observer.hold_start()  # the wave model's oscillators wait for the transient's end
@@ -476,6 +480,25 @@ class TrackingController:
         return ControlOutput(tau, reported, tau_d_hat, qp.status, qp.status_text, qp.solve_time,
                              qp.state_bounds_active, timing, getattr(self.observer, "omega", 0.0))
 
+    def _extrapolate(self, d: int, tau_d_hat: np.ndarray, forecast: np.ndarray | None):
+        """The disturbance over the d samples predicted over (d, 3), over the sample the command acts (3,)
+        and the wave model's forecast (or None) from then on, extrapolated from the estimate's trend
+        (controller/predictor.py): the command gets estimate + d trend, what a delay-free controller
+        would have then. The paper's observer holds a point estimate that lags a steady rate by 1/l
+        (eq. 11: e_dot = tau_d_dot - L e), so window sample j takes it at j + 1/2 + 1 / (l h) samples;
+        the wave model's forecast is the mean over a sample, unbiased in steady state, at j; its own
+        forecast is kept for the change over the MPC's horizon."""
+        now = tau_d_hat if forecast is None else forecast[0]
+        trend = self.trend.update(now)
+        acting = now + d * trend
+        if forecast is None:
+            lead = 0.5 + 1.0 / (np.array(self.config.observer_gains) * self.config.sample_time)
+            return now + (np.arange(d)[:, None] + lead) * trend, acting, None
+        forecast = forecast.copy()
+        forecast[d:] += acting - forecast[d]
+        forecast[:d] = now + np.arange(d)[:, None] * trend
+        return forecast[:d], forecast[d], forecast
+
     def _reference_of_the_sample(self, chi_R: np.ndarray) -> np.ndarray:
         """The reference of this sample's time: chi_R itself without an actuation delay, else the one
         computed a samples earlier (the first one computed until there is one), chi_R queued."""
@@ -497,6 +520,7 @@ class TrackingController:
             "tau_err": self.tau_err.copy(),
             "applied": self.applied.copy(),
             "references": self.references.copy(),
+            "trend": self.trend.get_state(),
             "heading": self.heading,
             "sway": None if self.sway is None else self.sway.get_state(),
             "samples": self.samples,
@@ -516,6 +540,7 @@ class TrackingController:
         self.tau_err = state["tau_err"]
         self.applied = state["applied"]
         self.references = state["references"]
+        self.trend.set_state(state["trend"])
         self.heading = float(state["heading"])
         if self.sway is not None:
             self.sway.set_state(state["sway"])

@@ -54,6 +54,8 @@ LIBRARY_CONSTANTS = {
     "USVC_ESTIMATE_RATE_SCALE": ("sway_reference", "ESTIMATE_RATE_SCALE"),
     "USVC_RATE_MEMORY": ("sway_reference", "RATE_MEMORY"),
     "USVC_RATE_SMOOTHING": ("sway_reference", "RATE_SMOOTHING"),
+    "USVC_TREND_RATE_SCALE": ("predictor", "TREND_RATE_SCALE"),
+    "USVC_TREND_MEMORY": ("predictor", "TREND_MEMORY"),
     "USVC_MAX_DELAY_SAMPLES": ("tracking", "MAX_DELAY_SAMPLES"),
     "USVC_MAX_WEIGHT_RATIO": ("tracking", "MAX_WEIGHT_RATIO"),
     "USVC_MAX_REFERENCE_SPEED": ("tracking", "MAX_REFERENCE_SPEED"),

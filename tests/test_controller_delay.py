@@ -4,6 +4,7 @@ The stand-in plant is the controller's vessel model (eq. 1) with the paper's dis
 (scipy solve_ivp, command held over each sample); the controller sees the state d samples late.
 """
 import collections
+import dataclasses
 import pickle
 
 import numpy as np
@@ -11,9 +12,11 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from controller import trajectory as tr
-from controller.predictor import predict
+from controller.mpc import augment, discretise
+from controller.predictor import TREND_RATE_SCALE, DisturbanceTrend, predict
+from controller.terminal import lqr_gain
 from controller.tracking import ControllerConfig, TrackingController, preset
-from controller.vessel import VesselParams, dynamics
+from controller.vessel import VesselParams, dynamics, jacobians
 
 CHI0 = np.array([-1.0, 0.0, 0.0, 0.0, 0.0, 0.0])
 SINE = tr.sine(0.5, 10.0, 0.1, 2.0)  # Case II
@@ -123,9 +126,10 @@ def test_bad_measurement_delay_is_a_clear_error(bad):
 
 # ---- actuation delay (ControllerConfig.actuation_delay): the command acts a samples after its sample ----
 
-def simulate_late_commands(config: ControllerConfig, late_samples: int, T: float):
-    """Case II over [0, T], each command reaching the plant late_samples after its sample (a Jacobi
-    master: 1); arrays t, pos_err (the vessel at t against the reference at t), ref, tau."""
+def simulate_late_commands(config: ControllerConfig, late_samples: int, T: float, plant: VesselParams | None = None):
+    """Case II over [0, T], each command reaching the plant (the controller's model, or `plant`)
+    late_samples after its sample (a Jacobi master: 1); arrays t, pos_err (the vessel at t against
+    the reference at t), ref, tau."""
     ctrl = TrackingController(SINE, config, CHI0)
     h = config.sample_time
     chi = CHI0.copy()
@@ -137,22 +141,90 @@ def simulate_late_commands(config: ControllerConfig, late_samples: int, T: float
         pending.append(out.tau)
         for key, value in zip(log, (t, np.hypot(*(chi[:2] - SINE.evaluate(t)[0])), out.reference, out.tau)):
             log[key].append(value)
-        chi = plant_step(chi, pending.popleft(), config.params, t, h)
+        chi = plant_step(chi, pending.popleft(), plant or config.params, t, h)
     return {k: np.array(v) for k, v in log.items()}
 
 
 def test_actuation_delay_tracks_the_reference_of_when_the_command_acts():
     # one sample late (a Jacobi step): predicting the state only, the old compensation, tracks the
     # reference one sample old (path speed x h ~ 0.05 m behind); predicting to when the command
-    # acts and tracking the reference of that time comes within 2x of the undelayed (1.6x)
+    # acts, with the disturbance extrapolated to then, and tracking the reference of that time
+    # comes within 1.5x of the undelayed (1.30x; 1.6x with the estimate held over the window)
     undelayed = simulate_late_commands(preset("best"), 0, 40.0)
     new = simulate_late_commands(preset("best", actuation_delay=0.1), 1, 40.0)
     old = simulate_late_commands(preset("best", measurement_delay=0.1), 1, 40.0)
     late = undelayed["t"] >= 20.0
     rms = {name: _rms(run["pos_err"][late]) for name, run in (("undelayed", undelayed), ("new", new), ("old", old))}
-    assert rms["new"] < 2.0 * rms["undelayed"]
+    assert rms["new"] < 1.5 * rms["undelayed"]
     assert rms["new"] < 0.25 * rms["old"]
     assert np.all(np.abs(new["tau"]) <= 48.0)
+
+
+def test_actuation_delay_keeps_the_papers_method_within_2_percent_of_the_undelayed():
+    # the paper's observer lags the wave by 1/l: the window takes the estimate that far ahead, the
+    # command the estimate of when it acts (+0.25 %; +3 % with the estimate held over the window)
+    undelayed = simulate_late_commands(preset("proposed"), 0, 40.0)
+    new = simulate_late_commands(preset("proposed", actuation_delay=0.1), 1, 40.0)
+    late = undelayed["t"] >= 20.0
+    assert _rms(new["pos_err"][late]) < 1.02 * _rms(undelayed["pos_err"][late])
+
+
+def test_the_trend_follows_a_disturbance_and_drops_an_estimate_that_races():
+    trend = DisturbanceTrend(0.1)
+    assert np.all(trend.update([5.0, 1.0, 5.0]) == 0.0)  # the first sample has no trend
+    weight = 1.0 / (1.0 + (1.0 / TREND_RATE_SCALE) ** 4)  # 0.94 at the paper's wave rate, 1 N/s
+    for k in range(1, 20):  # a steady 1 N/s ramp: the change per sample, weighted
+        got = trend.update([5.0 + 0.1 * k, 1.0, 5.0 - 0.1 * k])
+    np.testing.assert_allclose(got, [0.1 * weight, 0.0, -0.1 * weight], rtol=1e-9)
+    for k in range(20):  # the light vessel's limit cycle under Jacobi: +-12.5 N a sample (250 N/s)
+        got = trend.update([5.0 + 12.5 * (-1) ** k, 1.0, 5.0])
+    assert abs(got[0]) < 1e-6 * 25.0 and got[1] == 0.0
+    for k in range(1, 301):  # 30 s of the ramp again: the peak has decayed (250 N/s e^(-30 s / 5 s) < 1 N/s)
+        got = trend.update([5.0 + 0.1 * k, 1.0, 5.0])
+    assert got[0] == pytest.approx(0.1 * weight, rel=1e-9)
+
+
+def _loop_spectral_radius(plant: VesselParams, model: VesselParams, mode: str) -> float:
+    """The error loop of the terminal design's LQR gain (the MPC's unconstrained feedback, eq. 21) about
+    Case I's reference, on `plant`, designed and predicted on `model`: Gauss-Seidel ("gs"), each
+    command a sample late, predicted to when it acts with `model` ("predicted") or not ("as_is")."""
+    def linear(p):
+        return discretise(*jacobians(np.array([0.0, 0.0, 0.29, 0.63, 0.0, 0.0]), np.zeros(2), p), 0.1)
+    (Ap, Bp), (An, Bn) = linear(plant), linear(model)
+    K = lqr_gain(*augment(An, Bn), np.diag([100.0] * 6 + [0.0, 0.0]), np.eye(2))  # Table 1's Q, R
+    Kx, Ku, I2 = K[:, :6], K[:, 6:], np.eye(2)
+    if mode == "gs":  # z = [x_k, u_(k-1)], u_k = u_(k-1) + K [x_k, u_(k-1)] acts over sample k
+        loop = np.block([[Ap + Bp @ Kx, Bp @ (I2 + Ku)], [Kx, I2 + Ku]])
+    else:  # u_(k-1) acts over sample k; u_k from the state predicted to k + 1 (or x_k as it is)
+        Mx, Mu = (An, Bn) if mode == "predicted" else (np.eye(6), np.zeros((6, 2)))
+        loop = np.block([[Ap, Bp], [Kx @ Mx, I2 + Kx @ Mu + Ku]])
+    return float(max(abs(np.linalg.eigvals(loop))))
+
+
+def test_a_vessel_four_times_lighter_than_the_model_is_lost_by_a_late_command_unless_identified():
+    # why no Jacobi variant holds masses x 0.25 with the paper's model (docs/ssp.md, "The Jacobi
+    # trade"): the commands are 4x too strong; Gauss-Seidel still has the margin for it, a sample of
+    # delay does not, compensated by the model's prediction (1.21) or not (1.28); predicted with the
+    # identified model the loop is the undelayed one's (0.93)
+    paper = VesselParams()
+    light = dataclasses.replace(paper, m11=6.45, m22=8.45, m33=0.69)
+    assert _loop_spectral_radius(paper, paper, "predicted") == pytest.approx(_loop_spectral_radius(paper, paper, "gs"))
+    assert _loop_spectral_radius(light, paper, "gs") < 0.97
+    assert _loop_spectral_radius(light, paper, "predicted") > 1.15
+    assert _loop_spectral_radius(light, paper, "as_is") > 1.2
+    assert _loop_spectral_radius(light, light, "predicted") < 0.95
+    half = dataclasses.replace(paper, m11=12.9, m22=16.9, m33=1.38)  # x 0.5: held predicted, lost as it is
+    assert _loop_spectral_radius(half, paper, "predicted") < 0.96 < 1.0 < _loop_spectral_radius(half, paper, "as_is")
+
+
+def test_a_lighter_vessel_under_a_late_command_is_no_worse_with_the_compensation():
+    # masses x 0.25: unstable either way (the test above), but over [20 s, 30 s] the compensated
+    # loop is still near the track (0.65 m RMS) where the commands taken as they are have lost it (29 m)
+    light = dataclasses.replace(VesselParams(), m11=6.45, m22=8.45, m33=0.69)
+    runs = {name: simulate_late_commands(preset("proposed", **config), 1, 30.0, plant=light)
+            for name, config in (("compensated", {"actuation_delay": 0.1}), ("as_is", {}))}
+    late = runs["as_is"]["t"] >= 20.0
+    assert _rms(runs["compensated"]["pos_err"][late]) < 0.5 * _rms(runs["as_is"]["pos_err"][late])
 
 
 def test_the_reported_reference_is_that_of_the_sample_time():

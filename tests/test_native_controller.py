@@ -92,15 +92,24 @@ CASES = {  # name: (trajectory, FMU parameters, ControllerConfig preset and over
                                    ("best", {"measurement_delay": 0.2}), 2, 2022),
     "jacobi_best_actuation_delay": ("sine", {"method": "best", "actuation_delay": 0.1},
                                     ("best", {"actuation_delay": 0.1}), 0, None),
+    "jacobi_proposed_actuation_delay": ("line", {"actuation_delay": 0.1}, ("proposed", {"actuation_delay": 0.1}), 0,
+                                        None),
+    "best_two_sample_actuation_delay": ("sine", {"method": "best", "actuation_delay": 0.2},
+                                        ("best", {"actuation_delay": 0.2}), 0, None),
     "both_delays": ("sine", {"measurement_delay": 0.2, "actuation_delay": 0.1},
                     ("proposed", {"measurement_delay": 0.2, "actuation_delay": 0.1}), 2, 2022),
 }
 
 
+# Cases compared over a shorter run: beyond it the Python controller fed inputs one ulp apart drifts
+# from itself by more than RTOL (both_delays: from 13 s; compared over 20 s in the test below).
+RECORD_TIME = {"both_delays": 12.0}
+
+
 @pytest.mark.parametrize("name", CASES)
 def test_commands_match_the_python_controller_on_recorded_inputs(core, name):
     kind, params, (method, overrides), delay, seed = CASES[name]
-    recorded = record(TRAJECTORIES[kind], preset(method, **overrides), 20.0, delay, seed)
+    recorded = record(TRAJECTORIES[kind], preset(method, **overrides), RECORD_TIME.get(name, 20.0), delay, seed)
     native = core.controller({**(LINE if kind == "line" else SINE), **params}, CHI0)
     commands = replay(native, recorded)
     assert relative_error(commands, np.array([tau for *_, tau in recorded])) < RTOL
@@ -141,17 +150,22 @@ def test_wave_model_estimate_and_locked_frequency_match_the_python_controller(co
     assert np.ptp(ours[:, 3]) > 0.5  # the estimate follows the wave (sway: 1 + sin(0.2 t) N)
 
 
-def test_ill_conditioned_hil_variant_matches_within_the_python_controllers_own_reproducibility(core):
-    """case2_hil proposed_slow_yaw (0.2 s delay uncompensated, noise, R_r = 100): here the QP's ADMM
-    path is so sensitive that the Python controller fed inputs one ulp apart drifts apart by more
-    than 1e-6 (the adapted rho carries the difference from sample to sample). The C controller
-    must stay as close to the Python one as the Python one stays to itself."""
-    config = preset("proposed", R=(1.0, 100.0))
-    recorded = record(TRAJECTORIES["sine"], config, 15.0, delay=2, seed=2022)
+@pytest.mark.parametrize("params, overrides, T", [
+    ({"R_r": 100.0}, {"R": (1.0, 100.0)}, 15.0),
+    ({"measurement_delay": 0.2, "actuation_delay": 0.1}, {"measurement_delay": 0.2, "actuation_delay": 0.1}, 20.0)])
+def test_ill_conditioned_hil_variant_matches_within_the_python_controllers_own_reproducibility(core, params, overrides,
+                                                                                                T):
+    """case2_hil proposed_slow_yaw (0.2 s delay uncompensated, noise, R_r = 100), and the 0.2 s delay
+    compensated with a Jacobi step on top (noise): here the QP's ADMM path is so sensitive that the
+    Python controller fed inputs one ulp apart drifts apart by more than 1e-6 (the adapted rho
+    carries the difference from sample to sample). The C controller must stay as close to the
+    Python one as the Python one stays to itself."""
+    config = preset("proposed", **overrides)
+    recorded = record(TRAJECTORIES["sine"], config, T, delay=2, seed=2022)
     python = np.array([tau for *_, tau in recorded])
     nudged = [(t, np.nextafter(measured, np.inf), tau) for t, measured, tau in recorded]
     own = relative_error(replay(TrackingController(TRAJECTORIES["sine"], config, np.array(CHI0)), nudged), python)
-    native = relative_error(replay(core.controller({**SINE, "R_r": 100.0}, CHI0), recorded), python)
+    native = relative_error(replay(core.controller({**SINE, **params}, CHI0), recorded), python)
     assert own > RTOL  # the premise: the variant is not reproducible to 1e-6 by the Python controller itself
     assert native < 3.0 * own
 

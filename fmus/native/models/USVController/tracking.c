@@ -15,6 +15,7 @@
 
 #include "mpc.h"
 #include "observer.h"
+#include "predictor.h"
 #include "reference.h"
 #include "repr.h"
 #include "terminal.h"
@@ -26,8 +27,8 @@
 
 #define NP_MAX 100           /* horizons beyond it are refused (set-up memory and time grow fast) */
 #define STATE_MAGIC 0x55535643  /* "USVC" */
-#define STATE_VERSION 5  /* 3: the wave observer's state (disturbance_model = "wave"); 4: its start_samples;
-                           5: the references of actuation_delay */
+#define STATE_VERSION 6  /* 3: the wave observer's state (disturbance_model = "wave"); 4: its start_samples;
+                           5: the references of actuation_delay; 6: the estimate's trend */
 #define PI 3.14159265358979323846
 #define PI_2 1.57079632679489661923
 
@@ -47,7 +48,7 @@ struct usvc_controller {
     int latched;
     usvc_observer observer;        /* disturbance_model = "constant" */
     usvc_wave_observer wave;       /* disturbance_model = "wave" */
-    double *forecast;   /* the wave model's forecast ((d + Np) x 3) */
+    double *forecast;   /* the wave model's forecast, or the disturbance over the delay ((d + Np) x 3) */
     double *offsets;    /* the MPC's input offset per control step (Nc x 2) */
     double *drift;      /* the MPC's known drift per prediction step (Np x 6) */
     usvc_terminal terminal;
@@ -57,6 +58,7 @@ struct usvc_controller {
     double tau_err[2];  /* tau_err(k-1) of eq. 18 */
     double *applied;    /* commands of the last d + a samples ((d + a) x 2), oldest first */
     double *references; /* the references of the next a sample times (a x 6), oldest first */
+    usvc_trend trend;   /* of the estimate, over the d + a samples (extrapolate) */
     double samples, t_last;
 };
 
@@ -481,6 +483,7 @@ int usvc_reset(usvc_controller *c, const double chi0[6], double t0, char *messag
     c->tau_err[0] = c->tau_err[1] = 0.0;
     memset(c->applied, 0, (size_t)(2 * c->delay) * sizeof *c->applied);
     memset(c->references, 0, (size_t)(6 * c->actuation) * sizeof *c->references);
+    usvc_trend_init(&c->trend, c->h);
     c->samples = 0.0;
     c->t_last = t0;
     double d[8];
@@ -563,6 +566,30 @@ static void observer_hold(usvc_controller *c, const double nu[3], const double t
         usvc_observer_hold(&c->observer, nu, tau3);
 }
 
+/* The disturbance over the d samples predicted over (rows 0 .. d - 1 of c->forecast) and over the sample
+ * the command acts (row d; the wave model's forecast after it shifted with it), extrapolated from the
+ * estimate's trend (TrackingController._extrapolate): row d is estimate + d trend; the paper's
+ * observer's point estimate, lagging a steady rate by 1/l, is taken at j + 1/2 + 1 / (l h) samples
+ * over window sample j, the wave model's sample mean at j. */
+static void extrapolate(usvc_controller *c, const double tau_d_hat[3]) {
+    int d = c->delay;
+    double *f = c->forecast, now[3], trend[3];
+    memcpy(now, c->forecasting ? f : tau_d_hat, sizeof now);
+    usvc_trend_update(&c->trend, now, trend);
+    for (int i = 0; i < 3; i++) {
+        double acting = now[i] + d * trend[i];
+        if (c->forecasting) {
+            double shift = acting - f[3 * d + i];
+            for (int j = d; j < d + c->p.Np; j++) f[3 * j + i] += shift;
+            for (int j = 0; j < d; j++) f[3 * j + i] = now[i] + j * trend[i];
+        } else {
+            double lead = 0.5 + 1.0 / (c->p.observer_gains[i] * c->h);
+            for (int j = 0; j < d; j++) f[3 * j + i] = now[i] + (j + lead) * trend[i];
+            f[3 * d + i] = acting;
+        }
+    }
+}
+
 /* The reference of this sample's time into `reported`: chi_R itself without an actuation delay, else
  * the one computed a samples earlier (the first one computed until there is one), chi_R queued
  * (TrackingController._reference_of_the_sample). */
@@ -602,10 +629,13 @@ int usvc_step(usvc_controller *c, double t, const double measured[6], usvc_outpu
     if (delayed) {  /* pair the measurement with the command acting then, predict to when this command acts */
         double tau3[3] = {c->applied[0], 0.0, c->applied[1]};
         observer_hold(c, nu, tau3);
-        if (c->forecasting)  /* the forecast over each delayed sample */
+        if (p->use_observer) {  /* the disturbance over each delayed sample, and over the command's */
+            extrapolate(c, tau_d_hat);
+            disturbance = c->forecast + 3 * c->delay;
             usvc_predict(&c->vessel, chi, c->applied, c->delay, c->forecast, 3, c->h);
-        else
+        } else {
             usvc_predict(&c->vessel, chi, c->applied, c->delay, disturbance, 0, c->h);
+        }
     }
     double d[8], chi_R[6], tau_R[2];
     if (reference_derivatives(c, t + c->actuation * c->h, chi, d, message, size) != 0) return -1;
@@ -666,8 +696,8 @@ int usvc_step(usvc_controller *c, double t, const double measured[6], usvc_outpu
 
 /* -- state ------------------------------------------------------------------------------------ */
 /* Layout: header (magic, version, fingerprint halves, Np, Nc, d + a), then the fields in the order
- * of `walk` below (version 5: with the wave observer's, for disturbance_model = "wave", and the
- * references of actuation_delay). The same walk saves, loads and sizes the state; a state of
+ * of `walk` below (version 6: with the wave observer's, for disturbance_model = "wave", the
+ * references of actuation_delay and the estimate's trend). The same walk saves, loads and sizes the state; a state of
  * another version, size or parameter fingerprint is refused. */
 enum { HEADER = 7 };
 
@@ -759,6 +789,9 @@ static void walk(usvc_controller *c, walker *w) {
     field(w, c->tau_err, 2, FINITE, "tau_err");
     field(w, c->applied, (size_t)(2 * c->delay), FINITE, "applied");
     field(w, c->references, (size_t)(6 * c->actuation), FINITE, "references");
+    field(w, c->trend.previous, 3, FINITE, "trend previous");
+    field(w, c->trend.peak, 3, NONNEGATIVE, "trend peak");
+    int_field(w, &c->trend.started, FLAG, "trend started", &scratch[7]);
     field(w, &c->heading, 1, FINITE, "heading");
     field(w, &c->sway.beta, 1, FINITE, "sway beta");
     int_field(w, &c->sway.running, FLAG, "sway running", &scratch[5]);
@@ -816,6 +849,9 @@ static void assign(usvc_controller *c, const double *s) {
     TAKE(c->tau_err, 2);
     TAKE(c->applied, 2 * c->delay);
     TAKE(c->references, 6 * c->actuation);
+    TAKE(c->trend.previous, 3);
+    TAKE(c->trend.peak, 3);
+    TAKE_INT(c->trend.started);
     c->heading = s[at++];
     c->sway.beta = s[at++];
     TAKE_INT(c->sway.running);
