@@ -17,10 +17,13 @@ estimate a delay-free controller would have then, estimate + (d + a) trend, and 
 disturbance of each of its samples (controller/tracking.py `_extrapolate`). An estimate that moves
 faster than an external disturbance does is not one: it holds the response of a vessel the model
 does not describe (masses x 0.25 under Jacobi: a limit cycle at 11 rad/s, the estimate's rate
-~250 N/s against ~1 N/s on the paper's vessel), and extrapolating it breaks the loop (27 m RMS
-against 2.8 m held). So the trend is weighted by 1 / (1 + q), q = (rho / TREND_RATE_SCALE)^4, rho
+~250 N/s against ~1 N/s on the paper's vessel), and extrapolating it breaks the loop (a 60 s
+stand-in run of Case I: 27 m RMS against 2.8 m held). So the trend is weighted by 1 / (1 + q), q = (rho / TREND_RATE_SCALE)^4, rho
 the recent peak of its rate per axis (decay time TREND_MEMORY): followed at the paper's wave
 (1 N/s: weight 0.94), dropped where the estimate races (the estimate then held, as before).
+Only with an actuation delay: a measurement delay alone keeps the estimate held (or forecast) over
+its window, as sensor noise passes the trend (scenarios/case2_hil.toml `best`, 0.2 s: 0.0196 m RMS
+extrapolated against 0.0156 m held).
 """
 from __future__ import annotations
 

@@ -25,16 +25,17 @@ measured state is chi(t - d h). The observer then pairs that measurement with th
 that acted from that time (the command applied d samples ago, kept in a buffer; zero before
 the start, the vessel at rest), so its estimate is the disturbance at t - d h; the state at t
 is predicted from the measurement over the d samples with the nominal model (eq. 5), the d
-commands applied over them and that estimate extrapolated over them by its trend (none without
-the compensation, Method I; `predictor.predict`, `_extrapolate`), and steps 1-5 run on the
-predicted state with the estimate extrapolated to t (a Smith-predictor-style compensation).
-d = 0 is the controller above, bit for bit.
+commands applied over them and that estimate held (none without the compensation, Method I;
+`predictor.predict`), and steps 1-5 run on the predicted state (a Smith-predictor-style
+compensation). d = 0 is the controller above, bit for bit.
 
 Actuation-delay compensation (`ControllerConfig.actuation_delay`, a samples > 0): the command
 computed at t_k acts from t_k + a h (a Jacobi master, which hands every FMU the outputs of the
 previous step, delays it one step: orchestrator/ssp_export.py). The a commands computed before it
 still act meanwhile, so the buffer holds d + a commands; the measured state is predicted over
-all d + a samples, to the time the command acts, and steps 1-5 track the reference of that time
+all d + a samples (the disturbance estimate extrapolated over them by its trend, `_extrapolate`),
+to the time the command acts, the command compensates the estimate extrapolated to then, and
+steps 1-5 track the reference of that time
 t + a h (the transition process advanced by the same time). The output `reference` is that of
 the sample time t, the one computed a samples earlier (before the first a samples: the first
 one computed), so that it pairs with the vessel's state at t as for a = 0. Both delays combine.
@@ -442,7 +443,7 @@ class TrackingController:
             disturbance, window = forecast[d], forecast[:d]
         if d:  # pair the measurement with the command acting then, predict to when this command acts
             self.observer.hold(nu, np.array([self.applied[0, 0], 0.0, self.applied[0, 1]]))
-            if c.use_observer:
+            if c.use_observer and c.actuation_samples:
                 window, disturbance, forecast = self._extrapolate(d, tau_d_hat, forecast)
             chi = predict(chi, self.applied, window, c.params, c.sample_time)
         derivs = self._reference_derivatives(t + c.actuation_samples * c.sample_time, chi[:2])

@@ -629,9 +629,11 @@ int usvc_step(usvc_controller *c, double t, const double measured[6], usvc_outpu
     if (delayed) {  /* pair the measurement with the command acting then, predict to when this command acts */
         double tau3[3] = {c->applied[0], 0.0, c->applied[1]};
         observer_hold(c, nu, tau3);
-        if (p->use_observer) {  /* the disturbance over each delayed sample, and over the command's */
+        if (p->use_observer && c->actuation) {  /* the disturbance over each delayed sample, and the command's */
             extrapolate(c, tau_d_hat);
             disturbance = c->forecast + 3 * c->delay;
+            usvc_predict(&c->vessel, chi, c->applied, c->delay, c->forecast, 3, c->h);
+        } else if (c->forecasting) {  /* the forecast over each delayed sample */
             usvc_predict(&c->vessel, chi, c->applied, c->delay, c->forecast, 3, c->h);
         } else {
             usvc_predict(&c->vessel, chi, c->applied, c->delay, disturbance, 0, c->h);
