@@ -12,9 +12,11 @@ def load(path, name, params):
     fmu.instantiate()
     fmu.setupExperiment(startTime=0.0)
     fmu.enterInitializationMode()
-    for key, value in params.items():
-        set_value = fmu.setString if isinstance(value, str) else fmu.setReal
-        set_value([refs[key]], [value])
+    items = {v.name: {i.name: int(i.value) for i in v.declaredType.items} for v in md.modelVariables
+             if v.type == "Enumeration"}  # the choices (method, trajectory_kind): {item name: value}
+    for key, value in params.items():  # a choice is set as the Integer of its item
+        if key in items: fmu.setInteger([refs[key]], [items[key][value]])
+        else: (fmu.setString if isinstance(value, str) else fmu.setReal)([refs[key]], [value])
     fmu.exitInitializationMode()
     return fmu, lambda names: [refs[n] for n in names]
 

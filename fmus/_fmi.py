@@ -2,6 +2,10 @@
 
 - Variables with units: pythonfmu's `Real` has no unit attribute, so `UnitReal` adds one
   and `FmuBase.to_xml` writes the matching `UnitDefinitions` (SI base-unit exponents).
+- Enumerations: pythonfmu has none, so `Enumeration` is an `Integer` at run time (FMI 2.0
+  accesses an Enumeration with fmi2Get/SetInteger) that writes `<Enumeration declaredType>`,
+  and `FmuBase.to_xml` writes its `SimpleType` in `TypeDefinitions`; a value that is not an
+  item is refused when it is set.
 - `ModelStructure/InitialUnknowns`: pythonfmu lists only `Outputs`; FMI 2.0 (section
   2.2.8) also wants every output with initial="calculated" in `InitialUnknowns`, which
   `fmpy validate` checks. `FmuBase.to_xml` adds them.
@@ -98,6 +102,33 @@ class UnitReal(Real):
         return node
 
 
+class Enumeration(Integer):
+    """A pythonfmu `Integer` written as an FMI 2.0 Enumeration of the type `declared_type`,
+    whose items are `items` ({name: value})."""
+
+    def __init__(self, name: str, declared_type: str, items: dict[str, int], **kwargs):
+        super().__init__(name, **kwargs)
+        self.declared_type, self.items = declared_type, dict(items)
+
+    def to_xml(self) -> Element:
+        node = super().to_xml()
+        typed = node.find("Integer")
+        typed.tag = "Enumeration"
+        typed.set("declaredType", self.declared_type)
+        return node
+
+    def problem(self, value: int) -> str | None:
+        """Why `value` is not an item of the type (listing the items), or None."""
+        if value in self.items.values():
+            return None
+        return f"{value} is not an item of {self.declared_type}; use one of {item_list(self.items)}"
+
+
+def item_list(items: dict[str, int]) -> str:
+    """"1 (proposed), 2 (method_I), ...": the items of an Enumeration for messages."""
+    return ", ".join(f"{value} ({name})" for name, value in items.items())
+
+
 def _callback(default=None):
     """Decorator of an FMI callback: nothing it raises reaches pythonfmu's C wrapper.
 
@@ -166,6 +197,13 @@ class FmuBase(Fmi2Slave):
         self.register_variable(Integer(name, causality=causality, variability=variability,
                                        initial=initial, description=description))
 
+    def _enumeration(self, name, declared_type, items, value, description):
+        """Register a fixed Enumeration parameter `name` of type `declared_type` ({item name:
+        value}), starting at the item named `value`; the attribute holds the item's value."""
+        setattr(self, name, items[value])
+        self.register_variable(Enumeration(name, declared_type, items, causality=Fmi2Causality.parameter,
+                                           variability=Fmi2Variability.fixed, description=description))
+
     def _boolean(self, name, value, description):
         setattr(self, name, bool(value))
         self.register_variable(Boolean(name, causality=Fmi2Causality.parameter,
@@ -192,6 +230,16 @@ class FmuBase(Fmi2Slave):
             # FMI 2.0 order: CoSimulation, UnitDefinitions, TypeDefinitions, LogCategories, ...
             index = list(root).index(root.find("CoSimulation")) + 1
             root.insert(index, definitions)
+        types = {v.declared_type: v.items for v in self.vars.values() if isinstance(v, Enumeration)}
+        if types:
+            definitions = Element("TypeDefinitions")
+            for type_name, items in types.items():
+                enumeration = SubElement(SubElement(definitions, "SimpleType", name=type_name), "Enumeration")
+                for item, value in items.items():
+                    SubElement(enumeration, "Item", name=item, value=str(value))
+            anchor = root.find("UnitDefinitions")
+            anchor = root.find("CoSimulation") if anchor is None else anchor
+            root.insert(list(root).index(anchor) + 1, definitions)
         structure = root.find("ModelStructure")
         unknowns = [i + 1 for i, v in enumerate(self.vars.values())
                     if v.causality == Fmi2Causality.output and v.initial == Fmi2Initial.calculated]
@@ -402,7 +450,8 @@ class FmuBase(Fmi2Slave):
                                   f"refused: {why}; the value stays {self._current(vr)}")
                 value = convert(value)
                 if self.vars[vr].causality == Fmi2Causality.parameter:
-                    problem = self._check_set(name, value)
+                    problem = self.vars[vr].problem(value) if isinstance(self.vars[vr], Enumeration) else None
+                    problem = problem or self._check_set(name, value)
                     if problem:
                         raise Refusal(f"{self.instance_name}: fmi2Set{type_name} of {name} = {value!r} refused: "
                                       f"{problem}; the value stays {getattr(self, name)!r}")

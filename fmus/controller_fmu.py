@@ -9,7 +9,10 @@ Parameters: the contract's (method, trajectory_*, sample_time) and every field o
 VesselParams give m11 .. d33, and per-axis tuples give one parameter an entry, named
 `<field>_<axis>` with axes x y psi u v r (6 entries), u v r (3) or u r (2, i.e. tau_u,
 tau_r). Descriptions and units are the fields' metadata. A tuning value left at its default
-does not override the `method` preset.
+does not override the `method` preset. The choices (method, trajectory_kind, reference_model,
+disturbance_model) are FMI Enumerations with the items of CHOICES, each with a String companion
+`<choice>_name` for hosts that apply Strings but no Enumerations (libcosim, ecos); `_item` says
+which decides.
 
 Sampling: the controller samples at t0 + k sample_time (t0 = the first doStep, at the
 start time) and holds its command between samples when the communication step is
@@ -29,15 +32,28 @@ from pythonfmu import Fmi2Causality
 from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.enums import Fmi2Status
 
-from ._fmi import FAILED, FmuBase, Refusal, check_like
+from ._fmi import FAILED, FmuBase, Refusal, check_like, item_list
 from .controller import trajectory as trajectories
-from .controller.tracking import PRESETS, ControllerConfig, TrackingController, preset
+from .controller.sway_reference import REFERENCE_MODELS
+from .controller.tracking import DISTURBANCE_MODELS, PRESETS, ControllerConfig, TrackingController, preset
 from .controller.vessel import VesselParams
 
 MEASURED = ("x", "y", "psi", "u", "v", "r")
 MEASURED_UNITS = {"x": "m", "y": "m", "psi": "rad", "u": "m/s", "v": "m/s", "r": "rad/s"}
 AXES = {6: MEASURED, 3: ("u", "v", "r"), 2: ("u", "r")}
 TRAJECTORY_KINDS = ("line", "sine", "waypoints")
+# trajectory_file's start value: the name an exported archive gives the waypoint file it packs into
+# the FMU's resources (so an engine that drops String values still finds it)
+WAYPOINT_FILE = "waypoints.csv"
+# The choices, FMI Enumerations: {parameter: (its type's name, {item name: value})}, the one table
+# of the names and values (the native controller's C enums are generated from it). A value is
+# the item's position + 1 in the library's tuple: new items go at the end, so that a value
+# names the same item in every build.
+CHOICES = {name: (type_name, {item: i + 1 for i, item in enumerate(items)}) for name, type_name, items in (
+    ("method", "Method", tuple(PRESETS)),
+    ("trajectory_kind", "TrajectoryKind", TRAJECTORY_KINDS),
+    ("reference_model", "ReferenceModel", REFERENCE_MODELS),
+    ("disturbance_model", "DisturbanceModel", DISTURBANCE_MODELS))}
 QP_INACCURATE = 2  # OSQP "solved inaccurate": the library uses the solution
 TIME_EPS = 1e-9  # relative tolerance on sample instants (communication points carry round-off)
 # |measured value| (m, rad, m/s, rad/s) beyond which an input cannot be a vessel's: UTM coordinates
@@ -101,21 +117,25 @@ class USVController(FmuBase):
                    "sample (disturbance_model = wave; 0 otherwise)", "rad/s")
 
         P = Fmi2Causality.parameter
-        self._string("method", "proposed", "proposed | method_I (no observer compensation) | method_II "
+        self._choice_starts = {}  # {choice: its Enumeration's start value}
+        self._choice("method", "proposed", "proposed | method_I (no observer compensation) | method_II "
                      "(no transition process) | method_III (no terminal cost) | best (beyond the paper: "
                      "sway-consistent reference and wave disturbance model)")
-        self._string("trajectory_kind", "line", "line: x_R = speed t, y_R = slope x_R + offset; sine: x_R = "
+        self._choice("trajectory_kind", "line", "line: x_R = speed t, y_R = slope x_R + offset; sine: x_R = "
                      "speed t, y_R = amplitude sin(wavenumber x_R) + offset; waypoints: trajectory_file")
         self._real("trajectory_speed", 0.6, P, "reference speed along x (line, sine)", "m/s")
         self._real("trajectory_slope", 0.3, P, "slope of the line", None)
         self._real("trajectory_offset", 4.0, P, "y offset (line, sine)", "m")
         self._real("trajectory_amplitude", 10.0, P, "sine amplitude", "m")
         self._real("trajectory_wavenumber", 0.1, P, "sine wavenumber", "rad/m")
-        self._string("trajectory_file", "", "CSV with header t,x,y (s, m, m), one waypoint a row, >= 6 rows; "
-                     "absolute or relative to the host's working directory")
+        self._string("trajectory_file", WAYPOINT_FILE, "CSV with header t,x,y (s, m, m), one waypoint a row, >= 6 "
+                     "rows (trajectory_kind = waypoints): an absolute path, or relative to the FMU's resources "
+                     "folder, else to the host's working directory")
         self._tuning = tuning_parameters()
         for name, _, _, value, text, unit in self._tuning:
-            if isinstance(value, bool):
+            if name in CHOICES:
+                self._choice(name, value, text)
+            elif isinstance(value, bool):
                 self._boolean(name, value, text)
             elif isinstance(value, int):
                 self._integer(name, value, P, text)
@@ -130,6 +150,35 @@ class USVController(FmuBase):
         self._started = False  # True after the first doStep
         self._t0 = None  # time of the first sample
         self._next_sample = 0  # index of the next sample
+
+    def _choice(self, name: str, value: str, description: str) -> None:
+        """Register the Enumeration parameter `name` of CHOICES, starting at the item `value`, and
+        its String companion `<name>_name` (libcosim and ecos apply no Enumeration: docs/ssp.md)."""
+        type_name, items = CHOICES[name]
+        self._enumeration(name, type_name, items, value, description)
+        self._string(f"{name}_name", "", f"{name} by its item's name, for hosts that apply Strings but no "
+                     f"Enumerations: '' (not given) or an item of {type_name}; with {name} at its start value it "
+                     f"decides, else it must name the item {name} has")
+        self._choice_starts[name] = items[value]
+
+    def _item(self, name: str) -> str:
+        """The item of the choice `name`: its Enumeration's, or its String companion's when that is
+        given and the Enumeration is at its start value. ValueError listing the items for a value
+        that is none, and naming both when both are given and disagree."""
+        type_name, items = CHOICES[name]
+        value, text = getattr(self, name), getattr(self, f"{name}_name")
+        names = {number: item for item, number in items.items()}
+        if value not in names:
+            raise ValueError(f"{name} = {value} is not an item of {type_name}; use one of {item_list(items)}")
+        if not text:
+            return names[value]
+        if text not in items:
+            raise ValueError(f"{name}_name = {text!r} is not an item of {type_name}; use one of "
+                             f"{', '.join(items)} (or '' to leave the choice to {name})")
+        if value != self._choice_starts[name] and items[text] != value:
+            raise ValueError(f"{name} = {value} ({names[value]}) and {name}_name = {text!r} disagree: give one of "
+                             "them, or both the same item")
+        return text
 
     # -- FMI hooks (fmus/_fmi.py) ---------------------------------------------------
     def _on_exit_initialisation(self):
@@ -163,12 +212,11 @@ class USVController(FmuBase):
 
     # -- set-up ---------------------------------------------------------------------
     def _make_config(self) -> ControllerConfig:
-        if self.method not in PRESETS:
-            raise ValueError(f"method = {self.method!r} is unknown; use one of {', '.join(PRESETS)}")
+        method = self._item("method")
         defaults = ControllerConfig()
         values = {}
         for name, field, index, default, _, _ in self._tuning:
-            values.setdefault(field, []).append((index, getattr(self, name)))
+            values.setdefault(field, []).append((index, self._item(name) if name in CHOICES else getattr(self, name)))
         overrides = {}
         for field, entries in values.items():
             if field == "params":
@@ -179,12 +227,10 @@ class USVController(FmuBase):
                 value = tuple(v for _, v in sorted(entries))
             if value != getattr(defaults, field):
                 overrides[field] = value
-        return preset(self.method, **overrides)
+        return preset(method, **overrides)
 
     def _make_trajectory(self):
-        kind = self.trajectory_kind
-        if kind not in TRAJECTORY_KINDS:
-            raise ValueError(f"trajectory_kind = {kind!r} is unknown; use one of {', '.join(TRAJECTORY_KINDS)}")
+        kind = self._item("trajectory_kind")
         for name in ("trajectory_speed", "trajectory_slope", "trajectory_offset", "trajectory_amplitude",
                      "trajectory_wavenumber"):
             if not math.isfinite(getattr(self, name)):
@@ -194,17 +240,28 @@ class USVController(FmuBase):
         if kind == "sine":
             return trajectories.sine(self.trajectory_speed, self.trajectory_amplitude,
                                      self.trajectory_wavenumber, self.trajectory_offset)
-        path = self.trajectory_file
-        if not path:
-            raise ValueError("trajectory_kind = 'waypoints' needs trajectory_file (a CSV of t,x,y rows)")
-        if not os.path.exists(path):
-            raise ValueError(f"trajectory_file = {path!r} does not exist")
-        if not os.path.isfile(path):
-            raise ValueError(f"trajectory_file = {path!r} is not a file (a folder?); give a CSV of t,x,y rows")
+        path = self._waypoint_file()
         try:
             return trajectories.waypoints_from_csv(path)
         except (OSError, UnicodeDecodeError) as exc:
-            raise ValueError(f"trajectory_file = {path!r} cannot be read as a CSV of t,x,y rows ({exc})") from None
+            raise ValueError(f"trajectory_file = {self.trajectory_file!r} ({path}) cannot be read as a CSV of t,x,y "
+                             f"rows ({exc})") from None
+
+    def _waypoint_file(self) -> str:
+        """The file trajectory_file names: an absolute path as it is; a relative one in the FMU's
+        resources folder (where an exported archive puts it), else in the working directory.
+        ValueError naming where it looked."""
+        name = self.trajectory_file
+        if not name:
+            raise ValueError("trajectory_kind = 'waypoints' needs trajectory_file (a CSV of t,x,y rows)")
+        places = [name] if os.path.isabs(name) else \
+            [os.path.join(folder, name) for folder in (self.resources, os.getcwd()) if folder]
+        for path in places:
+            if os.path.isfile(path):
+                return path
+            if os.path.exists(path):
+                raise ValueError(f"trajectory_file = {name!r} ({path}) is not a file (a folder?); give a CSV of t,x,y rows")
+        raise ValueError(f"trajectory_file = {name!r} does not exist: looked for {' and '.join(places)}")
 
     # -- stepping -------------------------------------------------------------------
     def _create(self, measured: np.ndarray, t0: float) -> None:

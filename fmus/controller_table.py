@@ -66,13 +66,14 @@ LIBRARY_CONSTANTS = {
 FMU_CONSTANTS = {"USVC_MEASUREMENT_LIMIT": "MEASUREMENT_LIMIT"}
 # FMU-level parameters (not ControllerConfig fields) the native controller reads.
 NATIVE_PARAMETERS = {"method", "trajectory_kind", "trajectory_speed", "trajectory_slope", "trajectory_offset",
-                     "trajectory_amplitude", "trajectory_wavenumber", "trajectory_file"}
+                     "trajectory_amplitude", "trajectory_wavenumber", "trajectory_file", "method_name",
+                     "trajectory_kind_name", "reference_model_name", "disturbance_model_name"}
 # Inputs and outputs of the native controller, as its C code reads and writes them.
 NATIVE_INPUTS = ("x", "y", "psi", "u", "v", "r")
 NATIVE_OUTPUTS = ("tau_u", "tau_r", "x_ref", "y_ref", "psi_ref", "u_ref", "v_ref", "r_ref",
                   "tau_du_hat", "tau_dv_hat", "tau_dr_hat", "solver_status", "solve_time", "wave_frequency_hat")
 
-C_TYPES = {"Real": "double", "Integer": "int", "Boolean": "int", "String": "const char *"}
+C_TYPES = {"Real": "double", "Integer": "int", "Boolean": "int", "String": "const char *", "Enumeration": "int"}
 
 
 @dataclass(frozen=True)
@@ -81,7 +82,7 @@ class Variable:
 
     name: str
     value_reference: int
-    type: str  # Real | Integer | Boolean | String
+    type: str  # Real | Integer | Boolean | String | Enumeration (an item's value; CHOICES)
     causality: str  # parameter | input | output
     variability: str  # fixed | continuous | discrete
     start: object  # the Python FMU's start value (None for outputs)
@@ -96,6 +97,11 @@ def python_fmu_class():
     return _python_fmu()[0]
 
 
+def choices() -> dict[str, tuple[str, dict[str, int]]]:
+    """{Enumeration parameter: (its type's name, {item name: value})}: the Python FMU's CHOICES."""
+    return _python_fmu()[4]
+
+
 def library_constants() -> dict[str, float]:
     """{C name: value} of LIBRARY_CONSTANTS and FMU_CONSTANTS, read from the controller library and FMU."""
     return dict(_python_fmu()[3])
@@ -103,8 +109,8 @@ def library_constants() -> dict[str, float]:
 
 @functools.lru_cache(maxsize=1)
 def _python_fmu():
-    """(USVController class, tuning_parameters, PRESETS, {LIBRARY_CONSTANTS name: value}), imported as
-    they are inside the built FMU.
+    """(USVController class, tuning_parameters, PRESETS, {LIBRARY_CONSTANTS name: value}, CHOICES),
+    imported as they are inside the built FMU.
 
     fmus/controller_fmu.py imports the library as its subpackage `.controller` (fmus/build.py
     copies it there); here it is staged the same way in a temporary package."""
@@ -130,7 +136,7 @@ def _python_fmu():
         if tuning is None:
             raise RuntimeError("neither fmus/controller_fmu.py nor controller/tracking.py defines tuning_parameters(); "
                                "fmus/controller_table.py reads the FMU's tuning parameters from it")
-        return module.USVController, tuning, tracking.PRESETS, constants
+        return module.USVController, tuning, tracking.PRESETS, constants, module.CHOICES
     finally:
         for key in [k for k in sys.modules if k == package or k.startswith(package + ".")]:
             del sys.modules[key]
@@ -141,13 +147,13 @@ def variables() -> tuple[list[Variable], dict[str, dict[str, object]], dict[str,
     """Every variable of the Python controller FMU, in value-reference order, the presets
     {method: {FMU parameter: value}} the native controller implements, and the others
     {method: the settings it does not implement} (refused by name at initialisation)."""
-    cls, tuning_parameters, presets, _ = _python_fmu()
+    cls, tuning_parameters, presets, _, enumerations = _python_fmu()
     fmu = cls(instance_name="table")
     tuning = {name: (field, index) for name, field, index, *_ in tuning_parameters()}
     out = []
     for vr, v in fmu.vars.items():
         causality, kind = v.causality.name, type(v).__name__
-        kind = "Real" if kind == "UnitReal" else kind
+        kind = {"UnitReal": "Real"}.get(kind, kind)
         if causality == "parameter":
             if v.name in tuning:
                 field, index = tuning[v.name]
@@ -177,11 +183,12 @@ def variables() -> tuple[list[Variable], dict[str, dict[str, object]], dict[str,
             continue
         preset_values[method] = {}
         for field, value in overrides.items():
-            if field not in by_field or isinstance(value, tuple) or isinstance(value, str) != (
-                    types[by_field[field]] == "String"):
+            name = by_field.get(field)
+            if name is None or isinstance(value, tuple) or isinstance(value, str) != (types[name] == "Enumeration"):
                 raise RuntimeError(f"preset {method!r} sets {field} = {value!r}: the native controller's presets "
-                                   "take scalar numeric, boolean or string fields only; extend fmus/controller_table.py")
-            preset_values[method][by_field[field]] = value
+                                   "take scalar numeric, boolean or Enumeration fields only; extend "
+                                   "fmus/controller_table.py")
+            preset_values[method][name] = enumerations[name][1][value] if isinstance(value, str) else value
     return out, preset_values, unsupported
 
 
@@ -225,6 +232,20 @@ def _members(table: list[Variable], causalities: tuple[str, ...]) -> list[str]:
     return lines
 
 
+def _enumerations() -> list[str]:
+    """The C enum of each Enumeration parameter (USVC_<PARAMETER>_<ITEM> = value), USVC_N_<PARAMETER>
+    (its largest value) and USVC_<PARAMETER>_ITEMS ("1 (proposed), 2 (method_I), ...")."""
+    lines = []
+    for name, (type_name, items) in choices().items():
+        prefix = f"USVC_{name.upper()}"
+        members = ", ".join(f"{prefix}_{item.upper()} = {value}" for item, value in items.items())
+        text = ", ".join(f"{value} ({item})" for item, value in items.items())
+        lines += [f"typedef enum {{ {members} }} usvc_{name}_item;  /* {type_name} */",
+                  f"#define USVC_N_{name.upper()} {max(items.values())}",
+                  f"#define {prefix}_ITEMS {_c_string(text)}"]
+    return lines
+
+
 def header(table: list[Variable], presets: dict, unsupported: dict, constants: dict) -> str:
     """usvc_parameters.h: the parameter and input/output structures and the table's declarations."""
     return "\n".join([
@@ -246,7 +267,7 @@ def header(table: list[Variable], presets: dict, unsupported: dict, constants: d
         *_members(table, ("input", "output")),
         "} usvc_io;",
         "",
-        "typedef enum { USVC_REAL, USVC_INTEGER, USVC_BOOLEAN, USVC_STRING } usvc_type;",
+        "typedef enum { USVC_REAL, USVC_INTEGER, USVC_BOOLEAN, USVC_STRING, USVC_ENUMERATION } usvc_type;",
         "typedef enum { USVC_PARAMETER, USVC_INPUT, USVC_OUTPUT } usvc_causality;",
         "",
         "typedef struct {",
@@ -257,7 +278,7 @@ def header(table: list[Variable], presets: dict, unsupported: dict, constants: d
         "    const char *variability;   /* fixed | continuous | discrete */",
         "    const char *unit;          /* NULL: dimensionless or not a Real */",
         "    const char *description;",
-        "    double start;              /* Real, Integer, Boolean parameters */",
+        "    double start;              /* Real, Integer, Boolean, Enumeration parameters */",
         "    const char *start_string;  /* String parameters */",
         "    size_t offset;             /* in usvc_parameters (parameters) or usvc_io */",
         "    int implemented;           /* 0: refused at initialisation unless at its start value */",
@@ -266,24 +287,41 @@ def header(table: list[Variable], presets: dict, unsupported: dict, constants: d
         f"#define USVC_N_VARIABLES {len(table)}",
         "extern const usvc_variable usvc_variables[USVC_N_VARIABLES];",
         "",
-        "/* A preset of `method`: the parameter takes `value` (`string` for a String parameter) unless it",
-        " * was set away from its start. */",
+        "/* The items of the Enumeration parameters (CHOICES of fmus/controller_fmu.py): one enum a",
+        " * parameter, and its items as text for messages. */",
+        *_enumerations(),
+        "",
+        "/* A choice: its Enumeration parameter and its String companion <name>_name (fmus/controller_fmu.py",
+        " * _item: the companion decides when given and the Enumeration is at its start value). */",
         "typedef struct {",
-        "    const char *method;",
+        "    const char *name;",
+        "    size_t value_offset;       /* of the int in usvc_parameters */",
+        "    size_t name_offset;        /* of the companion's string */",
+        "    int start;",
+        "    int n_items;               /* its items are 1 .. n_items */",
+        "    const char *const *items;  /* [value - 1]: the item's name */",
+        "    const char *items_text;",
+        "} usvc_choice;",
+        "",
+        f"#define USVC_N_CHOICES {len(choices())}",
+        "extern const usvc_choice usvc_choices[USVC_N_CHOICES];",
+        "",
+        "/* A preset of `method` (an item of usvc_method): the parameter takes `value` unless it was set",
+        " * away from its start. */",
+        "typedef struct {",
+        "    int method;",
         "    size_t variable;           /* index in usvc_variables */",
         "    double value;",
-        "    const char *string;        /* NULL unless a String parameter */",
         "} usvc_preset_entry;",
         "",
-        f"#define USVC_N_METHODS {len(presets)}",
-        "extern const char *const usvc_methods[USVC_N_METHODS];",
         f"#define USVC_N_PRESET_ENTRIES {max(1, sum(len(v) for v in presets.values()))}",
         "extern const usvc_preset_entry usvc_preset_entries[USVC_N_PRESET_ENTRIES];",
         "extern const size_t usvc_n_preset_entries;",
         "",
         "/* A method the Python controller offers whose preset the native controller does not implement. */",
         "typedef struct {",
-        "    const char *method;",
+        "    int method;",
+        "    const char *name;          /* the method's item name */",
         "    const char *settings;      /* what it sets that is missing here */",
         "} usvc_unsupported_method;",
         "",
@@ -307,7 +345,9 @@ def header(table: list[Variable], presets: dict, unsupported: dict, constants: d
 
 def source(table: list[Variable], presets: dict, unsupported: dict) -> str:
     """usvc_parameters.c: the table and the defaults."""
-    kinds = {"Real": "USVC_REAL", "Integer": "USVC_INTEGER", "Boolean": "USVC_BOOLEAN", "String": "USVC_STRING"}
+    kinds = {"Real": "USVC_REAL", "Integer": "USVC_INTEGER", "Boolean": "USVC_BOOLEAN", "String": "USVC_STRING",
+             "Enumeration": "USVC_ENUMERATION"}
+    methods = choices()["method"][1]
     rows = []
     for v in table:
         struct = "usvc_parameters" if v.causality == "parameter" else "usvc_io"
@@ -323,21 +363,32 @@ def source(table: list[Variable], presets: dict, unsupported: dict) -> str:
             value = _c_string(v.start) if v.type == "String" else _c_number(v.start)
             defaults.append(f"    params->{v.member} = {value};")
     index = {v.name: i for i, v in enumerate(table)}
-    entries = [f"    {{{_c_string(method)}, {index[name]}u, "
-               + (f"0.0, {_c_string(value)}}}," if isinstance(value, str) else f"{_c_number(value)}, NULL}},")
+    entries = [f"    {{{methods[method]}, {index[name]}u, {_c_number(value)}}},"
                for method, overrides in presets.items() for name, value in overrides.items()]
     n_entries = len(entries)
     if not entries:
-        entries = ["    {NULL, 0u, 0.0, NULL},"]
+        entries = ["    {0, 0u, 0.0},"]
+    starts = {v.name: v.start for v in table}
+    choice_rows, item_arrays = [], []
+    for name, (type_name, items) in choices().items():
+        if sorted(items.values()) != list(range(1, len(items) + 1)):
+            raise RuntimeError(f"the items of {type_name} are not 1 .. {len(items)}: usvc_choice indexes them so")
+        item_arrays.append(f"static const char *const {name}_items[] = {{{', '.join(map(_c_string, items))}}};")
+        choice_rows.append(f"    {{{_c_string(name)}, offsetof(usvc_parameters, {name}), "
+                           f"offsetof(usvc_parameters, {name}_name), {starts[name]}, {len(items)}, {name}_items, "
+                           f"USVC_{name.upper()}_ITEMS}},")
     return "\n".join([
         "/* Generated by fmus/controller_table.py from the Python USVController FMU: do not edit. */",
         '#include "usvc_parameters.h"',
         "",
+        *item_arrays,
+        "const usvc_choice usvc_choices[USVC_N_CHOICES] = {",
+        *choice_rows,
+        "};",
+        "",
         "const usvc_variable usvc_variables[USVC_N_VARIABLES] = {",
         *rows,
         "};",
-        "",
-        "const char *const usvc_methods[USVC_N_METHODS] = {" + ", ".join(_c_string(m) for m in presets) + "};",
         "",
         "const usvc_preset_entry usvc_preset_entries[USVC_N_PRESET_ENTRIES] = {",
         *entries,
@@ -345,7 +396,8 @@ def source(table: list[Variable], presets: dict, unsupported: dict) -> str:
         f"const size_t usvc_n_preset_entries = {n_entries};",
         "",
         "const usvc_unsupported_method usvc_unsupported_methods[USVC_N_UNSUPPORTED_METHODS] = {",
-        *([f"    {{{_c_string(m)}, {_c_string(text)}}}," for m, text in unsupported.items()] or ["    {NULL, NULL},"]),
+        *([f"    {{{methods[m]}, {_c_string(m)}, {_c_string(text)}}}," for m, text in unsupported.items()]
+          or ["    {0, NULL, NULL},"]),
         "};",
         f"const size_t usvc_n_unsupported_methods = {len(unsupported)};",
         "const size_t usvc_parameters_size = sizeof(usvc_parameters);",

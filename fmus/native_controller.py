@@ -145,7 +145,7 @@ class _Output(ctypes.Structure):
                 ("state_bounds_active", ctypes.c_int), ("wave_frequency", ctypes.c_double)]
 
 
-REAL, INTEGER, BOOLEAN, STRING = range(4)
+REAL, INTEGER, BOOLEAN, STRING, ENUMERATION = range(5)
 PARAMETER = 0
 
 
@@ -179,7 +179,8 @@ class Core:
         lib.usvc_parameters_default.argtypes = [ctypes.c_void_p]
 
     def controller(self, parameters: dict, chi0, t0: float = 0.0) -> "CoreController":
-        """A controller with the FMU parameters `parameters` (name: value; others at their defaults)."""
+        """A controller with the FMU parameters `parameters` (name: value, an Enumeration's by item name or
+        value; others at their defaults)."""
         buffer = ctypes.create_string_buffer(self.parameters_size)
         self.lib.usvc_parameters_default(buffer)
         keep = []  # string buffers referenced by the structure until usvc_create returns
@@ -190,7 +191,9 @@ class Core:
             at = ctypes.addressof(buffer) + v.offset
             if v.type == REAL:
                 ctypes.c_double.from_address(at).value = float(value)
-            elif v.type in (INTEGER, BOOLEAN):
+            elif v.type in (INTEGER, BOOLEAN, ENUMERATION):
+                if v.type == ENUMERATION and isinstance(value, str):  # an item's name
+                    value = controller_table.choices()[name][1][value]
                 ctypes.c_int.from_address(at).value = int(value)
             else:
                 keep.append(ctypes.create_string_buffer(str(value).encode()))

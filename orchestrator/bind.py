@@ -72,7 +72,7 @@ def check_scenario(scenario: Scenario) -> dict[str, ResolvedFMU]:
             var = fmi.lookup(md, pname, f"parameter {spec.name}.{pname}", spec.name, ("parameter", "input"))
             if var.variability == "constant":
                 raise ScenarioError(f"parameter {spec.name}.{pname} is a constant of the FMU")
-            checks.of_type(fmi.value_kind(var), spec.parameters[pname], f"{spec.name}.{pname}")
+            fmi.typed_value(var, spec.parameters[pname], f"{spec.name}.{pname}")
     connected = set()
     for con in scenario.connections:
         source = fmi.lookup(resolved[con.source].description, con.source_variable, f"connection {con}", con.source,
@@ -127,14 +127,15 @@ def check_connection_types(con: Connection, source_kind: str, target_kind: str) 
 def check_declared(declared: Iterable[Declared], resolved: dict[str, ResolvedFMU]) -> None:
     """ScenarioError naming the SSP element if a declared variable is not in its FMU, has
     another causality than the connector's kind (a bound value: parameter or input), or
-    another type (an FMU Enumeration is an SSP Integer; an FMI 3.0 type is its FMI 2.0 kind,
+    another type (an FMU Enumeration is an SSP Integer, or a bound ssv:Enumeration; an FMI 3.0
+    type is its FMI 2.0 kind,
     fmi.value_kind: Float64 is an SSP Real)."""
     for d in declared:
         md = resolved[d.instance].description
         causalities = ("parameter", "input") if d.kind == "binding" else (d.kind,)
         var = fmi.lookup(md, d.variable, d.element, d.instance, causalities)
         fmu_type = "Integer" if fmi.value_kind(var) == "Enumeration" else fmi.value_kind(var)
-        if fmu_type != d.type:
+        if fmu_type != d.type and not (d.type == "Enumeration" == fmi.value_kind(var) and d.kind == "binding"):
             raise ScenarioError(f"{d.element} is {d.type}, but {d.instance}.{d.variable} of the FMU "
                                 f"({md.modelName}) is {var.type}: declare it as {fmu_type}")
 
@@ -179,7 +180,7 @@ def _event_value(e: EventSpec, variables: dict) -> object:
         raise EventError(f"{e.where}: 'scale' needs a Real target and a numeric 'value' (the factor)")
     if e.value is None:
         return None
-    value = checks.of_type(kind, e.value, f"{e.where}: {e.target}", EventError)
+    value = fmi.typed_value(var, e.value, f"{e.where}: {e.target}", EventError)
     if kind == "Real":
         checks.finite(value, f"{e.where}: value", EventError)
     return value

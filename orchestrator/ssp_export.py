@@ -37,12 +37,13 @@ must find it valid against the SSP 1.0 schemas.
 from __future__ import annotations
 
 import dataclasses
+import io
 import math
 import os
 import xml.etree.ElementTree as ET
 import zipfile
 from dataclasses import dataclass
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 
 import contract
 from orchestrator import fmi
@@ -89,12 +90,13 @@ def export_ssp(scenario: Scenario, out: str | Path, as_is: bool = False) -> Expo
     exported, ordering = (scenario, _as_is_note(scenario)) if as_is else for_jacobi(scenario, resolved)
     exported = dataclasses.replace(exported, variants={}, default_variant=None, hil=HILSpec())
     resolved = check_scenario(exported)
-    notes = (ordering, *left_out(scenario))
+    written, named = with_item_names(exported, resolved)
+    notes = (ordering, *named, *left_out(scenario))
     out.parent.mkdir(parents=True, exist_ok=True)
     partial = out.with_name(out.name + ".partial")
     try:
-        _write(exported, resolved, partial)
-        _check_written(exported, partial)
+        _write(written, check_scenario(written), partial)
+        _check_written(exported, resolved, partial)
         os.replace(partial, out)
     finally:
         partial.unlink(missing_ok=True)
@@ -132,6 +134,31 @@ def for_jacobi(scenario: Scenario, resolved: dict[str, ResolvedFMU]) -> tuple[Sc
             f"{head}: set {ctrl.name}.{DELAY_PARAMETER} = {new:g} s (was {old:g} s) to predict to when "
             "each command acts and track the reference of that time (docs/ssp.md, \"The Jacobi trade\"); "
             "--as-is exports the scenario unchanged")
+
+
+def with_item_names(scenario: Scenario, resolved: dict[str, ResolvedFMU]) -> tuple[Scenario, list[str]]:
+    """The scenario with every Enumeration parameter it sets also given by name to the FMU's
+    String companion `<name>_name`, where the FMU has one, and the line that says so: FMPy
+    applies the Enumeration (as the ssv:Integer of its item's value), libcosim and ecos apply
+    no Enumeration but the String (docs/ssp.md, "Choices"). Reading the archive drops the
+    companion again (orchestrator.spec.ssp.COMPANION)."""
+    overrides, named = {}, []
+    for spec in scenario.fmus:
+        variables = fmi.variables(resolved[spec.name].description)
+        for name, value in spec.parameters.items():
+            items = fmi.enumeration_items(variables[name])
+            companion = variables.get(f"{name}_name")
+            if not items or companion is None or fmi.value_kind(companion) != "String" \
+                    or companion.causality != "parameter" or f"{name}_name" in spec.parameters:
+                continue
+            number = fmi.typed_value(variables[name], value, f"{spec.name}.{name}")
+            overrides[f"{spec.name}.{name}_name"] = next(item for item, v in items.items() if v == number)
+            named.append(f"{spec.name}.{name}")
+    if not overrides:
+        return scenario, []
+    return scenario.with_overrides(overrides), [
+        f"choices: {', '.join(named)} bound as Enumerations (the item's value: FMPy applies it) and by name to "
+        "their String companions (<name>_name: libcosim and ecos apply no Enumeration)"]
 
 
 def left_out(scenario: Scenario) -> list[str]:
@@ -172,8 +199,8 @@ def _refuse_string_connections(scenario: Scenario, resolved: dict[str, ResolvedF
 
 def _write(scenario: Scenario, resolved: dict[str, ResolvedFMU], path: Path) -> None:
     _refuse_string_connections(scenario, resolved)
-    sources = _sources(scenario, resolved)
-    packed = _packed_files(scenario)
+    packed = _packed_files(scenario, resolved)
+    sources = _sources(scenario, resolved, packed)
     units: dict[str, object] = {}
     root = ET.Element(tag("ssd", "SystemStructureDescription"),
                       {"version": "1.0", "name": scenario.name, "generationTool": "usv-cosim export"})
@@ -216,39 +243,85 @@ def _write(scenario: Scenario, resolved: dict[str, ResolvedFMU], path: Path) -> 
         _add(archive, SSD_NAME, _xml(root), zipfile.ZIP_DEFLATED)
         for name, pset in parameter_sets.items():
             _add(archive, name, _xml(pset), zipfile.ZIP_DEFLATED)
-        for source, fmu in {sources[s.name]: resolved[s.name].path for s in scenario.fmus}.items():
-            _add(archive, source, fmu.read_bytes(), zipfile.ZIP_STORED)
-        for member, file in packed.values():
-            _add(archive, member, file.read_bytes(), zipfile.ZIP_DEFLATED)
+        for source, instance in {sources[s.name]: s.name for s in scenario.fmus}.items():
+            fmu = resolved[instance].path
+            data = _with_resource(fmu, *packed[instance][1:]) if instance in packed else fmu.read_bytes()
+            _add(archive, source, data, zipfile.ZIP_STORED)
 
 
-def _packed_files(scenario: Scenario) -> dict[tuple[str, str], tuple[str, Path]]:
-    """{(instance, parameter): (archive member, file)} of the file parameters given a file:
-    resources/<instance>-<file name>. ScenarioError if the file is not there."""
+def _packed_files(scenario: Scenario, resolved: dict[str, ResolvedFMU]) -> dict[str, tuple[str, str, bytes]]:
+    """{instance: (parameter, name, bytes)} of the file parameter given a file (at most one an
+    instance): the file goes into the instance's FMU as resources/<name> (the FMU resolves a
+    relative path there first), <name> being the parameter's start value if that is a plain file
+    name (so an engine that drops String values still finds it), else the file's own name. The
+    file is the path the value names, else the member resources/<value> of the FMU (an archive
+    read back). ScenarioError if neither exists."""
     out = {}
     for spec in scenario.fmus:
         for name in contract.FILE_PARAMETERS:
             value = spec.parameters.get(name)
-            if isinstance(value, str) and value:
-                file = require_file(Path(value), f"parameter {spec.name}.{name} = {value!r}",
-                                    "the export packs the file into the archive: give an existing file",
-                                    ScenarioError)
-                out[(spec.name, name)] = (f"resources/{spec.name}-{file.name}", file)
+            if not (isinstance(value, str) and value):
+                continue
+            if spec.name in out:
+                raise ScenarioError(f"instance {spec.name} has two file parameters ({out[spec.name][0]}, {name}): "
+                                    "an export packs one file an FMU")
+            data = _fmu_resource(resolved[spec.name].path, value)
+            if data is None:
+                data = require_file(Path(value), f"parameter {spec.name}.{name} = {value!r}",
+                                    "the export packs the file into the FMU's resources: give an existing file",
+                                    ScenarioError).read_bytes()
+            start = fmi.variables(resolved[spec.name].description)[name].start
+            packed = start if isinstance(start, str) and start and PurePosixPath(start).name == start \
+                else Path(value).name
+            out[spec.name] = (name, packed, data)
     return out
 
 
-def _packed_contents(spec) -> dict[str, checks.Value | bytes]:
-    """The instance's parameters with each file parameter's value replaced by the file's bytes."""
-    return {k: Path(v).read_bytes() if k in contract.FILE_PARAMETERS and isinstance(v, str) and v else v
+def _fmu_resource(fmu: Path, name: str) -> bytes | None:
+    """The bytes of the member resources/<name> of the FMU file, None if it has none (or if
+    `name` is not a plain relative path)."""
+    pure = PurePosixPath(name)
+    if pure.is_absolute() or ".." in pure.parts or "\\" in name:
+        return None
+    with zipfile.ZipFile(fmu) as z:
+        try:
+            return z.read(f"resources/{pure}")
+        except KeyError:
+            return None
+
+
+def _with_resource(fmu: Path, name: str, data: bytes) -> bytes:
+    """The FMU file's bytes with `data` as its member resources/<name> (replacing one of that name)."""
+    buffer = io.BytesIO()
+    member = f"resources/{name}"
+    with zipfile.ZipFile(fmu) as src, zipfile.ZipFile(buffer, "w") as dst:
+        for info in src.infolist():
+            if info.filename != member:
+                dst.writestr(info, src.read(info))
+        _add(dst, member, data, zipfile.ZIP_DEFLATED)
+    return buffer.getvalue()
+
+
+def _file_contents(spec, fmu: Path) -> dict[str, checks.Value | bytes]:
+    """The instance's parameters with each file parameter's value replaced by the file's bytes
+    (the FMU's resources/<value>, else the path it names)."""
+    def contents(value: str) -> bytes:
+        data = _fmu_resource(fmu, value)
+        return data if data is not None else Path(value).read_bytes()
+    return {k: contents(v) if k in contract.FILE_PARAMETERS and isinstance(v, str) and v else v
             for k, v in spec.parameters.items()}
 
 
-def _sources(scenario: Scenario, resolved: dict[str, ResolvedFMU]) -> dict[str, str]:
-    """{instance: archive path of its FMU}: resources/<file name>, once a file."""
+def _sources(scenario: Scenario, resolved: dict[str, ResolvedFMU], packed: dict) -> dict[str, str]:
+    """{instance: archive path of its FMU}: resources/<file name>, once a file; an instance whose
+    FMU carries a packed file has its own copy, resources/<instance>-<file name>."""
     by_path: dict[Path, str] = {}
     out = {}
     for spec in scenario.fmus:
         path = resolved[spec.name].path
+        if spec.name in packed:
+            out[spec.name] = f"resources/{spec.name}-{path.name}"
+            continue
         if path not in by_path:
             name = f"resources/{path.name}"
             by_path[path] = name if name not in by_path.values() else f"resources/{spec.name}-{path.name}"
@@ -297,17 +370,23 @@ def _text(kind: str, value: checks.Value, name: str) -> str:
     return str(value)
 
 
-def _parameter_set(spec, r: ResolvedFMU, units: dict, packed: dict[tuple[str, str], tuple[str, Path]]) -> ET.Element:
+def _parameter_set(spec, r: ResolvedFMU, units: dict, packed: dict[str, tuple[str, str, bytes]]) -> ET.Element:
+    """The instance's ssv:ParameterSet: an Enumeration as ssv:Integer, its item's value (what
+    FMPy, libcosim and ecos apply; docs/ssp.md), described by the item's name; a packed file
+    parameter as the name of the file in the FMU's resources."""
     pset = ET.Element(tag("ssv", "ParameterSet"), {"version": "1.0", "name": PARAMETER_SET_NAME})
     parameters = ET.SubElement(pset, tag("ssv", "Parameters"))
     variables = fmi.variables(r.description)
     for name, value in spec.parameters.items():
         var = variables[name]
         parameter = ET.SubElement(parameters, tag("ssv", "Parameter"), {"name": name})
-        if (spec.name, name) in packed:
-            value = packed[(spec.name, name)][0]
-        _type_element(parameter, "ssv", var, r.description, units,
-                      checks.of_type(fmi.value_kind(var), value, f"{spec.name}.{name}"))
+        if spec.name in packed and packed[spec.name][0] == name:
+            value = packed[spec.name][1]
+        value = fmi.typed_value(var, value, f"{spec.name}.{name}")
+        items = {number: item for item, number in fmi.enumeration_items(var).items()}
+        if value in items:
+            parameter.set("description", items[value])
+        _type_element(parameter, "ssv", var, r.description, units, value)
     return pset
 
 
@@ -362,15 +441,25 @@ def _add(archive: zipfile.ZipFile, name: str, data: bytes, compression: int) -> 
 
 # ---- checking what was written --------------------------------------------------------
 
-def _check_written(exported: Scenario, path: Path) -> None:
-    """The archive read back is `exported` (its FMUs accept what it declares) and fmpy finds
-    it valid against the SSP 1.0 schemas; UsvCosimError otherwise."""
+def _check_written(exported: Scenario, resolved: dict[str, ResolvedFMU], path: Path) -> None:
+    """The archive read back is `exported` (its FMUs accept what it declares; the same values,
+    an Enumeration's name as its value, a file as its bytes) and fmpy finds it valid against
+    the SSP 1.0 schemas; UsvCosimError otherwise."""
     back = parse_scenario({"system": path.name}, path=path)
-    check_scenario(back)
+    back_resolved = check_scenario(back)
+
+    def values(scenario: Scenario, fmus: dict[str, ResolvedFMU]) -> list[dict]:
+        out = []
+        for s in scenario.fmus:
+            variables = fmi.variables(fmus[s.name].description)
+            contents = _file_contents(s, fmus[s.name].path)
+            out.append({k: v if isinstance(v, bytes) else fmi.typed_value(variables[k], v, k)
+                        for k, v in contents.items()})
+        return out
     differences = [what for what, a, b in (
         ("experiment", exported.experiment, back.experiment),
         ("instances", [(s.name, s.role, s.mapping) for s in exported.fmus], [(s.name, s.role, s.mapping) for s in back.fmus]),
-        ("parameters", [_packed_contents(s) for s in exported.fmus], [_packed_contents(s) for s in back.fmus]),
+        ("parameters", values(exported, resolved), values(back, back_resolved)),
         ("connections", exported.connections, back.connections)) if a != b]
     if differences:
         raise UsvCosimError(f"export to {path.name}: read back, the archive differs in {', '.join(differences)} "

@@ -96,7 +96,12 @@ def test_contract_and_every_tuning_value_are_parameters_with_library_defaults(fm
         for name in OUTPUTS + ["solver_status", "solve_time", "wave_frequency_hat"]:
             assert v[name].causality == "output" and v[name].description
         assert v["solver_status"].type == "Integer" and v["tau_r"].unit == "N.m"
-        assert v["method"].start == "proposed" and v["trajectory_kind"].start == "line"
+        for name, items in (("method", ["proposed", "method_I", "method_II", "method_III", "best"]),
+                            ("trajectory_kind", ["line", "sine", "waypoints"]),
+                            ("reference_model", ["paper", "sway_consistent"]), ("disturbance_model", ["constant", "wave"])):
+            assert v[name].type == "Enumeration" and v[name].start == "1"  # the first item
+            assert [(i.name, int(i.value)) for i in v[name].declaredType.items] == [(n, k + 1) for k, n in enumerate(items)]
+            assert v[f"{name}_name"].type == "String" and v[f"{name}_name"].start == ""
         for name in ["trajectory_speed", "trajectory_slope", "trajectory_offset", "trajectory_amplitude",
                      "trajectory_wavenumber", "trajectory_file", "sample_time"]:
             assert v[name].causality == "parameter", name
@@ -115,7 +120,8 @@ def test_contract_and_every_tuning_value_are_parameters_with_library_defaults(fm
             for name, (x, unit) in expected.items():
                 var = v[name]
                 assert var.causality == "parameter" and var.description, name
-                start = var.start == "true" if var.type == "Boolean" else type(x)(var.start)
+                start = var.start == "true" if var.type == "Boolean" else type(x)(var.start) \
+                    if var.type != "Enumeration" else next(i.name for i in var.declaredType.items if i.value == var.start)
                 assert start == x, (name, var.start, x)
                 assert var.type != "Real" or var.unit == unit, (name, var.unit, unit)  # from the field's metadata
     finally:
@@ -245,10 +251,12 @@ def test_nonfinite_input_fails_the_step_naming_variable_and_time(fmus, value):
     ({"m11": -1.0}, ["m11", "> 0"]),
     ({"Nc": 12}, ["Nc = 12 > Np = 10"]),
     ({"k_r": -0.5}, ["k_r", "> 0"]),
-    ({"trajectory_kind": "spiral"}, ["trajectory_kind", "spiral", "line"]),
+    ({"trajectory_kind_name": "spiral"}, ["trajectory_kind_name = 'spiral'", "not an item", "line"]),
+    ({"trajectory_kind": "waypoints", "trajectory_file": ""}, ["needs trajectory_file"]),
     ({"trajectory_kind": "waypoints", "trajectory_file": "no/such/file.csv"}, ["no/such/file.csv", "does not exist"]),
     ({"trajectory_kind": "waypoints", "trajectory_file": "."}, ["trajectory_file = '.'", "not a file"]),
-    ({"method": "method_IV"}, ["method_IV", "proposed"]),
+    ({"method_name": "method_IV"}, ["method_IV", "proposed"]),
+    ({"method": "best", "method_name": "method_I"}, ["method = 5 (best) and method_name = 'method_I' disagree"]),
     ({"kappa": 1.5}, ["kappa = 1.5", "smaller kappa"]),
     ({"Np": 10000, "Nc": 10}, ["Np = 10000", "limit of 200"]),
     ({"measurement_delay": 1e9}, ["measurement_delay = 1e+09 s", "limit of 100 samples"]),
@@ -366,12 +374,12 @@ def test_fmus_run_without_the_source_tree(fmus, tmp_path):
 def test_mistyped_access_is_refused_and_reported_by_the_next_step(fmus):
     c = controller(fmus, "mistyped")
     c.initialize()
-    c.slave.setReal([c.vr("method")], [1.0])  # "method" is a String: refused, nothing changes
-    assert c.get("method") == ["proposed"]
-    assert c.slave.getReal([c.vr("method"), c.vr("tau_u")])[1] == 0.0  # the Real is answered
+    c.slave.setReal([c.vr("method_name")], [1.0])  # a String: refused, nothing changes
+    assert c.get("method_name") == [""]
+    assert c.slave.getReal([c.vr("method_name"), c.vr("tau_u")])[1] == 0.0  # the Real is answered
     errors = [m for s, m in c.messages if s == "ERROR"]
-    assert any("fmi2SetReal of method" in m and "not a Real variable" in m for m in errors), c.messages
-    assert any("fmi2GetReal of method" in m for m in errors), c.messages
+    assert any("fmi2SetReal of method_name" in m and "not a Real variable" in m for m in errors), c.messages
+    assert any("fmi2GetReal of method_name" in m for m in errors), c.messages
     with pytest.raises(FMICallException, match="discard"):  # the first refusal, reported once
         c.step(0.0, 0.1)
     assert "refused once for 2 earlier refused call(s)" in c.messages[-1][1] and "fmi2SetReal" in c.messages[-1][1]
@@ -385,6 +393,21 @@ def test_mistyped_access_is_refused_and_reported_by_the_next_step(fmus):
         assert ok.get("solver_status") == [0]
     finally:
         ok.close()
+
+
+def test_an_enumeration_value_that_is_no_item_is_refused_when_set_naming_the_items(fmus):
+    c = controller(fmus, "items")
+    try:
+        c.slave.setupExperiment(startTime=0.0)
+        c.slave.enterInitializationMode()
+        c.slave.setInteger([c.vr("method")], [6])
+        assert c.get("method") == [1]  # refused: unchanged
+        assert any("method = 6 refused: 6 is not an item of Method; use one of 1 (proposed), 2 (method_I), "
+                   "3 (method_II), 4 (method_III), 5 (best)" in m for s, m in c.messages if s == "ERROR"), c.messages
+        c.slave.setInteger([c.vr("method")], [5])
+        assert c.get("method") == [5]
+    finally:
+        c.close()
 
 
 def test_repeated_instantiation_in_one_process(fmus):

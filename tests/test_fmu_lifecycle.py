@@ -106,8 +106,8 @@ def cycle(i):
     plant.slave.freeInstance()
     ctrl = Instance(fmus["USVController"], f"ctrl{i}", dirs["USVController"])
     ctrl.slave.check_calls = False
-    method = ctrl.vr("method")
-    assert math.isnan(ctrl.slave.getReal([method])[0]), "getReal of a String was answered"
+    file = ctrl.vr("trajectory_file")
+    assert math.isnan(ctrl.slave.getReal([file])[0]), "getReal of a String was answered"
     ctrl.slave.terminate()
     ctrl.slave.freeInstance()
     gc.collect()
@@ -205,12 +205,13 @@ import sys
 from orchestrator.runner import run_scenario
 from orchestrator.spec.scenario import parse_scenario
 
-method = "%s%s%s%s%s%s%s%s%n"
+name = "%s%s%s%s%s%s%s%s%n"
 scenario = {"name": "percent", "experiment": {"stop_time": 0.2, "step_size": 0.1}, "connections": [],
             "fmus": [{"name": "c", "fmu": sys.argv[1], "parameters": {
-                "method": method, **dict.fromkeys(("x", "y", "psi", "u", "v", "r"), 0.0)}}]}
+                "trajectory_kind": "waypoints", "trajectory_file": name,
+                **dict.fromkeys(("x", "y", "psi", "u", "v", "r"), 0.0)}}]}
 result = run_scenario(parse_scenario(scenario))
-assert result.status == "failed" and f"method = {method!r} is unknown" in result.error, result.error
+assert result.status == "failed" and f"trajectory_file = {name!r} does not exist" in result.error, result.error
 print("ok")
 '''
 

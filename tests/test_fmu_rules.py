@@ -75,7 +75,7 @@ def test_plant_fixed_parameter_set_during_the_run_is_refused_and_changes_nothing
     assert any("fmi2DoStep at t = 0.2 s refused once" in m for m in errors), messages
 
 
-@pytest.mark.parametrize("name, value, kind", [("Np", 20, "Integer"), ("method", "method_I", "String"),
+@pytest.mark.parametrize("name, value, kind", [("Np", 20, "Integer"), ("method", "method_I", "Integer"),
                                                ("use_observer", False, "Boolean"), ("m11", 40.0, "Real"),
                                                ("trajectory_speed", 2.0, "Real")])
 def test_controller_parameters_are_fixed_after_initialisation(fmus, name, value, kind):

@@ -72,6 +72,8 @@ def command(host, units, version, mode, T, controller=SINE, twin=None, h=0.1) ->
     def controller_assignments(params, prefix=""):
         out = []
         for name, value in params.items():
+            if isinstance(value, str) and f"{name}_name" in cv:  # a choice by name: its String companion
+                name = f"{name}_name"
             kind = "cs" if isinstance(value, str) else "ci" if isinstance(value, int) else "c"
             out.append(f"{prefix}{kind}{cv[name]}={value if isinstance(value, (str, int)) else repr(float(value))}")
         return out

@@ -212,7 +212,7 @@ def test_a_parameter_the_native_controller_does_not_implement_is_refused_unless_
     with pytest.raises(nc.CoreError, match="parameter slack_weight is not implemented by the native controller; "
                                            "leave it at its default or use the Python controller FMU"):
         core.controller({**SINE, "slack_weight": 10.0}, CHI0)
-    with pytest.raises(nc.CoreError, match="method = 'best' sets disturbance_model = 'wave', which the native "
+    with pytest.raises(nc.CoreError, match=r"method = 5 \(best\) sets disturbance_model = 'wave', which the native "
                                            "controller does not implement yet"):
         core.controller({**SINE, "method": "best"}, CHI0)
 
@@ -290,10 +290,15 @@ def test_foreign_or_corrupt_state_is_refused(core):
     ({"m22": -1.0}, "VesselParams.m22 = -1.0"),
     ({"Q_y": math.nan}, "Q = \\(100.0, nan"),
     ({"tau_min_u": 1.0}, "need tau_min < 0 < tau_max"),
-    ({"method": "method_IV"}, "method = 'method_IV' is unknown; use one of proposed, method_I, method_II, method_III"),
-    ({"reference_model": "exact"}, "reference_model = 'exact' is unknown"),
-    ({"trajectory_kind": "circle"}, "trajectory_kind = 'circle' is unknown"),
-    ({"trajectory_kind": "waypoints"}, "needs trajectory_file"),
+    ({"method": 6}, r"method = 6 is not an item; use one of 1 \(proposed\), 2 \(method_I\), 3 \(method_II\), "
+                    r"4 \(method_III\), 5 \(best\)"),
+    ({"method_name": "method_IV"}, r"method_name = 'method_IV' is not an item; use one of 1 \(proposed\)"),
+    ({"method": "best", "method_name": "method_I"}, r"method = 5 \(best\) and method_name = 'method_I' disagree"),
+    ({"reference_model_name": "exact"}, "reference_model_name = 'exact' is not an item"),
+    ({"disturbance_model_name": "waves"}, r"disturbance_model_name = 'waves' is not an item; use one of "
+                                          r"1 \(constant\), 2 \(wave\)"),
+    ({"trajectory_kind_name": "circle"}, "trajectory_kind_name = 'circle' is not an item"),
+    ({"trajectory_kind": "waypoints", "trajectory_file": ""}, "needs trajectory_file"),
     ({"trajectory_kind": "waypoints", "trajectory_file": "no/such.csv"}, "trajectory_file = 'no/such.csv' cannot be read"),
     ({"trajectory_speed": math.inf}, "trajectory_speed = inf is not finite"),
     ({"reference_model": "sway_consistent", "m22": 20.0}, "needs m22 > m11"),
@@ -304,7 +309,6 @@ def test_bad_parameter_is_refused_with_its_name(core, params, message):
 
 
 @pytest.mark.parametrize("fmu, config", [
-    ({"disturbance_model": "waves"}, {"disturbance_model": "waves"}),
     ({"wave_frequency_max": 20.0}, {"wave_frequency_max": 20.0}),
     ({"wave_frequency_min": 0.0}, {"wave_frequency_min": 0.0}),
     ({"wave_frequency": 1.5}, {"wave_frequency": 1.5}),

@@ -208,12 +208,12 @@ def test_a_communication_step_longer_than_the_sample_time_is_a_discard_with_the_
 
 @pytest.mark.parametrize("parameters, message", [
     ({"kappa": 1.05}, "invalid parameter: kappa = 1.05: eq. 21 has no positive-definite solution"),
-    ({"method": "method_IV"}, "invalid parameter: method = 'method_IV' is unknown"),
+    ({"method_name": "method_IV"}, "invalid parameter: method_name = 'method_IV' is not an item"),
     ({"method": "best", "wave_frequency": 2.0}, "invalid parameter: wave_frequency = 2.0: must lie in "
                                                 "[wave_frequency_min, wave_frequency_max] = [0.02, 1.0] rad/s"),
     ({"disturbance_model": "wave", "wave_frequency_gain": -0.5}, "invalid parameter: wave_frequency_gain = -0.5"),
     ({"Np": 5, "Nc": 8}, "invalid parameter: Nc = 8 > Np = 5"),
-    ({"trajectory_kind": "waypoints", "trajectory_file": "no/such.csv"}, "trajectory_file = 'no/such.csv' cannot be read"),
+    ({"trajectory_kind": "waypoints", "trajectory_file": "no/such.csv"}, "trajectory_file = 'no/such.csv' does not exist: looked for "),
 ])
 def test_an_invalid_parameter_fails_initialisation_naming_it(fmus, parameters, message):
     c = Instance(fmus["USVController", 2], "controller")

@@ -4,6 +4,7 @@ system, and the one-line errors of bad archives."""
 from __future__ import annotations
 
 import dataclasses
+import io
 import re
 import subprocess
 import sys
@@ -94,7 +95,8 @@ def test_export_holds_the_experiment_bindings_and_typed_connectors(case1_ssp):
             var = variables[name]
             assert con.get("kind") == var.causality
             (kind,) = list(con)
-            assert kind.tag == q(f"ssc:{var.type}")
+            assert kind.tag == q(f"ssc:{'Integer' if var.type == 'Enumeration' else var.type}")  # libcosim reads
+            # no Enumeration connectors
             assert kind.get("unit") == var.unit
     units = {u.get("name") for u in root.iter(q("ssc:Unit"))}
     assert {"m", "rad/s", "N.m", "kg.m2"} <= units
@@ -105,8 +107,30 @@ def test_string_parameters_are_bound_but_never_connectors(case1_ssp):
     with zipfile.ZipFile(case1_ssp) as z:
         ssd_text, ssv = z.read("SystemStructure.ssd"), z.read("resources/controller.ssv").decode()
     assert b"ssc:String" not in ssd_text
-    assert '<ssv:Parameter name="method">\n      <ssv:String value="proposed" />' in ssv
-    assert load_scenario(case1_ssp).instance("controller").parameters["method"] == "proposed"  # read back
+    assert '<ssv:Parameter name="method_name">\n      <ssv:String value="proposed" />' in ssv  # the companion,
+    assert "method_name" not in load_scenario(case1_ssp).instance("controller").parameters  # dropped on reading
+
+
+def test_an_enumeration_is_bound_as_the_integer_engines_apply_with_its_item_named(case1_ssp, tmp_path):
+    with zipfile.ZipFile(case1_ssp) as z:
+        ssv = z.read("resources/controller.ssv").decode()
+    assert '<ssv:Parameter name="method" description="proposed">\n      <ssv:Integer value="1" />' in ssv
+    assert '<ssv:Parameter name="trajectory_kind" description="line">\n      <ssv:Integer value="1" />' in ssv
+    assert load_scenario(case1_ssp).instance("controller").parameters["method"] == 1  # read back: the value
+    # the SSP standard's form, an ssv:Enumeration with the item's name, is read too
+    named = edited(case1_ssp, tmp_path / "named.ssp", member=("resources/controller.ssv", sub(
+        r'<ssv:Parameter name="method" description="proposed">\s*<ssv:Integer value="1" />',
+        '<ssv:Parameter name="method"><ssv:Enumeration value="method_II" />')))
+    sc = load_scenario(named)
+    assert sc.instance("controller").parameters["method"] == "method_II"
+    assert fmi.typed_value(fmi.variables(check_scenario(sc)["controller"].description)["method"], "method_II",
+                           "method") == 3
+    wrong = edited(case1_ssp, tmp_path / "wrong.ssp", member=("resources/controller.ssv", sub(
+        r'<ssv:Parameter name="method" description="proposed">\s*<ssv:Integer value="1" />',
+        '<ssv:Parameter name="method"><ssv:Enumeration value="method_IV" />')))
+    with pytest.raises(ScenarioError, match=r"controller.method = 'method_IV' is not an item of the FMU's "
+                                            r"Enumeration: give one of 'proposed' \(1\), 'method_I' \(2\)"):
+        check_scenario(load_scenario(wrong))
 
 
 LABELS = '''
@@ -206,7 +230,10 @@ def test_every_shipped_scenario_exports_and_names_what_it_left_out(tmp_path, cap
     sc = load_scenario(ROOT / "scenarios" / scenario)
     result = export_ssp(sc.with_variant(None), tmp_path / "x.ssp")
     back = load_scenario(result.path)
-    assert [s.parameters for s in back.fmus] == [s.parameters for s in result.scenario.fmus]
+    resolved = check_scenario(back)
+    # the same values, an Enumeration's item name (the scenario's) as its value (the archive's)
+    assert [{k: fmi.typed_value(fmi.variables(resolved[s.name].description)[k], v, k) for k, v in s.parameters.items()}
+            for s in result.scenario.fmus] == [s.parameters for s in back.fmus]
     assert back.connections == result.scenario.connections
     left = [n for n in result.notes if n.startswith("left out")]
     assert len(left) == bool(sc.hil.links) + bool(sc.hil.events) + (sc.hil.realtime != type(sc.hil.realtime)())
@@ -480,7 +507,10 @@ def with_route(src: Path, dst: Path, file_value: str, extra=()) -> Path:
     binding = (f'<ssv:Parameter name="trajectory_file"><ssv:String value="{file_value}" /></ssv:Parameter>'
                '<ssv:Parameter name="use_transition"><ssv:Boolean value="false" /></ssv:Parameter>')
     return edited(src, dst, extra=extra, member=("resources/controller.ssv", lambda text: sub(
-        r'<ssv:String value="line" />\s*</ssv:Parameter>', f'<ssv:String value="waypoints" /></ssv:Parameter>{binding}')(text)))
+        r'description="line">\s*<ssv:Integer value="1" />\s*</ssv:Parameter>',
+        f'description="waypoints"><ssv:Integer value="3" /></ssv:Parameter>{binding}')(sub(
+            r'name="trajectory_kind_name">\s*<ssv:String value="line" />',
+            'name="trajectory_kind_name"><ssv:String value="waypoints" />')(text))))
 
 
 ROUTE = "t,x,y\n" + "".join(f"{t}.0,{0.5 * t},3.0\n" for t in range(0, 60, 5))
@@ -499,11 +529,19 @@ def test_a_file_parameter_names_a_member_of_the_archive_never_a_file_outside_it(
     assert bound.read_text() == ROUTE and bound.is_relative_to(fmi.extraction_root())  # a copy of ours
     result = run_scenario(inside, overrides={"stop_time": 1.0, "t_settle": 0.0})
     assert result.status == "ok" and abs(result.outputs["controller.y_ref"][-1] - 3.0) < 1e-9
-    # an export packs the file and binds the member
+    # an export packs the file into the controller's FMU, under the name trajectory_file starts with
     back = export_ssp(load_scenario(inside), tmp_path / "again.ssp").path
     with zipfile.ZipFile(back) as z:
-        assert z.read("resources/controller-route.csv").decode() == ROUTE
-        assert 'value="resources/controller-route.csv"' in z.read("resources/controller.ssv").decode()
+        with zipfile.ZipFile(io.BytesIO(z.read("resources/controller-USVController.fmu"))) as fmu:
+            assert fmu.read("resources/waypoints.csv").decode() == ROUTE
+        assert 'value="waypoints.csv"' in z.read("resources/controller.ssv").decode()
+        assert "resources/USVController.fmu" not in z.namelist()  # the FMU only as the copy that carries it
+    assert load_scenario(back).instance("controller").parameters["trajectory_file"] == "waypoints.csv"  # kept:
+    # the FMU finds it; and a name the FMU's resources do not hold is refused like any other
+    again = edited(back, tmp_path / "elsewhere.ssp", member=("resources/controller.ssv", sub(
+        'value="waypoints.csv"', 'value="route.csv"')))
+    with pytest.raises(ScenarioError, match=r"names the file 'route.csv' is not in the archive"):
+        load_scenario(again)
 
 
 def test_a_bad_waypoint_file_is_refused_without_echoing_its_content(tmp_path, case1_ssp):

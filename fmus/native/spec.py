@@ -14,7 +14,8 @@ from dataclasses import dataclass, field, replace
 
 from fmus._fmi import UNITS as PYTHON_UNITS
 
-TYPES = ("Real", "Integer", "Boolean", "String")  # FMI 2.0 names; FMI 3.0: Float64, Int32, Boolean, String
+# FMI 2.0 names; FMI 3.0: Float64, Int32, Boolean, String, Enumeration (an int32_t in the instance)
+TYPES = ("Real", "Integer", "Boolean", "String", "Enumeration")
 CAUSALITIES = ("parameter", "calculatedParameter", "input", "output", "local")
 VARIABILITIES = ("constant", "fixed", "tunable", "discrete", "continuous")
 # SI base-unit exponents of every unit a native FMU may declare (the Python FMUs' table, plus
@@ -32,7 +33,9 @@ STRING_CAPACITY = 255  # bytes of a String variable unless it says otherwise (th
 @dataclass(frozen=True)
 class Variable:
     """One scalar variable. `start` is required for parameters and inputs; outputs and locals
-    are calculated. `max_length` (String only) is the longest value, in bytes, it can hold."""
+    are calculated. `max_length` (String only) is the longest value, in bytes, it can hold.
+    An Enumeration names its type (`declared_type`) and its `items` ((name, value) pairs); its
+    start is an item's value."""
 
     name: str
     type: str
@@ -43,6 +46,8 @@ class Variable:
     unit: str | None = None
     initial: str | None = None
     max_length: int = STRING_CAPACITY
+    declared_type: str | None = None
+    items: tuple[tuple[str, int], ...] = ()
 
     @property
     def c_name(self) -> str:
@@ -101,8 +106,19 @@ class ModelSpec:
             if v.type == "String" and (v.causality != "parameter" or v.variability != "fixed"):
                 raise ValueError(f"{where}: String variables must be fixed parameters (the instance keeps "
                                  "them in fixed buffers set before initialisation)")
+            if v.type == "Enumeration" and not (v.declared_type and v.items and v.start in dict(v.items).values()):
+                raise ValueError(f"{where}: an Enumeration needs a declared_type, items and an item's value as start")
             if v.type == "String" and len(str(v.start).encode()) > v.max_length:
                 raise ValueError(f"{where}: start value longer than max_length = {v.max_length}")
+
+    @property
+    def enumeration_types(self) -> dict[str, tuple[tuple[str, int], ...]]:
+        """{declared type: its items} of the Enumeration variables (one definition a type)."""
+        out: dict[str, tuple[tuple[str, int], ...]] = {}
+        for v in self.variables:
+            if v.type == "Enumeration" and out.setdefault(v.declared_type, v.items) != v.items:
+                raise ValueError(f"{self.name}.{v.name}: type {v.declared_type} has other items elsewhere")
+        return out
 
     @property
     def state_variables(self) -> list[Variable]:
@@ -125,16 +141,21 @@ def pythonfmu_variables(slave_class, **overrides) -> list[Variable]:
     overrides: {name: dict of Variable fields} to change (e.g. a String's max_length).
     """
     root = slave_class(instance_name="native_spec").to_xml()
+    types = {t.get("name"): tuple((item.get("name"), int(item.get("value"))) for item in t.find("Enumeration"))
+             for t in root.iterfind("TypeDefinitions/SimpleType")}
     out = []
     for sv in root.find("ModelVariables"):
         typed = next(iter(sv))
         kind = typed.tag
         start = typed.get("start")
         if start is not None:
-            start = {"Real": float, "Integer": int, "Boolean": lambda s: s == "true", "String": str}[kind](start)
+            start = {"Real": float, "Integer": int, "Enumeration": int, "Boolean": lambda s: s == "true",
+                     "String": str}[kind](start)
+        declared = typed.get("declaredType") if kind == "Enumeration" else None
         variable = Variable(name=sv.get("name"), type=kind, causality=sv.get("causality", "local"),
                             variability=sv.get("variability", "continuous"), description=sv.get("description", ""),
-                            start=start, unit=typed.get("unit"), initial=sv.get("initial"))
+                            start=start, unit=typed.get("unit"), initial=sv.get("initial"),
+                            declared_type=declared, items=types.get(declared, ()))
         out.append(replace(variable, **overrides.get(variable.name, {})))
     unknown = set(overrides) - {v.name for v in out}
     if unknown:

@@ -29,7 +29,7 @@ from fmpy.fmi3 import FMU3Model, FMU3Slave
 from fmpy.logging import addLoggerProxy
 from fmpy.model_description import ModelDescription, ScalarVariable  # noqa: F401 (also for bind)
 
-from orchestrator.errors import FMUError
+from orchestrator.errors import FMUError, ScenarioError, UsvCosimError
 from orchestrator.fmi.files import (BUILTIN_FMUS, CO_SIMULATION, EXTRACTION_PREFIX, FMU_DIR_ENV,  # noqa: F401
                                     MODEL_EXCHANGE, NATIVE_FMUS, NATIVE_MODELS, builtin_dir, default_interface,
                                     extracted_dir, extraction_root, fmi3, info, interfaces, lookup, model_description,
@@ -330,6 +330,21 @@ def value_kind(var: ScalarVariable) -> str:
     return _FMI3_KINDS.get(var.type, "Integer" if "Int" in var.type else var.type)
 
 
+def enumeration_items(var: ScalarVariable) -> dict[str, int]:
+    """{item name: value} of an Enumeration variable (its declared type's items, FMI 2.0 and
+    3.0); {} for a variable of another type."""
+    declared = getattr(var, "declaredType", None)
+    if value_kind(var) != "Enumeration" or declared is None:
+        return {}
+    return {item.name: int(item.value) for item in declared.items}
+
+
+def typed_value(var: ScalarVariable, value: object, where: str, error: type[UsvCosimError] = ScenarioError):
+    """`value` as the variable's type (checks.of_type): an Enumeration takes an item's name
+    (the readable form of scenario files and --set) or value and gives the value."""
+    return checks.of_type(value_kind(var), value, where, error, enumeration_items(var))
+
+
 def _accessor(var: ScalarVariable, fmi3: bool) -> str:
     """The type part of the FMU's get/set function names for a variable: FMI 2.0 Real,
     Integer (also Enumeration), Boolean, String; FMI 3.0 its type (Enumeration: Int64)."""
@@ -419,7 +434,7 @@ class Instance:
         for a value that does not fit the type (e.g. a string for a Real)."""
         for name, value in values.items():
             var = self.variable(name)
-            value = checks.of_type(value_kind(var), value, f"{self.name}.{name}")
+            value = typed_value(var, value, f"{self.name}.{name}")
             setter = getattr(self.slave, f"set{_accessor(var, self.fmi3)}")
             if self.continuous_time is not None and self.needs_event_mode(var):
                 with self.continuous_time.event_mode():

@@ -104,9 +104,18 @@ def seed(value: object, error: type[UsvCosimError] = ScenarioError, where: str =
     return value
 
 
-def of_type(kind: str, value: object, where: str, error: type[UsvCosimError] = ScenarioError) -> Value:
+def of_type(kind: str, value: object, where: str, error: type[UsvCosimError] = ScenarioError,
+            items: Mapping[str, int] | None = None) -> Value:
     """`value` converted to FMU variable type `kind` (Real, Integer, Enumeration, Boolean,
-    String: float, int, int, bool, str); `error` if it does not fit."""
+    String: float, int, int, bool, str); `error` if it does not fit. An Enumeration with its
+    `items` ({name: value}) takes an item's name or value, and nothing else."""
+    if kind == "Enumeration" and items:
+        if isinstance(value, str) and value in items:
+            return items[value]
+        if not isinstance(value, bool) and is_number(value) and value in items.values():
+            return int(value)
+        listed = ", ".join(f"{name!r} ({number})" for name, number in items.items())
+        raise error(f"{where} = {value!r} is not an item of the FMU's Enumeration: give one of {listed}")
     if kind == "Real" and is_number(value):
         return float(value)
     if kind in ("Integer", "Enumeration") and is_number(value) and math.isfinite(value) and int(value) == value:

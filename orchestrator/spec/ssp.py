@@ -10,7 +10,11 @@ Read from SystemStructure.ssd (the ssd/ssc/ssv namespaces of SSP 1.0):
 - each Component's Connectors (name, kind, type): `Declared` entries;
 - its ParameterBinding (at most one: libcosim applies only the first), an inline
   ssv:ParameterSet or a .ssv file of the archive: the instance's parameters, typed by
-  their element (ssv:Real -> float, Integer -> int, Boolean -> bool, String -> str);
+  their element (ssv:Real -> float, Integer -> int, Boolean -> bool, String -> str,
+  Enumeration -> its item's name, str, mapped to the value by orchestrator.bind; a String
+  companion that repeats the choice of an Enumeration's ssv:Integer is dropped: COMPANION); a file
+  parameter (contract.FILE_PARAMETERS) names a file in the resources of the Component's FMU
+  (kept: the FMU finds it) or a member of the archive (copied);
 - the Connections, each between an output and an input connector of two Components;
 - a Component's usv-cosim annotation (`usv:Instance role` with `usv:Map contract variable`
   entries, written by `usv-cosim export`): its role and mapping (scenario.py); without it
@@ -69,6 +73,11 @@ USV_ANNOTATION = "org.usv-cosim"
 FMU_TYPE = "application/x-fmu-sharedlibrary"
 PARAMETER_SET_TYPE = "application/x-ssp-parameter-set"
 TYPES = ("Real", "Integer", "Boolean", "String")
+PARAMETER_TYPES = (*TYPES, "Enumeration")  # ssv:Enumeration value: an item's name
+# An Enumeration X bound as the ssv:Integer of its item's value, described by the item's name,
+# and its String companion X + COMPANION bound to that name (`usv-cosim export`: for engines that
+# apply no Enumeration) are one choice: the companion is dropped, usv-cosim applies X.
+COMPANION = "_name"
 KINDS = ("input", "output", "parameter", "calculatedParameter")
 MAX_XML_BYTES = 16 * 2**20
 MAX_FMU_BYTES = 512 * 2**20
@@ -323,7 +332,7 @@ class _Reader:
             kind_type = self._type(con, "ssc", at)
             connectors[cname] = (kind, kind_type)
             declared.append(Declared(name, cname, kind, kind_type, f"{self.where}: {at}"))
-        parameters, bound = self._bindings(c, what, name)
+        parameters, bound = self._bindings(c, what, name, fmu)
         fmu_entry = {"name": name, "fmu": str(fmu), "parameters": parameters}
         annotations = c.findall(f"{tag('ssd', 'Annotations')}/{tag('ssc', 'Annotation')}")
         ours = [a.find(tag("usv", "Instance")) for a in annotations if a.get("type") == USV_ANNOTATION]
@@ -348,7 +357,7 @@ class _Reader:
             raise ScenarioError(f"{self.where}: {at} has type {kind}; supported: {', '.join(TYPES)}")
         return kind
 
-    def _bindings(self, c: ET.Element, what: str, instance: str) -> tuple[dict, list[Declared]]:
+    def _bindings(self, c: ET.Element, what: str, instance: str, fmu: Path) -> tuple[dict, list[Declared]]:
         bindings = c.findall(f"{tag('ssd', 'ParameterBindings')}/{tag('ssd', 'ParameterBinding')}")
         if not bindings:
             return {}, []
@@ -371,7 +380,7 @@ class _Reader:
             if pset is None:
                 raise ScenarioError(f"{self.where}: the ParameterBinding of {what} has neither a `source` nor an "
                                     "inline ssd:ParameterValues/ssv:ParameterSet")
-        parameters, declared = {}, []
+        parameters, declared, described = {}, [], {}
         for p in pset.findall(f"{tag('ssv', 'Parameters')}/{tag('ssv', 'Parameter')}"):
             pname = p.get("name", "")
             at = f"Parameter {pname!r} in the ParameterBinding of {what}"
@@ -380,17 +389,32 @@ class _Reader:
             values = [child for child in p if child.tag.startswith(f"{{{NS['ssv']}}}")
                       and child.tag != tag("ssv", "Annotations")]
             kind = _name(values[0].tag) if values else None
-            if kind not in TYPES:
-                raise ScenarioError(f"{self.where}: {at} has type {kind}; supported: ssv:{', ssv:'.join(TYPES)}")
+            if kind not in PARAMETER_TYPES:
+                raise ScenarioError(f"{self.where}: {at} has type {kind}; supported: "
+                                    f"ssv:{', ssv:'.join(PARAMETER_TYPES)}")
             parameters[pname] = self._value(kind, values[0].get("value"), at)
             if pname in contract.FILE_PARAMETERS and kind == "String" and parameters[pname]:
-                parameters[pname] = self._file_parameter(parameters[pname], at)
+                parameters[pname] = self._file_parameter(parameters[pname], at, fmu)
             declared.append(Declared(instance, pname, "binding", kind, f"{self.where}: {at}"))
+            if kind == "Integer" and p.get("description"):
+                described[pname] = p.get("description")
+        for pname in [n for n in parameters if n.endswith(COMPANION) and described.get(n[:-len(COMPANION)])]:
+            if parameters[pname] == described[pname[:-len(COMPANION)]]:  # the same choice twice: keep one
+                del parameters[pname]
+                declared = [d for d in declared if d.variable != pname]
         return parameters, declared
 
-    def _file_parameter(self, uri: str, at: str) -> str:
-        """The path of the copy of the member a file parameter names (a relative path inside
-        the archive, like resources/route.csv): an archive names no file outside itself."""
+    def _file_parameter(self, uri: str, at: str, fmu: Path) -> str:
+        """What a file parameter names, inside the archive: a file in the resources of the
+        Component's FMU (its resources/<value>, which the FMU finds itself: the value is kept),
+        else the path of the copy of an archive member (a relative path inside the archive,
+        like resources/route.csv). An archive names no file outside itself."""
+        pure = PurePosixPath(uri)
+        if not (pure.is_absolute() or ".." in pure.parts or "\\" in uri or urlsplit(uri).scheme) \
+                and uri not in self.members:
+            with zipfile.ZipFile(fmu) as z:
+                if f"resources/{pure}" in z.namelist():
+                    return uri
         info = self._member(uri, f"{at} names the file")
         return str(self._copy(info, f"{at} names the file", MAX_FILE_BYTES, "a file parameter's file"))
 
@@ -398,7 +422,7 @@ class _Reader:
         """A value attribute of SSP type `kind` (xs:double, xs:int, xs:boolean, xs:string)."""
         if text is None:
             raise ScenarioError(f"{self.where}: {at} has no `value`")
-        if kind == "String":
+        if kind in ("String", "Enumeration"):  # an Enumeration's value is its item's name
             return text
         text = text.strip(_XML_SPACE)
         if kind == "Boolean":

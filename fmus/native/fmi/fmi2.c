@@ -39,7 +39,6 @@ fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nC
 fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
                               fmi2String fmuResourceLocation, const fmi2CallbackFunctions *functions,
                               fmi2Boolean visible, fmi2Boolean loggingOn) {
-    (void)fmuResourceLocation;
     (void)visible;
     FmuSetup setup = {
         .name = instanceName,
@@ -52,6 +51,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         .calloc_fn = functions ? functions->allocateMemory : NULL,
         .free_fn = functions ? functions->freeMemory : NULL,
         .time_variable = false,
+        .resource_uri = fmuResourceLocation,
     };
     if (!functions || !functions->allocateMemory != !functions->freeMemory) {
         if (setup.logger)

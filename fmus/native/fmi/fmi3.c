@@ -36,7 +36,8 @@ fmi3Status fmi3SetDebugLogging(fmi3Instance instance, fmi3Boolean loggingOn, siz
 }
 
 static fmi3Instance instantiate(fmi3String instanceName, FmuInterface interface, fmi3String token, bool loggingOn,
-                                fmi3InstanceEnvironment env, fmi3LogMessageCallback logMessage) {
+                                fmi3String resourcePath, fmi3InstanceEnvironment env,
+                                fmi3LogMessageCallback logMessage) {
     FmuSetup setup = {
         .name = instanceName,
         .interface = interface,
@@ -48,6 +49,7 @@ static fmi3Instance instantiate(fmi3String instanceName, FmuInterface interface,
         .calloc_fn = NULL,
         .free_fn = NULL,
         .time_variable = true,
+        .resources = resourcePath,
     };
     return fmu_instantiate(&setup);
 }
@@ -56,9 +58,9 @@ fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, fmi3String in
                                           fmi3String resourcePath, fmi3Boolean visible, fmi3Boolean loggingOn,
                                           fmi3InstanceEnvironment instanceEnvironment,
                                           fmi3LogMessageCallback logMessage) {
-    (void)resourcePath, (void)visible;
-    return instantiate(instanceName, FMU_MODEL_EXCHANGE, instantiationToken, loggingOn, instanceEnvironment,
-                       logMessage);
+    (void)visible;
+    return instantiate(instanceName, FMU_MODEL_EXCHANGE, instantiationToken, loggingOn, resourcePath,
+                       instanceEnvironment, logMessage);
 }
 
 fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String instantiationToken,
@@ -69,7 +71,7 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String ins
                                          fmi3InstanceEnvironment instanceEnvironment,
                                          fmi3LogMessageCallback logMessage,
                                          fmi3IntermediateUpdateCallback intermediateUpdate) {
-    (void)resourcePath, (void)visible, (void)earlyReturnAllowed, (void)requiredIntermediateVariables,
+    (void)visible, (void)earlyReturnAllowed, (void)requiredIntermediateVariables,
         (void)nRequiredIntermediateVariables, (void)intermediateUpdate;
     if (eventModeUsed) { /* hasEventMode="false" */
         if (logMessage)
@@ -78,8 +80,8 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String ins
                        "(hasEventMode=\"false\"): instantiate with eventModeUsed = false");
         return NULL;
     }
-    return instantiate(instanceName, FMU_CO_SIMULATION, instantiationToken, loggingOn, instanceEnvironment,
-                       logMessage);
+    return instantiate(instanceName, FMU_CO_SIMULATION, instantiationToken, loggingOn, resourcePath,
+                       instanceEnvironment, logMessage);
 }
 
 fmi3Instance fmi3InstantiateScheduledExecution(fmi3String instanceName, fmi3String instantiationToken,
@@ -148,6 +150,7 @@ GET_SET(Float64, fmi3Float64, FMU_REAL)
 GET_SET(Int32, fmi3Int32, FMU_INTEGER)
 GET_SET(Boolean, fmi3Boolean, FMU_BOOLEAN)
 GET_SET(String, fmi3String, FMU_STRING)
+GET_SET(Int64, fmi3Int64, FMU_ENUMERATION) /* FMI 3.0 sec. 2.4.7.4: Enumerations are read and set as Int64 */
 
 /* Types the model has no variables of: only an empty call succeeds. */
 #define NO_VARIABLES(Name, ctype)                                                                                  \
@@ -170,7 +173,6 @@ NO_VARIABLES(UInt8, fmi3UInt8)
 NO_VARIABLES(Int16, fmi3Int16)
 NO_VARIABLES(UInt16, fmi3UInt16)
 NO_VARIABLES(UInt32, fmi3UInt32)
-NO_VARIABLES(Int64, fmi3Int64)
 NO_VARIABLES(UInt64, fmi3UInt64)
 
 fmi3Status fmi3GetBinary(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,

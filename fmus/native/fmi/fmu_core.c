@@ -155,15 +155,43 @@ static void reset_variables(FmuInstance *inst) {
         void *p = field_of(inst, var);
         switch (var->type) {
         case FMU_REAL: *(double *)p = var->start_real; break;
-        case FMU_INTEGER: *(int32_t *)p = var->start_integer; break;
+        case FMU_INTEGER: case FMU_ENUMERATION: *(int32_t *)p = var->start_integer; break;
         case FMU_BOOLEAN: *(bool *)p = var->start_boolean; break;
         case FMU_STRING: strncpy((char *)p, var->start_string ? var->start_string : "", var->max_length); break;
         }
     }
 }
 
-static const char *const TYPE_NAMES[] = {"Real (Float64)", "Integer (Int32)", "Boolean", "String"};
+static const char *const TYPE_NAMES[] = {"Real (Float64)", "Integer (Int32)", "Boolean", "String",
+                                         "Enumeration (Int64 in FMI 3.0)"};
 static const char *const CAUSALITY_NAMES[] = {"parameter", "calculated parameter", "input", "output", "local variable"};
+
+static int hex_digit(char c) {
+    return c >= '0' && c <= '9' ? c - '0' : c >= 'a' && c <= 'f' ? c - 'a' + 10 : c >= 'A' && c <= 'F' ? c - 'A' + 10 : -1;
+}
+
+/* out <- the path of a file: URI (file:///p, file://localhost/p, file:/p; %XX decoded), which is
+ * never longer than the URI. NULL (out untouched) for another scheme or host, or a bad escape. */
+static char *file_uri_path(const char *uri, char *out) {
+    const char *p;
+    if (strncmp(uri, "file:///", 8) == 0) p = uri + 7;
+    else if (strncmp(uri, "file://localhost/", 17) == 0) p = uri + 16;
+    else if (strncmp(uri, "file:/", 6) == 0 && uri[6] != '/') p = uri + 5;
+    else return NULL;
+    size_t n = 0;
+    for (; *p; p++) {
+        if (*p == '%') {
+            int hi = hex_digit(p[1]), lo = hi < 0 ? -1 : hex_digit(p[2]);
+            if (lo < 0 || (hi == 0 && lo == 0)) return NULL;
+            out[n++] = (char)(hi * 16 + lo);
+            p += 2;
+        } else {
+            out[n++] = *p;
+        }
+    }
+    out[n] = '\0';
+    return out;
+}
 
 FmuInstance *fmu_instantiate(const FmuSetup *setup) {
     char message[512];
@@ -190,13 +218,22 @@ FmuInstance *fmu_instantiate(const FmuSetup *setup) {
     void (*release)(void *) = setup->free_fn ? setup->free_fn : free;
     FmuBlock *block = alloc(1, sizeof *block);
     char *name = alloc(strlen(setup->name) + 1, 1);
-    if (!block || !name) {
+    const char *where = setup->resources ? setup->resources : setup->resource_uri;
+    char *resources = where && *where ? alloc(strlen(where) + 2, 1) : NULL; /* + a '/' and the NUL */
+    if (!block || !name || (where && *where && !resources)) {
         if (setup->logger) setup->sink(setup->logger, setup->env, setup->name, FMU_ERROR, "logStatusError", "out of memory");
         if (block) release(block);
         if (name) release(name);
+        if (resources) release(resources);
         return NULL;
     }
     strcpy(name, setup->name);
+    if (resources && !(setup->resources ? strcpy(resources, setup->resources) : file_uri_path(setup->resource_uri,
+                                                                                              resources))) {
+        release(resources);
+        resources = NULL;
+    }
+    if (resources && resources[strlen(resources) - 1] != '/') strcat(resources, "/");
     FmuInstance *inst = &block->inst;
     struct FmuCore *core = &block->core;
     core->state = FMU_STATE_INSTANTIATED;
@@ -211,6 +248,7 @@ FmuInstance *fmu_instantiate(const FmuSetup *setup) {
     core->name = name;
     inst->core = core;
     inst->name = name;
+    inst->resources = resources;
     inst->interface = setup->interface;
     inst->time = 0.0;
     inst->model_data = NULL;
@@ -228,6 +266,7 @@ void fmu_free_instance(FmuInstance *inst) {
     struct FmuCore *core = inst->core;
     void (*release)(void *) = core->free_fn ? core->free_fn : free;
     release(core->name);
+    if (inst->resources) release((void *)inst->resources);
     release((FmuBlock *)inst);
 }
 
@@ -335,7 +374,8 @@ static bool lookup(FmuInstance *inst, const char *call, uint32_t vr, FmuType typ
         return false;
     }
     *var = &fmu_variables[vr];
-    if ((*var)->type != type) {
+    bool fmi2_enumeration = (*var)->type == FMU_ENUMERATION && type == FMU_INTEGER && !inst->core->time_variable;
+    if ((*var)->type != type && !fmi2_enumeration) {
         fmu_log(inst, FMU_ERROR, "%s: value reference %u is %s, a %s, not a %s", call, (unsigned)vr, (*var)->name,
                 TYPE_NAMES[(*var)->type], TYPE_NAMES[type]);
         return false;
@@ -363,6 +403,7 @@ FmuStatus fmu_get(FmuInstance *inst, const char *call, const uint32_t vrs[], siz
         switch (out.type) {
         case FMU_REAL: ((double *)out.values)[i] = *(const double *)p; break;
         case FMU_INTEGER: ((int32_t *)out.values)[i] = *(const int32_t *)p; break;
+        case FMU_ENUMERATION: ((int64_t *)out.values)[i] = *(const int32_t *)p; break;
         case FMU_BOOLEAN:
             if (out.int_booleans) ((int *)out.values)[i] = *(const bool *)p;
             else ((bool *)out.values)[i] = *(const bool *)p;
@@ -424,6 +465,16 @@ static bool settable(FmuInstance *inst, const char *call, const FmuVariable *var
     }
     default: break;
     }
+    if (var->type == FMU_ENUMERATION) {
+        int64_t value = in.type == FMU_ENUMERATION ? ((const int64_t *)in.values)[i] : ((const int32_t *)in.values)[i];
+        bool item = false;
+        for (size_t k = 0; k < var->n_items; k++) item |= var->items[k] == value;
+        if (!item) {
+            fmu_log(inst, FMU_ERROR, "%s: %s = %lld is not an item of %s", call, var->name, (long long)value,
+                    var->items_text);
+            return false;
+        }
+    }
     return true;
 }
 
@@ -447,6 +498,7 @@ FmuStatus fmu_set(FmuInstance *inst, const char *call, const uint32_t vrs[], siz
         switch (in.type) {
         case FMU_REAL: *(double *)p = ((const double *)in.values)[i]; break;
         case FMU_INTEGER: *(int32_t *)p = ((const int32_t *)in.values)[i]; break;
+        case FMU_ENUMERATION: *(int32_t *)p = (int32_t)((const int64_t *)in.values)[i]; break; /* an item */
         case FMU_BOOLEAN:
             *(bool *)p = in.int_booleans ? ((const int *)in.values)[i] != 0 : ((const bool *)in.values)[i];
             break;
@@ -705,7 +757,7 @@ static void write_payload(const FmuInstance *inst, FmuWriter *w) {
         const void *p = (const char *)&inst->v + var->offset;
         switch (var->type) {
         case FMU_REAL: fmu_write_f64(w, *(const double *)p); break;
-        case FMU_INTEGER: fmu_write_u32(w, (uint32_t) * (const int32_t *)p); break;
+        case FMU_INTEGER: case FMU_ENUMERATION: fmu_write_u32(w, (uint32_t) * (const int32_t *)p); break;
         case FMU_BOOLEAN: fmu_write_u32(w, *(const bool *)p ? 1u : 0u); break;
         case FMU_STRING: {
             size_t length = strlen((const char *)p);
@@ -788,6 +840,18 @@ static bool read_payload(FmuInstance *inst, const char *call, FmuReader *r, bool
         case FMU_INTEGER: {
             uint32_t value = fmu_read_u32(r);
             if (apply) *(int32_t *)p = (int32_t)value;
+            break;
+        }
+        case FMU_ENUMERATION: {
+            int32_t value = (int32_t)fmu_read_u32(r);
+            bool item = false;
+            for (size_t k = 0; k < var->n_items; k++) item |= var->items[k] == value;
+            if (!r->failed && !item) {
+                fmu_log(inst, FMU_ERROR, "%s: the FMU state holds %s = %d, not an item of %s", call, var->name,
+                        (int)value, var->items_text);
+                return false;
+            }
+            if (apply) *(int32_t *)p = value;
             break;
         }
         case FMU_BOOLEAN: {

@@ -46,9 +46,12 @@ typedef struct {
     void *(*calloc_fn)(size_t, size_t);  /* NULL: calloc */
     void (*free_fn)(void *);             /* NULL: free */
     bool time_variable;        /* FMI 3.0: value reference MODEL_N_VARIABLES is `time` */
+    const char *resources;     /* the resources folder as a path (FMI 3.0 resourcePath) or NULL */
+    const char *resource_uri;  /* or as a URI (FMI 2.0 fmuResourceLocation); only file: URIs are read */
 } FmuSetup;
 
-/* Values handed in or out by the host: an array of `type`; FMI 2.0 booleans are ints. */
+/* Values handed in or out by the host: an array of `type`; FMI 2.0 booleans are ints. FMI 2.0
+ * passes Enumerations as FMU_INTEGER (int), FMI 3.0 as FMU_ENUMERATION (int64_t). */
 typedef struct {
     FmuType type;
     bool int_booleans;

@@ -9,7 +9,8 @@
 
 #include "model_variables.h"
 
-typedef enum { FMU_REAL, FMU_INTEGER, FMU_BOOLEAN, FMU_STRING } FmuType;
+/* FMU_ENUMERATION: an int32_t, accessed as an Integer in FMI 2.0 and as an Int64 in FMI 3.0. */
+typedef enum { FMU_REAL, FMU_INTEGER, FMU_BOOLEAN, FMU_STRING, FMU_ENUMERATION } FmuType;
 typedef enum { FMU_PARAMETER, FMU_CALCULATED_PARAMETER, FMU_INPUT, FMU_OUTPUT, FMU_LOCAL } FmuCausality;
 typedef enum { FMU_CONSTANT, FMU_FIXED, FMU_TUNABLE, FMU_DISCRETE, FMU_CONTINUOUS } FmuVariability;
 
@@ -24,6 +25,9 @@ typedef struct {
     int32_t start_integer;
     bool start_boolean;
     const char *start_string;
+    const int32_t *items;    /* Enumeration: the values of its items */
+    size_t n_items;
+    const char *items_text;  /* Enumeration: its type and items, "Method: 1 (proposed), ..." */
 } FmuVariable;
 
 extern const FmuVariable fmu_variables[MODEL_N_VARIABLES];

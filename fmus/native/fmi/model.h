@@ -103,6 +103,9 @@ struct FmuInstance {
     FmuInterface interface;  /* co-simulation or model exchange */
     void *model_data;        /* the model's own data (instantiate/free) */
     const char *name;        /* instance name, for messages */
+    const char *resources;   /* the FMU's resources folder, a path ending in '/' (from FMI 2.0's
+                                fmuResourceLocation file: URI, FMI 3.0's resourcePath); NULL if
+                                the host gave none */
     struct FmuCore *core;    /* generic layer internals */
 };
 

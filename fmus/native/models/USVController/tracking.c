@@ -98,7 +98,7 @@ static const usvc_variable *unimplemented_parameter(usvc_parameters *p) {
         int same = 1;
         switch (v->type) {
         case USVC_REAL: same = *real_at(p, v->offset) == v->start; break;
-        case USVC_INTEGER: case USVC_BOOLEAN: same = *int_at(p, v->offset) == (int)v->start; break;
+        case USVC_INTEGER: case USVC_BOOLEAN: case USVC_ENUMERATION: same = *int_at(p, v->offset) == (int)v->start; break;
         case USVC_STRING: {
             const char *s = *string_at(p, v->offset);
             same = s && strcmp(s, v->start_string) == 0;
@@ -110,20 +110,38 @@ static const usvc_variable *unimplemented_parameter(usvc_parameters *p) {
     return NULL;
 }
 
+int usvc_resolve_choices(usvc_parameters *p, char *message, size_t size) {
+    for (int c = 0; c < USVC_N_CHOICES; c++) {
+        const usvc_choice *choice = &usvc_choices[c];
+        int *value = int_at(p, choice->value_offset);
+        const char *text = *string_at(p, choice->name_offset);
+        if (*value < 1 || *value > choice->n_items)
+            return fail(message, size, "%s = %d is not an item; use one of %s", choice->name, *value,
+                        choice->items_text);
+        if (!text || !*text) continue;
+        int named = 0;
+        for (int i = 0; i < choice->n_items; i++)
+            if (strcmp(text, choice->items[i]) == 0) named = i + 1;
+        if (!named)
+            return fail(message, size, "%s_name = '%s' is not an item; use one of %s (or '' to leave the choice "
+                        "to %s)", choice->name, text, choice->items_text, choice->name);
+        if (*value != choice->start && *value != named)
+            return fail(message, size, "%s = %d (%s) and %s_name = '%s' disagree: give one of them, or both the "
+                        "same item", choice->name, *value, choice->items[*value - 1], choice->name, text);
+        *value = named;
+    }
+    return 0;
+}
+
 /* The preset of `method` (fmus/controller_fmu.py _make_config: a parameter left at its start value
  * takes the preset's value). -1 if the method is unknown. */
 static int apply_preset(usvc_parameters *p) {
-    int known = 0;
-    for (int m = 0; m < USVC_N_METHODS; m++) known |= p->method && strcmp(p->method, usvc_methods[m]) == 0;
-    if (!known) return -1;
+    if (p->method < 1 || p->method > USVC_N_METHOD) return -1;
     for (size_t e = 0; e < usvc_n_preset_entries; e++) {
         const usvc_preset_entry *entry = &usvc_preset_entries[e];
         const usvc_variable *v = &usvc_variables[entry->variable];
-        if (strcmp(entry->method, p->method) != 0) continue;
-        if (v->type == USVC_STRING) {
-            const char **value = (const char **)((char *)p + v->offset);
-            if (*value && strcmp(*value, v->start_string) == 0) *value = entry->string;
-        } else if (v->type == USVC_REAL) {
+        if (entry->method != p->method) continue;
+        if (v->type == USVC_REAL) {
             double *value = real_at(p, v->offset);
             if (*value == v->start) *value = entry->value;
         } else {
@@ -151,9 +169,9 @@ static const char *list(const double *v, int n, char *out, size_t size) {
 /* ControllerConfig._check_wave_model: the disturbance_model and wave_* parameters. */
 static int validate_wave_model(const usvc_parameters *p, char *message, size_t size) {
     char a[32], b[32], text[160];
-    if (!p->disturbance_model || (strcmp(p->disturbance_model, "constant") && strcmp(p->disturbance_model, "wave")))
-        return fail(message, size, "disturbance_model = '%s' is unknown; use one of constant, wave",
-                    p->disturbance_model ? p->disturbance_model : "");
+    if (p->disturbance_model != USVC_DISTURBANCE_MODEL_CONSTANT && p->disturbance_model != USVC_DISTURBANCE_MODEL_WAVE)
+        return fail(message, size, "disturbance_model = %d is not an item; use one of " USVC_DISTURBANCE_MODEL_ITEMS,
+                    p->disturbance_model);
     double w_min = p->wave_frequency_min, w_max = p->wave_frequency_max, nyquist = PI / (2.0 * p->sample_time);
     if (!(0.0 < w_min && w_min < w_max && w_max < nyquist))
         return fail(message, size, "wave_frequency_min = %s, wave_frequency_max = %s: need 0 < min < max < pi / "
@@ -286,9 +304,9 @@ static int validate(const usvc_parameters *p, char *message, size_t size) {
     if (p->speed_floor > USVC_MAX_REFERENCE_SPEED)
         return fail(message, size, "speed_floor = %g m/s is beyond the limit of %g m/s (no surface vessel is that "
                     "fast); give a floor below the reference speed", p->speed_floor, USVC_MAX_REFERENCE_SPEED);
-    if (!p->reference_model || (strcmp(p->reference_model, "paper") && strcmp(p->reference_model, "sway_consistent")))
-        return fail(message, size, "reference_model = '%s' is unknown; use one of paper, sway_consistent",
-                    p->reference_model ? p->reference_model : "");
+    if (p->reference_model != USVC_REFERENCE_MODEL_PAPER && p->reference_model != USVC_REFERENCE_MODEL_SWAY_CONSISTENT)
+        return fail(message, size, "reference_model = %d is not an item; use one of " USVC_REFERENCE_MODEL_ITEMS,
+                    p->reference_model);
     if (!(isfinite(p->switch_distance) && p->switch_distance >= 0))
         return fail(message, size, "switch_distance = %s: must be a finite distance >= 0 m",
                     usvc_repr(p->switch_distance, number));
@@ -376,35 +394,30 @@ usvc_controller *usvc_create(const usvc_parameters *params, const double chi0[6]
                  "default or use the Python controller FMU", unimplemented->name);
         goto fail;
     }
+    if (usvc_resolve_choices(p, message, size) != 0) goto fail;
     for (size_t m = 0; m < usvc_n_unsupported_methods; m++)
-        if (p->method && strcmp(p->method, usvc_unsupported_methods[m].method) == 0) {
-            snprintf(message, size, "method = '%s' sets %s, which the native controller does not implement yet; "
-                     "use the Python controller FMU (build/fmus/USVController.fmu) for it", p->method,
-                     usvc_unsupported_methods[m].settings);
+        if (p->method == usvc_unsupported_methods[m].method) {
+            snprintf(message, size, "method = %d (%s) sets %s, which the native controller does not implement "
+                     "yet; use the Python controller FMU (build/fmus/USVController.fmu) for it", p->method,
+                     usvc_unsupported_methods[m].name, usvc_unsupported_methods[m].settings);
             goto fail;
         }
     if (apply_preset(p) != 0) {
-        char methods[256] = "";
-        for (int m = 0; m < USVC_N_METHODS; m++) {
-            strncat(methods, usvc_methods[m], sizeof methods - strlen(methods) - 1);
-            if (m + 1 < USVC_N_METHODS) strncat(methods, ", ", sizeof methods - strlen(methods) - 1);
-        }
-        snprintf(message, size, "method = '%s' is unknown; use one of %s", p->method ? p->method : "", methods);
+        snprintf(message, size, "method = %d is not an item; use one of " USVC_METHOD_ITEMS, p->method);
         goto fail;
     }
     if (validate(p, message, size) != 0) goto fail;
-    const char *kind = p->trajectory_kind ? p->trajectory_kind : "";
     usvc_trajectory *tr = &c->trajectory;
     tr->speed = p->trajectory_speed;
     tr->slope = p->trajectory_slope;
     tr->offset = p->trajectory_offset;
     tr->amplitude = p->trajectory_amplitude;
     tr->wavenumber = p->trajectory_wavenumber;
-    if (strcmp(kind, "line") == 0) {
+    if (p->trajectory_kind == USVC_TRAJECTORY_KIND_LINE) {
         tr->kind = USVC_LINE;
-    } else if (strcmp(kind, "sine") == 0) {
+    } else if (p->trajectory_kind == USVC_TRAJECTORY_KIND_SINE) {
         tr->kind = USVC_SINE;
-    } else if (strcmp(kind, "waypoints") == 0) {
+    } else if (p->trajectory_kind == USVC_TRAJECTORY_KIND_WAYPOINTS) {
         tr->kind = USVC_WAYPOINTS;
         if (!p->trajectory_file || !*p->trajectory_file) {
             snprintf(message, size, "trajectory_kind = 'waypoints' needs trajectory_file (a CSV of t,x,y rows)");
@@ -412,14 +425,15 @@ usvc_controller *usvc_create(const usvc_parameters *params, const double chi0[6]
         }
         if (usvc_spline_from_csv(&tr->spline, p->trajectory_file, message, size) != 0) goto fail;
     } else {
-        snprintf(message, size, "trajectory_kind = '%s' is unknown; use one of line, sine, waypoints", kind);
+        snprintf(message, size, "trajectory_kind = %d is not an item; use one of " USVC_TRAJECTORY_KIND_ITEMS,
+                 p->trajectory_kind);
         goto fail;
     }
     c->vessel = (usvc_vessel){p->m11, p->m22, p->m33, p->d11, p->d22, p->d33};
     c->h = p->sample_time;
     c->actuation = (int)nearbyint(p->actuation_delay / p->sample_time);  /* Python's round: half to even */
     c->delay = (int)nearbyint(p->measurement_delay / p->sample_time) + c->actuation;
-    c->sway_model = strcmp(p->reference_model, "sway_consistent") == 0;
+    c->sway_model = p->reference_model == USVC_REFERENCE_MODEL_SWAY_CONSISTENT;
     if (c->sway_model && !(p->m22 > p->m11)) {
         char m11[32];
         snprintf(message, size, "reference_model = 'sway_consistent' needs m22 > m11 (m11 = %s, m22 = %s): the "
@@ -427,7 +441,7 @@ usvc_controller *usvc_create(const usvc_parameters *params, const double chi0[6]
                  usvc_repr(p->m11, m11), usvc_repr(p->m22, number));
         goto fail;
     }
-    c->wave_model = strcmp(p->disturbance_model, "wave") == 0;
+    c->wave_model = p->disturbance_model == USVC_DISTURBANCE_MODEL_WAVE;
     c->forecasting = c->wave_model && p->use_observer;
     c->compensation_sign = p->paper_printed_signs ? 1.0 : -1.0;
     usvc_mpc_setup setup = {.Np = p->Np, .Nc = p->Nc, .slack_weight = p->slack_weight, .eps = p->osqp_eps,

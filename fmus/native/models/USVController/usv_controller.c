@@ -11,11 +11,14 @@
  *   them (usvc_reset, in place).
  * - A QP that OSQP did not solve is a Warning naming its status (the fallback increment, or the
  *   inaccurate solution, is applied). doStep does not allocate.
+ * - trajectory_file: an absolute path as it is; a relative one in the FMU's resources folder
+ *   (where an exported archive packs it), else in the working directory (waypoint_file).
  * - FMU state: the generic layer keeps the variables; the model's part is the sampling clock and
  *   the controller's own state (usvc_state_save), which is restored only into an instance whose
  *   controller has the same parameters (or, before initialisation, is created for it).
  */
 #include <math.h>
+#include <stdio.h>
 #include <string.h>
 
 #include "model.h"
@@ -35,6 +38,7 @@ typedef struct {
     double *state;                /* the controller's state (usvc_state_size), for save and load */
     size_t state_size;
     char message[1024];
+    char waypoint_file[8192];     /* trajectory_file as found (waypoint_file) */
 } ControllerData;
 
 static ControllerData *data_of(const FmuInstance *inst) { return (ControllerData *)inst->model_data; }
@@ -71,12 +75,50 @@ static void measured_state(const FmuInstance *inst, double chi[6]) {
     memcpy(chi, values, sizeof values);
 }
 
+static bool readable(const char *path) {
+    FILE *file = fopen(path, "rb");
+    if (file) fclose(file);
+    return file != NULL;
+}
+
+/* params->trajectory_file <- the file trajectory_file names (fmus/controller_fmu.py _waypoint_file):
+ * absolute, as it is; relative, in the FMU's resources folder, else in the working directory.
+ * Error naming where it looked if neither has it. */
+static FmuStatus waypoint_file(FmuInstance *inst, usvc_parameters *params) {
+    ControllerData *d = data_of(inst);
+    const char *name = params->trajectory_file;
+    if (params->trajectory_kind != USVC_TRAJECTORY_KIND_WAYPOINTS || !name[0] || name[0] == '/') return FMU_OK;
+    if (inst->resources) {
+        if (strlen(inst->resources) + strlen(name) >= sizeof d->waypoint_file) {
+            fmu_log(inst, FMU_ERROR, "invalid parameter: trajectory_file = '%s': the path in the FMU's resources "
+                    "folder %s is longer than %zu bytes", name, inst->resources, sizeof d->waypoint_file - 1);
+            return FMU_ERROR;
+        }
+        strcpy(d->waypoint_file, inst->resources);
+        strcat(d->waypoint_file, name);
+        if (readable(d->waypoint_file)) {
+            params->trajectory_file = d->waypoint_file;
+            return FMU_OK;
+        }
+    }
+    if (readable(name)) return FMU_OK;
+    fmu_log(inst, FMU_ERROR, "invalid parameter: trajectory_file = '%s' does not exist: looked for %s%s%s and %s in "
+            "the working directory", name, inst->resources ? inst->resources : "", inst->resources ? name : "",
+            inst->resources ? "" : "(no resources folder given by the host)", name);
+    return FMU_ERROR;
+}
+
 /* A controller for the current parameters, started from chi at t, with its state buffer. */
 static FmuStatus create_controller(FmuInstance *inst, const double chi[6], double t) {
     ControllerData *d = data_of(inst);
     usvc_parameters params;
     usvc_parameters_from_model(&inst->v, &params);
     drop_controller(inst);
+    if (usvc_resolve_choices(&params, d->message, sizeof d->message) != 0) {
+        fmu_log(inst, FMU_ERROR, "invalid parameter: %s", d->message);
+        return FMU_ERROR;
+    }
+    if (waypoint_file(inst, &params) != FMU_OK) return FMU_ERROR;
     d->controller = usvc_create(&params, chi, t, d->message, sizeof d->message);
     if (!d->controller) {
         fmu_log(inst, FMU_ERROR, "invalid parameter: %s", d->message);

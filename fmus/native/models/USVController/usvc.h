@@ -25,6 +25,11 @@ typedef struct {
     double wave_frequency;           /* the wave model's omega after this sample (rad/s); 0: constant model */
 } usvc_output;
 
+/* Each choice (usvc_choices) from its Enumeration parameter and its String companion, into the
+ * Enumeration (fmus/controller_fmu.py _item). Returns 0, or -1 with a message naming the bad value,
+ * or both parameters when they disagree. usvc_create does it too. */
+int usvc_resolve_choices(usvc_parameters *params, char *message, size_t size);
+
 /* A controller starting from the measured state chi0 (6) at t0 (s), or NULL with a one-line
  * message naming the bad parameter and the fix. */
 usvc_controller *usvc_create(const usvc_parameters *params, const double chi0[6], double t0,
