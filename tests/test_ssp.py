@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import io
+import math
 import re
 import subprocess
 import sys
@@ -323,6 +324,102 @@ def test_fmpy_simulates_the_exported_case1_and_it_tracks(case1_ssp):
     ours = run_scenario(case1_ssp, overrides={"stop_time": 40.0}).metrics["rms_position_error"]
     assert 0.05 < ours < 0.3
     assert rms == pytest.approx(ours, rel=0.1)
+
+
+def run_fmpy(path: Path, stop_time: float, columns: list[str]) -> np.ndarray:
+    """Rows of `columns` after each step of 0.1 s of FMPy's SSP simulation (fmpy.ssp), given the
+    archive's parameters as examples/case1_ssp_fmpy.py does: every one but the Strings, which
+    FMPy cannot set (Booleans as bool)."""
+    from fmpy.ssp.simulation import simulate_ssp
+    from fmpy.ssp.ssd import Parameter, ParameterSet, read_ssd
+
+    ssd = read_ssd(str(path))
+    parameters = [Parameter(name=f"{c.name}.{p.name}", type=p.type,
+                            value=p.value == "true" if p.type == "Boolean" else p.value)
+                  for c in ssd.system.elements for b in c.parameterBindings for s in b.parameterValues
+                  for p in s.parameters if p.type != "String"]
+    result = simulate_ssp(str(path), stop_time=stop_time, step_size=0.1, parameter_set=ParameterSet(parameters=parameters))
+    steps = int(round(stop_time / 0.1))  # FMPy adds up the steps: a last one may start at stop_time - 1e-15 s
+    return np.column_stack([result[c][:steps] for c in columns])
+
+
+CASE2 = ROOT / "scenarios" / "case2_sine.toml"
+FROM_THE_ORIGIN = {"plant.x0": 0.0}  # every plant output 0 at the start, as FMPy's connections start
+TRACK = ["plant.x", "plant.y", "plant.psi", "controller.x_ref", "controller.y_ref", "controller.tau_u",
+         "controller.tau_r", "controller.wave_frequency_hat"]
+
+
+@pytest.mark.parametrize("variant", ["best", "native_best"])
+def test_fmpy_which_drops_strings_runs_the_exported_case2_best_as_we_do(tmp_path, variant):
+    """The choices reach FMPy as Enumerations: Case II (sine) with the wave model, not the
+    controller's defaults (Case I's line, `proposed`). From rest at the origin: FMPy starts
+    every connection at 0 (fmpy.ssp.simulation), not at the FMUs' initial outputs."""
+    sc = load_scenario(CASE2).with_variant(variant).with_overrides(FROM_THE_ORIGIN | {"stop_time": 12.0,
+                                                                                      "t_settle": 2.0})
+    path = export_ssp(sc, tmp_path / "best.ssp").path
+    ours = run_scenario(path)
+    mine = np.column_stack([ours.outputs[c][1:] for c in TRACK])
+    got = run_fmpy(path, 12.0, TRACK)
+    assert got.shape == mine.shape and np.all(np.isfinite(got))
+    assert np.max(np.abs(got[:, :2] - mine[:, :2])) < 1e-6  # m: the same track
+    assert np.max(np.abs(got - mine)) < 1e-6
+    assert got[-1, -1] > 0.0  # the wave model ran (its frequency estimate; 0 with disturbance_model constant)
+
+
+@pytest.mark.parametrize("engine", [pytest.param(run_libcosim, id="libcosim", marks=pytest.mark.needs("libcosim")),
+                                    pytest.param(run_ecos, id="ecos", marks=pytest.mark.needs("ecos"))])
+def test_an_engine_that_applies_no_enumeration_runs_case2_best_by_the_string_companions(tmp_path, engine):
+    sc = load_scenario(CASE2).with_variant("best").with_overrides({"stop_time": 8.0, "t_settle": 2.0})
+    path = export_ssp(sc, tmp_path / "best.ssp").path
+    ours = run_scenario(path)
+    got = engine(path, 80, TRACK)
+    assert np.max(np.abs(got - np.column_stack([ours.outputs[c][1:] for c in TRACK]))) < 1e-9
+    assert got[-1, -1] > 0.0  # the wave model ran
+
+
+ROUTE2 = "t,x,y\n" + "".join(f"{4.0 * i},{2.0 * i},{3.0 + 2.0 * math.sin(0.4 * i)!r}\n" for i in range(11))
+
+
+@pytest.mark.parametrize("controller", ["USVController", "native/fmi2/USVController", "native/fmi3/USVController"])
+def test_an_exported_waypoint_scenario_runs_from_another_folder_and_in_fmpy_as_we_run_it(tmp_path, monkeypatch,
+                                                                                     controller):
+    """The archive carries the waypoint file in the controller FMU's resources, where the FMU
+    finds it (FMI 2.0 fmuResourceLocation, FMI 3.0 resourcePath): neither the file the scenario
+    named nor the working directory is needed, nor the String trajectory_file (FMPy drops it)."""
+    route = tmp_path / "here" / "route.csv"
+    route.parent.mkdir()
+    route.write_text(ROUTE2)
+    sc = load_scenario(CASE1).with_variant(None).with_fmu("controller", controller).with_overrides(FROM_THE_ORIGIN | (
+        {"stop_time": 6.0, "t_settle": 1.0, "controller.trajectory_kind": "waypoints",
+         "controller.trajectory_file": str(route)}))
+    exported = export_ssp(sc, tmp_path / "route.ssp")
+    before = run_scenario(exported.scenario)  # the exported scenario, its file where the scenario says
+    assert before.status == "ok", before.error
+    route.unlink()
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    ours = run_scenario(exported.path)
+    assert ours.status == "ok", ours.error
+    assert all(np.array_equal(before.outputs[c], ours.outputs[c]) for c in TRACK)
+    x_ref, y_ref = ours.outputs["controller.x_ref"][-1], ours.outputs["controller.y_ref"][-1]
+    on_route = np.interp(x_ref, [2.0 * i for i in range(11)], [3.0 + 2.0 * math.sin(0.4 * i) for i in range(11)])
+    assert abs(y_ref - on_route) < 0.1 < abs(y_ref - (0.3 * x_ref + 4.0))  # the route (a spline through the
+    # waypoints) after the transition, not the controller's default line
+    if "fmi3" not in controller:  # FMPy's SSP simulation instantiates FMI 1.0 and 2.0 FMUs only
+        got = run_fmpy(exported.path, 6.0, TRACK)
+        assert np.max(np.abs(got - np.column_stack([ours.outputs[c][1:] for c in TRACK]))) < 1e-6
+
+
+def test_a_waypoint_file_the_fmu_cannot_find_is_an_error_naming_where_it_looked(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    sc = load_scenario(CASE1).with_variant(None).with_overrides(
+        {"stop_time": 1.0, "t_settle": 0.0, "controller.trajectory_kind": "waypoints",
+         "controller.trajectory_file": "nowhere.csv"})
+    result = run_scenario(sc)
+    assert result.status == "failed"
+    assert re.search(r"trajectory_file = 'nowhere.csv' does not exist: looked for \S+/resources/nowhere.csv and "
+                     + re.escape(str(tmp_path / "nowhere.csv")), result.error), result.error
 
 
 # ---- round trip -------------------------------------------------------------------
