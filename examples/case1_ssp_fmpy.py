@@ -2,8 +2,8 @@
 
 FMPy's simulate_ssp ignores the SSD's ParameterBindings: the values are passed as a
 ParameterSet of "component.variable" names, read here from the SSP with read_ssd. FMPy sets
-no String parameters (the controller's defaults, method "proposed" and trajectory "line",
-are Case I's), and reads the value "false" as true: Booleans are passed as bool.
+no String parameters (the controller's choices reach it as Enumerations, bound as Integers),
+and reads the value "false" as true: Booleans are passed as bool.
 """
 import sys
 import numpy as np

@@ -28,7 +28,8 @@ STEP_NS = 100_000_000  # 0.1 s: libcosim counts time in integer nanoseconds
 STEPS = 150
 CASE1_PLANT = dict(x0=-1.0, dist_u_bias=5.0, dist_u_amp=5.0, dist_u_omega=0.2, dist_v_bias=1.0, dist_v_amp=1.0,
                    dist_v_omega=0.2, dist_r_bias=5.0, dist_r_amp=5.0, dist_r_omega=0.2)
-CASE1_CONTROLLER = dict(trajectory_kind="line", trajectory_speed=0.6, trajectory_slope=0.3, trajectory_offset=4.0)
+# libcosim lists no Enumeration variables: a choice goes by its String companion (docs/interface.md)
+CASE1_CONTROLLER = dict(trajectory_kind_name="line", trajectory_speed=0.6, trajectory_slope=0.3, trajectory_offset=4.0)
 
 
 @pytest.fixture(scope="module")
