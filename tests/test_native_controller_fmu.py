@@ -386,3 +386,33 @@ def test_a_measured_value_beyond_the_limit_is_refused_with_the_python_controller
             c.close()
     assert refusals[0] == refusals[1]
     assert refusals[0].startswith(f"input {name} = {value:g} ") and f"is beyond |{name}| <= 1e+09" in refusals[0]
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_the_waypoint_file_is_found_in_the_resources_folder_of_an_fmu_extracted_under_a_path_to_escape(
+        fmus, tmp_path, monkeypatch, version):
+    """FMI 2.0 hands the resources folder as a file: URI (percent-encoded: a space, a '%'), FMI 3.0
+    as a path; the default trajectory_file, waypoints.csv, is found there before the working
+    directory, whose file of the same name would give another route."""
+    unzipped = tmp_path / "an FMU 100% here"
+    extract(str(fmus["USVController", version]), str(unzipped))
+    route = "t,x,y\n" + "".join(f"{4.0 * i},{2.0 * i},3.0\n" for i in range(11))
+    (unzipped / "resources").mkdir(exist_ok=True)
+    (unzipped / "resources" / "waypoints.csv").write_text(route)
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "waypoints.csv").write_text(route.replace(",3.0", ",-3.0"))
+    c = Instance(fmus["USVController", version], "found", str(unzipped))
+    try:
+        c.initialize(trajectory_kind="waypoints", use_transition=False)
+        c.step(0.0, 0.1)
+        assert c.get("y_ref") == [pytest.approx(3.0, abs=1e-9)]  # the resources' route
+    finally:
+        c.close()
+    (unzipped / "resources" / "waypoints.csv").unlink()
+    c = Instance(fmus["USVController", version], "cwd", str(unzipped))
+    try:
+        c.initialize(trajectory_kind="waypoints", use_transition=False)
+        c.step(0.0, 0.1)
+        assert c.get("y_ref") == [pytest.approx(-3.0, abs=1e-9)]  # then the working directory's
+    finally:
+        c.close()
