@@ -11,10 +11,14 @@ The archive, for libcosim 0.11 (libcosimpy `CosimExecution.from_ssp_file`), ecos
                                the OSP annotation (osp:FixedStepAlgorithm baseStepSize), the
                                algorithm and t_settle in ours
     resources/<FMU file>       each FMU file once, as it is
+    resources/<instance>-<FMU file>  the FMU of an instance with a file parameter
+                               (contract.FILE_PARAMETERS), carrying that file in its own
+                               resources/, the parameter bound to its name there (the FMU
+                               finds it): an archive names no file outside itself
     resources/<instance>.ssv   the instance's parameter values (an ssv:ParameterSet, named
-                               PARAMETER_SET_NAME in every instance: the one set ecos applies)
-    resources/<instance>-<file>  the file a file parameter names (contract.FILE_PARAMETERS),
-                               bound to that member: an archive names no file outside itself
+                               PARAMETER_SET_NAME in every instance: the one set ecos applies);
+                               a choice (an Enumeration) as the ssv:Integer of its item and by
+                               name to its String companion (with_item_names)
 
 Written with the ssd:, ssc:, ssv: prefixes (libcosim reads the tags literally, it refuses
 a default namespace) and one ParameterBinding a Component (libcosim applies only the
