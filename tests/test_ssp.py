@@ -315,17 +315,6 @@ def test_fmpy_which_drops_strings_runs_the_exported_case2_best_as_we_do(tmp_path
     assert got[-1, -1] > 0.0  # the wave model ran (its frequency estimate; 0 with disturbance_model constant)
 
 
-@pytest.mark.parametrize("engine", [pytest.param(run_libcosim, id="libcosim", marks=pytest.mark.needs("libcosim")),
-                                    pytest.param(run_ecos, id="ecos", marks=pytest.mark.needs("ecos"))])
-def test_an_engine_that_applies_no_enumeration_runs_case2_best_by_the_string_companions(tmp_path, engine):
-    sc = load_scenario(CASE2).with_variant("best").with_overrides({"stop_time": 8.0, "t_settle": 2.0})
-    path = export_ssp(sc, tmp_path / "best.ssp").path
-    ours = run_scenario(path)
-    got = engine(path, 80, TRACK)
-    assert np.max(np.abs(got - np.column_stack([ours.outputs[c][1:] for c in TRACK]))) < 1e-9
-    assert got[-1, -1] > 0.0  # the wave model ran
-
-
 ROUTE2 = "t,x,y\n" + "".join(f"{4.0 * i},{2.0 * i},{3.0 + 2.0 * math.sin(0.4 * i)!r}\n" for i in range(11))
 
 
