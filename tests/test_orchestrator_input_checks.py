@@ -47,6 +47,22 @@ def test_variant_name_must_be_a_plain_name(tmp_path, test_fmus, capsys):
     assert not (tmp_path / "o").exists() and not (tmp_path / "up").exists()
 
 
+@pytest.mark.parametrize("value", ["bestt", "6", "true"])
+def test_a_choice_that_is_no_item_is_refused_listing_the_items(tmp_path, capsys, value):
+    one_line_error(capsys, ["run", str(CASE1), "--set", f"controller.method={value}", "--out", str(tmp_path / "o")],
+                   "is not an item of the FMU's Enumeration: give one of 'proposed' (1), 'method_I' (2), "
+                   "'method_II' (3), 'method_III' (4), 'best' (5)")
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_choice_is_given_by_its_items_name_or_value():
+    items = {"line": 1, "sine": 2, "waypoints": 3}
+    assert checks.of_type("Enumeration", "sine", "p", items=items) == 2
+    assert checks.of_type("Enumeration", 3, "p", items=items) == 3
+    with pytest.raises(ScenarioError, match=r"p = True is not an item"):
+        checks.of_type("Enumeration", True, "p", items=items)  # a bool is no item's value
+
+
 def test_integers_beyond_32_bits_are_refused_naming_the_parameter_and_range(tmp_path, capsys):
     one_line_error(capsys, ["run", str(CASE1), "--set", "controller.Np=4294967306", "--out", str(tmp_path / "o")],
                    "controller.Np = 4294967306 is out of range: FMI Integer values are 32-bit integers, "
