@@ -79,22 +79,23 @@ def test_slave_description_has_the_fmu_variables_with_types_and_units():
     assert root.get("uuid") == md.guid.strip("{}")
     roles = {"input": "Input", "output": "Output", "parameter": "Parameter"}
     types = {"Real": "Float64", "Integer": "Int32", "Boolean": "Uint8", "String": "String"}
-    served = [v for v in md.modelVariables if v.causality in roles]
+    # DCP has no Enumeration: a choice is served by its String companion (docs/interface.md)
+    served = [v for v in md.modelVariables if v.causality in roles and v.type != "Enumeration"]
     assert len(variables) == len(served)
     for v in served:
         d = variables[v.name]
         assert (d.role, d.dcp_type, d.vr) == (roles[v.causality], types[v.type], v.valueReference), v.name
         assert d.unit == (v.unit if v.type == "Real" else None), v.name
     assert variables["x"].unit == "m" and variables["tau_r"].unit == "N.m"
-    assert variables["method"].start == "proposed" and variables["Np"].start == "10"
+    assert "method" not in variables and variables["method_name"].start == "" and variables["Np"].start == "10"
     assert {u.get("name") for u in root.iter("Unit")} >= {"m", "N", "N.m", "rad/s"}
     assert root.find("OpMode/SoftRealTime") is not None and root.find("OpMode/NonRealTime") is not None
 
 
 def test_parameters_from_the_command_line_and_from_cfg_parameter():
     inputs = case1_inputs(25)
-    params = {"method": "method_I", "trajectory_speed": 0.5, "Np": 12}
-    with Target(CONTROLLER_FMU[3], sets={"method": "method_I"}) as target:
+    params = {"method_name": "method_I", "trajectory_speed": 0.5, "Np": 12}
+    with Target(CONTROLLER_FMU[3], sets={"method_name": "method_I"}) as target:
         master = Master(target)
         master.register(NRT)
         master.configure(params={"trajectory_speed": 0.5, "Np": 12})
