@@ -107,10 +107,9 @@ def test_an_engine_gives_the_full_length_figure_of_our_run(archives, engine, cas
     assert rms_position_error(archive, theirs) == pytest.approx(rms_position_error(archive, mine), abs=POSITION_TOL)
 
 
-# today (`python -m tests.engines --table`): best 1.63x / 1.55x, proposed +4.9 % / +2.9 % (Case I / II)
-@pytest.mark.parametrize(("case", "variant"), [pytest.param(case, variant, id=f"case{case}-{variant}", marks=pytest.mark.xfail(
-    strict=True, reason=f"the issue's target, not met yet: the Jacobi export's {variant} RMS position error within "
-                        f"{BOUND[variant]}x of its Gauss-Seidel figure")) for case, variant in itertools.product(CASES, VARIANTS)])
+# the issue's targets (`python -m tests.engines --table`): best 1.32x / 1.28x, proposed +0.04 % / -0.01 % (Case I / II)
+@pytest.mark.parametrize(("case", "variant"), [pytest.param(case, variant, id=f"case{case}-{variant}")
+                                               for case, variant in itertools.product(CASES, VARIANTS)])
 def test_the_default_export_gives_the_gauss_seidel_figure_within_the_target(archives, case, variant):
     """Our run of the full-length archive (native FMUs): every engine gives it (the test above)."""
     archive, mine = archives.get(case, variant, "native", full=True)
