@@ -10,6 +10,7 @@ from pathlib import Path
 
 import contract
 from orchestrator import fmi
+from orchestrator.dcp.description import read_slave_description
 from orchestrator.fmi import ModelDescription, ScalarVariable
 from orchestrator.errors import ScenarioError
 from orchestrator.spec import checks
@@ -58,6 +59,9 @@ def check_scenario(scenario: Scenario) -> dict[str, ResolvedFMU]:
     """
     resolved = {}
     for spec in scenario.fmus:
+        if spec.remote is not None:
+            resolved[spec.name] = remote_unit(spec, scenario)
+            continue
         path = fmi.resolve_fmu(spec.fmu, scenario.base_dir)
         resolved[spec.name] = ResolvedFMU(spec, path, fmi.model_description(path))
         offered = fmi.interfaces(resolved[spec.name].description)
@@ -95,6 +99,25 @@ def check_scenario(scenario: Scenario) -> dict[str, ResolvedFMU]:
                                     f"it a value in the instance's [fmus.parameters]")
     scenario_events(scenario, resolved)
     return resolved
+
+
+def remote_unit(spec: FMUSpec, scenario: Scenario) -> ResolvedFMU:
+    """A remote entry bound to its slave description (its variables stand for an FMU's); a
+    ScenarioError unless the slave runs in soft real time at the scenario's step size and
+    the exchange's send_lead + answer_timeout fits in a step."""
+    path = (scenario.base_dir / Path(spec.slave_description).expanduser()).resolve()
+    description = read_slave_description(path)
+    h = scenario.experiment.step_size
+    if "SRT" not in description.op_modes:
+        raise ScenarioError(f"remote unit {spec.name!r}: the DCP slave {description.modelName!r} ({path.name}) offers "
+                            f"no soft real-time mode (OpMode: {', '.join(description.op_modes) or 'none'}); usv-cosim "
+                            "drives remote units in SRT")
+    description.time_resolution(h)
+    lead, timeout = (h / 4 if v is None else v for v in (spec.send_lead, spec.answer_timeout))
+    if not lead + timeout < h:
+        raise ScenarioError(f"remote unit {spec.name!r}: send_lead + answer_timeout = {lead + timeout:g} s leaves no "
+                            f"time in a step of {h:g} s for the other units: make them shorter")
+    return ResolvedFMU(spec, path, description)
 
 
 def check_mapping(spec: FMUSpec, md: ModelDescription) -> None:

@@ -17,7 +17,8 @@ from pathlib import Path
 import numpy as np
 
 from orchestrator.bind import ResolvedFMU, check_scenario, sample_period, scenario_events
-from orchestrator.errors import FMUError, Interrupted, OutputError, UsvCosimError
+from orchestrator.dcp.remote import RemoteInstance
+from orchestrator.errors import FMUError, Interrupted, OutputError, ScenarioError, UsvCosimError
 from orchestrator.report import files, plots
 from orchestrator.report.metrics import compute_metrics, signal_columns
 from orchestrator.report.timing import FILES as timing_files
@@ -27,7 +28,7 @@ from orchestrator.sim.interrupt import StopOnInterrupt
 from orchestrator.sim.hooks import Manipulator, Observer
 from orchestrator.sim.links import LinkImpairments
 from orchestrator.sim.master import Master
-from orchestrator.sim.pacing import TimingMonitor
+from orchestrator.sim.pacing import TimingMonitor, summary
 from orchestrator.sim.recorder import Progress, Recorder
 from orchestrator.spec.scenario import Scenario, load_scenario
 
@@ -83,13 +84,18 @@ class HILHooks:
 
 def hil_hooks(sc: Scenario, resolved: dict[str, ResolvedFMU], realtime: float | None = None) -> HILHooks:
     """The HILHooks of a checked scenario; realtime: the pacing factor (None: the
-    scenario's [realtime] factor, if any)."""
+    scenario's [realtime] factor, if any). A scenario with a remote unit runs in real time
+    (factor 1; any other is a ScenarioError)."""
     h, hil = sc.experiment.step_size, sc.hil
     links = LinkImpairments(hil.links, h, hil.seed) if hil.links else None
     events, notes = scenario_events(sc, resolved)
     controller, period = sample_period(sc, resolved)
-    monitor = TimingMonitor(h, sample_period=period, controller=controller,
-                            factor=realtime if realtime is not None else hil.realtime.factor)
+    factor = realtime if realtime is not None else hil.realtime.factor
+    remote = [s.name for s in sc.fmus if s.remote is not None]
+    if remote and factor not in (None, 1.0):
+        raise ScenarioError(f"scenario {sc.name!r}: {', '.join(remote)} is a remote unit, which runs on its own "
+                            f"clock: run in real time (factor 1), not at factor {factor:g}")
+    monitor = TimingMonitor(h, sample_period=period, controller=controller, factor=1.0 if remote else factor)
     manipulators = [m for m in (links, EventSchedule(events) if events else None) if m is not None]
     return HILHooks(manipulators, monitor, [*(links.notes if links is not None else []), *notes])
 
@@ -146,8 +152,9 @@ def _run(sc: Scenario, resolved: dict[str, ResolvedFMU], out: Path | None, progr
         obs.append(monitor)  # last: pacing waits after everything else has seen the point
         status, error = "ok", None
         wall0 = _time.perf_counter()
+        master = Master(sc, resolved, manipulators, obs)
         try:
-            Master(sc, resolved, manipulators, obs).run()
+            master.run()
         except Interrupted as exc:
             status, error = "interrupted", str(exc)
         except FMUError as exc:  # after a second Ctrl-C the FMU's code may have seen it
@@ -163,9 +170,15 @@ def _run(sc: Scenario, resolved: dict[str, ResolvedFMU], out: Path | None, progr
         simulated = float(recorder.time[-1] - recorder.time[0]) if len(recorder.time) > 1 else 0.0
         metrics["wall_time"] = wall
         metrics["run_speed"] = simulated / wall if wall > 0 else float("nan")
-        timing = {**monitor.report(), "notes": notes}
+        timing, points = {**monitor.report(), "notes": notes}, monitor.points()
+        remote = {name: inst for name, inst in master.instances.items() if isinstance(inst, RemoteInstance)}
+        if remote:  # the DCP links: orchestrator.dcp.remote
+            timing["remote"] = {name: {**inst.counts(), **{k: summary(v) for k, v in inst.samples().items()}}
+                                for name, inst in remote.items()}
+            for inst in remote.values():
+                points.update({k: v[:len(points["time"])] for k, v in inst.points().items()})
         result = RunResult(sc.name, sc.variant, status, error, recorder.time, recorder.outputs,
-                           metrics, signals, out, timing, monitor.points())
+                           metrics, signals, out, timing, points)
         if out is not None:
             write_run(result, results_csv=not stream.written)
     if status == "interrupted":

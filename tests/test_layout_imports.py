@@ -17,7 +17,7 @@ LAYERS = [
     ["contract"],
     ["orchestrator.errors"],
     ["orchestrator.spec"],
-    ["orchestrator.fmi"],
+    ["orchestrator.fmi", "orchestrator.dcp"],  # side by side: FMUs through FMI, remote units through DCP
     ["orchestrator.bind"],
     ["orchestrator.sim", "orchestrator.report", "orchestrator.ssp_export"],  # side by side: none imports another
     ["orchestrator.runner", "orchestrator.identify"],  # side by side: neither imports the other

@@ -14,10 +14,9 @@ until `timeout` s after it. An output that arrives in that window is used; witho
 last command is held (counted in `held`). Every wait is bounded by that window: a lost or late
 datagram never stops the run.
 
-Measured per step (`points`): rtt, the round trip of an INF_state probe (RSP_state_ack), on
+Measured per step (`points`; `samples` and `counts` over the run): rtt, the round trip of an INF_state probe (RSP_state_ack), on
 the control path, where no other request is pending (NaN where it was lost or none was
-sent); answer, from sending the inputs to the output used; held. Over the run (`report`):
-those summarised, jitter (|rtt_k - rtt_k-1|, RFC 5481's IPDV), the outputs lost (sequence
+sent); answer, from sending the inputs to the output used; held. Over the run: jitter (|rtt_k - rtt_k-1|, RFC 5481's IPDV), the outputs lost (sequence
 ids never received), late (arrived after the window of their step, or out of order), and
 the datagrams dropped (malformed, from another sender).
 """
@@ -25,7 +24,6 @@ from __future__ import annotations
 
 import contextlib
 import math
-import re
 import struct
 import time
 from collections.abc import Callable
@@ -43,16 +41,6 @@ CONTROL_TIMEOUT = 0.5        # s between attempts of a control request
 STATE_TIMEOUT = 10.0         # s a state change may take (PREPARING, CONFIGURING, STOPPING)
 PROBE_TIMEOUT = 2.0          # s after which an unanswered INF_state probe counts as lost
 NUMERIC = ("Float64", "Float32", "Int8", "Int16", "Int32", "Int64", "UInt8", "UInt16", "UInt32", "UInt64")
-_ADDRESS = re.compile(r"^dcp://(\d{1,3}(?:\.\d{1,3}){3}):(\d{1,5})$")
-
-
-def parse_address(remote: str, where: str) -> tuple[str, int]:
-    """(host, port) of "dcp://A.B.C.D:PORT"; ScenarioError naming `where` otherwise."""
-    match = _ADDRESS.match(remote) if isinstance(remote, str) else None
-    if match is None or not all(int(p) < 256 for p in match[1].split(".")) or not 0 < int(match[2]) < 65536:
-        raise ScenarioError(f"{where}: remote = {remote!r} is not a DCP address: give \"dcp://A.B.C.D:PORT\" "
-                            "(IPv4 and the UDP port of the slave's control channel)")
-    return match[1], int(match[2])
 
 
 class _Inputs:
@@ -73,7 +61,7 @@ class RemoteInstance:
     """The DCP slave at `address` described by `description`, as master instance `name`, in
     steps of `step_size` s; lead, timeout: s before and after the slave's tick (see the module)."""
 
-    def __init__(self, name: str, address: tuple[str, int], description: SlaveDescription, step_size: float,
+    def __init__(self, name: str, address: tuple[str, int], description: SlaveDescription, step_size: float, *,
                  lead: float | None = None, timeout: float | None = None,
                  clock: Callable[[], float] = time.perf_counter, wall: Callable[[], float] = time.time):
         if "SRT" not in description.op_modes:
@@ -221,18 +209,19 @@ class RemoteInstance:
         return {f"{self.name}.rtt": np.asarray(self.rtt), f"{self.name}.answer": np.asarray(self.answer),
                 f"{self.name}.held": np.asarray(self.held, dtype=float)}
 
-    def report(self) -> dict:
-        """The link's summary (s): rtt, jitter, answer as p50/p95/p99/max, and the counts."""
-        from orchestrator.sim.pacing import summary  # noqa: PLC0415 (sim is above dcp: only this helper)
-        rtt = np.asarray(self.rtt)
-        answered = rtt[~np.isnan(rtt)]
-        answer = np.asarray(self.answer)
+    def samples(self) -> dict[str, np.ndarray]:
+        """The measured samples (s): rtt of the answered probes, their jitter, answer of the
+        steps that got an output in their window."""
+        rtt, answer = np.asarray(self.rtt), np.asarray(self.answer)
+        rtt = rtt[~np.isnan(rtt)]
+        return {"rtt": rtt, "jitter": np.abs(np.diff(rtt)), "answer": answer[~np.isnan(answer)]}
+
+    def counts(self) -> dict:
+        """The link's settings and counts."""
         return {
             "address": f"dcp://{self.link.slave[0]}:{self.link.slave[1]}", "slave": self.md.modelName,
-            "op_mode": "SRT", "lead": self.lead, "timeout": self.timeout, "steps": len(self.rtt),
-            "rtt": summary(answered), "rtt_probes_answered": int(len(answered)),
-            "jitter": summary(np.abs(np.diff(answered))) if len(answered) > 1 else summary(np.array([])),
-            "answer": summary(answer[~np.isnan(answer)]),
+            "op_mode": "SRT", "period": self.period, "lead": self.lead, "timeout": self.timeout,
+            "steps": len(self.rtt), "rtt_probes_answered": int(np.sum(~np.isnan(np.asarray(self.rtt)))),
             "outputs_received": self.received, "outputs_lost": self.lost, "outputs_late": self.late,
             "steps_held": int(np.sum(self.held)), "datagrams_malformed": self.link.malformed,
             "datagrams_foreign": self.link.foreign,

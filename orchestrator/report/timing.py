@@ -1,5 +1,6 @@
 """The timing report of a run on file and on screen: timing.json, timing.csv, timing.png
-(the measurements: orchestrator/sim/pacing.py)."""
+(the measurements: orchestrator/sim/pacing.py; of a remote unit's DCP link, under "remote" and
+in the columns <instance>.rtt, .answer, .held: orchestrator/dcp/remote.py)."""
 from __future__ import annotations
 
 import csv
@@ -79,4 +80,13 @@ def format_report(report: Mapping) -> str:
         f"  {report['controller']} compute / sample period ({report['sample_period']:g} s): "
         f"p50 {cf['p50']:.3g}, p95 {cf['p95']:.3g}, p99 {cf['p99']:.3g}, max {cf['max']:.3g}",
     ]
+    for name, link in report.get("remote", {}).items():
+        rtt, jitter, answer = link["rtt"], link["jitter"], link["answer"]
+        lines.append(f"  {name} over {link['address']} (DCP, {link['op_mode']}): round trip p50 {rtt['p50'] * 1e3:.3g} ms, "
+                     f"p99 {rtt['p99'] * 1e3:.3g} ms, max {rtt['max'] * 1e3:.3g} ms ({link['rtt_probes_answered']} "
+                     f"probes); jitter p99 {jitter['p99'] * 1e3:.3g} ms; answer p50 {answer['p50'] * 1e3:.3g} ms, "
+                     f"max {answer['max'] * 1e3:.3g} ms")
+        lines.append(f"    outputs late {link['outputs_late']}, lost {link['outputs_lost']}; steps holding the last "
+                     f"command {link['steps_held']} of {link['steps']}; datagrams dropped {link['datagrams_malformed']} "
+                     f"malformed, {link['datagrams_foreign']} foreign")
     return "\n".join(lines)

@@ -14,7 +14,8 @@ step later). Observers see every value at t + h.
 
 `Master.run` = instantiate (one `fmi.Instance` per FMU), plan (the connections as
 preallocated input arrays per target), initialise, step; every failed FMI call is an
-FMUError naming the instance, the FMI function, the time and the FMU's log.
+FMUError naming the instance, the FMI function, the time and the FMU's log. A remote unit
+(orchestrator.dcp.remote.RemoteInstance, a DCP slave) takes the same calls.
 """
 from __future__ import annotations
 
@@ -23,6 +24,7 @@ from typing import Any
 
 from orchestrator import fmi
 from orchestrator.bind import ResolvedFMU
+from orchestrator.dcp.remote import RemoteInstance
 from orchestrator.errors import ScenarioError
 from orchestrator.sim.hooks import Manipulator, Observer
 from orchestrator.spec.scenario import Connection, Scenario
@@ -128,9 +130,15 @@ class Master:
                 inst.free()
 
     def _instantiate(self) -> None:
-        """One fmi.Instance per FMU of the scenario, in step order."""
+        """One fmi.Instance per FMU of the scenario (a RemoteInstance per remote unit: its slave
+        registered), in step order."""
         for spec in self.scenario.fmus:
             r = self.resolved[spec.name]
+            if spec.remote is not None:
+                self.instances[spec.name] = RemoteInstance(spec.name, spec.remote, r.description,
+                                                           self.scenario.experiment.step_size,
+                                                           lead=spec.send_lead, timeout=spec.answer_timeout)
+                continue
             self.instances[spec.name] = fmi.Instance(r.path, spec.name, description=r.description, log_size=50,
                                                      interface=spec.interface,
                                                      relative_tolerance=spec.relative_tolerance)

@@ -22,6 +22,13 @@ Format (see scenarios/case1_line.toml)::
     [fmus.parameters]
     method = "proposed"
 
+    [[fmus]]                              # a remote unit, reached by DCP over UDP (docs/hil.md)
+    name = "controller"                   # instead of `fmu`:
+    remote = "dcp://127.0.0.1:8151"       # the DCP slave's control address
+    slave_description = "target.xml"      # its slave description (relative to this file)
+    send_lead = 0.025                     # optional, s: inputs sent this long before its tick
+    answer_timeout = 0.025                # optional, s: its outputs awaited this long after it
+
     [[fmus]]
     name = "plant"
     fmu = "USVPlant"                      # or "native/fmi2/USVPlant", "native/fmi3/USVPlant"
@@ -62,6 +69,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -81,8 +89,10 @@ _TOP_KEYS = ("name", "description", "default_variant", "experiment", "fmus", "co
              "variants", "system") + RESERVED_KEYS
 INTERFACES = ("co_simulation", "model_exchange")
 RELATIVE_TOLERANCE_RANGE = (1e-12, 0.1)
-FMU_OVERRIDE_KEYS = ("fmu", "interface", "relative_tolerance")  # <instance>.<key> overrides these
+FMU_OVERRIDE_KEYS = ("fmu", "interface", "relative_tolerance", "slave_description")  # <instance>.<key> overrides these
 _FMU_KEYS = ("name", "fmu", "role", "parameters", "mapping", "interface", "relative_tolerance")
+REMOTE_KEYS = ("remote", "slave_description", "send_lead", "answer_timeout")  # a remote entry's, not `fmu`'s
+_REMOTE_ADDRESS = re.compile(r"^dcp://(\d{1,3}(?:\.\d{1,3}){3}):(\d{1,5})$")
 Value = checks.Value
 
 
@@ -109,7 +119,9 @@ class FMUSpec:
     """One FMU instance of a scenario: instance name, FMU reference, role, parameters,
     mapping, the FMU's interface to use (one of INTERFACES; None: co-simulation if the FMU
     has it, else model exchange) and the relative tolerance of its integration (None: the
-    default of orchestrator.fmi)."""
+    default of orchestrator.fmi). A remote unit (a DCP slave, orchestrator/dcp/) has `remote`
+    (host, UDP port), its `slave_description` path and the timing of its exchange
+    (send_lead, answer_timeout: s, None for a quarter step each) instead of `fmu` ("")."""
 
     name: str
     fmu: str
@@ -118,6 +130,10 @@ class FMUSpec:
     mapping: dict[str, str] = field(default_factory=dict)
     interface: str | None = None
     relative_tolerance: float | None = None
+    remote: tuple[str, int] | None = None
+    slave_description: str | None = None
+    send_lead: float | None = None
+    answer_timeout: float | None = None
 
     def variable(self, contract_name: str) -> str:
         """This FMU's name for a variable of the interface contract."""
@@ -399,10 +415,12 @@ def _parse_fmus(entries: Any, where: str) -> list[FMUSpec]:
         at = f"{where} fmus[{i}]"
         if not isinstance(entry, dict):
             raise ScenarioError(f"{at}: must be a table")
-        checks.reject_unknown_keys(entry, _FMU_KEYS, at)
-        for key in ("name", "fmu"):
+        checks.reject_unknown_keys(entry, _FMU_KEYS + REMOTE_KEYS, at)
+        remote = _parse_remote(entry, at) if "remote" in entry else {}
+        for key in ("name",) + (() if remote else ("fmu",)):
             if not isinstance(entry.get(key), str) or not entry[key]:
-                raise ScenarioError(f"{at}: `{key}` (a string) is required")
+                raise ScenarioError(f"{at}: `{key}` (a string) is required" +
+                                    (" (or `remote`, for a DCP slave)" if key == "fmu" else ""))
         name = entry["name"]
         if "." in name or any(s.name == name for s in specs):
             raise ScenarioError(f"{at}: instance name {name!r} is duplicated or contains '.'")
@@ -422,9 +440,32 @@ def _parse_fmus(entries: Any, where: str) -> list[FMUSpec]:
         _check_mapping_names(mapping, role, at)
         options = {key: _fmu_key(key, entry[key], f"{at} {key}") for key in ("interface", "relative_tolerance")
                    if key in entry}
-        specs.append(FMUSpec(name=name, fmu=entry["fmu"], role=role, parameters=params,
-                             mapping=dict(mapping), **options))
+        specs.append(FMUSpec(name=name, fmu=entry.get("fmu", ""), role=role, parameters=params,
+                             mapping=dict(mapping), **options, **remote))
     return specs
+
+
+def _parse_remote(entry: dict, at: str) -> dict:
+    """The FMUSpec fields of a remote entry (REMOTE_KEYS); ScenarioError naming the problem."""
+    for key in ("fmu", "interface", "relative_tolerance"):
+        if key in entry:
+            raise ScenarioError(f"{at}: `{key}` is for an FMU; a `remote` entry is a DCP slave: remove one of them")
+    value = entry["remote"]
+    match = _REMOTE_ADDRESS.match(value) if isinstance(value, str) else None
+    if match is None or not all(int(p) < 256 for p in match[1].split(".")) or not 0 < int(match[2]) < 65536:
+        raise ScenarioError(f"{at}: remote = {value!r} is not a DCP address: give \"dcp://A.B.C.D:PORT\" (the IPv4 "
+                            "address and UDP port of the slave's control channel)")
+    description = entry.get("slave_description")
+    if not isinstance(description, str) or not description:
+        raise ScenarioError(f"{at}: a `remote` entry needs `slave_description`, the path of the DCP slave description "
+                            "(XML) the target provides (usv-target prints it when it starts)")
+    out = {"remote": (match[1], int(match[2])), "slave_description": description}
+    for key in ("send_lead", "answer_timeout"):
+        if key in entry:
+            out[key] = checks.number(entry[key], f"{at} {key}")
+            if not out[key] >= 0:
+                raise ScenarioError(f"{at}: {key} = {out[key]:g} s must not be negative")
+    return out
 
 
 def _check_mapping_names(mapping: dict[str, str], role: str | None, at: str) -> None:
@@ -444,6 +485,10 @@ def _fmu_key(key: str, value: Any, where: str) -> Value:
     if key == "fmu":
         if not isinstance(value, str) or not value:
             raise ScenarioError(f"{where}: give the FMU as a built-in name or a path (a string), got {value!r}")
+        return value
+    if key == "slave_description":
+        if not isinstance(value, str) or not value:
+            raise ScenarioError(f"{where}: give the path of the DCP slave description (a string), got {value!r}")
         return value
     if key == "interface":
         if value not in INTERFACES:
