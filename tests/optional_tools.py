@@ -48,6 +48,27 @@ def _sanitizers() -> list[str]:
     return [] if probe.returncode == 0 else ["cc -fsanitize=address,undefined"]
 
 
+def _dcplib() -> list[str]:
+    """What building DCPLib's examples needs (tests/dcp_support.py): cmake, a C++ compiler, the
+    headers of asio, Xerces-C and libzip, and DCPLib's sources."""
+    from dcp_support import dcplib_source  # noqa: PLC0415 (the tests' folder is on the path)
+    headers = {"libasio-dev": "/usr/include/asio.hpp", "libxerces-c-dev": "/usr/include/xercesc",
+               "libzip-dev": "/usr/include/zip.h"}
+    missing = _commands("cmake", "c++")() + [pkg for pkg, path in headers.items() if not os.path.exists(path)]
+    return missing + ([] if (dcplib_source() / "CMakeLists.txt").exists() else [f"DCPLib's sources ({dcplib_source()})"])
+
+
+def _netns() -> list[str]:
+    """['root and iproute2 (ip netns)'] unless a network namespace can be made and removed here."""
+    if shutil.which("ip") is None or shutil.which("tc") is None:
+        return ["iproute2"]
+    name = f"usvprobe{os.getpid()}"
+    made = subprocess.run(["ip", "netns", "add", name], capture_output=True).returncode == 0
+    if made:
+        subprocess.run(["ip", "netns", "delete", name], capture_output=True)
+    return [] if made else ["root (ip netns add)"]
+
+
 @dataclass(frozen=True)
 class Tool:
     """An optional tool: `missing()` lists what of it is not there; `install` gets it."""
@@ -63,6 +84,9 @@ TOOLS = {
                     "apt-get install crossbuild-essential-arm64 qemu-user, then `make fmus` adds the aarch64 binaries"),
     "sanitizers": Tool(_sanitizers, "apt-get install gcc (its libasan and libubsan)"),
     "libcosim": Tool(_modules("libcosimpy"), "pip install -r requirements-dev.lock (libcosimpy)"),
+    "dcplib": Tool(_dcplib, "apt-get install cmake g++ libasio-dev libxerces-c-dev libzip-dev, and DCPLib's sources "
+                   "in ../shared/vendor/DCPLib or $DCPLIB_SRC (tests/dcp_support.py builds its example slave)"),
+    "netns": Tool(_netns, "apt-get install iproute2, and run as root (network namespaces, veth pairs, tc)"),
     "ecos": Tool(_all(_modules("ecospy"), _libraries("tbb")), "apt-get install libtbb12 (ecospy, of requirements-dev.lock, loads it)"),
 }
 

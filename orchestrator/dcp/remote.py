@@ -59,10 +59,11 @@ class _Inputs:
 
 class RemoteInstance:
     """The DCP slave at `address` described by `description`, as master instance `name`, in
-    steps of `step_size` s; lead, timeout: s before and after the slave's tick (see the module)."""
+    steps of `step_size` s; lead, timeout: s before and after the slave's tick (see the module);
+    probe_interval: steps from one INF_state probe to the next (0: none)."""
 
     def __init__(self, name: str, address: tuple[str, int], description: SlaveDescription, step_size: float, *,
-                 lead: float | None = None, timeout: float | None = None,
+                 lead: float | None = None, timeout: float | None = None, probe_interval: int = 1,
                  clock: Callable[[], float] = time.perf_counter, wall: Callable[[], float] = time.time):
         if "SRT" not in description.op_modes:
             raise FMUError(f"remote unit {name!r}: the slave {description.modelName!r} offers no soft real-time "
@@ -82,6 +83,7 @@ class RemoteInstance:
         self.lead = self.period / 4 if lead is None else lead
         self.timeout = self.period / 4 if timeout is None else timeout
         self.clock, self.wall = clock, wall
+        self.probe_interval = probe_interval
         self.state = "ALIVE"
         self.k = 0
         self._data_seq = 0
@@ -195,6 +197,9 @@ class RemoteInstance:
             if self.state in ("STOPPED", "CONFIGURATION"):
                 self._control(lambda s: pdu.stc(pdu.STC_DEREGISTER, s, SLAVE_ID, self.state), "STC_deregister",
                               attempts=2)
+                end = self.clock() + CONTROL_TIMEOUT  # its NTF_state_changed ALIVE, if it comes at once
+                while self.state != "ALIVE" and (p := self.link.receive(end)) is not None:
+                    self._handle(p)
         except FMUError:
             pass
         finally:
@@ -255,8 +260,10 @@ class RemoteInstance:
                            f"{STATE_TIMEOUT:g} s (it is in {self.state}); link log:\n  {self.link.log_text()}")
 
     def _probe(self, now: float) -> None:
-        """An INF_state probe of the link's round trip, unless a request is pending (the pending
-        one is dropped as lost after PROBE_TIMEOUT)."""
+        """An INF_state probe of the link's round trip every `probe_interval` steps (0: none),
+        unless a request is pending (the pending one is dropped as lost after PROBE_TIMEOUT)."""
+        if not self.probe_interval or (self.k - 1) % self.probe_interval:
+            return
         if self._pending is not None and now - self._pending[2] > PROBE_TIMEOUT:
             self.link.log.append(f"no answer to {self._pending[1]} (seq {self._pending[0]})")
             self._pending = None

@@ -137,7 +137,8 @@ class Master:
             if spec.remote is not None:
                 self.instances[spec.name] = RemoteInstance(spec.name, spec.remote, r.description,
                                                            self.scenario.experiment.step_size,
-                                                           lead=spec.send_lead, timeout=spec.answer_timeout)
+                                                           lead=spec.send_lead, timeout=spec.answer_timeout,
+                                                           probe_interval=spec.probe_interval)
                 continue
             self.instances[spec.name] = fmi.Instance(r.path, spec.name, description=r.description, log_size=50,
                                                      interface=spec.interface,

@@ -28,6 +28,7 @@ Format (see scenarios/case1_line.toml)::
     slave_description = "target.xml"      # its slave description (relative to this file)
     send_lead = 0.025                     # optional, s: inputs sent this long before its tick
     answer_timeout = 0.025                # optional, s: its outputs awaited this long after it
+    probe_interval = 1                    # optional: steps between round-trip probes (0: none)
 
     [[fmus]]
     name = "plant"
@@ -91,7 +92,7 @@ INTERFACES = ("co_simulation", "model_exchange")
 RELATIVE_TOLERANCE_RANGE = (1e-12, 0.1)
 FMU_OVERRIDE_KEYS = ("fmu", "interface", "relative_tolerance", "slave_description")  # <instance>.<key> overrides these
 _FMU_KEYS = ("name", "fmu", "role", "parameters", "mapping", "interface", "relative_tolerance")
-REMOTE_KEYS = ("remote", "slave_description", "send_lead", "answer_timeout")  # a remote entry's, not `fmu`'s
+REMOTE_KEYS = ("remote", "slave_description", "send_lead", "answer_timeout", "probe_interval")  # a remote entry's, not `fmu`'s
 _REMOTE_ADDRESS = re.compile(r"^dcp://(\d{1,3}(?:\.\d{1,3}){3}):(\d{1,5})$")
 Value = checks.Value
 
@@ -120,8 +121,9 @@ class FMUSpec:
     mapping, the FMU's interface to use (one of INTERFACES; None: co-simulation if the FMU
     has it, else model exchange) and the relative tolerance of its integration (None: the
     default of orchestrator.fmi). A remote unit (a DCP slave, orchestrator/dcp/) has `remote`
-    (host, UDP port), its `slave_description` path and the timing of its exchange
-    (send_lead, answer_timeout: s, None for a quarter step each) instead of `fmu` ("")."""
+    (host, UDP port), its `slave_description` path, the timing of its exchange (send_lead,
+    answer_timeout: s, None for a quarter step each) and the steps between its round-trip
+    probes (probe_interval, 0: none) instead of `fmu` ("")."""
 
     name: str
     fmu: str
@@ -134,6 +136,7 @@ class FMUSpec:
     slave_description: str | None = None
     send_lead: float | None = None
     answer_timeout: float | None = None
+    probe_interval: int = 1
 
     def variable(self, contract_name: str) -> str:
         """This FMU's name for a variable of the interface contract."""
@@ -460,6 +463,10 @@ def _parse_remote(entry: dict, at: str) -> dict:
         raise ScenarioError(f"{at}: a `remote` entry needs `slave_description`, the path of the DCP slave description "
                             "(XML) the target provides (usv-target prints it when it starts)")
     out = {"remote": (match[1], int(match[2])), "slave_description": description}
+    interval = entry.get("probe_interval", 1)
+    if isinstance(interval, bool) or not isinstance(interval, int) or interval < 0:
+        raise ScenarioError(f"{at}: probe_interval = {interval!r}: give a whole number of steps (0: no probes)")
+    out["probe_interval"] = interval
     for key in ("send_lead", "answer_timeout"):
         if key in entry:
             out[key] = checks.number(entry[key], f"{at} {key}")
