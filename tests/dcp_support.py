@@ -45,6 +45,21 @@ def slave(fmu: Path, port: int, description: Path, host: str = "127.0.0.1",
         proc.stdout.close()
 
 
+def remote_table(path: Path, address: str, description: Path, strip_delays: bool = False, **entry) -> dict:
+    """The TOML table of the scenario at `path` with its controller a remote unit at `address`
+    (host:port) described by `description` (entry: more keys of the remote entry); with
+    strip_delays, its [[links]] without delay and jitter (the network's take their place)."""
+    import tomllib
+    table = tomllib.loads(path.read_text())
+    table["fmus"] = [{k: v for k, v in f.items() if k != "fmu"} | {"remote": f"dcp://{address}",
+                                                                    "slave_description": str(description), **entry}
+                     if f["name"] == "controller" else f for f in table["fmus"]]
+    if strip_delays:
+        table["links"] = [{k: v for k, v in link.items() if k not in ("delay", "jitter")}
+                          for link in table.get("links", [])]
+    return table
+
+
 def dcplib_slave() -> Path:
     """DCPLib's example slave `dcpslave` (UDP 127.0.0.1:8080), built once into build/dcplib
     (cmake; a lock keeps two test processes from building it at once)."""

@@ -59,14 +59,16 @@ def _dcplib() -> list[str]:
 
 
 def _netns() -> list[str]:
-    """['root and iproute2 (ip netns)'] unless a network namespace can be made and removed here."""
+    """What a real impaired link (tests/impaired_link.py) lacks here: iproute2, root (a network
+    namespace made and removed), and netem in the kernel or iptables for its NFQUEUE stand-in."""
     if shutil.which("ip") is None or shutil.which("tc") is None:
         return ["iproute2"]
-    name = f"usvprobe{os.getpid()}"
-    made = subprocess.run(["ip", "netns", "add", name], capture_output=True).returncode == 0
-    if made:
-        subprocess.run(["ip", "netns", "delete", name], capture_output=True)
-    return [] if made else ["root (ip netns add)"]
+    from impaired_link import netem_available  # noqa: PLC0415 (the tests' folder is on the path)
+    try:
+        netem = netem_available()
+    except subprocess.CalledProcessError:
+        return ["root (ip netns add)"]
+    return [] if netem or shutil.which("iptables") else ["iptables (the kernel has no netem)"]
 
 
 @dataclass(frozen=True)
@@ -86,7 +88,8 @@ TOOLS = {
     "libcosim": Tool(_modules("libcosimpy"), "pip install -r requirements-dev.lock (libcosimpy)"),
     "dcplib": Tool(_dcplib, "apt-get install cmake g++ libasio-dev libxerces-c-dev libzip-dev, and DCPLib's sources "
                    "in ../shared/vendor/DCPLib or $DCPLIB_SRC (tests/dcp_support.py builds its example slave)"),
-    "netns": Tool(_netns, "apt-get install iproute2, and run as root (network namespaces, veth pairs, tc)"),
+    "netns": Tool(_netns, "apt-get install iproute2 iptables, and run as root (network namespaces, veth pairs, "
+                          "tc netem or iptables NFQUEUE)"),
     "ecos": Tool(_all(_modules("ecospy"), _libraries("tbb")), "apt-get install libtbb12 (ecospy, of requirements-dev.lock, loads it)"),
 }
 

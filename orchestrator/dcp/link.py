@@ -9,6 +9,7 @@ from another address than the slave's, or one that is no PDU (pdu.PduError), is 
 from __future__ import annotations
 
 import socket
+import struct
 import time
 from collections import deque
 from collections.abc import Callable
@@ -17,6 +18,8 @@ from orchestrator.dcp import pdu
 from orchestrator.errors import FMUError
 
 MAX_DATAGRAM = 65507
+SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35)  # Linux's value where Python does not name it
+_ANCILLARY = socket.CMSG_SPACE(16)
 
 
 class Link:
@@ -40,7 +43,9 @@ class Link:
         finally:
             probe.close()
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
         self.sock.bind((local, 0))
+        self.arrival = 0.0  # clock time the last PDU `receive` returned reached the socket
         self.address = self.sock.getsockname()  # (host, port) the slave sends to
 
     def close(self) -> None:
@@ -67,7 +72,7 @@ class Link:
             else:
                 self.sock.settimeout(remaining)
             try:
-                data, sender = self.sock.recvfrom(MAX_DATAGRAM)
+                data, ancillary, _, sender = self.sock.recvmsg(MAX_DATAGRAM, _ANCILLARY)
             except (TimeoutError, BlockingIOError, InterruptedError):
                 return None
             except ConnectionRefusedError:  # ICMP port unreachable of an earlier send: nobody listens yet
@@ -78,11 +83,22 @@ class Link:
             if sender != self.slave:
                 self.foreign += 1
                 continue
+            self.arrival = self._arrival(ancillary)
             try:
                 return pdu.decode(data)
             except pdu.PduError as exc:
                 self.malformed += 1
                 self.log.append(f"dropped a datagram: {exc}")
+
+    def _arrival(self, ancillary: list) -> float:
+        """When the datagram reached the socket, on `clock`: the kernel's receive time stamp
+        (SO_TIMESTAMPNS), so a datagram read late is timed when it came; now if there is none."""
+        now = self.clock()
+        for level, kind, data in ancillary:
+            if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS and len(data) >= 16:
+                seconds, nanoseconds = struct.unpack_from("@qq", data)
+                return now - max(time.time() - (seconds + nanoseconds * 1e-9), 0.0)
+        return now
 
     def request(self, build: Callable[[int], bytes], what: str, timeout: float, attempts: int = 5,
                 on_other: Callable[[pdu.Pdu], None] = lambda p: None) -> pdu.Pdu:

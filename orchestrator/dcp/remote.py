@@ -2,23 +2,26 @@
 as it steps an FMU instance (the same calls: batch, enter/exit initialisation, do_step,
 read_outputs, free), through DCP only.
 
-The master state machine (DCP 1.0 sec. 3): STC_register (ALIVE -> CONFIGURATION), the
-configuration (CFG_time_res, CFG_steps, CFG_input/CFG_output for the connected inputs and
-the outputs, CFG_scope, the UDP network information, CFG_parameter for the parameters),
-STC_prepare (-> PREPARED), STC_configure (-> CONFIGURED), STC_run (-> SYNCHRONIZING; the slave
-reaches SYNCHRONIZED), STC_run again at a whole second S of UNIX time (-> RUNNING from S); at
-the end STC_stop and STC_deregister. In SRT the slave steps on its own clock, at S + n h
-(DCP 1.0 sec. 3.3: the start time is whole seconds); the master sends the
-inputs of its step k `lead` s before the slave's tick k and waits for the slave's outputs
-until `timeout` s after it. An output that arrives in that window is used; without one the
-last command is held (counted in `held`). Every wait is bounded by that window: a lost or late
-datagram never stops the run.
+The master state machine (DCP 1.0, the slave's states): STC_register (ALIVE ->
+CONFIGURATION), the configuration (CFG_time_res, CFG_steps, CFG_input/CFG_output for the
+connected inputs and the outputs, CFG_scope, the UDP network information, CFG_parameter for
+the parameters), STC_prepare (-> PREPARED), STC_configure (-> CONFIGURED), STC_run (->
+SYNCHRONIZING; the slave reaches SYNCHRONIZED), STC_run again at a whole second S of UNIX time
+(-> RUNNING from S); at the end STC_stop and STC_deregister. In SRT the slave steps on its own
+clock, at S + n h. The master sends the initial inputs once the slave is RUNNING (it holds
+them until the first step's arrive, as a delayed link holds its first sample:
+orchestrator/sim/links.py), then the inputs of its step k `lead` s before the slave's tick k,
+and waits for the slave's outputs until `timeout` s after it. An output that arrives in that
+window is used; without one the last command is held (counted in `held`). Every wait is
+bounded by that window: a lost or late datagram never stops the run.
 
-Measured per step (`points`; `samples` and `counts` over the run): rtt, the round trip of an INF_state probe (RSP_state_ack), on
-the control path, where no other request is pending (NaN where it was lost or none was
-sent); answer, from sending the inputs to the output used; held. Over the run: jitter (|rtt_k - rtt_k-1|, RFC 5481's IPDV), the outputs lost (sequence
-ids never received), late (arrived after the window of their step, or out of order), and
-the datagrams dropped (malformed, from another sender).
+Measured per step (`points`; `samples` and `counts` over the run), on the kernel's receive
+time stamps: rtt, the round trip of an INF_state probe (its RSP_state_ack) on the control
+path, where no other request is pending (NaN where it was lost or none was sent); answer,
+from sending the inputs to the arrival of the output used; held. Over the run: jitter
+(|rtt_k - rtt_k-1|, RFC 5481's IPDV), the outputs lost (sequence ids never received), late
+(arrived after the window of their step, or out of order), and the datagrams dropped
+(malformed, from another sender).
 """
 from __future__ import annotations
 
@@ -164,6 +167,8 @@ class RemoteInstance:
         c(lambda s: pdu.stc_run(s, SLAVE_ID, "SYNCHRONIZED", start), "STC_run")
         self._await("RUNNING", start - self.wall())
         self.anchor = self.clock() + (start - self.wall())  # the slave's tick 0 of RUNNING on the master's clock
+        if self.input_names:  # the initial inputs, which the slave holds until the first step's arrive
+            self._send_inputs()
         while (wait := self.anchor - self.lead - self.clock()) > 0:
             self._handle(self.link.receive(self.clock() + wait))
 
@@ -177,17 +182,20 @@ class RemoteInstance:
         self._fresh = False
         while (p := self.link.receive(self.clock())) is not None:  # arrived between two windows
             self._handle(p, late=True)
-        payload = b"".join(pdu.pack_value(self.variables[n].type, v) for n, v in zip(self.input_names, self.inputs))
         sent = self.clock()
         if self.input_names:
-            self.link.send(pdu.dat(self._data_seq, DATA_IN, payload))
-            self._data_seq = (self._data_seq + 1) & 0xFFFF
+            self._send_inputs()
         self._probe(sent)
         deadline = tick + self.timeout
         while not self._fresh and (p := self.link.receive(deadline)) is not None:
             self._handle(p, sent=sent)
         while (p := self.link.receive(self.clock())) is not None:
             self._handle(p, sent=sent)
+
+    def _send_inputs(self) -> None:
+        payload = b"".join(pdu.pack_value(self.variables[n].type, v) for n, v in zip(self.input_names, self.inputs))
+        self.link.send(pdu.dat(self._data_seq, DATA_IN, payload))
+        self._data_seq = (self._data_seq + 1) & 0xFFFF
 
     def free(self) -> None:
         """STC_stop and STC_deregister (bounded waits, errors ignored: the master's cleanup), close."""
@@ -286,7 +294,7 @@ class RemoteInstance:
                 seq, what, at = self._pending
                 self._pending = None
                 if what == "INF_state" and self.rtt:
-                    self.rtt[-1] = self.clock() - at
+                    self.rtt[-1] = self.link.arrival - at
                 if p.type_id == pdu.RSP_NACK:
                     self.link.log.append(f"{what}: {pdu.describe(p)}")
                     if p.error == pdu.INVALID_SEQUENCE_ID:
@@ -314,5 +322,5 @@ class RemoteInstance:
         if late:
             self.late += 1
         elif sent is not None and not self._fresh:
-            self.answer[-1] = self.clock() - sent
+            self.answer[-1] = self.link.arrival - sent
             self._fresh = True
