@@ -1,30 +1,18 @@
 """What the remote tests share: a DCP slave process started and always stopped (`slave`),
-a free UDP port, and DCPLib's example slave built once into build/dcplib (`dcplib_slave`)."""
+a scenario table with its controller remote (`remote_table`), and DCPLib's
+example slave built once into build/dcplib (`dcplib_slave`)."""
 from __future__ import annotations
 
 import contextlib
 import fcntl
-import os
-import socket
 import subprocess
 import sys
 from collections.abc import Iterator
 from pathlib import Path
 
+from optional_tools import dcplib_source
+
 REPO = Path(__file__).resolve().parents[1]
-DCPLIB_SRC_ENV = "DCPLIB_SRC"
-DCPLIB_BUILD = REPO / "build" / "dcplib"
-
-
-def dcplib_source() -> Path:
-    """DCPLib's sources: $DCPLIB_SRC, else ../shared/vendor/DCPLib next to the repository."""
-    return Path(os.environ.get(DCPLIB_SRC_ENV) or REPO.parent / "shared" / "vendor" / "DCPLib")
-
-
-def free_port(host: str = "127.0.0.1") -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind((host, 0))
-        return s.getsockname()[1]
 
 
 @contextlib.contextmanager
@@ -61,20 +49,15 @@ def remote_table(path: Path, address: str, description: Path, strip_delays: bool
 
 
 def dcplib_slave() -> Path:
-    """DCPLib's example slave `dcpslave` (UDP 127.0.0.1:8080), built once into build/dcplib
-    (cmake; a lock keeps two test processes from building it at once)."""
-    exe = DCPLIB_BUILD / "slave" / "dcpslave"
-    DCPLIB_BUILD.mkdir(parents=True, exist_ok=True)
-    with open(DCPLIB_BUILD / ".lock", "w") as lock:
+    """DCPLib's example slave `dcpslave` (UDP 127.0.0.1:8080), built once into
+    build/dcplib/slave against the DCPLib install of tests/test_target_dcplib.py."""
+    from test_target_dcplib import CACHE, _run, build_dcplib  # noqa: PLC0415
+    install = build_dcplib()
+    folder = CACHE / "slave"
+    with open(CACHE / ".lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
-        if not exe.exists():
-            src, prefix = dcplib_source(), DCPLIB_BUILD / "prefix"
-            steps = [["cmake", "-S", str(src), "-B", str(DCPLIB_BUILD / "lib"), "-DCMAKE_BUILD_TYPE=Release",
-                      f"-DCMAKE_INSTALL_PREFIX={prefix}"],
-                     ["make", "-C", str(DCPLIB_BUILD / "lib"), "-j2", "install"],
-                     ["cmake", "-S", str(src / "example" / "slave"), "-B", str(DCPLIB_BUILD / "slave"),
-                      f"-DCMAKE_PREFIX_PATH={prefix}", "-DCMAKE_BUILD_TYPE=Release"],
-                     ["make", "-C", str(DCPLIB_BUILD / "slave")]]
-            for step in steps:
-                subprocess.run(["nice", *step], check=True, capture_output=True)
-    return exe
+        if not (folder / "dcpslave").exists():
+            _run(["cmake", "-S", str(Path(dcplib_source()) / "example" / "slave"), "-B", str(folder),
+                  f"-DCMAKE_PREFIX_PATH={install}"], CACHE / "slave_configure.log")
+            _run(["nice", "make", "-C", str(folder)], CACHE / "slave_build.log")
+    return folder / "dcpslave"

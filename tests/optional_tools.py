@@ -48,14 +48,30 @@ def _sanitizers() -> list[str]:
     return [] if probe.returncode == 0 else ["cc -fsanitize=address,undefined"]
 
 
+#: where the DCPLib sources are (the DCP implementation the interoperability tests run against)
+DCPLIB_ENV = "USV_COSIM_DCPLIB"
+
+
+def dcplib_source() -> str:
+    """The DCPLib source tree: $USV_COSIM_DCPLIB, by default ../shared/vendor/DCPLib next to the repository."""
+    default = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "..", "shared", "vendor", "DCPLib")
+    return os.path.abspath(os.environ.get(DCPLIB_ENV) or default)
+
+
 def _dcplib() -> list[str]:
-    """What building DCPLib's examples needs (tests/dcp_support.py): cmake, a C++ compiler, the
-    headers of asio, Xerces-C and libzip, and DCPLib's sources."""
-    from dcp_support import dcplib_source  # noqa: PLC0415 (the tests' folder is on the path)
-    headers = {"libasio-dev": "/usr/include/asio.hpp", "libxerces-c-dev": "/usr/include/xercesc",
-               "libzip-dev": "/usr/include/zip.h"}
-    missing = _commands("cmake", "c++")() + [pkg for pkg, path in headers.items() if not os.path.exists(path)]
-    return missing + ([] if (dcplib_source() / "CMakeLists.txt").exists() else [f"DCPLib's sources ({dcplib_source()})"])
+    """What DCPLib's build needs and is missing: cmake, a C++ compiler with the asio, Xerces-C and
+    libzip headers, the sources."""
+    missing = _commands("cmake", "c++")()
+    if not missing:
+        for header, package in (("asio.hpp", "libasio-dev"), ("xercesc/util/PlatformUtils.hpp", "libxerces-c-dev"),
+                                ("zip.h", "libzip-dev")):
+            probe = subprocess.run(["c++", "-x", "c++", "-fsyntax-only", "-"], input=f"#include <{header}>\n",
+                                   capture_output=True, text=True)
+            if probe.returncode != 0:
+                missing.append(package)
+    if not os.path.isfile(os.path.join(dcplib_source(), "CMakeLists.txt")):
+        missing.append(f"the DCPLib sources in {dcplib_source()} (${DCPLIB_ENV})")
+    return missing
 
 
 def _netns() -> list[str]:
@@ -87,7 +103,7 @@ TOOLS = {
     "sanitizers": Tool(_sanitizers, "apt-get install gcc (its libasan and libubsan)"),
     "libcosim": Tool(_modules("libcosimpy"), "pip install -r requirements-dev.lock (libcosimpy)"),
     "dcplib": Tool(_dcplib, "apt-get install cmake g++ libasio-dev libxerces-c-dev libzip-dev, and DCPLib's sources "
-                   "in ../shared/vendor/DCPLib or $DCPLIB_SRC (tests/dcp_support.py builds its example slave)"),
+                            f"(modelica/DCPLib) in ../shared/vendor/DCPLib or ${DCPLIB_ENV}"),
     "netns": Tool(_netns, "apt-get install iproute2 iptables, and run as root (network namespaces, veth pairs, "
                           "tc netem or iptables NFQUEUE)"),
     "ecos": Tool(_all(_modules("ecospy"), _libraries("tbb")), "apt-get install libtbb12 (ecospy, of requirements-dev.lock, loads it)"),

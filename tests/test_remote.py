@@ -3,6 +3,7 @@ the controller behind DCP (tests/dcp_slave.py hosting the native controller; DCP
 slave) matching the local run, with a slave that falls silent held, never waited for."""
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import signal
@@ -15,7 +16,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dcp_support import REPO, dcplib_slave, free_port, slave
+from dcp_support import REPO, dcplib_slave, remote_table, slave
+from target_master import Target, free_port
 from orchestrator.bind import check_scenario
 from orchestrator.dcp import pdu
 from orchestrator.dcp.description import read_slave_description
@@ -138,12 +140,13 @@ def _native_description(tmp_path: Path) -> Path:
 
 
 def test_exchange_that_leaves_no_time_and_pacing_off_real_time_are_refused(tmp_path):
-    sc = load_scenario(REMOTE).with_overrides({"controller.slave_description": str(_native_description(tmp_path))})
+    description = _native_description(tmp_path)
+    sc = parse_scenario(remote_table(REMOTE, "127.0.0.1:8151", description), REMOTE)
     check_scenario(sc)
-    table = {"controller": {"send_lead": 0.06, "answer_timeout": 0.05}}
+    slow = parse_scenario(remote_table(REMOTE, "127.0.0.1:8151", description, send_lead=0.06, answer_timeout=0.05),
+                          REMOTE)
     with pytest.raises(ScenarioError, match="send_lead \\+ answer_timeout = 0.11 s leaves no time in a step of 0.1 s"):
-        check_scenario(parse_scenario({**_toml(REMOTE), "fmus": _with(_toml(REMOTE)["fmus"], table)}, REMOTE)
-                       .with_overrides({"controller.slave_description": str(_native_description(tmp_path))}))
+        check_scenario(slow)
     with pytest.raises(ScenarioError, match="remote unit, which runs on its own clock: run in real time"):
         run_scenario(sc, realtime=10.0)
 
@@ -153,36 +156,50 @@ def _toml(path: Path) -> dict:
     return tomllib.loads(path.read_text())
 
 
-def _with(fmus: list[dict], changes: dict) -> list[dict]:
-    return [{**f, **changes.get(f["name"], {})} for f in fmus]
-
-
 # ---- Case II through DCP -------------------------------------------------------------------
 
 def _columns(result) -> dict[str, np.ndarray]:
     return {k: v for k, v in result.outputs.items() if k != "controller.solve_time"}
 
 
-def test_case2_with_the_controller_behind_dcp_is_the_local_run(tmp_path):
-    """3 s of Case II, the native controller in tests/dcp_slave.py over the loopback, against
-    the same controller as a local FMU: every recorded value equal (its solve time aside)."""
-    port = free_port()
-    description = tmp_path / "slave.xml"
+@contextlib.contextmanager
+def _slave(kind: str, tmp_path: Path):
+    """(address, slave description) of the native controller served by tests/dcp_slave.py or by
+    usv-target (its description with the outputs' steps it takes: see below)."""
+    if kind == "dcp_slave":
+        port, description = free_port(), tmp_path / "slave.xml"
+        with slave(NATIVE_CONTROLLER, port, description):
+            yield f"127.0.0.1:{port}", description
+        return
+    with Target(NATIVE_CONTROLLER) as target:
+        yield f"127.0.0.1:{target.port}", _with_output_steps(target.description_path, tmp_path / "target.xml")
+
+
+def _with_output_steps(path: Path, out: Path) -> Path:
+    """usv-target's description with fixedSteps="false" on its outputs: it takes any CFG_steps,
+    but its description declares none, and DCP 1.0's default is one tick a step (1 ms)."""
+    out.write_text(path.read_text().replace("<Output>", '<Output fixedSteps="false" minSteps="1" maxSteps="1000000">'))
+    return out
+
+
+@pytest.mark.parametrize("kind", ["dcp_slave", "usv-target"])
+def test_case2_with_the_controller_behind_dcp_is_the_local_run(tmp_path, kind):
+    """3 s of Case II, the native controller in a DCP slave over the loopback, against the same
+    controller as a local FMU: every recorded value equal (its solve time aside; usv-target's to
+    1e-9: it computes t_k from whole ticks, 1.6e-13 apart at most, measured)."""
     overrides = {"stop_time": 3.0, "t_settle": 0.0}
-    with slave(NATIVE_CONTROLLER, port, description):
-        sc = load_scenario(REMOTE)
-        sc = parse_scenario({**_toml(REMOTE), "fmus": _with(_toml(REMOTE)["fmus"], {"controller": {
-            "remote": f"dcp://127.0.0.1:{port}", "slave_description": str(description),
-            "send_lead": 0.04, "answer_timeout": 0.04}})}, REMOTE)
+    with _slave(kind, tmp_path) as (address, description):
+        sc = parse_scenario(remote_table(REMOTE, address, description, send_lead=0.04, answer_timeout=0.04), REMOTE)
         remote = run_scenario(sc, overrides=overrides, out_dir=tmp_path / "remote")
     local = run_scenario(load_scenario(REPO / "scenarios" / "case2_sine.toml"),
                          overrides={**overrides, "controller.fmu": "native/fmi2/USVController"})
     link = remote.timing["remote"]["controller"]
     assert remote.status == "ok" and link["steps"] == 30
-    assert link["steps_held"] == 0 and link["outputs_lost"] == 0 and link["datagrams_malformed"] == 0
+    assert link["steps_held"] == 0 and link["outputs_lost"] == 0 and link["datagrams_malformed"] == 0, link
     assert set(_columns(remote)) == set(_columns(local))
+    tolerance = 0.0 if kind == "dcp_slave" else 1e-9  # usv-target's t_k from whole ticks: its last bits differ
     for name, values in _columns(local).items():
-        np.testing.assert_array_equal(_columns(remote)[name], values, err_msg=name)
+        np.testing.assert_allclose(_columns(remote)[name], values, rtol=tolerance, atol=tolerance, err_msg=name)
     assert 0 < link["rtt"]["p50"] < 0.04 and link["answer"]["max"] < 0.08
     assert remote.timing["paced"] and remote.timing["factor"] == 1.0
     csv_header = (tmp_path / "remote" / "timing.csv").read_text().splitlines()[0]
@@ -195,8 +212,7 @@ def test_a_slave_that_falls_silent_is_held_not_waited_for(tmp_path):
     port = free_port()
     description = tmp_path / "slave.xml"
     with slave(NATIVE_CONTROLLER, port, description) as proc:
-        sc = parse_scenario({**_toml(REMOTE), "fmus": _with(_toml(REMOTE)["fmus"], {"controller": {
-            "remote": f"dcp://127.0.0.1:{port}", "slave_description": str(description)}})}, REMOTE)
+        sc = parse_scenario(remote_table(REMOTE, f"127.0.0.1:{port}", description), REMOTE)
 
         def stop_when_running():
             while proc.stdout.readline().strip() != "RUNNING":

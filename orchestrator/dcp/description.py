@@ -99,9 +99,10 @@ def read_slave_description(path: str | Path) -> SlaveDescription:
     resolutions, ranges = [], []
     for res in root.iterfind("TimeRes/Resolution"):
         resolutions.append(Fraction(int(res.get("numerator", "1")), int(res.get("denominator", "1000"))))
-    for rng in root.iterfind("TimeRes/ResolutionRange"):
-        ranges.append((Fraction(int(rng.get("numeratorFrom", "1")), int(rng.get("denominatorFrom", "1000"))),
-                       Fraction(int(rng.get("numeratorTo", "1")), int(rng.get("denominatorTo", "1")))))
+    for rng in root.iterfind("TimeRes/ResolutionRange"):  # numeratorFrom/denominator to numeratorTo/denominator
+        denominator = int(rng.get("denominator", "1000"))
+        ranges.append((Fraction(int(rng.get("numeratorFrom", "1")), denominator),
+                       Fraction(int(rng.get("numeratorTo", "1")), denominator)))
     control = root.find("TransportProtocols/UDP_IPv4/Control")
     address = (control.get("host", ""), int(control.get("port", "0"))) if control is not None else None
     variables = []
