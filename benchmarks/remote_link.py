@@ -5,8 +5,7 @@ a veth pair, netem or its NFQUEUE stand-in); runs in real time (150 s a variant)
     python -m benchmarks.remote_link [--variants proposed_delay_compensated,proposed_slow_yaw]
 
 For each variant of scenarios/case2_hil.toml: the in-process run (its [[links]] delay 0.2 s on
-the six measurements) and the run with the native controller in tests/dcp_slave.py behind
-the veth pair, 0.2 s on the datagrams towards it (the links' noise and the thrust loss applied
+the six measurements) and the run with the native controller in usv-target behind the veth pair, 0.2 s on the datagrams towards it (the links' noise and the thrust loss applied
 here, as before); position error over [20 s, 150 s] of each, how far apart the two vessels
 are, and the link's round trip.
 """
@@ -22,7 +21,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "tests"))
 
-from dcp_support import remote_table, slave  # noqa: E402
+from dcp_support import remote_table, target  # noqa: E402
 from impaired_link import Namespace  # noqa: E402
 from orchestrator.runner import run_scenario  # noqa: E402
 from orchestrator.spec.scenario import load_scenario, parse_scenario  # noqa: E402
@@ -42,8 +41,8 @@ def main(argv: list[str] | None = None) -> None:
         with tempfile.TemporaryDirectory() as tmp, Namespace() as ns:
             how = ns.impair(True, delay=0.2)
             description = Path(tmp) / "slave.xml"
-            with slave(CONTROLLER, 8151, description, host=ns.target, prefix=ns.inside):
-                sc = parse_scenario(remote_table(HIL, f"{ns.target}:8151", description, strip_delays=True), HIL)
+            with target(CONTROLLER, 8151, description, host=ns.target, prefix=ns.inside) as described:
+                sc = parse_scenario(remote_table(HIL, f"{ns.target}:8151", described, strip_delays=True), HIL)
                 remote = run_scenario(sc, variant)
         link = remote.timing["remote"]["controller"]
         apart = np.hypot(remote.outputs["plant.x"] - local.outputs["plant.x"],

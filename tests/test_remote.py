@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dcp_support import REPO, dcplib_slave, remote_table, slave
-from target_master import Target, free_port
+from dcp_support import REPO, dcplib_slave, remote_table, slave, target
+from target_master import free_port
 from orchestrator.bind import check_scenario
 from orchestrator.dcp import pdu
 from orchestrator.dcp.description import read_slave_description
@@ -165,21 +165,15 @@ def _columns(result) -> dict[str, np.ndarray]:
 @contextlib.contextmanager
 def _slave(kind: str, tmp_path: Path):
     """(address, slave description) of the native controller served by tests/dcp_slave.py or by
-    usv-target (its description with the outputs' steps it takes: see below)."""
+    usv-target (its description with the outputs' steps it takes: dcp_support.with_output_steps)."""
     if kind == "dcp_slave":
         port, description = free_port(), tmp_path / "slave.xml"
         with slave(NATIVE_CONTROLLER, port, description):
             yield f"127.0.0.1:{port}", description
         return
-    with Target(NATIVE_CONTROLLER) as target:
-        yield f"127.0.0.1:{target.port}", _with_output_steps(target.description_path, tmp_path / "target.xml")
-
-
-def _with_output_steps(path: Path, out: Path) -> Path:
-    """usv-target's description with fixedSteps="false" on its outputs: it takes any CFG_steps,
-    but its description declares none, and DCP 1.0's default is one tick a step (1 ms)."""
-    out.write_text(path.read_text().replace("<Output>", '<Output fixedSteps="false" minSteps="1" maxSteps="1000000">'))
-    return out
+    port, description = free_port(), tmp_path / "slave.xml"
+    with target(NATIVE_CONTROLLER, port, description) as described:
+        yield f"127.0.0.1:{port}", described
 
 
 @pytest.mark.parametrize("kind", ["dcp_slave", "usv-target"])

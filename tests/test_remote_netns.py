@@ -1,5 +1,5 @@
-"""A real impaired link: the controller's DCP slave (tests/dcp_slave.py hosting the native
-controller) in a network namespace of the test's own, behind a veth pair whose datagrams are
+"""A real impaired link: the controller's DCP slave (usv-target hosting the native controller)
+in a network namespace of the test's own, behind a veth pair whose datagrams are
 delayed, jittered or lost in the kernel's path (tests/impaired_link.py: netem, or where the
 kernel has none, its NFQUEUE stand-in). The measured round trip is what the link was told,
 and Case II over a real 0.2 s measurement delay is the in-process [[links]] model of it."""
@@ -10,7 +10,7 @@ import tomllib
 import numpy as np
 import pytest
 
-from dcp_support import REPO, remote_table, slave
+from dcp_support import REPO, remote_table, target
 from impaired_link import Namespace
 from orchestrator.runner import run_scenario
 from orchestrator.spec.scenario import parse_scenario
@@ -40,9 +40,9 @@ def test_measured_round_trip_is_what_the_link_was_told(link, towards, back, jitt
     how = ns.impair(True, delay=towards, jitter=jitter)
     if back:
         ns.impair(False, delay=back)
-    with slave(NATIVE_CONTROLLER, PORT, description, host=ns.target, prefix=ns.inside):
+    with target(NATIVE_CONTROLLER, PORT, description, host=ns.target, prefix=ns.inside) as described:
         sc = parse_scenario(remote_table(REPO / "scenarios" / "case2_remote.toml", f"{ns.target}:{PORT}",
-                                         description), REPO / "scenarios" / "case2_remote.toml")
+                                         described), REPO / "scenarios" / "case2_remote.toml")
         result = run_scenario(sc, overrides={"stop_time": seconds, "t_settle": 0.0})
     rtt = result.timing_points["controller.rtt"]
     rtt = rtt[~np.isnan(rtt)]
@@ -62,8 +62,8 @@ def test_case2_over_a_real_200ms_link_is_the_links_model_of_it(link):
     ns, description = link
     ns.impair(True, delay=0.2)
     overrides = {"stop_time": 10.0, "t_settle": 0.0}
-    with slave(NATIVE_CONTROLLER, PORT, description, host=ns.target, prefix=ns.inside):
-        table = remote_table(HIL, f"{ns.target}:{PORT}", description, strip_delays=True)
+    with target(NATIVE_CONTROLLER, PORT, description, host=ns.target, prefix=ns.inside) as described:
+        table = remote_table(HIL, f"{ns.target}:{PORT}", described, strip_delays=True)
         sc = parse_scenario({**table, "events": _thrust_loss_at_5s(table)}, HIL)
         remote = run_scenario(sc, "proposed_delay_compensated", overrides=overrides)
     table = tomllib.loads(HIL.read_text())
@@ -90,9 +90,9 @@ def test_lost_commands_are_held_and_counted(link):
     outputs counted lost are about a fifth of the slave's, each such step holds the command."""
     ns, description = link
     ns.impair(False, loss=0.2, seed=7)
-    with slave(NATIVE_CONTROLLER, PORT, description, host=ns.target, prefix=ns.inside):
+    with target(NATIVE_CONTROLLER, PORT, description, host=ns.target, prefix=ns.inside) as described:
         sc = parse_scenario(remote_table(REPO / "scenarios" / "case2_remote.toml", f"{ns.target}:{PORT}",
-                                         description, probe_interval=0), REPO / "scenarios" / "case2_remote.toml")
+                                         described, probe_interval=0), REPO / "scenarios" / "case2_remote.toml")
         result = run_scenario(sc, overrides={"stop_time": 5.0, "t_settle": 0.0})
     link = result.timing["remote"]["controller"]
     assert result.status == "ok" and result.timing["deadline_misses"] == 0
