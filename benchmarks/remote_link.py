@@ -5,8 +5,9 @@ a veth pair, netem or its NFQUEUE stand-in); runs in real time (150 s a variant)
     python -m benchmarks.remote_link [--variants proposed_delay_compensated,proposed_slow_yaw]
 
 For each variant of scenarios/case2_hil.toml: the in-process run (its [[links]] delay 0.2 s on
-the six measurements) and the run with the native controller in usv-target behind the veth pair, 0.2 s on the datagrams towards it (the links' noise and the thrust loss applied
-here, as before); position error over [20 s, 150 s] of each, how far apart the two vessels
+the six measurements) and the run with the native controller in usv-target behind the veth
+pair, 0.2 s on the datagrams towards it (the links' noise and the thrust loss applied here,
+as before); position error over [20 s, 150 s] of each, how far apart the two vessels
 are, and the link's round trip.
 """
 from __future__ import annotations

@@ -85,6 +85,10 @@ def export_ssp(scenario: Scenario, out: str | Path, as_is: bool = False) -> Expo
     ScenarioError for a scenario its FMUs reject or a value SSP cannot hold.
     """
     out = Path(out)
+    remote = [s.name for s in scenario.fmus if s.remote is not None]
+    if remote:
+        raise ScenarioError(f"scenario {scenario.name!r}: {', '.join(remote)} is a remote unit (a DCP slave), which an "
+                            "SSP archive cannot hold (it holds FMUs): export a scenario with the unit as an FMU")
     resolved = check_scenario(scenario)
     exported, ordering = (scenario, _as_is_note(scenario)) if as_is else for_jacobi(scenario, resolved)
     exported = dataclasses.replace(exported, variants={}, default_variant=None, hil=HILSpec())

@@ -151,6 +151,14 @@ def test_exchange_that_leaves_no_time_and_pacing_off_real_time_are_refused(tmp_p
         run_scenario(sc, realtime=10.0)
 
 
+def test_a_remote_unit_is_not_exported_to_ssp(tmp_path):
+    from orchestrator.ssp_export import export_ssp
+    sc = parse_scenario(remote_table(REMOTE, "127.0.0.1:8151", _native_description(tmp_path)), REMOTE)
+    with pytest.raises(ScenarioError, match="controller is a remote unit .* which an SSP archive cannot hold"):
+        export_ssp(sc, tmp_path / "out.ssp")
+    assert not (tmp_path / "out.ssp").exists()
+
+
 def _toml(path: Path) -> dict:
     import tomllib
     return tomllib.loads(path.read_text())

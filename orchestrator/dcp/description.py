@@ -65,8 +65,9 @@ class SlaveDescription:
                                for a, b in self.resolution_ranges]) or "none"
         steps = f"{lo}" if lo == hi else f"{lo} to {hi}"
         raise ScenarioError(f"DCP slave {self.modelName!r} ({self.path.name}): the step size {step:g} s is not "
-                            f"{steps} tick(s) of a time resolution it offers ({offered}): give a step size of "
-                            f"that many ticks")
+                            f"{steps} tick(s) of a time resolution it offers ({offered}), the steps its outputs "
+                            "allow (their fixedSteps/defaultSteps or minSteps/maxSteps; DCP's default: one tick): "
+                            "give a step size of that many ticks, or a slave description that allows the step")
 
 
 def _number(text: str | None, kind: str):
