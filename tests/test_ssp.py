@@ -201,7 +201,9 @@ def test_the_jacobi_export_keeps_the_hifi_vessel_on_track_where_jacobi_as_is_los
     assert rms["jacobi"] > 5.0 * rms["export"]
 
 
-@pytest.mark.parametrize("scenario", sorted(p.name for p in (ROOT / "scenarios").glob("case*.toml")))
+# (a scenario with a remote unit, a DCP slave, is refused by name: tests/test_remote.py)
+@pytest.mark.parametrize("scenario", sorted(p.name for p in (ROOT / "scenarios").glob("case*.toml")
+                                            if not any(f.remote for f in load_scenario(p).fmus)))
 def test_every_shipped_scenario_exports_and_names_what_it_left_out(tmp_path, capsys, scenario):
     sc = load_scenario(ROOT / "scenarios" / scenario)
     result = export_ssp(sc.with_variant(None), tmp_path / "x.ssp")
