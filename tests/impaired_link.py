@@ -12,11 +12,9 @@ everything it made, also when the test fails.
 """
 from __future__ import annotations
 
-import contextlib
 import heapq
 import os
 import random
-import shutil
 import socket
 import struct
 import subprocess

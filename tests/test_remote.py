@@ -22,7 +22,7 @@ from orchestrator.bind import check_scenario
 from orchestrator.dcp import pdu
 from orchestrator.dcp.description import read_slave_description
 from orchestrator.dcp.remote import RemoteInstance
-from orchestrator.errors import ScenarioError
+from orchestrator.errors import FMUError, ScenarioError
 from orchestrator.runner import run_scenario
 from orchestrator.spec.scenario import load_scenario, parse_scenario
 
@@ -149,6 +149,16 @@ def test_exchange_that_leaves_no_time_and_pacing_off_real_time_are_refused(tmp_p
         check_scenario(slow)
     with pytest.raises(ScenarioError, match="remote unit, which runs on its own clock: run in real time"):
         run_scenario(sc, realtime=10.0)
+
+
+def test_no_slave_at_the_address_is_an_error_in_bounded_time(tmp_path):
+    description = tmp_path / "slave.xml"
+    description.write_text(EXAMPLE)
+    start = time.perf_counter()
+    with pytest.raises(FMUError, match=r"no answer to STC_register from the DCP slave at 127.0.0.1:\d+ after 5 "
+                                       r"attempts 0.5 s apart: start the target first"):
+        RemoteInstance("nobody", ("127.0.0.1", free_port()), read_slave_description(description), 0.01)
+    assert time.perf_counter() - start < 5.0
 
 
 def test_a_remote_unit_is_not_exported_to_ssp(tmp_path):

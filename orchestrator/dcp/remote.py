@@ -98,8 +98,12 @@ class RemoteInstance:
         self.held: list[bool] = []
         self.received = self.lost = self.late = 0
         self.link = Link(*address, name, clock)
-        self._control(lambda s: pdu.stc_register(s, SLAVE_ID, description.uuid, "SRT"), "STC_register")
-        self._await("CONFIGURATION")
+        try:
+            self._control(lambda s: pdu.stc_register(s, SLAVE_ID, description.uuid, "SRT"), "STC_register")
+            self._await("CONFIGURATION")
+        except BaseException:
+            self.link.close()
+            raise
 
     # ---- the FMI-like calls of the master -----------------------------------------
 
