@@ -101,7 +101,7 @@ class Namespace:
             args += ["loss", f"{loss * 100:g}%"] if loss else []
             _run(*self.prefix(netns), "tc", "qdisc", "add", "dev", device, "root", "netem", *args)
             return "netem"
-        queue = 7100 + len(self.queues)
+        queue = 10_000 + (os.getpid() % 10_000) * 4 + len(self.queues)  # per process: queues of the root namespace
         proc = subprocess.Popen([*self.prefix(netns), sys.executable, "-m", "tests.impaired_link", str(queue),
                                  repr(delay), repr(jitter), repr(loss), str(seed)],
                                 cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
