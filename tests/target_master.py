@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import platform
 import queue
+import re
 import socket
 import struct
 import subprocess
@@ -84,20 +85,30 @@ class Target:
     """usv-target running on a free port; `lines` collects its stdout, `description` its slave description."""
 
     def __init__(self, fmu: Path, *, arch: str = MACHINE, sets: dict[str, str] | None = None,
-                 wrapper: list[str] | None = None, once: bool = False, env: dict | None = None):
-        self.port = free_port()
-        command = [*(wrapper or []), str(TARGET[arch]), str(fmu), "--port", str(self.port)]
-        for name, value in (sets or {}).items():
-            command += ["--set", f"{name}={value}"]
-        if once:
-            command.append("--once")
-        self.process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
-        self.lines: queue.Queue[str] = queue.Queue()
-        self.stdout: list[str] = []
-        self.stderr: list[str] = []
-        threading.Thread(target=self._read, args=(self.process.stdout, self.stdout, True), daemon=True).start()
-        threading.Thread(target=self._read, args=(self.process.stderr, self.stderr, False), daemon=True).start()
-        line = self.expect("slave description: ", timeout=60)
+                 wrapper: list[str] | None = None, once: bool = False, env: dict | None = None,
+                 binary: Path | None = None):
+        for attempt in range(3):  # a free port can be taken before the target binds it: another one
+            self.port = free_port()
+            command = [*(wrapper or []), str(binary or TARGET[arch]), str(fmu), "--port", str(self.port)]
+            for name, value in (sets or {}).items():
+                command += ["--set", f"{name}={value}"]
+            if once:
+                command.append("--once")
+            self.process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+            self.lines: queue.Queue[str] = queue.Queue()
+            self.stdout: list[str] = []
+            self.stderr: list[str] = []
+            self.readers = [threading.Thread(target=self._read, args=(stream, into, stream is self.process.stdout),
+                                             daemon=True)
+                            for stream, into in ((self.process.stdout, self.stdout), (self.process.stderr, self.stderr))]
+            for reader in self.readers:
+                reader.start()
+            try:
+                line = self.expect("slave description: ", timeout=60)
+                break
+            except AssertionError:
+                if attempt == 2 or not any("cannot bind" in e for e in self.stderr):
+                    raise
         self.description_path = Path(line.split(": ", 1)[1])
         self.expect("state ALIVE", timeout=30)
         self.description = SlaveDescription.read(self.description_path)
@@ -109,24 +120,35 @@ class Target:
                 self.lines.put(line.rstrip("\n"))
 
     def expect(self, prefix: str, timeout: float = 10) -> str:
+        """The next stdout line starting with prefix; AssertionError after timeout or once the target has ended."""
         end = time.monotonic() + timeout
         while True:
             try:
-                line = self.lines.get(timeout=max(0.01, end - time.monotonic()))
+                line = self.lines.get(timeout=0.1)
             except queue.Empty:
-                raise AssertionError(f"usv-target printed no {prefix!r} in {timeout} s; stdout {self.stdout}, "
-                                     f"stderr {self.stderr[-20:]}, exit {self.process.poll()}") from None
+                ended = self.process.poll() is not None and not any(r.is_alive() for r in self.readers)
+                if ended or time.monotonic() > end:
+                    raise AssertionError(f"usv-target printed no {prefix!r} in {timeout} s; stdout {self.stdout}, "
+                                         f"stderr {self.stderr[-20:]}, exit {self.process.poll()}") from None
+                continue
             if line.startswith(prefix):
                 return line
+
+    def wait(self, timeout: float = 60) -> int:
+        """The exit code once the target has ended and its output is all read."""
+        code = self.process.wait(timeout=timeout)
+        for reader in self.readers:
+            reader.join(timeout=10)
+        return code
 
     def stop(self, timeout: float = 60) -> int:
         if self.process.poll() is None:
             self.process.terminate()
         try:
-            return self.process.wait(timeout=timeout)
+            return self.wait(timeout)
         except subprocess.TimeoutExpired:
             self.process.kill()
-            return self.process.wait()
+            return self.wait(timeout)
 
     def __enter__(self):
         return self
@@ -344,6 +366,14 @@ def is_close_rows(a: np.ndarray, b: np.ndarray) -> float:
 
 
 
+def counters(target: Target) -> dict[str, float]:
+    """The target's last report of its counters: {"steps": 300, "deadline misses": 0, "max lateness": 0.004 (s), ...}."""
+    line = next(line for line in reversed(target.stderr) if "deadline misses" in line)
+    found = {m.group(1).strip(): float(m.group(2)) for m in re.finditer(r"([a-z ]+) (\d+(?:\.\d+)?)", line.split(": ", 1)[1])}
+    found["max lateness"] /= 1e3  # printed in ms
+    return found
+
+
 def paced_session(fmu: Path, steps: int, period_ms: int, arch: str = MACHINE, wrapper=None) -> dict:
     """An SRT session of `steps` steps of period_ms: constant inputs (sent again after each output);
     the target's counters and the intervals between the outputs' arrivals at the master."""
@@ -363,7 +393,7 @@ def paced_session(fmu: Path, steps: int, period_ms: int, arch: str = MACHINE, wr
                 master.send_inputs(state, seq)
                 seq += 1
         master.stc(STC_STOP, "RUNNING", until="STOPPED")
-        report = next(line for line in reversed(target.stderr) if "deadline misses" in line)
+    report = next(line for line in reversed(target.stderr) if "deadline misses" in line)
     arrivals = np.array([t for _, _, t in master.data[:steps]])
     gaps = np.diff(arrivals) * 1e3
     seqs = [s for s, _, _ in master.data[:steps]]
