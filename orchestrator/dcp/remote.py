@@ -141,8 +141,9 @@ class RemoteInstance:
         """Nothing to do: `outputs` holds the newest output the slave sent."""
 
     def exit_initialization(self) -> None:
-        """Configure the slave, bring it to CONFIGURED, start it at the next whole second but one
-        (STC_run) and wait until `lead` s before its first tick."""
+        """Configure the slave, bring it to CONFIGURED, to SYNCHRONIZED (STC_run) and to RUNNING
+        from the next whole second but one (STC_run again), send the initial inputs and wait
+        until `lead` s before its first tick."""
         c = self._control
         host, port = self.link.address
         c(lambda s: pdu.cfg_time_res(s, SLAVE_ID, self.numerator, self.denominator), "CFG_time_res")
