@@ -83,7 +83,8 @@ def read_slave_description(path: str | Path) -> SlaveDescription:
     """Read the slave description at `path`; ScenarioError naming the file and the problem."""
     path = Path(path)
     require_file(path, f"DCP slave description {str(path)!r}",
-                 "give the .xml file the slave provides (usv-target prints its path)", ScenarioError)
+                 "give the .xml file the slave provides (usv-target prints its path): `slave_description` in "
+                 "the scenario, or --set <instance>.slave_description=PATH", ScenarioError)
     where = f"DCP slave description {str(path)!r}"
     try:
         root = ET.parse(path).getroot()
