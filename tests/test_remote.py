@@ -215,7 +215,8 @@ def test_case2_with_the_controller_behind_dcp_is_the_local_run(tmp_path, kind):
     assert 0 < link["rtt"]["p50"] < 0.04 and link["answer"]["max"] < 0.08
     assert remote.timing["paced"] and remote.timing["factor"] == 1.0
     csv_header = (tmp_path / "remote" / "timing.csv").read_text().splitlines()[0]
-    assert "controller.rtt,controller.answer,controller.held" in csv_header
+    assert "controller.rtt,controller.jitter,controller.answer,controller.held,controller.late,controller.lost" \
+        in csv_header
 
 
 def test_a_slave_that_falls_silent_is_held_not_waited_for(tmp_path):

@@ -98,5 +98,6 @@ def test_lost_commands_are_held_and_counted(link):
     assert result.status == "ok" and result.timing["deadline_misses"] == 0
     assert 0.1 < link["outputs_lost"] / 50 < 0.3 and link["steps_held"] >= link["outputs_lost"] - 2, link
     held = result.timing_points["controller.held"].astype(bool)
+    assert result.timing_points["controller.lost"].sum() == link["outputs_lost"]
     tau = result.outputs["controller.tau_u"]
     assert np.all(tau[1:][held] == tau[:-1][held])  # row k + 1 (after a held step k) repeats row k

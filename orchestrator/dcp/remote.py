@@ -97,6 +97,8 @@ class RemoteInstance:
         self.answer: list[float] = []
         self.held: list[bool] = []
         self.received = self.lost = self.late = 0
+        self._late_at: list[int] = []  # the counts at the end of each step
+        self._lost_at: list[int] = []
         self.link = Link(*address, name, clock)
         try:
             self._control(lambda s: pdu.stc_register(s, SLAVE_ID, description.uuid, "SRT"), "STC_register")
@@ -196,6 +198,8 @@ class RemoteInstance:
             self._handle(p, sent=sent)
         while (p := self.link.receive(self.clock())) is not None:
             self._handle(p, sent=sent)
+        self._late_at.append(self.late)
+        self._lost_at.append(self.lost)
 
     def _send_inputs(self) -> None:
         payload = b"".join(pdu.pack_value(self.variables[n].type, v) for n, v in zip(self.input_names, self.inputs))
@@ -223,9 +227,16 @@ class RemoteInstance:
     # ---- what was measured --------------------------------------------------------
 
     def points(self) -> dict[str, np.ndarray]:
-        """Per step: <name>.rtt, .answer (s, NaN where none), .held (0/1)."""
-        return {f"{self.name}.rtt": np.asarray(self.rtt), f"{self.name}.answer": np.asarray(self.answer),
-                f"{self.name}.held": np.asarray(self.held, dtype=float)}
+        """Per step: <name>.rtt, .jitter (|rtt - the previous answered one|), .answer (s, NaN
+        where none), .held (0/1), .late and .lost (the outputs counted so in the step)."""
+        rtt = np.asarray(self.rtt)
+        jitter = np.full(len(rtt), np.nan)
+        answered = np.flatnonzero(~np.isnan(rtt))
+        jitter[answered[1:]] = np.abs(np.diff(rtt[answered]))
+        return {f"{self.name}.rtt": rtt, f"{self.name}.jitter": jitter, f"{self.name}.answer": np.asarray(self.answer),
+                f"{self.name}.held": np.asarray(self.held, dtype=float),
+                f"{self.name}.late": np.diff(self._late_at, prepend=0).astype(float),
+                f"{self.name}.lost": np.diff(self._lost_at, prepend=0).astype(float)}
 
     def samples(self) -> dict[str, np.ndarray]:
         """The measured samples (s): rtt of the answered probes, their jitter, answer of the

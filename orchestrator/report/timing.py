@@ -1,6 +1,6 @@
 """The timing report of a run on file and on screen: timing.json, timing.csv, timing.png
 (the measurements: orchestrator/sim/pacing.py; of a remote unit's DCP link, under "remote" and
-in the columns <instance>.rtt, .answer, .held: orchestrator/dcp/remote.py)."""
+in the columns <instance>.rtt, .jitter, .answer, .held, .late, .lost: orchestrator/dcp/remote.py)."""
 from __future__ import annotations
 
 import csv
