@@ -43,7 +43,9 @@ def _plot(path: Path, report: Mapping, points: Mapping[str, np.ndarray]) -> None
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 3.8))
+    remote = list(report.get("remote", {}))
+    fig, axes = plt.subplots(1, 2 + bool(remote), figsize=(10 + 5 * bool(remote), 3.8))
+    ax1, ax2 = axes[:2]
     name, period = report["controller"], report["sample_period"]
     ctrl = np.asarray(points.get(f"{name}.doStep", [])) / period
     if len(ctrl):
@@ -59,6 +61,17 @@ def _plot(path: Path, report: Mapping, points: Mapping[str, np.ndarray]) -> None
     ax2.legend()
     ax2.set_xlabel(f"lateness of each communication point, ms ({report['lateness_kind']})")
     ax2.set_title(f"{report['deadline_misses']} deadline misses")
+    for name in remote:  # the DCP link of each remote unit: its round trips
+        rtt = np.asarray(points[f"{name}.rtt"], dtype=float)
+        rtt = rtt[~np.isnan(rtt)] * 1e3
+        if len(rtt):
+            axes[2].hist(rtt, bins=50, alpha=0.7, label=name)
+        link = report["remote"][name]
+        axes[2].set_title(f"{link['steps_held']} steps held, {link['outputs_lost']} outputs lost, "
+                          f"{link['outputs_late']} late")
+    if remote:
+        axes[2].set_xlabel("round trip of the DCP link (INF_state), ms")
+        axes[2].legend()
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
