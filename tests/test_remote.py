@@ -266,6 +266,7 @@ def test_our_master_runs_the_dcplib_example_slave(tmp_path):
                               lead=0.002, timeout=0.007, probe_interval=0)
         inputs = unit.batch(["a"])
         unit.exit_initialization()
+        unit.wait_for_start()
         sent, used = [], []
         for k in range(100):
             while time.perf_counter() < unit.anchor - unit.lead + k * 0.01:

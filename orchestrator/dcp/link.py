@@ -18,6 +18,7 @@ from orchestrator.dcp import pdu
 from orchestrator.errors import FMUError
 
 MAX_DATAGRAM = 65507
+MAX_WAIT = 0.05  # s, the longest single wait on the socket
 SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35)  # Linux's value where Python does not name it
 _ANCILLARY = socket.CMSG_SPACE(16)
 
@@ -69,11 +70,13 @@ class Link:
             remaining = deadline - self.clock()
             if remaining <= 0:
                 self.sock.setblocking(False)
-            else:
-                self.sock.settimeout(remaining)
+            else:  # in slices: the kernel lets a long poll overshoot by 0.1 %, 0.5 % for a niced process
+                self.sock.settimeout(min(remaining, MAX_WAIT))
             try:
                 data, ancillary, _, sender = self.sock.recvmsg(MAX_DATAGRAM, _ANCILLARY)
             except (TimeoutError, BlockingIOError, InterruptedError):
+                if remaining > MAX_WAIT:
+                    continue
                 return None
             except ConnectionRefusedError:  # ICMP port unreachable of an earlier send: nobody listens yet
                 self.log.append(f"{self.slave[0]}:{self.slave[1]} refused a datagram (no slave listening)")

@@ -144,8 +144,8 @@ class RemoteInstance:
 
     def exit_initialization(self) -> None:
         """Configure the slave, bring it to CONFIGURED, to SYNCHRONIZED (STC_run) and to RUNNING
-        from the next whole second but one (STC_run again), send the initial inputs and wait
-        until `lead` s before its first tick."""
+        from the next whole second but one (STC_run again), and send the initial inputs (the
+        first step is due at that second: `wait_for_start`)."""
         c = self._control
         host, port = self.link.address
         c(lambda s: pdu.cfg_time_res(s, SLAVE_ID, self.numerator, self.denominator), "CFG_time_res")
@@ -171,16 +171,26 @@ class RemoteInstance:
         c(lambda s: pdu.stc_run(s, SLAVE_ID, "CONFIGURED", start), "STC_run")
         self._await("SYNCHRONIZED", start - self.wall())
         start = math.ceil(self.wall()) + 1
-        c(lambda s: pdu.stc_run(s, SLAVE_ID, "SYNCHRONIZED", start), "STC_run")
-        self._await("RUNNING", start - self.wall())
+        c(lambda s: pdu.stc_run(s, SLAVE_ID, "SYNCHRONIZED", start), "STC_run")  # RUNNING now or at S: its NTF
         self.anchor = self.clock() + (start - self.wall())  # the slave's tick 0 of RUNNING on the master's clock
         if self.input_names:  # the initial inputs, which the slave holds until the first step's arrive
             self._send_inputs()
-        while (wait := self.anchor - self.lead - self.clock()) > 0:
+
+    def wait_for_start(self) -> float:
+        """Wait until a margin before the first send (`lead` before the slave's first tick) and
+        return that time (clock): the master's pacing counts its steps from it, so each begins
+        the margin before its send, which waits for its own time (do_step)."""
+        due = self.anchor - self.lead - min(0.01, (self.period - self.lead - self.timeout) / 2)
+        while (wait := due - self.clock()) > 0:
             self._handle(self.link.receive(self.clock() + wait))
+        if self.state not in ("SYNCHRONIZED", "RUNNING"):
+            raise FMUError(f"remote unit {self.name!r}: the DCP slave is in {self.state}, not on its way to RUNNING; "
+                           f"link log:\n  {self.link.log_text()}")
+        return due
 
     def do_step(self, t: float, h: float) -> None:
-        """Send the inputs, probe the link, wait until `timeout` after the slave's tick for its outputs."""
+        """At `lead` before the slave's tick (if not later) send the inputs and probe the link, then
+        wait until `timeout` after the tick for its outputs."""
         tick = self.anchor + self.k * self.period
         self.k += 1
         self.rtt.append(float("nan"))
@@ -188,6 +198,8 @@ class RemoteInstance:
         self.held.append(True)
         self._fresh = False
         while (p := self.link.receive(self.clock())) is not None:  # arrived between two windows
+            self._handle(p, late=True)
+        while (p := self.link.receive(tick - self.lead)) is not None:  # until the send time (if early)
             self._handle(p, late=True)
         sent = self.clock()
         if self.input_names:
@@ -279,6 +291,9 @@ class RemoteInstance:
                     self.state = pdu.STATES[answer.state]
             if self.state in ("ERROR_HANDLING", "ERROR_RESOLVED"):
                 break
+        if self.state in ("ERROR_HANDLING", "ERROR_RESOLVED"):
+            raise FMUError(f"remote unit {self.name!r}: the DCP slave went to {self.state} on its way to {target} "
+                           f"(it failed: its own log says why); link log:\n  {self.link.log_text()}")
         if self.state != target:
             raise FMUError(f"remote unit {self.name!r}: the DCP slave did not reach {target} within "
                            f"{STATE_TIMEOUT:g} s (it is in {self.state}); link log:\n  {self.link.log_text()}")

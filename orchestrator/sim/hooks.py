@@ -35,6 +35,10 @@ class System(Protocol):
     def instance_outputs(self) -> list[tuple[str, list[str], list[float]]]:
         """(instance, output names, cached output values) of each instance, in step order."""
 
+    def wait_for_start(self) -> float | None:
+        """Wait until the first step is due on the wall clock where a remote unit sets it, and
+        return that time (time.perf_counter; None: no such unit): the pacing's time zero."""
+
 
 class Manipulator:
     """Changes the co-simulation; the defaults change nothing."""

@@ -64,6 +64,12 @@ class System:
         with inst.calls(self.time, variable):
             inst.set(**{variable: value})
 
+    def wait_for_start(self) -> float | None:
+        """Wait until the first step of the remote units is due (a time of the wall clock);
+        that time (time.perf_counter), or None without a remote unit."""
+        due = [inst.wait_for_start() for inst in self.instances.values() if isinstance(inst, RemoteInstance)]
+        return min(due) if due else None
+
     def instance_outputs(self) -> list[tuple[str, list[str], list[float]]]:
         """(instance, output names, live list of cached output values), in step order."""
         return [(i.name, i.output_names, i.outputs) for i in self.instances.values()]

@@ -70,9 +70,13 @@ class TimingMonitor(Observer):
         self._t0: float | None = None
 
     def start(self, t: float, system: System | None = None) -> None:
-        """Start the wall clock at simulation time t (s), the first communication point."""
+        """Start the wall clock at simulation time t (s), the first communication point (when
+        it is due: System.wait_for_start)."""
+        due = system.wait_for_start() if system is not None else None
         self._t0 = t
         self._wall0 = self._release = self.clock()
+        if due is not None:  # the schedule of a remote unit's clock, not of this wake-up
+            self._wall0 = due
         self._virtual_release = 0.0
 
     def after_step(self, t: float, step_index: int, system: System | None,
