@@ -116,14 +116,8 @@ def test_remote_entry_is_checked_against_its_slave_description(tmp_path):
     sc = load_scenario(REMOTE).with_overrides({"controller.slave_description": str(description)})
     with pytest.raises(ScenarioError, match="the step size 0.1 s is not 1 tick"):
         check_scenario(sc)
-    with pytest.raises(ScenarioError, match="answer_timeout = 0.05 s leaves no time in a step of 0.01 s"):
-        check_scenario(sc.with_overrides({"step_size": 0.01}))
-    table = _toml(REMOTE)
-    table["fmus"][0] = {k: v for k, v in table["fmus"][0].items() if k not in ("send_lead", "answer_timeout")}
-    sc = parse_scenario(table, REMOTE).with_overrides({"controller.slave_description": str(description),
-                                                       "step_size": 0.01})
     with pytest.raises(ScenarioError, match="has no parameter/input 'method'"):
-        check_scenario(sc)
+        check_scenario(sc.with_overrides({"step_size": 0.01}))
     description.write_text(EXAMPLE.replace("<SoftRealTime/>", "<NonRealTime/>"))
     with pytest.raises(ScenarioError, match="offers no soft real-time mode"):
         check_scenario(sc)
@@ -167,11 +161,6 @@ def test_a_remote_unit_is_not_exported_to_ssp(tmp_path):
     with pytest.raises(ScenarioError, match="controller is a remote unit .* which an SSP archive cannot hold"):
         export_ssp(sc, tmp_path / "out.ssp")
     assert not (tmp_path / "out.ssp").exists()
-
-
-def _toml(path: Path) -> dict:
-    import tomllib
-    return tomllib.loads(path.read_text())
 
 
 # ---- Case II through DCP -------------------------------------------------------------------

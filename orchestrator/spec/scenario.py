@@ -26,8 +26,8 @@ Format (see scenarios/case1_line.toml)::
     name = "controller"                   # instead of `fmu`:
     remote = "dcp://127.0.0.1:8151"       # the DCP slave's control address
     slave_description = "target.xml"      # its slave description (relative to this file)
-    send_lead = 0.025                     # optional, s: inputs sent this long before its tick
-    answer_timeout = 0.025                # optional, s: its outputs awaited this long after it
+    send_lead = 0.025                     # optional, s (a quarter step): inputs sent this long before its tick
+    answer_timeout = 0.025                # optional, s (a quarter step): its outputs awaited this long after it
     probe_interval = 1                    # optional: steps between round-trip probes (0: none)
 
     [[fmus]]
