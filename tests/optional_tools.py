@@ -107,6 +107,8 @@ TOOLS = {
     "netns": Tool(_netns, "apt-get install iproute2 iptables, and run as root (network namespaces, veth pairs, "
                           "tc netem or iptables NFQUEUE)"),
     "ecos": Tool(_all(_modules("ecospy"), _libraries("tbb")), "apt-get install libtbb12 (ecospy, of requirements-dev.lock, loads it)"),
+    "fmu-manipulation-toolbox": Tool(_modules("fmu_manipulation_toolbox"),
+                                     "pip install -r requirements-dev.lock (fmu-manipulation-toolbox)"),
 }
 
 

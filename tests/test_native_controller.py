@@ -92,15 +92,24 @@ CASES = {  # name: (trajectory, FMU parameters, ControllerConfig preset and over
                                    ("best", {"measurement_delay": 0.2}), 2, 2022),
     "jacobi_best_actuation_delay": ("sine", {"method": "best", "actuation_delay": 0.1},
                                     ("best", {"actuation_delay": 0.1}), 0, None),
+    "jacobi_proposed_actuation_delay": ("line", {"actuation_delay": 0.1}, ("proposed", {"actuation_delay": 0.1}), 0,
+                                        None),
+    "best_two_sample_actuation_delay": ("sine", {"method": "best", "actuation_delay": 0.2},
+                                        ("best", {"actuation_delay": 0.2}), 0, None),
     "both_delays": ("sine", {"measurement_delay": 0.2, "actuation_delay": 0.1},
                     ("proposed", {"measurement_delay": 0.2, "actuation_delay": 0.1}), 2, 2022),
 }
 
 
+# Cases compared over a shorter run: beyond it the Python controller fed inputs one ulp apart drifts
+# from itself by more than RTOL (both_delays: from 13 s; compared over 20 s in the test below).
+RECORD_TIME = {"both_delays": 12.0}
+
+
 @pytest.mark.parametrize("name", CASES)
 def test_commands_match_the_python_controller_on_recorded_inputs(core, name):
     kind, params, (method, overrides), delay, seed = CASES[name]
-    recorded = record(TRAJECTORIES[kind], preset(method, **overrides), 20.0, delay, seed)
+    recorded = record(TRAJECTORIES[kind], preset(method, **overrides), RECORD_TIME.get(name, 20.0), delay, seed)
     native = core.controller({**(LINE if kind == "line" else SINE), **params}, CHI0)
     commands = replay(native, recorded)
     assert relative_error(commands, np.array([tau for *_, tau in recorded])) < RTOL
@@ -141,17 +150,22 @@ def test_wave_model_estimate_and_locked_frequency_match_the_python_controller(co
     assert np.ptp(ours[:, 3]) > 0.5  # the estimate follows the wave (sway: 1 + sin(0.2 t) N)
 
 
-def test_ill_conditioned_hil_variant_matches_within_the_python_controllers_own_reproducibility(core):
-    """case2_hil proposed_slow_yaw (0.2 s delay uncompensated, noise, R_r = 100): here the QP's ADMM
-    path is so sensitive that the Python controller fed inputs one ulp apart drifts apart by more
-    than 1e-6 (the adapted rho carries the difference from sample to sample). The C controller
-    must stay as close to the Python one as the Python one stays to itself."""
-    config = preset("proposed", R=(1.0, 100.0))
-    recorded = record(TRAJECTORIES["sine"], config, 15.0, delay=2, seed=2022)
+@pytest.mark.parametrize("params, overrides, T", [
+    ({"R_r": 100.0}, {"R": (1.0, 100.0)}, 15.0),
+    ({"measurement_delay": 0.2, "actuation_delay": 0.1}, {"measurement_delay": 0.2, "actuation_delay": 0.1}, 20.0)])
+def test_ill_conditioned_hil_variant_matches_within_the_python_controllers_own_reproducibility(core, params, overrides,
+                                                                                                T):
+    """case2_hil proposed_slow_yaw (0.2 s delay uncompensated, noise, R_r = 100), and the 0.2 s delay
+    compensated with a Jacobi step on top (noise): here the QP's ADMM path is so sensitive that the
+    Python controller fed inputs one ulp apart drifts apart by more than 1e-6 (the adapted rho
+    carries the difference from sample to sample). The C controller must stay as close to the
+    Python one as the Python one stays to itself."""
+    config = preset("proposed", **overrides)
+    recorded = record(TRAJECTORIES["sine"], config, T, delay=2, seed=2022)
     python = np.array([tau for *_, tau in recorded])
     nudged = [(t, np.nextafter(measured, np.inf), tau) for t, measured, tau in recorded]
     own = relative_error(replay(TrackingController(TRAJECTORIES["sine"], config, np.array(CHI0)), nudged), python)
-    native = relative_error(replay(core.controller({**SINE, "R_r": 100.0}, CHI0), recorded), python)
+    native = relative_error(replay(core.controller({**SINE, **params}, CHI0), recorded), python)
     assert own > RTOL  # the premise: the variant is not reproducible to 1e-6 by the Python controller itself
     assert native < 3.0 * own
 
@@ -212,7 +226,7 @@ def test_a_parameter_the_native_controller_does_not_implement_is_refused_unless_
     with pytest.raises(nc.CoreError, match="parameter slack_weight is not implemented by the native controller; "
                                            "leave it at its default or use the Python controller FMU"):
         core.controller({**SINE, "slack_weight": 10.0}, CHI0)
-    with pytest.raises(nc.CoreError, match="method = 'best' sets disturbance_model = 'wave', which the native "
+    with pytest.raises(nc.CoreError, match=r"method = 5 \(best\) sets disturbance_model = 'wave', which the native "
                                            "controller does not implement yet"):
         core.controller({**SINE, "method": "best"}, CHI0)
 
@@ -290,10 +304,15 @@ def test_foreign_or_corrupt_state_is_refused(core):
     ({"m22": -1.0}, "VesselParams.m22 = -1.0"),
     ({"Q_y": math.nan}, "Q = \\(100.0, nan"),
     ({"tau_min_u": 1.0}, "need tau_min < 0 < tau_max"),
-    ({"method": "method_IV"}, "method = 'method_IV' is unknown; use one of proposed, method_I, method_II, method_III"),
-    ({"reference_model": "exact"}, "reference_model = 'exact' is unknown"),
-    ({"trajectory_kind": "circle"}, "trajectory_kind = 'circle' is unknown"),
-    ({"trajectory_kind": "waypoints"}, "needs trajectory_file"),
+    ({"method": 6}, r"method = 6 is not an item; use one of 1 \(proposed\), 2 \(method_I\), 3 \(method_II\), "
+                    r"4 \(method_III\), 5 \(best\)"),
+    ({"method_name": "method_IV"}, r"method_name = 'method_IV' is not an item; use one of 1 \(proposed\)"),
+    ({"method": "best", "method_name": "method_I"}, r"method = 5 \(best\) and method_name = 'method_I' disagree"),
+    ({"reference_model_name": "exact"}, "reference_model_name = 'exact' is not an item"),
+    ({"disturbance_model_name": "waves"}, r"disturbance_model_name = 'waves' is not an item; use one of "
+                                          r"1 \(constant\), 2 \(wave\)"),
+    ({"trajectory_kind_name": "circle"}, "trajectory_kind_name = 'circle' is not an item"),
+    ({"trajectory_kind": "waypoints", "trajectory_file": ""}, "needs trajectory_file"),
     ({"trajectory_kind": "waypoints", "trajectory_file": "no/such.csv"}, "trajectory_file = 'no/such.csv' cannot be read"),
     ({"trajectory_speed": math.inf}, "trajectory_speed = inf is not finite"),
     ({"reference_model": "sway_consistent", "m22": 20.0}, "needs m22 > m11"),
@@ -304,7 +323,6 @@ def test_bad_parameter_is_refused_with_its_name(core, params, message):
 
 
 @pytest.mark.parametrize("fmu, config", [
-    ({"disturbance_model": "waves"}, {"disturbance_model": "waves"}),
     ({"wave_frequency_max": 20.0}, {"wave_frequency_max": 20.0}),
     ({"wave_frequency_min": 0.0}, {"wave_frequency_min": 0.0}),
     ({"wave_frequency": 1.5}, {"wave_frequency": 1.5}),

@@ -1,9 +1,11 @@
-"""SSP export and import: the SSP 1.0 schemas, libcosim and FMPy running the exported Case
-I, export-then-import bit for bit, every shipped scenario, a scenario naming an SSP
-system, and the one-line errors of bad archives."""
+"""SSP export and import: the SSP 1.0 schemas, FMPy running the exported Case I (libcosim,
+ecos and the fmu-manipulation-toolbox: tests/test_engines.py), export-then-import bit for bit,
+every shipped scenario, a scenario naming an SSP system, and the one-line errors of bad archives."""
 from __future__ import annotations
 
 import dataclasses
+import io
+import math
 import re
 import subprocess
 import sys
@@ -94,7 +96,8 @@ def test_export_holds_the_experiment_bindings_and_typed_connectors(case1_ssp):
             var = variables[name]
             assert con.get("kind") == var.causality
             (kind,) = list(con)
-            assert kind.tag == q(f"ssc:{var.type}")
+            assert kind.tag == q(f"ssc:{'Integer' if var.type == 'Enumeration' else var.type}")  # libcosim reads
+            # no Enumeration connectors
             assert kind.get("unit") == var.unit
     units = {u.get("name") for u in root.iter(q("ssc:Unit"))}
     assert {"m", "rad/s", "N.m", "kg.m2"} <= units
@@ -105,8 +108,30 @@ def test_string_parameters_are_bound_but_never_connectors(case1_ssp):
     with zipfile.ZipFile(case1_ssp) as z:
         ssd_text, ssv = z.read("SystemStructure.ssd"), z.read("resources/controller.ssv").decode()
     assert b"ssc:String" not in ssd_text
-    assert '<ssv:Parameter name="method">\n      <ssv:String value="proposed" />' in ssv
-    assert load_scenario(case1_ssp).instance("controller").parameters["method"] == "proposed"  # read back
+    assert '<ssv:Parameter name="method_name">\n      <ssv:String value="proposed" />' in ssv  # the companion,
+    assert "method_name" not in load_scenario(case1_ssp).instance("controller").parameters  # dropped on reading
+
+
+def test_an_enumeration_is_bound_as_the_integer_engines_apply_with_its_item_named(case1_ssp, tmp_path):
+    with zipfile.ZipFile(case1_ssp) as z:
+        ssv = z.read("resources/controller.ssv").decode()
+    assert '<ssv:Parameter name="method" description="proposed">\n      <ssv:Integer value="1" />' in ssv
+    assert '<ssv:Parameter name="trajectory_kind" description="line">\n      <ssv:Integer value="1" />' in ssv
+    assert load_scenario(case1_ssp).instance("controller").parameters["method"] == 1  # read back: the value
+    # the SSP standard's form, an ssv:Enumeration with the item's name, is read too
+    named = edited(case1_ssp, tmp_path / "named.ssp", member=("resources/controller.ssv", sub(
+        r'<ssv:Parameter name="method" description="proposed">\s*<ssv:Integer value="1" />',
+        '<ssv:Parameter name="method"><ssv:Enumeration value="method_II" />')))
+    sc = load_scenario(named)
+    assert sc.instance("controller").parameters["method"] == "method_II"
+    assert fmi.typed_value(fmi.variables(check_scenario(sc)["controller"].description)["method"], "method_II",
+                           "method") == 3
+    wrong = edited(case1_ssp, tmp_path / "wrong.ssp", member=("resources/controller.ssv", sub(
+        r'<ssv:Parameter name="method" description="proposed">\s*<ssv:Integer value="1" />',
+        '<ssv:Parameter name="method"><ssv:Enumeration value="method_IV" />')))
+    with pytest.raises(ScenarioError, match=r"controller.method = 'method_IV' is not an item of the FMU's "
+                                            r"Enumeration: give one of 'proposed' \(1\), 'method_I' \(2\)"):
+        check_scenario(load_scenario(wrong))
 
 
 LABELS = '''
@@ -208,7 +233,10 @@ def test_every_shipped_scenario_exports_and_names_what_it_left_out(tmp_path, cap
     sc = load_scenario(ROOT / "scenarios" / scenario)
     result = export_ssp(sc.with_variant(None), tmp_path / "x.ssp")
     back = load_scenario(result.path)
-    assert [s.parameters for s in back.fmus] == [s.parameters for s in result.scenario.fmus]
+    resolved = check_scenario(back)
+    # the same values, an Enumeration's item name (the scenario's) as its value (the archive's)
+    assert [{k: fmi.typed_value(fmi.variables(resolved[s.name].description)[k], v, k) for k, v in s.parameters.items()}
+            for s in result.scenario.fmus] == [s.parameters for s in back.fmus]
     assert back.connections == result.scenario.connections
     left = [n for n in result.notes if n.startswith("left out")]
     assert len(left) == bool(sc.hil.links) + bool(sc.hil.events) + (sc.hil.realtime != type(sc.hil.realtime)())
@@ -235,58 +263,7 @@ def test_export_works_for_any_fmu_of_the_contract(tmp_path, test_fmus):
     assert all(np.array_equal(a.outputs[k], b.outputs[k]) for k in a.outputs)
 
 
-# ---- engines ---------------------------------------------------------------------
-
-def run_libcosim(path: Path, steps: int, columns: list[str]) -> np.ndarray:
-    """Rows of `columns` ("instance.variable") after each of `steps` libcosim steps."""
-    from libcosimpy.CosimExecution import CosimExecution  # an optional tool (tests/optional_tools.py)
-    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
-    from libcosimpy.CosimObserver import CosimObserver
-
-    log_output_level(CosimLogLevel.ERROR)
-    execution = CosimExecution.from_ssp_file(str(path))  # the step size: the OSP annotation
-    observer = CosimObserver.create_last_value()
-    assert execution.add_observer(observer)
-    index = {s.name.decode(): s.index for s in execution.slave_infos()}
-    refs = {name: {v.name.decode(): v.reference for v in execution.slave_variables(i)} for name, i in index.items()}
-    wanted = [c.split(".") for c in columns]
-    rows = []
-    for _ in range(steps):
-        assert execution.step(), "libcosim step failed"
-        rows.append([observer.last_real_values(index[i], [refs[i][v]])[0] for i, v in wanted])
-    del execution, observer
-    return np.array(rows)
-
-
-def run_ecos(path: Path, steps: int, columns: list[str]) -> np.ndarray:
-    """Rows of `columns` ("instance.variable") after each of `steps` ecos steps of 0.1 s,
-    initialised with the archive's parameter set."""
-    from ecospy import EcosSimulation  # an optional tool (tests/optional_tools.py)
-
-    with EcosSimulation(ssp_path=str(path), step_size=0.1) as sim:
-        assert sim.init(parameter_set=PARAMETER_SET_NAME)
-        rows = []
-        for _ in range(steps):
-            sim.step(1)
-            rows.append([sim.get_real(c.replace(".", "::", 1)) for c in columns])
-        sim.terminate()
-    return np.array(rows)
-
-
-@pytest.mark.parametrize("engine", [pytest.param(run_libcosim, id="libcosim", marks=pytest.mark.needs("libcosim")),
-                                    pytest.param(run_ecos, id="ecos", marks=pytest.mark.needs("ecos"))])
-def test_an_engine_runs_the_exported_case1_like_our_jacobi_run(case1_ssp, engine):
-    ours = run_scenario(case1_ssp, overrides={"stop_time": 15.0, "t_settle": 5.0})
-    columns = [c for c in ours.outputs if c != WALL_CLOCK and c != "controller.solver_status"]
-    cosim = engine(case1_ssp, 150, columns)
-    mine = np.column_stack([ours.outputs[c][1:] for c in columns])
-    assert np.all(np.isfinite(cosim)) and cosim.shape == mine.shape
-    assert np.max(np.abs(cosim - mine)) < 1e-9  # the parameters applied, plant.x0 = -1 m among them
-    # and the same run of the TOML scenario: our Jacobi master with the export's setting
-    toml = run_scenario(CASE1, overrides={"stop_time": 15.0, "t_settle": 5.0, "algorithm": "jacobi",
-                                          "controller.actuation_delay": 0.1})
-    assert np.max(np.abs(cosim - np.column_stack([toml.outputs[c][1:] for c in columns]))) < 1e-9
-
+# ---- FMPy (the other engines: tests/test_engines.py) ----------------------------------
 
 def test_fmpy_simulates_the_exported_case1_and_it_tracks(case1_ssp):
     out = subprocess.run([sys.executable, str(EXAMPLE), str(case1_ssp), "40"], cwd=ROOT,
@@ -298,6 +275,91 @@ def test_fmpy_simulates_the_exported_case1_and_it_tracks(case1_ssp):
     ours = run_scenario(case1_ssp, overrides={"stop_time": 40.0}).metrics["rms_position_error"]
     assert 0.05 < ours < 0.3
     assert rms == pytest.approx(ours, rel=0.1)
+
+
+def run_fmpy(path: Path, stop_time: float, columns: list[str]) -> np.ndarray:
+    """Rows of `columns` after each step of 0.1 s of FMPy's SSP simulation (fmpy.ssp), given the
+    archive's parameters as examples/case1_ssp_fmpy.py does: every one but the Strings, which
+    FMPy cannot set (Booleans as bool)."""
+    from fmpy.ssp.simulation import simulate_ssp
+    from fmpy.ssp.ssd import Parameter, ParameterSet, read_ssd
+
+    ssd = read_ssd(str(path))
+    parameters = [Parameter(name=f"{c.name}.{p.name}", type=p.type,
+                            value=p.value == "true" if p.type == "Boolean" else p.value)
+                  for c in ssd.system.elements for b in c.parameterBindings for s in b.parameterValues
+                  for p in s.parameters if p.type != "String"]
+    result = simulate_ssp(str(path), stop_time=stop_time, step_size=0.1, parameter_set=ParameterSet(parameters=parameters))
+    steps = int(round(stop_time / 0.1))  # FMPy adds up the steps: a last one may start at stop_time - 1e-15 s
+    return np.column_stack([result[c][:steps] for c in columns])
+
+
+CASE2 = ROOT / "scenarios" / "case2_sine.toml"
+FROM_THE_ORIGIN = {"plant.x0": 0.0}  # every plant output 0 at the start, as FMPy's connections start
+TRACK = ["plant.x", "plant.y", "plant.psi", "controller.x_ref", "controller.y_ref", "controller.tau_u",
+         "controller.tau_r", "controller.wave_frequency_hat"]
+
+
+@pytest.mark.parametrize("variant", ["best", "native_best"])
+def test_fmpy_which_drops_strings_runs_the_exported_case2_best_as_we_do(tmp_path, variant):
+    """The choices reach FMPy as Enumerations: Case II (sine) with the wave model, not the
+    controller's defaults (Case I's line, `proposed`). From rest at the origin: FMPy starts
+    every connection at 0 (fmpy.ssp.simulation), not at the FMUs' initial outputs."""
+    sc = load_scenario(CASE2).with_variant(variant).with_overrides(FROM_THE_ORIGIN | {"stop_time": 12.0,
+                                                                                      "t_settle": 2.0})
+    path = export_ssp(sc, tmp_path / "best.ssp").path
+    ours = run_scenario(path)
+    mine = np.column_stack([ours.outputs[c][1:] for c in TRACK])
+    got = run_fmpy(path, 12.0, TRACK)
+    assert got.shape == mine.shape and np.all(np.isfinite(got))
+    assert np.max(np.abs(got[:, :2] - mine[:, :2])) < 1e-6  # m: the same track
+    assert np.max(np.abs(got - mine)) < 1e-6
+    assert got[-1, -1] > 0.0  # the wave model ran (its frequency estimate; 0 with disturbance_model constant)
+
+
+ROUTE2 = "t,x,y\n" + "".join(f"{4.0 * i},{2.0 * i},{3.0 + 2.0 * math.sin(0.4 * i)!r}\n" for i in range(11))
+
+
+@pytest.mark.parametrize("controller", ["USVController", "native/fmi2/USVController", "native/fmi3/USVController"])
+def test_an_exported_waypoint_scenario_runs_from_another_folder_and_in_fmpy_as_we_run_it(tmp_path, monkeypatch,
+                                                                                     controller):
+    """The archive carries the waypoint file in the controller FMU's resources, where the FMU
+    finds it (FMI 2.0 fmuResourceLocation, FMI 3.0 resourcePath): neither the file the scenario
+    named nor the working directory is needed, nor the String trajectory_file (FMPy drops it)."""
+    route = tmp_path / "here" / "route.csv"
+    route.parent.mkdir()
+    route.write_text(ROUTE2)
+    sc = load_scenario(CASE1).with_variant(None).with_fmu("controller", controller).with_overrides(FROM_THE_ORIGIN | (
+        {"stop_time": 6.0, "t_settle": 1.0, "controller.trajectory_kind": "waypoints",
+         "controller.trajectory_file": str(route)}))
+    exported = export_ssp(sc, tmp_path / "route.ssp")
+    before = run_scenario(exported.scenario)  # the exported scenario, its file where the scenario says
+    assert before.status == "ok", before.error
+    route.unlink()
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    ours = run_scenario(exported.path)
+    assert ours.status == "ok", ours.error
+    assert all(np.array_equal(before.outputs[c], ours.outputs[c]) for c in TRACK)
+    x_ref, y_ref = ours.outputs["controller.x_ref"][-1], ours.outputs["controller.y_ref"][-1]
+    on_route = np.interp(x_ref, [2.0 * i for i in range(11)], [3.0 + 2.0 * math.sin(0.4 * i) for i in range(11)])
+    assert abs(y_ref - on_route) < 0.1 < abs(y_ref - (0.3 * x_ref + 4.0))  # the route (a spline through the
+    # waypoints) after the transition, not the controller's default line
+    if "fmi3" not in controller:  # FMPy's SSP simulation instantiates FMI 1.0 and 2.0 FMUs only
+        got = run_fmpy(exported.path, 6.0, TRACK)
+        assert np.max(np.abs(got - np.column_stack([ours.outputs[c][1:] for c in TRACK]))) < 1e-6
+
+
+def test_a_waypoint_file_the_fmu_cannot_find_is_an_error_naming_where_it_looked(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    sc = load_scenario(CASE1).with_variant(None).with_overrides(
+        {"stop_time": 1.0, "t_settle": 0.0, "controller.trajectory_kind": "waypoints",
+         "controller.trajectory_file": "nowhere.csv"})
+    result = run_scenario(sc)
+    assert result.status == "failed"
+    assert re.search(r"trajectory_file = 'nowhere.csv' does not exist: looked for \S+/resources/nowhere.csv and "
+                     + re.escape(str(tmp_path / "nowhere.csv")), result.error), result.error
 
 
 # ---- round trip -------------------------------------------------------------------
@@ -482,7 +544,10 @@ def with_route(src: Path, dst: Path, file_value: str, extra=()) -> Path:
     binding = (f'<ssv:Parameter name="trajectory_file"><ssv:String value="{file_value}" /></ssv:Parameter>'
                '<ssv:Parameter name="use_transition"><ssv:Boolean value="false" /></ssv:Parameter>')
     return edited(src, dst, extra=extra, member=("resources/controller.ssv", lambda text: sub(
-        r'<ssv:String value="line" />\s*</ssv:Parameter>', f'<ssv:String value="waypoints" /></ssv:Parameter>{binding}')(text)))
+        r'description="line">\s*<ssv:Integer value="1" />\s*</ssv:Parameter>',
+        f'description="waypoints"><ssv:Integer value="3" /></ssv:Parameter>{binding}')(sub(
+            r'name="trajectory_kind_name">\s*<ssv:String value="line" />',
+            'name="trajectory_kind_name"><ssv:String value="waypoints" />')(text))))
 
 
 ROUTE = "t,x,y\n" + "".join(f"{t}.0,{0.5 * t},3.0\n" for t in range(0, 60, 5))
@@ -501,11 +566,19 @@ def test_a_file_parameter_names_a_member_of_the_archive_never_a_file_outside_it(
     assert bound.read_text() == ROUTE and bound.is_relative_to(fmi.extraction_root())  # a copy of ours
     result = run_scenario(inside, overrides={"stop_time": 1.0, "t_settle": 0.0})
     assert result.status == "ok" and abs(result.outputs["controller.y_ref"][-1] - 3.0) < 1e-9
-    # an export packs the file and binds the member
+    # an export packs the file into the controller's FMU, under the name trajectory_file starts with
     back = export_ssp(load_scenario(inside), tmp_path / "again.ssp").path
     with zipfile.ZipFile(back) as z:
-        assert z.read("resources/controller-route.csv").decode() == ROUTE
-        assert 'value="resources/controller-route.csv"' in z.read("resources/controller.ssv").decode()
+        with zipfile.ZipFile(io.BytesIO(z.read("resources/controller-USVController.fmu"))) as fmu:
+            assert fmu.read("resources/waypoints.csv").decode() == ROUTE
+        assert 'value="waypoints.csv"' in z.read("resources/controller.ssv").decode()
+        assert "resources/USVController.fmu" not in z.namelist()  # the FMU only as the copy that carries it
+    assert load_scenario(back).instance("controller").parameters["trajectory_file"] == "waypoints.csv"  # kept:
+    # the FMU finds it; and a name the FMU's resources do not hold is refused like any other
+    again = edited(back, tmp_path / "elsewhere.ssp", member=("resources/controller.ssv", sub(
+        'value="waypoints.csv"', 'value="route.csv"')))
+    with pytest.raises(ScenarioError, match=r"names the file 'route.csv' is not in the archive"):
+        load_scenario(again)
 
 
 def test_a_bad_waypoint_file_is_refused_without_echoing_its_content(tmp_path, case1_ssp):

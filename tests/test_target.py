@@ -79,22 +79,23 @@ def test_slave_description_has_the_fmu_variables_with_types_and_units():
     assert root.get("uuid") == md.guid.strip("{}")
     roles = {"input": "Input", "output": "Output", "parameter": "Parameter"}
     types = {"Real": "Float64", "Integer": "Int32", "Boolean": "Uint8", "String": "String"}
-    served = [v for v in md.modelVariables if v.causality in roles]
+    # DCP has no Enumeration: a choice is served by its String companion (docs/interface.md)
+    served = [v for v in md.modelVariables if v.causality in roles and v.type != "Enumeration"]
     assert len(variables) == len(served)
     for v in served:
         d = variables[v.name]
         assert (d.role, d.dcp_type, d.vr) == (roles[v.causality], types[v.type], v.valueReference), v.name
         assert d.unit == (v.unit if v.type == "Real" else None), v.name
     assert variables["x"].unit == "m" and variables["tau_r"].unit == "N.m"
-    assert variables["method"].start == "proposed" and variables["Np"].start == "10"
+    assert "method" not in variables and variables["method_name"].start == "" and variables["Np"].start == "10"
     assert {u.get("name") for u in root.iter("Unit")} >= {"m", "N", "N.m", "rad/s"}
     assert root.find("OpMode/SoftRealTime") is not None and root.find("OpMode/NonRealTime") is not None
 
 
 def test_parameters_from_the_command_line_and_from_cfg_parameter():
     inputs = case1_inputs(25)
-    params = {"method": "method_I", "trajectory_speed": 0.5, "Np": 12}
-    with Target(CONTROLLER_FMU[3], sets={"method": "method_I"}) as target:
+    params = {"method_name": "method_I", "trajectory_speed": 0.5, "Np": 12}
+    with Target(CONTROLLER_FMU[3], sets={"method_name": "method_I"}) as target:
         master = Master(target)
         master.register(NRT)
         master.configure(params={"trajectory_speed": 0.5, "Np": 12})
@@ -137,12 +138,35 @@ def test_paced_session_steps_in_real_time_with_the_fmu_commands():
     assert arrivals[-1] - arrivals[0] >= (n - 1) * period - counters(target)["max lateness"] - 0.005
 
 
+def test_the_first_real_time_step_waits_for_the_start_time():
+    """STC_run's start_time (seconds since the epoch): no output before it."""
+    state = case1_inputs(1)[0]
+    with Target(CONTROLLER_FMU[2]) as target:
+        master = Master(target)
+        master.register(SRT)
+        master.configure(steps=20)
+        master.send_inputs(state, 1)
+        master.stc(STC_RUN, "CONFIGURED", struct.pack("<q", 0), until="SYNCHRONIZED")
+        start = int(time.time()) + 2
+        master.stc(STC_RUN, "SYNCHRONIZED", struct.pack("<q", start), until="RUNNING")
+        while not master.data and time.time() < start + 10:
+            master.receive(0.05, until=lambda d: d[0] == 0xF0)
+        first = time.time()
+        assert master.data, "no output in 10 s after the start time"
+        master.stop_and_deregister()
+    assert first >= start - 0.005  # (the clocks: CLOCK_REALTIME in both)
+
+
 def test_master_errors_are_answered_with_rsp_nack():
     with Target(CONTROLLER_FMU[2]) as target:
         master = Master(target)
         # a wrong UUID: refused, the target stays ALIVE
         nack = master.request(struct.pack("<BB16sBBB", 1, S["ALIVE"], bytes(16), NRT, 1, 0), STC_REGISTER, expect_ack=False)
         assert nack[0] == RSP_NACK and struct.unpack_from("<H", nack, 6)[0] == 0x2011
+        # hard real time: refused (nothing here guarantees it)
+        uuid = target.description.uuid
+        nack = master.request(struct.pack("<BB16sBBB", 1, S["ALIVE"], uuid, 0, 1, 0), STC_REGISTER, expect_ack=False)
+        assert nack[0] == RSP_NACK and struct.unpack_from("<H", nack, 6)[0] == 0x2008
         master.register(NRT)
         # the wrong state id
         nack = master.request(struct.pack("<BB", 1, S["PREPARED"]), STC_PREPARE, expect_ack=False)
@@ -152,10 +176,11 @@ def test_master_errors_are_answered_with_rsp_nack():
         nack = master.request(struct.pack("<BHHQB", 1, IN_ID, 0, vr_tau_u, FLOAT64), CFG_INPUT, expect_ack=False)
         assert struct.unpack_from("<H", nack, 6)[0] == 0x2012
         # a skipped sequence id: refused with the id expected
-        master.seq += 5
+        expected = master.seq + 1
+        master.seq += 5  # the next PDU skips five ids
         nack = master.request(struct.pack("<BIH", 1, 100, OUT_ID), CFG_STEPS, expect_ack=False)
-        assert nack[0] == RSP_NACK and struct.unpack_from("<HH", nack, 4) == (master.seq - 5, 0x2013)
-        master.seq -= 6
+        assert nack[0] == RSP_NACK and struct.unpack_from("<HH", nack, 4) == (expected, 0x2013)
+        master.seq = expected - 1  # a refused id is not taken: go on from the one expected
         # a gap in the input positions: STC_prepare refused
         vr_y = target.description.variables["y"].vr
         master.request(struct.pack("<BHHQB", 1, IN_ID, 1, vr_y, FLOAT64), CFG_INPUT)
