@@ -65,13 +65,27 @@ def with_output_steps(path: Path, out: Path) -> Path:
 
 def remote_table(path: Path, address: str, description: Path, strip_delays: bool = False, **entry) -> dict:
     """The TOML table of the scenario at `path` with its controller a remote unit at `address`
-    (host:port) described by `description` (entry: more keys of the remote entry); with
-    strip_delays, its [[links]] without delay and jitter (the network's take their place)."""
+    (host:port) described by `description` (entry: more keys of the remote entry), a choice
+    given by name set by its String companion (`method` = "best": `method_name`; DCP has no
+    Enumeration); with strip_delays, its [[links]] without delay and jitter (the network's take
+    their place)."""
     import tomllib
+
+    from orchestrator.dcp.description import read_slave_description
     table = tomllib.loads(path.read_text())
-    table["fmus"] = [{k: v for k, v in f.items() if k != "fmu"} | {"remote": f"dcp://{address}",
-                                                                    "slave_description": str(description), **entry}
+    types = {v.name: v.type for v in read_slave_description(description).modelVariables}
+
+    def named(name: str, value) -> str:
+        return f"{name}_name" if isinstance(value, str) and types.get(name) != "String" and \
+            types.get(f"{name}_name") == "String" else name
+
+    table["fmus"] = [{k: v for k, v in f.items() if k not in ("fmu", "parameters")}
+                     | {"remote": f"dcp://{address}", "slave_description": str(description), **entry,
+                        "parameters": {named(k, v): v for k, v in f.get("parameters", {}).items()}}
                      if f["name"] == "controller" else f for f in table["fmus"]]
+    for variant in table.get("variants", {}).values():
+        if isinstance(variant.get("controller"), dict):
+            variant["controller"] = {named(k, v): v for k, v in variant["controller"].items()}
     if strip_delays:
         table["links"] = [{k: v for k, v in link.items() if k not in ("delay", "jitter")}
                           for link in table.get("links", [])]

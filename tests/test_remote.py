@@ -116,7 +116,7 @@ def test_remote_entry_is_checked_against_its_slave_description(tmp_path):
     sc = load_scenario(REMOTE).with_overrides({"controller.slave_description": str(description)})
     with pytest.raises(ScenarioError, match="the step size 0.1 s is not 1 tick"):
         check_scenario(sc)
-    with pytest.raises(ScenarioError, match="has no parameter/input 'method'"):
+    with pytest.raises(ScenarioError, match="has no parameter/input 'method_name'"):
         check_scenario(sc.with_overrides({"step_size": 0.01}))
     description.write_text(EXAMPLE.replace("<SoftRealTime/>", "<NonRealTime/>"))
     with pytest.raises(ScenarioError, match="offers no soft real-time mode"):
