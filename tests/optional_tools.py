@@ -74,6 +74,19 @@ def _dcplib() -> list[str]:
     return missing
 
 
+def _netns() -> list[str]:
+    """What a real impaired link (tests/impaired_link.py) lacks here: iproute2, root (a network
+    namespace made and removed), and netem in the kernel or iptables for its NFQUEUE stand-in."""
+    if shutil.which("ip") is None or shutil.which("tc") is None:
+        return ["iproute2"]
+    from impaired_link import netem_available  # noqa: PLC0415 (the tests' folder is on the path)
+    try:
+        netem = netem_available()
+    except subprocess.CalledProcessError:
+        return ["root (ip netns add)"]
+    return [] if netem or shutil.which("iptables") else ["iptables (the kernel has no netem)"]
+
+
 @dataclass(frozen=True)
 class Tool:
     """An optional tool: `missing()` lists what of it is not there; `install` gets it."""
@@ -91,6 +104,8 @@ TOOLS = {
     "libcosim": Tool(_modules("libcosimpy"), "pip install -r requirements-dev.lock (libcosimpy)"),
     "dcplib": Tool(_dcplib, "apt-get install cmake g++ libasio-dev libxerces-c-dev libzip-dev, and DCPLib's sources "
                             f"(modelica/DCPLib) in ../shared/vendor/DCPLib or ${DCPLIB_ENV}"),
+    "netns": Tool(_netns, "apt-get install iproute2 iptables, and run as root (network namespaces, veth pairs, "
+                          "tc netem or iptables NFQUEUE)"),
     "ecos": Tool(_all(_modules("ecospy"), _libraries("tbb")), "apt-get install libtbb12 (ecospy, of requirements-dev.lock, loads it)"),
     "fmu-manipulation-toolbox": Tool(_modules("fmu_manipulation_toolbox"),
                                      "pip install -r requirements-dev.lock (fmu-manipulation-toolbox)"),

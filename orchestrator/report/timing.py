@@ -1,5 +1,6 @@
 """The timing report of a run on file and on screen: timing.json, timing.csv, timing.png
-(the measurements: orchestrator/sim/pacing.py)."""
+(the measurements: orchestrator/sim/pacing.py; of a remote unit's DCP link, under "remote" and
+in the columns <instance>.rtt, .jitter, .answer, .held, .late, .lost: orchestrator/dcp/remote.py)."""
 from __future__ import annotations
 
 import csv
@@ -42,7 +43,9 @@ def _plot(path: Path, report: Mapping, points: Mapping[str, np.ndarray]) -> None
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 3.8))
+    remote = list(report.get("remote", {}))
+    fig, axes = plt.subplots(1, 2 + bool(remote), figsize=(10 + 5 * bool(remote), 3.8))
+    ax1, ax2 = axes[:2]
     name, period = report["controller"], report["sample_period"]
     ctrl = np.asarray(points.get(f"{name}.doStep", [])) / period
     if len(ctrl):
@@ -58,6 +61,17 @@ def _plot(path: Path, report: Mapping, points: Mapping[str, np.ndarray]) -> None
     ax2.legend()
     ax2.set_xlabel(f"lateness of each communication point, ms ({report['lateness_kind']})")
     ax2.set_title(f"{report['deadline_misses']} deadline misses")
+    for name in remote:  # the DCP link of each remote unit: its round trips
+        rtt = np.asarray(points[f"{name}.rtt"], dtype=float)
+        rtt = rtt[~np.isnan(rtt)] * 1e3
+        if len(rtt):
+            axes[2].hist(rtt, bins=50, alpha=0.7, label=name)
+        link = report["remote"][name]
+        axes[2].set_title(f"{link['steps_held']} steps held, {link['outputs_lost']} outputs lost, "
+                          f"{link['outputs_late']} late")
+    if remote:
+        axes[2].set_xlabel("round trip of the DCP link (INF_state), ms")
+        axes[2].legend()
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
@@ -79,4 +93,13 @@ def format_report(report: Mapping) -> str:
         f"  {report['controller']} compute / sample period ({report['sample_period']:g} s): "
         f"p50 {cf['p50']:.3g}, p95 {cf['p95']:.3g}, p99 {cf['p99']:.3g}, max {cf['max']:.3g}",
     ]
+    for name, link in report.get("remote", {}).items():
+        rtt, jitter, answer = link["rtt"], link["jitter"], link["answer"]
+        lines.append(f"  {name} over {link['address']} (DCP, {link['op_mode']}): round trip p50 {rtt['p50'] * 1e3:.3g} ms, "
+                     f"p99 {rtt['p99'] * 1e3:.3g} ms, max {rtt['max'] * 1e3:.3g} ms ({link['rtt_probes_answered']} "
+                     f"probes); jitter p99 {jitter['p99'] * 1e3:.3g} ms; answer p50 {answer['p50'] * 1e3:.3g} ms, "
+                     f"max {answer['max'] * 1e3:.3g} ms")
+        lines.append(f"    outputs late {link['outputs_late']}, lost {link['outputs_lost']}; steps holding the last "
+                     f"command {link['steps_held']} of {link['steps']}; datagrams dropped {link['datagrams_malformed']} "
+                     f"malformed, {link['datagrams_foreign']} foreign")
     return "\n".join(lines)
