@@ -149,7 +149,10 @@ int slave_description_write(const char *path, const fmu_model *m, const char *ho
         escaped(f, v->name);
         fprintf(f, "\" valueReference=\"%llu\"", (unsigned long long)v->dcp_vr);
         if (v->description[0]) { fputs(" description=\"", f); escaped(f, v->description); fputc('"', f); }
-        fprintf(f, " variability=\"%s\">\n      <%s>\n        <%s", variability, roles[v->causality], element_of(v));
+        fprintf(f, " variability=\"%s\">\n      <%s", variability, roles[v->causality]);
+        /* an output sent every CFG_steps ticks, whatever the master configures (DCP's default is 1) */
+        if (v->causality == C_OUTPUT) fprintf(f, " fixedSteps=\"false\" minSteps=\"1\" maxSteps=\"%u\"", UINT32_MAX);
+        fprintf(f, ">\n        <%s", element_of(v));
         start_attribute(f, v);
         if (v->type == VT_BOOLEAN) fputs(" min=\"0\" max=\"1\"", f);
         if (v->unit[0] && v->type == VT_REAL) { fputs(" unit=\"", f); escaped(f, v->unit); fputc('"', f); }

@@ -37,30 +37,22 @@ def slave(fmu: Path, port: int, description: Path, host: str = "127.0.0.1",
 def target(fmu: Path, port: int, description: Path, host: str = "127.0.0.1",
            prefix: tuple[str, ...] = ()) -> Iterator[Path]:
     """usv-target (build/target/<machine>/usv-target) serving `fmu` on (host, port) under
-    `prefix`; yields its slave description with the outputs' steps it takes declared
-    (`with_output_steps`), written to `description`. Killed at the end, also on failure."""
+    `prefix`; yields its slave description, written to `description`. Killed at the end, also on
+    failure."""
     from target_master import MACHINE, TARGET  # noqa: PLC0415
-    served = description.with_suffix(".target.xml")
     proc = subprocess.Popen([*prefix, str(TARGET[MACHINE]), str(fmu), "--port", str(port), "--host", host,
-                             "--description", str(served), "--once"],
+                             "--description", str(description), "--once"],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         lines = []
         while "state ALIVE" not in (line := proc.stdout.readline()):
             lines.append(line)
             assert line, f"usv-target did not start: {''.join(lines)}"
-        yield with_output_steps(served, description)
+        yield description
     finally:
         proc.kill()
         proc.wait(timeout=10)
         proc.stdout.close()
-
-
-def with_output_steps(path: Path, out: Path) -> Path:
-    """usv-target's description with fixedSteps="false" on its outputs, written to `out`: it takes
-    any CFG_steps, but its description declares none, and DCP 1.0's default is one tick a step."""
-    out.write_text(path.read_text().replace("<Output>", '<Output fixedSteps="false" minSteps="1" maxSteps="1000000">'))
-    return out
 
 
 def remote_table(path: Path, address: str, description: Path, strip_delays: bool = False, **entry) -> dict:

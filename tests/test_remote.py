@@ -172,7 +172,7 @@ def _columns(result) -> dict[str, np.ndarray]:
 @contextlib.contextmanager
 def _slave(kind: str, tmp_path: Path):
     """(address, slave description) of the native controller served by tests/dcp_slave.py or by
-    usv-target (its description with the outputs' steps it takes: dcp_support.with_output_steps)."""
+    usv-target (whose description declares that its outputs take any number of steps)."""
     if kind == "dcp_slave":
         port, description = free_port(), tmp_path / "slave.xml"
         with slave(NATIVE_CONTROLLER, port, description):
