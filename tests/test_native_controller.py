@@ -265,8 +265,14 @@ def test_foreign_or_corrupt_state_is_refused(core):
         with pytest.raises(nc.CoreError, match="invalid terminal counts"):
             ctrl.set_state(corrupt)
         corrupt = list(state)
-        corrupt[-94] = huge  # the MPC's count of failed solves (an int), before the terminal's 93 values
+        corrupt[-99] = huge  # the MPC's count of failed solves (an int), before the terminal's 98 values
         with pytest.raises(nc.CoreError, match="invalid failures"):
+            ctrl.set_state(corrupt)
+    for at, value, name in ((-4, 0.5, "terminal redesign stages"), (-5, math.nan, "terminal redesign key"),
+                            (-8, 2.0, "terminal redesign active")):  # before the counts (3)
+        corrupt = list(state)
+        corrupt[at] = value
+        with pytest.raises(nc.CoreError, match=f"invalid {name}"):
             ctrl.set_state(corrupt)
     np.testing.assert_array_equal(ctrl.get_state(), state)  # unchanged by the refused loads
     wave = core.controller({**SINE, "method": "best"}, CHI0)
