@@ -16,7 +16,7 @@
 #define NN (USVC_NXI * USVC_NXI)
 #define DARE_MAX_ITER 100
 #define DARE_TOL 1e-15
-#define DARE_ITERATIONS_PER_STAGE 2  /* 10 to 12 converge it here */
+#define DARE_ITERATIONS_PER_STAGE 4  /* 10 to 12 converge it here */
 
 void usvc_augment(const double Ad[36], const double Bd[12], double At[64], double Bt[16]) {
     memset(At, 0, 64 * sizeof *At);
@@ -364,9 +364,8 @@ int usvc_terminal_weight(usvc_terminal *t, double u_R, double r_R, double psi_R,
             return -1;
         memcpy(t->checked_key, key, sizeof t->checked_key);
     }
-    if (t->redesign.active) {
-        if (redesign_stage(t, message, size) != 0) return -1;
-    } else if (stale(t, key)) {
+    if (t->redesign.active && redesign_stage(t, message, size) != 0) return -1;
+    if (!t->redesign.active && stale(t, key)) {  /* also in the sample where the last one ended */
         if (!have_system) design_system(t, key, At, Bt);
         redesign_begin(t, key, At, Bt);
     }
