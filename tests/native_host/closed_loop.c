@@ -13,7 +13,8 @@
  *
  * log:   one line a step, "t x y psi u v r tau_u tau_r" (%.17g), before the step's exchange.
  * twin:  two loops stepped in turn (the second with the B: assignments), lines "A ..." and "B ...".
- * time:  "controller_ns <median> <p99> <max>", "plant_ns ...", "wall_s <total>" over the run.
+ * time:  "controller_ns <median> <p99> <max> <steps over twice the median>", the same of
+ *        "controller_cpu_ns" (the thread's CPU time) and "plant_ns", "wall_s <total>" over the run.
  * state: at T/2 both FMU states are serialized; the run goes on to T, both are restored, and the
  *        run again to T: the two last lines must be equal.
  * setup: no run; the allocations counted are those of initialisation (the controller sets its
@@ -282,20 +283,30 @@ static void loop_open(Loop *loop, int version, void *plant_lib, const char *plan
     exit_init(&loop->controller);
 }
 
-/* One exchange at t: controller on the plant's state, then the plant on the command. */
-static void loop_step(Loop *loop, double t, double h, double *controller_ns, double *plant_ns) {
-    struct timespec a, b, c;
+static double elapsed_ns(const struct timespec *from, const struct timespec *to) {
+    return (to->tv_sec - from->tv_sec) * 1e9 + (to->tv_nsec - from->tv_nsec);
+}
+
+/* One exchange at t: controller on the plant's state, then the plant on the command. The
+ * controller's exchange also in this thread's CPU time (controller_cpu_ns: without the time
+ * the thread waited while other processes ran). */
+static void loop_step(Loop *loop, double t, double h, double *controller_ns, double *plant_ns,
+                      double *controller_cpu_ns) {
+    struct timespec a, b, c, cpu_a, cpu_b;
+    clock_gettime(CLOCK_THREAD_CPUTIME_ID, &cpu_a);
     clock_gettime(CLOCK_MONOTONIC, &a);
     set_reals(&loop->controller, ctrl_in, n_state, loop->x);
     do_step(&loop->controller, t, h);
     get_reals(&loop->controller, ctrl_out, n_command, loop->tau);
     clock_gettime(CLOCK_MONOTONIC, &b);
+    clock_gettime(CLOCK_THREAD_CPUTIME_ID, &cpu_b);
+    if (controller_cpu_ns) *controller_cpu_ns = elapsed_ns(&cpu_a, &cpu_b);
     set_reals(&loop->plant, plant_in, n_command, loop->tau);
     do_step(&loop->plant, t, h);
     get_reals(&loop->plant, plant_out, n_state, loop->x);
     clock_gettime(CLOCK_MONOTONIC, &c);
-    if (controller_ns) *controller_ns = (b.tv_sec - a.tv_sec) * 1e9 + (b.tv_nsec - a.tv_nsec);
-    if (plant_ns) *plant_ns = (c.tv_sec - b.tv_sec) * 1e9 + (c.tv_nsec - b.tv_nsec);
+    if (controller_ns) *controller_ns = elapsed_ns(&a, &b);
+    if (plant_ns) *plant_ns = elapsed_ns(&b, &c);
 }
 
 static void print_line(const char *prefix, double t, const double *x, const double *tau) {
@@ -310,9 +321,12 @@ static int by_value(const void *a, const void *b) {
     return (x > y) - (x < y);
 }
 
+/* "<label> <median> <p99> <max> <steps over twice the median>" */
 static void print_stats(const char *label, double *ns, long n) {
     qsort(ns, (size_t)n, sizeof *ns, by_value);
-    printf("%s %.0f %.0f %.0f\n", label, ns[n / 2], ns[(long)(0.99 * (n - 1))], ns[n - 1]);
+    long over = 0;
+    for (long i = 0; i < n; i++) over += ns[i] > 2.0 * ns[n / 2];
+    printf("%s %.0f %.0f %.0f %ld\n", label, ns[n / 2], ns[(long)(0.99 * (n - 1))], ns[n - 1], over);
 }
 
 int main(int argc, char **argv) {
@@ -343,26 +357,29 @@ int main(int argc, char **argv) {
     if (strcmp(mode, "twin") == 0) loop_open(&b, version, plant_lib, argv[4], ctrl_lib, argv[6], "b", 1);
     if (strcmp(mode, "time") == 0) {
         double *ctrl_ns = malloc(sizeof *ctrl_ns * (size_t)steps), *plant_ns = malloc(sizeof *plant_ns * (size_t)steps);
+        double *cpu_ns = malloc(sizeof *cpu_ns * (size_t)steps);
         struct timespec start, end;
         clock_gettime(CLOCK_MONOTONIC, &start);
         counting = 1;
-        for (long k = 0; k < steps; k++) loop_step(&a, k * h, h, &ctrl_ns[k], &plant_ns[k]);
+        for (long k = 0; k < steps; k++) loop_step(&a, k * h, h, &ctrl_ns[k], &plant_ns[k], &cpu_ns[k]);
         counting = 0;
         clock_gettime(CLOCK_MONOTONIC, &end);
         print_stats("controller_ns", ctrl_ns, steps);
+        print_stats("controller_cpu_ns", cpu_ns, steps);
         print_stats("plant_ns", plant_ns, steps);
         printf("wall_s %.9f\n", (end.tv_sec - start.tv_sec) + 1e-9 * (end.tv_nsec - start.tv_nsec));
         free(ctrl_ns);
         free(plant_ns);
+        free(cpu_ns);
     } else if (strcmp(mode, "state") == 0) {
         long half = steps / 2;
-        for (long k = 0; k < half; k++) loop_step(&a, k * h, h, NULL, NULL);
+        for (long k = 0; k < half; k++) loop_step(&a, k * h, h, NULL, NULL, NULL);
         size_t plant_size, ctrl_size;
         double x[MAX_VARS];
         memcpy(x, a.x, sizeof x);
         unsigned char *plant_state = save_state(&a.plant, &plant_size), *ctrl_state = save_state(&a.controller, &ctrl_size);
         for (int pass = 0; pass < 2; pass++) {
-            for (long k = half; k < steps; k++) loop_step(&a, k * h, h, NULL, NULL);
+            for (long k = half; k < steps; k++) loop_step(&a, k * h, h, NULL, NULL, NULL);
             print_line("", steps * h, a.x, a.tau);
             restore_state(&a.plant, plant_state, plant_size);
             restore_state(&a.controller, ctrl_state, ctrl_size);
@@ -376,10 +393,10 @@ int main(int argc, char **argv) {
         for (long k = 0; k < steps; k++) {
             double xa[MAX_VARS], xb[MAX_VARS];
             memcpy(xa, a.x, sizeof xa);
-            loop_step(&a, k * h, h, NULL, NULL);
+            loop_step(&a, k * h, h, NULL, NULL, NULL);
             if (twin) {
                 memcpy(xb, b.x, sizeof xb);
-                loop_step(&b, k * h, h, NULL, NULL);
+                loop_step(&b, k * h, h, NULL, NULL, NULL);
             }
             counting = 0;
             print_line(twin ? "A " : "", k * h, xa, a.tau);

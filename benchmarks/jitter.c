@@ -1,0 +1,42 @@
+/* The machine's own scheduling jitter: a bare loop that sleeps to each tick of a period
+ * (clock_nanosleep, TIMER_ABSTIME on CLOCK_MONOTONIC) and records how late it wakes.
+ *
+ *   jitter <period_us> <ticks>   ->   "late_ns <median> <p99> <max> <ticks over 2x the median>"
+ */
+#define _POSIX_C_SOURCE 200809L
+#include <stdio.h>
+#include <stdlib.h>
+#include <time.h>
+
+static int by_value(const void *a, const void *b) {
+    double x = *(const double *)a, y = *(const double *)b;
+    return (x > y) - (x < y);
+}
+
+int main(int argc, char **argv) {
+    if (argc != 3) {
+        fprintf(stderr, "usage: jitter <period_us> <ticks>\n");
+        return 2;
+    }
+    long period = atol(argv[1]) * 1000L, ticks = atol(argv[2]);
+    double *late = malloc(sizeof *late * (size_t)ticks);
+    if (period <= 0 || ticks <= 0 || !late) return 2;
+    struct timespec next, now;
+    clock_gettime(CLOCK_MONOTONIC, &next);
+    for (long k = 0; k < ticks; k++) {
+        next.tv_nsec += period;
+        while (next.tv_nsec >= 1000000000L) {
+            next.tv_nsec -= 1000000000L;
+            next.tv_sec++;
+        }
+        clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &next, NULL);
+        clock_gettime(CLOCK_MONOTONIC, &now);
+        late[k] = (double)(now.tv_sec - next.tv_sec) * 1e9 + (double)(now.tv_nsec - next.tv_nsec);
+    }
+    qsort(late, (size_t)ticks, sizeof *late, by_value);
+    long over = 0;
+    for (long k = 0; k < ticks; k++) over += late[k] > 2.0 * late[ticks / 2];
+    printf("late_ns %.0f %.0f %.0f %ld\n", late[ticks / 2], late[(long)(0.99 * (ticks - 1))], late[ticks - 1], over);
+    free(late);
+    return 0;
+}
