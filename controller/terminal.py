@@ -23,12 +23,13 @@ Cost per step (the trap of a DARE plus a Lyapunov solve every sample, > 1 ms):
 - K is redesigned (DARE) when (u_R, r_R) has moved by more than (refresh_speed,
   refresh_yaw_rate) from where K was designed, over the DARE_STAGES samples after the one
   that finds it so; the new K takes over at the last of them (and the next redesign may start
-  in that sample). The C controller does 4 of the DARE's 10 to 12 doubling iterations a sample,
+  in that sample). The C controller does 6 of the DARE's 10 to 12 doubling iterations a sample,
   so that no sample pays a whole DARE (this library solves it at the start and applies it when
-  the C controller does): a bounded worst case. Only where eq. 21 with the old K has no
-  positive-definite solution is K redesigned at once (`urgent_redesigns` counts those samples:
-  none in the paper's cases, where the transition's ramp to 1.5 m/s moves the design point
-  fastest; with 4 stages there would be one).
+  the C controller does): a bounded worst case. K then lags the design point by up to
+  2 DARE_STAGES - 1 samples: in the transition's ramp to 1.5 m/s (0.07 m/s a sample) that
+  moves P by up to 0.95 of the exact design's largest entry (3 stages: 5.7), after it by 6 %
+  as before. Only where eq. 21 with the old K has no positive-definite solution is K
+  redesigned at once (`urgent_redesigns` counts those samples: none in the paper's cases).
 - P0 is always solved for the sample that needs it (one eq. 21 solve, the most a sample pays
   besides a redesign stage); the first design by `prepare`, at initialisation.
 """
@@ -41,7 +42,7 @@ from .mpc import _EYE_XI, N_U, augment, discretise
 from .vessel import VesselParams, jacobians
 
 _potrf = sla.lapack.dpotrf  # Cholesky factorisation; info > 0: not positive definite
-DARE_STAGES = 3  # samples a redesign of K takes (the C controller: 4 doubling iterations each, the last finishing)
+DARE_STAGES = 2  # samples a redesign of K takes (the C controller: 6 doubling iterations each, the last finishing)
 
 
 def lqr_gain(At, Bt, Qhat, R) -> np.ndarray:

@@ -432,7 +432,7 @@ def test_a_state_saved_during_a_redesign_of_K_continues_bit_for_bit(core):
     for k, (t, measured, _) in enumerate(recorded):
         ctrl.step(t, measured)
         state = ctrl.get_state()
-        if state[-8] == 1.0 and state[-4] == 2:  # a redesign in progress, two of its stages done
+        if state[-8] == 1.0 and state[-4] >= 1:  # a redesign in progress, a stage of it done (replayed)
             break
     else:
         pytest.fail("no redesign of K in progress in the first 8 s")

@@ -16,7 +16,7 @@
 #define NN (USVC_NXI * USVC_NXI)
 #define DARE_MAX_ITER 100
 #define DARE_TOL 1e-15
-#define DARE_ITERATIONS_PER_STAGE 4  /* 10 to 12 converge it here */
+#define DARE_ITERATIONS_PER_STAGE 6  /* 10 to 12 converge it here */
 
 void usvc_augment(const double Ad[36], const double Bd[12], double At[64], double Bt[16]) {
     memset(At, 0, 64 * sizeof *At);
