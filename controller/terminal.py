@@ -173,8 +173,7 @@ class TerminalCost:
         self.lyapunov_count += 1
         P = lyapunov_terminal(At, Bt, self.K0, self.Qhat, self.R, self.kappa)
         if P is None:
-            self.redesign = self._design_gain(At, Bt, key)
-            self.redesign["stages"] = 0
+            self.redesign = self._design_gain(At, Bt, key)  # replacing one in progress
             self._install_gain()
             self.urgent_redesigns += 1
             self.lyapunov_count += 1
