@@ -20,18 +20,9 @@ Cost per step (the trap of a DARE plus a Lyapunov solve every sample, > 1 ms):
   (I - kron(a, a)) vec P = vec(Qhat + K^T R K), a = kappa A_K^T: one 64 x 64 LAPACK solve,
   i.e. scipy's `solve_discrete_lyapunov(method="direct")` without its input checking,
   which costs more than the solve at this size. A freshly solved P meets eq. 21 to round-off.
-- K is redesigned (DARE) when (u_R, r_R) has moved by more than (refresh_speed,
-  refresh_yaw_rate) from where K was designed, over the DARE_STAGES samples after the one
-  that finds it so; the new K takes over at the last of them (and the next redesign may start
-  in that sample). The C controller does 6 of the DARE's 10 to 12 doubling iterations a sample,
-  so that no sample pays a whole DARE (this library solves it at the start and applies it when
-  the C controller does): a bounded worst case. K then lags the design point by up to
-  2 DARE_STAGES - 1 samples: in the transition's ramp to 1.5 m/s (0.07 m/s a sample) that
-  moves P by up to 0.95 of the exact design's largest entry (3 stages: 5.7), after it by 6 %
-  as before. Only where eq. 21 with the old K has no positive-definite solution is K
-  redesigned at once (`urgent_redesigns` counts those samples: none in the paper's cases).
-- P0 is always solved for the sample that needs it (one eq. 21 solve, the most a sample pays
-  besides a redesign stage); the first design by `prepare`, at initialisation.
+- K is redesigned (DARE) only when (u_R, r_R) has moved by more than
+  (refresh_speed, refresh_yaw_rate) from where K was designed, or when eq. 21 with the old
+  K has no positive-definite solution.
 """
 from __future__ import annotations
 
@@ -42,7 +33,6 @@ from .mpc import _EYE_XI, N_U, augment, discretise
 from .vessel import VesselParams, jacobians
 
 _potrf = sla.lapack.dpotrf  # Cholesky factorisation; info > 0: not positive definite
-DARE_STAGES = 2  # samples a redesign of K takes (the C controller: 6 doubling iterations each, the last finishing)
 
 
 def lqr_gain(At, Bt, Qhat, R) -> np.ndarray:
@@ -115,8 +105,6 @@ class TerminalCost:
         self.dare_count = 0
         self.lyapunov_count = 0
         self.kappa_reductions = 0  # design points where kappa was outside eq. 21's window
-        self.redesign: dict | None = None  # the redesign of K0 in progress (`_design_gain`)
-        self.urgent_redesigns = 0  # samples that redesigned K0 at once (`_solve`)
 
     def design_point(self, u_R: float, r_R: float, psi_R: float) -> tuple[float, float, float]:
         """(u, r, frame heading) of the design: speed floored, frame heading 0 when Q_x = Q_y."""
@@ -128,84 +116,46 @@ class TerminalCost:
         return augment(*discretise(A, B, self.h))
 
     def weight(self, u_R: float, r_R: float, psi_R: float) -> np.ndarray:
-        """P (8, 8) for the reference (u_R m/s, r_R rad/s, psi_R rad), as the module docstring says;
-        prepared here at the first call without `prepare`.
+        """P (8, 8) for the reference (u_R m/s, r_R rad/s, psi_R rad).
 
         Where kappa is outside eq. 21's window (checked at construction by `check`), P is
         solved with kappa moved to the middle of the window and `kappa_reductions` counts it.
         """
         key = self.design_point(u_R, r_R, psi_R)
-        if self.P0 is None or self.K0 is None:
-            self.prepare(u_R, r_R, psi_R)
-        At = Bt = None
         if key != self.checked_key:
             At, Bt = self.system(*key)
-            if not decreases(At, Bt, self.K0, self.P0, self.Qhat, self.R, self.kappa_c):
-                self._solve(At, Bt, key)
+            if self.P0 is None or not decreases(At, Bt, self.K0, self.P0, self.Qhat, self.R, self.kappa_c):
+                self.P0 = self._solve(At, Bt, *key)
+                self.P_key = key
             self.checked_key = key
-        if self.redesign is not None:
-            self.redesign["stages"] -= 1
-            if not self.redesign["stages"]:
-                self._install_gain()
-        if self.redesign is None and self._stale(key):
-            self.redesign = self._design_gain(*((At, Bt) if At is not None else self.system(*key)), key)
         if self.isotropic:
             T = rotation(psi_R)
             return np.dot(T.T, np.dot(self.P0, T))
         return self.P0
 
-    def prepare(self, u_R: float, r_R: float, psi_R: float) -> None:
-        """The design at the reference (u_R m/s, r_R rad/s, psi_R rad) solved at once (at initialisation)."""
-        key = self.design_point(u_R, r_R, psi_R)
-        At, Bt = self.system(*key)
-        self.redesign = self._design_gain(At, Bt, key)
-        self._install_gain()
-        self._solve(At, Bt, key)
-        self.checked_key = key
-
-    def _stale(self, key) -> bool:
-        return abs(key[0] - self.K_point[0]) > self.refresh[0] or abs(key[1] - self.K_point[1]) > self.refresh[1]
-
-    def _solve(self, At, Bt, key) -> None:
-        """P0 for the design point with K0; where eq. 21 has no positive-definite solution with K0, K0
-        is redesigned at once (the one sample that pays a DARE, counted in `urgent_redesigns`)."""
-        u, r, _ = key
-        self.lyapunov_count += 1
-        P = lyapunov_terminal(At, Bt, self.K0, self.Qhat, self.R, self.kappa)
-        if P is None:
-            self.redesign = self._design_gain(At, Bt, key)  # replacing one in progress
-            self._install_gain()
-            self.urgent_redesigns += 1
-            self.lyapunov_count += 1
+    def _solve(self, At, Bt, u: float, r: float, psi: float) -> np.ndarray:
+        stale = (self.K0 is None or abs(u - self.K_point[0]) > self.refresh[0]
+                 or abs(r - self.K_point[1]) > self.refresh[1])
+        P = None
+        if not stale:
             P = lyapunov_terminal(At, Bt, self.K0, self.Qhat, self.R, self.kappa)
+            self.lyapunov_count += 1
+        if P is None:
+            try:
+                self.K0 = lqr_gain(At, Bt, self.Qhat, self.R)
+            except np.linalg.LinAlgError:  # as the C controller's terminal.c says it
+                raise ValueError(f"terminal cost: the DARE has no stabilising solution at u_R = {u:.3g} m/s, "
+                                 f"r_R = {r:.3g} rad/s (no vessel turns that fast: smooth the trajectory, or "
+                                 "use method_III, without the terminal cost)") from None
+            self.K_point = (u, r)
+            self.dare_count += 1
+            P = lyapunov_terminal(At, Bt, self.K0, self.Qhat, self.R, self.kappa)
+            self.lyapunov_count += 1
         if P is None:  # kappa outside the window here: use the middle of the window, and count it
             kappa = 0.5 * (1.0 + kappa_limit(At, Bt, self.K0))
-            self.kappa_reductions += 1
             P = lyapunov_terminal(At, Bt, self.K0, self.Qhat, self.R, kappa)
-            if P is None:
-                self.P0 = None
-                raise ValueError(f"terminal cost: eq. 21 has no positive-definite solution at u_R = {u:.3g} m/s, "
-                                 f"r_R = {r:.3g} rad/s even at the middle of its kappa window")
-        self.P0, self.P_key = P, key
-
-    def _design_gain(self, At, Bt, key) -> dict:
-        """The redesign of K at `key`: its result (or the error it ends with), DARE_STAGES samples to go."""
-        u, r, _ = key
-        try:
-            return {"key": key, "stages": DARE_STAGES, "K": lqr_gain(At, Bt, self.Qhat, self.R), "error": None}
-        except np.linalg.LinAlgError:  # as the C controller's terminal.c says it
-            return {"key": key, "stages": DARE_STAGES, "K": None, "error": (
-                f"terminal cost: the DARE has no stabilising solution at u_R = {u:.3g} m/s, r_R = {r:.3g} rad/s "
-                "(no vessel turns that fast: smooth the trajectory, or use method_III, without the terminal cost)")}
-
-    def _install_gain(self) -> None:
-        redesign, self.redesign = self.redesign, None
-        if redesign["error"] is not None:
-            self.K0 = self.P0 = None
-            raise ValueError(redesign["error"])
-        self.K0, self.K_point = redesign["K"], redesign["key"][:2]
-        self.dare_count += 1
-        self.checked_key = (np.nan, np.nan, np.nan)  # P0 tested with the new K at the next sample
+            self.kappa_reductions += 1
+        return P
 
     def check(self, u_R: float, r_R: float) -> None:
         """Raise ValueError if eq. 21 has no positive-definite solution at (u_R m/s, r_R rad/s)."""
@@ -227,12 +177,9 @@ class TerminalCost:
 
     def get_state(self) -> dict:
         return {"K0": self.K0, "K_point": self.K_point, "P_key": self.P_key, "P0": self.P0,
-                "checked_key": self.checked_key, "redesign": self.redesign}
+                "checked_key": self.checked_key}
 
     def set_state(self, state: dict) -> None:
         self.K0, self.P0 = state["K0"], state["P0"]
         self.K_point, self.P_key = tuple(state["K_point"]), tuple(state["P_key"])
         self.checked_key = tuple(state["checked_key"])
-        self.redesign = state["redesign"]
-        if self.redesign is not None:
-            self.redesign["key"] = tuple(self.redesign["key"])

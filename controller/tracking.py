@@ -396,8 +396,6 @@ class TrackingController:
         if self.terminal is not None:  # a kappa outside eq. 21's window fails here, not mid-run
             self.terminal.check(c.speed_floor, 0.0)
             self.terminal.check(speed, 0.0)
-            # the first design (at the speed the first samples track): no sample solves it whole
-            self.terminal.prepare(c.speed_floor if c.use_transition else speed, 0.0, 0.0)
 
     def _reference_derivatives(self, t: float, position: np.ndarray) -> np.ndarray:
         derivs = np.asarray(self.trajectory.evaluate(t), dtype=float)

@@ -61,7 +61,6 @@ LIBRARY_CONSTANTS = {
     "USVC_MIN_OSQP_EPS": ("tracking", "MIN_OSQP_EPS"),
     "USVC_QP_TIME_LIMIT": ("tracking", "QP_TIME_LIMIT"),
     "USVC_MAX_WAYPOINT_FILE_BYTES": ("trajectory", "MAX_WAYPOINT_FILE_BYTES"),
-    "USVC_DARE_STAGES": ("terminal", "DARE_STAGES"),
 }
 # Constants of the Python controller FMU (fmus/controller_fmu.py) the C controller uses: {C name: name}.
 FMU_CONSTANTS = {"USVC_MEASUREMENT_LIMIT": "MEASUREMENT_LIMIT"}

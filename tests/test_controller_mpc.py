@@ -1,11 +1,9 @@
 """MPC pieces: terminal cost (eq. 21), condensed prediction (eq. 25), the QP (eq. 26-28), fallback."""
-import copy
-
 import numpy as np
 import pytest
 
 from controller.mpc import MPC, augment, discretise
-from controller.terminal import DARE_STAGES, TerminalCost, decreases, eq21_residual, kappa_limit, lqr_gain, lyapunov_terminal, rotation
+from controller.terminal import TerminalCost, decreases, eq21_residual, kappa_limit, lqr_gain, lyapunov_terminal, rotation
 from controller.tracking import preset
 from controller.vessel import VesselParams, jacobians
 
@@ -61,30 +59,6 @@ def test_reused_weight_keeps_the_decrease_property_along_a_moving_point():
         At, Bt = tc.system(u, r, 0.0)
         assert decreases(At, Bt, tc.K0, Pw, tc.Qhat, tc.R, 1.0)  # A_K^T P A_K - P + Q + K^T R K < 0
     assert tc.lyapunov_count < 100 and tc.dare_count < 30  # the point of the cache
-
-
-def test_a_redesign_of_K_takes_over_after_DARE_STAGES_samples_and_survives_a_state_round_trip():
-    tc = _terminal()
-    tc.prepare(0.6, 0.0, 0.0)
-    K_old = tc.K0.copy()
-    tc.weight(0.7, 0.0, 0.0)  # 0.1 m/s beyond where K was designed (refresh_speed 0.05): a redesign starts
-    saved = copy.deepcopy(tc.get_state())
-    At, Bt = tc.system(0.7, 0.0, 0.0)
-    Ks = []
-    for cost in (tc, _terminal()):
-        if cost is not tc:
-            cost.set_state(copy.deepcopy(saved))
-        for _ in range(DARE_STAGES - 1):
-            cost.weight(0.7, 0.0, 0.0)
-            np.testing.assert_array_equal(cost.K0, K_old)  # the old K meanwhile (its P0 solved for 0.7)
-        P = cost.weight(0.7, 0.0, 0.0)
-        Ks.append(cost.K0)
-        np.testing.assert_array_equal(cost.K0, lqr_gain(At, Bt, cost.Qhat, cost.R))
-        assert cost.K_point == (0.7, 0.0) and cost.urgent_redesigns == 0
-        assert eq21_residual(At, Bt, K_old, P, cost.Qhat, cost.R, CFG.kappa) < 1e-9
-        P = cost.weight(0.7, 0.0, 0.0)  # the next sample tests P0 with the new K (re-solved if it fails)
-        assert decreases(At, Bt, cost.K0, P, cost.Qhat, cost.R, 1.0)
-    np.testing.assert_array_equal(Ks[0], Ks[1])
 
 
 @pytest.mark.parametrize("kappa", [1.02, 1.2])

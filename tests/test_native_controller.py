@@ -18,7 +18,7 @@ from scipy.integrate import solve_ivp
 from scipy.interpolate import make_interp_spline
 
 from controller import trajectory as tr
-from controller.terminal import DARE_STAGES, TerminalCost, kappa_limit, lqr_gain, lyapunov_terminal
+from controller.terminal import TerminalCost, kappa_limit, lqr_gain, lyapunov_terminal
 from controller.tracking import TrackingController, preset
 from controller.vessel import VesselParams, dynamics
 from fmu_support import isolated
@@ -265,14 +265,8 @@ def test_foreign_or_corrupt_state_is_refused(core):
         with pytest.raises(nc.CoreError, match="invalid terminal counts"):
             ctrl.set_state(corrupt)
         corrupt = list(state)
-        corrupt[-99] = huge  # the MPC's count of failed solves (an int), before the terminal's 98 values
+        corrupt[-94] = huge  # the MPC's count of failed solves (an int), before the terminal's 93 values
         with pytest.raises(nc.CoreError, match="invalid failures"):
-            ctrl.set_state(corrupt)
-    for at, value, name in ((-4, 0.5, "terminal redesign stages"), (-5, math.nan, "terminal redesign key"),
-                            (-8, 2.0, "terminal redesign active")):  # before the counts (3)
-        corrupt = list(state)
-        corrupt[at] = value
-        with pytest.raises(nc.CoreError, match=f"invalid {name}"):
             ctrl.set_state(corrupt)
     np.testing.assert_array_equal(ctrl.get_state(), state)  # unchanged by the refused loads
     wave = core.controller({**SINE, "method": "best"}, CHI0)
@@ -401,46 +395,6 @@ def test_dare_gain_eq21_and_kappa_limit_agree_with_scipy(core, u, r):
     beyond = 1.001 * limit  # eq. 21 has no positive-definite solution beyond the window
     assert lib.usvc_lyapunov_terminal(_doubles(At), _doubles(Bt), K, _doubles(Qhat), _doubles(R),
                                       ctypes.c_double(beyond), P, work) == -1
-
-
-def test_terminal_solves_and_redesigns_fall_on_the_same_samples_and_one_at_most_in_each(core):
-    """Case II, 30 s (the transition's ramp to 1.5 m/s, then the sine): the C and the Python
-    controller count the same eq. 21 solves and ends of redesigns of K at every sample; none
-    solves eq. 21 twice or ends two redesigns in a sample, none redesigns K at once, and each
-    redesign takes DARE_STAGES samples."""
-    config = preset("proposed")
-    recorded = record(TRAJECTORIES["sine"], config, 30.0)
-    native = core.controller(SINE, CHI0)
-    python = TrackingController(TRAJECTORIES["sine"], config, np.array(CHI0))
-    tc = python.terminal
-    counts = [native.terminal_counts()]
-    for t, measured, _ in recorded:
-        native.step(t, measured)
-        python.step(t, measured)
-        counts.append(native.terminal_counts())
-        assert counts[-1] == (tc.dare_count, tc.lyapunov_count, tc.kappa_reductions), t
-    per_sample = np.diff(np.array(counts), axis=0)
-    assert per_sample[:, 0].max() == 1 and per_sample[:, 1].max() == 1 and per_sample[:, 2].max() == 0
-    assert tc.urgent_redesigns == 0
-    ends = np.flatnonzero(per_sample[:, 0])
-    assert len(ends) >= 5 and np.diff(ends).min() >= DARE_STAGES  # the next may start where one ends
-
-
-def test_a_state_saved_during_a_redesign_of_K_continues_bit_for_bit(core):
-    recorded = record(TRAJECTORIES["sine"], preset("proposed"), 8.0)
-    ctrl = core.controller(SINE, CHI0)
-    for k, (t, measured, _) in enumerate(recorded):
-        ctrl.step(t, measured)
-        state = ctrl.get_state()
-        if state[-8] == 1.0 and state[-4] >= 1:  # a redesign in progress, a stage of it done (replayed)
-            break
-    else:
-        pytest.fail("no redesign of K in progress in the first 8 s")
-    rest = replay(ctrl, recorded[k + 1:])
-    fresh = core.controller(SINE, CHI0)
-    fresh.set_state(state)
-    np.testing.assert_array_equal(replay(fresh, recorded[k + 1:]), rest)
-    assert fresh.terminal_counts() == ctrl.terminal_counts()
 
 
 # -- waypoints: the spline against scipy -----------------------------------------------------------

@@ -2,8 +2,7 @@
  * eigenvalue problem; scipy's QZ-based solve_discrete_are is the reference in the tests), eq. 21
  * by LU of the Kronecker system as scipy's solve_discrete_lyapunov(method="direct"), with the
  * symmetry of P used (36 unknowns, not 64: a sixth of the work),
- * the spectral radius by Gelfand's formula with repeated squaring. The doubling is an iterate
- * (usvc_sda) that a redesign of K advances by DARE_ITERATIONS_PER_STAGE iterations a sample. */
+ * the spectral radius by Gelfand's formula with repeated squaring. */
 #include <math.h>
 #include <stdio.h>
 #include <string.h>
@@ -16,7 +15,6 @@
 #define NN (USVC_NXI * USVC_NXI)
 #define DARE_MAX_ITER 100
 #define DARE_TOL 1e-15
-#define DARE_ITERATIONS_PER_STAGE 6  /* 10 to 12 converge it here */
 
 void usvc_augment(const double Ad[36], const double Bd[12], double At[64], double Bt[16]) {
     memset(At, 0, 64 * sizeof *At);
@@ -44,44 +42,28 @@ static void symmetrise(double *M) {
         for (int j = i + 1; j < N; j++) M[i * N + j] = M[j * N + i] = 0.5 * (M[i * N + j] + M[j * N + i]);
 }
 
-/* The structured doubling algorithm: A_0 = A, G_0 = B R^-1 B^T, H_0 = Q; W = I + G H;
- * A' = A W^-1 A, G' = G + A W^-1 G A^T, H' = H + A^T H W^-1 A; H -> X. -1 if R is singular. */
-static int sda_init(usvc_sda *s, const double A[64], const double B[16], const double Q[64], const double R[4]) {
-    double Rinv[4], RB[16];
+int usvc_dare(const double A[64], const double B[16], const double Q[64], const double R[4], double X[64]) {
+    /* A_0 = A, G_0 = B R^-1 B^T, H_0 = Q; W = I + G H;
+     * A' = A W^-1 A, G' = G + A W^-1 G A^T, H' = H + A^T H W^-1 A; H -> X. */
+    double Ak[NN], G[NN], H[NN], W[NN], Y[N * 2 * N], T[NN], T2[NN], Rinv[4], RB[16];
+    int piv[N];
     double det = R[0] * R[3] - R[1] * R[2];
-    s->iterations = 0;
-    s->status = -1;
     if (!(det != 0.0)) return -1;
     Rinv[0] = R[3] / det; Rinv[1] = -R[1] / det; Rinv[2] = -R[2] / det; Rinv[3] = R[0] / det;
-    memcpy(s->A, A, sizeof s->A);
-    memcpy(s->H, Q, sizeof s->H);
+    memcpy(Ak, A, sizeof Ak);
+    memcpy(H, Q, sizeof H);
     for (int i = 0; i < N; i++)          /* RB = R^-1 B^T (2 x 8) */
         for (int c = 0; c < 2; c++) RB[c * N + i] = Rinv[c * 2 + 0] * B[i * 2 + 0] + Rinv[c * 2 + 1] * B[i * 2 + 1];
-    usvc_matmul(N, 2, N, B, RB, s->G);
-    symmetrise(s->G);
-    s->status = 0;
-    return 0;
-}
-
-/* Up to n more doubling iterations while it runs (status 0); status 1 when converged, -1 when it failed. */
-static void sda_iterate(usvc_sda *s, int n) {
-    double W[NN], Y[N * 2 * N], T[NN], T2[NN];
-    int piv[N];
-    for (; n > 0 && s->status == 0; n--) {
-        if (s->iterations++ == DARE_MAX_ITER) {
-            s->status = -1;
-            return;
-        }
-        usvc_matmul(N, N, N, s->G, s->H, W);
+    usvc_matmul(N, 2, N, B, RB, G);
+    symmetrise(G);
+    for (int iter = 0; iter < DARE_MAX_ITER; iter++) {
+        usvc_matmul(N, N, N, G, H, W);
         for (int i = 0; i < N; i++) W[i * N + i] += 1.0;
-        if (usvc_lu_factor(N, W, piv) != 0) {
-            s->status = -1;
-            return;
-        }
+        if (usvc_lu_factor(N, W, piv) != 0) return -1;
         for (int i = 0; i < N; i++)          /* Y = W^-1 [A_k, G] */
             for (int j = 0; j < N; j++) {
-                Y[i * 2 * N + j] = s->A[i * N + j];
-                Y[i * 2 * N + N + j] = s->G[i * N + j];
+                Y[i * 2 * N + j] = Ak[i * N + j];
+                Y[i * 2 * N + N + j] = G[i * N + j];
             }
         usvc_lu_solve(N, W, piv, Y, 2 * N);
         double Y1[NN], Y2[NN];
@@ -91,46 +73,38 @@ static void sda_iterate(usvc_sda *s, int n) {
                 Y2[i * N + j] = Y[i * 2 * N + N + j];
             }
         double H_next[NN], G_next[NN], A_next[NN];
-        usvc_matmul_tn(N, N, N, s->A, s->H, T);   /* A^T H */
-        usvc_matmul(N, N, N, T, Y1, T2);          /* A^T H W^-1 A */
-        for (int i = 0; i < NN; i++) H_next[i] = s->H[i] + T2[i];
-        usvc_matmul(N, N, N, s->A, Y2, T);        /* A W^-1 G */
-        for (int i = 0; i < N; i++)               /* ... A^T */
+        usvc_matmul_tn(N, N, N, Ak, H, T);   /* A^T H */
+        usvc_matmul(N, N, N, T, Y1, T2);     /* A^T H W^-1 A */
+        for (int i = 0; i < NN; i++) H_next[i] = H[i] + T2[i];
+        usvc_matmul(N, N, N, Ak, Y2, T);     /* A W^-1 G */
+        for (int i = 0; i < N; i++)          /* ... A^T */
             for (int j = 0; j < N; j++) {
-                double sum = 0.0;
-                for (int k = 0; k < N; k++) sum += T[i * N + k] * s->A[j * N + k];
-                G_next[i * N + j] = s->G[i * N + j] + sum;
+                double s = 0.0;
+                for (int k = 0; k < N; k++) s += T[i * N + k] * Ak[j * N + k];
+                G_next[i * N + j] = G[i * N + j] + s;
             }
-        usvc_matmul(N, N, N, s->A, Y1, A_next);
+        usvc_matmul(N, N, N, Ak, Y1, A_next);
         symmetrise(H_next);
         symmetrise(G_next);
         double change[NN];
-        for (int i = 0; i < NN; i++) change[i] = H_next[i] - s->H[i];
-        memcpy(s->H, H_next, sizeof s->H);
-        memcpy(s->G, G_next, sizeof s->G);
-        memcpy(s->A, A_next, sizeof s->A);
+        for (int i = 0; i < NN; i++) change[i] = H_next[i] - H[i];
+        memcpy(H, H_next, sizeof H);
+        memcpy(G, G_next, sizeof G);
+        memcpy(Ak, A_next, sizeof Ak);
         for (int i = 0; i < NN; i++)
-            if (!isfinite(s->H[i])) {
-                s->status = -1;
-                return;
-            }
-        if (norm1(change, N) <= DARE_TOL * norm1(s->H, N)) s->status = 1;
+            if (!isfinite(H[i])) return -1;
+        if (norm1(change, N) <= DARE_TOL * norm1(H, N)) {
+            memcpy(X, H, sizeof H);
+            return 0;
+        }
     }
+    return -1;
 }
 
-int usvc_dare(const double A[64], const double B[16], const double Q[64], const double R[4], double X[64]) {
-    usvc_sda s;
-    if (sda_init(&s, A, B, Q, R) != 0) return -1;
-    sda_iterate(&s, DARE_MAX_ITER + 1);
-    if (s.status != 1) return -1;
-    memcpy(X, s.H, sizeof s.H);
-    return 0;
-}
-
-/* K = -(R + B^T X B)^-1 B^T X A. */
-static int gain(const double A[64], const double B[16], const double R[4], const double X[64], double K[16]) {
-    double XB[16], XA[NN], S[4], T[16];
+int usvc_lqr_gain(const double A[64], const double B[16], const double Q[64], const double R[4], double K[16]) {
+    double X[NN], XB[16], XA[NN], S[4], T[16];
     int piv[2];
+    if (usvc_dare(A, B, Q, R, X) != 0) return -1;
     usvc_matmul(N, N, 2, X, B, XB);
     usvc_matmul_tn(2, N, 2, B, XB, S);   /* B^T X B */
     for (int i = 0; i < 4; i++) S[i] += R[i];
@@ -140,12 +114,6 @@ static int gain(const double A[64], const double B[16], const double R[4], const
     usvc_lu_solve(2, S, piv, T, N);
     for (int i = 0; i < 16; i++) K[i] = -T[i];
     return 0;
-}
-
-int usvc_lqr_gain(const double A[64], const double B[16], const double Q[64], const double R[4], double K[16]) {
-    double X[NN];
-    if (usvc_dare(A, B, Q, R, X) != 0) return -1;
-    return gain(A, B, R, X, K);
 }
 
 static void closed_loop(const double A[64], const double B[16], const double K[16], double AK[64]) {
@@ -254,120 +222,57 @@ static void design_system(const usvc_terminal *t, const double key[3], double At
     usvc_augment(Ad, Bd, At, Bt);
 }
 
-static int stale(const usvc_terminal *t, const double key[3]) {
-    return fabs(key[0] - t->K_point[0]) > t->refresh[0] || fabs(key[1] - t->K_point[1]) > t->refresh[1];
-}
-
-static int eq21_failure(const double key[3], char *message, size_t size) {
-    snprintf(message, size, "terminal cost: eq. 21 has no positive-definite solution at u_R = %.3g m/s, "
-             "r_R = %.3g rad/s even at the middle of its kappa window", key[0], key[1]);
-    return -1;
-}
-
-static int dare_failure(const double key[3], char *message, size_t size) {
-    snprintf(message, size, "terminal cost: the DARE has no stabilising solution at u_R = %.3g m/s, "
-             "r_R = %.3g rad/s", key[0], key[1]);
-    return -1;
-}
-
-static int redesign_now(usvc_terminal *t, const double At[64], const double Bt[16], const double key[3],
-                        char *message, size_t size) {
-    t->redesign.active = 0;
-    if (usvc_lqr_gain(At, Bt, t->Qhat, t->R, t->K0) != 0) {
-        t->has_K0 = t->has_P0 = 0;
-        return dare_failure(key, message, size);
-    }
-    t->has_K0 = 1;
-    t->K_point[0] = key[0];
-    t->K_point[1] = key[1];
-    t->dare_count++;
-    return 0;
-}
-
-/* P0 for the design point with K0 (controller/terminal.py TerminalCost._solve); where eq. 21 has
- * no positive-definite solution with K0, K0 is redesigned at once. 0, or -1 with a message. */
+/* P0 for the design point (controller/terminal.py TerminalCost._solve). */
 static int solve_point(usvc_terminal *t, const double At[64], const double Bt[16], const double key[3],
                        char *message, size_t size) {
-    double P[NN];
-    t->lyapunov_count++;
-    int found = usvc_lyapunov_terminal(At, Bt, t->K0, t->Qhat, t->R, t->kappa, P, t->work) == 0;
-    if (!found) {
-        if (redesign_now(t, At, Bt, key, message, size) != 0) return -1;
+    int stale = !t->has_K0 || fabs(key[0] - t->K_point[0]) > t->refresh[0]
+                || fabs(key[1] - t->K_point[1]) > t->refresh[1];
+    int found = 0;
+    if (!stale) {
+        found = usvc_lyapunov_terminal(At, Bt, t->K0, t->Qhat, t->R, t->kappa, t->P0, t->work) == 0;
         t->lyapunov_count++;
-        found = usvc_lyapunov_terminal(At, Bt, t->K0, t->Qhat, t->R, t->kappa, P, t->work) == 0;
+    }
+    if (!found) {
+        if (usvc_lqr_gain(At, Bt, t->Qhat, t->R, t->K0) != 0) {
+            snprintf(message, size, "terminal cost: the DARE has no stabilising solution at u_R = %.3g m/s, "
+                     "r_R = %.3g rad/s", key[0], key[1]);
+            t->has_K0 = t->has_P0 = 0;
+            return -1;
+        }
+        t->has_K0 = 1;
+        t->K_point[0] = key[0];
+        t->K_point[1] = key[1];
+        t->dare_count++;
+        found = usvc_lyapunov_terminal(At, Bt, t->K0, t->Qhat, t->R, t->kappa, t->P0, t->work) == 0;
+        t->lyapunov_count++;
     }
     if (!found) {  /* kappa outside the window here: use the middle of the window, and count it */
         double kappa = 0.5 * (1.0 + usvc_kappa_limit(At, Bt, t->K0));
+        found = usvc_lyapunov_terminal(At, Bt, t->K0, t->Qhat, t->R, kappa, t->P0, t->work) == 0;
         t->kappa_reductions++;
-        if (usvc_lyapunov_terminal(At, Bt, t->K0, t->Qhat, t->R, kappa, P, t->work) != 0) {
-            t->has_P0 = 0;
-            return eq21_failure(key, message, size);
-        }
     }
-    memcpy(t->P0, P, sizeof P);
-    memcpy(t->P_key, key, sizeof t->P_key);
-    t->has_P0 = 1;
-    return 0;
-}
-
-int usvc_terminal_prepare(usvc_terminal *t, double u_R, double r_R, double psi_R, char *message, size_t size) {
-    double key[3], At[NN], Bt[16];
-    design_point(t, u_R, r_R, psi_R, key);
-    design_system(t, key, At, Bt);
-    if (redesign_now(t, At, Bt, key, message, size) != 0 || solve_point(t, At, Bt, key, message, size) != 0)
+    if (!found) {
+        snprintf(message, size, "terminal cost: eq. 21 has no positive-definite solution at u_R = %.3g m/s, "
+                 "r_R = %.3g rad/s even at the middle of its kappa window", key[0], key[1]);
+        t->has_P0 = 0;
         return -1;
-    memcpy(t->checked_key, key, sizeof t->checked_key);
-    return 0;
-}
-
-static void redesign_begin(usvc_terminal *t, const double key[3], const double At[64], const double Bt[16]) {
-    usvc_redesign *d = &t->redesign;
-    d->active = 1;
-    d->stages_done = 0;
-    memcpy(d->key, key, sizeof d->key);
-    memcpy(d->At, At, sizeof d->At);
-    memcpy(d->Bt, Bt, sizeof d->Bt);
-    sda_init(&d->sda, At, Bt, t->Qhat, t->R);  /* R singular: status -1, reported at the last stage */
-}
-
-/* One stage of the redesign; at its last, K0 is replaced (0) or it failed (-1, with a message). */
-static int redesign_stage(usvc_terminal *t, char *message, size_t size) {
-    usvc_redesign *d = &t->redesign;
-    int last = ++d->stages_done == USVC_DARE_STAGES;
-    sda_iterate(&d->sda, last ? DARE_MAX_ITER + 1 : DARE_ITERATIONS_PER_STAGE);  /* the last stage finishes it */
-    if (!last) return 0;
-    d->active = 0;
-    double K[16];
-    if (d->sda.status != 1 || gain(d->At, d->Bt, t->R, d->sda.H, K) != 0) {
-        t->has_K0 = t->has_P0 = 0;
-        return dare_failure(d->key, message, size);
     }
-    memcpy(t->K0, K, sizeof K);
-    t->K_point[0] = d->key[0];
-    t->K_point[1] = d->key[1];
-    t->dare_count++;
-    t->checked_key[0] = t->checked_key[1] = t->checked_key[2] = NAN;  /* P0 tested with the new K next */
+    t->has_P0 = 1;
     return 0;
 }
 
 int usvc_terminal_weight(usvc_terminal *t, double u_R, double r_R, double psi_R, double P[64],
                          char *message, size_t size) {
-    double key[3], At[NN], Bt[16];
-    int have_system = 0;
+    double key[3];
     design_point(t, u_R, r_R, psi_R, key);
-    if (!(t->has_K0 && t->has_P0) && usvc_terminal_prepare(t, u_R, r_R, psi_R, message, size) != 0) return -1;
     if (!(key[0] == t->checked_key[0] && key[1] == t->checked_key[1] && key[2] == t->checked_key[2])) {
+        double At[NN], Bt[16];
         design_system(t, key, At, Bt);
-        have_system = 1;
-        if (!usvc_decreases(At, Bt, t->K0, t->P0, t->Qhat, t->R, t->kappa_c)
-            && solve_point(t, At, Bt, key, message, size) != 0)
-            return -1;
+        if (!t->has_P0 || !usvc_decreases(At, Bt, t->K0, t->P0, t->Qhat, t->R, t->kappa_c)) {
+            if (solve_point(t, At, Bt, key, message, size) != 0) return -1;
+            memcpy(t->P_key, key, sizeof t->P_key);
+        }
         memcpy(t->checked_key, key, sizeof t->checked_key);
-    }
-    if (t->redesign.active && redesign_stage(t, message, size) != 0) return -1;
-    if (!t->redesign.active && stale(t, key)) {  /* also in the sample where the last one ended */
-        if (!have_system) design_system(t, key, At, Bt);
-        redesign_begin(t, key, At, Bt);
     }
     if (t->isotropic) {  /* P(psi) = T^T P0 T, T the rotation by -psi of the position block */
         double T[NN] = {0}, PT[NN];
@@ -380,14 +285,6 @@ int usvc_terminal_weight(usvc_terminal *t, double u_R, double r_R, double psi_R,
         memcpy(P, t->P0, NN * sizeof *P);
     }
     return 0;
-}
-
-void usvc_terminal_replay(usvc_terminal *t, const double key[3], int stages) {
-    double At[NN], Bt[16];
-    char message[8];
-    design_system(t, key, At, Bt);
-    redesign_begin(t, key, At, Bt);
-    for (int i = 0; i < stages && t->redesign.active; i++) redesign_stage(t, message, sizeof message);
 }
 
 int usvc_terminal_check(usvc_terminal *t, double u_R, double r_R, char *message, size_t size) {

@@ -1,13 +1,11 @@
 /* Terminal cost of the quasi-infinite-horizon MPC (steps 1-5 after eq. 20, eq. 21), with the
- * rotation invariance, speed floor and refresh rule of controller/terminal.py (see there), the
- * redesign of K (the DARE) spread over samples in stages of bounded work.
+ * rotation invariance, speed floor and refresh rule of controller/terminal.py (see there).
  * Augmented system xi = [chi_err (6), tau_err_prev (2)]: A~ (8 x 8), B~ (8 x 2), row-major. */
 #ifndef USVC_TERMINAL_H
 #define USVC_TERMINAL_H
 
 #include <stddef.h>
 
-#include "usvc_parameters.h"
 #include "vessel.h"
 
 #define USVC_NXI 8
@@ -38,20 +36,6 @@ double usvc_kappa_limit(const double A[64], const double B[16], const double K[1
 /* A~, B~ of eq. 18 from the Euler discretisation of eq. 15: Ad = I + A h, Bd = B h. */
 void usvc_augment(const double Ad[36], const double Bd[12], double At[64], double Bt[16]);
 
-/* The structured doubling algorithm's iterate between stages (terminal.c). */
-typedef struct {
-    double A[64], G[64], H[64];
-    int iterations, status;  /* status 0: running, 1: converged (H = X), -1: failed */
-} usvc_sda;
-
-/* A redesign of K in progress at design point `key`: the DARE in USVC_DARE_STAGES stages, one a
- * sample (controller/terminal.py DARE_STAGES). */
-typedef struct {
-    int active, stages_done;  /* stages_done: what an FMU state keeps (a restore replays them) */
-    double key[3], At[64], Bt[16];
-    usvc_sda sda;
-} usvc_redesign;
-
 typedef struct {
     usvc_vessel p;
     double h, kappa, kappa_c, speed_floor, refresh[2];
@@ -64,28 +48,16 @@ typedef struct {
     double P0[64];
     double checked_key[3];  /* last design point where P0 was found valid */
     long dare_count, lyapunov_count, kappa_reductions;
-    usvc_redesign redesign;  /* of K0, in progress */
     double work[USVC_LYAPUNOV_WORK];
 } usvc_terminal;
 
 void usvc_terminal_init(usvc_terminal *t, const usvc_vessel *p, double h, const double Q[6], const double R[2],
                         double kappa, double speed_floor, double refresh_speed, double refresh_yaw_rate);
 
-/* The design at the reference (u_R m/s, r_R rad/s, psi_R rad) solved at once (at initialisation,
- * outside the sampling loop). 0, or -1 with the message of a failed solve. */
-int usvc_terminal_prepare(usvc_terminal *t, double u_R, double r_R, double psi_R, char *message, size_t size);
-
-/* P (8 x 8) for the reference (u_R m/s, r_R rad/s, psi_R rad): P0 rotated. P0 is re-solved
- * (eq. 21 with K0) when it fails the decrease test here; K0 is redesigned (the DARE) over the
- * following samples when the point has moved beyond the refresh distances from where it was
- * designed. Prepared at the first call if usvc_terminal_prepare was not called. Returns 0, or -1
- * (with a message): no stabilising DARE solution, or eq. 21 without a positive-definite solution
- * even at the middle of its window. */
+/* P (8 x 8) for the reference (u_R m/s, r_R rad/s, psi_R rad). Returns 0, or -1 (with a
+ * message) if eq. 21 has no positive-definite solution even at the middle of its window. */
 int usvc_terminal_weight(usvc_terminal *t, double u_R, double r_R, double psi_R, double P[64],
                          char *message, size_t size);
-
-/* A restored redesign: started at `key` (a design point), `stages` of its stages run (FMU state). */
-void usvc_terminal_replay(usvc_terminal *t, const double key[3], int stages);
 
 /* 0 if eq. 21 has a positive-definite solution at (u_R, r_R), else -1 with the message of
  * controller/terminal.py TerminalCost.check. */

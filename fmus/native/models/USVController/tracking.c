@@ -26,8 +26,8 @@
 
 #define NP_MAX 100           /* horizons beyond it are refused (set-up memory and time grow fast) */
 #define STATE_MAGIC 0x55535643  /* "USVC" */
-#define STATE_VERSION 6  /* 3: the wave observer's state (disturbance_model = "wave"); 4: its start_samples;
-                           5: the references of actuation_delay; 6: the terminal's redesign of K in progress */
+#define STATE_VERSION 5  /* 3: the wave observer's state (disturbance_model = "wave"); 4: its start_samples;
+                           5: the references of actuation_delay */
 #define PI 3.14159265358979323846
 #define PI_2 1.57079632679489661923
 
@@ -488,10 +488,8 @@ int usvc_reset(usvc_controller *c, const double chi0[6], double t0, char *messag
     if (check_reference_speed(d, t0, message, size) != 0) return -1;
     if (p->use_terminal_cost) {  /* a kappa outside eq. 21's window fails here, not mid-run */
         if (usvc_terminal_check(&c->terminal, p->speed_floor, 0.0, message, size) != 0
-            || usvc_terminal_check(&c->terminal, hypot(d[2], d[3]), 0.0, message, size) != 0
-            || usvc_terminal_prepare(&c->terminal, p->use_transition ? p->speed_floor : hypot(d[2], d[3]), 0.0, 0.0,
-                                     message, size) != 0)
-            return -1;  /* the first design (at the speed the first samples track): no sample solves it whole */
+            || usvc_terminal_check(&c->terminal, hypot(d[2], d[3]), 0.0, message, size) != 0)
+            return -1;
     }
     return 0;
 }
@@ -784,9 +782,6 @@ static void walk(usvc_controller *c, walker *w) {
     int_field(w, &t->has_P0, FLAG, "terminal has_P0", &scratch[4]);
     field(w, t->P0, 64, FINITE, "terminal P0");
     field(w, t->checked_key, 3, ANY, "terminal checked_key");
-    int_field(w, &t->redesign.active, FLAG, "terminal redesign active", &scratch[7]);
-    field(w, t->redesign.key, 3, FINITE, "terminal redesign key");
-    int_field(w, &t->redesign.stages_done, INT_COUNT, "terminal redesign stages", &scratch[8]);
     field(w, counts, 3, LONG_COUNT, "terminal counts");
 }
 
@@ -846,15 +841,9 @@ static void assign(usvc_controller *c, const double *s) {
     TAKE_INT(t->has_P0);
     TAKE(t->P0, 64);
     TAKE(t->checked_key, 3);
-    int redesigning = (int)s[at++];
-    double key[3];
-    TAKE(key, 3);
-    int stages = (int)s[at++];
     t->dare_count = (long)s[at++];
     t->lyapunov_count = (long)s[at++];
     t->kappa_reductions = (long)s[at++];
-    t->redesign.active = 0;
-    if (redesigning) usvc_terminal_replay(t, key, stages);  /* its stages done again: the same iterate */
 #undef TAKE
 #undef TAKE_INT
 }
