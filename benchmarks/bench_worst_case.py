@@ -1,13 +1,13 @@
 """The native controller's worst case: its step in the native host against the same host with the
-controller of BASELINE_REV (the terminal cost's refresh whole in the sample that needs it), and
-the machine's own scheduling jitter, all in one run.
+controller of BASELINE_REV (by default main: the terminal cost's refreshes solved in the samples that
+need them, none prepared ahead), and the machine's own scheduling jitter, all in one run.
 
 - Case II (150 s, 1500 samples) in tests/native_host/closed_loop.c (dlopen, both native FMUs,
   FMI 2.0, no Python), ROUNDS rounds alternating between this controller and the baseline's
   (built from `git archive BASELINE_REV`): the controller's doStep (set inputs, doStep, get
   outputs) median, p99, max and the count of steps over twice the median, in wall time and in
   the thread's CPU time (what the step costs without the time other processes held the core);
-  per figure the median over the rounds.
+  per figure the median over the rounds; the note names the samples of the slowest steps.
 - A bare loop sleeping to each tick of a 1 ms period (benchmarks/jitter.c, clock_nanosleep):
   how late it wakes, what the machine adds to any real-time loop here.
 The aim (median <= 30 us, p99 <= 60 us, max <= 200 us, max <= 2x median) is for a quiet
@@ -31,7 +31,7 @@ from fmus.native_build import ensure_built as ensure_native_built
 
 ROOT = Path(__file__).resolve().parents[1]
 BUILD = ROOT / "build" / "fmus"
-BASELINE_REV = "83ac322"  # the last commit whose terminal cost refreshed whole within one sample
+BASELINE_REV = os.environ.get("BENCH_WORST_CASE_BASELINE", "main")  # a git revision
 ROUNDS = 3
 TARGET = "median <= 30 us, p99 <= 60 us, max <= 200 us and <= 2x median"
 STATS = ("median", "p99", "max", "steps over 2x the median")
@@ -74,9 +74,11 @@ def run() -> list[Figure]:
             jitter.append(_jitter(tmp))
     load = max(load, os.getloadavg()[0])
     late = np.median(np.array(jitter), axis=0)
+    slowest = {label: [int(r["controller_cpu_ns"][4]) for r in reports[label]] for label in reports}
     note = (f"Case II, 1500 samples, native host, median of {ROUNDS} alternating rounds; load average {load:.1f}; "
             f"the bare 1 ms loop woke late by median {late[0] / 1e3:.0f} us, p99 {late[1] / 1e3:.0f} us, "
-            f"max {late[2] / 1e3:.0f} us")
+            f"max {late[2] / 1e3:.0f} us; slowest step (thread CPU) at samples {slowest['ours']} "
+            f"(baseline {slowest['baseline']})")
     figures = []
     for key, clock in (("controller_ns", "wall"), ("controller_cpu_ns", "thread CPU")):
         ours = np.median([r[key] for r in reports["ours"]], axis=0)
@@ -84,7 +86,7 @@ def run() -> list[Figure]:
         for i, stat in enumerate(STATS):
             unit, scale = ("steps", 1.0) if i == 3 else ("us", 1e3)
             figures.append(Figure(f"native controller doStep, native host, {clock} time, {stat}", ours[i] / scale,
-                                  unit, f"same, controller of {BASELINE_REV} (refresh in one sample)",
+                                  unit, f"same, controller of {BASELINE_REV}",
                                   base[i] / scale, TARGET, note))
     figures.append(Figure("bare loop to a 1 ms period (clock_nanosleep): wake-up lateness, max", late[2] / 1e3, "us",
                           "same, median", late[0] / 1e3, "", f"3000 ticks, median of {ROUNDS} runs between the "

@@ -13,7 +13,7 @@
  *
  * log:   one line a step, "t x y psi u v r tau_u tau_r" (%.17g), before the step's exchange.
  * twin:  two loops stepped in turn (the second with the B: assignments), lines "A ..." and "B ...".
- * time:  "controller_ns <median> <p99> <max> <steps over twice the median>", the same of
+ * time:  "controller_ns <median> <p99> <max> <steps over twice the median> <slowest step>", the same of
  *        "controller_cpu_ns" (the thread's CPU time) and "plant_ns", "wall_s <total>" over the run.
  * state: at T/2 both FMU states are serialized; the run goes on to T, both are restored, and the
  *        run again to T: the two last lines must be equal.
@@ -321,12 +321,15 @@ static int by_value(const void *a, const void *b) {
     return (x > y) - (x < y);
 }
 
-/* "<label> <median> <p99> <max> <steps over twice the median>" */
+/* "<label> <median> <p99> <max> <steps over twice the median> <the slowest step's index>" */
 static void print_stats(const char *label, double *ns, long n) {
+    long slowest = 0;
+    for (long i = 1; i < n; i++)
+        if (ns[i] > ns[slowest]) slowest = i;
     qsort(ns, (size_t)n, sizeof *ns, by_value);
     long over = 0;
     for (long i = 0; i < n; i++) over += ns[i] > 2.0 * ns[n / 2];
-    printf("%s %.0f %.0f %.0f %ld\n", label, ns[n / 2], ns[(long)(0.99 * (n - 1))], ns[n - 1], over);
+    printf("%s %.0f %.0f %.0f %ld %ld\n", label, ns[n / 2], ns[(long)(0.99 * (n - 1))], ns[n - 1], over, slowest);
 }
 
 int main(int argc, char **argv) {

@@ -15,6 +15,8 @@
 #define NN (USVC_NXI * USVC_NXI)
 #define DARE_MAX_ITER 100
 #define DARE_TOL 1e-15
+#define USVC_AHEAD_DARE_ITERATIONS 4  /* a stage's share: 10 to 12 converge it here */
+enum { AHEAD_IDLE, AHEAD_OLD, AHEAD_DARE, AHEAD_NEW, AHEAD_READY };
 
 void usvc_augment(const double Ad[36], const double Bd[12], double At[64], double Bt[16]) {
     memset(At, 0, 64 * sizeof *At);
@@ -42,28 +44,45 @@ static void symmetrise(double *M) {
         for (int j = i + 1; j < N; j++) M[i * N + j] = M[j * N + i] = 0.5 * (M[i * N + j] + M[j * N + i]);
 }
 
-int usvc_dare(const double A[64], const double B[16], const double Q[64], const double R[4], double X[64]) {
-    /* A_0 = A, G_0 = B R^-1 B^T, H_0 = Q; W = I + G H;
-     * A' = A W^-1 A, G' = G + A W^-1 G A^T, H' = H + A^T H W^-1 A; H -> X. */
-    double Ak[NN], G[NN], H[NN], W[NN], Y[N * 2 * N], T[NN], T2[NN], Rinv[4], RB[16];
-    int piv[N];
+/* The structured doubling algorithm: A_0 = A, G_0 = B R^-1 B^T, H_0 = Q; W = I + G H;
+ * A' = A W^-1 A, G' = G + A W^-1 G A^T, H' = H + A^T H W^-1 A; H -> X. An iterate (usvc_sda) so
+ * that a refresh prepared ahead (usvc_terminal_ahead) runs it a few iterations a sample, with the
+ * same arithmetic as usvc_dare. */
+static void sda_init(usvc_sda *s, const double A[64], const double B[16], const double Q[64], const double R[4]) {
+    double Rinv[4], RB[16];
     double det = R[0] * R[3] - R[1] * R[2];
-    if (!(det != 0.0)) return -1;
+    s->iterations = 0;
+    s->status = -1;
+    if (!(det != 0.0)) return;
     Rinv[0] = R[3] / det; Rinv[1] = -R[1] / det; Rinv[2] = -R[2] / det; Rinv[3] = R[0] / det;
-    memcpy(Ak, A, sizeof Ak);
-    memcpy(H, Q, sizeof H);
+    memcpy(s->A, A, sizeof s->A);
+    memcpy(s->H, Q, sizeof s->H);
     for (int i = 0; i < N; i++)          /* RB = R^-1 B^T (2 x 8) */
         for (int c = 0; c < 2; c++) RB[c * N + i] = Rinv[c * 2 + 0] * B[i * 2 + 0] + Rinv[c * 2 + 1] * B[i * 2 + 1];
-    usvc_matmul(N, 2, N, B, RB, G);
-    symmetrise(G);
-    for (int iter = 0; iter < DARE_MAX_ITER; iter++) {
-        usvc_matmul(N, N, N, G, H, W);
+    usvc_matmul(N, 2, N, B, RB, s->G);
+    symmetrise(s->G);
+    s->status = 0;
+}
+
+/* Up to n more doubling iterations while it runs (status 0); status 1 when converged, -1 when it failed. */
+static void sda_iterate(usvc_sda *s, int n) {
+    double W[NN], Y[N * 2 * N], T[NN], T2[NN];
+    int piv[N];
+    for (; n > 0 && s->status == 0; n--) {
+        if (s->iterations++ == DARE_MAX_ITER) {
+            s->status = -1;
+            return;
+        }
+        usvc_matmul(N, N, N, s->G, s->H, W);
         for (int i = 0; i < N; i++) W[i * N + i] += 1.0;
-        if (usvc_lu_factor(N, W, piv) != 0) return -1;
+        if (usvc_lu_factor(N, W, piv) != 0) {
+            s->status = -1;
+            return;
+        }
         for (int i = 0; i < N; i++)          /* Y = W^-1 [A_k, G] */
             for (int j = 0; j < N; j++) {
-                Y[i * 2 * N + j] = Ak[i * N + j];
-                Y[i * 2 * N + N + j] = G[i * N + j];
+                Y[i * 2 * N + j] = s->A[i * N + j];
+                Y[i * 2 * N + N + j] = s->G[i * N + j];
             }
         usvc_lu_solve(N, W, piv, Y, 2 * N);
         double Y1[NN], Y2[NN];
@@ -73,38 +92,46 @@ int usvc_dare(const double A[64], const double B[16], const double Q[64], const 
                 Y2[i * N + j] = Y[i * 2 * N + N + j];
             }
         double H_next[NN], G_next[NN], A_next[NN];
-        usvc_matmul_tn(N, N, N, Ak, H, T);   /* A^T H */
-        usvc_matmul(N, N, N, T, Y1, T2);     /* A^T H W^-1 A */
-        for (int i = 0; i < NN; i++) H_next[i] = H[i] + T2[i];
-        usvc_matmul(N, N, N, Ak, Y2, T);     /* A W^-1 G */
-        for (int i = 0; i < N; i++)          /* ... A^T */
+        usvc_matmul_tn(N, N, N, s->A, s->H, T);   /* A^T H */
+        usvc_matmul(N, N, N, T, Y1, T2);          /* A^T H W^-1 A */
+        for (int i = 0; i < NN; i++) H_next[i] = s->H[i] + T2[i];
+        usvc_matmul(N, N, N, s->A, Y2, T);        /* A W^-1 G */
+        for (int i = 0; i < N; i++)               /* ... A^T */
             for (int j = 0; j < N; j++) {
-                double s = 0.0;
-                for (int k = 0; k < N; k++) s += T[i * N + k] * Ak[j * N + k];
-                G_next[i * N + j] = G[i * N + j] + s;
+                double sum = 0.0;
+                for (int k = 0; k < N; k++) sum += T[i * N + k] * s->A[j * N + k];
+                G_next[i * N + j] = s->G[i * N + j] + sum;
             }
-        usvc_matmul(N, N, N, Ak, Y1, A_next);
+        usvc_matmul(N, N, N, s->A, Y1, A_next);
         symmetrise(H_next);
         symmetrise(G_next);
         double change[NN];
-        for (int i = 0; i < NN; i++) change[i] = H_next[i] - H[i];
-        memcpy(H, H_next, sizeof H);
-        memcpy(G, G_next, sizeof G);
-        memcpy(Ak, A_next, sizeof Ak);
+        for (int i = 0; i < NN; i++) change[i] = H_next[i] - s->H[i];
+        memcpy(s->H, H_next, sizeof s->H);
+        memcpy(s->G, G_next, sizeof s->G);
+        memcpy(s->A, A_next, sizeof s->A);
         for (int i = 0; i < NN; i++)
-            if (!isfinite(H[i])) return -1;
-        if (norm1(change, N) <= DARE_TOL * norm1(H, N)) {
-            memcpy(X, H, sizeof H);
-            return 0;
-        }
+            if (!isfinite(s->H[i])) {
+                s->status = -1;
+                return;
+            }
+        if (norm1(change, N) <= DARE_TOL * norm1(s->H, N)) s->status = 1;
     }
-    return -1;
 }
 
-int usvc_lqr_gain(const double A[64], const double B[16], const double Q[64], const double R[4], double K[16]) {
-    double X[NN], XB[16], XA[NN], S[4], T[16];
+int usvc_dare(const double A[64], const double B[16], const double Q[64], const double R[4], double X[64]) {
+    usvc_sda s;
+    sda_init(&s, A, B, Q, R);
+    sda_iterate(&s, DARE_MAX_ITER + 1);
+    if (s.status != 1) return -1;
+    memcpy(X, s.H, sizeof s.H);
+    return 0;
+}
+
+/* K = -(R + B^T X B)^-1 B^T X A. */
+static int gain(const double A[64], const double B[16], const double R[4], const double X[64], double K[16]) {
+    double XB[16], XA[NN], S[4], T[16];
     int piv[2];
-    if (usvc_dare(A, B, Q, R, X) != 0) return -1;
     usvc_matmul(N, N, 2, X, B, XB);
     usvc_matmul_tn(2, N, 2, B, XB, S);   /* B^T X B */
     for (int i = 0; i < 4; i++) S[i] += R[i];
@@ -114,6 +141,12 @@ int usvc_lqr_gain(const double A[64], const double B[16], const double Q[64], co
     usvc_lu_solve(2, S, piv, T, N);
     for (int i = 0; i < 16; i++) K[i] = -T[i];
     return 0;
+}
+
+int usvc_lqr_gain(const double A[64], const double B[16], const double Q[64], const double R[4], double K[16]) {
+    double X[NN];
+    if (usvc_dare(A, B, Q, R, X) != 0) return -1;
+    return gain(A, B, R, X, K);
 }
 
 static void closed_loop(const double A[64], const double B[16], const double K[16], double AK[64]) {
@@ -222,35 +255,92 @@ static void design_system(const usvc_terminal *t, const double key[3], double At
     usvc_augment(Ad, Bd, At, Bt);
 }
 
-/* P0 for the design point (controller/terminal.py TerminalCost._solve). */
+static int stale(const usvc_terminal *t, const double key[3]) {
+    return !t->has_K0 || fabs(key[0] - t->K_point[0]) > t->refresh[0] || fabs(key[1] - t->K_point[1]) > t->refresh[1];
+}
+
+static int same_key(const double a[3], const double b[3]) {
+    return a[0] == b[0] && a[1] == b[1] && a[2] == b[2];
+}
+
+/* A refresh prepared for `key` (by usvc_terminal_prepare or usvc_terminal_ahead), or NULL. The
+ * table is searched from the last entry used on: its entries are in the order of their samples. */
+static const usvc_refresh *prepared(usvc_terminal *t, const double key[3]) {
+    if (t->ahead.stage == AHEAD_READY && same_key(t->ahead.r.key, key)) return &t->ahead.r;
+    for (int i = t->table_cursor; i < t->table_size; i++)
+        if (same_key(t->table[i].key, key)) {
+            t->table_cursor = i + 1;
+            return &t->table[i];
+        }
+    return NULL;
+}
+
+/* P0 for the design point (controller/terminal.py TerminalCost._solve). Each solve is taken from
+ * a prepared refresh where that computed the same one (same design point; eq. 21 with the old K:
+ * same K0), else solved here; while usvc_terminal_prepare records, the solves go into its table. */
 static int solve_point(usvc_terminal *t, const double At[64], const double Bt[16], const double key[3],
                        char *message, size_t size) {
-    int stale = !t->has_K0 || fabs(key[0] - t->K_point[0]) > t->refresh[0]
-                || fabs(key[1] - t->K_point[1]) > t->refresh[1];
-    int found = 0;
-    if (!stale) {
-        found = usvc_lyapunov_terminal(At, Bt, t->K0, t->Qhat, t->R, t->kappa, t->P0, t->work) == 0;
+    const usvc_refresh *a = t->recording ? NULL : prepared(t, key);
+    usvc_refresh *rec = t->recording && t->table_size < USVC_AHEAD_TABLE ? &t->table[t->table_size++] : NULL;
+    if (rec) {
+        memset(rec, 0, sizeof *rec);
+        memcpy(rec->key, key, sizeof rec->key);
+        memcpy(rec->K_from, t->K0, sizeof rec->K_from);
+    }
+    int found = 0, in_sample = 0;
+    if (!stale(t, key)) {
+        if (a && a->tried_old && memcmp(a->K_from, t->K0, sizeof t->K0) == 0) {
+            found = a->found_old;
+            if (found) memcpy(t->P0, a->P_old, sizeof t->P0);
+        } else {
+            found = usvc_lyapunov_terminal(At, Bt, t->K0, t->Qhat, t->R, t->kappa, t->P0, t->work) == 0;
+            in_sample = 1;
+        }
+        if (rec) {
+            rec->tried_old = 1;
+            rec->found_old = found;
+            memcpy(rec->P_old, t->P0, sizeof rec->P_old);
+        }
         t->lyapunov_count++;
     }
     if (!found) {
-        if (usvc_lqr_gain(At, Bt, t->Qhat, t->R, t->K0) != 0) {
+        int from_a = a && a->tried_new && a->dare_ok;
+        if (from_a) {
+            memcpy(t->K0, a->K_new, sizeof t->K0);
+        } else if (usvc_lqr_gain(At, Bt, t->Qhat, t->R, t->K0) != 0) {
             snprintf(message, size, "terminal cost: the DARE has no stabilising solution at u_R = %.3g m/s, "
                      "r_R = %.3g rad/s", key[0], key[1]);
             t->has_K0 = t->has_P0 = 0;
+            if (rec) t->table_size--;  /* the failure is the sample's to report */
             return -1;
         }
         t->has_K0 = 1;
         t->K_point[0] = key[0];
         t->K_point[1] = key[1];
         t->dare_count++;
-        found = usvc_lyapunov_terminal(At, Bt, t->K0, t->Qhat, t->R, t->kappa, t->P0, t->work) == 0;
+        if (from_a) {
+            found = a->found_new;
+            if (found) memcpy(t->P0, a->P_new, sizeof t->P0);
+        } else {
+            found = usvc_lyapunov_terminal(At, Bt, t->K0, t->Qhat, t->R, t->kappa, t->P0, t->work) == 0;
+            in_sample = 1;
+        }
+        if (rec) {
+            rec->dare_ok = rec->tried_new = 1;
+            rec->found_new = found;
+            memcpy(rec->K_new, t->K0, sizeof rec->K_new);
+            memcpy(rec->P_new, t->P0, sizeof rec->P_new);
+        }
         t->lyapunov_count++;
     }
     if (!found) {  /* kappa outside the window here: use the middle of the window, and count it */
         double kappa = 0.5 * (1.0 + usvc_kappa_limit(At, Bt, t->K0));
         found = usvc_lyapunov_terminal(At, Bt, t->K0, t->Qhat, t->R, kappa, t->P0, t->work) == 0;
         t->kappa_reductions++;
+        in_sample = 1;
     }
+    t->ahead_hits += !in_sample;
+    t->ahead_misses += in_sample;
     if (!found) {
         snprintf(message, size, "terminal cost: eq. 21 has no positive-definite solution at u_R = %.3g m/s, "
                  "r_R = %.3g rad/s even at the middle of its kappa window", key[0], key[1]);
@@ -270,6 +360,7 @@ int usvc_terminal_weight(usvc_terminal *t, double u_R, double r_R, double psi_R,
         design_system(t, key, At, Bt);
         if (!t->has_P0 || !usvc_decreases(At, Bt, t->K0, t->P0, t->Qhat, t->R, t->kappa_c)) {
             if (solve_point(t, At, Bt, key, message, size) != 0) return -1;
+            if (t->ahead.stage == AHEAD_READY && same_key(t->ahead.r.key, key)) t->ahead.stage = AHEAD_IDLE;  /* used */
             memcpy(t->P_key, key, sizeof t->P_key);
         }
         memcpy(t->checked_key, key, sizeof t->checked_key);
@@ -285,6 +376,99 @@ int usvc_terminal_weight(usvc_terminal *t, double u_R, double r_R, double psi_R,
         memcpy(P, t->P0, NN * sizeof *P);
     }
     return 0;
+}
+
+/* The refresh solve_point would compute at `key` from the present K0 and P0, begun (the
+ * stages follow, one a sample), or none where the design there needs none or the table has it. */
+static void ahead_begin(usvc_terminal *t, const double key[3]) {
+    usvc_ahead *a = &t->ahead;
+    if (t->has_P0 && same_key(key, t->checked_key)) return;
+    for (int i = t->table_cursor; i < t->table_size; i++)
+        if (same_key(t->table[i].key, key)) return;
+    design_system(t, key, a->At, a->Bt);
+    if (t->has_P0 && usvc_decreases(a->At, a->Bt, t->K0, t->P0, t->Qhat, t->R, t->kappa_c)) return;
+    memset(&a->r, 0, sizeof a->r);
+    memcpy(a->r.key, key, sizeof a->r.key);
+    memcpy(a->r.K_from, t->K0, sizeof a->r.K_from);
+    a->age = 0;
+    a->stage = stale(t, key) ? AHEAD_DARE : AHEAD_OLD;
+    if (a->stage == AHEAD_DARE) sda_init(&a->sda, a->At, a->Bt, t->Qhat, t->R);
+}
+
+/* One stage of the refresh in progress: eq. 21 with the K0 it began with; or DARE iterations;
+ * or eq. 21 with the new K. */
+static void ahead_stage(usvc_terminal *t) {
+    usvc_ahead *a = &t->ahead;
+    usvc_refresh *r = &a->r;
+    switch (a->stage) {
+    case AHEAD_OLD:
+        r->found_old = usvc_lyapunov_terminal(a->At, a->Bt, r->K_from, t->Qhat, t->R, t->kappa, r->P_old,
+                                              t->work) == 0;
+        r->tried_old = 1;
+        a->stage = r->found_old ? AHEAD_READY : AHEAD_DARE;
+        if (a->stage == AHEAD_DARE) sda_init(&a->sda, a->At, a->Bt, t->Qhat, t->R);
+        break;
+    case AHEAD_DARE:
+        sda_iterate(&a->sda, USVC_AHEAD_DARE_ITERATIONS);
+        if (a->sda.status != 0) {
+            r->dare_ok = a->sda.status == 1 && gain(a->At, a->Bt, t->R, a->sda.H, r->K_new) == 0;
+            a->stage = r->dare_ok ? AHEAD_NEW : AHEAD_READY;  /* a failed DARE: the sample reports it */
+        }
+        break;
+    case AHEAD_NEW:
+        r->found_new = usvc_lyapunov_terminal(a->At, a->Bt, r->K_new, t->Qhat, t->R, t->kappa, r->P_new,
+                                              t->work) == 0;
+        r->tried_new = 1;
+        a->stage = AHEAD_READY;
+        break;
+    default:
+        break;
+    }
+}
+
+void usvc_terminal_ahead(usvc_terminal *t, double u_R, double r_R, double psi_R, int samples) {
+    usvc_ahead *a = &t->ahead;
+    if (a->stage == AHEAD_READY && ++a->age > samples) a->stage = AHEAD_IDLE;  /* not needed where predicted */
+    if (a->stage == AHEAD_IDLE) {
+        double key[3];
+        design_point(t, u_R, r_R, psi_R, key);
+        ahead_begin(t, key);
+    } else if (a->stage != AHEAD_READY) {
+        ahead_stage(t);
+    }
+}
+
+void usvc_terminal_prepare(usvc_terminal *t, const double (*design)[3], int count) {
+    /* the cache as usvc_terminal_weight leaves it, kept: the run through `design` only records */
+    struct {
+        int has_K0, has_P0;
+        double K0[16], K_point[2], P_key[3], P0[NN], checked_key[3];
+        long counts[3];
+    } kept = {t->has_K0, t->has_P0, {0}, {t->K_point[0], t->K_point[1]}, {0}, {0}, {0},
+              {t->dare_count, t->lyapunov_count, t->kappa_reductions}};
+    memcpy(kept.K0, t->K0, sizeof kept.K0);
+    memcpy(kept.P_key, t->P_key, sizeof kept.P_key);
+    memcpy(kept.P0, t->P0, sizeof kept.P0);
+    memcpy(kept.checked_key, t->checked_key, sizeof kept.checked_key);
+    double P[NN];
+    char message[8];
+    t->table_size = t->table_cursor = 0;
+    t->recording = 1;
+    for (int i = 0; i < count && t->table_size < USVC_AHEAD_TABLE; i++)
+        if (usvc_terminal_weight(t, design[i][0], design[i][1], design[i][2], P, message, sizeof message) != 0)
+            break;  /* a design without a solution: the sample reports it */
+    t->recording = 0;
+    t->has_K0 = kept.has_K0;
+    t->has_P0 = kept.has_P0;
+    memcpy(t->K0, kept.K0, sizeof kept.K0);
+    memcpy(t->K_point, kept.K_point, sizeof kept.K_point);
+    memcpy(t->P_key, kept.P_key, sizeof kept.P_key);
+    memcpy(t->P0, kept.P0, sizeof kept.P0);
+    memcpy(t->checked_key, kept.checked_key, sizeof kept.checked_key);
+    t->dare_count = kept.counts[0];
+    t->lyapunov_count = kept.counts[1];
+    t->kappa_reductions = kept.counts[2];
+    t->ahead_hits = t->ahead_misses = 0;
 }
 
 int usvc_terminal_check(usvc_terminal *t, double u_R, double r_R, char *message, size_t size) {

@@ -36,6 +36,33 @@ double usvc_kappa_limit(const double A[64], const double B[16], const double K[1
 /* A~, B~ of eq. 18 from the Euler discretisation of eq. 15: Ad = I + A h, Bd = B h. */
 void usvc_augment(const double Ad[36], const double Bd[12], double At[64], double Bt[16]);
 
+/* The structured doubling algorithm's iterate between stages (terminal.c). */
+typedef struct {
+    double A[64], G[64], H[64];
+    int iterations, status;  /* status 0: running, 1: converged (H = X), -1: failed */
+} usvc_sda;
+
+/* A refresh prepared ahead: what solve_point computes at the design point `key` of a later
+ * sample from K0 = K_from. A cache only: the sample that needs a solve takes it from here where it
+ * is the same solve (a pure function of key and K_from), solves it itself otherwise; not part of
+ * an FMU state. */
+typedef struct {
+    double key[3], K_from[16];
+    int tried_old, found_old, dare_ok, tried_new, found_new;
+    double P_old[64];             /* eq. 21 with K_from */
+    double K_new[16], P_new[64];  /* the DARE's K at key, eq. 21 with it */
+} usvc_refresh;
+
+/* The one refresh prepared in stages over the samples before the one that needs it. */
+typedef struct {
+    int stage, age;  /* terminal.c AHEAD_*; samples it waited since it was ready */
+    double At[64], Bt[16];
+    usvc_sda sda;
+    usvc_refresh r;
+} usvc_ahead;
+
+#define USVC_AHEAD_TABLE 64  /* refreshes usvc_terminal_prepare records: the transition's ramp needs ~45 */
+
 typedef struct {
     usvc_vessel p;
     double h, kappa, kappa_c, speed_floor, refresh[2];
@@ -48,6 +75,10 @@ typedef struct {
     double P0[64];
     double checked_key[3];  /* last design point where P0 was found valid */
     long dare_count, lyapunov_count, kappa_reductions;
+    usvc_ahead ahead;
+    usvc_refresh table[USVC_AHEAD_TABLE];  /* usvc_terminal_prepare's, in the order of their samples */
+    int table_size, table_cursor, recording;
+    long ahead_hits, ahead_misses;  /* refreshes taken from those prepared, and those solved in their sample */
     double work[USVC_LYAPUNOV_WORK];
 } usvc_terminal;
 
@@ -58,6 +89,17 @@ void usvc_terminal_init(usvc_terminal *t, const usvc_vessel *p, double h, const 
  * message) if eq. 21 has no positive-definite solution even at the middle of its window. */
 int usvc_terminal_weight(usvc_terminal *t, double u_R, double r_R, double psi_R, double P[64],
                          char *message, size_t size);
+
+/* Called once a sample after usvc_terminal_weight with the reference predicted `samples` samples
+ * later: begins the refresh that sample will need (a decrease test here) or runs one stage of the
+ * one in progress (eq. 21, USVC_AHEAD_DARE_ITERATIONS of the DARE, or the gain and eq. 21);
+ * a prepared refresh not used within `samples` samples is dropped. */
+void usvc_terminal_ahead(usvc_terminal *t, double u_R, double r_R, double psi_R, int samples);
+
+/* At initialisation: the refreshes the samples with the references `design` (u_R, r_R, psi_R)
+ * will need, in their order, solved now into the table (up to USVC_AHEAD_TABLE of them); the
+ * cache itself is left as it was. */
+void usvc_terminal_prepare(usvc_terminal *t, const double (*design)[3], int count);
 
 /* 0 if eq. 21 has a positive-definite solution at (u_R, r_R), else -1 with the message of
  * controller/terminal.py TerminalCost.check. */

@@ -26,6 +26,7 @@
 
 #define NP_MAX 100           /* horizons beyond it are refused (set-up memory and time grow fast) */
 #define STATE_MAGIC 0x55535643  /* "USVC" */
+#define USVC_LOOKAHEAD 6  /* samples: the refresh a sample needs begun that much earlier (terminal.h) */
 #define STATE_VERSION 5  /* 3: the wave observer's state (disturbance_model = "wave"); 4: its start_samples;
                            5: the references of actuation_delay */
 #define PI 3.14159265358979323846
@@ -461,6 +462,36 @@ fail:
     return NULL;
 }
 
+/* (u_R, r_R, psi_R) of the samples `first`..`last` after the one at t (0: the sample at t, before
+ * its step) into design[0..last - first], as usvc_step will compute them there if the host steps
+ * at multiples of the sample time and the transition does not latch in between (the tracking
+ * differentiator stepped on a copy); `position` decides the latch at sample 0. The terminal cost's
+ * look-ahead: a wrong prediction costs only the refresh in its own sample. */
+static void predict_designs(const usvc_controller *c, double t, int first, int last, const double position[2],
+                            double (*design)[3]) {
+    usvc_differentiator td = c->td;
+    int latched = c->latched;
+    double heading = c->heading, n = nearbyint(t / c->h), d[8], chi_R[6] = {0}, tau_R[2];
+    for (int j = first ? 1 : 0; j <= last; j++) {  /* the samples before `first` step the differentiator */
+        usvc_trajectory_evaluate(&c->trajectory, (j ? (n + j) * c->h : t) + c->actuation * c->h, d);
+        if (c->p.use_transition && !j)
+            latched = latched || hypot(position[0] - d[0], position[1] - d[1]) <= c->p.switch_distance;
+        if (c->p.use_transition && !latched) {
+            double target[2] = {d[0], d[1]}, out[6];
+            usvc_differentiator_step(&td, target, out);
+            memcpy(d, out, sizeof out);
+            d[6] = d[7] = 0.0;
+        }
+        usvc_flat_reference(d, &c->vessel, heading, chi_R, tau_R);
+        heading = chi_R[2];
+        if (j >= first) {
+            design[j - first][0] = chi_R[3];
+            design[j - first][1] = chi_R[5];
+            design[j - first][2] = chi_R[2];
+        }
+    }
+}
+
 int usvc_reset(usvc_controller *c, const double chi0[6], double t0, char *message, size_t size) {
     const usvc_parameters *p = &c->p;
     if (!all_finite(chi0, 6) || !isfinite(t0)) {
@@ -490,6 +521,11 @@ int usvc_reset(usvc_controller *c, const double chi0[6], double t0, char *messag
         if (usvc_terminal_check(&c->terminal, p->speed_floor, 0.0, message, size) != 0
             || usvc_terminal_check(&c->terminal, hypot(d[2], d[3]), 0.0, message, size) != 0)
             return -1;
+        if (!c->sway_model) {  /* the refreshes of the first samples (the transition's ramp), here */
+            double design[USVC_AHEAD_TABLE][3];
+            predict_designs(c, t0, 0, USVC_AHEAD_TABLE - 1, chi0, design);
+            usvc_terminal_prepare(&c->terminal, (const double (*)[3])design, USVC_AHEAD_TABLE);
+        }
     }
     return 0;
 }
@@ -514,6 +550,11 @@ void usvc_terminal_counts(const usvc_controller *c, long counts[3]) {
     counts[0] = c->terminal.dare_count;
     counts[1] = c->terminal.lyapunov_count;
     counts[2] = c->terminal.kappa_reductions;
+}
+
+void usvc_terminal_ahead_counts(const usvc_controller *c, long counts[2]) {
+    counts[0] = c->terminal.ahead_hits;
+    counts[1] = c->terminal.ahead_misses;
 }
 
 /* derivs of the reference at t: the trajectory, or the transition process until latched; -1 with a
@@ -629,6 +670,11 @@ int usvc_step(usvc_controller *c, double t, const double measured[6], usvc_outpu
     for (int i = 0; i < 12; i++) Bd[i] = B[i] * c->h;
     if (p->use_terminal_cost && usvc_terminal_weight(&c->terminal, chi_R[3], chi_R[5], chi_R[2], P, message, size))
         return -1;
+    if (p->use_terminal_cost && !c->sway_model) {  /* the sway reference depends on the disturbance: not ahead */
+        double design[1][3];
+        predict_designs(c, t, USVC_LOOKAHEAD, USVC_LOOKAHEAD, chi, design);
+        usvc_terminal_ahead(&c->terminal, design[0][0], design[0][1], design[0][2], USVC_LOOKAHEAD);
+    }
     double start = now();
     usvc_qp_result qp;
     if (c->forecasting) {

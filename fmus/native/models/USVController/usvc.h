@@ -55,4 +55,7 @@ int usvc_state_load(usvc_controller *controller, const double *state, size_t cou
 /* Counters of the terminal cost (controller/terminal.py): DARE and eq. 21 solves, kappa reductions. */
 void usvc_terminal_counts(const usvc_controller *controller, long counts[3]);
 
+/* Refreshes of the terminal cost prepared ahead and used, and those solved in their own sample. */
+void usvc_terminal_ahead_counts(const usvc_controller *controller, long counts[2]);
+
 #endif
