@@ -194,6 +194,52 @@ def test_restored_state_reproduces_outputs_bit_for_bit(core, params):
         assert first[-1, 5] != first[-2, 5] != 0.2  # the lock moves omega at every sample
 
 
+@pytest.fixture(scope="module")
+def core_without_lookahead(tmp_path_factory):
+    """The core built with USVC_LOOKAHEAD = 0: every terminal-cost refresh solved in its own sample."""
+    dest = tmp_path_factory.mktemp("core-without-lookahead")
+    objects = nc.compile_objects(nc.core_files(), dest, extra=("-DUSVC_LOOKAHEAD=0",))
+    nc._run(["cc", "-shared", "-o", str(dest / "libusvc.so"), *map(str, objects), "-lm"])
+    return nc.Core(dest / "libusvc.so")
+
+
+def lookahead_counts(core, controller):
+    """(refreshes taken from those prepared ahead, refreshes solved in their own sample)."""
+    core.lib.usvc_terminal_ahead_counts.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_long)]
+    counts = (ctypes.c_long * 2)()
+    core.lib.usvc_terminal_ahead_counts(controller.handle, counts)
+    return tuple(counts)
+
+
+@pytest.mark.parametrize("name", ["case_I_proposed", "case_II_proposed", "case_II_method_I", "both_delays"])
+def test_refreshes_prepared_ahead_change_no_output_bit(core, core_without_lookahead, name):
+    """The look-ahead moves the terminal cost's solves to earlier samples (the transition's ramp to
+    initialisation): the commands are those of every refresh solved in its sample, bit for bit, and
+    all but the one at the transition's latch (not predictable from the reference) come prepared."""
+    kind, params, (method, overrides), delay, seed = CASES[name]
+    recorded = record(TRAJECTORIES[kind], preset(method, **overrides), 30.0, delay, seed)
+    config = {**(LINE if kind == "line" else SINE), **params}
+    ahead, in_sample = core.controller(config, CHI0), core_without_lookahead.controller(config, CHI0)
+    np.testing.assert_array_equal(replay(ahead, recorded), replay(in_sample, recorded))
+    assert ahead.terminal_counts() == in_sample.terminal_counts()
+    hits, misses = lookahead_counts(core, ahead)
+    assert hits + misses == lookahead_counts(core_without_lookahead, in_sample)[1] > 20
+    assert misses <= 1 and lookahead_counts(core_without_lookahead, in_sample)[0] == 0
+
+
+def test_a_state_restored_in_the_transitions_ramp_continues_bit_for_bit(core, core_without_lookahead):
+    """Restored at sample 20 into a new controller: its refreshes prepared at initialisation serve it."""
+    recorded = record(TRAJECTORIES["sine"], preset("proposed"), 8.0)
+    ctrl = core.controller(SINE, CHI0)
+    replay(ctrl, recorded[:20])
+    fresh = core.controller(SINE, CHI0)
+    fresh.set_state(ctrl.get_state())
+    reference = core_without_lookahead.controller(SINE, CHI0)
+    replay(reference, recorded[:20])
+    np.testing.assert_array_equal(replay(fresh, recorded[20:]), replay(reference, recorded[20:]))
+    assert lookahead_counts(core, fresh)[0] > 10
+
+
 def test_a_reset_controller_is_a_new_one(core):
     recorded = record(TRAJECTORIES["sine"], preset("proposed"), 8.0)
     used = core.controller(SINE, (3.0, 1.0, 0.5, 0.2, 0.0, 0.0), t0=2.0)

@@ -26,7 +26,9 @@
 
 #define NP_MAX 100           /* horizons beyond it are refused (set-up memory and time grow fast) */
 #define STATE_MAGIC 0x55535643  /* "USVC" */
-#define USVC_LOOKAHEAD 6  /* samples: the refresh a sample needs begun that much earlier (terminal.h) */
+#ifndef USVC_LOOKAHEAD  /* samples: the refresh a sample needs begun that much earlier (terminal.h); 0: none */
+#define USVC_LOOKAHEAD 6
+#endif
 #define STATE_VERSION 5  /* 3: the wave observer's state (disturbance_model = "wave"); 4: its start_samples;
                            5: the references of actuation_delay */
 #define PI 3.14159265358979323846
@@ -521,7 +523,7 @@ int usvc_reset(usvc_controller *c, const double chi0[6], double t0, char *messag
         if (usvc_terminal_check(&c->terminal, p->speed_floor, 0.0, message, size) != 0
             || usvc_terminal_check(&c->terminal, hypot(d[2], d[3]), 0.0, message, size) != 0)
             return -1;
-        if (!c->sway_model) {  /* the refreshes of the first samples (the transition's ramp), here */
+        if (USVC_LOOKAHEAD && !c->sway_model) {  /* the refreshes of the first samples (the transition's ramp), here */
             double design[USVC_AHEAD_TABLE][3];
             predict_designs(c, t0, 0, USVC_AHEAD_TABLE - 1, chi0, design);
             usvc_terminal_prepare(&c->terminal, (const double (*)[3])design, USVC_AHEAD_TABLE);
@@ -670,7 +672,7 @@ int usvc_step(usvc_controller *c, double t, const double measured[6], usvc_outpu
     for (int i = 0; i < 12; i++) Bd[i] = B[i] * c->h;
     if (p->use_terminal_cost && usvc_terminal_weight(&c->terminal, chi_R[3], chi_R[5], chi_R[2], P, message, size))
         return -1;
-    if (p->use_terminal_cost && !c->sway_model) {  /* the sway reference depends on the disturbance: not ahead */
+    if (USVC_LOOKAHEAD && p->use_terminal_cost && !c->sway_model) {  /* the sway reference: not predictable */
         double design[1][3];
         predict_designs(c, t, USVC_LOOKAHEAD, USVC_LOOKAHEAD, chi, design);
         usvc_terminal_ahead(&c->terminal, design[0][0], design[0][1], design[0][2], USVC_LOOKAHEAD);
