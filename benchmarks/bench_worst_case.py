@@ -1,10 +1,10 @@
 """The native controller's worst case: its step in the native host against the same host with the
-controller of BASELINE_REV (by default main: the terminal cost's refreshes solved in the samples that
-need them, none prepared ahead), and the machine's own scheduling jitter, all in one run.
+same controller built without the look-ahead (every terminal-cost refresh solved in the sample that
+needs it, as main computed it before; the outputs are the same bit for bit), and the machine's own
+scheduling jitter, all in one run.
 
 - Case II (150 s, 1500 samples) in tests/native_host/closed_loop.c (dlopen, both native FMUs,
-  FMI 2.0, no Python), ROUNDS rounds alternating between this controller and the baseline's
-  (built from `git archive BASELINE_REV`): the controller's doStep (set inputs, doStep, get
+  FMI 2.0, no Python), ROUNDS rounds alternating between this controller and the baseline: the controller's doStep (set inputs, doStep, get
   outputs) median, p99, max and the count of steps over twice the median, in wall time and in
   the thread's CPU time (what the step costs without the time other processes held the core);
   per figure the median over the rounds; the note names the samples of the slowest steps.
@@ -15,11 +15,9 @@ machine; the note gives the load average.
 """
 from __future__ import annotations
 
-import io
 import os
 import subprocess
 import sys
-import tarfile
 import tempfile
 from pathlib import Path
 
@@ -31,22 +29,21 @@ from fmus.native_build import ensure_built as ensure_native_built
 
 ROOT = Path(__file__).resolve().parents[1]
 BUILD = ROOT / "build" / "fmus"
-BASELINE_REV = os.environ.get("BENCH_WORST_CASE_BASELINE", "main")  # a git revision
 ROUNDS = 3
 TARGET = "median <= 30 us, p99 <= 60 us, max <= 200 us and <= 2x median"
 STATS = ("median", "p99", "max", "steps over 2x the median")
 
 
 def _baseline_controller(tmp: Path) -> Path:
-    """USVController.fmu (FMI 2.0) built from the sources of BASELINE_REV."""
-    tree = tmp / "baseline"
-    archive = subprocess.run(["git", "-C", str(ROOT), "archive", BASELINE_REV], capture_output=True, check=True)
-    with tarfile.open(fileobj=io.BytesIO(archive.stdout)) as tar:
-        tar.extractall(tree, filter="data")
+    """USVController.fmu (FMI 2.0) of these sources with the look-ahead compiled out (USVC_LOOKAHEAD = 0:
+    every terminal-cost refresh solved in the sample that needs it, as on main before it)."""
+    cc = tmp / "cc-without-lookahead"
+    cc.write_text(f'#!/bin/sh\nexec {os.environ.get("CC", "cc")} -DUSVC_LOOKAHEAD=0 "$@"\n')
+    cc.chmod(0o755)
     script = ("import sys; from pathlib import Path; from fmus.native_build import ensure_built; "
               "print(ensure_built(Path(sys.argv[1]), ['USVController'], versions=(2,))[('USVController', 2)])")
-    out = subprocess.run([sys.executable, "-c", script, str(tmp / "baseline-fmus")], cwd=tree, capture_output=True,
-                         text=True, check=True)
+    out = subprocess.run([sys.executable, "-c", script, str(tmp / "baseline-fmus")], cwd=ROOT, capture_output=True,
+                         text=True, check=True, env={**os.environ, "CC": str(cc)})
     return Path(out.stdout.strip().splitlines()[-1])
 
 
@@ -86,7 +83,7 @@ def run() -> list[Figure]:
         for i, stat in enumerate(STATS):
             unit, scale = ("steps", 1.0) if i == 3 else ("us", 1e3)
             figures.append(Figure(f"native controller doStep, native host, {clock} time, {stat}", ours[i] / scale,
-                                  unit, f"same, controller of {BASELINE_REV}",
+                                  unit, "same, without the look-ahead (refreshes in their samples)",
                                   base[i] / scale, TARGET, note))
     figures.append(Figure("bare loop to a 1 ms period (clock_nanosleep): wake-up lateness, max", late[2] / 1e3, "us",
                           "same, median", late[0] / 1e3, "", f"3000 ticks, median of {ROUNDS} runs between the "
