@@ -26,9 +26,6 @@
 
 #define NP_MAX 100           /* horizons beyond it are refused (set-up memory and time grow fast) */
 #define STATE_MAGIC 0x55535643  /* "USVC" */
-#ifndef USVC_LOOKAHEAD  /* samples: the refresh a sample needs begun that much earlier (terminal.h); 0: none */
-#define USVC_LOOKAHEAD 6
-#endif
 #define STATE_VERSION 5  /* 3: the wave observer's state (disturbance_model = "wave"); 4: its start_samples;
                            5: the references of actuation_delay */
 #define PI 3.14159265358979323846
@@ -463,6 +460,10 @@ fail:
     usvc_free(c);
     return NULL;
 }
+
+#ifndef USVC_LOOKAHEAD  /* samples: the refresh a sample needs begun that much earlier (terminal.h); 0: none */
+#define USVC_LOOKAHEAD 6
+#endif
 
 /* (u_R, r_R, psi_R) of the samples `first`..`last` after the one at t (0: the sample at t, before
  * its step) into design[0..last - first], as usvc_step will compute them there if the host steps
