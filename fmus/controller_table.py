@@ -63,9 +63,14 @@ LIBRARY_CONSTANTS = {
     "USVC_MIN_OSQP_EPS": ("tracking", "MIN_OSQP_EPS"),
     "USVC_QP_TIME_LIMIT": ("tracking", "QP_TIME_LIMIT"),
     "USVC_MAX_WAYPOINT_FILE_BYTES": ("trajectory", "MAX_WAYPOINT_FILE_BYTES"),
+    "USVC_MAX_HORIZON": ("tracking", "MAX_HORIZON"),
+    "USVC_BOUND_TOL": ("mpc", "BOUND_TOL"),
+    "USVC_MAX_SUBSTEP": ("predictor", "MAX_SUBSTEP"),
+    "USVC_SPLINE_DEGREE": ("trajectory", "SPLINE_DEGREE"),
 }
 # Constants of the Python controller FMU (fmus/controller_fmu.py) the C controller uses: {C name: name}.
-FMU_CONSTANTS = {"USVC_MEASUREMENT_LIMIT": "MEASUREMENT_LIMIT"}
+FMU_CONSTANTS = {"USVC_MEASUREMENT_LIMIT": "MEASUREMENT_LIMIT", "USVC_TIME_EPS": "TIME_EPS",
+                 "USVC_QP_INACCURATE": "QP_INACCURATE"}
 # FMU-level parameters (not ControllerConfig fields) the native controller reads.
 NATIVE_PARAMETERS = {"method", "trajectory_kind", "trajectory_speed", "trajectory_slope", "trajectory_offset",
                      "trajectory_amplitude", "trajectory_wavenumber", "trajectory_file", "method_name",

@@ -299,7 +299,6 @@ def test_foreign_or_corrupt_state_is_refused(core):
     ({"kappa": 1.05}, "kappa = 1.05: eq. 21 has no positive-definite solution"),
     ({"kappa": 1.0}, "kappa = 1.0: eq. 21 needs kappa > 1"),
     ({"Np": 5, "Nc": 8}, "Nc = 8 > Np = 5"),
-    ({"Np": 101, "Nc": 10}, "Np = 101: the native controller takes Np <= 100"),
     ({"sample_time": 0.0}, "sample_time = 0.0: must be a finite number > 0"),
     ({"m22": -1.0}, "VesselParams.m22 = -1.0"),
     ({"Q_y": math.nan}, "Q = \\(100.0, nan"),
@@ -350,6 +349,7 @@ def test_bad_wave_parameter_is_refused_with_the_python_controllers_message(core,
     ({"actuation_delay": 6.0, "measurement_delay": 6.0}, {"actuation_delay": 6.0, "measurement_delay": 6.0}),
     ({"osqp_max_iter": 2147483647}, {"osqp_max_iter": 2147483647}),
     ({"osqp_eps": 1e-300}, {"osqp_eps": 1e-300}),
+    ({"Np": 201, "Nc": 10}, {"Np": 201, "Nc": 10}),
 ])
 def test_a_parameter_beyond_its_named_limit_is_refused_with_the_python_controllers_message(core, fmu, config):
     with pytest.raises(ValueError) as python:

@@ -13,7 +13,7 @@
 #define NX 6
 #define NU 2
 #define NXI 8
-#define BOUND_TOL 1e-6  /* predicted state error may exceed a bound by this before the full QP (mpc.BOUND_TOL) */
+#define BOUND_TOL USVC_BOUND_TOL  /* predicted state error may exceed a bound by this before the full QP */
 
 static void *zalloc(size_t count, size_t size) {
     return calloc(count ? count : 1, size);

@@ -18,7 +18,7 @@
 #define S_ISREG(mode) (((mode) & S_IFMT) == S_IFREG)
 #endif
 
-#define K USVC_SPLINE_DEGREE
+#define K USVC_SPLINE_DEGREE      /* controller/trajectory.py SPLINE_DEGREE (usvc_parameters.h) */
 #define KL K                     /* lower bandwidth of the collocation matrix */
 #define KU K                     /* upper bandwidth */
 #define BAND (2 * KL + KU + 1)   /* columns kept per row: the band plus the fill of pivoting */

@@ -7,8 +7,6 @@
 
 #include <stddef.h>
 
-#define USVC_SPLINE_DEGREE 5
-
 typedef struct {
     int n;               /* waypoints = B-spline coefficients (0: no spline) */
     double *knots;       /* n + 6 knots; derivative d uses knots + d */

@@ -25,7 +25,6 @@
 #include "vessel.h"
 #include "wave_observer.h"
 
-#define NP_MAX 100           /* horizons beyond it are refused (set-up memory and time grow fast) */
 #define STATE_MAGIC 0x55535643  /* "USVC" */
 #define STATE_VERSION 6  /* 3: the wave observer's state (disturbance_model = "wave"); 4: its start_samples;
                            5: the references of actuation_delay; 6: the estimate's trend */
@@ -197,16 +196,15 @@ static int validate_wave_model(const usvc_parameters *p, char *message, size_t s
     return 0;
 }
 
-/* max / min over the entries of Q and R (all > 0). */
-static double weight_span(const usvc_parameters *p) {
-    double lo = p->R[0], hi = p->R[0];
+/* The smallest and largest entries of Q and R (all > 0). */
+static void weight_range(const usvc_parameters *p, double *lo, double *hi) {
+    *lo = *hi = p->R[0];
     for (int i = 0; i < 6; i++) {
-        lo = fmin(lo, p->Q[i]);
-        hi = fmax(hi, p->Q[i]);
+        *lo = fmin(*lo, p->Q[i]);
+        *hi = fmax(*hi, p->Q[i]);
     }
-    lo = fmin(lo, p->R[1]);
-    hi = fmax(hi, p->R[1]);
-    return hi / lo;
+    *lo = fmin(*lo, p->R[1]);
+    *hi = fmax(*hi, p->R[1]);
 }
 
 /* tracking.py _reference_speed: -1 with its message if |(x_R', y_R')| of derivs (8) at t is beyond the limit. */
@@ -286,9 +284,10 @@ static int validate(const usvc_parameters *p, char *message, size_t size) {
                  p->Nc, p->Np);
         return -1;
     }
-    if (p->Np > NP_MAX) {
-        snprintf(message, size, "Np = %d: the native controller takes Np <= %d; use a shorter horizon or the "
-                 "Python controller FMU", p->Np, NP_MAX);
+    if (p->Np > USVC_MAX_HORIZON) {
+        snprintf(message, size, "Np = %d is beyond the limit of %d samples: the dense QP grows as Np x Nc (Np = Nc = "
+                 "%d already takes ~0.4 s a sample); choose Np <= %d (the paper uses 10)", p->Np, USVC_MAX_HORIZON,
+                 USVC_MAX_HORIZON, USVC_MAX_HORIZON);
         return -1;
     }
     if (!(isfinite(p->kappa) && p->kappa > 1))
@@ -322,11 +321,13 @@ static int validate(const usvc_parameters *p, char *message, size_t size) {
                  list(p->Q, 6, q, sizeof q), list(p->R, 2, r, sizeof r), list(p->observer_gains, 3, text, sizeof text));
         return -1;
     }
-    if (weight_span(p) > USVC_MAX_WEIGHT_RATIO) {
+    double lo, hi;
+    weight_range(p, &lo, &hi);
+    if (hi > USVC_MAX_WEIGHT_RATIO * lo) {  /* as ControllerConfig compares: the same edge */
         char q[160], r[64];
         snprintf(message, size, "Q = %s, R = %s: the weights span %.3g, beyond the limit of %g (the smaller ones "
                  "vanish against the larger in eq. 21's Riccati equation); bring them within a factor 1e12 of one "
-                 "another", list(p->Q, 6, q, sizeof q), list(p->R, 2, r, sizeof r), weight_span(p),
+                 "another", list(p->Q, 6, q, sizeof q), list(p->R, 2, r, sizeof r), hi / lo,
                  USVC_MAX_WEIGHT_RATIO);
         return -1;
     }

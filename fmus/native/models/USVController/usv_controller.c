@@ -25,8 +25,6 @@
 #include "usvc.h"
 #include "usvc_model.h"
 
-#define TIME_EPS 1e-9       /* relative tolerance on sample instants (controller_fmu.TIME_EPS) */
-#define QP_INACCURATE 2     /* OSQP "solved inaccurate": the solution is used */
 #define STATE_TAG 0x55534331u  /* "USC1": the model's part of an FMU state */
 
 typedef struct {
@@ -184,14 +182,14 @@ static FmuStatus sample(FmuInstance *inst, double t, const double chi[6]) {
     v->wave_frequency_hat = out.wave_frequency;
     if (out.qp_status != 0)
         fmu_log(inst, FMU_WARNING, "QP at t = %.6g s: %s (OSQP status %d); %s", t, out.qp_status_text, out.qp_status,
-                out.qp_status == QP_INACCURATE ? "used the inaccurate solution" : "applied the fallback increment");
+                out.qp_status == USVC_QP_INACCURATE ? "used the inaccurate solution" : "applied the fallback increment");
     return FMU_OK;
 }
 
 static FmuStatus do_step(FmuInstance *inst, double t, double h) {
     ControllerData *d = data_of(inst);
     double ts = usvc_sample_time(d->controller), chi[6];
-    if (h > ts * (1 + TIME_EPS)) {
+    if (h > ts * (1 + USVC_TIME_EPS)) {
         fmu_log(inst, FMU_DISCARD, "communication step %.6g s at t = %.6g s is longer than sample_time = %.6g s; "
                 "set sample_time >= the communication step", h, t, ts);
         return FMU_DISCARD;
@@ -217,10 +215,10 @@ static FmuStatus do_step(FmuInstance *inst, double t, double h) {
         }
         d->started = true;
     }
-    if (t >= d->t0 + (d->next_sample - TIME_EPS) * ts) {
+    if (t >= d->t0 + (d->next_sample - USVC_TIME_EPS) * ts) {
         FmuStatus status = sample(inst, t, chi);
         if (status != FMU_OK) return status;
-        d->next_sample = floor((t - d->t0) / ts + TIME_EPS) + 1.0;
+        d->next_sample = floor((t - d->t0) / ts + USVC_TIME_EPS) + 1.0;
     }
     return FMU_OK;
 }

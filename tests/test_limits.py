@@ -1,0 +1,193 @@
+"""The Python and the C controller refuse the same parameter values (a differential test).
+
+The fields are every numeric (Real, Integer) parameter of the controller's variable table
+(fmus/controller_table.py) that is a ControllerConfig or VesselParams field the C controller
+implements. The values per field come from its start value and the table's constants
+(`controller_table.library_constants()`: the limits both languages read): the start, zero,
+negative, NaN, +-inf, and at, just inside and just beyond each limit. Each set of parameters is given to the Python controller (a ControllerConfig of the
+"proposed" preset with the value overridden, as the Python FMU's `_make_config` builds it, and a
+TrackingController, as the FMU creates at initialisation) and to the C core (`usvc_create`
+through ctypes, fmus/native_controller.py): both accept it, or both refuse it with a message
+naming the field. A value the checks admit may still be refused by the terminal-cost design
+(weights far apart leave no kappa in eq. 21's window): both languages then give the same
+message, which names kappa, the value to change.
+"""
+import dataclasses
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from controller import trajectory as tr
+from controller.tracking import ControllerConfig, TrackingController, preset
+from controller.vessel import VesselParams
+from fmus import controller_table
+from fmus import native_controller as nc
+
+CHI0 = (-1.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+SINE = dict(trajectory_kind="sine", trajectory_speed=0.5, trajectory_amplitude=10.0, trajectory_wavenumber=0.1,
+            trajectory_offset=2.0)
+INT_MAX = 2**31 - 1
+VESSEL_FIELDS = {f.name for f in dataclasses.fields(VesselParams)}
+CONFIG_FIELDS = {f.name for f in dataclasses.fields(ControllerConfig)}
+LIMITS = controller_table.library_constants()
+DEFAULTS = ControllerConfig()
+WINDOW = re.compile(r"kappa = \S+: eq\. 21 has no positive-definite solution")  # terminal.py's and terminal.c's
+
+
+def _field(variable) -> tuple[str, int | None]:
+    """(ControllerConfig field, tuple index or None) of a parameter of the table ("params" for the vessel's)."""
+    base, _, index = variable.member.partition("[")
+    return ("params" if base in VESSEL_FIELDS else base), (int(index[:-1]) if index else None)
+
+
+NUMERIC = [v for v in controller_table.variables()[0]
+           if v.causality == "parameter" and v.implemented and v.type in ("Real", "Integer")
+           and (v.member in VESSEL_FIELDS or _field(v)[0] in CONFIG_FIELDS)]
+
+
+def _edges(limit: float, integer: bool) -> list:
+    """At `limit`, one step (an integer, the next double) below and above it."""
+    if integer:
+        return [int(limit) - 1, int(limit), int(limit) + 1]
+    return [math.nextafter(limit, -math.inf), limit, math.nextafter(limit, math.inf)]
+
+
+def _limits(variable) -> list[float]:
+    """The limits the table's constants (and the other fields' defaults) put on this parameter."""
+    field, index = _field(variable)
+    d = DEFAULTS
+    if field == "Np":
+        return [LIMITS["USVC_MAX_HORIZON"], d.Nc]
+    if field == "Nc":
+        return [d.Np]
+    if field == "osqp_max_iter":
+        return [LIMITS["USVC_MAX_OSQP_ITERATIONS"]]
+    if field == "osqp_eps":
+        return [LIMITS["USVC_MIN_OSQP_EPS"]]
+    if field == "speed_floor":
+        return [LIMITS["USVC_MAX_REFERENCE_SPEED"]]
+    if field in ("measurement_delay", "actuation_delay"):
+        return [LIMITS["USVC_MAX_DELAY_SAMPLES"] * d.sample_time]
+    if field in ("Q", "R"):  # the span of all weights
+        others = list(d.Q + d.R)
+        others.pop(index if field == "Q" else 6 + index)
+        ratio = LIMITS["USVC_MAX_WEIGHT_RATIO"]
+        return [ratio * min(others), max(others) / ratio]
+    if field == "kappa":
+        return [1.0]
+    if field == "sample_time":  # the wave model's frequencies below pi / (2 sample_time)
+        return [math.pi / (2.0 * d.wave_frequency_max)]
+    if field == "wave_frequency":
+        return [d.wave_frequency_min, d.wave_frequency_max]
+    if field == "wave_frequency_min":
+        return [d.wave_frequency]
+    if field == "wave_frequency_max":
+        return [d.wave_frequency, math.pi / (2.0 * d.sample_time)]
+    return []
+
+
+def cases(variable) -> list:
+    """The values one parameter is given: generic ones for its type, and the edges of its limits."""
+    integer = variable.type == "Integer"
+    start = variable.start
+    if integer:
+        values = [start, 0, 1, -1, INT_MAX]
+    else:
+        values = [start, 0.0, -abs(start) if start else -1.0, math.nan, math.inf, -math.inf]
+    for limit in _limits(variable):
+        values += _edges(limit, integer)
+    return list(dict.fromkeys(values))  # NaN stays once: dict keys compare by identity first
+
+
+def _python(name: str, value) -> str | None:
+    """None if the Python controller accepts `name` = value, else its message."""
+    v = next(v for v in NUMERIC if v.name == name)
+    field, index = _field(v)
+    try:
+        if field == "params":
+            override = {"params": VesselParams(**{**dataclasses.asdict(DEFAULTS.params), name: value})}
+        elif index is None:
+            override = {field: value}
+        else:
+            entries = list(getattr(DEFAULTS, field))
+            entries[index] = value
+            override = {field: tuple(entries)}
+        TrackingController(tr.sine(0.5, 10.0, 0.1, 2.0), preset("proposed", **override), np.array(CHI0))
+    except ValueError as exc:
+        return str(exc)
+    return None
+
+
+def _native(core, name: str, value) -> str | None:
+    """None if the C controller accepts `name` = value, else its message."""
+    try:
+        core.controller({**SINE, name: value}, CHI0).close()
+    except nc.CoreError as exc:
+        return str(exc)
+    return None
+
+
+def _names(message: str, variable) -> bool:
+    """The message names the parameter's field (VesselParams.m11, Q for Q_x, Np, ...)."""
+    field, _ = _field(variable)
+    word = variable.name if field == "params" else field
+    return re.search(rf"\b{re.escape(word)}\b", message) is not None
+
+
+def test_every_shared_constant_is_generated_and_has_no_copy_in_the_c_sources():
+    header = controller_table.c_files()["usvc_parameters.h"]
+    python_names = {**{c: name for c, (_, name) in controller_table.LIBRARY_CONSTANTS.items()},
+                    **controller_table.FMU_CONSTANTS}
+    assert set(LIMITS) == set(python_names)
+    for c_name, value in LIMITS.items():
+        assert f"#define {c_name} {controller_table._c_number(value)}\n" in header
+    sources = Path(nc.MODEL_DIR).glob("*.[ch]")
+    copies = [f"{path.name}: {line.strip()}" for path in sources for line in path.read_text().splitlines()
+              if (m := re.match(r"\s*#define\s+(\w+)\s+[-+.\d]", line))
+              and m.group(1) in {*LIMITS, *python_names.values(), *(c[len("USVC_"):] for c in LIMITS)}]
+    print(f"{len(LIMITS)} constants generated into usvc_parameters.h")
+    assert not copies, "constants defined again in the C sources (use the generated USVC_ name):\n" + "\n".join(copies)
+
+
+@pytest.fixture(scope="module")
+def core(tmp_path_factory):
+    return nc.Core(nc.ensure_shared_library(tmp_path_factory.getbasetemp().parent / "native-core"))
+
+
+def test_the_cases_cover_every_numeric_field_the_native_controller_implements():
+    fields = {_field(v)[0] for v in NUMERIC}
+    numeric = {name for name in CONFIG_FIELDS - {"params"}
+               if isinstance(getattr(DEFAULTS, name), (int, float, tuple)) and not isinstance(getattr(DEFAULTS, name), bool)}
+    assert fields == (numeric & controller_table.IMPLEMENTED_FIELDS) | {"params"}
+    counts = [len(cases(v)) for v in NUMERIC]
+    print(f"{len(NUMERIC)} parameters ({len(fields)} ControllerConfig fields) x {min(counts)}..{max(counts)} cases = "
+          f"{sum(counts)} values")
+    assert min(counts) >= 5 and sum(counts) >= 7 * len(NUMERIC)
+
+
+@pytest.mark.parametrize("variable", NUMERIC, ids=[v.name for v in NUMERIC])
+def test_python_and_c_accept_and_refuse_the_same_values_naming_the_field(core, variable):
+    accepted = refused = identical = window = 0
+    disagreements = []
+    for value in cases(variable):
+        python, native = _python(variable.name, value), _native(core, variable.name, value)
+        if (python is None) != (native is None):
+            disagreements.append(f"{variable.name} = {value!r}: Python {python or 'accepts'}; C {native or 'accepts'}")
+        elif python is None:
+            accepted += 1
+        else:
+            refused += 1
+            identical += python == native
+            if python == native and WINDOW.match(python):
+                window += 1
+                continue
+            for side, message in (("Python", python), ("C", native)):
+                if not _names(message, variable):
+                    disagreements.append(f"{variable.name} = {value!r}: the {side} message does not name it: {message}")
+    print(f"{variable.name}: {accepted} accepted by both, {refused} refused by both ({identical} with the same "
+          f"message, {window} of them by eq. 21's kappa window)")
+    assert not disagreements, "\n".join(disagreements)
+    assert accepted >= 1 and refused >= 1  # the cases reach both sides of the field's limits
