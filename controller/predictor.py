@@ -38,6 +38,7 @@ TREND_MEMORY = 5.0  # s: decay time of the recent peak rate of the estimate
 # Longest RK4 substep (s): the fastest pole of eq. 5 at Table 1 values is d22/m22 = 0.5 1/s,
 # so the local error ~ (0.5 * 0.05)^5 / 120 per substep is far below any sensor noise.
 MAX_SUBSTEP = 0.05
+SUBSTEP_SLACK = 1e-9  # h / MAX_SUBSTEP this far above a whole number (round-off) takes no extra substep
 
 
 def predict(chi, commands, tau_d_hat, params: VesselParams, h: float) -> np.ndarray:
@@ -50,7 +51,7 @@ def predict(chi, commands, tau_d_hat, params: VesselParams, h: float) -> np.ndar
     with breaks on the sample grid, where the substeps end).
     """
     x = np.array(chi, dtype=float)
-    n = math.ceil(h / MAX_SUBSTEP - 1e-9)
+    n = math.ceil(h / MAX_SUBSTEP - SUBSTEP_SLACK)
     dt = h / n
     for tau, tau_d in zip(commands, np.broadcast_to(tau_d_hat, (len(commands), 3))):
         for _ in range(n):

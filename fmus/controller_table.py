@@ -66,6 +66,7 @@ LIBRARY_CONSTANTS = {
     "USVC_MAX_HORIZON": ("tracking", "MAX_HORIZON"),
     "USVC_BOUND_TOL": ("mpc", "BOUND_TOL"),
     "USVC_MAX_SUBSTEP": ("predictor", "MAX_SUBSTEP"),
+    "USVC_SUBSTEP_SLACK": ("predictor", "SUBSTEP_SLACK"),
     "USVC_SPLINE_DEGREE": ("trajectory", "SPLINE_DEGREE"),
 }
 # Constants of the Python controller FMU (fmus/controller_fmu.py) the C controller uses: {C name: name}.

@@ -52,7 +52,7 @@ void usvc_jacobians(const usvc_vessel *p, const double chi[6], double A[36], dou
 
 void usvc_predict(const usvc_vessel *p, double chi[6], const double *commands, int count,
                   const double *tau_d_hat, int stride, double h) {
-    int n = (int)ceil(h / USVC_MAX_SUBSTEP - 1e-9);
+    int n = (int)ceil(h / USVC_MAX_SUBSTEP - USVC_SUBSTEP_SLACK);
     double dt = h / n;
     double k1[6], k2[6], k3[6], k4[6], x[6];
     for (int c = 0; c < count; c++) {
