@@ -4,11 +4,11 @@ The fields are every numeric (Real, Integer) parameter of the controller's varia
 (fmus/controller_table.py) that is a ControllerConfig or VesselParams field the C controller
 implements. The values per field come from its start value and the table's constants
 (`controller_table.library_constants()`: the limits both languages read): the start, zero,
-negative, NaN, +-inf, and at, just inside and just beyond each limit. Each set of parameters is given to the Python controller (a ControllerConfig of the
-"proposed" preset with the value overridden, as the Python FMU's `_make_config` builds it, and a
-TrackingController, as the FMU creates at initialisation) and to the C core (`usvc_create`
-through ctypes, fmus/native_controller.py): both accept it, or both refuse it with a message
-naming the field. A value the checks admit may still be refused by the terminal-cost design
+negative, NaN, +-inf, and at, just inside and just beyond each limit. Each set of parameters
+is given to the Python controller (a ControllerConfig of the "proposed" preset with the value
+overridden, as the Python FMU's `_make_config` builds it, and a TrackingController, as the FMU
+creates at initialisation) and to the C core (`usvc_create` through ctypes,
+fmus/native_controller.py): both accept it, or both refuse it with a message naming the field. A value the checks admit may still be refused by the terminal-cost design
 (weights far apart leave no kappa in eq. 21's window): both languages then give the same
 message, which names kappa, the value to change.
 """
@@ -160,7 +160,7 @@ def core(tmp_path_factory):
 def test_the_cases_cover_every_numeric_field_the_native_controller_implements():
     fields = {_field(v)[0] for v in NUMERIC}
     numeric = {name for name in CONFIG_FIELDS - {"params"}
-               if isinstance(getattr(DEFAULTS, name), (int, float, tuple)) and not isinstance(getattr(DEFAULTS, name), bool)}
+               if isinstance(value := getattr(DEFAULTS, name), (int, float, tuple)) and not isinstance(value, bool)}
     assert fields == (numeric & controller_table.IMPLEMENTED_FIELDS) | {"params"}
     counts = [len(cases(v)) for v in NUMERIC]
     print(f"{len(NUMERIC)} parameters ({len(fields)} ControllerConfig fields) x {min(counts)}..{max(counts)} cases = "

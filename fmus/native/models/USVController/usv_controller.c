@@ -182,7 +182,8 @@ static FmuStatus sample(FmuInstance *inst, double t, const double chi[6]) {
     v->wave_frequency_hat = out.wave_frequency;
     if (out.qp_status != 0)
         fmu_log(inst, FMU_WARNING, "QP at t = %.6g s: %s (OSQP status %d); %s", t, out.qp_status_text, out.qp_status,
-                out.qp_status == USVC_QP_INACCURATE ? "used the inaccurate solution" : "applied the fallback increment");
+                out.qp_status == USVC_QP_INACCURATE ? "used the inaccurate solution"
+                                                    : "applied the fallback increment");
     return FMU_OK;
 }
 
