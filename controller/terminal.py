@@ -45,13 +45,16 @@ def lyapunov_terminal(At, Bt, K, Qhat, R, kappa) -> np.ndarray | None:
     """P (8, 8) solving eq. 21 (direct Kronecker method), or None without a positive-definite solution."""
     n = At.shape[0]
     a = kappa * (At + Bt @ K).T
-    lhs = np.multiply.outer(-a, a).transpose(0, 2, 1, 3).reshape(n * n, n * n)  # a copy: updated in place
-    lhs.flat[::n * n + 1] += 1.0  # I - kron(a, a)
-    try:
-        P = np.linalg.solve(lhs, (Qhat + K.T @ R @ K).ravel()).reshape(n, n)
-    except np.linalg.LinAlgError:
+    with np.errstate(over="ignore", invalid="ignore"):  # a kappa of ~1e300 overflows: refused below
+        lhs = np.multiply.outer(-a, a).transpose(0, 2, 1, 3).reshape(n * n, n * n)  # a copy: updated in place
+        lhs.flat[::n * n + 1] += 1.0  # I - kron(a, a)
+        try:
+            P = np.linalg.solve(lhs, (Qhat + K.T @ R @ K).ravel()).reshape(n, n)
+        except np.linalg.LinAlgError:
+            return None
+        P = 0.5 * (P + P.T)
+    if not np.isfinite(P).all():  # kappa A_K overflowed (kappa ~ 1e300): LAPACK's potrf passes a NaN matrix
         return None
-    P = 0.5 * (P + P.T)
     return P if _potrf(P, lower=1, clean=0)[1] == 0 else None  # positive definite
 
 
@@ -101,7 +104,7 @@ class TerminalCost:
         self.P_key = (np.nan, np.nan, np.nan)  # design point (u, r, frame heading) of P0
         self.P0: np.ndarray | None = None
         self.checked_key = self.P_key  # last design point where P0 was found valid
-        self.kappa_c = np.sqrt((1.0 + kappa**2) / 2.0)
+        self.kappa_c = np.sqrt((1.0 + kappa * kappa) / 2.0)  # (kappa**2 overflows for a float kappa > 1e154)
         self.dare_count = 0
         self.lyapunov_count = 0
         self.kappa_reductions = 0  # design points where kappa was outside eq. 21's window

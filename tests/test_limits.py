@@ -76,8 +76,8 @@ def _limits(variable) -> list[float]:
         others.pop(index if field == "Q" else 6 + index)
         ratio = LIMITS["USVC_MAX_WEIGHT_RATIO"]
         return [ratio * min(others), max(others) / ratio]
-    if field == "kappa":
-        return [1.0]
+    if field == "kappa":  # 1e300: kappa**2 overflowed in Python (an OverflowError, not the window's message)
+        return [1.0, 1e300]
     if field == "sample_time":  # the wave model's frequencies below pi / (2 sample_time)
         return [math.pi / (2.0 * d.wave_frequency_max)]
     if field == "wave_frequency":
