@@ -49,6 +49,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .flatness import reference, wrap_angle
+from .monitor import SWAY_FLOOR, WAVE_FLOOR, blend, monitor
 from .mpc import MPC, discretise
 from .observer import DisturbanceObserver
 from .predictor import predict
@@ -329,6 +330,9 @@ class ControlOutput:
     state_bounds_active: the soft state-error bounds bound (the full QP was solved);
     timing: wall times (s) of the parts of the step;
     wave_frequency: the wave model's frequency omega (rad/s) after this sample (0: constant model).
+    sway_weight, wave_weight: the share of the sway-consistent reference and of the wave model (1: the
+    part's model, 0: the paper's method; `monitor`), 0 for a part not configured; sway_ratio,
+    wave_ratio: their monitors' residual ratios q (0 before a monitor starts or without the part).
     """
 
     tau: np.ndarray
@@ -340,6 +344,10 @@ class ControlOutput:
     state_bounds_active: bool = False
     timing: dict = field(default_factory=dict)
     wave_frequency: float = 0.0
+    sway_weight: float = 0.0
+    wave_weight: float = 0.0
+    sway_ratio: float = 0.0
+    wave_ratio: float = 0.0
 
 
 def _finite_vector(value, n: int, name: str) -> np.ndarray:
@@ -374,9 +382,12 @@ class TrackingController:
             self.observer = WaveObserver(c.params, c.wave_bandwidth, h, c.wave_frequency, c.wave_frequency_gain,
                                          (c.wave_frequency_min, c.wave_frequency_max), c.paper_printed_signs,
                                          c.wave_oscillator_ratio, c.wave_lock_ratio)
+            self.paper_observer = DisturbanceObserver(c.params, c.observer_gains, h, chi0[3:], c.paper_printed_signs)
+            self.paper_estimate = np.zeros(3)  # the paper's estimate at the last sample (N, N, N.m)
         else:
             self.observer = DisturbanceObserver(c.params, c.observer_gains, h, chi0[3:], c.paper_printed_signs)
         self.forecasting = c.disturbance_model == "wave" and c.use_observer
+        self.wave_monitor = monitor(h, WAVE_FLOOR) if self.forecasting else None
         self.compensation_sign = 1.0 if c.paper_printed_signs else -1.0
         self.terminal = (TerminalCost(c.params, h, c.Q, c.R, c.kappa, c.speed_floor,
                                       c.terminal_refresh_speed, c.terminal_refresh_yaw_rate)
@@ -386,6 +397,7 @@ class TrackingController:
         self.tau_min, self.tau_max = np.array(c.tau_min), np.array(c.tau_max)
         self.sway = (SwayReference(c.params, h, c.speed_floor)
                      if c.reference_model == "sway_consistent" else None)
+        self.sway_monitor = None if self.sway is None else monitor(h, SWAY_FLOOR)
         self.heading = float(chi0[2])  # last reference heading (rad, continuous)
         self.tau_err = np.zeros(2)  # tau_err(k-1) of eq. 18
         self.applied = np.zeros((c.delay_samples + c.actuation_samples, 2))  # the last d + a commands, oldest first
@@ -404,7 +416,7 @@ class TrackingController:
             return derivs
         return np.vstack([self.td.step(derivs[0]), np.zeros((1, 2))])
 
-    def _horizon_terms(self, ahead: np.ndarray, tau_R: np.ndarray, balanced_v: float
+    def _horizon_terms(self, ahead: np.ndarray, tau_R: np.ndarray, balanced_v: float, weight: float = 1.0
                        ) -> tuple[np.ndarray, np.ndarray]:
         """The MPC's input offsets (Nc, 2) and drift (Np, 6) from the wave model's forecast `ahead` (>= Np, 3).
 
@@ -414,12 +426,13 @@ class TrackingController:
         reference, held over the horizon (eq. 20), does not balance:
         drift_i = h [0, 0, 0, 0, (ahead_v,i - balanced_v) / m22, 0], balanced_v the sway force the
         reference was computed with (0 for the paper's, v_R = 0; this sample's forecast for the
-        sway-consistent one).
+        sway-consistent one, times its weight). The drift is scaled by the wave model's weight: at 0 the
+        paper's MPC, whose error model has none.
         """
         c = self.config
         offsets = tau_R + self.compensation_sign * ahead[:c.Nc, [0, 2]]
         drift = np.zeros((c.Np, 6))
-        drift[:, 4] = c.sample_time / c.params.m22 * (ahead[:c.Np, 1] - balanced_v)
+        drift[:, 4] = weight * c.sample_time / c.params.m22 * (ahead[:c.Np, 1] - balanced_v)
         return offsets, drift
 
     def step(self, t: float, measured_state) -> ControlOutput:
@@ -432,13 +445,16 @@ class TrackingController:
         nu = chi[3:]
         tau_d_hat = self.observer.estimate(nu)
         d = len(self.applied)  # d + a of the module docstring: the samples predicted over
-        # the wave model's forecast: mean disturbance over each sample from the estimate's (d samples old) on
-        forecast = self.observer.forecast(d + c.Np) if self.forecasting else None
+        # the wave model's forecast: mean disturbance over each sample from the estimate's (d samples old) on,
+        # blended with the paper's held estimate by the wave monitor's weight (None at weight 0)
+        forecast, wave_weight = None, 0.0
+        if self.forecasting:
+            tau_d_hat, forecast, wave_weight = self._monitored_forecast(nu, tau_d_hat, d + c.Np)
         disturbance = tau_d_hat if c.use_observer else np.zeros(3)  # over this sample (held: the paper)
         if forecast is not None:
             disturbance = forecast[d]
         if d:  # pair the measurement with the command acting then, predict to when this command acts
-            self.observer.hold(nu, np.array([self.applied[0, 0], 0.0, self.applied[0, 1]]))
+            self._hold(nu, np.array([self.applied[0, 0], 0.0, self.applied[0, 1]]))
             chi = predict(chi, self.applied, disturbance if forecast is None else forecast[:d], c.params,
                           c.sample_time)
         derivs = self._reference_derivatives(t + c.actuation_samples * c.sample_time, chi[:2])
@@ -446,9 +462,9 @@ class TrackingController:
             self.observer.hold_start()  # the wave model's oscillators wait for the transient's end
         if self.sway is None:
             chi_R, tau_R = reference(derivs, c.params, self.heading)
+            sway_weight = 0.0
         else:
-            chi_R, tau_R = self.sway.reference(derivs, disturbance[1], self.heading,
-                                               hold=not (self.td is None or self.switch.latched))
+            chi_R, tau_R, sway_weight = self._monitored_sway_reference(derivs, disturbance[1], chi)
         self.heading = float(chi_R[2])
         offset = tau_R + self.compensation_sign * disturbance[[0, 2]]  # applied tau = offset + tau_err
         err = chi - chi_R
@@ -460,21 +476,65 @@ class TrackingController:
         if forecast is None:
             qp = self.mpc.solve(err, self.tau_err, Ad, Bd, P, offset)
         else:
-            balanced_v = 0.0 if self.sway is None else disturbance[1]
-            qp = self.mpc.solve(err, self.tau_err, Ad, Bd, P, *self._horizon_terms(forecast[d:], tau_R, balanced_v))
+            balanced_v = sway_weight * disturbance[1]
+            qp = self.mpc.solve(err, self.tau_err, Ad, Bd, P,
+                                *self._horizon_terms(forecast[d:], tau_R, balanced_v, wave_weight))
         tau = np.minimum(np.maximum(offset + self.tau_err + qp.du0, self.tau_min), self.tau_max)  # = np.clip, faster
         self.tau_err = tau - offset
         if d:
             self.applied = np.vstack([self.applied[1:], tau])
         else:
-            self.observer.hold(nu, np.array([tau[0], 0.0, tau[1]]))
+            self._hold(nu, np.array([tau[0], 0.0, tau[1]]))
         reported = self._reference_of_the_sample(chi_R)
         self.samples += 1
         self.t_last = float(t)
         timing = {"linearisation_terminal": t_lin - t_start, "qp_build": qp.build_time,
                   "qp_solve": qp.solve_time, "total": time.perf_counter() - t_start}
         return ControlOutput(tau, reported, tau_d_hat, qp.status, qp.status_text, qp.solve_time,
-                             qp.state_bounds_active, timing, getattr(self.observer, "omega", 0.0))
+                             qp.state_bounds_active, timing, getattr(self.observer, "omega", 0.0),
+                             sway_weight, wave_weight,
+                             0.0 if self.sway_monitor is None else self.sway_monitor.ratio,
+                             0.0 if self.wave_monitor is None else self.wave_monitor.ratio)
+
+    def _hold(self, nu: np.ndarray, tau3: np.ndarray) -> None:
+        """The observers record nu (3,) and the command tau3 acting until the next sample."""
+        self.observer.hold(nu, tau3)
+        if self.wave_monitor is not None:
+            self.paper_observer.hold(nu, tau3)
+
+    def _monitored_forecast(self, nu: np.ndarray, wave_estimate: np.ndarray, n: int
+                            ) -> tuple[np.ndarray, np.ndarray | None, float]:
+        """(estimate (3,), forecast (n, 3) or None, weight) of the wave model blended with the paper's
+        observer by the wave monitor (`monitor`), which this updates once the wave model's oscillators run."""
+        paper = self.paper_observer.estimate(nu)
+        wave = self.observer
+        if wave.samples > wave.start_samples and wave.innovation is not None:
+            self.wave_monitor.update(float(np.dot(wave.innovation, wave.innovation)),
+                                     float(np.sum((wave.sample_mean - self.paper_estimate) ** 2)))
+        self.paper_estimate = paper
+        weight = self.wave_monitor.weight
+        if weight <= 0.0:
+            return paper, None, 0.0
+        return blend(paper, wave_estimate, weight), blend(paper, wave.forecast(n), weight), weight
+
+    def _monitored_sway_reference(self, derivs: np.ndarray, tau_dv: float, chi: np.ndarray
+                                  ) -> tuple[np.ndarray, np.ndarray, float]:
+        """(chi_R (6,), tau_R (2,), weight): the sway-consistent reference blended with the paper's by
+        the sway monitor (`monitor`), which this updates while the crab-angle ODE runs."""
+        c = self.config
+        chi_s, tau_s = self.sway.reference(derivs, tau_dv, self.heading,
+                                           hold=not (self.td is None or self.switch.latched))
+        if self.sway.force is None:  # the paper's reference (start, low speed)
+            return chi_s, tau_s, self.sway_monitor.weight
+        self.sway_monitor.update((chi[4] - chi_s[4]) ** 2, chi[4] ** 2)
+        weight = self.sway_monitor.weight
+        if weight >= 1.0:
+            return chi_s, tau_s, 1.0
+        chi_p, tau_p = reference(derivs, c.params, self.heading)
+        if weight > 0.0:
+            chi_s = chi_s.copy()
+            chi_s[2] = chi_p[2] + wrap_angle(chi_s[2] - chi_p[2])
+        return blend(chi_p, chi_s, weight), blend(tau_p, tau_s, weight), weight
 
     def _reference_of_the_sample(self, chi_R: np.ndarray) -> np.ndarray:
         """The reference of this sample's time: chi_R itself without an actuation delay, else the one
@@ -499,6 +559,10 @@ class TrackingController:
             "references": self.references.copy(),
             "heading": self.heading,
             "sway": None if self.sway is None else self.sway.get_state(),
+            "sway_monitor": None if self.sway_monitor is None else self.sway_monitor.get_state(),
+            "wave_monitor": None if self.wave_monitor is None else {
+                **self.wave_monitor.get_state(), "paper_observer": self.paper_observer.get_state(),
+                "paper_estimate": self.paper_estimate.copy()},
             "samples": self.samples,
             "t_last": self.t_last,
             "mpc": self.mpc.get_state(),
@@ -519,6 +583,11 @@ class TrackingController:
         self.heading = float(state["heading"])
         if self.sway is not None:
             self.sway.set_state(state["sway"])
+            self.sway_monitor.set_state(state["sway_monitor"])
+        if self.wave_monitor is not None:
+            self.wave_monitor.set_state(state["wave_monitor"])
+            self.paper_observer.set_state(state["wave_monitor"]["paper_observer"])
+            self.paper_estimate = np.array(state["wave_monitor"]["paper_estimate"])
         self.samples, self.t_last = int(state["samples"]), float(state["t_last"])
         self.mpc.set_state(state["mpc"])
         if self.terminal is not None:

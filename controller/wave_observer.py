@@ -158,6 +158,8 @@ class WaveObserver:
         self.nu_prev: np.ndarray | None = None  # nu, n(nu) and tau3 of the last sample, until the next arrives
         self.n_prev: np.ndarray | None = None
         self.tau_prev: np.ndarray | None = None
+        self.sample_mean: np.ndarray | None = None  # z_k / h of the last update (3,), N: the mean disturbance
+        self.innovation: np.ndarray | None = None  # (z_k - H x^_k) / h of this sample's update (3,), N; None in the start
         self._set_omega(float(omega))
 
     @property
@@ -184,15 +186,18 @@ class WaveObserver:
 
     def estimate(self, nu: np.ndarray) -> np.ndarray:
         """Advance to this sample with the measured nu (3,), then return tau_d^ (3,) [N, N, N.m]."""
+        self.innovation = None
         if self.tau_prev is not None:
             h, X = self.h, self.X
             z = self.m * (nu - self.nu_prev) - h * (self.tau_prev - 0.5 * (self.n_prev + self._n(nu)))
+            self.sample_mean = z / h
             if self.samples < self.start_samples:  # bias only, pole exp(-l h) (the paper's observer)
                 X[:3, 0] += (1.0 - self.bias_poles) * (z / h - X[:3, 0])
                 X[3:, 0] = X[:3, 0]
             else:
                 old = X[3:, 1:].copy()
                 innovation = np.concatenate([z, z]) - np.dot(X, self.H)
+                self.innovation = innovation[:3] / h
                 self.X = np.dot(X, self.PhiT) + self.K * innovation[:, None]
                 if self.gain > 0.0 and self.samples >= self.lock_samples:
                     self._lock(old, self.X[3:, 1:])

@@ -99,6 +99,11 @@ class USVController(FmuBase):
         self._real("solve_time", 0.0, OUT, "wall time of the last QP solve", "s")
         self._real("wave_frequency_hat", 0.0, OUT, "wave frequency of the disturbance model after the last "
                    "sample (disturbance_model = wave; 0 otherwise)", "rad/s")
+        for part, what in (("sway", "the sway-consistent reference"), ("wave", "the wave disturbance model")):
+            self._real(f"{part}_weight", 0.0, OUT, f"share of {what} after its consistency monitor (1: its model, "
+                       "0: the paper's method; 0 when not configured; controller/monitor.py)")
+            self._real(f"{part}_ratio", 0.0, OUT, f"consistency monitor of {what}: its prediction residual over the "
+                       "paper's method's, low-passed (above 0.9 it turns off, below 0.6 on again; 0 before it starts)")
 
         P = Fmi2Causality.parameter
         self._string("method", "proposed", "proposed | method_I (no observer compensation) | method_II "
@@ -227,6 +232,8 @@ class USVController(FmuBase):
         self.solver_status = int(out.qp_status)
         self.solve_time = float(out.solve_time)
         self.wave_frequency_hat = float(out.wave_frequency)
+        self.sway_weight, self.wave_weight = float(out.sway_weight), float(out.wave_weight)
+        self.sway_ratio, self.wave_ratio = float(out.sway_ratio), float(out.wave_ratio)
         if out.qp_status != 0:
             used = "used the inaccurate solution" if out.qp_status == QP_INACCURATE else "applied the fallback increment"
             self.log(f"{self.instance_name}: QP at t = {t:.6g} s: {out.qp_status_text} (OSQP status "

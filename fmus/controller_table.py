@@ -54,6 +54,12 @@ LIBRARY_CONSTANTS = {
     "USVC_ESTIMATE_RATE_SCALE": ("sway_reference", "ESTIMATE_RATE_SCALE"),
     "USVC_RATE_MEMORY": ("sway_reference", "RATE_MEMORY"),
     "USVC_RATE_SMOOTHING": ("sway_reference", "RATE_SMOOTHING"),
+    "USVC_MONITOR_MEMORY": ("monitor", "MEMORY"),
+    "USVC_MONITOR_OFF_RATIO": ("monitor", "OFF_RATIO"),
+    "USVC_MONITOR_ON_RATIO": ("monitor", "ON_RATIO"),
+    "USVC_MONITOR_BLEND_TIME": ("monitor", "BLEND_TIME"),
+    "USVC_SWAY_MONITOR_FLOOR": ("monitor", "SWAY_FLOOR"),
+    "USVC_WAVE_MONITOR_FLOOR": ("monitor", "WAVE_FLOOR"),
     "USVC_MAX_DELAY_SAMPLES": ("tracking", "MAX_DELAY_SAMPLES"),
     "USVC_MAX_WEIGHT_RATIO": ("tracking", "MAX_WEIGHT_RATIO"),
     "USVC_MAX_REFERENCE_SPEED": ("tracking", "MAX_REFERENCE_SPEED"),
@@ -70,7 +76,8 @@ NATIVE_PARAMETERS = {"method", "trajectory_kind", "trajectory_speed", "trajector
 # Inputs and outputs of the native controller, as its C code reads and writes them.
 NATIVE_INPUTS = ("x", "y", "psi", "u", "v", "r")
 NATIVE_OUTPUTS = ("tau_u", "tau_r", "x_ref", "y_ref", "psi_ref", "u_ref", "v_ref", "r_ref",
-                  "tau_du_hat", "tau_dv_hat", "tau_dr_hat", "solver_status", "solve_time", "wave_frequency_hat")
+                  "tau_du_hat", "tau_dv_hat", "tau_dr_hat", "solver_status", "solve_time", "wave_frequency_hat",
+                  "sway_weight", "sway_ratio", "wave_weight", "wave_ratio")
 
 C_TYPES = {"Real": "double", "Integer": "int", "Boolean": "int", "String": "const char *"}
 

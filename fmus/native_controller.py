@@ -142,7 +142,9 @@ class _Output(ctypes.Structure):
     _fields_ = [("tau", ctypes.c_double * 2), ("reference", ctypes.c_double * 6),
                 ("disturbance_estimate", ctypes.c_double * 3), ("qp_status", ctypes.c_int),
                 ("qp_status_text", ctypes.c_char_p), ("solve_time", ctypes.c_double),
-                ("state_bounds_active", ctypes.c_int), ("wave_frequency", ctypes.c_double)]
+                ("state_bounds_active", ctypes.c_int), ("wave_frequency", ctypes.c_double),
+                ("sway_weight", ctypes.c_double), ("wave_weight", ctypes.c_double),
+                ("sway_ratio", ctypes.c_double), ("wave_ratio", ctypes.c_double)]
 
 
 REAL, INTEGER, BOOLEAN, STRING = range(4)

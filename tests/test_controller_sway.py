@@ -4,7 +4,9 @@ Eq. 5 along the reference, the start below the speed floor, the lateral force's 
 loop against the paper's reference (v_R = 0) with the scipy stand-in plant of
 test_controller_tracking and with the CyberShip II model of hifi_model (a vessel the diagonal
 Table 1 model does not describe), bad input, and the controller FMU's reference_model
-parameter (state restore: test_controller_tracking).
+parameter (state restore: test_controller_tracking). The consistency monitors of `best`
+(controller/monitor.py) blending both parts back on CyberShip II with an identified diagonal
+model whose sway the vessel does not follow.
 """
 from pathlib import Path
 
@@ -14,6 +16,7 @@ import pytest
 from test_controller_tracking import CASE_I, CASE_II, CHI0, simulate
 
 from controller.flatness import reference as paper_reference
+from controller.monitor import BLEND_TIME, OFF_RATIO
 from controller.sway_reference import BETA_MAX, ESTIMATE_RATE_SCALE, RATE_SMOOTHING, SwayReference
 from controller.tracking import TrackingController, preset
 from controller.vessel import VesselParams
@@ -203,3 +206,36 @@ def test_controller_fmu_takes_the_reference_model_parameter():
         metrics[model] = res.metrics
     assert metrics["sway_consistent"]["rms_position_error"] * 3.0 < metrics["paper"]["rms_position_error"]
     assert metrics["sway_consistent"]["mean_cross_track_error"] * 3.0 < metrics["paper"]["mean_cross_track_error"]
+
+
+# CyberShip II's diagonal model as `usv-cosim identify` fits it (docs/identify.md): it describes
+# the vessel's open-loop manoeuvres, not its sway along a track (proposed_sway 0.98 m RMS on
+# Case II against proposed's 0.21 m without the monitors)
+IDENTIFIED_HIFI = VesselParams(m11=17.19, m22=26.04, m33=1.888, d11=4.907, d22=5.777, d33=4.882)
+HIFI_PAPER_DISTURBANCE = hifi_model.params(**{f"dist_{a}_{k}": v for a, (b, amp) in zip("uvr", ((5, 5), (1, 1), (5, 5)))
+                                              for k, v in (("bias", b), ("amp", amp), ("omega", 0.2))})
+
+
+def test_on_a_vessel_the_model_does_not_describe_both_monitors_of_best_blend_back():
+    """Case II on the CyberShip II model, the controller on IDENTIFIED_HIFI, `best`, 40 s: each monitor
+    turns its part off within 15 s (measured: 10.7 s and 12.9 s), its ratio above 0.9; the weight then
+    falls to 0 at 1 / BLEND_TIME per second and stays there for 10 s at least (the hysteresis: the
+    sway part's ratio, while the paper's reference is used, falls below 0.6 at 33 s and it blends in
+    again; the wave part's stays near 1.15)."""
+    traj = CASE_II[0]
+    p = HIFI_PAPER_DISTURBANCE
+    ctrl = TrackingController(traj, preset("best", params=IDENTIFIED_HIFI), CHI0)
+    state, outs = np.concatenate([CHI0, [0.0, 0.0]]), []
+    for k in range(400):
+        t = 0.1 * k
+        outs.append(ctrl.step(t, state[:6]))
+        state = hifi_model.step(t, state, outs[-1].tau, 0.1, p, rtol=1e-8, atol=1e-9)
+    weights = np.array([[o.sway_weight, o.wave_weight] for o in outs])
+    ratios = np.array([[o.sway_ratio, o.wave_ratio] for o in outs])
+    assert np.all((weights >= 0.0) & (weights <= 1.0))
+    assert np.max(np.abs(np.diff(weights[60:], axis=0))) <= 0.1 / BLEND_TIME + 1e-12  # from the handover on
+    for part in (0, 1):
+        off = int(np.argmax(weights[:, part] < 1.0))  # the sample its monitor turned the part off
+        assert 0 < off < 150 and ratios[off, part] > OFF_RATIO, part
+        assert np.all(weights[off + int(BLEND_TIME / 0.1):off + 150, part] == 0.0), part  # the paper's method
+    assert not ctrl.wave_monitor.active

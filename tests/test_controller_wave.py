@@ -3,8 +3,9 @@
 The observer on a known sinusoid with a known and an unknown frequency (bounds from its design),
 its gains against scipy, its forecast against the exact mean of the modelled disturbance, the
 MPC's prediction carrying the forecast, and a short closed loop of Case II: `best` against
-`proposed`. Long measurements (convergence from a factor 2, the frequency sweep):
-docs/beyond_the_paper.md.
+`proposed`; the consistency monitor (controller/monitor.py): its hysteresis, and that it stays
+on on the paper's vessel (where it acts: test_controller_sway). Long measurements (convergence
+from a factor 2, the frequency sweep, the mission library): docs/beyond_the_paper.md, docs/missions.md.
 """
 import math
 
@@ -14,6 +15,7 @@ import scipy.signal
 from scipy.integrate import quad, solve_ivp
 from test_controller_tracking import CASE_II, CHI0, simulate
 
+from controller.monitor import MEMORY, ON_RATIO, ConsistencyMonitor
 from controller.mpc import augment
 from controller.observer import DisturbanceObserver
 from controller.tracking import TrackingController, preset
@@ -143,6 +145,43 @@ def test_closed_loop_case_II_best_beats_proposed_by_5x():
     # measured: 0.15 m and 0.003 m
     assert rms["best"] * 5.0 < rms["proposed"]
     assert np.abs(log["tau"][:, 0]).max() <= peak  # no more surge thrust than the paper's method
+
+
+def test_consistency_monitor_turns_off_above_and_on_below_its_ratios_and_blends_at_its_rate():
+    m = ConsistencyMonitor(0.1, memory=1.0, off_ratio=0.9, on_ratio=0.6, blend_time=2.0, floor=0.0)
+    weights = []
+    for model, paper, n in ((0.25, 1.0, 100), (4.0, 1.0, 100), (0.5625, 1.0, 200), (0.09, 1.0, 100)):
+        for _ in range(n):  # residual ratios 0.5, 2, 0.75 (between the two: hysteresis), 0.3
+            m.update(model, paper)
+            weights.append((m.weight, m.active, m.ratio))
+    w, active, ratio = (np.array(x, dtype=float) for x in zip(*weights))
+    assert np.all(w[:100] == 1.0) and np.all(active[:100])  # q = 0.5 (the warm-up's first 10 samples too)
+    assert ratio[99] == pytest.approx(0.5, rel=1e-3)
+    off = 100 + int(np.argmin(active[100:]))  # q crosses 0.9 a few samples into the residual's rise
+    assert 100 < off < 110 and ratio[off] > 0.9 >= ratio[off - 1]
+    assert np.allclose(np.diff(w[off - 1:off + 20]), -0.05)  # 1 / blend_time per second: 2 s from 1 to 0
+    assert np.all(w[off + 20:400] == 0.0) and not np.any(active[off:400])  # held off between the ratios
+    back = 400 + int(np.argmax(active[400:]))
+    assert ratio[back] < 0.6 <= ratio[back - 1] and w[-1] == 1.0
+    with pytest.raises(ValueError, match="need 0 < on_ratio < off_ratio"):
+        ConsistencyMonitor(0.1, 1.0, 0.5, 0.6, 2.0, 0.0)
+
+
+def test_on_the_papers_vessel_neither_monitor_of_best_acts():
+    """40 s of Case II, `best` (both parts): each monitor's ratio stays far below the 0.9 that turns
+    its part off (measured after the warm-up: wave 0.23, sway 0.4), the weights stay 1."""
+    traj, _ = CASE_II
+    ctrl = TrackingController(traj, preset("best"), CHI0)
+    chi, outs = np.array(CHI0), []
+    for k in range(400):
+        t = 0.1 * k
+        outs.append(ctrl.step(t, chi))
+        chi = solve_ivp(lambda s, x: dynamics(x, outs[-1].tau, P, wave(s)), (t, t + 0.1), chi,
+                        rtol=1e-8, atol=1e-9).y[:, -1]
+    assert all(o.sway_weight == 1.0 and o.wave_weight == 1.0 for o in outs)
+    assert ctrl.wave_monitor.updates * 0.1 > 1.5 * MEMORY and ctrl.sway_monitor.updates * 0.1 > 2 * MEMORY
+    warmed = outs[-100:]  # both monitors past their warm-up (the wave one's began at 16.6 s)
+    assert max(o.wave_ratio for o in warmed) < ON_RATIO and max(o.sway_ratio for o in warmed) < ON_RATIO
 
 
 def test_the_papers_observer_stays_the_default():

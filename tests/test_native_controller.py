@@ -141,6 +141,32 @@ def test_wave_model_estimate_and_locked_frequency_match_the_python_controller(co
     assert np.ptp(ours[:, 3]) > 0.5  # the estimate follows the wave (sway: 1 + sin(0.2 t) N)
 
 
+def test_the_consistency_monitors_blending_back_match_the_python_controller(core):
+    """Case II on the CyberShip II model with its identified diagonal model in the controller, `best`,
+    40 s (test_controller_sway: both monitors turn their parts off, through blends): the commands,
+    the weights and the monitors' ratios agree at every sample. The start saturates both thrusters,
+    where the QPs amplify rounding (the Python controller fed inputs one ulp apart: 1.5e-5
+    relative in the commands); the C controller's commands: 3.9e-4 relative."""
+    import hifi_model
+    from test_controller_sway import HIFI_PAPER_DISTURBANCE, IDENTIFIED_HIFI
+    python = TrackingController(TRAJECTORIES["sine"], preset("best", params=IDENTIFIED_HIFI), np.array(CHI0))
+    model = {name: getattr(IDENTIFIED_HIFI, name) for name in ("m11", "m22", "m33", "d11", "d22", "d33")}
+    native = core.controller({**SINE, "method": "best", **model}, CHI0)
+    state, ours, theirs = np.concatenate([CHI0, [0.0, 0.0]]), [], []
+    for k in range(400):
+        t = 0.1 * k
+        a, b = python.step(t, state[:6]), native.step(t, state[:6])
+        theirs.append([*a.tau, a.sway_weight, a.wave_weight, a.sway_ratio, a.wave_ratio])
+        ours.append([*b.tau, b.sway_weight, b.wave_weight, b.sway_ratio, b.wave_ratio])
+        state = hifi_model.step(t, state, a.tau, 0.1, HIFI_PAPER_DISTURBANCE, rtol=1e-8, atol=1e-9)
+    ours, theirs = np.array(ours), np.array(theirs)
+    assert relative_error(ours[:, :2], theirs[:, :2]) < 2e-3
+    assert np.max(np.abs(ours[:, 2:] - theirs[:, 2:])) < 1e-3
+    for weights in (ours, theirs):  # both parts blended and off (the sway one on again from 33 s)
+        assert np.any(weights[:, 2] == 0.0) and weights[-1, 3] == 0.0
+        assert np.any((weights[:, 2] > 0.0) & (weights[:, 2] < 1.0)) and np.any((weights[:, 3] > 0.0) & (weights[:, 3] < 1.0))
+
+
 def test_ill_conditioned_hil_variant_matches_within_the_python_controllers_own_reproducibility(core):
     """case2_hil proposed_slow_yaw (0.2 s delay uncompensated, noise, R_r = 100): here the QP's ADMM
     path is so sensitive that the Python controller fed inputs one ulp apart drifts apart by more
@@ -272,8 +298,8 @@ def test_foreign_or_corrupt_state_is_refused(core):
     wave = core.controller({**SINE, "method": "best"}, CHI0)
     wave.step(0.0, CHI0)
     state = wave.get_state()
-    assert len(state) == len(ctrl.get_state()) + 33  # the wave observer: X 18, omega, C, D, samples, start_samples,
-    #                                                  nu, n, tau 3 each, flag
+    assert len(state) == len(ctrl.get_state()) + 33 + 15  # the wave observer: X 18, omega, C, D, samples,
+    #   start_samples, nu, n, tau 3 each, flag; the monitors (sway, wave) 6 each and the paper's estimate 3
     corrupt = list(state)
     corrupt[7 + 5 + 9 + 1 + 18] = 1.5  # omega, beyond wave_frequency_max = 1 rad/s
     with pytest.raises(nc.CoreError, match="invalid wave omega"):

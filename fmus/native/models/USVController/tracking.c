@@ -13,6 +13,7 @@
 #include <string.h>
 #include <time.h>
 
+#include "monitor.h"
 #include "mpc.h"
 #include "observer.h"
 #include "reference.h"
@@ -26,8 +27,8 @@
 
 #define NP_MAX 100           /* horizons beyond it are refused (set-up memory and time grow fast) */
 #define STATE_MAGIC 0x55535643  /* "USVC" */
-#define STATE_VERSION 5  /* 3: the wave observer's state (disturbance_model = "wave"); 4: its start_samples;
-                           5: the references of actuation_delay */
+#define STATE_VERSION 6  /* 3: the wave observer's state (disturbance_model = "wave"); 4: its start_samples;
+                           5: the references of actuation_delay; 6: the consistency monitors */
 #define PI 3.14159265358979323846
 #define PI_2 1.57079632679489661923
 
@@ -45,7 +46,7 @@ struct usvc_controller {
     usvc_trajectory trajectory;
     usvc_differentiator td;
     int latched;
-    usvc_observer observer;        /* disturbance_model = "constant" */
+    usvc_observer observer;        /* disturbance_model = "constant", and the wave monitor's paper observer */
     usvc_wave_observer wave;       /* disturbance_model = "wave" */
     double *forecast;   /* the wave model's forecast ((d + Np) x 3) */
     double *offsets;    /* the MPC's input offset per control step (Nc x 2) */
@@ -53,6 +54,9 @@ struct usvc_controller {
     usvc_terminal terminal;
     usvc_mpc mpc;
     usvc_sway sway;
+    usvc_monitor sway_monitor;     /* reference_model = "sway_consistent" */
+    usvc_monitor wave_monitor;     /* forecasting */
+    double paper_estimate[3];      /* the paper observer's estimate at the last sample (forecasting) */
     double heading;     /* last reference heading (rad, continuous) */
     double tau_err[2];  /* tau_err(k-1) of eq. 18 */
     double *applied;    /* commands of the last d + a samples ((d + a) x 2), oldest first */
@@ -476,6 +480,9 @@ int usvc_reset(usvc_controller *c, const double chi0[6], double t0, char *messag
     usvc_terminal_init(&c->terminal, &c->vessel, c->h, p->Q, p->R, p->kappa, p->speed_floor,
                        p->terminal_refresh_speed, p->terminal_refresh_yaw_rate);
     usvc_sway_init(&c->sway, &c->vessel, c->h, p->speed_floor);
+    usvc_monitor_init(&c->sway_monitor, c->h, USVC_SWAY_MONITOR_FLOOR);
+    usvc_monitor_init(&c->wave_monitor, c->h, USVC_WAVE_MONITOR_FLOOR);
+    c->paper_estimate[0] = c->paper_estimate[1] = c->paper_estimate[2] = 0.0;
     usvc_mpc_reset(&c->mpc);
     c->heading = chi0[2];
     c->tau_err[0] = c->tau_err[1] = 0.0;
@@ -536,14 +543,15 @@ static int reference_derivatives(usvc_controller *c, double t, const double posi
  * rows from this sample's; tracking.py _horizon_terms): at step i the compensation of eq. 29 is
  * the forecast over that step, offset_i = tau_R - [ahead_u, ahead_r]_i; the sway force no
  * actuator cancels drives the error model by what the reference does not balance,
- * drift_i = h [0, 0, 0, 0, (ahead_v,i - balanced_v) / m22, 0]. */
-static void horizon_terms(usvc_controller *c, const double *ahead, const double tau_R[2], double balanced_v) {
+ * drift_i = h [0, 0, 0, 0, (ahead_v,i - balanced_v) / m22, 0], times the wave model's weight. */
+static void horizon_terms(usvc_controller *c, const double *ahead, const double tau_R[2], double balanced_v,
+                          double weight) {
     const usvc_parameters *p = &c->p;
     for (int i = 0; i < p->Nc; i++) {
         c->offsets[2 * i] = tau_R[0] + c->compensation_sign * ahead[3 * i];
         c->offsets[2 * i + 1] = tau_R[1] + c->compensation_sign * ahead[3 * i + 2];
     }
-    double scale = c->h / c->vessel.m22;
+    double scale = weight * c->h / c->vessel.m22;
     for (int i = 0; i < p->Np; i++) c->drift[6 * i + 4] = scale * (ahead[3 * i + 1] - balanced_v);
 }
 
@@ -557,10 +565,50 @@ static void observer_estimate(usvc_controller *c, const double nu[3], double tau
 }
 
 static void observer_hold(usvc_controller *c, const double nu[3], const double tau3[3]) {
-    if (c->wave_model)
-        usvc_wave_hold(&c->wave, nu, tau3);
-    else
-        usvc_observer_hold(&c->observer, nu, tau3);
+    if (c->wave_model) usvc_wave_hold(&c->wave, nu, tau3);
+    if (!c->wave_model || c->forecasting) usvc_observer_hold(&c->observer, nu, tau3);
+}
+
+/* The wave model's estimate tau_d_hat (3) and forecast (c->forecast) blended in place with the
+ * paper observer's held estimate by the wave monitor, updated once the wave model's oscillators run;
+ * returns the weight (TrackingController._monitored_forecast). */
+static double monitored_forecast(usvc_controller *c, const double nu[3], double tau_d_hat[3]) {
+    usvc_wave_observer *o = &c->wave;
+    double paper[3];
+    usvc_observer_estimate(&c->observer, nu, paper);
+    if (o->samples > o->start_samples && o->innovated) {
+        double model = 0.0, held = 0.0;
+        for (int i = 0; i < 3; i++) {
+            model += o->innovation[i] * o->innovation[i];
+            held += (o->sample_mean[i] - c->paper_estimate[i]) * (o->sample_mean[i] - c->paper_estimate[i]);
+        }
+        usvc_monitor_update(&c->wave_monitor, model, held);
+    }
+    memcpy(c->paper_estimate, paper, sizeof paper);
+    double weight = c->wave_monitor.weight;
+    usvc_blend(paper, tau_d_hat, weight, 3, tau_d_hat);
+    if (weight > 0.0)
+        for (int i = 0; i < c->delay + c->p.Np; i++) usvc_blend(paper, c->forecast + 3 * i, weight, 3, c->forecast + 3 * i);
+    return weight > 0.0 ? weight : 0.0;
+}
+
+/* The sway-consistent reference blended with the paper's (eq. 6) by the sway monitor, updated while
+ * the crab-angle ODE runs; returns the weight (TrackingController._monitored_sway_reference). */
+static double monitored_sway_reference(usvc_controller *c, const double d[8], double tau_dv, const double chi[6],
+                                       double chi_R[6], double tau_R[2]) {
+    double chi_s[6], tau_s[2], chi_p[6], tau_p[2];
+    usvc_sway_reference(&c->sway, d, tau_dv, c->heading, !(!c->p.use_transition || c->latched), chi_s, tau_s);
+    memcpy(chi_R, chi_s, sizeof chi_s);
+    memcpy(tau_R, tau_s, sizeof tau_s);
+    if (!c->sway.running) return c->sway_monitor.weight;  /* the paper's reference (start, low speed) */
+    usvc_monitor_update(&c->sway_monitor, (chi[4] - chi_s[4]) * (chi[4] - chi_s[4]), chi[4] * chi[4]);
+    double weight = c->sway_monitor.weight;
+    if (weight >= 1.0) return 1.0;
+    usvc_flat_reference(d, &c->vessel, c->heading, chi_p, tau_p);
+    if (weight > 0.0) chi_s[2] = chi_p[2] + usvc_wrap_angle(chi_s[2] - chi_p[2]);
+    usvc_blend(chi_p, chi_s, weight, 6, chi_R);
+    usvc_blend(tau_p, tau_s, weight, 2, tau_R);
+    return weight;
 }
 
 /* The reference of this sample's time into `reported`: chi_R itself without an actuation delay, else
@@ -593,16 +641,23 @@ int usvc_step(usvc_controller *c, double t, const double measured[6], usvc_outpu
     double chi[6], tau_d_hat[3], nu[3] = {measured[3], measured[4], measured[5]};
     memcpy(chi, measured, sizeof chi);
     observer_estimate(c, nu, tau_d_hat);
-    /* the wave model's forecast: mean disturbance over each sample from the estimate's (d samples old) on */
-    if (c->forecasting) usvc_wave_forecast(&c->wave, c->delay + p->Np, c->forecast);
+    /* the wave model's forecast: mean disturbance over each sample from the estimate's (d samples old) on,
+     * blended with the paper's held estimate by the wave monitor's weight (not used at weight 0) */
+    double wave_weight = 0.0;
+    int forecast = 0;
+    if (c->forecasting) {
+        usvc_wave_forecast(&c->wave, c->delay + p->Np, c->forecast);
+        wave_weight = monitored_forecast(c, nu, tau_d_hat);
+        forecast = wave_weight > 0.0;
+    }
     double zero[3] = {0.0, 0.0, 0.0};
     const double *disturbance = p->use_observer ? tau_d_hat : zero;  /* over this sample (held: the paper) */
-    if (c->forecasting) disturbance = c->forecast + 3 * c->delay;
+    if (forecast) disturbance = c->forecast + 3 * c->delay;
     int delayed = c->delay > 0;
     if (delayed) {  /* pair the measurement with the command acting then, predict to when this command acts */
         double tau3[3] = {c->applied[0], 0.0, c->applied[1]};
         observer_hold(c, nu, tau3);
-        if (c->forecasting)  /* the forecast over each delayed sample */
+        if (forecast)  /* the forecast over each delayed sample */
             usvc_predict(&c->vessel, chi, c->applied, c->delay, c->forecast, 3, c->h);
         else
             usvc_predict(&c->vessel, chi, c->applied, c->delay, disturbance, 0, c->h);
@@ -611,11 +666,11 @@ int usvc_step(usvc_controller *c, double t, const double measured[6], usvc_outpu
     if (reference_derivatives(c, t + c->actuation * c->h, chi, d, message, size) != 0) return -1;
     if (c->wave_model && p->use_transition && !c->latched)
         usvc_wave_hold_start(&c->wave);  /* the wave model's oscillators wait for the transient's end */
+    double sway_weight = 0.0;
     if (!c->sway_model)
         usvc_flat_reference(d, &c->vessel, c->heading, chi_R, tau_R);
     else
-        usvc_sway_reference(&c->sway, d, disturbance[1], c->heading, !(!p->use_transition || c->latched), chi_R,
-                            tau_R);
+        sway_weight = monitored_sway_reference(c, d, disturbance[1], chi, chi_R, tau_R);
     c->heading = chi_R[2];
     double offset[2];  /* applied tau = offset + tau_err */
     offset[0] = tau_R[0] + c->compensation_sign * disturbance[0];
@@ -631,8 +686,8 @@ int usvc_step(usvc_controller *c, double t, const double measured[6], usvc_outpu
         return -1;
     double start = now();
     usvc_qp_result qp;
-    if (c->forecasting) {
-        horizon_terms(c, disturbance, tau_R, c->sway_model ? disturbance[1] : 0.0);
+    if (forecast) {
+        horizon_terms(c, disturbance, tau_R, sway_weight * disturbance[1], wave_weight);
         usvc_mpc_solve(&c->mpc, err, c->tau_err, Ad, Bd, p->use_terminal_cost ? P : NULL, c->offsets, 2, c->drift,
                        &qp);
     } else {
@@ -658,6 +713,10 @@ int usvc_step(usvc_controller *c, double t, const double measured[6], usvc_outpu
     memcpy(out->tau, tau, sizeof tau);
     memcpy(out->disturbance_estimate, tau_d_hat, sizeof tau_d_hat);
     out->wave_frequency = c->wave_model ? c->wave.omega : 0.0;
+    out->sway_weight = sway_weight;
+    out->wave_weight = wave_weight;
+    out->sway_ratio = c->sway_model ? c->sway_monitor.ratio : 0.0;
+    out->wave_ratio = c->forecasting ? c->wave_monitor.ratio : 0.0;
     out->qp_status = qp.status;
     out->qp_status_text = qp.status_text;
     out->state_bounds_active = qp.state_bounds_active;
@@ -729,6 +788,25 @@ static void int_field(walker *w, int *value, kind k, const char *name, double *s
     field(w, scratch, 1, k, name);
 }
 
+/* A consistency monitor's state (ConsistencyMonitor.get_state). */
+static void monitor_fields(walker *w, usvc_monitor *m, const char *name, double *scratch) {
+    field(w, &m->model_power, 1, NONNEGATIVE, name);
+    field(w, &m->paper_power, 1, NONNEGATIVE, name);
+    field(w, &m->ratio, 1, NONNEGATIVE, name);
+    field(w, &m->updates, 1, COUNT, name);
+    int_field(w, &m->active, FLAG, name, scratch);
+    bounded_field(w, &m->weight, 0.0, 1.0, name);
+}
+
+static void assign_monitor(usvc_monitor *m, const double *s, size_t *at) {
+    m->model_power = s[(*at)++];
+    m->paper_power = s[(*at)++];
+    m->ratio = s[(*at)++];
+    m->updates = s[(*at)++];
+    m->active = (int)s[(*at)++];
+    m->weight = s[(*at)++];
+}
+
 /* Walk the state: on save write it from c, on load check it (pass 1) or copy it into c (pass 2). */
 static void walk(usvc_controller *c, walker *w) {
     usvc_mpc *m = &c->mpc;
@@ -765,6 +843,11 @@ static void walk(usvc_controller *c, walker *w) {
     field(w, &c->sway.force, 1, FINITE, "sway force");
     field(w, &c->sway.estimate, 1, FINITE, "sway estimate");
     field(w, &c->sway.rate_peak, 1, NONNEGATIVE, "sway rate_peak");
+    if (c->sway_model) monitor_fields(w, &c->sway_monitor, "sway monitor", &scratch[7]);
+    if (c->forecasting) {
+        monitor_fields(w, &c->wave_monitor, "wave monitor", &scratch[8]);
+        field(w, c->paper_estimate, 3, FINITE, "wave monitor paper_estimate");
+    }
     field(w, &c->samples, 1, COUNT, "samples");
     field(w, &c->t_last, 1, FINITE, "t_last");
     field(w, m->qp_in.x, (size_t)m->qp_in.n, FINITE, "qp_in x");
@@ -822,6 +905,11 @@ static void assign(usvc_controller *c, const double *s) {
     c->sway.force = s[at++];
     c->sway.estimate = s[at++];
     c->sway.rate_peak = s[at++];
+    if (c->sway_model) assign_monitor(&c->sway_monitor, s, &at);
+    if (c->forecasting) {
+        assign_monitor(&c->wave_monitor, s, &at);
+        TAKE(c->paper_estimate, 3);
+    }
     c->samples = s[at++];
     c->t_last = s[at++];
     TAKE(m->qp_in.x, m->qp_in.n);

@@ -140,6 +140,10 @@ static FmuStatus sample(FmuInstance *inst, double t, const double chi[6]) {
     v->solver_status = out.qp_status;
     v->solve_time = out.solve_time;
     v->wave_frequency_hat = out.wave_frequency;
+    v->sway_weight = out.sway_weight;
+    v->sway_ratio = out.sway_ratio;
+    v->wave_weight = out.wave_weight;
+    v->wave_ratio = out.wave_ratio;
     if (out.qp_status != 0)
         fmu_log(inst, FMU_WARNING, "QP at t = %.6g s: %s (OSQP status %d); %s", t, out.qp_status_text, out.qp_status,
                 out.qp_status == QP_INACCURATE ? "used the inaccurate solution" : "applied the fallback increment");

@@ -23,6 +23,8 @@ typedef struct {
     double solve_time;               /* wall time of the QP solves (s) */
     int state_bounds_active;         /* the soft state-error bounds bound (the full QP was solved) */
     double wave_frequency;           /* the wave model's omega after this sample (rad/s); 0: constant model */
+    double sway_weight, wave_weight; /* the parts' shares after their monitors (1: model, 0: paper; monitor.h) */
+    double sway_ratio, wave_ratio;   /* the monitors' residual ratios q (0 before they start) */
 } usvc_output;
 
 /* A controller starting from the measured state chi0 (6) at t0 (s), or NULL with a one-line

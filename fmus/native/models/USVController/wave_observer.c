@@ -102,12 +102,14 @@ static void lock(usvc_wave_observer *o, const double old[3][2], const double new
 }
 
 void usvc_wave_estimate(usvc_wave_observer *o, const double nu[3], double tau_d_hat[3]) {
+    o->innovated = 0;
     if (o->pending) {
         double h = o->h, n_now[3], z[3];
         n_of(o, nu, n_now);
         /* z_k = m_jj (nu_j(k+1) - nu_j(k)) - h (tau_j(k) - (n_j(nu(k)) + n_j(nu(k+1))) / 2) */
         for (int i = 0; i < 3; i++)
             z[i] = o->m[i] * (nu[i] - o->nu_prev[i]) - h * (o->tau_prev[i] - 0.5 * (o->n_prev[i] + n_now[i]));
+        for (int i = 0; i < 3; i++) o->sample_mean[i] = z[i] / h;
         if (o->samples < o->start_samples) {  /* Start: bias only, pole exp(-l h) (the paper's observer) */
             for (int i = 0; i < 3; i++) {
                 o->X[i][0] += (1.0 - o->bias_poles[i]) * (z[i] / h - o->X[i][0]);
@@ -122,6 +124,7 @@ void usvc_wave_estimate(usvc_wave_observer *o, const double nu[3], double tau_d_
             for (int r = 0; r < 6; r++) {
                 double *x = o->X[r];
                 double innovation = z[r % 3] - (x[0] * o->H[0] + x[1] * o->H[1] + x[2] * o->H[2]);
+                if (r < 3) o->innovation[r] = innovation / h;
                 double b = x[0], q1 = c * x[1] + s * x[2], q2 = -s * x[1] + c * x[2];  /* x Phi^T */
                 x[0] = b + o->K[r][0] * innovation;
                 x[1] = q1 + o->K[r][1] * innovation;
@@ -135,6 +138,7 @@ void usvc_wave_estimate(usvc_wave_observer *o, const double nu[3], double tau_d_
                 }
                 lock(o, old, new_);
             }
+            o->innovated = 1;
         }
         o->samples += 1.0;
         o->pending = 0;

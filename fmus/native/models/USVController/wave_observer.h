@@ -26,6 +26,10 @@ typedef struct {
     double samples;           /* updates so far */
     double nu_prev[3], n_prev[3], tau_prev[3];  /* nu, n(nu), tau3 of the last sample */
     int pending;              /* tau_prev holds a command not yet used (Python: tau_prev is not None) */
+    /* of the last usvc_wave_estimate only (the consistency monitor's residuals; not state) */
+    double sample_mean[3];    /* z_k / h (N) */
+    double innovation[3];     /* (z_k - H x^_k) / h of the main observer (N) */
+    int innovated;            /* that estimate updated the oscillators (Python: innovation is not None) */
     double omega;             /* rad/s */
     /* derived from omega (usvc_wave_set_omega) */
     double Phi_c, Phi_s;      /* Phi = blockdiag(1, [[c, s], [-s, c]]) */

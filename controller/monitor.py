@@ -1,0 +1,95 @@
+"""Run-time consistency monitors of the beyond-the-paper parts (the sway-consistent reference, the
+wave model): each blends back to the paper's method where its model does not describe the vessel.
+
+A part's model makes a prediction each sample that the paper's method makes too, in a simpler
+form; the monitor compares the two prediction residuals on the measured motion:
+
+- the sway-consistent reference (`sway_reference`) predicts the vessel's sway velocity v_R; the
+  paper's reference (eq. 6, Assumption 1) predicts v = 0. Residuals v - v_R and v (m/s);
+- the wave model (`wave_observer`) predicts the mean disturbance over the coming sample from its
+  bias and oscillator; the paper's observer (eq. 11) holds its estimate. Residuals: the wave
+  model's innovation z_k / h - H x^_k / h and z_k / h - tau_d_hat (the paper's estimate at the
+  sample's start), summed over the three axes (N, N.m taken alike).
+
+Each residual's square is averaged by a first-order low-pass of time constant `memory` (s), and
+the ratio q = sqrt((P_model + floor^2) / (P_paper + floor^2)) says how much of what the paper's
+method leaves unexplained the part's model explains (q << 1: it describes the vessel; q near 1
+or above: it does not; `floor`, in the residual's unit, keeps q near 1 where both residuals are
+negligible, so that a part without anything to explain falls back too). With hysteresis the part
+turns off when q rises above `off_ratio` and on again when q falls below `on_ratio` < off_ratio;
+its weight w (1: the part's model, 0: the paper's method) moves towards that at the rate
+1 / `blend_time` per second, so the handover is continuous. The controller updates a monitor
+only while its part runs past the start (the crab-angle ODE once the transition process has
+handed over; the wave model once its oscillators run, after its bias-only start), where both residuals hold the start's
+transient; and q decides only after `memory` seconds of updates (the averages filled).
+"""
+from __future__ import annotations
+
+import math
+
+
+class ConsistencyMonitor:
+    """The low-passed residual powers, the ratio q, the hysteresis state and the weight w of one part."""
+
+    def __init__(self, sample_time: float, memory: float, off_ratio: float, on_ratio: float, blend_time: float,
+                 floor: float):
+        if not 0.0 < on_ratio < off_ratio:
+            raise ValueError(f"on_ratio = {on_ratio!r}, off_ratio = {off_ratio!r}: need 0 < on_ratio < off_ratio")
+        self.h = float(sample_time)
+        self.smoothing = -math.expm1(-self.h / memory)  # 1 - exp(-h / memory)
+        self.off_ratio, self.on_ratio = float(off_ratio), float(on_ratio)
+        self.step = self.h / blend_time  # the weight's move per sample
+        self.floor2 = float(floor) ** 2
+        self.model_power = self.paper_power = 0.0
+        self.ratio = 0.0  # q; 0 until the first update
+        self.updates = 0
+        self.warm_up = math.ceil(memory / self.h)  # updates before q decides
+        self.active = True
+        self.weight = 1.0
+
+    def update(self, model_residual2: float, paper_residual2: float) -> None:
+        """One sample: the squared residuals of the part's model and of the paper's method."""
+        self.model_power += self.smoothing * (model_residual2 - self.model_power)
+        self.paper_power += self.smoothing * (paper_residual2 - self.paper_power)
+        self.ratio = math.sqrt((self.model_power + self.floor2) / (self.paper_power + self.floor2))
+        self.updates += 1
+        if self.updates < self.warm_up:
+            return
+        if self.active and self.ratio > self.off_ratio:
+            self.active = False
+        elif not self.active and self.ratio < self.on_ratio:
+            self.active = True
+        target = 1.0 if self.active else 0.0
+        self.weight = min(max(target, self.weight - self.step), self.weight + self.step)
+
+    def get_state(self) -> dict:
+        return {"model_power": self.model_power, "paper_power": self.paper_power, "ratio": self.ratio,
+                "updates": self.updates, "active": self.active, "weight": self.weight}
+
+    def set_state(self, state: dict) -> None:
+        self.model_power, self.paper_power, self.ratio, self.weight = (
+            float(state[k]) for k in ("model_power", "paper_power", "ratio", "weight"))
+        self.updates, self.active = int(state["updates"]), bool(state["active"])
+
+
+# The monitors' settings (the same for both parts; module docstring):
+MEMORY = 5.0  # s: time constant of the residual powers' low-pass, and the warm-up
+OFF_RATIO = 0.9  # q above it: the part turns off
+ON_RATIO = 0.6  # q below it: the part turns on again
+BLEND_TIME = 5.0  # s for the weight to move from 1 to 0 or back
+SWAY_FLOOR = 0.005  # m/s: residual floor of the sway monitor
+WAVE_FLOOR = 0.05  # N (N.m): residual floor of the wave monitor
+
+
+def monitor(sample_time: float, floor: float) -> ConsistencyMonitor:
+    """A monitor with the settings above and the part's residual floor."""
+    return ConsistencyMonitor(sample_time, MEMORY, OFF_RATIO, ON_RATIO, BLEND_TIME, floor)
+
+
+def blend(paper, model, weight: float):
+    """paper + weight (model - paper), exactly one of them at weight 0 and 1."""
+    if weight >= 1.0:
+        return model
+    if weight <= 0.0:
+        return paper
+    return paper + weight * (model - paper)
