@@ -17,7 +17,8 @@ from pathlib import Path
 import numpy as np
 
 SHIP_LENGTH = 1.255  # m, CyberShip II
-SPEED = 0.5  # m/s, the cruise speed of every mission but the speed change
+SPEED = 0.5  # m/s, the cruise speed of every mission but the speed change and station keeping
+LOITER_SPEED = 0.25  # m/s, station keeping
 SAMPLE_TIME = 1.0  # s between waypoints
 DURATION = 160.0  # s of every mission (the scenario stops at 150 s)
 HERE = Path(__file__).resolve().parent
@@ -88,8 +89,11 @@ def speed_change(t):
 
 
 def station_keeping(t):
-    """Hold the point (0, 0) against the current (the plant's disturbance bias) and the waves."""
-    return np.zeros((len(t), 2))
+    """Keep station at (0, 2 L): an underactuated vessel cannot hold a point against the paper's
+    disturbance, a force fixed in the body frame with a lateral part (the sway bias, 1 N, would need a
+    sway thrust), so it loiters: a circle of radius 2 L around the station at 0.25 m/s."""
+    radius = 2.0 * SHIP_LENGTH
+    return legs_and_arcs([("arc", radius, 20 * math.pi)], LOITER_SPEED * t)
 
 
 def case1(t):
