@@ -21,7 +21,9 @@ its weight w (1: the part's model, 0: the paper's method) moves towards that at 
 1 / `blend_time` per second, so the handover is continuous. The controller updates a monitor
 only while its part runs past the start (the crab-angle ODE once the transition process has
 handed over; the wave model once its oscillators run, after its bias-only start), where both residuals hold the start's
-transient; and q decides only after `memory` seconds of updates (the averages filled).
+transient; and q decides only after `memory` seconds of updates (the averages filled). A longer
+warm-up is no safer: the part runs unchecked meanwhile (10 s for the sway monitor let station
+keeping on CyberShip II diverge, 24 m RMS; with 5 s the monitor turns it off in time).
 """
 from __future__ import annotations
 
@@ -75,7 +77,7 @@ class ConsistencyMonitor:
 # The monitors' settings (the same for both parts; module docstring):
 MEMORY = 5.0  # s: time constant of the residual powers' low-pass, and the warm-up
 OFF_RATIO = 0.9  # q above it: the part turns off
-ON_RATIO = 0.6  # q below it: the part turns on again
+ON_RATIO = 0.4  # q below it: the part turns on again
 BLEND_TIME = 5.0  # s for the weight to move from 1 to 0 or back
 SWAY_FLOOR = 0.005  # m/s: residual floor of the sway monitor
 WAVE_FLOOR = 0.05  # N (N.m): residual floor of the wave monitor

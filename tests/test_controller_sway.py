@@ -220,7 +220,7 @@ def test_on_a_vessel_the_model_does_not_describe_both_monitors_of_best_blend_bac
     """Case II on the CyberShip II model, the controller on IDENTIFIED_HIFI, `best`, 40 s: each monitor
     turns its part off within 15 s (measured: 10.7 s and 12.9 s), its ratio above 0.9; the weight then
     falls to 0 at 1 / BLEND_TIME per second and stays there for 10 s at least (the hysteresis: the
-    sway part's ratio, while the paper's reference is used, falls below 0.6 at 33 s and it blends in
+    sway part's ratio, while the paper's reference is used, falls below 0.4 at 37 s and it blends in
     again; the wave part's stays near 1.15)."""
     traj = CASE_II[0]
     p = HIFI_PAPER_DISTURBANCE

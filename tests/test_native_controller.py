@@ -162,7 +162,7 @@ def test_the_consistency_monitors_blending_back_match_the_python_controller(core
     ours, theirs = np.array(ours), np.array(theirs)
     assert relative_error(ours[:, :2], theirs[:, :2]) < 2e-3
     assert np.max(np.abs(ours[:, 2:] - theirs[:, 2:])) < 1e-3
-    for weights in (ours, theirs):  # both parts blended and off (the sway one on again from 33 s)
+    for weights in (ours, theirs):  # both parts blended and off (the sway one on again from 37 s)
         assert np.any(weights[:, 2] == 0.0) and weights[-1, 3] == 0.0
         assert np.any((weights[:, 2] > 0.0) & (weights[:, 2] < 1.0)) and np.any((weights[:, 3] > 0.0) & (weights[:, 3] < 1.0))
 

@@ -61,8 +61,9 @@ def run(mission: str, plant: str, variant: str):
 
 
 def first_off(t: np.ndarray, weight: np.ndarray) -> str:
-    below = np.flatnonzero(weight < 1.0)
-    return "-" if not len(below) else f"{t[below[0]]:.0f} s"
+    """When the weight first left 1 (the first row holds the outputs' start values, not a sample)."""
+    below = np.flatnonzero(weight[1:] < 1.0)
+    return "-" if not len(below) else f"{t[1 + below[0]]:.0f} s"
 
 
 def main(results: Path) -> None:
@@ -83,9 +84,9 @@ def main(results: Path) -> None:
                 out, t = res.outputs, res.time
                 if variant != "proposed":
                     sway, wave = out["controller.sway_weight"], out["controller.wave_weight"]
-                    wave_cell = "-" if variant == "proposed_sway" else f"{wave.mean():.2f}, {first_off(t, wave)}"
+                    wave_cell = "-" if variant == "proposed_sway" else f"{wave[1:].mean():.2f}, {first_off(t, wave)}"
                     print(f"| {mission} | {PLANTS[plant]} | {variant} | {res.metrics['rms_position_error']:.4g} | "
-                          f"{sway.mean():.2f}, {first_off(t, sway)} | {wave_cell} |", flush=True)
+                          f"{sway[1:].mean():.2f}, {first_off(t, sway)} | {wave_cell} |", flush=True)
                 if (plant, variant) in styles:
                     color, label = styles[plant, variant]
                     ax.plot(out["plant.x"], out["plant.y"], color=color, lw=0.8, label=label)
