@@ -33,6 +33,7 @@ nav:
   - Native FMUs: native_fmus.md
   - "The hi-fi vessel: CyberShip II": hifi_vessel.md
   - Beyond the paper: beyond_the_paper.md
+  - The mission library: missions.md
   - Performance: performance.md
   - Design:
       - The layout and one step: design.md
