@@ -49,7 +49,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .flatness import reference, wrap_angle
-from .monitor import SWAY_FLOOR, WAVE_FLOOR, blend, monitor
+from .monitor import blend, sway_monitor, wave_monitor
 from .mpc import MPC, discretise
 from .observer import DisturbanceObserver
 from .predictor import predict
@@ -387,7 +387,7 @@ class TrackingController:
         else:
             self.observer = DisturbanceObserver(c.params, c.observer_gains, h, chi0[3:], c.paper_printed_signs)
         self.forecasting = c.disturbance_model == "wave" and c.use_observer
-        self.wave_monitor = monitor(h, WAVE_FLOOR) if self.forecasting else None
+        self.wave_monitor = wave_monitor(h) if self.forecasting else None
         self.compensation_sign = 1.0 if c.paper_printed_signs else -1.0
         self.terminal = (TerminalCost(c.params, h, c.Q, c.R, c.kappa, c.speed_floor,
                                       c.terminal_refresh_speed, c.terminal_refresh_yaw_rate)
@@ -397,7 +397,7 @@ class TrackingController:
         self.tau_min, self.tau_max = np.array(c.tau_min), np.array(c.tau_max)
         self.sway = (SwayReference(c.params, h, c.speed_floor)
                      if c.reference_model == "sway_consistent" else None)
-        self.sway_monitor = None if self.sway is None else monitor(h, SWAY_FLOOR)
+        self.sway_monitor = None if self.sway is None else sway_monitor(h)
         self.heading = float(chi0[2])  # last reference heading (rad, continuous)
         self.tau_err = np.zeros(2)  # tau_err(k-1) of eq. 18
         self.applied = np.zeros((c.delay_samples + c.actuation_samples, 2))  # the last d + a commands, oldest first
@@ -509,8 +509,7 @@ class TrackingController:
         paper = self.paper_observer.estimate(nu)
         wave = self.observer
         if wave.samples > wave.start_samples and wave.innovation is not None:
-            self.wave_monitor.update(float(np.dot(wave.innovation, wave.innovation)),
-                                     float(np.sum((wave.sample_mean - self.paper_estimate) ** 2)))
+            self.wave_monitor.update(wave.innovation, wave.sample_mean - self.paper_estimate)
         self.paper_estimate = paper
         weight = self.wave_monitor.weight
         if weight <= 0.0:
@@ -526,7 +525,7 @@ class TrackingController:
                                            hold=not (self.td is None or self.switch.latched))
         if self.sway.force is None:  # the paper's reference (start, low speed)
             return chi_s, tau_s, self.sway_monitor.weight
-        self.sway_monitor.update((chi[4] - chi_s[4]) ** 2, chi[4] ** 2)
+        self.sway_monitor.update((chi[4] - chi_s[4], 0.0, 0.0), (chi[4], 0.0, 0.0))
         weight = self.sway_monitor.weight
         if weight >= 1.0:
             return chi_s, tau_s, 1.0

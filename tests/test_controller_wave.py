@@ -150,9 +150,9 @@ def test_closed_loop_case_II_best_beats_proposed_by_5x():
 def test_consistency_monitor_turns_off_above_and_on_below_its_ratios_and_blends_at_its_rate():
     m = ConsistencyMonitor(0.1, memory=1.0, off_ratio=0.9, on_ratio=0.6, blend_time=2.0, floor=0.0)
     weights = []
-    for model, paper, n in ((0.25, 1.0, 100), (4.0, 1.0, 100), (0.5625, 1.0, 200), (0.09, 1.0, 100)):
+    for model, paper, n in ((0.5, 1.0, 100), (2.0, 1.0, 100), (0.75, 1.0, 200), (0.3, 1.0, 100)):
         for _ in range(n):  # residual ratios 0.5, 2, 0.75 (between the two: hysteresis), 0.3
-            m.update(model, paper)
+            m.update((model, 0.0, 0.0), (0.0, paper, 0.0))
             weights.append((m.weight, m.active, m.ratio))
     w, active, ratio = (np.array(x, dtype=float) for x in zip(*weights))
     assert np.all(w[:100] == 1.0) and np.all(active[:100])  # q = 0.5 (the warm-up's first 10 samples too)

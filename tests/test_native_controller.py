@@ -298,8 +298,8 @@ def test_foreign_or_corrupt_state_is_refused(core):
     wave = core.controller({**SINE, "method": "best"}, CHI0)
     wave.step(0.0, CHI0)
     state = wave.get_state()
-    assert len(state) == len(ctrl.get_state()) + 33 + 15  # the wave observer: X 18, omega, C, D, samples,
-    #   start_samples, nu, n, tau 3 each, flag; the monitors (sway, wave) 6 each and the paper's estimate 3
+    assert len(state) == len(ctrl.get_state()) + 33 + 27  # the wave observer: X 18, omega, C, D, samples,
+    #   start_samples, nu, n, tau 3 each, flag; the monitors (sway, wave) 12 each and the paper's estimate 3
     corrupt = list(state)
     corrupt[7 + 5 + 9 + 1 + 18] = 1.5  # omega, beyond wave_frequency_max = 1 rad/s
     with pytest.raises(nc.CoreError, match="invalid wave omega"):

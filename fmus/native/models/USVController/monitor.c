@@ -3,11 +3,13 @@
 
 #include <math.h>
 
-void usvc_monitor_init(usvc_monitor *m, double h, double floor) {
+void usvc_monitor_init(usvc_monitor *m, double h, double floor, double prefilter, double warm_up) {
+    m->prefilter = prefilter == 0.0 ? 1.0 : -expm1(-h / prefilter);
     m->smoothing = -expm1(-h / USVC_MONITOR_MEMORY);
+    for (int i = 0; i < 3; i++) m->model_residual[i] = m->paper_residual[i] = 0.0;
     m->step = h / USVC_MONITOR_BLEND_TIME;
     m->floor2 = floor * floor;
-    m->warm_up = ceil(USVC_MONITOR_MEMORY / h);
+    m->warm_up = ceil(warm_up / h);
     m->model_power = m->paper_power = 0.0;
     m->ratio = 0.0;
     m->updates = 0.0;
@@ -15,9 +17,16 @@ void usvc_monitor_init(usvc_monitor *m, double h, double floor) {
     m->weight = 1.0;
 }
 
-void usvc_monitor_update(usvc_monitor *m, double model_residual2, double paper_residual2) {
-    m->model_power += m->smoothing * (model_residual2 - m->model_power);
-    m->paper_power += m->smoothing * (paper_residual2 - m->paper_power);
+void usvc_monitor_update(usvc_monitor *m, const double model_residual[3], const double paper_residual[3]) {
+    double model2 = 0.0, paper2 = 0.0;
+    for (int i = 0; i < 3; i++) {
+        m->model_residual[i] += m->prefilter * (model_residual[i] - m->model_residual[i]);
+        m->paper_residual[i] += m->prefilter * (paper_residual[i] - m->paper_residual[i]);
+        model2 += m->model_residual[i] * m->model_residual[i];
+        paper2 += m->paper_residual[i] * m->paper_residual[i];
+    }
+    m->model_power += m->smoothing * (model2 - m->model_power);
+    m->paper_power += m->smoothing * (paper2 - m->paper_power);
     m->ratio = sqrt((m->model_power + m->floor2) / (m->paper_power + m->floor2));
     m->updates += 1.0;
     if (m->updates < m->warm_up) return;

@@ -480,8 +480,9 @@ int usvc_reset(usvc_controller *c, const double chi0[6], double t0, char *messag
     usvc_terminal_init(&c->terminal, &c->vessel, c->h, p->Q, p->R, p->kappa, p->speed_floor,
                        p->terminal_refresh_speed, p->terminal_refresh_yaw_rate);
     usvc_sway_init(&c->sway, &c->vessel, c->h, p->speed_floor);
-    usvc_monitor_init(&c->sway_monitor, c->h, USVC_SWAY_MONITOR_FLOOR);
-    usvc_monitor_init(&c->wave_monitor, c->h, USVC_WAVE_MONITOR_FLOOR);
+    usvc_monitor_init(&c->sway_monitor, c->h, USVC_SWAY_MONITOR_FLOOR, 0.0, USVC_MONITOR_MEMORY);
+    usvc_monitor_init(&c->wave_monitor, c->h, USVC_WAVE_MONITOR_FLOOR, USVC_MONITOR_RESIDUAL_SMOOTHING,
+                      USVC_WAVE_MONITOR_WARM_UP);
     c->paper_estimate[0] = c->paper_estimate[1] = c->paper_estimate[2] = 0.0;
     usvc_mpc_reset(&c->mpc);
     c->heading = chi0[2];
@@ -577,12 +578,9 @@ static double monitored_forecast(usvc_controller *c, const double nu[3], double 
     double paper[3];
     usvc_observer_estimate(&c->observer, nu, paper);
     if (o->samples > o->start_samples && o->innovated) {
-        double model = 0.0, held = 0.0;
-        for (int i = 0; i < 3; i++) {
-            model += o->innovation[i] * o->innovation[i];
-            held += (o->sample_mean[i] - c->paper_estimate[i]) * (o->sample_mean[i] - c->paper_estimate[i]);
-        }
-        usvc_monitor_update(&c->wave_monitor, model, held);
+        double held[3];
+        for (int i = 0; i < 3; i++) held[i] = o->sample_mean[i] - c->paper_estimate[i];
+        usvc_monitor_update(&c->wave_monitor, o->innovation, held);
     }
     memcpy(c->paper_estimate, paper, sizeof paper);
     double weight = c->wave_monitor.weight;
@@ -601,7 +599,8 @@ static double monitored_sway_reference(usvc_controller *c, const double d[8], do
     memcpy(chi_R, chi_s, sizeof chi_s);
     memcpy(tau_R, tau_s, sizeof tau_s);
     if (!c->sway.running) return c->sway_monitor.weight;  /* the paper's reference (start, low speed) */
-    usvc_monitor_update(&c->sway_monitor, (chi[4] - chi_s[4]) * (chi[4] - chi_s[4]), chi[4] * chi[4]);
+    double model[3] = {chi[4] - chi_s[4], 0.0, 0.0}, paper[3] = {chi[4], 0.0, 0.0};
+    usvc_monitor_update(&c->sway_monitor, model, paper);
     double weight = c->sway_monitor.weight;
     if (weight >= 1.0) return 1.0;
     usvc_flat_reference(d, &c->vessel, c->heading, chi_p, tau_p);
@@ -790,6 +789,8 @@ static void int_field(walker *w, int *value, kind k, const char *name, double *s
 
 /* A consistency monitor's state (ConsistencyMonitor.get_state). */
 static void monitor_fields(walker *w, usvc_monitor *m, const char *name, double *scratch) {
+    field(w, m->model_residual, 3, FINITE, name);
+    field(w, m->paper_residual, 3, FINITE, name);
     field(w, &m->model_power, 1, NONNEGATIVE, name);
     field(w, &m->paper_power, 1, NONNEGATIVE, name);
     field(w, &m->ratio, 1, NONNEGATIVE, name);
@@ -799,6 +800,8 @@ static void monitor_fields(walker *w, usvc_monitor *m, const char *name, double 
 }
 
 static void assign_monitor(usvc_monitor *m, const double *s, size_t *at) {
+    for (int i = 0; i < 3; i++) m->model_residual[i] = s[(*at)++];
+    for (int i = 0; i < 3; i++) m->paper_residual[i] = s[(*at)++];
     m->model_power = s[(*at)++];
     m->paper_power = s[(*at)++];
     m->ratio = s[(*at)++];
