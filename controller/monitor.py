@@ -93,7 +93,9 @@ class ConsistencyMonitor:
 
 # The monitors' settings (the same for both parts; module docstring):
 MEMORY = 5.0  # s: time constant of the residual powers' low-pass, and the warm-up
-OFF_RATIO = 0.9  # q above it: the part turns off
+OFF_RATIO = 0.9  # q above it: the sway part turns off
+WAVE_OFF_RATIO = 1.0  # q above it: the wave part turns off (its model explains less than the paper's observer);
+#                       the HIL case's velocity noise holds its q near 0.7-0.9, and the thrust loss there reached 0.91
 ON_RATIO = 0.4  # q below it: the part turns on again
 BLEND_TIME = 5.0  # s for the weight to move from 1 to 0 or back
 RESIDUAL_SMOOTHING = 1.0  # s: time constant of the residuals' low-pass
@@ -110,8 +112,8 @@ def sway_monitor(sample_time: float) -> ConsistencyMonitor:
 
 def wave_monitor(sample_time: float) -> ConsistencyMonitor:
     """The wave model's monitor."""
-    return ConsistencyMonitor(sample_time, MEMORY, OFF_RATIO, ON_RATIO, BLEND_TIME, WAVE_FLOOR, RESIDUAL_SMOOTHING,
-                              WAVE_WARM_UP)
+    return ConsistencyMonitor(sample_time, MEMORY, WAVE_OFF_RATIO, ON_RATIO, BLEND_TIME, WAVE_FLOOR,
+                              RESIDUAL_SMOOTHING, WAVE_WARM_UP)
 
 
 def blend(paper, model, weight: float):

@@ -3,7 +3,9 @@
 
 #include <math.h>
 
-void usvc_monitor_init(usvc_monitor *m, double h, double floor, double prefilter, double warm_up) {
+void usvc_monitor_init(usvc_monitor *m, double h, double floor, double prefilter, double warm_up,
+                       double off_ratio) {
+    m->off_ratio = off_ratio;
     m->prefilter = prefilter == 0.0 ? 1.0 : -expm1(-h / prefilter);
     m->smoothing = -expm1(-h / USVC_MONITOR_MEMORY);
     for (int i = 0; i < 3; i++) m->model_residual[i] = m->paper_residual[i] = 0.0;
@@ -30,7 +32,7 @@ void usvc_monitor_update(usvc_monitor *m, const double model_residual[3], const 
     m->ratio = sqrt((m->model_power + m->floor2) / (m->paper_power + m->floor2));
     m->updates += 1.0;
     if (m->updates < m->warm_up) return;
-    if (m->active && m->ratio > USVC_MONITOR_OFF_RATIO)
+    if (m->active && m->ratio > m->off_ratio)
         m->active = 0;
     else if (!m->active && m->ratio < USVC_MONITOR_ON_RATIO)
         m->active = 1;

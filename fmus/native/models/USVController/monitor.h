@@ -14,6 +14,7 @@ typedef struct {
     double smoothing;     /* 1 - exp(-h / memory) */
     double step;          /* the weight's move per sample, h / blend_time */
     double floor2;        /* floor^2 */
+    double off_ratio;     /* q above it: the part turns off */
     double warm_up;       /* ceil(memory / h): updates before q decides */
     /* state */
     double model_residual[3], paper_residual[3];  /* the low-passed residuals */
@@ -25,8 +26,9 @@ typedef struct {
 } usvc_monitor;
 
 /* ConsistencyMonitor of controller/monitor.py with the shared settings, the part's floor (in its residual's
- * unit), prefilter time constant (s; 0: none) and warm-up (s): sway_monitor, wave_monitor there. */
-void usvc_monitor_init(usvc_monitor *m, double h, double floor, double prefilter, double warm_up);
+ * unit), prefilter time constant (s; 0: none), warm-up (s) and off ratio: sway_monitor, wave_monitor there. */
+void usvc_monitor_init(usvc_monitor *m, double h, double floor, double prefilter, double warm_up,
+                       double off_ratio);
 
 /* One sample: the residuals (3) of the part's model and of the paper's method. */
 void usvc_monitor_update(usvc_monitor *m, const double model_residual[3], const double paper_residual[3]);

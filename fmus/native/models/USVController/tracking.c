@@ -480,9 +480,10 @@ int usvc_reset(usvc_controller *c, const double chi0[6], double t0, char *messag
     usvc_terminal_init(&c->terminal, &c->vessel, c->h, p->Q, p->R, p->kappa, p->speed_floor,
                        p->terminal_refresh_speed, p->terminal_refresh_yaw_rate);
     usvc_sway_init(&c->sway, &c->vessel, c->h, p->speed_floor);
-    usvc_monitor_init(&c->sway_monitor, c->h, USVC_SWAY_MONITOR_FLOOR, 0.0, USVC_MONITOR_MEMORY);
+    usvc_monitor_init(&c->sway_monitor, c->h, USVC_SWAY_MONITOR_FLOOR, 0.0, USVC_MONITOR_MEMORY,
+                      USVC_MONITOR_OFF_RATIO);
     usvc_monitor_init(&c->wave_monitor, c->h, USVC_WAVE_MONITOR_FLOOR, USVC_MONITOR_RESIDUAL_SMOOTHING,
-                      USVC_WAVE_MONITOR_WARM_UP);
+                      USVC_WAVE_MONITOR_WARM_UP, USVC_WAVE_MONITOR_OFF_RATIO);
     c->paper_estimate[0] = c->paper_estimate[1] = c->paper_estimate[2] = 0.0;
     usvc_mpc_reset(&c->mpc);
     c->heading = chi0[2];
