@@ -103,7 +103,8 @@ class USVController(FmuBase):
             self._real(f"{part}_weight", 0.0, OUT, f"share of {what} after its consistency monitor (1: its model, "
                        "0: the paper's method; 0 when not configured; controller/monitor.py)")
             self._real(f"{part}_ratio", 0.0, OUT, f"consistency monitor of {what}: its prediction residual over the "
-                       "paper's method's, low-passed (above 0.9 it turns off, below 0.4 on again; 0 before it starts)")
+                       "paper's method's, low-passed (above 0.9, 1 for the wave model, it turns off, below 0.4 on again; 0 "
+                       "before it starts)")
 
         P = Fmi2Causality.parameter
         self._string("method", "proposed", "proposed | method_I (no observer compensation) | method_II "
