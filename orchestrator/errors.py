@@ -1,6 +1,8 @@
 """The exceptions the orchestrator raises for bad input and failed runs."""
 from __future__ import annotations
 
+import difflib
+from collections.abc import Iterable
 from pathlib import Path
 
 
@@ -41,3 +43,13 @@ class Interrupted(KeyboardInterrupt):
     def __init__(self, message: str = "interrupted", result: object = None):
         super().__init__(message)
         self.result = result
+
+
+def nearest_names(name: str, names: Iterable[str]) -> str:
+    """"nearest: a, b" (or "known: ..." when none is close) for a message about `name`."""
+    names = sorted(set(names))
+    close = difflib.get_close_matches(name, names, n=5, cutoff=0.5)
+    if close:
+        return f"nearest: {', '.join(close)}"
+    more = f", ... ({len(names)} in all)" if len(names) > 8 else ""
+    return f"known: {', '.join(names[:8]) or 'none'}{more}"

@@ -189,7 +189,7 @@ def open_plant(ref: str, mapping: Mapping[str, str] | None = None,
     for key, value in (overrides or {}).items():
         name = key.removeprefix("plant.")
         var = fmi.lookup(md, name, f"--set {key}", "plant", ("parameter",))
-        plant.parameters[name] = checks.of_type(fmi.value_kind(var), value, f"--set {key}")
+        plant.parameters[name] = fmi.of_type(fmi.value_kind(var), value, f"--set {key}")
     off = [n for n in DISTURBANCE if plant.parameters.get(n) == 0.0]
     live = [n for n in DISTURBANCE if plant.parameters.get(n, 0.0) != 0.0]
     if off:

@@ -15,9 +15,9 @@ PACKAGES = ("contract", "controller", "fmus", "orchestrator")
 # lower layers and from its own package (a `spec.*` module from `spec.*`).
 LAYERS = [
     ["contract"],
-    ["orchestrator.errors"],
-    ["orchestrator.spec"],
+    ["orchestrator.errors", "orchestrator.scratch"],  # side by side: neither imports the other
     ["orchestrator.fmi"],
+    ["orchestrator.spec"],
     ["orchestrator.bind"],
     ["orchestrator.sim", "orchestrator.report", "orchestrator.ssp_export"],  # side by side: none imports another
     ["orchestrator.runner", "orchestrator.identify"],  # side by side: neither imports the other
@@ -136,5 +136,16 @@ def test_hooks_and_spec_stay_leaves():
     for name, targets in g.items():
         if in_package(name, "orchestrator.spec"):
             project = {t for t in targets if t.split(".")[0] in PACKAGES}
-            assert all(t in ("contract", "orchestrator.errors") or in_package(t, "orchestrator.spec")
+            assert all(t in ("contract", "orchestrator.errors", "orchestrator.scratch")
+                       or any(in_package(t, p) for p in ("orchestrator.fmi", "orchestrator.spec"))
                        for t in project), f"{name} imports {sorted(project)}"
+
+
+def test_the_fmi_package_imports_no_layer_above_it():
+    """orchestrator/fmi/ sees FMUs, not scenarios: nothing of spec/, bind, sim/, report/, cli/."""
+    above = ("orchestrator.spec", "orchestrator.bind", "orchestrator.sim", "orchestrator.report", "orchestrator.cli")
+    for name, targets in graph().items():
+        if in_package(name, "orchestrator.fmi"):
+            wrong = sorted(t for t in targets if any(in_package(t, p) for p in above))
+            assert not wrong, f"{name} imports {wrong}: orchestrator/fmi/ sits below them"
+    assert {"orchestrator.errors", "orchestrator.scratch"} <= graph()["orchestrator.fmi.files"]

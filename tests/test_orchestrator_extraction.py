@@ -1,4 +1,4 @@
-"""FMU extraction folders (orchestrator/fmi/files.py, orchestrator/spec/scratch.py): a failed
+"""FMU extraction folders (orchestrator/fmi/files.py, orchestrator/scratch.py): a failed
 extraction leaves nothing, and the folders of killed processes (sweep workers, SSP runs) are
 removed, those of live ones kept; an extraction has a budget, and a full TMPDIR is said as such."""
 from __future__ import annotations

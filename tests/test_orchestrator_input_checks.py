@@ -9,7 +9,7 @@ from test_orchestrator_scenario import write
 
 from orchestrator import cli
 from orchestrator.errors import ScenarioError
-from orchestrator.spec import checks
+from orchestrator.fmi.values import of_type
 from orchestrator.bind import check_scenario
 from orchestrator.spec.scenario import load_scenario, parse_scenario
 
@@ -57,10 +57,10 @@ def test_a_choice_that_is_no_item_is_refused_listing_the_items(tmp_path, capsys,
 
 def test_a_choice_is_given_by_its_items_name_or_value():
     items = {"line": 1, "sine": 2, "waypoints": 3}
-    assert checks.of_type("Enumeration", "sine", "p", items=items) == 2
-    assert checks.of_type("Enumeration", 3, "p", items=items) == 3
+    assert of_type("Enumeration", "sine", "p", items=items) == 2
+    assert of_type("Enumeration", 3, "p", items=items) == 3
     with pytest.raises(ScenarioError, match=r"p = True is not an item"):
-        checks.of_type("Enumeration", True, "p", items=items)  # a bool is no item's value
+        of_type("Enumeration", True, "p", items=items)  # a bool is no item's value
 
 
 def test_integers_beyond_32_bits_are_refused_naming_the_parameter_and_range(tmp_path, capsys):
@@ -68,10 +68,10 @@ def test_integers_beyond_32_bits_are_refused_naming_the_parameter_and_range(tmp_
                    "controller.Np = 4294967306 is out of range: FMI Integer values are 32-bit integers, "
                    "from -2147483648 to 2147483647")
     assert not (tmp_path / "o").exists()
-    assert checks.of_type("Integer", 2**31 - 1, "p") == 2**31 - 1
-    assert checks.of_type("Integer", -2**31, "p") == -2**31
+    assert of_type("Integer", 2**31 - 1, "p") == 2**31 - 1
+    assert of_type("Integer", -2**31, "p") == -2**31
     with pytest.raises(ScenarioError, match="out of range"):
-        checks.of_type("Enumeration", -2**31 - 1, "p")
+        of_type("Enumeration", -2**31 - 1, "p")
 
 
 @pytest.mark.parametrize("fields, message", [

@@ -29,17 +29,17 @@ from fmpy.fmi3 import FMU3Model, FMU3Slave
 from fmpy.logging import addLoggerProxy
 from fmpy.model_description import ModelDescription, ScalarVariable  # noqa: F401 (also for bind)
 
-from orchestrator.errors import FMUError, ScenarioError, UsvCosimError
+from orchestrator.errors import FMUError
 from orchestrator.fmi.files import (BUILTIN_FMUS, CO_SIMULATION, EXTRACTION_PREFIX, FMU_DIR_ENV,  # noqa: F401
                                     MODEL_EXCHANGE, NATIVE_FMUS, NATIVE_MODELS, builtin_dir, default_interface,
                                     extracted_dir, extraction_root, fmi3, info, interfaces, lookup, model_description,
                                     remove_stale_extractions, resolve_fmu, simulate_briefly, validate, validate_ssp,
                                     variables)
 from orchestrator.fmi.model_exchange import DEFAULT_RELATIVE_TOLERANCE, ContinuousTime
-from orchestrator.spec import checks
+from orchestrator.fmi.values import (NUMERIC, enumeration_items, of_type, typed_value,  # noqa: F401
+                                     value_kind)
 
 STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
-NUMERIC = ("Real", "Integer", "Enumeration", "Boolean")
 
 
 # The FMI state machine an Instance tracks (FMI 2.0 sec. 3.2.3 and 4.2.4, FMI 3.0 sec. 3.2 and
@@ -313,36 +313,10 @@ class Batch:
             i += n
 
 
-_FMI3_KINDS = {"Float32": "Real", "Float64": "Real", "Boolean": "Boolean", "String": "String",
-               "Enumeration": "Enumeration", "Binary": "Binary", "Clock": "Clock"}
 _CTYPES = {(False, "Real"): ctypes.c_double, (False, "Integer"): ctypes.c_int, (False, "Boolean"): ctypes.c_int,
            (True, "Float64"): ctypes.c_double, (True, "Float32"): ctypes.c_float, (True, "Boolean"): ctypes.c_bool,
            **{(True, f"{u}Int{bits}"): getattr(ctypes, f"c_{u.lower()}int{bits}")
               for u in ("", "U") for bits in (8, 16, 32, 64)}}
-
-
-def value_kind(var: ScalarVariable) -> str:
-    """The FMI 2.0 type name of a variable of either version (Real, Integer, Enumeration,
-    Boolean, String; FMI 3.0: Float32/64 are Real, [U]Int8..64 Integer; Binary, Clock and
-    arrays, which the master does not exchange, as "Binary", "Clock", "Array")."""
-    if getattr(var, "dimensions", None):  # (the FMI 3.0 arrays; also duck-typed variables)
-        return "Array"
-    return _FMI3_KINDS.get(var.type, "Integer" if "Int" in var.type else var.type)
-
-
-def enumeration_items(var: ScalarVariable) -> dict[str, int]:
-    """{item name: value} of an Enumeration variable (its declared type's items, FMI 2.0 and
-    3.0); {} for a variable of another type."""
-    declared = getattr(var, "declaredType", None)
-    if value_kind(var) != "Enumeration" or declared is None:
-        return {}
-    return {item.name: int(item.value) for item in declared.items}
-
-
-def typed_value(var: ScalarVariable, value: object, where: str, error: type[UsvCosimError] = ScenarioError):
-    """`value` as the variable's type (checks.of_type): an Enumeration takes an item's name
-    (the readable form of scenario files and --set) or value and gives the value."""
-    return checks.of_type(value_kind(var), value, where, error, enumeration_items(var))
 
 
 def _accessor(var: ScalarVariable, fmi3: bool) -> str:

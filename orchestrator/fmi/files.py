@@ -21,9 +21,8 @@ import fmpy
 from fmpy.model_description import ModelDescription, ScalarVariable
 
 import contract
-from orchestrator.errors import ScenarioError, require_file
-from orchestrator.spec import checks, scratch
-from orchestrator.spec.scenario import INTERFACES
+from orchestrator import scratch
+from orchestrator.errors import ScenarioError, nearest_names, require_file
 
 BUILTIN_FMUS = (contract.PLANT_MODEL, contract.CONTROLLER_MODEL)
 FMU_DIR_ENV = "USV_COSIM_FMU_DIR"
@@ -31,7 +30,7 @@ REPO_ROOT = Path(__file__).resolve().parents[2]
 # the native C FMUs `make fmus` builds (docs/interface.md, "Names that later work keeps stable")
 NATIVE_MODELS = (contract.PLANT_MODEL, contract.HIFI_PLANT_MODEL, contract.CONTROLLER_MODEL)
 NATIVE_FMUS = tuple(f"native/fmi{version}/{model}" for version in (2, 3) for model in NATIVE_MODELS)
-CO_SIMULATION, MODEL_EXCHANGE = INTERFACES
+INTERFACES = CO_SIMULATION, MODEL_EXCHANGE = ("co_simulation", "model_exchange")  # a scenario's `interface`
 
 # Per-process caches keyed by (path, mtime_ns, size): one extraction and one parsed
 # model description per FMU file per process, removed when the process exits.
@@ -163,7 +162,7 @@ def _check_extracted_size(path: Path) -> None:
                             "usv-cosim extracts of one FMU: give an FMU without its large resources/ files")
 
 
-# The extractions of a process live in its scratch folder (orchestrator/spec/scratch.py),
+# The extractions of a process live in its scratch folder (orchestrator/scratch.py),
 # removed at exit, those of killed processes by `remove_stale_extractions`.
 EXTRACTION_PREFIX = scratch.PREFIX
 remove_stale_extractions = scratch.remove_stale
@@ -197,7 +196,7 @@ def lookup(md: ModelDescription, name: str, what: str, instance: str,
         problem = f"has no {kind} {name!r}" if var is None else \
             f"has {name!r} with causality {var.causality!r}, not {kind}"
         raise ScenarioError(f"{what}: FMU instance {instance!r} ({md.modelName}) {problem}; "
-                            f"{checks.nearest_names(name, candidates)}")
+                            f"{nearest_names(name, candidates)}")
     return var
 
 

@@ -12,7 +12,7 @@ from tqdm import tqdm
 import contract
 from orchestrator.errors import OutputError
 from orchestrator.sim.hooks import Observer, System
-from orchestrator.spec import scratch
+from orchestrator import scratch
 
 
 class Recorder(Observer):

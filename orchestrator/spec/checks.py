@@ -5,19 +5,15 @@ message that starts with `where`, names the problem and the fix.
 """
 from __future__ import annotations
 
-import difflib
 import math
 import sys
 import tomllib
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 
-from orchestrator.errors import ScenarioError, UsvCosimError
+from orchestrator.errors import ScenarioError, UsvCosimError, nearest_names  # noqa: F401 (the spec's checks)
+from orchestrator.fmi.values import Value, is_number
 
-Value = float | int | bool | str
-INT32_MIN, INT32_MAX = -2**31, 2**31 - 1  # FMI 2.0 fmi2Integer is a C int (sec. 2.1.2)
-_EXPECTED = {"Real": "a number", "Integer": "an integer", "Enumeration": "an integer",
-             "Boolean": "true or false", "String": "a string"}
 
 
 def load_toml(path: Path, what: str, error: type[UsvCosimError] = ScenarioError) -> dict:
@@ -43,21 +39,6 @@ def reject_unknown_keys(table: Mapping, allowed: Iterable[str], where: str,
     unknown = sorted(set(table) - set(allowed))
     if unknown:
         raise error(f"{where}: unknown key(s) {', '.join(unknown)}; allowed: {', '.join(allowed)}")
-
-
-def nearest_names(name: str, names: Iterable[str]) -> str:
-    """"nearest: a, b" (or "known: ..." when none is close) for a message about `name`."""
-    names = sorted(set(names))
-    close = difflib.get_close_matches(name, names, n=5, cutoff=0.5)
-    if close:
-        return f"nearest: {', '.join(close)}"
-    more = f", ... ({len(names)} in all)" if len(names) > 8 else ""
-    return f"known: {', '.join(names[:8]) or 'none'}{more}"
-
-
-def is_number(value: object) -> bool:
-    """True for an int or float (a TOML boolean is not a number)."""
-    return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
 def number(value: object, where: str, error: type[UsvCosimError] = ScenarioError) -> float:
@@ -102,32 +83,6 @@ def seed(value: object, error: type[UsvCosimError] = ScenarioError, where: str =
         raise error(f"{where + ': ' if where else ''}'seed' must be an integer >= 0 (numpy seeds are "
                     f"non-negative), got {value!r}: give e.g. seed = 1")
     return value
-
-
-def of_type(kind: str, value: object, where: str, error: type[UsvCosimError] = ScenarioError,
-            items: Mapping[str, int] | None = None) -> Value:
-    """`value` converted to FMU variable type `kind` (Real, Integer, Enumeration, Boolean,
-    String: float, int, int, bool, str); `error` if it does not fit. An Enumeration with its
-    `items` ({name: value}) takes an item's name or value, and nothing else."""
-    if kind == "Enumeration" and items:
-        if isinstance(value, str) and value in items:
-            return items[value]
-        if not isinstance(value, bool) and is_number(value) and value in items.values():
-            return int(value)
-        listed = ", ".join(f"{name!r} ({number})" for name, number in items.items())
-        raise error(f"{where} = {value!r} is not an item of the FMU's Enumeration: give one of {listed}")
-    if kind == "Real" and is_number(value):
-        return float(value)
-    if kind in ("Integer", "Enumeration") and is_number(value) and math.isfinite(value) and int(value) == value:
-        if not INT32_MIN <= value <= INT32_MAX:
-            raise error(f"{where} = {value!r} is out of range: FMI {kind} values are 32-bit integers, "
-                        f"from {INT32_MIN} to {INT32_MAX}; give a value in that range")
-        return int(value)
-    if kind == "Boolean" and isinstance(value, bool):
-        return value
-    if kind == "String" and isinstance(value, str):
-        return value
-    raise error(f"{where} is {kind}: give {_EXPECTED.get(kind, kind)}, not {value!r}")
 
 
 def plain_name(value: object, where: str, error: type[UsvCosimError] = ScenarioError) -> str:

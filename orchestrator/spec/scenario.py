@@ -69,6 +69,7 @@ from typing import Any
 import contract
 from contract import CONTROLLER_TO_PLANT, PLANT_TO_CONTROLLER, ROLES
 from orchestrator.errors import ScenarioError, require_file
+from orchestrator.fmi.files import INTERFACES
 from orchestrator.spec import checks, shipped, ssp
 from orchestrator.spec.hil import HILSpec, check_link_delays, on_grid, parse_hil
 
@@ -79,7 +80,6 @@ EXPERIMENT_KEYS = TIME_KEYS + ("algorithm",)
 ALGORITHMS = ("gauss_seidel", "jacobi")
 _TOP_KEYS = ("name", "description", "default_variant", "experiment", "fmus", "connections",
              "variants", "system") + RESERVED_KEYS
-INTERFACES = ("co_simulation", "model_exchange")
 RELATIVE_TOLERANCE_RANGE = (1e-12, 0.1)
 FMU_OVERRIDE_KEYS = ("fmu", "interface", "relative_tolerance")  # <instance>.<key> overrides these
 _FMU_KEYS = ("name", "fmu", "role", "parameters", "mapping", "interface", "relative_tolerance")

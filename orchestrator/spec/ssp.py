@@ -37,7 +37,7 @@ DTD fetching); nothing in it is executed, an archive naming a member twice is re
 no member is extracted under its own path (zip-slip): a Component's FMU (at most
 MAX_FMU_BYTES) and the file a file parameter names (contract.FILE_PARAMETERS, at most
 MAX_FILE_BYTES; it must be a member of the archive) are copied into the process's scratch
-folder (orchestrator/spec/scratch.py) under names of our own, at most MAX_ARCHIVE_BYTES
+folder (orchestrator/scratch.py) under names of our own, at most MAX_ARCHIVE_BYTES
 from one archive; an XML member is read only up to MAX_XML_BYTES.
 """
 from __future__ import annotations
@@ -56,7 +56,8 @@ from urllib.parse import unquote, urlsplit
 
 import contract
 from orchestrator.errors import ScenarioError, require_file
-from orchestrator.spec import checks, scratch
+from orchestrator import scratch
+from orchestrator.spec import checks
 
 SSD_NAME = "SystemStructure.ssd"
 NS = {
