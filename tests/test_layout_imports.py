@@ -83,8 +83,18 @@ def test_the_graph_sees_the_packages_and_their_imports():
     assert {"contract", "orchestrator.fmi", "orchestrator.fmi.model_exchange", "orchestrator.sim.master",
             "fmus.build", "controller.mpc"} <= set(g)
     assert {"orchestrator.fmi", "orchestrator.sim.hooks", "orchestrator.spec.scenario"} <= g["orchestrator.sim.master"]
-    assert {"orchestrator.fmi.files", "orchestrator.fmi.model_exchange"} <= g["orchestrator.fmi"]
-    assert "fmpy" in g["orchestrator.fmi"] and "fmpy" in g["orchestrator.fmi.model_exchange"]
+    assert {"orchestrator.fmi.files", "orchestrator.fmi.instance", "orchestrator.fmi.states"} <= g["orchestrator.fmi"]
+    assert {"orchestrator.fmi.guarded", "orchestrator.fmi.logs", "orchestrator.fmi.model_exchange"} <= \
+        g["orchestrator.fmi.instance"]
+    assert "fmpy" in g["orchestrator.fmi.guarded"] and "fmpy" in g["orchestrator.fmi.model_exchange"]
+
+
+def test_the_fmi_package_init_is_a_facade():
+    """orchestrator/fmi/__init__.py defines nothing: it names the public names of its modules."""
+    tree = ast.parse((REPO / "orchestrator" / "fmi" / "__init__.py").read_text())
+    body = [node for node in tree.body if not (isinstance(node, ast.Expr) and isinstance(node.value, ast.Constant))]
+    assert body and all(isinstance(node, (ast.Import, ast.ImportFrom)) for node in body), \
+        [type(node).__name__ for node in body]
 
 
 def test_no_import_circle():
