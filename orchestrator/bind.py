@@ -15,7 +15,7 @@ from orchestrator.errors import ScenarioError
 from orchestrator.spec import checks
 from orchestrator.spec.hil import EventError, EventSpec, on_grid
 from orchestrator.spec.scenario import Connection, Experiment, FMUSpec, Scenario
-from orchestrator.spec.ssp import Declared
+from orchestrator.ssp.reader import Declared
 
 
 @dataclass(frozen=True)

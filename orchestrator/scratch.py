@@ -1,7 +1,7 @@
 """The per-process scratch folder in TMPDIR: `process_folder()`, `remove_stale()`.
 
 What a process writes for a while (the FMU extractions of orchestrator/fmi/files.py, the
-copies out of SSP archives of orchestrator/spec/ssp.py) lives in one folder
+copies out of SSP archives of orchestrator/ssp/reader.py) lives in one folder
 `<PREFIX>*` holding a file `.lock` the process holds an flock on while it lives. The
 folder is removed when the process exits; a process that is killed cannot, so
 `remove_stale` removes every such folder whose lock nobody holds (called by every process

@@ -36,8 +36,8 @@ from orchestrator.bind import check_scenario
 from orchestrator.report.metrics import compute_metrics, signal_columns
 from orchestrator.runner import run_scenario
 from orchestrator.spec.scenario import Scenario, load_scenario
-from orchestrator.spec.ssp import SSD_NAME, tag
-from orchestrator.ssp_export import PARAMETER_SET_NAME, export_ssp
+from orchestrator.ssp.format import SSD_NAME, tag
+from orchestrator.ssp.writer import PARAMETER_SET_NAME, export_ssp
 
 ROOT = Path(__file__).resolve().parents[1]
 CASES = {"I": ROOT / "scenarios" / "case1_line.toml", "II": ROOT / "scenarios" / "case2_sine.toml"}

@@ -17,9 +17,11 @@ LAYERS = [
     ["contract"],
     ["orchestrator.errors", "orchestrator.scratch"],  # side by side: neither imports the other
     ["orchestrator.fmi"],
+    ["orchestrator.ssp.format"],  # what the SSP reader and writer share
+    ["orchestrator.ssp.reader"],  # below spec: a scenario's `system` is an SSP
     ["orchestrator.spec"],
     ["orchestrator.bind"],
-    ["orchestrator.sim", "orchestrator.report", "orchestrator.ssp_export"],  # side by side: none imports another
+    ["orchestrator.sim", "orchestrator.report", "orchestrator.ssp.writer"],  # side by side: none imports another
     ["orchestrator.runner", "orchestrator.identify"],  # side by side: neither imports the other
     ["orchestrator.sweep_exec"],
     ["orchestrator.sweep"],
@@ -89,6 +91,17 @@ def test_the_graph_sees_the_packages_and_their_imports():
     assert "fmpy" in g["orchestrator.fmi.guarded"] and "fmpy" in g["orchestrator.fmi.model_exchange"]
 
 
+def test_ssp_reading_and_writing_are_one_package_split_by_layer():
+    """The reader sits below spec/ (which reads a scenario's `system` through it), the writer
+    above bind; both share ssp.format, and the package's __init__ imports neither."""
+    g = graph()
+    assert {"orchestrator.ssp.format"} <= g["orchestrator.ssp.reader"] & g["orchestrator.ssp.writer"]
+    assert "orchestrator.ssp.reader" in g["orchestrator.spec.scenario"]
+    assert {"orchestrator.bind", "orchestrator.spec.scenario"} <= g["orchestrator.ssp.writer"]
+    assert not {t for t in g["orchestrator.ssp"] if t.split(".")[0] in PACKAGES}
+    assert not {"orchestrator.spec.ssp", "orchestrator.ssp_export"} & set(g)
+
+
 def test_the_fmi_package_init_is_a_facade():
     """orchestrator/fmi/__init__.py defines nothing: it names the public names of its modules."""
     tree = ast.parse((REPO / "orchestrator" / "fmi" / "__init__.py").read_text())
@@ -146,7 +159,7 @@ def test_hooks_and_spec_stay_leaves():
     for name, targets in g.items():
         if in_package(name, "orchestrator.spec"):
             project = {t for t in targets if t.split(".")[0] in PACKAGES}
-            assert all(t in ("contract", "orchestrator.errors", "orchestrator.scratch")
+            assert all(t in ("contract", "orchestrator.errors", "orchestrator.scratch", "orchestrator.ssp.reader")
                        or any(in_package(t, p) for p in ("orchestrator.fmi", "orchestrator.spec"))
                        for t in project), f"{name} imports {sorted(project)}"
 

@@ -24,9 +24,10 @@ from orchestrator.cli import main as cli_main
 from orchestrator.errors import ScenarioError
 from orchestrator.report import files
 from orchestrator.runner import run_scenario
-from orchestrator.spec import ssp
 from orchestrator.spec.scenario import Connection, load_scenario
-from orchestrator.ssp_export import PARAMETER_SET_NAME, export_ssp
+from orchestrator.ssp import reader
+from orchestrator.ssp.format import tag
+from orchestrator.ssp.writer import PARAMETER_SET_NAME, export_ssp
 
 ROOT = Path(__file__).resolve().parents[1]
 CASE1 = ROOT / "scenarios" / "case1_line.toml"
@@ -50,7 +51,7 @@ def ssd_root(path: Path) -> ET.Element:
 
 def q(name: str) -> str:
     prefix, _, local = name.partition(":")
-    return ssp.tag(prefix, local)
+    return tag(prefix, local)
 
 
 # ---- the archive ------------------------------------------------------------------
@@ -526,11 +527,11 @@ def test_oversized_members_and_non_archives_are_refused(tmp_path, case1_ssp, mon
     with pytest.raises(ScenarioError, match="is not a zip archive"):
         load_scenario(tmp_path / "text.ssp")
     copy = edited(case1_ssp, tmp_path / "copy.ssp")
-    monkeypatch.setattr(ssp, "MAX_XML_BYTES", 1000)
+    monkeypatch.setattr(reader, "MAX_XML_BYTES", 1000)
     with pytest.raises(ScenarioError, match=r"SystemStructure.ssd is \d+ bytes, more than the 1000"):
         load_scenario(copy)
-    monkeypatch.setattr(ssp, "MAX_XML_BYTES", 2**20)
-    monkeypatch.setattr(ssp, "MAX_FMU_BYTES", 1000)
+    monkeypatch.setattr(reader, "MAX_XML_BYTES", 2**20)
+    monkeypatch.setattr(reader, "MAX_FMU_BYTES", 1000)
     with pytest.raises(ScenarioError, match=r"source 'resources/USVController.fmu' is \d+ bytes, more than the 1000"):
         load_scenario(copy)
 
@@ -633,7 +634,7 @@ def test_an_archive_naming_a_member_twice_is_refused(tmp_path, case1_ssp):
 def test_what_is_copied_out_of_an_archive_has_a_budget_in_all(tmp_path, case1_ssp, monkeypatch):
     with zipfile.ZipFile(case1_ssp) as z:
         sizes = {i.filename: i.file_size for i in z.infolist() if i.filename.endswith(".fmu")}
-    monkeypatch.setattr(ssp, "MAX_ARCHIVE_BYTES", max(sizes.values()) + 1)  # one FMU fits, not both
+    monkeypatch.setattr(reader, "MAX_ARCHIVE_BYTES", max(sizes.values()) + 1)  # one FMU fits, not both
     copy = edited(case1_ssp, tmp_path / "copy.ssp")  # a new file: nothing of it copied yet
     before = {p for p in fmi.extraction_root().rglob("*") if p.is_file()}
     with pytest.raises(ScenarioError, match=r"source 'resources/USVPlant.fmu' \(\d+ bytes\) would take what is copied "

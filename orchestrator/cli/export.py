@@ -1,4 +1,4 @@
-"""`usv-cosim export`: a scenario as an SSP 1.0 archive (orchestrator.ssp_export)."""
+"""`usv-cosim export`: a scenario as an SSP 1.0 archive (orchestrator.ssp.writer)."""
 from __future__ import annotations
 
 import argparse
@@ -37,7 +37,7 @@ def add_parser(subparsers) -> None:
 
 
 def cmd_export(args) -> int:
-    from orchestrator.ssp_export import export_ssp
+    from orchestrator.ssp.writer import export_ssp
 
     sc, overrides = scenario_and_overrides(args)
     sc = sc.with_variant(args.variant).with_overrides(overrides)

@@ -70,7 +70,8 @@ import contract
 from contract import CONTROLLER_TO_PLANT, PLANT_TO_CONTROLLER, ROLES
 from orchestrator.errors import ScenarioError, require_file
 from orchestrator.fmi.files import INTERFACES
-from orchestrator.spec import checks, shipped, ssp
+from orchestrator.spec import checks, shipped
+from orchestrator.ssp import reader as ssp
 from orchestrator.spec.hil import HILSpec, check_link_delays, on_grid, parse_hil
 
 RESERVED_KEYS = ("links", "events", "realtime", "seed")

@@ -44,7 +44,6 @@ from __future__ import annotations
 
 import collections
 import itertools
-import math
 import re
 import shutil
 import xml.etree.ElementTree as ET
@@ -55,40 +54,19 @@ from typing import Any
 from urllib.parse import unquote, urlsplit
 
 import contract
-from orchestrator.errors import ScenarioError, require_file
 from orchestrator import scratch
-from orchestrator.spec import checks
+from orchestrator.errors import ScenarioError, nearest_names, require_file
+from orchestrator.fmi.values import Value
+from orchestrator.ssp.format import (ANNOTATION, COMPANION, FMU_TYPE, NS, OMS_ANNOTATION, OMS_MASTER, OSP_ANNOTATION,
+                                     OSP_STEP, PARAMETER_SET_TYPE, PARAMETER_TYPES, SSD_NAME, TYPES, USV_ANNOTATION,
+                                     annotations, parse_value, path, tag)
 
-SSD_NAME = "SystemStructure.ssd"
-NS = {
-    "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
-    "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
-    "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
-    "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
-    "oms": "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd",
-    "usv": "urn:usv-cosim:ssp-annotations:1",
-}
-OSP_ANNOTATION = "com.opensimulationplatform"
-OMS_ANNOTATION = "org.openmodelica"  # OMSimulator's
-USV_ANNOTATION = "org.usv-cosim"
-FMU_TYPE = "application/x-fmu-sharedlibrary"
-PARAMETER_SET_TYPE = "application/x-ssp-parameter-set"
-TYPES = ("Real", "Integer", "Boolean", "String")
-PARAMETER_TYPES = (*TYPES, "Enumeration")  # ssv:Enumeration value: an item's name
-# An Enumeration X bound as the ssv:Integer of its item's value, described by the item's name,
-# and its String companion X + COMPANION bound to that name (`usv-cosim export`: for engines that
-# apply no Enumeration) are one choice: the companion is dropped, usv-cosim applies X.
-COMPANION = "_name"
 KINDS = ("input", "output", "parameter", "calculatedParameter")
 MAX_XML_BYTES = 16 * 2**20
 MAX_FMU_BYTES = 512 * 2**20
 MAX_FILE_BYTES = 16 * 2**20  # a file a file parameter names
 MAX_ARCHIVE_BYTES = 2**30  # all that is copied out of one archive
 _CHUNK = 2**20
-# xs:double and xs:int (XML Schema 1.0, sec. 3.2.5 and 3.3.17): ASCII digits, no "_"
-_DOUBLE = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?|[+-]?INF|NaN")
-_INT = re.compile(r"[+-]?[0-9]+")
-_XML_SPACE = " \t\r\n"
 
 # Per-process copies of the archives' members, keyed by (scratch folder, path, mtime_ns,
 # size); they live in the process's scratch folder, removed at exit.
@@ -150,11 +128,6 @@ class SSPSystem:
     declared: tuple[Declared, ...]
 
 
-def tag(prefix: str, name: str) -> str:
-    """The ElementTree tag "{namespace}name" of `prefix:name`."""
-    return f"{{{NS[prefix]}}}{name}"
-
-
 def read_ssp(path: str | Path) -> SSPSystem:
     """Read an SSP archive; ScenarioError naming the file and the element otherwise."""
     path = Path(path)
@@ -193,7 +166,7 @@ class _Reader:
         info = self.members.get(name)
         if info is None or info.is_dir():
             raise ScenarioError(f"{self.where}: {what} {uri!r} is not in the archive; "
-                                f"{checks.nearest_names(name, [m for m in self.members if not m.endswith('/')])}")
+                                f"{nearest_names(name, [m for m in self.members if not m.endswith('/')])}")
         return info
 
     def _xml(self, info: zipfile.ZipInfo, root_tag: str) -> ET.Element:
@@ -226,7 +199,7 @@ class _Reader:
             if child.tag not in allowed:
                 names = sorted(_short(t) for t in allowed)
                 raise ScenarioError(f"{self.where}: {member}: {_short(element.tag)} holds an unknown element "
-                                    f"{_short(child.tag)!r}; {checks.nearest_names(_short(child.tag), names)} "
+                                    f"{_short(child.tag)!r}; {nearest_names(_short(child.tag), names)} "
                                     "(fix its name or namespace; anything else goes into an ssc:Annotation)")
             self._known(child, member)
 
@@ -335,8 +308,7 @@ class _Reader:
             declared.append(Declared(name, cname, kind, kind_type, f"{self.where}: {at}"))
         parameters, bound = self._bindings(c, what, name, fmu)
         fmu_entry = {"name": name, "fmu": str(fmu), "parameters": parameters}
-        annotations = c.findall(f"{tag('ssd', 'Annotations')}/{tag('ssc', 'Annotation')}")
-        ours = [a.find(tag("usv", "Instance")) for a in annotations if a.get("type") == USV_ANNOTATION]
+        ours = [a.find(tag("usv", "Instance")) for a in annotations(c, USV_ANNOTATION)]
         ours = [instance for instance in ours if instance is not None]
         if len(ours) > 1:
             raise ScenarioError(f"{self.where}: {what} has {len(ours)} usv:Instance annotations: give one")
@@ -419,27 +391,9 @@ class _Reader:
         info = self._member(uri, f"{at} names the file")
         return str(self._copy(info, f"{at} names the file", MAX_FILE_BYTES, "a file parameter's file"))
 
-    def _value(self, kind: str, text: str | None, at: str) -> checks.Value:
-        """A value attribute of SSP type `kind` (xs:double, xs:int, xs:boolean, xs:string)."""
-        if text is None:
-            raise ScenarioError(f"{self.where}: {at} has no `value`")
-        if kind in ("String", "Enumeration"):  # an Enumeration's value is its item's name
-            return text
-        text = text.strip(_XML_SPACE)
-        if kind == "Boolean":
-            if text not in ("true", "false", "1", "0"):
-                raise ScenarioError(f"{self.where}: {at} is Boolean: give true or false, not {text!r}")
-            return text in ("true", "1")
-        pattern = _INT if kind == "Integer" else _DOUBLE
-        if not pattern.fullmatch(text):
-            raise ScenarioError(f"{self.where}: {at} is {kind}: {text!r} is not "
-                                f"{'an xs:int' if kind == 'Integer' else 'a number (xs:double, like -1.5e3)'}")
-        value = int(text) if kind == "Integer" else float(text)
-        if kind == "Integer" and not -2**31 <= value < 2**31:
-            raise ScenarioError(f"{self.where}: {at} is Integer: {text} is outside the 32-bit range of xs:int")
-        if kind == "Real" and not math.isfinite(value):
-            raise ScenarioError(f"{self.where}: {at} must be finite, got {text!r}")
-        return value
+    def _value(self, kind: str, text: str | None, at: str) -> Value:
+        """A value attribute of SSP type `kind` (format.parse_value)."""
+        return parse_value(kind, text, f"{self.where}: {at}")
 
     def _connection(self, c: ET.Element, i: int, connectors: dict[str, dict[str, tuple[str, str]]]) -> dict:
         ends = [(c.get("startElement"), c.get("startConnector")), (c.get("endElement"), c.get("endConnector"))]
@@ -454,10 +408,10 @@ class _Reader:
         for element, name in ends:
             if element not in connectors:
                 raise ScenarioError(f"{self.where}: {at}: no Component {element!r}; "
-                                    f"{checks.nearest_names(element, connectors)}")
+                                    f"{nearest_names(element, connectors)}")
             if name not in connectors[element]:
                 raise ScenarioError(f"{self.where}: {at}: Component {element!r} has no Connector {name!r}; "
-                                    f"{checks.nearest_names(name or '', connectors[element])}")
+                                    f"{nearest_names(name or '', connectors[element])}")
             kinds.append(connectors[element][name])
         if {kinds[0][0], kinds[1][0]} != {"output", "input"}:
             raise ScenarioError(f"{self.where}: {at} joins {_a(kinds[0][0])} and {_a(kinds[1][0])} connector: "
@@ -470,10 +424,8 @@ class _Reader:
 
     def _oms_step(self, system: ET.Element) -> float | None:
         """The step size (s) of the System's OpenModelica annotation, if it has one."""
-        path = "/".join(tag(*t) for t in (("oms", "Annotations"), ("oms", "SimulationInformation"),
-                                          ("oms", "FixedStepMaster")))
-        for annotation in system.findall(f"{tag('ssd', 'Annotations')}/{tag('ssc', 'Annotation')}"):
-            master = annotation.find(path) if annotation.get("type") == OMS_ANNOTATION else None
+        for annotation in annotations(system, OMS_ANNOTATION):
+            master = annotation.find(path(OMS_MASTER))
             if master is not None and master.get("stepSize") is not None:
                 return self._value("Real", master.get("stepSize"), "oms:FixedStepMaster stepSize")
         return None
@@ -490,9 +442,9 @@ class _Reader:
         for attr, key in (("startTime", "start_time"), ("stopTime", "stop_time")):
             if exp.get(attr) is not None:
                 out[key] = self._value("Real", exp.get(attr), f"DefaultExperiment {attr}")
-        for annotation in exp.findall(f"{tag('ssd', 'Annotations')}/{tag('ssc', 'Annotation')}"):
+        for annotation in exp.findall(path(ANNOTATION)):
             if annotation.get("type") == OSP_ANNOTATION:
-                algorithm = annotation.find(f"{tag('osp', 'Algorithm')}/{tag('osp', 'FixedStepAlgorithm')}")
+                algorithm = annotation.find(path(OSP_STEP))
                 if algorithm is None or algorithm.get("baseStepSize") is None:
                     raise ScenarioError(f"{self.where}: the {OSP_ANNOTATION} annotation of DefaultExperiment "
                                         "needs osp:Algorithm/osp:FixedStepAlgorithm baseStepSize")

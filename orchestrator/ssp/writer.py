@@ -2,7 +2,7 @@
 
 The archive, for libcosim 0.11 (libcosimpy `CosimExecution.from_ssp_file`), ecos 0.7
 (ecospy `EcosSimulation(ssp_path=...)`), OMSimulator, FMPy 0.3 (`fmpy.ssp`) and
-`usv-cosim run X.ssp` (orchestrator/spec/ssp.py); docs/ssp.md, "Engines":
+`usv-cosim run X.ssp` (orchestrator/ssp/reader.py); docs/ssp.md, "Engines":
 
     SystemStructure.ssd        one System: a Component an instance (the scenario's order)
                                with its Connectors and one ParameterBinding; the Connections;
@@ -34,7 +34,7 @@ predicts the state to the time its command acts and tracks the reference of that
 (`for_jacobi`; docs/ssp.md, "The Jacobi trade"). `as_is=True` exports the scenario unchanged.
 
 The export checks itself: the scenario against its FMUs before (orchestrator.bind), and
-after writing, the archive read back (orchestrator.spec.ssp and bind's checks of the
+after writing, the archive read back (orchestrator.ssp.reader and bind's checks of the
 declared connectors and parameter types) must be the exported scenario, and fmpy's reader
 must find it valid against the SSP 1.0 schemas.
 """
@@ -42,7 +42,6 @@ from __future__ import annotations
 
 import dataclasses
 import io
-import math
 import os
 import xml.etree.ElementTree as ET
 import zipfile
@@ -53,11 +52,12 @@ import contract
 from orchestrator import fmi
 from orchestrator.bind import ResolvedFMU, check_scenario, sample_period
 from orchestrator.errors import ScenarioError, UsvCosimError, require_file
-from orchestrator.spec import checks
+from orchestrator.fmi.values import Value
 from orchestrator.spec.hil import HILSpec
 from orchestrator.spec.scenario import Scenario, parse_scenario
-from orchestrator.spec.ssp import (FMU_TYPE, NS, OMS_ANNOTATION, OSP_ANNOTATION, PARAMETER_SET_TYPE, SSD_NAME,
-                                   USV_ANNOTATION, tag)
+from orchestrator.ssp.format import (COMPANION, FMU_TYPE, OMS_ANNOTATION, OMS_MASTER, OSP_ANNOTATION, OSP_STEP,
+                                     PARAMETER_SET_TYPE, SSD_NAME, USV_ANNOTATION, add_annotation, add_path, ssp_type,
+                                     tag, value_text)
 
 DELAY_PARAMETER = "actuation_delay"  # s, the controller's actuation-delay compensation
 # The name of every component's ParameterSet: ecos applies the sets of one name,
@@ -67,9 +67,6 @@ PARAMETER_SET_NAME = "initialValues"
 _OMS_MASTER = {"description": "oms-ma", "absoluteTolerance": "0.0001", "relativeTolerance": "0.0001"}
 _BASE_UNIT = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
 _DATE = (1980, 1, 1, 0, 0, 0)  # fixed member times: the same scenario gives the same archive
-
-for _prefix, _uri in NS.items():
-    ET.register_namespace(_prefix, _uri)
 
 
 @dataclass(frozen=True)
@@ -145,18 +142,18 @@ def with_item_names(scenario: Scenario, resolved: dict[str, ResolvedFMU]) -> tup
     String companion `<name>_name`, where the FMU has one, and the line that says so: FMPy
     applies the Enumeration (as the ssv:Integer of its item's value), libcosim and ecos apply
     no Enumeration but the String (docs/ssp.md, "Choices"). Reading the archive drops the
-    companion again (orchestrator.spec.ssp.COMPANION)."""
+    companion again (format.COMPANION)."""
     overrides, named = {}, []
     for spec in scenario.fmus:
         variables = fmi.variables(resolved[spec.name].description)
         for name, value in spec.parameters.items():
             items = fmi.enumeration_items(variables[name])
-            companion = variables.get(f"{name}_name")
+            companion = variables.get(name + COMPANION)
             if not items or companion is None or fmi.value_kind(companion) != "String" \
-                    or companion.causality != "parameter" or f"{name}_name" in spec.parameters:
+                    or companion.causality != "parameter" or name + COMPANION in spec.parameters:
                 continue
             number = fmi.typed_value(variables[name], value, f"{spec.name}.{name}")
-            overrides[f"{spec.name}.{name}_name"] = next(item for item, v in items.items() if v == number)
+            overrides[f"{spec.name}.{name}{COMPANION}"] = next(item for item, v in items.items() if v == number)
             named.append(f"{spec.name}.{name}")
     if not overrides:
         return scenario, []
@@ -227,7 +224,7 @@ def _write(scenario: Scenario, resolved: dict[str, ResolvedFMU], path: Path) -> 
             ET.SubElement(bindings, tag("ssd", "ParameterBinding"), {"type": PARAMETER_SET_TYPE, "source": ssv})
             parameter_sets[ssv] = _parameter_set(spec, r, units, packed)
         if spec.role is not None or spec.mapping:
-            ours = _annotation(component, tag("ssd", "Annotations"), USV_ANNOTATION)
+            ours = add_annotation(component, USV_ANNOTATION)
             instance = ET.SubElement(ours, tag("usv", "Instance"), {"role": spec.role} if spec.role else {})
             for contract_name, variable in spec.mapping.items():
                 ET.SubElement(instance, tag("usv", "Map"), {"contract": contract_name, "variable": variable})
@@ -306,7 +303,7 @@ def _with_resource(fmu: Path, name: str, data: bytes) -> bytes:
     return buffer.getvalue()
 
 
-def _file_contents(spec, fmu: Path) -> dict[str, checks.Value | bytes]:
+def _file_contents(spec, fmu: Path) -> dict[str, Value | bytes]:
     """The instance's parameters with each file parameter's value replaced by the file's bytes
     (the FMU's resources/<value>, else the path it names)."""
     def contents(value: str) -> bytes:
@@ -341,16 +338,15 @@ def _connector_variables(spec, r: ResolvedFMU) -> list[fmi.ScalarVariable]:
 
 
 def _type_element(parent: ET.Element, prefix: str, var: fmi.ScalarVariable, md, units: dict,
-                  value: checks.Value | None = None) -> None:
+                  value: Value | None = None) -> None:
     """ssc:Real (with the unit, if the FMU defines it), ssc:Integer (also an Enumeration:
     libcosim 0.11 reads no Enumeration connectors), ssc:Boolean or ssc:String under
     `parent`; in ssv (prefix "ssv"), with the value. An FMI 3.0 type goes as its FMI 2.0 kind
     (Float64: Real, Int32: Integer, ...: fmi.value_kind)."""
-    kind = fmi.value_kind(var)
-    kind = "Integer" if kind == "Enumeration" else kind
+    kind = ssp_type(var)
     attrs = {}
     if value is not None:
-        attrs["value"] = _text(kind, value, var.name)
+        attrs["value"] = value_text(kind, value, var.name)
     unit = _unit(var, md)
     if kind == "Real" and unit is not None:
         attrs["unit"] = unit.name
@@ -361,17 +357,6 @@ def _type_element(parent: ET.Element, prefix: str, var: fmi.ScalarVariable, md, 
 def _unit(var: fmi.ScalarVariable, md):
     name = var.unit or (var.declaredType.unit if var.declaredType is not None else None)
     return next((u for u in md.unitDefinitions if u.name == name), None) if name else None
-
-
-def _text(kind: str, value: checks.Value, name: str) -> str:
-    """A value as its xs:double (shortest exact repr), xs:int, xs:boolean or xs:string."""
-    if kind == "Real":
-        if not math.isfinite(value):
-            raise ScenarioError(f"parameter {name} = {value!r}: an SSP parameter must be finite")
-        return repr(float(value))
-    if kind == "Boolean":
-        return "true" if value else "false"
-    return str(value)
 
 
 def _parameter_set(spec, r: ResolvedFMU, units: dict, packed: dict[str, tuple[str, str, bytes]]) -> ET.Element:
@@ -404,31 +389,19 @@ def _base_unit(definition) -> dict[str, str]:
     return attrs
 
 
-def _annotation(parent: ET.Element, annotations_tag: str, kind: str) -> ET.Element:
-    """A new ssc:Annotation of type `kind` in the parent's Annotations element."""
-    annotations = parent.find(annotations_tag)
-    if annotations is None:
-        annotations = ET.SubElement(parent, annotations_tag)
-    return ET.SubElement(annotations, tag("ssc", "Annotation"), {"type": kind})
-
-
 def _oms_master(system: ET.Element, step_size: float) -> None:
     """OMSimulator's annotation of the System: a fixed-step co-simulation master of step
     `step_size` (s). OMSimulator imports no System without it; it reads the start and stop
     times from the DefaultExperiment."""
-    oms = _annotation(system, tag("ssd", "Annotations"), OMS_ANNOTATION)
-    info = ET.SubElement(ET.SubElement(oms, tag("oms", "Annotations")), tag("oms", "SimulationInformation"))
-    ET.SubElement(info, tag("oms", "FixedStepMaster"), {"stepSize": repr(step_size), **_OMS_MASTER})
+    add_path(add_annotation(system, OMS_ANNOTATION), OMS_MASTER, {"stepSize": repr(step_size), **_OMS_MASTER})
 
 
 def _experiment(root: ET.Element, scenario: Scenario) -> None:
     exp = scenario.experiment
     default = ET.SubElement(root, tag("ssd", "DefaultExperiment"),
                             {"startTime": repr(exp.start_time), "stopTime": repr(exp.stop_time)})
-    osp = _annotation(default, tag("ssd", "Annotations"), OSP_ANNOTATION)
-    algorithm = ET.SubElement(osp, tag("osp", "Algorithm"))
-    ET.SubElement(algorithm, tag("osp", "FixedStepAlgorithm"), {"baseStepSize": repr(exp.step_size)})
-    ours = _annotation(default, tag("ssd", "Annotations"), USV_ANNOTATION)
+    add_path(add_annotation(default, OSP_ANNOTATION), OSP_STEP, {"baseStepSize": repr(exp.step_size)})
+    ours = add_annotation(default, USV_ANNOTATION)
     ET.SubElement(ours, tag("usv", "Experiment"), {"algorithm": exp.algorithm, "t_settle": repr(exp.t_settle)})
 
 
