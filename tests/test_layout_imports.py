@@ -16,7 +16,7 @@ PACKAGES = ("contract", "controller", "fmus", "orchestrator")
 LAYERS = [
     ["contract"],
     ["orchestrator.errors", "orchestrator.scratch"],  # side by side: neither imports the other
-    ["orchestrator.fmi"],
+    ["orchestrator.fmi", "orchestrator.dcp"],  # side by side: FMUs through FMI, remote units through DCP
     ["orchestrator.ssp.format"],  # what the SSP reader and writer share
     ["orchestrator.ssp.reader"],  # below spec: a scenario's `system` is an SSP
     ["orchestrator.spec"],

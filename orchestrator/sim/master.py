@@ -14,7 +14,8 @@ step later). Observers see every value at t + h.
 
 `Master.run` = instantiate (one `fmi.Instance` per FMU), plan (the connections as
 preallocated input arrays per target), initialise, step; every failed FMI call is an
-FMUError naming the instance, the FMI function, the time and the FMU's log.
+FMUError naming the instance, the FMI function, the time and the FMU's log. A remote unit
+(orchestrator.dcp.remote.RemoteInstance, a DCP slave) takes the same calls.
 """
 from __future__ import annotations
 
@@ -23,6 +24,7 @@ from typing import Any
 
 from orchestrator import fmi
 from orchestrator.bind import ResolvedFMU
+from orchestrator.dcp.remote import RemoteInstance
 from orchestrator.errors import ScenarioError
 from orchestrator.sim.hooks import Manipulator, Observer
 from orchestrator.spec.scenario import Connection, Scenario
@@ -61,6 +63,12 @@ class System:
         fmi.lookup(inst.md, variable, f"variable {instance}.{variable}", instance)
         with inst.calls(self.time, variable):
             inst.set(**{variable: value})
+
+    def wait_for_start(self) -> float | None:
+        """Wait until the first step of the remote units is due (a time of the wall clock);
+        that time (time.perf_counter), or None without a remote unit."""
+        due = [inst.wait_for_start() for inst in self.instances.values() if isinstance(inst, RemoteInstance)]
+        return min(due) if due else None
 
     def instance_outputs(self) -> list[tuple[str, list[str], list[float]]]:
         """(instance, output names, live list of cached output values), in step order."""
@@ -128,9 +136,16 @@ class Master:
                 inst.free()
 
     def _instantiate(self) -> None:
-        """One fmi.Instance per FMU of the scenario, in step order."""
+        """One fmi.Instance per FMU of the scenario (a RemoteInstance per remote unit: its slave
+        registered), in step order."""
         for spec in self.scenario.fmus:
             r = self.resolved[spec.name]
+            if spec.remote is not None:
+                self.instances[spec.name] = RemoteInstance(spec.name, spec.remote, r.description,
+                                                           self.scenario.experiment.step_size,
+                                                           lead=spec.send_lead, timeout=spec.answer_timeout,
+                                                           probe_interval=spec.probe_interval)
+                continue
             self.instances[spec.name] = fmi.Instance(r.path, spec.name, description=r.description, log_size=50,
                                                      interface=spec.interface,
                                                      relative_tolerance=spec.relative_tolerance)

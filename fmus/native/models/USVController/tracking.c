@@ -25,7 +25,6 @@
 #include "vessel.h"
 #include "wave_observer.h"
 
-#define NP_MAX 100           /* horizons beyond it are refused (set-up memory and time grow fast) */
 #define STATE_MAGIC 0x55535643  /* "USVC" */
 #define STATE_VERSION 6  /* 3: the wave observer's state (disturbance_model = "wave"); 4: its start_samples;
                            5: the references of actuation_delay; 6: the estimate's trend */
@@ -197,16 +196,15 @@ static int validate_wave_model(const usvc_parameters *p, char *message, size_t s
     return 0;
 }
 
-/* max / min over the entries of Q and R (all > 0). */
-static double weight_span(const usvc_parameters *p) {
-    double lo = p->R[0], hi = p->R[0];
+/* The smallest and largest entries of Q and R (all > 0). */
+static void weight_range(const usvc_parameters *p, double *lo, double *hi) {
+    *lo = *hi = p->R[0];
     for (int i = 0; i < 6; i++) {
-        lo = fmin(lo, p->Q[i]);
-        hi = fmax(hi, p->Q[i]);
+        *lo = fmin(*lo, p->Q[i]);
+        *hi = fmax(*hi, p->Q[i]);
     }
-    lo = fmin(lo, p->R[1]);
-    hi = fmax(hi, p->R[1]);
-    return hi / lo;
+    *lo = fmin(*lo, p->R[1]);
+    *hi = fmax(*hi, p->R[1]);
 }
 
 /* tracking.py _reference_speed: -1 with its message if |(x_R', y_R')| of derivs (8) at t is beyond the limit. */
@@ -286,9 +284,10 @@ static int validate(const usvc_parameters *p, char *message, size_t size) {
                  p->Nc, p->Np);
         return -1;
     }
-    if (p->Np > NP_MAX) {
-        snprintf(message, size, "Np = %d: the native controller takes Np <= %d; use a shorter horizon or the "
-                 "Python controller FMU", p->Np, NP_MAX);
+    if (p->Np > USVC_MAX_HORIZON) {
+        snprintf(message, size, "Np = %d is beyond the limit of %d samples: the dense QP grows as Np x Nc (Np = Nc = "
+                 "%d already takes ~0.4 s a sample); choose Np <= %d (the paper uses 10)", p->Np, USVC_MAX_HORIZON,
+                 USVC_MAX_HORIZON, USVC_MAX_HORIZON);
         return -1;
     }
     if (!(isfinite(p->kappa) && p->kappa > 1))
@@ -322,11 +321,13 @@ static int validate(const usvc_parameters *p, char *message, size_t size) {
                  list(p->Q, 6, q, sizeof q), list(p->R, 2, r, sizeof r), list(p->observer_gains, 3, text, sizeof text));
         return -1;
     }
-    if (weight_span(p) > USVC_MAX_WEIGHT_RATIO) {
+    double lo, hi;
+    weight_range(p, &lo, &hi);
+    if (hi > USVC_MAX_WEIGHT_RATIO * lo) {  /* as ControllerConfig compares: the same edge */
         char q[160], r[64];
         snprintf(message, size, "Q = %s, R = %s: the weights span %.3g, beyond the limit of %g (the smaller ones "
                  "vanish against the larger in eq. 21's Riccati equation); bring them within a factor 1e12 of one "
-                 "another", list(p->Q, 6, q, sizeof q), list(p->R, 2, r, sizeof r), weight_span(p),
+                 "another", list(p->Q, 6, q, sizeof q), list(p->R, 2, r, sizeof r), hi / lo,
                  USVC_MAX_WEIGHT_RATIO);
         return -1;
     }
@@ -477,6 +478,40 @@ fail:
     return NULL;
 }
 
+#ifndef USVC_LOOKAHEAD  /* samples: the refresh a sample needs begun that much earlier (terminal.h); 0: none */
+#define USVC_LOOKAHEAD 6
+#endif
+
+/* (u_R, r_R, psi_R) of the samples `first`..`last` after the one at t (0: the sample at t, before
+ * its step) into design[0..last - first], as usvc_step will compute them there if the host steps
+ * at multiples of the sample time and the transition does not latch in between (the tracking
+ * differentiator stepped on a copy); `position` decides the latch at sample 0. The terminal cost's
+ * look-ahead: a wrong prediction costs only the refresh in its own sample. */
+static void predict_designs(const usvc_controller *c, double t, int first, int last, const double position[2],
+                            double (*design)[3]) {
+    usvc_differentiator td = c->td;
+    int latched = c->latched;
+    double heading = c->heading, n = nearbyint(t / c->h), d[8], chi_R[6] = {0}, tau_R[2];
+    for (int j = first ? 1 : 0; j <= last; j++) {  /* the samples before `first` step the differentiator */
+        usvc_trajectory_evaluate(&c->trajectory, (j ? (n + j) * c->h : t) + c->actuation * c->h, d);
+        if (c->p.use_transition && !j)
+            latched = latched || hypot(position[0] - d[0], position[1] - d[1]) <= c->p.switch_distance;
+        if (c->p.use_transition && !latched) {
+            double target[2] = {d[0], d[1]}, out[6];
+            usvc_differentiator_step(&td, target, out);
+            memcpy(d, out, sizeof out);
+            d[6] = d[7] = 0.0;
+        }
+        usvc_flat_reference(d, &c->vessel, heading, chi_R, tau_R);
+        heading = chi_R[2];
+        if (j >= first) {
+            design[j - first][0] = chi_R[3];
+            design[j - first][1] = chi_R[5];
+            design[j - first][2] = chi_R[2];
+        }
+    }
+}
+
 int usvc_reset(usvc_controller *c, const double chi0[6], double t0, char *message, size_t size) {
     const usvc_parameters *p = &c->p;
     if (!all_finite(chi0, 6) || !isfinite(t0)) {
@@ -507,6 +542,11 @@ int usvc_reset(usvc_controller *c, const double chi0[6], double t0, char *messag
         if (usvc_terminal_check(&c->terminal, p->speed_floor, 0.0, message, size) != 0
             || usvc_terminal_check(&c->terminal, hypot(d[2], d[3]), 0.0, message, size) != 0)
             return -1;
+        if (USVC_LOOKAHEAD && !c->sway_model) {  /* the refreshes of the first samples (the transition's ramp), here */
+            double design[USVC_AHEAD_TABLE][3];
+            predict_designs(c, t0, 0, USVC_AHEAD_TABLE - 1, chi0, design);
+            usvc_terminal_prepare(&c->terminal, (const double (*)[3])design, USVC_AHEAD_TABLE);
+        }
     }
     return 0;
 }
@@ -531,6 +571,11 @@ void usvc_terminal_counts(const usvc_controller *c, long counts[3]) {
     counts[0] = c->terminal.dare_count;
     counts[1] = c->terminal.lyapunov_count;
     counts[2] = c->terminal.kappa_reductions;
+}
+
+void usvc_terminal_ahead_counts(const usvc_controller *c, long counts[2]) {
+    counts[0] = c->terminal.ahead_hits;
+    counts[1] = c->terminal.ahead_misses;
 }
 
 /* derivs of the reference at t: the trajectory, or the transition process until latched; -1 with a
@@ -675,6 +720,11 @@ int usvc_step(usvc_controller *c, double t, const double measured[6], usvc_outpu
     for (int i = 0; i < 12; i++) Bd[i] = B[i] * c->h;
     if (p->use_terminal_cost && usvc_terminal_weight(&c->terminal, chi_R[3], chi_R[5], chi_R[2], P, message, size))
         return -1;
+    if (USVC_LOOKAHEAD && p->use_terminal_cost && !c->sway_model) {  /* the sway reference: not predictable */
+        double design[1][3];
+        predict_designs(c, t, USVC_LOOKAHEAD, USVC_LOOKAHEAD, chi, design);
+        usvc_terminal_ahead(&c->terminal, design[0][0], design[0][1], design[0][2], USVC_LOOKAHEAD);
+    }
     double start = now();
     usvc_qp_result qp;
     if (c->forecasting) {
