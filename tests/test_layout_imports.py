@@ -15,11 +15,13 @@ PACKAGES = ("contract", "controller", "fmus", "orchestrator")
 # lower layers and from its own package (a `spec.*` module from `spec.*`).
 LAYERS = [
     ["contract"],
-    ["orchestrator.errors"],
-    ["orchestrator.spec"],
+    ["orchestrator.errors", "orchestrator.scratch"],  # side by side: neither imports the other
     ["orchestrator.fmi", "orchestrator.dcp"],  # side by side: FMUs through FMI, remote units through DCP
+    ["orchestrator.ssp.format"],  # what the SSP reader and writer share
+    ["orchestrator.ssp.reader"],  # below spec: a scenario's `system` is an SSP
+    ["orchestrator.spec"],
     ["orchestrator.bind"],
-    ["orchestrator.sim", "orchestrator.report", "orchestrator.ssp_export"],  # side by side: none imports another
+    ["orchestrator.sim", "orchestrator.report", "orchestrator.ssp.writer"],  # side by side: none imports another
     ["orchestrator.runner", "orchestrator.identify"],  # side by side: neither imports the other
     ["orchestrator.sweep_exec"],
     ["orchestrator.sweep"],
@@ -83,8 +85,29 @@ def test_the_graph_sees_the_packages_and_their_imports():
     assert {"contract", "orchestrator.fmi", "orchestrator.fmi.model_exchange", "orchestrator.sim.master",
             "fmus.build", "controller.mpc"} <= set(g)
     assert {"orchestrator.fmi", "orchestrator.sim.hooks", "orchestrator.spec.scenario"} <= g["orchestrator.sim.master"]
-    assert {"orchestrator.fmi.files", "orchestrator.fmi.model_exchange"} <= g["orchestrator.fmi"]
-    assert "fmpy" in g["orchestrator.fmi"] and "fmpy" in g["orchestrator.fmi.model_exchange"]
+    assert {"orchestrator.fmi.files", "orchestrator.fmi.instance", "orchestrator.fmi.states"} <= g["orchestrator.fmi"]
+    assert {"orchestrator.fmi.guarded", "orchestrator.fmi.logs", "orchestrator.fmi.model_exchange"} <= \
+        g["orchestrator.fmi.instance"]
+    assert "fmpy" in g["orchestrator.fmi.guarded"] and "fmpy" in g["orchestrator.fmi.model_exchange"]
+
+
+def test_ssp_reading_and_writing_are_one_package_split_by_layer():
+    """The reader sits below spec/ (which reads a scenario's `system` through it), the writer
+    above bind; both share ssp.format, and the package's __init__ imports neither."""
+    g = graph()
+    assert {"orchestrator.ssp.format"} <= g["orchestrator.ssp.reader"] & g["orchestrator.ssp.writer"]
+    assert "orchestrator.ssp.reader" in g["orchestrator.spec.scenario"]
+    assert {"orchestrator.bind", "orchestrator.spec.scenario"} <= g["orchestrator.ssp.writer"]
+    assert not {t for t in g["orchestrator.ssp"] if t.split(".")[0] in PACKAGES}
+    assert not {"orchestrator.spec.ssp", "orchestrator.ssp_export"} & set(g)
+
+
+def test_the_fmi_package_init_is_a_facade():
+    """orchestrator/fmi/__init__.py defines nothing: it names the public names of its modules."""
+    tree = ast.parse((REPO / "orchestrator" / "fmi" / "__init__.py").read_text())
+    body = [node for node in tree.body if not (isinstance(node, ast.Expr) and isinstance(node.value, ast.Constant))]
+    assert body and all(isinstance(node, (ast.Import, ast.ImportFrom)) for node in body), \
+        [type(node).__name__ for node in body]
 
 
 def test_no_import_circle():
@@ -136,5 +159,16 @@ def test_hooks_and_spec_stay_leaves():
     for name, targets in g.items():
         if in_package(name, "orchestrator.spec"):
             project = {t for t in targets if t.split(".")[0] in PACKAGES}
-            assert all(t in ("contract", "orchestrator.errors") or in_package(t, "orchestrator.spec")
+            assert all(t in ("contract", "orchestrator.errors", "orchestrator.scratch", "orchestrator.ssp.reader")
+                       or any(in_package(t, p) for p in ("orchestrator.fmi", "orchestrator.spec"))
                        for t in project), f"{name} imports {sorted(project)}"
+
+
+def test_the_fmi_package_imports_no_layer_above_it():
+    """orchestrator/fmi/ sees FMUs, not scenarios: nothing of spec/, bind, sim/, report/, cli/."""
+    above = ("orchestrator.spec", "orchestrator.bind", "orchestrator.sim", "orchestrator.report", "orchestrator.cli")
+    for name, targets in graph().items():
+        if in_package(name, "orchestrator.fmi"):
+            wrong = sorted(t for t in targets if any(in_package(t, p) for p in above))
+            assert not wrong, f"{name} imports {wrong}: orchestrator/fmi/ sits below them"
+    assert {"orchestrator.errors", "orchestrator.scratch"} <= graph()["orchestrator.fmi.files"]

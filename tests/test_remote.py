@@ -156,7 +156,7 @@ def test_no_slave_at_the_address_is_an_error_in_bounded_time(tmp_path):
 
 
 def test_a_remote_unit_is_not_exported_to_ssp(tmp_path):
-    from orchestrator.ssp_export import export_ssp
+    from orchestrator.ssp.writer import export_ssp
     sc = parse_scenario(remote_table(REMOTE, "127.0.0.1:8151", _native_description(tmp_path)), REMOTE)
     with pytest.raises(ScenarioError, match="controller is a remote unit .* which an SSP archive cannot hold"):
         export_ssp(sc, tmp_path / "out.ssp")
