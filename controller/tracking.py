@@ -31,7 +31,7 @@ compensation). d = 0 is the controller above, bit for bit.
 
 Actuation-delay compensation (`ControllerConfig.actuation_delay`, a samples > 0): the command
 computed at t_k acts from t_k + a h (a Jacobi master, which hands every FMU the outputs of the
-previous step, delays it one step: orchestrator/ssp_export.py). The a commands computed before it
+previous step, delays it one step: orchestrator/ssp/writer.py). The a commands computed before it
 still act meanwhile, so the buffer holds d + a commands; the measured state is predicted over
 all d + a samples (the disturbance estimate extrapolated over them by its trend, `_extrapolate`),
 to the time the command acts, the command compensates the estimate extrapolated to then, and

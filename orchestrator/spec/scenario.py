@@ -54,7 +54,7 @@ An optional top-level array `connections = [{from = "plant.x", to = "controller.
 
 `system = "case1.ssp"` (a path relative to the file) in place of `[[fmus]]` and
 `connections` takes the FMUs, their parameters, the connections and the experiment from
-an SSP archive (orchestrator/spec/ssp.py); the file's `[experiment]` values replace the
+an SSP archive (orchestrator/ssp/reader.py); the file's `[experiment]` values replace the
 SSP's, and it may add variants, `name` (default: the SSP's) and the HIL tables.
 `load_scenario("x.ssp")` reads an SSP archive alone so.
 
@@ -167,7 +167,7 @@ class Scenario:
     """A loaded, structurally validated scenario. FMU-level checks: `orchestrator.bind`.
 
     declared: what an SSP system declares of the FMUs' variables (connectors, parameter
-    types; orchestrator.spec.ssp.Declared), checked against the FMUs by `orchestrator.bind`.
+    types; orchestrator.ssp.reader.Declared), checked against the FMUs by `orchestrator.bind`.
     """
 
     name: str

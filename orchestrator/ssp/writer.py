@@ -2,7 +2,7 @@
 
 The archive, for libcosim 0.11 (libcosimpy `CosimExecution.from_ssp_file`), ecos 0.7
 (ecospy `EcosSimulation(ssp_path=...)`), OMSimulator, FMPy 0.3 (`fmpy.ssp`) and
-`usv-cosim run X.ssp` (orchestrator/ssp/reader.py); docs/ssp.md, "Engines":
+`usv-cosim run X.ssp` (orchestrator/ssp/reader.py); docs/engines.md:
 
     SystemStructure.ssd        one System: a Component an instance (the scenario's order)
                                with its Connectors and one ParameterBinding; the Connections;
