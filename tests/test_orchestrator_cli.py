@@ -156,3 +156,19 @@ def test_the_shipped_scenarios_are_listed_and_copied_with_a_sweeps_base(tmp_path
     assert sorted(p.name for p in tmp_path.iterdir()) == ["case2_sine.toml", "sweep_wave.toml"]
     assert cli.main(["scenarios", "copy", "nope"]) == 2
     assert "no shipped scenario or sweep 'nope'" in capsys.readouterr().err
+
+
+def test_fmu_option_takes_a_file_from_here_or_a_built_in_name(tmp_path, monkeypatch):
+    """`--fmu NAME=PATH`: an existing file (relative to the working directory) becomes its absolute
+    path; anything else is kept as given, so a built-in name resolves as in the scenario file."""
+    import argparse
+
+    from orchestrator.cli.run import scenario_and_overrides
+    fmu = tmp_path / "mine.fmu"
+    fmu.write_bytes(b"")
+    monkeypatch.chdir(tmp_path)
+    args = argparse.Namespace(scenario="case1_line", fmu=["plant=mine.fmu", "controller=native/fmi2/USVController"],
+                              set=None)
+    sc, _ = scenario_and_overrides(args)
+    assert sc.instance("plant").fmu == str(fmu.resolve())
+    assert sc.instance("controller").fmu == "native/fmi2/USVController"

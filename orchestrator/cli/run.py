@@ -39,8 +39,8 @@ def scenario_and_overrides(args) -> tuple[Scenario, dict]:
     """The scenario of args.scenario with the --fmu files, and the --set overrides."""
     sc = load_scenario(args.scenario)
     for item in args.fmu or []:
-        name, path = parse_assignment(item, "--fmu")
-        sc = sc.with_fmu(name, str(Path(path).resolve()))
+        name, path = parse_assignment(item, "--fmu")  # a file (from here) or a built-in name
+        sc = sc.with_fmu(name, str(Path(path).resolve()) if Path(path).exists() else path)
     overrides = {}
     for item in args.set or []:
         key, value = parse_assignment(item, "--set")
@@ -54,7 +54,7 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set", action="append", metavar="FMU.PARAM=VALUE",
                    help="override a parameter (or step_size/start_time/stop_time=SECONDS); repeatable")
     p.add_argument("--fmu", action="append", metavar="NAME=PATH",
-                   help="use the FMU file PATH for instance NAME; repeatable")
+                   help="use the FMU file PATH (or a built-in name: usv-cosim fmus list) for instance NAME; repeatable")
     p.add_argument("--realtime", nargs="?", const=1.0, type=float, metavar="FACTOR",
                    help="pace every communication point to the wall clock, FACTOR times faster than "
                         "real time (default 1); the timing report is written for every run")
