@@ -51,7 +51,7 @@ def test_the_mission_sweep_is_every_mission_on_every_plant_with_the_three_varian
     assert len(cases) == 9 * 3 * 3
     files = {c.overrides["controller.trajectory_file"] for c in cases}
     assert {Path(f).stem for f in files} == set(_generator().MISSIONS)
-    assert all((ROOT / f).is_file() for f in files)  # named relative to the repository root
+    assert all((MISSIONS / f).is_file() for f in files)  # named relative to the base scenario's folder
     assert {c.overrides["plant.fmu"] for c in cases} == set(PLANTS)
     assert {c.variant for c in cases} == {"proposed", "proposed_sway", "best"}
 
@@ -66,7 +66,7 @@ def built():
 def test_a_short_mission_runs_on_every_plant_and_records_the_monitors(built, plant):
     """30 s of the lawnmower survey (its first leg and U-turn), `best`, the Python controller FMU."""
     res = run_scenario(MISSIONS / "mission.toml", variant="best", overrides={
-        "controller.trajectory_file": str(MISSIONS / "lawnmower.csv"), "plant.fmu": plant, "stop_time": 30.0,
+        "controller.trajectory_file": "lawnmower.csv", "plant.fmu": plant, "stop_time": 30.0,
         "t_settle": 15.0})
     assert res.status == "ok", res.error
     assert res.metrics["rms_position_error"] < 0.3  # measured: 0.004 m on the paper's vessel, 0.12 m on CyberShip II

@@ -193,3 +193,19 @@ def test_a_scenario_with_its_variant_applied_runs_that_variant_once(tmp_path, te
     assert result.outputs["controller.tau_u"][1] == pytest.approx(4.0 * (1.0 - result.outputs["plant.x"][0]))
     with pytest.raises(ScenarioError, match="already has variant 'fast' applied: apply 'slow' to the scenario as loaded"):
         fast.with_variant("slow")
+
+
+def test_a_waypoint_file_beside_the_scenario_is_found_from_any_working_directory(tmp_path, monkeypatch, test_fmus):
+    """A relative trajectory_file (in the file, a variant or an override) that names a file in the
+    scenario's folder becomes its absolute path; one not there is passed to the FMU as given."""
+    folder = tmp_path / "mission"
+    folder.mkdir()
+    (folder / "track.csv").write_text("t,x,y\n")
+    path = write(folder, test_fmus, ctrl_params='trajectory_file = "track.csv"')
+    monkeypatch.chdir(tmp_path)
+    sc = load_scenario(path)
+    assert sc.instance("controller").parameters["trajectory_file"] == str((folder / "track.csv").resolve())
+    other = sc.with_overrides({"controller.trajectory_file": "elsewhere/track.csv"})
+    assert other.instance("controller").parameters["trajectory_file"] == "elsewhere/track.csv"
+    back = other.with_overrides({"controller.trajectory_file": "track.csv"})
+    assert back.instance("controller").parameters["trajectory_file"] == str((folder / "track.csv").resolve())

@@ -252,7 +252,20 @@ class Scenario:
         fmus = tuple(dataclasses.replace(s, parameters={**s.parameters, **params.get(s.name, {})},
                                          **entries.get(s.name, {}))
                      if s.name in params or s.name in entries else s for s in self.fmus)
-        return dataclasses.replace(self, fmus=fmus, experiment=experiment)
+        return dataclasses.replace(self, fmus=fmus, experiment=experiment).with_files_found()
+
+    def with_files_found(self) -> Scenario:
+        """A copy whose file parameters (contract.FILE_PARAMETERS, e.g. trajectory_file) that name a
+        file relative to the scenario file's folder hold its absolute path; any other value stays as
+        given, for the FMU to find (its resources, then the working directory: docs/scenarios.md)."""
+        def found(value: Value) -> Value:
+            if not isinstance(value, str) or not value or Path(value).is_absolute():
+                return value
+            here = self.base_dir / value
+            return str(here.resolve()) if self.path is not None and here.is_file() else value
+        fmus = tuple(dataclasses.replace(s, parameters={k: found(v) if k in contract.FILE_PARAMETERS else v
+                                                        for k, v in s.parameters.items()}) for s in self.fmus)
+        return dataclasses.replace(self, fmus=fmus)
 
     def with_variant(self, variant: str | None) -> Scenario:
         """A copy with the named variant applied (None: the default variant, if any). A
@@ -328,7 +341,7 @@ def parse_scenario(data: dict[str, Any], path: Path | None = None) -> Scenario:
         check_event_times(hil, experiment)
     except ScenarioError as exc:
         raise ScenarioError(f"{where}: {exc}") from None
-    return dataclasses.replace(scenario, hil=hil, declared=declared)
+    return dataclasses.replace(scenario, hil=hil, declared=declared).with_files_found()
 
 
 def _with_system(data: dict[str, Any], base_dir: Path, where: str) -> tuple[dict[str, Any], tuple[ssp.Declared, ...]]:
