@@ -107,16 +107,23 @@ def test_parameters_from_the_command_line_and_from_cfg_parameter():
     assert np.max(np.abs(got - default)) > 1e-3  # the parameters took effect
 
 
+def synchronized(target, state) -> Master:
+    """A master that has taken `target` to SYNCHRONIZED in soft real time, steps of 20 ticks,
+    with `state` sent as the first inputs."""
+    master = Master(target)
+    master.register(SRT)
+    master.configure(steps=20)
+    master.send_inputs(state, 1)
+    master.stc(STC_RUN, "CONFIGURED", struct.pack("<q", 0), until="SYNCHRONIZED")
+    return master
+
+
 def test_paced_session_steps_in_real_time_with_the_fmu_commands():
     """SRT at 20 ms: the target steps on its own clock; constant inputs make the commands known."""
     n, period = 40, 0.02
     state = case1_inputs(1)[0]
     with Target(CONTROLLER_FMU[2]) as target:
-        master = Master(target)
-        master.register(SRT)
-        master.configure(steps=20)
-        master.send_inputs(state, 1)
-        master.stc(STC_RUN, "CONFIGURED", struct.pack("<q", 0), until="SYNCHRONIZED")
+        master = synchronized(target, state)
         start = time.monotonic()
         master.stc(STC_RUN, "SYNCHRONIZED", struct.pack("<q", 0), until="RUNNING")
         seq = 2
@@ -142,11 +149,7 @@ def test_the_first_real_time_step_waits_for_the_start_time():
     """STC_run's start_time (seconds since the epoch): no output before it."""
     state = case1_inputs(1)[0]
     with Target(CONTROLLER_FMU[2]) as target:
-        master = Master(target)
-        master.register(SRT)
-        master.configure(steps=20)
-        master.send_inputs(state, 1)
-        master.stc(STC_RUN, "CONFIGURED", struct.pack("<q", 0), until="SYNCHRONIZED")
+        master = synchronized(target, state)
         start = int(time.time()) + 2
         master.stc(STC_RUN, "SYNCHRONIZED", struct.pack("<q", start), until="RUNNING")
         while not master.data and time.time() < start + 10:
