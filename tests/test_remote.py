@@ -110,6 +110,18 @@ def test_a_bad_remote_entry_fails_at_load(entry, problem):
         parse_scenario(_table(entry))
 
 
+def test_a_remote_address_is_overridden_like_an_fmu_and_checked_the_same():
+    """`--set controller.remote=dcp://...` points the scenario at another target; a bad address,
+    or a remote address for an FMU instance, is an error naming it."""
+    sc = load_scenario(REMOTE)
+    assert sc.with_overrides({"controller.remote": "dcp://10.0.0.2:9000"}).instance("controller").remote == \
+        ("10.0.0.2", 9000)
+    with pytest.raises(ScenarioError, match="not a DCP address"):
+        sc.with_overrides({"controller.remote": "dcp://10.0.0.2"})
+    with pytest.raises(ScenarioError, match="plant is an FMU, not a remote unit"):
+        sc.with_overrides({"plant.remote": "dcp://10.0.0.2:9000"})
+
+
 def test_remote_entry_is_checked_against_its_slave_description(tmp_path):
     description = tmp_path / "s.xml"
     description.write_text(EXAMPLE.replace('name="a"', 'name="x"'))

@@ -91,7 +91,7 @@ ALGORITHMS = ("gauss_seidel", "jacobi")
 _TOP_KEYS = ("name", "description", "default_variant", "experiment", "fmus", "connections",
              "variants", "system") + RESERVED_KEYS
 RELATIVE_TOLERANCE_RANGE = (1e-12, 0.1)
-FMU_OVERRIDE_KEYS = ("fmu", "interface", "relative_tolerance", "slave_description")  # <instance>.<key> overrides these
+FMU_OVERRIDE_KEYS = ("fmu", "interface", "relative_tolerance", "slave_description", "remote")  # <instance>.<key> overrides these
 _FMU_KEYS = ("name", "fmu", "role", "parameters", "mapping", "interface", "relative_tolerance")
 REMOTE_KEYS = ("remote", "slave_description", "send_lead", "answer_timeout", "probe_interval")  # a remote entry's, not `fmu`'s
 _REMOTE_ADDRESS = re.compile(r"^dcp://(\d{1,3}(?:\.\d{1,3}){3}):(\d{1,5})$")
@@ -238,7 +238,10 @@ class Scenario:
                     f"override {key!r}: use '<instance>.<parameter>' or one of "
                     f"{', '.join(EXPERIMENT_KEYS)}"
                 )
-            self.instance(instance)
+            spec = self.instance(instance)
+            if param == "remote" and spec.remote is None:
+                raise ScenarioError(f"override {key!r}: {instance} is an FMU, not a remote unit: give `remote` and "
+                                    "`slave_description` in its [[fmus]] entry instead of `fmu`")
             if param in FMU_OVERRIDE_KEYS:
                 entries.setdefault(instance, {})[param] = _fmu_key(param, value, f"override {key!r}")
                 continue
@@ -462,21 +465,26 @@ def _parse_fmus(entries: Any, where: str) -> list[FMUSpec]:
     return specs
 
 
+def _dcp_address(value: Any, at: str) -> tuple[str, int]:
+    """(IPv4 address, port) of "dcp://A.B.C.D:PORT"; ScenarioError naming the problem."""
+    match = _REMOTE_ADDRESS.match(value) if isinstance(value, str) else None
+    if match is None or not all(int(p) < 256 for p in match[1].split(".")) or not 0 < int(match[2]) < 65536:
+        raise ScenarioError(f"{at}: remote = {value!r} is not a DCP address: give \"dcp://A.B.C.D:PORT\" (the IPv4 "
+                            "address and UDP port of the slave's control channel)")
+    return match[1], int(match[2])
+
+
 def _parse_remote(entry: dict, at: str) -> dict:
     """The FMUSpec fields of a remote entry (REMOTE_KEYS); ScenarioError naming the problem."""
     for key in ("fmu", "interface", "relative_tolerance"):
         if key in entry:
             raise ScenarioError(f"{at}: `{key}` is for an FMU; a `remote` entry is a DCP slave: remove one of them")
-    value = entry["remote"]
-    match = _REMOTE_ADDRESS.match(value) if isinstance(value, str) else None
-    if match is None or not all(int(p) < 256 for p in match[1].split(".")) or not 0 < int(match[2]) < 65536:
-        raise ScenarioError(f"{at}: remote = {value!r} is not a DCP address: give \"dcp://A.B.C.D:PORT\" (the IPv4 "
-                            "address and UDP port of the slave's control channel)")
+    address = _dcp_address(entry["remote"], at)
     description = entry.get("slave_description")
     if not isinstance(description, str) or not description:
         raise ScenarioError(f"{at}: a `remote` entry needs `slave_description`, the path of the DCP slave description "
                             "(XML) the target provides (usv-target prints it when it starts)")
-    out = {"remote": (match[1], int(match[2])), "slave_description": description}
+    out = {"remote": address, "slave_description": description}
     interval = entry.get("probe_interval", 1)
     if isinstance(interval, bool) or not isinstance(interval, int) or interval < 0:
         raise ScenarioError(f"{at}: probe_interval = {interval!r}: give a whole number of steps (0: no probes)")
@@ -501,12 +509,14 @@ def _check_mapping_names(mapping: dict[str, str], role: str | None, at: str) -> 
                                 f"(docs/interface.md); {checks.nearest_names(name, names)}")
 
 
-def _fmu_key(key: str, value: Any, where: str) -> Value:
+def _fmu_key(key: str, value: Any, where: str) -> Value | tuple[str, int]:
     """A checked value of the [[fmus]] key `key` (one of FMU_OVERRIDE_KEYS)."""
     if key == "fmu":
         if not isinstance(value, str) or not value:
             raise ScenarioError(f"{where}: give the FMU as a built-in name or a path (a string), got {value!r}")
         return value
+    if key == "remote":
+        return _dcp_address(value, where)
     if key == "slave_description":
         if not isinstance(value, str) or not value:
             raise ScenarioError(f"{where}: give the path of the DCP slave description (a string), got {value!r}")
