@@ -162,28 +162,32 @@ static long read_value(const fmu_var *v, uint8_t t, const uint8_t *p, size_t lef
     return size;
 }
 
-static void cfg_input(dcp_slave *s, const dcp_pdu *p) {
+/* CFG_input / CFG_output: the variable p->vr (of `causality`) at position p->pos of data id
+ * p->data_id in `table`; the data set it went into, or NULL after the NACK. */
+static dcp_data *cfg_position(dcp_slave *s, const dcp_pdu *p, dcp_data *table, int causality) {
     int index = -1;
     fmu_var *v = by_dcp_vr(s, p->vr, &index);
-    if (!v || v->causality != C_INPUT) { nack(s, p, ERR_INVALID_VALUE_REFERENCE); return; }
-    if (v->type == VT_STRING || !compatible(v, p->data_type)) { nack(s, p, ERR_INVALID_SOURCE_DATA_TYPE); return; }
-    dcp_data *d = p->pos < DCP_MAX_POSITIONS ? slot(s->inputs, p->data_id, 1) : NULL;
-    if (!d) { nack(s, p, ERR_INVALID_PAYLOAD); return; } /* more positions or data ids than the target holds */
+    if (!v || v->causality != causality) { nack(s, p, ERR_INVALID_VALUE_REFERENCE); return NULL; }
+    if (causality == C_INPUT && (v->type == VT_STRING || !compatible(v, p->data_type))) {
+        nack(s, p, ERR_INVALID_SOURCE_DATA_TYPE);
+        return NULL;
+    }
+    dcp_data *d = p->pos < DCP_MAX_POSITIONS ? slot(table, p->data_id, 1) : NULL;
+    if (!d) { nack(s, p, ERR_INVALID_PAYLOAD); return NULL; } /* more positions or data ids than the target holds */
     d->var[p->pos] = (int16_t)index;
-    d->source_type[p->pos] = p->data_type;
     if (p->pos >= d->n) d->n = (size_t)p->pos + 1;
+    return d;
+}
+
+static void cfg_input(dcp_slave *s, const dcp_pdu *p) {
+    dcp_data *d = cfg_position(s, p, s->inputs, C_INPUT);
+    if (!d) return;
+    d->source_type[p->pos] = p->data_type;
     ack(s, p);
 }
 
 static void cfg_output(dcp_slave *s, const dcp_pdu *p) {
-    int index = -1;
-    fmu_var *v = by_dcp_vr(s, p->vr, &index);
-    if (!v || v->causality != C_OUTPUT) { nack(s, p, ERR_INVALID_VALUE_REFERENCE); return; }
-    dcp_data *d = p->pos < DCP_MAX_POSITIONS ? slot(s->outputs, p->data_id, 1) : NULL;
-    if (!d) { nack(s, p, ERR_INVALID_PAYLOAD); return; }
-    d->var[p->pos] = (int16_t)index;
-    if (p->pos >= d->n) d->n = (size_t)p->pos + 1;
-    ack(s, p);
+    if (cfg_position(s, p, s->outputs, C_OUTPUT)) ack(s, p);
 }
 
 static void cfg_parameter(dcp_slave *s, const dcp_pdu *p) {
