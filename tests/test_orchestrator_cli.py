@@ -5,6 +5,7 @@ import json
 import subprocess
 import sys
 import zipfile
+from pathlib import Path
 
 import pytest
 from test_orchestrator_scenario import write
@@ -156,6 +157,20 @@ def test_the_shipped_scenarios_are_listed_and_copied_with_a_sweeps_base(tmp_path
     assert sorted(p.name for p in tmp_path.iterdir()) == ["case2_sine.toml", "sweep_wave.toml"]
     assert cli.main(["scenarios", "copy", "nope"]) == 2
     assert "no shipped scenario or sweep 'nope'" in capsys.readouterr().err
+
+
+def test_a_copied_sweep_keeps_the_layout_and_the_waypoint_files_it_names(tmp_path):
+    """sweep_missions names its base scenario in missions/ and the waypoint files beside it: the copy
+    holds all of them where the sweep looks, so each of its cases finds its mission in the copy."""
+    from orchestrator.spec.scenario import load_scenario
+    from orchestrator.spec.sweep import load_sweep
+    assert cli.main(["scenarios", "copy", "sweep_missions", str(tmp_path)]) == 0
+    sweep = load_sweep(tmp_path / "sweep_missions.toml")
+    missions = next(axis for axis in sweep.axes if axis.parameters == ("controller.trajectory_file",)).values
+    copied = {p.relative_to(tmp_path).as_posix() for p in tmp_path.rglob("*") if p.is_file()}
+    assert copied == {"sweep_missions.toml", "missions/mission.toml", *(f"missions/{m}" for m in missions)}
+    base = load_scenario(sweep.scenario).with_files_found()
+    assert Path(base.instance("controller").parameters["trajectory_file"]).is_relative_to(tmp_path)
 
 
 def test_fmu_option_takes_a_file_from_here_or_a_built_in_name(tmp_path, monkeypatch):

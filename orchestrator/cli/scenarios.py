@@ -21,7 +21,8 @@ def add_parser(subparsers) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter)
     p.set_defaults(func=cmd_list)
     sub = p.add_subparsers(dest="action", metavar="ACTION")
-    copy = sub.add_parser("copy", help="write a shipped file (and a sweep's base scenario) into a folder")
+    copy = sub.add_parser("copy", help="write a shipped file (with a sweep's base scenario and the waypoint files "
+                                       "they name) into a folder")
     copy.add_argument("name", metavar="NAME", help="a name of `usv-cosim scenarios`")
     copy.add_argument("folder", metavar="DIR", nargs="?", type=Path, default=Path("."), help="folder (default: .)")
     copy.add_argument("--force", action="store_true", help="overwrite files that exist")
@@ -45,12 +46,13 @@ def cmd_copy(args) -> int:
     if name not in files:
         raise ScenarioError(f"no shipped scenario or sweep {args.name!r}: give one of {', '.join(files)}")
     wanted = [files[name], *shipped.companions(files[name])]
-    targets = [args.folder / path.name for path in wanted]
+    targets = [args.folder / path.relative_to(files[name].parent) for path in wanted]  # the layout they name
     existing = [str(t) for t in targets if t.exists()]
     if existing and not args.force:
         raise ScenarioError(f"{', '.join(existing)} already exist{'s' if len(existing) == 1 else ''}: remove it, copy into another folder, or give --force")
     args.folder.mkdir(parents=True, exist_ok=True)
     for source, target in zip(wanted, targets):
+        target.parent.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(source, target)
         print(f"wrote {target}")
     return 0
