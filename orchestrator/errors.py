@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import difflib
+import signal
 from collections.abc import Iterable
 from pathlib import Path
 
@@ -36,13 +37,13 @@ def require_file(path: Path, what: str, hint: str, error: type[UsvCosimError] = 
 
 
 class Interrupted(KeyboardInterrupt):
-    """The user interrupted the command (Ctrl-C: SIGINT; or SIGTERM); the CLI exits 130.
-    `result`: what was done until then (a RunResult, or the runs of a compare), its partial
-    results written."""
+    """The user interrupted the command (Ctrl-C: SIGINT; or SIGTERM); the CLI exits 128 + `signum`
+    as a shell reports a process the signal stopped (130 SIGINT, 143 SIGTERM). `result`: what was
+    done until then (a RunResult, or the runs of a compare), its partial results written."""
 
-    def __init__(self, message: str = "interrupted", result: object = None):
+    def __init__(self, message: str = "interrupted", result: object = None, signum: int = signal.SIGINT):
         super().__init__(message)
-        self.result = result
+        self.result, self.signum = result, int(signum)
 
 
 def nearest_names(name: str, names: Iterable[str]) -> str:

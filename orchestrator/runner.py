@@ -182,7 +182,7 @@ def _run(sc: Scenario, resolved: dict[str, ResolvedFMU], out: Path | None, progr
         if out is not None:
             write_run(result, results_csv=not stream.written)
     if status == "interrupted":
-        raise Interrupted(error, result)
+        raise Interrupted(error, result, stop.signum)
     return result
 
 
@@ -241,7 +241,7 @@ def _compare(sc: Scenario, names: list[str | None], out: Path | None, overrides:
             key = name or "base"
             try:
                 if stop.requested:
-                    raise Interrupted(f"interrupted ({stop.reason}) before it started")
+                    raise Interrupted(f"interrupted ({stop.reason}) before it started", signum=stop.signum)
                 runs[key] = run_scenario(sc, name, overrides, out / key if out is not None else None, progress,
                                          realtime=realtime)
             except Interrupted as exc:
@@ -258,5 +258,5 @@ def _compare(sc: Scenario, names: list[str | None], out: Path | None, overrides:
                 table = files.metrics_table({k: {"status": r.status, **r.metrics} for k, r in runs.items()})
                 (out / files.METRICS_MD).write_text(table + "\n" + (f"\n{interrupted}\n" if interrupted else ""))
     if interrupted is not None or stop.requested:
-        raise Interrupted(interrupted or f"interrupted ({stop.reason})", runs)
+        raise Interrupted(interrupted or f"interrupted ({stop.reason})", runs, stop.signum)
     return runs

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import signal
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -151,9 +152,9 @@ def run_sweep(sweep: Sweep, out_dir: str | Path, *, workers: int | None = None, 
     write_table(table, columns, rows)
     plot = write_summary(rows, sweep.summary, out_dir / SUMMARY_PLOT, title=sweep.path.stem) if rows else None
     result = SweepResult(rows, ran, len(rows) - ran, table, plot)
-    if interrupted:
-        raise Interrupted(f"interrupted (SIGINT) after {len(rows)} of {len(cases)} cases ({ran} run now), "
-                          f"table written to {table}: run the same command again to resume", result)
+    if interrupted is not None:
+        raise Interrupted(f"interrupted ({signal.Signals(interrupted).name}) after {len(rows)} of {len(cases)} cases ({ran} run now), "
+                          f"table written to {table}: run the same command again to resume", result, interrupted)
     return result
 
 

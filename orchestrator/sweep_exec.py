@@ -252,8 +252,8 @@ def execute(cases: list[Case], scenario: Path, out_dir: Path, client: Client, ca
             no_worker_timeout: float = NO_WORKER_TIMEOUT) -> tuple[dict[str, dict], int, bool]:
     """Run the cases not yet recorded in out_dir on the client's workers.
 
-    Returns (records by key, number of cases run now, whether Ctrl-C stopped it: then the
-    cases in progress are cancelled and not recorded). retry_failed: run recorded failed
+    Returns (records by key, number of cases run now, the signal that stopped it or None: then
+    the cases in progress are cancelled and not recorded). retry_failed: run recorded failed
     cases again. progress: a bar of cases done, failed and the rate; None shows it only
     on a terminal. no_worker_timeout: once the cluster has had no worker for that many
     seconds, the cases not ended are recorded as failed with that reason and it returns.
@@ -262,7 +262,7 @@ def execute(cases: list[Case], scenario: Path, out_dir: Path, client: Client, ca
     records = store.load()
     todo = [c for c in cases if c.key not in records or (retry_failed and records[c.key]["status"] != "ok")]
     futures = {client.submit(call_case, case_fn, str(scenario), c.variant, c.overrides, pure=False): c for c in todo}
-    failed, ran, interrupted = 0, 0, False
+    failed, ran, interrupted = 0, 0, None
     bar = tqdm(total=len(cases), initial=len(cases) - len(todo), unit="case", desc="sweep",
                disable=None if progress is None else not progress)
     try:
@@ -276,8 +276,8 @@ def execute(cases: list[Case], scenario: Path, out_dir: Path, client: Client, ca
             bar.set_postfix(failed=failed, refresh=False)
             bar.update(1)
             future.release()
-    except KeyboardInterrupt:  # Ctrl-C: the finished cases are recorded; resume runs the others
-        interrupted = True
+    except KeyboardInterrupt as exc:  # Ctrl-C, SIGTERM: the finished cases are recorded; resume runs the others
+        interrupted = getattr(exc, "signum", signal.SIGINT)
     finally:
         bar.close()
         client.cancel(list(futures))

@@ -1,7 +1,7 @@
 """Ctrl-C (SIGINT to the command's process group, as a terminal sends it) during `run`,
 `compare` and `sweep` (orchestrator/sim/interrupt.py): the command stops at the end of the step in
-progress, writes the partial results marked "interrupted", exits 130, and never reports
-an FMU failure."""
+progress, writes the partial results marked "interrupted", exits 130 (SIGTERM: 143), and never
+reports an FMU failure."""
 from __future__ import annotations
 
 import csv
@@ -12,6 +12,8 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+
+import pytest
 
 from orchestrator.report import files
 from orchestrator.sweep_exec import RECORDS
@@ -43,10 +45,11 @@ def wait_until(proc: subprocess.Popen, ready, timeout: float = 120.0) -> None:
 
 
 def interrupt_when(proc: subprocess.Popen, ready, timeout: float = 120.0,
-                   sig: int = signal.SIGINT) -> tuple[int, str, str]:
-    """Send `sig` to proc's group once ready() is true; its (exit code, stdout, stderr)."""
+                   sig: int = signal.SIGINT, group: bool = True) -> tuple[int, str, str]:
+    """Send `sig` to proc's group (a terminal's Ctrl-C; group False: to proc alone, as `timeout`
+    does) once ready() is true; its (exit code, stdout, stderr)."""
     wait_until(proc, ready, timeout)
-    os.killpg(proc.pid, sig)
+    (os.killpg if group else os.kill)(proc.pid, sig)
     out, err = proc.communicate(timeout=timeout)
     return proc.returncode, out, err
 
@@ -89,16 +92,20 @@ def test_ctrl_c_stops_a_compare_without_running_the_other_variants(tmp_path):
     assert json.loads((out / "proposed" / files.METRICS_JSON).read_text())["status"] == "interrupted"
 
 
-def test_ctrl_c_stops_a_sweep_keeping_the_finished_cases(tmp_path):
+@pytest.mark.parametrize("sig, group", [(signal.SIGINT, True), (signal.SIGTERM, False)], ids=["ctrl_c", "sigterm"])
+def test_ctrl_c_stops_a_sweep_keeping_the_finished_cases(tmp_path, sig, group):
+    """Ctrl-C (to the group: the workers ignore it) or SIGTERM to the command: the finished cases
+    are kept, the message names the signal, the exit code is 128 + the signal."""
     sweep = tmp_path / "sweep.toml"
     values = ", ".join(f"{0.1 * i:.1f}" for i in range(40))
     sweep.write_text(f'scenario = "{CASE1.as_posix()}"\nvariant = "proposed"\n[set]\nstop_time = 3.0\n'
                      f't_settle = 0.0\n[[axis]]\nparameter = "plant.y0"\nvalues = [{values}]\n')
     out = tmp_path / "sweep"
     proc = start(["sweep", str(sweep), "--workers", "2", "--out", str(out)])
-    rc, _, err = interrupt_when(proc, lambda: (out / RECORDS).is_file() and (out / RECORDS).read_text().count("\n") >= 2)
-    assert rc == 130, err
-    assert "usv-cosim sweep: interrupted (SIGINT) after" in err and "run the same command again to resume" in err, err
+    rc, _, err = interrupt_when(proc, lambda: (out / RECORDS).is_file() and (out / RECORDS).read_text().count("\n") >= 2,
+                                sig=sig, group=group)
+    assert rc == 128 + sig, err
+    assert f"usv-cosim sweep: interrupted ({signal.Signals(sig).name}) after" in err and "run the same command again to resume" in err, err
     records = [json.loads(line) for line in (out / RECORDS).read_text().splitlines()]
     assert 2 <= len(records) < 40
     assert all(r["status"] == "ok" for r in records), [r["error"] for r in records]  # none blamed on the case
@@ -114,7 +121,7 @@ def test_sigterm_stops_a_run_as_ctrl_c_does_and_leaves_no_temporary_folder(tmp_p
     out = tmp_path / "run"
     proc = start(["run", str(CASE1), "--set", "stop_time=1000", "--out", str(out)])
     rc, _, err = interrupt_when(proc, lambda: rows(out / files.RESULTS_CSV) > 0, sig=signal.SIGTERM)
-    assert rc == 130, err
+    assert rc == 128 + signal.SIGTERM, err  # 143, as a shell reports a process SIGTERM stopped
     assert "usv-cosim run: interrupted (SIGTERM) at t = " in err and "Fatal" not in err, err
     doc = json.loads((out / files.METRICS_JSON).read_text())
     assert doc["status"] == "interrupted" and doc["error"].startswith("interrupted (SIGTERM) at t = ")
@@ -125,7 +132,7 @@ def test_sigterm_stops_a_run_as_ctrl_c_does_and_leaves_no_temporary_folder(tmp_p
 
 
 def test_sigterm_before_the_steps_exits_as_ctrl_c_does(tmp_path):
-    """SIGTERM while the command starts (imports, extraction): KeyboardInterrupt, exit 130."""
+    """SIGTERM while the command starts (imports, extraction): stopped as by Ctrl-C, exit 143."""
     proc = start(["run", str(CASE1), "--set", "stop_time=1000", "--out", str(tmp_path / "run")])
     rc, _, err = interrupt_when(proc, lambda: (tmp_path / "run").is_dir(), sig=signal.SIGTERM)
-    assert rc == 130 and "interrupted (SIGTERM)" in err, err
+    assert rc == 128 + signal.SIGTERM and "interrupted (SIGTERM)" in err, err

@@ -2,7 +2,7 @@
 Each command module exposes `add_parser(subparsers)`
 and sets `func(args) -> int` on its parser; COMMANDS lists the modules (add one line to
 add a command). Errors print as one message with exit code 2 (`--debug`: traceback); Ctrl-C
-and SIGTERM exit 130 (`terminate_as_interrupt`).
+and SIGTERM exit 130 and 143, 128 + the signal (`terminate_as_interrupt`).
 """
 from __future__ import annotations
 
@@ -40,7 +40,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _interrupt(signum, frame) -> None:
-    raise KeyboardInterrupt(f"interrupted ({signal.Signals(signum).name})")
+    from orchestrator.errors import Interrupted
+    raise Interrupted(f"interrupted ({signal.Signals(signum).name})", signum=signum)
 
 
 @contextlib.contextmanager
@@ -69,9 +70,9 @@ def main(argv: list[str] | None = None) -> int:
             code = int(args.func(args) or 0)
         sys.stdout.flush()  # here, where a reader that left is caught, not at exit
         return code
-    except KeyboardInterrupt as exc:  # Ctrl-C; Interrupted says what was written
+    except KeyboardInterrupt as exc:  # Ctrl-C or SIGTERM; Interrupted says what was written and which
         print(f"usv-cosim {args.command}: {str(exc) or 'interrupted'}", file=sys.stderr)
-        return 130
+        return 128 + getattr(exc, "signum", signal.SIGINT)
     except BrokenPipeError:  # the reader of stdout left (`usv-cosim scenarios | head -3`): end quietly
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no second error at exit's flush
         return 128 + signal.SIGPIPE

@@ -104,7 +104,7 @@ def cmd_run(args) -> int:
     try:
         result = run_scenario(sc, args.variant, overrides, out_dir=out, progress=True, realtime=args.realtime)
     except Interrupted as exc:
-        raise Interrupted(f'{exc}; partial results written to {out} (status "interrupted")', exc.result) from None
+        raise Interrupted(f'{exc}; partial results written to {out} (status "interrupted")', exc.result, exc.signum) from None
     print(metrics_table({variant or "base": result.metrics}, TABLE_METRICS))
     _print_timing(result)
     print(f"results written to {out}")
@@ -125,7 +125,7 @@ def cmd_compare(args) -> int:
     try:
         runs = compare_scenario(sc, out, overrides, progress=True, variants=variants, realtime=args.realtime)
     except Interrupted as exc:
-        raise Interrupted(f"{exc}; partial results written to {out} (metrics.md)", exc.result) from None
+        raise Interrupted(f"{exc}; partial results written to {out} (metrics.md)", exc.result, exc.signum) from None
     print(f"## {sc.name}: {sc.description}".rstrip(": "))
     print(metrics_table({k: r.metrics for k, r in runs.items()}, TABLE_METRICS))
     for name, result in runs.items():

@@ -28,7 +28,7 @@ class StopOnInterrupt(Observer):
 
     def __init__(self):
         self.requested = False
-        self.reason = "SIGINT"  # the name of the signal that came
+        self.reason, self.signum = "SIGINT", signal.SIGINT  # the signal that came (the first of two)
         self._previous: dict[int, object] = {}
 
     def __enter__(self) -> StopOnInterrupt:
@@ -47,16 +47,17 @@ class StopOnInterrupt(Observer):
 
     def _handle(self, signum, frame) -> None:
         if self.requested:
-            raise Interrupted(f"interrupted twice ({self.reason}, then {signal.Signals(signum).name}): stopped at once")
-        self.requested, self.reason = True, signal.Signals(signum).name
+            raise Interrupted(f"interrupted twice ({self.reason}, then {signal.Signals(signum).name}): stopped at once",
+                              signum=self.signum)
+        self.requested, self.reason, self.signum = True, signal.Signals(signum).name, signum
         outer = getattr(self._previous.get(signum), "__self__", None)
         if isinstance(outer, StopOnInterrupt):  # a nested guard (a run of a compare): both stop
-            outer.requested, outer.reason = True, self.reason
+            outer.requested, outer.reason, outer.signum = True, self.reason, self.signum
 
     def check(self, t: float) -> None:
         """Raise Interrupted if a SIGINT or SIGTERM came, saying the time t (s) reached."""
         if self.requested:
-            raise Interrupted(f"interrupted ({self.reason}) at t = {t:g} s")
+            raise Interrupted(f"interrupted ({self.reason}) at t = {t:g} s", signum=self.signum)
 
     def start(self, t: float, system: System) -> None:
         self.check(t)
