@@ -102,19 +102,23 @@ def waypoints(t, x, y) -> Waypoints:
 
 
 def waypoints_from_csv(path) -> Waypoints:
-    """Waypoints from a CSV file with header `t,x,y` and one waypoint a row."""
+    """Waypoints from a CSV file with header `t,x,y` and one waypoint a row (UTF-8, a byte-order mark
+    allowed; quoted fields as the csv module reads them); a row of other than three numbers is refused."""
     path = Path(path)
     size = path.stat().st_size
     if size > MAX_WAYPOINT_FILE_BYTES:
         raise ValueError(f"{path}: the file has {size} bytes, beyond the limit of {MAX_WAYPOINT_FILE_BYTES} bytes "
                          f"({MAX_WAYPOINT_FILE_BYTES >> 20} MiB); thin the waypoints")
-    with path.open(newline="") as fh:
+    # surrogateescape: a byte that is not UTF-8 fails as a field that is not a number, as in C
+    with path.open(newline="", encoding="utf-8-sig", errors="surrogateescape") as fh:
         reader = csv.DictReader(fh)
         if reader.fieldnames is None or [n.strip() for n in reader.fieldnames] != ["t", "x", "y"]:
             raise ValueError(f"{path}: the first line is not the header: expected exactly t,x,y")  # not echoed
         rows = []
         for i, row in enumerate(reader):
             try:
+                if None in row:  # more fields than the header's (DictReader keeps them under None)
+                    raise ValueError
                 rows.append([float(row[k]) for k in reader.fieldnames])
             except (TypeError, ValueError):
                 raise ValueError(f"{path}: data row {i} does not hold three numbers t,x,y") from None

@@ -232,18 +232,32 @@ static int parse_number(const char *begin, const char *end, double *out) {
     return *stop == '\0' && errno != ERANGE ? 0 : -1;
 }
 
-/* Split `line` (without its newline) into `count` comma-separated fields; -1 if another count. */
-static int split(const char *line, const char *end, const char **fields, int count) {
+/* Split `line` [line, end) (without its newline) in place into `count` fields, [fields[c], ends[c]),
+ * as Python's csv module reads a line in its default dialect: a field that starts with '"' is
+ * quoted (a ',' in it is data, "" is one '"', text after its closing quote is kept), a '"' elsewhere
+ * is data. A quoted field here ends with its line (csv would go on to the next one: no number spans
+ * lines). -1 if the line has another number of fields. */
+static int split(char *line, char *end, char **fields, char **ends, int count) {
     int found = 0;
-    fields[found++] = line;
-    for (const char *p = line; p < end; p++) {
-        if (*p == ',') {
-            if (found == count) return -1;
-            fields[found++] = p + 1;
+    char *out = line, *p = line;  /* unquoting only shortens a field: out never passes p */
+    for (;;) {
+        if (found == count) return -1;
+        fields[found] = out;
+        if (p < end && *p == '"') {
+            for (p++; p < end; p++) {
+                if (*p == '"' && !(p + 1 < end && p[1] == '"')) {
+                    p++;
+                    break;
+                }
+                *out++ = *p;
+                if (*p == '"') p++;  /* "" */
+            }
         }
+        while (p < end && *p != ',') *out++ = *p++;
+        ends[found++] = out;
+        if (p == end) return found == count ? 0 : -1;
+        p++;  /* the comma */
     }
-    fields[found] = end + 1;  /* one past the last field's end (its terminator) */
-    return found == count ? 0 : -1;
 }
 
 static void cannot_read(const char *path, char *message, size_t size) {
@@ -304,19 +318,21 @@ int usvc_spline_from_csv(usvc_spline *s, const char *path, char *message, size_t
         return -1;
     }
     int rows = 0, header = 0, status = 0;
-    for (char *line = text; line < text + length && status == 0;) {  /* by length: a NUL byte is data */
+    char *start = text;
+    if (length >= 3 && memcmp(text, "\xEF\xBB\xBF", 3) == 0) start += 3;  /* a UTF-8 byte-order mark (Excel's "CSV UTF-8") */
+    for (char *line = start; line < text + length && status == 0;) {  /* by length: a NUL byte is data */
         char *end = memchr(line, '\n', (size_t)(text + length - line));
         char *next = end ? end + 1 : text + length;
         if (!end) end = text + length;
         char *stop = end;
         while (stop > line && stop[-1] == '\r') stop--;
         if (stop > line) {  /* blank lines are skipped, as Python's csv module does */
-            const char *fields[4];
+            char *fields[3], *ends[3];
             if (!header) {
                 static const char *const names[3] = {"t", "x", "y"};
-                int good = split(line, stop, fields, 3) == 0;
+                int good = split(line, stop, fields, ends, 3) == 0;
                 for (int c = 0; good && c < 3; c++) {
-                    const char *b = fields[c], *e = fields[c + 1] - 1;
+                    const char *b = fields[c], *e = ends[c];
                     while (b < e && (*b == ' ' || *b == '\t')) b++;
                     while (e > b && (e[-1] == ' ' || e[-1] == '\t')) e--;
                     good = (size_t)(e - b) == 1 && *b == names[c][0];
@@ -328,9 +344,9 @@ int usvc_spline_from_csv(usvc_spline *s, const char *path, char *message, size_t
                 }
                 header = 1;
             } else {
-                int good = split(line, stop, fields, 3) == 0;
+                int good = split(line, stop, fields, ends, 3) == 0;
                 for (int c = 0; good && c < 3; c++)
-                    good = parse_number(fields[c], fields[c + 1] - 1, &values[3 * rows + c]) == 0;
+                    good = parse_number(fields[c], ends[c], &values[3 * rows + c]) == 0;
                 if (!good) {
                     snprintf(message, size, "%s: data row %d does not hold three numbers t,x,y", path, rows);
                     status = -1;

@@ -1,0 +1,86 @@
+"""The waypoint file as both controllers read it: controller/trajectory.py (Python's csv module) and
+the native reader (fmus/native/models/USVController/spline.c) accept the same files, find the same
+waypoints in them, and refuse the same ones with the same message: quoted fields, a byte-order
+mark, blanks, CRLF, extra or missing fields, bytes that are not UTF-8."""
+from __future__ import annotations
+
+import ctypes
+
+import numpy as np
+import pytest
+
+from controller import trajectory as tr
+from fmus import native_controller as nc
+
+ROWS = [(float(i), 0.5 * i, 3.0 * np.sin(0.3 * i)) for i in range(8)]
+
+
+def rows(fmt: str = "{},{},{}", eol: str = "\n") -> str:
+    return "".join(fmt.format(*row) + eol for row in ROWS)
+
+
+FILES = {  # name: (bytes of the file, accepted)
+    "plain": ("t,x,y\n" + rows(), True),
+    "quoted numbers": ('"t","x","y"\n' + rows('"{}","{}","{}"'), True),
+    "quoted, text after the quote": ("t,x,y\n" + rows('"{}" ,{},{}'), True),
+    "doubled quote": ("t,x,y\n" + rows('"{}""",{},{}'), False),
+    "quoted comma": ("t,x,y\n" + rows('"{},{}",{}'), False),
+    "blank before a quote": ("t,x,y\n" + rows(' "{}",{},{}'), False),
+    "quote inside a field": ("t,x,y\n" + rows('{}"",{},{}'), False),
+    "byte-order mark": ("\ufefft,x,y\n" + rows(), True),
+    "CRLF and blanks": ("t , x ,y\r\n" + rows("{} ,\t{}, {}", "\r\n") + "\r\n", True),
+    "extra field": ("t,x,y\n" + rows("{},{},{},0"), False),
+    "extra header field": ("t,x,y,z\n" + rows(), False),
+    "missing field": ("t,x,y\n" + rows("{},{}"), False),
+    "empty field": ("t,x,y\n" + rows("{},,{}"), False),
+    "latin-1 byte": ("t,x,y\n" + rows() + "8,\xe9,0\n", False),
+    "quoted header only": ('"t,x,y"\n' + rows(), False),
+}
+
+
+def _native(core, path):
+    """(message, evaluate) of the native reader on `path`: ('', t -> (4, 2)) if it accepts it."""
+    class Spline(ctypes.Structure):
+        _fields_ = [("n", ctypes.c_int), ("knots", ctypes.c_void_p), ("coef", ctypes.c_void_p * 4),
+                    ("t_start", ctypes.c_double), ("t_end", ctypes.c_double)]
+
+    spline, message = Spline(), ctypes.create_string_buffer(512)
+    if core.lib.usvc_spline_from_csv(ctypes.byref(spline), str(path).encode(), message, 512) != 0:
+        return message.value.decode(), None
+    samples = []
+    for t in np.linspace(-1.0, 8.0, 37):
+        out = (ctypes.c_double * 8)()
+        core.lib.usvc_spline_evaluate(ctypes.byref(spline), ctypes.c_double(t), out)
+        samples.append(np.array(out[:]).reshape(4, 2))
+    core.lib.usvc_spline_free(ctypes.byref(spline))
+    return "", np.array(samples)
+
+
+@pytest.fixture(scope="module")
+def core(tmp_path_factory):
+    return nc.Core(nc.ensure_shared_library(tmp_path_factory.getbasetemp().parent / "native-core"))
+
+
+@pytest.mark.parametrize("name", FILES)
+def test_both_readers_accept_and_refuse_the_same_waypoint_files(core, tmp_path, name):
+    text, accepted = FILES[name]
+    path = tmp_path / "route.csv"
+    path.write_bytes(text.encode("latin-1" if name == "latin-1 byte" else "utf-8"))
+    native_message, native = _native(core, path)
+    try:
+        python = tr.waypoints_from_csv(path)
+        python_message = ""
+    except ValueError as exc:
+        python, python_message = None, str(exc)
+    assert native_message == python_message
+    assert (python_message == "") == accepted, python_message
+    if accepted:
+        expected = np.array([python.evaluate(t) for t in np.linspace(-1.0, 8.0, 37)])
+        np.testing.assert_allclose(native, expected, rtol=0, atol=1e-9)
+        plain = tr.waypoints_from_csv(_write(tmp_path / "plain.csv", FILES["plain"][0]))
+        np.testing.assert_array_equal(expected, [plain.evaluate(t) for t in np.linspace(-1.0, 8.0, 37)])
+
+
+def _write(path, text):
+    path.write_text(text)
+    return path
