@@ -6,6 +6,8 @@ Every trajectory has `evaluate(t) -> ndarray (4, 2)`: rows are position (m), vel
 from __future__ import annotations
 
 import csv
+import os
+import stat
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -105,12 +107,19 @@ def waypoints_from_csv(path) -> Waypoints:
     """Waypoints from a CSV file with header `t,x,y` and one waypoint a row (UTF-8, a byte-order mark
     allowed; quoted fields as the csv module reads them); a row of other than three numbers is refused."""
     path = Path(path)
-    size = path.stat().st_size
-    if size > MAX_WAYPOINT_FILE_BYTES:
-        raise ValueError(f"{path}: the file has {size} bytes, beyond the limit of {MAX_WAYPOINT_FILE_BYTES} bytes "
-                         f"({MAX_WAYPOINT_FILE_BYTES >> 20} MiB); thin the waypoints")
+    # opened without blocking and checked as opened: a FIFO or a device put in the file's place is
+    # refused before a byte is read (reading a FIFO blocks, /dev/zero never ends); as in C
+    fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
+    info = os.fstat(fd)
+    if not stat.S_ISREG(info.st_mode):
+        os.close(fd)
+        raise ValueError(f"trajectory_file = '{path}' is not a file (a folder?); give a CSV of t,x,y rows")
+    if info.st_size > MAX_WAYPOINT_FILE_BYTES:
+        os.close(fd)
+        raise ValueError(f"{path}: the file has {info.st_size} bytes, beyond the limit of {MAX_WAYPOINT_FILE_BYTES} "
+                         f"bytes ({MAX_WAYPOINT_FILE_BYTES >> 20} MiB); thin the waypoints")
     # surrogateescape: a byte that is not UTF-8 fails as a field that is not a number, as in C
-    with path.open(newline="", encoding="utf-8-sig", errors="surrogateescape") as fh:
+    with open(fd, newline="", encoding="utf-8-sig", errors="surrogateescape") as fh:
         reader = csv.DictReader(fh)
         if reader.fieldnames is None or [n.strip() for n in reader.fieldnames] != ["t", "x", "y"]:
             raise ValueError(f"{path}: the first line is not the header: expected exactly t,x,y")  # not echoed

@@ -5,12 +5,17 @@ mark, blanks, CRLF, extra or missing fields, bytes that are not UTF-8."""
 from __future__ import annotations
 
 import ctypes
+import os
+from pathlib import Path
 
 import numpy as np
 import pytest
+from fmu_support import isolated
 
 from controller import trajectory as tr
 from fmus import native_controller as nc
+
+BUILD = Path(__file__).resolve().parents[1] / "build" / "fmus"
 
 ROWS = [(float(i), 0.5 * i, 3.0 * np.sin(0.3 * i)) for i in range(8)]
 
@@ -84,3 +89,52 @@ def test_both_readers_accept_and_refuse_the_same_waypoint_files(core, tmp_path, 
 def _write(path, text):
     path.write_text(text)
     return path
+
+
+def _refusal_of_a_fifo(fmu: str, folder: str) -> list[str]:
+    """The messages with which the controller FMU `fmu` refuses a FIFO (no writer) as trajectory_file
+    (the native FMU at initialisation, the Python one at its first step, where it reads the file)."""
+    from fmpy.fmi1 import FMICallException
+
+    from orchestrator.fmi import Instance
+    os.chdir(folder)
+    c = Instance(fmu, "fifo")
+    try:
+        with pytest.raises(FMICallException):
+            c.initialize(trajectory_kind="waypoints", trajectory_file="route.csv")
+            c.step(0.0, 0.1)
+        return [text for _, text in c.messages]
+    finally:
+        c.close()
+
+
+@pytest.mark.parametrize("kind", ["python", "native"])
+def test_a_fifo_named_as_waypoint_file_is_refused_by_both_controller_fmus_without_blocking(tmp_path, kind):
+    """Opening a FIFO that has no writer blocks for ever: both FMUs find the name (relative: in the
+    working directory), then refuse what they opened without reading from it."""
+    from fmus.build import ensure_built as ensure_python_built
+    from fmus.native_build import ensure_built
+    fmu = (ensure_python_built(BUILD, ["USVController"])["USVController"] if kind == "python"
+           else ensure_built(BUILD / "native", ["USVController"], versions=(2,))["USVController", 2])
+    os.mkfifo(tmp_path / "route.csv")
+    messages = isolated(_refusal_of_a_fifo, str(fmu), str(tmp_path), hang=60.0)
+    assert any("route.csv" in m and "is not a file (a folder?); give a CSV of t,x,y rows" in m for m in messages), messages
+
+
+def _reader_refusals(core, paths) -> list[tuple[str, str]]:
+    """(Python's message, C's message) of the two readers on each path."""
+    out = []
+    for path in paths:
+        with pytest.raises(ValueError) as python:
+            tr.waypoints_from_csv(path)
+        out.append((str(python.value), _native(core, path)[0]))
+    return out
+
+
+def test_both_readers_refuse_what_is_not_a_regular_file_without_reading_it(core, tmp_path):
+    """The readers open without blocking and check what they opened (a FIFO put in the file's place
+    after a check is refused too): a FIFO without writer, a device that never ends, a folder."""
+    os.mkfifo(tmp_path / "route.csv")
+    paths = [str(tmp_path / "route.csv"), "/dev/zero", str(tmp_path)]
+    for path, (python, native) in zip(paths, isolated(_reader_refusals, core, paths, hang=60.0)):
+        assert python == native == f"trajectory_file = '{path}' is not a file (a folder?); give a CSV of t,x,y rows"

@@ -4,12 +4,15 @@
  * the collocation system solved by a banded LU with partial pivoting (LAPACK gbsv's
  * algorithm), derivatives by differencing the coefficients (scipy's splder) and the
  * Cox-de Boor recursion for the basis. Tested against scipy to 1e-9 (tests/test_native_controller.py). */
+#define _POSIX_C_SOURCE 200809L  /* open, fstat, fdopen, O_CLOEXEC */
 #include <errno.h>
+#include <fcntl.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <sys/stat.h>
+#include <unistd.h>
 
 #include "spline.h"
 #include "usvc_parameters.h"
@@ -267,27 +270,32 @@ static void cannot_read(const char *path, char *message, size_t size) {
 
 /* The text of the regular file `path` (at most USVC_MAX_WAYPOINT_FILE_BYTES; malloc'd,
  * NUL-terminated after *length bytes), or NULL with a message. A FIFO, a device or a folder is
- * refused before it is opened (opening a FIFO blocks, /dev/zero never ends), as
- * fmus/controller_fmu.py refuses what is not a file. */
+ * refused before a byte is read (reading a FIFO blocks, /dev/zero never ends), as
+ * controller/trajectory.py refuses them: the file is opened without blocking and what was opened is
+ * checked, so nothing put in its place between a check and the open is read. */
 static char *read_file(const char *path, size_t *length, char *message, size_t size) {
-    struct stat info;
-    if (stat(path, &info) != 0) {
+    int fd = open(path, O_RDONLY | O_NONBLOCK | O_CLOEXEC);  /* a FIFO opens at once, a device too */
+    if (fd < 0) {
         cannot_read(path, message, size);
         return NULL;
     }
-    if (!S_ISREG(info.st_mode)) {
+    struct stat info;
+    if (fstat(fd, &info) != 0 || !S_ISREG(info.st_mode)) {
         snprintf(message, size, "trajectory_file = '%s' is not a file (a folder?); give a CSV of t,x,y rows", path);
+        close(fd);
         return NULL;
     }
     const size_t limit = USVC_MAX_WAYPOINT_FILE_BYTES;
     if ((unsigned long long)info.st_size > limit) {  /* controller/trajectory.py's message */
         snprintf(message, size, "%s: the file has %lld bytes, beyond the limit of %zu bytes (%zu MiB); thin the "
                  "waypoints", path, (long long)info.st_size, limit, limit >> 20);
+        close(fd);
         return NULL;
     }
-    FILE *file = fopen(path, "rb");
+    FILE *file = fdopen(fd, "rb");
     if (!file) {
         cannot_read(path, message, size);
+        close(fd);
         return NULL;
     }
     size_t expected = (size_t)info.st_size;

@@ -20,6 +20,7 @@
 #include <math.h>
 #include <stdio.h>
 #include <string.h>
+#include <sys/stat.h>
 
 #include "model.h"
 #include "usvc.h"
@@ -73,10 +74,11 @@ static void measured_state(const FmuInstance *inst, double chi[6]) {
     memcpy(chi, values, sizeof values);
 }
 
-static bool readable(const char *path) {
-    FILE *file = fopen(path, "rb");
-    if (file) fclose(file);
-    return file != NULL;
+/* Whether `path` names something (the reader then refuses what is not a regular file: opening a
+ * FIFO here would block). */
+static bool exists(const char *path) {
+    struct stat info;
+    return stat(path, &info) == 0;
 }
 
 /* params->trajectory_file <- the file trajectory_file names (fmus/controller_fmu.py _waypoint_file):
@@ -94,12 +96,12 @@ static FmuStatus waypoint_file(FmuInstance *inst, usvc_parameters *params) {
         }
         strcpy(d->waypoint_file, inst->resources);
         strcat(d->waypoint_file, name);
-        if (readable(d->waypoint_file)) {
+        if (exists(d->waypoint_file)) {
             params->trajectory_file = d->waypoint_file;
             return FMU_OK;
         }
     }
-    if (readable(name)) return FMU_OK;
+    if (exists(name)) return FMU_OK;
     fmu_log(inst, FMU_ERROR, "invalid parameter: trajectory_file = '%s' does not exist: looked for %s%s%s and %s in "
             "the working directory", name, inst->resources ? inst->resources : "", inst->resources ? name : "",
             inst->resources ? "" : "(no resources folder given by the host)", name);
