@@ -22,7 +22,7 @@ from tqdm import tqdm
 from orchestrator.bind import check_scenario
 from orchestrator.errors import Interrupted, ScenarioError
 from orchestrator.fmi import remove_stale_extractions
-from orchestrator.report.files import output_folder
+from orchestrator.report.files import claimed, output_folder
 from orchestrator.report.metrics import METRICS
 from orchestrator.report.sweep_plots import write_summary
 from orchestrator.runner import RUN_METRICS
@@ -141,21 +141,23 @@ def run_sweep(sweep: Sweep, out_dir: str | Path, *, workers: int | None = None, 
     else:
         cases = expand(sweep, nominal or _no_nominal)
     output_folder(out_dir)
-    check_manifest(out_dir, sweep)
-    _say(progress, f"sweep: {len(cases)} cases into {out_dir}; " + (f"connecting to {scheduler}" if scheduler else
-         f"starting {workers or os.cpu_count() or 1} local Dask workers"))
-    with dask_client(workers, scheduler, bound) as client:
-        records, ran, interrupted = execute(cases, sweep.scenario, out_dir, client, case_fn, retry_failed, progress, bound)
-    remove_stale_extractions()  # of the local workers that were killed (or stopped without their atexit)
-    columns, rows = table_rows(sweep, cases, records)
-    table = out_dir / TABLE
-    write_table(table, columns, rows)
-    plot = write_summary(rows, sweep.summary, out_dir / SUMMARY_PLOT, title=sweep.path.stem) if rows else None
-    result = SweepResult(rows, ran, len(rows) - ran, table, plot)
-    if interrupted is not None:
-        raise Interrupted(f"interrupted ({signal.Signals(interrupted).name}) after {len(rows)} of {len(cases)} cases ({ran} run now), "
-                          f"table written to {table}: run the same command again to resume", result, interrupted)
-    return result
+    with claimed(out_dir):  # one sweep (or run) at a time writes a folder
+        check_manifest(out_dir, sweep)
+        _say(progress, f"sweep: {len(cases)} cases into {out_dir}; " + (f"connecting to {scheduler}" if scheduler else
+             f"starting {workers or os.cpu_count() or 1} local Dask workers"))
+        with dask_client(workers, scheduler, bound) as client:
+            records, ran, interrupted = execute(cases, sweep.scenario, out_dir, client, case_fn, retry_failed, progress, bound)
+        remove_stale_extractions()  # of the local workers that were killed (or stopped without their atexit)
+        columns, rows = table_rows(sweep, cases, records)
+        table = out_dir / TABLE
+        write_table(table, columns, rows)
+        plot = write_summary(rows, sweep.summary, out_dir / SUMMARY_PLOT, title=sweep.path.stem) if rows else None
+        result = SweepResult(rows, ran, len(rows) - ran, table, plot)
+        if interrupted is not None:
+            raise Interrupted(f"interrupted ({signal.Signals(interrupted).name}) after {len(rows)} of {len(cases)} "
+                              f"cases ({ran} run now), table written to {table}: run the same command again to resume",
+                              result, interrupted)
+        return result
 
 
 def _say(progress: bool | None, text: str) -> None:

@@ -132,10 +132,15 @@ def test_a_second_run_into_a_folder_in_use_is_refused_and_the_first_keeps_its_fi
     try:
         wait_until(first, lambda: rows(out / files.RESULTS_CSV) > 0)
         one_line_error(capsys, ["run", str(CASE1), "--set", "stop_time=30", "--out", str(out)],
-                       f"output folder '{out}' is in use by another usv-cosim run (which holds its lock): wait for "
-                       "that run to end, or give another --out")
+                       f"output folder '{out}' is in use by another usv-cosim run, compare or sweep (which holds its "
+                       "lock): wait for it to end, or give another --out")
         one_line_error(capsys, ["compare", str(CASE1), "--set", "stop_time=30", "--out", str(out)],
                        f"output folder '{out}' is in use by another usv-cosim run")
+        sweep = tmp_path / "sweep.toml"
+        sweep.write_text(f'scenario = "{CASE1.as_posix()}"\n[set]\nstop_time = 1.0\nt_settle = 0.0\n'
+                         '[[axis]]\nparameter = "plant.y0"\nvalues = [0.0]\n')
+        one_line_error(capsys, ["sweep", str(sweep), "--workers", "1", "--out", str(out)],
+                       f"output folder '{out}' is in use by another usv-cosim run, compare or sweep")
         assert json.loads((out / files.METRICS_JSON).read_text())["status"] == "running"  # the first's
         assert rows(out / files.RESULTS_CSV) > 0
     finally:

@@ -43,15 +43,15 @@ def output_folder(path: str | Path) -> Path:
 
 @contextlib.contextmanager
 def claimed(folder: Path) -> Iterator[Path]:
-    """Hold an flock on the (existing) folder while a run or a compare writes there; released
+    """Hold an flock on the (existing) folder while a run, a compare or a sweep writes there; released
     when the process ends, also when it is killed. UsvCosimError if another process holds it."""
     fd = os.open(folder, os.O_RDONLY | os.O_DIRECTORY)
     try:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            raise UsvCosimError(f"output folder {str(folder)!r} is in use by another usv-cosim run (which holds "
-                                "its lock): wait for that run to end, or give another --out") from None
+            raise UsvCosimError(f"output folder {str(folder)!r} is in use by another usv-cosim run, compare or "
+                                "sweep (which holds its lock): wait for it to end, or give another --out") from None
         yield Path(folder)
     finally:
         os.close(fd)
