@@ -402,6 +402,26 @@ def test_a_variant_with_fmi_3_fmus_exports_and_runs_as_its_toml_run(tmp_path, va
     assert all(np.array_equal(a.outputs[k], b.outputs[k]) for k in a.outputs if k != WALL_CLOCK)
 
 
+@pytest.mark.parametrize("variant", ["native_me_fmi2", "native_me_fmi3"])
+def test_a_model_exchange_variant_exports_as_model_exchange_and_runs_as_its_toml_run(tmp_path, variant):
+    """The plant of `native_me_*` runs through model exchange with CVode at rtol 1e-8: the archive
+    says ModelExchange (SSP's Component implementation) and keeps the tolerance (our annotation),
+    so reading it back runs the same integration."""
+    short = {"stop_time": 3.0, "t_settle": 1.0}
+    sc = load_scenario(CASE1).with_variant(variant).with_overrides(short)
+    assert sc.instance("plant").interface == "model_exchange"
+    export_ssp(sc, tmp_path / "me.ssp", as_is=True)
+    ssd = ssd_root(tmp_path / "me.ssp")
+    implementation = {c.get("name"): c.get("implementation") for c in ssd.iter(tag("ssd", "Component"))}
+    assert implementation == {"controller": "CoSimulation", "plant": "ModelExchange"}
+    back = load_scenario(tmp_path / "me.ssp").instance("plant")
+    assert (back.interface, back.relative_tolerance) == ("model_exchange", sc.instance("plant").relative_tolerance)
+    a = run_scenario(CASE1, variant=variant, overrides=short)
+    b = run_scenario(tmp_path / "me.ssp")
+    assert a.status == b.status == "ok"
+    assert all(np.array_equal(a.outputs[k], b.outputs[k]) for k in a.outputs if k != WALL_CLOCK)
+
+
 def test_a_scenario_naming_an_ssp_system_runs_variants_and_sweeps(tmp_path, case1_ssp):
     toml = tmp_path / "on_ssp.toml"
     toml.write_text(f'''name = "on_ssp"

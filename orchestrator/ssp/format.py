@@ -30,6 +30,9 @@ PARAMETER_TYPES = (*TYPES, "Enumeration")  # ssv:Enumeration value: an item's na
 # and its String companion X + COMPANION bound to that name (`usv-cosim export`: for engines that
 # apply no Enumeration) are one choice: the companion is dropped, usv-cosim applies X.
 COMPANION = "_name"
+# a Component's `implementation` (SSP 1.0 sec. 5.3.2) for each interface of a scenario (orchestrator/fmi/files.py
+# INTERFACES); "any" leaves the choice to the engine (usv-cosim: co-simulation where the FMU has it)
+IMPLEMENTATIONS = {"co_simulation": "CoSimulation", "model_exchange": "ModelExchange"}
 # xs:double and xs:int (XML Schema 1.0, sec. 3.2.5 and 3.3.17): ASCII digits, no "_"
 _DOUBLE = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?|[+-]?INF|NaN")
 _INT = re.compile(r"[+-]?[0-9]+")

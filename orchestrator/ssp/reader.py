@@ -57,7 +57,7 @@ import contract
 from orchestrator import scratch
 from orchestrator.errors import ScenarioError, nearest_names, require_file
 from orchestrator.fmi.values import Value
-from orchestrator.ssp.format import (ANNOTATION, COMPANION, FMU_TYPE, NS, OMS_ANNOTATION, OMS_MASTER, OSP_ANNOTATION,
+from orchestrator.ssp.format import (ANNOTATION, COMPANION, FMU_TYPE, IMPLEMENTATIONS, NS, OMS_ANNOTATION, OMS_MASTER, OSP_ANNOTATION,
                                      OSP_STEP, PARAMETER_SET_TYPE, PARAMETER_TYPES, SSD_NAME, TYPES, USV_ANNOTATION,
                                      annotations, parse_value, path, tag)
 
@@ -287,9 +287,11 @@ class _Reader:
                                 "without '.' (it prefixes the recorded columns)")
         if c.get("type", FMU_TYPE) != FMU_TYPE:
             raise ScenarioError(f"{self.where}: {what} has type {c.get('type')!r}: only FMUs ({FMU_TYPE}) are supported")
-        if c.get("implementation", "any") not in ("any", "CoSimulation"):
-            raise ScenarioError(f"{self.where}: {what} asks for implementation {c.get('implementation')!r}: "
-                                "usv-cosim runs FMUs as co-simulation")
+        implementation = c.get("implementation", "any")
+        interfaces = {value: key for key, value in IMPLEMENTATIONS.items()}
+        if implementation not in ("any", *interfaces):
+            raise ScenarioError(f"{self.where}: {what} asks for implementation {implementation!r}: usv-cosim runs "
+                                f"FMUs as {' or '.join(interfaces)} (or any)")
         if c.get("source") is None:
             raise ScenarioError(f"{self.where}: {what} has no `source` (the FMU in the archive)")
         fmu = self._copy(self._member(c.get("source"), f"{what} source"), f"{what} source", MAX_FMU_BYTES,
@@ -308,6 +310,8 @@ class _Reader:
             declared.append(Declared(name, cname, kind, kind_type, f"{self.where}: {at}"))
         parameters, bound = self._bindings(c, what, name, fmu)
         fmu_entry = {"name": name, "fmu": str(fmu), "parameters": parameters}
+        if implementation != "any":
+            fmu_entry["interface"] = interfaces[implementation]
         ours = [a.find(tag("usv", "Instance")) for a in annotations(c, USV_ANNOTATION)]
         ours = [instance for instance in ours if instance is not None]
         if len(ours) > 1:
@@ -317,6 +321,9 @@ class _Reader:
                 fmu_entry["role"] = instance.get("role")
             fmu_entry["mapping"] = {m.get("contract", ""): m.get("variable", "")
                                     for m in instance.findall(tag("usv", "Map"))}
+            if instance.get("relativeTolerance") is not None:  # the scenario's relative_tolerance
+                fmu_entry["relative_tolerance"] = parse_value("Real", instance.get("relativeTolerance"),
+                                                              f"{self.where}: {what}'s usv:Instance relativeTolerance")
         return fmu_entry, connectors, declared + bound
 
     def _type(self, element: ET.Element, prefix: str, at: str) -> str:

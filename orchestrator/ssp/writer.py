@@ -55,7 +55,7 @@ from orchestrator.errors import ScenarioError, UsvCosimError, require_file
 from orchestrator.fmi.values import Value
 from orchestrator.spec.hil import HILSpec
 from orchestrator.spec.scenario import Scenario, parse_scenario
-from orchestrator.ssp.format import (COMPANION, FMU_TYPE, OMS_ANNOTATION, OMS_MASTER, OSP_ANNOTATION, OSP_STEP,
+from orchestrator.ssp.format import (COMPANION, FMU_TYPE, IMPLEMENTATIONS, OMS_ANNOTATION, OMS_MASTER, OSP_ANNOTATION, OSP_STEP,
                                      PARAMETER_SET_TYPE, SSD_NAME, USV_ANNOTATION, add_annotation, add_path, ssp_type,
                                      tag, value_text)
 
@@ -217,7 +217,8 @@ def _write(scenario: Scenario, resolved: dict[str, ResolvedFMU], path: Path) -> 
     for spec in scenario.fmus:
         r = resolved[spec.name]
         component = ET.SubElement(elements, tag("ssd", "Component"), {
-            "name": spec.name, "type": FMU_TYPE, "source": sources[spec.name], "implementation": "CoSimulation"})
+            "name": spec.name, "type": FMU_TYPE, "source": sources[spec.name],
+            "implementation": IMPLEMENTATIONS[spec.interface or fmi.default_interface(r.description)]})
         connectors = ET.SubElement(component, tag("ssd", "Connectors"))
         for var in _connector_variables(spec, r):
             connector = ET.SubElement(connectors, tag("ssd", "Connector"), {"name": var.name, "kind": var.causality})
@@ -227,9 +228,11 @@ def _write(scenario: Scenario, resolved: dict[str, ResolvedFMU], path: Path) -> 
             bindings = ET.SubElement(component, tag("ssd", "ParameterBindings"))
             ET.SubElement(bindings, tag("ssd", "ParameterBinding"), {"type": PARAMETER_SET_TYPE, "source": ssv})
             parameter_sets[ssv] = _parameter_set(spec, r, units, packed)
-        if spec.role is not None or spec.mapping:
+        if spec.role is not None or spec.mapping or spec.relative_tolerance is not None:
             ours = add_annotation(component, USV_ANNOTATION)
             instance = ET.SubElement(ours, tag("usv", "Instance"), {"role": spec.role} if spec.role else {})
+            if spec.relative_tolerance is not None:  # model exchange: CVode's (SSP has no place for it)
+                instance.set("relativeTolerance", repr(float(spec.relative_tolerance)))
             for contract_name, variable in spec.mapping.items():
                 ET.SubElement(instance, tag("usv", "Map"), {"contract": contract_name, "variable": variable})
     connections = ET.SubElement(system, tag("ssd", "Connections"))
@@ -437,9 +440,12 @@ def _check_written(exported: Scenario, resolved: dict[str, ResolvedFMU], path: P
             out.append({k: v if isinstance(v, bytes) else fmi.typed_value(variables[k], v, k)
                         for k, v in contents.items()})
         return out
+    def instances(scenario: Scenario, fmus: dict[str, ResolvedFMU]) -> list[tuple]:
+        return [(s.name, s.role, s.mapping, s.interface or fmi.default_interface(fmus[s.name].description),
+                 s.relative_tolerance) for s in scenario.fmus]
     differences = [what for what, a, b in (
         ("experiment", exported.experiment, back.experiment),
-        ("instances", [(s.name, s.role, s.mapping) for s in exported.fmus], [(s.name, s.role, s.mapping) for s in back.fmus]),
+        ("instances", instances(exported, resolved), instances(back, back_resolved)),
         ("parameters", values(exported, resolved), values(back, back_resolved)),
         ("connections", exported.connections, back.connections)) if a != b]
     if differences:
