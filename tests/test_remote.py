@@ -23,6 +23,7 @@ from orchestrator.dcp import pdu
 from orchestrator.dcp.description import read_slave_description
 from orchestrator.dcp.remote import RemoteInstance
 from orchestrator.errors import FMUError, ScenarioError
+from orchestrator.report.timing import format_report
 from orchestrator.runner import run_scenario
 from orchestrator.spec.scenario import load_scenario, parse_scenario
 
@@ -215,6 +216,9 @@ def test_case2_with_the_controller_behind_dcp_is_the_local_run(tmp_path, kind):
         np.testing.assert_allclose(_columns(remote)[name], values, rtol=tolerance, atol=tolerance, err_msg=name)
     assert 0 < link["rtt"]["p50"] < 0.04 and link["answer"]["max"] < 0.08
     assert remote.timing["paced"] and remote.timing["factor"] == 1.0
+    summary = format_report(remote.timing)  # a remote doStep's time is the master's wait, not a compute
+    assert "controller doStep at the master (DCP step sent, outputs awaited: link + slave compute)" in summary
+    assert "controller compute / sample period" in format_report(local.timing)
     csv_header = (tmp_path / "remote" / "timing.csv").read_text().splitlines()[0]
     assert "controller.rtt,controller.jitter,controller.answer,controller.held,controller.late,controller.lost" \
         in csv_header

@@ -55,7 +55,7 @@ def _plot(path: Path, report: Mapping, points: Mapping[str, np.ndarray]) -> None
         ax1.legend()
     ax1.set_xlabel(f"{name} doStep time / sample period ({period:g} s)")
     ax1.set_ylabel("steps")
-    ax1.set_title("controller compute time")
+    ax1.set_title("controller doStep at the master (DCP: send, wait)" if name in remote else "controller compute time")
     ax2.hist(np.asarray(points["lateness"]) * 1e3, bins=50, color="tab:gray")
     ax2.axvline(0.0, color="tab:red", label="deadline")
     ax2.legend()
@@ -77,6 +77,14 @@ def _plot(path: Path, report: Mapping, points: Mapping[str, np.ndarray]) -> None
     plt.close(fig)
 
 
+def _step_kind(report: Mapping) -> str:
+    """What the controller's doStep time is: its compute, or for a remote unit the master's wait
+    (the DCP step sent, its outputs awaited: the link's round trip and the slave's compute)."""
+    if report["controller"] in report.get("remote", {}):
+        return "doStep at the master (DCP step sent, outputs awaited: link + slave compute)"
+    return "compute"
+
+
 def format_report(report: Mapping) -> str:
     """The timing report as a few lines for the screen (one line if no point was recorded)."""
     if not report["points"]:
@@ -90,7 +98,7 @@ def format_report(report: Mapping) -> str:
         f"  deadline misses: {report['deadline_misses']} of {report['points']} "
         f"(lateness {report['lateness_kind']}: p50 {lat['p50'] * 1e3:.3g} ms, p99 {lat['p99'] * 1e3:.3g} ms, "
         f"max {lat['max'] * 1e3:.3g} ms)",
-        f"  {report['controller']} compute / sample period ({report['sample_period']:g} s): "
+        f"  {report['controller']} {_step_kind(report)} / sample period ({report['sample_period']:g} s): "
         f"p50 {cf['p50']:.3g}, p95 {cf['p95']:.3g}, p99 {cf['p99']:.3g}, max {cf['max']:.3g}",
     ]
     for name, link in report.get("remote", {}).items():
