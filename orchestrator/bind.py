@@ -164,7 +164,14 @@ def check_declared(declared: Iterable[Declared], resolved: dict[str, ResolvedFMU
 
 
 def scenario_events(scenario: Scenario, resolved: dict[str, ResolvedFMU]) -> tuple[list[Event], list[str]]:
-    """`bind_events` of the scenario's events against its resolved FMUs."""
+    """`bind_events` of the scenario's events against its resolved FMUs; EventError for an event on
+    a remote unit (its parameters are sent once, in CONFIGURATION; its inputs come over the link)."""
+    for e in scenario.hil.events:
+        address = scenario.instance(e.instance).remote
+        if address is not None:
+            raise EventError(f"{e.where}: {e.instance} is a remote unit (the DCP slave at {address[0]}:{address[1]}): "
+                             "it takes no events, its parameters are sent once before it runs; set the value in its "
+                             "parameters, or put the event on the unit that drives it (a connection's source)")
     variables = {name: fmi.variables(r.description) for name, r in resolved.items()}
     return bind_events(scenario.hil.events, scenario.experiment, variables)
 

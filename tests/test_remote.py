@@ -146,6 +146,16 @@ def _native_description(tmp_path: Path) -> Path:
     return path
 
 
+def test_an_event_on_a_remote_unit_is_refused_when_the_scenario_is_checked(tmp_path):
+    """Not at the event's time in a paced run: a DCP slave's parameters are sent once, in
+    CONFIGURATION, and its inputs come over the link."""
+    table = remote_table(REMOTE, "127.0.0.1:8151", _native_description(tmp_path))
+    table["events"] = [{"time": 5.0, "set": "controller.kappa", "value": 1.005}]
+    with pytest.raises(ScenarioError, match="controller is a remote unit \\(the DCP slave at 127.0.0.1:8151\\): it "
+                                            "takes no events"):
+        check_scenario(parse_scenario(table, REMOTE))
+
+
 def test_exchange_that_leaves_no_time_and_pacing_off_real_time_are_refused(tmp_path):
     description = _native_description(tmp_path)
     sc = parse_scenario(remote_table(REMOTE, "127.0.0.1:8151", description), REMOTE)
