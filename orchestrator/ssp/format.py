@@ -9,7 +9,7 @@ import xml.etree.ElementTree as ET
 
 from orchestrator.errors import ScenarioError
 from orchestrator.fmi import ScalarVariable
-from orchestrator.fmi.values import Value, value_kind
+from orchestrator.fmi.values import INT32_MAX, INT32_MIN, Value, value_kind
 
 SSD_NAME = "SystemStructure.ssd"
 NS = {
@@ -115,7 +115,7 @@ def parse_value(kind: str, text: str | None, at: str) -> Value:
         raise ScenarioError(f"{at} is {kind}: {text!r} is not "
                             f"{'an xs:int' if kind == 'Integer' else 'a number (xs:double, like -1.5e3)'}")
     value = int(text) if kind == "Integer" else float(text)
-    if kind == "Integer" and not -2**31 <= value < 2**31:
+    if kind == "Integer" and not INT32_MIN <= value <= INT32_MAX:
         raise ScenarioError(f"{at} is Integer: {text} is outside the 32-bit range of xs:int")
     if kind == "Real" and not math.isfinite(value):
         raise ScenarioError(f"{at} must be finite, got {text!r}")
