@@ -1,6 +1,7 @@
-"""The Gauss-Seidel master: order, initialisation, recording, hooks and failures (test FMUs)."""
+"""The master and its algorithms: order, initialisation, recording, hooks and failures (test FMUs)."""
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import pickle
 
@@ -8,12 +9,13 @@ import numpy as np
 import pytest
 
 from orchestrator.report import files as results
+from orchestrator.sim import algorithms
 from orchestrator.sim.hooks import Manipulator, Observer
 from orchestrator.sim.master import Master
 from orchestrator.runner import run_scenario
 from orchestrator.bind import check_scenario
 from orchestrator.errors import ScenarioError
-from orchestrator.spec.scenario import parse_scenario
+from orchestrator.spec.scenario import ALGORITHMS, parse_scenario
 
 
 def chain(fmus, first="Counter", second="Echo", stop=1.0, experiment_algorithm=None, **extra):
@@ -59,6 +61,51 @@ def test_algorithm_is_checked_and_can_be_overridden(test_fmus):
     assert chain(test_fmus).with_overrides({"algorithm": "jacobi"}).experiment.algorithm == "jacobi"
     with pytest.raises(ScenarioError, match="override 'algorithm'"):
         chain(test_fmus).with_overrides({"algorithm": 1.0})
+
+
+class Logged:
+    """A unit and its inputs for an algorithm alone: each call appended to `log`."""
+
+    def __init__(self, name, log):
+        self.name, self.log, self.instance = name, log, self
+
+    def calls(self, t, detail=""):
+        return contextlib.nullcontext()
+
+    def transfer(self, transform, t, k):
+        self.log.append(("transfer", self.name, t, k))
+
+    def do_step(self, t, h):
+        self.log.append(("do_step", self.name, t, h))
+
+    def read_outputs(self):
+        self.log.append(("read", self.name))
+
+
+@pytest.mark.parametrize("name, order", [
+    ("gauss_seidel", ["transfer a", "do_step a", "read a", "transfer b", "do_step b", "read b"]),
+    ("jacobi", ["transfer a", "transfer b", "do_step a", "read a", "do_step b", "read b"])])
+def test_each_algorithm_orders_the_exchanges_and_steps_of_one_macro_step(name, order):
+    log = []
+    walls = algorithms.algorithm(name, "chain").step([Logged("a", log), Logged("b", log)], [], 0.5, 0.1, 5)
+    assert [f"{call[0]} {call[1]}" for call in log] == order
+    assert all(call[2:] in ((0.5, 5), (0.5, 0.1), ()) for call in log)
+    assert list(walls) == ["a", "b"] and all(w >= 0.0 for w in walls.values())
+
+
+def test_the_master_executes_the_algorithm_the_scenario_names(test_fmus):
+    assert set(algorithms.BY_NAME) == set(ALGORITHMS)
+    for name in ALGORITHMS:
+        sc = chain(test_fmus, experiment_algorithm=name)
+        assert type(Master(sc, check_scenario(sc)).algorithm) is algorithms.BY_NAME[name]
+
+
+def test_an_unknown_algorithm_fails_as_in_a_scenario_file_before_any_fmu_is_instantiated(test_fmus):
+    sc = chain(test_fmus)
+    sc = dataclasses.replace(sc, experiment=dataclasses.replace(sc.experiment, algorithm="newton"))
+    with pytest.raises(ScenarioError, match=r"chain experiment.algorithm: expected one of 'gauss_seidel', "
+                                            r"'jacobi', got 'newton'"):
+        Master(sc, check_scenario(sc))
 
 
 def test_initial_outputs_are_propagated_and_recorded(tmp_path, test_fmus):

@@ -1,16 +1,15 @@
-"""Fixed-step Gauss-Seidel (or Jacobi) co-simulation master over FMI 2.0 and 3.0 instances (co-simulation,
-or model exchange integrated between the communication points: orchestrator.fmi).
+"""Fixed-step co-simulation master over FMI 2.0 and 3.0 instances (co-simulation, or model
+exchange integrated between the communication points: orchestrator.fmi).
 
-Modelled on libcosim: the master algorithm (`Master`) is kept apart from `Manipulator`s
-(change what passes over a connection, or the instances before a step) and `Observer`s
-(see every communication point: recorder, progress, pacing); orchestrator/sim/hooks.py.
-One step from t to t + h, in the scenario's order (docs/design.md, "One communication
-step"), for each instance: its connected inputs receive the current outputs of their
-sources (so the controller samples the plant at t, the plant then receives the
-controller's new command), then `doStep(t, h)`, then its outputs are read. With the
-scenario's `algorithm = "jacobi"` every instance first receives the outputs at t, then
-all step (libcosim's fixed-step algorithm; the controller's command reaches the plant one
-step later). Observers see every value at t + h.
+Modelled on libcosim's execution: the master instantiates, plans, initialises and runs the
+steps; what one step does is the scenario's algorithm (`algorithm`: Gauss-Seidel or
+Jacobi, orchestrator/sim/algorithms.py), kept apart from it as libcosim keeps its
+`algorithm`, and so are the `Manipulator`s (change what passes over a connection, or the
+instances before a step) and `Observer`s (see every communication point: recorder,
+progress, pacing; orchestrator/sim/hooks.py). Each step from t to t + h (docs/design.md,
+"One communication step"): the manipulators' `before_step`, the algorithm's step (the
+connections' values pass through the manipulators' `transform`), then the observers see
+every value at t + h.
 
 `Master.run` = instantiate (one `fmi.Instance` per FMU), plan (the connections as
 preallocated input arrays per target), initialise, step; every failed FMI call is an
@@ -19,13 +18,13 @@ FMUError naming the instance, the FMI function, the time and the FMU's log. A re
 """
 from __future__ import annotations
 
-import time
 from typing import Any
 
 from orchestrator import fmi
 from orchestrator.bind import ResolvedFMU
 from orchestrator.dcp.remote import RemoteInstance
 from orchestrator.errors import ScenarioError
+from orchestrator.sim import algorithms
 from orchestrator.sim.hooks import Manipulator, Observer
 from orchestrator.spec.scenario import Connection, Scenario
 
@@ -110,7 +109,8 @@ class Master:
     scenario: a Scenario with its variant and overrides applied; resolved: the result of
     `orchestrator.bind.check_scenario(scenario)`. Raises FMUError when an FMU returns
     Discard, Error or Fatal (observers have seen every completed step and `finish` has been
-    called).
+    called); ScenarioError, before any FMU is instantiated, for an algorithm that is none of
+    orchestrator.sim.algorithms.BY_NAME.
     """
 
     def __init__(self, scenario: Scenario, resolved: dict[str, ResolvedFMU],
@@ -119,6 +119,7 @@ class Master:
         self.resolved = resolved
         self.manipulators = list(manipulators)
         self.observers = list(observers)
+        self.algorithm = algorithms.algorithm(scenario.experiment.algorithm, scenario.name)
         self.instances: dict[str, fmi.Instance] = {}
 
     def run(self) -> None:
@@ -183,7 +184,6 @@ class Master:
         t0, h = exp.start_time, exp.step_size
         before = [m for m in self.manipulators if type(m).before_step is not Manipulator.before_step]
         transform = [m for m in self.manipulators if type(m).transform is not Manipulator.transform]
-        jacobi = exp.algorithm == "jacobi"
         system.time = t0
         for obs in self.observers:
             obs.start(t0, system)
@@ -192,20 +192,7 @@ class Master:
             system.time, system.step_index = t, k
             for m in before:
                 m.before_step(t, k, system)
-            walls = {}
-            if jacobi:
-                for inputs in plan:
-                    with inputs.instance.calls(t):
-                        inputs.transfer(transform, t, k)
-            for inputs in plan:
-                inst = inputs.instance
-                with inst.calls(t):
-                    if not jacobi:
-                        inputs.transfer(transform, t, k)
-                    w0 = time.perf_counter()
-                    inst.do_step(t, h)
-                    walls[inst.name] = time.perf_counter() - w0
-                    inst.read_outputs()
+            walls = self.algorithm.step(plan, transform, t, h, k)
             system.time = t0 + (k + 1) * h
             for obs in self.observers:
                 obs.after_step(system.time, k, system, walls)
