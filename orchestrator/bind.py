@@ -51,11 +51,12 @@ def check_scenario(scenario: Scenario) -> dict[str, ResolvedFMU]:
 
     Returns {instance: ResolvedFMU}. Raises ScenarioError for a missing FMU, what an SSP
     declares of a variable that the FMU contradicts (`check_declared`), a mapping to a
-    variable the FMU lacks (`check_mapping`), a parameter the FMU
-    does not have, a connection to a variable that does not exist (with the nearest names),
-    a connection between types that do not convert exactly (`check_connection_types`), an
-    input that is neither connected nor given a value, a value given to a connected input,
-    and an event on a variable it cannot act on.
+    variable the FMU lacks (`check_mapping`), a parameter the FMU does not have, an FMU in a
+    role without a parameter the role's contract requires or with one of another kind
+    (`check_contract_parameters`), a connection to a variable that does not exist (with the
+    nearest names), a connection between types that do not convert exactly
+    (`check_connection_types`), an input that is neither connected nor given a value, a
+    value given to a connected input, and an event on a variable it cannot act on.
     """
     resolved = {}
     for spec in scenario.fmus:
@@ -77,6 +78,7 @@ def check_scenario(scenario: Scenario) -> dict[str, ResolvedFMU]:
             if var.variability == "constant":
                 raise ScenarioError(f"parameter {spec.name}.{pname} is a constant of the FMU")
             fmi.typed_value(var, spec.parameters[pname], f"{spec.name}.{pname}")
+        check_contract_parameters(spec, md)
     connected = set()
     for con in scenario.connections:
         source = fmi.lookup(resolved[con.source].description, con.source_variable, f"connection {con}", con.source,
@@ -127,6 +129,30 @@ def check_mapping(spec: FMUSpec, md: ModelDescription) -> None:
     causalities = {v.name: v.causality for v in contract.ROLE_VARIABLES.get(spec.role, ())}
     for name, variable in spec.mapping.items():
         fmi.lookup(md, variable, f"mapping {spec.name}.{name} = {variable!r}", spec.name, (causalities[name],))
+
+
+def check_contract_parameters(spec: FMUSpec, md: ModelDescription) -> None:
+    """ScenarioError naming the instance and the contract's parameter if the FMU of a role
+    lacks a parameter the contract requires of the role (contract.required: the controller's
+    sample_time), or has one of the role's contract parameters (contract.ROLE_PARAMETERS)
+    that is not a parameter of the contract's type, or declares another unit."""
+    have = fmi.variables(md)
+    for p in contract.ROLE_PARAMETERS.get(spec.role, ()):
+        var = have.get(p.name)
+        what = (f"FMU instance {spec.name!r} ({md.modelName}): the {spec.role} contract's parameter {p.name} "
+                f"({p.type}, {p.unit}: {p.meaning}; docs/interface.md)")
+        if var is None:
+            if p.required:
+                raise ScenarioError(f"{what} is missing: the orchestrator needs it of every {spec.role}; give the "
+                                    f"FMU a {p.type} parameter {p.name} in {p.unit}, or use another {spec.role} FMU")
+            continue
+        if var.causality != "parameter" or fmi.value_kind(var) != p.type:
+            raise ScenarioError(f"{what} has causality {var.causality} and type {fmi.value_kind(var)} in the FMU: "
+                                f"make it a {p.type} parameter, or use another {spec.role} FMU")
+        unit = getattr(var, "unit", None)  # a DCP slave description declares none
+        if unit and unit != p.unit:
+            raise ScenarioError(f"{what} is in {unit} in the FMU: the contract's unit is {p.unit}; declare it in "
+                                f"{p.unit}, or use another {spec.role} FMU")
 
 
 # (output type, input type) a connection may join besides equal types: those that convert
@@ -211,8 +237,9 @@ def _event_value(e: EventSpec, variables: dict) -> object:
 
 def sample_period(scenario: Scenario, resolved: dict[str, ResolvedFMU]) -> tuple[str, float]:
     """(controller instance, its sample period in s) for the timing report: `[realtime]`'s,
-    else the instance with role controller and its `sample_time` parameter or start value;
-    the period is at least the step size (the step size if none is given)."""
+    else the instance with role controller and its contract parameter `sample_time` (its
+    value or start value); the period is at least the step size (the step size if none is
+    given)."""
     h = scenario.experiment.step_size
     rt = scenario.hil.realtime
     role = scenario.role("controller")
@@ -220,16 +247,18 @@ def sample_period(scenario: Scenario, resolved: dict[str, ResolvedFMU]) -> tuple
     period = rt.sample_period
     if period is None and controller in resolved:
         start = {v.name: v.start for v in resolved[controller].description.modelVariables}
-        period = scenario.instance(controller).parameters.get("sample_time", start.get("sample_time"))
+        period = scenario.instance(controller).parameters.get(contract.SAMPLE_TIME, start.get(contract.SAMPLE_TIME))
     return controller, max(float(period), h) if period is not None else h
 
 
 def contract_problems(md: ModelDescription, model: str) -> list[str]:
-    """Variables of the contract of `model` ("USVPlant", "USVController"; docs/interface.md)
-    the FMU lacks or has with another causality."""
+    """Variables and required parameters of the contract of `model` ("USVPlant",
+    "USVController"; docs/interface.md) the FMU lacks or has with another causality."""
     have = fmi.variables(md)
     out = []
-    for name, causality in contract.CONTRACTS[model].items():
+    required = contract.required(contract.MODEL_ROLES[model])
+    expected = {**contract.CONTRACTS[model], **{p.name: "parameter" for p in required}}
+    for name, causality in expected.items():
         if name not in have:
             out.append(f"{model} contract: missing {causality} {name!r}")
         elif have[name].causality != causality:

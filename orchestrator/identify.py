@@ -48,20 +48,22 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import least_squares
 
+import contract
 from orchestrator import fmi
 from orchestrator.errors import FMUError, ScenarioError, UsvCosimError
 from orchestrator.spec import checks
 
-PARAMETERS = ("m11", "m22", "m33", "d11", "d22", "d33")
-UNITS = {"m11": "kg", "m22": "kg", "m33": "kg.m2", "d11": "kg/s", "d22": "kg/s", "d33": "kg.m2/s"}
-LIMITS = ("tau_min_u", "tau_max_u", "tau_min_r", "tau_max_r")  # the controller's command bounds
+# the controller's parameters identify writes, and the plant's it sets: the contract's
+PARAMETERS = tuple(p.name for p in contract.CONTROLLER_MODEL_PARAMETERS)
+LIMITS = tuple(p.name for p in contract.CONTROLLER_COMMAND_LIMITS)
+LIMIT_OF = dict(zip(((0, -1.0), (0, 1.0), (1, -1.0), (1, 1.0)), LIMITS))  # (axis: u, r; sign) -> its limit
+UNITS = {p.name: p.unit for p in contract.CONTROLLER_MODEL_PARAMETERS + contract.CONTROLLER_COMMAND_LIMITS}
+DISTURBANCE = tuple(p.name for p in contract.PLANT_DISTURBANCE)
+INITIAL_STATE = tuple(p.name for p in contract.PLANT_INITIAL_STATE)
+PLANT_LIMITS = tuple(p.name for p in contract.PLANT_ACTUATOR_LIMITS)
 INPUTS = ("tau_u", "tau_r")
 OUTPUTS = ("u", "v", "r", "psi")
 CHANNELS = ("u", "v", "r")
-# the contract's parameters (docs/interface.md) identify sets where the plant has them
-DISTURBANCE = tuple(f"dist_{axis}_{kind}" for axis in "uvr" for kind in ("bias", "amp"))
-INITIAL_STATE = ("x0", "y0", "psi0", "u0", "v0", "r0")
-PLANT_LIMITS = ("tau_u_max", "tau_r_max")
 
 PREDICTION_HORIZON = 5.0  # s, of each simulated stretch of the fit
 PREDICTION_SPACING = 1.0  # s, between the starts of the stretches
@@ -211,10 +213,10 @@ def known_values(plant: Plant) -> dict[str, float]:
         return float(start) if start is not None else None
 
     known = {n: value(n) for n in PARAMETERS if n in have}
-    for axis, name in zip("ur", PLANT_LIMITS):
+    for axis, name in enumerate(PLANT_LIMITS):
         limit = value(name) if name in have else None
         if limit is not None:
-            known[f"tau_max_{axis}"], known[f"tau_min_{axis}"] = limit, -limit
+            known[LIMIT_OF[axis, 1.0]], known[LIMIT_OF[axis, -1.0]] = limit, -limit
     return {k: v for k, v in known.items() if v is not None}
 
 
@@ -448,7 +450,7 @@ def observed_limits(plant: Plant, amplitudes: Mapping[tuple[int, float], float],
                 low = middle
             else:
                 high = middle
-        limits[f"tau_{'max' if sign > 0 else 'min'}_{'ur'[axis]}"] = sign * 0.5 * (low + high)
+        limits[LIMIT_OF[axis, sign]] = sign * 0.5 * (low + high)
     return limits
 
 
@@ -522,7 +524,7 @@ def report(result: Identified) -> str:
     for name, value in result.controller.items():
         own = result.known.get(name)
         error = f"{100 * (value - own) / abs(own):+7.2f}%" if own else ""
-        unit = UNITS.get(name, "N" if name.endswith("_u") else "N.m")
+        unit = UNITS[name]
         lines.append(f"{name:10s} {value:12.5g} {'' if own is None else f'{own:12.5g}':>12s} {error:>8s}  {unit}")
     fits = ", ".join(f"{c} {100 * e:.2f}%" for c, e in result.nrmse.items())
     lines.append(f"validation ({result.validation}, not used for the fit): NRMSE {fits}")

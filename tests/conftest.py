@@ -1,8 +1,9 @@
 """Fixtures shared by the test modules: `test_fmus`, small pythonfmu FMUs built once per
 test process in a temporary folder.
 
-- Toy{Plant,Controller}: the contract's variable names with trivial dynamics, to test the
-  master and the scenario checks without the real FMUs.
+- Toy{Plant,Controller}: the contract's variable names (and the controller's required
+  parameter sample_time) with trivial dynamics, to test the master and the scenario checks
+  without the real FMUs.
 - OtherUSV: the 3-DOF USV of eq. 1 (Table 1 coefficients) with its own variable names,
   to show a different plant runs through a scenario's mapping table.
 - Counter / Echo / Faulty: to test stepping order, recording and failure reporting.
@@ -61,11 +62,12 @@ class ToyController(Fmi2Slave):
         for n in ("tau_u", "tau_r", "x_ref", "y_ref", "seen_x"):
             setattr(self, n, 0.0)
             self.register_variable(Real(n, causality=C.output))
-        self.gain, self.x_target, self.method, self.steps = 1.0, 1.0, "proposed", 0
+        self.gain, self.x_target, self.method, self.steps, self.sample_time = 1.0, 1.0, "proposed", 0, 0.1
         self.register_variable(Real("gain", causality=C.parameter, variability=V.tunable))
         self.register_variable(Real("x_target", causality=C.parameter, variability=V.tunable))
         self.register_variable(String("method", causality=C.parameter, variability=V.tunable))
         self.register_variable(Integer("steps", causality=C.output, variability=V.discrete))
+        self.register_variable(Real("sample_time", causality=C.parameter, variability=V.fixed))
     def do_step(self, t, dt):
         self.seen_x = self.x
         self.x_ref, self.y_ref = self.x_target, 0.0

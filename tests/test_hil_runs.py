@@ -55,9 +55,11 @@ class HilEcho(Fmi2Slave):
         self.x = 0.0
         self.x_seen = 0.0
         self.sleep = 0.0
+        self.sample_time = 0.1  # the controller contract's parameter: the master's step here
         self.register_variable(Real("x", causality=Fmi2Causality.input, variability=Fmi2Variability.continuous))
         self.register_variable(Real("x_seen", causality=Fmi2Causality.output, variability=Fmi2Variability.discrete))
         self.register_variable(Real("sleep", causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed))
+        self.register_variable(Real("sample_time", causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed))
 
     def do_step(self, current_time, step_size):
         self.x_seen = self.x

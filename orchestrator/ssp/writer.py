@@ -59,7 +59,7 @@ from orchestrator.ssp.format import (COMPANION, FMU_TYPE, OMS_ANNOTATION, OMS_MA
                                      PARAMETER_SET_TYPE, SSD_NAME, USV_ANNOTATION, add_annotation, add_path, ssp_type,
                                      tag, value_text)
 
-DELAY_PARAMETER = "actuation_delay"  # s, the controller's actuation-delay compensation
+DELAY_PARAMETER = contract.ACTUATION_DELAY  # s, the controller's actuation-delay compensation
 # The name of every component's ParameterSet: ecos applies the sets of one name,
 # `init(parameter_set=...)`, and nothing without it; libcosim applies the first binding.
 PARAMETER_SET_NAME = "initialValues"
