@@ -8,6 +8,8 @@ from pathlib import Path
 
 import pytest
 
+import contract
+
 REPO = Path(__file__).resolve().parents[1]
 PACKAGES = ("contract", "controller", "fmus", "orchestrator")
 
@@ -172,3 +174,26 @@ def test_the_fmi_package_imports_no_layer_above_it():
             wrong = sorted(t for t in targets if any(in_package(t, p) for p in above))
             assert not wrong, f"{name} imports {wrong}: orchestrator/fmi/ sits below them"
     assert {"orchestrator.errors", "orchestrator.scratch"} <= graph()["orchestrator.fmi.files"]
+
+
+def test_the_algorithms_see_units_not_fmpy_and_only_the_master_executes_them():
+    """orchestrator/sim/algorithms.py steps units through its protocols (no fmpy, nothing of
+    orchestrator/fmi/ or of the other sim/ modules but the hooks); the master is the one
+    module that imports it."""
+    g = graph()
+    project = {t for t in g["orchestrator.sim.algorithms"] if t.split(".")[0] in PACKAGES}
+    assert "fmpy" not in g["orchestrator.sim.algorithms"]
+    assert project <= {"orchestrator.sim.hooks", "orchestrator.spec.checks", "orchestrator.spec.scenario"}, project
+    assert sorted(name for name, targets in g.items() if "orchestrator.sim.algorithms" in targets) == \
+        ["orchestrator.sim.master"]
+
+
+def test_the_orchestrator_names_the_contract_parameters_only_through_the_contract():
+    """A contract parameter's name (contract.ROLE_PARAMETERS) is no string literal of the
+    orchestrator: it reads the name from the contract, the one place that declares it."""
+    names = {p.name for parameters in contract.ROLE_PARAMETERS.values() for p in parameters}
+    assert {"sample_time", "measurement_delay", "actuation_delay"} <= names
+    found = [f"{name}:{node.lineno} {node.value!r}" for name, path in project_modules().items()
+             if in_package(name, "orchestrator")
+             for node in ast.walk(ast.parse(path.read_text())) if isinstance(node, ast.Constant) and node.value in names]
+    assert not found
