@@ -1,1 +1,2 @@
-"""The co-simulation at run time: the master, its hooks (manipulators, observers), links, events, pacing, recorder."""
+"""The co-simulation at run time: the master, its algorithms, its hooks (manipulators, observers), links, events,
+pacing, recorder."""

@@ -59,7 +59,6 @@ from orchestrator.ssp.format import (COMPANION, FMU_TYPE, OMS_ANNOTATION, OMS_MA
                                      PARAMETER_SET_TYPE, SSD_NAME, USV_ANNOTATION, add_annotation, add_path, ssp_type,
                                      tag, value_text)
 
-DELAY_PARAMETER = contract.ACTUATION_DELAY  # s, the controller's actuation-delay compensation
 # The name of every component's ParameterSet: ecos applies the sets of one name,
 # `init(parameter_set=...)`, and nothing without it; libcosim applies the first binding.
 PARAMETER_SET_NAME = "initialValues"
@@ -126,17 +125,17 @@ def for_jacobi(scenario: Scenario, resolved: dict[str, ResolvedFMU]) -> tuple[Sc
             "later than in this Gauss-Seidel scenario")
     ctrl = scenario.role("controller")
     variables = fmi.variables(resolved[ctrl.name].description) if ctrl is not None else {}
-    var = variables.get(DELAY_PARAMETER)
-    if var is None or var.causality != "parameter" or fmi.value_kind(var) != "Real":
-        return jacobi, f"{head}; not compensated: no controller with a Real parameter {DELAY_PARAMETER}"
+    var = variables.get(contract.ACTUATION_DELAY)  # a Real parameter where it exists (bind's contract check)
+    if var is None:
+        return jacobi, f"{head}; not compensated: no controller with a Real parameter {contract.ACTUATION_DELAY}"
     _, period = sample_period(scenario, resolved)
     if abs(period - h) > 1e-9 * h:
         return jacobi, (f"{head}; not compensated: the controller samples every {period:g} s, "
-                        f"its {DELAY_PARAMETER} counts whole samples")
-    old = float(ctrl.parameters.get(DELAY_PARAMETER, var.start or 0.0))
+                        f"its {contract.ACTUATION_DELAY} counts whole samples")
+    old = float(ctrl.parameters.get(contract.ACTUATION_DELAY, var.start or 0.0))
     new = round(old + h, 12)
-    return (jacobi.with_overrides({f"{ctrl.name}.{DELAY_PARAMETER}": new}),
-            f"{head}: set {ctrl.name}.{DELAY_PARAMETER} = {new:g} s (was {old:g} s) to predict to when "
+    return (jacobi.with_overrides({f"{ctrl.name}.{contract.ACTUATION_DELAY}": new}),
+            f"{head}: set {ctrl.name}.{contract.ACTUATION_DELAY} = {new:g} s (was {old:g} s) to predict to when "
             "each command acts and track the reference of that time (docs/ssp.md, \"The Jacobi trade\"); "
             "--as-is exports the scenario unchanged")
 
