@@ -374,6 +374,13 @@ def is_close_rows(a: np.ndarray, b: np.ndarray) -> float:
 
 
 
+def paced_period(arrivals) -> float:
+    """The period (s) a paced slave's outputs arrive at: the least-squares slope of their arrival
+    times over the step. A reception the master's own scheduling delays (the first, on a loaded
+    machine) moves it by about its delay / n^2, where it shortens the first-to-last span by all of it."""
+    return float(np.polyfit(np.arange(len(arrivals)), np.asarray(arrivals, dtype=float), 1)[0])
+
+
 def counters(target: Target) -> dict[str, float]:
     """The target's last report of its counters: {"steps": 300, "deadline misses": 0, "max lateness": 0.004 (s), ...}."""
     line = next(line for line in reversed(target.stderr) if "deadline misses" in line)

@@ -17,7 +17,7 @@ import pytest
 from target_master import (CFG_INPUT, CFG_STEPS, CONTROLLER_FMU, FLOAT64, IN_ID, INF_STATE, INPUTS, NRT, OUT_ID,
                            OUTPUTS, RSP_NACK, RSP_STATE_ACK, S, SRT, STC_PREPARE, STC_REGISTER, STC_RESET, STC_RUN, STC_STOP,
                            STATES, TARGET,
-                           MACHINE, ROOT, Master, Target, case1_inputs, counters, reference)
+                           MACHINE, ROOT, Master, Target, case1_inputs, paced_period, reference)
 
 # the same binary, inputs and communication points in both: equal to the last bit on one machine
 TOLERANCE = 1e-12
@@ -140,9 +140,9 @@ def test_paced_session_steps_in_real_time_with_the_fmu_commands():
     got = np.array([master.decode(p) for _, p, _ in master.data[:n]])
     want = reference(CONTROLLER_FMU[2], np.tile(state, (n, 1)), steps=20)
     assert np.max(np.abs(got - want)) <= TOLERANCE
-    # never faster than real time: n steps span n - 1 periods, less how late the first one started
+    # never faster than real time: the outputs arrive a period apart (the slope: robust to a late reception)
     arrivals = [t for _, _, t in master.data[:n]]
-    assert arrivals[-1] - arrivals[0] >= (n - 1) * period - counters(target)["max lateness"] - 0.005
+    assert paced_period(arrivals) >= 0.99 * period
 
 
 def test_the_first_real_time_step_waits_for_the_start_time():

@@ -20,8 +20,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from optional_tools import dcplib_source, require
-from target_master import (CONTROLLER_FMU, MACHINE, OUTPUTS, ROOT, TARGET, Target, case1_inputs, counters, free_port,
-                           reference)
+from target_master import (CONTROLLER_FMU, MACHINE, OUTPUTS, ROOT, TARGET, Target, case1_inputs, counters,
+                           paced_period, free_port, reference)
 
 CACHE = ROOT / "build" / "dcplib"
 
@@ -106,6 +106,6 @@ def test_a_dcplib_master_runs_the_target_in_soft_real_time(dcplib_master, tmp_pa
     want = reference(CONTROLLER_FMU[2], np.repeat(state, n, axis=0), steps=20, initial=True)
     assert got.shape == want.shape == (n + 1, len(OUTPUTS))
     assert np.max(np.abs(got - want)) <= 1e-12
-    # on the target's clock, never faster: n - 1 periods, less how late the first step started
-    assert arrivals[-1] - arrivals[0] >= (n - 1) * period - counters(target)["max lateness"] - 0.005
+    # on the target's clock, never faster: the outputs arrive a period apart (the slope: robust to a late reception)
+    assert paced_period(arrivals) >= 0.99 * period
     assert counters(target)["steps"] >= n
