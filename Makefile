@@ -5,10 +5,10 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 FMU_DIR := build/fmus
 FMUS   := $(FMU_DIR)/USVPlant.fmu $(FMU_DIR)/USVController.fmu
-FMU_SOURCES := $(wildcard fmus/*.py controller/*.py) pyproject.toml
+FMU_SOURCES := $(wildcard fmus/*.py fmus/models/*.py controller/*.py) pyproject.toml
 NATIVE_MODELS := $(patsubst fmus/native/models/%/model.py,%,$(wildcard fmus/native/models/*/model.py))
 NATIVE_FMUS := $(foreach v,fmi2 fmi3,$(foreach m,$(NATIVE_MODELS),$(FMU_DIR)/native/$(v)/$(m).fmu))
-NATIVE_SOURCES := $(shell find fmus/native -name '*.[ch]' -o -name '*.py') $(wildcard fmus/*.py controller/*.py)
+NATIVE_SOURCES := $(shell find fmus/native -name '*.[ch]' -o -name '*.py') $(wildcard fmus/*.py fmus/models/*.py controller/*.py)
 
 .PHONY: all venv fmus target demo test bench lock clean
 

@@ -5,7 +5,7 @@
 Layout inside each FMU's resources (pythonfmu loads the module named in slavemodule.txt):
 
     usvplant_<hash>_fmu.py       thin entry module: imports the slave class
-    usvplant_<hash>/             package: _fmi.py, fmu_state.py, plant_fmu.py
+    usvplant_<hash>/             package: _fmi.py, fmu_state.py, plant_fmu.py, models/usv_plant.py
     usvcontroller_<hash>/        package: _fmi.py, fmu_state.py, controller_fmu.py, controller/ (the library)
     requirements.txt             for `pythonfmu deploy`
 
@@ -149,7 +149,7 @@ def entry_module_source(body: str, docstring: str = "pythonfmu FMU entry module 
 
 FMUS = {
     # model identifier: (package prefix, slave module, files of fmus/, carries the library)
-    "USVPlant": ("usvplant", "plant_fmu", ["_fmi.py", "fmu_state.py", "plant_fmu.py"], False),
+    "USVPlant": ("usvplant", "plant_fmu", ["_fmi.py", "fmu_state.py", "plant_fmu.py", "models/usv_plant.py"], False),
     "USVController": ("usvcontroller", "controller_fmu", ["_fmi.py", "fmu_state.py", "controller_fmu.py"], True),
 }
 # resources/requirements.txt, for `pythonfmu deploy`: what the FMU's code imports beyond the
@@ -179,6 +179,7 @@ def build_one(name: str, out: Path) -> Path:
         pkg.mkdir()
         (pkg / "__init__.py").write_text(f'"""{name} FMU implementation (copied by fmus/build.py)."""\n')
         for file in files:
+            (pkg / file).parent.mkdir(exist_ok=True)
             shutil.copy2(HERE / file, pkg / file)
         if with_library:
             if not (LIBRARY / "tracking.py").exists():

@@ -4,7 +4,7 @@
 
 Every model of MODELS is a directory fmus/native/models/<Name>/ with `model.py` (its
 ModelSpec) and its C sources (see fmus/native/fmi/model.h). For each FMI version the build
-generates the variable table and the model description, gathers the generic layer
+generates the variable table, the range validator and the model description, gathers the generic layer
 (fmus/native/fmi/), the model's sources and fmpy's FMI headers flat into the FMU's
 sources/ (with buildDescription.xml for FMI 3.0), compiles that directory with the system C
 compiler into binaries/<platform>/<Name>.so (C99, -O2 -Wall -Wextra -Werror, only the FMI
@@ -123,15 +123,16 @@ def sources(model: NativeModel, fmi_version: int) -> tuple[ModelSpec, dict[str, 
     """The spec, every file of sources/ (generated ones included), and the model token."""
     spec = model.spec()
     files = _files(model, fmi_version)
-    table = generate.c_table(spec)
+    table, limits = generate.c_table(spec), generate.c_limits(spec)
     digest = hashlib.sha256()
     for name in sorted(files):
         digest.update(name.encode() + b"\0" + files[name] + b"\0")
-    digest.update(generate.c_header(spec, "").encode() + table.encode())
+    digest.update(generate.c_header(spec, "").encode() + table.encode() + limits.encode())
     digest.update(generate.model_description_fmi2(spec, "", []).encode())
     token = generate.token(spec, fmi_version, digest.hexdigest())
     files["model_variables.h"] = generate.c_header(spec, token).encode()
     files["model_variables.c"] = table.encode()
+    files["model_limits.c"] = limits.encode()
     return spec, files, token
 
 

@@ -9,7 +9,10 @@ Inputs are held over a communication step (zero-order hold) and saturated at
 +-tau_u_max, +-tau_r_max. State eta = [x, y, psi] (m, m, rad; psi not wrapped),
 nu = [u, v, r] (m/s, m/s, rad/s).
 
-Integration. Each doStep is cut into equal substeps of at most H_MAX = 0.1 s; each
+The variables, their limits and the integrator's constants are declared in
+fmus/models/usv_plant.py (the native plants read the same declaration).
+
+Integration. Each doStep is cut into equal substeps of at most STEP_MAX = 0.1 s; each
 substep is one Gragg-Bulirsch-Stoer step (`gbs_step`: modified midpoint rule with
 n = 2, 4, ..., 12 substeps, Aitken-Neville extrapolation in h^2; Hairer, Norsett and
 Wanner, Solving ODEs I, sec. II.9). Rows are added until two successive extrapolants
@@ -33,31 +36,21 @@ their _uarray into a host.
 from __future__ import annotations
 
 import math
+import operator
 from typing import NamedTuple
 
 from pythonfmu import Fmi2Causality, Fmi2Variability
 from pythonfmu.default_experiment import DefaultExperiment
 
 from ._fmi import STEPPING, TERMINATED, FmuBase
+from .models import usv_plant as declared
+from .models.usv_plant import ATOL, MAX_HALVINGS, RTOL, SEQUENCE, STATES, STEP_MAX
 
-RTOL = 1e-9
-ATOL = 1e-9
-H_MAX = 0.1  # s, longest GBS substep
-SEQUENCE = (2, 4, 6, 8, 10, 12)  # midpoint substeps per extrapolation row (harmonic sequence)
-MAX_HALVINGS = 10  # shortest substep H_MAX / 2**10 ~ 0.1 ms
 # Aitken-Neville weights: T[j][k+1] = T[j][k] + (T[j][k] - T[j-1][k]) / ((n_j / n_(j-k-1))^2 - 1),
 # the error of the midpoint rule being a series in even powers of the substep (Gragg; HNW I, sec. II.9).
 _NEVILLE = [[1.0 / ((n / SEQUENCE[j - k - 1]) ** 2 - 1.0) for k in range(j)] for j, n in enumerate(SEQUENCE)]
-
-# Table 1 of the paper (Do and Pan's model ship).
-MODEL_DEFAULTS = {"m11": 25.8, "m22": 33.8, "m33": 2.76, "d11": 12.0, "d22": 17.0, "d33": 0.5}
-MODEL_UNITS = {"m11": "kg", "m22": "kg", "m33": "kg.m2", "d11": "kg/s", "d22": "kg/s", "d33": "kg.m2/s"}
-STATE = ("x", "y", "psi", "u", "v", "r")
-STATE_UNITS = {"x": "m", "y": "m", "psi": "rad", "u": "m/s", "v": "m/s", "r": "rad/s"}
-STATE_MEANING = {"x": "position north in the earth frame", "y": "position east in the earth frame",
-                 "psi": "heading (not wrapped, continuous)", "u": "surge velocity (body frame)",
-                 "v": "sway velocity (body frame)", "r": "yaw rate"}
-AXES = {"u": ("N", "surge"), "v": ("N", "sway"), "r": ("N.m", "yaw")}
+_OPS = {">": operator.gt, ">=": operator.ge, "<": operator.lt, "<=": operator.le}
+_LIMITS = {v.name: v.limits for v in declared.VARIABLES if v.limits}
 
 
 class Coefficients(NamedTuple):
@@ -81,53 +74,73 @@ class Coefficients(NamedTuple):
     dist_r_omega: float
 
 
-def usv_rhs(t: float, chi, p: Coefficients, tau_u: float, tau_r: float) -> tuple:
-    """d chi / dt of eq. 1 (6 floats); chi = [x, y, psi, u, v, r]."""
-    m11, m22, m33, d11, d22, d33, bu, bv, br, au, av, ar, wu, wv, wr = p
-    _, _, psi, u, v, r = chi
-    c, s = math.cos(psi), math.sin(psi)
-    return (c * u - s * v,
-            s * u + c * v,
-            r,
-            (tau_u + bu + au * math.sin(wu * t) + m22 * v * r - d11 * u) / m11,
-            (bv + av * math.sin(wv * t) - m11 * u * r - d22 * v) / m22,
-            (tau_r + br + ar * math.sin(wr * t) + (m11 - m22) * u * v - d33 * r) / m33)
+def eq1(p: Coefficients, tau_u: float, tau_r: float):
+    """Eq. 1 with the coefficients and the held inputs bound, the one place Python writes it:
+    forces(t, psi, u, v, r) -> (x_dot, y_dot, F_u, F_v, F_r), with M nu_dot = F and psi_dot = r.
 
-
-def _midpoint(t: float, H: float, n: int, chi, f0: tuple, p: Coefficients, tau_u: float, tau_r: float) -> tuple:
-    """Gragg's modified midpoint rule over [t, t + H] with n substeps (HNW I, sec. II.9), no smoothing.
-
-    f0 = usv_rhs at (t, chi), shared by all rows. The right-hand side is eq. 1 written out
-    inline (the same formula as `usv_rhs`): 1.2 us an evaluation against 2.4 us calling
-    usv_rhs and building lists (measured), and the evaluations are the whole cost.
+    F rather than nu_dot: the midpoint stage multiplies F by its step before dividing by M,
+    usv_rhs divides first (the rounding of each is as it always was). A closure over plain
+    floats: the coefficients are unpacked once per extrapolation, not once per evaluation
+    (measured: the call costs 10-25 % of an evaluation; benchmarks/bench_fmus.py).
     """
     m11, m22, m33, d11, d22, d33, bu, bv, br, au, av, ar, wu, wv, wr = p
+    fu, fr, mdiff = tau_u + bu, tau_r + br, m11 - m22
+    cos, sin = math.cos, math.sin
+
+    def forces(t: float, psi: float, u: float, v: float, r: float) -> tuple:
+        c, s = cos(psi), sin(psi)
+        return (c * u - s * v,
+                s * u + c * v,
+                fu + au * sin(wu * t) + m22 * v * r - d11 * u,
+                bv + av * sin(wv * t) - m11 * u * r - d22 * v,
+                fr + ar * sin(wr * t) + mdiff * u * v - d33 * r)
+    return forces
+
+
+def usv_rhs(t: float, chi, p: Coefficients, tau_u: float, tau_r: float) -> tuple:
+    """d chi / dt of eq. 1 (6 floats); chi = [x, y, psi, u, v, r]."""
+    _, _, psi, u, v, r = chi
+    x_dot, y_dot, fu, fv, fr = eq1(p, tau_u, tau_r)(t, psi, u, v, r)
+    return x_dot, y_dot, r, fu / p.m11, fv / p.m22, fr / p.m33
+
+
+def _midpoint(t: float, H: float, n: int, chi, f0: tuple, forces, p: Coefficients) -> tuple:
+    """Gragg's modified midpoint rule over [t, t + H] with n substeps (HNW I, sec. II.9), no smoothing.
+
+    f0 = usv_rhs at (t, chi), shared by all rows; forces: eq1(p, tau_u, tau_r).
+    """
+    m11, m22, m33 = p.m11, p.m22, p.m33
     h = H / n
     h2 = 2.0 * h
     x0, y0, s0, u0, v0, r0 = chi
     x1, y1, s1, u1, v1, r1 = (a + h * b for a, b in zip(chi, f0))
-    fu, fr, mdiff = tau_u + bu, tau_r + br, m11 - m22
     for m in range(1, n):
-        tm = t + m * h
-        c, s = math.cos(s1), math.sin(s1)
+        dx, dy, fu, fv, fr = forces(t + m * h, s1, u1, v1, r1)
         x0, y0, s0, u0, v0, r0, x1, y1, s1, u1, v1, r1 = (
             x1, y1, s1, u1, v1, r1,
-            x0 + h2 * (c * u1 - s * v1),
-            y0 + h2 * (s * u1 + c * v1),
-            s0 + h2 * r1,
-            u0 + h2 * (fu + au * math.sin(wu * tm) + m22 * v1 * r1 - d11 * u1) / m11,
-            v0 + h2 * (bv + av * math.sin(wv * tm) - m11 * u1 * r1 - d22 * v1) / m22,
-            r0 + h2 * (fr + ar * math.sin(wr * tm) + mdiff * u1 * v1 - d33 * r1) / m33)
+            x0 + h2 * dx, y0 + h2 * dy, s0 + h2 * r1,
+            u0 + h2 * fu / m11, v0 + h2 * fv / m22, r0 + h2 * fr / m33)
     return x1, y1, s1, u1, v1, r1
+
+
+def limit_problem(name: str, value: float, phase: str, time: float) -> str | None:
+    """Why `value` breaks a declared limit of parameter `name` in `phase` ("initialization" or
+    "running", at `time`), or None: the message of the C validator (fmus/models/usv_plant.py)."""
+    for limit in _LIMITS.get(name, ()):
+        if limit.phase in ("always", phase) and not _OPS[limit.op](value, limit.bound):
+            when = f" at t = {time:.6g} s" if phase == "running" else ""
+            return f"parameter {name} = {value} must be {limit.op} {limit.bound:g} ({limit.why}){when}"
+    return None
 
 
 def _extrapolate(t: float, H: float, chi, p: Coefficients, tau_u: float, tau_r: float) -> list | None:
     """chi at t + H from the extrapolation table, or None if it does not converge (or overflows)."""
     try:
         f0 = usv_rhs(t, chi, p, tau_u, tau_r)
+        forces = eq1(p, tau_u, tau_r)
         previous = []
         for j, n in enumerate(SEQUENCE):
-            row = [_midpoint(t, H, n, chi, f0, p, tau_u, tau_r)]
+            row = [_midpoint(t, H, n, chi, f0, forces, p)]
             for k, w in enumerate(_NEVILLE[j]):
                 row.append([a + (a - b) * w for a, b in zip(row[k], previous[k])])
             if j:
@@ -159,35 +172,16 @@ class USVPlant(FmuBase):
     """Underactuated USV plant (eq. 1) with the contract's disturbance; see the module docstring."""
 
     author = "usv-cosim"
-    description = "Underactuated USV, 3-DOF model of Wang et al. 2022 eq. 1, with sinusoidal disturbance"
-    default_experiment = DefaultExperiment(start_time=0.0, stop_time=100.0, step_size=0.1)
+    description = declared.DESCRIPTION
+    default_experiment = DefaultExperiment(start_time=declared.DEFAULT_EXPERIMENT["startTime"],
+                                           stop_time=declared.DEFAULT_EXPERIMENT["stopTime"],
+                                           step_size=declared.DEFAULT_EXPERIMENT["stepSize"])
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        IN, OUT = Fmi2Causality.input, Fmi2Causality.output
-
-        def P(name, value, description, unit, tunable=False):  # until initialised, outputs follow the parameters
-            variability = Fmi2Variability.tunable if tunable else Fmi2Variability.fixed
-            self._real(name, value, Fmi2Causality.parameter, description, unit, variability=variability)
-
-        self._real("tau_u", 0.0, IN, "surge force command (saturated at tau_u_max)", "N")
-        self._real("tau_r", 0.0, IN, "yaw moment command (saturated at tau_r_max)", "N.m")
-        for name in STATE:
-            self._real(name, 0.0, OUT, STATE_MEANING[name], STATE_UNITS[name])
-        for axis, (unit, word) in AXES.items():
-            self._real(f"tau_d{axis}", 0.0, OUT, f"{word} disturbance acting now (ground truth)", unit)
-        for name, value in MODEL_DEFAULTS.items():
-            kind = "inertia incl. added mass" if name[0] == "m" else "linear hydrodynamic damping"
-            P(name, value, f"{kind} {name} (Table 1)", MODEL_UNITS[name])
-        for name in STATE:
-            P(f"{name}0", 0.0, f"initial {name}: {STATE_MEANING[name]}", STATE_UNITS[name])
-        for axis, (unit, word) in AXES.items():
-            P(f"dist_{axis}_bias", 0.0, f"{word} disturbance bias: tau_d{axis} = bias + amp*sin(omega*t) (tunable)",
-              unit, tunable=True)
-            P(f"dist_{axis}_amp", 0.0, f"{word} disturbance amplitude (tunable)", unit, tunable=True)
-            P(f"dist_{axis}_omega", 0.0, f"{word} disturbance angular frequency (tunable)", "rad/s", tunable=True)
-        P("tau_u_max", 48.0, "surge force saturation |tau_u| <= tau_u_max (Table 1; tunable, >= 0)", "N", tunable=True)
-        P("tau_r_max", 48.0, "yaw moment saturation |tau_r| <= tau_r_max (Table 1; tunable, >= 0)", "N.m", tunable=True)
+        for var in declared.VARIABLES:  # until initialised, outputs follow the parameters
+            self._real(var.name, 0.0 if var.start is None else var.start, Fmi2Causality[var.causality],
+                       var.description, var.unit, variability=Fmi2Variability[var.variability])
         self._initial_outputs()
 
     # -- FMI hooks (fmus/_fmi.py) ---------------------------------------------------
@@ -206,10 +200,8 @@ class USVPlant(FmuBase):
         if self._phase != STEPPING:
             return None
         if not math.isfinite(value):
-            return f"a tunable parameter must be finite during the run (t = {self.time:.6g} s)"
-        if name in ("tau_u_max", "tau_r_max") and value < 0:
-            return f"an actuator limit must be >= 0 (0 = actuator lost; t = {self.time:.6g} s)"
-        return None
+            return f"parameter {name} = {value} is not finite at t = {self.time:.6g} s"
+        return limit_problem(name, value, "running", self.time)
 
     def _on_set(self, name):
         """Before initialisation the outputs follow the parameters; during the run a new
@@ -224,21 +216,16 @@ class USVPlant(FmuBase):
         self._integrate(t, h)
 
     # -- model ----------------------------------------------------------------------
-    def _invalid_parameter(self) -> str | None:
-        """Why the parameters are unusable, or None."""
+    def _invalid_parameter(self, phase: str = "initialization") -> str | None:
+        """Why the parameters are unusable in `phase` (the declared limits), or None."""
         values = self._parameter_values()
         for name, value in values.items():
             if not math.isfinite(value):
                 return f"parameter {name} = {value} is not finite"
-        for name in ("m11", "m22", "m33"):
-            if values[name] <= 0:
-                return f"parameter {name} = {values[name]} must be > 0 (an inertia)"
-        for name in ("d11", "d22", "d33"):
-            if values[name] < 0:
-                return f"parameter {name} = {values[name]} must be >= 0 (a damping coefficient)"
-        for name in ("tau_u_max", "tau_r_max"):
-            if values[name] <= 0:
-                return f"parameter {name} = {values[name]} must be > 0 (an actuator limit)"
+        for name, value in values.items():
+            problem = limit_problem(name, value, phase, self.time)
+            if problem:
+                return problem
         return None
 
     def _read_coefficients(self) -> Coefficients:
@@ -248,20 +235,20 @@ class USVPlant(FmuBase):
     def _initial_outputs(self) -> None:
         """Outputs at the start time from the parameters (valid in initialisation mode, FMI 2.0 sec. 4.2.4)."""
         self._coefficients = self._read_coefficients()
-        for name in STATE:
+        for name in STATES:
             setattr(self, name, getattr(self, f"{name}0"))
         self._update_disturbance(self.time)
 
     def _integrate(self, t0: float, h: float) -> None:
         tau_u = float(min(max(self.tau_u, -self.tau_u_max), self.tau_u_max))
         tau_r = float(min(max(self.tau_r, -self.tau_r_max), self.tau_r_max))
-        chi = tuple(float(getattr(self, name)) for name in STATE)
+        chi = tuple(float(getattr(self, name)) for name in STATES)
         # hosts that derive h from a difference of times pass e.g. 0.4 - 0.3 = 0.10000000000000003:
         # that is one substep, not two (which would change the result at the 1e-11 level)
-        n = max(1, math.ceil(h / H_MAX - 1e-9))
+        n = max(1, math.ceil(h / STEP_MAX - 1e-9))
         for i in range(n):
             chi = gbs_step(t0 + i * h / n, h / n, chi, self._coefficients, tau_u, tau_r)
-        for name, value in zip(STATE, chi):
+        for name, value in zip(STATES, chi):
             setattr(self, name, value)
         self._update_disturbance(t0 + h)
 
@@ -274,7 +261,7 @@ class USVPlant(FmuBase):
     def _restore(self, snapshot: dict) -> None:
         super()._restore(snapshot)  # every variable, the parameters included
         if self._phase in (STEPPING, TERMINATED):
-            problem = self._invalid_parameter()
+            problem = self._invalid_parameter("running")
             if problem:
                 raise ValueError(problem)
         self._coefficients = self._read_coefficients()

@@ -22,9 +22,8 @@ from scipy.optimize import brentq
 from test_native_host import hosts  # noqa: F401 (the fixture: the native host, compiled)
 
 from fmus.build import ensure_built as ensure_python_built
-from fmus.native.models.USVPlantHiFi.model import ACTUATORS, CURRENT, STATES, VESSEL
+from fmus.native.models.USVPlantHiFi.model import ACTUATORS, CURRENT, STATES, TABLE_1, VESSEL
 from fmus.native_build import ensure_built, platform_directory
-from fmus.plant_fmu import MODEL_DEFAULTS
 from orchestrator.fmi import CO_SIMULATION, MODEL_EXCHANGE, Instance
 
 VERSIONS = (2, 3)
@@ -80,7 +79,7 @@ def test_contract_variables_are_the_python_plants_and_the_vessel_has_its_own(fmu
     python = read_model_description(str(ensure_python_built(BUILD, ["USVPlant"])["USVPlant"]))
     native = {v.name: v for v in md.modelVariables}
     for pv in python.modelVariables:
-        if pv.name in MODEL_DEFAULTS:  # Table 1's m11..d33: this vessel has its own parameters
+        if pv.name in TABLE_1:  # Table 1's m11..d33: this vessel has its own parameters
             assert pv.name not in native
             continue
         nv = native.pop(pv.name)
@@ -204,12 +203,12 @@ def test_thrust_step_is_rate_limited_then_lags_and_saturates(fmus):
 # -- parameters and states -------------------------------------------------------------------
 @pytest.mark.parametrize("version", VERSIONS)
 @pytest.mark.parametrize("name, value, reason", [
-    ("m", 0.0, "the mass must be > 0"),
+    ("m", 0.0, "must be > 0 (the mass)"),
     ("X_udot", 30.0, "m - X_udot must be > 0"),
     ("Y_vdot", 40.0, "sway-yaw block of M_RB + M_A"),
     ("tau_u_lag", 0.0, "must be > 0"),
     ("tau_r_rate_max", -1.0, "must be > 0"),
-    ("current_speed", -0.1, "a speed must be >= 0"),
+    ("current_speed", -0.1, "must be >= 0 (a speed)"),
 ])
 def test_unusable_parameters_are_rejected_at_initialisation_with_the_reason(fmus, version, name, value, reason):
     p = Instance(fmus[version], "hifi")

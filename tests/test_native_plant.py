@@ -218,7 +218,8 @@ def test_unusable_values_are_rejected_with_the_reason(fmus, version):
         p.slave.exitInitializationMode()
         with pytest.raises(FMICallException):
             p.set(tau_u_max=-1.0)
-        assert any("tau_u_max = -1 at t = 0 s: an actuator limit must be >= 0" in m for m in errors(p))
+        assert any("parameter tau_u_max = -1 must be >= 0 (an actuator limit; 0 = actuator lost) at t = 0 s" in m
+                   for m in errors(p)), p.messages
         assert p.get("tau_u_max") == [48.0]
         p.set(tau_u_max=0.0)  # actuator lost: allowed while running
         with pytest.raises(FMICallException):

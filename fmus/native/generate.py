@@ -1,5 +1,5 @@
-"""Text generated from a ModelSpec: the C variable struct and table, modelDescription.xml
-(FMI 2.0 and 3.0) and the FMI 3.0 buildDescription.xml."""
+"""Text generated from a ModelSpec: the C variable struct and table, the range validator,
+modelDescription.xml (FMI 2.0 and 3.0) and the FMI 3.0 buildDescription.xml."""
 from __future__ import annotations
 
 import json
@@ -46,7 +46,12 @@ def c_header(spec: ModelSpec, model_token: str) -> str:
              f"#define MODEL_HAS_MODEL_EXCHANGE {int(spec.model_exchange)}",
              f"#define MODEL_N_VARIABLES {len(spec.variables)}",
              f"#define MODEL_N_STATES {len(spec.states)}"]
-    lines += [f"#define MODEL_{name} {_c_number(value)}" for name, value in spec.constants.items()]
+    for name, value in spec.constants.items():
+        if isinstance(value, tuple):
+            lines += [f"#define MODEL_{name} {{{', '.join(str(item) for item in value)}}}",
+                      f"#define MODEL_{name}_LENGTH {len(value)}"]
+        else:  # an int stays an integer constant (an array size, an enum)
+            lines.append(f"#define MODEL_{name} {value if type(value) is int else _c_number(value)}")
     lines += ["", "typedef struct ModelVariables {"]
     for vr, v in enumerate(spec.variables):
         unit = f" [{v.unit}]" if v.unit else ""
@@ -97,6 +102,37 @@ def c_table(spec: ModelSpec) -> str:
         lines += ["", f"const uint32_t fmu_state_vrs[MODEL_N_STATES] = {{{states}}};",
                   f"const uint32_t fmu_derivative_vrs[MODEL_N_STATES] = {{{derivatives}}};"]
     return "\n".join(lines) + "\n"
+
+
+def c_limits(spec: ModelSpec) -> str:
+    """model_limits.c: model_check_limits (model.h), every declared limit in the order of the
+    variables, the first one broken logged with the message of fmus/plant_fmu.py's
+    limit_problem ("parameter NAME = VALUE must be OP BOUND (WHY)", then " at t = T s" while
+    running)."""
+    phases = {"always": "", "initialization": "phase == FMU_CHECK_INITIALIZATION && ",
+              "running": "phase == FMU_CHECK_RUNNING && "}
+    checks = []
+    for v in spec.variables:
+        for op, bound, why, phase in v.limits:
+            rule = _c_string(f"{op} {bound:g} ({why})")
+            checks.append(f"    if ({phases[phase]}!(v->{v.c_name} {op} {_c_number(bound)})) "
+                          f"return broken(inst, phase, {_c_string(v.name)}, v->{v.c_name}, {rule});")
+    lines = [f"/* {GENERATED} */", '#include "model.h"', ""]
+    if not checks:
+        return "\n".join(lines + ["FmuStatus model_check_limits(FmuInstance *inst, FmuCheckPhase phase) {",
+                                  "    (void)inst;", "    (void)phase;", "    return FMU_OK;", "}", ""])
+    lines += ["static FmuStatus broken(const FmuInstance *inst, FmuCheckPhase phase, const char *name, double value,",
+              "                        const char *rule) {",
+              "    if (phase == FMU_CHECK_RUNNING)",
+              '        fmu_log(inst, FMU_ERROR, "parameter %s = %g must be %s at t = %.6g s", name, value, rule, '
+              "inst->time);",
+              "    else",
+              '        fmu_log(inst, FMU_ERROR, "parameter %s = %g must be %s", name, value, rule);',
+              "    return FMU_ERROR;",
+              "}", "",
+              "FmuStatus model_check_limits(FmuInstance *inst, FmuCheckPhase phase) {",
+              "    const ModelVariables *v = &inst->v;", *checks, "    return FMU_OK;", "}", ""]
+    return "\n".join(lines)
 
 
 def _start_text(v: Variable) -> str:

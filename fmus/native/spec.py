@@ -28,6 +28,8 @@ UNITS: dict[str, dict[str, int]] = {
 }
 DERIVATIVE_UNITS = {"m": "m/s", "rad": "rad/s", "m/s": "m/s2", "rad/s": "rad/s2"}  # others: no unit
 STRING_CAPACITY = 255  # bytes of a String variable unless it says otherwise (the instance holds them)
+LIMIT_OPS = (">", ">=", "<", "<=")
+LIMIT_PHASES = ("always", "initialization", "running")
 
 
 @dataclass(frozen=True)
@@ -35,7 +37,8 @@ class Variable:
     """One scalar variable. `start` is required for parameters and inputs; outputs and locals
     are calculated. `max_length` (String only) is the longest value, in bytes, it can hold.
     An Enumeration names its type (`declared_type`) and its `items` ((name, value) pairs); its
-    start is an item's value."""
+    start is an item's value. `limits` (Real parameters): (op, bound, why, phase) tuples, the
+    range the generated validator `model_check_limits` checks (fmus/models/usv_plant.py says how)."""
 
     name: str
     type: str
@@ -48,6 +51,7 @@ class Variable:
     max_length: int = STRING_CAPACITY
     declared_type: str | None = None
     items: tuple[tuple[str, int], ...] = ()
+    limits: tuple[tuple[str, float, str, str], ...] = ()
 
     @property
     def c_name(self) -> str:
@@ -68,7 +72,9 @@ class ModelSpec:
     model_exchange: bool = True
     co_simulation: bool = True
     author: str = "usv-cosim"
-    constants: dict = field(default_factory=dict)  # {NAME: number}: #define MODEL_NAME in model_variables.h
+    # {NAME: number or tuple of numbers}: #define MODEL_NAME in model_variables.h (a tuple: its
+    # initialiser {a, b, ...} and MODEL_NAME_LENGTH)
+    constants: dict = field(default_factory=dict)
     default_experiment: dict = field(default_factory=lambda: {"startTime": 0.0, "stopTime": 10.0, "stepSize": 0.1})
 
     def __post_init__(self):
@@ -110,6 +116,12 @@ class ModelSpec:
                 raise ValueError(f"{where}: an Enumeration needs a declared_type, items and an item's value as start")
             if v.type == "String" and len(str(v.start).encode()) > v.max_length:
                 raise ValueError(f"{where}: start value longer than max_length = {v.max_length}")
+            for op, bound, why, phase in v.limits:
+                if v.type != "Real" or v.causality != "parameter":
+                    raise ValueError(f"{where}: only Real parameters have limits")
+                if op not in LIMIT_OPS or phase not in LIMIT_PHASES or not math.isfinite(bound) or '"' in why:
+                    raise ValueError(f"{where}: limit ({op!r}, {bound}, {why!r}, {phase!r}) needs an op of "
+                                     f"{LIMIT_OPS}, a finite bound, a why without '\"' and a phase of {LIMIT_PHASES}")
 
     @property
     def enumeration_types(self) -> dict[str, tuple[tuple[str, int], ...]]:

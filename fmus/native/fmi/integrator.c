@@ -13,10 +13,12 @@
 
 #if MODEL_N_STATES > 0
 
-/* MAX_SUBSTEPS: a communication step needing more substeps of step_max is a Discard (10^6 are
- * 28 h at the plants' 0.1 s; beyond INT_MAX the count would not even fit the loop). */
-enum { N = MODEL_N_STATES, ROWS = 6, MAX_HALVINGS = 10, MAX_SUBSTEPS = 1000000 };
-static const int SEQUENCE[ROWS] = {2, 4, 6, 8, 10, 12}; /* midpoint substeps per row (harmonic) */
+/* The midpoint substeps per row and the halvings of a substep are the model's declaration's
+ * (fmus/models/usv_plant.py for the plants). MAX_SUBSTEPS: a communication step needing more
+ * substeps of step_max is a Discard (10^6 are 28 h at the plants' 0.1 s; beyond INT_MAX the
+ * count would not even fit the loop); the Python plant has no such limit. */
+enum { N = MODEL_N_STATES, ROWS = MODEL_SEQUENCE_LENGTH, MAX_HALVINGS = MODEL_MAX_HALVINGS, MAX_SUBSTEPS = 1000000 };
+static const int SEQUENCE[ROWS] = MODEL_SEQUENCE;
 
 static double *state_field(FmuInstance *inst, size_t i) {
     return (double *)((char *)&inst->v + fmu_variables[fmu_state_vrs[i]].offset);

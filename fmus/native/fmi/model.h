@@ -5,8 +5,10 @@
  *     variables (name, type, causality, variability, start, unit, description), its continuous
  *     states, and whether it offers model exchange. The build generates from it
  *     "model_variables.h" (struct ModelVariables: one field per variable, named after it,
- *     der(x) -> der_x), the variable table, and #define MODEL_<NAME> for every entry of
- *     ModelSpec.constants (numbers shared with Python); never write those by hand.
+ *     der(x) -> der_x), the variable table, #define MODEL_<NAME> for every entry of
+ *     ModelSpec.constants (numbers shared with Python; a model with continuous states gives the
+ *     integrator's STEP_MAX, RTOL, ATOL, SEQUENCE, MAX_HALVINGS), and model_check_limits from
+ *     the variables' limits; never write those by hand.
  *     fmus.native.spec.pythonfmu_variables(cls) takes the variables of a Python FMU class,
  *     so that a native model offers exactly its interface.
  *  2. fmus/native/models/<Name>/ C files: #include "model.h" and define
@@ -96,6 +98,11 @@ typedef struct {
 
 extern const FmuModel fmu_model; /* defined by the model */
 
+/* Generated (model_limits.c) from the limits of the model's declared variables: Error, with a
+ * log naming the first parameter out of its range (in the order of the variables) and the rule,
+ * or OK. A model's check_parameters calls it, or is it. */
+FmuStatus model_check_limits(FmuInstance *inst, FmuCheckPhase phase);
+
 /* What a model may read and write in an instance. The generic layer owns the rest. */
 struct FmuInstance {
     ModelVariables v;        /* every variable of the model, by name */
@@ -139,7 +146,7 @@ void fmu_read_bytes(FmuReader *r, void *bytes, size_t size);
 /* Gragg-Bulirsch-Stoer over evaluate (modified midpoint rule with n = 2, 4, ..., 12 substeps,
  * Aitken-Neville extrapolation in h^2; Hairer, Norsett, Wanner, Solving ODEs I, sec. II.9):
  * the continuous states from inst->time = t to t + h, in equal substeps of at most
- * fmu_model.step_max, each halved up to 10 times where the extrapolation does not converge to
+ * fmu_model.step_max, each halved up to MODEL_MAX_HALVINGS times where it does not converge to
  * rtol/atol. Error with a log if it still does not. The default do_step. */
 FmuStatus fmu_integrate_gbs(FmuInstance *inst, double t, double h);
 #endif

@@ -1,15 +1,30 @@
-"""USVPlant in C: the variables of the Python plant (fmus/plant_fmu.py), taken from it, so
-the two FMUs offer the same interface; the states of eq. 1 for model exchange."""
-from fmus.native.spec import ModelSpec, pythonfmu_variables
-from fmus.plant_fmu import ATOL, H_MAX, RTOL, STATE, USVPlant
+"""USVPlant in C: the variables, limits and integrator constants of the plant's declaration
+(fmus/models/usv_plant.py), the same the Python plant registers, so the two FMUs offer the
+same interface and refuse the same values; the states of eq. 1 for model exchange."""
+from dataclasses import replace
+
+from fmus.models import usv_plant as declared
+from fmus.native.spec import ModelSpec, Variable
+
+
+def declared_variables(**overrides) -> list[Variable]:
+    """The declaration's variables as the native spec's (outputs calculated); overrides: {name:
+    dict of Variable fields} to change (USVPlantHiFi's descriptions)."""
+    out = [Variable(name=v.name, type=v.type, causality=v.causality, variability=v.variability,
+                    description=v.description, start=v.start, unit=v.unit,
+                    initial="calculated" if v.causality == "output" else None, limits=v.limits)
+           for v in declared.VARIABLES]
+    unknown = set(overrides) - {v.name for v in out}
+    if unknown:
+        raise ValueError(f"{declared.NAME} declares no variables {sorted(unknown)}")
+    return [replace(v, **overrides.get(v.name, {})) for v in out]
+
 
 MODEL = ModelSpec(
-    name="USVPlant",
-    description=USVPlant.description + " (native C, no Python at run time)",
-    variables=pythonfmu_variables(USVPlant),
-    states=STATE,
-    constants={"STEP_MAX": H_MAX, "RTOL": RTOL, "ATOL": ATOL},  # the Python plant's integrator settings
-    default_experiment={"startTime": USVPlant.default_experiment.start_time,
-                        "stopTime": USVPlant.default_experiment.stop_time,
-                        "stepSize": USVPlant.default_experiment.step_size},
+    name=declared.NAME,
+    description=declared.DESCRIPTION + " (native C, no Python at run time)",
+    variables=declared_variables(),
+    states=declared.STATES,
+    constants=declared.INTEGRATOR,
+    default_experiment=declared.DEFAULT_EXPERIMENT,
 )

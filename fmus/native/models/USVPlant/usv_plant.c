@@ -6,45 +6,15 @@
  * M = diag(m11, m22, m33), D = diag(d11, d22, d33), C(nu) as printed in the paper, and the
  * disturbance of the interface contract tau_d,i(t) = bias_i + amp_i sin(omega_i t). Inputs
  * saturate at +-tau_u_max, +-tau_r_max. State eta = [x, y, psi] (m, m, rad; psi not wrapped),
- * nu = [u, v, r] (m/s, m/s, rad/s). Co-simulation integrates with the generic GBS integrator,
- * with the Python plant's settings.
+ * nu = [u, v, r] (m/s, m/s, rad/s). The variables, their limits (checked by the generated
+ * model_check_limits) and the integrator's settings are the plant's declaration,
+ * fmus/models/usv_plant.py; co-simulation integrates with the generic GBS integrator.
  */
 #include <math.h>
 
 #include "model.h"
 
 static double saturate(double value, double limit) { return fmin(fmax(value, -limit), limit); }
-
-static FmuStatus check_parameters(FmuInstance *inst, FmuCheckPhase phase) {
-    const ModelVariables *v = &inst->v;
-    const struct { const char *name; double value; } inertias[] = {{"m11", v->m11}, {"m22", v->m22}, {"m33", v->m33}},
-                                                     dampings[] = {{"d11", v->d11}, {"d22", v->d22}, {"d33", v->d33}},
-                                                     limits[] = {{"tau_u_max", v->tau_u_max}, {"tau_r_max", v->tau_r_max}};
-    for (int i = 0; i < 3; i++) {
-        if (!(inertias[i].value > 0)) {
-            fmu_log(inst, FMU_ERROR, "parameter %s = %g must be > 0 (an inertia)", inertias[i].name, inertias[i].value);
-            return FMU_ERROR;
-        }
-        if (!(dampings[i].value >= 0)) {
-            fmu_log(inst, FMU_ERROR, "parameter %s = %g must be >= 0 (a damping coefficient)", dampings[i].name,
-                    dampings[i].value);
-            return FMU_ERROR;
-        }
-    }
-    for (int i = 0; i < 2; i++) {
-        if (phase == FMU_CHECK_INITIALIZATION && !(limits[i].value > 0)) {
-            fmu_log(inst, FMU_ERROR, "parameter %s = %g must be > 0 (an actuator limit)", limits[i].name,
-                    limits[i].value);
-            return FMU_ERROR;
-        }
-        if (phase == FMU_CHECK_RUNNING && !(limits[i].value >= 0)) {
-            fmu_log(inst, FMU_ERROR, "%s = %g at t = %.6g s: an actuator limit must be >= 0 (0 = actuator lost)",
-                    limits[i].name, limits[i].value, inst->time);
-            return FMU_ERROR;
-        }
-    }
-    return FMU_OK;
-}
 
 static void initial_state(FmuInstance *inst) {
     ModelVariables *v = &inst->v;
@@ -56,7 +26,7 @@ static void initial_state(FmuInstance *inst) {
     v->r = v->r0;
 }
 
-/* Eq. 1 written out, in the operation order of usv_rhs in fmus/plant_fmu.py. */
+/* Eq. 1 written out, in the operation order of eq1 and usv_rhs in fmus/plant_fmu.py. */
 static FmuStatus evaluate(FmuInstance *inst) {
     ModelVariables *v = &inst->v;
     double t = inst->time;
@@ -81,10 +51,10 @@ static FmuStatus evaluate(FmuInstance *inst) {
 }
 
 const FmuModel fmu_model = {
-    .check_parameters = check_parameters,
+    .check_parameters = model_check_limits, /* the declared limits (fmus/models/usv_plant.py) */
     .initial_state = initial_state,
     .evaluate = evaluate,
-    .step_max = MODEL_STEP_MAX, /* the Python plant's settings (model.py) */
+    .step_max = MODEL_STEP_MAX, /* the declaration's integrator settings */
     .rtol = MODEL_RTOL,
     .atol = MODEL_ATOL,
     .stiff_hint = "check the inertias m11..m33 against the dampings d11..d33 (time constants m_ii / d_ii "

@@ -5,14 +5,18 @@ and adaptive control with experiments for a model ship", Modeling, Identificatio
 paper's Table 1 is a diagonal simplification of it: m11 = m - X_udot = 25.8, m22 = m - Y_vdot
 = 33.8, m33 = Iz - N_rdot = 2.76).
 
-The interface contract (docs/interface.md) comes from the Python plant (same names, units and
-descriptions), minus its Table 1 coefficients m11..d33; this model has its
-own vessel, current and actuator parameters, and outputs what the current and the actuators
-do. VESSEL, ACTUATORS and CURRENT are the one table of the model's parameters: the C model
-reads them as FMU parameters, the tests' numpy model (tests/hifi_model.py) imports them.
+The interface contract (docs/interface.md) is the plant's declaration (fmus/models/usv_plant.py:
+the Python plant's names, units, descriptions and limits, and its integrator constants), minus its
+Table 1 coefficients m11..d33; this model has its own vessel, current and actuator parameters,
+and outputs what the current and the actuators do. VESSEL, ACTUATORS and CURRENT are the one
+table of the model's parameters, LIMITS their ranges: the C model reads them as FMU parameters
+and checks the ranges with the generated model_check_limits, the tests' numpy model
+(tests/hifi_model.py) imports them.
 """
-from fmus.native.spec import ModelSpec, Variable, pythonfmu_variables
-from fmus.plant_fmu import ATOL, H_MAX, MODEL_DEFAULTS, RTOL, USVPlant
+from fmus.models import usv_plant as declared
+from fmus.models.usv_plant import Limit
+from fmus.native.models.USVPlant.model import declared_variables
+from fmus.native.spec import ModelSpec, Variable
 
 # name: (value, unit, description). Hydrodynamic derivatives in Fossen's notation; X_uu is
 # X_|u|u, Y_rv is Y_|r|v (the force Y_|r|v |r| v), and so on.
@@ -54,6 +58,13 @@ CURRENT = {
     "current_direction": (0.0, "rad", "direction the current flows towards, from x (north) to y (east) (tunable)"),
 }
 TUNABLE = set(CURRENT)
+POSITIVE = (Limit(">", 0.0, "a time constant or rate limit"),)
+LIMITS = {  # the ranges of single parameters; usv_plant_hifi.c checks those that combine several
+    "m": (Limit(">", 0.0, "the mass"),),
+    "Iz": (Limit(">", 0.0, "the moment of inertia"),),
+    **{name: POSITIVE for name in ACTUATORS},
+    "current_speed": (Limit(">=", 0.0, "a speed"),),
+}
 ACTUATOR_STATES = {
     "tau_u_act": ("N", "surge thrust the actuator delivers now (after saturation, lag and rate limit)"),
     "tau_r_act": ("N.m", "yaw moment the actuator delivers now (after saturation, lag and rate limit)"),
@@ -67,8 +78,11 @@ CURRENT_FORCES = {
 STATES = ("x", "y", "psi", "u", "v", "r", *ACTUATOR_STATES)
 
 
+TABLE_1 = ("m11", "m22", "m33", "d11", "d22", "d33")  # the declaration's vessel, which this one replaces
+
+
 def _contract() -> list[Variable]:
-    """The Python plant's variables without its Table 1 coefficients, the commands described
+    """The plant's declared variables without its Table 1 coefficients, the commands described
     as going through the actuators."""
     overrides = {
         "tau_u": {"description": "surge force command (saturated at tau_u_max, then lagged and rate-limited)"},
@@ -76,12 +90,13 @@ def _contract() -> list[Variable]:
         "tau_u_max": {"description": "surge thrust saturation |tau_u_act| <= tau_u_max (tunable, >= 0)"},
         "tau_r_max": {"description": "yaw moment saturation |tau_r_act| <= tau_r_max (tunable, >= 0)"},
     }
-    return [v for v in pythonfmu_variables(USVPlant, **overrides) if v.name not in MODEL_DEFAULTS]
+    return [v for v in declared_variables(**overrides) if v.name not in TABLE_1]
 
 
 def _parameters(table: dict) -> list[Variable]:
     return [Variable(name, "Real", "parameter", "tunable" if name in TUNABLE else "fixed", description,
-                     start=value, unit=unit) for name, (value, unit, description) in table.items()]
+                     start=value, unit=unit, limits=LIMITS.get(name, ()))
+            for name, (value, unit, description) in table.items()]
 
 
 def _outputs(table: dict) -> list[Variable]:
@@ -98,8 +113,6 @@ MODEL = ModelSpec(
     variables=[*_contract(), *_outputs(ACTUATOR_STATES), *_outputs(CURRENT_FORCES), *_parameters(VESSEL),
                *_parameters(ACTUATORS), *_parameters(CURRENT)],
     states=STATES,
-    constants={"STEP_MAX": H_MAX, "RTOL": RTOL, "ATOL": ATOL},  # the plants' integrator settings
-    default_experiment={"startTime": USVPlant.default_experiment.start_time,
-                        "stopTime": USVPlant.default_experiment.stop_time,
-                        "stepSize": USVPlant.default_experiment.step_size},
+    constants=declared.INTEGRATOR,  # the plants' integrator settings
+    default_experiment=declared.DEFAULT_EXPERIMENT,
 )

@@ -50,30 +50,16 @@ static FmuStatus fail(const FmuInstance *inst, const char *name, double value, c
     return FMU_ERROR;
 }
 
+/* The ranges of single parameters (model.py's LIMITS and the contract's), then what combines several. */
 static FmuStatus check_parameters(FmuInstance *inst, FmuCheckPhase phase) {
     const ModelVariables *v = &inst->v;
-    if (!(v->m > 0)) return fail(inst, "m", v->m, "the mass must be > 0");
-    if (!(v->Iz > 0)) return fail(inst, "Iz", v->Iz, "the moment of inertia must be > 0");
+    if (model_check_limits(inst, phase) != FMU_OK) return FMU_ERROR;
     if (!(v->m - v->X_udot > 0)) return fail(inst, "X_udot", v->X_udot, "m - X_udot must be > 0 (surge inertia)");
     double m22 = v->m - v->Y_vdot, m23 = v->m * v->xg - v->Y_rdot, m32 = v->m * v->xg - v->N_vdot,
            m33 = v->Iz - v->N_rdot;
     if (!(m22 > 0 && m33 > 0 && m22 * m33 - m23 * m32 > 0))
         return fail(inst, "Y_vdot", v->Y_vdot, "the sway-yaw block of M_RB + M_A (with xg, Y_rdot, N_vdot, "
                     "N_rdot) must have positive diagonal and determinant");
-    const struct { const char *name; double value; } positive[] = {
-        {"tau_u_lag", v->tau_u_lag}, {"tau_r_lag", v->tau_r_lag},
-        {"tau_u_rate_max", v->tau_u_rate_max}, {"tau_r_rate_max", v->tau_r_rate_max}};
-    for (size_t i = 0; i < sizeof positive / sizeof positive[0]; i++)
-        if (!(positive[i].value > 0)) return fail(inst, positive[i].name, positive[i].value, "must be > 0");
-    const struct { const char *name; double value; } limits[] = {{"tau_u_max", v->tau_u_max},
-                                                                 {"tau_r_max", v->tau_r_max}};
-    for (size_t i = 0; i < 2; i++) {
-        if (phase == FMU_CHECK_INITIALIZATION && !(limits[i].value > 0))
-            return fail(inst, limits[i].name, limits[i].value, "an actuator limit must be > 0");
-        if (!(limits[i].value >= 0))
-            return fail(inst, limits[i].name, limits[i].value, "an actuator limit must be >= 0 (0 = actuator lost)");
-    }
-    if (!(v->current_speed >= 0)) return fail(inst, "current_speed", v->current_speed, "a speed must be >= 0");
     return FMU_OK;
 }
 
