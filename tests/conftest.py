@@ -3,8 +3,8 @@ test process in a temporary folder.
 
 - Toy{Plant,Controller}: the contract's variable names with trivial dynamics, to test the
   master and the scenario checks without the real FMUs.
-- OtherUSV: the 3-DOF USV of eq. 1 (Table 1 coefficients) with its own variable names,
-  to show a different plant runs through a scenario's mapping table.
+- OtherUSV: the 3-DOF USV of eq. 1 (the Python plant's right-hand side, Table 1 coefficients)
+  with its own variable names, to show a different plant runs through a scenario's mapping table.
 - Counter / Echo / Faulty: to test stepping order, recording and failure reporting.
 - IntegerEcho: an Integer input and output, to test the type checks of connections.
 
@@ -139,16 +139,15 @@ class Faulty(Fmi2Slave):
     "OtherUSV": """
 import numpy as np
 from scipy.integrate import solve_ivp
+from fmus.plant_fmu import Coefficients, usv_rhs
 
 class OtherUSV(Fmi2Slave):
-    '''3-DOF USV of eq. 1 with Table 1 coefficients, named its own way:
+    '''3-DOF USV of eq. 1 (the Python plant's usv_rhs) with Table 1 coefficients, named its own way:
     outputs north, east, heading, surge, sway, yaw_rate; inputs thrust, moment;
     disturbance current_{surge,sway,yaw} = bias + bias*sin(0.2 t) (the paper's Case I);
     thrust limits thrust_min <= thrust <= thrust_max, moment within +-48.'''
     def __init__(self, **kw):
         super().__init__(**kw)
-        self.m = (25.8, 33.8, 2.76)
-        self.d = (12.0, 17.0, 0.5)
         self.state = np.zeros(6)
         for n in ("north", "east", "heading", "surge", "sway", "yaw_rate"):
             self.register_variable(Real(n, causality=C.output, getter=self._getter(n)))
@@ -165,18 +164,11 @@ class OtherUSV(Fmi2Slave):
         return lambda: float(self.state[i])
     def exit_initialization_mode(self):
         self.state[0] = self.north0
-    def _rhs(self, t, s, tu, tr):
-        x, y, p, u, v, r = s
-        (m1, m2, m3), (d1, d2, d3) = self.m, self.d
-        w = math.sin(0.2 * t)
-        du = self.bias_surge * (1 + w); dv = self.bias_sway * (1 + w); dr = self.bias_yaw * (1 + w)
-        return [u * math.cos(p) - v * math.sin(p), u * math.sin(p) + v * math.cos(p), r,
-                (m2 * v * r - d1 * u + tu + du) / m1,
-                (-m1 * u * r - d2 * v + dv) / m2,
-                ((m1 - m2) * u * v - d3 * r + tr + dr) / m3]
     def do_step(self, t, dt):
         tu = max(self.thrust_min, min(self.thrust_max, self.thrust)); tr = max(-48.0, min(48.0, self.moment))
-        sol = solve_ivp(self._rhs, (t, t + dt), self.state, args=(tu, tr), rtol=1e-8, atol=1e-10)
+        bias = (self.bias_surge, self.bias_sway, self.bias_yaw)
+        p = Coefficients(25.8, 33.8, 2.76, 12.0, 17.0, 0.5, *bias, *bias, 0.2, 0.2, 0.2)
+        sol = solve_ivp(usv_rhs, (t, t + dt), self.state, args=(p, tu, tr), rtol=1e-8, atol=1e-10)
         self.state = sol.y[:, -1]
         return True
 """,
