@@ -1,0 +1,131 @@
+"""Both USVPlants, the Python one and the native one (FMI 2.0 co-simulation), accept and refuse the
+same parameter sets, naming the same parameter and the same rule: the limits of the one declaration
+(fmus/models/usv_plant.py), checked by fmus/plant_fmu.py's loop and by the generated C validator.
+
+Seeded random sets of one to three parameters, each value drawn in its range, at an edge of a
+limit (the bound and the doubles next to it), out of range, or NaN/+-inf, set before
+fmi2ExitInitializationMode; then, for the sets both accept, one tunable parameter set while
+running. `-s` prints the counts.
+"""
+from __future__ import annotations
+
+import math
+import random
+import re
+from collections import Counter
+
+import pytest
+from fmpy import extract
+from fmpy.fmi1 import FMICallException
+
+from fmu_support import BUILD, native_fmus
+from fmus.build import ensure_built
+from fmus.models import usv_plant as declared
+from orchestrator.fmi import Instance
+
+SETS = 300
+SEED = 20260
+PARAMETERS = [v for v in declared.VARIABLES if v.causality == "parameter"]
+TUNABLE = [v for v in PARAMETERS if v.variability == "tunable"]
+NAMED = re.compile(r"parameter (\w+) = \S+(?: at t = \S+ s)? (must be [<>]=? \S+ \([^)]*\)|is not finite)")
+
+
+@pytest.fixture(scope="module")
+def plants() -> dict[str, str]:
+    """{"python" | "native": the extracted FMU}."""
+    python = ensure_built(BUILD, ["USVPlant"])["USVPlant"]
+    return {"python": extract(str(python)), "native": extract(str(native_fmus()[2]))}
+
+
+def draw_value(rng: random.Random, var) -> tuple[str, float]:
+    """(category, value) for `var`: in range, edge, out of range or not finite."""
+    kind = rng.choice(("in range", "edge", "out of range", "not finite"))
+    bounds = [limit.bound for limit in var.limits]
+    if kind == "not finite":
+        return kind, rng.choice((math.nan, math.inf, -math.inf))
+    if kind == "edge" and bounds:
+        bound = rng.choice(bounds)
+        return kind, rng.choice((bound, math.nextafter(bound, -math.inf), math.nextafter(bound, math.inf)))
+    if kind == "out of range" and bounds:  # every plant limit is a lower bound
+        return kind, min(bounds) - rng.choice((1e-300, 1e-9, 1.0, 1e6))
+    if kind in ("edge", "out of range"):  # no limit: the extremes of the doubles are in range
+        return kind, rng.choice((-1.0, 1.0)) * rng.choice((0.0, 5e-324, 1e308, math.ulp(1.0)))
+    scale = var.start or 1.0
+    return kind, abs(scale) * rng.uniform(0.01, 100.0) * (1.0 if bounds else rng.choice((-1.0, 1.0)))
+
+
+def verdict(messages) -> tuple[str, str] | None:
+    """(parameter, rule) of the first logged error naming a parameter, None if none was logged."""
+    for label, text in messages:
+        if label == "ERROR":
+            found = NAMED.search(text)
+            assert found, f"an error that names no parameter and rule: {text}"
+            return found.group(1), found.group(2)
+    return None
+
+
+def initialise(unzipped: str, name: str, values: dict) -> tuple[Instance, tuple[str, str] | None]:
+    """An instance given `values` (one fmi2SetReal, in the order of the declaration) before
+    fmi2ExitInitializationMode, and the verdict of both calls."""
+    p = Instance(unzipped, name, unzipped)
+    p.slave.setupExperiment(startTime=0.0)
+    p.slave.enterInitializationMode()
+    vrs = [p.vr(v.name) for v in PARAMETERS if v.name in values]
+    try:
+        p.slave.setReal(vrs, [values[v.name] for v in PARAMETERS if v.name in values])
+        p.slave.exitInitializationMode()
+    except FMICallException:
+        pass  # the native plant answers Error; the log says why
+    return p, verdict(p.messages)
+
+
+def running_set(p: Instance, name: str, value: float) -> tuple[str, str] | None:
+    p.messages.clear()
+    try:
+        p.slave.setReal([p.vr(name)], [value])
+    except FMICallException:
+        pass
+    return verdict(p.messages)
+
+
+def test_both_plants_accept_and_refuse_the_same_parameter_sets_naming_the_same_parameter(plants):
+    rng = random.Random(SEED)
+    counts: Counter = Counter()
+    for k in range(SETS):
+        chosen = rng.sample(PARAMETERS, rng.randint(1, 3))
+        drawn = {v.name: draw_value(rng, v) for v in chosen}
+        values = {name: value for name, (_, value) in drawn.items()}
+        tunable = rng.choice(TUNABLE)
+        later = draw_value(rng, tunable)[1]
+        outcomes = {}
+        for side, unzipped in plants.items():
+            p, initial = initialise(unzipped, f"{side}_{k}", values)
+            try:
+                outcomes[side] = (initial, None if initial else running_set(p, tunable.name, later))
+            finally:
+                p.close()
+        assert outcomes["python"] == outcomes["native"], (values, tunable.name, later, outcomes)
+        initial, running = outcomes["python"]
+        counts["refused at initialisation" if initial else "accepted"] += 1
+        if not initial:
+            counts["then refused while running" if running else "then accepted while running"] += 1
+        counts.update(f"value {kind}" for kind, _ in drawn.values())
+    print(f"\n{SETS} parameter sets, both plants alike: {dict(sorted(counts.items()))}")
+    assert counts["accepted"] > 30 and counts["refused at initialisation"] > 30
+    assert counts["then refused while running"] > 5 and counts["then accepted while running"] > 5
+
+
+def test_every_limited_parameter_is_refused_by_both_just_past_its_bound(plants):
+    """Each declared limit at initialisation, one double past its bound: both name it and the rule."""
+    for var in PARAMETERS:
+        for limit in var.limits:
+            if limit.phase == "running":
+                continue
+            past = math.nextafter(limit.bound, -math.inf if limit.op.startswith(">") else math.inf)
+            if limit.op in ("<", ">"):
+                past = limit.bound  # a strict bound is itself out of range
+            rule = f"must be {limit.op} {limit.bound:g} ({limit.why})"
+            for side, unzipped in plants.items():
+                p, found = initialise(unzipped, side, {var.name: past})
+                p.close()
+                assert found == (var.name, rule), (side, var.name, past)
