@@ -13,7 +13,9 @@ from fmpy.validation import validate_fmu
 from scipy.integrate import solve_ivp
 
 from fmu_support import BUILD, CASE1_DISTURBANCE, STATE, run_plant
+from fmus import parameter_tables
 from fmus.build import ensure_built
+from fmus.models import usv_plant
 from orchestrator.fmi import Instance
 
 
@@ -275,3 +277,15 @@ def test_disturbance_and_saturation_are_tunable_during_the_run(plant_fmu, unzipp
     u1, v1 = run({"dist_v_bias": 3.0, "tau_u_max": 20.0})
     assert v0 == 0.0 and v1 > 0.05  # pushed sideways by the new current
     assert u1 < u0 - 0.5  # half the thrust from t = 1 s
+
+
+def test_the_docs_table_of_the_plant_parameters_is_the_declarations():
+    page = (Path(__file__).resolve().parents[1] / "docs" / "other_tools.md").read_text()
+    assert parameter_tables.stale() == [], "run python -m fmus.parameter_tables"
+    rows = [line for line in page.splitlines() if line.startswith("| `")]
+    declared = [v for v in usv_plant.VARIABLES if v.causality == "parameter"]
+    for var in declared:  # one row a parameter, with its unit, default and range
+        [row] = [r for r in rows if r.startswith(f"| `{var.name}` |")]
+        assert f"| {var.unit} | {var.start:g} |" in row and all(f"{l.op} {l.bound:g}" in row for l in var.limits)
+    with pytest.raises(ValueError, match="no <!-- generated: usv_plant_parameters -->"):
+        parameter_tables.render("usv_plant_parameters", page.replace("<!-- end: usv_plant_parameters -->", ""))
