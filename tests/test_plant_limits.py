@@ -129,3 +129,20 @@ def test_every_limited_parameter_is_refused_by_both_just_past_its_bound(plants):
                 p, found = initialise(unzipped, side, {var.name: past})
                 p.close()
                 assert found == (var.name, rule), (side, var.name, past)
+
+
+def test_a_state_with_an_actuator_lost_while_running_restores_in_both(plants):
+    """Restoring checks the running limits (tau_u_max = 0 allowed), as setting it does."""
+    for side, unzipped in plants.items():
+        p, found = initialise(unzipped, side, {})
+        try:
+            assert found is None
+            assert running_set(p, "tau_u_max", 0.0) is None
+            state = p.slave.getFMUstate()
+            p.slave.doStep(0.0, 0.1)
+            p.slave.setFMUstate(state)
+            assert verdict(p.messages) is None, (side, list(p.messages))
+            assert p.get("tau_u_max") == [0.0]
+            p.slave.freeFMUstate(state)
+        finally:
+            p.close()

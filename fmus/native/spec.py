@@ -94,6 +94,9 @@ class ModelSpec:
         seen_names, seen_c = set(), set()
         if self.model_exchange and not self.states:
             raise ValueError(f"{self.name}: model exchange needs continuous states")
+        if self.states and not {"SEQUENCE", "MAX_HALVINGS"} <= set(self.constants):
+            raise ValueError(f"{self.name}: a model with continuous states gives the integrator's SEQUENCE and "
+                             "MAX_HALVINGS in constants (as the plants do: fmus/models/usv_plant.py, INTEGRATOR)")
         for v in self.variables:
             where = f"{self.name}.{v.name}"
             if v.name in seen_names or v.c_name in seen_c:
