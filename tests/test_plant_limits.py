@@ -9,16 +9,22 @@ running. `-s` prints the counts.
 """
 from __future__ import annotations
 
+import json
 import math
 import random
 import re
+import shutil
+import subprocess
+import sys
+import textwrap
 from collections import Counter
+from pathlib import Path
 
 import pytest
 from fmpy import extract
 from fmpy.fmi1 import FMICallException
 
-from fmu_support import BUILD, native_fmus
+from fmu_support import BUILD, ROOT, native_fmus
 from fmus.build import ensure_built
 from fmus.models import usv_plant as declared
 from orchestrator.fmi import Instance
@@ -146,3 +152,46 @@ def test_a_state_with_an_actuator_lost_while_running_restores_in_both(plants):
             p.slave.freeFMUstate(state)
         finally:
             p.close()
+
+
+NEW_PARAMETER = """
+VARIABLES = VARIABLES + (Variable("lag", "parameter", "fixed", "s", 0.5, "a new parameter", (Limit(">", 0.0, "a lag"),)),)
+"""
+PROBE = """
+import json, sys
+from fmpy.fmi1 import FMICallException
+from fmus.native_build import NativeModel, build_one
+from fmus.plant_fmu import USVPlant
+from orchestrator.fmi import Instance
+
+python = USVPlant(instance_name="probe")
+python.lag = -1.0
+fmu = build_one(NativeModel("USVPlant"), 2, __import__("pathlib").Path(sys.argv[1]))
+native = Instance(fmu, "native")
+native.slave.setupExperiment(startTime=0.0)
+native.slave.enterInitializationMode()
+native_start = native.get("lag")
+native.set(lag=-1.0)
+try:
+    native.slave.exitInitializationMode()
+except FMICallException:
+    pass
+native.close()
+print(json.dumps({"python": python._invalid_parameter(), "python_start": USVPlant(instance_name="p").lag,
+                  "native": [m for s, m in native.messages if s == "ERROR"], "native_start": native_start}))
+"""
+
+
+def test_a_new_parameter_with_a_range_is_one_line_of_the_declaration(tmp_path):
+    """In a copy of fmus/ with one line added to the declaration, both plants have the parameter
+    and refuse a value out of its range with the same message."""
+    shutil.copytree(ROOT / "fmus", tmp_path / "fmus", ignore=shutil.ignore_patterns("__pycache__"))
+    with open(tmp_path / "fmus" / "models" / "usv_plant.py", "a") as declaration:
+        declaration.write(NEW_PARAMETER)
+    result = subprocess.run([sys.executable, "-c", textwrap.dedent(PROBE), str(tmp_path / "out")], cwd=tmp_path,
+                            capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    got = json.loads(result.stdout.splitlines()[-1])
+    assert got["python_start"] == 0.5 and got["native_start"] == [0.5]
+    assert got["python"] == "parameter lag = -1.0 must be > 0 (a lag)"
+    assert any("parameter lag = -1 must be > 0 (a lag)" in m for m in got["native"]), got["native"]
