@@ -80,8 +80,9 @@ def eq1(p: Coefficients, tau_u: float, tau_r: float):
 
     F rather than nu_dot: the midpoint stage multiplies F by its step before dividing by M,
     usv_rhs divides first (the rounding of each is as it always was). A closure over plain
-    floats: the coefficients are unpacked once per extrapolation, not once per evaluation
-    (measured: the call costs 10-25 % of an evaluation; benchmarks/bench_fmus.py).
+    floats: the coefficients are unpacked once per extrapolation, not once per evaluation.
+    Measured against eq. 1 written into the stage (the plant before): a 0.1 s step of Case I
+    through fmpy 12 % slower (270 against 241 us, best of 5 runs of 60 s, one loaded machine).
     """
     m11, m22, m33, d11, d22, d33, bu, bv, br, au, av, ar, wu, wv, wr = p
     fu, fr, mdiff = tau_u + bu, tau_r + br, m11 - m22
