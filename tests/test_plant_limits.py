@@ -155,7 +155,8 @@ def test_a_state_with_an_actuator_lost_while_running_restores_in_both(plants):
 
 
 NEW_PARAMETER = """
-VARIABLES = VARIABLES + (Variable("lag", "parameter", "fixed", "s", 0.5, "a new parameter", (Limit(">", 0.0, "a lag"),)),)
+VARIABLES = VARIABLES + (
+    Variable("lag", "parameter", "fixed", "s", 0.5, "a new parameter", (Limit(">", 0.0, "a lag"),)),)
 """
 PROBE = """
 import json, sys
