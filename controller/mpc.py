@@ -23,8 +23,8 @@ QP is a relaxation of the full one; when its minimiser keeps every predicted sta
 within bounds it is, with s = 0, the full QP's minimiser too, so the full QP is solved only
 when the state bounds bind, warm started from the relaxation's primal and dual (with the
 multipliers of s >= 0 at s = 0). The solution's increments are clipped into the box (ADMM
-meets bounds to its tolerance only); a failed solve applies the last plan's next increment. OSQP settings: `ControllerConfig.osqp_settings`; the full QP is
-Ruiz-equilibrated (`equilibrate`, `scaling` iterations), the input-only QP, whose
+meets bounds to its tolerance only); a failed solve applies the last plan's next increment. OSQP settings: `MPCSettings.osqp_settings`; the full QP is
+Ruiz-equilibrated (`equilibrate`, `osqp_scaling` iterations), the input-only QP, whose
 constraint matrix is the constant 0/1 matrix [I; cumulative sum], only cost-scaled.
 """
 from __future__ import annotations
@@ -45,6 +45,39 @@ OSQP_SOLVED_INACCURATE = 2
 OSQP_SIGINT = int(osqp.SolverStatus.OSQP_SIGINT)  # a solve stopped by SIGINT
 OSQP_INFTY = osqp.constant("OSQP_INFTY")  # bounds beyond it are infinite
 BOUND_TOL = 1e-6  # predicted state error may exceed a bound by this before the full QP is solved
+QP_TIME_LIMIT = 1.0  # s, OSQP's time_limit for one QP solve: a safety stop (the fallback increment applies), far
+#                      above any solve of the shipped scenarios (~1 ms)
+
+
+@dataclass(frozen=True)
+class MPCSettings:
+    """The MPC's settings: the ControllerConfig fields of the same names (horizons Np, Nc; weights Q (6), R (2);
+    the input box and band dtau_min/max, tau_min/max (2, N and N.m); the soft state-error bounds
+    chi_err_min/max (6); the slack penalty; OSQP's tolerance, iteration limit and the Ruiz iterations)."""
+
+    Np: int
+    Nc: int
+    Q: tuple
+    R: tuple
+    dtau_min: tuple
+    dtau_max: tuple
+    tau_min: tuple
+    tau_max: tuple
+    chi_err_min: tuple
+    chi_err_max: tuple
+    slack_weight: float
+    osqp_eps: float
+    osqp_max_iter: int
+    osqp_scaling: int
+
+    def osqp_settings(self) -> dict:
+        """OSQP settings. The adaptive-rho interval is fixed (OSQP's default 0 times it by the
+        setup time, which is not reproducible); OSQP's own scaling is replaced by `osqp_scaling`
+        Ruiz iterations done in `equilibrate` (OSQP's depends on past data). time_limit
+        (QP_TIME_LIMIT) only stops a solve that would hold the sample up."""
+        return dict(eps_abs=self.osqp_eps, eps_rel=self.osqp_eps, max_iter=self.osqp_max_iter,
+                    polishing=False, check_termination=10, adaptive_rho=True, adaptive_rho_interval=25,
+                    warm_starting=True, verbose=False, time_limit=QP_TIME_LIMIT)
 
 
 def discretise(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
@@ -189,17 +222,18 @@ class QPResult:
 class MPC:
     """The condensed QP of eq. 28 over Np predictions and Nc increments (see module docstring)."""
 
-    def __init__(self, Np: int, Nc: int, Q, R, dtau_min, dtau_max, tau_min, tau_max,
-                 chi_err_min, chi_err_max, slack_weight: float, osqp_settings: dict, scaling: int):
+    def __init__(self, settings: MPCSettings):
+        s = settings
+        Np, Nc, osqp_settings = s.Np, s.Nc, s.osqp_settings()
         self.Np, self.Nc = Np, Nc
-        self.q_diag = np.concatenate([np.asarray(Q, float), np.zeros(N_U)])
-        self.R_bar = np.diag(np.tile(np.asarray(R, float), Nc))
-        self.dtau_min, self.dtau_max = np.asarray(dtau_min, float), np.asarray(dtau_max, float)
-        self.tau_min, self.tau_max = np.asarray(tau_min, float), np.asarray(tau_max, float)
-        self.chi_min = np.tile(np.asarray(chi_err_min, float), Np)
-        self.chi_max = np.tile(np.asarray(chi_err_max, float), Np)
+        self.q_diag = np.concatenate([np.asarray(s.Q, float), np.zeros(N_U)])
+        self.R_bar = np.diag(np.tile(np.asarray(s.R, float), Nc))
+        self.dtau_min, self.dtau_max = np.asarray(s.dtau_min, float), np.asarray(s.dtau_max, float)
+        self.tau_min, self.tau_max = np.asarray(s.tau_min, float), np.asarray(s.tau_max, float)
+        self.chi_min = np.tile(np.asarray(s.chi_err_min, float), Np)
+        self.chi_max = np.tile(np.asarray(s.chi_err_max, float), Np)
         self.chi_lo, self.chi_hi = self.chi_min - BOUND_TOL, self.chi_max + BOUND_TOL  # beyond them: full QP
-        self.slack_weight = slack_weight
+        self.slack_weight = s.slack_weight
         nu, ns, nb = N_U * Nc, N_X, N_X * Np
         self.n_du = nu
         # Gamma[(i, a), (j, b)] = (A^(i-j) B)[a, b] for i >= j, else 0: one gather from the
@@ -237,14 +271,14 @@ class MPC:
         self.A_full = A
         self.rows_lo, self.rows_hi = slice(2 * nu, 2 * nu + nb), slice(2 * nu + nb, 2 * nu + 2 * nb)
         self.P_full = np.zeros((nu + ns, nu + ns))
-        self.P_full[nu:, nu:] = 2.0 * slack_weight * np.eye(ns)
+        self.P_full[nu:, nu:] = 2.0 * s.slack_weight * np.eye(ns)
         p_mask = np.zeros((nu + ns, nu + ns), bool)
         p_mask[:nu, :nu] = triu
         p_mask[nu:, nu:] = np.eye(ns, dtype=bool)
         row_map = np.arange(A.shape[0])
         row_map[self.rows_hi] = row_map[self.rows_lo]  # the upper state-bound rows repeat the lower ones (up to sign)
-        self.qp_full = _Problem(p_mask, a_mask, osqp_settings, scaling, row_map)
-        self.q_full = np.concatenate([np.zeros(nu), np.full(ns, slack_weight)])
+        self.qp_full = _Problem(p_mask, a_mask, osqp_settings, s.osqp_scaling, row_map)
+        self.q_full = np.concatenate([np.zeros(nu), np.full(ns, s.slack_weight)])
         m = A.shape[0]
         self.l_full, self.u_full = np.full(m, -np.inf), np.full(m, np.inf)
         self.l_full[-ns:] = 0.0

@@ -16,25 +16,36 @@ next measurement arrives: `estimate(nu_k)` first advances z from t_{k-1}, then e
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from .vessel import VesselParams, coriolis
 
 
+@dataclass(frozen=True)
+class ObserverSettings:
+    """The observer's settings (ControllerConfig fields): the vessel model, the gains l (3,) 1/s, and
+    paper_printed_signs, which reproduces the paper's +C(nu) nu of eq. 11 (for comparison only)."""
+
+    params: VesselParams
+    observer_gains: tuple
+    paper_printed_signs: bool
+
+
 class DisturbanceObserver:
     """NDO on nu = [u, v, r] (m/s, m/s, rad/s); gains l (3,) 1/s; estimate tau_d_hat (3,) [N, N, N.m]."""
 
-    def __init__(self, params: VesselParams, gains, sample_time: float, initial_nu,
-                 printed_sign: bool = False):
-        """printed_sign=True reproduces the paper's +C(nu) nu of eq. 11 (for comparison only)."""
-        self.params = params
-        self.l = np.asarray(gains, dtype=float)
+    def __init__(self, settings: ObserverSettings, sample_time: float, initial_nu):
+        """The observer sampled every sample_time (s), starting from nu = initial_nu (3,) with a zero estimate."""
+        params = self.params = settings.params
+        self.l = np.asarray(settings.observer_gains, dtype=float)
         self.LM = self.l * np.diag(params.M)
         self.d = np.diag(params.D)
         lh = self.l * sample_time
         self.decay = np.exp(-lh)
         self.beta = (1.0 - self.decay) - (1.0 - self.decay - self.decay * lh) / lh
-        self.coriolis_sign = 1.0 if printed_sign else -1.0
+        self.coriolis_sign = 1.0 if settings.paper_printed_signs else -1.0
         self.z = -self.LM * np.asarray(initial_nu, dtype=float)  # the estimate starts at zero
         self.w_prev: np.ndarray | None = None  # w at the last sample, with the tau applied then
         self.tau_prev: np.ndarray | None = None

@@ -77,6 +77,7 @@ floor on the shipped paths (|beta| < 0.2 rad).
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -105,11 +106,22 @@ def _path(derivs: np.ndarray) -> tuple[float, float, float, float, float, float]
     return math.atan2(yd, xd), V, V_dot, V_ddot, chi_dot, chi_ddot
 
 
+@dataclass(frozen=True)
+class SwaySettings:
+    """The sway-consistent reference's settings (ControllerConfig fields): the vessel model, and the speed
+    floor (m/s) below which the paper's reference is used."""
+
+    params: VesselParams
+    speed_floor: float
+
+
 class SwayReference:
     """The crab-angle state beta (rad), the lateral force it is driven by (N) and the
     sway-consistent chi_R (6,), tau_R (2,) of each sample."""
 
-    def __init__(self, params: VesselParams, h: float, speed_floor: float):
+    def __init__(self, settings: SwaySettings, h: float):
+        """The reference sampled every h (s)."""
+        params, speed_floor = settings.params, settings.speed_floor
         if params.m22 <= params.m11:
             raise ValueError(f"reference_model = 'sway_consistent' needs m22 > m11 (m11 = {params.m11}, "
                              f"m22 = {params.m22}): the crab-angle ODE is unstable for forward motion "

@@ -21,10 +21,12 @@ Cost per step (the trap of a DARE plus a Lyapunov solve every sample, > 1 ms):
   i.e. scipy's `solve_discrete_lyapunov(method="direct")` without its input checking,
   which costs more than the solve at this size. A freshly solved P meets eq. 21 to round-off.
 - K is redesigned (DARE) only when (u_R, r_R) has moved by more than
-  (refresh_speed, refresh_yaw_rate) from where K was designed, or when eq. 21 with the old
+  (terminal_refresh_speed, terminal_refresh_yaw_rate) from where K was designed, or when eq. 21 with the old
   K has no positive-definite solution.
 """
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg as sla
@@ -88,23 +90,38 @@ def rotation(psi: float) -> np.ndarray:
     return T
 
 
+@dataclass(frozen=True)
+class TerminalSettings:
+    """The terminal cost's settings (ControllerConfig fields): the vessel model, the weights Q (6,) and
+    R (2,), kappa of eq. 21, the speed floor (m/s) and the refresh rule (m/s, rad/s) of the module docstring."""
+
+    params: VesselParams
+    Q: tuple
+    R: tuple
+    kappa: float
+    speed_floor: float
+    terminal_refresh_speed: float
+    terminal_refresh_yaw_rate: float
+
+
 class TerminalCost:
     """Terminal weight P (8, 8) of the augmented state at a reference point, cached as described above."""
 
-    def __init__(self, params: VesselParams, h: float, Q, R, kappa: float, speed_floor: float,
-                 refresh_speed: float, refresh_yaw_rate: float):
-        self.params, self.h, self.kappa = params, h, kappa
-        self.Qhat = np.diag(np.concatenate([np.asarray(Q, float), np.zeros(N_U)]))
-        self.R = np.diag(np.asarray(R, float))
-        self.isotropic = Q[0] == Q[1]
-        self.speed_floor = speed_floor
-        self.refresh = (refresh_speed, refresh_yaw_rate)
+    def __init__(self, settings: TerminalSettings, h: float):
+        """The terminal cost of the model discretised at the sample time h (s)."""
+        s = settings
+        self.params, self.h, self.kappa = s.params, h, s.kappa
+        self.Qhat = np.diag(np.concatenate([np.asarray(s.Q, float), np.zeros(N_U)]))
+        self.R = np.diag(np.asarray(s.R, float))
+        self.isotropic = s.Q[0] == s.Q[1]
+        self.speed_floor = s.speed_floor
+        self.refresh = (s.terminal_refresh_speed, s.terminal_refresh_yaw_rate)
         self.K0: np.ndarray | None = None  # gain in the design frame
         self.K_point = (np.nan, np.nan)  # (u, r) where K0 was designed
         self.P_key = (np.nan, np.nan, np.nan)  # design point (u, r, frame heading) of P0
         self.P0: np.ndarray | None = None
         self.checked_key = self.P_key  # last design point where P0 was found valid
-        self.kappa_c = np.sqrt((1.0 + kappa * kappa) / 2.0)  # (kappa**2 overflows for a float kappa > 1e154)
+        self.kappa_c = np.sqrt((1.0 + s.kappa * s.kappa) / 2.0)  # (kappa**2 overflows for a float kappa > 1e154)
         self.dare_count = 0
         self.lyapunov_count = 0
         self.kappa_reductions = 0  # design points where kappa was outside eq. 21's window

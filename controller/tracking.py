@@ -52,14 +52,15 @@ import numpy as np
 
 from .flatness import reference, wrap_angle
 from .monitor import blend, sway_monitor, wave_monitor
-from .mpc import MPC, discretise
-from .observer import DisturbanceObserver
+from .mpc import MPC, QP_TIME_LIMIT, MPCSettings, discretise  # QP_TIME_LIMIT: fmus/controller_table.py reads it here
+from .observer import DisturbanceObserver, ObserverSettings
 from .predictor import DisturbanceTrend, predict
-from .sway_reference import REFERENCE_MODELS, SwayReference
-from .terminal import TerminalCost
-from .transition import Switch, TrackingDifferentiator
+from .settings import settings_of
+from .sway_reference import REFERENCE_MODELS, SwayReference, SwaySettings
+from .terminal import TerminalCost, TerminalSettings
+from .transition import Switch, TrackingDifferentiator, TransitionSettings
 from .vessel import VesselParams, jacobians
-from .wave_observer import WaveObserver
+from .wave_observer import WaveObserver, WaveSettings
 
 PI_2 = math.pi / 2.0
 # Limits on values that cannot be meant, each with what goes wrong beyond it:
@@ -75,8 +76,6 @@ MAX_OSQP_ITERATIONS = 100_000  # osqp_max_iter: 10x the default; at ~1-5 us an i
 #                                within a second (2^31 - 1 iterations never return)
 MIN_OSQP_EPS = 1e-12  # osqp_eps: residuals of the QP's data (entries up to ~1e4) cannot go much below it in
 #                       double precision; below, OSQP runs to its iteration limit every sample
-QP_TIME_LIMIT = 1.0  # s, OSQP's time_limit for one QP solve: a safety stop (the fallback increment applies), far
-#                      above any solve of the shipped scenarios (~1 ms)
 
 DISTURBANCE_MODELS = ("constant", "wave")
 INPUT_UNITS = ("N", "N.m")  # per entry of [tau_u, tau_r]
@@ -292,15 +291,6 @@ class ControllerConfig:
         """a: the actuation delay in whole samples, round(actuation_delay / sample_time)."""
         return int(round(self.actuation_delay / self.sample_time))
 
-    def osqp_settings(self) -> dict:
-        """OSQP settings. The adaptive-rho interval is fixed (OSQP's default 0 times it by the
-        setup time, which is not reproducible); OSQP's own scaling is replaced by `osqp_scaling`
-        Ruiz iterations done in `mpc.equilibrate` (OSQP's depends on past data). time_limit
-        (QP_TIME_LIMIT) only stops a solve that would hold the sample up."""
-        return dict(eps_abs=self.osqp_eps, eps_rel=self.osqp_eps, max_iter=self.osqp_max_iter,
-                    polishing=False, check_termination=10, adaptive_rho=True, adaptive_rho_interval=25,
-                    warm_starting=True, verbose=False, time_limit=QP_TIME_LIMIT)
-
 
 PRESETS = {
     "proposed": {},
@@ -378,27 +368,23 @@ class TrackingController:
         c = config
         chi0 = _finite_vector(initial_state, 6, "initial_state")
         h = c.sample_time
-        self.td = TrackingDifferentiator(chi0[:2], c.k_r, h) if c.use_transition else None
-        self.switch = Switch(c.switch_distance)
+        transition = settings_of(TransitionSettings, c)
+        self.td = TrackingDifferentiator(transition, chi0[:2], h) if c.use_transition else None
+        self.switch = Switch(transition)
+        observer = settings_of(ObserverSettings, c)
         if c.disturbance_model == "wave":
-            self.observer = WaveObserver(c.params, c.wave_bandwidth, h, c.wave_frequency, c.wave_frequency_gain,
-                                         (c.wave_frequency_min, c.wave_frequency_max), c.paper_printed_signs,
-                                         c.wave_oscillator_ratio, c.wave_lock_ratio)
-            self.paper_observer = DisturbanceObserver(c.params, c.observer_gains, h, chi0[3:], c.paper_printed_signs)
+            self.observer = WaveObserver(settings_of(WaveSettings, c), h)
+            self.paper_observer = DisturbanceObserver(observer, h, chi0[3:])
             self.paper_estimate = np.zeros(3)  # the paper's estimate at the last sample (N, N, N.m)
         else:
-            self.observer = DisturbanceObserver(c.params, c.observer_gains, h, chi0[3:], c.paper_printed_signs)
+            self.observer = DisturbanceObserver(observer, h, chi0[3:])
         self.forecasting = c.disturbance_model == "wave" and c.use_observer
         self.wave_monitor = wave_monitor(h) if self.forecasting else None
         self.compensation_sign = 1.0 if c.paper_printed_signs else -1.0
-        self.terminal = (TerminalCost(c.params, h, c.Q, c.R, c.kappa, c.speed_floor,
-                                      c.terminal_refresh_speed, c.terminal_refresh_yaw_rate)
-                         if c.use_terminal_cost else None)
-        self.mpc = MPC(c.Np, c.Nc, c.Q, c.R, c.dtau_min, c.dtau_max, c.tau_min, c.tau_max,
-                       c.chi_err_min, c.chi_err_max, c.slack_weight, c.osqp_settings(), c.osqp_scaling)
+        self.terminal = TerminalCost(settings_of(TerminalSettings, c), h) if c.use_terminal_cost else None
+        self.mpc = MPC(settings_of(MPCSettings, c))
         self.tau_min, self.tau_max = np.array(c.tau_min), np.array(c.tau_max)
-        self.sway = (SwayReference(c.params, h, c.speed_floor)
-                     if c.reference_model == "sway_consistent" else None)
+        self.sway = SwayReference(settings_of(SwaySettings, c), h) if c.reference_model == "sway_consistent" else None
         self.sway_monitor = None if self.sway is None else sway_monitor(h)
         self.heading = float(chi0[2])  # last reference heading (rad, continuous)
         self.tau_err = np.zeros(2)  # tau_err(k-1) of eq. 18

@@ -9,6 +9,8 @@ true reference point; from then on the switch is latched to the true reference.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 
@@ -26,11 +28,20 @@ def fhan(x1: np.ndarray, x2: np.ndarray, k_r: float, dt: float) -> np.ndarray:
     return -k_r * (a / d) * _fsg(a, d) - k_r * np.sign(a) * (1.0 - _fsg(a, d))
 
 
+@dataclass(frozen=True)
+class TransitionSettings:
+    """The transition process's settings (ControllerConfig fields): the acceleration bound k_r (m/s2) of
+    eq. 8 and the distance (m) below which eq. 9 switches to the true reference."""
+
+    k_r: float
+    switch_distance: float
+
+
 class TrackingDifferentiator:
     """Eq. 7/9 on (x, y): state x1 (2,) m, x2 (2,) m/s; sample time dt (s), k_r (m/s2)."""
 
-    def __init__(self, initial_position, k_r: float, dt: float):
-        self.k_r, self.dt = float(k_r), float(dt)
+    def __init__(self, settings: TransitionSettings, initial_position, dt: float):
+        self.k_r, self.dt = float(settings.k_r), float(dt)
         self.x1 = np.array(initial_position, dtype=float)
         self.x2 = np.zeros(2)
 
@@ -44,10 +55,10 @@ class TrackingDifferentiator:
 
 
 class Switch:
-    """Eq. 9's switch, latched: once dis <= distance (m) the true reference is used for good."""
+    """Eq. 9's switch, latched: once dis <= switch_distance (m) the true reference is used for good."""
 
-    def __init__(self, distance: float):
-        self.distance = float(distance)
+    def __init__(self, settings: TransitionSettings):
+        self.distance = float(settings.switch_distance)
         self.latched = False
 
     def update(self, dis: float) -> bool:

@@ -87,6 +87,7 @@ Without any wave (noise alone) nothing locks: omega follows the noise's mean fre
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -129,25 +130,43 @@ def observer_gains(Phi: np.ndarray, H: np.ndarray, poles) -> np.ndarray:
     return gains
 
 
-class WaveObserver:
-    """The observers and the lock of the module docstring on nu = [u, v, r] (m/s, m/s, rad/s).
+@dataclass(frozen=True)
+class WaveSettings:
+    """The wave model's settings (ControllerConfig fields): the vessel model; the bandwidths l (3,) 1/s;
+    wave_frequency, the initial (or known) omega (rad/s); wave_frequency_gain, kappa of the frequency lock
+    (0: omega fixed); the band [wave_frequency_min, wave_frequency_max] (rad/s) the lock stays in;
+    paper_printed_signs, the paper's printed Coriolis sign (as `observer`); the oscillator ratio c and
+    the lock ratio c_f of the module docstring."""
 
-    bandwidths l (3,) 1/s; omega the initial (or known) wave frequency (rad/s); gain kappa of the
-    frequency lock (0: omega fixed); omega_band (omega_min, omega_max) rad/s; printed_sign: the
-    paper's printed Coriolis sign (as `observer`); oscillator_ratio c; lock_ratio c_f.
+    params: VesselParams
+    wave_bandwidth: tuple
+    wave_frequency: float
+    wave_frequency_gain: float
+    wave_frequency_min: float
+    wave_frequency_max: float
+    paper_printed_signs: bool
+    wave_oscillator_ratio: float
+    wave_lock_ratio: float
+
+
+class WaveObserver:
+    """The observers and the lock of the module docstring on nu = [u, v, r] (m/s, m/s, rad/s), sampled
+    every sample_time (s), with the `WaveSettings`.
+
     The same calls as `observer.DisturbanceObserver`: estimate(nu) advances to this sample,
     hold(nu, tau3) records the command applied until the next one; and forecast(n).
     """
 
-    def __init__(self, params: VesselParams, bandwidths, sample_time: float, omega: float, gain: float,
-                 omega_band, printed_sign: bool = False, oscillator_ratio: float = 1.5, lock_ratio: float = 1.5):
-        self.params, self.h = params, float(sample_time)
-        self.m, self.d = np.diag(params.M), np.diag(params.D)
-        self.l = [float(v) for v in bandwidths]
+    def __init__(self, settings: WaveSettings, sample_time: float):
+        s, omega = settings, settings.wave_frequency
+        self.params, self.h = s.params, float(sample_time)
+        self.m, self.d = np.diag(s.params.M), np.diag(s.params.D)
+        self.l = [float(v) for v in s.wave_bandwidth]
         self.bias_poles = np.exp(-np.asarray(self.l) * self.h)  # exp(-l h) per axis
-        self.ratio, self.lock_ratio, self.gain = float(oscillator_ratio), float(lock_ratio), float(gain)
-        self.omega_min, self.omega_max = (float(w) for w in omega_band)
-        self.coriolis_sign = 1.0 if printed_sign else -1.0
+        self.ratio, self.lock_ratio = float(s.wave_oscillator_ratio), float(s.wave_lock_ratio)
+        self.gain = float(s.wave_frequency_gain)
+        self.omega_min, self.omega_max = float(s.wave_frequency_min), float(s.wave_frequency_max)
+        self.coriolis_sign = 1.0 if s.paper_printed_signs else -1.0
         self.start_length = math.ceil(START_TIME_CONSTANTS / (min(self.l) * self.h))  # n_s
         self.lock_delay = math.ceil(LOCK_TIME_CONSTANTS / (self.lock_ratio * omega * self.h))
         self.start_samples = self.start_length  # the bias-only start ends at this update (`hold_start`)

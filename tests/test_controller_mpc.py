@@ -2,8 +2,9 @@
 import numpy as np
 import pytest
 
-from controller.mpc import MPC, augment, discretise
-from controller.terminal import TerminalCost, decreases, eq21_residual, kappa_limit, lqr_gain, lyapunov_terminal, rotation
+from controller.mpc import MPC, MPCSettings, augment, discretise
+from controller.settings import settings_of
+from controller.terminal import TerminalCost, TerminalSettings, decreases, eq21_residual, kappa_limit, lqr_gain, lyapunov_terminal, rotation
 from controller.tracking import preset
 from controller.vessel import VesselParams, jacobians
 
@@ -13,13 +14,11 @@ POINTS = [(0.1, 0.0), (0.6, 0.0), (0.5, 0.1), (0.7, -0.08), (1.5, 0.3)]
 
 
 def _terminal(kappa=CFG.kappa):
-    return TerminalCost(P, CFG.sample_time, CFG.Q, CFG.R, kappa, CFG.speed_floor, 0.05, 0.02)
+    return TerminalCost(TerminalSettings(P, CFG.Q, CFG.R, kappa, CFG.speed_floor, 0.05, 0.02), CFG.sample_time)
 
 
 def _mpc():
-    c = CFG
-    return MPC(c.Np, c.Nc, c.Q, c.R, c.dtau_min, c.dtau_max, c.tau_min, c.tau_max,
-               c.chi_err_min, c.chi_err_max, c.slack_weight, c.osqp_settings(), c.osqp_scaling)
+    return MPC(settings_of(MPCSettings, CFG))
 
 
 def _model(u=0.6, r=0.05, psi=0.4):
@@ -141,8 +140,7 @@ def test_osqp_failure_falls_back_to_the_previous_plan_and_recovers(monkeypatch):
 def test_a_reference_no_vessel_can_turn_is_a_clear_error_not_a_linalg_error():
     """r_R = 1e4 rad/s: scipy's DARE finds no finite solution; the message names the point and the fix."""
     c = preset("proposed")
-    terminal = TerminalCost(c.params, c.sample_time, c.Q, c.R, c.kappa, c.speed_floor, c.terminal_refresh_speed,
-                            c.terminal_refresh_yaw_rate)
+    terminal = TerminalCost(settings_of(TerminalSettings, c), c.sample_time)
     terminal.weight(1.0, 0.1, 0.0)  # an ordinary point works
     with pytest.raises(ValueError, match=r"no stabilising solution at u_R = 1 m/s, r_R = 1e\+04 rad/s .*smooth"):
         terminal.weight(1.0, 1e4, 0.0)

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from controller.observer import DisturbanceObserver
+from controller.observer import DisturbanceObserver, ObserverSettings
 from controller.vessel import VesselParams, dynamics
 
 P = VesselParams()
@@ -16,7 +16,7 @@ def _run(tau_d, h, T, printed_sign=False):
     Returns the sample times and the estimate errors tau_d - tau_d_hat (n, 3).
     """
     chi = np.array([0.0, 0.0, 0.0, 0.5, 0.0, 0.0])
-    obs = DisturbanceObserver(P, L, h, chi[3:], printed_sign)
+    obs = DisturbanceObserver(ObserverSettings(P, L, printed_sign), h, chi[3:])
     errors, times = [], []
     for k in range(int(round(T / h))):
         t = k * h
@@ -53,7 +53,7 @@ def test_printed_sign_of_eq_11_biases_the_estimate():
 
 @pytest.mark.parametrize("h", [0.01, 0.5, 5.0])
 def test_discretisation_is_stable_for_any_sample_time(h):
-    obs = DisturbanceObserver(P, L, h, np.zeros(3))
+    obs = DisturbanceObserver(ObserverSettings(P, L, False), h, np.zeros(3))
     assert np.all((obs.decay > 0) & (obs.decay < 1))
     nu, tau3 = np.array([0.6, 0.05, 0.1]), np.array([10.0, 0.0, 2.0])
     for _ in range(int(20 / h) + 10):

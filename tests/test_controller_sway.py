@@ -17,7 +17,7 @@ from test_controller_tracking import CASE_I, CASE_II, CHI0, simulate
 
 from controller.flatness import reference as paper_reference
 from controller.monitor import BLEND_TIME, OFF_RATIO
-from controller.sway_reference import BETA_MAX, ESTIMATE_RATE_SCALE, RATE_SMOOTHING, SwayReference
+from controller.sway_reference import BETA_MAX, ESTIMATE_RATE_SCALE, RATE_SMOOTHING, SwayReference, SwaySettings
 from controller.tracking import TrackingController, preset
 from controller.vessel import VesselParams
 from orchestrator.fmi import resolve_fmu
@@ -44,7 +44,7 @@ def _eq5_residuals(refs, taus, tau_dv, h):
 
 def test_reference_satisfies_all_three_equations_of_eq_5_along_the_case_II_sine():
     traj, h, tau_dv = CASE_II[0], 0.02, 1.5  # a constant lateral estimate: tau_dv of eq. 5 (N)
-    sway, heading = SwayReference(P, h, speed_floor=0.1), 0.0
+    sway, heading = SwayReference(SwaySettings(P, speed_floor=0.1), h), 0.0
     sway.set_state({**sway.get_state(), "estimate": tau_dv})  # the observer has held it
     refs, taus, paper_refs, paper_taus = [], [], [], []
     for k in range(int(round(60.0 / h))):
@@ -67,7 +67,7 @@ def test_reference_satisfies_all_three_equations_of_eq_5_along_the_case_II_sine(
 
 
 def test_below_the_speed_floor_the_reference_is_the_papers_and_the_ode_starts_at_beta_zero():
-    sway = SwayReference(P, 0.1, speed_floor=0.1)
+    sway = SwayReference(SwaySettings(P, speed_floor=0.1), 0.1)
     sway.set_state({**sway.get_state(), "estimate": 2.0})  # the observer has held 2 N: no lag
     slow = np.array([[1.0, 2.0], [0.05, 0.02], [0.1, 0.0], [0.0, 0.0]])
     chi_R, tau_R = sway.reference(slow, 2.0, 0.3)
@@ -89,7 +89,7 @@ def test_below_the_speed_floor_the_reference_is_the_papers_and_the_ode_starts_at
 
 def test_lateral_force_follows_a_slow_estimate_at_once_and_a_jump_at_the_sway_time_constant():
     h, line = 0.1, np.array([[0.0, 0.0], [0.6, 0.0], [0.0, 0.0], [0.0, 0.0]])
-    sway, heading = SwayReference(P, h, speed_floor=0.1), 0.0
+    sway, heading = SwayReference(SwaySettings(P, speed_floor=0.1), h), 0.0
     sway.set_state({**sway.get_state(), "estimate": 1.0})  # the observer has converged
     for _ in range(300):  # 30 s of a constant estimate: the handover's step to it is followed, then forgotten
         heading = sway.reference(line, 1.0, heading)[0][2]
@@ -117,7 +117,7 @@ def test_an_estimate_beyond_any_balanceable_force_holds_beta_at_the_limit_withou
     """500 N of side force at 0.6 m/s (the most a crab angle within pi/4 balances: 7.2 N): beta
     reaches the limit and stays, r_R is the path's (0 on a line), not f of an unbalanceable force."""
     h, line = 0.1, np.array([[0.0, 0.0], [0.6, 0.0], [0.0, 0.0], [0.0, 0.0]])
-    sway, heading = SwayReference(P, h, speed_floor=0.1), 0.0
+    sway, heading = SwayReference(SwaySettings(P, speed_floor=0.1), h), 0.0
     for _ in range(200):
         chi_R, tau_R = sway.reference(line, 500.0, heading)
         heading = chi_R[2]

@@ -12,8 +12,8 @@ from scipy.integrate import solve_ivp
 
 from controller import trajectory as tr
 from controller.flatness import reference
-from controller.tracking import (MAX_OSQP_ITERATIONS, MIN_OSQP_EPS, QP_TIME_LIMIT, ControllerConfig,
-                                 TrackingController, preset)
+from controller.mpc import QP_TIME_LIMIT
+from controller.tracking import MAX_OSQP_ITERATIONS, MIN_OSQP_EPS, ControllerConfig, TrackingController, preset
 from controller.vessel import VesselParams, dynamics
 
 CHI0 = np.array([-1.0, 0.0, 0.0, 0.0, 0.0, 0.0])

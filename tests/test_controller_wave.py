@@ -17,10 +17,10 @@ from test_controller_tracking import CASE_II, CHI0, simulate
 
 from controller.monitor import MEMORY, ON_RATIO, ConsistencyMonitor
 from controller.mpc import augment
-from controller.observer import DisturbanceObserver
+from controller.observer import DisturbanceObserver, ObserverSettings
 from controller.tracking import TrackingController, preset
 from controller.vessel import VesselParams, dynamics
-from controller.wave_observer import LOCK_TIME_CONSTANTS, WaveObserver, observer_gains, transition
+from controller.wave_observer import LOCK_TIME_CONSTANTS, WaveObserver, WaveSettings, observer_gains, transition
 
 P = VesselParams()
 H_S = 0.1  # s, the sample time
@@ -51,7 +51,7 @@ def observe(observer, T, w=W):
 
 
 def wave_observer(omega0, gain, l=2.0):
-    return WaveObserver(P, (l,) * 3, H_S, omega0, gain, (0.02, 1.0))
+    return WaveObserver(WaveSettings(P, (l,) * 3, omega0, gain, 0.02, 1.0, False, 1.5, 1.5), H_S)
 
 
 @pytest.mark.parametrize("omega", [0.05, 0.2, 1.0])
@@ -67,7 +67,7 @@ def test_gains_place_the_poles_as_scipy_does(omega):
 
 def test_known_frequency_estimate_converges_on_a_sinusoid():
     times, err, _ = observe(wave_observer(W, 0.0), 60.0)
-    _, ndo, _ = observe(DisturbanceObserver(P, (3.0,) * 3, H_S, [0.5, 0.0, 0.0]), 60.0)
+    _, ndo, _ = observe(DisturbanceObserver(ObserverSettings(P, (3.0,) * 3, False), H_S, [0.5, 0.0, 0.0]), 60.0)
     obs = wave_observer(W, 0.0)
     # design: 5/l of the bias-only start, then the slowest pole, double, at l_w = c omega (c = 1:
     # 0.2 1/s): after eight of its time constants the error is below (1 + 8) e^-8 = 0.3 % of the

@@ -18,7 +18,7 @@ from scipy.integrate import solve_ivp
 from scipy.interpolate import make_interp_spline
 
 from controller import trajectory as tr
-from controller.terminal import TerminalCost, kappa_limit, lqr_gain, lyapunov_terminal
+from controller.terminal import TerminalCost, TerminalSettings, kappa_limit, lqr_gain, lyapunov_terminal
 from controller.tracking import TrackingController, preset
 from controller.vessel import VesselParams, dynamics
 from fmu_support import isolated
@@ -459,7 +459,7 @@ def _doubles(values):
 
 @pytest.mark.parametrize("u, r", [(0.1, 0.0), (0.5, 0.05), (1.2, -0.2)])
 def test_dare_gain_eq21_and_kappa_limit_agree_with_scipy(core, u, r):
-    cost = TerminalCost(VesselParams(), 0.1, (100.0,) * 6, (1.0, 1.0), 1.01, 0.1, 0.05, 0.02)
+    cost = TerminalCost(TerminalSettings(VesselParams(), (100.0,) * 6, (1.0, 1.0), 1.01, 0.1, 0.05, 0.02), 0.1)
     At, Bt = cost.system(u, r, 0.0)
     Qhat, R = cost.Qhat, cost.R
     lib = core.lib

@@ -88,7 +88,7 @@ static int qp_init(usvc_qp *qp, OSQPInt n, OSQPInt m, const unsigned char *p_mas
         qp->us[i] = 1.0;
     }
     OSQPSettings settings;
-    osqp_set_default_settings(&settings);  /* then mpc.py's ControllerConfig.osqp_settings */
+    osqp_set_default_settings(&settings);  /* then mpc.py's MPCSettings.osqp_settings */
     settings.eps_abs = settings.eps_rel = s->eps;
     settings.max_iter = s->max_iter;
     settings.polishing = 0;
