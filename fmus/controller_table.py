@@ -29,6 +29,7 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
+from fmus import controller_settings
 from fmus.build import FMUS
 
 HERE = Path(__file__).resolve().parent
@@ -449,7 +450,7 @@ def c_files(with_model_glue: bool = False) -> dict[str, str]:
     """{file name: text} of the generated C: usvc_parameters.{h,c}, and with_model_glue usvc_model.{h,c}."""
     table, presets, unsupported = variables()
     files = {"usvc_parameters.h": header(table, presets, unsupported, library_constants()),
-             "usvc_parameters.c": source(table, presets, unsupported)}
+             "usvc_parameters.c": source(table, presets, unsupported), **controller_settings.c_files(table)}
     if with_model_glue:
         files.update(model_glue(table))
     return files

@@ -59,7 +59,7 @@ static void qp_free(usvc_qp *qp) {
 /* Set the problem up with the pattern of p_mask (upper triangle, n x n) and a_mask (m x n);
  * A_values (m x n dense) gives A's set-up values (A's final values if scaling == 0). */
 static int qp_init(usvc_qp *qp, OSQPInt n, OSQPInt m, const unsigned char *p_mask, const unsigned char *a_mask,
-                   const double *A_values, const usvc_mpc_setup *s, int scaling) {
+                   const double *A_values, const usvc_mpc_settings *s, int scaling) {
     memset(qp, 0, sizeof *qp);
     qp->n = n;
     qp->m = m;
@@ -89,8 +89,8 @@ static int qp_init(usvc_qp *qp, OSQPInt n, OSQPInt m, const unsigned char *p_mas
     }
     OSQPSettings settings;
     osqp_set_default_settings(&settings);  /* then mpc.py's MPCSettings.osqp_settings */
-    settings.eps_abs = settings.eps_rel = s->eps;
-    settings.max_iter = s->max_iter;
+    settings.eps_abs = settings.eps_rel = s->osqp_eps;
+    settings.max_iter = s->osqp_max_iter;
     settings.polishing = 0;
     settings.check_termination = 10;
     settings.adaptive_rho = OSQP_ADAPTIVE_RHO_UPDATE_ITERATIONS;
@@ -211,7 +211,7 @@ double usvc_qp_rho(const usvc_qp *qp) {
     return qp->rho_pending ? qp->rho : qp->solver->settings->rho;
 }
 
-int usvc_mpc_init(usvc_mpc *mpc, const usvc_mpc_setup *s, char *message, size_t size) {
+int usvc_mpc_init(usvc_mpc *mpc, const usvc_mpc_settings *s, char *message, size_t size) {
     memset(mpc, 0, sizeof *mpc);
     mpc->s = *s;
     int Np = s->Np, Nc = s->Nc, nu = NU * Nc, nb = NX * Np;
@@ -280,7 +280,7 @@ int usvc_mpc_init(usvc_mpc *mpc, const usvc_mpc_setup *s, char *message, size_t 
         mpc->u_full[i] = INFINITY;
     }
     for (int a = 0; a < NX; a++) mpc->l_full[m - NX + a] = 0.0;
-    if (qp_init(&mpc->qp_full, n, m, p_mask, a_mask, mpc->A_full, s, s->scaling)) goto done;
+    if (qp_init(&mpc->qp_full, n, m, p_mask, a_mask, mpc->A_full, s, s->osqp_scaling)) goto done;
     status = 0;
 done:
     free(p_mask);
@@ -321,7 +321,7 @@ void usvc_mpc_free(usvc_mpc *mpc) {
 static void build(usvc_mpc *mpc, const double chi_err[6], const double tau_err_prev[2], const double Ad[36],
                   const double Bd[12], const double *P_terminal, const double *tau_offset, int offset_stride,
                   const double *drift) {
-    const usvc_mpc_setup *s = &mpc->s;
+    const usvc_mpc_settings *s = &mpc->s;
     int Np = s->Np, Nc = s->Nc, nu = mpc->nu, rows = NXI * Np;
     double *At = mpc->At, *seq = mpc->seq;
     for (int i = 0; i < NX; i++) {
@@ -398,7 +398,7 @@ static void build(usvc_mpc *mpc, const double chi_err[6], const double tau_err_p
 
 /* The QP with the soft state bounds, warm started from the input-only QP if `from_relaxation`. */
 static int solve_full(usvc_mpc *mpc, int from_relaxation) {
-    const usvc_mpc_setup *s = &mpc->s;
+    const usvc_mpc_settings *s = &mpc->s;
     int nu = mpc->nu, nb = mpc->nb, n = mpc->n_full, m = mpc->m_full;
     usvc_qp *full = &mpc->qp_full;
     if (from_relaxation) {
@@ -428,7 +428,7 @@ static int solve_full(usvc_mpc *mpc, int from_relaxation) {
 void usvc_mpc_solve(usvc_mpc *mpc, const double chi_err[6], const double tau_err_prev[2], const double Ad[36],
                     const double Bd[12], const double *P_terminal, const double *tau_offset, int offset_stride,
                     const double *drift, usvc_qp_result *r) {
-    const usvc_mpc_setup *s = &mpc->s;
+    const usvc_mpc_settings *s = &mpc->s;
     int nu = mpc->nu;
     build(mpc, chi_err, tau_err_prev, Ad, Bd, P_terminal, tau_offset, offset_stride, drift);
     int ok = qp_solve(&mpc->qp_in, mpc->H, mpc->q, NULL, mpc->l_in, mpc->u_in);

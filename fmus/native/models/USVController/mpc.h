@@ -9,6 +9,7 @@
 #include <stddef.h>
 
 #include "osqp.h"
+#include "usvc_settings.h"  /* usvc_mpc_settings: MPCSettings of controller/mpc.py */
 
 /* One OSQP problem min 1/2 x^T P x + q^T x, l <= A x <= u with a fixed pattern. */
 typedef struct {
@@ -28,14 +29,7 @@ typedef struct {
 } usvc_qp;
 
 typedef struct {
-    int Np, Nc;
-    double Q[6], R[2], dtau_min[2], dtau_max[2], tau_min[2], tau_max[2], chi_err_min[6], chi_err_max[6];
-    double slack_weight, eps;
-    int max_iter, scaling;
-} usvc_mpc_setup;
-
-typedef struct {
-    usvc_mpc_setup s;
+    usvc_mpc_settings s;
     int nu, nb, n_full, m_full;
     double q_diag[8];
     double At[64];
@@ -60,7 +54,7 @@ typedef struct {
 } usvc_qp_result;
 
 /* Allocate and set up both OSQP problems. 0, or -1 with a message. */
-int usvc_mpc_init(usvc_mpc *mpc, const usvc_mpc_setup *setup, char *message, size_t size);
+int usvc_mpc_init(usvc_mpc *mpc, const usvc_mpc_settings *settings, char *message, size_t size);
 
 /* Build and solve for xi = [chi_err (6), tau_err_prev (2)]; Ad (6 x 6), Bd (6 x 2) the discrete
  * error model, P_terminal (8 x 8) or NULL (Method III); tau_offset: applied input = tau_offset +

@@ -3,11 +3,12 @@
 
 #include "observer.h"
 
-void usvc_observer_init(usvc_observer *o, const usvc_vessel *p, const double gains[3], double h,
-                        const double nu0[3], int printed_sign) {
+void usvc_observer_init(usvc_observer *o, const usvc_observer_settings *s, double h, const double nu0[3]) {
+    const usvc_vessel *p = &s->params;
+    const double *gains = s->observer_gains;
     double m[3] = {p->m11, p->m22, p->m33}, d[3] = {p->d11, p->d22, p->d33};
     o->p = *p;
-    o->coriolis_sign = printed_sign ? 1.0 : -1.0;
+    o->coriolis_sign = s->paper_printed_signs ? 1.0 : -1.0;
     for (int i = 0; i < 3; i++) {
         double lh = gains[i] * h;
         o->LM[i] = gains[i] * m[i];

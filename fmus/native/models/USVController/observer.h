@@ -3,6 +3,7 @@
 #ifndef USVC_OBSERVER_H
 #define USVC_OBSERVER_H
 
+#include "usvc_settings.h"  /* usvc_observer_settings: ObserverSettings of controller/observer.py */
 #include "vessel.h"
 
 typedef struct {
@@ -18,8 +19,8 @@ typedef struct {
     int pending;        /* tau_prev holds a command not yet propagated */
 } usvc_observer;
 
-void usvc_observer_init(usvc_observer *obs, const usvc_vessel *p, const double gains[3], double h,
-                        const double nu0[3], int printed_sign);
+/* The observer sampled every h (s), from nu0 (3) with a zero estimate. */
+void usvc_observer_init(usvc_observer *obs, const usvc_observer_settings *s, double h, const double nu0[3]);
 
 /* Advance z to this sample with the measured nu (3), then tau_d_hat (3) [N, N, N.m]. */
 void usvc_observer_estimate(usvc_observer *obs, const double nu[3], double tau_d_hat[3]);

@@ -56,9 +56,10 @@ static double rate(const usvc_vessel *p, double beta, double V, double V_dot, do
             / ((p->m11 - p->m22) * V * cb));
 }
 
-void usvc_sway_init(usvc_sway *s, const usvc_vessel *p, double h, double speed_floor) {
-    *s = (usvc_sway){*p, h, speed_floor, p->m22 / p->d22, exp(-h / USVC_RATE_MEMORY), -expm1(-h / USVC_RATE_SMOOTHING),
-                     0.0, 0, 0.0, 0.0, 0.0};
+void usvc_sway_init(usvc_sway *s, const usvc_sway_settings *settings, double h) {
+    const usvc_vessel *p = &settings->params;
+    *s = (usvc_sway){*p, h, settings->speed_floor, p->m22 / p->d22, exp(-h / USVC_RATE_MEMORY),
+                     -expm1(-h / USVC_RATE_SMOOTHING), 0.0, 0, 0.0, 0.0, 0.0};
 }
 
 /* T (s) of the lateral force's first-order lag behind tau_dv_hat, SwayReference.lag. A peak

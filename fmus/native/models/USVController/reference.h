@@ -5,6 +5,7 @@
 
 #include "usvc_parameters.h"  /* USVC_HOLD_SPEED (flatness.HOLD_SPEED), USVC_BETA_MAX, USVC_ESTIMATE_RATE_SCALE,
                                   USVC_RATE_MEMORY, USVC_RATE_SMOOTHING (sway_reference), read from the library */
+#include "usvc_settings.h"  /* usvc_sway_settings: SwaySettings of controller/sway_reference.py */
 #include "vessel.h"
 
 /* Angle wrapped to [-pi, pi) (rad), as Python's (a + pi) % (2 pi) - pi. */
@@ -32,8 +33,8 @@ typedef struct {
     double rate_peak;           /* rho (N/s) */
 } usvc_sway;
 
-/* The reference's state at the start: beta = 0, not running, no estimate seen. */
-void usvc_sway_init(usvc_sway *sway, const usvc_vessel *p, double h, double speed_floor);
+/* The reference sampled every h (s), its state at the start: beta = 0, not running, no estimate seen. */
+void usvc_sway_init(usvc_sway *sway, const usvc_sway_settings *s, double h);
 
 /* chi_R, tau_R at this sample from derivs and the observer's tau_dv_hat (N); advances beta and F.
  * hold: the transition process is active (paper's reference, beta held at 0, F stopped). */

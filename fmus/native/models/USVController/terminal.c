@@ -223,20 +223,19 @@ double usvc_kappa_limit(const double A[64], const double B[16], const double K[1
     return exp(-log_rho);
 }
 
-void usvc_terminal_init(usvc_terminal *t, const usvc_vessel *p, double h, const double Q[6], const double R[2],
-                        double kappa, double speed_floor, double refresh_speed, double refresh_yaw_rate) {
+void usvc_terminal_init(usvc_terminal *t, const usvc_terminal_settings *s, double h) {
     memset(t, 0, sizeof *t);
-    t->p = *p;
+    t->p = s->params;
     t->h = h;
-    t->kappa = kappa;
-    t->kappa_c = sqrt((1.0 + kappa * kappa) / 2.0);
-    t->speed_floor = speed_floor;
-    t->refresh[0] = refresh_speed;
-    t->refresh[1] = refresh_yaw_rate;
-    for (int i = 0; i < 6; i++) t->Qhat[i * N + i] = Q[i];
-    t->R[0] = R[0];
-    t->R[3] = R[1];
-    t->isotropic = Q[0] == Q[1];
+    t->kappa = s->kappa;
+    t->kappa_c = sqrt((1.0 + s->kappa * s->kappa) / 2.0);
+    t->speed_floor = s->speed_floor;
+    t->refresh[0] = s->terminal_refresh_speed;
+    t->refresh[1] = s->terminal_refresh_yaw_rate;
+    for (int i = 0; i < 6; i++) t->Qhat[i * N + i] = s->Q[i];
+    t->R[0] = s->R[0];
+    t->R[3] = s->R[1];
+    t->isotropic = s->Q[0] == s->Q[1];
     t->K_point[0] = t->K_point[1] = NAN;
     for (int i = 0; i < 3; i++) t->P_key[i] = t->checked_key[i] = NAN;
 }

@@ -6,6 +6,7 @@
 
 #include <stddef.h>
 
+#include "usvc_settings.h"  /* usvc_terminal_settings: TerminalSettings of controller/terminal.py */
 #include "vessel.h"
 
 #define USVC_NXI 8
@@ -82,8 +83,8 @@ typedef struct {
     double work[USVC_LYAPUNOV_WORK];
 } usvc_terminal;
 
-void usvc_terminal_init(usvc_terminal *t, const usvc_vessel *p, double h, const double Q[6], const double R[2],
-                        double kappa, double speed_floor, double refresh_speed, double refresh_yaw_rate);
+/* TerminalCost(settings, h): the model discretised at the sample time h (s). */
+void usvc_terminal_init(usvc_terminal *t, const usvc_terminal_settings *s, double h);
 
 /* P (8 x 8) for the reference (u_R m/s, r_R rad/s, psi_R rad). Returns 0, or -1 (with a
  * message) if eq. 21 has no positive-definite solution even at the middle of its window. */

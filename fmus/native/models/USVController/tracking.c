@@ -452,17 +452,8 @@ usvc_controller *usvc_create(const usvc_parameters *params, const double chi0[6]
     c->wave_model = p->disturbance_model == USVC_DISTURBANCE_MODEL_WAVE;
     c->forecasting = c->wave_model && p->use_observer;
     c->compensation_sign = p->paper_printed_signs ? 1.0 : -1.0;
-    usvc_mpc_setup setup = {.Np = p->Np, .Nc = p->Nc, .slack_weight = p->slack_weight, .eps = p->osqp_eps,
-                            .max_iter = p->osqp_max_iter, .scaling = p->osqp_scaling};
-    memcpy(setup.Q, p->Q, sizeof setup.Q);
-    memcpy(setup.R, p->R, sizeof setup.R);
-    memcpy(setup.dtau_min, p->dtau_min, sizeof setup.dtau_min);
-    memcpy(setup.dtau_max, p->dtau_max, sizeof setup.dtau_max);
-    memcpy(setup.tau_min, p->tau_min, sizeof setup.tau_min);
-    memcpy(setup.tau_max, p->tau_max, sizeof setup.tau_max);
-    memcpy(setup.chi_err_min, p->chi_err_min, sizeof setup.chi_err_min);
-    memcpy(setup.chi_err_max, p->chi_err_max, sizeof setup.chi_err_max);
-    if (usvc_mpc_init(&c->mpc, &setup, message, size) != 0) goto fail;
+    usvc_mpc_settings mpc = usvc_mpc_settings_from(p);
+    if (usvc_mpc_init(&c->mpc, &mpc, message, size) != 0) goto fail;
     c->applied = calloc((size_t)(2 * c->delay + 1), sizeof *c->applied);
     c->forecast = calloc((size_t)(3 * (c->delay + p->Np)), sizeof *c->forecast);
     c->offsets = calloc((size_t)(2 * p->Nc), sizeof *c->offsets);
@@ -523,15 +514,18 @@ int usvc_reset(usvc_controller *c, const double chi0[6], double t0, char *messag
         snprintf(message, size, "initial state or start time is not finite; pass a finite [x, y, psi, u, v, r]");
         return -1;
     }
-    c->td = (usvc_differentiator){{chi0[0], chi0[1]}, {0.0, 0.0}, p->k_r, c->h};
+    /* each component from its settings (usvc_settings.h, generated from controller/'s settings classes) */
+    usvc_transition_settings transition = usvc_transition_settings_from(p);
+    usvc_observer_settings observer = usvc_observer_settings_from(p);
+    usvc_wave_settings wave = usvc_wave_settings_from(p);
+    usvc_terminal_settings terminal = usvc_terminal_settings_from(p);
+    usvc_sway_settings sway = usvc_sway_settings_from(p);
+    usvc_differentiator_init(&c->td, &transition, chi0, c->h);
     c->latched = 0;
-    usvc_observer_init(&c->observer, &c->vessel, p->observer_gains, c->h, chi0 + 3, p->paper_printed_signs);
-    usvc_wave_init(&c->wave, &c->vessel, p->wave_bandwidth, c->h, p->wave_frequency, p->wave_frequency_gain,
-                   p->wave_frequency_min, p->wave_frequency_max, p->paper_printed_signs, p->wave_oscillator_ratio,
-                   p->wave_lock_ratio);
-    usvc_terminal_init(&c->terminal, &c->vessel, c->h, p->Q, p->R, p->kappa, p->speed_floor,
-                       p->terminal_refresh_speed, p->terminal_refresh_yaw_rate);
-    usvc_sway_init(&c->sway, &c->vessel, c->h, p->speed_floor);
+    usvc_observer_init(&c->observer, &observer, c->h, chi0 + 3);
+    usvc_wave_init(&c->wave, &wave, c->h);
+    usvc_terminal_init(&c->terminal, &terminal, c->h);
+    usvc_sway_init(&c->sway, &sway, c->h);
     usvc_monitor_init(&c->sway_monitor, c->h, USVC_SWAY_MONITOR_FLOOR, 0.0, USVC_MONITOR_MEMORY,
                       USVC_MONITOR_OFF_RATIO);
     usvc_monitor_init(&c->wave_monitor, c->h, USVC_WAVE_MONITOR_FLOOR, USVC_MONITOR_RESIDUAL_SMOOTHING,

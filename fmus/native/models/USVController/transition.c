@@ -20,6 +20,11 @@ double usvc_fhan(double x1, double x2, double k_r, double dt) {
     return -k_r * (a / d) * fsg(a, d) - k_r * sign(a) * (1.0 - fsg(a, d));
 }
 
+void usvc_differentiator_init(usvc_differentiator *td, const usvc_transition_settings *s, const double position[2],
+                              double dt) {
+    *td = (usvc_differentiator){{position[0], position[1]}, {0.0, 0.0}, s->k_r, dt};
+}
+
 void usvc_differentiator_step(usvc_differentiator *td, const double target[2], double out[6]) {
     for (int i = 0; i < 2; i++) {
         double u_f = usvc_fhan(td->x1[i] - target[i], td->x2[i], td->k_r, td->dt);

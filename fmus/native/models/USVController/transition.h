@@ -3,6 +3,8 @@
 #ifndef USVC_TRANSITION_H
 #define USVC_TRANSITION_H
 
+#include "usvc_settings.h"  /* usvc_transition_settings: TransitionSettings of controller/transition.py */
+
 typedef struct {
     double x1[2];  /* position (m) */
     double x2[2];  /* velocity (m/s) */
@@ -12,6 +14,10 @@ typedef struct {
 
 /* Han's fhan of eq. 8 (m/s2), |fhan| <= k_r. */
 double usvc_fhan(double x1, double x2, double k_r, double dt);
+
+/* The differentiator at `position` (2, m) at rest, sampled every dt (s). */
+void usvc_differentiator_init(usvc_differentiator *td, const usvc_transition_settings *s, const double position[2],
+                              double dt);
 
 /* out (3 x 2): rows x1, x2, u_f at this sample; then advance one sample towards target (2). */
 void usvc_differentiator_step(usvc_differentiator *td, const double target[2], double out[6]);

@@ -51,9 +51,10 @@ void usvc_wave_set_omega(usvc_wave_observer *o, double omega) {
     usvc_wave_gains(o->Phi_c, o->Phi_s, o->H, poles, 6, &o->K[0][0]);
 }
 
-void usvc_wave_init(usvc_wave_observer *o, const usvc_vessel *p, const double bandwidths[3], double h,
-                    double omega, double gain, double omega_min, double omega_max, int printed_sign,
-                    double oscillator_ratio, double lock_ratio) {
+void usvc_wave_init(usvc_wave_observer *o, const usvc_wave_settings *s, double h) {
+    const usvc_vessel *p = &s->params;
+    const double *bandwidths = s->wave_bandwidth;
+    double omega = s->wave_frequency;
     memset(o, 0, sizeof *o);
     o->p = *p;
     o->h = h;
@@ -65,14 +66,14 @@ void usvc_wave_init(usvc_wave_observer *o, const usvc_vessel *p, const double ba
         o->bias_poles[j] = exp(-o->l[j] * h);
         l_min = fmin(l_min, o->l[j]);
     }
-    o->ratio = oscillator_ratio;
-    o->lock_ratio = lock_ratio;
-    o->gain = gain;
-    o->omega_min = omega_min;
-    o->omega_max = omega_max;
-    o->coriolis_sign = printed_sign ? 1.0 : -1.0;
+    o->ratio = s->wave_oscillator_ratio;
+    o->lock_ratio = s->wave_lock_ratio;
+    o->gain = s->wave_frequency_gain;
+    o->omega_min = s->wave_frequency_min;
+    o->omega_max = s->wave_frequency_max;
+    o->coriolis_sign = s->paper_printed_signs ? 1.0 : -1.0;
     o->start_length = ceil(USVC_WAVE_START_TIME_CONSTANTS / (l_min * h));
-    o->lock_delay = ceil(USVC_WAVE_LOCK_TIME_CONSTANTS / (lock_ratio * omega * h));
+    o->lock_delay = ceil(USVC_WAVE_LOCK_TIME_CONSTANTS / (o->lock_ratio * omega * h));
     o->start_samples = o->start_length;
     usvc_wave_set_omega(o, omega);
 }

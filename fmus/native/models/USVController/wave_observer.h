@@ -6,6 +6,7 @@
 #ifndef USVC_WAVE_OBSERVER_H
 #define USVC_WAVE_OBSERVER_H
 
+#include "usvc_settings.h"  /* usvc_wave_settings: WaveSettings of controller/wave_observer.py */
 #include "vessel.h"
 
 typedef struct {
@@ -37,11 +38,8 @@ typedef struct {
     double K[6][3];
 } usvc_wave_observer;
 
-/* WaveObserver(params, bandwidths, h, omega, gain, (omega_min, omega_max), printed_sign,
- * oscillator_ratio, lock_ratio). */
-void usvc_wave_init(usvc_wave_observer *obs, const usvc_vessel *p, const double bandwidths[3], double h,
-                    double omega, double gain, double omega_min, double omega_max, int printed_sign,
-                    double oscillator_ratio, double lock_ratio);
+/* WaveObserver(settings, h): sampled every h (s). */
+void usvc_wave_init(usvc_wave_observer *obs, const usvc_wave_settings *s, double h);
 
 /* omega (rad/s) and what follows from it: Phi, H and the gains K (WaveObserver._set_omega). */
 void usvc_wave_set_omega(usvc_wave_observer *obs, double omega);
