@@ -62,7 +62,7 @@ def c_files(table) -> dict[str, str]:
         members = _members(cls, table)
         struct, prototype = f"usvc_{name}_settings", f"usvc_{name}_settings usvc_{name}_settings_from(" \
                                                      "const usvc_parameters *p)"
-        structs += [f"/* controller/{COMPONENTS[name][0]}.py {cls.__name__} */", "typedef struct {",
+        structs += [f"/* {cls.__module__.replace('.', '/')}.py {cls.__name__} */", "typedef struct {",
                     *(f"    {ctype} {member}{f'[{count}]' if count else ''};" for member, ctype, count in members),
                     f"}} {struct};", f"{prototype};", ""]
         body = []
