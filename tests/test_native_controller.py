@@ -21,6 +21,7 @@ from controller import trajectory as tr
 from controller.terminal import TerminalCost, kappa_limit, lqr_gain, lyapunov_terminal
 from controller.tracking import TrackingController, preset
 from controller.vessel import VesselParams, dynamics
+import native_states
 from fmu_support import isolated
 from fmus import native_controller as nc
 
@@ -365,6 +366,30 @@ def test_foreign_or_corrupt_state_is_refused(core):
     with pytest.raises(nc.CoreError, match="invalid wave omega"):
         wave.set_state(corrupt)
     np.testing.assert_array_equal(wave.get_state(), state)
+
+
+STATE_REL_TOL = 1e-9  # of an output's largest magnitude over the samples: far above last-bit differences
+
+
+@pytest.mark.parametrize("name", native_states.CASES)
+def test_a_state_saved_by_an_earlier_build_restores_and_continues_as_it_did(core, name):
+    """tests/data/native_states/<name>.json (tests/native_states.py): a state saved by the build of
+    the hand-written walk and assign loads bit for bit, and the next samples give the outputs that
+    build gave (integers exactly, the rest to STATE_REL_TOL); without it they are far off."""
+    data = native_states.load(name)
+    ctrl = core.controller(data["parameters"], data["chi0"])
+    ctrl.set_state(list(data["state"]))
+    np.testing.assert_array_equal(np.array(ctrl.get_state()).view(np.uint64), data["state"].view(np.uint64))
+    expected = data["outputs"]
+    scale = np.maximum(np.max(np.abs(expected), axis=0), 1e-300)
+    tol = np.where(np.isin(np.arange(expected.shape[1]), native_states.EXACT), 0.0, STATE_REL_TOL * scale)
+
+    def continued(controller):
+        return np.array([native_states.outputs(controller.step(t, chi)) for t, *chi in data["inputs"]])
+
+    assert np.all(np.abs(continued(ctrl) - expected) <= tol)
+    unrestored = continued(core.controller(data["parameters"], data["chi0"]))
+    assert np.max(np.abs(unrestored - expected)[:, :2] / scale[:2]) > 1e3 * STATE_REL_TOL
 
 
 @pytest.mark.parametrize("params, message", [
