@@ -349,11 +349,11 @@ def test_foreign_or_corrupt_state_is_refused(core):
     for huge in (1e300, 2.0 ** 63, -1.0):  # a count beyond its type (a long here) is undefined behaviour when cast
         corrupt = list(state)
         corrupt[-1] = huge  # the terminal's kappa reductions
-        with pytest.raises(nc.CoreError, match="invalid terminal counts"):
+        with pytest.raises(nc.CoreError, match="invalid terminal kappa_reductions"):
             ctrl.set_state(corrupt)
         corrupt = list(state)
         corrupt[-94] = huge  # the MPC's count of failed solves (an int), before the terminal's 93 values
-        with pytest.raises(nc.CoreError, match="invalid failures"):
+        with pytest.raises(nc.CoreError, match="invalid mpc failures"):
             ctrl.set_state(corrupt)
     np.testing.assert_array_equal(ctrl.get_state(), state)  # unchanged by the refused loads
     wave = core.controller({**SINE, "method": "best"}, CHI0)
@@ -364,6 +364,10 @@ def test_foreign_or_corrupt_state_is_refused(core):
     corrupt = list(state)
     corrupt[7 + 5 + 9 + 1 + 18] = 1.5  # omega, beyond wave_frequency_max = 1 rad/s
     with pytest.raises(nc.CoreError, match="invalid wave omega"):
+        wave.set_state(corrupt)
+    corrupt = list(state)
+    corrupt[7 + 5 + 10 + 33 + 2 + 7 + 1 + 5 + 11] = 1.5  # the sway monitor's weight, after the trend, heading, sway
+    with pytest.raises(nc.CoreError, match="invalid sway_monitor weight"):
         wave.set_state(corrupt)
     np.testing.assert_array_equal(wave.get_state(), state)
 

@@ -44,3 +44,16 @@ void usvc_blend(const double *paper, const double *model, double weight, int n, 
     for (int i = 0; i < n; i++)
         out[i] = weight >= 1.0 ? model[i] : weight <= 0.0 ? paper[i] : paper[i] + weight * (model[i] - paper[i]);
 }
+
+/* -- state (state_table.h): the fields of an FMU state, in its order ----------------------------- */
+static const usvc_state_field monitor_fields[] = {
+    {USVC_STATE_FIELD(usvc_monitor, model_residual, 3, USVC_STATE_FINITE)},
+    {USVC_STATE_FIELD(usvc_monitor, paper_residual, 3, USVC_STATE_FINITE)},
+    {USVC_STATE_FIELD(usvc_monitor, model_power, 1, USVC_STATE_NONNEGATIVE)},
+    {USVC_STATE_FIELD(usvc_monitor, paper_power, 1, USVC_STATE_NONNEGATIVE)},
+    {USVC_STATE_FIELD(usvc_monitor, ratio, 1, USVC_STATE_NONNEGATIVE)},
+    {USVC_STATE_FIELD(usvc_monitor, updates, 1, USVC_STATE_COUNT)},
+    {USVC_STATE_FIELD(usvc_monitor, active, 1, USVC_STATE_FLAG), .type = USVC_STATE_INT},
+    {USVC_STATE_FIELD(usvc_monitor, weight, 1, USVC_STATE_BOUNDED), .lo = 0.0, .hi = 1.0},
+};
+const usvc_state_table usvc_monitor_state = USVC_STATE_TABLE(monitor_fields);

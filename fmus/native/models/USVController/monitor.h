@@ -5,6 +5,7 @@
 #ifndef USVC_MONITOR_H
 #define USVC_MONITOR_H
 
+#include "state_table.h"
 #include "usvc_parameters.h"  /* USVC_MONITOR_MEMORY, _OFF_RATIO, _ON_RATIO, _BLEND_TIME, _RESIDUAL_SMOOTHING,
                                   USVC_SWAY_MONITOR_FLOOR, USVC_WAVE_MONITOR_WARM_UP,
                                   USVC_WAVE_MONITOR_FLOOR (controller/monitor.py), read from the library */
@@ -35,5 +36,8 @@ void usvc_monitor_update(usvc_monitor *m, const double model_residual[3], const 
 
 /* out (n) = paper + weight (model - paper), exactly one of them at weight 0 and 1 (monitor.blend). */
 void usvc_blend(const double *paper, const double *model, double weight, int n, double *out);
+
+/* The fields of a usvc_monitor in an FMU state (state_table.h). */
+extern const usvc_state_table usvc_monitor_state;
 
 #endif

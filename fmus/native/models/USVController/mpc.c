@@ -470,3 +470,41 @@ void usvc_mpc_solve(usvc_mpc *mpc, const double chi_err[6], const double tau_err
     r->status = last->status == OSQP_SOLVED ? 0 : (int)last->status;
     r->status_text = last->status_text;
 }
+
+/* -- state (state_table.h): the fields of an FMU state, in its order ----------------------------- */
+static size_t qp_x_length(const void *qp) {
+    return (size_t)((const usvc_qp *)qp)->n;
+}
+
+static size_t qp_y_length(const void *qp) {
+    return (size_t)((const usvc_qp *)qp)->m;
+}
+
+static double qp_rho(const void *qp) {
+    return usvc_qp_rho(qp);
+}
+
+/* the saved rho, set in OSQP before the next solve */
+static void restore_qp_rho(void *qp, double rho) {
+    ((usvc_qp *)qp)->rho = rho;
+    ((usvc_qp *)qp)->rho_pending = 1;
+}
+
+static const usvc_state_field qp_fields[] = {  /* the solver state of a problem: the warm start and rho */
+    {USVC_STATE_FIELD(usvc_qp, x, 0, USVC_STATE_FINITE), .indirect = 1, .length = qp_x_length},
+    {USVC_STATE_FIELD(usvc_qp, y, 0, USVC_STATE_FINITE), .indirect = 1, .length = qp_y_length},
+    {USVC_STATE_FIELD(usvc_qp, rho, 1, USVC_STATE_POSITIVE), .get = qp_rho, .set = restore_qp_rho},
+};
+static const usvc_state_table qp_state = USVC_STATE_TABLE(qp_fields);
+
+static size_t plan_length(const void *mpc) {
+    return (size_t)((const usvc_mpc *)mpc)->nu;
+}
+
+static const usvc_state_field mpc_fields[] = {
+    {USVC_STATE_PART(usvc_mpc, qp_in, &qp_state)},
+    {USVC_STATE_PART(usvc_mpc, qp_full, &qp_state)},
+    {USVC_STATE_FIELD(usvc_mpc, plan, 0, USVC_STATE_FINITE), .indirect = 1, .length = plan_length},
+    {USVC_STATE_FIELD(usvc_mpc, failures, 1, USVC_STATE_COUNT), .type = USVC_STATE_INT},
+};
+const usvc_state_table usvc_mpc_state = USVC_STATE_TABLE(mpc_fields);

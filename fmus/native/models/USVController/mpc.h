@@ -9,6 +9,7 @@
 #include <stddef.h>
 
 #include "osqp.h"
+#include "state_table.h"
 
 /* One OSQP problem min 1/2 x^T P x + q^T x, l <= A x <= u with a fixed pattern. */
 typedef struct {
@@ -79,5 +80,8 @@ void usvc_mpc_free(usvc_mpc *mpc);
 
 /* The solver state of a problem: x (n), y (m) and rho; set marks rho to be restored. */
 double usvc_qp_rho(const usvc_qp *qp);
+
+/* The fields of a usvc_mpc in an FMU state (state_table.h). */
+extern const usvc_state_table usvc_mpc_state;
 
 #endif

@@ -43,3 +43,12 @@ void usvc_observer_hold(usvc_observer *o, const double nu[3], const double tau3[
     for (int i = 0; i < 3; i++) o->tau_prev[i] = tau3[i];
     o->pending = 1;
 }
+
+/* -- state (state_table.h): the fields of an FMU state, in its order ----------------------------- */
+static const usvc_state_field observer_fields[] = {
+    {USVC_STATE_FIELD(usvc_observer, z, 3, USVC_STATE_FINITE)},
+    {USVC_STATE_FIELD(usvc_observer, w_prev, 3, USVC_STATE_FINITE)},
+    {USVC_STATE_FIELD(usvc_observer, tau_prev, 3, USVC_STATE_FINITE)},
+    {USVC_STATE_FIELD(usvc_observer, pending, 1, USVC_STATE_FLAG), .type = USVC_STATE_INT},
+};
+const usvc_state_table usvc_observer_state = USVC_STATE_TABLE(observer_fields);

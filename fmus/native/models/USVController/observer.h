@@ -3,6 +3,7 @@
 #ifndef USVC_OBSERVER_H
 #define USVC_OBSERVER_H
 
+#include "state_table.h"
 #include "vessel.h"
 
 typedef struct {
@@ -26,5 +27,8 @@ void usvc_observer_estimate(usvc_observer *obs, const double nu[3], double tau_d
 
 /* Record this sample's nu and the applied tau3 = [tau_u, 0, tau_r] held until the next one. */
 void usvc_observer_hold(usvc_observer *obs, const double nu[3], const double tau3[3]);
+
+/* The fields of a usvc_observer in an FMU state (state_table.h). */
+extern const usvc_state_table usvc_observer_state;
 
 #endif

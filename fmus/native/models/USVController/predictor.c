@@ -16,3 +16,11 @@ void usvc_trend_update(usvc_trend *t, const double estimate[3], double trend[3])
     }
     t->started = 1;
 }
+
+/* -- state (state_table.h): the fields of an FMU state, in its order ----------------------------- */
+static const usvc_state_field trend_fields[] = {
+    {USVC_STATE_FIELD(usvc_trend, previous, 3, USVC_STATE_FINITE)},
+    {USVC_STATE_FIELD(usvc_trend, peak, 3, USVC_STATE_NONNEGATIVE)},
+    {USVC_STATE_FIELD(usvc_trend, started, 1, USVC_STATE_FLAG), .type = USVC_STATE_INT},
+};
+const usvc_state_table usvc_trend_state = USVC_STATE_TABLE(trend_fields);

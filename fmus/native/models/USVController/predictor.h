@@ -5,6 +5,7 @@
 #ifndef USVC_PREDICTOR_H
 #define USVC_PREDICTOR_H
 
+#include "state_table.h"
 #include "usvc_parameters.h"  /* USVC_TREND_RATE_SCALE, USVC_TREND_MEMORY (predictor), read from the library */
 
 typedef struct {
@@ -18,5 +19,8 @@ void usvc_trend_init(usvc_trend *t, double h);
 
 /* Record this sample's estimate (3) and write its trend per sample (3; zero at the first). */
 void usvc_trend_update(usvc_trend *t, const double estimate[3], double trend[3]);
+
+/* The fields of a usvc_trend in an FMU state (state_table.h). */
+extern const usvc_state_table usvc_trend_state;
 
 #endif

@@ -152,3 +152,13 @@ void usvc_sway_reference(usvc_sway *s, const double d[8], double tau_dv, double 
     tau_R[1] = p->m33 * r_dot - (p->m11 - p->m22) * u * v + p->d33 * r;
     advance(s, V, V_dot, V_ddot, chi_dot, chi_ddot, force);
 }
+
+/* -- state (state_table.h): the fields of an FMU state, in its order ----------------------------- */
+static const usvc_state_field sway_fields[] = {
+    {USVC_STATE_FIELD(usvc_sway, beta, 1, USVC_STATE_FINITE)},
+    {USVC_STATE_FIELD(usvc_sway, running, 1, USVC_STATE_FLAG), .type = USVC_STATE_INT},
+    {USVC_STATE_FIELD(usvc_sway, force, 1, USVC_STATE_FINITE)},
+    {USVC_STATE_FIELD(usvc_sway, estimate, 1, USVC_STATE_FINITE)},
+    {USVC_STATE_FIELD(usvc_sway, rate_peak, 1, USVC_STATE_NONNEGATIVE)},
+};
+const usvc_state_table usvc_sway_state = USVC_STATE_TABLE(sway_fields);

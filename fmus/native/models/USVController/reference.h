@@ -3,6 +3,7 @@
 #ifndef USVC_REFERENCE_H
 #define USVC_REFERENCE_H
 
+#include "state_table.h"
 #include "usvc_parameters.h"  /* USVC_HOLD_SPEED (flatness.HOLD_SPEED), USVC_BETA_MAX, USVC_ESTIMATE_RATE_SCALE,
                                   USVC_RATE_MEMORY, USVC_RATE_SMOOTHING (sway_reference), read from the library */
 #include "vessel.h"
@@ -39,5 +40,8 @@ void usvc_sway_init(usvc_sway *sway, const usvc_vessel *p, double h, double spee
  * hold: the transition process is active (paper's reference, beta held at 0, F stopped). */
 void usvc_sway_reference(usvc_sway *sway, const double derivs[8], double tau_dv, double previous_heading,
                          int hold, double chi_R[6], double tau_R[2]);
+
+/* The fields of a usvc_sway in an FMU state (state_table.h). */
+extern const usvc_state_table usvc_sway_state;
 
 #endif

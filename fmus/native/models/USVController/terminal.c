@@ -489,3 +489,18 @@ int usvc_terminal_check(usvc_terminal *t, double u_R, double r_R, char *message,
     }
     return 0;
 }
+
+/* -- state (state_table.h): the fields of an FMU state, in its order ----------------------------- */
+static const usvc_state_field terminal_fields[] = {
+    {USVC_STATE_FIELD(usvc_terminal, has_K0, 1, USVC_STATE_FLAG), .type = USVC_STATE_INT},
+    {USVC_STATE_FIELD(usvc_terminal, K0, 16, USVC_STATE_FINITE)},
+    {USVC_STATE_FIELD(usvc_terminal, K_point, 2, USVC_STATE_ANY)},
+    {USVC_STATE_FIELD(usvc_terminal, P_key, 3, USVC_STATE_ANY)},
+    {USVC_STATE_FIELD(usvc_terminal, has_P0, 1, USVC_STATE_FLAG), .type = USVC_STATE_INT},
+    {USVC_STATE_FIELD(usvc_terminal, P0, 64, USVC_STATE_FINITE)},
+    {USVC_STATE_FIELD(usvc_terminal, checked_key, 3, USVC_STATE_ANY)},
+    {USVC_STATE_FIELD(usvc_terminal, dare_count, 1, USVC_STATE_COUNT), .type = USVC_STATE_LONG},
+    {USVC_STATE_FIELD(usvc_terminal, lyapunov_count, 1, USVC_STATE_COUNT), .type = USVC_STATE_LONG},
+    {USVC_STATE_FIELD(usvc_terminal, kappa_reductions, 1, USVC_STATE_COUNT), .type = USVC_STATE_LONG},
+};
+const usvc_state_table usvc_terminal_state = USVC_STATE_TABLE(terminal_fields);

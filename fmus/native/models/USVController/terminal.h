@@ -6,6 +6,7 @@
 
 #include <stddef.h>
 
+#include "state_table.h"
 #include "vessel.h"
 
 #define USVC_NXI 8
@@ -104,5 +105,8 @@ void usvc_terminal_prepare(usvc_terminal *t, const double (*design)[3], int coun
 /* 0 if eq. 21 has a positive-definite solution at (u_R, r_R), else -1 with the message of
  * controller/terminal.py TerminalCost.check. */
 int usvc_terminal_check(usvc_terminal *t, double u_R, double r_R, char *message, size_t size);
+
+/* The fields of a usvc_terminal in an FMU state (state_table.h). */
+extern const usvc_state_table usvc_terminal_state;
 
 #endif

@@ -4,7 +4,6 @@
 #if !defined(_WIN32) && !defined(_POSIX_C_SOURCE)
 #define _POSIX_C_SOURCE 200809L  /* clock_gettime */
 #endif
-#include <limits.h>
 #include <math.h>
 #include <stdarg.h>
 #include <stdint.h>
@@ -19,6 +18,7 @@
 #include "predictor.h"
 #include "reference.h"
 #include "repr.h"
+#include "state_table.h"
 #include "terminal.h"
 #include "trajectory.h"
 #include "transition.h"
@@ -821,228 +821,54 @@ int usvc_step(usvc_controller *c, double t, const double measured[6], usvc_outpu
 }
 
 /* -- state ------------------------------------------------------------------------------------ */
-/* Layout: header (magic, version, fingerprint halves, Np, Nc, d + a), then the fields in the order
- * of `walk` below (version 7: with the wave observer's, for disturbance_model = "wave", the
- * references of actuation_delay, the estimate's trend and the consistency monitors). The same walk
- * saves, loads and sizes the state; a state of another version, size or parameter fingerprint is
+/* Layout: header (magic, version, fingerprint halves, Np, Nc, d + a), then the fields of
+ * controller_state below, in its order, its parts' fields where it names a part (state_table.h;
+ * version 7: with the wave observer's, for disturbance_model = "wave", the references of
+ * actuation_delay, the estimate's trend and the consistency monitors). The table sizes, saves,
+ * checks and restores the state; a state of another version, size or parameter fingerprint is
  * refused. */
 enum { HEADER = 7 };
 
-/* COUNT, INT_COUNT, LONG_COUNT: a whole number >= 0 held as a double, an int, a long, at most the
- * largest value of that type that the state's double carries exactly (a larger one, 1e300 say, is
- * undefined behaviour when cast). */
-typedef enum { ANY, FINITE, FLAG, COUNT, INT_COUNT, LONG_COUNT, POSITIVE, NONNEGATIVE } kind;
-#define DOUBLE_COUNT_MAX 9007199254740992.0  /* 2^53 */
-#if LONG_MAX > 9007199254740992
-#define LONG_COUNT_MAX DOUBLE_COUNT_MAX
-#else
-#define LONG_COUNT_MAX ((double)LONG_MAX)
-#endif
-
-static double count_max(kind k) {
-    return k == INT_COUNT ? (double)INT_MAX : k == LONG_COUNT ? LONG_COUNT_MAX : DOUBLE_COUNT_MAX;
+static int has_wave_model(const void *c) {
+    return ((const usvc_controller *)c)->wave_model;
 }
 
-typedef struct {
-    double *state;       /* save: written; load: read */
-    const double *in;
-    size_t at, count;
-    int load, bad;
-    const char *problem;
-} walker;
-
-static void field(walker *w, double *values, size_t n, kind k, const char *name) {
-    for (size_t i = 0; i < n; i++, w->at++) {
-        if (!w->load) {
-            if (w->state) w->state[w->at] = values[i];
-            continue;
-        }
-        if (w->bad || w->at >= w->count) continue;
-        double v = w->in[w->at];
-        int good = k == ANY ? !isinf(v)
-                 : k == FINITE ? isfinite(v)
-                 : k == FLAG ? (v == 0.0 || v == 1.0)
-                 : k == COUNT || k == INT_COUNT || k == LONG_COUNT ? (v >= 0 && v <= count_max(k) && v == floor(v))
-                 : k == NONNEGATIVE ? (isfinite(v) && v >= 0)
-                 : (isfinite(v) && v > 0);
-        if (!good) {
-            w->bad = 1;
-            w->problem = name;
-        }
-    }
+static int has_sway_model(const void *c) {
+    return ((const usvc_controller *)c)->sway_model;
 }
 
-/* A value that must lie in [lo, hi]. */
-static void bounded_field(walker *w, double *value, double lo, double hi, const char *name) {
-    if (w->load && !w->bad && w->at < w->count && !(w->in[w->at] >= lo && w->in[w->at] <= hi)) {
-        w->bad = 1;
-        w->problem = name;
-    }
-    field(w, value, 1, FINITE, name);
+static int is_forecasting(const void *c) {
+    return ((const usvc_controller *)c)->forecasting;
 }
 
-static void int_field(walker *w, int *value, kind k, const char *name, double *scratch) {
-    *scratch = (double)*value;
-    field(w, scratch, 1, k, name);
+static size_t applied_length(const void *c) {
+    return 2 * (size_t)((const usvc_controller *)c)->delay;
 }
 
-/* A consistency monitor's state (ConsistencyMonitor.get_state). */
-static void monitor_fields(walker *w, usvc_monitor *m, const char *name, double *scratch) {
-    field(w, m->model_residual, 3, FINITE, name);
-    field(w, m->paper_residual, 3, FINITE, name);
-    field(w, &m->model_power, 1, NONNEGATIVE, name);
-    field(w, &m->paper_power, 1, NONNEGATIVE, name);
-    field(w, &m->ratio, 1, NONNEGATIVE, name);
-    field(w, &m->updates, 1, COUNT, name);
-    int_field(w, &m->active, FLAG, name, scratch);
-    bounded_field(w, &m->weight, 0.0, 1.0, name);
+static size_t references_length(const void *c) {
+    return 6 * (size_t)((const usvc_controller *)c)->actuation;
 }
 
-static void assign_monitor(usvc_monitor *m, const double *s, size_t *at) {
-    for (int i = 0; i < 3; i++) m->model_residual[i] = s[(*at)++];
-    for (int i = 0; i < 3; i++) m->paper_residual[i] = s[(*at)++];
-    m->model_power = s[(*at)++];
-    m->paper_power = s[(*at)++];
-    m->ratio = s[(*at)++];
-    m->updates = s[(*at)++];
-    m->active = (int)s[(*at)++];
-    m->weight = s[(*at)++];
-}
-
-/* Walk the state: on save write it from c, on load check it (pass 1) or copy it into c (pass 2). */
-static void walk(usvc_controller *c, walker *w) {
-    usvc_mpc *m = &c->mpc;
-    usvc_terminal *t = &c->terminal;
-    double scratch[9];
-    double rho_in = usvc_qp_rho(&m->qp_in), rho_full = usvc_qp_rho(&m->qp_full);
-    double counts[3] = {(double)t->dare_count, (double)t->lyapunov_count, (double)t->kappa_reductions};
-    field(w, c->td.x1, 2, FINITE, "td_x1");
-    field(w, c->td.x2, 2, FINITE, "td_x2");
-    int_field(w, &c->latched, FLAG, "latched", &scratch[0]);
-    field(w, c->observer.z, 3, FINITE, "observer z");
-    field(w, c->observer.w_prev, 3, FINITE, "observer w_prev");
-    field(w, c->observer.tau_prev, 3, FINITE, "observer tau_prev");
-    int_field(w, &c->observer.pending, FLAG, "observer pending", &scratch[1]);
-    if (c->wave_model) {  /* WaveObserver.get_state */
-        usvc_wave_observer *o = &c->wave;
-        field(w, &o->X[0][0], 18, FINITE, "wave X");
-        bounded_field(w, &o->omega, o->omega_min, o->omega_max, "wave omega");
-        field(w, &o->C, 1, FINITE, "wave C");
-        field(w, &o->D, 1, FINITE, "wave D");
-        field(w, &o->samples, 1, COUNT, "wave samples");
-        field(w, &o->start_samples, 1, COUNT, "wave start_samples");
-        field(w, o->nu_prev, 3, FINITE, "wave nu_prev");
-        field(w, o->n_prev, 3, FINITE, "wave n_prev");
-        field(w, o->tau_prev, 3, FINITE, "wave tau_prev");
-        int_field(w, &o->pending, FLAG, "wave pending", &scratch[6]);
-    }
-    field(w, c->tau_err, 2, FINITE, "tau_err");
-    field(w, c->applied, (size_t)(2 * c->delay), FINITE, "applied");
-    field(w, c->references, (size_t)(6 * c->actuation), FINITE, "references");
-    field(w, c->trend.previous, 3, FINITE, "trend previous");
-    field(w, c->trend.peak, 3, NONNEGATIVE, "trend peak");
-    int_field(w, &c->trend.started, FLAG, "trend started", &scratch[7]);
-    field(w, &c->heading, 1, FINITE, "heading");
-    field(w, &c->sway.beta, 1, FINITE, "sway beta");
-    int_field(w, &c->sway.running, FLAG, "sway running", &scratch[5]);
-    field(w, &c->sway.force, 1, FINITE, "sway force");
-    field(w, &c->sway.estimate, 1, FINITE, "sway estimate");
-    field(w, &c->sway.rate_peak, 1, NONNEGATIVE, "sway rate_peak");
-    if (c->sway_model) monitor_fields(w, &c->sway_monitor, "sway monitor", &scratch[7]);
-    if (c->forecasting) {
-        monitor_fields(w, &c->wave_monitor, "wave monitor", &scratch[8]);
-        field(w, c->paper_estimate, 3, FINITE, "wave monitor paper_estimate");
-    }
-    field(w, &c->samples, 1, COUNT, "samples");
-    field(w, &c->t_last, 1, FINITE, "t_last");
-    field(w, m->qp_in.x, (size_t)m->qp_in.n, FINITE, "qp_in x");
-    field(w, m->qp_in.y, (size_t)m->qp_in.m, FINITE, "qp_in y");
-    field(w, &rho_in, 1, POSITIVE, "qp_in rho");
-    field(w, m->qp_full.x, (size_t)m->qp_full.n, FINITE, "qp_full x");
-    field(w, m->qp_full.y, (size_t)m->qp_full.m, FINITE, "qp_full y");
-    field(w, &rho_full, 1, POSITIVE, "qp_full rho");
-    field(w, m->plan, (size_t)m->nu, FINITE, "plan");
-    int_field(w, &m->failures, INT_COUNT, "failures", &scratch[2]);
-    int_field(w, &t->has_K0, FLAG, "terminal has_K0", &scratch[3]);
-    field(w, t->K0, 16, FINITE, "terminal K0");
-    field(w, t->K_point, 2, ANY, "terminal K_point");
-    field(w, t->P_key, 3, ANY, "terminal P_key");
-    int_field(w, &t->has_P0, FLAG, "terminal has_P0", &scratch[4]);
-    field(w, t->P0, 64, FINITE, "terminal P0");
-    field(w, t->checked_key, 3, ANY, "terminal checked_key");
-    field(w, counts, 3, LONG_COUNT, "terminal counts");
-}
-
-/* Copy a checked state into c (the walk in load order, assigning). */
-static void assign(usvc_controller *c, const double *s) {
-    usvc_mpc *m = &c->mpc;
-    usvc_terminal *t = &c->terminal;
-    size_t at = HEADER;
-#define TAKE(dst, n) do { for (size_t i_ = 0; i_ < (size_t)(n); i_++) (dst)[i_] = s[at++]; } while (0)
-#define TAKE_INT(dst) do { (dst) = (int)s[at++]; } while (0)
-    TAKE(c->td.x1, 2);
-    TAKE(c->td.x2, 2);
-    TAKE_INT(c->latched);
-    TAKE(c->observer.z, 3);
-    TAKE(c->observer.w_prev, 3);
-    TAKE(c->observer.tau_prev, 3);
-    TAKE_INT(c->observer.pending);
-    if (c->wave_model) {
-        usvc_wave_observer *o = &c->wave;
-        TAKE(&o->X[0][0], 18);
-        double omega = s[at++];
-        o->C = s[at++];
-        o->D = s[at++];
-        o->samples = s[at++];
-        o->start_samples = s[at++];
-        TAKE(o->nu_prev, 3);
-        TAKE(o->n_prev, 3);
-        TAKE(o->tau_prev, 3);
-        TAKE_INT(o->pending);
-        usvc_wave_set_omega(o, omega);  /* Phi, H, K for the restored omega */
-    }
-    TAKE(c->tau_err, 2);
-    TAKE(c->applied, 2 * c->delay);
-    TAKE(c->references, 6 * c->actuation);
-    TAKE(c->trend.previous, 3);
-    TAKE(c->trend.peak, 3);
-    TAKE_INT(c->trend.started);
-    c->heading = s[at++];
-    c->sway.beta = s[at++];
-    TAKE_INT(c->sway.running);
-    c->sway.force = s[at++];
-    c->sway.estimate = s[at++];
-    c->sway.rate_peak = s[at++];
-    if (c->sway_model) assign_monitor(&c->sway_monitor, s, &at);
-    if (c->forecasting) {
-        assign_monitor(&c->wave_monitor, s, &at);
-        TAKE(c->paper_estimate, 3);
-    }
-    c->samples = s[at++];
-    c->t_last = s[at++];
-    TAKE(m->qp_in.x, m->qp_in.n);
-    TAKE(m->qp_in.y, m->qp_in.m);
-    m->qp_in.rho = s[at++];
-    m->qp_in.rho_pending = 1;
-    TAKE(m->qp_full.x, m->qp_full.n);
-    TAKE(m->qp_full.y, m->qp_full.m);
-    m->qp_full.rho = s[at++];
-    m->qp_full.rho_pending = 1;
-    TAKE(m->plan, m->nu);
-    TAKE_INT(m->failures);
-    TAKE_INT(t->has_K0);
-    TAKE(t->K0, 16);
-    TAKE(t->K_point, 2);
-    TAKE(t->P_key, 3);
-    TAKE_INT(t->has_P0);
-    TAKE(t->P0, 64);
-    TAKE(t->checked_key, 3);
-    t->dare_count = (long)s[at++];
-    t->lyapunov_count = (long)s[at++];
-    t->kappa_reductions = (long)s[at++];
-#undef TAKE
-#undef TAKE_INT
-}
+static const usvc_state_field controller_fields[] = {
+    {USVC_STATE_PART(usvc_controller, td, &usvc_differentiator_state)},
+    {USVC_STATE_FIELD(usvc_controller, latched, 1, USVC_STATE_FLAG), .type = USVC_STATE_INT},
+    {USVC_STATE_PART(usvc_controller, observer, &usvc_observer_state)},
+    {USVC_STATE_PART(usvc_controller, wave, &usvc_wave_state), .present = has_wave_model},
+    {USVC_STATE_FIELD(usvc_controller, tau_err, 2, USVC_STATE_FINITE)},
+    {USVC_STATE_FIELD(usvc_controller, applied, 0, USVC_STATE_FINITE), .indirect = 1, .length = applied_length},
+    {USVC_STATE_FIELD(usvc_controller, references, 0, USVC_STATE_FINITE), .indirect = 1, .length = references_length},
+    {USVC_STATE_PART(usvc_controller, trend, &usvc_trend_state)},
+    {USVC_STATE_FIELD(usvc_controller, heading, 1, USVC_STATE_FINITE)},
+    {USVC_STATE_PART(usvc_controller, sway, &usvc_sway_state)},
+    {USVC_STATE_PART(usvc_controller, sway_monitor, &usvc_monitor_state), .present = has_sway_model},
+    {USVC_STATE_PART(usvc_controller, wave_monitor, &usvc_monitor_state), .present = is_forecasting},
+    {USVC_STATE_FIELD(usvc_controller, paper_estimate, 3, USVC_STATE_FINITE), .present = is_forecasting},
+    {USVC_STATE_FIELD(usvc_controller, samples, 1, USVC_STATE_COUNT)},
+    {USVC_STATE_FIELD(usvc_controller, t_last, 1, USVC_STATE_FINITE)},
+    {USVC_STATE_PART(usvc_controller, mpc, &usvc_mpc_state)},
+    {USVC_STATE_PART(usvc_controller, terminal, &usvc_terminal_state)},
+};
+static const usvc_state_table controller_state = USVC_STATE_TABLE(controller_fields);
 
 static void header(const usvc_controller *c, double h[HEADER]) {
     h[0] = STATE_MAGIC;
@@ -1055,15 +881,12 @@ static void header(const usvc_controller *c, double h[HEADER]) {
 }
 
 size_t usvc_state_size(const usvc_controller *c) {
-    walker w = {0};
-    walk((usvc_controller *)c, &w);
-    return HEADER + w.at;
+    return HEADER + usvc_state_table_size(&controller_state, c);
 }
 
 void usvc_state_save(const usvc_controller *c, double *state) {
     header(c, state);
-    walker w = {.state = state + HEADER};
-    walk((usvc_controller *)c, &w);
+    usvc_state_table_save(&controller_state, c, state + HEADER);
 }
 
 int usvc_state_load(usvc_controller *c, const double *state, size_t count, char *message, size_t size) {
@@ -1075,12 +898,11 @@ int usvc_state_load(usvc_controller *c, const double *state, size_t count, char 
                  "parameters); restore a state saved by an instance with the same parameters", count, expected);
         return -1;
     }
-    walker w = {.in = state + HEADER, .count = count - HEADER, .load = 1};
-    walk(c, &w);
-    if (w.bad) {
-        snprintf(message, size, "the controller state holds an invalid %s; it is corrupt", w.problem);
+    char name[96];
+    if (usvc_state_table_check(&controller_state, c, state + HEADER, name, sizeof name) != 0) {
+        snprintf(message, size, "the controller state holds an invalid %s; it is corrupt", name);
         return -1;
     }
-    assign(c, state);
+    usvc_state_table_restore(&controller_state, c, state + HEADER);
     return 0;
 }

@@ -30,3 +30,10 @@ void usvc_differentiator_step(usvc_differentiator *td, const double target[2], d
         td->x2[i] = td->x2[i] + td->dt * u_f;
     }
 }
+
+/* -- state (state_table.h): the fields of an FMU state, in its order ----------------------------- */
+static const usvc_state_field differentiator_fields[] = {
+    {USVC_STATE_FIELD(usvc_differentiator, x1, 2, USVC_STATE_FINITE)},
+    {USVC_STATE_FIELD(usvc_differentiator, x2, 2, USVC_STATE_FINITE)},
+};
+const usvc_state_table usvc_differentiator_state = USVC_STATE_TABLE(differentiator_fields);

@@ -3,6 +3,8 @@
 #ifndef USVC_TRANSITION_H
 #define USVC_TRANSITION_H
 
+#include "state_table.h"
+
 typedef struct {
     double x1[2];  /* position (m) */
     double x2[2];  /* velocity (m/s) */
@@ -15,5 +17,8 @@ double usvc_fhan(double x1, double x2, double k_r, double dt);
 
 /* out (3 x 2): rows x1, x2, u_f at this sample; then advance one sample towards target (2). */
 void usvc_differentiator_step(usvc_differentiator *td, const double target[2], double out[6]);
+
+/* The fields of a usvc_differentiator in an FMU state (state_table.h). */
+extern const usvc_state_table usvc_differentiator_state;
 
 #endif

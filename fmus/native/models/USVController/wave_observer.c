@@ -169,3 +169,25 @@ void usvc_wave_forecast(const usvc_wave_observer *o, int n, double *out) {
         }
     }
 }
+
+/* -- state (state_table.h): the fields of an FMU state, in its order ----------------------------- */
+/* omega and what follows from it (Phi, H, K: parameters and omega only) */
+static void restore_omega(void *o, double omega) {
+    usvc_wave_set_omega(o, omega);
+}
+
+static const usvc_state_field wave_fields[] = {
+    {USVC_STATE_FIELD(usvc_wave_observer, X, 18, USVC_STATE_FINITE)},
+    {USVC_STATE_FIELD(usvc_wave_observer, omega, 1, USVC_STATE_BOUNDED_BY),
+     .lo_at = offsetof(usvc_wave_observer, omega_min), .hi_at = offsetof(usvc_wave_observer, omega_max),
+     .set = restore_omega},
+    {USVC_STATE_FIELD(usvc_wave_observer, C, 1, USVC_STATE_FINITE)},
+    {USVC_STATE_FIELD(usvc_wave_observer, D, 1, USVC_STATE_FINITE)},
+    {USVC_STATE_FIELD(usvc_wave_observer, samples, 1, USVC_STATE_COUNT)},
+    {USVC_STATE_FIELD(usvc_wave_observer, start_samples, 1, USVC_STATE_COUNT)},
+    {USVC_STATE_FIELD(usvc_wave_observer, nu_prev, 3, USVC_STATE_FINITE)},
+    {USVC_STATE_FIELD(usvc_wave_observer, n_prev, 3, USVC_STATE_FINITE)},
+    {USVC_STATE_FIELD(usvc_wave_observer, tau_prev, 3, USVC_STATE_FINITE)},
+    {USVC_STATE_FIELD(usvc_wave_observer, pending, 1, USVC_STATE_FLAG), .type = USVC_STATE_INT},
+};
+const usvc_state_table usvc_wave_state = USVC_STATE_TABLE(wave_fields);

@@ -6,6 +6,7 @@
 #ifndef USVC_WAVE_OBSERVER_H
 #define USVC_WAVE_OBSERVER_H
 
+#include "state_table.h"
 #include "vessel.h"
 
 typedef struct {
@@ -62,5 +63,8 @@ void usvc_wave_forecast(const usvc_wave_observer *obs, int n, double *out);
 /* K (rows x 3): for each row of poles (rows x 3) the gain with eig(Phi - K_j H) = that row,
  * Phi = blockdiag(1, [[c, s], [-s, c]]) (Ackermann in closed form; observer_gains). */
 void usvc_wave_gains(double c, double s, const double H[3], const double *poles, int rows, double *K);
+
+/* The fields of a usvc_wave_observer in an FMU state (state_table.h). */
+extern const usvc_state_table usvc_wave_state;
 
 #endif
