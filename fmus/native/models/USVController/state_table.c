@@ -121,7 +121,9 @@ int usvc_state_table_check(const usvc_state_table *table, const void *component,
                            size_t size) {
     walker w = {.op = CHECK, .in = state, .name = name, .size = size};
     if (size) name[0] = '\0';
-    return walk(table, component, &w, 0);
+    if (walk(table, component, &w, 0) != 0) return -1;
+    if (size) name[0] = '\0';
+    return 0;
 }
 
 void usvc_state_table_restore(const usvc_state_table *table, void *component, const double *state) {

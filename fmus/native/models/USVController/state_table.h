@@ -62,7 +62,8 @@ size_t usvc_state_table_size(const usvc_state_table *table, const void *componen
 void usvc_state_table_save(const usvc_state_table *table, const void *component, double *state);
 
 /* 0 if every value of state (usvc_state_table_size of them) is admissible for its field, else -1 with
- * the first inadmissible one's name ("<part> ... <field>") in name (size bytes). Changes nothing. */
+ * the first inadmissible one's name ("<part> ... <field>", cut to size bytes) in name; empty if 0.
+ * Changes nothing. */
 int usvc_state_table_check(const usvc_state_table *table, const void *component, const double *state, char *name,
                            size_t size);
 
