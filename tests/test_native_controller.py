@@ -372,6 +372,38 @@ def test_foreign_or_corrupt_state_is_refused(core):
     np.testing.assert_array_equal(wave.get_state(), state)
 
 
+def test_a_new_state_field_is_one_line_of_its_components_table(core, tmp_path_factory, tmp_path):
+    """One line added to observer.c's table (its gains beta, 3 values, as if they were state) and
+    nothing else: the state is 3 values longer, and they are saved, checked (named in a refusal)
+    and restored; a restored state continues bit for bit. Only observer.c is compiled again."""
+    built = nc.ensure_shared_library(tmp_path_factory.getbasetemp().parent / "native-core").parent  # core's
+    source = (built / "src" / "observer.c").read_text()
+    line = "    {USVC_STATE_FIELD(usvc_observer, tau_prev, 3, USVC_STATE_FINITE)},\n"
+    assert source.count(line) == 1
+    (tmp_path / "observer.c").write_text(source.replace(line, line + line.replace("tau_prev", "beta")))
+    nc._run(["cc", *nc.CFLAGS, *nc.WARNINGS, f"-I{built / 'src'}", "-c", str(tmp_path / "observer.c"), "-o",
+             str(tmp_path / "observer.o")])
+    objects = [str(o) for o in sorted((built / "obj").glob("*.o")) if o.name != "observer.o"]
+    nc._run(["cc", "-shared", "-o", str(tmp_path / "libusvc.so"), *objects, str(tmp_path / "observer.o"), "-lm"])
+    grown = nc.Core(tmp_path / "libusvc.so")
+    recorded = record(TRAJECTORIES["sine"], preset("proposed"), 3.0)
+    ctrl, plain = grown.controller(SINE, CHI0), core.controller(SINE, CHI0)
+    replay(ctrl, recorded[:20])
+    replay(plain, recorded[:20])
+    state, plain_state = ctrl.get_state(), plain.get_state()
+    observer = 7 + 4 + 1  # after the header, the transition process and the latch
+    assert len(state) == len(plain_state) + 3
+    assert state[:observer + 9] + state[observer + 12:] == plain_state
+    assert all(0.0 < b < 1.0 for b in state[observer + 9:observer + 12])  # the gains, saved as they are
+    corrupt = list(state)
+    corrupt[observer + 10] = math.nan
+    with pytest.raises(nc.CoreError, match="invalid observer beta"):
+        ctrl.set_state(corrupt)
+    fresh = grown.controller(SINE, CHI0)
+    fresh.set_state(state)
+    np.testing.assert_array_equal(replay(fresh, recorded[20:]), replay(plain, recorded[20:]))
+
+
 STATE_REL_TOL = 1e-9  # of an output's largest magnitude over the samples: far above last-bit differences
 
 
