@@ -18,10 +18,10 @@ typedef struct {
     operation op;
     double *out;           /* SAVE */
     const double *in;      /* CHECK, RESTORE */
-    size_t at;             /* values walked */
+    size_t at;             /* values passed */
     char *name;            /* CHECK: the field's name, from its outermost part's */
     size_t size;
-} walker;
+} cursor;
 
 /* The largest count the member's type holds that a double carries exactly (a larger value, 1e300
  * say, would be undefined behaviour when cast). */
@@ -61,7 +61,7 @@ static double value(const usvc_state_field *f, const void *component, size_t i) 
 }
 
 /* Set value i of field f; component is the restore's own (not const) object. */
-static void assign(const usvc_state_field *f, const void *component, size_t i, double v) {
+static void store(const usvc_state_field *f, const void *component, size_t i, double v) {
     if (f->set) {
         f->set((void *)component, v);
         return;
@@ -75,9 +75,9 @@ static void assign(const usvc_state_field *f, const void *component, size_t i, d
     (f->indirect ? *(double **)at : (double *)at)[i] = v;
 }
 
-/* Walk table t of component, its name so far `length` characters of w->name; 0, or -1 at the
+/* Traverse table t of component, its name so far `length` characters of w->name; 0, or -1 at the
  * first inadmissible value (CHECK), its field's name in w->name. */
-static int walk(const usvc_state_table *t, const void *component, walker *w, size_t length) {
+static int traverse(const usvc_state_table *t, const void *component, cursor *w, size_t length) {
     for (size_t k = 0; k < t->n; k++) {
         const usvc_state_field *f = &t->fields[k];
         if (f->present && !f->present(component)) continue;
@@ -88,7 +88,7 @@ static int walk(const usvc_state_table *t, const void *component, walker *w, siz
             if (named >= w->size) named = w->size - 1;  /* truncated */
         }
         if (f->table) {
-            if (walk(f->table, (const char *)component + f->offset, w, named) != 0) return -1;
+            if (traverse(f->table, (const char *)component + f->offset, w, named) != 0) return -1;
             continue;
         }
         size_t n = f->length ? f->length(component) : f->count;
@@ -99,7 +99,7 @@ static int walk(const usvc_state_table *t, const void *component, walker *w, siz
             case CHECK:
                 if (!admissible(f, component, w->in[w->at])) return -1;
                 break;
-            case RESTORE: assign(f, component, i, w->in[w->at]); break;
+            case RESTORE: store(f, component, i, w->in[w->at]); break;
             }
         }
     }
@@ -107,26 +107,26 @@ static int walk(const usvc_state_table *t, const void *component, walker *w, siz
 }
 
 size_t usvc_state_table_size(const usvc_state_table *table, const void *component) {
-    walker w = {.op = SIZE};
-    walk(table, component, &w, 0);
+    cursor w = {.op = SIZE};
+    traverse(table, component, &w, 0);
     return w.at;
 }
 
 void usvc_state_table_save(const usvc_state_table *table, const void *component, double *state) {
-    walker w = {.op = SAVE, .out = state};
-    walk(table, component, &w, 0);
+    cursor w = {.op = SAVE, .out = state};
+    traverse(table, component, &w, 0);
 }
 
 int usvc_state_table_check(const usvc_state_table *table, const void *component, const double *state, char *name,
                            size_t size) {
-    walker w = {.op = CHECK, .in = state, .name = name, .size = size};
+    cursor w = {.op = CHECK, .in = state, .name = name, .size = size};
     if (size) name[0] = '\0';
-    if (walk(table, component, &w, 0) != 0) return -1;
+    if (traverse(table, component, &w, 0) != 0) return -1;
     if (size) name[0] = '\0';
     return 0;
 }
 
 void usvc_state_table_restore(const usvc_state_table *table, void *component, const double *state) {
-    walker w = {.op = RESTORE, .in = state};
-    walk(table, component, &w, 0);
+    cursor w = {.op = RESTORE, .in = state};
+    traverse(table, component, &w, 0);
 }

@@ -38,8 +38,8 @@ typedef struct {
     size_t lo_at, hi_at;                      /* USVC_STATE_BOUNDED_BY: offsetof the bounds */
     const usvc_state_table *table;            /* the member is a part with this table (name and offset used) */
     int (*present)(const void *component);    /* the field is in the state only where this is nonzero */
-    double (*get)(const void *component);     /* one value not held in the member as it is: saved by get, */
-    void (*set)(void *component, double value);  /* restored by set (each alone: the member itself) */
+    double (*get)(const void *component);     /* a value (count 1) not held in the member as it is: */
+    void (*set)(void *component, double value);  /* saved by get, restored by set (either: else the member) */
 } usvc_state_field;
 
 struct usvc_state_table {
