@@ -21,6 +21,7 @@ from controller import trajectory as tr
 from controller.terminal import TerminalCost, TerminalSettings, kappa_limit, lqr_gain, lyapunov_terminal
 from controller.tracking import TrackingController, preset
 from controller.vessel import VesselParams, dynamics
+import native_states
 from fmu_support import isolated
 from fmus import native_controller as nc
 
@@ -348,11 +349,11 @@ def test_foreign_or_corrupt_state_is_refused(core):
     for huge in (1e300, 2.0 ** 63, -1.0):  # a count beyond its type (a long here) is undefined behaviour when cast
         corrupt = list(state)
         corrupt[-1] = huge  # the terminal's kappa reductions
-        with pytest.raises(nc.CoreError, match="invalid terminal counts"):
+        with pytest.raises(nc.CoreError, match="invalid terminal kappa_reductions"):
             ctrl.set_state(corrupt)
         corrupt = list(state)
         corrupt[-94] = huge  # the MPC's count of failed solves (an int), before the terminal's 93 values
-        with pytest.raises(nc.CoreError, match="invalid failures"):
+        with pytest.raises(nc.CoreError, match="invalid mpc failures"):
             ctrl.set_state(corrupt)
     np.testing.assert_array_equal(ctrl.get_state(), state)  # unchanged by the refused loads
     wave = core.controller({**SINE, "method": "best"}, CHI0)
@@ -364,7 +365,67 @@ def test_foreign_or_corrupt_state_is_refused(core):
     corrupt[7 + 5 + 9 + 1 + 18] = 1.5  # omega, beyond wave_frequency_max = 1 rad/s
     with pytest.raises(nc.CoreError, match="invalid wave omega"):
         wave.set_state(corrupt)
+    corrupt = list(state)
+    corrupt[7 + 5 + 10 + 33 + 2 + 7 + 1 + 5 + 11] = 1.5  # the sway monitor's weight, after the trend, heading, sway
+    with pytest.raises(nc.CoreError, match="invalid sway_monitor weight"):
+        wave.set_state(corrupt)
     np.testing.assert_array_equal(wave.get_state(), state)
+
+
+def test_a_new_state_field_is_one_line_of_its_components_table(core, tmp_path_factory, tmp_path):
+    """One line added to observer.c's table (its gains beta, 3 values, as if they were state) and
+    nothing else: the state is 3 values longer, and they are saved, checked (named in a refusal)
+    and restored; a restored state continues bit for bit. Only observer.c is compiled again."""
+    built = nc.ensure_shared_library(tmp_path_factory.getbasetemp().parent / "native-core").parent  # core's
+    source = (built / "src" / "observer.c").read_text()
+    line = "    {USVC_STATE_FIELD(usvc_observer, tau_prev, 3, USVC_STATE_FINITE)},\n"
+    assert source.count(line) == 1
+    (tmp_path / "observer.c").write_text(source.replace(line, line + line.replace("tau_prev", "beta")))
+    nc._run(["cc", *nc.CFLAGS, *nc.WARNINGS, f"-I{built / 'src'}", "-c", str(tmp_path / "observer.c"), "-o",
+             str(tmp_path / "observer.o")])
+    objects = [str(o) for o in sorted((built / "obj").glob("*.o")) if o.name != "observer.o"]
+    nc._run(["cc", "-shared", "-o", str(tmp_path / "libusvc.so"), *objects, str(tmp_path / "observer.o"), "-lm"])
+    grown = nc.Core(tmp_path / "libusvc.so")
+    recorded = record(TRAJECTORIES["sine"], preset("proposed"), 3.0)
+    ctrl, plain = grown.controller(SINE, CHI0), core.controller(SINE, CHI0)
+    replay(ctrl, recorded[:20])
+    replay(plain, recorded[:20])
+    state, plain_state = ctrl.get_state(), plain.get_state()
+    observer = 7 + 4 + 1  # after the header, the transition process and the latch
+    assert len(state) == len(plain_state) + 3
+    assert state[:observer + 9] + state[observer + 12:] == plain_state
+    assert all(0.0 < b < 1.0 for b in state[observer + 9:observer + 12])  # the gains, saved as they are
+    corrupt = list(state)
+    corrupt[observer + 10] = math.nan
+    with pytest.raises(nc.CoreError, match="invalid observer beta"):
+        ctrl.set_state(corrupt)
+    fresh = grown.controller(SINE, CHI0)
+    fresh.set_state(state)
+    np.testing.assert_array_equal(replay(fresh, recorded[20:]), replay(plain, recorded[20:]))
+
+
+STATE_REL_TOL = 1e-9  # of an output's largest magnitude over the samples: far above last-bit differences
+
+
+@pytest.mark.parametrize("name", native_states.CASES)
+def test_a_state_saved_by_an_earlier_build_restores_and_continues_as_it_did(core, name):
+    """tests/data/native_states/<name>.json (tests/native_states.py): a state saved by the build of
+    the hand-written walk and assign loads bit for bit, and the next samples give the outputs that
+    build gave (integers exactly, the rest to STATE_REL_TOL); without it they are far off."""
+    data = native_states.load(name)
+    ctrl = core.controller(data["parameters"], data["chi0"])
+    ctrl.set_state(list(data["state"]))
+    np.testing.assert_array_equal(np.array(ctrl.get_state()).view(np.uint64), data["state"].view(np.uint64))
+    expected = data["outputs"]
+    scale = np.maximum(np.max(np.abs(expected), axis=0), 1e-300)
+    tol = np.where(np.isin(np.arange(expected.shape[1]), native_states.EXACT), 0.0, STATE_REL_TOL * scale)
+
+    def continued(controller):
+        return np.array([native_states.outputs(controller.step(t, chi)) for t, *chi in data["inputs"]])
+
+    assert np.all(np.abs(continued(ctrl) - expected) <= tol)
+    unrestored = continued(core.controller(data["parameters"], data["chi0"]))
+    assert np.max(np.abs(unrestored - expected)[:, :2] / scale[:2]) > 1e3 * STATE_REL_TOL
 
 
 @pytest.mark.parametrize("params, message", [

@@ -3,6 +3,7 @@
 #ifndef USVC_TRANSITION_H
 #define USVC_TRANSITION_H
 
+#include "state_table.h"
 #include "usvc_settings.h"  /* usvc_transition_settings: TransitionSettings of controller/transition.py */
 
 typedef struct {
@@ -21,5 +22,8 @@ void usvc_differentiator_init(usvc_differentiator *td, const usvc_transition_set
 
 /* out (3 x 2): rows x1, x2, u_f at this sample; then advance one sample towards target (2). */
 void usvc_differentiator_step(usvc_differentiator *td, const double target[2], double out[6]);
+
+/* The fields of a usvc_differentiator in an FMU state (state_table.h). */
+extern const usvc_state_table usvc_differentiator_state;
 
 #endif
