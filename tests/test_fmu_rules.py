@@ -101,7 +101,7 @@ def test_a_tunable_parameter_changes_during_the_run_but_only_to_a_usable_value(f
         p.step(0.0, 0.1)
         p.set(dist_v_bias=2.0, tau_u_max=0.0)  # tunable: accepted (0 = actuator lost)
         assert p.get("tau_dv", "tau_u_max") == [2.0, 0.0]
-        for name, value, words in (("dist_v_amp", NAN, "must be finite"), ("tau_r_max", -1.0, "must be >= 0")):
+        for name, value, words in (("dist_v_amp", NAN, "is not finite"), ("tau_r_max", -1.0, "must be >= 0")):
             p.set(**{name: value})
             assert f"fmi2SetReal of {name}" in last_error(p) and words in last_error(p)
             refused_step(p, 0.1, 0.1, "refused once")
