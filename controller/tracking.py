@@ -51,6 +51,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .flatness import reference, wrap_angle
+from .limits import check, declare
 from .monitor import blend, sway_monitor, wave_monitor
 from .mpc import MPC, discretise
 from .observer import DisturbanceObserver
@@ -81,19 +82,17 @@ QP_TIME_LIMIT = 1.0  # s, OSQP's time_limit for one QP solve: a safety stop (the
 DISTURBANCE_MODELS = ("constant", "wave")
 INPUT_UNITS = ("N", "N.m")  # per entry of [tau_u, tau_r]
 STATE_UNITS = ("m", "m", "rad", "m/s", "m/s", "rad/s")  # per entry of [x, y, psi, u, v, r]
+AXES = {6: ("x", "y", "psi", "u", "v", "r"), 3: ("u", "v", "r"), 2: ("u", "r")}  # the entries of a tuple field
 
-
-def _doc(description: str, unit: str | tuple | None = None) -> dict:
-    """Field metadata: what the value does and its unit (one per entry for a tuple); the FMU reads both."""
-    return {"description": description, "unit": unit}
 
 
 @dataclass
 class ControllerConfig:
     """Every tuning value of Table 1 (paper defaults as read in docs/design.md) and the method switches.
 
-    Each field's metadata holds what it does and its unit (`_doc`); the controller FMU makes its
-    parameters from them. Tuples are per axis: [tau_u, tau_r], [u, v, r] or the 6 states.
+    Each field's metadata holds what it does, its unit and its single-field limits
+    (`limits.declare`); the controller FMUs make their parameters and the native controller its
+    checks from them. Tuples are per axis: [tau_u, tau_r], [u, v, r] or the 6 states.
     kappa: checked at the speed floor and at the trajectory's initial speed (at h = 0.1 s the
         window is kappa < 1.0103 at 0.1 m/s and < 1.04 at 0.5 m/s). Within the window a larger
         kappa tracks better (Case II RMS error 0.148 m at 1.01, 0.108 m at 1.03 with speed_floor 0.4).
@@ -103,154 +102,123 @@ class ControllerConfig:
     reference_model "sway_consistent": `sway_reference`, started once the transition process is over.
     """
 
-    params: VesselParams = field(default_factory=VesselParams, metadata=_doc(
+    params: VesselParams = field(default_factory=VesselParams, metadata=declare(
         "the controller's model of the vessel (Table 1)"))
-    sample_time: float = field(default=0.1, metadata=_doc(
-        "controller sample period; the command is held between samples", "s"))
-    Np: int = field(default=10, metadata=_doc("prediction horizon N_p in samples (Table 1)"))
-    Nc: int = field(default=10, metadata=_doc("control horizon N_c in samples, <= Np (Table 1)"))
-    Q: tuple = field(default=(100.0,) * 6, metadata=_doc(
-        "state-error weight, diagonal of Q (eq. 24; Table 1: 100 I6)"))
-    R: tuple = field(default=(1.0, 1.0), metadata=_doc("input-increment weight, diagonal of R (eq. 24; Table 1: I)"))
-    kappa: float = field(default=1.01, metadata=_doc(
+    sample_time: float = field(default=0.1, metadata=declare(
+        "controller sample period; the command is held between samples", "s", low=0, low_open=True))
+    Np: int = field(default=10, metadata=declare(
+        "prediction horizon N_p in samples (Table 1)", low=1, high=MAX_HORIZON,
+        reason=f"the dense QP grows as Np x Nc: Np = Nc = {MAX_HORIZON} already takes ~0.4 s a sample; the paper "
+        "uses 10"))
+    Nc: int = field(default=10, metadata=declare("control horizon N_c in samples, <= Np (Table 1)", low=1))
+    Q: tuple = field(default=(100.0,) * 6, metadata=declare(
+        "state-error weight, diagonal of Q (eq. 24; Table 1: 100 I6)", low=0, low_open=True))
+    R: tuple = field(default=(1.0, 1.0), metadata=declare(
+        "input-increment weight, diagonal of R (eq. 24; Table 1: I)", low=0, low_open=True))
+    kappa: float = field(default=1.01, metadata=declare(
         "eq. 21 factor, 1 < kappa < 1/rho(A+BK): 1 < kappa < 1.0103 at 0.1 s with the design at the 0.1 m/s "
-        "speed floor"))
-    tau_min: tuple = field(default=(-48.0, -48.0), metadata=_doc(
-        "lower bound of the applied input (eq. 27; Table 1: -48)", INPUT_UNITS))
-    tau_max: tuple = field(default=(48.0, 48.0), metadata=_doc(
-        "upper bound of the applied input (eq. 27; Table 1: 48)", INPUT_UNITS))
-    dtau_min: tuple = field(default=(-10.0, -10.0), metadata=_doc(
-        "lower bound of the input increment per sample (Table 1: -10)", INPUT_UNITS))
-    dtau_max: tuple = field(default=(10.0, 10.0), metadata=_doc(
-        "upper bound of the input increment per sample (Table 1: 10)", INPUT_UNITS))
-    chi_err_min: tuple = field(default=(-10.0, -8.0, -PI_2, -2.0, -2.0, -2.0), metadata=_doc(
-        "lower soft bound of the state error (Table 1)", STATE_UNITS))
-    chi_err_max: tuple = field(default=(10.0, 8.0, PI_2, 2.0, 2.0, 2.0), metadata=_doc(
-        "upper soft bound of the state error (Table 1)", STATE_UNITS))
-    observer_gains: tuple = field(default=(3.0, 3.0, 3.0), metadata=_doc(
-        "disturbance-observer bandwidth l (eq. 11; Table 1: 3)", ("1/s",) * 3))
-    k_r: float = field(default=0.5, metadata=_doc(
-        "tracking-differentiator acceleration bound k_r of eq. 8 (Table 1: 0.5), > 0", "m/s2"))
-    switch_distance: float = field(default=1.0, metadata=_doc(
-        "distance below which eq. 9 switches to the true reference (latched)", "m"))
-    use_observer: bool = field(default=True, metadata=_doc(
+        "speed floor", low=1, low_open=True,
+        reason="eq. 21 needs kappa > 1, and below 1/rho(A+BK): 1.0103 at h = 0.1 s and the 0.1 m/s speed floor"))
+    tau_min: tuple = field(default=(-48.0, -48.0), metadata=declare(
+        "lower bound of the applied input (eq. 27; Table 1: -48)", INPUT_UNITS, high=0, high_open=True))
+    tau_max: tuple = field(default=(48.0, 48.0), metadata=declare(
+        "upper bound of the applied input (eq. 27; Table 1: 48)", INPUT_UNITS, low=0, low_open=True))
+    dtau_min: tuple = field(default=(-10.0, -10.0), metadata=declare(
+        "lower bound of the input increment per sample (Table 1: -10)", INPUT_UNITS, high=0, high_open=True))
+    dtau_max: tuple = field(default=(10.0, 10.0), metadata=declare(
+        "upper bound of the input increment per sample (Table 1: 10)", INPUT_UNITS, low=0, low_open=True))
+    chi_err_min: tuple = field(default=(-10.0, -8.0, -PI_2, -2.0, -2.0, -2.0), metadata=declare(
+        "lower soft bound of the state error (Table 1)", STATE_UNITS, high=0, high_open=True))
+    chi_err_max: tuple = field(default=(10.0, 8.0, PI_2, 2.0, 2.0, 2.0), metadata=declare(
+        "upper soft bound of the state error (Table 1)", STATE_UNITS, low=0, low_open=True))
+    observer_gains: tuple = field(default=(3.0, 3.0, 3.0), metadata=declare(
+        "disturbance-observer bandwidth l (eq. 11; Table 1: 3)", ("1/s",) * 3, low=0, low_open=True))
+    k_r: float = field(default=0.5, metadata=declare(
+        "tracking-differentiator acceleration bound k_r of eq. 8 (Table 1: 0.5), > 0", "m/s2",
+        low=0, low_open=True))
+    switch_distance: float = field(default=1.0, metadata=declare(
+        "distance below which eq. 9 switches to the true reference (latched)", "m", low=0))
+    use_observer: bool = field(default=True, metadata=declare(
         "compensate the observed disturbance (false: Method I)"))
-    use_transition: bool = field(default=True, metadata=_doc(
+    use_transition: bool = field(default=True, metadata=declare(
         "arrange the transition process, eq. 7-9 (false: Method II)"))
-    use_terminal_cost: bool = field(default=True, metadata=_doc(
+    use_terminal_cost: bool = field(default=True, metadata=declare(
         "quasi-infinite terminal cost, eq. 21 (false: Method III)"))
-    speed_floor: float = field(default=0.1, metadata=_doc(
-        "lowest reference speed used for the terminal-cost design", "m/s"))
-    terminal_refresh_speed: float = field(default=0.05, metadata=_doc(
-        "reference-speed move after which the LQR gain K is redesigned", "m/s"))
-    terminal_refresh_yaw_rate: float = field(default=0.02, metadata=_doc(
-        "reference-yaw-rate move after which K is redesigned", "rad/s"))
-    slack_weight: float = field(default=1e4, metadata=_doc(
-        "penalty on the slack of the soft state-error bounds"))
-    osqp_eps: float = field(default=1e-6, metadata=_doc("OSQP absolute and relative tolerance"))
-    osqp_scaling: int = field(default=3, metadata=_doc(
+    speed_floor: float = field(default=0.1, metadata=declare(
+        "lowest reference speed used for the terminal-cost design", "m/s",
+        low=0, low_open=True, high=MAX_REFERENCE_SPEED,
+        reason="no surface vessel is faster; give a floor below the reference speed"))
+    terminal_refresh_speed: float = field(default=0.05, metadata=declare(
+        "reference-speed move after which the LQR gain K is redesigned", "m/s", low=0, low_open=True))
+    terminal_refresh_yaw_rate: float = field(default=0.02, metadata=declare(
+        "reference-yaw-rate move after which K is redesigned", "rad/s", low=0, low_open=True))
+    slack_weight: float = field(default=1e4, metadata=declare(
+        "penalty on the slack of the soft state-error bounds", low=0, low_open=True))
+    osqp_eps: float = field(default=1e-6, metadata=declare(
+        "OSQP absolute and relative tolerance", low=MIN_OSQP_EPS,
+        reason="double precision cannot resolve the QP's residuals more finely: OSQP would run to osqp_max_iter "
+        "every sample; the default is 1e-06"))
+    osqp_scaling: int = field(default=3, metadata=declare(
         "Ruiz equilibration iterations of the full QP, the one with the soft state bounds (0: none; the "
-        "input-only QP is only cost-scaled)"))
-    osqp_max_iter: int = field(default=10000, metadata=_doc("OSQP iteration limit per sample"))
-    paper_printed_signs: bool = field(default=False, metadata=_doc(
+        "input-only QP is only cost-scaled)", low=0))
+    osqp_max_iter: int = field(default=10000, metadata=declare(
+        "OSQP iteration limit per sample", low=1, high=MAX_OSQP_ITERATIONS,
+        reason="each sample solves up to two QPs; the default is 10000"))
+    paper_printed_signs: bool = field(default=False, metadata=declare(
         "use the printed (wrong) signs of eq. 11 and 29, for comparison only"))
-    measurement_delay: float = field(default=0.0, metadata=_doc(
+    measurement_delay: float = field(default=0.0, metadata=declare(
         "transport delay of the measurements that the controller compensates, rounded to whole samples "
-        "(0: none)", "s"))
-    actuation_delay: float = field(default=0.0, metadata=_doc(
+        "(0: none)", "s", low=0))
+    actuation_delay: float = field(default=0.0, metadata=declare(
         "delay from the sample to when its command acts, compensated by predicting to that time and tracking "
-        "the reference of that time; rounded to whole samples (0: none; one step for a Jacobi master)", "s"))
-    reference_model: str = field(default="paper", metadata=_doc(
+        "the reference of that time; rounded to whole samples (0: none; one step for a Jacobi master)", "s", low=0))
+    reference_model: str = field(default="paper", metadata=declare(
         "paper: eq. 6 with v_R = 0 (Assumption 1) | sway_consistent (beyond the paper): heading from the sway "
-        "equation of eq. 5 with the observer's tau_dv_hat, needs m22 > m11"))
-    disturbance_model: str = field(default="constant", metadata=_doc(
+        "equation of eq. 5 with the observer's tau_dv_hat, needs m22 > m11",
+        items=REFERENCE_MODELS))
+    disturbance_model: str = field(default="constant", metadata=declare(
         "constant: the paper's observer (eq. 11), its estimate held over the horizon | wave (beyond the paper): "
-        "a bias and an oscillator at the wave frequency per axis, forecast over the horizon and in eq. 29"))
-    wave_frequency: float = field(default=0.2, metadata=_doc(
+        "a bias and an oscillator at the wave frequency per axis, forecast over the horizon and in eq. 29",
+        items=DISTURBANCE_MODELS))
+    wave_frequency: float = field(default=0.2, metadata=declare(
         "wave model: the wave frequency omega, known (wave_frequency_gain = 0) or the frequency lock's first "
-        "guess", "rad/s"))
-    wave_frequency_gain: float = field(default=0.5, metadata=_doc(
+        "guess", "rad/s", low=0, low_open=True))
+    wave_frequency_gain: float = field(default=0.5, metadata=declare(
         "wave model: frequency-lock gain kappa, omega_dot = kappa omega (w - omega) on average (error time "
-        "constant 1/(kappa omega)); 0: omega fixed at wave_frequency"))
-    wave_frequency_min: float = field(default=0.02, metadata=_doc(
-        "wave model: lowest frequency the lock may reach", "rad/s"))
-    wave_frequency_max: float = field(default=1.0, metadata=_doc(
-        "wave model: highest frequency the lock may reach, < pi / (2 sample_time)", "rad/s"))
-    wave_bandwidth: tuple = field(default=(2.0, 2.0, 2.0), metadata=_doc(
-        "wave model: bandwidth l of the main observer's bias pole", ("1/s",) * 3))
-    wave_oscillator_ratio: float = field(default=1.5, metadata=_doc(
+        "constant 1/(kappa omega)); 0: omega fixed at wave_frequency", low=0))
+    wave_frequency_min: float = field(default=0.02, metadata=declare(
+        "wave model: lowest frequency the lock may reach", "rad/s", low=0, low_open=True))
+    wave_frequency_max: float = field(default=1.0, metadata=declare(
+        "wave model: highest frequency the lock may reach, < pi / (2 sample_time)", "rad/s", low=0, low_open=True))
+    wave_bandwidth: tuple = field(default=(2.0, 2.0, 2.0), metadata=declare(
+        "wave model: bandwidth l of the main observer's bias pole", ("1/s",) * 3, low=0, low_open=True))
+    wave_oscillator_ratio: float = field(default=1.5, metadata=declare(
         "wave model: the main observer's two oscillator poles at this multiple of omega (at most l / 3), "
         "1/s per rad/s; larger tracks a vessel the model describes better and a mismatched one worse "
-        "(controller/wave_observer.py)"))
-    wave_lock_ratio: float = field(default=1.5, metadata=_doc(
+        "(controller/wave_observer.py)", low=0, low_open=True))
+    wave_lock_ratio: float = field(default=1.5, metadata=declare(
         "wave model: the narrow-band observer's poles (forecast, frequency lock) at this multiple of omega, "
-        "1/s per rad/s"))
+        "1/s per rad/s", low=0, low_open=True))
 
     def __post_init__(self):
         if not isinstance(self.params, VesselParams):
             raise TypeError(f"params = {self.params!r}: must be a VesselParams")
-        for name, n in (("Q", 6), ("R", 2), ("tau_min", 2), ("tau_max", 2), ("dtau_min", 2),
-                        ("dtau_max", 2), ("chi_err_min", 6), ("chi_err_max", 6), ("observer_gains", 3),
-                        ("wave_bandwidth", 3)):
-            value = tuple(float(v) for v in np.ravel(getattr(self, name)))
-            if len(value) != n or not all(math.isfinite(v) for v in value):
-                raise ValueError(f"{name} = {getattr(self, name)!r}: must hold {n} finite numbers")
-            setattr(self, name, value)
-        for name in ("sample_time", "k_r", "speed_floor", "osqp_eps", "slack_weight",
-                     "terminal_refresh_speed", "terminal_refresh_yaw_rate"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"{name} = {value!r}: must be a finite number > 0")
-        for name, least in (("Np", 1), ("Nc", 1), ("osqp_max_iter", 1), ("osqp_scaling", 0)):
-            value = getattr(self, name)
-            if int(value) != value or value < least:
-                raise ValueError(f"{name} = {value!r}: must be an integer >= {least}")
-            setattr(self, name, int(value))
-        if self.osqp_max_iter > MAX_OSQP_ITERATIONS:
-            raise ValueError(f"osqp_max_iter = {self.osqp_max_iter} is beyond the limit of {MAX_OSQP_ITERATIONS} "
-                             "iterations (each sample solves up to two QPs); choose osqp_max_iter <= "
-                             f"{MAX_OSQP_ITERATIONS} (the default is 10000)")
-        if self.osqp_eps < MIN_OSQP_EPS:
-            raise ValueError(f"osqp_eps = {self.osqp_eps:g} is below the limit of {MIN_OSQP_EPS:g} (double precision "
-                             "cannot resolve the QP's residuals that finely: OSQP would run to osqp_max_iter every "
-                             f"sample); choose osqp_eps >= {MIN_OSQP_EPS:g} (the default is 1e-06)")
-        if self.Np > MAX_HORIZON:
-            raise ValueError(f"Np = {self.Np} is beyond the limit of {MAX_HORIZON} samples: the dense QP grows as "
-                             f"Np x Nc (Np = Nc = {MAX_HORIZON} already takes ~0.4 s a sample); choose Np <= "
-                             f"{MAX_HORIZON} (the paper uses 10)")
+        check(self, AXES)  # every single-field limit of the metadata; the relational checks follow
         if self.Nc > self.Np:
             raise ValueError(f"Nc = {self.Nc} > Np = {self.Np}: the control horizon must not exceed the prediction horizon")
-        if not (math.isfinite(self.kappa) and self.kappa > 1):
-            raise ValueError(f"kappa = {self.kappa!r}: eq. 21 needs kappa > 1 (and below 1/rho(A+BK): 1.0103 at h = 0.1 s and the 0.1 m/s speed floor)")
         self._check_delays()
-        if self.speed_floor > MAX_REFERENCE_SPEED:
-            raise ValueError(f"speed_floor = {self.speed_floor:g} m/s is beyond the limit of {MAX_REFERENCE_SPEED:g} "
-                             "m/s (no surface vessel is that fast); give a floor below the reference speed")
-        if self.reference_model not in REFERENCE_MODELS:
-            raise ValueError(f"reference_model = {self.reference_model!r} is unknown; use one of "
-                             f"{', '.join(REFERENCE_MODELS)}")
-        if not (math.isfinite(self.switch_distance) and self.switch_distance >= 0):
-            raise ValueError(f"switch_distance = {self.switch_distance!r}: must be a finite distance >= 0 m")
-        if any(v <= 0 for v in self.Q) or any(v <= 0 for v in self.R) or any(v <= 0 for v in self.observer_gains):
-            raise ValueError(f"Q = {self.Q}, R = {self.R}, observer_gains = {self.observer_gains}: all entries must be > 0")
         weights = self.Q + self.R
         if max(weights) > MAX_WEIGHT_RATIO * min(weights):
             raise ValueError(f"Q = {self.Q}, R = {self.R}: the weights span {max(weights) / min(weights):.3g}, beyond "
                              f"the limit of {MAX_WEIGHT_RATIO:g} (the smaller ones vanish against the larger in eq. "
                              "21's Riccati equation); bring them within a factor 1e12 of one another")
         self._check_wave_model()
-        for lo, hi in (("tau_min", "tau_max"), ("dtau_min", "dtau_max"), ("chi_err_min", "chi_err_max")):
-            a, b = getattr(self, lo), getattr(self, hi)
-            if not all(x < 0 < y for x, y in zip(a, b)):
-                raise ValueError(f"{lo} = {a}, {hi} = {b}: need {lo} < 0 < {hi} in every entry")
 
     def _check_delays(self) -> None:
-        """measurement_delay, actuation_delay and their sum (ValueError naming the field and the fix)."""
+        """measurement_delay, actuation_delay and their sum against MAX_DELAY_SAMPLES samples."""
         longest = MAX_DELAY_SAMPLES * self.sample_time
         for name in ("measurement_delay", "actuation_delay"):
             value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"{name} = {value!r}: must be a finite delay >= 0 s (0 = no compensation)")
             if value > longest:
                 raise ValueError(f"{name} = {value:g} s is beyond the limit of {MAX_DELAY_SAMPLES} samples "
                                  f"({longest:g} s at sample_time = {self.sample_time:g} s): the predictor integrates "
@@ -262,25 +230,14 @@ class ControllerConfig:
                              f"every delayed sample at every sample; give delays summing to <= {longest:g} s")
 
     def _check_wave_model(self) -> None:
-        """The disturbance_model and wave_* fields (ValueError naming the field and the fix)."""
-        if self.disturbance_model not in DISTURBANCE_MODELS:
-            raise ValueError(f"disturbance_model = {self.disturbance_model!r} is unknown; use one of "
-                             f"{', '.join(DISTURBANCE_MODELS)}")
+        """The wave model's frequency window: min < max < pi / (2 sample_time), the frequency within."""
         w_min, w_max, nyquist = self.wave_frequency_min, self.wave_frequency_max, math.pi / (2.0 * self.sample_time)
-        if not (0.0 < w_min < w_max < nyquist):
+        if not (w_min < w_max < nyquist):
             raise ValueError(f"wave_frequency_min = {w_min!r}, wave_frequency_max = {w_max!r}: need "
                              f"0 < min < max < pi / (2 sample_time) = {nyquist:.4g} rad/s")
         if not (w_min <= self.wave_frequency <= w_max):
             raise ValueError(f"wave_frequency = {self.wave_frequency!r}: must lie in [wave_frequency_min, "
                              f"wave_frequency_max] = [{w_min}, {w_max}] rad/s")
-        if not (math.isfinite(self.wave_frequency_gain) and self.wave_frequency_gain >= 0):
-            raise ValueError(f"wave_frequency_gain = {self.wave_frequency_gain!r}: must be a finite number >= 0 "
-                             "(0: the frequency fixed at wave_frequency)")
-        for name in ("wave_oscillator_ratio", "wave_lock_ratio"):
-            if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
-                raise ValueError(f"{name} = {getattr(self, name)!r}: must be a finite number > 0")
-        if any(v <= 0 for v in self.wave_bandwidth):
-            raise ValueError(f"wave_bandwidth = {self.wave_bandwidth}: all entries must be > 0")
 
     @property
     def delay_samples(self) -> int:

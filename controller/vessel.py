@@ -7,29 +7,28 @@ disturbance tau_d (3,) = [tau_du, tau_dv, tau_dr] (N, N, N.m).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 
 import numpy as np
+
+from .limits import check, declare
 
 
 @dataclass(frozen=True)
 class VesselParams:
     """Inertia (kg, kg, kg.m2) and linear damping (kg/s, kg/s, kg.m2/s); Table 1 defaults.
 
-    Each field's metadata holds its description and unit (the controller FMU's parameters)."""
+    Each field's metadata holds its description, unit and limits (the controller FMU's parameters)."""
 
-    m11: float = field(default=25.8, metadata={"description": "surge inertia incl. added mass", "unit": "kg"})
-    m22: float = field(default=33.8, metadata={"description": "sway inertia incl. added mass", "unit": "kg"})
-    m33: float = field(default=2.76, metadata={"description": "yaw inertia incl. added mass", "unit": "kg.m2"})
-    d11: float = field(default=12.0, metadata={"description": "linear surge damping", "unit": "kg/s"})
-    d22: float = field(default=17.0, metadata={"description": "linear sway damping", "unit": "kg/s"})
-    d33: float = field(default=0.5, metadata={"description": "linear yaw damping", "unit": "kg.m2/s"})
+    m11: float = field(default=25.8, metadata=declare("surge inertia incl. added mass", "kg", low=0, low_open=True))
+    m22: float = field(default=33.8, metadata=declare("sway inertia incl. added mass", "kg", low=0, low_open=True))
+    m33: float = field(default=2.76, metadata=declare("yaw inertia incl. added mass", "kg.m2", low=0, low_open=True))
+    d11: float = field(default=12.0, metadata=declare("linear surge damping", "kg/s", low=0, low_open=True))
+    d22: float = field(default=17.0, metadata=declare("linear sway damping", "kg/s", low=0, low_open=True))
+    d33: float = field(default=0.5, metadata=declare("linear yaw damping", "kg.m2/s", low=0, low_open=True))
 
     def __post_init__(self):
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if not (np.isfinite(value) and value > 0):
-                raise ValueError(f"VesselParams.{f.name} = {value!r}: must be a finite number > 0")
+        check(self, {})
 
     @property
     def M(self) -> np.ndarray:

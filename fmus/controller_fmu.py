@@ -79,7 +79,7 @@ def tuning_parameters() -> list[tuple[str, str, int | None, object, str, str | N
             continue
         if not f.metadata.get("description"):
             raise KeyError(f"ControllerConfig.{f.name} has no description: give the field "
-                           "metadata=_doc(description, unit) in controller/tracking.py")
+                           "metadata=declare(description, unit, ...) in controller/tracking.py")
         text, unit = f.metadata["description"], f.metadata["unit"]
         if isinstance(value, tuple):
             units = unit if isinstance(unit, tuple) else (unit,) * len(value)

@@ -29,6 +29,9 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
+from controller import limits
+from controller.tracking import AXES, ControllerConfig
+from controller.vessel import VesselParams
 from fmus.build import FMUS
 
 HERE = Path(__file__).resolve().parent
@@ -234,6 +237,114 @@ def _c_number(value) -> str:
     return repr(float(value))
 
 
+def _format(message: str, *values: str) -> str:
+    """A printf format of `message` (from controller/limits.py) with %s where it holds `values`."""
+    for value in values:
+        message = message.replace(value, "\0", 1)
+    return message.replace("%", "%%").replace("\0", "%s")
+
+
+def range_checks(table: list[Variable]) -> list[tuple[Variable, int, Variable | None, str]]:
+    """(variable, count, first entry, printf format) of every single-field limit of the declared
+    fields (controller/limits.py), in the order ControllerConfig checks them (the vessel's first):
+    count 0 a scalar, else the entry of a tuple of `count` entries starting at `first entry`;
+    the format takes the value's text (a tuple's text, then the entry's)."""
+    fields = {f.name: f for f in dataclasses.fields(VesselParams) if f.name != "params"}
+    fields.update({f.name: f for f in dataclasses.fields(ControllerConfig)})
+    first = {}
+    out = []
+    for v in table:
+        if v.causality != "parameter" or not v.implemented:
+            continue
+        base, _, index = v.member.partition("[")
+        f = fields.get(base)
+        what = f and limits.kind(f)
+        if what is None:
+            continue
+        meta = f.metadata
+        if what == "items":
+            _, items = choices()[v.name]
+            text = ", ".join(f"{value} ({item})" for item, value in items.items())
+            out.append((v, 0, None, _format(limits.item_refusal(v.name, "\1", text), "\1")))
+        elif what == "tuple":
+            first.setdefault(base, v)
+            n, i = len(f.default), int(index[:-1])
+            message = limits.entry_refusal(base, "\1", AXES[n][i], "\2", meta)
+            out.append((v, n, first[base], _format(message, "\1", "\2")))
+        else:
+            out.append((v, 0, None, _format(limits.refusal(v.name, "\1", meta, what == "integer"), "\1")))
+    return out
+
+
+def _range_source(table: list[Variable]) -> list[str]:
+    """usvc_check_ranges: the rows of range_checks and the loop over them."""
+    fields = {f.name: f for f in dataclasses.fields(VesselParams)}
+    fields.update({f.name: f for f in dataclasses.fields(ControllerConfig)})
+    rows = []
+    for v, count, first, message in range_checks(table):
+        meta = fields[v.member.partition("[")[0]].metadata
+        low, high = meta.get("low"), meta.get("high")
+        if meta.get("items") is not None:
+            low, high = 1, len(meta["items"])
+        flags = " | ".join([*(["USVC_LOW"] if low is not None else []), *(["USVC_LOW_OPEN"] if meta["low_open"] else []),
+                            *(["USVC_HIGH"] if high is not None else []),
+                            *(["USVC_HIGH_OPEN"] if meta["high_open"] else [])]) or "0"
+        tuple_at = f"offsetof(usvc_parameters, {first.member})" if first else "0"
+        rows.append(f"    {{offsetof(usvc_parameters, {v.member}), {tuple_at}, {count}, "
+                    f"{'1' if v.type != 'Real' else '0'}, {_c_number(float(low or 0))}, "
+                    f"{_c_number(float(high or 0))}, {flags},\n     {_c_string(message)}}},")
+    return [
+        "/* One single-field limit (controller/limits.py): the parameter at `offset` (an int if",
+        " * `integer`, else a double) must be finite and within the bounds `flags` name; `message` takes",
+        " * its value's text (a tuple entry's: the tuple's text at `tuple_offset`, `count` entries, first). */",
+        "enum { USVC_LOW = 1, USVC_LOW_OPEN = 2, USVC_HIGH = 4, USVC_HIGH_OPEN = 8 };",
+        "typedef struct {",
+        "    size_t offset, tuple_offset;",
+        "    int count, integer;",
+        "    double low, high;",
+        "    int flags;",
+        "    const char *message;",
+        "} usvc_range;",
+        "",
+        f"static const usvc_range ranges[{len(rows)}] = {{",
+        *rows,
+        "};",
+        "",
+        "static int within(double x, const usvc_range *r) {",
+        "    if (!isfinite(x)) return 0;",
+        "    if ((r->flags & USVC_LOW) && !((r->flags & USVC_LOW_OPEN) ? x > r->low : x >= r->low)) return 0;",
+        "    return !(r->flags & USVC_HIGH) || ((r->flags & USVC_HIGH_OPEN) ? x < r->high : x <= r->high);",
+        "}",
+        "",
+        "int usvc_check_ranges(const usvc_parameters *params, char *message, size_t size) {",
+        "    const char *base = (const char *)params;",
+        "    for (size_t i = 0; i < sizeof ranges / sizeof *ranges; i++) {",
+        "        const usvc_range *r = &ranges[i];",
+        "        char value[32], text[400];",
+        "        double x = r->integer ? (double)*(const int *)(base + r->offset) : *(const double *)(base + r->offset);",
+        "        if (within(x, r)) continue;",
+        "        if (r->integer) snprintf(value, sizeof value, \"%d\", *(const int *)(base + r->offset));",
+        "        else usvc_repr(x, value);",
+        "        if (!r->count) {",
+        "            snprintf(message, size, r->message, value);",
+        "            return -1;",
+        "        }",
+        "        const double *entries = (const double *)(base + r->tuple_offset);",
+        "        size_t used = (size_t)snprintf(text, sizeof text, \"(\");",
+        "        for (int e = 0; e < r->count && used < sizeof text; e++) {",
+        "            char number[32];",
+        "            used += (size_t)snprintf(text + used, sizeof text - used, \"%s%s\", usvc_repr(entries[e], number),",
+        "                                     e + 1 < r->count ? \", \" : \")\");",
+        "        }",
+        "        snprintf(message, size, r->message, text, value);",
+        "        return -1;",
+        "    }",
+        "    return 0;",
+        "}",
+        "",
+    ]
+
+
 def _members(table: list[Variable], causalities: tuple[str, ...]) -> list[str]:
     """C member declarations (arrays for the per-axis tuples) of the variables of `causalities`."""
     sizes: dict[str, tuple[str, int]] = {}
@@ -350,6 +461,10 @@ def header(table: list[Variable], presets: dict, unsupported: dict, constants: d
         "/* Constants of the controller library (controller/) and FMU: the same values in both languages. */",
         *(f"#define {name} {_c_number(value)}" for name, value in constants.items()),
         "",
+        "/* 0 if every parameter meets its single-field limits (the metadata of ControllerConfig's",
+        " * fields, controller/limits.py), else -1 with the message ControllerConfig gives. */",
+        "int usvc_check_ranges(const usvc_parameters *params, char *message, size_t size);",
+        "",
         "/* params <- every parameter's start value. */",
         "void usvc_parameters_default(usvc_parameters *params);",
         "",
@@ -397,8 +512,13 @@ def source(table: list[Variable], presets: dict, unsupported: dict) -> str:
                            f"USVC_{name.upper()}_ITEMS}},")
     return "\n".join([
         "/* Generated by fmus/controller_table.py from the Python USVController FMU: do not edit. */",
+        "#include <math.h>",
+        "#include <stdio.h>",
+        "",
+        '#include "repr.h"',
         '#include "usvc_parameters.h"',
         "",
+        *_range_source(table),
         *item_arrays,
         "const usvc_choice usvc_choices[USVC_N_CHOICES] = {",
         *choice_rows,

@@ -263,7 +263,7 @@ def test_restored_state_with_actuation_delay_reproduces_outputs_bit_for_bit():
 
 
 @pytest.mark.parametrize("config, words", [
-    ({"actuation_delay": -0.1}, ["actuation_delay = -0.1", "finite delay >= 0 s"]),
+    ({"actuation_delay": -0.1}, ["actuation_delay = -0.1", "must be a finite number >= 0"]),
     ({"actuation_delay": np.nan}, ["actuation_delay = nan"]),
     ({"actuation_delay": 1e9}, ["actuation_delay = 1e+09 s", "limit of 100 samples"]),
     ({"actuation_delay": 6.0, "measurement_delay": 6.0}, ["measurement_delay + actuation_delay = 6 + 6 s",

@@ -195,23 +195,23 @@ def test_bad_configuration_is_a_clear_error(make, message):
 
 @pytest.mark.parametrize("make, words", [
     # a bare MemoryError before
-    (lambda: preset("proposed", Np=10000, Nc=10), ["Np = 10000", "limit of 200", "choose Np <= 200"]),
+    (lambda: preset("proposed", Np=10000, Nc=10), ["Np = 10000", "must be an integer in [1, 200]"]),
     (lambda: preset("proposed", measurement_delay=1e9), ["measurement_delay = 1e+09 s", "limit of 100 samples",
                                                          "give a delay <= 10 s"]),
     # 6-8 s a sample before
-    (lambda: preset("proposed", Np=1000, Nc=1000), ["Np = 1000", "limit of 200"]),
+    (lambda: preset("proposed", Np=1000, Nc=1000), ["Np = 1000", "must be an integer in [1, 200]"]),
     # scipy's "Reordering of (A, B) failed ... generalized Schur form" before
     (lambda: TrackingController(tr.line(1e6, 0.3, 4.0), preset("proposed"), CHI0),
      ["reference speed 1.04403e+06 m/s at t = 0 s", "limit of 100 m/s", "lower the trajectory's speed"]),
-    (lambda: preset("proposed", speed_floor=1e6), ["speed_floor = 1e+06 m/s", "limit of 100 m/s"]),
+    (lambda: preset("proposed", speed_floor=1e6), ["speed_floor = 1000000.0", "must be a finite number in (0, 100]"]),
     # "kappa = 1.01: ... choose a smaller kappa" although kappa was inside its window, before
     (lambda: preset("proposed", R=(1e-300, 1.0)), ["R = (1e-300, 1.0)", "span 1e+302", "limit of 1e+12",
                                                    "within a factor 1e12"]),
     # one sample never returned before (OSQP iterated 2^31 - 1 times to a tolerance it cannot reach)
-    (lambda: preset("proposed", osqp_max_iter=2147483647), ["osqp_max_iter = 2147483647", "limit of 100000",
-                                                            "choose osqp_max_iter <= 100000"]),
-    (lambda: preset("proposed", osqp_eps=1e-300), ["osqp_eps = 1e-300", "below the limit of 1e-12",
-                                                   "choose osqp_eps >= 1e-12"]),
+    (lambda: preset("proposed", osqp_max_iter=2147483647), ["osqp_max_iter = 2147483647",
+                                                            "must be an integer in [1, 100000]"]),
+    (lambda: preset("proposed", osqp_eps=1e-300), ["osqp_eps = 1e-300",
+                                                   "must be a finite number >= 1e-12"]),
 ])
 def test_values_that_cannot_be_meant_are_refused_naming_value_limit_and_fix(make, words):
     with pytest.raises(ValueError) as info:

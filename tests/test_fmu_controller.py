@@ -258,7 +258,7 @@ def test_nonfinite_input_fails_the_step_naming_variable_and_time(fmus, value):
     ({"method_name": "method_IV"}, ["method_IV", "proposed"]),
     ({"method": "best", "method_name": "method_I"}, ["method = 5 (best) and method_name = 'method_I' disagree"]),
     ({"kappa": 1.5}, ["kappa = 1.5", "smaller kappa"]),
-    ({"Np": 10000, "Nc": 10}, ["Np = 10000", "limit of 200"]),
+    ({"Np": 10000, "Nc": 10}, ["Np = 10000", "an integer in [1, 200]"]),
     ({"measurement_delay": 1e9}, ["measurement_delay = 1e+09 s", "limit of 100 samples"]),
     ({"trajectory_speed": 1e6}, ["reference speed 1.04403e+06 m/s", "limit of 100 m/s"]),
     ({"R_u": 1e-300}, ["R = (1e-300, 1.0)", "limit of 1e+12"]),

@@ -8,7 +8,9 @@ negative, NaN, +-inf, and at, just inside and just beyond each limit. Each set o
 is given to the Python controller (a ControllerConfig of the "proposed" preset with the value
 overridden, as the Python FMU's `_make_config` builds it, and a TrackingController, as the FMU
 creates at initialisation) and to the C core (`usvc_create` through ctypes,
-fmus/native_controller.py): both accept it, or both refuse it with a message naming the field. A value the checks admit may still be refused by the terminal-cost design
+fmus/native_controller.py): both accept it, or both refuse it with the same message naming
+the field (the single-field limits are the metadata of the fields, controller/limits.py, and
+the C validator is generated from it). A value the checks admit may still be refused by the terminal-cost design
 (weights far apart leave no kappa in eq. 21's window): both languages then give the same
 message, which names kappa, the value to change.
 """
@@ -181,6 +183,8 @@ def test_python_and_c_accept_and_refuse_the_same_values_naming_the_field(core, v
         else:
             refused += 1
             identical += python == native
+            if python != native:
+                disagreements.append(f"{variable.name} = {value!r}: Python says {python!r}; C says {native!r}")
             if python == native and WINDOW.match(python):
                 window += 1
                 continue

@@ -369,12 +369,12 @@ def test_foreign_or_corrupt_state_is_refused(core):
 
 @pytest.mark.parametrize("params, message", [
     ({"kappa": 1.05}, "kappa = 1.05: eq. 21 has no positive-definite solution"),
-    ({"kappa": 1.0}, "kappa = 1.0: eq. 21 needs kappa > 1"),
+    ({"kappa": 1.0}, "kappa = 1.0: must be a finite number > 1 \\(eq. 21 needs kappa > 1"),
     ({"Np": 5, "Nc": 8}, "Nc = 8 > Np = 5"),
     ({"sample_time": 0.0}, "sample_time = 0.0: must be a finite number > 0"),
-    ({"m22": -1.0}, "VesselParams.m22 = -1.0"),
+    ({"m22": -1.0}, "m22 = -1.0: must be a finite number > 0"),
     ({"Q_y": math.nan}, "Q = \\(100.0, nan"),
-    ({"tau_min_u": 1.0}, "need tau_min < 0 < tau_max"),
+    ({"tau_min_u": 1.0}, "tau_min = \\(1.0, -48.0\\): every entry must be a finite number < 0, the u entry is 1.0"),
     ({"method": 6}, r"method = 6 is not an item; use one of 1 \(proposed\), 2 \(method_I\), 3 \(method_II\), "
                     r"4 \(method_III\), 5 \(best\)"),
     ({"method_name": "method_IV"}, r"method_name = 'method_IV' is not an item; use one of 1 \(proposed\)"),

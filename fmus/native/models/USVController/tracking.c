@@ -172,32 +172,16 @@ static const char *list(const double *v, int n, char *out, size_t size) {
     return out;
 }
 
-/* ControllerConfig._check_wave_model: the disturbance_model and wave_* parameters. */
+/* ControllerConfig._check_wave_model: the wave model's frequency window. */
 static int validate_wave_model(const usvc_parameters *p, char *message, size_t size) {
-    char a[32], b[32], text[160];
-    if (p->disturbance_model != USVC_DISTURBANCE_MODEL_CONSTANT && p->disturbance_model != USVC_DISTURBANCE_MODEL_WAVE)
-        return fail(message, size, "disturbance_model = %d is not an item; use one of " USVC_DISTURBANCE_MODEL_ITEMS,
-                    p->disturbance_model);
+    char a[32], b[32], text[32];
     double w_min = p->wave_frequency_min, w_max = p->wave_frequency_max, nyquist = PI / (2.0 * p->sample_time);
-    if (!(0.0 < w_min && w_min < w_max && w_max < nyquist))
+    if (!(w_min < w_max && w_max < nyquist))
         return fail(message, size, "wave_frequency_min = %s, wave_frequency_max = %s: need 0 < min < max < pi / "
                     "(2 sample_time) = %.4g rad/s", usvc_repr(w_min, a), usvc_repr(w_max, b), nyquist);
     if (!(w_min <= p->wave_frequency && p->wave_frequency <= w_max))
         return fail(message, size, "wave_frequency = %s: must lie in [wave_frequency_min, wave_frequency_max] = "
                     "[%s, %s] rad/s", usvc_repr(p->wave_frequency, text), usvc_repr(w_min, a), usvc_repr(w_max, b));
-    if (!(isfinite(p->wave_frequency_gain) && p->wave_frequency_gain >= 0))
-        return fail(message, size, "wave_frequency_gain = %s: must be a finite number >= 0 (0: the frequency fixed "
-                    "at wave_frequency)", usvc_repr(p->wave_frequency_gain, a));
-    struct { const char *name; double v; } ratios[] = {
-        {"wave_oscillator_ratio", p->wave_oscillator_ratio}, {"wave_lock_ratio", p->wave_lock_ratio},
-    };
-    for (size_t t = 0; t < sizeof ratios / sizeof *ratios; t++)
-        if (!(isfinite(ratios[t].v) && ratios[t].v > 0))
-            return fail(message, size, "%s = %s: must be a finite number > 0", ratios[t].name, usvc_repr(ratios[t].v, a));
-    for (int i = 0; i < 3; i++)
-        if (!(p->wave_bandwidth[i] > 0))
-            return fail(message, size, "wave_bandwidth = %s: all entries must be > 0",
-                        list(p->wave_bandwidth, 3, text, sizeof text));
     return 0;
 }
 
@@ -220,136 +204,44 @@ static int check_reference_speed(const double d[8], double t, char *message, siz
                 "vessel is that fast); lower the trajectory's speed", speed, t, USVC_MAX_REFERENCE_SPEED);
 }
 
-/* ControllerConfig.__post_init__ and the FMU's trajectory checks on the resolved parameters. */
-/* One delay parameter (measurement_delay, actuation_delay): finite, >= 0, at most the limit. */
-static int check_delay(const usvc_parameters *p, const char *name, double value, char *message, size_t size) {
-    char number[32];
-    if (!(isfinite(value) && value >= 0))
-        return fail(message, size, "%s = %s: must be a finite delay >= 0 s (0 = no compensation)", name,
-                    usvc_repr(value, number));
+/* ControllerConfig._check_delays: each delay and their sum within USVC_MAX_DELAY_SAMPLES samples. */
+static int check_delays(const usvc_parameters *p, char *message, size_t size) {
     double longest = USVC_MAX_DELAY_SAMPLES * p->sample_time;
-    if (value > longest)
-        return fail(message, size, "%s = %g s is beyond the limit of %d samples (%g s at sample_time = %g s): the "
-                    "predictor integrates every delayed sample at every sample; give a delay <= %g s", name, value,
-                    USVC_MAX_DELAY_SAMPLES, longest, p->sample_time, longest);
-    return 0;
-}
-
-static int validate(const usvc_parameters *p, char *message, size_t size) {
-    char text[256], number[32];
-    const double *vessel = &p->m11;
-    static const char *const vessel_names[6] = {"m11", "m22", "m33", "d11", "d22", "d33"};
-    for (int i = 0; i < 6; i++)
-        if (!(isfinite(vessel[i]) && vessel[i] > 0))
-            return fail(message, size, "VesselParams.%s = %s: must be a finite number > 0", vessel_names[i],
-                        usvc_repr(vessel[i], number));
-    struct { const char *name; const double *v; int n; } tuples[] = {
-        {"Q", p->Q, 6}, {"R", p->R, 2}, {"tau_min", p->tau_min, 2}, {"tau_max", p->tau_max, 2},
-        {"dtau_min", p->dtau_min, 2}, {"dtau_max", p->dtau_max, 2}, {"chi_err_min", p->chi_err_min, 6},
-        {"chi_err_max", p->chi_err_max, 6}, {"observer_gains", p->observer_gains, 3},
-        {"wave_bandwidth", p->wave_bandwidth, 3},
+    const struct { const char *name; double value; } delays[] = {
+        {"measurement_delay", p->measurement_delay}, {"actuation_delay", p->actuation_delay},
     };
-    for (size_t t = 0; t < sizeof tuples / sizeof *tuples; t++)
-        if (!all_finite(tuples[t].v, tuples[t].n)) {
-            snprintf(message, size, "%s = %s: must hold %d finite numbers", tuples[t].name,
-                     list(tuples[t].v, tuples[t].n, text, sizeof text), tuples[t].n);
-            return -1;
-        }
-    struct { const char *name; double v; } positive[] = {
-        {"sample_time", p->sample_time}, {"k_r", p->k_r}, {"speed_floor", p->speed_floor},
-        {"osqp_eps", p->osqp_eps}, {"slack_weight", p->slack_weight},
-        {"terminal_refresh_speed", p->terminal_refresh_speed},
-        {"terminal_refresh_yaw_rate", p->terminal_refresh_yaw_rate},
-    };
-    for (size_t t = 0; t < sizeof positive / sizeof *positive; t++)
-        if (!(isfinite(positive[t].v) && positive[t].v > 0))
-            return fail(message, size, "%s = %s: must be a finite number > 0", positive[t].name,
-                        usvc_repr(positive[t].v, number));
-    struct { const char *name; int v, least; } integers[] = {
-        {"Np", p->Np, 1}, {"Nc", p->Nc, 1}, {"osqp_max_iter", p->osqp_max_iter, 1}, {"osqp_scaling", p->osqp_scaling, 0},
-    };
-    for (size_t t = 0; t < sizeof integers / sizeof *integers; t++)
-        if (integers[t].v < integers[t].least) {
-            snprintf(message, size, "%s = %d: must be an integer >= %d", integers[t].name, integers[t].v,
-                     integers[t].least);
-            return -1;
-        }
-    if (p->osqp_max_iter > USVC_MAX_OSQP_ITERATIONS) {
-        snprintf(message, size, "osqp_max_iter = %d is beyond the limit of %d iterations (each sample solves up to "
-                 "two QPs); choose osqp_max_iter <= %d (the default is 10000)", p->osqp_max_iter,
-                 USVC_MAX_OSQP_ITERATIONS, USVC_MAX_OSQP_ITERATIONS);
-        return -1;
-    }
-    if (p->osqp_eps < USVC_MIN_OSQP_EPS)
-        return fail(message, size, "osqp_eps = %g is below the limit of %g (double precision cannot resolve the QP's "
-                    "residuals that finely: OSQP would run to osqp_max_iter every sample); choose osqp_eps >= %g "
-                    "(the default is 1e-06)", p->osqp_eps, USVC_MIN_OSQP_EPS, USVC_MIN_OSQP_EPS);
-    if (p->Nc > p->Np) {
-        snprintf(message, size, "Nc = %d > Np = %d: the control horizon must not exceed the prediction horizon",
-                 p->Nc, p->Np);
-        return -1;
-    }
-    if (p->Np > USVC_MAX_HORIZON) {
-        snprintf(message, size, "Np = %d is beyond the limit of %d samples: the dense QP grows as Np x Nc (Np = Nc = "
-                 "%d already takes ~0.4 s a sample); choose Np <= %d (the paper uses 10)", p->Np, USVC_MAX_HORIZON,
-                 USVC_MAX_HORIZON, USVC_MAX_HORIZON);
-        return -1;
-    }
-    if (!(isfinite(p->kappa) && p->kappa > 1))
-        return fail(message, size, "kappa = %s: eq. 21 needs kappa > 1 (and below 1/rho(A+BK): 1.0103 at h = "
-                    "0.1 s and the 0.1 m/s speed floor)", usvc_repr(p->kappa, number));
-    if (check_delay(p, "measurement_delay", p->measurement_delay, message, size) != 0
-        || check_delay(p, "actuation_delay", p->actuation_delay, message, size) != 0)
-        return -1;
-    double longest = USVC_MAX_DELAY_SAMPLES * p->sample_time;
+    for (size_t t = 0; t < sizeof delays / sizeof *delays; t++)
+        if (delays[t].value > longest)
+            return fail(message, size, "%s = %g s is beyond the limit of %d samples (%g s at sample_time = %g s): the "
+                        "predictor integrates every delayed sample at every sample; give a delay <= %g s",
+                        delays[t].name, delays[t].value, USVC_MAX_DELAY_SAMPLES, longest, p->sample_time, longest);
     if (p->measurement_delay + p->actuation_delay > longest)
         return fail(message, size, "measurement_delay + actuation_delay = %g + %g s is beyond the limit of %d samples "
                     "(%g s at sample_time = %g s): the predictor integrates every delayed sample at every sample; "
                     "give delays summing to <= %g s", p->measurement_delay, p->actuation_delay,
                     USVC_MAX_DELAY_SAMPLES, longest, p->sample_time, longest);
-    if (p->speed_floor > USVC_MAX_REFERENCE_SPEED)
-        return fail(message, size, "speed_floor = %g m/s is beyond the limit of %g m/s (no surface vessel is that "
-                    "fast); give a floor below the reference speed", p->speed_floor, USVC_MAX_REFERENCE_SPEED);
-    if (p->reference_model != USVC_REFERENCE_MODEL_PAPER && p->reference_model != USVC_REFERENCE_MODEL_SWAY_CONSISTENT)
-        return fail(message, size, "reference_model = %d is not an item; use one of " USVC_REFERENCE_MODEL_ITEMS,
-                    p->reference_model);
-    if (!(isfinite(p->switch_distance) && p->switch_distance >= 0))
-        return fail(message, size, "switch_distance = %s: must be a finite distance >= 0 m",
-                    usvc_repr(p->switch_distance, number));
-    int positive_weights = 1;
-    for (int i = 0; i < 6; i++) positive_weights &= p->Q[i] > 0;
-    for (int i = 0; i < 2; i++) positive_weights &= p->R[i] > 0;
-    for (int i = 0; i < 3; i++) positive_weights &= p->observer_gains[i] > 0;
-    if (!positive_weights) {
-        char q[160], r[64];
-        snprintf(message, size, "Q = %s, R = %s, observer_gains = %s: all entries must be > 0",
-                 list(p->Q, 6, q, sizeof q), list(p->R, 2, r, sizeof r), list(p->observer_gains, 3, text, sizeof text));
-        return -1;
-    }
+    return 0;
+}
+
+/* ControllerConfig.__post_init__ and the FMU's trajectory checks on the resolved parameters: the
+ * single-field limits (generated, usvc_check_ranges), then the relational checks. */
+static int validate(const usvc_parameters *p, char *message, size_t size) {
+    char number[32];
+    if (usvc_check_ranges(p, message, size) != 0) return -1;
+    if (p->Nc > p->Np)
+        return fail(message, size, "Nc = %d > Np = %d: the control horizon must not exceed the prediction horizon",
+                    p->Nc, p->Np);
+    if (check_delays(p, message, size) != 0) return -1;
     double lo, hi;
     weight_range(p, &lo, &hi);
     if (hi > USVC_MAX_WEIGHT_RATIO * lo) {  /* as ControllerConfig compares: the same edge */
         char q[160], r[64];
-        snprintf(message, size, "Q = %s, R = %s: the weights span %.3g, beyond the limit of %g (the smaller ones "
-                 "vanish against the larger in eq. 21's Riccati equation); bring them within a factor 1e12 of one "
-                 "another", list(p->Q, 6, q, sizeof q), list(p->R, 2, r, sizeof r), hi / lo,
-                 USVC_MAX_WEIGHT_RATIO);
-        return -1;
+        return fail(message, size, "Q = %s, R = %s: the weights span %.3g, beyond the limit of %g (the smaller ones "
+                    "vanish against the larger in eq. 21's Riccati equation); bring them within a factor 1e12 of one "
+                    "another", list(p->Q, 6, q, sizeof q), list(p->R, 2, r, sizeof r), hi / lo,
+                    USVC_MAX_WEIGHT_RATIO);
     }
     if (validate_wave_model(p, message, size) != 0) return -1;
-    struct { const char *lo, *hi; const double *a, *b; int n; } bands[] = {
-        {"tau_min", "tau_max", p->tau_min, p->tau_max, 2}, {"dtau_min", "dtau_max", p->dtau_min, p->dtau_max, 2},
-        {"chi_err_min", "chi_err_max", p->chi_err_min, p->chi_err_max, 6},
-    };
-    for (size_t t = 0; t < sizeof bands / sizeof *bands; t++)
-        for (int i = 0; i < bands[t].n; i++)
-            if (!(bands[t].a[i] < 0 && 0 < bands[t].b[i])) {
-                char a[160], b[160];
-                snprintf(message, size, "%s = %s, %s = %s: need %s < 0 < %s in every entry", bands[t].lo,
-                         list(bands[t].a, bands[t].n, a, sizeof a), bands[t].hi,
-                         list(bands[t].b, bands[t].n, b, sizeof b), bands[t].lo, bands[t].hi);
-                return -1;
-            }
     const double traj[5] = {p->trajectory_speed, p->trajectory_slope, p->trajectory_offset, p->trajectory_amplitude,
                             p->trajectory_wavenumber};
     static const char *const traj_names[5] = {"trajectory_speed", "trajectory_slope", "trajectory_offset",
