@@ -6,7 +6,8 @@ Layout inside each FMU's resources (pythonfmu loads the module named in slavemod
 
     usvplant_<hash>_fmu.py       thin entry module: imports the slave class
     usvplant_<hash>/             package: _fmi.py, fmu_state.py, plant_fmu.py
-    usvcontroller_<hash>/        package: _fmi.py, fmu_state.py, controller_fmu.py, controller/ (the library)
+    usvcontroller_<hash>/        package: _fmi.py, fmu_state.py, controller_fmu.py, models/usv_controller.py
+                                 (the declaration), controller/ (the library)
     requirements.txt             for `pythonfmu deploy`
 
 pythonfmu FMUs share one interpreter per process, so every module name carries the FMU's
@@ -150,7 +151,8 @@ def entry_module_source(body: str, docstring: str = "pythonfmu FMU entry module 
 FMUS = {
     # model identifier: (package prefix, slave module, files of fmus/, carries the library)
     "USVPlant": ("usvplant", "plant_fmu", ["_fmi.py", "fmu_state.py", "plant_fmu.py"], False),
-    "USVController": ("usvcontroller", "controller_fmu", ["_fmi.py", "fmu_state.py", "controller_fmu.py"], True),
+    "USVController": ("usvcontroller", "controller_fmu",
+                      ["_fmi.py", "fmu_state.py", "controller_fmu.py", "models/usv_controller.py"], True),
 }
 # resources/requirements.txt, for `pythonfmu deploy`: what the FMU's code imports beyond the
 # standard library and pythonfmu (the plant: nothing; the controller: its library's imports)
@@ -178,7 +180,10 @@ def build_one(name: str, out: Path) -> Path:
         pkg = stage / package
         pkg.mkdir()
         (pkg / "__init__.py").write_text(f'"""{name} FMU implementation (copied by fmus/build.py)."""\n')
-        for file in files:
+        for file in files:  # a file in a folder of fmus/ goes to the same folder, a subpackage
+            (pkg / file).parent.mkdir(exist_ok=True)
+            if not (pkg / file).parent.joinpath("__init__.py").exists():
+                shutil.copy2((HERE / file).parent / "__init__.py", (pkg / file).parent / "__init__.py")
             shutil.copy2(HERE / file, pkg / file)
         if with_library:
             if not (LIBRARY / "tracking.py").exists():

@@ -1,15 +1,14 @@
 """USVController: `TrackingController` (controller/tracking.py) as an FMI 2.0 CS slave.
 
 This module runs only inside the built FMU, where the controller library is the
-subpackage `.controller` of this package (fmus/build.py copies it there under a
-name carrying the FMU's source hash); it never imports the source tree.
+subpackage `.controller` of this package and the declaration its `.models.usv_controller`
+(fmus/build.py copies both there under a name carrying the FMU's source hash); it never
+imports the source tree.
 
-Parameters: the contract's (method, trajectory_*, sample_time) and every field of
-`ControllerConfig`, with the library's defaults: scalars keep the field name, the
-VesselParams give m11 .. d33, and per-axis tuples give one parameter an entry, named
-`<field>_<axis>` with axes x y psi u v r (6 entries), u v r (3) or u r (2, i.e. tau_u,
-tau_r). Descriptions and units are the fields' metadata. A tuning value left at its default
-does not override the `method` preset. The choices (method, trajectory_kind, reference_model,
+Variables: those of the declaration (fmus/models/usv_controller.py), registered in its order:
+the contract's inputs, outputs and FMU-level parameters (method, trajectory_*), and every field
+of `ControllerConfig` with the library's defaults. A tuning value left at its default does not
+override the `method` preset. The choices (method, trajectory_kind, reference_model,
 disturbance_model) are FMI Enumerations with the items of CHOICES, each with a String companion
 `<choice>_name` for hosts that apply Strings but no Enumerations (libcosim, ecos); `_item` says
 which decides.
@@ -32,123 +31,43 @@ from pythonfmu import Fmi2Causality
 from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.enums import Fmi2Status
 
+from . import controller as library
 from ._fmi import FAILED, FmuBase, Refusal, check_like, item_list
+from .controller import limits
 from .controller import trajectory as trajectories
-from .controller.sway_reference import REFERENCE_MODELS
-from .controller.tracking import DISTURBANCE_MODELS, PRESETS, ControllerConfig, TrackingController, preset
+from .controller.tracking import ControllerConfig, TrackingController, preset
 from .controller.vessel import VesselParams
+from .models import usv_controller as declaration
+from .models.usv_controller import MEASURED, MEASURED_UNITS, MEASUREMENT_LIMIT, QP_INACCURATE, TIME_EPS
 
-MEASURED = ("x", "y", "psi", "u", "v", "r")
-MEASURED_UNITS = {"x": "m", "y": "m", "psi": "rad", "u": "m/s", "v": "m/s", "r": "rad/s"}
-AXES = {6: MEASURED, 3: ("u", "v", "r"), 2: ("u", "r")}
-TRAJECTORY_KINDS = ("line", "sine", "waypoints")
-# trajectory_file's start value: the name an exported archive gives the waypoint file it packs into
-# the FMU's resources (so an engine that drops String values still finds it)
-WAYPOINT_FILE = "waypoints.csv"
-# The choices, FMI Enumerations: {parameter: (its type's name, {item name: value})}, the one table
-# of the names and values (the native controller's C enums are generated from it). A value is
-# the item's position + 1 in the library's tuple: new items go at the end, so that a value
-# names the same item in every build.
-CHOICES = {name: (type_name, {item: i + 1 for i, item in enumerate(items)}) for name, type_name, items in (
-    ("method", "Method", tuple(PRESETS)),
-    ("trajectory_kind", "TrajectoryKind", TRAJECTORY_KINDS),
-    ("reference_model", "ReferenceModel", REFERENCE_MODELS),
-    ("disturbance_model", "DisturbanceModel", DISTURBANCE_MODELS))}
-QP_INACCURATE = 2  # OSQP "solved inaccurate": the library uses the solution
-TIME_EPS = 1e-9  # relative tolerance on sample instants (communication points carry round-off)
-# |measured value| (m, rad, m/s, rad/s) beyond which an input cannot be a vessel's: UTM coordinates
-# stay below 1e7 m, and at 1e9 the products of eq. 1 and the QP's weighted errors stay finite.
-MEASUREMENT_LIMIT = 1e9
-
-
-def tuning_parameters() -> list[tuple[str, str, int | None, object, str, str | None]]:
-    """(FMU name, config field, tuple index or None, default, description, unit) of every tuning value.
-
-    Description and unit come from the metadata of the ControllerConfig (and VesselParams) fields;
-    a field without a description fails the build.
-    """
-    defaults = ControllerConfig()
-    out = []
-    for f in dataclasses.fields(ControllerConfig):
-        value = getattr(defaults, f.name)
-        if isinstance(value, VesselParams):
-            for vf in dataclasses.fields(VesselParams):
-                out.append((vf.name, f.name, None, getattr(value, vf.name),
-                            f"controller model: {vf.metadata['description']} {vf.name} (Table 1)",
-                            vf.metadata["unit"]))
-            continue
-        if not f.metadata.get("description"):
-            raise KeyError(f"ControllerConfig.{f.name} has no description: give the field "
-                           "metadata=declare(description, unit, ...) in controller/tracking.py")
-        text, unit = f.metadata["description"], f.metadata["unit"]
-        if isinstance(value, tuple):
-            units = unit if isinstance(unit, tuple) else (unit,) * len(value)
-            for i, axis in enumerate(AXES[len(value)]):
-                out.append((f"{f.name}_{axis}", f.name, i, value[i], f"{text}, {axis} entry", units[i]))
-        else:
-            out.append((f.name, f.name, None, value, text, unit))
-    return out
+VARIABLES = declaration.variables(library)
+CHOICES = declaration.choices(library)
 
 
 class USVController(FmuBase):
     """Quasi-infinite-horizon MPC tracking controller (Wang et al. 2022); see the module docstring."""
 
     author = "usv-cosim"
-    description = "USV trajectory-tracking controller: flatness, transition process, NDO, quasi-infinite-horizon MPC"
+    description = declaration.DESCRIPTION
     arrays_in_state = True
-    default_experiment = DefaultExperiment(start_time=0.0, stop_time=100.0, step_size=0.1)
+    default_experiment = DefaultExperiment(**declaration.DEFAULT_EXPERIMENT)
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        IN, OUT = Fmi2Causality.input, Fmi2Causality.output
-        for name in MEASURED:
-            self._real(name, 0.0, IN, f"measured {name} (plant output {name})", MEASURED_UNITS[name])
-        self._real("tau_u", 0.0, OUT, "surge force command, held until the next sample", "N")
-        self._real("tau_r", 0.0, OUT, "yaw moment command, held until the next sample", "N.m")
-        for name in MEASURED:
-            self._real(f"{name}_ref", 0.0, OUT, f"reference {name} tracked at this sample (after the "
-                       "transition process)", MEASURED_UNITS[name])
-        for axis, unit in (("u", "N"), ("v", "N"), ("r", "N.m")):
-            self._real(f"tau_d{axis}_hat", 0.0, OUT, f"observer estimate of the {axis} disturbance", unit)
-        self._integer("solver_status", 0, OUT, "QP status of the last sample: 0 solved, 2 solved inaccurate "
-                      "(solution used), any other value the OSQP failure status (fallback increment applied)")
-        self._real("solve_time", 0.0, OUT, "wall time of the last QP solve", "s")
-        self._real("wave_frequency_hat", 0.0, OUT, "wave frequency of the disturbance model after the last "
-                   "sample (disturbance_model = wave; 0 otherwise)", "rad/s")
-        for part, what in (("sway", "the sway-consistent reference"), ("wave", "the wave disturbance model")):
-            self._real(f"{part}_weight", 0.0, OUT, f"share of {what} after its consistency monitor (1: its model, "
-                       "0: the paper's method; 0 when not configured; controller/monitor.py)")
-            self._real(f"{part}_ratio", 0.0, OUT, f"consistency monitor of {what}: its prediction residual over the "
-                       "paper's method's, low-passed (above 0.9, 1 for the wave model, it turns off, below 0.4 on again; 0 "
-                       "before it starts)")
-
-        P = Fmi2Causality.parameter
-        self._choice_starts = {}  # {choice: its Enumeration's start value}
-        self._choice("method", "proposed", "proposed | method_I (no observer compensation) | method_II "
-                     "(no transition process) | method_III (no terminal cost) | best (beyond the paper: "
-                     "sway-consistent reference and wave disturbance model)")
-        self._choice("trajectory_kind", "line", "line: x_R = speed t, y_R = slope x_R + offset; sine: x_R = "
-                     "speed t, y_R = amplitude sin(wavenumber x_R) + offset; waypoints: trajectory_file")
-        self._real("trajectory_speed", 0.6, P, "reference speed along x (line, sine)", "m/s")
-        self._real("trajectory_slope", 0.3, P, "slope of the line", None)
-        self._real("trajectory_offset", 4.0, P, "y offset (line, sine)", "m")
-        self._real("trajectory_amplitude", 10.0, P, "sine amplitude", "m")
-        self._real("trajectory_wavenumber", 0.1, P, "sine wavenumber", "rad/m")
-        self._string("trajectory_file", WAYPOINT_FILE, "CSV with header t,x,y (s, m, m), one waypoint a row, >= 6 "
-                     "rows (trajectory_kind = waypoints): an absolute path, or relative to the FMU's resources "
-                     "folder, else to the host's working directory")
-        self._tuning = tuning_parameters()
-        for name, _, _, value, text, unit in self._tuning:
-            if name in CHOICES:
-                self._choice(name, value, text)
-            elif isinstance(value, bool):
-                self._boolean(name, value, text)
-            elif isinstance(value, int):
-                self._integer(name, value, P, text)
-            elif isinstance(value, str):
-                self._string(name, value, text)
+        for v in VARIABLES:
+            causality = Fmi2Causality[v.causality]
+            if v.type == "Real":
+                self._real(v.name, v.start or 0.0, causality, v.description, v.unit)
+            elif v.type == "Integer":
+                self._integer(v.name, v.start or 0, causality, v.description)
+            elif v.type == "Boolean":
+                self._boolean(v.name, v.start, v.description)
+            elif v.type == "String":
+                self._string(v.name, v.start, v.description)
             else:
-                self._real(name, value, P, text, unit)
+                self._enumeration(v.name, v.declared_type, v.items, v.start, v.description)
+        # {choice: its Enumeration's start value}
+        self._choice_starts = {v.name: v.items[v.start] for v in VARIABLES if v.type == "Enumeration"}
         self._config = None
         self._trajectory = None
         self._controller = None
@@ -156,16 +75,6 @@ class USVController(FmuBase):
         self._started = False  # True after the first doStep
         self._t0 = None  # time of the first sample
         self._next_sample = 0  # index of the next sample
-
-    def _choice(self, name: str, value: str, description: str) -> None:
-        """Register the Enumeration parameter `name` of CHOICES, starting at the item `value`, and
-        its String companion `<name>_name` (libcosim and ecos apply no Enumeration: docs/ssp.md)."""
-        type_name, items = CHOICES[name]
-        self._enumeration(name, type_name, items, value, description)
-        self._string(f"{name}_name", "", f"{name} by its item's name, for hosts that apply Strings but no "
-                     f"Enumerations: '' (not given) or an item of {type_name}; with {name} at its start value it "
-                     f"decides, else it must name the item {name} has")
-        self._choice_starts[name] = items[value]
 
     def _item(self, name: str) -> str:
         """The item of the choice `name`: its Enumeration's, or its String companion's when that is
@@ -192,8 +101,7 @@ class USVController(FmuBase):
         # outside eq. 21's window) fails here; the first doStep rebuilds it if the measured
         # state or the time then differ from the inputs seen now.
         measured = np.array([getattr(self, name) for name in MEASURED])
-        self._config = self._make_config()
-        self._trajectory = self._make_trajectory()
+        self._config, self._trajectory = self._make_config(), self._make_trajectory()
         self._create(np.where(np.isfinite(measured) & (np.abs(measured) <= MEASUREMENT_LIMIT), measured, 0.0),
                      self.time)
 
@@ -218,11 +126,19 @@ class USVController(FmuBase):
 
     # -- set-up ---------------------------------------------------------------------
     def _make_config(self) -> ControllerConfig:
-        method = self._item("method")
+        """The configuration the parameters give. The checks run in the native controller's order:
+        the choices, the FMU-level parameters' limits, then ControllerConfig's (VesselParams first)."""
+        items = {name: self._item(name) for name in CHOICES}
+        for v in VARIABLES:
+            if v.causality == "parameter" and v.field is None and v.limits is not None:
+                value = getattr(self, v.name)
+                if not limits.within(value, v.limits, False):
+                    raise ValueError(limits.refusal(v.name, repr(float(value)), v.limits, False))
         defaults = ControllerConfig()
         values = {}
-        for name, field, index, default, _, _ in self._tuning:
-            values.setdefault(field, []).append((index, self._item(name) if name in CHOICES else getattr(self, name)))
+        for v in VARIABLES:
+            if v.field is not None:
+                values.setdefault(v.field, []).append((v.index, items.get(v.name, getattr(self, v.name))))
         overrides = {}
         for field, entries in values.items():
             if field == "params":
@@ -233,14 +149,10 @@ class USVController(FmuBase):
                 value = tuple(v for _, v in sorted(entries))
             if value != getattr(defaults, field):
                 overrides[field] = value
-        return preset(method, **overrides)
+        return preset(items["method"], **overrides)
 
     def _make_trajectory(self):
         kind = self._item("trajectory_kind")
-        for name in ("trajectory_speed", "trajectory_slope", "trajectory_offset", "trajectory_amplitude",
-                     "trajectory_wavenumber"):
-            if not math.isfinite(getattr(self, name)):
-                raise ValueError(f"{name} = {getattr(self, name)} is not finite")
         if kind == "line":
             return trajectories.line(self.trajectory_speed, self.trajectory_slope, self.trajectory_offset)
         if kind == "sine":

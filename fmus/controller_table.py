@@ -1,216 +1,67 @@
-"""The USVController's variable table, shared by the Python FMU and the native one.
+"""The USVController's generated C, from its declaration (fmus/models/usv_controller.py).
 
-The Python controller FMU (fmus/controller_fmu.py, with the tuning values of
-`controller.tracking.ControllerConfig` through `tuning_parameters()`) is the one place where
-the controller's parameters, inputs and outputs are declared: names, types, units, start
-values and descriptions. The native controller's model description and its C parameter
-structure are generated from it at build time (`write_c`), so a parameter added on the
-Python side appears in the native FMU with the same name, unit, default and description.
-
-A parameter the native controller does not implement yet (a ControllerConfig field missing
-from IMPLEMENTED_FIELDS, an FMU-level parameter missing from NATIVE_PARAMETERS) is still
-declared, stored and readable; initialisation refuses it with an error naming it unless it is
-left at its start value. The inputs and outputs must be exactly the native ones: an output
-the C code does not compute fails the build here. Constants of the controller library that
-the C code uses (LIBRARY_CONSTANTS) are read from it into the generated header, so neither
-language has its own copy.
+The declaration holds every variable of the controller FMUs (names, types, units, start
+values, descriptions, limits), the choices, the presets and the constants both languages use.
+From it and the controller library's metadata (controller/limits.py) this module writes the
+native controller's C: the parameter and input/output structures, the variable table, the
+enums, the presets, the constants, and the validator of the single-field limits
+(`usvc_check_ranges`, with the messages ControllerConfig gives). The native model description
+is generated from the declaration too (fmus/native/models/USVController/model.py), and so is the
+docs' parameter table (`docs_table`).
 
     python -m fmus.controller_table --out DIR    # writes DIR/usvc_parameters.{h,c}
+    python -m fmus.controller_table --docs       # docs/other_tools.md's parameter table, checked or
+                                                 # written (--write) between its markers
 """
 from __future__ import annotations
 
 import argparse
-import dataclasses
-import functools
-import importlib
-import shutil
 import sys
-import tempfile
-from dataclasses import dataclass
 from pathlib import Path
 
+import controller
 from controller import limits
-from controller.tracking import AXES, ControllerConfig
-from controller.vessel import VesselParams
-from fmus.build import FMUS
-
-HERE = Path(__file__).resolve().parent
-LIBRARY = HERE.parent / "controller"
-
-# ControllerConfig fields the C controller (fmus/native/models/USVController/) implements.
-IMPLEMENTED_FIELDS = {
-    "params", "sample_time", "Np", "Nc", "Q", "R", "kappa", "tau_min", "tau_max", "dtau_min", "dtau_max",
-    "chi_err_min", "chi_err_max", "observer_gains", "k_r", "switch_distance", "use_observer",
-    "use_transition", "use_terminal_cost", "speed_floor", "terminal_refresh_speed",
-    "terminal_refresh_yaw_rate", "slack_weight", "osqp_eps", "osqp_scaling", "osqp_max_iter",
-    "paper_printed_signs", "measurement_delay", "actuation_delay", "reference_model", "disturbance_model",
-    "wave_frequency", "wave_frequency_gain", "wave_frequency_min", "wave_frequency_max", "wave_bandwidth",
-    "wave_oscillator_ratio", "wave_lock_ratio",
-}
-# Constants of the controller library the C controller uses, as #defines of usvc_parameters.h:
-# {C name: (module of controller/, name)}.
-LIBRARY_CONSTANTS = {
-    "USVC_WAVE_START_TIME_CONSTANTS": ("wave_observer", "START_TIME_CONSTANTS"),
-    "USVC_WAVE_LOCK_TIME_CONSTANTS": ("wave_observer", "LOCK_TIME_CONSTANTS"),
-    "USVC_HOLD_SPEED": ("flatness", "HOLD_SPEED"),
-    "USVC_BETA_MAX": ("sway_reference", "BETA_MAX"),
-    "USVC_ESTIMATE_RATE_SCALE": ("sway_reference", "ESTIMATE_RATE_SCALE"),
-    "USVC_RATE_MEMORY": ("sway_reference", "RATE_MEMORY"),
-    "USVC_RATE_SMOOTHING": ("sway_reference", "RATE_SMOOTHING"),
-    "USVC_TREND_RATE_SCALE": ("predictor", "TREND_RATE_SCALE"),
-    "USVC_TREND_MEMORY": ("predictor", "TREND_MEMORY"),
-    "USVC_MONITOR_MEMORY": ("monitor", "MEMORY"),
-    "USVC_MONITOR_OFF_RATIO": ("monitor", "OFF_RATIO"),
-    "USVC_WAVE_MONITOR_OFF_RATIO": ("monitor", "WAVE_OFF_RATIO"),
-    "USVC_MONITOR_ON_RATIO": ("monitor", "ON_RATIO"),
-    "USVC_MONITOR_BLEND_TIME": ("monitor", "BLEND_TIME"),
-    "USVC_MONITOR_RESIDUAL_SMOOTHING": ("monitor", "RESIDUAL_SMOOTHING"),
-    "USVC_SWAY_MONITOR_FLOOR": ("monitor", "SWAY_FLOOR"),
-    "USVC_WAVE_MONITOR_FLOOR": ("monitor", "WAVE_FLOOR"),
-    "USVC_WAVE_MONITOR_WARM_UP": ("monitor", "WAVE_WARM_UP"),
-    "USVC_MAX_DELAY_SAMPLES": ("tracking", "MAX_DELAY_SAMPLES"),
-    "USVC_MAX_WEIGHT_RATIO": ("tracking", "MAX_WEIGHT_RATIO"),
-    "USVC_MAX_REFERENCE_SPEED": ("tracking", "MAX_REFERENCE_SPEED"),
-    "USVC_MAX_OSQP_ITERATIONS": ("tracking", "MAX_OSQP_ITERATIONS"),
-    "USVC_MIN_OSQP_EPS": ("tracking", "MIN_OSQP_EPS"),
-    "USVC_QP_TIME_LIMIT": ("tracking", "QP_TIME_LIMIT"),
-    "USVC_MAX_WAYPOINT_FILE_BYTES": ("trajectory", "MAX_WAYPOINT_FILE_BYTES"),
-    "USVC_MAX_HORIZON": ("tracking", "MAX_HORIZON"),
-    "USVC_BOUND_TOL": ("mpc", "BOUND_TOL"),
-    "USVC_MAX_SUBSTEP": ("predictor", "MAX_SUBSTEP"),
-    "USVC_SUBSTEP_SLACK": ("predictor", "SUBSTEP_SLACK"),
-    "USVC_SPLINE_DEGREE": ("trajectory", "SPLINE_DEGREE"),
-}
-# Constants of the Python controller FMU (fmus/controller_fmu.py) the C controller uses: {C name: name}.
-FMU_CONSTANTS = {"USVC_MEASUREMENT_LIMIT": "MEASUREMENT_LIMIT", "USVC_TIME_EPS": "TIME_EPS",
-                 "USVC_QP_INACCURATE": "QP_INACCURATE"}
-# FMU-level parameters (not ControllerConfig fields) the native controller reads.
-NATIVE_PARAMETERS = {"method", "trajectory_kind", "trajectory_speed", "trajectory_slope", "trajectory_offset",
-                     "trajectory_amplitude", "trajectory_wavenumber", "trajectory_file", "method_name",
-                     "trajectory_kind_name", "reference_model_name", "disturbance_model_name"}
-# Inputs and outputs of the native controller, as its C code reads and writes them.
-NATIVE_INPUTS = ("x", "y", "psi", "u", "v", "r")
-NATIVE_OUTPUTS = ("tau_u", "tau_r", "x_ref", "y_ref", "psi_ref", "u_ref", "v_ref", "r_ref",
-                  "tau_du_hat", "tau_dv_hat", "tau_dr_hat", "solver_status", "solve_time", "wave_frequency_hat",
-                  "sway_weight", "sway_ratio", "wave_weight", "wave_ratio")
+from controller.tracking import AXES, PRESETS
+from fmus.models import usv_controller as declaration
+from fmus.models.usv_controller import Variable
 
 C_TYPES = {"Real": "double", "Integer": "int", "Boolean": "int", "String": "const char *", "Enumeration": "int"}
 
 
-@dataclass(frozen=True)
-class Variable:
-    """One variable of the controller FMU as the Python FMU declares it."""
-
-    name: str
-    value_reference: int
-    type: str  # Real | Integer | Boolean | String | Enumeration (an item's value; CHOICES)
-    causality: str  # parameter | input | output
-    variability: str  # fixed | continuous | discrete
-    start: object  # the Python FMU's start value (None for outputs)
-    unit: str | None
-    description: str
-    member: str  # C member of usvc_parameters (parameters) or usvc_io (inputs, outputs)
-    implemented: bool
-
-
-def python_fmu_class():
-    """The Python USVController FMU class (fmus/controller_fmu.py), as it is inside the built FMU."""
-    return _python_fmu()[0]
+def variables() -> list[Variable]:
+    """Every variable of the controller FMU, in value-reference order (the declaration's)."""
+    return declaration.variables(controller)
 
 
 def choices() -> dict[str, tuple[str, dict[str, int]]]:
-    """{Enumeration parameter: (its type's name, {item name: value})}: the Python FMU's CHOICES."""
-    return _python_fmu()[4]
+    """{Enumeration parameter: (its type's name, {item name: value})}: the declaration's CHOICES."""
+    return declaration.choices(controller)
 
 
 def library_constants() -> dict[str, float]:
-    """{C name: value} of LIBRARY_CONSTANTS and FMU_CONSTANTS, read from the controller library and FMU."""
-    return dict(_python_fmu()[3])
+    """{C name: value} of the declaration's LIBRARY_CONSTANTS and FMU_CONSTANTS."""
+    return declaration.constants(controller)
 
 
-@functools.lru_cache(maxsize=1)
-def _python_fmu():
-    """(USVController class, tuning_parameters, PRESETS, {LIBRARY_CONSTANTS name: value}, CHOICES),
-    imported as they are inside the built FMU.
-
-    fmus/controller_fmu.py imports the library as its subpackage `.controller` (fmus/build.py
-    copies it there); here it is staged the same way in a temporary package."""
-    stage = Path(tempfile.mkdtemp(prefix="usvc_table_"))
-    package = "usvc_table_stage"
-    try:
-        pkg = stage / package
-        pkg.mkdir()
-        (pkg / "__init__.py").write_text("")
-        for name in FMUS["USVController"][2]:  # the files fmus/build.py packs into the FMU
-            shutil.copy2(HERE / name, pkg / name)
-        shutil.copytree(LIBRARY, pkg / "controller", ignore=shutil.ignore_patterns("__pycache__"))
-        sys.path.insert(0, str(stage))
-        try:
-            module = importlib.import_module(f"{package}.controller_fmu")
-            tracking = importlib.import_module(f"{package}.controller.tracking")
-            constants = {c_name: getattr(importlib.import_module(f"{package}.controller.{module}"), name)
-                         for c_name, (module, name) in LIBRARY_CONSTANTS.items()}
-            constants.update({c_name: getattr(module, name) for c_name, name in FMU_CONSTANTS.items()})
-        finally:
-            sys.path.remove(str(stage))
-        tuning = getattr(module, "tuning_parameters", None) or getattr(tracking, "tuning_parameters", None)
-        if tuning is None:
-            raise RuntimeError("neither fmus/controller_fmu.py nor controller/tracking.py defines tuning_parameters(); "
-                               "fmus/controller_table.py reads the FMU's tuning parameters from it")
-        return module.USVController, tuning, tracking.PRESETS, constants, module.CHOICES
-    finally:
-        for key in [k for k in sys.modules if k == package or k.startswith(package + ".")]:
-            del sys.modules[key]
-        shutil.rmtree(stage, ignore_errors=True)
+def c_start(v: Variable):
+    """The start value as the C table holds it: an Enumeration's item value, None for outputs."""
+    return v.items[v.start] if v.type == "Enumeration" else v.start
 
 
-def variables() -> tuple[list[Variable], dict[str, dict[str, object]], dict[str, str]]:
-    """Every variable of the Python controller FMU, in value-reference order, the presets
-    {method: {FMU parameter: value}} the native controller implements, and the others
-    {method: the settings it does not implement} (refused by name at initialisation)."""
-    cls, tuning_parameters, presets, _, enumerations = _python_fmu()
-    fmu = cls(instance_name="table")
-    tuning = {name: (field, index) for name, field, index, *_ in tuning_parameters()}
-    out = []
-    for vr, v in fmu.vars.items():
-        causality, kind = v.causality.name, type(v).__name__
-        kind = {"UnitReal": "Real"}.get(kind, kind)
-        if causality == "parameter":
-            if v.name in tuning:
-                field, index = tuning[v.name]
-                member = v.name if field == "params" else field if index is None else f"{field}[{index}]"
-                implemented = field in IMPLEMENTED_FIELDS
-            else:
-                member, implemented = v.name, v.name in NATIVE_PARAMETERS
-            start = getattr(fmu, v.name)
-        else:
-            member, implemented, start = v.name, True, None
-        out.append(Variable(v.name, vr, kind, causality, v.variability.name, start, getattr(v, "unit", None),
-                            v.description or "", member, implemented))
-    inputs = tuple(v.name for v in out if v.causality == "input")
-    outputs = tuple(v.name for v in out if v.causality == "output")
-    if inputs != NATIVE_INPUTS or outputs != NATIVE_OUTPUTS:
-        raise RuntimeError(f"the Python controller FMU has inputs {inputs} and outputs {outputs}; the native "
-                           f"controller computes {NATIVE_INPUTS} and {NATIVE_OUTPUTS}: add the new ones to the "
-                           "C controller (fmus/native/models/USVController/) and to NATIVE_INPUTS/NATIVE_OUTPUTS in "
-                           "fmus/controller_table.py")
-    by_field = {field: name for name, field, index, *_ in tuning_parameters() if index is None}
-    types = {v.name: v.type for v in out}
-    preset_values, unsupported = {}, {}
-    for method, overrides in presets.items():
-        missing = [f"{field} = {value!r}" for field, value in overrides.items() if field not in IMPLEMENTED_FIELDS]
-        if missing:
-            unsupported[method] = ", ".join(missing)
-            continue
-        preset_values[method] = {}
+def presets(table: list[Variable]) -> dict[str, dict[str, object]]:
+    """{method: {FMU parameter: value}} of the library's PRESETS (an Enumeration's by item value)."""
+    by_field = {v.field: v for v in table if v.field is not None and v.index is None}
+    out = {}
+    for method, overrides in PRESETS.items():
+        out[method] = {}
         for field, value in overrides.items():
-            name = by_field.get(field)
-            if name is None or isinstance(value, tuple) or isinstance(value, str) != (types[name] == "Enumeration"):
+            v = by_field.get(field)
+            if v is None or isinstance(value, tuple) or isinstance(value, str) != (v.type == "Enumeration"):
                 raise RuntimeError(f"preset {method!r} sets {field} = {value!r}: the native controller's presets "
                                    "take scalar numeric, boolean or Enumeration fields only; extend "
                                    "fmus/controller_table.py")
-            preset_values[method][name] = enumerations[name][1][value] if isinstance(value, str) else value
-    return out, preset_values, unsupported
+            out[method][v.name] = v.items[value] if isinstance(value, str) else value
+    return out
 
 
 def _c_string(text: str | None) -> str:
@@ -244,51 +95,41 @@ def _format(message: str, *values: str) -> str:
     return message.replace("%", "%%").replace("\0", "%s")
 
 
-def range_checks(table: list[Variable]) -> list[tuple[Variable, int, Variable | None, str]]:
-    """(variable, count, first entry, printf format) of every single-field limit of the declared
-    fields (controller/limits.py), in the order ControllerConfig checks them (the vessel's first):
-    count 0 a scalar, else the entry of a tuple of `count` entries starting at `first entry`;
+def range_checks(table: list[Variable]) -> list[tuple[Variable, Variable | None, str]]:
+    """(variable, first entry, printf format) of every declared single-field limit, in the order
+    the Python FMU checks them (the FMU-level parameters, then ControllerConfig's fields, the
+    vessel's first): `first entry` the tuple's first variable for a tuple's entry (else None);
     the format takes the value's text (a tuple's text, then the entry's)."""
-    fields = {f.name: f for f in dataclasses.fields(VesselParams) if f.name != "params"}
-    fields.update({f.name: f for f in dataclasses.fields(ControllerConfig)})
-    first = {}
+    first: dict[str, Variable] = {}
     out = []
     for v in table:
-        if v.causality != "parameter" or not v.implemented:
+        if v.limits is None:
             continue
-        base, _, index = v.member.partition("[")
-        f = fields.get(base)
-        what = f and limits.kind(f)
-        if what is None:
-            continue
-        meta = f.metadata
-        if what == "items":
-            _, items = choices()[v.name]
-            text = ", ".join(f"{value} ({item})" for item, value in items.items())
-            out.append((v, 0, None, _format(limits.item_refusal(v.name, "\1", text), "\1")))
-        elif what == "tuple":
-            first.setdefault(base, v)
-            n, i = len(f.default), int(index[:-1])
-            message = limits.entry_refusal(base, "\1", AXES[n][i], "\2", meta)
-            out.append((v, n, first[base], _format(message, "\1", "\2")))
+        if v.type == "Enumeration":
+            text = ", ".join(f"{value} ({item})" for item, value in v.items.items())
+            out.append((v, None, _format(limits.item_refusal(v.name, "\\1", text), "\\1")))
+        elif v.index is not None:
+            n = sum(1 for w in table if w.field == v.field)
+            first.setdefault(v.field, v)
+            message = limits.entry_refusal(v.field, "\\1", AXES[n][v.index], "\\2", v.limits)
+            out.append((v, first[v.field], _format(message, "\\1", "\\2")))
         else:
-            out.append((v, 0, None, _format(limits.refusal(v.name, "\1", meta, what == "integer"), "\1")))
+            out.append((v, None, _format(limits.refusal(v.name, "\\1", v.limits, v.integer), "\\1")))
     return out
 
 
 def _range_source(table: list[Variable]) -> list[str]:
     """usvc_check_ranges: the rows of range_checks and the loop over them."""
-    fields = {f.name: f for f in dataclasses.fields(VesselParams)}
-    fields.update({f.name: f for f in dataclasses.fields(ControllerConfig)})
     rows = []
-    for v, count, first, message in range_checks(table):
-        meta = fields[v.member.partition("[")[0]].metadata
-        low, high = meta.get("low"), meta.get("high")
-        if meta.get("items") is not None:
-            low, high = 1, len(meta["items"])
+    for v, first, message in range_checks(table):
+        meta = v.limits
+        low, high = meta["low"], meta["high"]
+        if v.type == "Enumeration":
+            low, high = 1, len(v.items)
         flags = " | ".join([*(["USVC_LOW"] if low is not None else []), *(["USVC_LOW_OPEN"] if meta["low_open"] else []),
                             *(["USVC_HIGH"] if high is not None else []),
                             *(["USVC_HIGH_OPEN"] if meta["high_open"] else [])]) or "0"
+        count = sum(1 for w in table if w.field == v.field) if first else 0
         tuple_at = f"offsetof(usvc_parameters, {first.member})" if first else "0"
         rows.append(f"    {{offsetof(usvc_parameters, {v.member}), {tuple_at}, {count}, "
                     f"{'1' if v.type != 'Real' else '0'}, {_c_number(float(low or 0))}, "
@@ -375,10 +216,10 @@ def _enumerations() -> list[str]:
     return lines
 
 
-def header(table: list[Variable], presets: dict, unsupported: dict, constants: dict) -> str:
+def header(table: list[Variable], presets: dict, constants: dict) -> str:
     """usvc_parameters.h: the parameter and input/output structures and the table's declarations."""
     return "\n".join([
-        "/* Generated by fmus/controller_table.py from the Python USVController FMU: do not edit.",
+        "/* Generated by fmus/controller_table.py from fmus/models/usv_controller.py: do not edit.",
         " * The variables of the controller FMU (names, value references, units, start values,",
         " * descriptions) and the structures that hold them. */",
         "#ifndef USVC_PARAMETERS_H",
@@ -410,13 +251,12 @@ def header(table: list[Variable], presets: dict, unsupported: dict, constants: d
         "    double start;              /* Real, Integer, Boolean, Enumeration parameters */",
         "    const char *start_string;  /* String parameters */",
         "    size_t offset;             /* in usvc_parameters (parameters) or usvc_io */",
-        "    int implemented;           /* 0: refused at initialisation unless at its start value */",
         "} usvc_variable;",
         "",
         f"#define USVC_N_VARIABLES {len(table)}",
         "extern const usvc_variable usvc_variables[USVC_N_VARIABLES];",
         "",
-        "/* The items of the Enumeration parameters (CHOICES of fmus/controller_fmu.py): one enum a",
+        "/* The items of the Enumeration parameters (CHOICES of fmus/models/usv_controller.py): one enum a",
         " * parameter, and its items as text for messages. */",
         *_enumerations(),
         "",
@@ -447,17 +287,7 @@ def header(table: list[Variable], presets: dict, unsupported: dict, constants: d
         "extern const usvc_preset_entry usvc_preset_entries[USVC_N_PRESET_ENTRIES];",
         "extern const size_t usvc_n_preset_entries;",
         "",
-        "/* A method the Python controller offers whose preset the native controller does not implement. */",
-        "typedef struct {",
-        "    int method;",
-        "    const char *name;          /* the method's item name */",
-        "    const char *settings;      /* what it sets that is missing here */",
-        "} usvc_unsupported_method;",
-        "",
-        f"#define USVC_N_UNSUPPORTED_METHODS {max(1, len(unsupported))}",
-        "extern const usvc_unsupported_method usvc_unsupported_methods[USVC_N_UNSUPPORTED_METHODS];",
-        "extern const size_t usvc_n_unsupported_methods;",
-        "",
+
         "/* Constants of the controller library (controller/) and FMU: the same values in both languages. */",
         *(f"#define {name} {_c_number(value)}" for name, value in constants.items()),
         "",
@@ -476,24 +306,24 @@ def header(table: list[Variable], presets: dict, unsupported: dict, constants: d
     ])
 
 
-def source(table: list[Variable], presets: dict, unsupported: dict) -> str:
+def source(table: list[Variable], presets: dict) -> str:
     """usvc_parameters.c: the table and the defaults."""
     kinds = {"Real": "USVC_REAL", "Integer": "USVC_INTEGER", "Boolean": "USVC_BOOLEAN", "String": "USVC_STRING",
              "Enumeration": "USVC_ENUMERATION"}
     methods = choices()["method"][1]
     rows = []
-    for v in table:
+    for vr, v in enumerate(table):
         struct = "usvc_parameters" if v.causality == "parameter" else "usvc_io"
-        start = "0.0" if v.start is None or v.type == "String" else _c_number(v.start)
+        start = "0.0" if v.start is None or v.type == "String" else _c_number(c_start(v))
         start_string = _c_string(v.start) if v.type == "String" else "NULL"
-        rows.append(f"    {{{_c_string(v.name)}, {v.value_reference}u, {kinds[v.type]}, "
+        rows.append(f"    {{{_c_string(v.name)}, {vr}u, {kinds[v.type]}, "
                     f"USVC_{v.causality.upper()}, {_c_string(v.variability)}, {_c_string(v.unit)},\n"
                     f"     {_c_string(v.description)},\n"
-                    f"     {start}, {start_string}, offsetof({struct}, {v.member}), {int(v.implemented)}}},")
+                    f"     {start}, {start_string}, offsetof({struct}, {v.member})}},")
     defaults = []
     for v in table:
         if v.causality == "parameter":
-            value = _c_string(v.start) if v.type == "String" else _c_number(v.start)
+            value = _c_string(v.start) if v.type == "String" else _c_number(c_start(v))
             defaults.append(f"    params->{v.member} = {value};")
     index = {v.name: i for i, v in enumerate(table)}
     entries = [f"    {{{methods[method]}, {index[name]}u, {_c_number(value)}}},"
@@ -501,7 +331,7 @@ def source(table: list[Variable], presets: dict, unsupported: dict) -> str:
     n_entries = len(entries)
     if not entries:
         entries = ["    {0, 0u, 0.0},"]
-    starts = {v.name: v.start for v in table}
+    starts = {v.name: c_start(v) for v in table}
     choice_rows, item_arrays = [], []
     for name, (type_name, items) in choices().items():
         if sorted(items.values()) != list(range(1, len(items) + 1)):
@@ -511,7 +341,7 @@ def source(table: list[Variable], presets: dict, unsupported: dict) -> str:
                            f"offsetof(usvc_parameters, {name}_name), {starts[name]}, {len(items)}, {name}_items, "
                            f"USVC_{name.upper()}_ITEMS}},")
     return "\n".join([
-        "/* Generated by fmus/controller_table.py from the Python USVController FMU: do not edit. */",
+        "/* Generated by fmus/controller_table.py from fmus/models/usv_controller.py: do not edit. */",
         "#include <math.h>",
         "#include <stdio.h>",
         "",
@@ -533,11 +363,6 @@ def source(table: list[Variable], presets: dict, unsupported: dict) -> str:
         "};",
         f"const size_t usvc_n_preset_entries = {n_entries};",
         "",
-        "const usvc_unsupported_method usvc_unsupported_methods[USVC_N_UNSUPPORTED_METHODS] = {",
-        *([f"    {{{methods[m]}, {_c_string(m)}, {_c_string(text)}}}," for m, text in unsupported.items()]
-          or ["    {0, NULL, NULL},"]),
-        "};",
-        f"const size_t usvc_n_unsupported_methods = {len(unsupported)};",
         "const size_t usvc_parameters_size = sizeof(usvc_parameters);",
         "const size_t usvc_n_variables = USVC_N_VARIABLES;",
         "",
@@ -567,12 +392,76 @@ def model_glue(table: list[Variable]) -> dict[str, str]:
 
 def c_files(with_model_glue: bool = False) -> dict[str, str]:
     """{file name: text} of the generated C: usvc_parameters.{h,c}, and with_model_glue usvc_model.{h,c}."""
-    table, presets, unsupported = variables()
-    files = {"usvc_parameters.h": header(table, presets, unsupported, library_constants()),
-             "usvc_parameters.c": source(table, presets, unsupported)}
+    table = variables()
+    files = {"usvc_parameters.h": header(table, presets(table), library_constants()),
+             "usvc_parameters.c": source(table, presets(table))}
     if with_model_glue:
         files.update(model_glue(table))
     return files
+
+
+DOCS = Path(__file__).resolve().parent.parent / "docs" / "other_tools.md"
+DOCS_BEGIN = "<!-- the USVController parameters: generated by `python -m fmus.controller_table --docs --write` -->"
+DOCS_END = "<!-- end of the generated USVController parameters -->"
+
+
+def _cell(text: str) -> str:
+    """Text for a Markdown table cell: a pipe escaped."""
+    return text.replace("|", "\\|")
+
+
+def _value(v: Variable) -> str:
+    """A start value as the table writes it."""
+    if isinstance(v.start, bool):
+        return "true" if v.start else "false"
+    if isinstance(v.start, float):
+        return f"{v.start:.6g}"
+    return str(v.start) if v.start != "" else "''"
+
+
+def _limit(v: Variable) -> str:
+    """What the validators ask of a parameter, as the table writes it."""
+    if v.items is not None:
+        return ", ".join(v.items)
+    if v.limits is None:
+        return ""
+    return limits.requirement(v.limits, v.integer).removeprefix("a finite number").strip() or "finite"
+
+
+def _same(texts: list[str]) -> str:
+    """One text if all are the same, else all of them."""
+    return texts[0] if len(set(texts)) == 1 else ", ".join(texts)
+
+
+def docs_table() -> str:
+    """The Markdown table of every parameter of the controller FMUs but the String companions of
+    the choices: name, unit, default, limits, description; a tuple field in one row."""
+    rows, done = [], set()
+    table = variables()
+    companions = {f"{v.name}_name" for v in table if v.type == "Enumeration"}
+    for v in table:
+        if v.causality != "parameter" or v.name in companions or (v.field, v.index is None) in done:
+            continue
+        if v.index is None:
+            rows.append((f"`{v.name}`", v.unit or "", _value(v), _limit(v), v.description))
+            continue
+        done.add((v.field, False))
+        entries = [w for w in table if w.field == v.field]
+        units, starts = [w.unit or "" for w in entries], [_value(w) for w in entries]
+        description = v.description.rsplit(", ", 1)[0]  # without "<axis> entry"
+        limit = _limit(v) and f"each {_limit(v)}"
+        rows.append((" ".join(f"`{w.name}`" for w in entries), _same(units), _same(starts), limit, description))
+    lines = ["| name | unit | default | limits | meaning |", "|---|---|---|---|---|"]
+    lines += ["| " + " | ".join(_cell(c) for c in row) + " |" for row in rows]
+    return "\n".join(lines) + "\n"
+
+
+def docs_text(text: str) -> str:
+    """`text` (docs/other_tools.md) with the generated table between DOCS_BEGIN and DOCS_END."""
+    if DOCS_BEGIN not in text or DOCS_END not in text:
+        raise ValueError(f"{DOCS.name} lacks the markers of the generated table: {DOCS_BEGIN} ... {DOCS_END}")
+    before, rest = text.split(DOCS_BEGIN, 1)
+    return before + DOCS_BEGIN + "\n" + docs_table() + rest[rest.index(DOCS_END):]
 
 
 def write_c(out: Path) -> list[Path]:
@@ -587,10 +476,24 @@ def write_c(out: Path) -> list[Path]:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--out", type=Path, required=True, help="directory for usvc_parameters.h and .c")
+    parser.add_argument("--out", type=Path, help="directory for usvc_parameters.h and .c")
+    parser.add_argument("--docs", action="store_true", help=f"check the parameter table of docs/{DOCS.name}")
+    parser.add_argument("--write", action="store_true", help="with --docs: write the table into the page")
     args = parser.parse_args(argv)
-    for path in write_c(args.out):
-        print(f"wrote {path}")
+    if not (args.out or args.docs):
+        parser.error("give --out DIR or --docs")
+    if args.out:
+        for path in write_c(args.out):
+            print(f"wrote {path}")
+    if args.docs:
+        text = DOCS.read_text()
+        if args.write:
+            DOCS.write_text(docs_text(text))
+            print(f"wrote the parameter table into {DOCS}")
+        elif docs_text(text) != text:
+            print(f"the parameter table of {DOCS} is not the declaration's: run python -m fmus.controller_table "
+                  "--docs --write", file=sys.stderr)
+            return 1
     return 0
 
 

@@ -3,7 +3,7 @@
 The model directory holds the controller in C (usvc.h: pure C, no FMI) and its FMI hooks
 (usv_controller.c, for fmus/native_build.py). Around them come OSQP's C sources as the
 installed osqp package ships them (osqp/codegen/codegen_src: nothing is downloaded) and the
-parameter table generated from the Python FMU (fmus/controller_table.py); all are staged flat,
+parameter table generated from the declaration (fmus/controller_table.py); all are staged flat,
 as in the FMU's sources/.
 
 OSQP is compiled in its full mode (osqp_setup allocates): every controller instance sets its
@@ -111,7 +111,7 @@ def source_hash() -> str:
     digest = hashlib.sha256()
     repo = HERE.parent
     for path in sorted((repo / "controller").glob("*.py")) + [HERE / n for n in (
-            "_fmi.py", "controller_fmu.py", "controller_table.py", "native_controller.py")]:
+            "_fmi.py", "controller_fmu.py", "controller_table.py", "native_controller.py", "models/usv_controller.py")]:
         digest.update(path.relative_to(repo).as_posix().encode() + b"\0" + path.read_bytes())
     for name, content in sorted(core_files().items()):
         digest.update(name.encode() + b"\0" + content)
@@ -135,7 +135,7 @@ class _Variable(ctypes.Structure):
     _fields_ = [("name", ctypes.c_char_p), ("value_reference", ctypes.c_uint), ("type", ctypes.c_int),
                 ("causality", ctypes.c_int), ("variability", ctypes.c_char_p), ("unit", ctypes.c_char_p),
                 ("description", ctypes.c_char_p), ("start", ctypes.c_double), ("start_string", ctypes.c_char_p),
-                ("offset", ctypes.c_size_t), ("implemented", ctypes.c_int)]
+                ("offset", ctypes.c_size_t)]
 
 
 class _Output(ctypes.Structure):

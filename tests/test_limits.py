@@ -1,8 +1,7 @@
 """The Python and the C controller refuse the same parameter values (a differential test).
 
-The fields are every numeric (Real, Integer) parameter of the controller's variable table
-(fmus/controller_table.py) that is a ControllerConfig or VesselParams field the C controller
-implements. The values per field come from its start value and the table's constants
+The fields are every numeric (Real, Integer) parameter of the controller's declaration
+(fmus/models/usv_controller.py) that is a ControllerConfig or VesselParams field. The values per field come from its start value and the table's constants
 (`controller_table.library_constants()`: the limits both languages read): the start, zero,
 negative, NaN, +-inf, and at, just inside and just beyond each limit. Each set of parameters
 is given to the Python controller (a ControllerConfig of the "proposed" preset with the value
@@ -27,6 +26,7 @@ from controller.tracking import ControllerConfig, TrackingController, preset
 from controller.vessel import VesselParams
 from fmus import controller_table
 from fmus import native_controller as nc
+from fmus.models import usv_controller as declaration
 
 CHI0 = (-1.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 SINE = dict(trajectory_kind="sine", trajectory_speed=0.5, trajectory_amplitude=10.0, trajectory_wavenumber=0.1,
@@ -45,8 +45,8 @@ def _field(variable) -> tuple[str, int | None]:
     return ("params" if base in VESSEL_FIELDS else base), (int(index[:-1]) if index else None)
 
 
-NUMERIC = [v for v in controller_table.variables()[0]
-           if v.causality == "parameter" and v.implemented and v.type in ("Real", "Integer")
+NUMERIC = [v for v in controller_table.variables()
+           if v.causality == "parameter" and v.type in ("Real", "Integer")
            and (v.member in VESSEL_FIELDS or _field(v)[0] in CONFIG_FIELDS)]
 
 
@@ -141,8 +141,8 @@ def _names(message: str, variable) -> bool:
 
 def test_every_shared_constant_is_generated_and_has_no_copy_in_the_c_sources():
     header = controller_table.c_files()["usvc_parameters.h"]
-    python_names = {**{c: name for c, (_, name) in controller_table.LIBRARY_CONSTANTS.items()},
-                    **controller_table.FMU_CONSTANTS}
+    python_names = {**{c: name for c, (_, name) in declaration.LIBRARY_CONSTANTS.items()},
+                    **{c: c[len("USVC_"):] for c in declaration.FMU_CONSTANTS}}
     assert set(LIMITS) == set(python_names)
     for c_name, value in LIMITS.items():
         assert f"#define {c_name} {controller_table._c_number(value)}\n" in header
@@ -159,11 +159,11 @@ def core(tmp_path_factory):
     return nc.Core(nc.ensure_shared_library(tmp_path_factory.getbasetemp().parent / "native-core"))
 
 
-def test_the_cases_cover_every_numeric_field_the_native_controller_implements():
+def test_the_cases_cover_every_numeric_field():
     fields = {_field(v)[0] for v in NUMERIC}
     numeric = {name for name in CONFIG_FIELDS - {"params"}
                if isinstance(value := getattr(DEFAULTS, name), (int, float, tuple)) and not isinstance(value, bool)}
-    assert fields == (numeric & controller_table.IMPLEMENTED_FIELDS) | {"params"}
+    assert fields == numeric | {"params"}
     counts = [len(cases(v)) for v in NUMERIC]
     print(f"{len(NUMERIC)} parameters ({len(fields)} ControllerConfig fields) x {min(counts)}..{max(counts)} cases = "
           f"{sum(counts)} values")

@@ -288,21 +288,6 @@ def test_a_reset_controller_is_a_new_one(core):
     np.testing.assert_array_equal(replay(used, recorded), replay(core.controller(SINE, CHI0), recorded))
 
 
-def test_a_parameter_the_native_controller_does_not_implement_is_refused_unless_at_its_default(tmp_path, monkeypatch):
-    """And a method whose preset sets such a parameter is refused naming the setting."""
-    from fmus import controller_table
-    monkeypatch.setattr(controller_table, "IMPLEMENTED_FIELDS",
-                        controller_table.IMPLEMENTED_FIELDS - {"slack_weight", "disturbance_model"})
-    core = nc.Core(nc.shared_library(tmp_path))
-    core.controller(SINE, CHI0)  # left at its default: accepted
-    with pytest.raises(nc.CoreError, match="parameter slack_weight is not implemented by the native controller; "
-                                           "leave it at its default or use the Python controller FMU"):
-        core.controller({**SINE, "slack_weight": 10.0}, CHI0)
-    with pytest.raises(nc.CoreError, match=r"method = 5 \(best\) sets disturbance_model = 'wave', which the native "
-                                           "controller does not implement yet"):
-        core.controller({**SINE, "method": "best"}, CHI0)
-
-
 def test_the_library_constants_reach_the_generated_header():
     from controller import wave_observer
     from fmus import controller_table
@@ -385,7 +370,7 @@ def test_foreign_or_corrupt_state_is_refused(core):
     ({"trajectory_kind_name": "circle"}, "trajectory_kind_name = 'circle' is not an item"),
     ({"trajectory_kind": "waypoints", "trajectory_file": ""}, "needs trajectory_file"),
     ({"trajectory_kind": "waypoints", "trajectory_file": "no/such.csv"}, "trajectory_file = 'no/such.csv' cannot be read"),
-    ({"trajectory_speed": math.inf}, "trajectory_speed = inf is not finite"),
+    ({"trajectory_speed": math.inf}, "trajectory_speed = inf: must be a finite number"),
     ({"reference_model": "sway_consistent", "m22": 20.0}, "needs m22 > m11"),
 ])
 def test_bad_parameter_is_refused_with_its_name(core, params, message):

@@ -1,21 +1,34 @@
-"""USVController in C: the variables of the Python controller FMU (fmus/controller_fmu.py), taken
-from it, so the two FMUs offer the same interface; co-simulation only (a sampled controller).
+"""USVController in C: the variables of the controller's declaration (fmus/models/usv_controller.py),
+the ones the Python controller FMU registers, so the two FMUs offer the same interface;
+co-simulation only (a sampled controller).
 
 Besides the model directory's C files the FMU carries OSQP's sources from the osqp package and
-the parameter table generated from the Python FMU (fmus/native_controller.py)."""
+the parameter table generated from the declaration (fmus/controller_table.py)."""
 from fmus import controller_table, native_controller
-from fmus.native.spec import ModelSpec, pythonfmu_variables
+from fmus.models import usv_controller as declaration
+from fmus.native.spec import ModelSpec, Variable
 
-USVController = controller_table.python_fmu_class()
+MAX_LENGTH = {"trajectory_file": 4095}  # bytes a String parameter holds beyond the default
+
+
+def _variable(v) -> Variable:
+    """The native spec's variable of a declared one (as the Python FMU's model description has it)."""
+    start = 0.0 if v.causality == "input" else controller_table.c_start(v)
+    return Variable(name=v.name, type=v.type, causality=v.causality, variability=v.variability,
+                    description=v.description, start=start, unit=v.unit,
+                    initial="calculated" if v.causality == "output" else None,
+                    declared_type=v.declared_type, items=tuple(v.items.items()) if v.items else (),
+                    **({"max_length": MAX_LENGTH[v.name]} if v.name in MAX_LENGTH else {}))
+
 
 MODEL = ModelSpec(
-    name="USVController",
-    description=USVController.description + " (native C with OSQP, no Python at run time)",
-    variables=pythonfmu_variables(USVController, trajectory_file={"max_length": 4095}),
+    name=declaration.NAME,
+    description=declaration.DESCRIPTION + " (native C with OSQP, no Python at run time)",
+    variables=[_variable(v) for v in controller_table.variables()],
     model_exchange=False,
-    default_experiment={"startTime": USVController.default_experiment.start_time,
-                        "stopTime": USVController.default_experiment.stop_time,
-                        "stepSize": USVController.default_experiment.step_size},
+    default_experiment={"startTime": declaration.DEFAULT_EXPERIMENT["start_time"],
+                        "stopTime": declaration.DEFAULT_EXPERIMENT["stop_time"],
+                        "stepSize": declaration.DEFAULT_EXPERIMENT["step_size"]},
 )
 
 

@@ -96,26 +96,6 @@ static const char *const *string_at(const usvc_parameters *p, size_t offset) {
     return (const char *const *)((const char *)p + offset);
 }
 
-/* A parameter that the native controller does not implement and that is not at its start value. */
-static const usvc_variable *unimplemented_parameter(usvc_parameters *p) {
-    for (int i = 0; i < USVC_N_VARIABLES; i++) {
-        const usvc_variable *v = &usvc_variables[i];
-        if (v->causality != USVC_PARAMETER || v->implemented) continue;
-        int same = 1;
-        switch (v->type) {
-        case USVC_REAL: same = *real_at(p, v->offset) == v->start; break;
-        case USVC_INTEGER: case USVC_BOOLEAN: case USVC_ENUMERATION: same = *int_at(p, v->offset) == (int)v->start; break;
-        case USVC_STRING: {
-            const char *s = *string_at(p, v->offset);
-            same = s && strcmp(s, v->start_string) == 0;
-            break;
-        }
-        }
-        if (!same) return v;
-    }
-    return NULL;
-}
-
 int usvc_resolve_choices(usvc_parameters *p, char *message, size_t size) {
     for (int c = 0; c < USVC_N_CHOICES; c++) {
         const usvc_choice *choice = &usvc_choices[c];
@@ -288,20 +268,7 @@ usvc_controller *usvc_create(const usvc_parameters *params, const double chi0[6]
     }
     c->p = *params;
     usvc_parameters *p = &c->p;
-    const usvc_variable *unimplemented = unimplemented_parameter(p);
-    if (unimplemented) {
-        snprintf(message, size, "parameter %s is not implemented by the native controller; leave it at its "
-                 "default or use the Python controller FMU", unimplemented->name);
-        goto fail;
-    }
     if (usvc_resolve_choices(p, message, size) != 0) goto fail;
-    for (size_t m = 0; m < usvc_n_unsupported_methods; m++)
-        if (p->method == usvc_unsupported_methods[m].method) {
-            snprintf(message, size, "method = %d (%s) sets %s, which the native controller does not implement "
-                     "yet; use the Python controller FMU (build/fmus/USVController.fmu) for it", p->method,
-                     usvc_unsupported_methods[m].name, usvc_unsupported_methods[m].settings);
-            goto fail;
-        }
     if (apply_preset(p) != 0) {
         snprintf(message, size, "method = %d is not an item; use one of " USVC_METHOD_ITEMS, p->method);
         goto fail;
