@@ -1,0 +1,41 @@
+"""The controller's declaration (fmus/models/usv_controller.py) is the one list of its variables:
+the docs' parameter table, the native model description and the generated C come from it."""
+import dataclasses
+import re
+
+import controller
+from controller.tracking import ControllerConfig
+from fmus import controller_table
+from fmus.models import usv_controller as declaration
+from fmus.native.models.USVController.model import MODEL
+
+
+def test_the_docs_parameter_table_is_the_declarations():
+    text = controller_table.DOCS.read_text()
+    assert controller_table.docs_text(text) == text, \
+        "docs/other_tools.md's table is stale: run python -m fmus.controller_table --docs --write"
+    table = text.split(controller_table.DOCS_BEGIN)[1].split(controller_table.DOCS_END)[0]
+    listed = set(re.findall(r"`(\w+)`", table))
+    companions = {f"{name}_name" for name in declaration.choices(controller)}
+    parameters = {v.name for v in declaration.variables(controller) if v.causality == "parameter"}
+    assert parameters - companions == listed
+    assert controller_table.main(["--docs"]) == 0
+
+
+def test_every_config_field_is_a_parameter_of_both_fmus():
+    names = [v.name for v in MODEL.variables]
+    declared = declaration.variables(controller)
+    assert names == [v.name for v in declared]
+    fields = {v.field for v in declared if v.field is not None}
+    assert fields == {f.name for f in dataclasses.fields(ControllerConfig)}
+
+
+def test_every_declared_limit_has_a_generated_c_check_with_the_python_message():
+    source = controller_table.c_files()["usvc_parameters.c"]
+    checks = controller_table.range_checks(controller_table.variables())
+    limited = [v for v in controller_table.variables() if v.limits is not None]
+    assert [v.name for v, _, _ in checks] == [v.name for v in limited]
+    for v, first, message in checks:
+        assert controller_table._c_string(message) in source
+        assert message.count("%s") == (2 if first else 1), message
+    print(f"{len(checks)} single-field checks generated from {len(limited)} declared limits")
