@@ -96,6 +96,12 @@ class USVController(FmuBase):
         return text
 
     # -- FMI hooks (fmus/_fmi.py) ---------------------------------------------------
+    def _check_set(self, name: str, value) -> str | None:
+        # as the native FMU: a Real parameter that is not finite is refused when it is set
+        if isinstance(value, float) and not math.isfinite(value):
+            return "not finite; give a finite number"
+        return None
+
     def _on_exit_initialisation(self):
         # A controller is built now so that every invalid tuning value (including a kappa
         # outside eq. 21's window) fails here; the first doStep rebuilds it if the measured

@@ -45,7 +45,8 @@ def _field(variable) -> tuple[str, int | None]:
     return ("params" if base in VESSEL_FIELDS else base), (int(index[:-1]) if index else None)
 
 
-NUMERIC = [v for v in controller_table.variables()
+TABLE = controller_table.variables()
+NUMERIC = [v for v in TABLE
            if v.causality == "parameter" and v.type in ("Real", "Integer")
            and (v.member in VESSEL_FIELDS or _field(v)[0] in CONFIG_FIELDS)]
 
@@ -154,6 +155,25 @@ def test_every_shared_constant_is_generated_and_has_no_copy_in_the_c_sources():
     assert not copies, "constants defined again in the C sources (use the generated USVC_ name):\n" + "\n".join(copies)
 
 
+@pytest.mark.parametrize("override, message", [
+    ({"sample_time": "0.1"}, "sample_time = '0.1' is not a number: must be a finite number > 0"),
+    ({"Np": 10.5}, r"Np = 10.5: must be an integer in \[1, 200\]"),
+    ({"Np": True}, "Np = True is not a number: must be an integer"),
+    ({"R": (1.0,)}, "R = \\(1.0,\\): must hold 2 numbers, one per entry of u, r"),
+    ({"Q": ("a",) * 6}, "Q = .*: must hold 6 numbers"),
+    ({"reference_model": "flat"}, "reference_model = 'flat' is unknown; use one of paper, sway_consistent"),
+])
+def test_the_check_loop_refuses_what_no_fmu_can_give_naming_the_field(override, message):
+    """A wrong type or length, a non-integral integer: only a Python caller can give them."""
+    with pytest.raises(ValueError, match=message):
+        ControllerConfig(**override)
+
+
+def test_the_check_loop_normalises_what_it_accepts():
+    config = ControllerConfig(Np=12.0, Nc=np.int64(5), R=np.array([2.0, 3.0]))
+    assert (type(config.Np), type(config.Nc), config.R) == (int, int, (2.0, 3.0))
+
+
 @pytest.fixture(scope="module")
 def core(tmp_path_factory):
     return nc.Core(nc.ensure_shared_library(tmp_path_factory.getbasetemp().parent / "native-core"))
@@ -195,3 +215,130 @@ def test_python_and_c_accept_and_refuse_the_same_values_naming_the_field(core, v
           f"message, {window} of them by eq. 21's kappa window)")
     assert not disagreements, "\n".join(disagreements)
     assert accepted >= 1 and refused >= 1  # the cases reach both sides of the field's limits
+
+
+# -- the two controller FMUs on random parameter sets ------------------------------------------
+SETS = 300  # random parameter sets, each of 1 to 4 parameters
+KINDS = ("in", "in", "edge", "out", "nonfinite", "type")  # how a value is drawn (in range twice as often)
+SKIPPED = {"trajectory_file"}  # a file name: tests/test_native_controller.py's waypoint tests
+
+
+@pytest.fixture(scope="module")
+def both_fmus():
+    from fmpy import extract
+
+    from fmus.build import ensure_built as ensure_python
+    from fmus.native_build import ensure_built as ensure_native
+    build = Path(__file__).resolve().parents[1] / "build" / "fmus"
+    python = ensure_python(build, ["USVController"])["USVController"]
+    native = ensure_native(build / "native", ["USVController"])["USVController", 2]
+    return [(path, extract(str(path))) for path in (python, native)]
+
+
+def _draw(rng, v) -> tuple[str, str, object]:
+    """(FMI type of the call, kind, value) for the parameter `v` of the declaration."""
+    kind = KINDS[rng.integers(len(KINDS))]
+    if v.type == "String":  # a choice's companion
+        names = [n for n in next(w.items for w in TABLE if w.name == v.name[:-len("_name")]) if n != "waypoints"]
+        return "String", kind, ("" if kind == "edge" else "no_such_item" if kind in ("out", "type")
+                                else names[rng.integers(len(names))])
+    if v.type == "Boolean":
+        return ("Integer", kind, 5) if kind == "type" else ("Boolean", kind, bool(rng.integers(2)))
+    if v.type == "Enumeration":
+        n = len(v.items)
+        if v.name == "trajectory_kind":  # waypoints needs a file
+            n = 2
+        value = {"in": int(rng.integers(1, n + 1)), "edge": int(rng.choice([1, n]))}.get(kind, int(rng.choice([0, n + 1])))
+        return "Integer", kind, value
+    meta = v.limits
+    low, high = meta["low"], meta["high"]
+    if v.type == "Integer":
+        low = 0 if low is None else low
+        if kind == "type":
+            return "Real", kind, 3.5
+        if kind == "in":
+            return "Integer", kind, int(rng.integers(low, (high if high is not None else low + 30) + 1))
+        if kind == "edge":
+            return "Integer", kind, int(low if high is None or rng.integers(2) else high)
+        return "Integer", kind, int(low - 1 if high is None or rng.integers(2) else high + 1)
+    if kind == "type":
+        return "Integer", kind, 1
+    if kind == "nonfinite":
+        return "Real", kind, float(rng.choice([math.nan, math.inf, -math.inf]))
+    bounds = [b for b in (low, high) if b is not None]
+    if kind == "edge" and bounds:
+        return "Real", kind, float(rng.choice(bounds))
+    if kind == "out" and bounds:
+        edge = bounds[rng.integers(len(bounds))]
+        return "Real", kind, math.nextafter(edge, -math.inf if edge == low else math.inf)
+    start = v.start if v.start else 1.0
+    if low is not None and high is not None:
+        return "Real", "in", float(rng.uniform(low, high))
+    value = start * float(rng.uniform(0.3, 3.0))  # around the start, on its side of the bound
+    return "Real", "in", value
+
+
+def _first_error(fmu, sets) -> str | None:
+    """The first ERROR an instance of `fmu` logs for the parameter `sets` ((FMI type, name, value))
+    and its initialisation, or None if it logs none."""
+    from fmpy.fmi1 import FMICallException
+
+    from orchestrator.fmi import Instance
+    path, unzipped = fmu
+    c = Instance(path, "c", unzipped)
+    try:
+        c.slave.setupExperiment(startTime=0.0)
+        c.slave.enterInitializationMode()
+        for call, name, value in sets:
+            try:
+                getattr(c.slave, f"set{call}")([c.variables[name].valueReference], [value])
+            except FMICallException:
+                pass  # the Error is logged
+        try:
+            c.slave.exitInitializationMode()
+        except FMICallException:
+            pass
+        return next((m for s, m in c.messages if s == "ERROR"), None)
+    finally:
+        c.close()
+
+
+def _named(message: str, sets) -> set[str]:
+    """The parameters of `sets` that `message` names (a tuple entry by its field, Q for Q_y)."""
+    fields = {v.name: v.field for v in TABLE}
+    return {name for _, name, _ in sets
+            if re.search(rf"\b({re.escape(name)}|{re.escape(fields[name] or name)})\b", message)}
+
+
+def test_both_controller_fmus_accept_and_refuse_the_same_random_parameter_sets_naming_the_same_one(both_fmus):
+    """Seeded random sets of a few parameters, each value in range, at an edge, just out of range,
+    not finite or given with the call of another type: both FMUs log an Error, or neither; both
+    name the same parameter, and a refusal at initialisation has the same text in both."""
+    rng = np.random.default_rng(23)
+    pool = [v for v in TABLE if v.causality == "parameter" and v.name not in SKIPPED]
+    accepted = refused = window = 0
+    problems = []
+    for _ in range(SETS):
+        chosen = rng.choice(len(pool), size=int(rng.integers(1, 5)), replace=False)
+        sets = [(call, pool[i].name, value) for i in chosen for call, _, value in [_draw(rng, pool[i])]]
+        python, native = (_first_error(fmu, sets) for fmu in both_fmus)
+        if (python is None) != (native is None):
+            problems.append(f"{sets}: Python {python or 'accepts'}; C {native or 'accepts'}")
+            continue
+        if python is None:
+            accepted += 1
+            continue
+        refused += 1
+        in_window = bool(WINDOW.search(python) and WINDOW.search(native))  # names kappa, the value to change
+        window += in_window
+        if not in_window and (not _named(python, sets) or _named(python, sets) != _named(native, sets)):
+            problems.append(f"{sets}: Python names {_named(python, sets)} ({python}); C names "
+                            f"{_named(native, sets)} ({native})")
+        at_init = [m.split("invalid parameter: ", 1)[1].split("; every fmi2DoStep")[0]
+                   for m in (python, native) if "invalid parameter: " in m]
+        if len(at_init) == 2 and at_init[0] != at_init[1]:
+            problems.append(f"{sets}: Python says {at_init[0]!r}; C says {at_init[1]!r}")
+    print(f"{SETS} random parameter sets: {accepted} accepted by both, {refused} refused by both ({window} of them "
+          "by eq. 21's kappa window)")
+    assert not problems, f"{len(problems)} disagreements:\n" + "\n".join(problems[:20])
+    assert accepted >= SETS // 10 and refused >= SETS // 10  # both sides of the limits are reached

@@ -362,11 +362,11 @@ def test_foreign_or_corrupt_state_is_refused(core):
     ({"tau_min_u": 1.0}, "tau_min = \\(1.0, -48.0\\): every entry must be a finite number < 0, the u entry is 1.0"),
     ({"method": 6}, r"method = 6 is not an item; use one of 1 \(proposed\), 2 \(method_I\), 3 \(method_II\), "
                     r"4 \(method_III\), 5 \(best\)"),
-    ({"method_name": "method_IV"}, r"method_name = 'method_IV' is not an item; use one of 1 \(proposed\)"),
+    ({"method_name": "method_IV"}, r"method_name = 'method_IV' is not an item of Method; use one of proposed, "),
     ({"method": "best", "method_name": "method_I"}, r"method = 5 \(best\) and method_name = 'method_I' disagree"),
     ({"reference_model_name": "exact"}, "reference_model_name = 'exact' is not an item"),
-    ({"disturbance_model_name": "waves"}, r"disturbance_model_name = 'waves' is not an item; use one of "
-                                          r"1 \(constant\), 2 \(wave\)"),
+    ({"disturbance_model_name": "waves"}, r"disturbance_model_name = 'waves' is not an item of DisturbanceModel; "
+                                          r"use one of constant, wave \(or ''"),
     ({"trajectory_kind_name": "circle"}, "trajectory_kind_name = 'circle' is not an item"),
     ({"trajectory_kind": "waypoints", "trajectory_file": ""}, "needs trajectory_file"),
     ({"trajectory_kind": "waypoints", "trajectory_file": "no/such.csv"}, "trajectory_file = 'no/such.csv' cannot be read"),

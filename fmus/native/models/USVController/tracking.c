@@ -109,8 +109,8 @@ int usvc_resolve_choices(usvc_parameters *p, char *message, size_t size) {
         for (int i = 0; i < choice->n_items; i++)
             if (strcmp(text, choice->items[i]) == 0) named = i + 1;
         if (!named)
-            return fail(message, size, "%s_name = '%s' is not an item; use one of %s (or '' to leave the choice "
-                        "to %s)", choice->name, text, choice->items_text, choice->name);
+            return fail(message, size, "%s_name = '%s' is not an item of %s; use one of %s (or '' to leave the "
+                        "choice to %s)", choice->name, text, choice->type_name, choice->names_text, choice->name);
         if (*value != choice->start && *value != named)
             return fail(message, size, "%s = %d (%s) and %s_name = '%s' disagree: give one of them, or both the "
                         "same item", choice->name, *value, choice->items[*value - 1], choice->name, text);
