@@ -5,7 +5,8 @@
 Layout inside each FMU's resources (pythonfmu loads the module named in slavemodule.txt):
 
     usvplant_<hash>_fmu.py       thin entry module: imports the slave class
-    usvplant_<hash>/             package: _fmi.py, fmu_state.py, plant_fmu.py
+    usvplant_<hash>/             package: _fmi.py, fmu_state.py, plant_fmu.py, models/usv_plant.py
+                                 (the declaration)
     usvcontroller_<hash>/        package: _fmi.py, fmu_state.py, controller_fmu.py, models/usv_controller.py
                                  (the declaration), controller/ (the library)
     requirements.txt             for `pythonfmu deploy`
@@ -150,7 +151,7 @@ def entry_module_source(body: str, docstring: str = "pythonfmu FMU entry module 
 
 FMUS = {
     # model identifier: (package prefix, slave module, files of fmus/, carries the library)
-    "USVPlant": ("usvplant", "plant_fmu", ["_fmi.py", "fmu_state.py", "plant_fmu.py"], False),
+    "USVPlant": ("usvplant", "plant_fmu", ["_fmi.py", "fmu_state.py", "plant_fmu.py", "models/usv_plant.py"], False),
     "USVController": ("usvcontroller", "controller_fmu",
                       ["_fmi.py", "fmu_state.py", "controller_fmu.py", "models/usv_controller.py"], True),
 }

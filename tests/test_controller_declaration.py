@@ -5,21 +5,20 @@ import re
 
 import controller
 from controller.tracking import ControllerConfig
-from fmus import controller_table
+from fmus import controller_table, parameter_tables
 from fmus.models import usv_controller as declaration
 from fmus.native.models.USVController.model import MODEL
 
 
 def test_the_docs_parameter_table_is_the_declarations():
-    text = controller_table.DOCS.read_text()
-    assert controller_table.docs_text(text) == text, \
-        "docs/other_tools.md's table is stale: run python -m fmus.controller_table --docs --write"
-    table = text.split(controller_table.DOCS_BEGIN)[1].split(controller_table.DOCS_END)[0]
+    name = "usv_controller_parameters"
+    text = (parameter_tables.DOCS / "other_tools.md").read_text()
+    assert parameter_tables.render(name, text) == text, "docs/other_tools.md is stale: run python -m fmus.parameter_tables"
+    table = text.split(f"<!-- generated: {name} -->")[1].split(f"<!-- end: {name} -->")[0]
     listed = set(re.findall(r"`(\w+)`", table))
-    companions = {f"{name}_name" for name in declaration.choices(controller)}
+    companions = {f"{choice}_name" for choice in declaration.choices(controller)}
     parameters = {v.name for v in declaration.variables(controller) if v.causality == "parameter"}
     assert parameters - companions == listed
-    assert controller_table.main(["--docs"]) == 0
 
 
 def test_every_config_field_is_a_parameter_of_both_fmus():

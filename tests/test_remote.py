@@ -23,6 +23,7 @@ from orchestrator.dcp import pdu
 from orchestrator.dcp.description import read_slave_description
 from orchestrator.dcp.remote import RemoteInstance
 from orchestrator.errors import FMUError, ScenarioError
+from orchestrator.report.timing import format_report
 from orchestrator.runner import run_scenario
 from orchestrator.spec.scenario import load_scenario, parse_scenario
 
@@ -145,6 +146,16 @@ def _native_description(tmp_path: Path) -> Path:
     return path
 
 
+def test_an_event_on_a_remote_unit_is_refused_when_the_scenario_is_checked(tmp_path):
+    """Not at the event's time in a paced run: a DCP slave's parameters are sent once, in
+    CONFIGURATION, and its inputs come over the link."""
+    table = remote_table(REMOTE, "127.0.0.1:8151", _native_description(tmp_path))
+    table["events"] = [{"time": 5.0, "set": "controller.kappa", "value": 1.005}]
+    with pytest.raises(ScenarioError, match="controller is a remote unit \\(the DCP slave at 127.0.0.1:8151\\): it "
+                                            "takes no events"):
+        check_scenario(parse_scenario(table, REMOTE))
+
+
 def test_exchange_that_leaves_no_time_and_pacing_off_real_time_are_refused(tmp_path):
     description = _native_description(tmp_path)
     sc = parse_scenario(remote_table(REMOTE, "127.0.0.1:8151", description), REMOTE)
@@ -215,6 +226,9 @@ def test_case2_with_the_controller_behind_dcp_is_the_local_run(tmp_path, kind):
         np.testing.assert_allclose(_columns(remote)[name], values, rtol=tolerance, atol=tolerance, err_msg=name)
     assert 0 < link["rtt"]["p50"] < 0.04 and link["answer"]["max"] < 0.08
     assert remote.timing["paced"] and remote.timing["factor"] == 1.0
+    summary = format_report(remote.timing)  # a remote doStep's time is the master's wait, not a compute
+    assert "controller doStep at the master (DCP step sent, outputs awaited: link + slave compute)" in summary
+    assert "controller compute / sample period" in format_report(local.timing)
     csv_header = (tmp_path / "remote" / "timing.csv").read_text().splitlines()[0]
     assert "controller.rtt,controller.jitter,controller.answer,controller.held,controller.late,controller.lost" \
         in csv_header

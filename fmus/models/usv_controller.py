@@ -69,7 +69,7 @@ LIBRARY_CONSTANTS = {
     "USVC_MAX_REFERENCE_SPEED": ("tracking", "MAX_REFERENCE_SPEED"),
     "USVC_MAX_OSQP_ITERATIONS": ("tracking", "MAX_OSQP_ITERATIONS"),
     "USVC_MIN_OSQP_EPS": ("tracking", "MIN_OSQP_EPS"),
-    "USVC_QP_TIME_LIMIT": ("tracking", "QP_TIME_LIMIT"),
+    "USVC_QP_TIME_LIMIT": ("mpc", "QP_TIME_LIMIT"),
     "USVC_MAX_WAYPOINT_FILE_BYTES": ("trajectory", "MAX_WAYPOINT_FILE_BYTES"),
     "USVC_MAX_HORIZON": ("tracking", "MAX_HORIZON"),
     "USVC_BOUND_TOL": ("mpc", "BOUND_TOL"),

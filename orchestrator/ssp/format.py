@@ -9,7 +9,7 @@ import xml.etree.ElementTree as ET
 
 from orchestrator.errors import ScenarioError
 from orchestrator.fmi import ScalarVariable
-from orchestrator.fmi.values import Value, value_kind
+from orchestrator.fmi.values import INT32_MAX, INT32_MIN, Value, value_kind
 
 SSD_NAME = "SystemStructure.ssd"
 NS = {
@@ -30,6 +30,9 @@ PARAMETER_TYPES = (*TYPES, "Enumeration")  # ssv:Enumeration value: an item's na
 # and its String companion X + COMPANION bound to that name (`usv-cosim export`: for engines that
 # apply no Enumeration) are one choice: the companion is dropped, usv-cosim applies X.
 COMPANION = "_name"
+# a Component's `implementation` (SSP 1.0 sec. 5.3.2) for each interface of a scenario (orchestrator/fmi/files.py
+# INTERFACES); "any" leaves the choice to the engine (usv-cosim: co-simulation where the FMU has it)
+IMPLEMENTATIONS = {"co_simulation": "CoSimulation", "model_exchange": "ModelExchange"}
 # xs:double and xs:int (XML Schema 1.0, sec. 3.2.5 and 3.3.17): ASCII digits, no "_"
 _DOUBLE = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?|[+-]?INF|NaN")
 _INT = re.compile(r"[+-]?[0-9]+")
@@ -112,7 +115,7 @@ def parse_value(kind: str, text: str | None, at: str) -> Value:
         raise ScenarioError(f"{at} is {kind}: {text!r} is not "
                             f"{'an xs:int' if kind == 'Integer' else 'a number (xs:double, like -1.5e3)'}")
     value = int(text) if kind == "Integer" else float(text)
-    if kind == "Integer" and not -2**31 <= value < 2**31:
+    if kind == "Integer" and not INT32_MIN <= value <= INT32_MAX:
         raise ScenarioError(f"{at} is Integer: {text} is outside the 32-bit range of xs:int")
     if kind == "Real" and not math.isfinite(value):
         raise ScenarioError(f"{at} must be finite, got {text!r}")

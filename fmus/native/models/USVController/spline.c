@@ -4,12 +4,15 @@
  * the collocation system solved by a banded LU with partial pivoting (LAPACK gbsv's
  * algorithm), derivatives by differencing the coefficients (scipy's splder) and the
  * Cox-de Boor recursion for the basis. Tested against scipy to 1e-9 (tests/test_native_controller.py). */
+#define _POSIX_C_SOURCE 200809L  /* open, fstat, fdopen, O_CLOEXEC */
 #include <errno.h>
+#include <fcntl.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <sys/stat.h>
+#include <unistd.h>
 
 #include "spline.h"
 #include "usvc_parameters.h"
@@ -232,18 +235,32 @@ static int parse_number(const char *begin, const char *end, double *out) {
     return *stop == '\0' && errno != ERANGE ? 0 : -1;
 }
 
-/* Split `line` (without its newline) into `count` comma-separated fields; -1 if another count. */
-static int split(const char *line, const char *end, const char **fields, int count) {
+/* Split `line` [line, end) (without its newline) in place into `count` fields, [fields[c], ends[c]),
+ * as Python's csv module reads a line in its default dialect: a field that starts with '"' is
+ * quoted (a ',' in it is data, "" is one '"', text after its closing quote is kept), a '"' elsewhere
+ * is data. A quoted field here ends with its line (csv would go on to the next one: no number spans
+ * lines). -1 if the line has another number of fields. */
+static int split(char *line, char *end, char **fields, char **ends, int count) {
     int found = 0;
-    fields[found++] = line;
-    for (const char *p = line; p < end; p++) {
-        if (*p == ',') {
-            if (found == count) return -1;
-            fields[found++] = p + 1;
+    char *out = line, *p = line;  /* unquoting only shortens a field: out never passes p */
+    for (;;) {
+        if (found == count) return -1;
+        fields[found] = out;
+        if (p < end && *p == '"') {
+            for (p++; p < end; p++) {
+                if (*p == '"' && !(p + 1 < end && p[1] == '"')) {
+                    p++;
+                    break;
+                }
+                *out++ = *p;
+                if (*p == '"') p++;  /* "" */
+            }
         }
+        while (p < end && *p != ',') *out++ = *p++;
+        ends[found++] = out;
+        if (p == end) return found == count ? 0 : -1;
+        p++;  /* the comma */
     }
-    fields[found] = end + 1;  /* one past the last field's end (its terminator) */
-    return found == count ? 0 : -1;
 }
 
 static void cannot_read(const char *path, char *message, size_t size) {
@@ -253,27 +270,32 @@ static void cannot_read(const char *path, char *message, size_t size) {
 
 /* The text of the regular file `path` (at most USVC_MAX_WAYPOINT_FILE_BYTES; malloc'd,
  * NUL-terminated after *length bytes), or NULL with a message. A FIFO, a device or a folder is
- * refused before it is opened (opening a FIFO blocks, /dev/zero never ends), as
- * fmus/controller_fmu.py refuses what is not a file. */
+ * refused before a byte is read (reading a FIFO blocks, /dev/zero never ends), as
+ * controller/trajectory.py refuses them: the file is opened without blocking and what was opened is
+ * checked, so nothing put in its place between a check and the open is read. */
 static char *read_file(const char *path, size_t *length, char *message, size_t size) {
-    struct stat info;
-    if (stat(path, &info) != 0) {
+    int fd = open(path, O_RDONLY | O_NONBLOCK | O_CLOEXEC);  /* a FIFO opens at once, a device too */
+    if (fd < 0) {
         cannot_read(path, message, size);
         return NULL;
     }
-    if (!S_ISREG(info.st_mode)) {
+    struct stat info;
+    if (fstat(fd, &info) != 0 || !S_ISREG(info.st_mode)) {
         snprintf(message, size, "trajectory_file = '%s' is not a file (a folder?); give a CSV of t,x,y rows", path);
+        close(fd);
         return NULL;
     }
     const size_t limit = USVC_MAX_WAYPOINT_FILE_BYTES;
     if ((unsigned long long)info.st_size > limit) {  /* controller/trajectory.py's message */
         snprintf(message, size, "%s: the file has %lld bytes, beyond the limit of %zu bytes (%zu MiB); thin the "
                  "waypoints", path, (long long)info.st_size, limit, limit >> 20);
+        close(fd);
         return NULL;
     }
-    FILE *file = fopen(path, "rb");
+    FILE *file = fdopen(fd, "rb");
     if (!file) {
         cannot_read(path, message, size);
+        close(fd);
         return NULL;
     }
     size_t expected = (size_t)info.st_size;
@@ -304,19 +326,21 @@ int usvc_spline_from_csv(usvc_spline *s, const char *path, char *message, size_t
         return -1;
     }
     int rows = 0, header = 0, status = 0;
-    for (char *line = text; line < text + length && status == 0;) {  /* by length: a NUL byte is data */
+    char *start = text;
+    if (length >= 3 && memcmp(text, "\xEF\xBB\xBF", 3) == 0) start += 3;  /* a UTF-8 byte-order mark (Excel's "CSV UTF-8") */
+    for (char *line = start; line < text + length && status == 0;) {  /* by length: a NUL byte is data */
         char *end = memchr(line, '\n', (size_t)(text + length - line));
         char *next = end ? end + 1 : text + length;
         if (!end) end = text + length;
         char *stop = end;
         while (stop > line && stop[-1] == '\r') stop--;
         if (stop > line) {  /* blank lines are skipped, as Python's csv module does */
-            const char *fields[4];
+            char *fields[3], *ends[3];
             if (!header) {
                 static const char *const names[3] = {"t", "x", "y"};
-                int good = split(line, stop, fields, 3) == 0;
+                int good = split(line, stop, fields, ends, 3) == 0;
                 for (int c = 0; good && c < 3; c++) {
-                    const char *b = fields[c], *e = fields[c + 1] - 1;
+                    const char *b = fields[c], *e = ends[c];
                     while (b < e && (*b == ' ' || *b == '\t')) b++;
                     while (e > b && (e[-1] == ' ' || e[-1] == '\t')) e--;
                     good = (size_t)(e - b) == 1 && *b == names[c][0];
@@ -328,9 +352,9 @@ int usvc_spline_from_csv(usvc_spline *s, const char *path, char *message, size_t
                 }
                 header = 1;
             } else {
-                int good = split(line, stop, fields, 3) == 0;
+                int good = split(line, stop, fields, ends, 3) == 0;
                 for (int c = 0; good && c < 3; c++)
-                    good = parse_number(fields[c], fields[c + 1] - 1, &values[3 * rows + c]) == 0;
+                    good = parse_number(fields[c], ends[c], &values[3 * rows + c]) == 0;
                 if (!good) {
                     snprintf(message, size, "%s: data row %d does not hold three numbers t,x,y", path, rows);
                     status = -1;

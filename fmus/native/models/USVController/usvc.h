@@ -1,7 +1,7 @@
 /* The native USV tracking controller: controller/tracking.py's TrackingController in C, no FMI.
  *
  * usvc_create validates the parameters (the FMU's parameter table, usvc_parameters.h, generated
- * from the Python FMU), applies the `method` preset, reads the waypoint file, allocates
+ * from the declaration fmus/models/usv_controller.py), applies the `method` preset, reads the waypoint file, allocates
  * everything and sets the QP solvers up; usvc_step then runs one controller sample without
  * allocating. No global mutable state: instances are independent. Units SI, angles in rad. */
 #ifndef USVC_H
