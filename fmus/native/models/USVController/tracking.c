@@ -203,10 +203,9 @@ static int check_delays(const usvc_parameters *p, char *message, size_t size) {
     return 0;
 }
 
-/* ControllerConfig.__post_init__ and the FMU's trajectory checks on the resolved parameters: the
- * single-field limits (generated, usvc_check_ranges), then the relational checks. */
+/* ControllerConfig.__post_init__ and the FMU's checks on the resolved parameters: the single-field
+ * limits (generated, usvc_check_ranges: the FMU-level ones first), then the relational checks. */
 static int validate(const usvc_parameters *p, char *message, size_t size) {
-    char number[32];
     if (usvc_check_ranges(p, message, size) != 0) return -1;
     if (p->Nc > p->Np)
         return fail(message, size, "Nc = %d > Np = %d: the control horizon must not exceed the prediction horizon",
@@ -221,15 +220,7 @@ static int validate(const usvc_parameters *p, char *message, size_t size) {
                     "another", list(p->Q, 6, q, sizeof q), list(p->R, 2, r, sizeof r), hi / lo,
                     USVC_MAX_WEIGHT_RATIO);
     }
-    if (validate_wave_model(p, message, size) != 0) return -1;
-    const double traj[5] = {p->trajectory_speed, p->trajectory_slope, p->trajectory_offset, p->trajectory_amplitude,
-                            p->trajectory_wavenumber};
-    static const char *const traj_names[5] = {"trajectory_speed", "trajectory_slope", "trajectory_offset",
-                                              "trajectory_amplitude", "trajectory_wavenumber"};
-    for (int i = 0; i < 5; i++)
-        if (!isfinite(traj[i]))
-            return fail(message, size, "%s = %s is not finite", traj_names[i], usvc_repr(traj[i], number));
-    return 0;
+    return validate_wave_model(p, message, size);
 }
 
 static uint64_t fnv1a(uint64_t hash, const void *data, size_t size) {
