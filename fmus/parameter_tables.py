@@ -4,7 +4,8 @@
     python -m fmus.parameter_tables --check    # exit 1 naming each table that is not current
 
 A table sits in its page between the lines `<!-- generated: NAME -->` and `<!-- end: NAME -->`;
-tests/test_fmu_plant.py checks that the committed ones are current.
+tests/test_fmu_plant.py and tests/test_controller_declaration.py check that the committed ones
+are current.
 """
 from __future__ import annotations
 
@@ -13,7 +14,9 @@ import re
 import sys
 from pathlib import Path
 
-from fmus.models import usv_plant
+import controller
+from controller import limits
+from fmus.models import usv_controller, usv_plant
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
 PHASES = {"always": "", "initialization": " at initialisation", "running": " while running"}
@@ -36,7 +39,54 @@ def plant_parameters() -> str:
     return "\n".join(rows)
 
 
-TABLES = {"usv_plant_parameters": ("other_tools.md", plant_parameters)}
+def _value(v) -> str:
+    """A start value as the table writes it."""
+    if isinstance(v.start, bool):
+        return "true" if v.start else "false"
+    if isinstance(v.start, float):
+        return f"{v.start:.6g}"
+    return str(v.start) if v.start != "" else "''"
+
+
+def _limit(v) -> str:
+    """What the validators ask of a parameter, as the table writes it."""
+    if v.items is not None:
+        return ", ".join(v.items)
+    if v.limits is None:
+        return ""
+    return limits.requirement(v.limits, v.integer).removeprefix("a finite number").strip() or "finite"
+
+
+def _same(texts: list[str]) -> str:
+    """One text if all are the same, else all of them."""
+    return texts[0] if len(set(texts)) == 1 else ", ".join(texts)
+
+
+def controller_parameters() -> str:
+    """USVController's parameters but the String companions of the choices: name, unit, start,
+    limits, description; a tuple field in one row."""
+    rows, done = [], set()
+    table = usv_controller.variables(controller)
+    companions = {f"{v.name}_name" for v in table if v.type == "Enumeration"}
+    for v in table:
+        if v.causality != "parameter" or v.name in companions or (v.index is not None and v.field in done):
+            continue
+        if v.index is None:
+            rows.append((f"`{v.name}`", v.unit or "", _value(v), _limit(v), v.description))
+            continue
+        done.add(v.field)  # a tuple: its entries in this row
+        entries = [w for w in table if w.field == v.field]
+        units, starts = [w.unit or "" for w in entries], [_value(w) for w in entries]
+        description = v.description.rsplit(", ", 1)[0]  # without "<axis> entry"
+        limit = _limit(v) and f"each {_limit(v)}"
+        rows.append((" ".join(f"`{w.name}`" for w in entries), _same(units), _same(starts), limit, description))
+    lines = ["| name | unit | default | limits | meaning |", "|---|---|---|---|---|"]
+    lines += ["| " + " | ".join(_cell(c) for c in row) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+TABLES = {"usv_plant_parameters": ("other_tools.md", plant_parameters),
+          "usv_controller_parameters": ("other_tools.md", controller_parameters)}
 
 
 def _pattern(name: str) -> re.Pattern:

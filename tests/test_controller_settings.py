@@ -42,7 +42,7 @@ def test_a_field_the_config_lacks_is_passed_by_keyword_and_any_mistake_is_named(
 
 
 def test_the_c_structs_hold_the_python_fields_in_order_with_the_parameters_c_types():
-    table = controller_table.variables()[0]
+    table = controller_table.variables()
     header = controller_table.c_files()["usvc_settings.h"]
     structs = {name: body for body, name in re.findall(r"typedef struct \{\n(.*?)\n\} (\w+);", header, re.S)}
     for name, cls in controller_settings.settings_classes().items():
@@ -63,4 +63,4 @@ def test_a_settings_field_that_is_no_parameter_fails_the_generation_naming_it(mo
     classes = {**controller_settings.settings_classes(), "odd": _Settings}
     monkeypatch.setattr(controller_settings, "settings_classes", lambda: classes)
     with pytest.raises(RuntimeError, match="_Settings.horizon_time is not a numeric parameter of the controller FMU"):
-        controller_settings.c_files(controller_table.variables()[0])
+        controller_settings.c_files(controller_table.variables())

@@ -282,7 +282,8 @@ def test_disturbance_and_saturation_are_tunable_during_the_run(plant_fmu, unzipp
 def test_the_docs_table_of_the_plant_parameters_is_the_declarations():
     page = (Path(__file__).resolve().parents[1] / "docs" / "other_tools.md").read_text()
     assert parameter_tables.stale() == [], "run python -m fmus.parameter_tables"
-    rows = [line for line in page.splitlines() if line.startswith("| `")]
+    table = page.split("<!-- generated: usv_plant_parameters -->")[1].split("<!-- end: usv_plant_parameters -->")[0]
+    rows = [line for line in table.splitlines() if line.startswith("| `")]  # the controller's table has m11 too
     declared = [v for v in usv_plant.VARIABLES if v.causality == "parameter"]
     for var in declared:  # one row a parameter, with its unit, default and range
         [row] = [r for r in rows if r.startswith(f"| `{var.name}` |")]

@@ -289,21 +289,6 @@ def test_a_reset_controller_is_a_new_one(core):
     np.testing.assert_array_equal(replay(used, recorded), replay(core.controller(SINE, CHI0), recorded))
 
 
-def test_a_parameter_the_native_controller_does_not_implement_is_refused_unless_at_its_default(tmp_path, monkeypatch):
-    """And a method whose preset sets such a parameter is refused naming the setting."""
-    from fmus import controller_table
-    monkeypatch.setattr(controller_table, "IMPLEMENTED_FIELDS",
-                        controller_table.IMPLEMENTED_FIELDS - {"slack_weight", "disturbance_model"})
-    core = nc.Core(nc.shared_library(tmp_path))
-    core.controller(SINE, CHI0)  # left at its default: accepted
-    with pytest.raises(nc.CoreError, match="parameter slack_weight is not implemented by the native controller; "
-                                           "leave it at its default or use the Python controller FMU"):
-        core.controller({**SINE, "slack_weight": 10.0}, CHI0)
-    with pytest.raises(nc.CoreError, match=r"method = 5 \(best\) sets disturbance_model = 'wave', which the native "
-                                           "controller does not implement yet"):
-        core.controller({**SINE, "method": "best"}, CHI0)
-
-
 def test_the_library_constants_reach_the_generated_header():
     from controller import wave_observer
     from fmus import controller_table
@@ -430,23 +415,23 @@ def test_a_state_saved_by_an_earlier_build_restores_and_continues_as_it_did(core
 
 @pytest.mark.parametrize("params, message", [
     ({"kappa": 1.05}, "kappa = 1.05: eq. 21 has no positive-definite solution"),
-    ({"kappa": 1.0}, "kappa = 1.0: eq. 21 needs kappa > 1"),
+    ({"kappa": 1.0}, "kappa = 1.0: must be a finite number > 1 \\(eq. 21 needs kappa > 1"),
     ({"Np": 5, "Nc": 8}, "Nc = 8 > Np = 5"),
     ({"sample_time": 0.0}, "sample_time = 0.0: must be a finite number > 0"),
-    ({"m22": -1.0}, "VesselParams.m22 = -1.0"),
+    ({"m22": -1.0}, "m22 = -1.0: must be a finite number > 0"),
     ({"Q_y": math.nan}, "Q = \\(100.0, nan"),
-    ({"tau_min_u": 1.0}, "need tau_min < 0 < tau_max"),
+    ({"tau_min_u": 1.0}, "tau_min = \\(1.0, -48.0\\): every entry must be a finite number < 0, the u entry is 1.0"),
     ({"method": 6}, r"method = 6 is not an item; use one of 1 \(proposed\), 2 \(method_I\), 3 \(method_II\), "
                     r"4 \(method_III\), 5 \(best\)"),
-    ({"method_name": "method_IV"}, r"method_name = 'method_IV' is not an item; use one of 1 \(proposed\)"),
+    ({"method_name": "method_IV"}, r"method_name = 'method_IV' is not an item of Method; use one of proposed, "),
     ({"method": "best", "method_name": "method_I"}, r"method = 5 \(best\) and method_name = 'method_I' disagree"),
     ({"reference_model_name": "exact"}, "reference_model_name = 'exact' is not an item"),
-    ({"disturbance_model_name": "waves"}, r"disturbance_model_name = 'waves' is not an item; use one of "
-                                          r"1 \(constant\), 2 \(wave\)"),
+    ({"disturbance_model_name": "waves"}, r"disturbance_model_name = 'waves' is not an item of DisturbanceModel; "
+                                          r"use one of constant, wave \(or ''"),
     ({"trajectory_kind_name": "circle"}, "trajectory_kind_name = 'circle' is not an item"),
     ({"trajectory_kind": "waypoints", "trajectory_file": ""}, "needs trajectory_file"),
     ({"trajectory_kind": "waypoints", "trajectory_file": "no/such.csv"}, "trajectory_file = 'no/such.csv' cannot be read"),
-    ({"trajectory_speed": math.inf}, "trajectory_speed = inf is not finite"),
+    ({"trajectory_speed": math.inf}, "trajectory_speed = inf: must be a finite number"),
     ({"reference_model": "sway_consistent", "m22": 20.0}, "needs m22 > m11"),
 ])
 def test_bad_parameter_is_refused_with_its_name(core, params, message):

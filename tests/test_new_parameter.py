@@ -2,8 +2,9 @@
 component and the C component (docs/design.md, "A new parameter").
 
 In a temporary copy of controller/ and fmus/, a dummy parameter `r_weight_scale` (a factor on the
-MPC's input weight R, 1 by default) is declared in ControllerConfig with its check, added to
-`MPCSettings` and used in controller/mpc.py and in mpc.c; then the Python controller FMU and the
+MPC's input weight R, 1 by default, > 0) is declared in ControllerConfig with its limit in the
+metadata (controller/limits.py: both languages check it from there), added to `MPCSettings` and
+used in controller/mpc.py and in mpc.c; then the Python controller FMU and the
 native one (FMI 2.0) are built from the copy. Both declare it alike, both refuse it out of range
 naming it, both take it in range with the same effect, and at its default both give the commands
 of the FMUs built from this repository.
@@ -34,18 +35,15 @@ NAME = "r_weight_scale"
 SINE = dict(trajectory_kind="sine", trajectory_speed=0.5, trajectory_amplitude=10.0, trajectory_wavenumber=0.1,
             trajectory_offset=2.0)
 STATE = dict(x=-1.0, y=0.5, psi=0.2, u=0.3, v=0.0, r=0.0)
-CHECK = f"""\
-        if not (math.isfinite(self.{NAME}) and self.{NAME} > 0):
-            raise ValueError(f"{NAME} = {{self.{NAME}!r}}: must be a finite number > 0")
-"""
 
 
 def _declaration(text: str) -> str:
-    """controller/tracking.py: the field (with the metadata helper its first field uses) and its check."""
+    """controller/tracking.py: the field, with the metadata helper its first field uses and its limit."""
     helper = re.search(r"params: VesselParams = field\(default_factory=VesselParams, metadata=(\w+)\(", text)[1]
-    field = f'    {NAME}: float = field(default=1.0, metadata={helper}("a factor on R in the MPC\'s cost (1: none)"))\n'
+    field = (f'    {NAME}: float = field(default=1.0, metadata={helper}("a factor on R in the MPC\'s cost (1: none)", '
+             'low=0, low_open=True))\n')
     anchor = "    def __post_init__(self):\n"
-    return text.replace(anchor, f"{field}\n{anchor}{CHECK}", 1)
+    return text.replace(anchor, f"{field}\n{anchor}", 1)
 
 
 def _python_component(text: str) -> str:
@@ -57,29 +55,14 @@ def _python_component(text: str) -> str:
 
 
 def _c_component(text: str) -> str:
-    """mpc.c: its check and R scaled by it where usvc_mpc_init stores its settings."""
-    check = (f"    if (!(isfinite(s->{NAME}) && s->{NAME} > 0)) {{\n"
-             f"        char number[32];\n"
-             f'        snprintf(message, size, "{NAME} = %s: must be a finite number > 0", usvc_repr(s->{NAME}, number));\n'
-             f"        return -1;\n"
-             f"    }}\n")
-    text = text.replace('#include "mpc.h"\n', '#include "mpc.h"\n#include "repr.h"\n', 1)
-    return text.replace("    mpc->s = *s;\n",
-                        f"{check}    mpc->s = *s;\n    for (int b = 0; b < NU; b++) mpc->s.R[b] *= s->{NAME};\n", 1)
+    """mpc.c: R scaled by it where usvc_mpc_init stores its settings."""
+    return text.replace("    mpc->s = *s;\n", f"    mpc->s = *s;\n    for (int b = 0; b < NU; b++) mpc->s.R[b] *= s->{NAME};\n",
+                        1)
 
 
 EDITS = {"controller/tracking.py": _declaration, "controller/mpc.py": _python_component,
          "fmus/native/models/USVController/mpc.c": _c_component}
 
-
-def _implemented(text: str) -> str:
-    """fmus/controller_table.py: the parameter among the fields the native controller implements."""
-    return text.replace("IMPLEMENTED_FIELDS = {\n", f'IMPLEMENTED_FIELDS = {{\n    "{NAME}",\n', 1)
-
-
-# What the declaration machinery still asks beside ControllerConfig, while it asks it: the list of
-# the fields the native controller implements (every field, today).
-STILL_ASKED = {"fmus/controller_table.py": (_implemented, "IMPLEMENTED_FIELDS = {\n")}
 BUILD_SCRIPT = """\
 import sys
 from pathlib import Path
@@ -102,11 +85,7 @@ def built(tmp_path_factory) -> dict[str, Path]:
     copy, out = tmp_path_factory.mktemp("copy"), tmp_path_factory.mktemp("fmus")
     for directory in ("controller", "fmus"):
         shutil.copytree(ROOT / directory, copy / directory, ignore=shutil.ignore_patterns("__pycache__"))
-    edits = dict(EDITS)
-    for path, (edit, marker) in STILL_ASKED.items():
-        if marker in (copy / path).read_text():
-            edits[path] = edit
-    for path, edit in edits.items():
+    for path, edit in EDITS.items():
         before = (copy / path).read_text()
         (copy / path).write_text(edit(before))
         assert (copy / path).read_text() != before, f"the edit of {path} found no place"
@@ -115,13 +94,12 @@ def built(tmp_path_factory) -> dict[str, Path]:
     assert result.returncode == 0, result.stderr
     original = _sources(ROOT)
     changed = {name for name, content in _sources(copy).items() if original.get(name) != content}
-    return {"changed": changed, "edited": set(edits), "python": out / "USVController.fmu",
+    return {"changed": changed, "python": out / "USVController.fmu",
             "native": out / "fmi2" / "USVController.fmu"}
 
 
 def test_only_the_declaration_and_the_component_are_edited(built):
-    assert built["changed"] == built["edited"]
-    assert set(EDITS) <= built["edited"] <= set(EDITS) | set(STILL_ASKED)
+    assert built["changed"] == set(EDITS)
 
 
 def _declared(fmu: Path) -> dict:
@@ -164,7 +142,7 @@ def test_both_refuse_it_out_of_range_naming_it(built, value):
                 c.initialize(**SINE, **{NAME: value})
                 c.set(**STATE)
                 c.step(0.0, 0.1)
-            # a value that is not finite the native FMU's variable layer refuses first, in its own words
+            # a value that is not finite both FMUs' variable layers refuse first, when it is set, in their words
             said = f"invalid parameter: {NAME} = {value!r}: must be a finite number > 0" if np.isfinite(value) \
                 else f"{NAME} = {value!r}"
             assert any(said in m for m in errors(c)), (kind, errors(c))
