@@ -116,7 +116,7 @@ def _host_time(host: Path, native: dict[str, Path], method: str = "proposed") ->
     command = [str(host), "2", "time", *args, repr(H), repr(T), ",".join(str(pv[s]) for s in STATE),
                ",".join(str(pv[c]) for c in COMMAND), ",".join(str(cv[s]) for s in STATE),
                ",".join(str(cv[c]) for c in COMMAND), *(f"p{pv[n]}={v!r}" for n, v in PLANT.items()),
-               *(f"cs{cv[n]}={v}" if isinstance(v, str) else f"c{cv[n]}={v!r}"
+               *(f"cs{cv[n + '_name']}={v}" if isinstance(v, str) else f"c{cv[n]}={v!r}"  # a choice by its name
                  for n, v in {**SINE, "method": method}.items())]
     out = subprocess.run(command, capture_output=True, text=True, check=True).stdout
     report = {line.split()[0]: [float(x) for x in line.split()[1:]] for line in out.splitlines()}

@@ -2,10 +2,14 @@
  * the stand-in for a controller on its own computer.
  *
  *   usv-target CONTROLLER.fmu --port P [--host ADDR] [--set NAME=VALUE]... [--description PATH] [--once]
+ *              [--rt PRIORITY] [--cpu N]
  *
  * Prints the slave description's path, then one line per state change. The loop waits on the
  * socket, the clock (the next real-time step) and SIGINT/SIGTERM (a signalfd) only; every
- * allocation happens before the first datagram. --once: exit when the master deregisters. */
+ * allocation happens before the first datagram. --once: exit when the master deregisters.
+ * --rt: SCHED_FIFO at PRIORITY (1-99) with all memory locked (mlockall); --cpu: pinned to CPU N.
+ * Each says in a line what it got; one not permitted here is logged and the target runs on
+ * without it. */
 #define _GNU_SOURCE
 #include <arpa/inet.h>
 #include <dlfcn.h>
@@ -13,10 +17,12 @@
 #include <ftw.h>
 #include <netinet/in.h>
 #include <poll.h>
+#include <sched.h>
 #include <signal.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/mman.h>
 #include <sys/signalfd.h>
 #include <sys/socket.h>
 #include <time.h>
@@ -31,19 +37,21 @@ typedef struct {
     const char *fmu, *host, *description;
     long port;
     int once;
+    long rt_priority, cpu;      /* 0 / -1: not asked for */
     const char *sets[MAX_SETS];
     int n_sets;
 } options;
 
 static void usage(const char *problem) {
     fprintf(stderr, "usv-target: %s\nusage: usv-target CONTROLLER.fmu --port P [--host ADDR] [--set NAME=VALUE]... "
-                    "[--description PATH] [--once]\n", problem);
+                    "[--description PATH] [--once] [--rt PRIORITY] [--cpu N]\n", problem);
 }
 
 static int parse(int argc, char **argv, options *o) {
     memset(o, 0, sizeof *o);
     o->host = "127.0.0.1";
     o->port = -1;
+    o->cpu = -1;
     for (int i = 1; i < argc; i++) {
         const char *a = argv[i];
         int has_value = i + 1 < argc;
@@ -51,6 +59,17 @@ static int parse(int argc, char **argv, options *o) {
             char *end = NULL;
             o->port = strtol(argv[++i], &end, 10);
             if (*end || o->port < 1 || o->port > 65535) { usage("--port takes a UDP port, 1 to 65535"); return -1; }
+        } else if (!strcmp(a, "--rt") && has_value) {
+            char *end = NULL;
+            o->rt_priority = strtol(argv[++i], &end, 10);
+            if (*end || o->rt_priority < 1 || o->rt_priority > 99) {
+                usage("--rt takes a SCHED_FIFO priority, 1 to 99 (e.g. --rt 50)");
+                return -1;
+            }
+        } else if (!strcmp(a, "--cpu") && has_value) {
+            char *end = NULL;
+            o->cpu = strtol(argv[++i], &end, 10);
+            if (*end || o->cpu < 0 || o->cpu >= CPU_SETSIZE) { usage("--cpu takes a CPU number, 0 for the first"); return -1; }
         } else if (!strcmp(a, "--host") && has_value) o->host = argv[++i];
         else if (!strcmp(a, "--description") && has_value) o->description = argv[++i];
         else if (!strcmp(a, "--set") && has_value) {
@@ -71,6 +90,26 @@ static int64_t clock_ns(clockid_t clock) {
     struct timespec ts;
     clock_gettime(clock, &ts);
     return (int64_t)ts.tv_sec * 1000000000LL + ts.tv_nsec;
+}
+
+/* --rt and --cpu, each where permitted: a line says what was got, or why not (never a failure) */
+static void real_time(const options *o) {
+    if (o->cpu >= 0) {
+        cpu_set_t set;
+        CPU_ZERO(&set);
+        CPU_SET((int)o->cpu, &set);
+        if (sched_setaffinity(0, sizeof set, &set) == 0) printf("real time: pinned to CPU %ld\n", o->cpu);
+        else printf("real time: not pinned to CPU %ld (%s); running on any CPU\n", o->cpu, strerror(errno));
+    }
+    if (o->rt_priority > 0) {
+        if (mlockall(MCL_CURRENT | MCL_FUTURE) == 0) printf("real time: memory locked\n");
+        else printf("real time: memory not locked (mlockall: %s; needs CAP_IPC_LOCK or a larger ulimit -l)\n",
+                    strerror(errno));
+        struct sched_param param = {.sched_priority = (int)o->rt_priority};
+        if (sched_setscheduler(0, SCHED_FIFO, &param) == 0) printf("real time: SCHED_FIFO priority %ld\n", o->rt_priority);
+        else printf("real time: SCHED_FIFO not permitted (%s; needs root, CAP_SYS_NICE or an rtprio limit); "
+                    "running SCHED_OTHER\n", strerror(errno));
+    }
 }
 
 static int send_datagram(void *context, dcp_endpoint to, const uint8_t *pdu, size_t size) {
@@ -188,6 +227,7 @@ int main(int argc, char **argv) {
     printf("slave description: %s\n", description);
     printf("FMU %s (FMI %d.0): %zu variables served, %zu skipped; DCP slave on udp %s:%ld\n", model->identifier,
            model->fmi_version, model->n_vars, model->skipped, o.host, o.port);
+    real_time(&o);
     printf("state %s\n", dcp_state_name(slave->state));
     rc = serve(fd, signals, slave, o.once);
     dcp_slave_report(slave);

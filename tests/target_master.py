@@ -86,7 +86,7 @@ class Target:
 
     def __init__(self, fmu: Path, *, arch: str = MACHINE, sets: dict[str, str] | None = None,
                  wrapper: list[str] | None = None, once: bool = False, env: dict | None = None,
-                 binary: Path | None = None):
+                 binary: Path | None = None, options: list[str] | None = None):
         for attempt in range(3):  # a free port can be taken before the target binds it: another one
             self.port = free_port()
             command = [*(wrapper or []), str(binary or TARGET[arch]), str(fmu), "--port", str(self.port)]
@@ -94,6 +94,7 @@ class Target:
                 command += ["--set", f"{name}={value}"]
             if once:
                 command.append("--once")
+            command += options or []
             self.process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
             self.lines: queue.Queue[str] = queue.Queue()
             self.stdout: list[str] = []

@@ -243,6 +243,32 @@ def test_no_heap_allocation_while_running(tmp_path):
     assert line == "heap allocations while running: 0"
 
 
+def test_real_time_scheduling_where_permitted_and_a_line_saying_what_it_got():
+    """--rt 1 --cpu 0: SCHED_FIFO, memory locked and pinned where permitted (root here), each
+    said in a line, else a line naming what was refused; a paced session runs either way."""
+    n, state = 10, case1_inputs(1)[0]
+    with Target(CONTROLLER_FMU[2], options=["--rt", "1", "--cpu", "0"]) as target:
+        said = [line for line in target.stdout if line.startswith("real time: ")]
+        fifo = "real time: SCHED_FIFO priority 1" in said
+        assert fifo or any(line.startswith("real time: SCHED_FIFO not permitted (") for line in said), said
+        assert ("real time: pinned to CPU 0" in said) == (os.sched_getaffinity(target.process.pid) == {0}), said
+        assert (os.sched_getscheduler(target.process.pid) == os.SCHED_FIFO) == fifo
+        if fifo:
+            assert os.sched_getparam(target.process.pid).sched_priority == 1
+        master = synchronized(target, state)
+        master.stc(STC_RUN, "SYNCHRONIZED", struct.pack("<q", 0), until="RUNNING")
+        seq, start = 2, time.monotonic()
+        while len(master.data) < n and time.monotonic() - start < 30:
+            before = len(master.data)
+            master.receive(0.05)
+            for _ in range(len(master.data) - before):
+                master.send_inputs(state, seq)
+                seq += 1
+        master.stop_and_deregister()
+    got = np.array([master.decode(p) for _, p, _ in master.data[:n]])
+    assert np.max(np.abs(got - reference(CONTROLLER_FMU[2], np.tile(state, (n, 1)), steps=20))) <= TOLERANCE
+
+
 @pytest.mark.parametrize("args, message", [
     ([], "no FMU given"),
     (["{fmu}"], "--port is required"),
@@ -251,6 +277,8 @@ def test_no_heap_allocation_while_running(tmp_path):
     (["{fmu}", "--port", "4711", "--set", "nope=1"], "the FMU has no parameter nope"),
     (["{fmu}", "--port", "4711", "--set", "Np=ten"], "--set Np=ten: not a valid Integer value"),
     (["/no/such.fmu", "--port", "4711"], "cannot read the FMU /no/such.fmu"),
+    (["{fmu}", "--port", "4711", "--rt", "0"], "--rt takes a SCHED_FIFO priority, 1 to 99"),
+    (["{fmu}", "--port", "4711", "--cpu", "-1"], "--cpu takes a CPU number"),
 ])
 def test_bad_arguments_are_named_with_the_fix(args, message):
     args = [a.format(fmu=CONTROLLER_FMU[2]) for a in args]
