@@ -275,6 +275,25 @@ static const usvc_refresh *prepared(usvc_terminal *t, const double key[3]) {
     return NULL;
 }
 
+/* Eq. 21 for t->K0 into t->P0: the prepared solution (`found`, `P`) where `prepared` (the same
+ * solve), else solved now (*in_sample set); recorded into (`rec_found`, `rec_P`) where given.
+ * Returns 1 if P0 was found positive definite. */
+static int lyapunov_once(usvc_terminal *t, const double At[64], const double Bt[16], int prepared, int found,
+                         const double *P, int *rec_found, double *rec_P, int *in_sample) {
+    if (prepared) {
+        if (found) memcpy(t->P0, P, sizeof t->P0);
+    } else {
+        found = usvc_lyapunov_terminal(At, Bt, t->K0, t->Qhat, t->R, t->kappa, t->P0, t->work) == 0;
+        *in_sample = 1;
+    }
+    if (rec_found) {
+        *rec_found = found;
+        memcpy(rec_P, t->P0, sizeof t->P0);
+    }
+    t->lyapunov_count++;
+    return found;
+}
+
 /* P0 for the design point (controller/terminal.py TerminalCost._solve). Each solve is taken from
  * a prepared refresh where that computed the same one (same design point; eq. 21 with the old K:
  * same K0), else solved here; while usvc_terminal_prepare records, the solves go into its table. */
@@ -289,19 +308,10 @@ static int solve_point(usvc_terminal *t, const double At[64], const double Bt[16
     }
     int found = 0, in_sample = 0;
     if (!stale(t, key)) {
-        if (a && a->tried_old && memcmp(a->K_from, t->K0, sizeof t->K0) == 0) {
-            found = a->found_old;
-            if (found) memcpy(t->P0, a->P_old, sizeof t->P0);
-        } else {
-            found = usvc_lyapunov_terminal(At, Bt, t->K0, t->Qhat, t->R, t->kappa, t->P0, t->work) == 0;
-            in_sample = 1;
-        }
-        if (rec) {
-            rec->tried_old = 1;
-            rec->found_old = found;
-            memcpy(rec->P_old, t->P0, sizeof rec->P_old);
-        }
-        t->lyapunov_count++;
+        int same = a && a->tried_old && memcmp(a->K_from, t->K0, sizeof t->K0) == 0;
+        if (rec) rec->tried_old = 1;
+        found = lyapunov_once(t, At, Bt, same, same && a->found_old, same ? a->P_old : NULL,
+                              rec ? &rec->found_old : NULL, rec ? rec->P_old : NULL, &in_sample);
     }
     if (!found) {
         int from_a = a && a->tried_new && a->dare_ok;
@@ -318,20 +328,12 @@ static int solve_point(usvc_terminal *t, const double At[64], const double Bt[16
         t->K_point[0] = key[0];
         t->K_point[1] = key[1];
         t->dare_count++;
-        if (from_a) {
-            found = a->found_new;
-            if (found) memcpy(t->P0, a->P_new, sizeof t->P0);
-        } else {
-            found = usvc_lyapunov_terminal(At, Bt, t->K0, t->Qhat, t->R, t->kappa, t->P0, t->work) == 0;
-            in_sample = 1;
-        }
         if (rec) {
             rec->dare_ok = rec->tried_new = 1;
-            rec->found_new = found;
             memcpy(rec->K_new, t->K0, sizeof rec->K_new);
-            memcpy(rec->P_new, t->P0, sizeof rec->P_new);
         }
-        t->lyapunov_count++;
+        found = lyapunov_once(t, At, Bt, from_a, from_a && a->found_new, from_a ? a->P_new : NULL,
+                              rec ? &rec->found_new : NULL, rec ? rec->P_new : NULL, &in_sample);
     }
     if (!found) {  /* kappa outside the window here: use the middle of the window, and count it */
         double kappa = 0.5 * (1.0 + usvc_kappa_limit(At, Bt, t->K0));
