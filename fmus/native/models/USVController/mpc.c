@@ -341,15 +341,18 @@ static void build(usvc_mpc *mpc, const double chi_err[6], const double tau_err_p
     }
     if (drift)  /* the free response X0 carries it: x(n+1) = A~ x(n) + [drift_n; 0] */
         for (int a = 0; a < NX; a++) seq[a * 3] += drift[a];
+    /* The sums below add each entry's terms in ascending order from 0, as one dot product per entry
+     * would (the same bits), but several entries accumulate side by side: independent additions
+     * instead of one chain each, which a dot product's latency would otherwise bound. */
     for (int step = 1; step < Np; step++) {  /* seq[n] = A~ seq[n - 1] */
         const double *prev = seq + (step - 1) * NXI * 3;
         double *cur = seq + step * NXI * 3;
-        for (int a = 0; a < NXI; a++)
-            for (int c = 0; c < 3; c++) {
-                double v = 0.0;
-                for (int k = 0; k < NXI; k++) v += At[a * NXI + k] * prev[k * 3 + c];
-                cur[a * 3 + c] = v;
-            }
+        for (int a = 0; a < NXI; a++) {
+            double v[3] = {0.0, 0.0, 0.0};
+            for (int k = 0; k < NXI; k++)
+                for (int c = 0; c < 3; c++) v[c] += At[a * NXI + k] * prev[k * 3 + c];
+            for (int c = 0; c < 3; c++) cur[a * 3 + c] = v[c];
+        }
         if (drift)
             for (int a = 0; a < NX; a++) cur[a * 3] += drift[NX * step + a];
     }
@@ -365,27 +368,44 @@ static void build(usvc_mpc *mpc, const double chi_err[6], const double tau_err_p
         const double *g = mpc->GammaT + c * rows;
         double *qg = mpc->QGT + c * rows;
         for (int row = 0; row < rows; row++) qg[row] = mpc->q_diag[row % NXI] * g[row];
-        if (P_terminal)
-            for (int a = 0; a < NXI; a++) {
-                double v = 0.0;
-                for (int k = 0; k < NXI; k++) v += P_terminal[a * NXI + k] * g[rows - NXI + k];
-                qg[rows - NXI + a] = v;
-            }
-    }
-    for (int i = 0; i < nu; i++)  /* H = 2 (Gamma^T Qbar Gamma + Rbar); Gamma's block column j is 0 above step j */
-        for (int j = i; j < nu; j++) {
-            const double *g = mpc->GammaT + i * rows, *qg = mpc->QGT + j * rows;
-            double v = 0.0;
-            for (int row = NXI * (j / NU); row < rows; row++) v += g[row] * qg[row];
-            v *= 2.0;
-            if (i == j) v += 2.0 * s->R[i % NU];
-            mpc->H[i * nu + j] = mpc->H[j * nu + i] = v;
+        if (P_terminal) {
+            double v[NXI] = {0.0};
+            for (int k = 0; k < NXI; k++)
+                for (int a = 0; a < NXI; a++) v[a] += P_terminal[a * NXI + k] * g[rows - NXI + k];
+            for (int a = 0; a < NXI; a++) qg[rows - NXI + a] = v[a];
         }
-    for (int c = 0; c < nu; c++) {  /* q = 2 (Qbar Gamma)^T Omega xi */
-        const double *qg = mpc->QGT + c * rows;
-        double v = 0.0;
-        for (int row = NXI * (c / NU); row < rows; row++) v += qg[row] * mpc->X0[row];
-        mpc->q[c] = 2.0 * v;
+    }
+    /* H = 2 (Gamma^T Qbar Gamma + Rbar) by 2 x 2 blocks (increments i, i + 1 against j, j + 1; the
+     * upper triangle); Gamma's block column j is 0 above prediction step j / 2, where each sum starts */
+    for (int i = 0; i < nu; i += NU)
+        for (int j = i; j < nu; j += NU) {
+            const double *g0 = mpc->GammaT + i * rows, *g1 = g0 + rows;
+            const double *qg0 = mpc->QGT + j * rows, *qg1 = qg0 + rows;
+            double v00 = 0.0, v01 = 0.0, v10 = 0.0, v11 = 0.0;
+            for (int row = NXI * (j / NU); row < rows; row++) {
+                v00 += g0[row] * qg0[row];
+                v01 += g0[row] * qg1[row];
+                v10 += g1[row] * qg0[row];
+                v11 += g1[row] * qg1[row];
+            }
+            double v[2][2] = {{2.0 * v00, 2.0 * v01}, {2.0 * v10, 2.0 * v11}};
+            for (int a = 0; a < NU; a++)
+                for (int b = 0; b < NU; b++) {
+                    int r = i + a, c = j + b;
+                    if (c < r) continue;  /* below the diagonal: the mirror of (c, r) */
+                    if (r == c) v[a][b] += 2.0 * s->R[r % NU];
+                    mpc->H[r * nu + c] = mpc->H[c * nu + r] = v[a][b];
+                }
+        }
+    for (int c = 0; c < nu; c += NU) {  /* q = 2 (Qbar Gamma)^T Omega xi, two increments at a time */
+        const double *qg0 = mpc->QGT + c * rows, *qg1 = qg0 + rows;
+        double v0 = 0.0, v1 = 0.0;
+        for (int row = NXI * (c / NU); row < rows; row++) {
+            v0 += qg0[row] * mpc->X0[row];
+            v1 += qg1[row] * mpc->X0[row];
+        }
+        mpc->q[c] = 2.0 * v0;
+        mpc->q[c + 1] = 2.0 * v1;
     }
     for (int b = 0; b < NU; b++)  /* applied-input band, widened to what the dtau box reaches */
         for (int j = 0; j < Nc; j++) {
