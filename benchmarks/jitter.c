@@ -1,7 +1,8 @@
 /* The machine's own scheduling jitter: a bare loop that sleeps to each tick of a period
  * (clock_nanosleep, TIMER_ABSTIME on CLOCK_MONOTONIC) and records how late it wakes.
  *
- *   jitter <period_us> <ticks> [priority]   ->   "late_ns <median> <p99> <max> <ticks over 2x the median>"
+ *   jitter <period_us> <ticks> [priority]
+ *   ->   "late_ns <median> <p99> <max> <ticks over 2x the median> <ticks late by over 1 ms> <over 10 ms>"
  *
  * With a priority (1-99), SCHED_FIFO at it with memory locked, as usv-target --rt: where that is
  * not permitted a line on stderr says so and the loop runs as it is.
@@ -47,9 +48,14 @@ int main(int argc, char **argv) {
         late[k] = (double)(now.tv_sec - next.tv_sec) * 1e9 + (double)(now.tv_nsec - next.tv_nsec);
     }
     qsort(late, (size_t)ticks, sizeof *late, by_value);
-    long over = 0;
-    for (long k = 0; k < ticks; k++) over += late[k] > 2.0 * late[ticks / 2];
-    printf("late_ns %.0f %.0f %.0f %ld\n", late[ticks / 2], late[(long)(0.99 * (ticks - 1))], late[ticks - 1], over);
+    long over = 0, over_1ms = 0, over_10ms = 0;
+    for (long k = 0; k < ticks; k++) {
+        over += late[k] > 2.0 * late[ticks / 2];
+        over_1ms += late[k] > 1e6;
+        over_10ms += late[k] > 1e7;
+    }
+    printf("late_ns %.0f %.0f %.0f %ld %ld %ld\n", late[ticks / 2], late[(long)(0.99 * (ticks - 1))], late[ticks - 1],
+           over, over_1ms, over_10ms);
     free(late);
     return 0;
 }

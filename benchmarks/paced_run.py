@@ -116,9 +116,10 @@ def main(argv: list[str] | None = None) -> None:
                   f"{_ms(report['lateness'], 'p50', 'p99', 'max')} | {link['steps_held']} | "
                   f"{link['outputs_late']} / {link['outputs_lost']} | {_ms(link['rtt'], 'p50', 'p99', 'max')} | "
                   f"{_ms(link['answer'], 'p50', 'max')} |")
-        late = [float(x) / 1e6 for x in bare.stdout.split()[1:4]]
+        figures = bare.stdout.split()[1:]
+        late = [float(x) / 1e6 for x in figures[:3]]
         print(f"bare loop, 1 ms period, {int(seconds * 1000)} ticks: late by median {late[0]:.3g} ms, "
-              f"p99 {late[1]:.3g} ms, max {late[2]:.3g} ms")
+              f"p99 {late[1]:.3g} ms, max {late[2]:.3g} ms; {figures[4]} ticks late by over 1 ms, {figures[5]} by over 10 ms")
 
 
 if __name__ == "__main__":
