@@ -1,10 +1,9 @@
 """The native controller's worst case: its step in the native host against the same host with the
-same controller built without the look-ahead (every terminal-cost refresh solved in the sample that
-needs it, as main computed it before; the outputs are the same bit for bit), and the machine's own
-scheduling jitter, all in one run.
+controller of main (the same-run baseline: main's sources built here; USV_COSIM_BASELINE_REF names
+another commit), and the machine's own scheduling jitter, all in one run.
 
 - Case II (150 s, 1500 samples) in tests/native_host/closed_loop.c (dlopen, both native FMUs,
-  FMI 2.0, no Python), ROUNDS rounds alternating between this controller and the baseline: the controller's doStep (set inputs, doStep, get
+  FMI 2.0, no Python), ROUNDS rounds alternating between this controller and main's: the controller's doStep (set inputs, doStep, get
   outputs) median, p99, max and the count of steps over twice the median, in wall time and in
   the thread's CPU time (what the step costs without the time other processes held the core);
   per figure the median over the rounds; the note names the samples of the slowest steps.
@@ -30,20 +29,25 @@ from fmus.native_build import ensure_built as ensure_native_built
 ROOT = Path(__file__).resolve().parents[1]
 BUILD = ROOT / "build" / "fmus"
 ROUNDS = 3
+BASELINE_REF = "main"
 TARGET = "median <= 30 us, p99 <= 60 us, max <= 200 us and <= 2x median"
 STATS = ("median", "p99", "max", "steps over 2x the median")
 
 
 def _baseline_controller(tmp: Path) -> Path:
-    """USVController.fmu (FMI 2.0) of these sources with the look-ahead compiled out (USVC_LOOKAHEAD = 0:
-    every terminal-cost refresh solved in the sample that needs it, as on main before it)."""
-    cc = tmp / "cc-without-lookahead"
-    cc.write_text(f'#!/bin/sh\nexec {os.environ.get("CC", "cc")} -DUSVC_LOOKAHEAD=0 "$@"\n')
-    cc.chmod(0o755)
+    """USVController.fmu (FMI 2.0) built from the sources of BASELINE_REF (git archive), by its own builder."""
+    ref = os.environ.get("USV_COSIM_BASELINE_REF", BASELINE_REF)
+    archive = subprocess.run(["git", "archive", ref], cwd=ROOT, capture_output=True)
+    if archive.returncode != 0:
+        raise RuntimeError(f"cannot read the baseline {ref!r} from git ({archive.stderr.decode().strip()}); set "
+                           "USV_COSIM_BASELINE_REF to a commit or branch of this repository")
+    source = tmp / "baseline-source"
+    source.mkdir()
+    subprocess.run(["tar", "-x", "-C", str(source)], input=archive.stdout, check=True)
     script = ("import sys; from pathlib import Path; from fmus.native_build import ensure_built; "
               "print(ensure_built(Path(sys.argv[1]), ['USVController'], versions=(2,))[('USVController', 2)])")
-    out = subprocess.run([sys.executable, "-c", script, str(tmp / "baseline-fmus")], cwd=ROOT, capture_output=True,
-                         text=True, check=True, env={**os.environ, "CC": str(cc)})
+    out = subprocess.run([sys.executable, "-c", script, str(tmp / "baseline-fmus")], cwd=source, capture_output=True,
+                         text=True, check=True)
     return Path(out.stdout.strip().splitlines()[-1])
 
 
@@ -83,7 +87,7 @@ def run() -> list[Figure]:
         for i, stat in enumerate(STATS):
             unit, scale = ("steps", 1.0) if i == 3 else ("us", 1e3)
             figures.append(Figure(f"native controller doStep, native host, {clock} time, {stat}", ours[i] / scale,
-                                  unit, "same, without the look-ahead (refreshes in their samples)",
+                                  unit, f"same, main's controller ({os.environ.get('USV_COSIM_BASELINE_REF', BASELINE_REF)})",
                                   base[i] / scale, TARGET, note))
     figures.append(Figure("bare loop to a 1 ms period (clock_nanosleep): wake-up lateness, max", late[2] / 1e3, "us",
                           "same, median", late[0] / 1e3, "", f"3000 ticks, median of {ROUNDS} runs between the "
