@@ -5,10 +5,10 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 FMU_DIR := build/fmus
 FMUS   := $(FMU_DIR)/USVPlant.fmu $(FMU_DIR)/USVController.fmu
-FMU_SOURCES := $(wildcard fmus/*.py fmus/models/*.py controller/*.py) pyproject.toml
-NATIVE_MODELS := $(patsubst fmus/native/models/%/model.py,%,$(wildcard fmus/native/models/*/model.py))
+FMU_SOURCES := $(wildcard fmus/*.py fmus/*/*.py controller/*.py) pyproject.toml
+NATIVE_MODELS := $(patsubst fmus/c/models/%/,%,$(wildcard fmus/c/models/*/))
 NATIVE_FMUS := $(foreach v,fmi2 fmi3,$(foreach m,$(NATIVE_MODELS),$(FMU_DIR)/native/$(v)/$(m).fmu))
-NATIVE_SOURCES := $(shell find fmus/native -name '*.[ch]' -o -name '*.py') $(wildcard fmus/*.py fmus/models/*.py controller/*.py)
+NATIVE_SOURCES := $(shell find fmus/c fmus/build -name '*.[ch]' -o -name '*.py') $(wildcard fmus/*.py fmus/*/*.py controller/*.py)
 
 .PHONY: all venv fmus target demo test bench lock clean
 
@@ -30,7 +30,7 @@ $(FMUS) &: $(STAMP) $(FMU_SOURCES)
 	$(PY) -m fmus.build --out $(FMU_DIR)
 
 $(NATIVE_FMUS) &: $(STAMP) $(NATIVE_SOURCES)
-	$(PY) -m fmus.native_build --out $(FMU_DIR)/native
+	$(PY) -m fmus.build.native --out $(FMU_DIR)/native
 
 # usv-target, the DCP slave serving a controller FMU (target/): for this machine, and for aarch64
 # where the cross compiler is installed; the FMI headers are fmpy's

@@ -19,7 +19,7 @@ Heap corruption shows late, often at exit, so the unit is a whole process:
   bytes at a time past a short string: valgrind's known false positive, also present with no
   FMU loaded), pythonfmu's `finalizePythonInterpreter` at exit, or anywhere else;
 - `--evidence`: valgrind on a process that loads no FMU (imports only) and on a minimal
-  pythonfmu FMU built without fmus/build.py's entry module, to show which reports are whose.
+  pythonfmu FMU built without fmus/build/__init__.py's entry module, to show which reports are whose.
 
 `make bench` runs the short mode (`run()`): 20 processes and one valgrind process.
 """
@@ -206,7 +206,7 @@ print(json.dumps({"failed": failed, "checks": iterations * len(PATHS), "statuses
 # A process that loads no FMU: the same imports as DRIVER (the valgrind baseline).
 IMPORTS_ONLY = "import fmpy, fmpy.fmi2, numpy, scipy.linalg, osqp; print('{}')"
 
-# A minimal pythonfmu FMU, built with pythonfmu alone (no fmus/build.py entry module).
+# A minimal pythonfmu FMU, built with pythonfmu alone (no fmus/build/__init__.py entry module).
 MINIMAL = '''
 from pythonfmu import Fmi2Causality, Fmi2Slave, Real
 
@@ -359,7 +359,7 @@ def figures(result: dict) -> list[Figure]:
         Figure("failure-path checks that did not hold (status or log not the expected one)", m["failed_checks"],
                "checks", "checks run", m["checks"], "0", f"by path: {m['failed_by_path']}"),
         Figure("fmi2Fatal answers of our FMUs on the failure paths", m["fatal"], "calls", "FMI calls counted",
-               m["calls"], "0", "no exception leaves a callback (fmus/_fmi.py)"),
+               m["calls"], "0", "no exception leaves a callback (fmus/runtime/guard.py)"),
     ]
     v = result.get("valgrind")
     if v and v["available"]:

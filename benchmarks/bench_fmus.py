@@ -8,7 +8,7 @@ values are pure overhead and measured as such. Whichever call of a pair runs sec
 ~10-25 us faster (warm caches), so the order alternates from sample to sample and the
 figure is the mean of the two orders' medians (`paired_overhead`). The same for the
 plant: fmpy against the `USVPlant` Python class stepped directly in-process.
-Figure 4. The plant's integrator (Gragg-Bulirsch-Stoer in plain floats, `fmus/plant_fmu.py`)
+Figure 4. The plant's integrator (Gragg-Bulirsch-Stoer in plain floats, `fmus/runtime/plant_fmu.py`)
 against the one it replaced, scipy `solve_ivp` (DOP853, rtol = atol = 1e-10, restarted
 every step), on the same spans: one 0.1 s doStep through fmpy and called in-process, in
 open loop (Case I disturbance, sinusoidal input: the boat spins at up to ~17 rad/s, the
@@ -29,7 +29,7 @@ from controller import trajectory
 from controller.tracking import TrackingController, preset
 from fmus.build import ensure_built
 from orchestrator.fmi import Instance
-from fmus.plant_fmu import RTOL, USVPlant, usv_rhs
+from fmus.runtime.plant_fmu import RTOL, USVPlant, usv_rhs
 
 BUILD = Path(__file__).resolve().parents[1] / "build" / "fmus"
 STATE = ["x", "y", "psi", "u", "v", "r"]

@@ -22,9 +22,9 @@ from fmpy import extract, read_model_description
 
 from benchmarks.common import Figure
 from fmus.build import ensure_built
-from fmus.native_build import ensure_built as ensure_native_built
-from fmus.native_build import platform_directory
-from fmus.plant_fmu import USVPlant
+from fmus.build.native import ensure_built as ensure_native_built
+from fmus.build.native import platform_directory
+from fmus.runtime.plant_fmu import USVPlant
 from orchestrator.fmi import Instance
 
 ROOT = Path(__file__).resolve().parents[1]

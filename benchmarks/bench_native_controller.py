@@ -39,8 +39,8 @@ from controller import trajectory
 from controller.tracking import TrackingController, preset
 from fmus.build import ensure_built
 from orchestrator.fmi import Instance
-from fmus.native_build import ensure_built as ensure_native_built
-from fmus.native_build import platform_directory
+from fmus.build.native import ensure_built as ensure_native_built
+from fmus.build.native import platform_directory
 from orchestrator.runner import run_scenario
 from orchestrator.spec.scenario import load_scenario
 from orchestrator.sweep_exec import call_case, run_cosim_case
@@ -235,7 +235,7 @@ def run() -> list[Figure]:
 def _waypoint_setup(tmp: Path) -> list[Figure]:
     """A waypoint file of n rows (10 Hz) read and its spline fitted: the native controller's set-up
     against the Python library's (waypoints_from_csv, scipy's make_interp_spline), for n = 1e5, 3e5, 1e6."""
-    from fmus import native_controller as nc
+    from fmus.build import controller_core as nc
     core = nc.Core(nc.ensure_shared_library(BUILD / "native-core"))
     figures = []
     for n in (10 ** 5, 3 * 10 ** 5, 10 ** 6):

@@ -24,7 +24,7 @@ import numpy as np
 
 from benchmarks.bench_native_controller import _host, _host_time
 from benchmarks.common import Figure
-from fmus.native_build import ensure_built as ensure_native_built
+from fmus.build.native import ensure_built as ensure_native_built
 
 ROOT = Path(__file__).resolve().parents[1]
 BUILD = ROOT / "build" / "fmus"
@@ -44,7 +44,7 @@ def _baseline_controller(tmp: Path) -> Path:
     source = tmp / "baseline-source"
     source.mkdir()
     subprocess.run(["tar", "-x", "-C", str(source)], input=archive.stdout, check=True)
-    script = ("import sys; from pathlib import Path; from fmus.native_build import ensure_built; "
+    script = ("import sys; from pathlib import Path; from fmus.build.native import ensure_built; "
               "print(ensure_built(Path(sys.argv[1]), ['USVController'], versions=(2,))[('USVController', 2)])")
     out = subprocess.run([sys.executable, "-c", script, str(tmp / "baseline-fmus")], cwd=source, capture_output=True,
                          text=True, check=True)

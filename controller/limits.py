@@ -9,7 +9,7 @@ the first refusal; the relational checks (one field against another) stay with t
 
 The messages are built by `refusal`, `entry_refusal` and `item_refusal` from text for the value,
 so that the native controller's validator is generated from the same functions
-(fmus/controller_table.py calls them with printf conversions for the values), and both
+(fmus/build/controller_table.py calls them with printf conversions for the values), and both
 languages say the same.
 """
 from __future__ import annotations

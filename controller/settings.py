@@ -5,7 +5,7 @@ in mpc.py, `ObserverSettings`, `WaveSettings`, `TerminalSettings`, `SwaySettings
 `TransitionSettings`), its fields named as the `ControllerConfig` fields they come from, and
 its constructor takes that object plus the run-time values (the sample time, the initial state).
 `settings_of` builds one from a config. The C controller's settings structs and their fillers
-are generated from the same dataclasses (fmus/controller_settings.py), so a new parameter is its
+are generated from the same dataclasses (fmus/build/controller_settings.py), so a new parameter is its
 field in ControllerConfig, its field in one settings class and its use in that component's Python
 and C code.
 """

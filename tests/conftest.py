@@ -141,7 +141,7 @@ class Faulty(Fmi2Slave):
     "OtherUSV": """
 import numpy as np
 from scipy.integrate import solve_ivp
-from fmus.plant_fmu import Coefficients, usv_rhs
+from fmus.runtime.plant_fmu import Coefficients, usv_rhs
 
 class OtherUSV(Fmi2Slave):
     '''3-DOF USV of eq. 1 (the Python plant's usv_rhs) with Table 1 coefficients, named its own way:

@@ -11,7 +11,7 @@ from typing import Callable
 import numpy as np
 
 from fmus.build import ensure_built as ensure_python_built
-from fmus.native_build import ensure_built
+from fmus.build.native import ensure_built
 from orchestrator.fmi import Instance
 
 ROOT = Path(__file__).resolve().parents[1]

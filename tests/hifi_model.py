@@ -17,14 +17,14 @@ from __future__ import annotations
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from fmus.native.models.USVPlantHiFi.model import ACTUATORS, CURRENT, MODEL, VESSEL
+from fmus.build.native_models.usvplanthifi import ACTUATORS, CURRENT, MODEL, VESSEL
 
 DISTURBANCE = {f"dist_{axis}_{kind}": 0.0 for axis in "uvr" for kind in ("bias", "amp", "omega")}
 LIMITS = {v.name: v.start for v in MODEL.variables if v.name in ("tau_u_max", "tau_r_max")}  # the contract's
 
 
 def params(**overrides) -> dict:
-    """The FMU's parameters (the one table of fmus/native/models/USVPlantHiFi/model.py, current and
+    """The FMU's parameters (the one table of fmus/build/native_models/usvplanthifi.py, current and
     disturbance off by default) with overrides."""
     p = {name: entry[0] for table in (VESSEL, ACTUATORS, CURRENT) for name, entry in table.items()}
     p.update(DISTURBANCE, **LIMITS)

@@ -21,7 +21,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from controller.vessel import VesselParams, dynamics
-from fmus import native_controller as nc
+from fmus.build import controller_core as nc
 
 DATA = Path(__file__).resolve().parent / "data" / "native_states"
 CHI0 = (-1.0, 0.0, 0.0, 0.0, 0.0, 0.0)

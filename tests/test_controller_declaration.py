@@ -5,15 +5,15 @@ import re
 
 import controller
 from controller.tracking import ControllerConfig
-from fmus import controller_table, parameter_tables
+from fmus.build import controller_table, parameter_tables
 from fmus.models import usv_controller as declaration
-from fmus.native.models.USVController.model import MODEL
+from fmus.build.native_models.usvcontroller import MODEL
 
 
 def test_the_docs_parameter_table_is_the_declarations():
     name = "usv_controller_parameters"
     text = (parameter_tables.DOCS / "other_tools.md").read_text()
-    assert parameter_tables.render(name, text) == text, "docs/other_tools.md is stale: run python -m fmus.parameter_tables"
+    assert parameter_tables.render(name, text) == text, "docs/other_tools.md is stale: run python -m fmus.build.parameter_tables"
     table = text.split(f"<!-- generated: {name} -->")[1].split(f"<!-- end: {name} -->")[0]
     listed = set(re.findall(r"`(\w+)`", table))
     companions = {f"{choice}_name" for choice in declaration.choices(controller)}

@@ -1,5 +1,5 @@
 """The components' settings: picked from the config by name (controller/settings.py), and the C
-structs generated from them (fmus/controller_settings.py)."""
+structs generated from them (fmus/build/controller_settings.py)."""
 from __future__ import annotations
 
 import dataclasses
@@ -9,7 +9,7 @@ import pytest
 
 from controller.settings import settings_of
 from controller.tracking import ControllerConfig, preset
-from fmus import controller_settings, controller_table
+from fmus.build import controller_settings, controller_table
 
 
 @pytest.mark.parametrize("name", controller_settings.COMPONENTS)

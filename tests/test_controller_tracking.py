@@ -164,7 +164,7 @@ def test_presets_switch_the_methods():
 
 
 def test_every_config_field_carries_its_description_and_units():
-    """The controller FMU's parameters come from this metadata (fmus/controller_fmu.py)."""
+    """The controller FMU's parameters come from this metadata (fmus/runtime/controller_fmu.py)."""
     defaults = ControllerConfig()
     for f in dataclasses.fields(ControllerConfig) + dataclasses.fields(VesselParams):
         assert f.metadata["description"], f.name

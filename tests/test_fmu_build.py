@@ -1,4 +1,4 @@
-"""What fmus/build.py puts into the FMUs besides the code: requirements and the GUID."""
+"""What fmus/build/__init__.py puts into the FMUs besides the code: requirements and the GUID."""
 from __future__ import annotations
 
 import ast
@@ -19,7 +19,7 @@ IMPORT_NAMES = {"numpy": "numpy", "scipy": "scipy", "osqp": "osqp"}  # import na
 
 def third_party_imports(archive: zipfile.ZipFile) -> set[str]:
     """Top-level modules the FMU's Python modules import when they load (imports inside functions
-    are left out: fmus/fmu_state.py imports numpy only for states that hold arrays, which the
+    are left out: fmus/runtime/fmu_state.py imports numpy only for states that hold arrays, which the
     plant's never do) that are neither stdlib, pythonfmu nor the FMU's own."""
     own = {Path(n).parts[1].split(".")[0] for n in archive.namelist() if n.startswith("resources/")
            and len(Path(n).parts) > 2}
@@ -61,7 +61,7 @@ def test_the_guid_is_the_one_the_instance_derives_from_its_sources(name):
     with zipfile.ZipFile(fmu) as archive:
         module = archive.read("resources/slavemodule.txt").decode().strip()
     package = module.removesuffix("_fmu")
-    slave = {"USVPlant": "plant_fmu", "USVController": "controller_fmu"}[name]
+    slave = {"USVPlant": "runtime.plant_fmu", "USVController": "runtime.controller_fmu"}[name]
     expected = uuid.uuid5(uuid.NAMESPACE_URL, f"usv-cosim:{package}.{slave}.{name}")  # package: <name>_<source hash>
     assert read_model_description(str(fmu)).guid == str(expected)
 

@@ -268,7 +268,7 @@ def test_invalid_parameter_fails_initialisation_saying_which_and_why(fmus, param
     c.slave.setupExperiment(startTime=0.0)
     c.slave.enterInitializationMode()
     c.set(**params)
-    c.slave.exitInitializationMode()  # pythonfmu 0.7 can answer only OK here without raising (fmus/_fmi.py)
+    c.slave.exitInitializationMode()  # pythonfmu 0.7 can answer only OK here without raising (fmus/runtime/guard.py)
     with pytest.raises(FMICallException, match="discard"):  # every doStep is refused, naming the reason
         c.step(0.0, 0.1)
     c.close()
@@ -412,7 +412,7 @@ def test_an_enumeration_value_that_is_no_item_is_refused_when_set_naming_the_ite
 
 def test_repeated_instantiation_in_one_process(fmus):
     """pythonfmu 0.7 releases a reference to the entry module's namespace per instantiation
-    (fmus/build.py balances it); without the fix the second instantiation fails."""
+    (fmus/build/__init__.py balances it); without the fix the second instantiation fails."""
     outputs = []
     for i in range(6):
         c = controller(fmus, f"again_{i}")

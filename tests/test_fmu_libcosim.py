@@ -18,7 +18,7 @@ from libcosimpy.CosimObserver import CosimObserver
 from libcosimpy.CosimSlave import CosimLocalSlave
 
 from fmus.build import ensure_built
-from fmus.native_build import ensure_built as ensure_native_built
+from fmus.build.native import ensure_built as ensure_native_built
 from orchestrator.fmi import Instance
 
 BUILD = Path(__file__).resolve().parents[1] / "build" / "fmus"

@@ -13,7 +13,7 @@ from fmpy.validation import validate_fmu
 from scipy.integrate import solve_ivp
 
 from fmu_support import BUILD, CASE1_DISTURBANCE, STATE, run_plant
-from fmus import parameter_tables
+from fmus.build import parameter_tables
 from fmus.build import ensure_built
 from fmus.models import usv_plant
 from orchestrator.fmi import Instance
@@ -121,7 +121,7 @@ def test_stiff_model_fails_the_step_with_a_clear_error(plant_fmu, unzipped):
 
 def test_plant_module_loads_neither_scipy_nor_numpy():
     # scipy.integrate would load scipy.optimize and scipy.fft (and _uarray) into every native host
-    code = "import sys, fmus.plant_fmu; print(sorted({m.split('.')[0] for m in sys.modules} & {'scipy', 'numpy'}))"
+    code = "import sys, fmus.runtime.plant_fmu; print(sorted({m.split('.')[0] for m in sys.modules} & {'scipy', 'numpy'}))"
     out = subprocess.run([sys.executable, "-c", code], cwd=Path(__file__).resolve().parents[1],
                          capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"
@@ -225,7 +225,7 @@ def test_invalid_parameter_fails_initialisation_and_host_survives(plant_fmu, unz
     p.slave.setupExperiment(startTime=0.0)
     p.slave.enterInitializationMode()
     p.set(**{param: value})
-    p.slave.exitInitializationMode()  # pythonfmu 0.7 can answer only OK here without raising (fmus/_fmi.py)
+    p.slave.exitInitializationMode()  # pythonfmu 0.7 can answer only OK here without raising (fmus/runtime/guard.py)
     assert any(s == "ERROR" and "fmi2ExitInitializationMode" in m and param in m and why in m for s, m in p.messages)
     for t in (0.0, 0.0):  # every doStep is refused (Discard), naming the reason
         with pytest.raises(FMICallException, match="discard"):
@@ -281,7 +281,7 @@ def test_disturbance_and_saturation_are_tunable_during_the_run(plant_fmu, unzipp
 
 def test_the_docs_table_of_the_plant_parameters_is_the_declarations():
     page = (Path(__file__).resolve().parents[1] / "docs" / "other_tools.md").read_text()
-    assert parameter_tables.stale() == [], "run python -m fmus.parameter_tables"
+    assert parameter_tables.stale() == [], "run python -m fmus.build.parameter_tables"
     table = page.split("<!-- generated: usv_plant_parameters -->")[1].split("<!-- end: usv_plant_parameters -->")[0]
     rows = [line for line in table.splitlines() if line.startswith("| `")]  # the controller's table has m11 too
     declared = [v for v in usv_plant.VARIABLES if v.causality == "parameter"]

@@ -1,4 +1,4 @@
-"""What FMI 2.0 forbids, both FMUs refuse (fmus/_fmi.py): an Error log naming the call, the
+"""What FMI 2.0 forbids, both FMUs refuse (fmus/runtime/guard.py): an Error log naming the call, the
 variable and the rule, nothing changed, and the refusal reported by the next doStep as
 fmi2Discard (pythonfmu 0.7 answers every other call without an exception with fmi2OK)."""
 from __future__ import annotations
@@ -13,7 +13,7 @@ import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 
-from fmus import fmu_state
+from fmus.runtime import fmu_state
 from fmus.build import ensure_built
 from orchestrator.fmi import Instance
 
@@ -221,7 +221,7 @@ def test_a_controller_state_that_makes_the_command_nan_never_reaches_the_output(
 def test_no_exception_leaves_any_callback():
     """In-process, every callback pythonfmu calls, given nonsense or raising inside, returns
     (pythonfmu 0.7 answers an escaping exception with fmi2Fatal and releases the instance twice)."""
-    from fmus.plant_fmu import USVPlant
+    from fmus.runtime.plant_fmu import USVPlant
 
     def raising(exc):
         def hook(*args):

@@ -1,4 +1,4 @@
-"""Serialized FMU states (fmus/fmu_state.py, docs/fmu_state.md): the envelope and the
+"""Serialized FMU states (fmus/runtime/fmu_state.py, docs/fmu_state.md): the envelope and the
 data-only payload, and both FMUs refusing anything else with an error log, unchanged."""
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 
-from fmus import fmu_state
+from fmus.runtime import fmu_state
 from fmus.build import ensure_built
 from orchestrator.fmi import Instance
 

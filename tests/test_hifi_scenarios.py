@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from fmus.build import ensure_built as ensure_python_built
-from fmus.native.models.USVPlantHiFi.model import CURRENT
-from fmus.native_build import ensure_built as ensure_native_built
+from fmus.build.native_models.usvplanthifi import CURRENT
+from fmus.build.native import ensure_built as ensure_native_built
 from orchestrator.runner import run_scenario
 from orchestrator.spec.scenario import load_scenario
 from orchestrator.spec.sweep import expand, load_sweep

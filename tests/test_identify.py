@@ -9,7 +9,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from fmus.build import ensure_built as ensure_python_built
-from fmus.native_build import ensure_built
+from fmus.build.native import ensure_built
 from fmu_support import BUILD
 from orchestrator import identify
 from orchestrator.cli import main

@@ -197,3 +197,21 @@ def test_the_orchestrator_names_the_contract_parameters_only_through_the_contrac
              if in_package(name, "orchestrator")
              for node in ast.walk(ast.parse(path.read_text())) if isinstance(node, ast.Constant) and node.value in names]
     assert not found
+
+
+def test_fmus_is_split_by_when_its_code_runs():
+    """fmus/runtime/ runs inside a pythonfmu FMU: it imports nothing of fmus/build/ (the builders,
+    generators and the ctypes binding, run at build time or by the tests); fmus/build/ may import
+    fmus/runtime/ and fmus/models/; the controller library imports nothing of fmus/."""
+    g = graph()
+    assert {"fmus.runtime.guard", "fmus.runtime.plant_fmu", "fmus.build", "fmus.build.native"} <= set(g)
+    assert "fmus.runtime.guard" in g["fmus.runtime.plant_fmu"] and "fmus.build.spec" in g["fmus.build.native"]
+    for name, targets in g.items():
+        mine = sorted(t for t in targets if in_package(t, "fmus"))
+        if in_package(name, "fmus.runtime"):
+            assert not [t for t in mine if in_package(t, "fmus.build")], f"{name} imports {mine}"
+        elif in_package(name, "fmus.build"):
+            assert all(any(in_package(t, p) for p in ("fmus.build", "fmus.runtime", "fmus.models")) for t in mine), \
+                f"{name} imports {mine}"
+        elif in_package(name, "controller"):
+            assert not mine, f"{name} imports {mine}"

@@ -7,7 +7,7 @@ negative, NaN, +-inf, and at, just inside and just beyond each limit. Each set o
 is given to the Python controller (a ControllerConfig of the "proposed" preset with the value
 overridden, as the Python FMU's `_make_config` builds it, and a TrackingController, as the FMU
 creates at initialisation) and to the C core (`usvc_create` through ctypes,
-fmus/native_controller.py): both accept it, or both refuse it with the same message naming
+fmus/build/controller_core.py): both accept it, or both refuse it with the same message naming
 the field (the single-field limits are the metadata of the fields, controller/limits.py, and
 the C validator is generated from it). A value the checks admit may still be refused by the terminal-cost design
 (weights far apart leave no kappa in eq. 21's window): both languages then give the same
@@ -24,8 +24,8 @@ import pytest
 from controller import trajectory as tr
 from controller.tracking import ControllerConfig, TrackingController, preset
 from controller.vessel import VesselParams
-from fmus import controller_table
-from fmus import native_controller as nc
+from fmus.build import controller_table
+from fmus.build import controller_core as nc
 from fmus.models import usv_controller as declaration
 
 CHI0 = (-1.0, 0.0, 0.0, 0.0, 0.0, 0.0)
@@ -228,7 +228,7 @@ def both_fmus():
     from fmpy import extract
 
     from fmus.build import ensure_built as ensure_python
-    from fmus.native_build import ensure_built as ensure_native
+    from fmus.build.native import ensure_built as ensure_native
     build = Path(__file__).resolve().parents[1] / "build" / "fmus"
     python = ensure_python(build, ["USVController"])["USVController"]
     native = ensure_native(build / "native", ["USVController"])["USVController", 2]

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from fmpy import extract, read_model_description
 
-from fmus.native_build import ensure_built, platform_directory
+from fmus.build.native import ensure_built, platform_directory
 from orchestrator.runner import run_scenario
 from orchestrator.spec.scenario import load_scenario
 

@@ -1,7 +1,7 @@
-"""The C controller core (fmus/native/models/USVController/) against the Python controller
+"""The C controller core (fmus/c/models/USVController/) against the Python controller
 (controller/).
 
-The core is compiled into a shared library and driven through ctypes (fmus/native_controller.py
+The core is compiled into a shared library and driven through ctypes (fmus/build/controller_core.py
 Core). Tie tests: the Python controller runs a short closed loop (a scipy stand-in plant with
 the paper's disturbance, measurements delayed and noisy for the HIL variants); its recorded
 inputs are replayed through the C controller and the commands compared at every step (and for
@@ -23,7 +23,7 @@ from controller.tracking import TrackingController, preset
 from controller.vessel import VesselParams, dynamics
 import native_states
 from fmu_support import isolated
-from fmus import native_controller as nc
+from fmus.build import controller_core as nc
 
 CHI0 = (-1.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 LINE = dict(trajectory_kind="line", trajectory_speed=0.6, trajectory_slope=0.3, trajectory_offset=4.0)
@@ -291,7 +291,7 @@ def test_a_reset_controller_is_a_new_one(core):
 
 def test_the_library_constants_reach_the_generated_header():
     from controller import wave_observer
-    from fmus import controller_table
+    from fmus.build import controller_table
     header = controller_table.c_files()["usvc_parameters.h"]
     assert f"#define USVC_WAVE_START_TIME_CONSTANTS {wave_observer.START_TIME_CONSTANTS!r}" in header
     assert f"#define USVC_WAVE_LOCK_TIME_CONSTANTS {wave_observer.LOCK_TIME_CONSTANTS!r}" in header

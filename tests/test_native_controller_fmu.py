@@ -18,7 +18,7 @@ from fmu_support import errors, isolated
 from fmpy.fmi1 import FMICallException
 
 from fmus.build import ensure_built as ensure_python_built
-from fmus.native_build import ensure_built, platform_directory
+from fmus.build.native import ensure_built, platform_directory
 from orchestrator.fmi import Instance
 from orchestrator.runner import run_scenario
 from orchestrator.spec.scenario import load_scenario
@@ -308,7 +308,7 @@ def test_a_state_of_an_instance_with_other_parameters_or_damaged_is_refused(fmus
 
 
 def _payload_at(data: bytes) -> int:
-    """Offset of the payload in a serialized FMU state (the USVCOSIM envelope of fmus/native/fmi/fmu_core.c:
+    """Offset of the payload in a serialized FMU state (the USVCOSIM envelope of fmus/c/fmu/fmu_core.c:
     magic, version, then the token, the model name and the payload, each after its u32 length)."""
     at = 12
     for _ in range(2):
@@ -324,7 +324,7 @@ def _with_phase(data: bytes, phase: int) -> bytes:
     return bytes(forged)
 
 
-INSTANTIATED, STEP_MODE = 1, 16  # fmus/native/fmi/fmu_core.h
+INSTANTIATED, STEP_MODE = 1, 16  # fmus/c/fmu/fmu_core.h
 
 
 def _restore_forged_phases(fmu: Path, version: int) -> list[tuple[bool, list[str]]]:

@@ -10,7 +10,7 @@ from fmpy import read_model_description
 from fmpy.fmi2 import FMU2Model
 from fmpy.validation import validate_fmu
 
-from fmus.native_build import NativeModel, build_one
+from fmus.build.native import NativeModel, build_one
 from orchestrator.fmi import Instance, extracted_dir
 from fmpy.fmi1 import FMICallException
 from fmu_support import errors

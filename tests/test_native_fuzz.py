@@ -20,7 +20,7 @@ from fmpy import extract, read_model_description
 
 import test_native_closed_loop as closed_loop
 import test_native_host as plant_host
-from fmus.native_build import ensure_built, platform_directory
+from fmus.build.native import ensure_built, platform_directory
 
 ROOT = Path(__file__).resolve().parent.parent
 HOSTS = ROOT / "tests" / "native_host"

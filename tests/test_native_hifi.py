@@ -22,8 +22,8 @@ from scipy.optimize import brentq
 from test_native_host import hosts  # noqa: F401 (the fixture: the native host, compiled)
 
 from fmus.build import ensure_built as ensure_python_built
-from fmus.native.models.USVPlantHiFi.model import ACTUATORS, CURRENT, STATES, TABLE_1, VESSEL
-from fmus.native_build import ensure_built, platform_directory
+from fmus.build.native_models.usvplanthifi import ACTUATORS, CURRENT, STATES, TABLE_1, VESSEL
+from fmus.build.native import ensure_built, platform_directory
 from orchestrator.fmi import CO_SIMULATION, MODEL_EXCHANGE, Instance
 
 VERSIONS = (2, 3)

@@ -14,7 +14,7 @@ from fmpy import extract, read_model_description
 
 from fmu_support import CASE1_DISTURBANCE, STATE, native_fmus, python_plant_run
 
-from fmus.native_build import platform_directory
+from fmus.build.native import platform_directory
 
 HOST = Path(__file__).resolve().parent / "native_host" / "host.c"
 HEADERS = Path(fmpy.__file__).parent / "c-code"

@@ -19,7 +19,7 @@ from controller.vessel import VesselParams, dynamics
 from fmpy.fmi1 import FMICallException
 from fmu_support import BUILD, CASE1_DISTURBANCE, STATE, errors, isolated, native_fmus, python_plant_run, run_plant
 from fmus.build import ensure_built as ensure_python_built
-from fmus.native_build import CFLAGS, platform_directory
+from fmus.build.native import CFLAGS, platform_directory
 from orchestrator.fmi import CO_SIMULATION, MODEL_EXCHANGE, Instance
 
 CASE1 = dict(x0=-1.0, **CASE1_DISTURBANCE)
@@ -317,7 +317,7 @@ def test_model_exchange_derivatives_that_overflow_are_an_error_as_in_co_simulati
 
 # -- FMU states -------------------------------------------------------------------------------
 def envelope(data: bytes) -> dict:
-    """The fields of a serialized FMU state (the layout of fmus/native/fmi/fmu_core.c)."""
+    """The fields of a serialized FMU state (the layout of fmus/c/fmu/fmu_core.c)."""
     assert data[:8] == b"USVCOSIM"
     pos, fields = 8, {}
     fields["version"], = struct.unpack_from("<I", data, pos)

@@ -1,4 +1,4 @@
-"""The C controller's generic state routine (fmus/native/models/USVController/state_table.c) on a
+"""The C controller's generic state routine (fmus/c/models/USVController/state_table.c) on a
 table built here: sizes, the order of a save, a restore's round trip, every check at its edges,
 and the name of a refused value with the path of its parts.
 
@@ -12,7 +12,7 @@ import re
 import numpy as np
 import pytest
 
-from fmus import native_controller as nc
+from fmus.build import controller_core as nc
 
 HEADER = (nc.MODEL_DIR / "state_table.h").read_text()
 

@@ -26,7 +26,7 @@ from fmpy.fmi1 import FMICallException
 from fmu_support import errors
 
 from fmus.build import ensure_built as ensure_python_built
-from fmus.native_build import ensure_built
+from fmus.build.native import ensure_built
 from orchestrator.fmi import Instance
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -61,16 +61,17 @@ def _c_component(text: str) -> str:
 
 
 EDITS = {"controller/tracking.py": _declaration, "controller/mpc.py": _python_component,
-         "fmus/native/models/USVController/mpc.c": _c_component}
+         "fmus/c/models/USVController/mpc.c": _c_component}
 
 BUILD_SCRIPT = """\
 import sys
 from pathlib import Path
-from fmus import build, native_build
-native_build.cross_targets = dict  # this machine's binary only
+from fmus import build
+from fmus.build import native
+native.cross_targets = dict  # this machine's binary only
 out = Path(sys.argv[1])
 build.build_one("USVController", out)
-native_build.build_one(native_build.BY_NAME["USVController"], 2, out)
+native.build_one(native.BY_NAME["USVController"], 2, out)
 """
 
 
@@ -137,7 +138,7 @@ def test_both_refuse_it_out_of_range_naming_it(built, value):
         c = Instance(built[kind], "controller")
         try:
             # the native FMU refuses at initialisation; the Python one there too, and answers fmi2DoStep
-            # with a discard (pythonfmu 0.7 answers fmi2ExitInitializationMode OK only: fmus/_fmi.py)
+            # with a discard (pythonfmu 0.7 answers fmi2ExitInitializationMode OK only: fmus/runtime/guard.py)
             with pytest.raises(FMICallException):
                 c.initialize(**SINE, **{NAME: value})
                 c.set(**STATE)

@@ -9,7 +9,7 @@ import pytest
 from fmpy.fmi1 import FMICallException
 
 from fmu_support import BUILD, errors, native_fmus
-from fmus.native_build import ensure_built
+from fmus.build.native import ensure_built
 from orchestrator.errors import FMUError
 from orchestrator.fmi import (CO_SIMULATION, CONTINUOUS, ERROR, FREED, INSTANTIATED, MODEL_EXCHANGE, STEP,
                               STEP_FAILED, TERMINATED, FMIStateError, Instance)

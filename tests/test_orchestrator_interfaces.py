@@ -1,4 +1,4 @@
-"""FMI 3.0 and model-exchange units in the master: the native plant (C, fmus/native) as
+"""FMI 3.0 and model-exchange units in the master: the native plant (C, fmus/c) as
 co-simulation and model exchange, FMI 2.0 and 3.0, next to the Python controller; the
 scenario keys `interface` and `relative_tolerance`; FMU states; the event handling of the
 model-exchange stepping (orchestrator.fmi.model_exchange.ContinuousTime) on a scripted model.
@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from fmpy.fmi1 import FMICallException
 
-from fmus.native_build import ensure_built as ensure_native_built
+from fmus.build.native import ensure_built as ensure_native_built
 from orchestrator import cli, fmi
 from orchestrator.bind import check_scenario
 from orchestrator.errors import FMUError, ScenarioError

@@ -31,13 +31,23 @@ def test_pyproject_lists_every_package_and_every_folder_of_c_sources():
     assert setuptools["package-dir"]["orchestrator.scenarios"] == "scenarios"
 
 
+OUTPUT = ("build", "results")  # left out of the copy at the top only: fmus/build/ is source
+
+
+def _ignore_output(patterns):
+    """shutil.copytree's ignore: `patterns` anywhere, OUTPUT at the top of the repository."""
+    def ignore(folder, names):
+        return set(patterns(folder, names)) | ({n for n in names if n in OUTPUT} if Path(folder) == REPO else set())
+    return ignore
+
+
 @pytest.fixture(scope="module")
 def installed(tmp_path_factory) -> tuple[Path, dict]:
     """(bin folder of a fresh venv holding only the wheel and requirements.lock, its environment)."""
     tmp = tmp_path_factory.mktemp("wheel")
     source = tmp / "source"  # a copy, so that the build leaves nothing in the work tree
-    shutil.copytree(REPO, source, ignore=shutil.ignore_patterns(".git", ".venv", "build", "results", "*.egg-info",
-                                                                "__pycache__", ".pytest_cache"))
+    ignore = _ignore_output(shutil.ignore_patterns(".git", ".venv", "*.egg-info", "__pycache__", ".pytest_cache"))
+    shutil.copytree(REPO, source, ignore=ignore)
     subprocess.run([sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps", "--no-build-isolation",
                     "-w", str(tmp / "dist"), str(source)], check=True, capture_output=True)
     wheel, = (tmp / "dist").glob("usv_cosim-*.whl")

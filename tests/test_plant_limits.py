@@ -1,6 +1,6 @@
 """Both USVPlants, the Python one and the native one (FMI 2.0 co-simulation), accept and refuse the
 same parameter sets, naming the same parameter and the same rule: the limits of the one declaration
-(fmus/models/usv_plant.py), checked by fmus/plant_fmu.py's loop and by the generated C validator.
+(fmus/models/usv_plant.py), checked by fmus/runtime/plant_fmu.py's loop and by the generated C validator.
 
 Seeded random sets of one to three parameters, each value drawn in its range, at an edge of a
 limit (the bound and the doubles next to it), out of range, or NaN/+-inf, set before
@@ -161,8 +161,8 @@ VARIABLES = VARIABLES + (
 PROBE = """
 import json, sys
 from fmpy.fmi1 import FMICallException
-from fmus.native_build import NativeModel, build_one
-from fmus.plant_fmu import USVPlant
+from fmus.build.native import NativeModel, build_one
+from fmus.runtime.plant_fmu import USVPlant
 from orchestrator.fmi import Instance
 
 python = USVPlant(instance_name="probe")

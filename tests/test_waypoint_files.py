@@ -1,5 +1,5 @@
 """The waypoint file as both controllers read it: controller/trajectory.py (Python's csv module) and
-the native reader (fmus/native/models/USVController/spline.c) accept the same files, find the same
+the native reader (fmus/c/models/USVController/spline.c) accept the same files, find the same
 waypoints in them, and refuse the same ones with the same message: quoted fields, a byte-order
 mark, blanks, CRLF, extra or missing fields, bytes that are not UTF-8."""
 from __future__ import annotations
@@ -13,7 +13,7 @@ import pytest
 from fmu_support import isolated
 
 from controller import trajectory as tr
-from fmus import native_controller as nc
+from fmus.build import controller_core as nc
 
 BUILD = Path(__file__).resolve().parents[1] / "build" / "fmus"
 
@@ -113,7 +113,7 @@ def test_a_fifo_named_as_waypoint_file_is_refused_by_both_controller_fmus_withou
     """Opening a FIFO that has no writer blocks for ever: both FMUs find the name (relative: in the
     working directory), then refuse what they opened without reading from it."""
     from fmus.build import ensure_built as ensure_python_built
-    from fmus.native_build import ensure_built
+    from fmus.build.native import ensure_built
     fmu = (ensure_python_built(BUILD, ["USVController"])["USVController"] if kind == "python"
            else ensure_built(BUILD / "native", ["USVController"], versions=(2,))["USVController", 2])
     os.mkfifo(tmp_path / "route.csv")

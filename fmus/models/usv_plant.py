@@ -2,16 +2,16 @@
 
 Data only, standard library only. What is generated or read from it:
 
-- the Python plant (fmus/plant_fmu.py) registers VARIABLES by a loop and checks LIMITS;
-- the native plants (fmus/native/models/USVPlant/model.py, USVPlantHiFi/model.py: the contract
+- the Python plant (fmus/runtime/plant_fmu.py) registers VARIABLES by a loop and checks LIMITS;
+- the native plants (fmus/build/native_models/usvplant.py, usvplanthifi.py: the contract
   part) build their ModelSpec from it: the C struct and variable table, modelDescription.xml,
-  MODEL_<NAME> for each entry of INTEGRATOR (fmus/native/fmi/integrator.c), and the C range
-  validator `model_check_limits` (fmus/native/generate.py, c_limits) the C plant calls;
-- the docs' table of the plant's parameters (fmus/parameter_tables.py, docs/other_tools.md).
+  MODEL_<NAME> for each entry of INTEGRATOR (fmus/c/fmu/integrator.c), and the C range
+  validator `model_check_limits` (fmus/build/generate.py, c_limits) the C plant calls;
+- the docs' table of the plant's parameters (fmus/build/parameter_tables.py, docs/other_tools.md).
 
 How it is imported: from the source tree as `fmus.models.usv_plant`; inside the built Python
-plant FMU, fmus/build.py copies it to `models/usv_plant.py` of the FMU's package, beside
-plant_fmu.py, which imports it relatively (`from .models.usv_plant import ...`), so that the
+plant FMU, fmus/build/__init__.py copies it to `models/usv_plant.py` of the FMU's package, beside
+runtime/plant_fmu.py, which imports it relatively (`from ..models.usv_plant import ...`), so that the
 FMU never reaches for the source tree.
 
 A limit is (op, bound, why, phase): the value must satisfy `value op bound`; `phase` says
@@ -30,7 +30,7 @@ DESCRIPTION = "Underactuated USV, 3-DOF model of Wang et al. 2022 eq. 1, with si
 DEFAULT_EXPERIMENT = {"startTime": 0.0, "stopTime": 100.0, "stepSize": 0.1}
 STATES = ("x", "y", "psi", "u", "v", "r")  # the continuous states chi of eq. 1, in this order
 
-# The Gragg-Bulirsch-Stoer integrator of both languages (fmus/plant_fmu.py, integrator.c):
+# The Gragg-Bulirsch-Stoer integrator of both languages (fmus/runtime/plant_fmu.py, integrator.c):
 STEP_MAX = 0.1  # s, longest substep of a communication step
 RTOL = 1e-9  # the extrapolation's tolerances
 ATOL = 1e-9
@@ -49,7 +49,7 @@ class Limit(NamedTuple):
 
 
 class Variable(NamedTuple):
-    """One variable: FMI 2.0 causality and variability, type, unit (a key of fmus/_fmi.py's UNITS),
+    """One variable: FMI 2.0 causality and variability, type, unit (a key of fmus/runtime/guard.py's UNITS),
     start (None for a calculated output), description, limits (parameters only)."""
 
     name: str

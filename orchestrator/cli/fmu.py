@@ -1,7 +1,7 @@
 """`usv-cosim validate` and `usv-cosim info`: look at an FMU without running a scenario;
 `usv-cosim fmus build|path|list`: the built-in FMUs (orchestrator/fmi/files.py, builtin_dir).
 
-`fmus build` runs the FMU builders (`python -m fmus.build`, `python -m fmus.native_build`) as
+`fmus build` runs the FMU builders (`python -m fmus.build`, `python -m fmus.build.native`) as
 programs: the orchestrator talks to FMUs only through FMI, it never imports their code.
 """
 from __future__ import annotations
@@ -99,7 +99,7 @@ def cmd_fmus_build(args) -> int:
         if shutil.which(compiler) is None:
             raise RuntimeError(f"no C compiler ({compiler}) for the native FMUs: install one (apt-get install gcc) "
                                "or build only the Python FMUs with --python-only")
-        builders.append(("native FMUs", "fmus.native_build", out / "native"))
+        builders.append(("native FMUs", "fmus.build.native", out / "native"))
     for what, module, folder in builders:
         print(f"building the {what} into {folder} ...", flush=True)
         result = subprocess.run([sys.executable, "-m", module, "--out", str(folder)], capture_output=True, text=True)

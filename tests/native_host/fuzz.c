@@ -1,4 +1,4 @@
-/* A fuzzing host for the native FMUs (any model of fmus/native/models/, FMI 2.0 or 3.0): loads the
+/* A fuzzing host for the native FMUs (any model of fmus/c/models/, FMI 2.0 or 3.0): loads the
  * FMU's shared library with dlopen and
  *  1. calls every FMI function with NULL and extreme arguments (NULL instance, NULL arrays and
  *     pointers, NaN, inf, 1e308, huge steps, wrong counts), in each phase of the state machine;

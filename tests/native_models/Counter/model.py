@@ -1,6 +1,6 @@
 """A toy native model for the tests of the generic FMI layer: every variable type, no
 continuous states (co-simulation only), the model's own data in FMU states."""
-from fmus.native.spec import ModelSpec, Variable
+from fmus.build.spec import ModelSpec, Variable
 
 MODEL = ModelSpec(
     name="Counter",
