@@ -27,7 +27,7 @@ $(STAMP): pyproject.toml requirements-dev.lock
 fmus: $(FMUS) $(NATIVE_FMUS)
 
 $(FMUS) &: $(STAMP) $(FMU_SOURCES)
-	$(PY) -m fmus.build --out $(FMU_DIR)
+	$(PY) -m fmus.build.python --out $(FMU_DIR)
 
 $(NATIVE_FMUS) &: $(STAMP) $(NATIVE_SOURCES)
 	$(PY) -m fmus.build.native --out $(FMU_DIR)/native

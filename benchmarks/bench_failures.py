@@ -19,7 +19,7 @@ Heap corruption shows late, often at exit, so the unit is a whole process:
   bytes at a time past a short string: valgrind's known false positive, also present with no
   FMU loaded), pythonfmu's `finalizePythonInterpreter` at exit, or anywhere else;
 - `--evidence`: valgrind on a process that loads no FMU (imports only) and on a minimal
-  pythonfmu FMU built without fmus/build/__init__.py's entry module, to show which reports are whose.
+  pythonfmu FMU built without fmus/build/python.py's entry module, to show which reports are whose.
 
 `make bench` runs the short mode (`run()`): 20 processes and one valgrind process.
 """
@@ -39,7 +39,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from benchmarks.common import Figure
-from fmus.build import ensure_built
+from fmus.build.python import ensure_built
 
 REPO = Path(__file__).resolve().parents[1]
 BUILD = REPO / "build" / "fmus"
@@ -206,7 +206,7 @@ print(json.dumps({"failed": failed, "checks": iterations * len(PATHS), "statuses
 # A process that loads no FMU: the same imports as DRIVER (the valgrind baseline).
 IMPORTS_ONLY = "import fmpy, fmpy.fmi2, numpy, scipy.linalg, osqp; print('{}')"
 
-# A minimal pythonfmu FMU, built with pythonfmu alone (no fmus/build/__init__.py entry module).
+# A minimal pythonfmu FMU, built with pythonfmu alone (no fmus/build/python.py entry module).
 MINIMAL = '''
 from pythonfmu import Fmi2Causality, Fmi2Slave, Real
 

@@ -27,7 +27,7 @@ from scipy.integrate import solve_ivp
 from benchmarks.common import Figure
 from controller import trajectory
 from controller.tracking import TrackingController, preset
-from fmus.build import ensure_built
+from fmus.build.python import ensure_built
 from orchestrator.fmi import Instance
 from fmus.runtime.plant_fmu import RTOL, USVPlant, usv_rhs
 

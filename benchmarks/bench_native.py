@@ -21,7 +21,7 @@ import numpy as np
 from fmpy import extract, read_model_description
 
 from benchmarks.common import Figure
-from fmus.build import ensure_built
+from fmus.build.python import ensure_built
 from fmus.build.native import ensure_built as ensure_native_built
 from fmus.build.native import platform_directory
 from fmus.runtime.plant_fmu import USVPlant

@@ -37,7 +37,7 @@ from fmpy import extract, read_model_description
 from benchmarks.common import Figure
 from controller import trajectory
 from controller.tracking import TrackingController, preset
-from fmus.build import ensure_built
+from fmus.build.python import ensure_built
 from orchestrator.fmi import Instance
 from fmus.build.native import ensure_built as ensure_native_built
 from fmus.build.native import platform_directory

@@ -20,7 +20,7 @@ from pathlib import Path
 import pytest
 from pythonfmu.builder import FmuBuilder
 
-from fmus.build import entry_module_source
+from fmus.build.python import entry_module_source
 from optional_tools import missing_reason, require, required
 
 HEADER = """

@@ -10,7 +10,7 @@ from typing import Callable
 
 import numpy as np
 
-from fmus.build import ensure_built as ensure_python_built
+from fmus.build.python import ensure_built as ensure_python_built
 from fmus.build.native import ensure_built
 from orchestrator.fmi import Instance
 

@@ -1,4 +1,4 @@
-"""What fmus/build/__init__.py puts into the FMUs besides the code: requirements and the GUID."""
+"""What fmus/build/python.py puts into the FMUs besides the code: requirements and the GUID."""
 from __future__ import annotations
 
 import ast
@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 from fmpy import read_model_description
 
-from fmus.build import ensure_built
+from fmus.build.python import ensure_built
 
 BUILD = Path(__file__).resolve().parents[1] / "build" / "fmus"
 IMPORT_NAMES = {"numpy": "numpy", "scipy": "scipy", "osqp": "osqp"}  # import name -> distribution name
@@ -68,7 +68,7 @@ def test_the_guid_is_the_one_the_instance_derives_from_its_sources(name):
 
 def test_an_fmu_built_without_its_binary_is_refused_and_not_installed(tmp_path, monkeypatch):
     """Seen once in a benchmark run: an FMU without binaries/ in build/fmus. fmpy's validation passes it."""
-    import fmus.build as build
+    import fmus.build.python as build
 
     real = build.FmuBuilder.build_FMU
 

@@ -17,7 +17,7 @@ from fmpy.validation import validate_fmu
 
 from controller import trajectory
 from controller.tracking import ControllerConfig, TrackingController, preset
-from fmus.build import ensure_built
+from fmus.build.python import ensure_built
 from orchestrator.fmi import Instance
 
 REPO = Path(__file__).resolve().parents[1]
@@ -412,7 +412,7 @@ def test_an_enumeration_value_that_is_no_item_is_refused_when_set_naming_the_ite
 
 def test_repeated_instantiation_in_one_process(fmus):
     """pythonfmu 0.7 releases a reference to the entry module's namespace per instantiation
-    (fmus/build/__init__.py balances it); without the fix the second instantiation fails."""
+    (fmus/build/python.py balances it); without the fix the second instantiation fails."""
     outputs = []
     for i in range(6):
         c = controller(fmus, f"again_{i}")

@@ -17,7 +17,7 @@ from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
 from libcosimpy.CosimObserver import CosimObserver
 from libcosimpy.CosimSlave import CosimLocalSlave
 
-from fmus.build import ensure_built
+from fmus.build.python import ensure_built
 from fmus.build.native import ensure_built as ensure_native_built
 from orchestrator.fmi import Instance
 

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from fmus.build import entry_module_source, ensure_built
+from fmus.build.python import entry_module_source, ensure_built
 
 REPO = Path(__file__).resolve().parents[1]
 BUILD = REPO / "build" / "fmus"

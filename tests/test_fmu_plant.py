@@ -14,7 +14,7 @@ from scipy.integrate import solve_ivp
 
 from fmu_support import BUILD, CASE1_DISTURBANCE, STATE, run_plant
 from fmus.build import parameter_tables
-from fmus.build import ensure_built
+from fmus.build.python import ensure_built
 from fmus.models import usv_plant
 from orchestrator.fmi import Instance
 

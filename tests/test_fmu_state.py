@@ -15,7 +15,7 @@ from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 
 from fmus.runtime import fmu_state
-from fmus.build import ensure_built
+from fmus.build.python import ensure_built
 from orchestrator.fmi import Instance
 
 BUILD = Path(__file__).resolve().parents[1] / "build" / "fmus"

@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fmus.build import ensure_built as ensure_python_built
+from fmus.build.python import ensure_built as ensure_python_built
 from fmus.build.native_models.usvplanthifi import CURRENT
 from fmus.build.native import ensure_built as ensure_native_built
 from orchestrator.runner import run_scenario

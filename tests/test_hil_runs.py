@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from pythonfmu import FmuBuilder
 
-from fmus.build import entry_module_source
+from fmus.build.python import entry_module_source
 from orchestrator.errors import ScenarioError
 from orchestrator.sim.hooks import Observer
 from orchestrator.sim.master import Master

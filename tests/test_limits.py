@@ -227,7 +227,7 @@ SKIPPED = {"trajectory_file"}  # a file name: tests/test_native_controller.py's 
 def both_fmus():
     from fmpy import extract
 
-    from fmus.build import ensure_built as ensure_python
+    from fmus.build.python import ensure_built as ensure_python
     from fmus.build.native import ensure_built as ensure_native
     build = Path(__file__).resolve().parents[1] / "build" / "fmus"
     python = ensure_python(build, ["USVController"])["USVController"]

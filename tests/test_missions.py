@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from controller import trajectory
-from fmus.build import ensure_built as ensure_python_built
+from fmus.build.python import ensure_built as ensure_python_built
 from fmus.build.native import ensure_built as ensure_native_built
 from orchestrator.runner import run_scenario
 from orchestrator.spec.sweep import expand, load_sweep

@@ -17,7 +17,7 @@ from fmpy.validation import validate_fmu
 from fmu_support import errors, isolated
 from fmpy.fmi1 import FMICallException
 
-from fmus.build import ensure_built as ensure_python_built
+from fmus.build.python import ensure_built as ensure_python_built
 from fmus.build.native import ensure_built, platform_directory
 from orchestrator.fmi import Instance
 from orchestrator.runner import run_scenario

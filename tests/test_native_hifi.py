@@ -21,7 +21,7 @@ from fmu_support import BUILD, CASE1_DISTURBANCE, errors
 from scipy.optimize import brentq
 from test_native_host import hosts  # noqa: F401 (the fixture: the native host, compiled)
 
-from fmus.build import ensure_built as ensure_python_built
+from fmus.build.python import ensure_built as ensure_python_built
 from fmus.build.native_models.usvplanthifi import ACTUATORS, CURRENT, STATES, TABLE_1, VESSEL
 from fmus.build.native import ensure_built, platform_directory
 from orchestrator.fmi import CO_SIMULATION, MODEL_EXCHANGE, Instance

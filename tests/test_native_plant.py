@@ -18,7 +18,7 @@ from fmpy.validation import validate_fmu
 from controller.vessel import VesselParams, dynamics
 from fmpy.fmi1 import FMICallException
 from fmu_support import BUILD, CASE1_DISTURBANCE, STATE, errors, isolated, native_fmus, python_plant_run, run_plant
-from fmus.build import ensure_built as ensure_python_built
+from fmus.build.python import ensure_built as ensure_python_built
 from fmus.build.native import CFLAGS, platform_directory
 from orchestrator.fmi import CO_SIMULATION, MODEL_EXCHANGE, Instance
 

@@ -25,7 +25,7 @@ import pytest
 from fmpy.fmi1 import FMICallException
 from fmu_support import errors
 
-from fmus.build import ensure_built as ensure_python_built
+from fmus.build.python import ensure_built as ensure_python_built
 from fmus.build.native import ensure_built
 from orchestrator.fmi import Instance
 
@@ -66,11 +66,10 @@ EDITS = {"controller/tracking.py": _declaration, "controller/mpc.py": _python_co
 BUILD_SCRIPT = """\
 import sys
 from pathlib import Path
-from fmus import build
-from fmus.build import native
+from fmus.build import native, python
 native.cross_targets = dict  # this machine's binary only
 out = Path(sys.argv[1])
-build.build_one("USVController", out)
+python.build_one("USVController", out)
 native.build_one(native.BY_NAME["USVController"], 2, out)
 """
 

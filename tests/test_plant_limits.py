@@ -25,7 +25,7 @@ from fmpy import extract
 from fmpy.fmi1 import FMICallException
 
 from fmu_support import BUILD, ROOT, native_fmus
-from fmus.build import ensure_built
+from fmus.build.python import ensure_built
 from fmus.models import usv_plant as declared
 from orchestrator.fmi import Instance
 

@@ -112,7 +112,7 @@ def _refusal_of_a_fifo(fmu: str, folder: str) -> list[str]:
 def test_a_fifo_named_as_waypoint_file_is_refused_by_both_controller_fmus_without_blocking(tmp_path, kind):
     """Opening a FIFO that has no writer blocks for ever: both FMUs find the name (relative: in the
     working directory), then refuse what they opened without reading from it."""
-    from fmus.build import ensure_built as ensure_python_built
+    from fmus.build.python import ensure_built as ensure_python_built
     from fmus.build.native import ensure_built
     fmu = (ensure_python_built(BUILD, ["USVController"])["USVController"] if kind == "python"
            else ensure_built(BUILD / "native", ["USVController"], versions=(2,))["USVController", 2])

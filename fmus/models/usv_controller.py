@@ -4,7 +4,7 @@ and the constants both languages use.
 From it come the Python FMU's registration (fmus/runtime/controller_fmu.py loops over `variables`),
 the native FMU's model description and its generated C (fmus/build/controller_table.py: the
 parameter struct, the variable table, the enums, the constants and the validator of ranges
-and enums), and the docs' parameter table (`python -m fmus.build.controller_table --docs`).
+and enums), and the docs' parameter table (`python -m fmus.build.parameter_tables`).
 
 The tuning parameters are the fields of the library's ControllerConfig and VesselParams, with
 their metadata (description, unit, limits: controller/limits.py), nothing re-typed here: a
@@ -13,7 +13,7 @@ scalar keeps the field's name, a per-axis tuple gives one parameter an entry, na
 String companion `<choice>_name` right after it.
 
 The module is imported both from the source tree (`fmus.models.usv_controller`) and inside the
-built Python FMU (`<package>.models.usv_controller`, fmus/build/__init__.py packs it), where the
+built Python FMU (`<package>.models.usv_controller`, fmus/build/python.py packs it), where the
 library is the FMU's subpackage `.controller`, not the source tree's `controller`. So it
 imports no library module: the functions take the library's package (`controller`, or the
 FMU's copy) as their argument `library`.

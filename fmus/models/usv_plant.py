@@ -10,7 +10,7 @@ Data only, standard library only. What is generated or read from it:
 - the docs' table of the plant's parameters (fmus/build/parameter_tables.py, docs/other_tools.md).
 
 How it is imported: from the source tree as `fmus.models.usv_plant`; inside the built Python
-plant FMU, fmus/build/__init__.py copies it to `models/usv_plant.py` of the FMU's package, beside
+plant FMU, fmus/build/python.py copies it to `models/usv_plant.py` of the FMU's package, beside
 runtime/plant_fmu.py, which imports it relatively (`from ..models.usv_plant import ...`), so that the
 FMU never reaches for the source tree.
 

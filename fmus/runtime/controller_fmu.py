@@ -2,7 +2,7 @@
 
 This module runs only inside the built FMU, where the controller library is the
 subpackage `.controller` of this package and the declaration its `.models.usv_controller`
-(fmus/build/__init__.py copies both there under a name carrying the FMU's source hash); it never
+(fmus/build/python.py copies both there under a name carrying the FMU's source hash); it never
 imports the source tree.
 
 Variables: those of the declaration (fmus/models/usv_controller.py), registered in its order:

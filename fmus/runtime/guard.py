@@ -10,7 +10,7 @@
   2.2.8) also wants every output with initial="calculated" in `InitialUnknowns`, which
   `fmpy validate` checks. `FmuBase.to_xml` adds them.
 - No exception leaves a callback. pythonfmu 0.7 answers fmi2Fatal to one and releases the
-  instance twice (fmus/build/__init__.py); short of that it answers fmi2OK to every call but doStep,
+  instance twice (fmus/build/python.py); short of that it answers fmi2OK to every call but doStep,
   whose False it answers with fmi2Discard. So every callback catches, logs at Error status
   and leaves the instance as it was; a refused call other than doStep is also reported by
   the next doStep, which answers fmi2Discard naming it (so a host that reads no log still
@@ -24,7 +24,7 @@
   states use the envelope of fmus/runtime/fmu_state.py (magic, version, GUID, model, lengths, CRC)
   around a data-only payload: no pickle, nothing in the bytes can run code.
 - The GUID is derived from the class's module name, which carries the hash of the FMU's
-  sources (fmus/build/__init__.py): it changes with the sources and the instance knows it.
+  sources (fmus/build/python.py): it changes with the sources and the instance knows it.
 """
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
 """`usv-cosim validate` and `usv-cosim info`: look at an FMU without running a scenario;
 `usv-cosim fmus build|path|list`: the built-in FMUs (orchestrator/fmi/files.py, builtin_dir).
 
-`fmus build` runs the FMU builders (`python -m fmus.build`, `python -m fmus.build.native`) as
+`fmus build` runs the FMU builders (`python -m fmus.build.python`, `python -m fmus.build.native`) as
 programs: the orchestrator talks to FMUs only through FMI, it never imports their code.
 """
 from __future__ import annotations
@@ -93,7 +93,7 @@ def cmd_info(args) -> int:
 
 def cmd_fmus_build(args) -> int:
     out = args.out or fmi.builtin_dir()
-    builders = [("Python FMUs", "fmus.build", out)]
+    builders = [("Python FMUs", "fmus.build.python", out)]
     if not args.python_only:
         compiler = os.environ.get("CC", "cc")
         if shutil.which(compiler) is None:

@@ -40,7 +40,7 @@ _descriptions: dict[tuple, ModelDescription] = {}
 
 def in_source_checkout() -> bool:
     """Whether the package runs from the repository (an editable install), not from a wheel."""
-    return (REPO_ROOT / "pyproject.toml").is_file() and (REPO_ROOT / "fmus" / "build" / "__init__.py").is_file()
+    return (REPO_ROOT / "pyproject.toml").is_file() and (REPO_ROOT / "fmus" / "build" / "python.py").is_file()
 
 
 def builtin_dir() -> Path:
