@@ -107,6 +107,21 @@ def test_parameters_from_the_command_line_and_from_cfg_parameter():
     assert np.max(np.abs(got - default)) > 1e-3  # the parameters took effect
 
 
+def run_answering(master: Master, state, n: int) -> Master:
+    """From SYNCHRONIZED, RUNNING at once, each output answered with the next inputs (`state`)
+    until n outputs came (30 s at most); then stopped and deregistered."""
+    master.stc(STC_RUN, "SYNCHRONIZED", struct.pack("<q", 0), until="RUNNING")
+    seq, start = 2, time.monotonic()
+    while len(master.data) < n and time.monotonic() - start < 30:
+        before = len(master.data)
+        master.receive(0.05)
+        for _ in range(len(master.data) - before):
+            master.send_inputs(state, seq)
+            seq += 1
+    master.stop_and_deregister()
+    return master
+
+
 def synchronized(target, state) -> Master:
     """A master that has taken `target` to SYNCHRONIZED in soft real time, steps of 20 ticks,
     with `state` sent as the first inputs."""
@@ -123,17 +138,7 @@ def test_paced_session_steps_in_real_time_with_the_fmu_commands():
     n, period = 40, 0.02
     state = case1_inputs(1)[0]
     with Target(CONTROLLER_FMU[2]) as target:
-        master = synchronized(target, state)
-        start = time.monotonic()
-        master.stc(STC_RUN, "SYNCHRONIZED", struct.pack("<q", 0), until="RUNNING")
-        seq = 2
-        while len(master.data) < n and time.monotonic() - start < 30:
-            before = len(master.data)
-            master.receive(0.05)
-            for _ in range(len(master.data) - before):
-                master.send_inputs(state, seq)
-                seq += 1
-        master.stop_and_deregister()
+        master = run_answering(synchronized(target, state), state, n)
     assert len(master.data) >= n
     seqs = [s for s, _, _ in master.data]
     assert seqs == list(range(1, len(seqs) + 1))  # in order, none lost on the loopback
@@ -255,16 +260,7 @@ def test_real_time_scheduling_where_permitted_and_a_line_saying_what_it_got():
         assert (os.sched_getscheduler(target.process.pid) == os.SCHED_FIFO) == fifo
         if fifo:
             assert os.sched_getparam(target.process.pid).sched_priority == 1
-        master = synchronized(target, state)
-        master.stc(STC_RUN, "SYNCHRONIZED", struct.pack("<q", 0), until="RUNNING")
-        seq, start = 2, time.monotonic()
-        while len(master.data) < n and time.monotonic() - start < 30:
-            before = len(master.data)
-            master.receive(0.05)
-            for _ in range(len(master.data) - before):
-                master.send_inputs(state, seq)
-                seq += 1
-        master.stop_and_deregister()
+        master = run_answering(synchronized(target, state), state, n)
     got = np.array([master.decode(p) for _, p, _ in master.data[:n]])
     assert np.max(np.abs(got - reference(CONTROLLER_FMU[2], np.tile(state, (n, 1)), steps=20))) <= TOLERANCE
 
