@@ -2,6 +2,9 @@
 
     python -m benchmarks.run --out benchmarks/RESULTS.md [--only NAME ...]
 
+With --only, the rows of the other modules already in the file are kept as they are (a figure
+is replaced only by a new measurement of it), and the header names what this run measured.
+
 BLAS thread counts are pinned to one thread before numpy is imported, so the figures
 measure our code and not the thread pool; the table says so.
 """
@@ -36,12 +39,26 @@ def _fmt(x: float | None) -> str:
     return f"{x:.3g}" if abs(x) < 1e4 else f"{x:.0f}"
 
 
-def render(results: dict[str, list[Figure] | str]) -> str:
-    """The Markdown report: one table of all figures, then failures if any."""
+def kept_rows(path: Path, measured: list[str]) -> dict[str, list[str]]:
+    """{module: its table rows} of the modules in the report at `path` other than `measured`."""
+    rows: dict[str, list[str]] = {}
+    if path.is_file():
+        for line in path.read_text().splitlines():
+            module = line.split("|")[1].strip() if line.startswith("| ") else ""
+            if module and module not in ("module", *measured) and not module.startswith("---"):
+                rows.setdefault(module, []).append(line)
+    return rows
+
+
+def render(results: dict[str, list[Figure] | str], kept: dict[str, list[str]] | None = None) -> str:
+    """The Markdown report: one table of all figures (the measured ones and the `kept` rows of other
+    modules, by module name), then failures if any."""
+    kept = kept or {}
+    measured = f" (this run: {', '.join(results)}; the other rows from earlier runs)" if kept else ""
     lines = [
         "# Benchmark results",
         "",
-        f"Measured {datetime.date.today().isoformat()} on {platform.machine()}, "
+        f"Measured {datetime.date.today().isoformat()}{measured} on {platform.machine()}, "
         f"{os.cpu_count()} cores, Python {platform.python_version()}; "
         "BLAS pinned to 1 thread (OMP/OPENBLAS/MKL_NUM_THREADS=1). "
         "Each figure's baseline is measured in the same run; ratio = value / baseline.",
@@ -50,7 +67,11 @@ def render(results: dict[str, list[Figure] | str]) -> str:
         "|---|---|---|---|---|---|---|---|---|",
     ]
     failures = []
-    for module, figures in results.items():
+    for module in sorted({*results, *kept}):
+        if module in kept:
+            lines += kept[module]
+            continue
+        figures = results[module]
         if isinstance(figures, str):
             failures.append((module, figures))
             continue
@@ -80,7 +101,7 @@ def main(argv: list[str] | None = None) -> int:
         except Exception as exc:  # a failed benchmark is reported, the others still run
             traceback.print_exc()
             results[name] = f"{type(exc).__name__}: {exc}"
-    report = render(results)
+    report = render(results, kept_rows(args.out, names) if args.only else None)
     args.out.write_text(report)
     print(report)
     return 1 if any(isinstance(v, str) for v in results.values()) else 0
