@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from controller import tracking
 from controller import trajectory as tr
 from controller.tracking import ControllerConfig, TrackingController, preset
 from controller.vessel import VesselParams
@@ -63,13 +64,13 @@ def _limits(variable) -> list[float]:
     field, index = _field(variable)
     d = DEFAULTS
     if field == "Np":
-        return [LIMITS["USVC_MAX_HORIZON"], d.Nc]
+        return [tracking.MAX_HORIZON, d.Nc]
     if field == "Nc":
         return [d.Np]
     if field == "osqp_max_iter":
-        return [LIMITS["USVC_MAX_OSQP_ITERATIONS"]]
+        return [tracking.MAX_OSQP_ITERATIONS]
     if field == "osqp_eps":
-        return [LIMITS["USVC_MIN_OSQP_EPS"]]
+        return [tracking.MIN_OSQP_EPS]
     if field == "speed_floor":
         return [LIMITS["USVC_MAX_REFERENCE_SPEED"]]
     if field in ("measurement_delay", "actuation_delay"):
@@ -134,7 +135,7 @@ def _native(core, name: str, value) -> str | None:
 
 
 def _names(message: str, variable) -> bool:
-    """The message names the parameter's field (VesselParams.m11, Q for Q_x, Np, ...)."""
+    """The message names the parameter's field (m11, Q for Q_x, Np, ...)."""
     field, _ = _field(variable)
     word = variable.name if field == "params" else field
     return re.search(rf"\b{re.escape(word)}\b", message) is not None

@@ -421,7 +421,7 @@ def test_a_state_saved_by_an_earlier_build_restores_and_continues_as_it_did(core
     ({"m22": -1.0}, "m22 = -1.0: must be a finite number > 0"),
     ({"Q_y": math.nan}, "Q = \\(100.0, nan"),
     ({"tau_min_u": 1.0}, "tau_min = \\(1.0, -48.0\\): every entry must be a finite number < 0, the u entry is 1.0"),
-    ({"method": 6}, r"method = 6 is not an item; use one of 1 \(proposed\), 2 \(method_I\), 3 \(method_II\), "
+    ({"method": 6}, r"method = 6 is not an item of Method; use one of 1 \(proposed\), 2 \(method_I\), 3 \(method_II\), "
                     r"4 \(method_III\), 5 \(best\)"),
     ({"method_name": "method_IV"}, r"method_name = 'method_IV' is not an item of Method; use one of proposed, "),
     ({"method": "best", "method_name": "method_I"}, r"method = 5 \(best\) and method_name = 'method_I' disagree"),

@@ -194,5 +194,5 @@ def test_a_new_parameter_with_a_range_is_one_line_of_the_declaration(tmp_path):
     assert result.returncode == 0, result.stderr
     got = json.loads(result.stdout.splitlines()[-1])
     assert got["python_start"] == 0.5 and got["native_start"] == [0.5]
-    assert got["python"] == "parameter lag = -1.0 must be > 0 (a lag)"
-    assert any("parameter lag = -1 must be > 0 (a lag)" in m for m in got["native"]), got["native"]
+    assert got["python"] == "parameter lag = -1 must be > 0 (a lag)"  # the value as C's %g writes it
+    assert any(got["python"] in m for m in got["native"]), got["native"]

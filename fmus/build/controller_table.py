@@ -9,7 +9,7 @@ enums, the presets, the constants, and the validator of the single-field limits
 is generated from the declaration too (fmus/build/native_models/usvcontroller.py), and so is the
 docs' parameter table (fmus/build/parameter_tables.py).
 
-    python -m fmus.build.controller_table --out DIR    # writes DIR/usvc_parameters.{h,c}
+    python -m fmus.build.controller_table --out DIR    # writes DIR/usvc_parameters.{h,c}, DIR/usvc_settings.{h,c}
 """
 from __future__ import annotations
 
@@ -402,7 +402,7 @@ def c_files(with_model_glue: bool = False) -> dict[str, str]:
 
 
 def write_c(out: Path) -> list[Path]:
-    """Write out/usvc_parameters.h and out/usvc_parameters.c; returns their paths."""
+    """Write out/usvc_parameters.{h,c} and out/usvc_settings.{h,c}; returns their paths."""
     out.mkdir(parents=True, exist_ok=True)
     paths = []
     for name, text in c_files().items():
@@ -413,7 +413,7 @@ def write_c(out: Path) -> list[Path]:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--out", type=Path, required=True, help="directory for usvc_parameters.h and .c")
+    parser.add_argument("--out", type=Path, required=True, help="directory for usvc_parameters.{h,c} and usvc_settings.{h,c}")
     args = parser.parse_args(argv)
     for path in write_c(args.out):
         print(f"wrote {path}")

@@ -1,4 +1,4 @@
-"""What a native model declares in its `model.py`: its variables and its capabilities.
+"""What a native model declares in its spec module: its variables and its capabilities.
 
 A model's spec module (fmus/build/native_models/<name>.py) defines `MODEL =
 ModelSpec(...)`; fmus/c/models/<Name>/ holds the C sources of its equations (see

@@ -130,7 +130,7 @@ def limit_problem(name: str, value: float, phase: str, time: float) -> str | Non
     for limit in _LIMITS.get(name, ()):
         if limit.phase in ("always", phase) and not _OPS[limit.op](value, limit.bound):
             when = f" at t = {time:.6g} s" if phase == "running" else ""
-            return f"parameter {name} = {value} must be {limit.op} {limit.bound:g} ({limit.why}){when}"
+            return f"parameter {name} = {value:g} must be {limit.op} {limit.bound:g} ({limit.why}){when}"  # C's %g
     return None
 
 

@@ -102,8 +102,8 @@ int usvc_resolve_choices(usvc_parameters *p, char *message, size_t size) {
         int *value = int_at(p, choice->value_offset);
         const char *text = *string_at(p, choice->name_offset);
         if (*value < 1 || *value > choice->n_items)
-            return fail(message, size, "%s = %d is not an item; use one of %s", choice->name, *value,
-                        choice->items_text);
+            return fail(message, size, "%s = %d is not an item of %s; use one of %s", choice->name, *value,
+                        choice->type_name, choice->items_text);
         if (!text || !*text) continue;
         int named = 0;
         for (int i = 0; i < choice->n_items; i++)
@@ -121,8 +121,8 @@ int usvc_resolve_choices(usvc_parameters *p, char *message, size_t size) {
 
 /* The preset of `method` (fmus/runtime/controller_fmu.py _make_config: a parameter left at its start value
  * takes the preset's value). -1 if the method is unknown. */
-static int apply_preset(usvc_parameters *p) {
-    if (p->method < 1 || p->method > USVC_N_METHOD) return -1;
+/* The preset of p->method (an item: usvc_resolve_choices has checked it). */
+static void apply_preset(usvc_parameters *p) {
     for (size_t e = 0; e < usvc_n_preset_entries; e++) {
         const usvc_preset_entry *entry = &usvc_preset_entries[e];
         const usvc_variable *v = &usvc_variables[entry->variable];
@@ -135,7 +135,6 @@ static int apply_preset(usvc_parameters *p) {
             if (*value == (int)v->start) *value = (int)entry->value;
         }
     }
-    return 0;
 }
 
 static int all_finite(const double *v, int n) {
@@ -259,11 +258,8 @@ usvc_controller *usvc_create(const usvc_parameters *params, const double chi0[6]
     }
     c->p = *params;
     usvc_parameters *p = &c->p;
-    if (usvc_resolve_choices(p, message, size) != 0) goto fail;
-    if (apply_preset(p) != 0) {
-        snprintf(message, size, "method = %d is not an item; use one of " USVC_METHOD_ITEMS, p->method);
-        goto fail;
-    }
+    if (usvc_resolve_choices(p, message, size) != 0) goto fail;  /* every choice an item from here on */
+    apply_preset(p);
     if (validate(p, message, size) != 0) goto fail;
     usvc_trajectory *tr = &c->trajectory;
     tr->speed = p->trajectory_speed;
@@ -275,17 +271,13 @@ usvc_controller *usvc_create(const usvc_parameters *params, const double chi0[6]
         tr->kind = USVC_LINE;
     } else if (p->trajectory_kind == USVC_TRAJECTORY_KIND_SINE) {
         tr->kind = USVC_SINE;
-    } else if (p->trajectory_kind == USVC_TRAJECTORY_KIND_WAYPOINTS) {
+    } else {  /* USVC_TRAJECTORY_KIND_WAYPOINTS */
         tr->kind = USVC_WAYPOINTS;
         if (!p->trajectory_file || !*p->trajectory_file) {
             snprintf(message, size, "trajectory_kind = 'waypoints' needs trajectory_file (a CSV of t,x,y rows)");
             goto fail;
         }
         if (usvc_spline_from_csv(&tr->spline, p->trajectory_file, message, size) != 0) goto fail;
-    } else {
-        snprintf(message, size, "trajectory_kind = %d is not an item; use one of " USVC_TRAJECTORY_KIND_ITEMS,
-                 p->trajectory_kind);
-        goto fail;
     }
     c->vessel = (usvc_vessel){p->m11, p->m22, p->m33, p->d11, p->d22, p->d33};
     c->h = p->sample_time;

@@ -1,4 +1,4 @@
-/* USVPlantHiFi: CyberShip II in 3 DOF (Skjetne, Smogeli and Fossen 2004; parameters in model.py).
+/* USVPlantHiFi: CyberShip II in 3 DOF (Skjetne, Smogeli and Fossen 2004; parameters in fmus/build/native_models/usvplanthifi.py).
  *
  *     eta_dot = R(psi) nu
  *     M_RB nu_dot + C_RB(nu) nu + M_A nu_r_dot + C_A(nu_r) nu_r + D(nu_r) nu_r = tau_act + tau_d
@@ -50,7 +50,7 @@ static FmuStatus fail(const FmuInstance *inst, const char *name, double value, c
     return FMU_ERROR;
 }
 
-/* The ranges of single parameters (model.py's LIMITS and the contract's), then what combines several. */
+/* The ranges of single parameters (its spec's LIMITS, fmus/build/native_models/usvplanthifi.py, and the contract's), then what combines several. */
 static FmuStatus check_parameters(FmuInstance *inst, FmuCheckPhase phase) {
     const ModelVariables *v = &inst->v;
     if (model_check_limits(inst, phase) != FMU_OK) return FMU_ERROR;
@@ -118,7 +118,7 @@ const FmuModel fmu_model = {
     .check_parameters = check_parameters,
     .initial_state = initial_state,
     .evaluate = evaluate,
-    .step_max = MODEL_STEP_MAX, /* the plants' integrator settings (model.py) */
+    .step_max = MODEL_STEP_MAX, /* the plants' integrator settings (fmus/models/usv_plant.py) */
     .rtol = MODEL_RTOL,
     .atol = MODEL_ATOL,
     .stiff_hint = "check the inertias (m, Iz, the added masses) against the dampings and the actuator lags "
