@@ -101,9 +101,11 @@ def check(obj, axes: dict[int, tuple[str, ...]]) -> None:
                 raise ValueError(item_refusal(f.name, repr(value), ", ".join(meta["items"])))
         elif what == "tuple":
             n = len(f.default)
-            try:
-                value = tuple(float(v) for v in value)
-            except (TypeError, ValueError):
+            try:  # numbers only: float() would also take "1.5" and True
+                numbers = not isinstance(value, str) and all(isinstance(v, Real) and not isinstance(v, bool)
+                                                              for v in value)
+                value = tuple(float(v) for v in value) if numbers else None
+            except TypeError:
                 value = None
             if value is None or len(value) != n:
                 raise ValueError(f"{f.name} = {getattr(obj, f.name)!r}: must hold {n} numbers, one per entry of "
@@ -116,8 +118,12 @@ def check(obj, axes: dict[int, tuple[str, ...]]) -> None:
             integer = what == "integer"
             if isinstance(value, bool) or not isinstance(value, Real):
                 raise ValueError(f"{f.name} = {value!r} is not a number: must be {requirement(meta, integer)}")
-            if not within(value, meta, integer):
-                integral = integer and math.isfinite(value) and value == int(value)
+            try:
+                good = within(value, meta, integer)
+            except OverflowError:  # an int beyond a float's range (10**400) is beyond every limit
+                good = False
+            if not good:
+                integral = integer and (isinstance(value, Integral) or (math.isfinite(value) and value == int(value)))
                 text = str(int(value)) if integral else repr(value if integer else float(value))
                 raise ValueError(refusal(f.name, text, meta, integer))
             if integer:

@@ -14,18 +14,12 @@ from __future__ import annotations
 import dataclasses
 
 
-def settings_of(cls, config, **derived):
-    """An instance of the settings dataclass `cls`: each field the `config` attribute of its name,
-    or the value in `derived` for a field the config does not hold."""
+def settings_of(cls, config):
+    """An instance of the settings dataclass `cls`: each field the `config` attribute of its name
+    (a settings field is a configuration parameter: the C side generates its struct from them)."""
     names = [f.name for f in dataclasses.fields(cls)]
-    unknown = sorted(set(derived) - set(names))
-    if unknown:
-        raise TypeError(f"{cls.__name__} has no field {', '.join(unknown)}; its fields: {', '.join(names)}")
-    shadowed = sorted(n for n in derived if hasattr(config, n))
-    if shadowed:
-        raise TypeError(f"{', '.join(shadowed)} of {cls.__name__} come from the config; do not pass them")
-    missing = [n for n in names if n not in derived and not hasattr(config, n)]
+    missing = [n for n in names if not hasattr(config, n)]
     if missing:
-        raise TypeError(f"{cls.__name__} needs {', '.join(missing)}, which {type(config).__name__} does not "
-                        "hold; pass them by keyword")
-    return cls(**{n: derived[n] if n in derived else getattr(config, n) for n in names})
+        raise TypeError(f"{cls.__name__} has {', '.join(missing)}, which {type(config).__name__} does not hold: a "
+                        "settings field is a configuration parameter of the same name")
+    return cls(**{n: getattr(config, n) for n in names})

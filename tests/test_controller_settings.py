@@ -30,15 +30,10 @@ class _Settings:
     horizon_time: float
 
 
-def test_a_field_the_config_lacks_is_passed_by_keyword_and_any_mistake_is_named():
+def test_a_settings_field_the_config_lacks_is_named():
     config = ControllerConfig(Np=7, Nc=7)
-    assert settings_of(_Settings, config, horizon_time=0.7) == _Settings(7, 0.7)
-    with pytest.raises(TypeError, match="_Settings needs horizon_time, which ControllerConfig does not hold"):
+    with pytest.raises(TypeError, match="_Settings has horizon_time, which ControllerConfig does not hold"):
         settings_of(_Settings, config)
-    with pytest.raises(TypeError, match="_Settings has no field Nc"):
-        settings_of(_Settings, config, horizon_time=0.7, Nc=3)
-    with pytest.raises(TypeError, match="Np of _Settings come from the config"):
-        settings_of(_Settings, config, horizon_time=0.7, Np=3)
 
 
 def test_the_c_structs_hold_the_python_fields_in_order_with_the_parameters_c_types():

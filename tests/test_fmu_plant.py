@@ -218,8 +218,7 @@ def test_nonfinite_input_fails_the_step_naming_variable_and_time(plant_fmu, unzi
 
 
 @pytest.mark.parametrize("param, value, why", [("m22", -3.0, "must be > 0"), ("d11", -1.0, "must be >= 0"),
-                                                ("tau_u_max", 0.0, "must be > 0"),
-                                                ("dist_v_amp", float("nan"), "not finite")])
+                                                ("tau_u_max", 0.0, "must be > 0")])
 def test_invalid_parameter_fails_initialisation_and_host_survives(plant_fmu, unzipped, param, value, why):
     p = Instance(plant_fmu, "bad", unzipped)
     p.slave.setupExperiment(startTime=0.0)
@@ -235,6 +234,18 @@ def test_invalid_parameter_fails_initialisation_and_host_survives(plant_fmu, unz
     assert not p.slave.fatal
     # the process is intact: a fresh instance runs normally
     assert np.all(np.isfinite(run_plant(plant_fmu, 0.1, 1.0)))
+
+
+def test_a_value_that_is_not_finite_is_refused_when_set_as_the_native_plant_does(plant_fmu, unzipped):
+    p = Instance(plant_fmu, "nan", unzipped)
+    p.slave.setupExperiment(startTime=0.0)
+    p.slave.enterInitializationMode()
+    p.set(dist_v_amp=float("nan"))  # refused with an error logged (pythonfmu 0.7 answers such a set OK)
+    assert p.messages[-1][0] == "ERROR" and "parameter dist_v_amp = nan is not finite" in p.messages[-1][1]
+    assert p.get("dist_v_amp") == [0.0]
+    p.slave.exitInitializationMode()
+    assert not any("fmi2ExitInitializationMode" in m for _, m in p.messages)  # the kept value initialises
+    p.close()
 
 
 def test_outputs_follow_the_initial_state_parameters_during_initialisation(plant_fmu, unzipped):

@@ -192,7 +192,7 @@ def test_garbage_states_are_refused_and_leave_the_instance_as_it_was(fmus):
             (plant, os.urandom(300), "serialized state"),
             (plant, fmu_state.pack(md.guid, "USVPlant", json.dumps(wrong_type).encode()), "state.time is a str"),
             (plant, fmu_state.pack(md.guid, "USVPlant", json.dumps(missing).encode()), "has the keys"),
-            (plant, fmu_state.pack(md.guid, "USVPlant", json.dumps(bad_mass).encode()), "m11 = -1.0 must be > 0"),
+            (plant, fmu_state.pack(md.guid, "USVPlant", json.dumps(bad_mass).encode()), "m11 = -1 must be > 0"),
         ]
         for inst, blob, words in cases:
             before = outputs(inst)

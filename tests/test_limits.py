@@ -343,3 +343,14 @@ def test_both_controller_fmus_accept_and_refuse_the_same_random_parameter_sets_n
           "by eq. 21's kappa window)")
     assert not problems, f"{len(problems)} disagreements:\n" + "\n".join(problems[:20])
     assert accepted >= SETS // 10 and refused >= SETS // 10  # both sides of the limits are reached
+
+
+@pytest.mark.parametrize("field, value, words", [
+    ("Q", "123456", "Q = '123456': must hold 6 numbers"),  # a string is no tuple of numbers
+    ("Q", (True,) * 6, "Q = (True, True, True, True, True, True): must hold 6 numbers"),
+    ("Np", 10 ** 400, "Np = 1000"),  # an int beyond a float's range: the refusal, not an OverflowError
+    ("kappa", True, "kappa = True is not a number"),
+])
+def test_a_library_callers_wrong_value_is_a_value_error_naming_the_field(field, value, words):
+    with pytest.raises(ValueError, match=re.escape(words)):
+        ControllerConfig(**{field: value})

@@ -9,7 +9,7 @@ and enums), and the docs' parameter table (`python -m fmus.build.parameter_table
 The tuning parameters are the fields of the library's ControllerConfig and VesselParams, with
 their metadata (description, unit, limits: controller/limits.py), nothing re-typed here: a
 scalar keeps the field's name, a per-axis tuple gives one parameter an entry, named
-`<field>_<axis>` (the axes of `tracking.AXES`). Each choice (an Enumeration, CHOICES) has a
+`<field>_<axis>` (the axes of `tracking.AXES`). Each choice (an Enumeration, `choices()`) has a
 String companion `<choice>_name` right after it.
 
 The module is imported both from the source tree (`fmus.models.usv_controller`) and inside the

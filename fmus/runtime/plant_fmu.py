@@ -126,7 +126,8 @@ def _midpoint(t: float, H: float, n: int, chi, f0: tuple, forces, p: Coefficient
 
 def limit_problem(name: str, value: float, phase: str, time: float) -> str | None:
     """Why `value` breaks a declared limit of parameter `name` in `phase` ("initialization" or
-    "running", at `time`), or None: the message of the C validator (fmus/models/usv_plant.py)."""
+    "running", at `time`), or None: the message of the generated C validator (fmus/build/generate.py
+    c_limits) of the limits fmus/models/usv_plant.py declares."""
     for limit in _LIMITS.get(name, ()):
         if limit.phase in ("always", phase) and not _OPS[limit.op](value, limit.bound):
             when = f" at t = {time:.6g} s" if phase == "running" else ""
@@ -181,6 +182,9 @@ class USVPlant(FmuBase):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         for var in declared.VARIABLES:  # until initialised, outputs follow the parameters
+            if var.type != "Real":  # the native plant would take another type; this class only Reals
+                raise TypeError(f"{var.name} is declared {var.type} in fmus/models/usv_plant.py: the Python plant "
+                                "registers Real variables only; extend USVPlant.__init__")
             self._real(var.name, 0.0 if var.start is None else var.start, Fmi2Causality[var.causality],
                        var.description, var.unit, variability=Fmi2Variability[var.variability])
         self._initial_outputs()
@@ -196,12 +200,13 @@ class USVPlant(FmuBase):
         self._initial_outputs()
 
     def _check_set(self, name, value):
-        """During the run the tunable parameters (disturbance, saturation) must stay usable;
-        before, anything goes until fmi2ExitInitializationMode checks them all."""
-        if self._phase != STEPPING:
-            return None
+        """A value that is not finite is refused when it is set, as the native plant does (its FMI
+        layer); during the run the tunable parameters (disturbance, saturation) must also stay in
+        their limits; before it, fmi2ExitInitializationMode checks the limits all at once."""
         if not math.isfinite(value):
             return f"parameter {name} = {value} is not finite at t = {self.time:.6g} s"
+        if self._phase != STEPPING:
+            return None
         return limit_problem(name, value, "running", self.time)
 
     def _on_set(self, name):
