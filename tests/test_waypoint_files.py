@@ -138,3 +138,30 @@ def test_both_readers_refuse_what_is_not_a_regular_file_without_reading_it(core,
     paths = [str(tmp_path / "route.csv"), "/dev/zero", str(tmp_path)]
     for path, (python, native) in zip(paths, isolated(_reader_refusals, core, paths, hang=60.0)):
         assert python == native == f"trajectory_file = '{path}' is not a file (a folder?); give a CSV of t,x,y rows"
+
+
+@pytest.mark.parametrize("kind", ["python", "native"])
+def test_both_controller_fmus_hold_a_trajectory_file_of_4095_bytes_and_refuse_a_longer_one_when_set(kind):
+    """The declaration's bytes of a String (fmus/models/usv_controller.py): the native FMU's instance
+    holds them, and the Python FMU refuses the same longer value at the same call."""
+    from fmpy.fmi1 import FMICallException
+
+    from fmus.build.native import ensure_built
+    from fmus.build.python import ensure_built as ensure_python_built
+    from orchestrator.fmi import Instance
+    fmu = (ensure_python_built(BUILD, ["USVController"])["USVController"] if kind == "python"
+           else ensure_built(BUILD / "native", ["USVController"], versions=(2,))["USVController", 2])
+    c = Instance(str(fmu), "long")
+    try:
+        c.slave.setupExperiment(startTime=0.0)
+        c.slave.enterInitializationMode()
+        c.set(trajectory_file="a" * 4095)
+        assert c.get("trajectory_file") == ["a" * 4095]
+        try:
+            c.set(trajectory_file="b" * 4096)
+        except FMICallException:
+            pass  # the native FMU answers Error; the Python one (pythonfmu 0.7) OK, with the error logged
+        assert any("the value has 4096 bytes, more than the 4095 this variable holds" in m for _, m in c.messages)
+        assert c.get("trajectory_file") == ["a" * 4095]
+    finally:
+        c.close()

@@ -35,6 +35,9 @@ TRAJECTORY_KINDS = ("line", "sine", "waypoints")
 # trajectory_file's start value: the name an exported archive gives the waypoint file it packs into
 # the FMU's resources (so an engine that drops String values still finds it)
 WAYPOINT_FILE = "waypoints.csv"
+# bytes a String parameter holds (the native FMU's instance holds them; both FMUs refuse a longer value
+# when it is set): a path may be long, a choice's companion names an item
+STRING_BYTES, LONG_STRING_BYTES = 255, {"trajectory_file": 4095}
 QP_INACCURATE = 2  # OSQP "solved inaccurate": the library uses the solution
 TIME_EPS = 1e-9  # relative tolerance on sample instants (communication points carry round-off)
 # |measured value| (m, rad, m/s, rad/s) beyond which an input cannot be a vessel's: UTM coordinates
@@ -144,6 +147,11 @@ class Variable:
         if self.causality == "parameter":
             return "fixed"
         return "discrete" if self.type == "Integer" else "continuous"
+
+    @property
+    def max_bytes(self) -> int | None:
+        """The longest value (bytes, UTF-8) a String parameter holds; None for other types."""
+        return LONG_STRING_BYTES.get(self.name, STRING_BYTES) if self.type == "String" else None
 
     @property
     def member(self) -> str:

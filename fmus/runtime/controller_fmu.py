@@ -41,6 +41,7 @@ from ..models import usv_controller as declaration
 from ..models.usv_controller import MEASURED, MEASURED_UNITS, MEASUREMENT_LIMIT, QP_INACCURATE, TIME_EPS
 
 VARIABLES = declaration.variables(library)
+_MAX_BYTES = {v.name: v.max_bytes for v in VARIABLES if v.type == "String"}
 CHOICES = declaration.choices(library)
 
 
@@ -97,9 +98,12 @@ class USVController(FmuBase):
 
     # -- FMI hooks (fmus/runtime/guard.py) ------------------------------------------
     def _check_set(self, name: str, value) -> str | None:
-        # as the native FMU: a Real parameter that is not finite is refused when it is set
+        # as the native FMU: a Real parameter that is not finite, or a String longer than the
+        # declaration's bytes, is refused when it is set
         if isinstance(value, float) and not math.isfinite(value):
             return "not finite; give a finite number"
+        if isinstance(value, str) and len(value.encode()) > _MAX_BYTES[name]:
+            return f"the value has {len(value.encode())} bytes, more than the {_MAX_BYTES[name]} this variable holds"
         return None
 
     def _on_exit_initialisation(self):

@@ -124,6 +124,13 @@ class Enumeration(Integer):
         return f"{value} is not an item of {self.declared_type}; use one of {item_list(self.items)}"
 
 
+def shown(value) -> str:
+    """repr(value) for a message, a long one cut to its start and its length (the host's log
+    line would cut it, and with it what the message says after it)."""
+    text = repr(value)
+    return text if len(text) <= 80 else f"{text[:60]}... ({len(value) if isinstance(value, str) else len(text)} characters)"
+
+
 def item_list(items: dict[str, int]) -> str:
     """"1 (proposed), 2 (method_I), ...": the items of an Enumeration for messages."""
     return ", ".join(f"{value} ({name})" for name, value in items.items())
@@ -446,15 +453,15 @@ class FmuBase(Fmi2Slave):
                 name = settable.get(vr)
                 if name is None:
                     why = refused.get(vr, f"not a {type_name} variable (use the call of its type)")
-                    raise Refusal(f"{self.instance_name}: fmi2Set{type_name} of {self._describe(vr)} = {value!r} "
+                    raise Refusal(f"{self.instance_name}: fmi2Set{type_name} of {self._describe(vr)} = {shown(value)} "
                                   f"refused: {why}; the value stays {self._current(vr)}")
                 value = convert(value)
                 if self.vars[vr].causality == Fmi2Causality.parameter:
                     problem = self.vars[vr].problem(value) if isinstance(self.vars[vr], Enumeration) else None
                     problem = problem or self._check_set(name, value)
                     if problem:
-                        raise Refusal(f"{self.instance_name}: fmi2Set{type_name} of {name} = {value!r} refused: "
-                                      f"{problem}; the value stays {getattr(self, name)!r}")
+                        raise Refusal(f"{self.instance_name}: fmi2Set{type_name} of {name} = {shown(value)} refused: "
+                                      f"{problem}; the value stays {shown(getattr(self, name))}")
                 changes.append((name, value, self.vars[vr].causality == Fmi2Causality.parameter))
             for name, value, is_parameter in changes:
                 setattr(self, name, value)
@@ -465,7 +472,7 @@ class FmuBase(Fmi2Slave):
 
     def _current(self, vr) -> str:
         var = self.vars.get(vr)
-        return repr(getattr(self, var.name)) if var is not None else "unset"
+        return shown(getattr(self, var.name)) if var is not None else "unset"
 
     # the names pythonfmu's C wrapper calls
     get_real, set_real = functools.partialmethod(_get, "Real"), functools.partialmethod(_set, "Real")

@@ -8,9 +8,6 @@ from fmus.build import controller_core, controller_table
 from fmus.models import usv_controller as declaration
 from fmus.build.spec import ModelSpec, Variable
 
-MAX_LENGTH = {"trajectory_file": 4095}  # bytes a String parameter holds beyond the default
-
-
 def _variable(v) -> Variable:
     """The native spec's variable of a declared one (as the Python FMU's model description has it)."""
     start = 0.0 if v.causality == "input" else controller_table.c_start(v)
@@ -18,7 +15,7 @@ def _variable(v) -> Variable:
                     description=v.description, start=start, unit=v.unit,
                     initial="calculated" if v.causality == "output" else None,
                     declared_type=v.declared_type, items=tuple(v.items.items()) if v.items else (),
-                    **({"max_length": MAX_LENGTH[v.name]} if v.name in MAX_LENGTH else {}))
+                    **({"max_length": v.max_bytes} if v.type == "String" else {}))
 
 
 MODEL = ModelSpec(
