@@ -1,17 +1,14 @@
 /* The tracking controller of Fig. 2 / eq. 29 (controller/tracking.py; its module docstring
  * gives the steps), its parameter checks (ControllerConfig.__post_init__ and the FMU's) and its
  * state. */
-#if !defined(_WIN32) && !defined(_POSIX_C_SOURCE)
-#define _POSIX_C_SOURCE 200809L  /* clock_gettime */
-#endif
 #include <math.h>
 #include <stdarg.h>
 #include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <time.h>
 
+#include "clock.h"
 #include "monitor.h"
 #include "mpc.h"
 #include "observer.h"
@@ -65,16 +62,6 @@ struct usvc_controller {
     usvc_trend trend;   /* of the estimate, over the d + a samples (extrapolate) */
     double samples, t_last;
 };
-
-static double now(void) {
-    struct timespec ts;
-#ifdef _WIN32
-    timespec_get(&ts, TIME_UTC);
-#else
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-#endif
-    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
-}
 
 static int fail(char *message, size_t size, const char *format, ...) {
     va_list args;
@@ -617,7 +604,7 @@ int usvc_step(usvc_controller *c, double t, const double measured[6], usvc_outpu
         predict_designs(c, t, USVC_LOOKAHEAD, USVC_LOOKAHEAD, chi, design);
         usvc_terminal_ahead(&c->terminal, design[0][0], design[0][1], design[0][2], USVC_LOOKAHEAD);
     }
-    double start = now();
+    double start = usvc_seconds();
     usvc_qp_result qp;
     if (forecast) {
         horizon_terms(c, disturbance, tau_R, sway_weight * disturbance[1], wave_weight);
@@ -626,7 +613,7 @@ int usvc_step(usvc_controller *c, double t, const double measured[6], usvc_outpu
     } else {
         usvc_mpc_solve(&c->mpc, err, c->tau_err, Ad, Bd, p->use_terminal_cost ? P : NULL, offset, 0, NULL, &qp);
     }
-    out->solve_time = now() - start;
+    out->solve_time = usvc_seconds() - start;
     double tau[2];
     for (int b = 0; b < 2; b++) {
         tau[b] = fmin(fmax(offset[b] + c->tau_err[b] + qp.du0[b], p->tau_min[b]), p->tau_max[b]);
